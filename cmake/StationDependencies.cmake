@@ -1,0 +1,32 @@
+# Finds the Debian-packaged dependencies (scripts/install-deps installs them).
+include_guard(GLOBAL)
+
+find_package(Eigen3 3.4 REQUIRED NO_MODULE)
+find_package(nlohmann_json 3.10 REQUIRED)
+find_package(Threads REQUIRED)
+if(STATION_BUILD_TESTS)
+  find_package(GTest REQUIRED)
+endif()
+find_package(CLI11 CONFIG REQUIRED)
+find_package(spdlog REQUIRED)
+# Boost 1.81 (libboost1.81-dev) for Beast; Debian's default 1.74 is too old.
+find_package(Boost 1.81 REQUIRED)
+find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs videoio calib3d)
+
+if(NOT STATION_AGENT_ONLY)
+  find_package(Ceres REQUIRED)
+  find_package(GDCM REQUIRED)
+  find_package(SQLite3 REQUIRED)
+  find_package(PkgConfig REQUIRED)
+  pkg_check_modules(TURBOJPEG REQUIRED IMPORTED_TARGET libturbojpeg)
+  pkg_check_modules(SODIUM REQUIRED IMPORTED_TARGET libsodium)
+  find_package(ZLIB REQUIRED)
+endif()
+
+# Third-party headers are SYSTEM so our warning flags do not apply to them.
+foreach(tgt Eigen3::Eigen nlohmann_json::nlohmann_json)
+  get_target_property(incs ${tgt} INTERFACE_INCLUDE_DIRECTORIES)
+  if(incs)
+    set_target_properties(${tgt} PROPERTIES INTERFACE_SYSTEM_INCLUDE_DIRECTORIES "${incs}")
+  endif()
+endforeach()
