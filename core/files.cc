@@ -1,0 +1,261 @@
+// JSON codecs for the station's files, with field- and line-precise errors.
+#include "core/files.h"
+
+#include <cmath>
+#include <set>
+
+#include <Eigen/Geometry>
+
+#include "core/json_doc.h"
+
+namespace station::core {
+namespace {
+
+std::string Ptr(const std::string& base, size_t index) { return base + "/" + std::to_string(index); }
+
+// R must be a rotation: orthonormal with det +1 (to a tolerance that allows
+// values printed with ~6 digits).
+void CheckRotation(const FieldReader& r, const std::string& ptr, const Eigen::Matrix3d& R) {
+  if ((R * R.transpose() - Eigen::Matrix3d::Identity()).norm() > 1e-4 || R.determinant() < 0) {
+    r.Fail(ptr, "expected a rotation matrix (orthonormal, determinant +1)");
+  }
+}
+
+Intrinsics ReadIntrinsics(const FieldReader& r, const Json& cam, const std::string& ptr) {
+  Intrinsics in;
+  in.width = static_cast<int>(r.Integer(cam, ptr, "width"));
+  in.height = static_cast<int>(r.Integer(cam, ptr, "height"));
+  if (in.width <= 0 || in.width > 100000) r.Fail(ptr + "/width", "must be between 1 and 100000");
+  if (in.height <= 0 || in.height > 100000) r.Fail(ptr + "/height", "must be between 1 and 100000");
+  in.K = r.Matrix3(cam, ptr, "K");
+  if (in.K(0, 0) <= 0 || in.K(1, 1) <= 0 || in.K(1, 0) != 0 || in.K(2, 0) != 0 || in.K(2, 1) != 0 ||
+      std::abs(in.K(2, 2) - 1.0) > 1e-9) {
+    r.Fail(ptr + "/K", "expected [[fx,s,cx],[0,fy,cy],[0,0,1]] with fx, fy > 0");
+  }
+  if (r.Has(cam, "dist")) {
+    const Json& d = r.Array(cam, ptr, "dist");
+    if (d.size() != 4 && d.size() != 5) r.Fail(ptr + "/dist", "expected [k1,k2,p1,p2] or [k1,k2,p1,p2,k3]");
+    const Eigen::MatrixXd v = r.Matrix(cam, ptr, "dist", 1, static_cast<int>(d.size()));
+    in.distortion = {v(0, 0), v(0, 1), v(0, 2), v(0, 3), d.size() == 5 ? v(0, 4) : 0.0};
+  }
+  return in;
+}
+
+Json IntrinsicsJson(const std::string& name, const Intrinsics& in, double rms_px) {
+  const Distortion& d = in.distortion;
+  return Json{{"name", name},
+              {"width", in.width},
+              {"height", in.height},
+              {"K", ToJson(Eigen::MatrixXd(in.K))},
+              {"dist", Json::array({d.k1, d.k2, d.p1, d.p2, d.k3})},
+              {"rms_px", rms_px}};
+}
+
+template <typename T, typename F>
+Result<T> ParseAndDecode(std::string_view text, const std::string& source, F&& decode) {
+  auto doc = ParseJsonDoc(text, source);
+  if (!doc.ok()) return doc.error();
+  return DecodeJson<T>(*doc, std::forward<F>(decode));
+}
+
+}  // namespace
+
+const Camera* Calibration::Find(std::string_view name) const {
+  for (const auto& c : cameras) {
+    if (c.name() == name) return &c;
+  }
+  return nullptr;
+}
+
+Result<Calibration> ParseCalibration(std::string_view text, const std::string& source) {
+  return ParseAndDecode<Calibration>(text, source, [](const FieldReader& r) {
+    const Json& root = r.Root();
+    if (!root.is_object()) r.Fail("", "expected an object with \"cameras\"");
+    if (r.Has(root, "units") && r.String(root, "", "units") != "mm") r.Fail("/units", "only \"mm\" is supported");
+    const Json& cams = r.Array(root, "", "cameras");
+    if (cams.empty()) r.Fail("/cameras", "needs at least one camera");
+    Calibration cal;
+    std::set<std::string> names;
+    for (size_t i = 0; i < cams.size(); ++i) {
+      const std::string ptr = Ptr("/cameras", i);
+      const Json& cam = cams[i];
+      if (!cam.is_object()) r.Fail(ptr, "expected an object");
+      const std::string name = r.String(cam, ptr, "name");
+      if (name.empty() || name.size() > 64) r.Fail(ptr + "/name", "must be 1 to 64 characters");
+      if (!names.insert(name).second) r.Fail(ptr + "/name", "duplicate camera name '" + name + "'");
+      const double rms = r.NumberOr(cam, ptr, "rms_px", 0.0);
+      if (r.Has(cam, "P")) {
+        const int w = static_cast<int>(r.Integer(cam, ptr, "width"));
+        const int h = static_cast<int>(r.Integer(cam, ptr, "height"));
+        if (w <= 0 || h <= 0) r.Fail(ptr + "/width", "image size must be positive");
+        const Matrix34d P = r.Matrix34(cam, ptr, "P");
+        if (std::abs(P.leftCols<3>().determinant()) < 1e-12 * std::pow(P.leftCols<3>().norm(), 3)) {
+          r.Fail(ptr + "/P", "projection matrix is singular");
+        }
+        cal.cameras.push_back(Camera::FromProjection(name, w, h, P, rms));
+      } else {
+        Intrinsics in = ReadIntrinsics(r, cam, ptr);
+        RigidTransform camera_from_world;
+        camera_from_world.rotation = r.Matrix3(cam, ptr, "R");
+        CheckRotation(r, ptr + "/R", camera_from_world.rotation);
+        camera_from_world.translation = r.Vector3(cam, ptr, "t");
+        cal.cameras.push_back(Camera::FromModel(name, std::move(in), camera_from_world, rms));
+      }
+    }
+    return cal;
+  });
+}
+
+std::string EncodeCalibration(const Calibration& calibration) {
+  Json cams = Json::array();
+  for (const auto& c : calibration.cameras) {
+    if (c.has_model()) {
+      Json j = IntrinsicsJson(c.name(), c.intrinsics(), c.rms_px());
+      j["R"] = ToJson(Eigen::MatrixXd(c.camera_from_world().rotation));
+      j["t"] = ToJson(c.camera_from_world().translation);
+      cams.push_back(j);
+    } else {
+      cams.push_back(Json{{"name", c.name()},
+                          {"width", c.width()},
+                          {"height", c.height()},
+                          {"P", ToJson(Eigen::MatrixXd(c.ideal_projection()))},
+                          {"rms_px", c.rms_px()}});
+    }
+  }
+  return Json{{"units", "mm"}, {"cameras", cams}}.dump(2) + "\n";
+}
+
+Result<CameraIntrinsicsFile> ParseCameraIntrinsics(std::string_view text, const std::string& source) {
+  return ParseAndDecode<CameraIntrinsicsFile>(text, source, [](const FieldReader& r) {
+    const Json& root = r.Root();
+    CameraIntrinsicsFile f;
+    f.name = r.String(root, "", "name");
+    if (f.name.empty() || f.name.size() > 64) r.Fail("/name", "must be 1 to 64 characters");
+    f.intrinsics = ReadIntrinsics(r, root, "");
+    f.rms_px = r.NumberOr(root, "", "rms_px", 0.0);
+    return f;
+  });
+}
+
+std::string EncodeCameraIntrinsics(const CameraIntrinsicsFile& file) {
+  return IntrinsicsJson(file.name, file.intrinsics, file.rms_px).dump(2) + "\n";
+}
+
+Result<ToolDefinition> ParseTool(std::string_view text, const std::string& source) {
+  return ParseAndDecode<ToolDefinition>(text, source, [](const FieldReader& r) {
+    const Json& root = r.Root();
+    ToolDefinition tool;
+    tool.name = r.String(root, "", "name");
+    if (tool.name.empty() || tool.name.size() > 64) r.Fail("/name", "must be 1 to 64 characters");
+    const Json& markers = r.Array(root, "", "markers");
+    for (size_t i = 0; i < markers.size(); ++i) {
+      const std::string ptr = Ptr("/markers", i);
+      const int64_t id = r.Integer(markers[i], ptr, "id");
+      if (id < 1 || id > 255) r.Fail(ptr + "/id", "marker id must be 1..255");
+      if (tool.markers_in_tool.count(static_cast<int>(id))) r.Fail(ptr + "/id", "duplicate marker id " + std::to_string(id));
+      tool.markers_in_tool[static_cast<int>(id)] = r.Vector3(markers[i], ptr, "xyz");
+    }
+    if (tool.markers_in_tool.size() < 3) r.Fail("/markers", "a tool needs at least 3 markers");
+    std::vector<Eigen::Vector3d> pts;
+    for (const auto& [id, p] : tool.markers_in_tool) pts.push_back(p);
+    if (!FitRigidTransform(pts, pts).ok()) r.Fail("/markers", "markers are collinear: the pose would be ambiguous");
+    tool.tip_in_tool = r.Vector3(root, "", "tip");
+    return tool;
+  });
+}
+
+std::string EncodeTool(const ToolDefinition& tool) {
+  Json markers = Json::array();
+  for (const auto& [id, p] : tool.markers_in_tool) markers.push_back(Json{{"id", id}, {"xyz", ToJson(p)}});
+  return Json{{"name", tool.name}, {"markers", markers}, {"tip", ToJson(tool.tip_in_tool)}}.dump(2) + "\n";
+}
+
+Result<PointSet> ParsePointSet(std::string_view text, const std::string& source) {
+  return ParseAndDecode<PointSet>(text, source, [](const FieldReader& r) {
+    const Json& pts = r.Array(r.Root(), "", "points");
+    PointSet set;
+    for (size_t i = 0; i < pts.size(); ++i) {
+      const std::string ptr = Ptr("/points", i);
+      const int64_t id = r.Integer(pts[i], ptr, "id");
+      if (id < 0 || id > 1000000) r.Fail(ptr + "/id", "id out of range");
+      if (set.points.count(static_cast<int>(id))) r.Fail(ptr + "/id", "duplicate point id " + std::to_string(id));
+      set.points[static_cast<int>(id)] = r.Vector3(pts[i], ptr, "xyz");
+    }
+    return set;
+  });
+}
+
+std::string EncodePointSet(const PointSet& set) {
+  Json pts = Json::array();
+  for (const auto& [id, p] : set.points) pts.push_back(Json{{"id", id}, {"xyz", ToJson(p)}});
+  return Json{{"points", pts}}.dump(2) + "\n";
+}
+
+Result<PointObservations> ParsePointObservations(std::string_view text, const std::string& source) {
+  return ParseAndDecode<PointObservations>(text, source, [](const FieldReader& r) {
+    const Json& root = r.Root();
+    PointObservations obs;
+    obs.camera = r.String(root, "", "camera");
+    if (obs.camera.empty() || obs.camera.size() > 64) r.Fail("/camera", "must be 1 to 64 characters");
+    obs.width = static_cast<int>(r.Integer(root, "", "width"));
+    obs.height = static_cast<int>(r.Integer(root, "", "height"));
+    if (obs.width <= 0 || obs.height <= 0) r.Fail("/width", "image size must be positive");
+    const Json& pts = r.Array(root, "", "points");
+    for (size_t i = 0; i < pts.size(); ++i) {
+      const std::string ptr = Ptr("/points", i);
+      const int64_t id = r.Integer(pts[i], ptr, "id");
+      if (obs.points.count(static_cast<int>(id))) r.Fail(ptr + "/id", "duplicate point id " + std::to_string(id));
+      const Eigen::Vector2d uv(r.Number(pts[i], ptr, "u"), r.Number(pts[i], ptr, "v"));
+      if (uv.x() < -0.5 || uv.y() < -0.5 || uv.x() > obs.width - 0.5 || uv.y() > obs.height - 0.5) {
+        r.Fail(ptr, "pixel lies outside the " + std::to_string(obs.width) + "x" + std::to_string(obs.height) + " image");
+      }
+      obs.points[static_cast<int>(id)] = uv;
+    }
+    return obs;
+  });
+}
+
+std::string EncodePointObservations(const PointObservations& obs) {
+  Json pts = Json::array();
+  for (const auto& [id, uv] : obs.points) pts.push_back(Json{{"id", id}, {"u", uv.x()}, {"v", uv.y()}});
+  return Json{{"camera", obs.camera}, {"width", obs.width}, {"height", obs.height}, {"points", pts}}.dump(2) + "\n";
+}
+
+Result<Registration> ParseRegistration(std::string_view text, const std::string& source) {
+  return ParseAndDecode<Registration>(text, source, [](const FieldReader& r) {
+    const Json& root = r.Root();
+    Registration reg;
+    const Json& t = r.Object(root, "", "ct_from_world");
+    reg.ct_from_world.rotation = r.Matrix3(t, "/ct_from_world", "R");
+    CheckRotation(r, "/ct_from_world/R", reg.ct_from_world.rotation);
+    reg.ct_from_world.translation = r.Vector3(t, "/ct_from_world", "t");
+    reg.fre_mm = r.NumberOr(root, "", "fre_mm", 0.0);
+    if (r.Has(root, "points")) {
+      const Json& pts = r.Array(root, "", "points");
+      for (size_t i = 0; i < pts.size(); ++i) {
+        const std::string ptr = Ptr("/points", i);
+        RegistrationPoint p;
+        p.id = static_cast<int>(r.Integer(pts[i], ptr, "id"));
+        p.ct = r.Vector3(pts[i], ptr, "ct");
+        p.world = r.Vector3(pts[i], ptr, "world");
+        p.error_mm = r.NumberOr(pts[i], ptr, "error_mm", 0.0);
+        reg.points.push_back(p);
+      }
+    }
+    return reg;
+  });
+}
+
+std::string EncodeRegistration(const Registration& reg) {
+  Json pts = Json::array();
+  for (const auto& p : reg.points) {
+    pts.push_back(Json{{"id", p.id}, {"ct", ToJson(p.ct)}, {"world", ToJson(p.world)}, {"error_mm", p.error_mm}});
+  }
+  return Json{{"ct_from_world",
+               {{"R", ToJson(Eigen::MatrixXd(reg.ct_from_world.rotation))}, {"t", ToJson(reg.ct_from_world.translation)}}},
+              {"fre_mm", reg.fre_mm},
+              {"points", pts}}
+             .dump(2) + "\n";
+}
+
+}  // namespace station::core

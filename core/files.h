@@ -1,0 +1,74 @@
+// Codecs for the station's files (spec section 4): calibration, camera
+// intrinsics (.cam.json), tool, point sets (frame.json), point observations
+// (.obs.json) and registration. Pure: text in, values out, and back.
+#pragma once
+
+#include <map>
+#include <optional>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "core/camera.h"
+#include "core/result.h"
+#include "core/rigid_fit.h"
+#include "core/rigid_transform.h"
+
+namespace station::core {
+
+struct Calibration {
+  std::vector<Camera> cameras;
+  const Camera* Find(std::string_view name) const;
+};
+
+// `source` names the input in errors ("calibration.json:12: cameras[0].K: ...").
+Result<Calibration> ParseCalibration(std::string_view text, const std::string& source);
+std::string EncodeCalibration(const Calibration& calibration);
+
+// One camera's intrinsics as in a `.cam.json` (a calibration camera entry
+// without R and t).
+struct CameraIntrinsicsFile {
+  std::string name;
+  Intrinsics intrinsics;
+  double rms_px = 0.0;
+};
+Result<CameraIntrinsicsFile> ParseCameraIntrinsics(std::string_view text, const std::string& source);
+std::string EncodeCameraIntrinsics(const CameraIntrinsicsFile& file);
+
+Result<ToolDefinition> ParseTool(std::string_view text, const std::string& source);
+std::string EncodeTool(const ToolDefinition& tool);
+
+// frame.json and the point files of `calib register`: ids are unique.
+struct PointSet {
+  std::map<int, Eigen::Vector3d> points;
+};
+Result<PointSet> ParsePointSet(std::string_view text, const std::string& source);
+std::string EncodePointSet(const PointSet& set);
+
+// *.obs.json: one camera's pixel observations of numbered points.
+struct PointObservations {
+  std::string camera;
+  int width = 0;
+  int height = 0;
+  std::map<int, Eigen::Vector2d> points;
+};
+Result<PointObservations> ParsePointObservations(std::string_view text, const std::string& source);
+std::string EncodePointObservations(const PointObservations& obs);
+
+struct RegistrationPoint {
+  int id = 0;
+  Eigen::Vector3d ct;
+  Eigen::Vector3d world;
+  double error_mm = 0.0;
+};
+struct Registration {
+  RigidTransform ct_from_world;
+  double fre_mm = 0.0;
+  std::vector<RegistrationPoint> points;
+};
+Result<Registration> ParseRegistration(std::string_view text, const std::string& source);
+std::string EncodeRegistration(const Registration& registration);
+
+}  // namespace station::core

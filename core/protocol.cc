@@ -1,0 +1,261 @@
+// JSON codec for the WebSocket protocols, validating as the spec requires.
+#include "core/protocol.h"
+
+#include <cmath>
+#include <set>
+
+#include "core/json_doc.h"
+
+namespace station::core {
+namespace {
+
+// Common checks of every incoming message: size, syntax, "type".
+Result<JsonDoc> ParseMessage(std::string_view text, const ProtocolLimits& limits) {
+  if (text.size() > limits.max_message_bytes) {
+    return Fail("message of " + std::to_string(text.size()) + " bytes exceeds the limit of " +
+                std::to_string(limits.max_message_bytes));
+  }
+  auto doc = ParseJsonDoc(text, "message", /*max_depth=*/8);
+  if (!doc.ok()) return doc.error();
+  if (!doc->root.is_object()) return Fail("message: expected a JSON object");
+  auto type = doc->root.find("type");
+  if (type == doc->root.end() || !type->is_string()) return Fail("message: missing string field \"type\"");
+  return doc;
+}
+
+std::string Name(const FieldReader& r, const Json& obj, const std::string& key, const ProtocolLimits& limits) {
+  std::string s = r.String(obj, "", key);
+  if (s.empty() || s.size() > limits.max_name_chars) {
+    r.Fail("/" + key, "must be 1 to " + std::to_string(limits.max_name_chars) + " characters");
+  }
+  for (unsigned char c : s) {
+    if (c < 0x20) r.Fail("/" + key, "must not contain control characters");
+  }
+  return s;
+}
+
+HelloMessage DecodeHello(const FieldReader& r, const ProtocolLimits& limits) {
+  const Json& j = r.Root();
+  HelloMessage m;
+  m.camera = Name(r, j, "camera", limits);
+  const int64_t w = r.Integer(j, "", "width"), h = r.Integer(j, "", "height");
+  if (w <= 0 || w > 16384) r.Fail("/width", "must be 1..16384");
+  if (h <= 0 || h > 16384) r.Fail("/height", "must be 1..16384");
+  m.width = static_cast<int>(w);
+  m.height = static_cast<int>(h);
+  m.fps = r.NumberOr(j, "", "fps", 0.0);
+  if (m.fps < 0 || m.fps > 10000) r.Fail("/fps", "must be 0..10000");
+  if (r.Has(j, "agent")) {
+    m.agent = r.String(j, "", "agent");
+    if (m.agent.size() > 128) r.Fail("/agent", "must be at most 128 characters");
+  }
+  return m;
+}
+
+FrameMessage DecodeFrame(const FieldReader& r, const ProtocolLimits& limits) {
+  const Json& j = r.Root();
+  FrameMessage m;
+  m.camera = Name(r, j, "camera", limits);
+  m.seq = r.Integer(j, "", "seq");
+  if (m.seq < 0) r.Fail("/seq", "must be >= 0");
+  m.t_us = r.Integer(j, "", "t_us");
+  if (m.t_us < 0) r.Fail("/t_us", "must be >= 0");
+  const Json& markers = r.Array(j, "", "markers");
+  if (markers.size() > limits.max_markers) {
+    r.Fail("/markers", "at most " + std::to_string(limits.max_markers) + " markers per frame");
+  }
+  std::set<int> ids;
+  for (size_t i = 0; i < markers.size(); ++i) {
+    const std::string ptr = "/markers/" + std::to_string(i);
+    MarkerObservation o;
+    const int64_t id = r.Integer(markers[i], ptr, "id");
+    if (id < 1 || id > 255) r.Fail(ptr + "/id", "must be 1..255");
+    o.id = static_cast<int>(id);
+    if (!ids.insert(o.id).second) r.Fail(ptr + "/id", "duplicate marker id " + std::to_string(id));
+    o.u = r.Number(markers[i], ptr, "u");
+    o.v = r.Number(markers[i], ptr, "v");
+    o.area = r.NumberOr(markers[i], ptr, "area", 0.0);
+    if (o.area < 0) r.Fail(ptr + "/area", "must be >= 0");
+    m.markers.push_back(o);
+  }
+  return m;
+}
+
+template <typename T, typename F>
+Result<T> DecodeTyped(const JsonDoc& doc, std::string_view type, F&& f) {
+  auto r = DecodeJson<T>(doc, std::forward<F>(f));
+  if (!r.ok()) {
+    // "message: markers[0].u: expected a number" -> "frame: markers[0].u: ..."
+    std::string msg = r.error().message;
+    if (msg.rfind("message:", 0) == 0) msg = std::string(type) + msg.substr(7);
+    return Fail(msg);
+  }
+  return r;
+}
+
+}  // namespace
+
+Result<AgentMessage> ParseAgentMessage(std::string_view text, const ProtocolLimits& limits) {
+  auto doc = ParseMessage(text, limits);
+  if (!doc.ok()) return doc.error();
+  const std::string type = doc->root["type"].get<std::string>();
+  if (type == "hello") {
+    auto m = DecodeTyped<HelloMessage>(*doc, type, [&](const FieldReader& r) { return DecodeHello(r, limits); });
+    if (!m.ok()) return m.error();
+    return AgentMessage(*m);
+  }
+  if (type == "frame") {
+    auto m = DecodeTyped<FrameMessage>(*doc, type, [&](const FieldReader& r) { return DecodeFrame(r, limits); });
+    if (!m.ok()) return m.error();
+    return AgentMessage(*m);
+  }
+  if (type == "pong") {
+    auto m = DecodeTyped<PongMessage>(*doc, type, [](const FieldReader& r) {
+      return PongMessage{r.Integer(r.Root(), "", "server_us"), r.Integer(r.Root(), "", "agent_us")};
+    });
+    if (!m.ok()) return m.error();
+    return AgentMessage(*m);
+  }
+  return Fail("message: unknown type \"" + type.substr(0, 32) + "\"");
+}
+
+Result<ServerToAgentMessage> ParseServerToAgentMessage(std::string_view text, const ProtocolLimits& limits) {
+  ProtocolLimits server_limits = limits;
+  server_limits.max_message_bytes = std::max<size_t>(limits.max_message_bytes, 1 << 20);
+  auto doc = ParseMessage(text, server_limits);
+  if (!doc.ok()) return doc.error();
+  const std::string type = doc->root["type"].get<std::string>();
+  if (type == "ping") {
+    auto m = DecodeTyped<PingMessage>(*doc, type, [](const FieldReader& r) {
+      return PingMessage{r.Integer(r.Root(), "", "server_us")};
+    });
+    if (!m.ok()) return m.error();
+    return ServerToAgentMessage(*m);
+  }
+  if (type == "config") return ServerToAgentMessage(ConfigMessage{doc->root});
+  if (type == "error") {
+    auto m = DecodeTyped<ErrorMessage>(*doc, type, [](const FieldReader& r) {
+      return ErrorMessage{r.String(r.Root(), "", "message")};
+    });
+    if (!m.ok()) return m.error();
+    return ServerToAgentMessage(*m);
+  }
+  return Fail("message: unknown type \"" + type.substr(0, 32) + "\"");
+}
+
+Result<BrowserMessage> ParseBrowserMessage(std::string_view text, const ProtocolLimits& limits) {
+  auto doc = ParseMessage(text, limits);
+  if (!doc.ok()) return doc.error();
+  const std::string type = doc->root["type"].get<std::string>();
+  if (type == "view") {
+    auto m = DecodeTyped<ViewMessage>(*doc, type, [&](const FieldReader& r) { return ViewMessage{Name(r, r.Root(), "id", limits)}; });
+    if (!m.ok()) return m.error();
+    return BrowserMessage(*m);
+  }
+  if (type == "shot") {
+    auto m = DecodeTyped<ShotMessage>(*doc, type, [&](const FieldReader& r) { return ShotMessage{Name(r, r.Root(), "view", limits)}; });
+    if (!m.ok()) return m.error();
+    return BrowserMessage(*m);
+  }
+  return Fail("message: unknown type \"" + type.substr(0, 32) + "\"");
+}
+
+Result<PoseMessage> ParsePoseMessage(std::string_view text) {
+  ProtocolLimits limits;
+  limits.max_message_bytes = 1 << 20;
+  auto doc = ParseMessage(text, limits);
+  if (!doc.ok()) return doc.error();
+  if (doc->root["type"] != "pose") return Fail("message: expected type \"pose\"");
+  return DecodeTyped<PoseMessage>(*doc, "pose", [](const FieldReader& r) {
+    const Json& j = r.Root();
+    PoseMessage m;
+    m.t_us = r.Integer(j, "", "t_us");
+    m.tool = r.String(j, "", "tool");
+    const Json& vis = j.contains("visible") ? j["visible"] : Json();
+    if (!vis.is_boolean()) r.Fail("/visible", "expected true or false");
+    m.visible = vis.get<bool>();
+    if (m.visible) {
+      m.tip = r.Vector3(j, "", "tip");
+      const Eigen::MatrixXd q = r.Matrix(j, "", "rotation", 1, 4);
+      m.rotation = Eigen::Quaterniond(q(0, 0), q(0, 1), q(0, 2), q(0, 3));
+      m.rms_mm = r.NumberOr(j, "", "rms_mm", 0.0);
+    }
+    if (r.Has(j, "cameras")) {
+      for (const auto& c : r.Array(j, "", "cameras")) {
+        if (c.is_string()) m.cameras.push_back(c.get<std::string>());
+      }
+    }
+    if (r.Has(j, "latency_us")) m.latency_us = r.Integer(j, "", "latency_us");
+    return m;
+  });
+}
+
+Status ValidateFrameForImage(const FrameMessage& frame, int width, int height) {
+  for (size_t i = 0; i < frame.markers.size(); ++i) {
+    const auto& m = frame.markers[i];
+    if (m.u < -0.5 || m.v < -0.5 || m.u > width - 0.5 || m.v > height - 0.5) {
+      return Fail("frame: markers[" + std::to_string(i) + "]: pixel (" + std::to_string(m.u) + ", " +
+                  std::to_string(m.v) + ") lies outside the " + std::to_string(width) + "x" +
+                  std::to_string(height) + " image of camera '" + frame.camera + "'");
+    }
+  }
+  return OkStatus();
+}
+
+std::string Encode(const HelloMessage& m) {
+  return Json{{"type", "hello"}, {"camera", m.camera}, {"width", m.width}, {"height", m.height},
+              {"fps", m.fps}, {"agent", m.agent}}.dump();
+}
+
+std::string Encode(const FrameMessage& m) {
+  Json markers = Json::array();
+  for (const auto& o : m.markers) {
+    // Centroids to 1/1000 px: sub-pixel precision without float noise.
+    markers.push_back(Json{{"id", o.id}, {"u", std::round(o.u * 1000.0) / 1000.0},
+                           {"v", std::round(o.v * 1000.0) / 1000.0}, {"area", std::round(o.area * 10.0) / 10.0}});
+  }
+  return Json{{"type", "frame"}, {"camera", m.camera}, {"seq", m.seq}, {"t_us", m.t_us}, {"markers", markers}}.dump();
+}
+
+std::string Encode(const PongMessage& m) {
+  return Json{{"type", "pong"}, {"server_us", m.server_us}, {"agent_us", m.agent_us}}.dump();
+}
+std::string Encode(const PingMessage& m) { return Json{{"type", "ping"}, {"server_us", m.server_us}}.dump(); }
+std::string Encode(const ConfigMessage& m) {
+  Json j = m.body.is_object() ? m.body : Json::object();
+  j["type"] = "config";
+  return j.dump();
+}
+std::string Encode(const ErrorMessage& m) { return Json{{"type", "error"}, {"message", m.message}}.dump(); }
+
+std::string Encode(const PoseMessage& m) {
+  Json j{{"type", "pose"}, {"t_us", m.t_us}, {"tool", m.tool}, {"visible", m.visible}};
+  if (m.visible) {
+    j["tip"] = ToJson(m.tip);
+    const Eigen::Quaterniond q = m.rotation.w() < 0 ? Eigen::Quaterniond(-m.rotation.coeffs()) : m.rotation;
+    j["rotation"] = Json::array({q.w(), q.x(), q.y(), q.z()});
+    Json markers = Json::array();
+    for (const auto& p : m.markers) markers.push_back(ToJson(p));
+    j["markers"] = markers;
+    j["marker_ids"] = m.marker_ids;
+    j["rms_mm"] = m.rms_mm;
+  }
+  j["cameras"] = m.cameras;
+  j["latency_us"] = m.latency_us;
+  return j.dump();
+}
+
+std::string Encode(const CamerasMessage& m) {
+  Json cams = Json::array();
+  for (const auto& c : m.cameras) {
+    cams.push_back(Json{{"name", c.name}, {"connected", c.connected}, {"fps", c.fps}, {"frames", c.frames},
+                        {"dropped_frames", c.dropped_frames}, {"clock_offset_us", c.clock_offset_us},
+                        {"markers_seen", c.markers_seen}, {"last_frame_age_ms", c.last_frame_age_ms}});
+  }
+  return Json{{"type", "cameras"}, {"cameras", cams}}.dump();
+}
+
+std::string Encode(const ViewMessage& m) { return Json{{"type", "view"}, {"id", m.id}}.dump(); }
+std::string Encode(const ShotMessage& m) { return Json{{"type", "shot"}, {"view", m.view}}.dump(); }
+
+}  // namespace station::core

@@ -1,0 +1,130 @@
+// Messages of the agent and browser WebSocket protocols (spec sections 1-2)
+// and their JSON codec. Every decoder treats its input as untrusted.
+#pragma once
+
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <string_view>
+#include <variant>
+#include <vector>
+
+#include <Eigen/Core>
+#include <Eigen/Geometry>
+#include <nlohmann/json.hpp>
+
+#include "core/result.h"
+
+namespace station::core {
+
+struct ProtocolLimits {
+  size_t max_message_bytes = 64 * 1024;  // spec: larger messages are rejected
+  size_t max_markers = 64;
+  size_t max_name_chars = 64;
+};
+
+// ---- agent -> server ----
+struct MarkerObservation {
+  int id = 0;
+  double u = 0, v = 0;  // raw (distorted) pixel centroid
+  double area = 0;      // pixels
+};
+
+struct HelloMessage {
+  std::string camera;
+  int width = 0;
+  int height = 0;
+  double fps = 0;
+  std::string agent;
+};
+
+struct FrameMessage {
+  std::string camera;
+  int64_t seq = 0;
+  int64_t t_us = 0;  // capture instant on the server's clock
+  std::vector<MarkerObservation> markers;
+};
+
+struct PongMessage {
+  int64_t server_us = 0;
+  int64_t agent_us = 0;
+};
+
+using AgentMessage = std::variant<HelloMessage, FrameMessage, PongMessage>;
+
+// ---- server -> agent ----
+struct PingMessage {
+  int64_t server_us = 0;
+};
+// Free-form settings (e.g. HSV thresholds); `body` holds the whole message.
+struct ConfigMessage {
+  nlohmann::json body = nlohmann::json::object();
+};
+struct ErrorMessage {
+  std::string message;
+};
+
+using ServerToAgentMessage = std::variant<PingMessage, ConfigMessage, ErrorMessage>;
+
+// ---- server -> browser ----
+struct PoseMessage {
+  int64_t t_us = 0;
+  std::string tool = "probe";
+  bool visible = false;
+  Eigen::Vector3d tip = Eigen::Vector3d::Zero();
+  Eigen::Quaterniond rotation = Eigen::Quaterniond::Identity();  // world_from_tool
+  std::vector<Eigen::Vector3d> markers;  // triangulated markers used, world mm
+  std::vector<int> marker_ids;           // ids of `markers` (extension)
+  double rms_mm = 0;
+  std::vector<std::string> cameras;
+  int64_t latency_us = 0;
+};
+
+struct CameraStatus {
+  std::string name;
+  bool connected = false;
+  double fps = 0;
+  int64_t frames = 0;
+  int64_t dropped_frames = 0;
+  int64_t clock_offset_us = 0;
+  int markers_seen = 0;
+  int64_t last_frame_age_ms = -1;  // -1: never
+};
+
+struct CamerasMessage {
+  std::vector<CameraStatus> cameras;
+};
+
+// ---- browser -> server ----
+struct ViewMessage {
+  std::string id;
+};
+struct ShotMessage {
+  std::string view;
+};
+using BrowserMessage = std::variant<ViewMessage, ShotMessage>;
+
+// Decoders: errors are one line naming the field and what is wrong
+// ("frame: markers[2].area: must be >= 0"). Pixel-range checks need the
+// camera's image size: see ValidateFrameForImage.
+Result<AgentMessage> ParseAgentMessage(std::string_view text, const ProtocolLimits& limits = {});
+Result<ServerToAgentMessage> ParseServerToAgentMessage(std::string_view text,
+                                                       const ProtocolLimits& limits = {});
+Result<BrowserMessage> ParseBrowserMessage(std::string_view text, const ProtocolLimits& limits = {});
+Result<PoseMessage> ParsePoseMessage(std::string_view text);
+
+// Every marker centroid must lie inside the width x height image.
+Status ValidateFrameForImage(const FrameMessage& frame, int width, int height);
+
+std::string Encode(const HelloMessage& m);
+std::string Encode(const FrameMessage& m);
+std::string Encode(const PongMessage& m);
+std::string Encode(const PingMessage& m);
+std::string Encode(const ConfigMessage& m);
+std::string Encode(const ErrorMessage& m);
+std::string Encode(const PoseMessage& m);
+std::string Encode(const CamerasMessage& m);
+std::string Encode(const ViewMessage& m);
+std::string Encode(const ShotMessage& m);
+
+}  // namespace station::core

@@ -1,0 +1,69 @@
+// Paired-point registration and Fitzpatrick's TRE prediction.
+#include "core/registration.h"
+
+#include <cmath>
+#include <set>
+
+#include <Eigen/Eigenvalues>
+
+#include "core/rigid_fit.h"
+
+namespace station::core {
+
+Result<RegistrationResult> RegisterPairedPoints(const std::vector<PairedPoint>& points) {
+  if (points.size() < 3) {
+    return Fail("registration needs at least 3 paired points, got " + std::to_string(points.size()));
+  }
+  std::set<int> ids;
+  std::vector<Eigen::Vector3d> fixed, moving;
+  for (const auto& p : points) {
+    if (!ids.insert(p.id).second) return Fail("registration: duplicate point id " + std::to_string(p.id));
+    fixed.push_back(p.fixed);
+    moving.push_back(p.moving);
+  }
+  auto t = FitRigidTransform(moving, fixed);
+  if (!t.ok()) return Fail("registration: " + t.error().message);
+  RegistrationResult out;
+  out.fixed_from_moving = *t;
+  double sum2 = 0;
+  for (size_t i = 0; i < points.size(); ++i) {
+    const double e = (*t * moving[i] - fixed[i]).norm();
+    out.errors_mm.push_back(e);
+    sum2 += e * e;
+  }
+  out.fre_mm = std::sqrt(sum2 / static_cast<double>(points.size()));
+  return out;
+}
+
+double PredictedTreMm(const std::vector<Eigen::Vector3d>& fiducials, double fle_mm,
+                      const Eigen::Vector3d& target) {
+  const auto n = static_cast<double>(fiducials.size());
+  Eigen::Vector3d c = Eigen::Vector3d::Zero();
+  for (const auto& f : fiducials) c += f;
+  c /= n;
+  Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
+  for (const auto& f : fiducials) cov += (f - c) * (f - c).transpose();
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(cov);
+  const Eigen::Matrix3d axes = eig.eigenvectors();
+  double sum = 0;
+  for (int k = 0; k < 3; ++k) {
+    const Eigen::Vector3d a = axes.col(k);
+    // Squared distance of a point from the principal axis through c along a.
+    auto dist2 = [&](const Eigen::Vector3d& p) {
+      const Eigen::Vector3d d = p - c;
+      return d.squaredNorm() - std::pow(d.dot(a), 2);
+    };
+    double f2 = 0;
+    for (const auto& f : fiducials) f2 += dist2(f);
+    f2 /= n;
+    if (f2 > 0) sum += dist2(target) / f2;
+  }
+  return std::sqrt(fle_mm * fle_mm / n * (1.0 + sum / 3.0));
+}
+
+double EstimateFleFromFre(double fre_mm, size_t n) {
+  if (n < 3) return 0.0;
+  return fre_mm / std::sqrt(1.0 - 2.0 / static_cast<double>(n));
+}
+
+}  // namespace station::core

@@ -1,0 +1,43 @@
+// Paired-point registration (e.g. CT fiducials to tracked world positions)
+// with fiducial and target registration error estimates.
+#pragma once
+
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "core/result.h"
+#include "core/rigid_transform.h"
+
+namespace station::core {
+
+struct PairedPoint {
+  int id = 0;
+  Eigen::Vector3d fixed;    // e.g. CT patient coordinates (LPS mm)
+  Eigen::Vector3d moving;   // e.g. world coordinates (mm)
+};
+
+struct RegistrationResult {
+  RigidTransform fixed_from_moving;  // e.g. ct_from_world
+  double fre_mm = 0;                 // RMS fiducial registration error
+  std::vector<double> errors_mm;     // per point, input order
+};
+
+// Least-squares rigid registration (Arun/Umeyama). Needs >= 3 non-collinear
+// pairs with unique ids.
+Result<RegistrationResult> RegisterPairedPoints(const std::vector<PairedPoint>& points);
+
+// Fitzpatrick, West & Maurer (1998), eq. (46): expected TRE at `target` (in
+// the fixed frame) for fiducials `fiducials` (fixed frame) and fiducial
+// localisation error `fle_mm` (RMS):
+//   TRE^2(r) = FLE^2 / N * (1 + 1/3 * sum_k d_k^2 / f_k^2)
+// where d_k is the target's distance from principal axis k of the fiducial
+// configuration and f_k the RMS fiducial distance from that axis.
+double PredictedTreMm(const std::vector<Eigen::Vector3d>& fiducials, double fle_mm,
+                      const Eigen::Vector3d& target);
+
+// FLE estimated from an observed FRE: <FRE^2> = (1 - 2/N) FLE^2 (same paper,
+// eq. (10)). Needs N >= 3.
+double EstimateFleFromFre(double fre_mm, size_t n);
+
+}  // namespace station::core

@@ -1,0 +1,116 @@
+// Tool rigid fit with one-marker outlier rejection.
+#include "core/rigid_fit.h"
+
+#include <cmath>
+
+#include <Eigen/Geometry>
+#include <Eigen/SVD>
+
+namespace station::core {
+
+ToolDefinition ThesisProbe() {
+  ToolDefinition t;
+  t.name = "probe";
+  t.markers_in_tool = {{1, {0.0, 126.617, 16.553}},
+                       {2, {0.0, 177.277, 16.553}},
+                       {3, {-29.88, 226.424, 16.553}},
+                       {4, {29.403, 262.097, 16.553}}};
+  t.tip_in_tool = Eigen::Vector3d::Zero();
+  return t;
+}
+
+Result<RigidTransform> FitRigidTransform(const std::vector<Eigen::Vector3d>& from,
+                                         const std::vector<Eigen::Vector3d>& to) {
+  if (from.size() != to.size()) return Fail("rigid fit: point counts differ");
+  if (from.size() < 3) return Fail("rigid fit needs at least 3 points, got " + std::to_string(from.size()));
+  const auto n = static_cast<Eigen::Index>(from.size());
+  Eigen::Matrix3Xd src(3, n), dst(3, n);
+  for (Eigen::Index i = 0; i < n; ++i) {
+    src.col(i) = from[static_cast<size_t>(i)];
+    dst.col(i) = to[static_cast<size_t>(i)];
+  }
+  // Collinear points leave the rotation about their line undetermined.
+  const Eigen::Matrix3Xd centred = src.colwise() - src.rowwise().mean();
+  const Eigen::Vector3d sv = Eigen::JacobiSVD<Eigen::Matrix3Xd>(centred).singularValues();
+  if (sv(0) <= 0 || sv(1) / sv(0) < 1e-6) return Fail("rigid fit: points are collinear");
+  if (!src.allFinite() || !dst.allFinite()) return Fail("rigid fit: non-finite point");
+  const Eigen::Matrix4d T = Eigen::umeyama(src, dst, /*with_scaling=*/false);
+  RigidTransform out;
+  out.rotation = T.topLeftCorner<3, 3>();
+  out.translation = T.topRightCorner<3, 1>();
+  return out;
+}
+
+namespace {
+
+struct Fit {
+  RigidTransform transform;
+  double rms = 0;
+  std::map<int, double> residuals;
+};
+
+std::optional<Fit> FitIds(const ToolDefinition& tool, const std::map<int, Eigen::Vector3d>& seen,
+                          const std::vector<int>& ids) {
+  std::vector<Eigen::Vector3d> from, to;
+  for (int id : ids) {
+    from.push_back(tool.markers_in_tool.at(id));
+    to.push_back(seen.at(id));
+  }
+  auto t = FitRigidTransform(from, to);
+  if (!t.ok()) return std::nullopt;
+  Fit fit{*t, 0, {}};
+  double sum2 = 0;
+  for (size_t i = 0; i < ids.size(); ++i) {
+    const double e = (*t * from[i] - to[i]).norm();
+    fit.residuals[ids[i]] = e;
+    sum2 += e * e;
+  }
+  fit.rms = std::sqrt(sum2 / static_cast<double>(ids.size()));
+  return fit;
+}
+
+}  // namespace
+
+std::optional<ToolPose> FitTool(const ToolDefinition& tool,
+                                const std::map<int, Eigen::Vector3d>& markers_in_world,
+                                const ToolFitOptions& options) {
+  std::vector<int> ids;
+  for (const auto& [id, p] : markers_in_world) {
+    if (tool.markers_in_tool.count(id)) ids.push_back(id);
+  }
+  if (ids.size() < 3) return std::nullopt;
+  auto fit = FitIds(tool, markers_in_world, ids);
+  if (!fit) return std::nullopt;
+
+  std::optional<int> rejected;
+  if (ids.size() >= 4) {
+    int worst = ids.front();
+    for (int id : ids) {
+      if (fit->residuals[id] > fit->residuals[worst]) worst = id;
+    }
+    if (fit->residuals[worst] > options.outlier_threshold_mm) {
+      std::vector<int> rest;
+      for (int id : ids) {
+        if (id != worst) rest.push_back(id);
+      }
+      auto refit = FitIds(tool, markers_in_world, rest);
+      if (refit && refit->rms < fit->rms) {
+        fit = refit;
+        ids = rest;
+        rejected = worst;
+      }
+    }
+  }
+  if (fit->rms > options.max_rms_mm) return std::nullopt;
+
+  ToolPose pose;
+  pose.world_from_tool = fit->transform;
+  pose.tip_in_world = fit->transform * tool.tip_in_tool;
+  pose.rms_mm = fit->rms;
+  pose.markers_used = ids;
+  pose.rejected_marker = rejected;
+  pose.residuals_mm = fit->residuals;
+  return pose;
+}
+
+}  // namespace station::core

@@ -1,0 +1,56 @@
+// Rigid-body fit of a tracked tool to its triangulated markers.
+#pragma once
+
+#include <map>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "core/result.h"
+#include "core/rigid_transform.h"
+
+namespace station::core {
+
+// A tracked tool: marker positions and the tip in the tool's own frame (mm).
+struct ToolDefinition {
+  std::string name = "probe";
+  std::map<int, Eigen::Vector3d> markers_in_tool;  // by marker id
+  Eigen::Vector3d tip_in_tool = Eigen::Vector3d::Zero();
+};
+
+// The thesis probe (Table 2, calliper values, section 4.9.2).
+ToolDefinition ThesisProbe();
+
+// Least-squares rotation + translation (no scale) taking `from` onto `to`
+// (Umeyama 1991, via Eigen::umeyama). Error for < 3 points, degenerate
+// (collinear) sets or size mismatch.
+Result<RigidTransform> FitRigidTransform(const std::vector<Eigen::Vector3d>& from,
+                                         const std::vector<Eigen::Vector3d>& to);
+
+struct ToolFitOptions {
+  // With >= 4 markers seen, the worst marker is dropped when its residual
+  // exceeds this and the fit without it is better.
+  double outlier_threshold_mm = 2.0;
+  // Poses whose RMS residual exceeds this are rejected.
+  double max_rms_mm = 3.0;
+};
+
+struct ToolPose {
+  RigidTransform world_from_tool;
+  Eigen::Vector3d tip_in_world;
+  double rms_mm = 0.0;
+  std::vector<int> markers_used;
+  std::optional<int> rejected_marker;
+  std::map<int, double> residuals_mm;
+};
+
+// Fits `tool` to the markers seen (by id, world mm). nullopt when fewer than
+// 3 known markers are seen, the set is degenerate, or the fit RMS exceeds
+// options.max_rms_mm.
+std::optional<ToolPose> FitTool(const ToolDefinition& tool,
+                                const std::map<int, Eigen::Vector3d>& markers_in_world,
+                                const ToolFitOptions& options = {});
+
+}  // namespace station::core
