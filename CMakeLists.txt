@@ -24,7 +24,11 @@ endif()
 
 # Each folder is one library (plus its tools and tests). A module that is not
 # present yet in a checkout is skipped so partial trees still build.
-set(STATION_MODULES core pi-agent)
+set(STATION_MODULES core)
+if(STATION_BUILD_TESTS)
+  list(APPEND STATION_MODULES tests/support)
+endif()
+list(APPEND STATION_MODULES pi-agent)
 if(NOT STATION_AGENT_ONLY)
   list(APPEND STATION_MODULES calib ct server tests bench)
 endif()

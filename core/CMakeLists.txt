@@ -6,3 +6,8 @@ station_add_library(NAME station_core
 
 # station_core_io: file reading and atomic writing, at the edge of the core.
 station_add_library(NAME station_core_io SRCS io/file_io.cc DEPS station_core)
+
+station_add_test(NAME core_test
+  SRCS camera_test.cc dlt_test.cc triangulation_test.cc rigid_fit_test.cc registration_test.cc
+       files_test.cc protocol_test.cc
+  DEPS station_core station_test_support)

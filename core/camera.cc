@@ -40,16 +40,19 @@ Result<Eigen::Vector2d> Intrinsics::UndistortToNormalised(const Eigen::Vector2d&
     const Eigen::Vector2d next((xd - dx) / radial, (yd - dy) / radial);
     const double step2 = (next - x).squaredNorm();
     x = next;
-    if (step2 < options.tolerance) {
-      if ((distortion.Apply(x) - distorted).norm() * fx < 1e-3) return x;
-      break;
-    }
+    if (step2 < options.tolerance) break;
   }
-  // Fixed-point iteration can stall at strong distortion: polish with Newton
-  // steps on the forward model using a numeric Jacobian.
+  // Fixed-point iteration converges only linearly and can stall at strong
+  // distortion: polish with Newton steps on the forward model.
+  // A preimage with a non-positive radial factor lies beyond the fold of the
+  // lens model: the ray is flipped and does not exist physically.
+  auto physical = [&](const Eigen::Vector2d& p) {
+    const double r2 = p.squaredNorm();
+    return 1.0 + r2 * (distortion.k1 + r2 * (distortion.k2 + r2 * distortion.k3)) > 0.0;
+  };
   for (int i = 0; i < options.max_iterations; ++i) {
     const Eigen::Vector2d r = distortion.Apply(x) - distorted;
-    if (r.norm() * fx < 1e-6) return x;
+    if (r.norm() * fx < 1e-9 && physical(x)) return x;
     constexpr double h = 1e-7;
     Eigen::Matrix2d J;
     J.col(0) = (distortion.Apply(x + Eigen::Vector2d(h, 0)) - distortion.Apply(x)) / h;
@@ -57,7 +60,7 @@ Result<Eigen::Vector2d> Intrinsics::UndistortToNormalised(const Eigen::Vector2d&
     if (std::abs(J.determinant()) < 1e-12) break;
     x -= J.inverse() * r;
   }
-  if ((distortion.Apply(x) - distorted).norm() * fx < 1e-3) return x;
+  if ((distortion.Apply(x) - distorted).norm() * fx < 1e-3 && physical(x)) return x;
   return Fail("undistortion did not converge for pixel (" + std::to_string(px.x()) + ", " +
               std::to_string(px.y()) + ")");
 }

@@ -86,8 +86,13 @@ Result<T> DecodeTyped(const JsonDoc& doc, std::string_view type, F&& f) {
   auto r = DecodeJson<T>(doc, std::forward<F>(f));
   if (!r.ok()) {
     // "message: markers[0].u: expected a number" -> "frame: markers[0].u: ..."
+    // "message:1: markers[0].u: ..." -> "frame: markers[0].u: ...": one-line
+    // messages need no line number.
     std::string msg = r.error().message;
-    if (msg.rfind("message:", 0) == 0) msg = std::string(type) + msg.substr(7);
+    if (msg.rfind("message:", 0) == 0) {
+      const size_t rest = msg.find(": ");
+      msg = std::string(type) + (rest == std::string::npos ? msg.substr(7) : msg.substr(rest));
+    }
     return Fail(msg);
   }
   return r;

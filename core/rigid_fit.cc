@@ -1,6 +1,7 @@
 // Tool rigid fit with one-marker outlier rejection.
 #include "core/rigid_fit.h"
 
+#include <algorithm>
 #include <cmath>
 
 #include <Eigen/Geometry>
@@ -82,22 +83,35 @@ std::optional<ToolPose> FitTool(const ToolDefinition& tool,
   auto fit = FitIds(tool, markers_in_world, ids);
   if (!fit) return std::nullopt;
 
+  // One bad marker (a reflection, a wrong blob) spreads its error over all
+  // residuals, so the worst residual need not be the culprit: try leaving out
+  // each marker and keep the subset that fits best.
   std::optional<int> rejected;
-  if (ids.size() >= 4) {
-    int worst = ids.front();
-    for (int id : ids) {
-      if (fit->residuals[id] > fit->residuals[worst]) worst = id;
-    }
-    if (fit->residuals[worst] > options.outlier_threshold_mm) {
+  double worst_residual = 0;
+  for (const auto& [id, e] : fit->residuals) worst_residual = std::max(worst_residual, e);
+  if (ids.size() >= 4 && worst_residual > options.outlier_threshold_mm) {
+    std::optional<Fit> best;
+    int best_left_out = 0;
+    std::vector<int> best_ids;
+    for (int left_out : ids) {
       std::vector<int> rest;
       for (int id : ids) {
-        if (id != worst) rest.push_back(id);
+        if (id != left_out) rest.push_back(id);
       }
       auto refit = FitIds(tool, markers_in_world, rest);
-      if (refit && refit->rms < fit->rms) {
-        fit = refit;
-        ids = rest;
-        rejected = worst;
+      if (refit && (!best || refit->rms < best->rms)) {
+        best = refit;
+        best_left_out = left_out;
+        best_ids = rest;
+      }
+    }
+    if (best) {
+      const double left_out_error =
+          (best->transform * tool.markers_in_tool.at(best_left_out) - markers_in_world.at(best_left_out)).norm();
+      if (left_out_error > options.outlier_threshold_mm && best->rms < fit->rms) {
+        fit = best;
+        ids = best_ids;
+        rejected = best_left_out;
       }
     }
   }

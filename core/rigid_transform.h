@@ -5,6 +5,7 @@
 
 #include <Eigen/Core>
 #include <Eigen/Geometry>
+#include <ostream>
 
 namespace station::core {
 
@@ -41,6 +42,9 @@ struct RigidTransform {
     return m;
   }
 };
+
+// Readable test output (GoogleTest picks this up by ADL).
+void PrintTo(const RigidTransform& t, std::ostream* os);
 
 // Angle of the rotation between two transforms, in degrees.
 double RotationAngleDeg(const Eigen::Matrix3d& a, const Eigen::Matrix3d& b);

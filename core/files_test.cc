@@ -1,0 +1,109 @@
+// Tests of the file codecs: round trips and errors that name field and line.
+#include "core/files.h"
+
+#include <gtest/gtest.h>
+
+#include "tests/support/matchers.h"
+#include "tests/support/synthetic_rig.h"
+
+namespace station::core {
+namespace {
+
+using station::testing::EigenNear;
+using ::testing::HasSubstr;
+
+TEST(Calibration, RoundTripModelAndDltCameras) {
+  auto rig = station::testing::MakeRig({.num_cameras = 2});
+  Calibration cal = station::testing::RigCalibration(rig);
+  cal.cameras.push_back(Camera::FromProjection("dlt", 1920, 1080, rig.cameras[0].ideal_projection(), 0.8));
+  auto back = ParseCalibration(EncodeCalibration(cal), "cal.json");
+  ASSERT_TRUE(back.ok()) << back.error().message;
+  ASSERT_EQ(back->cameras.size(), 3u);
+  for (size_t i = 0; i < 3; ++i) {
+    EXPECT_EQ(back->cameras[i].name(), cal.cameras[i].name());
+    EXPECT_THAT(back->cameras[i].ideal_projection(), EigenNear(cal.cameras[i].ideal_projection(), 1e-6));
+  }
+  EXPECT_TRUE(back->cameras[0].has_model());
+  EXPECT_FALSE(back->cameras[2].has_model());
+  EXPECT_DOUBLE_EQ(back->cameras[2].rms_px(), 0.8);
+  EXPECT_EQ(back->Find("right"), &back->cameras[1]);
+  EXPECT_EQ(back->Find("nope"), nullptr);
+}
+
+TEST(Calibration, ErrorsNameFieldAndLine) {
+  const std::string text = R"({"units":"mm","cameras":[
+  {"name":"left","width":1920,"height":1080,
+   "K":[[1000,0,960],[0,1000,540],[0,0,1]],"dist":[0,0,0,0,0],
+   "R":[[1,0,0],[0,1,0],[0,0,1]],"t":[0,0,0]},
+  {"name":"right","width":1920,"height":1080,
+   "K":[[1000,0,960],[0,1000],[0,0,1]],
+   "R":[[1,0,0],[0,1,0],[0,0,1]],"t":[0,0,0]}]})";
+  auto r = ParseCalibration(text, "calibration.json");
+  ASSERT_FALSE(r.ok());
+  EXPECT_THAT(r.error().message, HasSubstr("calibration.json:6"));
+  EXPECT_THAT(r.error().message, HasSubstr("cameras[1].K"));
+}
+
+TEST(Calibration, RejectsMalformedJsonWithLineAndColumn) {
+  auto r = ParseCalibration("{\"cameras\": [\n  {\"name\": \"a\",,}\n]}", "c.json");
+  ASSERT_FALSE(r.ok());
+  EXPECT_THAT(r.error().message, HasSubstr("c.json:2:"));
+  EXPECT_THAT(r.error().message, HasSubstr("malformed JSON"));
+}
+
+TEST(Calibration, RejectsDuplicateNamesAndNonRotations) {
+  const std::string cam = R"({"name":"a","width":10,"height":10,"K":[[1,0,5],[0,1,5],[0,0,1]],"R":[[1,0,0],[0,1,0],[0,0,1]],"t":[0,0,0]})";
+  auto dup = ParseCalibration("{\"cameras\":[" + cam + "," + cam + "]}", "c.json");
+  ASSERT_FALSE(dup.ok());
+  EXPECT_THAT(dup.error().message, HasSubstr("duplicate camera name"));
+  std::string bad = cam;
+  bad.replace(bad.find("[[1,0,0],[0,1,0]"), 16, "[[2,0,0],[0,1,0]");
+  auto rot = ParseCalibration("{\"cameras\":[" + bad + "]}", "c.json");
+  ASSERT_FALSE(rot.ok());
+  EXPECT_THAT(rot.error().message, HasSubstr("cameras[0].R"));
+}
+
+TEST(Tool, RoundTripAndValidation) {
+  auto back = ParseTool(EncodeTool(ThesisProbe()), "tool.json");
+  ASSERT_TRUE(back.ok());
+  EXPECT_EQ(back->markers_in_tool.size(), 4u);
+  EXPECT_THAT(back->markers_in_tool.at(3), EigenNear(Eigen::Vector3d(-29.88, 226.424, 16.553), 1e-12));
+  auto dup = ParseTool(R"({"name":"p","markers":[{"id":1,"xyz":[0,0,0]},{"id":1,"xyz":[1,0,0]},{"id":2,"xyz":[0,1,0]}],"tip":[0,0,0]})", "t.json");
+  ASSERT_FALSE(dup.ok());
+  EXPECT_THAT(dup.error().message, HasSubstr("markers[1].id"));
+  auto line = ParseTool(R"({"name":"p","markers":[{"id":1,"xyz":[0,0,0]},{"id":2,"xyz":[1,0,0]},{"id":3,"xyz":[2,0,0]}],"tip":[0,0,0]})", "t.json");
+  ASSERT_FALSE(line.ok());
+  EXPECT_THAT(line.error().message, HasSubstr("collinear"));
+}
+
+TEST(PointFiles, RoundTripsAndRangeChecks) {
+  auto frame = ParsePointSet(EncodePointSet(station::testing::ThesisFrame()), "frame.json");
+  ASSERT_TRUE(frame.ok());
+  EXPECT_EQ(frame->points.size(), 12u);
+  PointObservations obs{"left", 640, 480, {{1, {10.5, 20.25}}, {7, {639.4, 0}}}};
+  auto back = ParsePointObservations(EncodePointObservations(obs), "l.obs.json");
+  ASSERT_TRUE(back.ok());
+  EXPECT_THAT(back->points.at(7), EigenNear(Eigen::Vector2d(639.4, 0), 1e-12));
+  auto outside = ParsePointObservations(R"({"camera":"l","width":640,"height":480,"points":[{"id":1,"u":700,"v":3}]})", "o.json");
+  ASSERT_FALSE(outside.ok());
+  EXPECT_THAT(outside.error().message, HasSubstr("outside"));
+  auto missing = ParsePointSet(R"({"points":[{"id":1}]})", "p.json");
+  ASSERT_FALSE(missing.ok());
+  EXPECT_THAT(missing.error().message, HasSubstr("points[0].xyz: missing required field"));
+}
+
+TEST(Registration, RoundTrip) {
+  Registration reg;
+  reg.ct_from_world = RigidTransform::FromQuaternion(Eigen::Quaterniond(1, 0.2, 0, 0), {1, 2, 3});
+  reg.fre_mm = 0.42;
+  reg.points.push_back({1, {1, 2, 3}, {4, 5, 6}, 0.3});
+  auto back = ParseRegistration(EncodeRegistration(reg), "r.json");
+  ASSERT_TRUE(back.ok()) << back.error().message;
+  EXPECT_THAT(back->ct_from_world.rotation, EigenNear(reg.ct_from_world.rotation, 1e-12));
+  EXPECT_DOUBLE_EQ(back->fre_mm, 0.42);
+  ASSERT_EQ(back->points.size(), 1u);
+  EXPECT_DOUBLE_EQ(back->points[0].error_mm, 0.3);
+}
+
+}  // namespace
+}  // namespace station::core

@@ -1,0 +1,122 @@
+// Tests of the protocol codec: round trips and every validation rule.
+#include "core/protocol.h"
+
+#include <gtest/gtest.h>
+
+#include "tests/support/matchers.h"
+
+namespace station::core {
+namespace {
+
+using ::testing::HasSubstr;
+
+std::string ErrorOf(std::string_view text) {
+  auto r = ParseAgentMessage(text);
+  return r.ok() ? "" : r.error().message;
+}
+
+TEST(ParseAgentMessage, RoundTripsSpecExamples) {
+  auto hello = ParseAgentMessage(R"({"type":"hello","camera":"left","width":1920,"height":1080,"fps":30,"agent":"pi-agent/1.0"})");
+  ASSERT_TRUE(hello.ok());
+  const auto& h = std::get<HelloMessage>(*hello);
+  EXPECT_EQ(h.camera, "left");
+  EXPECT_EQ(h.width, 1920);
+  auto frame = ParseAgentMessage(R"({"type":"frame","camera":"left","seq":1234,"t_us":1765000000123456,
+ "markers":[{"id":1,"u":812.4,"v":455.1,"area":310.0},{"id":3,"u":901.0,"v":470.7,"area":298.0}]})");
+  ASSERT_TRUE(frame.ok()) << frame.error().message;
+  const auto& f = std::get<FrameMessage>(*frame);
+  EXPECT_EQ(f.t_us, 1765000000123456);
+  ASSERT_EQ(f.markers.size(), 2u);
+  EXPECT_DOUBLE_EQ(f.markers[1].v, 470.7);
+  auto again = ParseAgentMessage(Encode(f));
+  ASSERT_TRUE(again.ok());
+  EXPECT_EQ(std::get<FrameMessage>(*again).markers[0].u, 812.4);
+  auto pong = ParseAgentMessage(Encode(PongMessage{5, 7}));
+  ASSERT_TRUE(pong.ok());
+  EXPECT_EQ(std::get<PongMessage>(*pong).agent_us, 7);
+  auto empty = ParseAgentMessage(R"({"type":"frame","camera":"l","seq":0,"t_us":1,"markers":[]})");
+  EXPECT_TRUE(empty.ok());
+}
+
+TEST(ParseAgentMessage, RejectsEveryInvalidInput) {
+  EXPECT_THAT(ErrorOf("not json"), HasSubstr("malformed JSON"));
+  EXPECT_THAT(ErrorOf("[1,2]"), HasSubstr("expected a JSON object"));
+  EXPECT_THAT(ErrorOf(R"({"camera":"l"})"), HasSubstr("type"));
+  EXPECT_THAT(ErrorOf(R"({"type":"launch"})"), HasSubstr("unknown type"));
+  EXPECT_THAT(ErrorOf(R"({"type":"frame","camera":"l","seq":1,"t_us":1,"markers":[{"id":1,"u":NaN,"v":1}]})"),
+              HasSubstr("malformed JSON"));
+  EXPECT_THAT(ErrorOf(R"({"type":"frame","camera":"l","seq":1,"t_us":1,"markers":[{"id":1,"u":"x","v":1}]})"),
+              HasSubstr("frame: markers[0].u: expected a number"));
+  EXPECT_THAT(ErrorOf(R"({"type":"frame","camera":"l","seq":1,"t_us":1,"markers":[{"id":1,"u":1e999,"v":1}]})"),
+              HasSubstr("number overflow"));
+  EXPECT_THAT(ErrorOf(R"({"type":"frame","camera":"l","seq":1,"t_us":1,"markers":[{"id":1,"u":1,"v":1,"area":-2}]})"),
+              HasSubstr("markers[0].area: must be >= 0"));
+  EXPECT_THAT(ErrorOf(R"({"type":"frame","camera":"l","seq":1,"t_us":1,"markers":[{"id":1,"u":1,"v":1},{"id":1,"u":2,"v":2}]})"),
+              HasSubstr("duplicate marker id"));
+  EXPECT_THAT(ErrorOf(R"({"type":"frame","camera":"l","seq":1.5,"t_us":1,"markers":[]})"), HasSubstr("seq: expected an integer"));
+  EXPECT_THAT(ErrorOf(R"({"type":"frame","camera":"","seq":1,"t_us":1,"markers":[]})"), HasSubstr("camera"));
+  EXPECT_THAT(ErrorOf(R"({"type":"hello","camera":"l","width":-1,"height":10})"), HasSubstr("width"));
+  EXPECT_THAT(ErrorOf(std::string(70000, ' ') + "{}"), HasSubstr("exceeds the limit"));
+  std::string deep(100, '[');
+  EXPECT_THAT(ErrorOf("{\"type\":\"frame\",\"x\":" + deep + std::string(100, ']') + "}"), HasSubstr("nested deeper"));
+}
+
+TEST(ValidateFrameForImage, RejectsPixelsOutsideTheImage) {
+  FrameMessage f{"left", 1, 1, {{1, 100, 100, 10}, {2, 1919.4, 1079.4, 5}}};
+  EXPECT_TRUE(ValidateFrameForImage(f, 1920, 1080).ok());
+  f.markers.push_back({3, 1920.0, 5, 5});
+  auto s = ValidateFrameForImage(f, 1920, 1080);
+  ASSERT_FALSE(s.ok());
+  EXPECT_THAT(s.error().message, HasSubstr("markers[2]"));
+  EXPECT_THAT(s.error().message, HasSubstr("outside"));
+}
+
+TEST(PoseMessage, EncodesSpecFieldsAndParsesBack) {
+  PoseMessage p;
+  p.t_us = 42;
+  p.visible = true;
+  p.tip = {271.3, -18.2, 31.0};
+  p.rotation = Eigen::Quaterniond(-0.99, -0.01, -0.02, -0.10);  // encoded with w >= 0
+  p.rms_mm = 0.21;
+  p.cameras = {"left", "right"};
+  p.latency_us = 850;
+  const std::string text = Encode(p);
+  const auto j = nlohmann::json::parse(text);
+  EXPECT_EQ(j["type"], "pose");
+  EXPECT_GT(j["rotation"][0].get<double>(), 0);
+  auto back = ParsePoseMessage(text);
+  ASSERT_TRUE(back.ok()) << back.error().message;
+  EXPECT_TRUE(back->visible);
+  EXPECT_DOUBLE_EQ(back->tip.x(), 271.3);
+  EXPECT_EQ(back->cameras.size(), 2u);
+
+  PoseMessage hidden;
+  const auto h = nlohmann::json::parse(Encode(hidden));
+  EXPECT_FALSE(h["visible"].get<bool>());
+  EXPECT_FALSE(h.contains("tip"));
+}
+
+TEST(ParseBrowserMessage, ViewAndShot) {
+  auto v = ParseBrowserMessage(R"({"type":"view","id":"ap"})");
+  ASSERT_TRUE(v.ok());
+  EXPECT_EQ(std::get<ViewMessage>(*v).id, "ap");
+  auto s = ParseBrowserMessage(R"({"type":"shot","view":"lat"})");
+  ASSERT_TRUE(s.ok());
+  EXPECT_EQ(std::get<ShotMessage>(*s).view, "lat");
+  EXPECT_FALSE(ParseBrowserMessage(R"({"type":"shot"})").ok());
+}
+
+TEST(ParseServerToAgentMessage, PingConfigError) {
+  auto p = ParseServerToAgentMessage(Encode(PingMessage{99}));
+  ASSERT_TRUE(p.ok());
+  EXPECT_EQ(std::get<PingMessage>(*p).server_us, 99);
+  auto c = ParseServerToAgentMessage(R"({"type":"config","hsv":{"1":[30,10,30,100,230,200]}})");
+  ASSERT_TRUE(c.ok());
+  EXPECT_TRUE(std::get<ConfigMessage>(*c).body.contains("hsv"));
+  auto e = ParseServerToAgentMessage(Encode(ErrorMessage{"bad"}));
+  ASSERT_TRUE(e.ok());
+  EXPECT_EQ(std::get<ErrorMessage>(*e).message, "bad");
+}
+
+}  // namespace
+}  // namespace station::core

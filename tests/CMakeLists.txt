@@ -1,0 +1,4 @@
+# Cross-module and end-to-end tests.
+station_add_test(NAME tracking_accuracy_test
+  SRCS tracking_accuracy_test.cc
+  DEPS station_core station_test_support)
