@@ -35,8 +35,10 @@ Result<Eigen::Vector2d> Intrinsics::UndistortToNormalised(const Eigen::Vector2d&
     const double r2 = x.squaredNorm();
     const double radial = 1.0 + r2 * (distortion.k1 + r2 * (distortion.k2 + r2 * distortion.k3));
     if (radial <= 0.1) break;
-    const double dx = 2.0 * distortion.p1 * x.x() * x.y() + distortion.p2 * (r2 + 2.0 * x.x() * x.x());
-    const double dy = distortion.p1 * (r2 + 2.0 * x.y() * x.y()) + 2.0 * distortion.p2 * x.x() * x.y();
+    const double dx =
+        2.0 * distortion.p1 * x.x() * x.y() + distortion.p2 * (r2 + 2.0 * x.x() * x.x());
+    const double dy =
+        distortion.p1 * (r2 + 2.0 * x.y() * x.y()) + 2.0 * distortion.p2 * x.x() * x.y();
     const Eigen::Vector2d next((xd - dx) / radial, (yd - dy) / radial);
     const double step2 = (next - x).squaredNorm();
     x = next;

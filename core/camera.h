@@ -3,10 +3,9 @@
 // origin is the centre of the top-left pixel, u right, v down.
 #pragma once
 
+#include <Eigen/Core>
 #include <optional>
 #include <string>
-
-#include <Eigen/Core>
 
 #include "core/result.h"
 #include "core/rigid_transform.h"

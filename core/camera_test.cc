@@ -1,9 +1,9 @@
 // Tests of the camera model: projection, distortion round trips, DLT cameras.
 #include "core/camera.h"
 
-#include <random>
-
 #include <gtest/gtest.h>
+
+#include <random>
 
 #include "core/dlt.h"
 #include "tests/support/matchers.h"

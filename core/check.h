@@ -17,9 +17,9 @@ class CheckFailure : public std::logic_error {
 
 }  // namespace station::core
 
-#define STATION_CHECK(condition, message)                                                  \
-  do {                                                                                     \
-    if (!(condition)) {                                                                    \
-      ::station::core::ThrowCheckFailure(#condition, __FILE__, __LINE__, (message));       \
-    }                                                                                      \
+#define STATION_CHECK(condition, message)                                            \
+  do {                                                                               \
+    if (!(condition)) {                                                              \
+      ::station::core::ThrowCheckFailure(#condition, __FILE__, __LINE__, (message)); \
+    }                                                                                \
   } while (false)

@@ -1,9 +1,8 @@
 // DLT calibration (Hartley & Zisserman, Multiple View Geometry, 2nd ed., ch. 7).
 #include "core/dlt.h"
 
-#include <cmath>
-
 #include <Eigen/SVD>
+#include <cmath>
 
 namespace station::core {
 namespace {
@@ -29,12 +28,14 @@ Eigen::Matrix<double, Dim + 1, Dim + 1> NormalisingTransform(
 }  // namespace
 
 Status CheckNonCoplanar(const std::vector<Eigen::Vector3d>& points, double min_ratio) {
-  if (points.size() < 4) return Fail("need at least 4 points to span 3D, got " + std::to_string(points.size()));
+  if (points.size() < 4)
+    return Fail("need at least 4 points to span 3D, got " + std::to_string(points.size()));
   Eigen::Vector3d c = Eigen::Vector3d::Zero();
   for (const auto& p : points) c += p;
   c /= static_cast<double>(points.size());
   Eigen::MatrixXd A(points.size(), 3);
-  for (size_t i = 0; i < points.size(); ++i) A.row(static_cast<Eigen::Index>(i)) = (points[i] - c).transpose();
+  for (size_t i = 0; i < points.size(); ++i)
+    A.row(static_cast<Eigen::Index>(i)) = (points[i] - c).transpose();
   const Eigen::Vector3d sv = Eigen::JacobiSVD<Eigen::MatrixXd>(A).singularValues();
   if (sv(0) <= 0) return Fail("all points coincide");
   if (sv(1) / sv(0) < min_ratio) return Fail("points are collinear: DLT needs non-coplanar points");
@@ -53,7 +54,8 @@ Result<DltResult> CalibrateDlt(const std::vector<Eigen::Vector3d>& X,
   }
   STATION_RETURN_IF_ERROR(CheckNonCoplanar(X));
   for (size_t i = 0; i < X.size(); ++i) {
-    if (!X[i].allFinite() || !x[i].allFinite()) return Fail("DLT: point " + std::to_string(i) + " is not finite");
+    if (!X[i].allFinite() || !x[i].allFinite())
+      return Fail("DLT: point " + std::to_string(i) + " is not finite");
   }
 
   const Eigen::Matrix4d T3 = NormalisingTransform<3>(X);
@@ -65,7 +67,8 @@ Result<DltResult> CalibrateDlt(const std::vector<Eigen::Vector3d>& X,
     const Eigen::Vector3d xn = T2 * x[static_cast<size_t>(i)].homogeneous();
     // H&Z eq. (7.2): two rows per correspondence.
     A.row(2 * i) << Eigen::RowVector4d::Zero(), -xn.z() * Xn.transpose(), xn.y() * Xn.transpose();
-    A.row(2 * i + 1) << xn.z() * Xn.transpose(), Eigen::RowVector4d::Zero(), -xn.x() * Xn.transpose();
+    A.row(2 * i + 1) << xn.z() * Xn.transpose(), Eigen::RowVector4d::Zero(),
+        -xn.x() * Xn.transpose();
   }
   Eigen::JacobiSVD<Eigen::MatrixXd> svd(A, Eigen::ComputeFullV);
   const Eigen::VectorXd p = svd.matrixV().col(11);

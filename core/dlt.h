@@ -2,9 +2,8 @@
 // the decomposition of a projection matrix into K, R, t.
 #pragma once
 
-#include <vector>
-
 #include <Eigen/Core>
+#include <vector>
 
 #include "core/camera.h"
 #include "core/result.h"
@@ -12,8 +11,8 @@
 namespace station::core {
 
 struct DltResult {
-  Matrix34d P;            // scaled so that P(2,3) > 0 and ||P(2,0:2)|| = 1
-  double rms_px = 0.0;    // reprojection RMS over the input points
+  Matrix34d P;          // scaled so that P(2,3) > 0 and ||P(2,0:2)|| = 1
+  double rms_px = 0.0;  // reprojection RMS over the input points
   std::vector<double> residuals_px;
 };
 
@@ -24,7 +23,7 @@ Result<DltResult> CalibrateDlt(const std::vector<Eigen::Vector3d>& points_in_wor
                                const std::vector<Eigen::Vector2d>& pixels);
 
 struct DecomposedProjection {
-  Eigen::Matrix3d K;            // upper triangular, K(2,2) = 1, positive diagonal
+  Eigen::Matrix3d K;  // upper triangular, K(2,2) = 1, positive diagonal
   RigidTransform camera_from_world;
 };
 

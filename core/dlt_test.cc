@@ -1,9 +1,9 @@
 // Tests of DLT calibration and projection-matrix decomposition.
 #include "core/dlt.h"
 
-#include <random>
-
 #include <gtest/gtest.h>
+
+#include <random>
 
 #include "tests/support/matchers.h"
 #include "tests/support/synthetic_rig.h"
@@ -26,8 +26,11 @@ TEST(CalibrateDlt, RecoversProjectionOfRandomCameras) {
     STATION_TRIAL_SEED(seed);
     std::mt19937 rng(seed);
     std::uniform_real_distribution<double> spread(40, 100), dist(600, 1200), f(900, 2000);
-    const auto rig = station::testing::MakeRig(
-        {.num_cameras = 2, .focal_px = f(rng), .distance_mm = dist(rng), .spread_deg = spread(rng), .distortion = false});
+    const auto rig = station::testing::MakeRig({.num_cameras = 2,
+                                                .focal_px = f(rng),
+                                                .distance_mm = dist(rng),
+                                                .spread_deg = spread(rng),
+                                                .distortion = false});
     const Camera& cam = rig.cameras[seed % 2];
     const auto X = RandomCloud(rng, rig.workspace_centre, 12);
     std::vector<Eigen::Vector2d> x;
@@ -52,7 +55,8 @@ TEST(CalibrateDlt, NoiseGivesReprojectionRmsNearNoise) {
   const auto X = RandomCloud(rng, rig.workspace_centre, 200);
   std::normal_distribution<double> noise(0, 0.5);
   std::vector<Eigen::Vector2d> x;
-  for (const auto& p : X) x.push_back(*rig.cameras[0].Project(p) + Eigen::Vector2d(noise(rng), noise(rng)));
+  for (const auto& p : X)
+    x.push_back(*rig.cameras[0].Project(p) + Eigen::Vector2d(noise(rng), noise(rng)));
   auto dlt = CalibrateDlt(X, x);
   ASSERT_TRUE(dlt.ok());
   // 2n residuals, 11 parameters: expected RMS = sigma * sqrt(2) * sqrt(1 - 11/(2n)).

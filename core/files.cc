@@ -1,17 +1,18 @@
 // JSON codecs for the station's files, with field- and line-precise errors.
 #include "core/files.h"
 
+#include <Eigen/Geometry>
 #include <cmath>
 #include <set>
-
-#include <Eigen/Geometry>
 
 #include "core/json_doc.h"
 
 namespace station::core {
 namespace {
 
-std::string Ptr(const std::string& base, size_t index) { return base + "/" + std::to_string(index); }
+std::string Ptr(const std::string& base, size_t index) {
+  return base + "/" + std::to_string(index);
+}
 
 // R must be a rotation: orthonormal with det +1 (to a tolerance that allows
 // values printed with ~6 digits).
@@ -34,7 +35,8 @@ Intrinsics ReadIntrinsics(const FieldReader& r, const Json& cam, const std::stri
   }
   if (r.Has(cam, "dist")) {
     const Json& d = r.Array(cam, ptr, "dist");
-    if (d.size() != 4 && d.size() != 5) r.Fail(ptr + "/dist", "expected [k1,k2,p1,p2] or [k1,k2,p1,p2,k3]");
+    if (d.size() != 4 && d.size() != 5)
+      r.Fail(ptr + "/dist", "expected [k1,k2,p1,p2] or [k1,k2,p1,p2,k3]");
     const Eigen::MatrixXd v = r.Matrix(cam, ptr, "dist", 1, static_cast<int>(d.size()));
     in.distortion = {v(0, 0), v(0, 1), v(0, 2), v(0, 3), d.size() == 5 ? v(0, 4) : 0.0};
   }
@@ -71,7 +73,8 @@ Result<Calibration> ParseCalibration(std::string_view text, const std::string& s
   return ParseAndDecode<Calibration>(text, source, [](const FieldReader& r) {
     const Json& root = r.Root();
     if (!root.is_object()) r.Fail("", "expected an object with \"cameras\"");
-    if (r.Has(root, "units") && r.String(root, "", "units") != "mm") r.Fail("/units", "only \"mm\" is supported");
+    if (r.Has(root, "units") && r.String(root, "", "units") != "mm")
+      r.Fail("/units", "only \"mm\" is supported");
     const Json& cams = r.Array(root, "", "cameras");
     if (cams.empty()) r.Fail("/cameras", "needs at least one camera");
     Calibration cal;
@@ -122,10 +125,11 @@ std::string EncodeCalibration(const Calibration& calibration) {
                           {"rms_px", c.rms_px()}});
     }
   }
-  return Json{{"units", "mm"}, {"cameras", cams}}.dump(2) + "\n";
+  return DumpReadable(Json{{"units", "mm"}, {"cameras", cams}});
 }
 
-Result<CameraIntrinsicsFile> ParseCameraIntrinsics(std::string_view text, const std::string& source) {
+Result<CameraIntrinsicsFile> ParseCameraIntrinsics(std::string_view text,
+                                                   const std::string& source) {
   return ParseAndDecode<CameraIntrinsicsFile>(text, source, [](const FieldReader& r) {
     const Json& root = r.Root();
     CameraIntrinsicsFile f;
@@ -138,7 +142,7 @@ Result<CameraIntrinsicsFile> ParseCameraIntrinsics(std::string_view text, const 
 }
 
 std::string EncodeCameraIntrinsics(const CameraIntrinsicsFile& file) {
-  return IntrinsicsJson(file.name, file.intrinsics, file.rms_px).dump(2) + "\n";
+  return DumpReadable(IntrinsicsJson(file.name, file.intrinsics, file.rms_px));
 }
 
 Result<ToolDefinition> ParseTool(std::string_view text, const std::string& source) {
@@ -152,13 +156,15 @@ Result<ToolDefinition> ParseTool(std::string_view text, const std::string& sourc
       const std::string ptr = Ptr("/markers", i);
       const int64_t id = r.Integer(markers[i], ptr, "id");
       if (id < 1 || id > 255) r.Fail(ptr + "/id", "marker id must be 1..255");
-      if (tool.markers_in_tool.count(static_cast<int>(id))) r.Fail(ptr + "/id", "duplicate marker id " + std::to_string(id));
+      if (tool.markers_in_tool.count(static_cast<int>(id)))
+        r.Fail(ptr + "/id", "duplicate marker id " + std::to_string(id));
       tool.markers_in_tool[static_cast<int>(id)] = r.Vector3(markers[i], ptr, "xyz");
     }
     if (tool.markers_in_tool.size() < 3) r.Fail("/markers", "a tool needs at least 3 markers");
     std::vector<Eigen::Vector3d> pts;
     for (const auto& [id, p] : tool.markers_in_tool) pts.push_back(p);
-    if (!FitRigidTransform(pts, pts).ok()) r.Fail("/markers", "markers are collinear: the pose would be ambiguous");
+    if (!FitRigidTransform(pts, pts).ok())
+      r.Fail("/markers", "markers are collinear: the pose would be ambiguous");
     tool.tip_in_tool = r.Vector3(root, "", "tip");
     return tool;
   });
@@ -166,8 +172,10 @@ Result<ToolDefinition> ParseTool(std::string_view text, const std::string& sourc
 
 std::string EncodeTool(const ToolDefinition& tool) {
   Json markers = Json::array();
-  for (const auto& [id, p] : tool.markers_in_tool) markers.push_back(Json{{"id", id}, {"xyz", ToJson(p)}});
-  return Json{{"name", tool.name}, {"markers", markers}, {"tip", ToJson(tool.tip_in_tool)}}.dump(2) + "\n";
+  for (const auto& [id, p] : tool.markers_in_tool)
+    markers.push_back(Json{{"id", id}, {"xyz", ToJson(p)}});
+  return DumpReadable(
+      Json{{"name", tool.name}, {"markers", markers}, {"tip", ToJson(tool.tip_in_tool)}});
 }
 
 Result<PointSet> ParsePointSet(std::string_view text, const std::string& source) {
@@ -178,7 +186,8 @@ Result<PointSet> ParsePointSet(std::string_view text, const std::string& source)
       const std::string ptr = Ptr("/points", i);
       const int64_t id = r.Integer(pts[i], ptr, "id");
       if (id < 0 || id > 1000000) r.Fail(ptr + "/id", "id out of range");
-      if (set.points.count(static_cast<int>(id))) r.Fail(ptr + "/id", "duplicate point id " + std::to_string(id));
+      if (set.points.count(static_cast<int>(id)))
+        r.Fail(ptr + "/id", "duplicate point id " + std::to_string(id));
       set.points[static_cast<int>(id)] = r.Vector3(pts[i], ptr, "xyz");
     }
     return set;
@@ -188,7 +197,7 @@ Result<PointSet> ParsePointSet(std::string_view text, const std::string& source)
 std::string EncodePointSet(const PointSet& set) {
   Json pts = Json::array();
   for (const auto& [id, p] : set.points) pts.push_back(Json{{"id", id}, {"xyz", ToJson(p)}});
-  return Json{{"points", pts}}.dump(2) + "\n";
+  return DumpReadable(Json{{"points", pts}});
 }
 
 Result<PointObservations> ParsePointObservations(std::string_view text, const std::string& source) {
@@ -196,7 +205,8 @@ Result<PointObservations> ParsePointObservations(std::string_view text, const st
     const Json& root = r.Root();
     PointObservations obs;
     obs.camera = r.String(root, "", "camera");
-    if (obs.camera.empty() || obs.camera.size() > 64) r.Fail("/camera", "must be 1 to 64 characters");
+    if (obs.camera.empty() || obs.camera.size() > 64)
+      r.Fail("/camera", "must be 1 to 64 characters");
     obs.width = static_cast<int>(r.Integer(root, "", "width"));
     obs.height = static_cast<int>(r.Integer(root, "", "height"));
     if (obs.width <= 0 || obs.height <= 0) r.Fail("/width", "image size must be positive");
@@ -204,10 +214,12 @@ Result<PointObservations> ParsePointObservations(std::string_view text, const st
     for (size_t i = 0; i < pts.size(); ++i) {
       const std::string ptr = Ptr("/points", i);
       const int64_t id = r.Integer(pts[i], ptr, "id");
-      if (obs.points.count(static_cast<int>(id))) r.Fail(ptr + "/id", "duplicate point id " + std::to_string(id));
+      if (obs.points.count(static_cast<int>(id)))
+        r.Fail(ptr + "/id", "duplicate point id " + std::to_string(id));
       const Eigen::Vector2d uv(r.Number(pts[i], ptr, "u"), r.Number(pts[i], ptr, "v"));
       if (uv.x() < -0.5 || uv.y() < -0.5 || uv.x() > obs.width - 0.5 || uv.y() > obs.height - 0.5) {
-        r.Fail(ptr, "pixel lies outside the " + std::to_string(obs.width) + "x" + std::to_string(obs.height) + " image");
+        r.Fail(ptr, "pixel lies outside the " + std::to_string(obs.width) + "x" +
+                        std::to_string(obs.height) + " image");
       }
       obs.points[static_cast<int>(id)] = uv;
     }
@@ -217,8 +229,10 @@ Result<PointObservations> ParsePointObservations(std::string_view text, const st
 
 std::string EncodePointObservations(const PointObservations& obs) {
   Json pts = Json::array();
-  for (const auto& [id, uv] : obs.points) pts.push_back(Json{{"id", id}, {"u", uv.x()}, {"v", uv.y()}});
-  return Json{{"camera", obs.camera}, {"width", obs.width}, {"height", obs.height}, {"points", pts}}.dump(2) + "\n";
+  for (const auto& [id, uv] : obs.points)
+    pts.push_back(Json{{"id", id}, {"u", uv.x()}, {"v", uv.y()}});
+  return DumpReadable(
+      Json{{"camera", obs.camera}, {"width", obs.width}, {"height", obs.height}, {"points", pts}});
 }
 
 Result<Registration> ParseRegistration(std::string_view text, const std::string& source) {
@@ -249,13 +263,14 @@ Result<Registration> ParseRegistration(std::string_view text, const std::string&
 std::string EncodeRegistration(const Registration& reg) {
   Json pts = Json::array();
   for (const auto& p : reg.points) {
-    pts.push_back(Json{{"id", p.id}, {"ct", ToJson(p.ct)}, {"world", ToJson(p.world)}, {"error_mm", p.error_mm}});
+    pts.push_back(Json{
+        {"id", p.id}, {"ct", ToJson(p.ct)}, {"world", ToJson(p.world)}, {"error_mm", p.error_mm}});
   }
-  return Json{{"ct_from_world",
-               {{"R", ToJson(Eigen::MatrixXd(reg.ct_from_world.rotation))}, {"t", ToJson(reg.ct_from_world.translation)}}},
-              {"fre_mm", reg.fre_mm},
-              {"points", pts}}
-             .dump(2) + "\n";
+  return DumpReadable(Json{{"ct_from_world",
+                            {{"R", ToJson(Eigen::MatrixXd(reg.ct_from_world.rotation))},
+                             {"t", ToJson(reg.ct_from_world.translation)}}},
+                           {"fre_mm", reg.fre_mm},
+                           {"points", pts}});
 }
 
 }  // namespace station::core

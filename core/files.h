@@ -3,13 +3,12 @@
 // (.obs.json) and registration. Pure: text in, values out, and back.
 #pragma once
 
+#include <Eigen/Core>
 #include <map>
 #include <optional>
 #include <string>
 #include <string_view>
 #include <vector>
-
-#include <Eigen/Core>
 
 #include "core/camera.h"
 #include "core/result.h"
@@ -34,7 +33,8 @@ struct CameraIntrinsicsFile {
   Intrinsics intrinsics;
   double rms_px = 0.0;
 };
-Result<CameraIntrinsicsFile> ParseCameraIntrinsics(std::string_view text, const std::string& source);
+Result<CameraIntrinsicsFile> ParseCameraIntrinsics(std::string_view text,
+                                                   const std::string& source);
 std::string EncodeCameraIntrinsics(const CameraIntrinsicsFile& file);
 
 Result<ToolDefinition> ParseTool(std::string_view text, const std::string& source);

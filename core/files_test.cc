@@ -15,13 +15,15 @@ using ::testing::HasSubstr;
 TEST(Calibration, RoundTripModelAndDltCameras) {
   auto rig = station::testing::MakeRig({.num_cameras = 2});
   Calibration cal = station::testing::RigCalibration(rig);
-  cal.cameras.push_back(Camera::FromProjection("dlt", 1920, 1080, rig.cameras[0].ideal_projection(), 0.8));
+  cal.cameras.push_back(
+      Camera::FromProjection("dlt", 1920, 1080, rig.cameras[0].ideal_projection(), 0.8));
   auto back = ParseCalibration(EncodeCalibration(cal), "cal.json");
   ASSERT_TRUE(back.ok()) << back.error().message;
   ASSERT_EQ(back->cameras.size(), 3u);
   for (size_t i = 0; i < 3; ++i) {
     EXPECT_EQ(back->cameras[i].name(), cal.cameras[i].name());
-    EXPECT_THAT(back->cameras[i].ideal_projection(), EigenNear(cal.cameras[i].ideal_projection(), 1e-6));
+    EXPECT_THAT(back->cameras[i].ideal_projection(),
+                EigenNear(cal.cameras[i].ideal_projection(), 1e-6));
   }
   EXPECT_TRUE(back->cameras[0].has_model());
   EXPECT_FALSE(back->cameras[2].has_model());
@@ -52,7 +54,8 @@ TEST(Calibration, RejectsMalformedJsonWithLineAndColumn) {
 }
 
 TEST(Calibration, RejectsDuplicateNamesAndNonRotations) {
-  const std::string cam = R"({"name":"a","width":10,"height":10,"K":[[1,0,5],[0,1,5],[0,0,1]],"R":[[1,0,0],[0,1,0],[0,0,1]],"t":[0,0,0]})";
+  const std::string cam =
+      R"({"name":"a","width":10,"height":10,"K":[[1,0,5],[0,1,5],[0,0,1]],"R":[[1,0,0],[0,1,0],[0,0,1]],"t":[0,0,0]})";
   auto dup = ParseCalibration("{\"cameras\":[" + cam + "," + cam + "]}", "c.json");
   ASSERT_FALSE(dup.ok());
   EXPECT_THAT(dup.error().message, HasSubstr("duplicate camera name"));
@@ -67,11 +70,16 @@ TEST(Tool, RoundTripAndValidation) {
   auto back = ParseTool(EncodeTool(ThesisProbe()), "tool.json");
   ASSERT_TRUE(back.ok());
   EXPECT_EQ(back->markers_in_tool.size(), 4u);
-  EXPECT_THAT(back->markers_in_tool.at(3), EigenNear(Eigen::Vector3d(-29.88, 226.424, 16.553), 1e-12));
-  auto dup = ParseTool(R"({"name":"p","markers":[{"id":1,"xyz":[0,0,0]},{"id":1,"xyz":[1,0,0]},{"id":2,"xyz":[0,1,0]}],"tip":[0,0,0]})", "t.json");
+  EXPECT_THAT(back->markers_in_tool.at(3),
+              EigenNear(Eigen::Vector3d(-29.88, 226.424, 16.553), 1e-12));
+  auto dup = ParseTool(
+      R"({"name":"p","markers":[{"id":1,"xyz":[0,0,0]},{"id":1,"xyz":[1,0,0]},{"id":2,"xyz":[0,1,0]}],"tip":[0,0,0]})",
+      "t.json");
   ASSERT_FALSE(dup.ok());
   EXPECT_THAT(dup.error().message, HasSubstr("markers[1].id"));
-  auto line = ParseTool(R"({"name":"p","markers":[{"id":1,"xyz":[0,0,0]},{"id":2,"xyz":[1,0,0]},{"id":3,"xyz":[2,0,0]}],"tip":[0,0,0]})", "t.json");
+  auto line = ParseTool(
+      R"({"name":"p","markers":[{"id":1,"xyz":[0,0,0]},{"id":2,"xyz":[1,0,0]},{"id":3,"xyz":[2,0,0]}],"tip":[0,0,0]})",
+      "t.json");
   ASSERT_FALSE(line.ok());
   EXPECT_THAT(line.error().message, HasSubstr("collinear"));
 }
@@ -84,7 +92,8 @@ TEST(PointFiles, RoundTripsAndRangeChecks) {
   auto back = ParsePointObservations(EncodePointObservations(obs), "l.obs.json");
   ASSERT_TRUE(back.ok());
   EXPECT_THAT(back->points.at(7), EigenNear(Eigen::Vector2d(639.4, 0), 1e-12));
-  auto outside = ParsePointObservations(R"({"camera":"l","width":640,"height":480,"points":[{"id":1,"u":700,"v":3}]})", "o.json");
+  auto outside = ParsePointObservations(
+      R"({"camera":"l","width":640,"height":480,"points":[{"id":1,"u":700,"v":3}]})", "o.json");
   ASSERT_FALSE(outside.ok());
   EXPECT_THAT(outside.error().message, HasSubstr("outside"));
   auto missing = ParsePointSet(R"({"points":[{"id":1}]})", "p.json");

@@ -1,6 +1,7 @@
 // Line-tracking JSON parsing (nlohmann SAX + a newline-counting iterator).
 #include "core/json_doc.h"
 
+#include <algorithm>
 #include <cmath>
 #include <iterator>
 #include <vector>
@@ -70,7 +71,8 @@ class LineRecordingSax {
     lines_[top.pointer + "/" + Escape(k)] = line_;
     return dom_.key(k);
   }
-  bool parse_error(std::size_t pos, const std::string& token, const nlohmann::detail::exception& e) {
+  bool parse_error(std::size_t pos, const std::string& token,
+                   const nlohmann::detail::exception& e) {
     error_position_ = pos;
     error_ = e.what();
     (void)token;
@@ -92,9 +94,12 @@ class LineRecordingSax {
   static std::string Escape(const std::string& k) {
     std::string out;
     for (char c : k) {
-      if (c == '~') out += "~0";
-      else if (c == '/') out += "~1";
-      else out += c;
+      if (c == '~')
+        out += "~0";
+      else if (c == '/')
+        out += "~1";
+      else
+        out += c;
     }
     return out;
   }
@@ -192,7 +197,8 @@ std::string ReadablePath(const std::string& pointer) {
   std::size_t i = 0;
   while (i < pointer.size()) {
     std::size_t next = pointer.find('/', i + 1);
-    std::string token = pointer.substr(i + 1, next == std::string::npos ? std::string::npos : next - i - 1);
+    std::string token =
+        pointer.substr(i + 1, next == std::string::npos ? std::string::npos : next - i - 1);
     const bool index = !token.empty() && token.find_first_not_of("0123456789") == std::string::npos;
     if (index) {
       out += "[" + token + "]";
@@ -277,7 +283,8 @@ Eigen::MatrixXd FieldReader::Matrix(const Json& parent, const std::string& paren
   if (rows == 1) {
     if (!v.is_array() || v.size() != static_cast<size_t>(cols)) Fail(ptr, "expected " + shape);
     for (int c = 0; c < cols; ++c) {
-      if (!v[static_cast<size_t>(c)].is_number()) Fail(ptr + "/" + std::to_string(c), "expected " + shape);
+      if (!v[static_cast<size_t>(c)].is_number())
+        Fail(ptr + "/" + std::to_string(c), "expected " + shape);
       m(0, c) = v[static_cast<size_t>(c)].get<double>();
     }
   } else {
@@ -285,7 +292,8 @@ Eigen::MatrixXd FieldReader::Matrix(const Json& parent, const std::string& paren
     for (int r = 0; r < rows; ++r) {
       const Json& row = v[static_cast<size_t>(r)];
       const std::string rptr = ptr + "/" + std::to_string(r);
-      if (!row.is_array() || row.size() != static_cast<size_t>(cols)) Fail(rptr, "expected " + shape);
+      if (!row.is_array() || row.size() != static_cast<size_t>(cols))
+        Fail(rptr, "expected " + shape);
       for (int c = 0; c < cols; ++c) {
         if (!row[static_cast<size_t>(c)].is_number()) Fail(rptr, "expected " + shape);
         m(r, c) = row[static_cast<size_t>(c)].get<double>();
@@ -309,6 +317,64 @@ Eigen::Matrix3d FieldReader::Matrix3(const Json& parent, const std::string& pare
 Eigen::Matrix<double, 3, 4> FieldReader::Matrix34(const Json& parent, const std::string& parent_ptr,
                                                   const std::string& key) const {
   return Matrix(parent, parent_ptr, key, 3, 4);
+}
+
+namespace {
+
+bool IsCompact(const Json& v) {
+  if (!v.is_array()) return false;
+  for (const auto& e : v) {
+    if (e.is_object()) return false;
+    if (e.is_array() &&
+        !std::all_of(e.begin(), e.end(), [](const Json& x) { return x.is_primitive(); })) {
+      return false;
+    }
+  }
+  return true;
+}
+
+std::string CompactArray(const Json& v) {
+  std::string out = "[";
+  for (size_t i = 0; i < v.size(); ++i) {
+    if (i) out += ", ";
+    out += v[i].is_array() ? CompactArray(v[i]) : v[i].dump();
+  }
+  return out + "]";
+}
+
+void DumpInto(const Json& v, int indent, std::string& out) {
+  const std::string pad(static_cast<size_t>(indent) * 2, ' '),
+      inner(static_cast<size_t>(indent + 1) * 2, ' ');
+  if (v.is_object() && !v.empty()) {
+    out += "{\n";
+    size_t i = 0;
+    for (auto it = v.begin(); it != v.end(); ++it, ++i) {
+      out += inner + Json(it.key()).dump() + ": ";
+      DumpInto(it.value(), indent + 1, out);
+      out += i + 1 < v.size() ? ",\n" : "\n";
+    }
+    out += pad + "}";
+  } else if (v.is_array() && !v.empty() && !IsCompact(v)) {
+    out += "[\n";
+    for (size_t i = 0; i < v.size(); ++i) {
+      out += inner;
+      DumpInto(v[i], indent + 1, out);
+      out += i + 1 < v.size() ? ",\n" : "\n";
+    }
+    out += pad + "]";
+  } else if (v.is_array()) {
+    out += CompactArray(v);
+  } else {
+    out += v.dump();
+  }
+}
+
+}  // namespace
+
+std::string DumpReadable(const Json& value) {
+  std::string out;
+  DumpInto(value, 0, out);
+  return out + "\n";
 }
 
 Json ToJson(const Eigen::Vector3d& v) { return Json::array({v.x(), v.y(), v.z()}); }

@@ -2,12 +2,11 @@
 // errors can say "calibration.json:12: cameras[0].K: expected a 3x3 matrix".
 #pragma once
 
+#include <Eigen/Core>
 #include <map>
+#include <nlohmann/json.hpp>
 #include <string>
 #include <string_view>
-
-#include <Eigen/Core>
-#include <nlohmann/json.hpp>
 
 #include "core/result.h"
 
@@ -43,15 +42,20 @@ class FieldReader {
   bool Has(const Json& object, const std::string& key) const {
     return object.is_object() && object.contains(key);
   }
-  const Json& Object(const Json& parent, const std::string& parent_ptr, const std::string& key) const;
-  const Json& Array(const Json& parent, const std::string& parent_ptr, const std::string& key) const;
+  const Json& Object(const Json& parent, const std::string& parent_ptr,
+                     const std::string& key) const;
+  const Json& Array(const Json& parent, const std::string& parent_ptr,
+                    const std::string& key) const;
   double Number(const Json& parent, const std::string& parent_ptr, const std::string& key) const;
   double NumberOr(const Json& parent, const std::string& parent_ptr, const std::string& key,
                   double fallback) const;
   int64_t Integer(const Json& parent, const std::string& parent_ptr, const std::string& key) const;
-  std::string String(const Json& parent, const std::string& parent_ptr, const std::string& key) const;
-  Eigen::Vector3d Vector3(const Json& parent, const std::string& parent_ptr, const std::string& key) const;
-  Eigen::Matrix3d Matrix3(const Json& parent, const std::string& parent_ptr, const std::string& key) const;
+  std::string String(const Json& parent, const std::string& parent_ptr,
+                     const std::string& key) const;
+  Eigen::Vector3d Vector3(const Json& parent, const std::string& parent_ptr,
+                          const std::string& key) const;
+  Eigen::Matrix3d Matrix3(const Json& parent, const std::string& parent_ptr,
+                          const std::string& key) const;
   Eigen::Matrix<double, 3, 4> Matrix34(const Json& parent, const std::string& parent_ptr,
                                        const std::string& key) const;
   Eigen::MatrixXd Matrix(const Json& parent, const std::string& parent_ptr, const std::string& key,
@@ -61,7 +65,8 @@ class FieldReader {
   [[noreturn]] void Fail(const std::string& pointer, const std::string& what) const;
 
  private:
-  const Json& Field(const Json& parent, const std::string& parent_ptr, const std::string& key) const;
+  const Json& Field(const Json& parent, const std::string& parent_ptr,
+                    const std::string& key) const;
   const JsonDoc& doc_;
 };
 
@@ -78,6 +83,10 @@ Result<T> DecodeJson(const JsonDoc& doc, F&& decode) {
     return Error{e.message};
   }
 }
+
+// Indented JSON for files people read: arrays of numbers (and arrays of
+// such arrays, i.e. matrices) stay on one line, like [[1, 0, 0], [0, 1, 0]].
+std::string DumpReadable(const Json& value);
 
 // Eigen <-> JSON helpers (row-major nested arrays).
 Json ToJson(const Eigen::Vector3d& v);

@@ -19,11 +19,13 @@ Result<JsonDoc> ParseMessage(std::string_view text, const ProtocolLimits& limits
   if (!doc.ok()) return doc.error();
   if (!doc->root.is_object()) return Fail("message: expected a JSON object");
   auto type = doc->root.find("type");
-  if (type == doc->root.end() || !type->is_string()) return Fail("message: missing string field \"type\"");
+  if (type == doc->root.end() || !type->is_string())
+    return Fail("message: missing string field \"type\"");
   return doc;
 }
 
-std::string Name(const FieldReader& r, const Json& obj, const std::string& key, const ProtocolLimits& limits) {
+std::string Name(const FieldReader& r, const Json& obj, const std::string& key,
+                 const ProtocolLimits& limits) {
   std::string s = r.String(obj, "", key);
   if (s.empty() || s.size() > limits.max_name_chars) {
     r.Fail("/" + key, "must be 1 to " + std::to_string(limits.max_name_chars) + " characters");
@@ -105,12 +107,14 @@ Result<AgentMessage> ParseAgentMessage(std::string_view text, const ProtocolLimi
   if (!doc.ok()) return doc.error();
   const std::string type = doc->root["type"].get<std::string>();
   if (type == "hello") {
-    auto m = DecodeTyped<HelloMessage>(*doc, type, [&](const FieldReader& r) { return DecodeHello(r, limits); });
+    auto m = DecodeTyped<HelloMessage>(
+        *doc, type, [&](const FieldReader& r) { return DecodeHello(r, limits); });
     if (!m.ok()) return m.error();
     return AgentMessage(*m);
   }
   if (type == "frame") {
-    auto m = DecodeTyped<FrameMessage>(*doc, type, [&](const FieldReader& r) { return DecodeFrame(r, limits); });
+    auto m = DecodeTyped<FrameMessage>(
+        *doc, type, [&](const FieldReader& r) { return DecodeFrame(r, limits); });
     if (!m.ok()) return m.error();
     return AgentMessage(*m);
   }
@@ -124,7 +128,8 @@ Result<AgentMessage> ParseAgentMessage(std::string_view text, const ProtocolLimi
   return Fail("message: unknown type \"" + type.substr(0, 32) + "\"");
 }
 
-Result<ServerToAgentMessage> ParseServerToAgentMessage(std::string_view text, const ProtocolLimits& limits) {
+Result<ServerToAgentMessage> ParseServerToAgentMessage(std::string_view text,
+                                                       const ProtocolLimits& limits) {
   ProtocolLimits server_limits = limits;
   server_limits.max_message_bytes = std::max<size_t>(limits.max_message_bytes, 1 << 20);
   auto doc = ParseMessage(text, server_limits);
@@ -153,12 +158,16 @@ Result<BrowserMessage> ParseBrowserMessage(std::string_view text, const Protocol
   if (!doc.ok()) return doc.error();
   const std::string type = doc->root["type"].get<std::string>();
   if (type == "view") {
-    auto m = DecodeTyped<ViewMessage>(*doc, type, [&](const FieldReader& r) { return ViewMessage{Name(r, r.Root(), "id", limits)}; });
+    auto m = DecodeTyped<ViewMessage>(*doc, type, [&](const FieldReader& r) {
+      return ViewMessage{Name(r, r.Root(), "id", limits)};
+    });
     if (!m.ok()) return m.error();
     return BrowserMessage(*m);
   }
   if (type == "shot") {
-    auto m = DecodeTyped<ShotMessage>(*doc, type, [&](const FieldReader& r) { return ShotMessage{Name(r, r.Root(), "view", limits)}; });
+    auto m = DecodeTyped<ShotMessage>(*doc, type, [&](const FieldReader& r) {
+      return ShotMessage{Name(r, r.Root(), "view", limits)};
+    });
     if (!m.ok()) return m.error();
     return BrowserMessage(*m);
   }
@@ -199,8 +208,8 @@ Status ValidateFrameForImage(const FrameMessage& frame, int width, int height) {
   for (size_t i = 0; i < frame.markers.size(); ++i) {
     const auto& m = frame.markers[i];
     if (m.u < -0.5 || m.v < -0.5 || m.u > width - 0.5 || m.v > height - 0.5) {
-      return Fail("frame: markers[" + std::to_string(i) + "]: pixel (" + std::to_string(m.u) + ", " +
-                  std::to_string(m.v) + ") lies outside the " + std::to_string(width) + "x" +
+      return Fail("frame: markers[" + std::to_string(i) + "]: pixel (" + std::to_string(m.u) +
+                  ", " + std::to_string(m.v) + ") lies outside the " + std::to_string(width) + "x" +
                   std::to_string(height) + " image of camera '" + frame.camera + "'");
     }
   }
@@ -208,36 +217,49 @@ Status ValidateFrameForImage(const FrameMessage& frame, int width, int height) {
 }
 
 std::string Encode(const HelloMessage& m) {
-  return Json{{"type", "hello"}, {"camera", m.camera}, {"width", m.width}, {"height", m.height},
-              {"fps", m.fps}, {"agent", m.agent}}.dump();
+  return Json{{"type", "hello"},    {"camera", m.camera}, {"width", m.width},
+              {"height", m.height}, {"fps", m.fps},       {"agent", m.agent}}
+      .dump();
 }
 
 std::string Encode(const FrameMessage& m) {
   Json markers = Json::array();
   for (const auto& o : m.markers) {
     // Centroids to 1/1000 px: sub-pixel precision without float noise.
-    markers.push_back(Json{{"id", o.id}, {"u", std::round(o.u * 1000.0) / 1000.0},
-                           {"v", std::round(o.v * 1000.0) / 1000.0}, {"area", std::round(o.area * 10.0) / 10.0}});
+    markers.push_back(Json{{"id", o.id},
+                           {"u", std::round(o.u * 1000.0) / 1000.0},
+                           {"v", std::round(o.v * 1000.0) / 1000.0},
+                           {"area", std::round(o.area * 10.0) / 10.0}});
   }
-  return Json{{"type", "frame"}, {"camera", m.camera}, {"seq", m.seq}, {"t_us", m.t_us}, {"markers", markers}}.dump();
+  return Json{{"type", "frame"},
+              {"camera", m.camera},
+              {"seq", m.seq},
+              {"t_us", m.t_us},
+              {"markers", markers}}
+      .dump();
 }
 
 std::string Encode(const PongMessage& m) {
   return Json{{"type", "pong"}, {"server_us", m.server_us}, {"agent_us", m.agent_us}}.dump();
 }
-std::string Encode(const PingMessage& m) { return Json{{"type", "ping"}, {"server_us", m.server_us}}.dump(); }
+std::string Encode(const PingMessage& m) {
+  return Json{{"type", "ping"}, {"server_us", m.server_us}}.dump();
+}
 std::string Encode(const ConfigMessage& m) {
   Json j = m.body.is_object() ? m.body : Json::object();
   j["type"] = "config";
   return j.dump();
 }
-std::string Encode(const ErrorMessage& m) { return Json{{"type", "error"}, {"message", m.message}}.dump(); }
+std::string Encode(const ErrorMessage& m) {
+  return Json{{"type", "error"}, {"message", m.message}}.dump();
+}
 
 std::string Encode(const PoseMessage& m) {
   Json j{{"type", "pose"}, {"t_us", m.t_us}, {"tool", m.tool}, {"visible", m.visible}};
   if (m.visible) {
     j["tip"] = ToJson(m.tip);
-    const Eigen::Quaterniond q = m.rotation.w() < 0 ? Eigen::Quaterniond(-m.rotation.coeffs()) : m.rotation;
+    const Eigen::Quaterniond q =
+        m.rotation.w() < 0 ? Eigen::Quaterniond(-m.rotation.coeffs()) : m.rotation;
     j["rotation"] = Json::array({q.w(), q.x(), q.y(), q.z()});
     Json markers = Json::array();
     for (const auto& p : m.markers) markers.push_back(ToJson(p));
@@ -253,9 +275,14 @@ std::string Encode(const PoseMessage& m) {
 std::string Encode(const CamerasMessage& m) {
   Json cams = Json::array();
   for (const auto& c : m.cameras) {
-    cams.push_back(Json{{"name", c.name}, {"connected", c.connected}, {"fps", c.fps}, {"frames", c.frames},
-                        {"dropped_frames", c.dropped_frames}, {"clock_offset_us", c.clock_offset_us},
-                        {"markers_seen", c.markers_seen}, {"last_frame_age_ms", c.last_frame_age_ms}});
+    cams.push_back(Json{{"name", c.name},
+                        {"connected", c.connected},
+                        {"fps", c.fps},
+                        {"frames", c.frames},
+                        {"dropped_frames", c.dropped_frames},
+                        {"clock_offset_us", c.clock_offset_us},
+                        {"markers_seen", c.markers_seen},
+                        {"last_frame_age_ms", c.last_frame_age_ms}});
   }
   return Json{{"type", "cameras"}, {"cameras", cams}}.dump();
 }

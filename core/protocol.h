@@ -2,16 +2,15 @@
 // and their JSON codec. Every decoder treats its input as untrusted.
 #pragma once
 
+#include <Eigen/Core>
+#include <Eigen/Geometry>
 #include <cstdint>
+#include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
 #include <string_view>
 #include <variant>
 #include <vector>
-
-#include <Eigen/Core>
-#include <Eigen/Geometry>
-#include <nlohmann/json.hpp>
 
 #include "core/result.h"
 
@@ -110,7 +109,8 @@ using BrowserMessage = std::variant<ViewMessage, ShotMessage>;
 Result<AgentMessage> ParseAgentMessage(std::string_view text, const ProtocolLimits& limits = {});
 Result<ServerToAgentMessage> ParseServerToAgentMessage(std::string_view text,
                                                        const ProtocolLimits& limits = {});
-Result<BrowserMessage> ParseBrowserMessage(std::string_view text, const ProtocolLimits& limits = {});
+Result<BrowserMessage> ParseBrowserMessage(std::string_view text,
+                                           const ProtocolLimits& limits = {});
 Result<PoseMessage> ParsePoseMessage(std::string_view text);
 
 // Every marker centroid must lie inside the width x height image.

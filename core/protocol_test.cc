@@ -16,12 +16,14 @@ std::string ErrorOf(std::string_view text) {
 }
 
 TEST(ParseAgentMessage, RoundTripsSpecExamples) {
-  auto hello = ParseAgentMessage(R"({"type":"hello","camera":"left","width":1920,"height":1080,"fps":30,"agent":"pi-agent/1.0"})");
+  auto hello = ParseAgentMessage(
+      R"({"type":"hello","camera":"left","width":1920,"height":1080,"fps":30,"agent":"pi-agent/1.0"})");
   ASSERT_TRUE(hello.ok());
   const auto& h = std::get<HelloMessage>(*hello);
   EXPECT_EQ(h.camera, "left");
   EXPECT_EQ(h.width, 1920);
-  auto frame = ParseAgentMessage(R"({"type":"frame","camera":"left","seq":1234,"t_us":1765000000123456,
+  auto frame =
+      ParseAgentMessage(R"({"type":"frame","camera":"left","seq":1234,"t_us":1765000000123456,
  "markers":[{"id":1,"u":812.4,"v":455.1,"area":310.0},{"id":3,"u":901.0,"v":470.7,"area":298.0}]})");
   ASSERT_TRUE(frame.ok()) << frame.error().message;
   const auto& f = std::get<FrameMessage>(*frame);
@@ -43,22 +45,36 @@ TEST(ParseAgentMessage, RejectsEveryInvalidInput) {
   EXPECT_THAT(ErrorOf("[1,2]"), HasSubstr("expected a JSON object"));
   EXPECT_THAT(ErrorOf(R"({"camera":"l"})"), HasSubstr("type"));
   EXPECT_THAT(ErrorOf(R"({"type":"launch"})"), HasSubstr("unknown type"));
-  EXPECT_THAT(ErrorOf(R"({"type":"frame","camera":"l","seq":1,"t_us":1,"markers":[{"id":1,"u":NaN,"v":1}]})"),
-              HasSubstr("malformed JSON"));
-  EXPECT_THAT(ErrorOf(R"({"type":"frame","camera":"l","seq":1,"t_us":1,"markers":[{"id":1,"u":"x","v":1}]})"),
-              HasSubstr("frame: markers[0].u: expected a number"));
-  EXPECT_THAT(ErrorOf(R"({"type":"frame","camera":"l","seq":1,"t_us":1,"markers":[{"id":1,"u":1e999,"v":1}]})"),
-              HasSubstr("number overflow"));
-  EXPECT_THAT(ErrorOf(R"({"type":"frame","camera":"l","seq":1,"t_us":1,"markers":[{"id":1,"u":1,"v":1,"area":-2}]})"),
-              HasSubstr("markers[0].area: must be >= 0"));
-  EXPECT_THAT(ErrorOf(R"({"type":"frame","camera":"l","seq":1,"t_us":1,"markers":[{"id":1,"u":1,"v":1},{"id":1,"u":2,"v":2}]})"),
-              HasSubstr("duplicate marker id"));
-  EXPECT_THAT(ErrorOf(R"({"type":"frame","camera":"l","seq":1.5,"t_us":1,"markers":[]})"), HasSubstr("seq: expected an integer"));
-  EXPECT_THAT(ErrorOf(R"({"type":"frame","camera":"","seq":1,"t_us":1,"markers":[]})"), HasSubstr("camera"));
-  EXPECT_THAT(ErrorOf(R"({"type":"hello","camera":"l","width":-1,"height":10})"), HasSubstr("width"));
+  EXPECT_THAT(
+      ErrorOf(
+          R"({"type":"frame","camera":"l","seq":1,"t_us":1,"markers":[{"id":1,"u":NaN,"v":1}]})"),
+      HasSubstr("malformed JSON"));
+  EXPECT_THAT(
+      ErrorOf(
+          R"({"type":"frame","camera":"l","seq":1,"t_us":1,"markers":[{"id":1,"u":"x","v":1}]})"),
+      HasSubstr("frame: markers[0].u: expected a number"));
+  EXPECT_THAT(
+      ErrorOf(
+          R"({"type":"frame","camera":"l","seq":1,"t_us":1,"markers":[{"id":1,"u":1e999,"v":1}]})"),
+      HasSubstr("number overflow"));
+  EXPECT_THAT(
+      ErrorOf(
+          R"({"type":"frame","camera":"l","seq":1,"t_us":1,"markers":[{"id":1,"u":1,"v":1,"area":-2}]})"),
+      HasSubstr("markers[0].area: must be >= 0"));
+  EXPECT_THAT(
+      ErrorOf(
+          R"({"type":"frame","camera":"l","seq":1,"t_us":1,"markers":[{"id":1,"u":1,"v":1},{"id":1,"u":2,"v":2}]})"),
+      HasSubstr("duplicate marker id"));
+  EXPECT_THAT(ErrorOf(R"({"type":"frame","camera":"l","seq":1.5,"t_us":1,"markers":[]})"),
+              HasSubstr("seq: expected an integer"));
+  EXPECT_THAT(ErrorOf(R"({"type":"frame","camera":"","seq":1,"t_us":1,"markers":[]})"),
+              HasSubstr("camera"));
+  EXPECT_THAT(ErrorOf(R"({"type":"hello","camera":"l","width":-1,"height":10})"),
+              HasSubstr("width"));
   EXPECT_THAT(ErrorOf(std::string(70000, ' ') + "{}"), HasSubstr("exceeds the limit"));
   std::string deep(100, '[');
-  EXPECT_THAT(ErrorOf("{\"type\":\"frame\",\"x\":" + deep + std::string(100, ']') + "}"), HasSubstr("nested deeper"));
+  EXPECT_THAT(ErrorOf("{\"type\":\"frame\",\"x\":" + deep + std::string(100, ']') + "}"),
+              HasSubstr("nested deeper"));
 }
 
 TEST(ValidateFrameForImage, RejectsPixelsOutsideTheImage) {

@@ -1,10 +1,9 @@
 // Paired-point registration and Fitzpatrick's TRE prediction.
 #include "core/registration.h"
 
+#include <Eigen/Eigenvalues>
 #include <cmath>
 #include <set>
-
-#include <Eigen/Eigenvalues>
 
 #include "core/rigid_fit.h"
 
@@ -12,12 +11,14 @@ namespace station::core {
 
 Result<RegistrationResult> RegisterPairedPoints(const std::vector<PairedPoint>& points) {
   if (points.size() < 3) {
-    return Fail("registration needs at least 3 paired points, got " + std::to_string(points.size()));
+    return Fail("registration needs at least 3 paired points, got " +
+                std::to_string(points.size()));
   }
   std::set<int> ids;
   std::vector<Eigen::Vector3d> fixed, moving;
   for (const auto& p : points) {
-    if (!ids.insert(p.id).second) return Fail("registration: duplicate point id " + std::to_string(p.id));
+    if (!ids.insert(p.id).second)
+      return Fail("registration: duplicate point id " + std::to_string(p.id));
     fixed.push_back(p.fixed);
     moving.push_back(p.moving);
   }

@@ -2,9 +2,8 @@
 // with fiducial and target registration error estimates.
 #pragma once
 
-#include <vector>
-
 #include <Eigen/Core>
+#include <vector>
 
 #include "core/result.h"
 #include "core/rigid_transform.h"
@@ -13,8 +12,8 @@ namespace station::core {
 
 struct PairedPoint {
   int id = 0;
-  Eigen::Vector3d fixed;    // e.g. CT patient coordinates (LPS mm)
-  Eigen::Vector3d moving;   // e.g. world coordinates (mm)
+  Eigen::Vector3d fixed;   // e.g. CT patient coordinates (LPS mm)
+  Eigen::Vector3d moving;  // e.g. world coordinates (mm)
 };
 
 struct RegistrationResult {

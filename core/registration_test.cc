@@ -1,9 +1,9 @@
 // Tests of paired-point registration and Fitzpatrick's TRE prediction.
 #include "core/registration.h"
 
-#include <random>
-
 #include <gtest/gtest.h>
+
+#include <random>
 
 #include "tests/support/matchers.h"
 
@@ -15,7 +15,8 @@ using station::testing::PoseNear;
 TEST(RegisterPairedPoints, ExactAndNoisy) {
   std::mt19937 rng(2);
   std::uniform_real_distribution<double> u(-80, 80);
-  const RigidTransform truth = RigidTransform::FromQuaternion(Eigen::Quaterniond(0.9, 0.1, -0.3, 0.2), {10, -200, 55});
+  const RigidTransform truth =
+      RigidTransform::FromQuaternion(Eigen::Quaterniond(0.9, 0.1, -0.3, 0.2), {10, -200, 55});
   std::vector<PairedPoint> pts;
   for (int i = 0; i < 6; ++i) {
     const Eigen::Vector3d world(u(rng), u(rng), u(rng));
@@ -32,7 +33,8 @@ TEST(RegisterPairedPoints, ExactAndNoisy) {
 TEST(PredictedTreMm, AgreesWithMonteCarlo) {
   std::mt19937 rng(4);
   std::normal_distribution<double> noise(0, 0.5 / std::sqrt(3.0));  // FLE 0.5 mm RMS (3D)
-  const std::vector<Eigen::Vector3d> fiducials = {{-60, 0, 0}, {60, 10, 0}, {0, 70, 20}, {10, -50, 40}, {0, 0, -45}};
+  const std::vector<Eigen::Vector3d> fiducials = {
+      {-60, 0, 0}, {60, 10, 0}, {0, 70, 20}, {10, -50, 40}, {0, 0, -45}};
   const Eigen::Vector3d target(120, 80, 60);
   double fre2 = 0, tre2 = 0;
   const int trials = 4000;
@@ -56,10 +58,12 @@ TEST(PredictedTreMm, AgreesWithMonteCarlo) {
 
 TEST(RegisterPairedPoints, RejectsBadInput) {
   EXPECT_FALSE(RegisterPairedPoints({{1, {0, 0, 0}, {0, 0, 0}}, {2, {1, 0, 0}, {1, 0, 0}}}).ok());
-  auto dup = RegisterPairedPoints({{1, {0, 0, 0}, {0, 0, 0}}, {1, {1, 0, 0}, {1, 0, 0}}, {3, {0, 1, 0}, {0, 1, 0}}});
+  auto dup = RegisterPairedPoints(
+      {{1, {0, 0, 0}, {0, 0, 0}}, {1, {1, 0, 0}, {1, 0, 0}}, {3, {0, 1, 0}, {0, 1, 0}}});
   ASSERT_FALSE(dup.ok());
   EXPECT_NE(dup.error().message.find("duplicate"), std::string::npos);
-  auto line = RegisterPairedPoints({{1, {0, 0, 0}, {0, 0, 0}}, {2, {1, 0, 0}, {1, 0, 0}}, {3, {2, 0, 0}, {2, 0, 0}}});
+  auto line = RegisterPairedPoints(
+      {{1, {0, 0, 0}, {0, 0, 0}}, {2, {1, 0, 0}, {1, 0, 0}}, {3, {2, 0, 0}, {2, 0, 0}}});
   ASSERT_FALSE(line.ok());
   EXPECT_NE(line.error().message.find("collinear"), std::string::npos);
 }

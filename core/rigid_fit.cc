@@ -1,11 +1,10 @@
 // Tool rigid fit with one-marker outlier rejection.
 #include "core/rigid_fit.h"
 
-#include <algorithm>
-#include <cmath>
-
 #include <Eigen/Geometry>
 #include <Eigen/SVD>
+#include <algorithm>
+#include <cmath>
 
 namespace station::core {
 
@@ -23,7 +22,8 @@ ToolDefinition ThesisProbe() {
 Result<RigidTransform> FitRigidTransform(const std::vector<Eigen::Vector3d>& from,
                                          const std::vector<Eigen::Vector3d>& to) {
   if (from.size() != to.size()) return Fail("rigid fit: point counts differ");
-  if (from.size() < 3) return Fail("rigid fit needs at least 3 points, got " + std::to_string(from.size()));
+  if (from.size() < 3)
+    return Fail("rigid fit needs at least 3 points, got " + std::to_string(from.size()));
   const auto n = static_cast<Eigen::Index>(from.size());
   Eigen::Matrix3Xd src(3, n), dst(3, n);
   for (Eigen::Index i = 0; i < n; ++i) {
@@ -106,8 +106,9 @@ std::optional<ToolPose> FitTool(const ToolDefinition& tool,
       }
     }
     if (best) {
-      const double left_out_error =
-          (best->transform * tool.markers_in_tool.at(best_left_out) - markers_in_world.at(best_left_out)).norm();
+      const double left_out_error = (best->transform * tool.markers_in_tool.at(best_left_out) -
+                                     markers_in_world.at(best_left_out))
+                                        .norm();
       if (left_out_error > options.outlier_threshold_mm && best->rms < fit->rms) {
         fit = best;
         ids = best_ids;

@@ -1,12 +1,11 @@
 // Rigid-body fit of a tracked tool to its triangulated markers.
 #pragma once
 
+#include <Eigen/Core>
 #include <map>
 #include <optional>
 #include <string>
 #include <vector>
-
-#include <Eigen/Core>
 
 #include "core/result.h"
 #include "core/rigid_transform.h"

@@ -1,9 +1,9 @@
 // Tests of the rigid fit and tool pose estimation.
 #include "core/rigid_fit.h"
 
-#include <random>
-
 #include <gtest/gtest.h>
+
+#include <random>
 
 #include "tests/support/matchers.h"
 #include "tests/support/synthetic_rig.h"
@@ -50,7 +50,8 @@ TEST(FitTool, TipErrorWithNoiseMatchesPropagation) {
   for (int i = 0; i < trials; ++i) {
     const RigidTransform T = RandomTransform(rng);
     std::map<int, Eigen::Vector3d> seen;
-    for (const auto& [id, p] : probe.markers_in_tool) seen[id] = T * p + Eigen::Vector3d(noise(rng), noise(rng), noise(rng));
+    for (const auto& [id, p] : probe.markers_in_tool)
+      seen[id] = T * p + Eigen::Vector3d(noise(rng), noise(rng), noise(rng));
     auto pose = FitTool(probe, seen);
     ASSERT_TRUE(pose.has_value());
     sum2 += (pose->tip_in_world - T * probe.tip_in_tool).squaredNorm();
@@ -79,21 +80,24 @@ TEST(FitTool, RejectsOneBadMarker) {
 
 TEST(FitTool, NothingForTooFewMarkersOrBadFit) {
   const ToolDefinition probe = ThesisProbe();
-  std::map<int, Eigen::Vector3d> two = {{1, probe.markers_in_tool.at(1)}, {2, probe.markers_in_tool.at(2)}};
+  std::map<int, Eigen::Vector3d> two = {{1, probe.markers_in_tool.at(1)},
+                                        {2, probe.markers_in_tool.at(2)}};
   EXPECT_FALSE(FitTool(probe, two).has_value());
   // Unknown ids do not count.
   two[9] = Eigen::Vector3d(1, 2, 3);
   EXPECT_FALSE(FitTool(probe, two).has_value());
   // Three markers distorted beyond the RMS gate.
-  std::map<int, Eigen::Vector3d> bad = {{1, probe.markers_in_tool.at(1)},
-                                        {2, probe.markers_in_tool.at(2) + Eigen::Vector3d(0, 20, 0)},
-                                        {3, probe.markers_in_tool.at(3)}};
+  std::map<int, Eigen::Vector3d> bad = {
+      {1, probe.markers_in_tool.at(1)},
+      {2, probe.markers_in_tool.at(2) + Eigen::Vector3d(0, 20, 0)},
+      {3, probe.markers_in_tool.at(3)}};
   EXPECT_FALSE(FitTool(probe, bad).has_value());
 }
 
 TEST(FitRigidTransform, RejectsDegenerateInput) {
   EXPECT_FALSE(FitRigidTransform({{0, 0, 0}, {1, 0, 0}}, {{0, 0, 0}, {1, 0, 0}}).ok());
-  EXPECT_FALSE(FitRigidTransform({{0, 0, 0}, {1, 0, 0}, {2, 0, 0}}, {{0, 0, 0}, {1, 0, 0}, {2, 0, 0}}).ok());
+  EXPECT_FALSE(
+      FitRigidTransform({{0, 0, 0}, {1, 0, 0}, {2, 0, 0}}, {{0, 0, 0}, {1, 0, 0}, {2, 0, 0}}).ok());
   EXPECT_FALSE(FitRigidTransform({{0, 0, 0}, {1, 0, 0}, {0, 1, 0}}, {{0, 0, 0}, {1, 0, 0}}).ok());
 }
 

@@ -13,8 +13,8 @@ double RotationAngleDeg(const Eigen::Matrix3d& a, const Eigen::Matrix3d& b) {
 
 void PrintTo(const RigidTransform& t, std::ostream* os) {
   const Eigen::Quaterniond q = t.Quaternion();
-  *os << "{q=[" << q.w() << ", " << q.x() << ", " << q.y() << ", " << q.z() << "], t=[" << t.translation.x()
-      << ", " << t.translation.y() << ", " << t.translation.z() << "]}";
+  *os << "{q=[" << q.w() << ", " << q.x() << ", " << q.y() << ", " << q.z() << "], t=["
+      << t.translation.x() << ", " << t.translation.y() << ", " << t.translation.z() << "]}";
 }
 
 }  // namespace station::core

@@ -1,9 +1,8 @@
 // Linear + Gauss-Newton triangulation (Hartley & Zisserman ch. 12).
 #include "core/triangulation.h"
 
-#include <cmath>
-
 #include <Eigen/Dense>
+#include <cmath>
 
 namespace station::core {
 namespace {
@@ -65,8 +64,7 @@ std::optional<Triangulated> Triangulate(const std::vector<ViewObservation>& view
       const Eigen::Vector2d proj = h.head<2>() / h.z();
       r.segment<2>(2 * i) = proj - v.pixel;
       // d(proj)/dX = (P_{0:1,0:2} - proj * P_{2,0:2}) / w
-      J.block<2, 3>(2 * i, 0) =
-          (v.P.block<2, 3>(0, 0) - proj * v.P.block<1, 3>(2, 0)) / h.z();
+      J.block<2, 3>(2 * i, 0) = (v.P.block<2, 3>(0, 0) - proj * v.P.block<1, 3>(2, 0)) / h.z();
     }
     const Eigen::Vector3d step = (J.transpose() * J).ldlt().solve(-J.transpose() * r);
     if (!step.allFinite()) break;

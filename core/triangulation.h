@@ -1,10 +1,9 @@
 // N-view triangulation of one point from ideal (undistorted) pixels.
 #pragma once
 
+#include <Eigen/Core>
 #include <optional>
 #include <vector>
-
-#include <Eigen/Core>
 
 #include "core/camera.h"
 
@@ -17,13 +16,13 @@ struct ViewObservation {
 };
 
 struct TriangulationOptions {
-  int max_iterations = 10;              // Gauss-Newton steps after the linear solution
-  double min_ray_angle_deg = 1.0;       // below this the rays are "parallel": no answer
+  int max_iterations = 10;         // Gauss-Newton steps after the linear solution
+  double min_ray_angle_deg = 1.0;  // below this the rays are "parallel": no answer
 };
 
 struct Triangulated {
   Eigen::Vector3d point_in_world;
-  std::vector<double> residuals_px;     // per view, same order as the input
+  std::vector<double> residuals_px;  // per view, same order as the input
   double rms_px = 0.0;
 };
 

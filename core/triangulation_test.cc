@@ -1,9 +1,9 @@
 // Tests of N-view triangulation.
 #include "core/triangulation.h"
 
-#include <random>
-
 #include <gtest/gtest.h>
+
+#include <random>
 
 #include "tests/support/matchers.h"
 #include "tests/support/synthetic_rig.h"
@@ -19,7 +19,8 @@ std::vector<ViewObservation> Views(const std::vector<Camera>& cams, const Eigen:
   std::vector<ViewObservation> views;
   for (const auto& c : cams) {
     const Eigen::Vector2d px = (c.ideal_projection() * X.homogeneous()).hnormalized();
-    views.push_back({c.ideal_projection(), px + (noise_px > 0 ? Eigen::Vector2d(n(rng), n(rng)) : Eigen::Vector2d::Zero())});
+    views.push_back({c.ideal_projection(), px + (noise_px > 0 ? Eigen::Vector2d(n(rng), n(rng))
+                                                              : Eigen::Vector2d::Zero())});
   }
   return views;
 }
@@ -30,7 +31,8 @@ TEST(Triangulate, ExactRoundTripForRandomRigsAndPoints) {
     std::mt19937 rng(seed);
     std::uniform_int_distribution<int> ncam(2, 6);
     std::uniform_real_distribution<double> u(-250, 250);
-    const auto rig = station::testing::MakeRig({.num_cameras = ncam(rng), .spread_deg = 50, .distortion = false});
+    const auto rig = station::testing::MakeRig(
+        {.num_cameras = ncam(rng), .spread_deg = 50, .distortion = false});
     const Eigen::Vector3d X = rig.workspace_centre + Eigen::Vector3d(u(rng), u(rng), u(rng));
     auto t = Triangulate(Views(rig.cameras, X, 0, rng));
     ASSERT_TRUE(t.has_value());
@@ -65,7 +67,8 @@ TEST(Triangulate, NothingForOneViewOrParallelRays) {
   EXPECT_FALSE(Triangulate({views[0]}).has_value());
   EXPECT_FALSE(Triangulate({}).has_value());
   // Two cameras 0.5 mm apart looking at a point 900 mm away: rays ~0.03 deg apart.
-  auto close = station::testing::MakeRig({.num_cameras = 2, .spread_deg = 0.03, .distortion = false});
+  auto close =
+      station::testing::MakeRig({.num_cameras = 2, .spread_deg = 0.03, .distortion = false});
   EXPECT_FALSE(Triangulate(Views(close.cameras, close.workspace_centre, 0, rng)).has_value());
 }
 

@@ -1,10 +1,10 @@
 // The geometric pipeline (undistort, triangulate, rigid fit) on the synthetic
 // rig with exact calibration reaches the Cramér-Rao floor of the tip error.
+#include <gtest/gtest.h>
+
 #include <cmath>
 #include <cstdio>
 #include <random>
-
-#include <gtest/gtest.h>
 
 #include "core/rigid_fit.h"
 #include "core/triangulation.h"

@@ -14,11 +14,14 @@ namespace station::core {
 
 Result<std::string> ReadTextFile(const std::filesystem::path& path, size_t max_bytes) {
   std::error_code ec;
-  if (!std::filesystem::exists(path, ec)) return Fail("cannot read '" + path.string() + "': no such file");
-  if (std::filesystem::is_directory(path, ec)) return Fail("cannot read '" + path.string() + "': it is a directory");
+  if (!std::filesystem::exists(path, ec))
+    return Fail("cannot read '" + path.string() + "': no such file");
+  if (std::filesystem::is_directory(path, ec))
+    return Fail("cannot read '" + path.string() + "': it is a directory");
   const auto size = std::filesystem::file_size(path, ec);
   if (!ec && size > max_bytes) {
-    return Fail("cannot read '" + path.string() + "': file is larger than " + std::to_string(max_bytes) + " bytes");
+    return Fail("cannot read '" + path.string() + "': file is larger than " +
+                std::to_string(max_bytes) + " bytes");
   }
   std::ifstream in(path, std::ios::binary);
   if (!in) return Fail("cannot read '" + path.string() + "': " + std::strerror(errno));
@@ -32,7 +35,8 @@ Status WriteFileAtomic(const std::filesystem::path& path, std::string_view conte
   const std::filesystem::path dir = path.has_parent_path() ? path.parent_path() : ".";
   std::error_code ec;
   if (!std::filesystem::is_directory(dir, ec)) {
-    return Fail("cannot write '" + path.string() + "': folder '" + dir.string() + "' does not exist");
+    return Fail("cannot write '" + path.string() + "': folder '" + dir.string() +
+                "' does not exist");
   }
   std::random_device rd;
   const std::filesystem::path tmp =
@@ -73,9 +77,15 @@ Result<T> Load(const std::filesystem::path& path, Parse parse) {
 }
 }  // namespace
 
-Result<Calibration> LoadCalibration(const std::filesystem::path& p) { return Load<Calibration>(p, ParseCalibration); }
-Result<ToolDefinition> LoadTool(const std::filesystem::path& p) { return Load<ToolDefinition>(p, ParseTool); }
-Result<PointSet> LoadPointSet(const std::filesystem::path& p) { return Load<PointSet>(p, ParsePointSet); }
+Result<Calibration> LoadCalibration(const std::filesystem::path& p) {
+  return Load<Calibration>(p, ParseCalibration);
+}
+Result<ToolDefinition> LoadTool(const std::filesystem::path& p) {
+  return Load<ToolDefinition>(p, ParseTool);
+}
+Result<PointSet> LoadPointSet(const std::filesystem::path& p) {
+  return Load<PointSet>(p, ParsePointSet);
+}
 Result<PointObservations> LoadPointObservations(const std::filesystem::path& p) {
   return Load<PointObservations>(p, ParsePointObservations);
 }

@@ -3,11 +3,10 @@
 // observations, and the Cramér-Rao floor of the tip error.
 #pragma once
 
+#include <Eigen/Core>
 #include <map>
 #include <random>
 #include <vector>
-
-#include <Eigen/Core>
 
 #include "core/camera.h"
 #include "core/files.h"
@@ -20,11 +19,11 @@ struct RigOptions {
   int num_cameras = 2;
   int width = 1920;
   int height = 1080;
-  double focal_px = 1300.0;       // ~73 deg horizontal field of view at 1080p
-  double distance_mm = 750.0;     // camera centre to workspace centre
-  double elevation_deg = 35.0;    // cameras look down at the workspace
-  double spread_deg = 90.0;       // azimuth between neighbouring cameras
-  bool distortion = true;         // Pi Camera V2-like lens distortion
+  double focal_px = 1300.0;     // ~73 deg horizontal field of view at 1080p
+  double distance_mm = 750.0;   // camera centre to workspace centre
+  double elevation_deg = 35.0;  // cameras look down at the workspace
+  double spread_deg = 90.0;     // azimuth between neighbouring cameras
+  bool distortion = true;       // Pi Camera V2-like lens distortion
 };
 
 struct Rig {
@@ -56,7 +55,8 @@ core::RigidTransform ScriptedToolPose(const Rig& rig, double t_s);
 // Raw (distorted) pixels of the tool's markers in `camera`, each perturbed by
 // isotropic Gaussian noise of `noise_px` per axis; markers outside the image or
 // behind the camera are left out.
-std::map<int, Eigen::Vector2d> ObserveMarkers(const core::Camera& camera, const core::ToolDefinition& tool,
+std::map<int, Eigen::Vector2d> ObserveMarkers(const core::Camera& camera,
+                                              const core::ToolDefinition& tool,
                                               const core::RigidTransform& world_from_tool,
                                               double noise_px, std::mt19937& rng);
 
