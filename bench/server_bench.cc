@@ -1,0 +1,229 @@
+// Benchmark of station-server (issue 4 targets): server-side pose latency
+// with 4 cameras x 120 Hz and 50 live clients on loopback, single-core
+// ingestion rate and CPU per camera-frame, and the tip RMS on the synthetic
+// rig against its Cramér-Rao noise floor computed in the same run.
+#include <sys/resource.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <random>
+#include <thread>
+
+#include <CLI/CLI.hpp>
+#include <spdlog/spdlog.h>
+
+#include "core/protocol.h"
+#include "server/station_server.h"
+#include "server/tracking/pose_estimator.h"
+#include "server/tracking/synchroniser.h"
+#include "tests/support/server_rig.h"
+#include "tests/support/ws_client.h"
+
+namespace {
+
+using namespace station;
+using namespace std::chrono_literals;
+
+int64_t SteadyUs() {
+  return std::chrono::duration_cast<std::chrono::microseconds>(
+             std::chrono::steady_clock::now().time_since_epoch())
+      .count();
+}
+int64_t SystemUs() {
+  return std::chrono::duration_cast<std::chrono::microseconds>(
+             std::chrono::system_clock::now().time_since_epoch())
+      .count();
+}
+double CpuSeconds(int who) {
+  rusage u{};
+  getrusage(who, &u);
+  return static_cast<double>(u.ru_utime.tv_sec + u.ru_stime.tv_sec) +
+         1e-6 * static_cast<double>(u.ru_utime.tv_usec + u.ru_stime.tv_usec);
+}
+double Quantile(std::vector<double> v, double q) {
+  if (v.empty()) return NAN;
+  std::sort(v.begin(), v.end());
+  return v[static_cast<size_t>(q * static_cast<double>(v.size() - 1) + 0.5)];
+}
+
+// 1. Latency on loopback.
+void LatencyBench(int cameras, double fps, int clients, double seconds) {
+  testing::ServerRigOptions o;
+  o.num_cameras = cameras;
+  o.spread_deg = 40;
+  const auto rig = testing::MakeServerRig(o);
+  server::StationServerOptions options;
+  options.port = 0;
+  options.agent_token = "bench-token-123456";
+  options.tracking.sync.fps = fps;
+  server::StationServer srv(testing::ServerRigCalibration(rig), rig.tool, options);
+  if (auto s = srv.Start(); !s.ok()) {
+    std::fprintf(stderr, "bench: %s\n", s.error().message.c_str());
+    return;
+  }
+  std::vector<std::unique_ptr<testing::WsClient>> live;
+  for (int i = 0; i < clients; ++i) live.push_back(testing::WsClient::Connect(srv.port(), {}));
+  std::vector<std::unique_ptr<testing::WsClient>> agents;
+  for (int c = 0; c < cameras; ++c) {
+    testing::WsConnectOptions a;
+    a.target = "/ws/agent";
+    a.bearer_token = options.agent_token;
+    agents.push_back(testing::WsClient::Connect(srv.port(), a));
+    const auto& cam = rig.cameras[static_cast<size_t>(c)];
+    agents.back()->Send(core::Encode(core::HelloMessage{cam.name(), cam.width(), cam.height(), fps, "bench"}));
+  }
+  std::this_thread::sleep_for(200ms);
+  // Pre-encode the frames so the agents' own work does not perturb timing.
+  std::mt19937 rng(11);
+  const int n = static_cast<int>(seconds * fps);
+  const int64_t period_us = static_cast<int64_t>(1e6 / fps);
+  const int64_t t0 = SystemUs();
+  std::vector<std::vector<std::string>> frames(static_cast<size_t>(n));
+  for (int i = 0; i < n; ++i) {
+    const auto truth = testing::ScriptedProbePose(rig, i / fps);
+    for (int c = 0; c < cameras; ++c) {
+      frames[static_cast<size_t>(i)].push_back(core::Encode(
+          testing::ObserveFrame(rig, static_cast<size_t>(c), truth, i, t0 + i * period_us, 0.5, rng)));
+    }
+  }
+  std::vector<int64_t> sent_us(static_cast<size_t>(n));
+  const double cpu0 = CpuSeconds(RUSAGE_SELF);
+  const auto start = std::chrono::steady_clock::now();
+  for (int i = 0; i < n; ++i) {
+    for (int c = 0; c < cameras; ++c) agents[static_cast<size_t>(c)]->Send(frames[static_cast<size_t>(i)][static_cast<size_t>(c)]);
+    sent_us[static_cast<size_t>(i)] = SteadyUs();
+    std::this_thread::sleep_until(start + std::chrono::microseconds((i + 1) * period_us));
+  }
+  std::this_thread::sleep_for(300ms);
+  const double cpu = CpuSeconds(RUSAGE_SELF) - cpu0;
+  std::vector<double> server_us, end_to_end_us;
+  size_t poses = 0;
+  for (size_t k = 0; k < live.size(); ++k) {
+    while (auto m = live[k]->NextTimed(0ms)) {
+      if (m->first.find("\"type\":\"pose\"") == std::string::npos) continue;
+      auto p = core::ParsePoseMessage(m->first);
+      if (!p.ok()) continue;
+      ++poses;
+      server_us.push_back(static_cast<double>(p->latency_us));
+      const int64_t i = (p->t_us - t0 + period_us / 2) / period_us;
+      if (i >= 0 && i < n) end_to_end_us.push_back(static_cast<double>(m->second - sent_us[static_cast<size_t>(i)]));
+    }
+  }
+  const auto stats = srv.tracking_stats();
+  std::printf("latency: %d cameras x %.0f Hz, %d live clients, %.1f s, %lld frames in, %lld poses out "
+              "(%lld visible), %zu pose messages received, %lld dropped for slow clients\n",
+              cameras, fps, clients, seconds, static_cast<long long>(srv.metrics().frames_in.load()),
+              static_cast<long long>(stats.poses_out), static_cast<long long>(stats.poses_visible), poses,
+              static_cast<long long>(srv.metrics().live_dropped.load()));
+  std::printf("  server-side (last frame of a set read -> pose handed to the clients' queues), from "
+              "latency_us: p50 %.0f us, p99 %.0f us, max %.0f us\n",
+              Quantile(server_us, 0.5), Quantile(server_us, 0.99), Quantile(server_us, 1.0));
+  std::printf("  end to end (agents' send of the set -> each client's read, two loopback hops, "
+              "client threads included): p50 %.0f us, p99 %.0f us\n",
+              Quantile(end_to_end_us, 0.5), Quantile(end_to_end_us, 0.99));
+  std::printf("  process CPU (server + %d agents + %d clients in this process): %.1f us per camera-frame\n",
+              cameras, clients, 1e6 * cpu / (static_cast<double>(n) * cameras));
+  srv.Stop();
+}
+
+// 2. Ingestion on one core: decode + validate + synchronise + pose + encode.
+void IngestionBench(int cameras, int sets) {
+  testing::ServerRigOptions o;
+  o.num_cameras = cameras;
+  o.spread_deg = 40;
+  const auto rig = testing::MakeServerRig(o);
+  std::mt19937 rng(5);
+  std::vector<std::string> texts;
+  const int64_t period_us = 8333;
+  for (int i = 0; i < sets; ++i) {
+    const auto truth = testing::ScriptedProbePose(rig, i / 120.0);
+    for (int c = 0; c < cameras; ++c) {
+      texts.push_back(core::Encode(testing::ObserveFrame(rig, static_cast<size_t>(c), truth, i, i * period_us, 0.5, rng)));
+    }
+  }
+  server::SynchroniserOptions so;
+  so.fps = 120;
+  server::Synchroniser sync(static_cast<size_t>(cameras), so);
+  server::PoseEstimator estimator(rig.cameras, rig.tool);
+  size_t bytes = 0, visible = 0;
+  const double cpu0 = CpuSeconds(RUSAGE_THREAD);
+  const auto start = std::chrono::steady_clock::now();
+  for (size_t k = 0; k < texts.size(); ++k) {
+    auto msg = core::ParseAgentMessage(texts[k]);
+    auto& frame = std::get<core::FrameMessage>(*msg);
+    const size_t cam = k % static_cast<size_t>(cameras);
+    if (!core::ValidateFrameForImage(frame, 1920, 1080).ok()) continue;
+    for (const auto& set : sync.Add(server::TimedFrame{cam, std::move(frame), SteadyUs()}, SteadyUs())) {
+      const auto pose = estimator.Estimate(set);
+      visible += pose.visible ? 1 : 0;
+      bytes += core::Encode(pose).size();
+    }
+  }
+  const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  const double cpu = CpuSeconds(RUSAGE_THREAD) - cpu0;
+  const double frames = static_cast<double>(texts.size());
+  std::printf("ingestion (one thread: JSON decode, validation, synchroniser, undistort, triangulation, fit, "
+              "filter, pose encode): %d cameras, %.0f frames, %zu visible poses, %zu bytes\n",
+              cameras, frames, visible, bytes);
+  std::printf("  %.0f frames/s wall, %.0f frames/s per CPU-second, %.2f us CPU per camera-frame\n",
+              frames / wall, frames / cpu, 1e6 * cpu / frames);
+}
+
+// 3. Tip RMS against the noise floor.
+void AccuracyBench(int cameras, double noise_px, int poses, int trials) {
+  testing::ServerRigOptions o;
+  o.num_cameras = cameras;
+  o.spread_deg = cameras > 2 ? 40 : 60;
+  const auto rig = testing::MakeServerRig(o);
+  server::PoseEstimatorOptions eo;
+  eo.filter = false;  // the floor is for a single measurement
+  server::PoseEstimator estimator(rig.cameras, rig.tool, eo);
+  std::mt19937 rng(2025);
+  double err2 = 0, floor2 = 0;
+  int count = 0, invisible = 0;
+  for (int p = 0; p < poses; ++p) {
+    const auto truth = testing::ScriptedProbePose(rig, 8.0 * p / poses);
+    const Eigen::Vector3d tip = truth * rig.tool.tip_in_tool;
+    const double floor = testing::TipErrorFloorMm(rig.cameras, rig.tool, truth, noise_px);
+    for (int t = 0; t < trials; ++t) {
+      server::FrameSet set;
+      for (size_t c = 0; c < rig.cameras.size(); ++c) {
+        set.frames.push_back({c, testing::ObserveFrame(rig, c, truth, 0, 0, noise_px, rng), 0});
+      }
+      const auto pose = estimator.Estimate(set);
+      if (!pose.visible) {
+        ++invisible;
+        continue;
+      }
+      err2 += (pose.tip - tip).squaredNorm();
+      floor2 += floor * floor;
+      ++count;
+    }
+  }
+  const double rms = std::sqrt(err2 / count), floor = std::sqrt(floor2 / count);
+  std::printf("accuracy: %d cameras, exact calibration, %.2f px noise, %d poses x %d trials (%d invisible): "
+              "tip RMS %.4f mm, Cramer-Rao floor %.4f mm, ratio %.3f (target <= 1.10)\n",
+              cameras, noise_px, poses, trials, invisible, rms, floor, rms / floor);
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"station-server benchmark"};
+  int cameras = 4, clients = 50;
+  double fps = 120, seconds = 5;
+  app.add_option("--cameras", cameras)->capture_default_str();
+  app.add_option("--fps", fps)->capture_default_str();
+  app.add_option("--clients", clients)->capture_default_str();
+  app.add_option("--seconds", seconds)->capture_default_str();
+  CLI11_PARSE(app, argc, argv);
+  spdlog::set_level(spdlog::level::warn);
+  std::printf("hardware threads: %u\n", std::thread::hardware_concurrency());
+  AccuracyBench(2, 0.5, 40, 50);
+  AccuracyBench(4, 0.5, 40, 50);
+  IngestionBench(cameras, 20000);
+  LatencyBench(cameras, fps, clients, seconds);
+  return 0;
+}

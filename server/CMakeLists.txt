@@ -1,0 +1,33 @@
+# station_server: tracking pipeline, network layer and REST routes;
+# station-server: the executable.
+
+# Tracking: pure-ish numerical code and its thread, no networking.
+station_add_library(NAME station_server_tracking
+  SRCS tracking/synchroniser.cc tracking/pose_estimator.cc tracking/camera_registry.cc
+       tracking/tracking_pipeline.cc
+  DEPS station_core spdlog::spdlog Threads::Threads)
+
+# Network layer. Beast TUs are few and heavy; everything Beast-free (routes,
+# hub, metrics, files) compiles on its own.
+station_add_library(NAME station_server
+  SRCS metrics.cc view_provider.cc replay.cc station_server.cc
+       net/router.cc net/static_files.cc net/hub.cc net/server_context.cc
+       net/http_session.cc net/agent_session.cc net/live_session.cc
+  DEPS station_server_tracking station_core Boost::headers spdlog::spdlog Threads::Threads)
+# Asio without its deprecated parts; Beast headers are system includes.
+target_compile_definitions(station_server PUBLIC BOOST_ASIO_NO_DEPRECATED BOOST_BEAST_USE_STD_STRING_VIEW)
+
+station_add_executable(NAME station-server OUTPUT_NAME station-server
+  SRCS app/main.cc app/agent_token.cc app/demo_data.cc
+  DEPS station_server station_core_io CLI11::CLI11 PkgConfig::SODIUM)
+target_compile_definitions(station-server PRIVATE STATION_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+
+station_add_test(NAME server_tracking_test
+  SRCS tracking/synchroniser_test.cc tracking/pose_estimator_test.cc
+       tracking/tracking_pipeline_test.cc
+  DEPS station_server_tracking station_server_test_rig)
+
+station_add_test(NAME server_net_test
+  SRCS net/router_test.cc net/static_files_test.cc net/hub_test.cc metrics_test.cc
+       app/agent_token_test.cc app/agent_token.cc app/demo_data.cc
+  DEPS station_server station_core_io PkgConfig::SODIUM)

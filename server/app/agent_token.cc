@@ -1,0 +1,70 @@
+// Agent token resolution and generation.
+#include "server/app/agent_token.h"
+
+#include <sys/stat.h>
+
+#include <sodium.h>
+
+#include "core/io/file_io.h"
+
+namespace station::server {
+namespace {
+
+core::Status CheckToken(const std::string& token, const std::string& source) {
+  if (token.size() < 8 || token.size() > 256) {
+    return core::Fail(source + ": the agent token must be 8 to 256 characters");
+  }
+  for (unsigned char c : token) {
+    if (c <= 0x20 || c >= 0x7f) return core::Fail(source + ": the agent token must be printable ASCII without spaces");
+  }
+  return core::OkStatus();
+}
+
+}  // namespace
+
+std::string GenerateToken() {
+  STATION_CHECK(sodium_init() >= 0, "libsodium failed to initialise");
+  unsigned char bytes[32];
+  randombytes_buf(bytes, sizeof bytes);
+  static constexpr char kHex[] = "0123456789abcdef";
+  std::string out;
+  for (unsigned char b : bytes) {
+    out.push_back(kHex[b >> 4]);
+    out.push_back(kHex[b & 15]);
+  }
+  return out;
+}
+
+core::Result<AgentToken> ResolveAgentToken(const std::string& flag, const char* env,
+                                           const std::filesystem::path& data_dir) {
+  if (!flag.empty()) {
+    STATION_RETURN_IF_ERROR(CheckToken(flag, "--agent-token"));
+    return AgentToken{flag, "--agent-token", false};
+  }
+  if (env != nullptr && *env != '\0') {
+    STATION_RETURN_IF_ERROR(CheckToken(env, "STATION_AGENT_TOKEN"));
+    return AgentToken{env, "STATION_AGENT_TOKEN", false};
+  }
+  const std::filesystem::path file = data_dir / "agent-token";
+  std::error_code ec;
+  if (std::filesystem::exists(file, ec)) {
+    auto text = core::ReadTextFile(file, 4096);
+    if (!text.ok()) return text.error();
+    std::string token = *text;
+    while (!token.empty() && (token.back() == '\n' || token.back() == '\r')) token.pop_back();
+    STATION_RETURN_IF_ERROR(CheckToken(token, file.string()));
+    return AgentToken{token, file.string(), false};
+  }
+  std::filesystem::create_directories(data_dir, ec);
+  if (ec) return core::Fail("--data: cannot create '" + data_dir.string() + "': " + ec.message());
+  const std::string token = GenerateToken();
+  // A secret: created readable by the station's user only (umask during the
+  // atomic write, so there is no moment it is world-readable).
+  const mode_t old_mask = ::umask(077);
+  const auto written = core::WriteFileAtomic(file, token + "\n");
+  ::umask(old_mask);
+  STATION_RETURN_IF_ERROR(written);
+  return AgentToken{token, file.string(), true};
+}
+
+}  // namespace station::server

@@ -1,0 +1,183 @@
+// station-server: the tracking server of the training station (spec section 5).
+#include <pthread.h>
+#include <signal.h>
+#include <unistd.h>
+
+#include <atomic>
+#include <cstdlib>
+#include <filesystem>
+#include <iostream>
+#include <optional>
+#include <thread>
+#include <vector>
+
+#include <CLI/CLI.hpp>
+#include <spdlog/spdlog.h>
+
+#include "core/io/file_io.h"
+#include "server/app/agent_token.h"
+#include "server/app/demo_data.h"
+#include "server/replay.h"
+#include "server/station_server.h"
+
+#ifndef STATION_SOURCE_DIR
+#define STATION_SOURCE_DIR ""
+#endif
+
+namespace {
+
+namespace fs = std::filesystem;
+
+fs::path ExecutableDir() {
+  std::error_code ec;
+  const fs::path exe = fs::read_symlink("/proc/self/exe", ec);
+  return ec ? fs::path() : exe.parent_path();
+}
+
+// A bundled file (e.g. "data/demo/tool.json" or "web"): beside an installed
+// binary (../share/station/...), in the source tree of a build, or under
+// the current folder. Empty when none exists.
+fs::path FindBundled(const fs::path& relative) {
+  const fs::path exe_dir = ExecutableDir();
+  std::vector<fs::path> candidates;
+  if (!exe_dir.empty()) {
+    candidates.push_back(exe_dir / ".." / "share" / "station" / relative);
+    candidates.push_back(exe_dir / ".." / ".." / ".." / relative);  // build/<preset>/bin
+  }
+  if (const char* src = std::getenv("STATION_SOURCE_DIR"); src && *src) candidates.push_back(fs::path(src) / relative);
+  if (*STATION_SOURCE_DIR) candidates.push_back(fs::path(STATION_SOURCE_DIR) / relative);
+  candidates.push_back(fs::current_path() / relative);
+  for (const auto& c : candidates) {
+    std::error_code ec;
+    if (fs::exists(c, ec)) return fs::weakly_canonical(c, ec);
+  }
+  return {};
+}
+
+int Fail(const std::string& message) {
+  std::cerr << "station-server: " << message << "\n";
+  return 1;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"station-server: synchronises the cameras' marker centroids, triangulates and fits the "
+               "tool, and serves live poses, REST and the web app on one port."};
+  std::string calibration_path, tool_path, ct_path, registration_path, replay_path, bind = "127.0.0.1";
+  std::string data_dir = "./station-data", agent_token_flag, web_dir, log_level = "info";
+  int port = 8080, io_threads = 2;
+  bool replay_fast = false, raw = false;
+  double fps = 30.0;
+  app.add_option("--calibration", calibration_path, "calibration.json (default: the bundled demo rig)");
+  app.add_option("--tool", tool_path, "tool.json (default: the thesis probe)");
+  app.add_option("--ct", ct_path, "CT series folder or volume for the virtual fluoroscopy views");
+  app.add_option("--registration", registration_path, "registration.json (CT from world)");
+  app.add_option("--port", port, "TCP port (0: any free port)")->capture_default_str()->check(CLI::Range(0, 65535));
+  app.add_option("--bind", bind, "address to listen on")->capture_default_str();
+  app.add_option("--data", data_dir, "folder for the database and state")->capture_default_str();
+  app.add_option("--agent-token", agent_token_flag,
+                 "token agents must present (default: env STATION_AGENT_TOKEN, else generated and kept "
+                 "in the data folder)");
+  app.add_option("--replay", replay_path, "feed a recording (*.jsonl of frame messages) through the pipeline");
+  app.add_flag("--replay-fast", replay_fast, "replay as fast as possible instead of at the recorded pace");
+  app.add_option("--web", web_dir, "folder of the web app (default: the bundled web/)");
+  app.add_option("--fps", fps, "nominal camera frame rate; sets the synchronisation window")
+      ->capture_default_str()->check(CLI::Range(1.0, 1000.0));
+  app.add_flag("--raw", raw, "no jitter filter: publish the unfiltered poses");
+  app.add_option("--io-threads", io_threads, "I/O threads")->capture_default_str()->check(CLI::Range(1, 64));
+  app.add_option("--log-level", log_level, "trace, debug, info, warn, error")->capture_default_str();
+  CLI11_PARSE(app, argc, argv);
+
+  spdlog::set_level(spdlog::level::from_str(log_level));
+  if (replay_fast && replay_path.empty()) return Fail("--replay-fast needs --replay FILE");
+
+  // Calibration and tool: files when given, the bundled demo otherwise.
+  station::core::Calibration calibration;
+  if (!calibration_path.empty()) {
+    auto c = station::core::LoadCalibration(calibration_path);
+    if (!c.ok()) return Fail(c.error().message);
+    calibration = std::move(c).value();
+  } else if (fs::path demo = FindBundled("data/demo/calibration.json"); !demo.empty()) {
+    auto c = station::core::LoadCalibration(demo);
+    if (!c.ok()) return Fail(c.error().message);
+    calibration = std::move(c).value();
+    spdlog::info("calibration: bundled demo {}", demo.string());
+  } else {
+    auto c = station::core::ParseCalibration(station::server::DemoCalibrationJson(), "built-in demo calibration");
+    if (!c.ok()) return Fail(c.error().message);
+    calibration = std::move(c).value();
+    spdlog::info("calibration: built-in demo rig (two cameras 'left', 'right')");
+  }
+  if (calibration.cameras.empty()) return Fail("the calibration has no cameras");
+  station::core::ToolDefinition tool = station::core::ThesisProbe();
+  if (!tool_path.empty()) {
+    auto t = station::core::LoadTool(tool_path);
+    if (!t.ok()) return Fail(t.error().message);
+    tool = std::move(t).value();
+  } else if (fs::path demo = FindBundled("data/demo/tool.json"); !demo.empty()) {
+    auto t = station::core::LoadTool(demo);
+    if (!t.ok()) return Fail(t.error().message);
+    tool = std::move(t).value();
+  }
+  if (!registration_path.empty()) {
+    auto r = station::core::LoadRegistration(registration_path);
+    if (!r.ok()) return Fail(r.error().message);
+    spdlog::info("registration: {} (FRE {:.2f} mm)", registration_path, r->fre_mm);
+  }
+  if (!ct_path.empty()) {
+    return Fail("--ct: this build of station-server has no CT module; the C-arm views are unavailable");
+  }
+  std::optional<std::vector<station::core::FrameMessage>> recording;
+  if (!replay_path.empty()) {
+    auto r = station::server::LoadRecording(replay_path);
+    if (!r.ok()) return Fail(r.error().message);
+    recording = std::move(r).value();
+  }
+
+  auto token = station::server::ResolveAgentToken(agent_token_flag, std::getenv("STATION_AGENT_TOKEN"), data_dir);
+  if (!token.ok()) return Fail(token.error().message);
+  if (token->generated) {
+    spdlog::info("agent token: generated and saved in {}", token->source);
+  } else {
+    spdlog::info("agent token: from {}", token->source);
+  }
+
+  station::server::StationServerOptions options;
+  options.bind_address = bind;
+  options.port = static_cast<uint16_t>(port);
+  options.io_threads = io_threads;
+  options.agent_token = token->token;
+  options.web_root = web_dir.empty() ? FindBundled("web") : fs::path(web_dir);
+  if (options.web_root.empty()) spdlog::warn("web app folder not found; only the API is served");
+  options.tracking.sync.fps = fps;
+  options.tracking.estimator.filter = !raw;
+  if (auto status = options.Validate(); !status.ok()) return Fail(status.error().message);
+
+  // Signals are taken by this thread only (sigwait), never by a worker.
+  sigset_t signals;
+  sigemptyset(&signals);
+  sigaddset(&signals, SIGINT);
+  sigaddset(&signals, SIGTERM);
+  pthread_sigmask(SIG_BLOCK, &signals, nullptr);
+
+  station::server::StationServer server(std::move(calibration), std::move(tool), options);
+  if (auto status = server.Start(); !status.ok()) return Fail(status.error().message);
+
+  std::atomic<bool> stop{false};
+  std::thread replay_thread;
+  if (recording) {
+    replay_thread = std::thread([&] {
+      spdlog::info("replay: {} frames from {}{}", recording->size(), replay_path, replay_fast ? " (fast)" : "");
+      const auto summary = station::server::Replay(*recording, server, replay_fast, stop);
+      spdlog::info("replay: finished, {} frames fed, {} rejected", summary.frames, summary.rejected);
+    });
+  }
+  int signal_number = 0;
+  sigwait(&signals, &signal_number);
+  spdlog::info("received {}", signal_number == SIGINT ? "SIGINT" : "SIGTERM");
+  stop = true;
+  if (replay_thread.joinable()) replay_thread.join();
+  server.Stop();
+  return 0;
+}

@@ -1,0 +1,49 @@
+// Server counters and the pose latency histogram, rendered in the Prometheus
+// text exposition format for GET /metrics. Lock-free: updated from the I/O
+// and tracking threads.
+#pragma once
+
+#include <array>
+#include <atomic>
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace station::server {
+
+class Metrics {
+ public:
+  // Upper bounds (us) of the latency histogram buckets; +Inf is implicit.
+  static constexpr std::array<int64_t, 10> kLatencyBucketsUs = {100,  250,  500,   1000,  2000,
+                                                                5000, 10000, 20000, 50000, 100000};
+
+  std::atomic<int64_t> frames_in{0};        // accepted agent frames
+  std::atomic<int64_t> frames_rejected{0};  // agent messages answered with an error
+  std::atomic<int64_t> poses_out{0};        // poses broadcast
+  std::atomic<int64_t> poses_visible{0};
+  std::atomic<int64_t> live_dropped{0};     // poses dropped for slow live clients
+  std::atomic<int64_t> http_requests{0};
+  std::atomic<int64_t> live_clients{0};     // gauge
+  std::atomic<int64_t> agent_clients{0};    // gauge
+
+  void ObserveLatencyUs(int64_t latency_us);
+
+  // Values owned elsewhere, sampled at scrape time.
+  struct Extra {
+    int64_t frames_dropped_at_agents = 0;  // sequence gaps
+    int64_t pipeline_queue_dropped = 0;
+    int64_t late_frames = 0;
+    int64_t incomplete_sets = 0;
+  };
+  std::string RenderPrometheus(const Extra& extra) const;
+
+  // Latency quantile from the histogram (upper bucket bound), for tests/bench.
+  int64_t LatencyCount() const { return latency_count_.load(); }
+
+ private:
+  std::array<std::atomic<int64_t>, kLatencyBucketsUs.size() + 1> latency_buckets_{};
+  std::atomic<int64_t> latency_count_{0};
+  std::atomic<int64_t> latency_sum_us_{0};
+};
+
+}  // namespace station::server

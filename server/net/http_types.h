@@ -1,0 +1,47 @@
+// Plain HTTP request/response values for the REST routes, free of Beast so
+// that routes (here and in the sessions and views code) compile fast and are
+// tested without sockets.
+#pragma once
+
+#include <map>
+#include <string>
+#include <string_view>
+#include <utility>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+namespace station::server {
+
+struct HttpRequest {
+  std::string method;  // "GET", "POST", ...
+  std::string target;  // as sent: path and query
+  std::string path;    // decoded path without the query
+  std::map<std::string, std::string> query;    // decoded
+  std::map<std::string, std::string> headers;  // names in lower case
+  std::map<std::string, std::string> params;   // from the route pattern, e.g. {id}
+  std::string body;
+
+  // Header value or "" (name in lower case).
+  std::string Header(std::string_view name) const;
+};
+
+struct HttpResponse {
+  int status = 200;
+  std::string content_type = "application/json";
+  std::string body;
+  std::vector<std::pair<std::string, std::string>> headers;
+};
+
+// The one place that turns an error into a response: `{"error": message}`
+// with a 4xx/5xx status.
+HttpResponse ErrorResponse(int status, std::string_view message);
+HttpResponse JsonResponse(const nlohmann::json& body, int status = 200);
+
+// Splits "a/b?x=1&y=%20" into path and decoded query parameters. False if the
+// target is malformed (bad percent escape, NUL, not starting with '/').
+bool ParseTarget(std::string_view target, std::string* path,
+                 std::map<std::string, std::string>* query);
+std::string PercentDecode(std::string_view in, bool* ok, bool plus_is_space);
+
+}  // namespace station::server

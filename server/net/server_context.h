@@ -1,0 +1,53 @@
+// What every connection of the server shares: the registry, pipeline, hub,
+// metrics, routes, files and hooks. Plain pointers: the StationServer owns
+// them all and outlives its I/O threads.
+#pragma once
+
+#include <functional>
+#include <string>
+#include <string_view>
+
+#include "core/protocol.h"
+#include "core/result.h"
+#include "server/metrics.h"
+#include "server/net/hub.h"
+#include "server/net/router.h"
+#include "server/net/static_files.h"
+#include "server/tracking/camera_registry.h"
+#include "server/tracking/tracking_pipeline.h"
+
+namespace station::server {
+
+struct StationServerOptions;
+
+struct ServerContext {
+  const StationServerOptions* options = nullptr;
+  CameraRegistry* registry = nullptr;
+  TrackingPipeline* pipeline = nullptr;
+  Hub* hub = nullptr;
+  Metrics* metrics = nullptr;
+  const Router* router = nullptr;
+  const StaticFiles* files = nullptr;
+  core::ProtocolLimits limits;
+  // Runs a task on the worker pool (blocking routes).
+  std::function<void(std::function<void()>)> run_blocking;
+  // Browser `view`/`shot` messages; may be empty.
+  std::function<void(const core::BrowserMessage&)> on_live_message;
+  // The current `cameras` message (sent to a live client when it connects).
+  std::function<std::string()> cameras_message;
+};
+
+// Validates a decoded frame against the camera's calibration (image size)
+// and feeds it to the registry and pipeline. The single ingestion path of
+// agents and replays.
+// `wait_for_room`: block when the tracking queue is full instead of dropping.
+core::Status IngestFrame(ServerContext& context, size_t camera, core::FrameMessage frame,
+                         int64_t receipt_us, bool wait_for_room = false);
+
+// Constant-time comparison of a presented token with the expected one.
+bool TokenMatches(std::string_view expected, std::string_view given);
+
+// The agent token of an upgrade request: `Authorization: Bearer T` or `?token=T`.
+std::string PresentedToken(const HttpRequest& request);
+
+}  // namespace station::server

@@ -1,0 +1,278 @@
+// The station server: wiring of listener, hub, pipeline, routes and timers,
+// and graceful shutdown.
+#include "server/station_server.h"
+
+#include <algorithm>
+#include <atomic>
+#include <mutex>
+#include <chrono>
+#include <thread>
+#include <vector>
+
+#include <boost/asio/executor_work_guard.hpp>
+#include <boost/asio/io_context.hpp>
+#include <boost/asio/post.hpp>
+#include <boost/asio/steady_timer.hpp>
+#include <boost/asio/thread_pool.hpp>
+#include <spdlog/spdlog.h>
+
+#include "server/net/http_session.h"
+#include "server/net/hub.h"
+#include "server/net/server_context.h"
+#include "server/net/static_files.h"
+
+namespace station::server {
+
+namespace asio = boost::asio;
+
+core::Status StationServerOptions::Validate() const {
+  if (agent_token.empty()) return core::Fail("the agent token must not be empty");
+  if (io_threads < 1 || io_threads > 64) return core::Fail("io threads must be 1..64");
+  if (worker_threads < 1 || worker_threads > 64) return core::Fail("worker threads must be 1..64");
+  if (live_queue_capacity == 0) return core::Fail("live queue capacity must be > 0");
+  if (cameras_period_ms <= 0 || ping_period_ms <= 0) return core::Fail("periods must be > 0 ms");
+  if (shutdown_timeout_ms < 0) return core::Fail("shutdown timeout must be >= 0 ms");
+  return tracking.Validate();
+}
+
+struct StationServer::Impl {
+  Impl(core::Calibration calibration, core::ToolDefinition tool, StationServerOptions opts)
+      : options(std::move(opts)),
+        registry(calibration.cameras),
+        hub(calibration.cameras.size()),
+        files(options.web_root),
+        pipeline(calibration.cameras, std::move(tool), options.tracking,
+                 [this](core::PoseMessage pose, const FrameSet& set) { OnPose(std::move(pose), set); }),
+        workers(static_cast<size_t>(options.worker_threads)),
+        work(asio::make_work_guard(ioc)),
+        cameras_timer(ioc) {
+    context.options = &options;
+    context.registry = &registry;
+    context.pipeline = &pipeline;
+    context.hub = &hub;
+    context.metrics = &metrics;
+    context.router = &router;
+    context.files = &files;
+    context.run_blocking = [this](std::function<void()> task) { asio::post(workers, std::move(task)); };
+    context.cameras_message = [this] { return core::Encode(registry.Status(SteadyNowUs())); };
+    AddBuiltinRoutes();
+  }
+
+  void OnPose(core::PoseMessage pose, const FrameSet& set) {
+    const int64_t start_us = SteadyNowUs();
+    pose.latency_us = set.last_receipt_us > 0 ? start_us - set.last_receipt_us : 0;
+    auto text = std::make_shared<const std::string>(core::Encode(pose));
+    hub.Broadcast(text, /*droppable=*/true);
+    metrics.poses_out.fetch_add(1, std::memory_order_relaxed);
+    if (pose.visible) metrics.poses_visible.fetch_add(1, std::memory_order_relaxed);
+    if (set.last_receipt_us > 0) metrics.ObserveLatencyUs(SteadyNowUs() - set.last_receipt_us);
+    for (const auto& observer : observers) observer(pose);
+  }
+
+  void ScheduleCameras() {
+    cameras_timer.expires_after(std::chrono::milliseconds(options.cameras_period_ms));
+    cameras_timer.async_wait([this](const boost::system::error_code& ec) {
+      if (ec || stopping.load()) return;
+      hub.Broadcast(std::make_shared<const std::string>(context.cameras_message()), false);
+      ScheduleCameras();
+    });
+  }
+
+  nlohmann::json CamerasJson() const {
+    const auto status = registry.Status(SteadyNowUs());
+    nlohmann::json out = nlohmann::json::array();
+    for (size_t i = 0; i < status.cameras.size(); ++i) {
+      const auto& c = registry.cameras()[i];
+      const auto& s = status.cameras[i];
+      out.push_back({{"name", c.name()},
+                     {"width", c.width()},
+                     {"height", c.height()},
+                     {"model", c.has_model() ? "pinhole" : "dlt"},
+                     {"rms_px", c.rms_px()},
+                     {"connected", s.connected},
+                     {"fps", s.fps},
+                     {"frames", s.frames},
+                     {"dropped_frames", s.dropped_frames},
+                     {"clock_offset_us", s.clock_offset_us},
+                     {"markers_seen", s.markers_seen},
+                     {"last_frame_age_ms", s.last_frame_age_ms}});
+    }
+    return out;
+  }
+
+  void AddBuiltinRoutes() {
+    router.Add("GET", "/api/health", [this](const HttpRequest&) {
+      const auto status = registry.Status(SteadyNowUs());
+      int connected = 0;
+      for (const auto& c : status.cameras) connected += c.connected ? 1 : 0;
+      return JsonResponse({{"status", "ok"},
+                           {"uptime_s", static_cast<double>(SteadyNowUs() - started_us) * 1e-6},
+                           {"cameras", status.cameras.size()},
+                           {"cameras_connected", connected},
+                           {"live_clients", metrics.live_clients.load()},
+                           {"poses_out", metrics.poses_out.load()}});
+    });
+    router.Add("GET", "/api/cameras", [this](const HttpRequest&) { return JsonResponse(CamerasJson()); });
+    router.Add("GET", "/metrics", [this](const HttpRequest&) {
+      Metrics::Extra extra;
+      for (const auto& c : registry.Status(SteadyNowUs()).cameras) extra.frames_dropped_at_agents += c.dropped_frames;
+      const auto stats = pipeline.stats();
+      extra.pipeline_queue_dropped = stats.frames_dropped;
+      extra.late_frames = stats.sync.late_frames;
+      extra.incomplete_sets = stats.sync.incomplete_sets;
+      HttpResponse r;
+      r.content_type = "text/plain; version=0.0.4; charset=utf-8";
+      r.body = metrics.RenderPrometheus(extra);
+      return r;
+    });
+  }
+
+  StationServerOptions options;
+  CameraRegistry registry;
+  Hub hub;
+  Metrics metrics;
+  Router router;
+  StaticFiles files;
+  std::vector<PoseObserver> observers;
+  ServerContext context;
+  TrackingPipeline pipeline;
+  asio::thread_pool workers;
+  // Declared after everything the sessions reference, so it is destroyed
+  // (with any session it still holds) before them.
+  asio::io_context ioc;
+  asio::executor_work_guard<asio::io_context::executor_type> work;
+  asio::steady_timer cameras_timer;
+  std::shared_ptr<Listener> listener;
+  std::vector<std::thread> threads;
+  std::atomic<bool> started{false};
+  std::atomic<bool> stopping{false};
+  int64_t started_us = SteadyNowUs();
+  std::vector<size_t> fed_cameras;  // cameras marked live by FeedFrame
+  std::mutex feed_mutex;
+};
+
+StationServer::StationServer(core::Calibration calibration, core::ToolDefinition tool,
+                             StationServerOptions options) {
+  STATION_CHECK(!calibration.cameras.empty(), "station server: the calibration has no cameras");
+  const auto status = options.Validate();
+  STATION_CHECK(status.ok(), status.ok() ? std::string() : status.error().message);
+  impl_ = std::make_unique<Impl>(std::move(calibration), std::move(tool), std::move(options));
+}
+
+StationServer::~StationServer() { Stop(); }
+
+Router& StationServer::router() { return impl_->router; }
+
+void StationServer::AddPoseObserver(PoseObserver observer) {
+  STATION_CHECK(!impl_->started.load(), "pose observers are added before Start()");
+  impl_->observers.push_back(std::move(observer));
+}
+
+void StationServer::SetLiveMessageHandler(LiveMessageHandler handler) {
+  STATION_CHECK(!impl_->started.load(), "the live message handler is set before Start()");
+  impl_->context.on_live_message = std::move(handler);
+}
+
+void StationServer::SetViewProvider(std::shared_ptr<const ViewProvider> provider) {
+  STATION_CHECK(!impl_->started.load(), "the view provider is set before Start()");
+  STATION_CHECK(provider != nullptr, "view provider must not be null");
+  RegisterViewRoutes(impl_->router, std::move(provider));
+}
+
+core::Status StationServer::Start() {
+  STATION_CHECK(!impl_->started.load(), "station server started twice");
+  impl_->listener = std::make_shared<Listener>(impl_->ioc, impl_->context);
+  STATION_RETURN_IF_ERROR(impl_->listener->Open(impl_->options.bind_address, impl_->options.port));
+  impl_->started = true;
+  impl_->started_us = SteadyNowUs();
+  impl_->pipeline.Start();
+  impl_->listener->Run();
+  impl_->ScheduleCameras();
+  for (int i = 0; i < impl_->options.io_threads; ++i) {
+    impl_->threads.emplace_back([this] {
+      // The connection boundary of last resort: handlers report errors by
+      // error_code, so anything thrown here is a bug; log it and keep serving.
+      for (;;) {
+        try {
+          impl_->ioc.run();
+          return;
+        } catch (const std::exception& e) {
+          spdlog::error("server: unexpected exception on an I/O thread: {}", e.what());
+        }
+      }
+    });
+  }
+  spdlog::info("station-server listening on http://{}:{}/", impl_->options.bind_address, port());
+  return core::OkStatus();
+}
+
+void StationServer::Stop() {
+  Impl& s = *impl_;
+  if (!s.started.load() || s.stopping.exchange(true)) return;
+  spdlog::info("station-server: shutting down");
+  // 1. Stop accepting. 2. Close frames to every connection (agents first, so
+  // no frame arrives after the pipeline drained). 3. Drain the pipeline; its
+  // last poses still go out to clients that have not closed yet. 4. Wait for
+  // the connections to finish, then stop the I/O threads.
+  s.listener->Stop();
+  s.hub.CloseAll();
+  s.pipeline.Stop();
+  asio::post(s.ioc, [&s] { s.cameras_timer.cancel(); });
+  s.work.reset();
+  const auto deadline =
+      std::chrono::steady_clock::now() + std::chrono::milliseconds(s.options.shutdown_timeout_ms);
+  while (s.hub.ConnectionCount() > 0 && std::chrono::steady_clock::now() < deadline) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+  if (s.hub.ConnectionCount() > 0) {
+    spdlog::warn("station-server: {} connection(s) did not close in time; stopping anyway",
+                 s.hub.ConnectionCount());
+  }
+  s.ioc.stop();
+  for (auto& t : s.threads) t.join();
+  s.threads.clear();
+  s.workers.join();
+  spdlog::info("station-server: stopped");
+}
+
+uint16_t StationServer::port() const { return impl_->listener ? impl_->listener->port() : 0; }
+
+void StationServer::BroadcastEvent(std::string json_text) {
+  impl_->hub.Broadcast(std::make_shared<const std::string>(std::move(json_text)), false);
+}
+
+bool StationServer::PushConfig(const std::string& camera, const core::ConfigMessage& config) {
+  auto index = impl_->registry.IndexOf(camera);
+  if (!index) return false;
+  auto agent = impl_->hub.Agent(*index);
+  if (!agent) return false;
+  agent->Send(core::Encode(config));
+  return true;
+}
+
+core::Status StationServer::FeedFrame(const core::FrameMessage& frame) {
+  auto index = impl_->registry.IndexOf(frame.camera);
+  if (!index) return core::Fail("frame: unknown camera '" + frame.camera + "'");
+  {
+    std::lock_guard lock(impl_->feed_mutex);
+    auto& fed = impl_->fed_cameras;
+    if (std::find(fed.begin(), fed.end(), *index) == fed.end()) {
+      fed.push_back(*index);
+      impl_->pipeline.CameraConnected(*index);
+    }
+  }
+  return IngestFrame(impl_->context, *index, frame, SteadyNowUs(), /*wait_for_room=*/true);
+}
+
+void StationServer::EndFeed() {
+  std::lock_guard lock(impl_->feed_mutex);
+  for (size_t c : impl_->fed_cameras) impl_->pipeline.CameraLost(c);
+  impl_->fed_cameras.clear();
+  impl_->pipeline.Flush();
+}
+
+const CameraRegistry& StationServer::cameras() const { return impl_->registry; }
+const Metrics& StationServer::metrics() const { return impl_->metrics; }
+TrackingPipelineStats StationServer::tracking_stats() const { return impl_->pipeline.stats(); }
+
+}  // namespace station::server

@@ -1,0 +1,76 @@
+// Per-camera live status.
+#include "server/tracking/camera_registry.h"
+
+#include <climits>
+
+namespace station::server {
+
+CameraRegistry::CameraRegistry(std::vector<core::Camera> cameras)
+    : cameras_(std::move(cameras)), states_(cameras_.size()) {}
+
+std::optional<size_t> CameraRegistry::IndexOf(std::string_view name) const {
+  for (size_t i = 0; i < cameras_.size(); ++i) {
+    if (cameras_[i].name() == name) return i;
+  }
+  return std::nullopt;
+}
+
+void CameraRegistry::OnConnected(size_t camera, double fps, const std::string& agent, int64_t) {
+  std::lock_guard lock(mutex_);
+  State& s = states_.at(camera);
+  ++s.connections;
+  s.agent = agent;
+  s.nominal_fps = fps;
+  // A new agent restarts its sequence numbers: no false gap.
+  s.last_seq.reset();
+}
+
+void CameraRegistry::OnDisconnected(size_t camera) {
+  std::lock_guard lock(mutex_);
+  State& s = states_.at(camera);
+  if (s.connections > 0) --s.connections;
+}
+
+void CameraRegistry::OnFrame(size_t camera, const core::FrameMessage& frame, int64_t now_us) {
+  std::lock_guard lock(mutex_);
+  State& s = states_.at(camera);
+  ++s.frames;
+  if (s.last_seq && frame.seq > *s.last_seq + 1) s.dropped += frame.seq - *s.last_seq - 1;
+  s.last_seq = frame.seq;
+  if (s.last_frame_us != INT64_MIN && now_us > s.last_frame_us) {
+    const double inst = 1e6 / static_cast<double>(now_us - s.last_frame_us);
+    // Time constant of ~30 frames: steady on screen, follows a rate change.
+    s.fps = s.fps == 0 ? inst : s.fps + (inst - s.fps) / 30.0;
+  }
+  s.last_frame_us = now_us;
+  s.markers_seen = static_cast<int>(frame.markers.size());
+}
+
+void CameraRegistry::OnClockOffset(size_t camera, int64_t offset_us, int64_t round_trip_us) {
+  std::lock_guard lock(mutex_);
+  State& s = states_.at(camera);
+  s.clock_offset_us = offset_us;
+  s.round_trip_us = round_trip_us;
+}
+
+core::CamerasMessage CameraRegistry::Status(int64_t now_us) const {
+  std::lock_guard lock(mutex_);
+  core::CamerasMessage m;
+  for (size_t i = 0; i < cameras_.size(); ++i) {
+    const State& s = states_[i];
+    core::CameraStatus c;
+    c.name = cameras_[i].name();
+    c.connected = s.connections > 0;
+    c.frames = s.frames;
+    c.dropped_frames = s.dropped;
+    c.clock_offset_us = s.clock_offset_us;
+    c.markers_seen = s.markers_seen;
+    c.last_frame_age_ms = s.last_frame_us == INT64_MIN ? -1 : (now_us - s.last_frame_us) / 1000;
+    // A camera that stopped sending has no rate, whatever the average said.
+    c.fps = c.connected && c.last_frame_age_ms >= 0 && c.last_frame_age_ms < 1000 ? s.fps : 0.0;
+    m.cameras.push_back(c);
+  }
+  return m;
+}
+
+}  // namespace station::server

@@ -1,0 +1,165 @@
+// Frame set -> tool pose.
+#include "server/tracking/pose_estimator.h"
+
+#include <algorithm>
+#include <cstddef>
+#include <limits>
+#include <map>
+#include <set>
+
+namespace station::server {
+namespace {
+
+std::vector<core::ViewObservation> Observations(const std::vector<core::Camera>& cameras,
+                                                const std::vector<size_t>& camera_of_view,
+                                                const std::vector<Eigen::Vector2d>& px) {
+  std::vector<core::ViewObservation> obs;
+  obs.reserve(px.size());
+  for (size_t i = 0; i < px.size(); ++i) {
+    obs.push_back({cameras[camera_of_view[i]].ideal_projection(), px[i]});
+  }
+  return obs;
+}
+
+double Median(std::vector<double> v) {
+  std::sort(v.begin(), v.end());
+  const size_t n = v.size();
+  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+}
+
+}  // namespace
+
+core::Status PoseEstimatorOptions::Validate() const {
+  if (!(outlier_factor >= 1.0)) return core::Fail("outlier factor must be >= 1");
+  if (!(outlier_min_px > 0)) return core::Fail("outlier threshold must be > 0 px");
+  if (!(max_marker_rms_px > 0)) return core::Fail("max marker RMS must be > 0 px");
+  if (!(fit.max_rms_mm > 0)) return core::Fail("max fit RMS must be > 0 mm");
+  if (!(fit.outlier_threshold_mm > 0)) return core::Fail("marker outlier threshold must be > 0 mm");
+  if (filter_reset_us < 0) return core::Fail("filter reset time must be >= 0 us");
+  STATION_RETURN_IF_ERROR(tip_filter.Validate());
+  STATION_RETURN_IF_ERROR(rotation_filter.Validate());
+  return core::OkStatus();
+}
+
+PoseEstimator::PoseEstimator(std::vector<core::Camera> cameras, core::ToolDefinition tool,
+                             PoseEstimatorOptions options)
+    : cameras_(std::move(cameras)),
+      tool_(std::move(tool)),
+      options_(options),
+      tip_filter_(options.tip_filter),
+      rotation_filter_(options.rotation_filter) {
+  const auto status = options_.Validate();
+  STATION_CHECK(status.ok(), status.ok() ? std::string() : status.error().message);
+}
+
+std::optional<PoseEstimator::Marker> PoseEstimator::TriangulateMarker(std::vector<View> views,
+                                                                      int* rejected_views) const {
+  std::vector<size_t> cams;
+  std::vector<Eigen::Vector2d> px;
+  for (const auto& v : views) {
+    cams.push_back(v.camera_index);
+    px.push_back(v.ideal_px);
+  }
+  auto point = core::Triangulate(Observations(cameras_, cams, px), options_.triangulation);
+  // Outlier views: only when some residual is suspicious (the common case costs
+  // one triangulation). The test uses the point triangulated without the
+  // suspect, since a bad view drags the joint solution and inflates the
+  // residuals of the good ones (a median of those would hide it).
+  while (point && cams.size() >= 3 &&
+         *std::max_element(point->residuals_px.begin(), point->residuals_px.end()) >
+             options_.outlier_min_px) {
+    std::optional<core::Triangulated> best_rest;
+    size_t best_i = 0;
+    for (size_t i = 0; i < cams.size(); ++i) {
+      std::vector<size_t> c = cams;
+      std::vector<Eigen::Vector2d> p = px;
+      c.erase(c.begin() + static_cast<std::ptrdiff_t>(i));
+      p.erase(p.begin() + static_cast<std::ptrdiff_t>(i));
+      auto rest = core::Triangulate(Observations(cameras_, c, p), options_.triangulation);
+      if (rest && (!best_rest || rest->rms_px < best_rest->rms_px)) {
+        best_rest = rest;
+        best_i = i;
+      }
+    }
+    if (!best_rest) break;
+    const auto suspect_px =
+        core::ProjectWithMatrix(cameras_[cams[best_i]].ideal_projection(), best_rest->point_in_world);
+    const double suspect_error =
+        suspect_px ? (*suspect_px - px[best_i]).norm() : std::numeric_limits<double>::infinity();
+    const double threshold =
+        std::max(options_.outlier_factor * Median(best_rest->residuals_px), options_.outlier_min_px);
+    if (suspect_error <= threshold) break;
+    cams.erase(cams.begin() + static_cast<std::ptrdiff_t>(best_i));
+    px.erase(px.begin() + static_cast<std::ptrdiff_t>(best_i));
+    point = best_rest;
+    if (rejected_views) ++*rejected_views;
+  }
+  if (!point || point->rms_px > options_.max_marker_rms_px) return std::nullopt;
+  return Marker{*point, cams};
+}
+
+core::PoseMessage PoseEstimator::Estimate(const FrameSet& set, EstimateDetails* details) {
+  EstimateDetails local;
+  EstimateDetails& d = details ? *details : local;
+  d = EstimateDetails{};
+  core::PoseMessage pose;
+  pose.t_us = set.t_us;
+  pose.tool = tool_.name;
+
+  // Views of each tool marker, in ideal pixels.
+  std::map<int, std::vector<View>> views_by_marker;
+  for (const auto& f : set.frames) {
+    STATION_CHECK(f.camera_index < cameras_.size(), "pose estimator: camera index out of range");
+    const core::Camera& camera = cameras_[f.camera_index];
+    for (const auto& m : f.frame.markers) {
+      if (!tool_.markers_in_tool.count(m.id)) continue;
+      auto ideal = camera.Undistort(Eigen::Vector2d(m.u, m.v));
+      if (!ideal.ok()) continue;  // a centroid the lens model cannot invert
+      views_by_marker[m.id].push_back({f.camera_index, *ideal});
+    }
+  }
+  std::map<int, Eigen::Vector3d> markers_in_world;
+  std::map<int, std::vector<size_t>> cameras_of_marker;
+  for (auto& [id, views] : views_by_marker) {
+    if (views.size() < 2) continue;
+    auto marker = TriangulateMarker(std::move(views), &d.views_rejected);
+    if (!marker) continue;
+    markers_in_world[id] = marker->point.point_in_world;
+    cameras_of_marker[id] = marker->cameras;
+  }
+  d.markers_triangulated = static_cast<int>(markers_in_world.size());
+
+  auto fit = core::FitTool(tool_, markers_in_world, options_.fit);
+  if (!fit) return pose;  // visible = false
+
+  d.rejected_marker = fit->rejected_marker;
+  d.raw_rms_mm = fit->rms_mm;
+  d.raw_tip = fit->tip_in_world;
+  pose.visible = true;
+  pose.rms_mm = fit->rms_mm;
+  std::set<size_t> used_cameras;
+  for (int id : fit->markers_used) {
+    pose.marker_ids.push_back(id);
+    pose.markers.push_back(markers_in_world.at(id));
+    for (size_t c : cameras_of_marker.at(id)) used_cameras.insert(c);
+  }
+  for (size_t c : used_cameras) pose.cameras.push_back(cameras_[c].name());
+
+  Eigen::Vector3d tip = fit->tip_in_world;
+  Eigen::Quaterniond rotation = fit->world_from_tool.Quaternion();
+  if (options_.filter) {
+    if (last_visible_t_us_ && set.t_us - *last_visible_t_us_ > options_.filter_reset_us) {
+      tip_filter_.Reset();
+      rotation_filter_.Reset();
+    }
+    const double t_s = static_cast<double>(set.t_us) * 1e-6;
+    tip = tip_filter_.Filter(tip, t_s);
+    rotation = rotation_filter_.Filter(rotation, t_s);
+  }
+  last_visible_t_us_ = set.t_us;
+  pose.tip = tip;
+  pose.rotation = rotation;
+  return pose;
+}
+
+}  // namespace station::server

@@ -1,0 +1,171 @@
+// Capture-time grouping of camera frames.
+#include "server/tracking/synchroniser.h"
+
+#include <algorithm>
+#include <climits>
+#include <cmath>
+#include <cstdlib>
+#include <string>
+
+namespace station::server {
+
+core::Status SynchroniserOptions::Validate() const {
+  if (window_us < 0) return core::Fail("sync window must be >= 0 us");
+  if (window_us == 0 && !(fps > 0 && fps <= 10000)) {
+    return core::Fail("sync: fps must be in (0, 10000] when the window is derived from it");
+  }
+  if (max_wait_us < 0) return core::Fail("sync max wait must be >= 0 us");
+  if (live_timeout_us <= 0) return core::Fail("sync live timeout must be > 0 us");
+  if (max_pending_sets == 0) return core::Fail("sync max pending sets must be > 0");
+  return core::OkStatus();
+}
+
+int64_t SynchroniserOptions::EffectiveWindowUs() const {
+  if (window_us > 0) return window_us;
+  return static_cast<int64_t>(std::llround(0.5e6 / fps));
+}
+
+int64_t SynchroniserOptions::EffectiveMaxWaitUs() const {
+  if (max_wait_us > 0) return max_wait_us;
+  return 2 * EffectiveWindowUs();
+}
+
+bool Synchroniser::Pending::Has(size_t camera) const {
+  return std::any_of(frames.begin(), frames.end(),
+                     [camera](const TimedFrame& f) { return f.camera_index == camera; });
+}
+
+Synchroniser::Synchroniser(size_t num_cameras, SynchroniserOptions options)
+    : num_cameras_(num_cameras),
+      options_(options),
+      window_us_(options.EffectiveWindowUs()),
+      max_wait_us_(options.EffectiveMaxWaitUs()),
+      last_receipt_us_(num_cameras, INT64_MIN),
+      latest_t_us_(num_cameras, INT64_MIN) {
+  const auto status = options.Validate();
+  STATION_CHECK(status.ok(), status.ok() ? std::string() : status.error().message);
+}
+
+std::vector<FrameSet> Synchroniser::Add(TimedFrame frame, int64_t now_us) {
+  STATION_CHECK(frame.camera_index < num_cameras_, "synchroniser: camera index out of range");
+  std::vector<FrameSet> out;
+  const size_t cam = frame.camera_index;
+  const int64_t t = frame.frame.t_us;
+  last_receipt_us_[cam] = frame.receipt_us;
+  latest_t_us_[cam] = std::max(latest_t_us_[cam], t);
+
+  // Its instant is gone already: joining it would reorder poses in time.
+  if (emitted_any_ && t <= last_emitted_t_us_ + window_us_) {
+    ++stats_.late_frames;
+    EmitReady(now_us, out);
+    return out;
+  }
+  // The closest pending instant within the window; a new one otherwise.
+  Pending* best = nullptr;
+  int64_t best_dt = INT64_MAX;
+  bool duplicate = false;
+  for (auto& p : pending_) {
+    const int64_t dt = std::abs(p.anchor_t_us - t);
+    if (dt > window_us_) continue;
+    if (p.Has(cam)) {
+      duplicate = true;
+      continue;
+    }
+    if (dt < best_dt) {
+      best_dt = dt;
+      best = &p;
+    }
+  }
+  if (best != nullptr) {
+    best->frames.push_back(std::move(frame));
+  } else if (duplicate) {
+    ++stats_.duplicate_frames;
+  } else {
+    Pending p{t, frame.receipt_us, {}};
+    p.frames.push_back(std::move(frame));
+    auto pos = std::upper_bound(pending_.begin(), pending_.end(), t,
+                                [](int64_t v, const Pending& q) { return v < q.anchor_t_us; });
+    pending_.insert(pos, std::move(p));
+  }
+  EmitReady(now_us, out);
+  return out;
+}
+
+std::vector<FrameSet> Synchroniser::Poll(int64_t now_us) {
+  std::vector<FrameSet> out;
+  EmitReady(now_us, out);
+  return out;
+}
+
+std::vector<FrameSet> Synchroniser::Flush() {
+  std::vector<FrameSet> out;
+  while (!pending_.empty()) {
+    Pending p = std::move(pending_.front());
+    pending_.pop_front();
+    out.push_back(Close(std::move(p)));
+  }
+  return out;
+}
+
+void Synchroniser::MarkLive(size_t camera_index, int64_t now_us) {
+  STATION_CHECK(camera_index < num_cameras_, "synchroniser: camera index out of range");
+  last_receipt_us_[camera_index] = now_us;
+}
+
+void Synchroniser::MarkLost(size_t camera_index) {
+  STATION_CHECK(camera_index < num_cameras_, "synchroniser: camera index out of range");
+  last_receipt_us_[camera_index] = INT64_MIN;
+}
+
+int64_t Synchroniser::NextDeadlineUs() const {
+  if (pending_.empty()) return INT64_MAX;
+  int64_t deadline = INT64_MAX;
+  for (const auto& p : pending_) deadline = std::min(deadline, p.first_receipt_us + max_wait_us_);
+  return deadline;
+}
+
+bool Synchroniser::Ready(const Pending& p, int64_t now_us) const {
+  if (now_us >= p.first_receipt_us + max_wait_us_) return true;
+  for (size_t c = 0; c < num_cameras_; ++c) {
+    if (p.Has(c)) continue;
+    const bool live = last_receipt_us_[c] != INT64_MIN &&
+                      now_us - last_receipt_us_[c] <= options_.live_timeout_us;
+    if (!live) continue;
+    // Frames of one camera arrive in capture order, so a newer frame beyond the
+    // window means this camera has nothing for the instant.
+    if (latest_t_us_[c] > p.anchor_t_us + window_us_) continue;
+    return false;
+  }
+  return true;
+}
+
+void Synchroniser::EmitReady(int64_t now_us, std::vector<FrameSet>& out) {
+  // Readiness is monotone in time order for complete sets; a stuck older set
+  // is still bounded by its deadline and by max_pending_sets.
+  while (!pending_.empty() &&
+         (Ready(pending_.front(), now_us) || pending_.size() > options_.max_pending_sets)) {
+    Pending p = std::move(pending_.front());
+    pending_.pop_front();
+    out.push_back(Close(std::move(p)));
+  }
+}
+
+FrameSet Synchroniser::Close(Pending p) {
+  FrameSet set;
+  int64_t sum_dt = 0;
+  for (const auto& f : p.frames) {
+    sum_dt += f.frame.t_us - p.anchor_t_us;
+    set.last_receipt_us = std::max(set.last_receipt_us, f.receipt_us);
+  }
+  set.t_us = p.anchor_t_us + sum_dt / static_cast<int64_t>(p.frames.size());
+  std::sort(p.frames.begin(), p.frames.end(),
+            [](const TimedFrame& a, const TimedFrame& b) { return a.camera_index < b.camera_index; });
+  set.frames = std::move(p.frames);
+  ++stats_.sets_emitted;
+  if (set.frames.size() < num_cameras_) ++stats_.incomplete_sets;
+  emitted_any_ = true;
+  last_emitted_t_us_ = std::max(last_emitted_t_us_, p.anchor_t_us);
+  return set;
+}
+
+}  // namespace station::server

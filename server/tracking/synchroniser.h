@@ -1,0 +1,102 @@
+// Groups frames from N cameras into sets taken at the same capture instant,
+// pairing by capture time (never by arrival), with missing, dropped and late
+// frames and free-running (unsynchronised) cameras.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <deque>
+#include <vector>
+
+#include "core/protocol.h"
+#include "core/result.h"
+
+namespace station::server {
+
+// One camera frame as the server received it.
+struct TimedFrame {
+  size_t camera_index = 0;    // index into the calibration's cameras
+  core::FrameMessage frame;   // t_us: capture instant on the server's clock
+  int64_t receipt_us = 0;     // steady clock when the server read it
+};
+
+// Frames of one capture instant, at most one per camera.
+struct FrameSet {
+  int64_t t_us = 0;              // mean capture time of the frames
+  int64_t last_receipt_us = 0;   // receipt of the set's last frame (latency origin)
+  std::vector<TimedFrame> frames;
+};
+
+struct SynchroniserOptions {
+  // Frames whose capture times differ by at most this belong to one instant.
+  // 0: half the frame period of `fps`, the widest window that still cannot put
+  // two consecutive captures of a free-running camera in one set.
+  int64_t window_us = 0;
+  double fps = 30.0;
+  // A set is emitted at the latest this long after its first frame arrived,
+  // even if a live camera never reported. 0: one frame period.
+  int64_t max_wait_us = 0;
+  // A camera that sent nothing for this long no longer holds sets back.
+  int64_t live_timeout_us = 1'000'000;
+  size_t max_pending_sets = 64;
+
+  core::Status Validate() const;
+  int64_t EffectiveWindowUs() const;
+  int64_t EffectiveMaxWaitUs() const;
+};
+
+struct SynchroniserStats {
+  int64_t sets_emitted = 0;
+  int64_t incomplete_sets = 0;   // emitted with fewer frames than cameras
+  int64_t late_frames = 0;       // arrived after their instant was emitted
+  int64_t duplicate_frames = 0;  // a second frame of one camera for one instant
+};
+
+// Not thread-safe: the tracking pipeline owns one and drives it from one
+// thread. Times: `now_us` and `receipt_us` on one steady clock, `t_us` on the
+// capture clock; the two are never mixed.
+class Synchroniser {
+ public:
+  Synchroniser(size_t num_cameras, SynchroniserOptions options);
+
+  // Adds a frame and returns the sets it completes, oldest first.
+  std::vector<FrameSet> Add(TimedFrame frame, int64_t now_us);
+  // Returns the sets whose wait ran out by `now_us`.
+  std::vector<FrameSet> Poll(int64_t now_us);
+  // Emits every pending set (end of a replay, shutdown).
+  std::vector<FrameSet> Flush();
+  // An agent said hello for the camera: wait for it from now on.
+  void MarkLive(size_t camera_index, int64_t now_us);
+  // The camera went away (agent disconnected): stop waiting for it at once.
+  void MarkLost(size_t camera_index);
+  // Steady time at which Poll next has work; INT64_MAX if nothing is pending.
+  int64_t NextDeadlineUs() const;
+
+  size_t pending() const { return pending_.size(); }
+  const SynchroniserStats& stats() const { return stats_; }
+  const SynchroniserOptions& options() const { return options_; }
+
+ private:
+  struct Pending {
+    int64_t anchor_t_us;        // capture time of its first frame
+    int64_t first_receipt_us;
+    std::vector<TimedFrame> frames;
+    bool Has(size_t camera) const;
+  };
+  bool Ready(const Pending& p, int64_t now_us) const;
+  void EmitReady(int64_t now_us, std::vector<FrameSet>& out);
+  FrameSet Close(Pending p);
+
+  size_t num_cameras_;
+  SynchroniserOptions options_;
+  int64_t window_us_;
+  int64_t max_wait_us_;
+  std::deque<Pending> pending_;  // sorted by anchor_t_us
+  std::vector<int64_t> last_receipt_us_;  // per camera; INT64_MIN: never / lost
+  std::vector<int64_t> latest_t_us_;      // per camera: newest capture time seen
+  bool emitted_any_ = false;
+  int64_t last_emitted_t_us_ = 0;
+  SynchroniserStats stats_;
+};
+
+}  // namespace station::server

@@ -1,0 +1,164 @@
+// Tests of the capture-time synchroniser: complete sets, missing and lost
+// cameras, late and duplicate frames, free-running cameras, deadlines.
+#include "server/tracking/synchroniser.h"
+
+#include <random>
+
+#include <gtest/gtest.h>
+
+namespace station::server {
+namespace {
+
+TimedFrame Frame(size_t camera, int64_t t_us, int64_t receipt_us, int64_t seq = 0) {
+  TimedFrame f;
+  f.camera_index = camera;
+  f.frame.camera = "cam" + std::to_string(camera);
+  f.frame.seq = seq;
+  f.frame.t_us = t_us;
+  f.receipt_us = receipt_us;
+  return f;
+}
+
+SynchroniserOptions Options(double fps = 100) {
+  SynchroniserOptions o;
+  o.fps = fps;
+  return o;
+}
+
+TEST(SynchroniserOptions, DerivesWindowFromFrameRateAndValidates) {
+  EXPECT_EQ(Options(100).EffectiveWindowUs(), 5000);
+  EXPECT_EQ(Options(100).EffectiveMaxWaitUs(), 10000);
+  SynchroniserOptions o;
+  o.window_us = 1234;
+  EXPECT_EQ(o.EffectiveWindowUs(), 1234);
+  EXPECT_TRUE(o.Validate().ok());
+  o.window_us = -1;
+  EXPECT_FALSE(o.Validate().ok());
+  SynchroniserOptions bad_fps;
+  bad_fps.fps = 0;
+  EXPECT_FALSE(bad_fps.Validate().ok());
+  SynchroniserOptions bad_live;
+  bad_live.live_timeout_us = 0;
+  EXPECT_FALSE(bad_live.Validate().ok());
+}
+
+TEST(Synchroniser, EmitsAsSoonAsAllLiveCamerasReported) {
+  Synchroniser sync(3, Options());
+  // Warm up: every camera live.
+  for (size_t c = 0; c < 3; ++c) sync.Add(Frame(c, 0 + static_cast<int64_t>(c) * 100, 10), 10);
+  EXPECT_EQ(sync.stats().sets_emitted, 1);
+  EXPECT_TRUE(sync.Add(Frame(0, 10000, 20000), 20000).empty());
+  EXPECT_TRUE(sync.Add(Frame(2, 10300, 20001), 20001).empty());
+  auto sets = sync.Add(Frame(1, 9800, 20002), 20002);
+  ASSERT_EQ(sets.size(), 1u);
+  EXPECT_EQ(sets[0].frames.size(), 3u);
+  EXPECT_EQ(sets[0].t_us, (10000 + 10300 + 9800) / 3);
+  EXPECT_EQ(sets[0].last_receipt_us, 20002);
+  EXPECT_EQ(sets[0].frames[0].camera_index, 0u);  // sorted by camera
+  EXPECT_EQ(sync.pending(), 0u);
+}
+
+TEST(Synchroniser, ClosesAtTheDeadlineWhenALiveCameraNeverReports) {
+  Synchroniser sync(2, Options());
+  sync.Add(Frame(0, 0, 0), 0);
+  sync.Add(Frame(1, 0, 0), 0);
+  EXPECT_TRUE(sync.Add(Frame(0, 10000, 10000), 10000).empty());
+  EXPECT_EQ(sync.NextDeadlineUs(), 20000);
+  EXPECT_TRUE(sync.Poll(19999).empty());
+  auto sets = sync.Poll(20000);
+  ASSERT_EQ(sets.size(), 1u);
+  EXPECT_EQ(sets[0].frames.size(), 1u);
+  EXPECT_EQ(sync.stats().incomplete_sets, 1);
+}
+
+TEST(Synchroniser, ANewerFrameOfTheMissingCameraClosesTheOlderInstant) {
+  // Camera 1 dropped the frame of t = 10 ms; its 20 ms frame proves it.
+  Synchroniser sync(2, Options());
+  sync.Add(Frame(0, 0, 0), 0);
+  sync.Add(Frame(1, 0, 0), 0);
+  EXPECT_TRUE(sync.Add(Frame(0, 10000, 10000), 10000).empty());
+  auto sets = sync.Add(Frame(1, 20000, 10001), 10001);
+  ASSERT_EQ(sets.size(), 1u);
+  EXPECT_EQ(sets[0].t_us, 10000);
+  EXPECT_EQ(sync.pending(), 1u);  // the 20 ms instant waits for camera 0
+  sets = sync.Add(Frame(0, 20000, 10002), 10002);
+  ASSERT_EQ(sets.size(), 1u);
+  EXPECT_EQ(sets[0].frames.size(), 2u);
+}
+
+TEST(Synchroniser, StaleAndLostCamerasDoNotHoldSetsBack) {
+  SynchroniserOptions o = Options();
+  o.live_timeout_us = 100000;
+  Synchroniser sync(3, o);
+  for (size_t c = 0; c < 3; ++c) sync.Add(Frame(c, 0, 0), 0);
+  // Camera 2 goes quiet: within the live timeout sets wait for the deadline...
+  sync.Add(Frame(0, 10000, 10000), 10000);
+  EXPECT_TRUE(sync.Add(Frame(1, 10000, 10000), 10000).empty());
+  EXPECT_EQ(sync.Poll(20000).size(), 1u);
+  // ...after it, they go out as soon as the live cameras reported.
+  sync.Add(Frame(0, 200000, 200000), 200000);
+  EXPECT_EQ(sync.Add(Frame(1, 200000, 200000), 200000).size(), 1u);
+  // Lost (disconnected) takes effect at once.
+  Synchroniser sync2(2, Options());
+  sync2.Add(Frame(0, 0, 0), 0);
+  sync2.Add(Frame(1, 0, 0), 0);
+  EXPECT_TRUE(sync2.Add(Frame(0, 10000, 10000), 10000).empty());
+  sync2.MarkLost(1);
+  EXPECT_EQ(sync2.Poll(10001).size(), 1u);
+}
+
+TEST(Synchroniser, DropsLateAndDuplicateFrames) {
+  Synchroniser sync(2, Options());
+  sync.Add(Frame(0, 0, 0), 0);
+  sync.Add(Frame(1, 0, 0), 0);
+  sync.Add(Frame(0, 10000, 10000), 10000);
+  EXPECT_EQ(sync.Poll(20000).size(), 1u);       // camera 1 missed the deadline
+  EXPECT_TRUE(sync.Add(Frame(1, 10100, 20001), 20001).empty());  // arrives late
+  EXPECT_EQ(sync.stats().late_frames, 1);
+  EXPECT_EQ(sync.pending(), 0u);
+  sync.Add(Frame(0, 30000, 30000), 30000);
+  sync.Add(Frame(0, 30001, 30001), 30001);  // same instant again
+  EXPECT_EQ(sync.stats().duplicate_frames, 1);
+}
+
+TEST(Synchroniser, PairsFreeRunningCamerasByNearestCaptureTime) {
+  // Two 100 Hz cameras with a 3.7 ms phase offset and jittery arrival order:
+  // every set must hold one frame of each, taken 3.7 ms apart.
+  const unsigned seed = 1234;
+  std::mt19937 rng(seed);
+  std::uniform_int_distribution<int64_t> jitter(0, 3000);
+  Synchroniser sync(2, Options(100));
+  std::vector<FrameSet> sets;
+  for (int i = 0; i < 200; ++i) {
+    const int64_t t0 = i * 10000, t1 = i * 10000 + 3700;
+    TimedFrame a = Frame(0, t0, t0 + 1000 + jitter(rng), i);
+    TimedFrame b = Frame(1, t1, t1 + 1000 + jitter(rng), i);
+    if (a.receipt_us > b.receipt_us) std::swap(a, b);
+    for (auto* f : {&a, &b}) {
+      for (auto& s : sync.Add(*f, f->receipt_us)) sets.push_back(std::move(s));
+    }
+  }
+  for (auto& s : sync.Flush()) sets.push_back(std::move(s));
+  ASSERT_EQ(sets.size(), 200u) << "seed " << seed;
+  for (const auto& s : sets) {
+    ASSERT_EQ(s.frames.size(), 2u) << "seed " << seed;
+    EXPECT_EQ(s.frames[1].frame.t_us - s.frames[0].frame.t_us, 3700);
+  }
+  for (size_t i = 1; i < sets.size(); ++i) EXPECT_GT(sets[i].t_us, sets[i - 1].t_us);
+}
+
+TEST(Synchroniser, BoundsPendingSets) {
+  SynchroniserOptions o = Options();
+  o.max_pending_sets = 4;
+  Synchroniser sync(2, o);
+  sync.Add(Frame(1, 0, 0), 0);
+  // Camera 1 is live but its frames never come; with no clock advance only the
+  // bound releases sets.
+  size_t emitted = 0;
+  for (int i = 1; i <= 10; ++i) emitted += sync.Add(Frame(0, i * 10000, 1), 1).size();
+  EXPECT_LE(sync.pending(), 4u);
+  EXPECT_GE(emitted, 6u);
+}
+
+}  // namespace
+}  // namespace station::server

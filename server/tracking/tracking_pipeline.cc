@@ -1,0 +1,171 @@
+// The tracking thread.
+#include "server/tracking/tracking_pipeline.h"
+
+#include <chrono>
+#include <climits>
+
+#include <spdlog/spdlog.h>
+
+namespace station::server {
+
+int64_t SteadyNowUs() {
+  return std::chrono::duration_cast<std::chrono::microseconds>(
+             std::chrono::steady_clock::now().time_since_epoch())
+      .count();
+}
+
+core::Status TrackingPipelineOptions::Validate() const {
+  if (queue_capacity == 0) return core::Fail("pipeline queue capacity must be > 0");
+  STATION_RETURN_IF_ERROR(sync.Validate());
+  STATION_RETURN_IF_ERROR(estimator.Validate());
+  return core::OkStatus();
+}
+
+TrackingPipeline::TrackingPipeline(std::vector<core::Camera> cameras, core::ToolDefinition tool,
+                                   TrackingPipelineOptions options, PoseSink sink)
+    : options_(options),
+      sink_(std::move(sink)),
+      sync_(cameras.size(), options.sync),
+      estimator_(std::move(cameras), std::move(tool), options.estimator) {}
+
+TrackingPipeline::~TrackingPipeline() { Stop(); }
+
+void TrackingPipeline::Start() {
+  std::lock_guard lock(mutex_);
+  if (thread_.joinable()) return;
+  stopping_ = false;
+  thread_ = std::thread([this] { Run(); });
+}
+
+void TrackingPipeline::Stop() {
+  {
+    std::lock_guard lock(mutex_);
+    if (!thread_.joinable()) return;
+    stopping_ = true;
+  }
+  cv_.notify_all();
+  room_cv_.notify_all();
+  thread_.join();
+}
+
+void TrackingPipeline::Enqueue(Item item, bool* dropped) {
+  {
+    std::lock_guard lock(mutex_);
+    if (item.kind == Item::Kind::kFrame) {
+      ++stats_.frames_in;
+      if (queue_.size() >= options_.queue_capacity) {
+        // Newest data matters most for a live view: drop the oldest frame.
+        for (auto it = queue_.begin(); it != queue_.end(); ++it) {
+          if (it->kind == Item::Kind::kFrame) {
+            queue_.erase(it);
+            ++stats_.frames_dropped;
+            if (dropped) *dropped = true;
+            break;
+          }
+        }
+      }
+    }
+    queue_.push_back(std::move(item));
+  }
+  cv_.notify_one();
+}
+
+bool TrackingPipeline::Push(TimedFrame frame) {
+  bool dropped = false;
+  Enqueue(Item{Item::Kind::kFrame, std::move(frame)}, &dropped);
+  return !dropped;
+}
+
+void TrackingPipeline::PushWaiting(TimedFrame frame) {
+  {
+    std::unique_lock lock(mutex_);
+    room_cv_.wait(lock, [&] {
+      return queue_.size() < options_.queue_capacity || stopping_ || !thread_.joinable();
+    });
+  }
+  Push(std::move(frame));
+}
+
+void TrackingPipeline::CameraConnected(size_t camera_index) {
+  TimedFrame f;
+  f.camera_index = camera_index;
+  Enqueue(Item{Item::Kind::kConnected, std::move(f)}, nullptr);
+}
+
+void TrackingPipeline::CameraLost(size_t camera_index) {
+  TimedFrame f;
+  f.camera_index = camera_index;
+  Enqueue(Item{Item::Kind::kLost, std::move(f)}, nullptr);
+}
+
+void TrackingPipeline::Flush() { Enqueue(Item{Item::Kind::kFlush, {}}, nullptr); }
+
+TrackingPipelineStats TrackingPipeline::stats() const {
+  std::lock_guard lock(mutex_);
+  return stats_;
+}
+
+void TrackingPipeline::Emit(std::vector<FrameSet> sets) {
+  for (const auto& set : sets) {
+    core::PoseMessage pose = estimator_.Estimate(set);
+    {
+      std::lock_guard lock(mutex_);
+      ++stats_.poses_out;
+      if (pose.visible) ++stats_.poses_visible;
+      stats_.sync = sync_.stats();
+    }
+    // A sink that throws is a bug in the sink; contain it to this pose so
+    // tracking goes on (the thread boundary is the last place to catch).
+    try {
+      sink_(std::move(pose), set);
+    } catch (const std::exception& e) {
+      spdlog::error("tracking: pose sink failed: {}", e.what());
+    }
+  }
+}
+
+void TrackingPipeline::Run() {
+  std::deque<Item> batch;
+  for (;;) {
+    bool stop = false;
+    {
+      std::unique_lock lock(mutex_);
+      const int64_t deadline = sync_.NextDeadlineUs();
+      auto has_work = [&] { return stopping_ || !queue_.empty(); };
+      if (deadline == INT64_MAX) {
+        cv_.wait(lock, has_work);
+      } else {
+        const int64_t wait_us = deadline - SteadyNowUs();
+        if (wait_us > 0) cv_.wait_for(lock, std::chrono::microseconds(wait_us), has_work);
+      }
+      batch.swap(queue_);
+      stop = stopping_;
+    }
+    room_cv_.notify_all();
+    for (auto& item : batch) {
+      switch (item.kind) {
+        case Item::Kind::kFrame:
+          Emit(sync_.Add(std::move(item.frame), SteadyNowUs()));
+          break;
+        case Item::Kind::kConnected:
+          sync_.MarkLive(item.frame.camera_index, SteadyNowUs());
+          break;
+        case Item::Kind::kLost:
+          sync_.MarkLost(item.frame.camera_index);
+          Emit(sync_.Poll(SteadyNowUs()));
+          break;
+        case Item::Kind::kFlush:
+          Emit(sync_.Flush());
+          break;
+      }
+    }
+    batch.clear();
+    Emit(sync_.Poll(SteadyNowUs()));
+    if (stop) {
+      Emit(sync_.Flush());
+      return;
+    }
+  }
+}
+
+}  // namespace station::server

@@ -1,0 +1,94 @@
+// The tracking thread: a bounded frame queue fed by the network (or a
+// replay), the synchroniser and the pose estimator, and a sink for poses.
+// Keeps all numerical work off the I/O threads.
+#pragma once
+
+#include <condition_variable>
+#include <cstdint>
+#include <deque>
+#include <functional>
+#include <mutex>
+#include <thread>
+#include <vector>
+
+#include "core/camera.h"
+#include "core/protocol.h"
+#include "core/rigid_fit.h"
+#include "server/tracking/pose_estimator.h"
+#include "server/tracking/synchroniser.h"
+
+namespace station::server {
+
+struct TrackingPipelineOptions {
+  size_t queue_capacity = 4096;  // frames; the oldest is dropped when full
+  SynchroniserOptions sync;
+  PoseEstimatorOptions estimator;
+
+  core::Status Validate() const;
+};
+
+struct TrackingPipelineStats {
+  int64_t frames_in = 0;
+  int64_t frames_dropped = 0;  // queue overflow
+  int64_t poses_out = 0;
+  int64_t poses_visible = 0;
+  SynchroniserStats sync;
+};
+
+// Steady clock in microseconds, the time base of receipt_us.
+int64_t SteadyNowUs();
+
+class TrackingPipeline {
+ public:
+  // Called on the pipeline thread for every pose, in capture-time order.
+  using PoseSink = std::function<void(core::PoseMessage pose, const FrameSet& set)>;
+
+  TrackingPipeline(std::vector<core::Camera> cameras, core::ToolDefinition tool,
+                   TrackingPipelineOptions options, PoseSink sink);
+  ~TrackingPipeline();
+  TrackingPipeline(const TrackingPipeline&) = delete;
+  TrackingPipeline& operator=(const TrackingPipeline&) = delete;
+
+  void Start();
+  // Processes what is queued, flushes pending sets and joins the thread.
+  void Stop();
+
+  // Thread-safe, never blocks on the pipeline's work. Returns false when the
+  // queue was full and its oldest frame was dropped to make room.
+  bool Push(TimedFrame frame);
+  // Thread-safe: waits for room instead of dropping (replays, which must not
+  // lose frames however fast they feed).
+  void PushWaiting(TimedFrame frame);
+  // Thread-safe: an agent said hello for the camera; sets wait for it.
+  void CameraConnected(size_t camera_index);
+  // Thread-safe: the camera's agent went away; stop waiting for it.
+  void CameraLost(size_t camera_index);
+  // Thread-safe: process everything queued and pending now (end of a replay).
+  void Flush();
+
+  TrackingPipelineStats stats() const;
+
+ private:
+  struct Item {
+    enum class Kind { kFrame, kConnected, kLost, kFlush } kind;
+    TimedFrame frame;
+  };
+  void Run();
+  void Emit(std::vector<FrameSet> sets);
+  void Enqueue(Item item, bool* dropped);
+
+  TrackingPipelineOptions options_;
+  PoseSink sink_;
+  Synchroniser sync_;       // pipeline thread only
+  PoseEstimator estimator_; // pipeline thread only
+
+  mutable std::mutex mutex_;
+  std::condition_variable cv_;
+  std::condition_variable room_cv_;
+  std::deque<Item> queue_;
+  bool stopping_ = false;
+  TrackingPipelineStats stats_;
+  std::thread thread_;
+};
+
+}  // namespace station::server

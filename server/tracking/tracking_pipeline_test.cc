@@ -1,0 +1,96 @@
+// Tests of the tracking thread: poses come out in order from frames pushed
+// from other threads, the queue is bounded, Stop drains.
+#include "server/tracking/tracking_pipeline.h"
+
+#include <atomic>
+#include <chrono>
+#include <mutex>
+#include <random>
+#include <thread>
+
+#include <gtest/gtest.h>
+
+#include "server/tracking/camera_registry.h"
+#include "tests/support/server_rig.h"
+
+namespace station::server {
+namespace {
+
+TEST(TrackingPipeline, PosesFollowPushedFramesInOrder) {
+  const auto rig = testing::MakeServerRig();
+  std::mutex m;
+  std::vector<core::PoseMessage> poses;
+  TrackingPipelineOptions options;
+  options.sync.fps = 100;
+  options.estimator.filter = false;
+  TrackingPipeline pipeline(rig.cameras, rig.tool, options,
+                            [&](core::PoseMessage p, const FrameSet& set) {
+                              EXPECT_GT(set.last_receipt_us, 0);
+                              std::lock_guard lock(m);
+                              poses.push_back(std::move(p));
+                            });
+  pipeline.Start();
+  pipeline.CameraConnected(0);
+  pipeline.CameraConnected(1);
+  std::mt19937 rng(8);
+  for (int i = 0; i < 50; ++i) {
+    const auto truth = testing::ScriptedProbePose(rig, i * 0.01);
+    for (size_t c = 0; c < 2; ++c) {
+      TimedFrame f{c, testing::ObserveFrame(rig, c, truth, i, i * 10000, 0.0, rng), SteadyNowUs()};
+      EXPECT_TRUE(pipeline.Push(std::move(f)));
+    }
+  }
+  pipeline.Stop();
+  ASSERT_EQ(poses.size(), 50u);
+  for (size_t i = 0; i < poses.size(); ++i) {
+    EXPECT_TRUE(poses[i].visible);
+    EXPECT_EQ(poses[i].t_us, static_cast<int64_t>(i) * 10000);
+  }
+  EXPECT_EQ(pipeline.stats().frames_in, 100);
+  EXPECT_EQ(pipeline.stats().poses_visible, 50);
+}
+
+TEST(TrackingPipeline, DropsTheOldestFrameWhenTheQueueIsFull) {
+  const auto rig = testing::MakeServerRig();
+  TrackingPipelineOptions options;
+  options.queue_capacity = 8;
+  TrackingPipeline pipeline(rig.cameras, rig.tool, options, [](core::PoseMessage, const FrameSet&) {});
+  // Not started: nothing drains the queue.
+  int refused = 0;
+  for (int i = 0; i < 20; ++i) {
+    TimedFrame f;
+    f.frame.t_us = i * 1000;
+    if (!pipeline.Push(f)) ++refused;
+  }
+  EXPECT_EQ(refused, 12);
+  EXPECT_EQ(pipeline.stats().frames_dropped, 12);
+}
+
+TEST(CameraRegistry, CountsFramesGapsAndConnections) {
+  const auto rig = testing::MakeServerRig();
+  CameraRegistry registry(rig.cameras);
+  ASSERT_EQ(registry.IndexOf("right"), 1u);
+  EXPECT_FALSE(registry.IndexOf("nope"));
+  registry.OnConnected(1, 30, "pi-agent/1.0", 0);
+  core::FrameMessage f;
+  f.camera = "right";
+  for (int64_t seq : {1, 2, 5, 6}) {
+    f.seq = seq;
+    registry.OnFrame(1, f, seq * 33333);
+  }
+  registry.OnClockOffset(1, -1500, 800);
+  auto status = registry.Status(6 * 33333 + 1000);
+  ASSERT_EQ(status.cameras.size(), 2u);
+  EXPECT_FALSE(status.cameras[0].connected);
+  EXPECT_EQ(status.cameras[0].last_frame_age_ms, -1);
+  EXPECT_TRUE(status.cameras[1].connected);
+  EXPECT_EQ(status.cameras[1].frames, 4);
+  EXPECT_EQ(status.cameras[1].dropped_frames, 2);
+  EXPECT_EQ(status.cameras[1].clock_offset_us, -1500);
+  EXPECT_NEAR(status.cameras[1].fps, 30, 1.0);
+  registry.OnDisconnected(1);
+  EXPECT_FALSE(registry.Status(0).cameras[1].connected);
+}
+
+}  // namespace
+}  // namespace station::server

@@ -1,0 +1,40 @@
+// The seam for C-arm views (spec section 3, /api/views): the ct module
+// implements ViewProvider; RegisterViewRoutes puts its routes on the router.
+// A server without a provider simply has no /api/views routes.
+#pragma once
+
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "core/camera.h"
+#include "core/result.h"
+#include "server/net/router.h"
+
+namespace station::server {
+
+struct ViewInfo {
+  std::string id;     // "ap"
+  std::string label;  // "AP"
+  double orbital_deg = 0;  // DICOM: LAO positive
+  double angular_deg = 0;  // DICOM: cranial positive
+  int width = 0;
+  int height = 0;
+  core::Matrix34d P = core::Matrix34d::Zero();  // world homogeneous -> view pixels
+};
+
+// Thread-safe: called from the HTTP worker pool concurrently.
+class ViewProvider {
+ public:
+  virtual ~ViewProvider() = default;
+  virtual std::vector<ViewInfo> Views() const = 0;
+  // JPEG bytes of a preset view; an error names the unknown id (-> 404).
+  virtual core::Result<std::string> ViewImageJpeg(const std::string& id) const = 0;
+  // JPEG of a view at any angle (may take tens of ms; runs on the worker pool).
+  virtual core::Result<std::string> RenderJpeg(double orbital_deg, double angular_deg) const = 0;
+};
+
+// GET /api/views, GET /api/views/{id}/image.jpg, GET /api/views/render.jpg.
+void RegisterViewRoutes(Router& router, std::shared_ptr<const ViewProvider> provider);
+
+}  // namespace station::server
