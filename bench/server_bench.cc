@@ -2,17 +2,16 @@
 // with 4 cameras x 120 Hz and 50 live clients on loopback, single-core
 // ingestion rate and CPU per camera-frame, and the tip RMS on the synthetic
 // rig against its Cramér-Rao noise floor computed in the same run.
+#include <spdlog/spdlog.h>
 #include <sys/resource.h>
 
+#include <CLI/CLI.hpp>
 #include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <random>
 #include <thread>
-
-#include <CLI/CLI.hpp>
-#include <spdlog/spdlog.h>
 
 #include "core/protocol.h"
 #include "server/station_server.h"
@@ -72,7 +71,8 @@ void LatencyBench(int cameras, double fps, int clients, double seconds) {
     a.bearer_token = options.agent_token;
     agents.push_back(testing::WsClient::Connect(srv.port(), a));
     const auto& cam = rig.cameras[static_cast<size_t>(c)];
-    agents.back()->Send(core::Encode(core::HelloMessage{cam.name(), cam.width(), cam.height(), fps, "bench"}));
+    agents.back()->Send(
+        core::Encode(core::HelloMessage{cam.name(), cam.width(), cam.height(), fps, "bench"}));
   }
   std::this_thread::sleep_for(200ms);
   // Pre-encode the frames so the agents' own work does not perturb timing.
@@ -84,15 +84,16 @@ void LatencyBench(int cameras, double fps, int clients, double seconds) {
   for (int i = 0; i < n; ++i) {
     const auto truth = testing::ScriptedProbePose(rig, i / fps);
     for (int c = 0; c < cameras; ++c) {
-      frames[static_cast<size_t>(i)].push_back(core::Encode(
-          testing::ObserveFrame(rig, static_cast<size_t>(c), truth, i, t0 + i * period_us, 0.5, rng)));
+      frames[static_cast<size_t>(i)].push_back(core::Encode(testing::ObserveFrame(
+          rig, static_cast<size_t>(c), truth, i, t0 + i * period_us, 0.5, rng)));
     }
   }
   std::vector<int64_t> sent_us(static_cast<size_t>(n));
   const double cpu0 = CpuSeconds(RUSAGE_SELF);
   const auto start = std::chrono::steady_clock::now();
   for (int i = 0; i < n; ++i) {
-    for (int c = 0; c < cameras; ++c) agents[static_cast<size_t>(c)]->Send(frames[static_cast<size_t>(i)][static_cast<size_t>(c)]);
+    for (int c = 0; c < cameras; ++c)
+      agents[static_cast<size_t>(c)]->Send(frames[static_cast<size_t>(i)][static_cast<size_t>(c)]);
     sent_us[static_cast<size_t>(i)] = SteadyUs();
     std::this_thread::sleep_until(start + std::chrono::microseconds((i + 1) * period_us));
   }
@@ -108,23 +109,28 @@ void LatencyBench(int cameras, double fps, int clients, double seconds) {
       ++poses;
       server_us.push_back(static_cast<double>(p->latency_us));
       const int64_t i = (p->t_us - t0 + period_us / 2) / period_us;
-      if (i >= 0 && i < n) end_to_end_us.push_back(static_cast<double>(m->second - sent_us[static_cast<size_t>(i)]));
+      if (i >= 0 && i < n)
+        end_to_end_us.push_back(static_cast<double>(m->second - sent_us[static_cast<size_t>(i)]));
     }
   }
   const auto stats = srv.tracking_stats();
-  std::printf("latency: %d cameras x %.0f Hz, %d live clients, %.1f s, %lld frames in, %lld poses out "
-              "(%lld visible), %zu pose messages received, %lld dropped for slow clients\n",
-              cameras, fps, clients, seconds, static_cast<long long>(srv.metrics().frames_in.load()),
-              static_cast<long long>(stats.poses_out), static_cast<long long>(stats.poses_visible), poses,
-              static_cast<long long>(srv.metrics().live_dropped.load()));
-  std::printf("  server-side (last frame of a set read -> pose handed to the clients' queues), from "
-              "latency_us: p50 %.0f us, p99 %.0f us, max %.0f us\n",
-              Quantile(server_us, 0.5), Quantile(server_us, 0.99), Quantile(server_us, 1.0));
-  std::printf("  end to end (agents' send of the set -> each client's read, two loopback hops, "
-              "client threads included): p50 %.0f us, p99 %.0f us\n",
-              Quantile(end_to_end_us, 0.5), Quantile(end_to_end_us, 0.99));
-  std::printf("  process CPU (server + %d agents + %d clients in this process): %.1f us per camera-frame\n",
-              cameras, clients, 1e6 * cpu / (static_cast<double>(n) * cameras));
+  std::printf(
+      "latency: %d cameras x %.0f Hz, %d live clients, %.1f s, %lld frames in, %lld poses out "
+      "(%lld visible), %zu pose messages received, %lld dropped for slow clients\n",
+      cameras, fps, clients, seconds, static_cast<long long>(srv.metrics().frames_in.load()),
+      static_cast<long long>(stats.poses_out), static_cast<long long>(stats.poses_visible), poses,
+      static_cast<long long>(srv.metrics().live_dropped.load()));
+  std::printf(
+      "  server-side (last frame of a set read -> pose handed to the clients' queues), from "
+      "latency_us: p50 %.0f us, p99 %.0f us, max %.0f us\n",
+      Quantile(server_us, 0.5), Quantile(server_us, 0.99), Quantile(server_us, 1.0));
+  std::printf(
+      "  end to end (agents' send of the set -> each client's read, two loopback hops, "
+      "client threads included): p50 %.0f us, p99 %.0f us\n",
+      Quantile(end_to_end_us, 0.5), Quantile(end_to_end_us, 0.99));
+  std::printf(
+      "  process CPU (server + %d agents + %d clients in this process): %.1f us per camera-frame\n",
+      cameras, clients, 1e6 * cpu / (static_cast<double>(n) * cameras));
   srv.Stop();
 }
 
@@ -140,7 +146,8 @@ void IngestionBench(int cameras, int sets) {
   for (int i = 0; i < sets; ++i) {
     const auto truth = testing::ScriptedProbePose(rig, i / 120.0);
     for (int c = 0; c < cameras; ++c) {
-      texts.push_back(core::Encode(testing::ObserveFrame(rig, static_cast<size_t>(c), truth, i, i * period_us, 0.5, rng)));
+      texts.push_back(core::Encode(
+          testing::ObserveFrame(rig, static_cast<size_t>(c), truth, i, i * period_us, 0.5, rng)));
     }
   }
   server::SynchroniserOptions so;
@@ -155,18 +162,22 @@ void IngestionBench(int cameras, int sets) {
     auto& frame = std::get<core::FrameMessage>(*msg);
     const size_t cam = k % static_cast<size_t>(cameras);
     if (!core::ValidateFrameForImage(frame, 1920, 1080).ok()) continue;
-    for (const auto& set : sync.Add(server::TimedFrame{cam, std::move(frame), SteadyUs()}, SteadyUs())) {
+    for (const auto& set :
+         sync.Add(server::TimedFrame{cam, std::move(frame), SteadyUs()}, SteadyUs())) {
       const auto pose = estimator.Estimate(set);
       visible += pose.visible ? 1 : 0;
       bytes += core::Encode(pose).size();
     }
   }
-  const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  const double wall =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   const double cpu = CpuSeconds(RUSAGE_THREAD) - cpu0;
   const double frames = static_cast<double>(texts.size());
-  std::printf("ingestion (one thread: JSON decode, validation, synchroniser, undistort, triangulation, fit, "
-              "filter, pose encode): %d cameras, %.0f frames, %zu visible poses, %zu bytes\n",
-              cameras, frames, visible, bytes);
+  std::printf(
+      "ingestion (one thread: JSON decode, validation, synchroniser, undistort, triangulation, "
+      "fit, "
+      "filter, pose encode): %d cameras, %.0f frames, %zu visible poses, %zu bytes\n",
+      cameras, frames, visible, bytes);
   std::printf("  %.0f frames/s wall, %.0f frames/s per CPU-second, %.2f us CPU per camera-frame\n",
               frames / wall, frames / cpu, 1e6 * cpu / frames);
 }
@@ -203,9 +214,11 @@ void AccuracyBench(int cameras, double noise_px, int poses, int trials) {
     }
   }
   const double rms = std::sqrt(err2 / count), floor = std::sqrt(floor2 / count);
-  std::printf("accuracy: %d cameras, exact calibration, %.2f px noise, %d poses x %d trials (%d invisible): "
-              "tip RMS %.4f mm, Cramer-Rao floor %.4f mm, ratio %.3f (target <= 1.10)\n",
-              cameras, noise_px, poses, trials, invisible, rms, floor, rms / floor);
+  std::printf(
+      "accuracy: %d cameras, exact calibration, %.2f px noise, %d poses x %d trials (%d "
+      "invisible): "
+      "tip RMS %.4f mm, Cramer-Rao floor %.4f mm, ratio %.3f (target <= 1.10)\n",
+      cameras, noise_px, poses, trials, invisible, rms, floor, rms / floor);
 }
 
 }  // namespace

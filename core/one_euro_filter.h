@@ -3,10 +3,9 @@
 // little. Versions for 3-vectors (tip) and unit quaternions (rotation).
 #pragma once
 
-#include <optional>
-
 #include <Eigen/Core>
 #include <Eigen/Geometry>
+#include <optional>
 
 #include "core/result.h"
 

@@ -2,10 +2,10 @@
 // moving, pass-through on restart, and options validation.
 #include "core/one_euro_filter.h"
 
+#include <gtest/gtest.h>
+
 #include <cmath>
 #include <random>
-
-#include <gtest/gtest.h>
 
 namespace station::core {
 namespace {
@@ -79,9 +79,11 @@ TEST(OneEuroRotationFilter, SmoothsJitterAndConvergesToAStep) {
   double raw = 0, filtered = 0;
   for (int i = 0; i < 600; ++i) {
     const Eigen::Vector3d w(noise(rng), noise(rng), noise(rng));
-    const Eigen::Quaterniond q = truth * Eigen::Quaterniond(Eigen::AngleAxisd(w.norm(), w.normalized()));
+    const Eigen::Quaterniond q =
+        truth * Eigen::Quaterniond(Eigen::AngleAxisd(w.norm(), w.normalized()));
     // Alternate signs: q and -q are the same rotation and must filter alike.
-    const Eigen::Quaterniond y = filter.Filter(i % 2 ? q : Eigen::Quaterniond(-q.coeffs()), i / 60.0);
+    const Eigen::Quaterniond y =
+        filter.Filter(i % 2 ? q : Eigen::Quaterniond(-q.coeffs()), i / 60.0);
     if (i >= 60) {
       raw += truth.angularDistance(q);
       filtered += truth.angularDistance(y);

@@ -36,7 +36,8 @@ std::string Metrics::RenderPrometheus(const Extra& extra) const {
           extra.incomplete_sets);
   counter("station_poses_out_total", "Poses broadcast to live clients.", poses_out.load());
   counter("station_poses_visible_total", "Poses with the tool visible.", poses_visible.load());
-  counter("station_live_dropped_total", "Poses dropped for slow live clients.", live_dropped.load());
+  counter("station_live_dropped_total", "Poses dropped for slow live clients.",
+          live_dropped.load());
   counter("station_http_requests_total", "HTTP requests served.", http_requests.load());
   gauge("station_live_clients", "Connected /ws/live clients.", live_clients.load());
   gauge("station_agent_clients", "Connected /ws/agent clients.", agent_clients.load());

@@ -14,17 +14,17 @@ namespace station::server {
 class Metrics {
  public:
   // Upper bounds (us) of the latency histogram buckets; +Inf is implicit.
-  static constexpr std::array<int64_t, 10> kLatencyBucketsUs = {100,  250,  500,   1000,  2000,
+  static constexpr std::array<int64_t, 10> kLatencyBucketsUs = {100,  250,   500,   1000,  2000,
                                                                 5000, 10000, 20000, 50000, 100000};
 
   std::atomic<int64_t> frames_in{0};        // accepted agent frames
   std::atomic<int64_t> frames_rejected{0};  // agent messages answered with an error
   std::atomic<int64_t> poses_out{0};        // poses broadcast
   std::atomic<int64_t> poses_visible{0};
-  std::atomic<int64_t> live_dropped{0};     // poses dropped for slow live clients
+  std::atomic<int64_t> live_dropped{0};  // poses dropped for slow live clients
   std::atomic<int64_t> http_requests{0};
-  std::atomic<int64_t> live_clients{0};     // gauge
-  std::atomic<int64_t> agent_clients{0};    // gauge
+  std::atomic<int64_t> live_clients{0};   // gauge
+  std::atomic<int64_t> agent_clients{0};  // gauge
 
   void ObserveLatencyUs(int64_t latency_us);
 

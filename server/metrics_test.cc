@@ -14,9 +14,11 @@ TEST(Metrics, RendersCountersGaugesAndACumulativeHistogram) {
   Metrics::Extra extra;
   extra.frames_dropped_at_agents = 4;
   const std::string text = m.RenderPrometheus(extra);
-  EXPECT_NE(text.find("# TYPE station_frames_in_total counter\nstation_frames_in_total 10\n"), std::string::npos);
+  EXPECT_NE(text.find("# TYPE station_frames_in_total counter\nstation_frames_in_total 10\n"),
+            std::string::npos);
   EXPECT_NE(text.find("station_frames_dropped_total 4\n"), std::string::npos);
-  EXPECT_NE(text.find("# TYPE station_live_clients gauge\nstation_live_clients 3\n"), std::string::npos);
+  EXPECT_NE(text.find("# TYPE station_live_clients gauge\nstation_live_clients 3\n"),
+            std::string::npos);
   EXPECT_NE(text.find("station_pose_latency_us_bucket{le=\"100\"} 1\n"), std::string::npos);
   EXPECT_NE(text.find("station_pose_latency_us_bucket{le=\"500\"} 3\n"), std::string::npos);
   EXPECT_NE(text.find("station_pose_latency_us_bucket{le=\"100000\"} 4\n"), std::string::npos);

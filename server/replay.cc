@@ -1,12 +1,12 @@
 // Recording replay.
 #include "server/replay.h"
 
+#include <spdlog/spdlog.h>
+
 #include <algorithm>
 #include <chrono>
 #include <fstream>
 #include <thread>
-
-#include <spdlog/spdlog.h>
 
 namespace station::server {
 
@@ -20,7 +20,8 @@ core::Result<std::vector<core::FrameMessage>> LoadRecording(const std::filesyste
     ++line_no;
     if (line.find_first_not_of(" \t\r") == std::string::npos) continue;
     auto msg = core::ParseAgentMessage(line);
-    if (!msg.ok()) return core::Fail(path.string() + ":" + std::to_string(line_no) + ": " + msg.error().message);
+    if (!msg.ok())
+      return core::Fail(path.string() + ":" + std::to_string(line_no) + ": " + msg.error().message);
     auto* frame = std::get_if<core::FrameMessage>(&*msg);
     if (!frame) {
       return core::Fail(path.string() + ":" + std::to_string(line_no) +
@@ -32,8 +33,8 @@ core::Result<std::vector<core::FrameMessage>> LoadRecording(const std::filesyste
   return frames;
 }
 
-ReplaySummary Replay(const std::vector<core::FrameMessage>& frames, StationServer& server, bool fast,
-                     const std::atomic<bool>& stop) {
+ReplaySummary Replay(const std::vector<core::FrameMessage>& frames, StationServer& server,
+                     bool fast, const std::atomic<bool>& stop) {
   ReplaySummary summary;
   if (frames.empty()) return summary;
   const auto start = std::chrono::steady_clock::now();

@@ -26,7 +26,7 @@ struct ReplaySummary {
 // Feeds the frames to `server` as if agents sent them now: at the recorded
 // pace (t_us deltas) or, with `fast`, as fast as the pipeline takes them.
 // Returns early when `stop` becomes true.
-ReplaySummary Replay(const std::vector<core::FrameMessage>& frames, StationServer& server, bool fast,
-                     const std::atomic<bool>& stop);
+ReplaySummary Replay(const std::vector<core::FrameMessage>& frames, StationServer& server,
+                     bool fast, const std::atomic<bool>& stop);
 
 }  // namespace station::server

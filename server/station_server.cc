@@ -2,19 +2,19 @@
 // and graceful shutdown.
 #include "server/station_server.h"
 
+#include <spdlog/spdlog.h>
+
 #include <algorithm>
 #include <atomic>
-#include <mutex>
-#include <chrono>
-#include <thread>
-#include <vector>
-
 #include <boost/asio/executor_work_guard.hpp>
 #include <boost/asio/io_context.hpp>
 #include <boost/asio/post.hpp>
 #include <boost/asio/steady_timer.hpp>
 #include <boost/asio/thread_pool.hpp>
-#include <spdlog/spdlog.h>
+#include <chrono>
+#include <mutex>
+#include <thread>
+#include <vector>
 
 #include "server/net/http_session.h"
 #include "server/net/hub.h"
@@ -30,6 +30,7 @@ core::Status StationServerOptions::Validate() const {
   if (io_threads < 1 || io_threads > 64) return core::Fail("io threads must be 1..64");
   if (worker_threads < 1 || worker_threads > 64) return core::Fail("worker threads must be 1..64");
   if (live_queue_capacity == 0) return core::Fail("live queue capacity must be > 0");
+  if (live_send_buffer_bytes < 0) return core::Fail("live send buffer must be >= 0 bytes");
   if (cameras_period_ms <= 0 || ping_period_ms <= 0) return core::Fail("periods must be > 0 ms");
   if (shutdown_timeout_ms < 0) return core::Fail("shutdown timeout must be >= 0 ms");
   return tracking.Validate();
@@ -41,8 +42,9 @@ struct StationServer::Impl {
         registry(calibration.cameras),
         hub(calibration.cameras.size()),
         files(options.web_root),
-        pipeline(calibration.cameras, std::move(tool), options.tracking,
-                 [this](core::PoseMessage pose, const FrameSet& set) { OnPose(std::move(pose), set); }),
+        pipeline(
+            calibration.cameras, std::move(tool), options.tracking,
+            [this](core::PoseMessage pose, const FrameSet& set) { OnPose(std::move(pose), set); }),
         workers(static_cast<size_t>(options.worker_threads)),
         work(asio::make_work_guard(ioc)),
         cameras_timer(ioc) {
@@ -53,7 +55,9 @@ struct StationServer::Impl {
     context.metrics = &metrics;
     context.router = &router;
     context.files = &files;
-    context.run_blocking = [this](std::function<void()> task) { asio::post(workers, std::move(task)); };
+    context.run_blocking = [this](std::function<void()> task) {
+      asio::post(workers, std::move(task));
+    };
     context.cameras_message = [this] { return core::Encode(registry.Status(SteadyNowUs())); };
     AddBuiltinRoutes();
   }
@@ -112,10 +116,12 @@ struct StationServer::Impl {
                            {"live_clients", metrics.live_clients.load()},
                            {"poses_out", metrics.poses_out.load()}});
     });
-    router.Add("GET", "/api/cameras", [this](const HttpRequest&) { return JsonResponse(CamerasJson()); });
+    router.Add("GET", "/api/cameras",
+               [this](const HttpRequest&) { return JsonResponse(CamerasJson()); });
     router.Add("GET", "/metrics", [this](const HttpRequest&) {
       Metrics::Extra extra;
-      for (const auto& c : registry.Status(SteadyNowUs()).cameras) extra.frames_dropped_at_agents += c.dropped_frames;
+      for (const auto& c : registry.Status(SteadyNowUs()).cameras)
+        extra.frames_dropped_at_agents += c.dropped_frames;
       const auto stats = pipeline.stats();
       extra.pipeline_queue_dropped = stats.frames_dropped;
       extra.late_frames = stats.sync.late_frames;

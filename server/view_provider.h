@@ -14,8 +14,8 @@
 namespace station::server {
 
 struct ViewInfo {
-  std::string id;     // "ap"
-  std::string label;  // "AP"
+  std::string id;          // "ap"
+  std::string label;       // "AP"
   double orbital_deg = 0;  // DICOM: LAO positive
   double angular_deg = 0;  // DICOM: cranial positive
   int width = 0;

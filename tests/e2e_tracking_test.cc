@@ -1,13 +1,13 @@
 // End-to-end tests of station-server on loopback: real WebSocket agents
 // stream a scripted probe path from synthetic cameras, live clients check the
 // poses against ground truth; disconnects, bad input, slow clients, shutdown.
+#include <gtest/gtest.h>
+
 #include <chrono>
 #include <cmath>
+#include <nlohmann/json.hpp>
 #include <random>
 #include <thread>
-
-#include <gtest/gtest.h>
-#include <nlohmann/json.hpp>
 
 #include "core/protocol.h"
 #include "server/station_server.h"
@@ -66,7 +66,8 @@ struct Station {
     if (ping) {
       auto m = core::ParseServerToAgentMessage(*ping);
       if (m.ok() && std::holds_alternative<core::PingMessage>(*m)) {
-        agent->Send(core::Encode(core::PongMessage{std::get<core::PingMessage>(*m).server_us, SystemNowUs()}));
+        agent->Send(core::Encode(
+            core::PongMessage{std::get<core::PingMessage>(*m).server_us, SystemNowUs()}));
       }
     }
     return agent;
@@ -87,7 +88,8 @@ struct Station {
 };
 
 // Poses received until `count` arrived or `timeout` passed (other messages skipped).
-std::vector<core::PoseMessage> CollectPoses(WsClient& live, size_t count, std::chrono::milliseconds timeout) {
+std::vector<core::PoseMessage> CollectPoses(WsClient& live, size_t count,
+                                            std::chrono::milliseconds timeout) {
   std::vector<core::PoseMessage> poses;
   const auto deadline = std::chrono::steady_clock::now() + timeout;
   while (poses.size() < count && std::chrono::steady_clock::now() < deadline) {
@@ -102,8 +104,9 @@ std::vector<core::PoseMessage> CollectPoses(WsClient& live, size_t count, std::c
 
 // Streams the scripted path from the given agents at kFps, `frames` frames,
 // starting at capture time t0_us. `before_frame(i)` may act mid-run.
-void Stream(Station& s, const std::vector<WsClient*>& agents, const std::vector<size_t>& cameras, int frames, int64_t t0_us,
-            double noise_px, std::mt19937& rng, const std::function<void(int)>& before_frame = {}) {
+void Stream(Station& s, const std::vector<WsClient*>& agents, const std::vector<size_t>& cameras,
+            int frames, int64_t t0_us, double noise_px, std::mt19937& rng,
+            const std::function<void(int)>& before_frame = {}) {
   const auto start = std::chrono::steady_clock::now();
   const int64_t period_us = static_cast<int64_t>(1e6 / kFps);
   for (int i = 0; i < frames; ++i) {
@@ -112,14 +115,16 @@ void Stream(Station& s, const std::vector<WsClient*>& agents, const std::vector<
     const auto truth = testing::ScriptedProbePose(s.rig, static_cast<double>(t_us - t0_us) * 1e-6);
     for (size_t a = 0; a < agents.size(); ++a) {
       if (!agents[a]) continue;
-      agents[a]->Send(core::Encode(testing::ObserveFrame(s.rig, cameras[a], truth, i, t_us, noise_px, rng)));
+      agents[a]->Send(
+          core::Encode(testing::ObserveFrame(s.rig, cameras[a], truth, i, t_us, noise_px, rng)));
     }
     std::this_thread::sleep_until(start + std::chrono::microseconds((i + 1) * period_us));
   }
 }
 
 double TipError(const Station& s, const core::PoseMessage& pose, int64_t t0_us) {
-  const auto truth = testing::ScriptedProbePose(s.rig, static_cast<double>(pose.t_us - t0_us) * 1e-6);
+  const auto truth =
+      testing::ScriptedProbePose(s.rig, static_cast<double>(pose.t_us - t0_us) * 1e-6);
   return (pose.tip - truth * s.rig.tool.tip_in_tool).norm();
 }
 
@@ -160,7 +165,8 @@ TEST(EndToEnd, LivePosesMatchGroundTruth) {
   EXPECT_LT(std::abs(j[0]["clock_offset_us"].get<int64_t>()), 100'000);
   auto metrics = testing::HttpRequest(s.port(), "GET", "/metrics");
   EXPECT_EQ(metrics.status, 200);
-  EXPECT_NE(metrics.body.find("station_frames_in_total " + std::to_string(2 * kFrames)), std::string::npos);
+  EXPECT_NE(metrics.body.find("station_frames_in_total " + std::to_string(2 * kFrames)),
+            std::string::npos);
   EXPECT_NE(metrics.body.find("station_pose_latency_us_count"), std::string::npos);
   auto health = testing::HttpRequest(s.port(), "GET", "/api/health");
   EXPECT_EQ(health.status, 200);
@@ -212,6 +218,16 @@ bool IsError(const std::optional<std::string>& m) {
   return m && m->find("\"type\":\"error\"") != std::string::npos;
 }
 
+// The next message that is not a ping (pings come every second regardless).
+std::optional<std::string> NextNonPing(WsClient& client, std::chrono::milliseconds timeout) {
+  const auto deadline = std::chrono::steady_clock::now() + timeout;
+  while (std::chrono::steady_clock::now() < deadline) {
+    auto m = client.Next(50ms);
+    if (m && m->find("\"type\":\"ping\"") == std::string::npos) return m;
+  }
+  return std::nullopt;
+}
+
 TEST(EndToEnd, BadInputGetsErrorsAndNothingElseBreaks) {
   std::mt19937 rng(1);
   Station s(2);
@@ -236,11 +252,11 @@ TEST(EndToEnd, BadInputGetsErrorsAndNothingElseBreaks) {
   ASSERT_TRUE(live && agent && other);
   // Frame before hello, on a fresh connection.
   by_query->Send(R"({"type":"frame","camera":"left","seq":1,"t_us":5,"markers":[]})");
-  EXPECT_TRUE(IsError(by_query->Next(2s)));
+  EXPECT_TRUE(IsError(NextNonPing(*by_query, 2s)));
   by_query->Send(R"({"type":"hello","camera":"nope","width":1920,"height":1080})");
-  EXPECT_TRUE(IsError(by_query->Next(2s)));
+  EXPECT_TRUE(IsError(NextNonPing(*by_query, 2s)));
   by_query->Send(R"({"type":"hello","camera":"left","width":640,"height":480})");
-  EXPECT_TRUE(IsError(by_query->Next(2s)));
+  EXPECT_TRUE(IsError(NextNonPing(*by_query, 2s)));
 
   const std::vector<std::string> bad = {
       "{not json",
@@ -255,7 +271,7 @@ TEST(EndToEnd, BadInputGetsErrorsAndNothingElseBreaks) {
   };
   for (const auto& m : bad) {
     agent->Send(m);
-    auto reply = agent->Next(2s);
+    auto reply = NextNonPing(*agent, 2s);
     EXPECT_TRUE(IsError(reply)) << m.substr(0, 80) << " -> " << (reply ? *reply : "nothing");
   }
   // Both agents still stream and poses still come.
@@ -310,7 +326,7 @@ TEST(EndToEnd, ShutdownSendsCloseFrames) {
   const auto start = std::chrono::steady_clock::now();
   s.server->Stop();
   EXPECT_LT(std::chrono::steady_clock::now() - start, 2s);
-  EXPECT_EQ(live->WaitClosed(2s), 1001);   // going away
+  EXPECT_EQ(live->WaitClosed(2s), 1001);  // going away
   EXPECT_EQ(agent->WaitClosed(2s), 1001);
   // Nothing listens any more.
   EXPECT_EQ(testing::HttpRequest(s.port(), "GET", "/api/health").status, 0);

@@ -1,9 +1,8 @@
 // Agent token resolution and generation.
 #include "server/app/agent_token.h"
 
-#include <sys/stat.h>
-
 #include <sodium.h>
+#include <sys/stat.h>
 
 #include "core/io/file_io.h"
 
@@ -15,7 +14,8 @@ core::Status CheckToken(const std::string& token, const std::string& source) {
     return core::Fail(source + ": the agent token must be 8 to 256 characters");
   }
   for (unsigned char c : token) {
-    if (c <= 0x20 || c >= 0x7f) return core::Fail(source + ": the agent token must be printable ASCII without spaces");
+    if (c <= 0x20 || c >= 0x7f)
+      return core::Fail(source + ": the agent token must be printable ASCII without spaces");
   }
   return core::OkStatus();
 }

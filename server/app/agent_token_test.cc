@@ -2,12 +2,11 @@
 // and the built-in demo calibration parsing.
 #include "server/app/agent_token.h"
 
+#include <gtest/gtest.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
 #include <fstream>
-
-#include <gtest/gtest.h>
 
 #include "core/files.h"
 #include "server/app/demo_data.h"
@@ -16,7 +15,8 @@ namespace station::server {
 namespace {
 
 std::filesystem::path TempDir(const std::string& name) {
-  auto d = std::filesystem::temp_directory_path() / ("station_token_" + std::to_string(::getpid()) + name);
+  auto d = std::filesystem::temp_directory_path() /
+           ("station_token_" + std::to_string(::getpid()) + name);
   std::filesystem::remove_all(d);
   return d;
 }

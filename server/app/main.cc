@@ -1,8 +1,10 @@
 // station-server: the tracking server of the training station (spec section 5).
 #include <pthread.h>
 #include <signal.h>
+#include <spdlog/spdlog.h>
 #include <unistd.h>
 
+#include <CLI/CLI.hpp>
 #include <atomic>
 #include <cstdlib>
 #include <filesystem>
@@ -10,9 +12,6 @@
 #include <optional>
 #include <thread>
 #include <vector>
-
-#include <CLI/CLI.hpp>
-#include <spdlog/spdlog.h>
 
 #include "core/io/file_io.h"
 #include "server/app/agent_token.h"
@@ -44,7 +43,8 @@ fs::path FindBundled(const fs::path& relative) {
     candidates.push_back(exe_dir / ".." / "share" / "station" / relative);
     candidates.push_back(exe_dir / ".." / ".." / ".." / relative);  // build/<preset>/bin
   }
-  if (const char* src = std::getenv("STATION_SOURCE_DIR"); src && *src) candidates.push_back(fs::path(src) / relative);
+  if (const char* src = std::getenv("STATION_SOURCE_DIR"); src && *src)
+    candidates.push_back(fs::path(src) / relative);
   if (*STATION_SOURCE_DIR) candidates.push_back(fs::path(STATION_SOURCE_DIR) / relative);
   candidates.push_back(fs::current_path() / relative);
   for (const auto& c : candidates) {
@@ -62,31 +62,43 @@ int Fail(const std::string& message) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  CLI::App app{"station-server: synchronises the cameras' marker centroids, triangulates and fits the "
-               "tool, and serves live poses, REST and the web app on one port."};
-  std::string calibration_path, tool_path, ct_path, registration_path, replay_path, bind = "127.0.0.1";
+  CLI::App app{
+      "station-server: synchronises the cameras' marker centroids, triangulates and fits the "
+      "tool, and serves live poses, REST and the web app on one port."};
+  std::string calibration_path, tool_path, ct_path, registration_path, replay_path,
+      bind = "127.0.0.1";
   std::string data_dir = "./station-data", agent_token_flag, web_dir, log_level = "info";
   int port = 8080, io_threads = 2;
   bool replay_fast = false, raw = false;
   double fps = 30.0;
-  app.add_option("--calibration", calibration_path, "calibration.json (default: the bundled demo rig)");
+  app.add_option("--calibration", calibration_path,
+                 "calibration.json (default: the bundled demo rig)");
   app.add_option("--tool", tool_path, "tool.json (default: the thesis probe)");
   app.add_option("--ct", ct_path, "CT series folder or volume for the virtual fluoroscopy views");
   app.add_option("--registration", registration_path, "registration.json (CT from world)");
-  app.add_option("--port", port, "TCP port (0: any free port)")->capture_default_str()->check(CLI::Range(0, 65535));
+  app.add_option("--port", port, "TCP port (0: any free port)")
+      ->capture_default_str()
+      ->check(CLI::Range(0, 65535));
   app.add_option("--bind", bind, "address to listen on")->capture_default_str();
   app.add_option("--data", data_dir, "folder for the database and state")->capture_default_str();
-  app.add_option("--agent-token", agent_token_flag,
-                 "token agents must present (default: env STATION_AGENT_TOKEN, else generated and kept "
-                 "in the data folder)");
-  app.add_option("--replay", replay_path, "feed a recording (*.jsonl of frame messages) through the pipeline");
-  app.add_flag("--replay-fast", replay_fast, "replay as fast as possible instead of at the recorded pace");
+  app.add_option(
+      "--agent-token", agent_token_flag,
+      "token agents must present (default: env STATION_AGENT_TOKEN, else generated and kept "
+      "in the data folder)");
+  app.add_option("--replay", replay_path,
+                 "feed a recording (*.jsonl of frame messages) through the pipeline");
+  app.add_flag("--replay-fast", replay_fast,
+               "replay as fast as possible instead of at the recorded pace");
   app.add_option("--web", web_dir, "folder of the web app (default: the bundled web/)");
   app.add_option("--fps", fps, "nominal camera frame rate; sets the synchronisation window")
-      ->capture_default_str()->check(CLI::Range(1.0, 1000.0));
+      ->capture_default_str()
+      ->check(CLI::Range(1.0, 1000.0));
   app.add_flag("--raw", raw, "no jitter filter: publish the unfiltered poses");
-  app.add_option("--io-threads", io_threads, "I/O threads")->capture_default_str()->check(CLI::Range(1, 64));
-  app.add_option("--log-level", log_level, "trace, debug, info, warn, error")->capture_default_str();
+  app.add_option("--io-threads", io_threads, "I/O threads")
+      ->capture_default_str()
+      ->check(CLI::Range(1, 64));
+  app.add_option("--log-level", log_level, "trace, debug, info, warn, error")
+      ->capture_default_str();
   CLI11_PARSE(app, argc, argv);
 
   spdlog::set_level(spdlog::level::from_str(log_level));
@@ -104,7 +116,8 @@ int main(int argc, char** argv) {
     calibration = std::move(c).value();
     spdlog::info("calibration: bundled demo {}", demo.string());
   } else {
-    auto c = station::core::ParseCalibration(station::server::DemoCalibrationJson(), "built-in demo calibration");
+    auto c = station::core::ParseCalibration(station::server::DemoCalibrationJson(),
+                                             "built-in demo calibration");
     if (!c.ok()) return Fail(c.error().message);
     calibration = std::move(c).value();
     spdlog::info("calibration: built-in demo rig (two cameras 'left', 'right')");
@@ -126,7 +139,8 @@ int main(int argc, char** argv) {
     spdlog::info("registration: {} (FRE {:.2f} mm)", registration_path, r->fre_mm);
   }
   if (!ct_path.empty()) {
-    return Fail("--ct: this build of station-server has no CT module; the C-arm views are unavailable");
+    return Fail(
+        "--ct: this build of station-server has no CT module; the C-arm views are unavailable");
   }
   std::optional<std::vector<station::core::FrameMessage>> recording;
   if (!replay_path.empty()) {
@@ -135,7 +149,8 @@ int main(int argc, char** argv) {
     recording = std::move(r).value();
   }
 
-  auto token = station::server::ResolveAgentToken(agent_token_flag, std::getenv("STATION_AGENT_TOKEN"), data_dir);
+  auto token = station::server::ResolveAgentToken(agent_token_flag,
+                                                  std::getenv("STATION_AGENT_TOKEN"), data_dir);
   if (!token.ok()) return Fail(token.error().message);
   if (token->generated) {
     spdlog::info("agent token: generated and saved in {}", token->source);
@@ -168,9 +183,11 @@ int main(int argc, char** argv) {
   std::thread replay_thread;
   if (recording) {
     replay_thread = std::thread([&] {
-      spdlog::info("replay: {} frames from {}{}", recording->size(), replay_path, replay_fast ? " (fast)" : "");
+      spdlog::info("replay: {} frames from {}{}", recording->size(), replay_path,
+                   replay_fast ? " (fast)" : "");
       const auto summary = station::server::Replay(*recording, server, replay_fast, stop);
-      spdlog::info("replay: finished, {} frames fed, {} rejected", summary.frames, summary.rejected);
+      spdlog::info("replay: finished, {} frames fed, {} rejected", summary.frames,
+                   summary.rejected);
     });
   }
   int signal_number = 0;

@@ -1,9 +1,9 @@
 // The agent WebSocket session.
 #include "server/net/agent_session.h"
 
-#include <chrono>
-
 #include <spdlog/spdlog.h>
+
+#include <chrono>
 
 #include "server/station_server.h"
 
@@ -35,9 +35,8 @@ AgentSession::~AgentSession() { context_.metrics->agent_clients.fetch_sub(1); }
 
 void AgentSession::Run(BeastRequest request) {
   ws_.set_option(websocket::stream_base::timeout::suggested(beast::role_type::server));
-  ws_.set_option(websocket::stream_base::decorator([](websocket::response_type& res) {
-    res.set(http::field::server, "station-server");
-  }));
+  ws_.set_option(websocket::stream_base::decorator(
+      [](websocket::response_type& res) { res.set(http::field::server, "station-server"); }));
   ws_.read_message_max(kHardMessageLimit);
   ws_.async_accept(request, beast::bind_front_handler(&AgentSession::OnAccept, shared_from_this()));
 }
@@ -106,7 +105,8 @@ void AgentSession::Handle(std::string_view text, int64_t receipt_us) {
 void AgentSession::HandleHello(const core::HelloMessage& hello) {
   if (camera_) return Reject("hello: already received on this connection");
   auto index = context_.registry->IndexOf(hello.camera);
-  if (!index) return Reject("hello: unknown camera '" + hello.camera + "' (not in the calibration)");
+  if (!index)
+    return Reject("hello: unknown camera '" + hello.camera + "' (not in the calibration)");
   const core::Camera& c = context_.registry->cameras()[*index];
   if (hello.width != c.width() || hello.height != c.height()) {
     return Reject("hello: camera '" + hello.camera + "' is " + std::to_string(c.width()) + "x" +
@@ -115,7 +115,8 @@ void AgentSession::HandleHello(const core::HelloMessage& hello) {
   }
   camera_ = index;
   if (auto previous = context_.hub->SetAgent(*index, weak_from_this())) {
-    spdlog::info("agent {}: replaces the previous connection for camera '{}'", remote_, hello.camera);
+    spdlog::info("agent {}: replaces the previous connection for camera '{}'", remote_,
+                 hello.camera);
     previous->Replace();
   }
   context_.registry->OnConnected(*index, hello.fps, hello.agent, SteadyNowUs());
@@ -183,7 +184,8 @@ void AgentSession::OnWrite(beast::error_code ec, size_t) {
 
 void AgentSession::Close() {
   net::post(ws_.get_executor(), [self = shared_from_this()] {
-    self->StartClose(websocket::close_reason(websocket::close_code::going_away, "server shutting down"));
+    self->StartClose(
+        websocket::close_reason(websocket::close_code::going_away, "server shutting down"));
   });
 }
 

@@ -1,10 +1,10 @@
 // HTTP sessions and the listener.
 #include "server/net/http_session.h"
 
+#include <spdlog/spdlog.h>
+
 #include <algorithm>
 #include <cctype>
-
-#include <spdlog/spdlog.h>
 
 #include "server/net/agent_session.h"
 #include "server/net/live_session.h"
@@ -34,7 +34,8 @@ HttpSession::HttpSession(tcp::socket&& socket, ServerContext& context)
     : stream_(std::move(socket)), context_(context) {}
 
 void HttpSession::Run() {
-  net::dispatch(stream_.get_executor(), beast::bind_front_handler(&HttpSession::DoRead, shared_from_this()));
+  net::dispatch(stream_.get_executor(),
+                beast::bind_front_handler(&HttpSession::DoRead, shared_from_this()));
 }
 
 void HttpSession::Close() {
@@ -90,7 +91,9 @@ void HttpSession::OnRead(beast::error_code ec, size_t) {
         HttpResponse response = Router::Run(*handler, req);
         net::post(self->stream_.get_executor(),
                   [self, req = std::move(req), response = std::move(response), version,
-                   keep_alive]() mutable { self->Respond(req, std::move(response), version, keep_alive); });
+                   keep_alive]() mutable {
+                    self->Respond(req, std::move(response), version, keep_alive);
+                  });
       });
       return;
     }
@@ -102,7 +105,8 @@ void HttpSession::OnRead(beast::error_code ec, size_t) {
                    version, keep_alive);
   }
   if (req.method == "GET" || req.method == "HEAD") {
-    if (auto file = context_.files->Serve(req.path)) return Respond(req, std::move(*file), version, keep_alive);
+    if (auto file = context_.files->Serve(req.path))
+      return Respond(req, std::move(*file), version, keep_alive);
   }
   Respond(req, ErrorResponse(404, "no such resource: " + req.path), version, keep_alive);
 }
@@ -178,14 +182,16 @@ core::Status Listener::Open(const std::string& address, uint16_t port) {
   if (!ec) acceptor_.bind(endpoint, ec);
   if (!ec) acceptor_.listen(net::socket_base::max_listen_connections, ec);
   if (ec) {
-    return core::Fail("cannot listen on " + address + ":" + std::to_string(port) + ": " + ec.message());
+    return core::Fail("cannot listen on " + address + ":" + std::to_string(port) + ": " +
+                      ec.message());
   }
   port_ = acceptor_.local_endpoint(ec).port();
   return core::OkStatus();
 }
 
 void Listener::Run() {
-  net::dispatch(acceptor_.get_executor(), beast::bind_front_handler(&Listener::DoAccept, shared_from_this()));
+  net::dispatch(acceptor_.get_executor(),
+                beast::bind_front_handler(&Listener::DoAccept, shared_from_this()));
 }
 
 void Listener::Stop() {

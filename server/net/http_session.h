@@ -21,7 +21,8 @@ class HttpSession : public Connection, public std::enable_shared_from_this<HttpS
   void DoRead();
   void OnRead(beast::error_code ec, size_t bytes);
   void Upgrade(BeastRequest request);
-  void Respond(const HttpRequest& request, HttpResponse response, unsigned version, bool keep_alive);
+  void Respond(const HttpRequest& request, HttpResponse response, unsigned version,
+               bool keep_alive);
   void OnWrite(bool close, beast::error_code ec, size_t bytes);
   void DoShutdown();
 

@@ -1,9 +1,9 @@
 // The browser WebSocket session.
 #include "server/net/live_session.h"
 
-#include <algorithm>
-
 #include <spdlog/spdlog.h>
+
+#include <algorithm>
 
 #include "server/station_server.h"
 
@@ -27,10 +27,14 @@ LiveSession::~LiveSession() {
 }
 
 void LiveSession::Run(BeastRequest request) {
+  if (context_.options->live_send_buffer_bytes > 0) {
+    beast::error_code ec;
+    beast::get_lowest_layer(ws_).socket().set_option(
+        net::socket_base::send_buffer_size(context_.options->live_send_buffer_bytes), ec);
+  }
   ws_.set_option(websocket::stream_base::timeout::suggested(beast::role_type::server));
-  ws_.set_option(websocket::stream_base::decorator([](websocket::response_type& res) {
-    res.set(http::field::server, "station-server");
-  }));
+  ws_.set_option(websocket::stream_base::decorator(
+      [](websocket::response_type& res) { res.set(http::field::server, "station-server"); }));
   ws_.read_message_max(kHardMessageLimit);
   ws_.async_accept(request, beast::bind_front_handler(&LiveSession::OnAccept, shared_from_this()));
 }
@@ -66,7 +70,8 @@ void LiveSession::OnRead(beast::error_code ec, size_t) {
   buffer_.consume(buffer_.size());
   if (!parsed.ok()) {
     spdlog::debug("live {}: rejected a message: {}", remote_, parsed.error().message);
-    Queue({std::make_shared<const std::string>(core::Encode(core::ErrorMessage{parsed.error().message})),
+    Queue({std::make_shared<const std::string>(
+               core::Encode(core::ErrorMessage{parsed.error().message})),
            false});
   } else if (context_.on_live_message) {
     context_.on_live_message(*parsed);
@@ -75,9 +80,10 @@ void LiveSession::OnRead(beast::error_code ec, size_t) {
 }
 
 void LiveSession::Send(std::shared_ptr<const std::string> text, bool droppable) {
-  net::post(ws_.get_executor(), [self = shared_from_this(), text = std::move(text), droppable]() mutable {
-    self->Queue({std::move(text), droppable});
-  });
+  net::post(ws_.get_executor(),
+            [self = shared_from_this(), text = std::move(text), droppable]() mutable {
+              self->Queue({std::move(text), droppable});
+            });
 }
 
 void LiveSession::Queue(Outgoing message) {
@@ -132,8 +138,9 @@ void LiveSession::Close() {
 
 void LiveSession::DoClose() {
   outbox_.clear();
-  ws_.async_close(websocket::close_reason(websocket::close_code::going_away, "server shutting down"),
-                  [self = shared_from_this()](beast::error_code) {});
+  ws_.async_close(
+      websocket::close_reason(websocket::close_code::going_away, "server shutting down"),
+      [self = shared_from_this()](beast::error_code) {});
 }
 
 }  // namespace station::server

@@ -1,9 +1,9 @@
 // REST routing table and the HTTP value helpers.
 #include "server/net/router.h"
 
-#include <cctype>
-
 #include <spdlog/spdlog.h>
+
+#include <cctype>
 
 #include "core/check.h"
 
@@ -92,8 +92,9 @@ bool ParseTarget(std::string_view target, std::string* path,
     const size_t eq = pair.find('=');
     const std::string key = PercentDecode(pair.substr(0, eq), &ok, true);
     if (!ok) return false;
-    const std::string value =
-        eq == std::string_view::npos ? std::string() : PercentDecode(pair.substr(eq + 1), &ok, true);
+    const std::string value = eq == std::string_view::npos
+                                  ? std::string()
+                                  : PercentDecode(pair.substr(eq + 1), &ok, true);
     if (!ok) return false;
     if (!key.empty()) (*query)[key] = value;
     if (amp == std::string_view::npos) break;
@@ -102,7 +103,8 @@ bool ParseTarget(std::string_view target, std::string* path,
   return true;
 }
 
-void Router::Add(std::string method, std::string pattern, RouteHandler handler, RouteOptions options) {
+void Router::Add(std::string method, std::string pattern, RouteHandler handler,
+                 RouteOptions options) {
   STATION_CHECK(!pattern.empty() && pattern.front() == '/', "route pattern must start with '/'");
   Route r{std::move(method), Split(pattern), std::move(handler), options};
   for (const auto& existing : routes_) {
@@ -123,8 +125,10 @@ Router::Match Router::Find(const std::string& method, const std::string& path) c
     for (size_t i = 0; i < segments.size() && ok; ++i) {
       const std::string& s = r.segments[i];
       if (s.size() > 2 && s.front() == '{' && s.back() == '}') {
-        if (segments[i].empty()) ok = false;
-        else params[s.substr(1, s.size() - 2)] = segments[i];
+        if (segments[i].empty())
+          ok = false;
+        else
+          params[s.substr(1, s.size() - 2)] = segments[i];
       } else {
         ok = s == segments[i];
       }
@@ -156,7 +160,8 @@ HttpResponse Router::Run(const RouteHandler& handler, const HttpRequest& request
 std::optional<HttpResponse> Router::Handle(HttpRequest request) const {
   Match m = Find(request.method, request.path);
   if (!m.path_known) return std::nullopt;
-  if (!m.handler) return ErrorResponse(405, "method " + request.method + " not allowed on " + request.path);
+  if (!m.handler)
+    return ErrorResponse(405, "method " + request.method + " not allowed on " + request.path);
   request.params = std::move(m.params);
   return Run(*m.handler, request);
 }

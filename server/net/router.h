@@ -26,7 +26,8 @@ struct RouteOptions {
 class Router {
  public:
   // Precondition: pattern starts with '/'; a (method, pattern) pair once.
-  void Add(std::string method, std::string pattern, RouteHandler handler, RouteOptions options = {});
+  void Add(std::string method, std::string pattern, RouteHandler handler,
+           RouteOptions options = {});
 
   struct Match {
     const RouteHandler* handler = nullptr;  // null: no route for this method

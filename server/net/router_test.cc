@@ -33,11 +33,14 @@ TEST(ParseTarget, SplitsAndDecodesPathAndQuery) {
 
 TEST(Router, MatchesPatternsAndMapsErrors) {
   Router router;
-  router.Add("GET", "/api/health", [](const HttpRequest&) { return JsonResponse({{"status", "ok"}}); });
+  router.Add("GET", "/api/health", [](const HttpRequest&) {
+    return JsonResponse({{"status", "ok"}});
+  });
   router.Add("POST", "/api/sessions/{id}/start", [](const HttpRequest& r) {
     return JsonResponse({{"id", r.params.at("id")}});
   });
-  router.Add("GET", "/boom", [](const HttpRequest&) -> HttpResponse { throw std::runtime_error("bug"); });
+  router.Add("GET", "/boom",
+             [](const HttpRequest&) -> HttpResponse { throw std::runtime_error("bug"); });
 
   auto ok = router.Handle(Get("/api/health"));
   ASSERT_TRUE(ok);
@@ -118,7 +121,8 @@ TEST(RegisterViewRoutes, ServesViewsImagesAndRenders) {
   EXPECT_EQ(image->content_type, "image/jpeg");
   EXPECT_EQ(router.Handle(Get("/api/views/lat/image.jpg"))->status, 404);
   EXPECT_TRUE(router.Find("GET", "/api/views/render.jpg").options.blocking);
-  EXPECT_EQ(router.Handle(Get("/api/views/render.jpg?orbital=30&angular=-10"))->body, "render 30 -10");
+  EXPECT_EQ(router.Handle(Get("/api/views/render.jpg?orbital=30&angular=-10"))->body,
+            "render 30 -10");
   EXPECT_EQ(router.Handle(Get("/api/views/render.jpg?orbital=abc"))->status, 400);
   EXPECT_EQ(router.Handle(Get("/api/views/render.jpg?orbital=400"))->status, 400);
 }

@@ -2,11 +2,10 @@
 // refusal of every way out of the web folder.
 #include "server/net/static_files.h"
 
+#include <gtest/gtest.h>
 #include <unistd.h>
 
 #include <fstream>
-
-#include <gtest/gtest.h>
 
 namespace station::server {
 namespace {

@@ -82,12 +82,12 @@ std::optional<PoseEstimator::Marker> PoseEstimator::TriangulateMarker(std::vecto
       }
     }
     if (!best_rest) break;
-    const auto suspect_px =
-        core::ProjectWithMatrix(cameras_[cams[best_i]].ideal_projection(), best_rest->point_in_world);
+    const auto suspect_px = core::ProjectWithMatrix(cameras_[cams[best_i]].ideal_projection(),
+                                                    best_rest->point_in_world);
     const double suspect_error =
         suspect_px ? (*suspect_px - px[best_i]).norm() : std::numeric_limits<double>::infinity();
-    const double threshold =
-        std::max(options_.outlier_factor * Median(best_rest->residuals_px), options_.outlier_min_px);
+    const double threshold = std::max(options_.outlier_factor * Median(best_rest->residuals_px),
+                                      options_.outlier_min_px);
     if (suspect_error <= threshold) break;
     cams.erase(cams.begin() + static_cast<std::ptrdiff_t>(best_i));
     px.erase(px.begin() + static_cast<std::ptrdiff_t>(best_i));

@@ -2,9 +2,9 @@
 // accuracy, outlier views, invisible tools, the filter, options validation.
 #include "server/tracking/pose_estimator.h"
 
-#include <random>
-
 #include <gtest/gtest.h>
+
+#include <random>
 
 #include "tests/support/server_rig.h"
 

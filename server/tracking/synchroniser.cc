@@ -158,8 +158,9 @@ FrameSet Synchroniser::Close(Pending p) {
     set.last_receipt_us = std::max(set.last_receipt_us, f.receipt_us);
   }
   set.t_us = p.anchor_t_us + sum_dt / static_cast<int64_t>(p.frames.size());
-  std::sort(p.frames.begin(), p.frames.end(),
-            [](const TimedFrame& a, const TimedFrame& b) { return a.camera_index < b.camera_index; });
+  std::sort(p.frames.begin(), p.frames.end(), [](const TimedFrame& a, const TimedFrame& b) {
+    return a.camera_index < b.camera_index;
+  });
   set.frames = std::move(p.frames);
   ++stats_.sets_emitted;
   if (set.frames.size() < num_cameras_) ++stats_.incomplete_sets;

@@ -15,15 +15,15 @@ namespace station::server {
 
 // One camera frame as the server received it.
 struct TimedFrame {
-  size_t camera_index = 0;    // index into the calibration's cameras
-  core::FrameMessage frame;   // t_us: capture instant on the server's clock
-  int64_t receipt_us = 0;     // steady clock when the server read it
+  size_t camera_index = 0;   // index into the calibration's cameras
+  core::FrameMessage frame;  // t_us: capture instant on the server's clock
+  int64_t receipt_us = 0;    // steady clock when the server read it
 };
 
 // Frames of one capture instant, at most one per camera.
 struct FrameSet {
-  int64_t t_us = 0;              // mean capture time of the frames
-  int64_t last_receipt_us = 0;   // receipt of the set's last frame (latency origin)
+  int64_t t_us = 0;             // mean capture time of the frames
+  int64_t last_receipt_us = 0;  // receipt of the set's last frame (latency origin)
   std::vector<TimedFrame> frames;
 };
 
@@ -78,7 +78,7 @@ class Synchroniser {
 
  private:
   struct Pending {
-    int64_t anchor_t_us;        // capture time of its first frame
+    int64_t anchor_t_us;  // capture time of its first frame
     int64_t first_receipt_us;
     std::vector<TimedFrame> frames;
     bool Has(size_t camera) const;
@@ -91,7 +91,7 @@ class Synchroniser {
   SynchroniserOptions options_;
   int64_t window_us_;
   int64_t max_wait_us_;
-  std::deque<Pending> pending_;  // sorted by anchor_t_us
+  std::deque<Pending> pending_;           // sorted by anchor_t_us
   std::vector<int64_t> last_receipt_us_;  // per camera; INT64_MIN: never / lost
   std::vector<int64_t> latest_t_us_;      // per camera: newest capture time seen
   bool emitted_any_ = false;

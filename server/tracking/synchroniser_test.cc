@@ -2,9 +2,9 @@
 // cameras, late and duplicate frames, free-running cameras, deadlines.
 #include "server/tracking/synchroniser.h"
 
-#include <random>
-
 #include <gtest/gtest.h>
+
+#include <random>
 
 namespace station::server {
 namespace {
@@ -17,6 +17,11 @@ TimedFrame Frame(size_t camera, int64_t t_us, int64_t receipt_us, int64_t seq = 
   f.frame.t_us = t_us;
   f.receipt_us = receipt_us;
   return f;
+}
+
+// All cameras said hello at time 0.
+void AllLive(Synchroniser& sync, size_t n) {
+  for (size_t c = 0; c < n; ++c) sync.MarkLive(c, 0);
 }
 
 SynchroniserOptions Options(double fps = 100) {
@@ -44,6 +49,7 @@ TEST(SynchroniserOptions, DerivesWindowFromFrameRateAndValidates) {
 
 TEST(Synchroniser, EmitsAsSoonAsAllLiveCamerasReported) {
   Synchroniser sync(3, Options());
+  AllLive(sync, 3);
   // Warm up: every camera live.
   for (size_t c = 0; c < 3; ++c) sync.Add(Frame(c, 0 + static_cast<int64_t>(c) * 100, 10), 10);
   EXPECT_EQ(sync.stats().sets_emitted, 1);
@@ -60,6 +66,7 @@ TEST(Synchroniser, EmitsAsSoonAsAllLiveCamerasReported) {
 
 TEST(Synchroniser, ClosesAtTheDeadlineWhenALiveCameraNeverReports) {
   Synchroniser sync(2, Options());
+  AllLive(sync, 2);
   sync.Add(Frame(0, 0, 0), 0);
   sync.Add(Frame(1, 0, 0), 0);
   EXPECT_TRUE(sync.Add(Frame(0, 10000, 10000), 10000).empty());
@@ -74,6 +81,7 @@ TEST(Synchroniser, ClosesAtTheDeadlineWhenALiveCameraNeverReports) {
 TEST(Synchroniser, ANewerFrameOfTheMissingCameraClosesTheOlderInstant) {
   // Camera 1 dropped the frame of t = 10 ms; its 20 ms frame proves it.
   Synchroniser sync(2, Options());
+  AllLive(sync, 2);
   sync.Add(Frame(0, 0, 0), 0);
   sync.Add(Frame(1, 0, 0), 0);
   EXPECT_TRUE(sync.Add(Frame(0, 10000, 10000), 10000).empty());
@@ -88,18 +96,20 @@ TEST(Synchroniser, ANewerFrameOfTheMissingCameraClosesTheOlderInstant) {
 
 TEST(Synchroniser, StaleAndLostCamerasDoNotHoldSetsBack) {
   SynchroniserOptions o = Options();
-  o.live_timeout_us = 100000;
+  o.live_timeout_us = 150000;
   Synchroniser sync(3, o);
+  AllLive(sync, 3);
   for (size_t c = 0; c < 3; ++c) sync.Add(Frame(c, 0, 0), 0);
   // Camera 2 goes quiet: within the live timeout sets wait for the deadline...
   sync.Add(Frame(0, 10000, 10000), 10000);
   EXPECT_TRUE(sync.Add(Frame(1, 10000, 10000), 10000).empty());
   EXPECT_EQ(sync.Poll(20000).size(), 1u);
   // ...after it, they go out as soon as the live cameras reported.
-  sync.Add(Frame(0, 200000, 200000), 200000);
-  EXPECT_EQ(sync.Add(Frame(1, 200000, 200000), 200000).size(), 1u);
+  sync.Add(Frame(0, 155000, 155000), 155000);
+  EXPECT_EQ(sync.Add(Frame(1, 155000, 155000), 155000).size(), 1u);
   // Lost (disconnected) takes effect at once.
   Synchroniser sync2(2, Options());
+  AllLive(sync2, 2);
   sync2.Add(Frame(0, 0, 0), 0);
   sync2.Add(Frame(1, 0, 0), 0);
   EXPECT_TRUE(sync2.Add(Frame(0, 10000, 10000), 10000).empty());
@@ -109,10 +119,11 @@ TEST(Synchroniser, StaleAndLostCamerasDoNotHoldSetsBack) {
 
 TEST(Synchroniser, DropsLateAndDuplicateFrames) {
   Synchroniser sync(2, Options());
+  AllLive(sync, 2);
   sync.Add(Frame(0, 0, 0), 0);
   sync.Add(Frame(1, 0, 0), 0);
   sync.Add(Frame(0, 10000, 10000), 10000);
-  EXPECT_EQ(sync.Poll(20000).size(), 1u);       // camera 1 missed the deadline
+  EXPECT_EQ(sync.Poll(20000).size(), 1u);                        // camera 1 missed the deadline
   EXPECT_TRUE(sync.Add(Frame(1, 10100, 20001), 20001).empty());  // arrives late
   EXPECT_EQ(sync.stats().late_frames, 1);
   EXPECT_EQ(sync.pending(), 0u);
@@ -128,6 +139,7 @@ TEST(Synchroniser, PairsFreeRunningCamerasByNearestCaptureTime) {
   std::mt19937 rng(seed);
   std::uniform_int_distribution<int64_t> jitter(0, 3000);
   Synchroniser sync(2, Options(100));
+  AllLive(sync, 2);
   std::vector<FrameSet> sets;
   for (int i = 0; i < 200; ++i) {
     const int64_t t0 = i * 10000, t1 = i * 10000 + 3700;
@@ -151,6 +163,7 @@ TEST(Synchroniser, BoundsPendingSets) {
   SynchroniserOptions o = Options();
   o.max_pending_sets = 4;
   Synchroniser sync(2, o);
+  AllLive(sync, 2);
   sync.Add(Frame(1, 0, 0), 0);
   // Camera 1 is live but its frames never come; with no clock advance only the
   // bound releases sets.

@@ -1,10 +1,10 @@
 // The tracking thread.
 #include "server/tracking/tracking_pipeline.h"
 
+#include <spdlog/spdlog.h>
+
 #include <chrono>
 #include <climits>
-
-#include <spdlog/spdlog.h>
 
 namespace station::server {
 
@@ -144,9 +144,15 @@ void TrackingPipeline::Run() {
     room_cv_.notify_all();
     for (auto& item : batch) {
       switch (item.kind) {
-        case Item::Kind::kFrame:
-          Emit(sync_.Add(std::move(item.frame), SteadyNowUs()));
+        case Item::Kind::kFrame: {
+          // The frame's own receipt is "now" for the synchroniser: a set must
+          // not time out while its missing frames already wait in this batch
+          // (the thread may lag behind under load). Real time is used by the
+          // Poll below, once the queue is drained.
+          const int64_t receipt_us = item.frame.receipt_us;
+          Emit(sync_.Add(std::move(item.frame), receipt_us));
           break;
+        }
         case Item::Kind::kConnected:
           sync_.MarkLive(item.frame.camera_index, SteadyNowUs());
           break;

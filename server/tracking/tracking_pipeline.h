@@ -79,8 +79,8 @@ class TrackingPipeline {
 
   TrackingPipelineOptions options_;
   PoseSink sink_;
-  Synchroniser sync_;       // pipeline thread only
-  PoseEstimator estimator_; // pipeline thread only
+  Synchroniser sync_;        // pipeline thread only
+  PoseEstimator estimator_;  // pipeline thread only
 
   mutable std::mutex mutex_;
   std::condition_variable cv_;

@@ -2,13 +2,13 @@
 // from other threads, the queue is bounded, Stop drains.
 #include "server/tracking/tracking_pipeline.h"
 
+#include <gtest/gtest.h>
+
 #include <atomic>
 #include <chrono>
 #include <mutex>
 #include <random>
 #include <thread>
-
-#include <gtest/gtest.h>
 
 #include "server/tracking/camera_registry.h"
 #include "tests/support/server_rig.h"
@@ -54,7 +54,8 @@ TEST(TrackingPipeline, DropsTheOldestFrameWhenTheQueueIsFull) {
   const auto rig = testing::MakeServerRig();
   TrackingPipelineOptions options;
   options.queue_capacity = 8;
-  TrackingPipeline pipeline(rig.cameras, rig.tool, options, [](core::PoseMessage, const FrameSet&) {});
+  TrackingPipeline pipeline(rig.cameras, rig.tool, options,
+                            [](core::PoseMessage, const FrameSet&) {});
   // Not started: nothing drains the queue.
   int refused = 0;
   for (int i = 0; i < 20; ++i) {

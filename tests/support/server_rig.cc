@@ -1,10 +1,9 @@
 // Synthetic rig for the server's tests and benchmark.
 #include "tests/support/server_rig.h"
 
-#include <cmath>
-
 #include <Eigen/Dense>
 #include <Eigen/Geometry>
+#include <cmath>
 
 namespace station::testing {
 
@@ -32,20 +31,23 @@ ServerRig MakeServerRig(const ServerRigOptions& o) {
     in.height = o.height;
     in.K << o.focal_px, 0, (o.width - 1) / 2.0, 0, o.focal_px, (o.height - 1) / 2.0, 0, 0, 1;
     if (o.distortion) in.distortion = {-0.12, 0.05, 0.0005, -0.0003, 0.0};
-    const std::string name = o.num_cameras == 2 ? (i == 0 ? "left" : "right") : "cam" + std::to_string(i);
+    const std::string name =
+        o.num_cameras == 2 ? (i == 0 ? "left" : "right") : "cam" + std::to_string(i);
     rig.cameras.push_back(core::Camera::FromModel(
         name, in, core::RigidTransform{camera_from_world_r, -camera_from_world_r * centre}, 0.25));
   }
   return rig;
 }
 
-core::Calibration ServerRigCalibration(const ServerRig& rig) { return core::Calibration{rig.cameras}; }
+core::Calibration ServerRigCalibration(const ServerRig& rig) {
+  return core::Calibration{rig.cameras};
+}
 
 core::RigidTransform ScriptedProbePose(const ServerRig& rig, double t_s) {
   const double w = 2.0 * M_PI / 8.0;  // one figure-eight every 8 s
-  const Eigen::Vector3d tip = rig.workspace_centre +
-                              Eigen::Vector3d(80.0 * std::sin(w * t_s), 50.0 * std::sin(2 * w * t_s),
-                                              30.0 * std::sin(0.5 * w * t_s));
+  const Eigen::Vector3d tip =
+      rig.workspace_centre + Eigen::Vector3d(80.0 * std::sin(w * t_s), 50.0 * std::sin(2 * w * t_s),
+                                             30.0 * std::sin(0.5 * w * t_s));
   // Tool y axis (the shaft, tip to markers) mostly up; marker plane towards the cameras.
   const Eigen::Matrix3d r =
       (Eigen::AngleAxisd(0.3 * std::sin(0.7 * t_s), Eigen::Vector3d::UnitZ()) *
@@ -80,9 +82,9 @@ double TipErrorFloorMm(const std::vector<core::Camera>& cameras, const core::Too
   // pose) and translation d: x' = exp([w]) R p + t + d. Numeric Jacobian.
   auto project_all = [&](const Eigen::Matrix<double, 6, 1>& delta) {
     const Eigen::Vector3d w = delta.head<3>();
-    const Eigen::Matrix3d dr =
-        w.norm() > 0 ? Eigen::AngleAxisd(w.norm(), w.normalized()).toRotationMatrix()
-                     : Eigen::Matrix3d::Identity();
+    const Eigen::Matrix3d dr = w.norm() > 0
+                                   ? Eigen::AngleAxisd(w.norm(), w.normalized()).toRotationMatrix()
+                                   : Eigen::Matrix3d::Identity();
     const core::RigidTransform t{dr * world_from_tool.rotation,
                                  dr * world_from_tool.translation + delta.tail<3>()};
     std::vector<double> out;
@@ -97,9 +99,9 @@ double TipErrorFloorMm(const std::vector<core::Camera>& cameras, const core::Too
   };
   auto tip_of = [&](const Eigen::Matrix<double, 6, 1>& delta) {
     const Eigen::Vector3d w = delta.head<3>();
-    const Eigen::Matrix3d dr =
-        w.norm() > 0 ? Eigen::AngleAxisd(w.norm(), w.normalized()).toRotationMatrix()
-                     : Eigen::Matrix3d::Identity();
+    const Eigen::Matrix3d dr = w.norm() > 0
+                                   ? Eigen::AngleAxisd(w.norm(), w.normalized()).toRotationMatrix()
+                                   : Eigen::Matrix3d::Identity();
     return Eigen::Vector3d(dr * (world_from_tool * tool.tip_in_tool) + delta.tail<3>());
   };
   const Eigen::Matrix<double, 6, 1> zero = Eigen::Matrix<double, 6, 1>::Zero();

@@ -1,11 +1,6 @@
 // Beast-based test client.
 #include "tests/support/ws_client.h"
 
-#include <condition_variable>
-#include <deque>
-#include <mutex>
-#include <thread>
-
 #include <boost/asio/connect.hpp>
 #include <boost/asio/executor_work_guard.hpp>
 #include <boost/asio/io_context.hpp>
@@ -14,6 +9,10 @@
 #include <boost/beast/core.hpp>
 #include <boost/beast/http.hpp>
 #include <boost/beast/websocket.hpp>
+#include <condition_variable>
+#include <deque>
+#include <mutex>
+#include <thread>
 
 namespace station::testing {
 
@@ -85,9 +84,10 @@ std::unique_ptr<WsClient> WsClient::Connect(uint16_t port, const WsConnectOption
     if (error) *error = "connect: " + ec.message();
     return nullptr;
   }
-  impl->ws.set_option(websocket::stream_base::decorator([token = options.bearer_token](websocket::request_type& req) {
-    if (!token.empty()) req.set(http::field::authorization, "Bearer " + token);
-  }));
+  impl->ws.set_option(websocket::stream_base::decorator(
+      [token = options.bearer_token](websocket::request_type& req) {
+        if (!token.empty()) req.set(http::field::authorization, "Bearer " + token);
+      }));
   websocket::response_type response;
   impl->ws.handshake(response, "127.0.0.1:" + std::to_string(port), options.target, ec);
   if (ec) {
@@ -116,7 +116,8 @@ void WsClient::Send(std::string text) {
   });
 }
 
-std::optional<std::pair<std::string, int64_t>> WsClient::NextTimed(std::chrono::milliseconds timeout) {
+std::optional<std::pair<std::string, int64_t>> WsClient::NextTimed(
+    std::chrono::milliseconds timeout) {
   std::unique_lock lock(impl_->mutex);
   impl_->cv.wait_for(lock, timeout, [&] { return !impl_->inbox.empty() || impl_->closed; });
   if (impl_->inbox.empty()) return std::nullopt;

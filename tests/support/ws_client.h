@@ -15,18 +15,18 @@ namespace station::testing {
 
 struct WsConnectOptions {
   std::string target = "/ws/live";
-  std::string bearer_token;  // sent as Authorization: Bearer ...
-  bool read = true;          // false: never read (a "slow" client)
+  std::string bearer_token;      // sent as Authorization: Bearer ...
+  bool read = true;              // false: never read (a "slow" client)
   int receive_buffer_bytes = 0;  // > 0: SO_RCVBUF, to make a slow client stall fast
 };
-
 
 class WsClient {
  public:
   // Connects to 127.0.0.1:port. On failure returns null and sets `error` and,
   // when the server answered the upgrade with HTTP, `http_status`.
   static std::unique_ptr<WsClient> Connect(uint16_t port, const WsConnectOptions& options,
-                                           std::string* error = nullptr, int* http_status = nullptr);
+                                           std::string* error = nullptr,
+                                           int* http_status = nullptr);
   ~WsClient();
 
   void Send(std::string text);  // thread-safe, asynchronous, in order
@@ -53,6 +53,7 @@ struct HttpResult {
 
 // A blocking HTTP/1.1 request to 127.0.0.1:port (connection closed after).
 HttpResult HttpRequest(uint16_t port, const std::string& method, const std::string& target,
-                       const std::map<std::string, std::string>& headers = {}, const std::string& body = "");
+                       const std::map<std::string, std::string>& headers = {},
+                       const std::string& body = "");
 
 }  // namespace station::testing
