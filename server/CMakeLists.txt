@@ -14,8 +14,8 @@ station_add_library(NAME station_server
        net/router.cc net/static_files.cc net/hub.cc net/server_context.cc
        net/http_session.cc net/agent_session.cc net/live_session.cc
   DEPS station_server_tracking station_core Boost::headers spdlog::spdlog Threads::Threads)
-# Asio without its deprecated parts; Beast headers are system includes.
-target_compile_definitions(station_server PUBLIC BOOST_ASIO_NO_DEPRECATED BOOST_BEAST_USE_STD_STRING_VIEW)
+# Asio without its deprecated parts (Boost headers are system includes).
+target_compile_definitions(station_server PUBLIC BOOST_ASIO_NO_DEPRECATED)
 
 station_add_executable(NAME station-server OUTPUT_NAME station-server
   SRCS app/main.cc app/agent_token.cc app/demo_data.cc

@@ -9,7 +9,7 @@ endif()
 if(TARGET station_server AND NOT TARGET station_ws_test_client)
   station_add_library(NAME station_ws_test_client SRCS support/ws_client.cc
     DEPS Boost::headers Threads::Threads)
-  target_compile_definitions(station_ws_test_client PUBLIC BOOST_ASIO_NO_DEPRECATED BOOST_BEAST_USE_STD_STRING_VIEW)
+  target_compile_definitions(station_ws_test_client PUBLIC BOOST_ASIO_NO_DEPRECATED)
   station_add_test(NAME e2e_tracking_test SRCS e2e_tracking_test.cc
     DEPS station_server station_server_test_rig station_ws_test_client nlohmann_json::nlohmann_json
     TIMEOUT 60)
