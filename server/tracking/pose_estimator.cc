@@ -1,6 +1,8 @@
 // Frame set -> tool pose.
 #include "server/tracking/pose_estimator.h"
 
+#include <Eigen/Cholesky>
+#include <Eigen/Geometry>
 #include <algorithm>
 #include <cstddef>
 #include <limits>
@@ -19,6 +21,68 @@ std::vector<core::ViewObservation> Observations(const std::vector<core::Camera>&
     obs.push_back({cameras[camera_of_view[i]].ideal_projection(), px[i]});
   }
   return obs;
+}
+
+// Gauss-Newton on the reprojection error of every marker view, from the
+// Umeyama pose: the maximum-likelihood pose for Gaussian pixel noise, which
+// the 3-D fit is not when triangulation errors are anisotropic (two cameras:
+// depth errors dominate). Parameters: a rotation increment w on the left and a
+// translation increment d, x = exp([w]) R p + t + d, so dx/dw = -[R p]x and
+// dx/dd = I; each view adds its 2x3 projection Jacobian. Returns the pose
+// unchanged when no step lowers the cost.
+struct RefineView {
+  const core::Matrix34d* P;
+  Eigen::Vector3d point_in_tool;
+  Eigen::Vector2d ideal_px;
+};
+
+double ReprojectionCost(const std::vector<RefineView>& views, const core::RigidTransform& T,
+                        Eigen::Matrix<double, 6, 6>* JtJ, Eigen::Matrix<double, 6, 1>* Jtr) {
+  double sum2 = 0;
+  if (JtJ) JtJ->setZero();
+  if (Jtr) Jtr->setZero();
+  for (const auto& v : views) {
+    const Eigen::Vector3d rp = T.rotation * v.point_in_tool;
+    const Eigen::Vector3d h = *v.P * (rp + T.translation).homogeneous();
+    if (!(h.z() > 0)) return std::numeric_limits<double>::infinity();
+    const Eigen::Vector2d proj = h.head<2>() / h.z();
+    const Eigen::Vector2d r = proj - v.ideal_px;
+    sum2 += r.squaredNorm();
+    if (!JtJ) continue;
+    const Eigen::Matrix<double, 2, 3> dproj =
+        (v.P->block<2, 3>(0, 0) - proj * v.P->block<1, 3>(2, 0)) / h.z();
+    Eigen::Matrix3d skew;
+    skew << 0, -rp.z(), rp.y(), rp.z(), 0, -rp.x(), -rp.y(), rp.x(), 0;
+    Eigen::Matrix<double, 2, 6> J;
+    J.leftCols<3>() = -dproj * skew;
+    J.rightCols<3>() = dproj;
+    *JtJ += J.transpose() * J;
+    *Jtr += J.transpose() * r;
+  }
+  return sum2;
+}
+
+core::RigidTransform RefinePose(const std::vector<RefineView>& views, core::RigidTransform T) {
+  constexpr int kIterations = 5;
+  double current = ReprojectionCost(views, T, nullptr, nullptr);
+  for (int iter = 0; iter < kIterations; ++iter) {
+    Eigen::Matrix<double, 6, 6> JtJ;
+    Eigen::Matrix<double, 6, 1> Jtr;
+    ReprojectionCost(views, T, &JtJ, &Jtr);
+    const Eigen::Matrix<double, 6, 1> step = JtJ.ldlt().solve(-Jtr);
+    if (!step.allFinite()) break;
+    const Eigen::Vector3d w = step.head<3>();
+    const double angle = w.norm();
+    const Eigen::Matrix3d dr = angle > 0 ? Eigen::AngleAxisd(angle, w / angle).toRotationMatrix()
+                                         : Eigen::Matrix3d::Identity();
+    const core::RigidTransform next{dr * T.rotation, T.translation + step.tail<3>()};
+    const double next_cost = ReprojectionCost(views, next, nullptr, nullptr);
+    if (!(next_cost < current)) break;
+    T = next;
+    current = next_cost;
+    if (step.norm() < 1e-9) break;
+  }
+  return T;
 }
 
 double Median(std::vector<double> v) {
@@ -122,7 +186,7 @@ core::PoseMessage PoseEstimator::Estimate(const FrameSet& set, EstimateDetails* 
   std::map<int, std::vector<size_t>> cameras_of_marker;
   for (auto& [id, views] : views_by_marker) {
     if (views.size() < 2) continue;
-    auto marker = TriangulateMarker(std::move(views), &d.views_rejected);
+    auto marker = TriangulateMarker(views, &d.views_rejected);
     if (!marker) continue;
     markers_in_world[id] = marker->point.point_in_world;
     cameras_of_marker[id] = marker->cameras;
@@ -134,7 +198,6 @@ core::PoseMessage PoseEstimator::Estimate(const FrameSet& set, EstimateDetails* 
 
   d.rejected_marker = fit->rejected_marker;
   d.raw_rms_mm = fit->rms_mm;
-  d.raw_tip = fit->tip_in_world;
   pose.visible = true;
   pose.rms_mm = fit->rms_mm;
   std::set<size_t> used_cameras;
@@ -145,8 +208,23 @@ core::PoseMessage PoseEstimator::Estimate(const FrameSet& set, EstimateDetails* 
   }
   for (size_t c : used_cameras) pose.cameras.push_back(cameras_[c].name());
 
-  Eigen::Vector3d tip = fit->tip_in_world;
-  Eigen::Quaterniond rotation = fit->world_from_tool.Quaternion();
+  // The views kept by triangulation (outlier views stay out) of the markers
+  // the fit kept.
+  std::vector<RefineView> refine_views;
+  for (int id : fit->markers_used) {
+    for (size_t c : cameras_of_marker.at(id)) {
+      for (const auto& v : views_by_marker.at(id)) {
+        if (v.camera_index == c) {
+          refine_views.push_back(
+              {&cameras_[c].ideal_projection(), tool_.markers_in_tool.at(id), v.ideal_px});
+        }
+      }
+    }
+  }
+  const core::RigidTransform world_from_tool = RefinePose(refine_views, fit->world_from_tool);
+  Eigen::Vector3d tip = world_from_tool * tool_.tip_in_tool;
+  Eigen::Quaterniond rotation = world_from_tool.Quaternion();
+  d.raw_tip = tip;
   if (options_.filter) {
     if (last_visible_t_us_ && set.t_us - *last_visible_t_us_ > options_.filter_reset_us) {
       tip_filter_.Reset();

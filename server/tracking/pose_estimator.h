@@ -1,6 +1,6 @@
 // Turns one synchronised frame set into a tool pose: undistortion, N-view
-// triangulation with outlier-view rejection, rigid fit, RMS gate and the
-// One-Euro jitter filter.
+// triangulation with outlier-view rejection, rigid fit, RMS gate, refinement
+// on the reprojection error and the One-Euro jitter filter.
 #pragma once
 
 #include <cstdint>

@@ -27,7 +27,12 @@ int64_t SynchroniserOptions::EffectiveWindowUs() const {
 
 int64_t SynchroniserOptions::EffectiveMaxWaitUs() const {
   if (max_wait_us > 0) return max_wait_us;
-  return 2 * EffectiveWindowUs();
+  // Two windows, but never less than 50 ms: agents' frames of one instant can
+  // arrive that far apart (Wi-Fi, a busy host), and a set closed early loses
+  // the camera. A camera that merely dropped a frame still closes the set at
+  // once with its next frame, so the wait only costs latency when a live
+  // camera goes silent.
+  return std::max<int64_t>(2 * EffectiveWindowUs(), 50'000);
 }
 
 bool Synchroniser::Pending::Has(size_t camera) const {

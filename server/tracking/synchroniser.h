@@ -34,7 +34,7 @@ struct SynchroniserOptions {
   int64_t window_us = 0;
   double fps = 30.0;
   // A set is emitted at the latest this long after its first frame arrived,
-  // even if a live camera never reported. 0: one frame period.
+  // even if a live camera never reported. 0: max(two windows, 50 ms).
   int64_t max_wait_us = 0;
   // A camera that sent nothing for this long no longer holds sets back.
   int64_t live_timeout_us = 1'000'000;

@@ -27,12 +27,17 @@ void AllLive(Synchroniser& sync, size_t n) {
 SynchroniserOptions Options(double fps = 100) {
   SynchroniserOptions o;
   o.fps = fps;
+  o.max_wait_us = 10000;
   return o;
 }
 
 TEST(SynchroniserOptions, DerivesWindowFromFrameRateAndValidates) {
   EXPECT_EQ(Options(100).EffectiveWindowUs(), 5000);
-  EXPECT_EQ(Options(100).EffectiveMaxWaitUs(), 10000);
+  SynchroniserOptions derived;
+  derived.fps = 100;
+  EXPECT_EQ(derived.EffectiveMaxWaitUs(), 50000);
+  derived.fps = 5;
+  EXPECT_EQ(derived.EffectiveMaxWaitUs(), 200000);
   SynchroniserOptions o;
   o.window_us = 1234;
   EXPECT_EQ(o.EffectiveWindowUs(), 1234);
