@@ -3,5 +3,12 @@ if(NOT STATION_BUILD_BENCH)
   return()
 endif()
 
+# Tip accuracy of the thesis' pipeline beside ours on the synthetic rig.
 station_add_executable(NAME thesis_pipeline_bench SRCS thesis_pipeline_bench.cc
   DEPS station_core station_test_support)
+
+# station-server: latency, ingestion and accuracy against the noise floor.
+if(TARGET station_server AND TARGET station_ws_test_client)
+  station_add_executable(NAME server_bench SRCS server_bench.cc
+    DEPS station_server station_server_test_rig station_ws_test_client CLI11::CLI11)
+endif()
