@@ -30,3 +30,25 @@ foreach(tgt Eigen3::Eigen nlohmann_json::nlohmann_json)
     set_target_properties(${tgt} PROPERTIES INTERFACE_SYSTEM_INCLUDE_DIRECTORIES "${incs}")
   endif()
 endforeach()
+
+# CT volumes: NIfTI (niftilib) and NRRD (teem) readers for the ct module.
+if(NOT STATION_AGENT_ONLY)
+  # Debian 12's NIFTIConfig.cmake points at /usr/lib instead of the multiarch
+  # folder, so the library is found directly.
+  find_path(NIFTI_INCLUDE_DIR nifti2_io.h PATH_SUFFIXES nifti REQUIRED)
+  find_library(NIFTI2_LIBRARY nifti2 REQUIRED)
+  find_library(NIFTI_ZNZ_LIBRARY znz REQUIRED)
+  if(NOT TARGET station::nifti2)
+    add_library(station::nifti2 INTERFACE IMPORTED)
+    target_include_directories(station::nifti2 SYSTEM INTERFACE ${NIFTI_INCLUDE_DIR})
+    target_link_libraries(station::nifti2 INTERFACE ${NIFTI2_LIBRARY} ${NIFTI_ZNZ_LIBRARY} ZLIB::ZLIB m)
+  endif()
+  # Teem's installed config names its build tree's library path; same fix.
+  find_path(TEEM_INCLUDE_DIR teem/nrrd.h REQUIRED)
+  find_library(TEEM_LIBRARY teem REQUIRED)
+  if(NOT TARGET station::teem)
+    add_library(station::teem INTERFACE IMPORTED)
+    target_include_directories(station::teem SYSTEM INTERFACE ${TEEM_INCLUDE_DIR})
+    target_link_libraries(station::teem INTERFACE ${TEEM_LIBRARY})
+  endif()
+endif()

@@ -1,0 +1,467 @@
+// DICOM CT series assembly (GDCM): geometry from ImagePositionPatient and
+// ImageOrientationPatient (DICOM PS3.3 C.7.6.2), HU from each slice's rescale.
+#include "ct/dicom_io.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+#include <fstream>
+#include <sstream>
+
+#include <gdcmAttribute.h>
+#include <gdcmImageReader.h>
+#include <gdcmImageWriter.h>
+#include <gdcmReader.h>
+#include <gdcmStringFilter.h>
+#include <gdcmUIDGenerator.h>
+#include <spdlog/spdlog.h>
+
+namespace station::ct {
+
+namespace fs = std::filesystem;
+using core::Fail;
+
+namespace {
+
+const gdcm::Tag kModality(0x0008, 0x0060);
+const gdcm::Tag kSeriesUid(0x0020, 0x000e);
+const gdcm::Tag kInstanceNumber(0x0020, 0x0013);
+const gdcm::Tag kPosition(0x0020, 0x0032);
+const gdcm::Tag kOrientation(0x0020, 0x0037);
+const gdcm::Tag kPixelSpacing(0x0028, 0x0030);
+const gdcm::Tag kRows(0x0028, 0x0010);
+const gdcm::Tag kColumns(0x0028, 0x0011);
+const gdcm::Tag kSlope(0x0028, 0x1053);
+const gdcm::Tag kIntercept(0x0028, 0x1052);
+const gdcm::Tag kSliceThickness(0x0018, 0x0050);
+const gdcm::Tag kGantryTilt(0x0018, 0x1120);
+const gdcm::Tag kPixelData(0x7fe0, 0x0010);
+const gdcm::Tag kNumberOfFrames(0x0028, 0x0008);
+
+std::string Trim(std::string s) {
+  const auto b = s.find_first_not_of(" \t\r\n");
+  const auto e = s.find_last_not_of(std::string(" \t\r\n\0", 5));
+  return b == std::string::npos ? std::string() : s.substr(b, e - b + 1);
+}
+
+// Parses a DICOM multi-valued decimal string ("a\b\c").
+std::vector<double> ParseDecimals(const std::string& text) {
+  std::string spaced = text;
+  std::replace(spaced.begin(), spaced.end(), '\\', ' ');
+  std::istringstream in(spaced);
+  std::vector<double> out;
+  double v = 0;
+  while (in >> v) out.push_back(v);
+  return out;
+}
+
+bool HasDicmSignature(const fs::path& file) {
+  std::ifstream in(file, std::ios::binary);
+  char buffer[132] = {};
+  in.read(buffer, sizeof(buffer));
+  return in.gcount() == 132 && std::memcmp(buffer + 128, "DICM", 4) == 0;
+}
+
+// Pixels of a decoded single-frame monochrome image as raw stored values
+// (sign-extended from BitsStored), before the modality rescale.
+core::Status DecodePixels(const gdcm::Image& image, const std::string& name, DicomSlice* slice) {
+  const gdcm::PixelFormat& pf = image.GetPixelFormat();
+  if (pf.GetSamplesPerPixel() != 1) return Fail(name + ": colour image, not a CT slice");
+  const std::size_t n = static_cast<std::size_t>(slice->rows) * slice->cols;
+  const unsigned long length = image.GetBufferLength();
+  const unsigned bits_allocated = pf.GetBitsAllocated();
+  const unsigned bits_stored = std::clamp<unsigned>(pf.GetBitsStored(), 1, bits_allocated);
+  const bool is_signed = pf.GetPixelRepresentation() == 1;
+  if (bits_allocated != 8 && bits_allocated != 16 && bits_allocated != 32) {
+    return Fail(name + ": unsupported BitsAllocated " + std::to_string(bits_allocated));
+  }
+  if (length != n * (bits_allocated / 8)) {
+    return Fail(name + ": pixel data size does not match Rows x Columns (truncated?)");
+  }
+  std::vector<char> buffer(length);
+  if (!image.GetBuffer(buffer.data())) {
+    return Fail(name + ": cannot decode pixel data (truncated or unsupported compression)");
+  }
+  slice->hu.resize(n);
+  const int shift = static_cast<int>(32 - bits_stored);
+  for (std::size_t i = 0; i < n; ++i) {
+    std::uint32_t raw = 0;
+    if (bits_allocated == 8) {
+      raw = static_cast<std::uint8_t>(buffer[i]);
+    } else if (bits_allocated == 16) {
+      std::uint16_t v;
+      std::memcpy(&v, buffer.data() + 2 * i, 2);
+      raw = v;
+    } else {
+      std::memcpy(&raw, buffer.data() + 4 * i, 4);
+    }
+    // Keep the low BitsStored bits, sign-extending when signed (PS3.5 8.1.1).
+    double value;
+    if (is_signed) {
+      value = static_cast<double>(static_cast<std::int32_t>(raw << shift) >> shift);
+    } else {
+      value = static_cast<double>(shift > 0 ? (raw << shift) >> shift : raw);
+    }
+    slice->hu[i] = static_cast<float>(value * slice->slope + slice->intercept);
+  }
+  return core::OkStatus();
+}
+
+core::Status ParseHeader(const gdcm::File& file, const std::string& name, DicomSlice* s) {
+  gdcm::StringFilter sf;
+  sf.SetFile(file);
+  const gdcm::DataSet& ds = file.GetDataSet();
+  auto get = [&](const gdcm::Tag& tag) {
+    return ds.FindDataElement(tag) ? Trim(sf.ToString(tag)) : std::string();
+  };
+  s->modality = get(kModality);
+  s->series_uid = get(kSeriesUid);
+  const std::string frames = get(kNumberOfFrames);
+  if (!frames.empty() && std::atoi(frames.c_str()) > 1) {
+    return Fail(name + ": multi-frame image (" + frames + " frames); expected one slice per file");
+  }
+  s->rows = std::atoi(get(kRows).c_str());
+  s->cols = std::atoi(get(kColumns).c_str());
+  if (s->rows <= 0 || s->cols <= 0 || s->rows > 8192 || s->cols > 8192) {
+    return Fail(name + ": missing or bad Rows/Columns");
+  }
+  const auto ipp = ParseDecimals(get(kPosition));
+  if (ipp.size() != 3) return Fail(name + ": no ImagePositionPatient (0020,0032)");
+  s->position_mm << ipp[0], ipp[1], ipp[2];
+  const auto iop = ParseDecimals(get(kOrientation));
+  if (iop.size() != 6) return Fail(name + ": no ImageOrientationPatient (0020,0037)");
+  s->row_dir << iop[0], iop[1], iop[2];
+  s->col_dir << iop[3], iop[4], iop[5];
+  if (std::abs(s->row_dir.norm() - 1) > 1e-2 || std::abs(s->col_dir.norm() - 1) > 1e-2 ||
+      std::abs(s->row_dir.dot(s->col_dir)) > 1e-2) {
+    return Fail(name + ": ImageOrientationPatient is not two orthogonal unit vectors");
+  }
+  s->row_dir.normalize();
+  s->col_dir.normalize();
+  const auto ps = ParseDecimals(get(kPixelSpacing));
+  if (ps.size() != 2 || !(ps[0] > 0) || !(ps[1] > 0)) {
+    return Fail(name + ": no valid PixelSpacing (0028,0030)");
+  }
+  s->spacing_j_mm = ps[0];
+  s->spacing_i_mm = ps[1];
+  const auto slope = ParseDecimals(get(kSlope));
+  const auto intercept = ParseDecimals(get(kIntercept));
+  s->slope = slope.empty() ? 1.0 : slope[0];
+  s->intercept = intercept.empty() ? 0.0 : intercept[0];
+  if (!std::isfinite(s->slope) || s->slope == 0 || !std::isfinite(s->intercept)) {
+    return Fail(name + ": bad RescaleSlope/RescaleIntercept");
+  }
+  const auto thickness = ParseDecimals(get(kSliceThickness));
+  s->slice_thickness_mm = thickness.empty() ? 0.0 : thickness[0];
+  const auto tilt = ParseDecimals(get(kGantryTilt));
+  s->gantry_tilt_deg = tilt.empty() ? 0.0 : tilt[0];
+  s->instance_number = std::atoi(get(kInstanceNumber).c_str());
+  return core::OkStatus();
+}
+
+std::string Mm(double v) {
+  std::ostringstream out;
+  out.precision(4);
+  out << v;
+  return out.str();
+}
+
+}  // namespace
+
+core::Result<DicomSlice> ReadDicomSlice(const fs::path& file, bool read_pixels) {
+  const std::string name = file.string();
+  std::error_code ec;
+  if (!fs::is_regular_file(file, ec)) return Fail(name + ": no such file");
+  DicomSlice slice;
+  slice.file = file;
+  if (read_pixels) {
+    gdcm::ImageReader reader;
+    reader.SetFileName(name.c_str());
+    if (!reader.Read()) {
+      return Fail(name + ": cannot read as a DICOM image (truncated, corrupt or no pixel data)");
+    }
+    STATION_RETURN_IF_ERROR(ParseHeader(reader.GetFile(), name, &slice));
+    const gdcm::Image& image = reader.GetImage();
+    if (static_cast<int>(image.GetDimension(0)) != slice.cols ||
+        static_cast<int>(image.GetDimension(1)) != slice.rows) {
+      return Fail(name + ": pixel data dimensions disagree with Rows/Columns");
+    }
+    STATION_RETURN_IF_ERROR(DecodePixels(image, name, &slice));
+  } else {
+    gdcm::Reader reader;
+    reader.SetFileName(name.c_str());
+    if (!reader.ReadUpToTag(kPixelData)) return Fail(name + ": cannot read as DICOM");
+    STATION_RETURN_IF_ERROR(ParseHeader(reader.GetFile(), name, &slice));
+  }
+  return slice;
+}
+
+core::Result<Volume> LoadDicomSeries(const fs::path& folder) {
+  const std::string name = folder.string();
+  std::error_code ec;
+  if (!fs::is_directory(folder, ec)) return Fail(name + ": not a folder");
+  std::vector<fs::path> files;
+  for (const auto& entry : fs::directory_iterator(folder, ec)) {
+    const std::string base = entry.path().filename().string();
+    if (!entry.is_regular_file() || base.empty() || base[0] == '.' || base == "DICOMDIR") continue;
+    files.push_back(entry.path());
+  }
+  if (ec) return Fail(name + ": cannot list folder: " + ec.message());
+  std::sort(files.begin(), files.end());
+  spdlog::debug("ct: reading {} files from {}", files.size(), name);
+
+  std::vector<DicomSlice> slices;
+  for (const auto& file : files) {
+    auto slice = ReadDicomSlice(file, /*read_pixels=*/true);
+    if (!slice.ok()) {
+      // A file that is not DICOM at all (a README, a JSON) is not our
+      // business; a DICOM file that fails to read is an error.
+      if (!HasDicmSignature(file)) {
+        gdcm::Reader probe;
+        probe.SetFileName(file.string().c_str());
+        if (!probe.Read()) continue;
+      }
+      return slice.error();
+    }
+    if (slice->modality != "CT") {
+      return Fail(file.string() + ": modality is '" + slice->modality +
+                  "', not CT; the station renders CT series only");
+    }
+    slices.push_back(std::move(slice).value());
+  }
+  if (slices.empty()) return Fail(name + ": no DICOM CT files in the folder");
+
+  const DicomSlice& first = slices.front();
+  for (const DicomSlice& s : slices) {
+    if (s.series_uid != first.series_uid) {
+      return Fail(name + ": files of more than one series (" + first.file.filename().string() +
+                  " has SeriesInstanceUID '" + first.series_uid + "', " +
+                  s.file.filename().string() + " '" + s.series_uid + "')");
+    }
+    if (s.rows != first.rows || s.cols != first.cols) {
+      return Fail(name + ": mixed image sizes (" + s.file.filename().string() + ")");
+    }
+    if ((s.row_dir - first.row_dir).norm() > 1e-3 || (s.col_dir - first.col_dir).norm() > 1e-3) {
+      return Fail(name + ": mixed ImageOrientationPatient (" + s.file.filename().string() +
+                  "); more than one series?");
+    }
+    if (std::abs(s.spacing_i_mm - first.spacing_i_mm) > 1e-4 ||
+        std::abs(s.spacing_j_mm - first.spacing_j_mm) > 1e-4) {
+      return Fail(name + ": mixed PixelSpacing (" + s.file.filename().string() + ")");
+    }
+  }
+  // Sort along the slice normal n = row x col (PS3.3 C.7.6.2.1.1).
+  const Eigen::Vector3d normal = first.row_dir.cross(first.col_dir).normalized();
+  std::sort(slices.begin(), slices.end(), [&](const DicomSlice& a, const DicomSlice& b) {
+    return a.position_mm.dot(normal) < b.position_mm.dot(normal);
+  });
+  const std::size_t nz = slices.size();
+  double dz = slices.front().slice_thickness_mm > 0 ? slices.front().slice_thickness_mm : 1.0;
+  Eigen::Vector3d step = normal * dz;
+  if (nz > 1) {
+    std::vector<double> gaps;
+    for (std::size_t k = 1; k < nz; ++k) {
+      const double gap = (slices[k].position_mm - slices[k - 1].position_mm).dot(normal);
+      if (gap < 1e-3) {
+        return Fail(name + ": duplicate slice position " +
+                    Mm(slices[k].position_mm.dot(normal)) + " mm along the normal (" +
+                    slices[k - 1].file.filename().string() + " and " +
+                    slices[k].file.filename().string() + ")");
+      }
+      gaps.push_back(gap);
+    }
+    std::vector<double> sorted = gaps;
+    std::nth_element(sorted.begin(), sorted.begin() + static_cast<long>(sorted.size() / 2),
+                     sorted.end());
+    dz = sorted[sorted.size() / 2];
+    for (std::size_t k = 0; k < gaps.size(); ++k) {
+      if (gaps[k] > 1.5 * dz) {
+        return Fail(name + ": missing slice(s) between " +
+                    slices[k].file.filename().string() + " and " +
+                    slices[k + 1].file.filename().string() + " (gap " + Mm(gaps[k]) +
+                    " mm, slice spacing " + Mm(dz) + " mm)");
+      }
+      if (std::abs(gaps[k] - dz) > 0.1 * dz) {
+        return Fail(name + ": irregular slice spacing (" + Mm(gaps[k]) + " mm next to " +
+                    slices[k].file.filename().string() + ", median " + Mm(dz) + " mm)");
+      }
+    }
+    step = (slices.back().position_mm - slices.front().position_mm) / static_cast<double>(nz - 1);
+  }
+  // Tilt: the slice-to-slice step has an in-plane part (gantry tilt, PS3.3
+  // C.8.2.1.1.1). Each slice is shifted in its plane by k * that part.
+  const double shift_i = step.dot(first.row_dir) / first.spacing_i_mm;  // voxels per slice
+  const double shift_j = step.dot(first.col_dir) / first.spacing_j_mm;
+  const bool tilted = std::abs(shift_i) * static_cast<double>(nz - 1) > 0.01 ||
+                      std::abs(shift_j) * static_cast<double>(nz - 1) > 0.01;
+  const double spacing_k = step.dot(normal);
+
+  Eigen::Matrix3d direction;
+  direction << first.row_dir, first.col_dir, normal;
+  const Eigen::Vector3d spacing(first.spacing_i_mm, first.spacing_j_mm, spacing_k);
+  const std::string source = name + " (DICOM, " + std::to_string(nz) + " slices)";
+  if (!tilted) {
+    std::vector<float> hu;
+    hu.reserve(static_cast<std::size_t>(first.rows) * first.cols * nz);
+    for (const DicomSlice& s : slices) hu.insert(hu.end(), s.hu.begin(), s.hu.end());
+    return Volume(Eigen::Vector3i(first.cols, first.rows, static_cast<int>(nz)), spacing,
+                  direction, slices.front().position_mm, std::move(hu), source);
+  }
+  const double total_i = shift_i * static_cast<double>(nz - 1);
+  const double total_j = shift_j * static_cast<double>(nz - 1);
+  spdlog::info("ct: {} is gantry-tilted (in-plane shift {:.2f}, {:.2f} voxels over the stack); "
+               "resampling onto an orthogonal grid", name, total_i, total_j);
+  const int extra_i = static_cast<int>(std::ceil(std::abs(total_i) - 1e-6));
+  const int extra_j = static_cast<int>(std::ceil(std::abs(total_j) - 1e-6));
+  const int nx = first.cols + extra_i;
+  const int ny = first.rows + extra_j;
+  // The grid grows towards the side the stack drifts to.
+  const double off_i = total_i < 0 ? -static_cast<double>(extra_i) : 0.0;
+  const double off_j = total_j < 0 ? -static_cast<double>(extra_j) : 0.0;
+  const Eigen::Vector3d origin = slices.front().position_mm +
+                                 off_i * first.spacing_i_mm * first.row_dir +
+                                 off_j * first.spacing_j_mm * first.col_dir;
+  std::vector<float> hu(static_cast<std::size_t>(nx) * ny * nz, -1024.0f);
+  for (std::size_t k = 0; k < nz; ++k) {
+    const DicomSlice& s = slices[k];
+    // Output voxel (i, j) of slice k sits at input index (i + off - k*shift).
+    const double di = off_i - static_cast<double>(k) * shift_i;
+    const double dj = off_j - static_cast<double>(k) * shift_j;
+    for (int j = 0; j < ny; ++j) {
+      const double y = j + dj;
+      const int y0 = static_cast<int>(std::floor(y));
+      const double fy = y - y0;
+      for (int i = 0; i < nx; ++i) {
+        const double x = i + di;
+        const int x0 = static_cast<int>(std::floor(x));
+        const double fx = x - x0;
+        if (x0 < -1 || y0 < -1 || x0 >= s.cols || y0 >= s.rows) continue;
+        auto at = [&](int xi, int yi) -> double {
+          xi = std::clamp(xi, 0, s.cols - 1);
+          yi = std::clamp(yi, 0, s.rows - 1);
+          return s.hu[static_cast<std::size_t>(yi) * s.cols + xi];
+        };
+        const double v = (1 - fy) * ((1 - fx) * at(x0, y0) + fx * at(x0 + 1, y0)) +
+                         fy * ((1 - fx) * at(x0, y0 + 1) + fx * at(x0 + 1, y0 + 1));
+        hu[(k * ny + static_cast<std::size_t>(j)) * nx + i] = static_cast<float>(v);
+      }
+    }
+  }
+  return Volume(Eigen::Vector3i(nx, ny, static_cast<int>(nz)), spacing, direction, origin,
+                std::move(hu), source + ", tilt resampled");
+}
+
+core::Status WriteDicomSlice(const DicomSlice& slice, const DicomWriteInfo& info,
+                             const fs::path& file) {
+  const std::size_t n = static_cast<std::size_t>(slice.rows) * slice.cols;
+  if (slice.rows <= 0 || slice.cols <= 0 || slice.hu.size() != n) {
+    return Fail(file.string() + ": slice pixels do not match rows x cols");
+  }
+  gdcm::ImageWriter writer;
+  gdcm::Image& image = writer.GetImage();
+  image.SetNumberOfDimensions(2);
+  image.SetDimension(0, static_cast<unsigned>(slice.cols));
+  image.SetDimension(1, static_cast<unsigned>(slice.rows));
+  image.SetPixelFormat(gdcm::PixelFormat::INT16);
+  image.SetPhotometricInterpretation(gdcm::PhotometricInterpretation::MONOCHROME2);
+  image.SetSpacing(0, slice.spacing_i_mm);
+  image.SetSpacing(1, slice.spacing_j_mm);
+  image.SetOrigin(slice.position_mm.data());
+  const double cosines[6] = {slice.row_dir.x(), slice.row_dir.y(), slice.row_dir.z(),
+                             slice.col_dir.x(), slice.col_dir.y(), slice.col_dir.z()};
+  image.SetDirectionCosines(cosines);
+  image.SetSlope(slice.slope);
+  image.SetIntercept(slice.intercept);
+  std::vector<std::int16_t> stored(n);
+  for (std::size_t i = 0; i < n; ++i) {
+    const double v = std::round((slice.hu[i] - slice.intercept) / slice.slope);
+    stored[i] = static_cast<std::int16_t>(std::clamp(v, -32768.0, 32767.0));
+  }
+  gdcm::DataElement pixels(kPixelData);
+  pixels.SetByteValue(reinterpret_cast<const char*>(stored.data()),
+                      static_cast<std::uint32_t>(n * sizeof(std::int16_t)));
+  image.SetDataElement(pixels);
+
+  gdcm::DataSet& ds = writer.GetFile().GetDataSet();
+  gdcm::UIDGenerator uid;
+  auto replace = [&](auto attribute) { ds.Replace(attribute.GetAsDataElement()); };
+  gdcm::Attribute<0x0008, 0x0016> sop_class;
+  sop_class.SetValue(gdcm::MediaStorage::GetMSString(gdcm::MediaStorage::CTImageStorage));
+  replace(sop_class);
+  gdcm::Attribute<0x0008, 0x0018> sop_instance;
+  sop_instance.SetValue(uid.Generate());
+  replace(sop_instance);
+  gdcm::Attribute<0x0008, 0x0060> modality;
+  modality.SetValue(info.modality);
+  replace(modality);
+  gdcm::Attribute<0x0020, 0x000d> study;
+  study.SetValue(info.study_uid.empty() ? std::string(uid.Generate()) : info.study_uid);
+  replace(study);
+  gdcm::Attribute<0x0020, 0x000e> series;
+  series.SetValue(info.series_uid.empty() ? std::string(uid.Generate()) : info.series_uid);
+  replace(series);
+  gdcm::Attribute<0x0020, 0x0013> instance;
+  instance.SetValue(slice.instance_number);
+  replace(instance);
+  gdcm::Attribute<0x0010, 0x0010> patient;
+  patient.SetValue(info.patient_name);
+  replace(patient);
+  gdcm::Attribute<0x0008, 0x103e> description;
+  description.SetValue(info.series_description);
+  replace(description);
+  if (slice.slice_thickness_mm > 0) {
+    gdcm::Attribute<0x0018, 0x0050> thickness;
+    thickness.SetValue(slice.slice_thickness_mm);
+    replace(thickness);
+  }
+  gdcm::Attribute<0x0018, 0x1120> tilt;
+  tilt.SetValue(slice.gantry_tilt_deg);
+  replace(tilt);
+
+  // Write beside and rename, so a reader never sees a partial file.
+  const fs::path tmp = file.parent_path() / ("." + file.filename().string() + ".tmp");
+  writer.SetFileName(tmp.string().c_str());
+  if (!writer.Write()) return Fail(file.string() + ": GDCM could not write the file");
+  std::error_code ec;
+  fs::rename(tmp, file, ec);
+  if (ec) return Fail(file.string() + ": " + ec.message());
+  return core::OkStatus();
+}
+
+core::Status WriteDicomSeries(const Volume& volume, const fs::path& folder,
+                              const DicomWriteInfo& info) {
+  const Eigen::Matrix3d& r = volume.direction();
+  if (!(r.transpose() * r).isIdentity(1e-6)) {
+    return Fail(folder.string() + ": DICOM needs orthonormal volume axes");
+  }
+  std::error_code ec;
+  fs::create_directories(folder, ec);
+  if (ec) return Fail(folder.string() + ": cannot create folder: " + ec.message());
+  DicomWriteInfo series_info = info;
+  gdcm::UIDGenerator uid;
+  if (series_info.series_uid.empty()) series_info.series_uid = uid.Generate();
+  if (series_info.study_uid.empty()) series_info.study_uid = uid.Generate();
+  const auto& d = volume.dims();
+  const Eigen::Affine3d patient_from_index = volume.PatientFromIndex();
+  for (int k = 0; k < d.z(); ++k) {
+    DicomSlice slice;
+    slice.rows = d.y();
+    slice.cols = d.x();
+    slice.position_mm = patient_from_index * Eigen::Vector3d(0, 0, k);
+    slice.row_dir = r.col(0);
+    slice.col_dir = r.col(1);
+    slice.spacing_i_mm = volume.spacing_mm().x();
+    slice.spacing_j_mm = volume.spacing_mm().y();
+    slice.slice_thickness_mm = volume.spacing_mm().z();
+    slice.intercept = -1024.0;
+    slice.instance_number = k + 1;
+    const auto begin = volume.hu().begin() + static_cast<long>(k) * d.x() * d.y();
+    slice.hu.assign(begin, begin + static_cast<long>(d.x()) * d.y());
+    char file_name[32];
+    std::snprintf(file_name, sizeof(file_name), "slice_%04d.dcm", k);
+    STATION_RETURN_IF_ERROR(WriteDicomSlice(slice, series_info, folder / file_name));
+  }
+  return core::OkStatus();
+}
+
+}  // namespace station::ct

@@ -1,0 +1,58 @@
+// Digitally reconstructed radiographs: the interface and its options.
+#pragma once
+
+#include <cstdint>
+
+#include "core/result.h"
+#include "ct/carm_geometry.h"
+#include "ct/image.h"
+#include "ct/volume.h"
+
+namespace station::ct {
+
+struct DrrOptions {
+  // Linear attenuation of water at the effective beam energy, 1/mm. 0.0205 is
+  // water at ~60 keV (NIST XCOM: mu/rho = 0.2059 cm^2/g). HU -> mu by the HU
+  // definition mu = mu_water (1 + HU / 1000), clamped at 0 below air.
+  double mu_water_per_mm = 0.0205;
+  // Voxels below this HU are treated as air (mu = 0): real air reads -1000
+  // with noise, and exact zeros let the renderer skip empty space.
+  double air_threshold_hu = -950.0;
+  // Display window on the line integral L = -ln(I / I0). Auto: from the 0.5th
+  // to the 99.5th percentile of L inside the collimated field.
+  bool auto_window = true;
+  double window_low = 0.0;
+  double window_high = 10.0;
+  double gamma = 1.0;  // applied to the windowed attenuation before inverting
+  // Circular collimator: pixels outside a circle of this fraction of the
+  // half-size of the shorter image side are black.
+  bool collimator = true;
+  double collimator_fraction = 0.98;
+  // Quantum noise: incident photons per pixel (0 = none). Gaussian
+  // approximation to Poisson counts N ~ N0 exp(-L), seeded.
+  double noise_photons = 0.0;
+  std::uint32_t noise_seed = 1;
+  int threads = 0;  // 0: one per hardware thread
+
+  core::Status Validate() const;
+};
+
+// Renders C-arm views of CT volumes. Implementations are thread-safe: Render
+// may be called concurrently for different views.
+class DrrRenderer {
+ public:
+  virtual ~DrrRenderer() = default;
+  // Line integral of mu (dimensionless, -ln of the transmission) along the
+  // ray from the view's source through each pixel centre; rays are built from
+  // view.P alone. Precondition: options.Validate() ok.
+  virtual ImageF LineIntegrals(const Volume& volume, const View& view,
+                               const DrrOptions& options) const = 0;
+  // The fluoroscopy image: line integrals windowed and inverted (bone dark,
+  // background bright), with optional noise and collimator.
+  Image8 Render(const Volume& volume, const View& view, const DrrOptions& options) const;
+};
+
+// The display mapping Render applies to line integrals.
+Image8 ToFluoroscopy(const ImageF& line_integrals, const DrrOptions& options);
+
+}  // namespace station::ct
