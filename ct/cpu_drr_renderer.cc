@@ -35,12 +35,23 @@ core::Status DrrOptions::Validate() const {
     return Fail("DRR options: noise_photons must be >= 0");
   }
   if (threads < 0 || threads > 256) return Fail("DRR options: threads must be in [0, 256]");
+  if (ray_pitch_px < 0 || ray_pitch_px > 16) return Fail("DRR options: ray_pitch_px must be 0..16");
   return core::OkStatus();
+}
+
+int RayPitchPx(const Volume& volume, const View& view, const DrrOptions& options) {
+  if (options.ray_pitch_px > 0) return options.ray_pitch_px;
+  // Projected width of the smallest voxel at the isocentre, in pixels:
+  // magnification sdd / sid (the isocentre sits sid from the source).
+  const double footprint_px =
+      volume.spacing_mm().minCoeff() * view.sdd_mm / view.sid_mm / view.pixel_mm;
+  return std::clamp(static_cast<int>(std::floor(footprint_px / 1.25)), 1, 4);
 }
 
 Image8 DrrRenderer::Render(const Volume& volume, const View& view,
                            const DrrOptions& options) const {
-  return ToFluoroscopy(LineIntegrals(volume, view, options), options);
+  return ToFluoroscopy(
+      LineIntegralsAtPitch(volume, view, options, RayPitchPx(volume, view, options)), options);
 }
 
 Image8 ToFluoroscopy(const ImageF& line_integrals, const DrrOptions& options) {
@@ -233,11 +244,26 @@ __attribute__((target_clones("avx2", "default"))) float SumPlanes(
 
 ImageF CpuDrrRenderer::LineIntegrals(const Volume& volume, const View& view,
                                      const DrrOptions& options) const {
+  return LineIntegralsAtPitch(volume, view, options, 1);
+}
+
+ImageF CpuDrrRenderer::LineIntegralsAtPitch(const Volume& volume, const View& view,
+                                            const DrrOptions& options, int pitch_px) const {
   STATION_CHECK(options.Validate().ok(), "CpuDrrRenderer: invalid options");
   STATION_CHECK(view.width > 0 && view.height > 0, "CpuDrrRenderer: empty view");
+  STATION_CHECK(pitch_px >= 1 && pitch_px <= 16, "CpuDrrRenderer: pitch out of range");
   const std::shared_ptr<const Prepared> prepared = Prepare(volume, options);
   const Prepared& p = *prepared;
-  ImageF out(view.width, view.height, 0.0f);
+  // Rays go through the node pixels: every pitch-th pixel plus the last.
+  auto nodes = [pitch_px](int size) {
+    std::vector<int> at;
+    for (int x = 0; x < size - 1; x += pitch_px) at.push_back(x);
+    at.push_back(size - 1);
+    return at;
+  };
+  const std::vector<int> node_u = nodes(view.width);
+  const std::vector<int> node_v = nodes(view.height);
+  ImageF out(static_cast<int>(node_u.size()), static_cast<int>(node_v.size()), 0.0f);
 
   // Rays from P alone: source c = -M^-1 p4, direction of pixel (u, v) is
   // M^-1 (u, v, 1) (Hartley & Zisserman eq. 6.14), oriented towards depth > 0.
@@ -249,8 +275,10 @@ ImageF CpuDrrRenderer::LineIntegrals(const Volume& volume, const View& view,
   const int strides[3] = {1, p.padded.x(), p.padded.x() * p.padded.y()};
   const double box_max[3] = {p.padded.x() - 2.0, p.padded.y() - 2.0, p.padded.z() - 2.0};
 
-  auto render_row = [&](int v) {
-    for (int u = 0; u < view.width; ++u) {
+  auto render_row = [&](int row) {
+    const int v = node_v[static_cast<std::size_t>(row)];
+    for (int column = 0; column < out.width; ++column) {
+      const int u = node_u[static_cast<std::size_t>(column)];
       Eigen::Vector3d dir = m_inv * Eigen::Vector3d(u, v, 1.0);
       if (dir.dot(principal) < 0) dir = -dir;
       dir.normalize();
@@ -327,22 +355,48 @@ ImageF CpuDrrRenderer::LineIntegrals(const Volume& volume, const View& view,
                          static_cast<float>(b_slope), strides[k], strides[a], strides[b],
                          static_cast<float>(p.padded[a] - 2), static_cast<float>(p.padded[b] - 2));
       }
-      out.at(u, v) = static_cast<float>(sum * step_mm);
+      out.at(column, row) = static_cast<float>(sum * step_mm);
     }
   };
 
   int threads = options.threads > 0 ? options.threads
                                     : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
-  threads = std::min(threads, view.height);
+  threads = std::min(threads, out.height);
   std::atomic<int> next_row{0};
   auto worker = [&] {
-    for (int v = next_row.fetch_add(1); v < view.height; v = next_row.fetch_add(1)) render_row(v);
+    for (int v = next_row.fetch_add(1); v < out.height; v = next_row.fetch_add(1)) render_row(v);
   };
   std::vector<std::thread> pool;
   for (int t = 1; t < threads; ++t) pool.emplace_back(worker);
   worker();
   for (auto& thread : pool) thread.join();
-  return out;
+  if (pitch_px == 1) return out;
+
+  // Bilinear interpolation between the node rays.
+  ImageF full(view.width, view.height, 0.0f);
+  std::vector<int> cell_u(static_cast<std::size_t>(view.width));
+  std::vector<float> weight_u(static_cast<std::size_t>(view.width));
+  for (int u = 0; u < view.width; ++u) {
+    const int c = std::min(u / pitch_px, out.width - 2);
+    cell_u[static_cast<std::size_t>(u)] = c;
+    weight_u[static_cast<std::size_t>(u)] =
+        static_cast<float>(u - node_u[static_cast<std::size_t>(c)]) /
+        static_cast<float>(node_u[static_cast<std::size_t>(c) + 1] - node_u[static_cast<std::size_t>(c)]);
+  }
+  for (int v = 0; v < view.height; ++v) {
+    const int r = std::min(v / pitch_px, out.height - 2);
+    const float wv = static_cast<float>(v - node_v[static_cast<std::size_t>(r)]) /
+                     static_cast<float>(node_v[static_cast<std::size_t>(r) + 1] -
+                                        node_v[static_cast<std::size_t>(r)]);
+    for (int u = 0; u < view.width; ++u) {
+      const int c = cell_u[static_cast<std::size_t>(u)];
+      const float wu = weight_u[static_cast<std::size_t>(u)];
+      const float top = out.at(c, r) + wu * (out.at(c + 1, r) - out.at(c, r));
+      const float bottom = out.at(c, r + 1) + wu * (out.at(c + 1, r + 1) - out.at(c, r + 1));
+      full.at(u, v) = top + wv * (bottom - top);
+    }
+  }
+  return full;
 }
 
 }  // namespace station::ct

@@ -28,6 +28,8 @@ class CpuDrrRenderer : public DrrRenderer {
   ~CpuDrrRenderer() override;
   ImageF LineIntegrals(const Volume& volume, const View& view,
                        const DrrOptions& options) const override;
+  ImageF LineIntegralsAtPitch(const Volume& volume, const View& view, const DrrOptions& options,
+                              int pitch_px) const override;
 
   struct Prepared;  // padded mu volume and block occupancy (cpu_drr_renderer.cc)
 

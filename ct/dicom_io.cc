@@ -13,6 +13,7 @@
 #include <gdcmImageWriter.h>
 #include <gdcmReader.h>
 #include <gdcmStringFilter.h>
+#include <gdcmTrace.h>
 #include <gdcmUIDGenerator.h>
 #include <spdlog/spdlog.h>
 
@@ -60,6 +61,40 @@ bool HasDicmSignature(const fs::path& file) {
   char buffer[132] = {};
   in.read(buffer, sizeof(buffer));
   return in.gcount() == 132 && std::memcmp(buffer + 128, "DICM", 4) == 0;
+}
+
+// True when the native (uncompressed) PixelData element of `file` declares
+// more bytes than the file holds. GDCM reads such files without complaint and
+// pads the value, so the element header is located here: tag (7FE0,0010)
+// little endian, then either explicit VR OB/OW, 2 reserved bytes and a 32-bit
+// length (PS3.5 7.1.2) or, implicit VR, the 32-bit length directly.
+bool PixelDataTruncated(const fs::path& file, std::size_t expected) {
+  std::ifstream in(file, std::ios::binary);
+  const std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  static const std::string kTag("\xe0\x7f\x10\x00", 4);
+  auto u32 = [&](std::size_t at) {
+    std::uint32_t v = 0;
+    std::memcpy(&v, bytes.data() + at, 4);
+    return v;
+  };
+  for (std::size_t at = bytes.find(kTag); at != std::string::npos; at = bytes.find(kTag, at + 1)) {
+    if (at + 12 > bytes.size()) return true;
+    const std::string vr = bytes.substr(at + 4, 2);
+    std::size_t start = 0;
+    std::uint32_t length = 0;
+    if ((vr == "OW" || vr == "OB") && bytes[at + 6] == 0 && bytes[at + 7] == 0) {
+      length = u32(at + 8);
+      start = at + 12;
+    } else if (u32(at + 4) == expected) {
+      length = u32(at + 4);
+      start = at + 8;
+    } else {
+      continue;  // the byte pattern inside some other value
+    }
+    if (length == 0xffffffffu) return false;  // encapsulated: the codec checks
+    return start + length > bytes.size();
+  }
+  return false;
 }
 
 // Pixels of a decoded single-frame monochrome image as raw stored values
@@ -172,6 +207,13 @@ core::Result<DicomSlice> ReadDicomSlice(const fs::path& file, bool read_pixels) 
   const std::string name = file.string();
   std::error_code ec;
   if (!fs::is_regular_file(file, ec)) return Fail(name + ": no such file");
+  // GDCM prints its warnings on std::cerr; our errors say what matters.
+  static const bool quiet = [] {
+    gdcm::Trace::WarningOff();
+    gdcm::Trace::DebugOff();
+    return true;
+  }();
+  (void)quiet;
   DicomSlice slice;
   slice.file = file;
   if (read_pixels) {
@@ -181,7 +223,21 @@ core::Result<DicomSlice> ReadDicomSlice(const fs::path& file, bool read_pixels) 
       return Fail(name + ": cannot read as a DICOM image (truncated, corrupt or no pixel data)");
     }
     STATION_RETURN_IF_ERROR(ParseHeader(reader.GetFile(), name, &slice));
+    // GDCM accepts a file cut inside uncompressed pixel data and hands back
+    // the short value, so compare its length with what the header promises.
+    const gdcm::DataSet& ds = reader.GetFile().GetDataSet();
+    if (!ds.FindDataElement(kPixelData)) return Fail(name + ": no pixel data");
+    const gdcm::ByteValue* stored = ds.GetDataElement(kPixelData).GetByteValue();
     const gdcm::Image& image = reader.GetImage();
+    if (stored != nullptr) {
+      const std::size_t expected = static_cast<std::size_t>(slice.rows) * slice.cols *
+                                   ((image.GetPixelFormat().GetBitsAllocated() + 7) / 8) *
+                                   image.GetPixelFormat().GetSamplesPerPixel();
+      if (stored->GetLength() < expected || PixelDataTruncated(file, expected)) {
+        return Fail(name + ": truncated pixel data (file ends before the " +
+                    std::to_string(expected) + " bytes of pixels)");
+      }
+    }
     if (static_cast<int>(image.GetDimension(0)) != slice.cols ||
         static_cast<int>(image.GetDimension(1)) != slice.rows) {
       return Fail(name + ": pixel data dimensions disagree with Rows/Columns");
@@ -366,7 +422,9 @@ core::Status WriteDicomSlice(const DicomSlice& slice, const DicomWriteInfo& info
   image.SetPhotometricInterpretation(gdcm::PhotometricInterpretation::MONOCHROME2);
   image.SetSpacing(0, slice.spacing_i_mm);
   image.SetSpacing(1, slice.spacing_j_mm);
-  image.SetOrigin(slice.position_mm.data());
+  // Per component: SetOrigin(const double*) of a 2D image keeps only x and y
+  // (gdcmImage.cxx), and the slice position needs z.
+  for (unsigned a = 0; a < 3; ++a) image.SetOrigin(a, slice.position_mm[a]);
   const double cosines[6] = {slice.row_dir.x(), slice.row_dir.y(), slice.row_dir.z(),
                              slice.col_dir.x(), slice.col_dir.y(), slice.col_dir.z()};
   image.SetDirectionCosines(cosines);

@@ -33,6 +33,13 @@ struct DrrOptions {
   double noise_photons = 0.0;
   std::uint32_t noise_seed = 1;
   int threads = 0;  // 0: one per hardware thread
+  // Ray pitch in pixels for Render. 1 casts one ray per pixel; k > 1 casts
+  // rays on every k-th pixel (and the last row and column) and interpolates
+  // the line integrals bilinearly between them. 0 (auto) picks the largest
+  // pitch, up to 4, that keeps at least 1.25 rays per projected voxel width
+  // at the isocentre, so the image holds all the detail the CT has.
+  // LineIntegrals always casts one ray per pixel.
+  int ray_pitch_px = 0;
 
   core::Status Validate() const;
 };
@@ -47,10 +54,18 @@ class DrrRenderer {
   // view.P alone. Precondition: options.Validate() ok.
   virtual ImageF LineIntegrals(const Volume& volume, const View& view,
                                const DrrOptions& options) const = 0;
-  // The fluoroscopy image: line integrals windowed and inverted (bone dark,
-  // background bright), with optional noise and collimator.
+  // Line integrals cast every `pitch_px` pixels and interpolated bilinearly
+  // in between (pitch 1: exactly LineIntegrals).
+  virtual ImageF LineIntegralsAtPitch(const Volume& volume, const View& view,
+                                      const DrrOptions& options, int pitch_px) const = 0;
+  // The fluoroscopy image: line integrals (at options.ray_pitch_px) windowed
+  // and inverted (bone dark, background bright), with optional noise and
+  // collimator.
   Image8 Render(const Volume& volume, const View& view, const DrrOptions& options) const;
 };
+
+// The ray pitch Render uses for `options` (resolves 0 = auto, see DrrOptions).
+int RayPitchPx(const Volume& volume, const View& view, const DrrOptions& options);
 
 // The display mapping Render applies to line integrals.
 Image8 ToFluoroscopy(const ImageF& line_integrals, const DrrOptions& options);
