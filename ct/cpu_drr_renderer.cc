@@ -45,7 +45,7 @@ int RayPitchPx(const Volume& volume, const View& view, const DrrOptions& options
   // magnification sdd / sid (the isocentre sits sid from the source).
   const double footprint_px =
       volume.spacing_mm().minCoeff() * view.sdd_mm / view.sid_mm / view.pixel_mm;
-  return std::clamp(static_cast<int>(std::floor(footprint_px / 1.25)), 1, 4);
+  return std::clamp(static_cast<int>(std::floor(footprint_px)), 1, 4);
 }
 
 Image8 DrrRenderer::Render(const Volume& volume, const View& view,

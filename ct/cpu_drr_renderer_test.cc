@@ -316,7 +316,8 @@ TEST(CpuDrrRenderer, CoarseRayPitchInterpolatesTheExactImage) {
   }
   EXPECT_LT(diff / static_cast<double>(exact.pixels.size()), 0.01);
   // Auto pitch follows the projected voxel size: 0.5 mm voxels on 300/512 mm
-  // pixels (x1.457 magnification) give 1; 3 mm voxels give the cap of 4.
+  // pixels (x1.457 magnification) span 1.24 px, so 1; 3 mm voxels give the
+  // cap of 4.
   const View big = MakeView(CarmGeometry{}, ViewSpec{"ap", "AP", 0, 0}, Eigen::Vector3d::Zero(),
                             512, 512);
   EXPECT_EQ(RayPitchPx(sphere, big, options), 1);

@@ -36,8 +36,8 @@ struct DrrOptions {
   // Ray pitch in pixels for Render. 1 casts one ray per pixel; k > 1 casts
   // rays on every k-th pixel (and the last row and column) and interpolates
   // the line integrals bilinearly between them. 0 (auto) picks the largest
-  // pitch, up to 4, that keeps at least 1.25 rays per projected voxel width
-  // at the isocentre, so the image holds all the detail the CT has.
+  // pitch, up to 4, that keeps at least one ray per projected voxel width at
+  // the isocentre (the CT holds no finer detail to sample).
   // LineIntegrals always casts one ray per pixel.
   int ray_pitch_px = 0;
 

@@ -1,0 +1,203 @@
+// DRR benchmark: 512^2 and 256^2 renders of the head and pelvis CTs, JPEG
+// encoding, and `plastimatch drr` (exact ray tracing) on the same volume and
+// geometry, timed in the same run. Medians of N runs; prints a table.
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <functional>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <fstream>
+
+#include <CLI/CLI.hpp>
+
+#include "ct/carm_geometry.h"
+#include "ct/cpu_drr_renderer.h"
+#include "ct/jpeg.h"
+#include "ct/volume_io.h"
+
+namespace {
+
+namespace fs = std::filesystem;
+using namespace station::ct;
+
+double MedianMs(int runs, const std::function<void()>& work) {
+  std::vector<double> ms;
+  for (int n = 0; n < runs; ++n) {
+    const auto start = std::chrono::steady_clock::now();
+    work();
+    ms.push_back(
+        std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start)
+            .count());
+  }
+  std::sort(ms.begin(), ms.end());
+  return ms[ms.size() / 2];
+}
+
+// plastimatch ignores direction cosines, so hand it the volume with its axes
+// flipped to the identity direction (same voxels, same patient positions).
+Volume WithIdentityDirection(const Volume& v) {
+  const Eigen::Matrix3d& r = v.direction();
+  Eigen::Vector3i sign;
+  for (int a = 0; a < 3; ++a) sign[a] = r(a, a) < 0 ? -1 : 1;
+  if (!(r.cwiseAbs() - Eigen::Matrix3d::Identity()).isZero(1e-6)) return v;  // oblique: as is
+  const Eigen::Vector3i& d = v.dims();
+  std::vector<float> hu(v.hu().size());
+  for (int k = 0; k < d.z(); ++k) {
+    for (int j = 0; j < d.y(); ++j) {
+      for (int i = 0; i < d.x(); ++i) {
+        const int si = sign.x() > 0 ? i : d.x() - 1 - i;
+        const int sj = sign.y() > 0 ? j : d.y() - 1 - j;
+        const int sk = sign.z() > 0 ? k : d.z() - 1 - k;
+        hu[(static_cast<std::size_t>(k) * d.y() + j) * d.x() + i] = v.At(si, sj, sk);
+      }
+    }
+  }
+  Eigen::Vector3d origin = v.origin_mm();
+  for (int a = 0; a < 3; ++a) {
+    if (sign[a] < 0) origin[a] -= (d[a] - 1) * v.spacing_mm()[a];
+  }
+  return Volume(d, v.spacing_mm(), Eigen::Matrix3d::Identity(), origin, std::move(hu), v.source());
+}
+
+// Largest value of a plastimatch PFM (a check that its rays hit the volume).
+double PfmMax(const fs::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  std::string magic;
+  int w = 0, h = 0;
+  double scale = 0;
+  in >> magic >> w >> h >> scale;
+  in.get();
+  std::vector<float> values(static_cast<std::size_t>(std::max(0, w * h)));
+  in.read(reinterpret_cast<char*>(values.data()), static_cast<std::streamsize>(values.size() * 4));
+  if (magic != "Pf" || !in) return -1;
+  return *std::max_element(values.begin(), values.end());
+}
+
+struct Row {
+  std::string what;
+  double ms;
+  std::string note;
+};
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"drr_bench: DRR, JPEG and plastimatch timings"};
+  std::string cranium = "/usr/share/doc/invesalius-examples/examples/Cranium.inv3";
+  std::string pelvis = "data/ct/totalseg-example-ct/example_ct.nii.gz";
+  int runs = 15;
+  int plastimatch_runs = 3;
+  int threads = 2;
+  bool no_plastimatch = false;
+  app.add_option("--head", cranium, "head CT (InVesalius Cranium.inv3)")->capture_default_str();
+  app.add_option("--pelvis", pelvis, "pelvis CT")->capture_default_str();
+  app.add_option("--runs", runs, "timed runs per case (median)")->capture_default_str();
+  app.add_option("--plastimatch-runs", plastimatch_runs, "timed plastimatch runs")
+      ->capture_default_str();
+  app.add_option("--threads", threads, "render threads")->capture_default_str();
+  app.add_flag("--no-plastimatch", no_plastimatch, "skip the plastimatch comparison");
+  CLI11_PARSE(app, argc, argv);
+
+  std::printf("hardware threads: %u, render threads: %d, runs: %d (median)\n",
+              std::thread::hardware_concurrency(), threads, runs);
+  std::vector<Row> rows;
+  const CpuDrrRenderer renderer;
+  const fs::path tmp = fs::temp_directory_path() / ("drr_bench_" + std::to_string(::getpid()));
+  fs::create_directories(tmp);
+  Image8 jpeg_input;
+  for (const auto& [name, path] : {std::pair{std::string("head"), cranium},
+                                   std::pair{std::string("pelvis"), pelvis}}) {
+    auto loaded = LoadVolume(path);
+    if (!loaded.ok()) {
+      std::fprintf(stderr, "drr_bench: %s\n", loaded.error().message.c_str());
+      return 1;
+    }
+    const Volume& volume = *loaded;
+    const std::string dims = std::to_string(volume.dims().x()) + "x" +
+                             std::to_string(volume.dims().y()) + "x" +
+                             std::to_string(volume.dims().z());
+    const ViewSpec ap{"ap", "AP", 0, 0};
+    const View view512 = MakeView(CarmGeometry{}, ap, volume, 512, 512);
+    const View view256 = MakeView(CarmGeometry{}, ap, volume, 256, 256);
+    DrrOptions options;
+    options.threads = threads;
+    renderer.Render(volume, view512, options);  // warm-up: builds the mu volume
+    const int pitch512 = RayPitchPx(volume, view512, options);
+    const int pitch256 = RayPitchPx(volume, view256, options);
+    const double auto512 = MedianMs(runs, [&] { jpeg_input = renderer.Render(volume, view512, options); });
+    const double auto256 = MedianMs(runs, [&] { renderer.Render(volume, view256, options); });
+    DrrOptions exact = options;
+    exact.ray_pitch_px = 1;
+    const double exact512 = MedianMs(runs, [&] { renderer.Render(volume, view512, exact); });
+    const double exact256 = MedianMs(runs, [&] { renderer.Render(volume, view256, exact); });
+    rows.push_back({name + " 512x512 DRR (auto ray pitch " + std::to_string(pitch512) + ")",
+                    auto512, dims});
+    rows.push_back({name + " 512x512 DRR (one ray per pixel)", exact512, dims});
+    rows.push_back({name + " 256x256 DRR (auto ray pitch " + std::to_string(pitch256) + ")",
+                    auto256, dims});
+    rows.push_back({name + " 256x256 DRR (one ray per pixel)", exact256, dims});
+
+    if (!no_plastimatch) {
+      const fs::path mha = tmp / (name + ".mha");
+      if (auto s = WriteMetaImage(WithIdentityDirection(volume), mha); !s.ok()) {
+        std::fprintf(stderr, "drr_bench: %s\n", s.error().message.c_str());
+        return 1;
+      }
+      // Same geometry: source 700 mm posterior of the isocentre, detector
+      // 1020 mm from the source, 300 mm square, 512^2 pixels, AP.
+      const Eigen::Vector3d iso = view512.isocentre_mm;
+      char command[2048];
+      std::snprintf(command, sizeof(command),
+                    "plastimatch drr -A cpu -i exact -t pfm --sad %g --sid %g -r \"512 512\" "
+                    "-z \"300 300\" -o \"%g %g %g\" -n \"0 1 0\" --vup \"0 0 1\" -O %s -I %s "
+                    ">%s 2>&1",
+                    view512.sid_mm, view512.sdd_mm, iso.x(), iso.y(), iso.z(),
+                    (tmp / (name + "_drr")).c_str(), mha.c_str(), (tmp / "log.txt").c_str());
+      int rc = 0;
+      const double plastimatch = MedianMs(plastimatch_runs, [&] { rc = std::system(command); });
+      if (rc != 0) {
+        std::fprintf(stderr, "drr_bench: plastimatch failed (rc %d): %s\n", rc, command);
+        return 1;
+      }
+      const ImageF ours = renderer.LineIntegrals(volume, view512, exact);
+      const double ours_max = *std::max_element(ours.pixels.begin(), ours.pixels.end());
+      std::printf("%s: max line integral plastimatch %.3f, ours %.3f\n", name.c_str(),
+                  PfmMax(tmp / (name + "_drr0000.pfm")), ours_max);
+      // plastimatch's own "Total time" (rendering without process start-up).
+      std::ifstream log(tmp / "log.txt");
+      std::string line;
+      double internal_ms = -1;
+      while (std::getline(log, line)) {
+        const auto at = line.find("Total time:");
+        if (at != std::string::npos) internal_ms = 1000.0 * std::atof(line.c_str() + at + 11);
+      }
+      if (internal_ms > 0) {
+        rows.push_back({name + " 512x512 plastimatch drr -i exact (its Total time)", internal_ms,
+                        "ratio vs ours auto: " + std::to_string(internal_ms / auto512).substr(0, 5) +
+                            "x, vs one ray per pixel: " +
+                            std::to_string(internal_ms / exact512).substr(0, 5) + "x"});
+      }
+      rows.push_back({name + " 512x512 plastimatch drr -i exact (process, incl. load)",
+                      plastimatch, "ratio vs ours auto: " +
+                                       std::to_string(plastimatch / auto512).substr(0, 5) +
+                                       "x, vs one ray per pixel: " +
+                                       std::to_string(plastimatch / exact512).substr(0, 5) + "x"});
+    }
+  }
+  const double jpeg = MedianMs(runs * 4, [&] { (void)EncodeJpeg(jpeg_input, 90); });
+  rows.push_back({"JPEG encode 512x512 gray q90 (TurboJPEG)", jpeg,
+                  std::to_string(EncodeJpeg(jpeg_input, 90)->size()) + " bytes"});
+  std::error_code ec;
+  fs::remove_all(tmp, ec);
+
+  std::printf("\n%-62s %10s  %s\n", "case", "median ms", "note");
+  for (const Row& row : rows) {
+    std::printf("%-62s %10.2f  %s\n", row.what.c_str(), row.ms, row.note.c_str());
+  }
+  return 0;
+}
