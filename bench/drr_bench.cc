@@ -1,19 +1,17 @@
 // DRR benchmark: 512^2 and 256^2 renders of the head and pelvis CTs, JPEG
 // encoding, and `plastimatch drr` (exact ray tracing) on the same volume and
 // geometry, timed in the same run. Medians of N runs; prints a table.
+#include <CLI/CLI.hpp>
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
+#include <fstream>
 #include <functional>
 #include <string>
 #include <thread>
 #include <vector>
-
-#include <fstream>
-
-#include <CLI/CLI.hpp>
 
 #include "ct/carm_geometry.h"
 #include "ct/cpu_drr_renderer.h"
@@ -30,9 +28,8 @@ double MedianMs(int runs, const std::function<void()>& work) {
   for (int n = 0; n < runs; ++n) {
     const auto start = std::chrono::steady_clock::now();
     work();
-    ms.push_back(
-        std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start)
-            .count());
+    ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start)
+                     .count());
   }
   std::sort(ms.begin(), ms.end());
   return ms[ms.size() / 2];
@@ -110,8 +107,8 @@ int main(int argc, char** argv) {
   const fs::path tmp = fs::temp_directory_path() / ("drr_bench_" + std::to_string(::getpid()));
   fs::create_directories(tmp);
   Image8 jpeg_input;
-  for (const auto& [name, path] : {std::pair{std::string("head"), cranium},
-                                   std::pair{std::string("pelvis"), pelvis}}) {
+  for (const auto& [name, path] :
+       {std::pair{std::string("head"), cranium}, std::pair{std::string("pelvis"), pelvis}}) {
     auto loaded = LoadVolume(path);
     if (!loaded.ok()) {
       std::fprintf(stderr, "drr_bench: %s\n", loaded.error().message.c_str());
@@ -129,17 +126,18 @@ int main(int argc, char** argv) {
     renderer.Render(volume, view512, options);  // warm-up: builds the mu volume
     const int pitch512 = RayPitchPx(volume, view512, options);
     const int pitch256 = RayPitchPx(volume, view256, options);
-    const double auto512 = MedianMs(runs, [&] { jpeg_input = renderer.Render(volume, view512, options); });
+    const double auto512 =
+        MedianMs(runs, [&] { jpeg_input = renderer.Render(volume, view512, options); });
     const double auto256 = MedianMs(runs, [&] { renderer.Render(volume, view256, options); });
     DrrOptions exact = options;
     exact.ray_pitch_px = 1;
     const double exact512 = MedianMs(runs, [&] { renderer.Render(volume, view512, exact); });
     const double exact256 = MedianMs(runs, [&] { renderer.Render(volume, view256, exact); });
-    rows.push_back({name + " 512x512 DRR (auto ray pitch " + std::to_string(pitch512) + ")",
-                    auto512, dims});
+    rows.push_back(
+        {name + " 512x512 DRR (auto ray pitch " + std::to_string(pitch512) + ")", auto512, dims});
     rows.push_back({name + " 512x512 DRR (one ray per pixel)", exact512, dims});
-    rows.push_back({name + " 256x256 DRR (auto ray pitch " + std::to_string(pitch256) + ")",
-                    auto256, dims});
+    rows.push_back(
+        {name + " 256x256 DRR (auto ray pitch " + std::to_string(pitch256) + ")", auto256, dims});
     rows.push_back({name + " 256x256 DRR (one ray per pixel)", exact256, dims});
 
     if (!no_plastimatch) {
@@ -177,16 +175,16 @@ int main(int argc, char** argv) {
         if (at != std::string::npos) internal_ms = 1000.0 * std::atof(line.c_str() + at + 11);
       }
       if (internal_ms > 0) {
-        rows.push_back({name + " 512x512 plastimatch drr -i exact (its Total time)", internal_ms,
-                        "ratio vs ours auto: " + std::to_string(internal_ms / auto512).substr(0, 5) +
-                            "x, vs one ray per pixel: " +
-                            std::to_string(internal_ms / exact512).substr(0, 5) + "x"});
+        rows.push_back(
+            {name + " 512x512 plastimatch drr -i exact (its Total time)", internal_ms,
+             "ratio vs ours auto: " + std::to_string(internal_ms / auto512).substr(0, 5) +
+                 "x, vs one ray per pixel: " + std::to_string(internal_ms / exact512).substr(0, 5) +
+                 "x"});
       }
-      rows.push_back({name + " 512x512 plastimatch drr -i exact (process, incl. load)",
-                      plastimatch, "ratio vs ours auto: " +
-                                       std::to_string(plastimatch / auto512).substr(0, 5) +
-                                       "x, vs one ray per pixel: " +
-                                       std::to_string(plastimatch / exact512).substr(0, 5) + "x"});
+      rows.push_back({name + " 512x512 plastimatch drr -i exact (process, incl. load)", plastimatch,
+                      "ratio vs ours auto: " + std::to_string(plastimatch / auto512).substr(0, 5) +
+                          "x, vs one ray per pixel: " +
+                          std::to_string(plastimatch / exact512).substr(0, 5) + "x"});
     }
   }
   const double jpeg = MedianMs(runs * 4, [&] { (void)EncodeJpeg(jpeg_input, 90); });

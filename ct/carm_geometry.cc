@@ -39,8 +39,9 @@ core::Result<std::vector<ViewSpec>> ParseViewSpecs(const nlohmann::json& json) {
     if (!item.is_object() || !item.contains("id") || !item["id"].is_string() ||
         !item.contains("orbital") || !item["orbital"].is_number() || !item.contains("angular") ||
         !item["angular"].is_number()) {
-      return Fail("view presets: each entry needs \"id\" (string), \"orbital\" and \"angular\" "
-                  "(degrees)");
+      return Fail(
+          "view presets: each entry needs \"id\" (string), \"orbital\" and \"angular\" "
+          "(degrees)");
     }
     ViewSpec spec;
     spec.id = item["id"].get<std::string>();
@@ -49,10 +50,12 @@ core::Result<std::vector<ViewSpec>> ParseViewSpecs(const nlohmann::json& json) {
     spec.angular_deg = item["angular"].get<double>();
     if (spec.id.empty() || !std::isfinite(spec.orbital_deg) || !std::isfinite(spec.angular_deg) ||
         std::abs(spec.orbital_deg) > 360 || std::abs(spec.angular_deg) > 90) {
-      return Fail("view presets: bad entry '" + spec.id + "' (angular must be within +-90)");
+      return Fail(std::string("view presets: bad entry '") + spec.id +
+                  "' (angular must be within +-90)");
     }
     for (const auto& other : specs) {
-      if (other.id == spec.id) return Fail("view presets: duplicate id '" + spec.id + "'");
+      if (other.id == spec.id)
+        return Fail(std::string("view presets: duplicate id '") + spec.id + "'");
     }
     specs.push_back(spec);
   }

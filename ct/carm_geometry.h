@@ -3,12 +3,11 @@
 // the tracking world.
 #pragma once
 
+#include <Eigen/Core>
+#include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
 #include <vector>
-
-#include <Eigen/Core>
-#include <nlohmann/json.hpp>
 
 #include "core/result.h"
 #include "core/rigid_transform.h"
@@ -33,9 +32,9 @@ namespace station::ct {
 //   principal point (the foot of the source on the detector) is the image
 //   centre ((W - 1) / 2, (H - 1) / 2).
 struct CarmGeometry {
-  double sdd_mm = 1020.0;       // source to detector (image plane)
-  double sid_mm = 700.0;        // source to isocentre (rotation centre)
-  double detector_mm = 300.0;   // side of the square detector
+  double sdd_mm = 1020.0;      // source to detector (image plane)
+  double sid_mm = 700.0;       // source to isocentre (rotation centre)
+  double detector_mm = 300.0;  // side of the square detector
   core::Status Validate() const;
 };
 

@@ -2,10 +2,10 @@
 // flip in any angle or axis fails.
 #include "ct/carm_geometry.h"
 
-#include <cmath>
-
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
+
+#include <cmath>
 
 namespace station::ct {
 namespace {
@@ -89,8 +89,8 @@ TEST(CarmGeometry, PointsBehindTheSourceDoNotProject) {
 }
 
 TEST(CarmGeometry, NonSquareImagesKeepSquarePixels) {
-  const View view = MakeView(CarmGeometry{}, ViewSpec{"w", "W", 0, 0}, Eigen::Vector3d::Zero(),
-                             640, 480);
+  const View view =
+      MakeView(CarmGeometry{}, ViewSpec{"w", "W", 0, 0}, Eigen::Vector3d::Zero(), 640, 480);
   EXPECT_DOUBLE_EQ(view.pixel_mm, 300.0 / 640.0);
   EXPECT_TRUE(Pixel(view, Eigen::Vector3d::Zero()).isApprox(Eigen::Vector2d(319.5, 239.5)));
 }
@@ -130,16 +130,19 @@ TEST(ViewSpecs, DefaultsAndParsing) {
   EXPECT_DOUBLE_EQ((*parsed)[1].angular_deg, -5);
   EXPECT_FALSE(ParseViewSpecs(nlohmann::json::parse("[]")).ok());
   EXPECT_FALSE(ParseViewSpecs(nlohmann::json::parse(R"([{"id":"a"}])")).ok());
-  EXPECT_FALSE(ParseViewSpecs(nlohmann::json::parse(
-                                  R"([{"id":"a","orbital":0,"angular":0},{"id":"a","orbital":1,"angular":0}])"))
-                   .ok());
-  EXPECT_FALSE(ParseViewSpecs(nlohmann::json::parse(R"([{"id":"a","orbital":0,"angular":120}])")).ok());
+  EXPECT_FALSE(
+      ParseViewSpecs(
+          nlohmann::json::parse(
+              R"([{"id":"a","orbital":0,"angular":0},{"id":"a","orbital":1,"angular":0}])"))
+          .ok());
+  EXPECT_FALSE(
+      ParseViewSpecs(nlohmann::json::parse(R"([{"id":"a","orbital":0,"angular":120}])")).ok());
 }
 
 TEST(ViewJson, HasTheSpecFields) {
   const nlohmann::json json = ViewJson(ViewAt(0, 0));
-  for (const char* key : {"id", "label", "angles", "width", "height", "P", "sdd_mm", "sid_mm",
-                          "pixel_mm"}) {
+  for (const char* key :
+       {"id", "label", "angles", "width", "height", "P", "sdd_mm", "sid_mm", "pixel_mm"}) {
     EXPECT_TRUE(json.contains(key)) << key;
   }
   EXPECT_EQ(json["P"].size(), 3u);

@@ -174,7 +174,8 @@ std::shared_ptr<const CpuDrrRenderer::Prepared> CpuDrrRenderer::Prepare(
         if (mu > 0) {
           any = true;
           raw_occupied[static_cast<std::size_t>(
-              (i + 1) / kBlock + p->blocks.x() * ((j + 1) / kBlock + p->blocks.y() * ((k + 1) / kBlock)))] = 1;
+              (i + 1) / kBlock +
+              p->blocks.x() * ((j + 1) / kBlock + p->blocks.y() * ((k + 1) / kBlock)))] = 1;
         }
       }
       (void)any;
@@ -191,7 +192,8 @@ std::shared_ptr<const CpuDrrRenderer::Prepared> CpuDrrRenderer::Prepare(
         for (int dz = 0; dz < 2 && z + dz < b.z(); ++dz) {
           for (int dy = 0; dy < 2 && y + dy < b.y(); ++dy) {
             for (int dx = 0; dx < 2 && x + dx < b.x(); ++dx) {
-              any |= raw_occupied[static_cast<std::size_t>(x + dx + b.x() * (y + dy + b.y() * (z + dz)))];
+              any |= raw_occupied[static_cast<std::size_t>(x + dx +
+                                                           b.x() * (y + dy + b.y() * (z + dz)))];
             }
           }
         }
@@ -305,8 +307,8 @@ ImageF CpuDrrRenderer::LineIntegralsAtPitch(const Volume& volume, const View& vi
       const double ck0 = source_index[k] + t0 * d[k];
       const double ck1 = source_index[k] + t1 * d[k];
       const int m_lo = static_cast<int>(std::ceil(std::min(ck0, ck1) - 1e-9));
-      const int m_hi = std::min(static_cast<int>(std::floor(std::max(ck0, ck1) + 1e-9)),
-                                p.padded[k] - 2);
+      const int m_hi =
+          std::min(static_cast<int>(std::floor(std::max(ck0, ck1) + 1e-9)), p.padded[k] - 2);
       if (m_hi < m_lo) continue;
       // Along the ray, coordinate a = a_base + m * a_slope at plane m.
       const double a_slope = d[a] / d[k];
@@ -316,9 +318,12 @@ ImageF CpuDrrRenderer::LineIntegralsAtPitch(const Volume& volume, const View& vi
       const double step_mm = 1.0 / std::abs(d[k]);  // path length between planes
       auto block_of = [&](int axis, int mm) {
         double c;
-        if (axis == k) c = mm;
-        else if (axis == a) c = a_base + mm * a_slope;
-        else c = b_base + mm * b_slope;
+        if (axis == k)
+          c = mm;
+        else if (axis == a)
+          c = a_base + mm * a_slope;
+        else
+          c = b_base + mm * b_slope;
         return std::clamp(static_cast<int>(std::floor(c)) / kBlock, 0, p.blocks[axis] - 1);
       };
       // Walk block-aligned chunks along k; sum runs of occupied chunks.
@@ -341,10 +346,11 @@ ImageF CpuDrrRenderer::LineIntegralsAtPitch(const Volume& volume, const View& vi
         }
         if (occupied && run_start < 0) run_start = c;
         if (!occupied && run_start >= 0) {
-          sum += SumPlanes(p.mu.data(), run_start, c - 1, static_cast<float>(a_base),
-                           static_cast<float>(a_slope), static_cast<float>(b_base),
-                           static_cast<float>(b_slope), strides[k], strides[a], strides[b],
-                           static_cast<float>(p.padded[a] - 2), static_cast<float>(p.padded[b] - 2));
+          sum +=
+              SumPlanes(p.mu.data(), run_start, c - 1, static_cast<float>(a_base),
+                        static_cast<float>(a_slope), static_cast<float>(b_base),
+                        static_cast<float>(b_slope), strides[k], strides[a], strides[b],
+                        static_cast<float>(p.padded[a] - 2), static_cast<float>(p.padded[b] - 2));
           run_start = -1;
         }
         c = next;
@@ -359,8 +365,9 @@ ImageF CpuDrrRenderer::LineIntegralsAtPitch(const Volume& volume, const View& vi
     }
   };
 
-  int threads = options.threads > 0 ? options.threads
-                                    : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+  int threads = options.threads > 0
+                    ? options.threads
+                    : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
   threads = std::min(threads, out.height);
   std::atomic<int> next_row{0};
   auto worker = [&] {
@@ -381,7 +388,8 @@ ImageF CpuDrrRenderer::LineIntegralsAtPitch(const Volume& volume, const View& vi
     cell_u[static_cast<std::size_t>(u)] = c;
     weight_u[static_cast<std::size_t>(u)] =
         static_cast<float>(u - node_u[static_cast<std::size_t>(c)]) /
-        static_cast<float>(node_u[static_cast<std::size_t>(c) + 1] - node_u[static_cast<std::size_t>(c)]);
+        static_cast<float>(node_u[static_cast<std::size_t>(c) + 1] -
+                           node_u[static_cast<std::size_t>(c)]);
   }
   for (int v = 0; v < view.height; ++v) {
     const int r = std::min(v / pitch_px, out.height - 2);

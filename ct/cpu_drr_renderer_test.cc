@@ -2,11 +2,11 @@
 // against P, a golden image, and the display options.
 #include "ct/cpu_drr_renderer.h"
 
+#include <gtest/gtest.h>
+
 #include <cmath>
 #include <fstream>
 #include <functional>
-
-#include <gtest/gtest.h>
 
 #include "ct/phantom.h"
 #include "ct/test_util.h"
@@ -71,7 +71,9 @@ Eigen::Vector3d RayDirection(const View& view, int u, int v) {
 TEST(CpuDrrRenderer, EllipsoidLineIntegralsMatchClosedForm) {
   const Eigen::Vector3d c(1.1, -0.7, 0.4);
   const Eigen::Vector3d r(15, 11, 8);
-  auto inside = [&](const Eigen::Vector3d& p) { return (p - c).cwiseQuotient(r).squaredNorm() < 1; };
+  auto inside = [&](const Eigen::Vector3d& p) {
+    return (p - c).cwiseQuotient(r).squaredNorm() < 1;
+  };
   auto distance = [&](const Eigen::Vector3d& p) {
     return ((p - c).cwiseQuotient(r).norm() - 1.0) * r.minCoeff();
   };
@@ -82,8 +84,8 @@ TEST(CpuDrrRenderer, EllipsoidLineIntegralsMatchClosedForm) {
   const double mu = kMuWater * (1 + hu / 1000);
   const CpuDrrRenderer renderer;
   int checked = 0;
-  for (const ViewSpec& spec : {ViewSpec{"ap", "AP", 0, 0}, ViewSpec{"o", "O", 35, 20},
-                               ViewSpec{"l", "L", 90, -10}}) {
+  for (const ViewSpec& spec :
+       {ViewSpec{"ap", "AP", 0, 0}, ViewSpec{"o", "O", 35, 20}, ViewSpec{"l", "L", 90, -10}}) {
     const View view = MakeView(CarmGeometry{}, spec, Eigen::Vector3d::Zero(), 128, 128);
     const ImageF integrals = renderer.LineIntegrals(volume, view, PhysicsOptions());
     const Eigen::Vector3d source = SourceOf(view.P);
@@ -159,8 +161,8 @@ TEST(CpuDrrRenderer, CylinderLineIntegralsMatchClosedForm) {
 }
 
 TEST(CpuDrrRenderer, MetalBeadsAppearWithinOnePixelOfPx) {
-  const std::vector<Eigen::Vector3d> beads = {{0, 0, 0},      {12, -8, 5},  {-15, 10, -12},
-                                              {8, 14, -18},   {-10, -16, 15}};
+  const std::vector<Eigen::Vector3d> beads = {
+      {0, 0, 0}, {12, -8, 5}, {-15, 10, -12}, {8, 14, -18}, {-10, -16, 15}};
   const double bead_r = 1.5;
   auto block = [](const Eigen::Vector3d& p) { return p.cwiseAbs().maxCoeff() < 25; };
   auto with_beads = [&](const Eigen::Vector3d& p) {
@@ -236,8 +238,8 @@ TEST(CpuDrrRenderer, MatchesGoldenPhantomImage) {
   PhantomOptions phantom_options;
   phantom_options.spacing_mm = Eigen::Vector3d(3, 3, 3);
   const Phantom phantom = MakeHipPhantom(phantom_options);
-  const View view = MakeView(CarmGeometry{}, ViewSpec{"ap", "AP", 0, 0},
-                             Eigen::Vector3d(0, 0, -20), 96, 96);
+  const View view =
+      MakeView(CarmGeometry{}, ViewSpec{"ap", "AP", 0, 0}, Eigen::Vector3d(0, 0, -20), 96, 96);
   const CpuDrrRenderer renderer;
   DrrOptions options;
   options.ray_pitch_px = 1;
@@ -270,8 +272,8 @@ TEST(CpuDrrRenderer, FluoroscopyLookAndOptions) {
   auto inside = [](const Eigen::Vector3d& p) { return p.norm() < 10; };
   auto distance = [](const Eigen::Vector3d& p) { return p.norm() - 10; };
   const Volume sphere = AnalyticVolume(48, 0.5, 1200.0, inside, distance);
-  const View view = MakeView(CarmGeometry{}, ViewSpec{"ap", "AP", 0, 0}, Eigen::Vector3d::Zero(),
-                             64, 64);
+  const View view =
+      MakeView(CarmGeometry{}, ViewSpec{"ap", "AP", 0, 0}, Eigen::Vector3d::Zero(), 64, 64);
   const CpuDrrRenderer renderer;
   DrrOptions options;
   options.threads = 1;
@@ -297,10 +299,12 @@ TEST(CpuDrrRenderer, FluoroscopyLookAndOptions) {
 
 TEST(CpuDrrRenderer, CoarseRayPitchInterpolatesTheExactImage) {
   auto inside = [](const Eigen::Vector3d& p) { return (p - Eigen::Vector3d(2, 1, 0)).norm() < 12; };
-  auto distance = [](const Eigen::Vector3d& p) { return (p - Eigen::Vector3d(2, 1, 0)).norm() - 12; };
+  auto distance = [](const Eigen::Vector3d& p) {
+    return (p - Eigen::Vector3d(2, 1, 0)).norm() - 12;
+  };
   const Volume sphere = AnalyticVolume(64, 0.5, 800.0, inside, distance);
-  const View view = MakeView(CarmGeometry{}, ViewSpec{"o", "O", 20, 10}, Eigen::Vector3d::Zero(),
-                             101, 77);
+  const View view =
+      MakeView(CarmGeometry{}, ViewSpec{"o", "O", 20, 10}, Eigen::Vector3d::Zero(), 101, 77);
   const CpuDrrRenderer renderer;
   const DrrOptions options;
   const ImageF exact = renderer.LineIntegrals(sphere, view, options);
@@ -318,8 +322,8 @@ TEST(CpuDrrRenderer, CoarseRayPitchInterpolatesTheExactImage) {
   // Auto pitch follows the projected voxel size: 0.5 mm voxels on 300/512 mm
   // pixels (x1.457 magnification) span 1.24 px, so 1; 3 mm voxels give the
   // cap of 4.
-  const View big = MakeView(CarmGeometry{}, ViewSpec{"ap", "AP", 0, 0}, Eigen::Vector3d::Zero(),
-                            512, 512);
+  const View big =
+      MakeView(CarmGeometry{}, ViewSpec{"ap", "AP", 0, 0}, Eigen::Vector3d::Zero(), 512, 512);
   EXPECT_EQ(RayPitchPx(sphere, big, options), 1);
   const Volume coarse_ct(Eigen::Vector3i(4, 4, 4), Eigen::Vector3d(3, 3, 3),
                          Eigen::Matrix3d::Identity(), Eigen::Vector3d::Zero(),

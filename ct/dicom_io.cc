@@ -2,12 +2,6 @@
 // ImageOrientationPatient (DICOM PS3.3 C.7.6.2), HU from each slice's rescale.
 #include "ct/dicom_io.h"
 
-#include <algorithm>
-#include <cmath>
-#include <cstring>
-#include <fstream>
-#include <sstream>
-
 #include <gdcmAttribute.h>
 #include <gdcmImageReader.h>
 #include <gdcmImageWriter.h>
@@ -16,6 +10,12 @@
 #include <gdcmTrace.h>
 #include <gdcmUIDGenerator.h>
 #include <spdlog/spdlog.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+#include <fstream>
+#include <sstream>
 
 namespace station::ct {
 
@@ -319,9 +319,8 @@ core::Result<Volume> LoadDicomSeries(const fs::path& folder) {
     for (std::size_t k = 1; k < nz; ++k) {
       const double gap = (slices[k].position_mm - slices[k - 1].position_mm).dot(normal);
       if (gap < 1e-3) {
-        return Fail(name + ": duplicate slice position " +
-                    Mm(slices[k].position_mm.dot(normal)) + " mm along the normal (" +
-                    slices[k - 1].file.filename().string() + " and " +
+        return Fail(name + ": duplicate slice position " + Mm(slices[k].position_mm.dot(normal)) +
+                    " mm along the normal (" + slices[k - 1].file.filename().string() + " and " +
                     slices[k].file.filename().string() + ")");
       }
       gaps.push_back(gap);
@@ -332,9 +331,8 @@ core::Result<Volume> LoadDicomSeries(const fs::path& folder) {
     dz = sorted[sorted.size() / 2];
     for (std::size_t k = 0; k < gaps.size(); ++k) {
       if (gaps[k] > 1.5 * dz) {
-        return Fail(name + ": missing slice(s) between " +
-                    slices[k].file.filename().string() + " and " +
-                    slices[k + 1].file.filename().string() + " (gap " + Mm(gaps[k]) +
+        return Fail(name + ": missing slice(s) between " + slices[k].file.filename().string() +
+                    " and " + slices[k + 1].file.filename().string() + " (gap " + Mm(gaps[k]) +
                     " mm, slice spacing " + Mm(dz) + " mm)");
       }
       if (std::abs(gaps[k] - dz) > 0.1 * dz) {
@@ -360,13 +358,15 @@ core::Result<Volume> LoadDicomSeries(const fs::path& folder) {
     std::vector<float> hu;
     hu.reserve(static_cast<std::size_t>(first.rows) * first.cols * nz);
     for (const DicomSlice& s : slices) hu.insert(hu.end(), s.hu.begin(), s.hu.end());
-    return Volume(Eigen::Vector3i(first.cols, first.rows, static_cast<int>(nz)), spacing,
-                  direction, slices.front().position_mm, std::move(hu), source);
+    return Volume(Eigen::Vector3i(first.cols, first.rows, static_cast<int>(nz)), spacing, direction,
+                  slices.front().position_mm, std::move(hu), source);
   }
   const double total_i = shift_i * static_cast<double>(nz - 1);
   const double total_j = shift_j * static_cast<double>(nz - 1);
-  spdlog::info("ct: {} is gantry-tilted (in-plane shift {:.2f}, {:.2f} voxels over the stack); "
-               "resampling onto an orthogonal grid", name, total_i, total_j);
+  spdlog::info(
+      "ct: {} is gantry-tilted (in-plane shift {:.2f}, {:.2f} voxels over the stack); "
+      "resampling onto an orthogonal grid",
+      name, total_i, total_j);
   const int extra_i = static_cast<int>(std::ceil(std::abs(total_i) - 1e-6));
   const int extra_j = static_cast<int>(std::ceil(std::abs(total_j) - 1e-6));
   const int nx = first.cols + extra_i;
@@ -477,7 +477,7 @@ core::Status WriteDicomSlice(const DicomSlice& slice, const DicomWriteInfo& info
   replace(tilt);
 
   // Write beside and rename, so a reader never sees a partial file.
-  const fs::path tmp = file.parent_path() / ("." + file.filename().string() + ".tmp");
+  const fs::path tmp = file.parent_path() / (std::string(".") + file.filename().string() + ".tmp");
   writer.SetFileName(tmp.string().c_str());
   if (!writer.Write()) return Fail(file.string() + ": GDCM could not write the file");
   std::error_code ec;

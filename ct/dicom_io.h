@@ -1,11 +1,10 @@
 // DICOM CT series reading and writing with GDCM.
 #pragma once
 
+#include <Eigen/Core>
 #include <filesystem>
 #include <string>
 #include <vector>
-
-#include <Eigen/Core>
 
 #include "core/result.h"
 #include "ct/volume.h"
@@ -23,8 +22,8 @@ struct DicomSlice {
   Eigen::Vector3d position_mm = Eigen::Vector3d::Zero();  // ImagePositionPatient, LPS
   Eigen::Vector3d row_dir = Eigen::Vector3d::UnitX();     // IOP[0..2]: along a row (+i)
   Eigen::Vector3d col_dir = Eigen::Vector3d::UnitY();     // IOP[3..5]: down a column (+j)
-  double spacing_i_mm = 1.0;  // PixelSpacing[1]: between columns
-  double spacing_j_mm = 1.0;  // PixelSpacing[0]: between rows
+  double spacing_i_mm = 1.0;                              // PixelSpacing[1]: between columns
+  double spacing_j_mm = 1.0;                              // PixelSpacing[0]: between rows
   double slope = 1.0;
   double intercept = 0.0;
   double slice_thickness_mm = 0.0;  // informative only; spacing comes from positions

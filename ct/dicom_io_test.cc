@@ -2,13 +2,13 @@
 // and on real scanner files.
 #include "ct/dicom_io.h"
 
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
 #include <algorithm>
 #include <cmath>
 #include <fstream>
 #include <random>
-
-#include <gmock/gmock.h>
-#include <gtest/gtest.h>
 
 #include "ct/test_util.h"
 
@@ -54,7 +54,7 @@ void WriteSlices(const fs::path& dir, const std::vector<DicomSlice>& slices,
                  const DicomWriteInfo& info = SeriesInfo()) {
   for (std::size_t n = 0; n < slices.size(); ++n) {
     // Names deliberately unrelated to position.
-    const fs::path file = dir / ("img" + std::to_string((n * 7919) % 1000) + ".dcm");
+    const fs::path file = dir / (std::string("img") + std::to_string((n * 7919) % 1000) + ".dcm");
     ASSERT_TRUE(WriteDicomSlice(slices[n], info, file).ok());
   }
 }
@@ -270,7 +270,8 @@ TEST(ReadDicomSlice, ParsesPydicomCtHeader) {
 TEST(ReadDicomSlice, RealNonCtAndTruncatedFilesAreRejected) {
   const fs::path mr = testing::PydicomTestFile("MR_small.dcm");
   const fs::path truncated = testing::PydicomTestFile("MR_truncated.dcm");
-  if (!fs::exists(mr) || !fs::exists(truncated)) GTEST_SKIP() << "python3-pydicom test files absent";
+  if (!fs::exists(mr) || !fs::exists(truncated))
+    GTEST_SKIP() << "python3-pydicom test files absent";
   TempDir dir;
   fs::copy_file(mr, dir.path() / "MR_small.dcm");
   auto volume = LoadDicomSeries(dir.path());

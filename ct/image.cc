@@ -8,8 +8,8 @@
 namespace station::ct {
 
 std::string EncodePgm(const Image8& image) {
-  std::string out = "P5\n" + std::to_string(image.width) + " " + std::to_string(image.height) +
-                    "\n255\n";
+  std::string out = std::string("P5\n") + std::to_string(image.width) + " " +
+                    std::to_string(image.height) + "\n255\n";
   out.append(image.pixels.begin(), image.pixels.end());
   return out;
 }

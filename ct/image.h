@@ -20,7 +20,9 @@ struct Image {
 
   Image() = default;
   Image(int w, int h, T fill = T{})
-      : width(w), height(h), pixels(static_cast<std::size_t>(w) * static_cast<std::size_t>(h), fill) {}
+      : width(w),
+        height(h),
+        pixels(static_cast<std::size_t>(w) * static_cast<std::size_t>(h), fill) {}
   T& at(int u, int v) { return pixels[static_cast<std::size_t>(v) * width + u]; }
   const T& at(int u, int v) const { return pixels[static_cast<std::size_t>(v) * width + u]; }
 };

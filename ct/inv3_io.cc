@@ -1,11 +1,11 @@
 // InVesalius 3 project reader: walks the gzipped tar (POSIX ustar headers)
 // with zlib, reads main.plist for the matrix geometry, then matrix.dat.
+#include <zlib.h>
+
 #include <cmath>
 #include <cstring>
 #include <memory>
 #include <regex>
-
-#include <zlib.h>
 
 #include "ct/volume_io.h"
 
@@ -47,7 +47,7 @@ bool Skip(gzFile file, std::size_t size) {
 // The <dict> value that follows <key>name</key> at the top level of `plist`
 // is found by text search: main.plist is small and machine-written.
 std::string ValueAfterKey(const std::string& plist, const std::string& key, std::size_t from = 0) {
-  const std::string tag = "<key>" + key + "</key>";
+  const std::string tag = std::string("<key>") + key + "</key>";
   const auto pos = plist.find(tag, from);
   if (pos == std::string::npos) return {};
   const auto start = pos + tag.size();
@@ -145,8 +145,7 @@ core::Result<Volume> LoadInv3(const fs::path& path) {
       direction(1, 1) = -1.0;
       const Eigen::Vector3d half_extent =
           direction * spacing.cwiseProduct(dims.cast<double>() - Eigen::Vector3d::Ones()) * 0.5;
-      return Volume(dims, spacing, direction, -half_extent, std::move(hu),
-                    name + " (InVesalius)");
+      return Volume(dims, spacing, direction, -half_extent, std::move(hu), name + " (InVesalius)");
     }
     if (!Skip(file.get(), padded)) return Fail(name + ": truncated archive");
   }

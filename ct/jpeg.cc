@@ -1,9 +1,9 @@
 // TurboJPEG wrappers (tjCompress2 / tjDecompress2, libjpeg-turbo 2.x API).
 #include "ct/jpeg.h"
 
-#include <memory>
-
 #include <turbojpeg.h>
+
+#include <memory>
 
 namespace station::ct {
 

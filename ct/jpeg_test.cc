@@ -1,9 +1,9 @@
 // Tests of the TurboJPEG wrappers.
 #include "ct/jpeg.h"
 
-#include <cstdlib>
-
 #include <gtest/gtest.h>
+
+#include <cstdlib>
 
 namespace station::ct {
 namespace {

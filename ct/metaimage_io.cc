@@ -1,12 +1,12 @@
 // MetaImage (.mha/.mhd) reader and writer: a small header parser plus zlib,
 // following the MetaIO format description (ITK MetaImageIO conventions).
+#include <zlib.h>
+
 #include <cmath>
 #include <cstring>
 #include <fstream>
 #include <map>
 #include <sstream>
-
-#include <zlib.h>
 
 #include "ct/volume_io.h"
 
@@ -93,17 +93,23 @@ core::Result<Volume> LoadMetaImage(const fs::path& path) {
 
   const std::string type = get("ElementType");
   int bytes = 0;
-  if (type == "MET_SHORT" || type == "MET_USHORT") bytes = 2;
-  else if (type == "MET_CHAR" || type == "MET_UCHAR") bytes = 1;
-  else if (type == "MET_INT" || type == "MET_UINT" || type == "MET_FLOAT") bytes = 4;
-  else if (type == "MET_DOUBLE") bytes = 8;
-  else return Fail(name + ": unsupported ElementType '" + type + "'");
+  if (type == "MET_SHORT" || type == "MET_USHORT")
+    bytes = 2;
+  else if (type == "MET_CHAR" || type == "MET_UCHAR")
+    bytes = 1;
+  else if (type == "MET_INT" || type == "MET_UINT" || type == "MET_FLOAT")
+    bytes = 4;
+  else if (type == "MET_DOUBLE")
+    bytes = 8;
+  else
+    return Fail(name + ": unsupported ElementType '" + type + "'");
   if (!get("ElementNumberOfChannels").empty() && get("ElementNumberOfChannels") != "1") {
     return Fail(name + ": more than one channel per voxel");
   }
   std::string msb = get("BinaryDataByteOrderMSB");
   if (msb.empty()) msb = get("ElementByteOrderMSB");
-  if (msb == "True" || msb == "true") return Fail(name + ": big-endian MetaImage data not supported");
+  if (msb == "True" || msb == "true")
+    return Fail(name + ": big-endian MetaImage data not supported");
 
   const std::size_t n = std::size_t(dims.x()) * dims.y() * dims.z();
   const std::size_t raw_size = n * static_cast<std::size_t>(bytes);
@@ -144,14 +150,22 @@ core::Result<Volume> LoadMetaImage(const fs::path& path) {
       hu[i] = static_cast<float>(value);
     }
   };
-  if (type == "MET_SHORT") convert(std::int16_t{});
-  else if (type == "MET_USHORT") convert(std::uint16_t{});
-  else if (type == "MET_CHAR") convert(std::int8_t{});
-  else if (type == "MET_UCHAR") convert(std::uint8_t{});
-  else if (type == "MET_INT") convert(std::int32_t{});
-  else if (type == "MET_UINT") convert(std::uint32_t{});
-  else if (type == "MET_FLOAT") convert(float{});
-  else convert(double{});
+  if (type == "MET_SHORT")
+    convert(std::int16_t{});
+  else if (type == "MET_USHORT")
+    convert(std::uint16_t{});
+  else if (type == "MET_CHAR")
+    convert(std::int8_t{});
+  else if (type == "MET_UCHAR")
+    convert(std::uint8_t{});
+  else if (type == "MET_INT")
+    convert(std::int32_t{});
+  else if (type == "MET_UINT")
+    convert(std::uint32_t{});
+  else if (type == "MET_FLOAT")
+    convert(float{});
+  else
+    convert(double{});
   for (float x : hu) {
     if (!std::isfinite(x)) return Fail(name + ": voxel values contain NaN or infinity");
   }
@@ -169,8 +183,8 @@ core::Status WriteMetaImage(const Volume& volume, const fs::path& path) {
       << "CompressedData = False\nTransformMatrix =";
   for (int a = 0; a < 3; ++a) out << ' ' << r(0, a) << ' ' << r(1, a) << ' ' << r(2, a);
   out << "\nOffset = " << o.x() << ' ' << o.y() << ' ' << o.z() << "\nCenterOfRotation = 0 0 0\n"
-      << "AnatomicalOrientation = RAI\nElementSpacing = " << s.x() << ' ' << s.y() << ' '
-      << s.z() << "\nDimSize = " << d.x() << ' ' << d.y() << ' ' << d.z()
+      << "AnatomicalOrientation = RAI\nElementSpacing = " << s.x() << ' ' << s.y() << ' ' << s.z()
+      << "\nDimSize = " << d.x() << ' ' << d.y() << ' ' << d.z()
       << "\nElementType = MET_SHORT\nElementDataFile = LOCAL\n";
   std::string bytes = out.str();
   const std::size_t header = bytes.size();

@@ -1,8 +1,8 @@
 // NIfTI reader (niftilib): RAS world of the sform/qform converted to LPS.
+#include <nifti2_io.h>
+
 #include <cmath>
 #include <memory>
-
-#include <nifti2_io.h>
 
 #include "ct/volume_io.h"
 
@@ -17,7 +17,7 @@ core::Result<Volume> LoadNifti(const fs::path& path) {
   if (!fs::is_regular_file(path, ec)) return Fail(name + ": no such file");
   nifti_set_debug_level(0);
   std::unique_ptr<nifti_image, void (*)(nifti_image*)> nim(nifti_image_read(name.c_str(), 1),
-                                                          nifti_image_free);
+                                                           nifti_image_free);
   if (!nim) return Fail(name + ": not a readable NIfTI file (bad header or truncated data)");
   if (nim->nx <= 0 || nim->ny <= 0 || nim->nz <= 0) return Fail(name + ": empty image");
   if (nim->nt > 1 || nim->nu > 1 || nim->nv > 1 || nim->nw > 1) {
@@ -62,14 +62,30 @@ core::Result<Volume> LoadNifti(const fs::path& path) {
     }
   };
   switch (nim->datatype) {
-    case NIFTI_TYPE_INT8: convert(static_cast<const std::int8_t*>(nim->data)); break;
-    case NIFTI_TYPE_UINT8: convert(static_cast<const std::uint8_t*>(nim->data)); break;
-    case NIFTI_TYPE_INT16: convert(static_cast<const std::int16_t*>(nim->data)); break;
-    case NIFTI_TYPE_UINT16: convert(static_cast<const std::uint16_t*>(nim->data)); break;
-    case NIFTI_TYPE_INT32: convert(static_cast<const std::int32_t*>(nim->data)); break;
-    case NIFTI_TYPE_UINT32: convert(static_cast<const std::uint32_t*>(nim->data)); break;
-    case NIFTI_TYPE_FLOAT32: convert(static_cast<const float*>(nim->data)); break;
-    case NIFTI_TYPE_FLOAT64: convert(static_cast<const double*>(nim->data)); break;
+    case NIFTI_TYPE_INT8:
+      convert(static_cast<const std::int8_t*>(nim->data));
+      break;
+    case NIFTI_TYPE_UINT8:
+      convert(static_cast<const std::uint8_t*>(nim->data));
+      break;
+    case NIFTI_TYPE_INT16:
+      convert(static_cast<const std::int16_t*>(nim->data));
+      break;
+    case NIFTI_TYPE_UINT16:
+      convert(static_cast<const std::uint16_t*>(nim->data));
+      break;
+    case NIFTI_TYPE_INT32:
+      convert(static_cast<const std::int32_t*>(nim->data));
+      break;
+    case NIFTI_TYPE_UINT32:
+      convert(static_cast<const std::uint32_t*>(nim->data));
+      break;
+    case NIFTI_TYPE_FLOAT32:
+      convert(static_cast<const float*>(nim->data));
+      break;
+    case NIFTI_TYPE_FLOAT64:
+      convert(static_cast<const double*>(nim->data));
+      break;
     default:
       return Fail(name + ": unsupported NIfTI datatype " + std::to_string(nim->datatype) +
                   " (expected a scalar integer or float type)");

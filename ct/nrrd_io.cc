@@ -1,9 +1,9 @@
 // NRRD reader (teem): space directions converted to DICOM LPS.
+#include <teem/nrrd.h>
+
 #include <cmath>
 #include <cstdlib>
 #include <memory>
-
-#include <teem/nrrd.h>
 
 #include "ct/volume_io.h"
 
@@ -44,8 +44,12 @@ core::Result<Volume> LoadNrrd(const fs::path& path) {
   if (nrrd->spaceDim == 3) {
     Eigen::Vector3d sign = Eigen::Vector3d::Ones();
     switch (nrrd->space) {
-      case nrrdSpaceRightAnteriorSuperior: sign << -1, -1, 1; break;
-      case nrrdSpaceLeftAnteriorSuperior: sign << 1, -1, 1; break;
+      case nrrdSpaceRightAnteriorSuperior:
+        sign << -1, -1, 1;
+        break;
+      case nrrdSpaceLeftAnteriorSuperior:
+        sign << 1, -1, 1;
+        break;
       case nrrdSpaceLeftPosteriorSuperior:
       case nrrdSpaceScannerXYZ:
       case nrrdSpace3DRightHanded:
@@ -68,7 +72,8 @@ core::Result<Volume> LoadNrrd(const fs::path& path) {
     return Fail(name + ": degenerate space directions");
   }
   const Eigen::Matrix3d direction = linear * spacing.cwiseInverse().asDiagonal();
-  if (std::abs(direction.determinant()) < 1e-6) return Fail(name + ": space directions are collinear");
+  if (std::abs(direction.determinant()) < 1e-6)
+    return Fail(name + ": space directions are collinear");
   if (nrrd->type <= nrrdTypeUnknown || nrrd->type >= nrrdTypeBlock) {
     return Fail(name + ": unsupported NRRD voxel type");
   }

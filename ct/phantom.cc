@@ -129,7 +129,7 @@ Phantom MakeHipPhantom(const PhantomOptions& options) {
   }
   const Anatomy anatomy;
   const std::vector<Fiducial> beads = {
-      {1, Vector3d(8, -30, 96)},   {2, Vector3d(22, 48, 72)},  {3, Vector3d(-67, -5, -22)},
+      {1, Vector3d(8, -30, 96)},   {2, Vector3d(22, 48, 72)},   {3, Vector3d(-67, -5, -22)},
       {4, Vector3d(62, -44, -26)}, {5, Vector3d(-48, 0, -110)}, {6, Vector3d(30, 38, -62)},
   };
   std::vector<float> hu(static_cast<std::size_t>(dims.x()) * dims.y() * dims.z());

@@ -2,12 +2,11 @@
 // femur in realistic HU, soft tissue, skin and metal fiducial beads.
 #pragma once
 
+#include <Eigen/Core>
 #include <cstdint>
 #include <filesystem>
-#include <vector>
-
-#include <Eigen/Core>
 #include <nlohmann/json.hpp>
+#include <vector>
 
 #include "core/result.h"
 #include "ct/volume.h"

@@ -2,9 +2,9 @@
 // DICOM round trip with its fiducial list.
 #include "ct/phantom.h"
 
-#include <fstream>
-
 #include <gtest/gtest.h>
+
+#include <fstream>
 
 #include "ct/dicom_io.h"
 #include "ct/test_util.h"
@@ -16,7 +16,8 @@ namespace fs = std::filesystem;
 
 float HuAt(const Volume& volume, const Eigen::Vector3d& p) {
   const Eigen::Vector3d index = volume.IndexFromPatient() * p;
-  return volume.At(static_cast<int>(std::lround(index.x())), static_cast<int>(std::lround(index.y())),
+  return volume.At(static_cast<int>(std::lround(index.x())),
+                   static_cast<int>(std::lround(index.y())),
                    static_cast<int>(std::lround(index.z())));
 }
 
@@ -26,11 +27,11 @@ TEST(MakeHipPhantom, TissuesHaveRealisticHu) {
   const Phantom phantom = MakeHipPhantom(options);
   const Volume& v = phantom.volume;
   EXPECT_EQ(v.dims(), Eigen::Vector3i(91, 81, 131));
-  EXPECT_NEAR(HuAt(v, {0, 0, 0}), 300, 140);         // trabecular femoral head
+  EXPECT_NEAR(HuAt(v, {0, 0, 0}), 300, 140);            // trabecular femoral head
   EXPECT_NEAR(HuAt(v, {-44.5, -9.8, -100}), 1400, 20);  // femoral shaft cortex
   EXPECT_NEAR(HuAt(v, {-32.5, -9.8, -100}), 30, 10);    // marrow canal
-  EXPECT_NEAR(HuAt(v, {-80, 0, 0}), 45, 10);          // muscle
-  EXPECT_NEAR(HuAt(v, {-100, -80, -150}), -1000, 1);  // air in the corner
+  EXPECT_NEAR(HuAt(v, {-80, 0, 0}), 45, 10);            // muscle
+  EXPECT_NEAR(HuAt(v, {-100, -80, -150}), -1000, 1);    // air in the corner
   ASSERT_EQ(phantom.fiducials.size(), 6u);
   for (const Fiducial& f : phantom.fiducials) EXPECT_GT(HuAt(v, f.xyz_mm), 300) << f.id;
 }

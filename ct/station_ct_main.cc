@@ -1,12 +1,12 @@
 // station-ct: inspect CT volumes, render virtual fluoroscopy at a C-arm angle
 // with its view.json, and generate the hip phantom (spec section 5).
+#include <spdlog/sinks/stdout_color_sinks.h>
+#include <spdlog/spdlog.h>
+
+#include <CLI/CLI.hpp>
 #include <chrono>
 #include <cstdio>
 #include <iostream>
-
-#include <CLI/CLI.hpp>
-#include <spdlog/sinks/stdout_color_sinks.h>
-#include <spdlog/spdlog.h>
 
 #include "ct/carm_geometry.h"
 #include "ct/cpu_drr_renderer.h"
@@ -34,8 +34,7 @@ int Info(const fs::path& ct_path) {
   if (!volume.ok()) return Fail(volume.error().message);
   const auto& v = *volume;
   const auto [lo, hi] = v.HuRange();
-  const Eigen::Vector3d extent =
-      v.spacing_mm().cwiseProduct(v.dims().cast<double>());
+  const Eigen::Vector3d extent = v.spacing_mm().cwiseProduct(v.dims().cast<double>());
   const Eigen::Vector3d centre = v.CentreMm();
   std::printf("source:      %s\n", v.source().c_str());
   std::printf("dims:        %d x %d x %d voxels\n", v.dims().x(), v.dims().y(), v.dims().z());
@@ -43,12 +42,11 @@ int Info(const fs::path& ct_path) {
               v.spacing_mm().z());
   std::printf("extent:      %.1f x %.1f x %.1f mm\n", extent.x(), extent.y(), extent.z());
   std::printf("HU range:    %.0f .. %.0f\n", static_cast<double>(lo), static_cast<double>(hi));
-  std::printf("orientation: %s (i, j, k axes towards; patient LPS)\n",
-              v.OrientationCode().c_str());
+  std::printf("orientation: %s (i, j, k axes towards; patient LPS)\n", v.OrientationCode().c_str());
   std::printf("origin:      %.2f %.2f %.2f mm (LPS, centre of voxel 0,0,0)\n", v.origin_mm().x(),
               v.origin_mm().y(), v.origin_mm().z());
-  std::printf("centre:      %.2f %.2f %.2f mm (LPS, default isocentre)\n", centre.x(),
-              centre.y(), centre.z());
+  std::printf("centre:      %.2f %.2f %.2f mm (LPS, default isocentre)\n", centre.x(), centre.y(),
+              centre.z());
   return 0;
 }
 
@@ -148,8 +146,7 @@ int main(int argc, char** argv) {
   render->add_option("--angular", render_args.angular, "angular angle, degrees (CRA +, CAU -)")
       ->required();
   render->add_option("--width", render_args.width, "image width, pixels")->capture_default_str();
-  render->add_option("--height", render_args.height, "image height, pixels")
-      ->capture_default_str();
+  render->add_option("--height", render_args.height, "image height, pixels")->capture_default_str();
   render->add_option("-o,--output", render_args.output, "output JPEG path")->required();
   render->add_option("--quality", render_args.quality, "JPEG quality 1..100")
       ->check(CLI::Range(1, 100))

@@ -2,12 +2,11 @@
 // coordinates (LPS, mm).
 #pragma once
 
+#include <Eigen/Core>
+#include <Eigen/Geometry>
 #include <cstdint>
 #include <string>
 #include <vector>
-
-#include <Eigen/Core>
-#include <Eigen/Geometry>
 
 namespace station::ct {
 
@@ -37,9 +36,7 @@ class Volume {
   const std::string& source() const { return source_; }
   std::uint64_t serial() const { return serial_; }
 
-  std::int64_t VoxelCount() const {
-    return std::int64_t{dims_.x()} * dims_.y() * dims_.z();
-  }
+  std::int64_t VoxelCount() const { return std::int64_t{dims_.x()} * dims_.y() * dims_.z(); }
   float At(int i, int j, int k) const {
     return hu_[static_cast<std::size_t>(i + dims_.x() * (j + std::int64_t{dims_.y()} * k))];
   }

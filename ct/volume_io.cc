@@ -39,7 +39,7 @@ core::Status WriteFileAtomically(const fs::path& path, std::string_view bytes) {
   const fs::path dir = path.has_parent_path() ? path.parent_path() : fs::path(".");
   std::error_code ec;
   if (!fs::is_directory(dir, ec)) return Fail(path.string() + ": folder does not exist");
-  const fs::path tmp = dir / ("." + path.filename().string() + ".tmp");
+  const fs::path tmp = dir / (std::string(".") + path.filename().string() + ".tmp");
   {
     std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
     if (!out) return Fail(path.string() + ": cannot create " + tmp.string());

@@ -2,12 +2,12 @@
 // LoadVolume's dispatch and errors.
 #include "ct/volume_io.h"
 
-#include <cstring>
-#include <fstream>
-
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 #include <zlib.h>
+
+#include <cstring>
+#include <fstream>
 
 #include "ct/test_util.h"
 
@@ -124,7 +124,8 @@ TEST(LoadNrrd, RasSpaceIsConvertedToLps) {
   TempDir dir;
   const fs::path path = dir.path() / "v.nrrd";
   std::vector<std::int16_t> raw(24);
-  for (int n = 0; n < 24; ++n) raw[static_cast<std::size_t>(n)] = static_cast<std::int16_t>(n * 10 - 100);
+  for (int n = 0; n < 24; ++n)
+    raw[static_cast<std::size_t>(n)] = static_cast<std::int16_t>(n * 10 - 100);
   {
     std::ofstream out(path, std::ios::binary);
     out << "NRRD0004\ntype: short\ndimension: 3\nspace: right-anterior-superior\n"
