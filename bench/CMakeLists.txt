@@ -11,6 +11,7 @@ station_add_executable(NAME thesis_pipeline_bench SRCS thesis_pipeline_bench.cc
 if(TARGET station_server AND TARGET station_ws_test_client)
   station_add_executable(NAME server_bench SRCS server_bench.cc
     DEPS station_server station_server_test_rig station_ws_test_client CLI11::CLI11)
+endif()
 
 # CT: DRR timings against plastimatch, preview and JPEG encode.
 if(TARGET station_ct)

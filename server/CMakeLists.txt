@@ -17,9 +17,14 @@ station_add_library(NAME station_server
 # Asio without its deprecated parts (Boost headers are system includes).
 target_compile_definitions(station_server PUBLIC BOOST_ASIO_NO_DEPRECATED)
 
+# C-arm views of a CT (/api/views) on top of the ct module.
+station_add_library(NAME station_server_views
+  SRCS views/ct_view_provider.cc
+  DEPS station_server station_ct spdlog::spdlog Threads::Threads)
+
 station_add_executable(NAME station-server OUTPUT_NAME station-server
   SRCS app/main.cc app/agent_token.cc app/demo_data.cc
-  DEPS station_server station_core_io CLI11::CLI11 PkgConfig::SODIUM)
+  DEPS station_server station_server_views station_core_io CLI11::CLI11 PkgConfig::SODIUM)
 target_compile_definitions(station-server PRIVATE STATION_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 
 station_add_test(NAME server_tracking_test
@@ -31,3 +36,7 @@ station_add_test(NAME server_net_test
   SRCS net/router_test.cc net/static_files_test.cc net/hub_test.cc metrics_test.cc
        app/agent_token_test.cc app/agent_token.cc app/demo_data.cc
   DEPS station_server station_core_io PkgConfig::SODIUM)
+
+station_add_test(NAME server_views_test
+  SRCS views/ct_view_provider_test.cc
+  DEPS station_server_views station_test_support)

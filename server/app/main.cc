@@ -18,6 +18,8 @@
 #include "server/app/demo_data.h"
 #include "server/replay.h"
 #include "server/station_server.h"
+#include "server/views/ct_view_provider.h"
+#include "ct/volume_io.h"
 
 #ifndef STATION_SOURCE_DIR
 #define STATION_SOURCE_DIR ""
@@ -53,6 +55,8 @@ fs::path FindBundled(const fs::path& relative) {
   }
   return {};
 }
+
+constexpr const char* kBundledCt = "data/ct/totalseg-example-ct/example_ct.nii.gz";
 
 int Fail(const std::string& message) {
   std::cerr << "station-server: " << message << "\n";
@@ -133,14 +137,35 @@ int main(int argc, char** argv) {
     if (!t.ok()) return Fail(t.error().message);
     tool = std::move(t).value();
   }
+  std::optional<station::core::RigidTransform> ct_from_world;
   if (!registration_path.empty()) {
     auto r = station::core::LoadRegistration(registration_path);
     if (!r.ok()) return Fail(r.error().message);
     spdlog::info("registration: {} (FRE {:.2f} mm)", registration_path, r->fre_mm);
+    ct_from_world = r->ct_from_world;
   }
-  if (!ct_path.empty()) {
-    return Fail(
-        "--ct: this build of station-server has no CT module; the C-arm views are unavailable");
+  // The C-arm views: the given CT, else the bundled pelvis CT.
+  std::shared_ptr<station::server::CtViewProvider> views;
+  {
+    fs::path ct_source = ct_path.empty() ? FindBundled(kBundledCt) : fs::path(ct_path);
+    if (ct_source.empty()) {
+      spdlog::warn("no CT given and the bundled CT ({}) is missing: no C-arm views", kBundledCt);
+    } else {
+      spdlog::info("CT: loading {}", ct_source.string());
+      auto volume = station::ct::LoadVolume(ct_source);
+      if (!volume.ok()) return Fail("--ct: " + volume.error().message);
+      const Eigen::Vector3d iso = station::server::DefaultIsocentre(*volume);
+      if (!ct_from_world) {
+        ct_from_world = station::server::DefaultCtFromWorld(calibration, iso);
+        spdlog::info("CT: no registration given; the workspace centre is placed on the isocentre");
+      }
+      station::server::CtViewOptions view_options;
+      view_options.isocentre_mm = iso;
+      auto provider = station::server::CtViewProvider::Create(std::move(volume).value(),
+                                                              *ct_from_world, view_options);
+      if (!provider.ok()) return Fail(provider.error().message);
+      views = std::move(provider).value();
+    }
   }
   std::optional<std::vector<station::core::FrameMessage>> recording;
   if (!replay_path.empty()) {
@@ -177,6 +202,10 @@ int main(int argc, char** argv) {
   pthread_sigmask(SIG_BLOCK, &signals, nullptr);
 
   station::server::StationServer server(std::move(calibration), std::move(tool), options);
+  if (views) {
+    server.SetViewProvider(views);
+    views->StartPresetRendering();  // its own thread, off the I/O threads
+  }
   if (auto status = server.Start(); !status.ok()) return Fail(status.error().message);
 
   std::atomic<bool> stop{false};

@@ -1,0 +1,168 @@
+// CT-backed C-arm views: presets rendered in the background, P via registration.
+#include "server/views/ct_view_provider.h"
+
+#include <spdlog/spdlog.h>
+
+#include <chrono>
+#include <cmath>
+
+#include <Eigen/Dense>
+
+#include "ct/jpeg.h"
+
+namespace station::server {
+
+core::Status CtViewOptions::Validate() const {
+  if (width < 16 || width > 4096 || height < 16 || height > 4096) {
+    return core::Fail("view size must be 16..4096 pixels, got " + std::to_string(width) + "x" +
+                      std::to_string(height));
+  }
+  if (jpeg_quality < 1 || jpeg_quality > 100) return core::Fail("JPEG quality must be 1..100");
+  if (presets.empty()) return core::Fail("at least one C-arm preset is needed");
+  STATION_RETURN_IF_ERROR(geometry.Validate());
+  return drr.Validate();
+}
+
+Eigen::Vector3d DefaultIsocentre(const ct::Volume& volume) {
+  const Eigen::Vector3i d = volume.dims();
+  const Eigen::Affine3d patient_from_index = volume.PatientFromIndex();
+  Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+  double count = 0;
+  for (int k = 0; k < d.z(); ++k) {
+    for (int j = 0; j < d.y(); ++j) {
+      for (int i = 0; i < d.x(); ++i) {
+        const float hu = volume.At(i, j, k);
+        if (hu >= 200.0f && hu <= 1500.0f) {
+          sum += Eigen::Vector3d(i, j, k);
+          count += 1;
+        }
+      }
+    }
+  }
+  if (count == 0) return volume.CentreMm();
+  return patient_from_index * (sum / count);
+}
+
+core::RigidTransform DefaultCtFromWorld(const core::Calibration& calibration,
+                                        const Eigen::Vector3d& isocentre_mm) {
+  // Least-squares point nearest to every camera's optical axis:
+  // sum_i (I - a_i a_i^T) x = sum_i (I - a_i a_i^T) c_i.
+  Eigen::Matrix3d A = Eigen::Matrix3d::Zero();
+  Eigen::Vector3d b = Eigen::Vector3d::Zero();
+  for (const auto& cam : calibration.cameras) {
+    const Eigen::Vector3d c = cam.CentreInWorld();
+    const Eigen::Matrix3d M = cam.ideal_projection().leftCols<3>();
+    const Eigen::Vector3d axis = M.row(2).transpose().normalized();
+    const Eigen::Matrix3d proj = Eigen::Matrix3d::Identity() - axis * axis.transpose();
+    A += proj;
+    b += proj * c;
+  }
+  const Eigen::Vector3d centre =
+      calibration.cameras.size() >= 2 ? Eigen::Vector3d(A.ldlt().solve(b)) : Eigen::Vector3d::Zero();
+  core::RigidTransform ct_from_world;
+  // Columns: world x -> patient left (+x LPS), world y -> superior (+z),
+  // world z (up) -> anterior (-y).
+  ct_from_world.rotation << 1, 0, 0, 0, 0, -1, 0, 1, 0;
+  ct_from_world.translation = isocentre_mm - ct_from_world.rotation * centre;
+  return ct_from_world;
+}
+
+core::Result<std::shared_ptr<CtViewProvider>> CtViewProvider::Create(
+    ct::Volume volume, core::RigidTransform ct_from_world, CtViewOptions options) {
+  if (auto s = options.Validate(); !s.ok()) return core::Fail("C-arm views: " + s.error().message);
+  const Eigen::Vector3d iso = options.isocentre_mm ? *options.isocentre_mm : DefaultIsocentre(volume);
+  return std::shared_ptr<CtViewProvider>(
+      new CtViewProvider(std::move(volume), ct_from_world, std::move(options), iso));
+}
+
+CtViewProvider::CtViewProvider(ct::Volume volume, core::RigidTransform ct_from_world,
+                               CtViewOptions options, Eigen::Vector3d isocentre_mm)
+    : volume_(std::move(volume)),
+      options_(std::move(options)),
+      isocentre_mm_(isocentre_mm),
+      ct_from_world_(ct_from_world) {
+  for (const auto& spec : options_.presets) {
+    views_.push_back(ct::MakeView(options_.geometry, spec, isocentre_mm_, options_.width, options_.height));
+  }
+}
+
+CtViewProvider::~CtViewProvider() {
+  if (preset_thread_.joinable()) preset_thread_.join();
+}
+
+void CtViewProvider::StartPresetRendering() {
+  if (preset_thread_.joinable()) return;
+  preset_thread_ = std::thread([this] {
+    const auto start = std::chrono::steady_clock::now();
+    for (size_t i = 0; i < views_.size(); ++i) {
+      auto jpeg = ViewImageJpeg(views_[i].id);
+      if (!jpeg.ok()) {
+        spdlog::error("C-arm view '{}': {}", views_[i].id, jpeg.error().message);
+        continue;
+      }
+      spdlog::info("C-arm views: rendered {} ({}/{})", views_[i].label, i + 1, views_.size());
+    }
+    const double ms =
+        std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
+    spdlog::info("C-arm views: {} presets ready in {:.0f} ms", views_.size(), ms);
+  });
+}
+
+void CtViewProvider::WaitForPresets() {
+  if (preset_thread_.joinable()) preset_thread_.join();
+}
+
+std::vector<ViewInfo> CtViewProvider::Views() const {
+  const core::RigidTransform ct_from_world = this->ct_from_world();
+  std::vector<ViewInfo> out;
+  for (const auto& v : views_) {
+    out.push_back({v.id, v.label, v.orbital_deg, v.angular_deg, v.width, v.height,
+                   ct::PWorld(v, ct_from_world)});
+  }
+  return out;
+}
+
+core::Result<std::string> CtViewProvider::RenderView(const ct::View& view) const {
+  return ct::EncodeJpeg(renderer_.Render(volume_, view, options_.drr), options_.jpeg_quality);
+}
+
+core::Result<std::string> CtViewProvider::ViewImageJpeg(const std::string& id) const {
+  {
+    std::lock_guard lock(mutex_);
+    if (auto it = jpeg_cache_.find(id); it != jpeg_cache_.end()) return it->second;
+  }
+  for (const auto& v : views_) {
+    if (v.id != id) continue;
+    // Rendered outside the lock: two requests may both render, and the
+    // result is the same image.
+    auto jpeg = RenderView(v);
+    if (!jpeg.ok()) return jpeg.error();
+    std::lock_guard lock(mutex_);
+    jpeg_cache_[id] = *jpeg;
+    return jpeg;
+  }
+  return core::Fail("no C-arm view '" + id + "'");
+}
+
+core::Result<std::string> CtViewProvider::RenderJpeg(double orbital_deg, double angular_deg) const {
+  if (!std::isfinite(orbital_deg) || std::abs(orbital_deg) > 180.0) {
+    return core::Fail("orbital angle must be within [-180, 180] degrees");
+  }
+  if (!std::isfinite(angular_deg) || std::abs(angular_deg) > 90.0) {
+    return core::Fail("angular angle must be within [-90, 90] degrees");
+  }
+  ct::ViewSpec spec{"custom", "custom", orbital_deg, angular_deg};
+  return RenderView(ct::MakeView(options_.geometry, spec, isocentre_mm_, options_.width, options_.height));
+}
+
+void CtViewProvider::SetCtFromWorld(const core::RigidTransform& ct_from_world) {
+  std::lock_guard lock(mutex_);
+  ct_from_world_ = ct_from_world;
+}
+
+core::RigidTransform CtViewProvider::ct_from_world() const {
+  std::lock_guard lock(mutex_);
+  return ct_from_world_;
+}
+
+}  // namespace station::server

@@ -1,0 +1,92 @@
+// C-arm views of a CT for the server (/api/views): the preset views' P in the
+// tracking world (through the CT registration) and their DRR JPEGs, rendered
+// once in the background and cached; any other angle on request.
+#pragma once
+
+#include <atomic>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "core/files.h"
+#include "core/result.h"
+#include "core/rigid_transform.h"
+#include "ct/carm_geometry.h"
+#include "ct/cpu_drr_renderer.h"
+#include "ct/volume.h"
+#include "server/view_provider.h"
+
+namespace station::server {
+
+struct CtViewOptions {
+  int width = 512;
+  int height = 512;
+  int jpeg_quality = 88;
+  std::vector<ct::ViewSpec> presets = ct::DefaultPresets();
+  ct::CarmGeometry geometry;
+  ct::DrrOptions drr;
+  // C-arm isocentre in CT LPS mm; default: the centroid of bone (see
+  // DefaultIsocentre), which for a pelvis CT is the hip region.
+  std::optional<Eigen::Vector3d> isocentre_mm;
+
+  core::Status Validate() const;
+};
+
+// Centroid of the voxels between 200 and 1500 HU (cortical and trabecular
+// bone, not metal implants); the volume's centre if it has none.
+Eigen::Vector3d DefaultIsocentre(const ct::Volume& volume);
+
+// Without a registration the station places the CT so that the point the
+// cameras look at (the least-squares meeting point of their optical axes)
+// lands on the isocentre, with world +z (up) towards the patient's anterior
+// and world +y towards superior: the phantom lying supine in the workspace.
+core::RigidTransform DefaultCtFromWorld(const core::Calibration& calibration,
+                                        const Eigen::Vector3d& isocentre_mm);
+
+// Thread-safe. Rendering runs on the caller's thread (HTTP worker pool) or the
+// provider's own background thread, never on an I/O thread.
+class CtViewProvider : public ViewProvider {
+ public:
+  static core::Result<std::shared_ptr<CtViewProvider>> Create(ct::Volume volume,
+                                                              core::RigidTransform ct_from_world,
+                                                              CtViewOptions options);
+  ~CtViewProvider() override;
+
+  // Renders every preset on a background thread, logging progress.
+  void StartPresetRendering();
+  // Blocks until the presets are rendered (tests, benchmarks).
+  void WaitForPresets();
+
+  std::vector<ViewInfo> Views() const override;
+  core::Result<std::string> ViewImageJpeg(const std::string& id) const override;
+  core::Result<std::string> RenderJpeg(double orbital_deg, double angular_deg) const override;
+
+  // A new CT registration (e.g. solved live): the views' P follow it.
+  void SetCtFromWorld(const core::RigidTransform& ct_from_world);
+  core::RigidTransform ct_from_world() const;
+  const Eigen::Vector3d& isocentre_mm() const { return isocentre_mm_; }
+
+ private:
+  CtViewProvider(ct::Volume volume, core::RigidTransform ct_from_world, CtViewOptions options,
+                 Eigen::Vector3d isocentre_mm);
+  core::Result<std::string> RenderView(const ct::View& view) const;
+
+  const ct::Volume volume_;
+  const CtViewOptions options_;
+  const Eigen::Vector3d isocentre_mm_;
+  std::vector<ct::View> views_;  // presets, P in CT coordinates
+  ct::CpuDrrRenderer renderer_;
+
+  mutable std::mutex mutex_;
+  core::RigidTransform ct_from_world_;
+  mutable std::map<std::string, std::string> jpeg_cache_;
+  std::thread preset_thread_;
+};
+
+}  // namespace station::server
