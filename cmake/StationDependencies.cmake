@@ -9,6 +9,7 @@ if(STATION_BUILD_TESTS)
 endif()
 find_package(CLI11 CONFIG REQUIRED)
 find_package(spdlog REQUIRED)
+find_package(fmt REQUIRED)
 # Boost 1.81 (libboost1.81-dev) for Beast; Debian's default 1.74 is too old.
 find_package(Boost 1.81 REQUIRED)
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs videoio calib3d)

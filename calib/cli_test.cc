@@ -1,0 +1,223 @@
+// Runs the built `calib` executable: reports, outputs, cards, and one clear
+// stderr line with exit 1 and no output file for every kind of bad input.
+#include <gtest/gtest.h>
+
+#include <cstdlib>
+#include <fstream>
+#include <random>
+#include <sstream>
+
+#include "calib/card.h"
+#include "calib/test_rig.h"
+#include "core/io/file_io.h"
+
+namespace station::calib {
+namespace {
+
+struct RunResult {
+  int exit_code = -1;
+  std::string out;
+  std::string err;
+};
+
+std::string Slurp(const std::filesystem::path& p) {
+  std::ifstream in(p);
+  std::stringstream ss;
+  ss << in.rdbuf();
+  return ss.str();
+}
+
+class CalibCli : public ::testing::Test {
+ protected:
+  void SetUp() override {
+    // STATION_BINARY_DIR comes from ctest; run by hand, the test binary's
+    // own folder (build/tests) tells where the build is.
+    const char* bin = std::getenv("STATION_BINARY_DIR");
+    const std::filesystem::path build =
+        bin ? std::filesystem::path(bin)
+            : std::filesystem::read_symlink("/proc/self/exe").parent_path().parent_path();
+    exe_ = build / "bin" / "calib";
+    ASSERT_TRUE(std::filesystem::exists(exe_)) << exe_;
+    dir_ = testing::MakeTempDir("calib-cli");
+    const auto rig = testing::MakeRig(2);
+    std::mt19937 rng(3);
+    Write("frame.json", core::EncodePointSet(testing::ThesisFrame()));
+    for (size_t c = 0; c < rig.size(); ++c) {
+      const std::string name = c == 0 ? "left" : "right";
+      core::Camera cam =
+          core::Camera::FromModel(name, rig[c].intrinsics(), rig[c].camera_from_world());
+      Write(name + ".obs.json",
+            core::EncodePointObservations(testing::Observe(cam, testing::ThesisFrame(), 0.2, rng)));
+      Write(name + ".cam.json", core::EncodeCameraIntrinsics({name, cam.intrinsics(), 0.2}));
+    }
+  }
+  void TearDown() override { std::filesystem::remove_all(dir_); }
+
+  void Write(const std::string& name, const std::string& text) {
+    std::ofstream(dir_ / name) << text;
+  }
+  std::string P(const std::string& name) const { return (dir_ / name).string(); }
+
+  RunResult Run(const std::string& args) {
+    const std::string cmd =
+        exe_.string() + " " + args + " >" + P("stdout.txt") + " 2>" + P("stderr.txt");
+    const int status = std::system(cmd.c_str());
+    RunResult r;
+    r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+    r.out = Slurp(dir_ / "stdout.txt");
+    r.err = Slurp(dir_ / "stderr.txt");
+    return r;
+  }
+
+  // Bad input: exit 1, one stderr line containing `expected`, no output.
+  void ExpectRejected(const std::string& args, const std::string& output,
+                      const std::string& expected) {
+    const RunResult r = Run(args);
+    EXPECT_EQ(r.exit_code, 1) << r.err;
+    EXPECT_NE(r.err.find(expected), std::string::npos) << "stderr: " << r.err;
+    // Progress lines ("  ... ") may precede it; the error itself is one line.
+    int error_lines = 0;
+    std::istringstream lines(r.err);
+    for (std::string line; std::getline(lines, line);) error_lines += line.rfind("  ... ", 0) != 0;
+    EXPECT_EQ(error_lines, 1) << "stderr: " << r.err;
+    EXPECT_FALSE(std::filesystem::exists(dir_ / output)) << output << " was written";
+    EXPECT_FALSE(std::filesystem::exists(CardPathFor(dir_ / output)));
+  }
+
+  std::string FrameArgs(bool intrinsics) const {
+    std::string a = "frame --frame " + P("frame.json") + " --obs " + P("left.obs.json") +
+                    " --obs " + P("right.obs.json");
+    if (intrinsics)
+      a += " --intrinsics " + P("left.cam.json") + " --intrinsics " + P("right.cam.json");
+    return a;
+  }
+
+  std::filesystem::path exe_;
+  std::filesystem::path dir_;
+};
+
+TEST_F(CalibCli, FrameDltWritesCalibrationAndCard) {
+  const RunResult r = Run(FrameArgs(false) + " -o " + P("cal.json"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.out.find("camera left: reprojection RMS"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("camera right: reprojection RMS"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("frame point reconstruction error: RMS"), std::string::npos) << r.out;
+  auto cal = core::LoadCalibration(dir_ / "cal.json");
+  ASSERT_TRUE(cal.ok()) << cal.error().message;
+  ASSERT_EQ(cal->cameras.size(), 2u);
+  EXPECT_FALSE(cal->cameras[0].has_model());
+  auto card = ParseCard(Slurp(dir_ / "cal.card.json"), "card");
+  ASSERT_TRUE(card.ok()) << card.error().message;
+  EXPECT_EQ(card->command, "frame");
+  EXPECT_EQ(card->cameras.size(), 2u);
+  EXPECT_EQ(card->inputs.size(), 3u);
+  EXPECT_EQ(card->inputs[0].sha256.size(), 64u);
+  EXPECT_TRUE(card->metrics.count("reconstruction_rms_mm"));
+}
+
+TEST_F(CalibCli, FrameWithIntrinsicsWritesModelCameras) {
+  const RunResult r = Run(FrameArgs(true) + " -o " + P("cal.json"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.out.find("intrinsics + pose refinement"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("quality: PASS"), std::string::npos) << r.out;
+  auto cal = core::LoadCalibration(dir_ / "cal.json");
+  ASSERT_TRUE(cal.ok()) << cal.error().message;
+  EXPECT_TRUE(cal->cameras[1].has_model());
+  EXPECT_GT(cal->cameras[1].rms_px(), 0.0);
+}
+
+TEST_F(CalibCli, RegisterPrintsFreAndEachPoint) {
+  core::PointSet ct, world;
+  const core::RigidTransform ct_from_world = core::RigidTransform::FromQuaternion(
+      Eigen::Quaterniond(Eigen::AngleAxisd(0.4, Eigen::Vector3d(1, 2, 3).normalized())),
+      {10, -20, 30});
+  world = testing::ThesisFrame();
+  for (const auto& [id, p] : world.points) ct.points[id] = ct_from_world * p;
+  ct.points[5] += Eigen::Vector3d(0.5, 0, 0);
+  Write("ct.json", core::EncodePointSet(ct));
+  Write("world.json", core::EncodePointSet(world));
+  const RunResult r = Run("register --ct-points " + P("ct.json") + " --world-points " +
+                          P("world.json") + " -o " + P("reg.json"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.out.find("calib register: 12 points, FRE"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("  point 12: "), std::string::npos) << r.out;
+  auto reg = core::LoadRegistration(dir_ / "reg.json");
+  ASSERT_TRUE(reg.ok()) << reg.error().message;
+  EXPECT_EQ(reg->points.size(), 12u);
+  EXPECT_GT(reg->fre_mm, 0.05);
+  EXPECT_TRUE(std::filesystem::exists(dir_ / "reg.card.json"));
+}
+
+TEST_F(CalibCli, HelpForEachSubcommand) {
+  for (const std::string sub : {"", "frame ", "register "}) {
+    const RunResult r = Run(sub + "--help");
+    EXPECT_EQ(r.exit_code, 0) << sub;
+    EXPECT_NE(r.out.find("Usage"), std::string::npos) << sub << r.out;
+  }
+}
+
+TEST_F(CalibCli, RejectsMissingFile) {
+  ExpectRejected(
+      "frame --frame " + P("nope.json") + " --obs " + P("left.obs.json") + " -o " + P("cal.json"),
+      "cal.json", "nope.json");
+}
+
+TEST_F(CalibCli, RejectsMalformedJsonWithLine) {
+  Write("bad.json", "{\"points\":[\n{\"id\":1,\n\"xyz\":[1,2,]}]}");
+  ExpectRejected(
+      "frame --frame " + P("bad.json") + " --obs " + P("left.obs.json") + " -o " + P("cal.json"),
+      "cal.json", "bad.json:3");
+}
+
+TEST_F(CalibCli, RejectsTooFewPoints) {
+  core::PointSet five = testing::ThesisFrame();
+  for (int id = 6; id <= 12; ++id) five.points.erase(id);
+  Write("five.json", core::EncodePointSet(five));
+  auto obs = core::LoadPointObservations(dir_ / "left.obs.json");
+  ASSERT_TRUE(obs.ok());
+  for (int id = 6; id <= 12; ++id) obs->points.erase(id);
+  Write("five.obs.json", core::EncodePointObservations(*obs));
+  ExpectRejected(
+      "frame --frame " + P("five.json") + " --obs " + P("five.obs.json") + " -o " + P("cal.json"),
+      "cal.json", "at least 6");
+}
+
+TEST_F(CalibCli, RejectsCoplanarPoints) {
+  core::PointSet flat = testing::ThesisFrame();
+  for (auto& [id, p] : flat.points) p.z() = 5.0;
+  Write("flat.json", core::EncodePointSet(flat));
+  ExpectRejected(FrameArgs(false).replace(FrameArgs(false).find(P("frame.json")),
+                                          P("frame.json").size(), P("flat.json")) +
+                     " -o " + P("cal.json"),
+                 "cal.json", "coplanar");
+}
+
+TEST_F(CalibCli, RejectsDuplicateIds) {
+  Write("dup.json", "{\"points\":[{\"id\":1,\"xyz\":[0,0,0]},\n{\"id\":1,\"xyz\":[1,0,0]}]}");
+  ExpectRejected("register --ct-points " + P("dup.json") + " --world-points " + P("frame.json") +
+                     " -o " + P("reg.json"),
+                 "reg.json", "duplicate point id 1");
+}
+
+TEST_F(CalibCli, RejectsIntrinsicsOfAnotherCamera) {
+  ExpectRejected(FrameArgs(false) + " --intrinsics " + P("left.cam.json") + " --intrinsics " +
+                     P("left.cam.json") + " -o " + P("cal.json"),
+                 "cal.json", "given twice");
+  ExpectRejected(FrameArgs(false) + " --intrinsics " + P("left.cam.json") + " -o " + P("cal.json"),
+                 "cal.json", "2 --obs files but 1 --intrinsics");
+}
+
+TEST_F(CalibCli, RejectsUnwritableOutputWithoutLeavingFiles) {
+  ExpectRejected(FrameArgs(false) + " -o " + P("no-such-dir/cal.json"), "no-such-dir/cal.json",
+                 "does not exist");
+}
+
+TEST_F(CalibCli, RejectsUnknownOptionAndMissingSubcommand) {
+  const RunResult r = Run("frame --bogus");
+  EXPECT_EQ(r.exit_code, 1);
+  EXPECT_NE(r.err.find("calib: error:"), std::string::npos) << r.err;
+  EXPECT_EQ(Run("").exit_code, 1);
+}
+
+}  // namespace
+}  // namespace station::calib

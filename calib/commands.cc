@@ -1,0 +1,262 @@
+// `calib` subcommands: argument parsing (CLI11), file loading, reports.
+#include "calib/commands.h"
+
+#include <fmt/core.h>
+
+#include <CLI/CLI.hpp>
+#include <cstdio>
+#include <filesystem>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "calib/card.h"
+#include "calib/frame_calibration.h"
+#include "calib/point_registration.h"
+#include "core/files.h"
+#include "core/io/file_io.h"
+
+namespace station::calib {
+namespace {
+
+using core::Result;
+using core::Status;
+
+// The report goes to stdout; progress and errors to stderr so that the
+// report can be piped on its own.
+void Out(const std::string& line) { std::fprintf(stdout, "%s\n", line.c_str()); }
+void Progress(const std::string& line) { std::fprintf(stderr, "  ... %s\n", line.c_str()); }
+
+// Prints the summary lines of the card and writes output + card. The output
+// is written first: a card never describes a file that is not there.
+Status WriteOutputs(const std::filesystem::path& output, const std::string& contents,
+                    CalibrationCard card) {
+  STATION_RETURN_IF_ERROR(core::WriteFileAtomic(output, contents));
+  card.output = output.string();
+  card.created_utc = NowUtcIso8601();
+  STATION_RETURN_IF_ERROR(WriteCard(card));
+  Out(fmt::format("wrote {} and {}", output.string(), CardPathFor(output).string()));
+  return core::OkStatus();
+}
+
+// Fails before any work when the output could not be written anyway.
+Status CheckOutputFolder(const std::filesystem::path& output) {
+  const std::filesystem::path dir = output.has_parent_path() ? output.parent_path() : ".";
+  std::error_code ec;
+  if (!std::filesystem::is_directory(dir, ec)) {
+    return core::Fail("cannot write '" + output.string() + "': folder '" + dir.string() +
+                      "' does not exist");
+  }
+  return core::OkStatus();
+}
+
+void AddInput(CalibrationCard& card, const std::string& role, const std::string& path) {
+  card.inputs.push_back({role, path, Sha256OfFile(path)});
+}
+
+void Emit(CalibrationCard& card, const std::string& line) {
+  Out(line);
+  card.summary.push_back(line);
+}
+
+// ---- calib frame ----
+struct FrameArgs {
+  std::string frame;
+  std::vector<std::string> obs;
+  std::vector<std::string> intrinsics;
+  std::string output;
+  FrameCalibrationOptions options;
+};
+
+Status RunFrame(const FrameArgs& args) {
+  STATION_RETURN_IF_ERROR(CheckOutputFolder(args.output));
+  auto frame = core::LoadPointSet(args.frame);
+  if (!frame.ok()) return frame.error();
+  std::vector<core::PointObservations> observations;
+  for (const auto& path : args.obs) {
+    auto obs = core::LoadPointObservations(path);
+    if (!obs.ok()) return obs.error();
+    observations.push_back(std::move(*obs));
+  }
+  std::vector<core::CameraIntrinsicsFile> intrinsics;
+  for (const auto& path : args.intrinsics) {
+    auto in = core::LoadCameraIntrinsics(path);
+    if (!in.ok()) return in.error();
+    intrinsics.push_back(std::move(*in));
+  }
+  if (!intrinsics.empty() && intrinsics.size() != observations.size()) {
+    return core::Fail(std::to_string(observations.size()) + " --obs files but " +
+                      std::to_string(intrinsics.size()) +
+                      " --intrinsics files: give one per camera or none");
+  }
+  FrameCalibrationOptions options = args.options;
+  options.progress = Progress;
+  auto result = CalibrateFromFrame(*frame, observations, intrinsics, options);
+  if (!result.ok()) return result.error();
+
+  CalibrationCard card;
+  card.command = "frame";
+  AddInput(card, "frame", args.frame);
+  for (const auto& p : args.obs) AddInput(card, "obs", p);
+  for (const auto& p : args.intrinsics) AddInput(card, "intrinsics", p);
+  Emit(card, fmt::format("calib frame: {} cameras, {} frame points, {}", result->cameras.size(),
+                         frame->points.size(),
+                         result->used_intrinsics ? "intrinsics + pose refinement (Huber)"
+                                                 : "DLT (no lens model)"));
+  bool pass = true;
+  for (const auto& cam : result->cameras) {
+    const bool ok = cam.rms_px <= options.max_rms_px;
+    pass = pass && ok;
+    card.cameras.push_back({cam.name, cam.rms_px, cam.points, options.max_rms_px, ok});
+    std::string line = fmt::format("camera {}: reprojection RMS {:.3f} px ({} points)", cam.name,
+                                   cam.rms_px, cam.points);
+    if (result->used_intrinsics) {
+      line += fmt::format(", refinement {} in {} iterations",
+                          cam.refinement.converged ? "converged" : "stopped",
+                          cam.refinement.iterations);
+    }
+    Emit(card, line);
+  }
+  if (result->point_errors.empty()) {
+    Emit(card, "frame point reconstruction error: not available (no point seen by 2 cameras)");
+  } else {
+    const bool ok = result->reconstruction_rms_mm <= options.max_reconstruction_rms_mm;
+    pass = pass && ok;
+    Emit(card,
+         fmt::format("frame point reconstruction error: RMS {:.3f} mm, max {:.3f} mm ({} points)",
+                     result->reconstruction_rms_mm, result->reconstruction_max_mm,
+                     result->point_errors.size()));
+    for (const auto& e : result->point_errors) {
+      Emit(card, fmt::format("  point {}: {:.3f} mm ({} cameras)", e.id, e.error_mm, e.views));
+    }
+    card.metrics["reconstruction_rms_mm"] = result->reconstruction_rms_mm;
+    card.metrics["reconstruction_max_mm"] = result->reconstruction_max_mm;
+  }
+  card.thresholds["max_rms_px"] = options.max_rms_px;
+  card.thresholds["max_reconstruction_rms_mm"] = options.max_reconstruction_rms_mm;
+  card.pass = pass;
+  Emit(card,
+       fmt::format("quality: {} (thresholds: RMS <= {} px, reconstruction RMS <= {} mm)",
+                   pass ? "PASS" : "FAIL", options.max_rms_px, options.max_reconstruction_rms_mm));
+  return WriteOutputs(args.output, core::EncodeCalibration(result->calibration), card);
+}
+
+// ---- calib register ----
+struct RegisterArgs {
+  std::string ct_points;
+  std::string world_points;
+  std::string output;
+  double max_fre_mm = 2.0;
+};
+
+Status RunRegister(const RegisterArgs& args) {
+  STATION_RETURN_IF_ERROR(CheckOutputFolder(args.output));
+  auto ct = core::LoadPointSet(args.ct_points);
+  if (!ct.ok()) return ct.error();
+  auto world = core::LoadPointSet(args.world_points);
+  if (!world.ok()) return world.error();
+  auto result = RegisterPointSets(*ct, *world);
+  if (!result.ok()) return result.error();
+  const core::Registration& reg = result->registration;
+
+  CalibrationCard card;
+  card.command = "register";
+  AddInput(card, "ct-points", args.ct_points);
+  AddInput(card, "world-points", args.world_points);
+  Emit(card,
+       fmt::format("calib register: {} points, FRE {:.3f} mm", reg.points.size(), reg.fre_mm));
+  double max_error = 0;
+  for (const auto& p : reg.points) {
+    Emit(card, fmt::format("  point {}: {:.3f} mm", p.id, p.error_mm));
+    max_error = std::max(max_error, p.error_mm);
+  }
+  Emit(card,
+       fmt::format("estimated FLE {:.3f} mm; predicted TRE {:.3f} mm at the fiducials' centroid, "
+                   "up to {:.3f} mm at a fiducial (Fitzpatrick et al. 1998)",
+                   result->fle_estimate_mm, result->predicted_tre_centroid_mm,
+                   result->predicted_tre_max_mm));
+  card.metrics["fre_mm"] = reg.fre_mm;
+  card.metrics["max_point_error_mm"] = max_error;
+  card.metrics["fle_estimate_mm"] = result->fle_estimate_mm;
+  card.metrics["predicted_tre_centroid_mm"] = result->predicted_tre_centroid_mm;
+  card.thresholds["max_fre_mm"] = args.max_fre_mm;
+  card.pass = reg.fre_mm <= args.max_fre_mm;
+  Emit(card, fmt::format("quality: {} (threshold: FRE <= {} mm)", card.pass ? "PASS" : "FAIL",
+                         args.max_fre_mm));
+  return WriteOutputs(args.output, core::EncodeRegistration(reg), card);
+}
+
+}  // namespace
+
+int RunCalibCli(int argc, char** argv) {
+  CLI::App app{"calib: camera, tool and registration calibration for the training station"};
+  app.require_subcommand(1);
+
+  FrameArgs frame;
+  CLI::App* frame_cmd = app.add_subcommand("frame",
+                                           "calibrate each camera from the calibration frame (DLT, "
+                                           "or pose + refinement with intrinsics)");
+  frame_cmd->add_option("--frame", frame.frame, "frame.json: the frame points (world mm)")
+      ->required();
+  frame_cmd
+      ->add_option("--obs", frame.obs,
+                   "CAMERA.obs.json: one camera's pixels of the frame points (repeat)")
+      ->required();
+  frame_cmd->add_option("--intrinsics", frame.intrinsics,
+                        "CAMERA.cam.json: intrinsics, one per --obs camera");
+  frame_cmd->add_option("-o,--output", frame.output, "calibration.json to write")->required();
+  frame_cmd
+      ->add_option("--max-rms-px", frame.options.max_rms_px, "card threshold on each camera's RMS")
+      ->capture_default_str();
+  frame_cmd
+      ->add_option("--max-reconstruction-mm", frame.options.max_reconstruction_rms_mm,
+                   "card threshold on the frame points' reconstruction RMS")
+      ->capture_default_str();
+
+  RegisterArgs reg;
+  CLI::App* reg_cmd = app.add_subcommand(
+      "register", "paired-point registration of CT fiducials to their world positions");
+  reg_cmd->add_option("--ct-points", reg.ct_points, "points file in CT coordinates (LPS mm)")
+      ->required();
+  reg_cmd
+      ->add_option("--world-points", reg.world_points, "the same points in world coordinates (mm)")
+      ->required();
+  reg_cmd->add_option("-o,--output", reg.output, "registration.json to write")->required();
+  reg_cmd->add_option("--max-fre-mm", reg.max_fre_mm, "card threshold on the FRE")
+      ->capture_default_str();
+
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::CallForHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::CallForAllHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::ParseError& e) {
+    std::fprintf(stderr, "calib: error: %s (try --help)\n", e.what());
+    return 1;
+  }
+
+  std::function<Status()> run;
+  std::string name;
+  if (frame_cmd->parsed()) {
+    name = "frame";
+    run = [&] { return RunFrame(frame); };
+  } else if (reg_cmd->parsed()) {
+    name = "register";
+    run = [&] { return RunRegister(reg); };
+  }
+  try {
+    const Status status = run();
+    if (!status.ok()) {
+      std::fprintf(stderr, "calib %s: error: %s\n", name.c_str(), status.error().message.c_str());
+      return 1;
+    }
+  } catch (const std::exception& e) {
+    // A broken precondition is a bug, but the user still gets one line.
+    std::fprintf(stderr, "calib %s: internal error: %s\n", name.c_str(), e.what());
+    return 1;
+  }
+  return 0;
+}
+
+}  // namespace station::calib

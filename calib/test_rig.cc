@@ -1,0 +1,84 @@
+// Synthetic rig for the calib tests.
+#include "calib/test_rig.h"
+
+#include <cmath>
+
+namespace station::calib::testing {
+
+core::Intrinsics PiCameraV2Intrinsics() {
+  core::Intrinsics in;
+  in.width = 1920;
+  in.height = 1080;
+  in.K << 1400.0, 0.0, 963.5, 0.0, 1401.5, 538.2, 0.0, 0.0, 1.0;
+  in.distortion = {0.14, -0.32, 0.0009, -0.0006, 0.15};
+  return in;
+}
+
+core::RigidTransform LookAt(const Eigen::Vector3d& centre, const Eigen::Vector3d& target,
+                            const Eigen::Vector3d& up) {
+  const Eigen::Vector3d z = (target - centre).normalized();
+  const Eigen::Vector3d x = z.cross(up).normalized();  // image u to the right
+  const Eigen::Vector3d y = z.cross(x);                // image v down
+  core::RigidTransform t;
+  t.rotation.row(0) = x.transpose();
+  t.rotation.row(1) = y.transpose();
+  t.rotation.row(2) = z.transpose();
+  t.translation = -t.rotation * centre;
+  return t;
+}
+
+Eigen::Vector3d WorkspaceCentre() { return {270.0, -20.0, 30.0}; }
+
+std::vector<core::Camera> MakeRig(int n, double distance_mm, const core::Intrinsics& intrinsics) {
+  std::vector<core::Camera> cams;
+  const Eigen::Vector3d target = WorkspaceCentre();
+  for (int i = 0; i < n; ++i) {
+    // Spread over 60 deg for two cameras, around the volume for more; all
+    // above the frame (the thesis' cameras look down at it from the front).
+    const double span = n <= 2 ? 60.0 : 200.0;
+    const double az = (n == 1 ? 0.0 : -span / 2 + span * i / (n - 1)) * M_PI / 180.0;
+    const double el = 35.0 * M_PI / 180.0;
+    const Eigen::Vector3d dir(std::sin(az) * std::cos(el), std::cos(az) * std::cos(el),
+                              std::sin(el));
+    const Eigen::Vector3d centre = target + distance_mm * dir;
+    cams.push_back(
+        core::Camera::FromModel("cam" + std::to_string(i), intrinsics, LookAt(centre, target)));
+  }
+  return cams;
+}
+
+core::PointSet ThesisFrame() {
+  core::PointSet s;
+  s.points = {{1, {114.2, 11.4, -36.0}},   {2, {267.4, 10.6, -37.3}},  {3, {421.2, 11.4, -35.8}},
+              {4, {121.9, -16.2, 23.4}},   {5, {274.3, -15.7, 22.8}},  {6, {418.2, -16.0, 24.0}},
+              {7, {123.2, -18.9, 60.4}},   {8, {272.9, -20.3, 58.4}},  {9, {419.3, -20.4, 61.5}},
+              {10, {119.1, -49.0, 98.37}}, {11, {270.2, -48.7, 98.3}}, {12, {423.4, -48.6, 99.1}}};
+  return s;
+}
+
+core::PointObservations Observe(const core::Camera& camera, const core::PointSet& points,
+                                double noise_px, std::mt19937& rng) {
+  std::normal_distribution<double> noise(0.0, noise_px);
+  core::PointObservations obs;
+  obs.camera = camera.name();
+  obs.width = camera.width();
+  obs.height = camera.height();
+  for (const auto& [id, p] : points.points) {
+    auto px = camera.Project(p);
+    if (!px) continue;
+    const Eigen::Vector2d noisy = *px + Eigen::Vector2d(noise(rng), noise(rng));
+    if (camera.Contains(noisy)) obs.points[id] = noisy;
+  }
+  return obs;
+}
+
+std::filesystem::path MakeTempDir(const std::string& prefix) {
+  std::random_device rd;
+  for (int attempt = 0; attempt < 100; ++attempt) {
+    const auto dir = std::filesystem::temp_directory_path() / (prefix + "-" + std::to_string(rd()));
+    if (std::filesystem::create_directory(dir)) return dir;
+  }
+  throw std::runtime_error("cannot create a temp folder");
+}
+
+}  // namespace station::calib::testing

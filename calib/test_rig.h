@@ -1,0 +1,45 @@
+// Test-only synthetic rig for the calib tests: Pi-camera-V2-like cameras
+// around the thesis calibration frame and a 50 cm workspace, with seeded
+// pixel noise. (tests/support/synthetic_rig is the cross-module version.)
+#pragma once
+
+#include <Eigen/Core>
+#include <filesystem>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "core/camera.h"
+#include "core/files.h"
+
+namespace station::calib::testing {
+
+// 1920x1080, fx ~ 1400 px, with radial + tangential distortion of the size
+// a Raspberry Pi Camera V2 shows at 1080p.
+core::Intrinsics PiCameraV2Intrinsics();
+
+// camera_from_world for a camera at `centre` looking at `target` (world y is
+// roughly "up" in the image: the thesis frame's y points towards the cameras).
+core::RigidTransform LookAt(const Eigen::Vector3d& centre, const Eigen::Vector3d& target,
+                            const Eigen::Vector3d& up = Eigen::Vector3d(0, 0, 1));
+
+// Centre of the 50 cm workspace, around the thesis frame.
+Eigen::Vector3d WorkspaceCentre();
+
+// `n` cameras on an arc at `distance_mm` from the workspace centre, looking
+// at it, named cam0, cam1, ... (n = 2 gives a left/right pair ~60 deg apart).
+std::vector<core::Camera> MakeRig(int n, double distance_mm = 1000.0,
+                                  const core::Intrinsics& intrinsics = PiCameraV2Intrinsics());
+
+// The thesis calibration frame (Table 1, 12 points, mm).
+core::PointSet ThesisFrame();
+
+// Raw pixels of the points as `camera` sees them, with Gaussian noise of
+// sigma `noise_px` per axis.
+core::PointObservations Observe(const core::Camera& camera, const core::PointSet& points,
+                                double noise_px, std::mt19937& rng);
+
+// A fresh empty folder under the system temp folder (removed by the caller).
+std::filesystem::path MakeTempDir(const std::string& prefix);
+
+}  // namespace station::calib::testing
