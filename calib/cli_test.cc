@@ -149,7 +149,7 @@ TEST_F(CalibCli, RegisterPrintsFreAndEachPoint) {
 }
 
 TEST_F(CalibCli, HelpForEachSubcommand) {
-  for (const std::string sub : {"", "frame ", "register "}) {
+  for (const std::string sub : {"", "frame ", "register ", "intrinsics "}) {
     const RunResult r = Run(sub + "--help");
     EXPECT_EQ(r.exit_code, 0) << sub;
     EXPECT_NE(r.out.find("Usage"), std::string::npos) << sub << r.out;
@@ -217,6 +217,45 @@ TEST_F(CalibCli, RejectsUnknownOptionAndMissingSubcommand) {
   EXPECT_EQ(r.exit_code, 1);
   EXPECT_NE(r.err.find("calib: error:"), std::string::npos) << r.err;
   EXPECT_EQ(Run("").exit_code, 1);
+}
+
+}  // namespace
+}  // namespace station::calib
+
+namespace station::calib {
+namespace {
+
+const char kOpenCvLeft[] = "/usr/share/doc/opencv-doc/examples/data/left0[1-4].jpg";
+
+TEST_F(CalibCli, IntrinsicsWritesCamFileAndCard) {
+  if (!std::filesystem::exists("/usr/share/doc/opencv-doc/examples/data/left01.jpg")) {
+    GTEST_SKIP() << "opencv-doc sample images not installed";
+  }
+  const RunResult r = Run(std::string("intrinsics --images '") + kOpenCvLeft +
+                          "' --board 9x6 --square 25 --camera left -o " + P("left.cam.json"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.out.find("4 of 4 images used"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("camera left: reprojection RMS"), std::string::npos) << r.out;
+  EXPECT_NE(r.err.find("[1/4]"), std::string::npos) << "progress: " << r.err;
+  auto cam = core::LoadCameraIntrinsics(dir_ / "left.cam.json");
+  ASSERT_TRUE(cam.ok()) << cam.error().message;
+  EXPECT_EQ(cam->intrinsics.width, 640);
+  EXPECT_TRUE(std::filesystem::exists(dir_ / "left.cam.card.json"));
+}
+
+TEST_F(CalibCli, IntrinsicsRejectsWrongBoardAndBadArguments) {
+  if (!std::filesystem::exists("/usr/share/doc/opencv-doc/examples/data/left01.jpg")) {
+    GTEST_SKIP() << "opencv-doc sample images not installed";
+  }
+  ExpectRejected(std::string("intrinsics --images '") + kOpenCvLeft +
+                     "' --board 8x5 --square 25 --camera left -o " + P("out.cam.json"),
+                 "out.cam.json", "no 8x5 board found in any of 4 images (wrong --board size?)");
+  ExpectRejected(std::string("intrinsics --images '") + kOpenCvLeft +
+                     "' --board 9by6 --square 25 --camera left -o " + P("out.cam.json"),
+                 "out.cam.json", "expected COLSxROWS");
+  ExpectRejected("intrinsics --images '" + P("none") +
+                     "/*.png' --board 9x6 --square 25 --camera left -o " + P("out.cam.json"),
+                 "out.cam.json", "no images match");
 }
 
 }  // namespace

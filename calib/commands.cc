@@ -12,6 +12,7 @@
 
 #include "calib/card.h"
 #include "calib/frame_calibration.h"
+#include "calib/intrinsics_calibration.h"
 #include "calib/point_registration.h"
 #include "core/files.h"
 #include "core/io/file_io.h"
@@ -186,6 +187,76 @@ Status RunRegister(const RegisterArgs& args) {
   return WriteOutputs(args.output, core::EncodeRegistration(reg), card);
 }
 
+// ---- calib intrinsics ----
+struct IntrinsicsArgs {
+  std::string images;
+  std::string board = "9x6";
+  double square_mm = 25.0;
+  std::string camera;
+  std::string output;
+  double max_rms_px = 1.0;
+  ChessboardOptions options;
+};
+
+Status ParseBoard(const std::string& text, ChessboardOptions* options) {
+  const auto x = text.find('x');
+  try {
+    if (x == std::string::npos) throw std::invalid_argument("no x");
+    size_t used_cols = 0, used_rows = 0;
+    options->cols = std::stoi(text.substr(0, x), &used_cols);
+    options->rows = std::stoi(text.substr(x + 1), &used_rows);
+    if (used_cols != x || used_rows != text.size() - x - 1) throw std::invalid_argument("junk");
+  } catch (const std::exception&) {
+    return core::Fail("--board '" + text + "': expected COLSxROWS inner corners, e.g. 9x6");
+  }
+  return core::OkStatus();
+}
+
+Status RunIntrinsics(const IntrinsicsArgs& args) {
+  STATION_RETURN_IF_ERROR(CheckOutputFolder(args.output));
+  ChessboardOptions options = args.options;
+  STATION_RETURN_IF_ERROR(ParseBoard(args.board, &options));
+  options.square_mm = args.square_mm;
+  options.progress = Progress;
+  if (args.camera.empty() || args.camera.size() > 64)
+    return core::Fail("--camera must be 1 to 64 characters");
+  const std::vector<std::string> paths = ExpandGlob(args.images);
+  if (paths.empty()) return core::Fail("no images match '" + args.images + "'");
+  auto result = CalibrateIntrinsicsFromImages(paths, args.camera, options);
+  if (!result.ok()) return result.error();
+
+  CalibrationCard card;
+  card.command = "intrinsics";
+  for (const auto& p : paths) AddInput(card, "image", p);
+  const core::Intrinsics& in = result->camera.intrinsics;
+  const core::Distortion& d = in.distortion;
+  Emit(card,
+       fmt::format("calib intrinsics: camera {}, {}x{} board, {} mm squares, {} of {} images used",
+                   args.camera, options.cols, options.rows, options.square_mm, result->views.size(),
+                   paths.size()));
+  for (const auto& im : result->images) {
+    Emit(card, im.used ? fmt::format("  {}: {:.3f} px (edge width {:.2f} px)", im.source, im.rms_px,
+                                     im.edge_width_px)
+                       : fmt::format("  {}: rejected, {}", im.source, im.reason));
+  }
+  Emit(card, fmt::format("K: fx {:.2f} fy {:.2f} cx {:.2f} cy {:.2f} ({}x{} px)", in.K(0, 0),
+                         in.K(1, 1), in.K(0, 2), in.K(1, 2), in.width, in.height));
+  Emit(card, fmt::format("dist: k1 {:.5f} k2 {:.5f} p1 {:.5f} p2 {:.5f} k3 {:.5f}", d.k1, d.k2,
+                         d.p1, d.p2, d.k3));
+  const bool pass = result->rms_px <= args.max_rms_px;
+  card.cameras.push_back(
+      {args.camera, result->rms_px, static_cast<int>(result->views.size()), args.max_rms_px, pass});
+  card.metrics["rms_px"] = result->rms_px;
+  card.metrics["images_used"] = static_cast<double>(result->views.size());
+  card.metrics["images_rejected"] = static_cast<double>(paths.size() - result->views.size());
+  card.thresholds["max_rms_px"] = args.max_rms_px;
+  card.pass = pass;
+  Emit(card,
+       fmt::format("camera {}: reprojection RMS {:.3f} px; quality: {} (threshold: RMS <= {} px)",
+                   args.camera, result->rms_px, pass ? "PASS" : "FAIL", args.max_rms_px));
+  return WriteOutputs(args.output, core::EncodeCameraIntrinsics(result->camera), card);
+}
+
 }  // namespace
 
 int RunCalibCli(int argc, char** argv) {
@@ -225,6 +296,25 @@ int RunCalibCli(int argc, char** argv) {
   reg_cmd->add_option("--max-fre-mm", reg.max_fre_mm, "card threshold on the FRE")
       ->capture_default_str();
 
+  IntrinsicsArgs intr;
+  CLI::App* intr_cmd = app.add_subcommand("intrinsics", "camera intrinsics from chessboard images");
+  intr_cmd->add_option("--images", intr.images, "glob of the images, quoted: 'DIR/*.png'")
+      ->required();
+  intr_cmd->add_option("--board", intr.board, "inner corners COLSxROWS, e.g. 9x6")->required();
+  intr_cmd->add_option("--square", intr.square_mm, "square size in mm")->required();
+  intr_cmd->add_option("--camera", intr.camera, "camera name (as in calibration.json)")->required();
+  intr_cmd->add_option("-o,--output", intr.output, "NAME.cam.json to write")->required();
+  intr_cmd->add_option("--max-rms-px", intr.max_rms_px, "card threshold on the RMS")
+      ->capture_default_str();
+  intr_cmd
+      ->add_option("--max-edge-width-px", intr.options.max_edge_width_px,
+                   "reject boards blurrier than this (cv::estimateChessboardSharpness)")
+      ->capture_default_str();
+  intr_cmd->add_flag("--fix-aspect-ratio", intr.options.fix_aspect_ratio,
+                     "keep fx/fy fixed (square pixels)");
+  intr_cmd->add_option("--min-images", intr.options.min_images, "fewest usable images")
+      ->capture_default_str();
+
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {
@@ -241,6 +331,9 @@ int RunCalibCli(int argc, char** argv) {
   if (frame_cmd->parsed()) {
     name = "frame";
     run = [&] { return RunFrame(frame); };
+  } else if (intr_cmd->parsed()) {
+    name = "intrinsics";
+    run = [&] { return RunIntrinsics(intr); };
   } else if (reg_cmd->parsed()) {
     name = "register";
     run = [&] { return RunRegister(reg); };

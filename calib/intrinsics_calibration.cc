@@ -51,6 +51,7 @@ core::Status ChessboardOptions::Validate() const {
   if (!(square_mm > 0)) return Fail("square size must be > 0 mm");
   if (!(max_edge_width_px > 0)) return Fail("max_edge_width_px must be > 0");
   if (min_images < 1) return Fail("min_images must be >= 1");
+  if (corner_half_window_px < 2) return Fail("corner_half_window_px must be >= 2");
   return core::OkStatus();
 }
 
@@ -66,6 +67,7 @@ Result<BoardView> DetectChessboard(const std::string& path, const ChessboardOpti
                                    int* width, int* height, ImageReport* report) {
   ImageReport local;
   ImageReport& rep = report ? *report : local;
+  rep = ImageReport{};
   rep.source = path;
   const cv::Mat gray = cv::imread(path, cv::IMREAD_GRAYSCALE);
   if (gray.empty()) {
@@ -85,8 +87,20 @@ Result<BoardView> DetectChessboard(const std::string& path, const ChessboardOpti
     return Fail(path + ": " + rep.reason);
   }
   // Sub-pixel refinement on the gradient orthogonality condition (OpenCV
-  // cornerSubPix; Förstner & Gülch 1987), window scaled to the square size.
-  cv::cornerSubPix(gray, corners, cv::Size(5, 5), cv::Size(-1, -1),
+  // cornerSubPix; Förstner & Gülch 1987). OpenCV's calibration sample uses
+  // an 11 px half-window (its reference left_intrinsics.yml was made so);
+  // the window must not reach the neighbouring corner or it may lock onto it.
+  double min_spacing_px = 1e9;
+  for (int r = 0; r < options.rows; ++r) {
+    for (int c = 0; c + 1 < options.cols; ++c) {
+      const size_t i = static_cast<size_t>(r * options.cols + c);
+      min_spacing_px =
+          std::min(min_spacing_px, static_cast<double>(cv::norm(corners[i + 1] - corners[i])));
+    }
+  }
+  const int half_window = std::clamp(static_cast<int>(std::floor(min_spacing_px)) - 2, 2,
+                                     options.corner_half_window_px);
+  cv::cornerSubPix(gray, corners, cv::Size(half_window, half_window), cv::Size(-1, -1),
                    cv::TermCriteria(cv::TermCriteria::EPS + cv::TermCriteria::COUNT, 50, 1e-3));
   const cv::Scalar sharpness = cv::estimateChessboardSharpness(gray, pattern, corners);
   rep.edge_width_px = sharpness[0];

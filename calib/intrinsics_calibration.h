@@ -22,6 +22,8 @@ struct ChessboardOptions {
   // average 10-90% edge rise in pixels) are rejected as blurred.
   double max_edge_width_px = 5.0;
   int min_images = 3;
+  // Largest cornerSubPix half-window (px); smaller when the squares are small.
+  int corner_half_window_px = 11;
   // Fix fx/fy to the initial ratio (OpenCV CALIB_FIX_ASPECT_RATIO), as the
   // reference left_intrinsics.yml of OpenCV's sample was made.
   bool fix_aspect_ratio = false;
