@@ -149,7 +149,7 @@ TEST_F(CalibCli, RegisterPrintsFreAndEachPoint) {
 }
 
 TEST_F(CalibCli, HelpForEachSubcommand) {
-  for (const std::string sub : {"", "frame ", "register ", "intrinsics "}) {
+  for (const std::string sub : {"", "frame ", "register ", "intrinsics ", "wand "}) {
     const RunResult r = Run(sub + "--help");
     EXPECT_EQ(r.exit_code, 0) << sub;
     EXPECT_NE(r.out.find("Usage"), std::string::npos) << sub << r.out;
@@ -256,6 +256,59 @@ TEST_F(CalibCli, IntrinsicsRejectsWrongBoardAndBadArguments) {
   ExpectRejected("intrinsics --images '" + P("none") +
                      "/*.png' --board 9x6 --square 25 --camera left -o " + P("out.cam.json"),
                  "out.cam.json", "no images match");
+}
+
+}  // namespace
+}  // namespace station::calib
+
+namespace station::calib {
+namespace {
+
+void WriteRecording(const std::filesystem::path& path,
+                    const std::vector<core::FrameMessage>& frames) {
+  std::ofstream out(path);
+  for (const auto& f : frames) out << core::Encode(f) << "\n";
+}
+
+TEST_F(CalibCli, WandWritesCalibrationInFrameWorld) {
+  auto rig = testing::MakeRig(2);
+  // The fixture's obs files name the cameras left and right.
+  rig[0] = core::Camera::FromModel("left", rig[0].intrinsics(), rig[0].camera_from_world());
+  rig[1] = core::Camera::FromModel("right", rig[1].intrinsics(), rig[1].camera_from_world());
+  WriteRecording(dir_ / "wand.jsonl", testing::WandRecording(rig, 250.0, 200, 0.3, 8));
+  const RunResult r = Run(
+      "wand --recording " + P("wand.jsonl") + " --wand-length 250 --intrinsics " +
+      P("left.cam.json") + " --intrinsics " + P("right.cam.json") + " --frame " + P("frame.json") +
+      " --obs " + P("left.obs.json") + " --obs " + P("right.obs.json") + " -o " + P("cal.json"));
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.out.find("camera left: reprojection RMS"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("wand length error: mean"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("volume coverage"), std::string::npos) << r.out;
+  EXPECT_NE(r.err.find("bundle adjustment pass 1"), std::string::npos) << r.err;
+  auto cal = core::LoadCalibration(dir_ / "cal.json");
+  ASSERT_TRUE(cal.ok()) << cal.error().message;
+  EXPECT_LT((cal->cameras[1].CentreInWorld() - rig[1].CentreInWorld()).norm(), 5.0);
+  auto card = ParseCard(Slurp(dir_ / "cal.card.json"), "card");
+  ASSERT_TRUE(card.ok()) << card.error().message;
+  EXPECT_EQ(card->command, "wand");
+  EXPECT_TRUE(card->metrics.count("length_sd_mm"));
+}
+
+TEST_F(CalibCli, WandRejectsBadRecordings) {
+  auto rig = testing::MakeRig(2);
+  rig[0] = core::Camera::FromModel("left", rig[0].intrinsics(), rig[0].camera_from_world());
+  rig[1] = core::Camera::FromModel("right", rig[1].intrinsics(), rig[1].camera_from_world());
+  const std::string cams = " --wand-length 250 --intrinsics " + P("left.cam.json") +
+                           " --intrinsics " + P("right.cam.json") + " -o " + P("cal.json");
+  WriteRecording(dir_ / "one.jsonl", testing::WandRecording(rig, 250.0, 100, 0.3, 9, false, 1));
+  ExpectRejected("wand --recording " + P("one.jsonl") + cams, "cal.json",
+                 "camera 'right' never sees both wand markers");
+  WriteRecording(dir_ / "few.jsonl", testing::WandRecording(rig, 250.0, 12, 0.3, 9));
+  ExpectRejected("wand --recording " + P("few.jsonl") + cams, "cal.json", "too few wand samples");
+  WriteRecording(dir_ / "flat.jsonl", testing::WandRecording(rig, 250.0, 150, 0.3, 9, true));
+  ExpectRejected("wand --recording " + P("flat.jsonl") + cams, "cal.json", "degenerate motion");
+  Write("bad.jsonl", Slurp(dir_ / "few.jsonl") + "{\"type\":\"frame\",\"camera\":\"left\"}\n");
+  ExpectRejected("wand --recording " + P("bad.jsonl") + cams, "cal.json", "bad.jsonl:25:");
 }
 
 }  // namespace

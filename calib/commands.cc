@@ -7,6 +7,8 @@
 #include <cstdio>
 #include <filesystem>
 #include <functional>
+#include <optional>
+#include <sstream>
 #include <string>
 #include <vector>
 
@@ -14,8 +16,10 @@
 #include "calib/frame_calibration.h"
 #include "calib/intrinsics_calibration.h"
 #include "calib/point_registration.h"
+#include "calib/wand_calibration.h"
 #include "core/files.h"
 #include "core/io/file_io.h"
+#include "core/protocol.h"
 
 namespace station::calib {
 namespace {
@@ -257,6 +261,144 @@ Status RunIntrinsics(const IntrinsicsArgs& args) {
   return WriteOutputs(args.output, core::EncodeCameraIntrinsics(result->camera), card);
 }
 
+// ---- calib wand ----
+struct WandArgs {
+  std::string recording;
+  double wand_length_mm = 0;
+  std::string wand_ids = "1,2";
+  std::vector<std::string> intrinsics;
+  std::string frame;
+  std::vector<std::string> obs;
+  std::string output;
+  WandOptions options;
+};
+
+// Reads a `.jsonl` recording: one agent frame message per line; other
+// message types are skipped, a malformed line is an error naming it.
+Result<std::vector<core::FrameMessage>> LoadRecording(const std::string& path) {
+  auto text = core::ReadTextFile(path);
+  if (!text.ok()) return text.error();
+  std::vector<core::FrameMessage> frames;
+  std::istringstream in(*text);
+  int line_no = 0;
+  for (std::string line; std::getline(in, line);) {
+    ++line_no;
+    if (line.find_first_not_of(" \t\r") == std::string::npos) continue;
+    auto msg = core::ParseAgentMessage(line);
+    if (!msg.ok())
+      return core::Fail(path + ":" + std::to_string(line_no) + ": " + msg.error().message);
+    if (auto* f = std::get_if<core::FrameMessage>(&*msg)) frames.push_back(std::move(*f));
+  }
+  return frames;
+}
+
+Status RunWand(const WandArgs& args) {
+  STATION_RETURN_IF_ERROR(CheckOutputFolder(args.output));
+  WandOptions options = args.options;
+  options.wand_length_mm = args.wand_length_mm;
+  options.progress = Progress;
+  {
+    const auto comma = args.wand_ids.find(',');
+    try {
+      if (comma == std::string::npos) throw std::invalid_argument("no comma");
+      options.id_a = std::stoi(args.wand_ids.substr(0, comma));
+      options.id_b = std::stoi(args.wand_ids.substr(comma + 1));
+    } catch (const std::exception&) {
+      return core::Fail("--wand-ids '" + args.wand_ids + "': expected two marker ids, e.g. 1,2");
+    }
+  }
+  STATION_RETURN_IF_ERROR(options.Validate());
+  std::vector<core::CameraIntrinsicsFile> intrinsics;
+  std::vector<std::string> names;
+  for (const auto& path : args.intrinsics) {
+    auto in = core::LoadCameraIntrinsics(path);
+    if (!in.ok()) return in.error();
+    names.push_back(in->name);
+    intrinsics.push_back(std::move(*in));
+  }
+  if (intrinsics.size() < 2)
+    return core::Fail("wand calibration needs --intrinsics for at least 2 cameras");
+  std::optional<WorldFrameInput> world;
+  if (!args.frame.empty() || !args.obs.empty()) {
+    if (args.frame.empty() || args.obs.empty()) return core::Fail("--frame and --obs go together");
+    auto frame = core::LoadPointSet(args.frame);
+    if (!frame.ok()) return frame.error();
+    world = WorldFrameInput{*frame, {}};
+    for (const auto& path : args.obs) {
+      auto obs = core::LoadPointObservations(path);
+      if (!obs.ok()) return obs.error();
+      world->observations.push_back(std::move(*obs));
+    }
+  }
+  auto frames = LoadRecording(args.recording);
+  if (!frames.ok()) return frames.error();
+  Progress(args.recording + ": " + std::to_string(frames->size()) + " frame messages");
+  auto samples = PairWandSamples(*frames, names, options);
+  if (!samples.ok()) return samples.error();
+  Progress(std::to_string(samples->size()) + " capture instants with the wand in >= 2 cameras");
+  auto result = CalibrateWand(*samples, intrinsics, options, world);
+  if (!result.ok()) return result.error();
+
+  CalibrationCard card;
+  card.command = "wand";
+  AddInput(card, "recording", args.recording);
+  for (const auto& p : args.intrinsics) AddInput(card, "intrinsics", p);
+  if (world) {
+    AddInput(card, "frame", args.frame);
+    for (const auto& p : args.obs) AddInput(card, "obs", p);
+  }
+  Emit(card,
+       fmt::format(
+           "calib wand: {} cameras, {} samples, wand {} mm (ids {},{}), {} outlier observations "
+           "rejected, bundle adjustment {} ({} iterations, RMS {:.3f} -> {:.3f} px)",
+           intrinsics.size(), result->samples, options.wand_length_mm, options.id_a, options.id_b,
+           result->rejected_observations, result->bundle.converged ? "converged" : "stopped",
+           result->bundle.iterations, result->bundle.initial_rms_px, result->bundle.final_rms_px));
+  bool pass = true;
+  for (const auto& cam : result->cameras) {
+    const bool ok = cam.rms_px <= options.max_rms_px;
+    pass = pass && ok;
+    card.cameras.push_back({cam.name, cam.rms_px, cam.observations, options.max_rms_px, ok});
+    Emit(card, fmt::format("camera {}: reprojection RMS {:.3f} px ({} observations)", cam.name,
+                           cam.rms_px, cam.observations));
+  }
+  const bool length_ok = result->length_sd_mm <= options.max_length_sd_mm;
+  const bool coverage_ok = result->coverage >= options.min_coverage;
+  pass = pass && length_ok && coverage_ok;
+  Emit(card, fmt::format("wand length error: mean {:+.3f} mm, SD {:.3f} mm",
+                         result->length_mean_error_mm, result->length_sd_mm));
+  Emit(card,
+       fmt::format(
+           "volume coverage: {:.0f} x {:.0f} x {:.0f} mm bounding box, {:.0f}% of a {} mm cube",
+           result->extent_mm.x(), result->extent_mm.y(), result->extent_mm.z(),
+           100.0 * result->coverage, options.workspace_mm));
+  if (result->world_from_frame) {
+    Emit(card,
+         fmt::format(
+             "world frame from the calibration frame: alignment RMS {:.3f} mm, frame/wand scale "
+             "{:.5f}",
+             result->frame_alignment_rms_mm, result->frame_scale));
+    card.metrics["frame_alignment_rms_mm"] = result->frame_alignment_rms_mm;
+    card.metrics["frame_scale"] = result->frame_scale;
+  } else {
+    Emit(card, "world frame: camera " + intrinsics.front().name);
+  }
+  card.metrics["samples"] = result->samples;
+  card.metrics["length_mean_error_mm"] = result->length_mean_error_mm;
+  card.metrics["length_sd_mm"] = result->length_sd_mm;
+  card.metrics["coverage"] = result->coverage;
+  card.metrics["bundle_final_rms_px"] = result->bundle.final_rms_px;
+  card.thresholds["max_rms_px"] = options.max_rms_px;
+  card.thresholds["max_length_sd_mm"] = options.max_length_sd_mm;
+  card.thresholds["min_coverage"] = options.min_coverage;
+  card.pass = pass;
+  Emit(card, fmt::format(
+                 "quality: {} (thresholds: RMS <= {} px, length SD <= {} mm, coverage >= {:.0f}%)",
+                 pass ? "PASS" : "FAIL", options.max_rms_px, options.max_length_sd_mm,
+                 100.0 * options.min_coverage));
+  return WriteOutputs(args.output, core::EncodeCalibration(result->calibration), card);
+}
+
 }  // namespace
 
 int RunCalibCli(int argc, char** argv) {
@@ -315,6 +457,42 @@ int RunCalibCli(int argc, char** argv) {
   intr_cmd->add_option("--min-images", intr.options.min_images, "fewest usable images")
       ->capture_default_str();
 
+  WandArgs wand;
+  CLI::App* wand_cmd =
+      app.add_subcommand("wand", "camera poses from a two-marker wand waved through the volume");
+  wand_cmd->add_option("--recording", wand.recording, "wand.jsonl: agent frame messages")
+      ->required();
+  wand_cmd
+      ->add_option("--wand-length", wand.wand_length_mm, "distance between the wand's markers, mm")
+      ->required();
+  wand_cmd->add_option("--wand-ids", wand.wand_ids, "the wand's two marker ids")
+      ->capture_default_str();
+  wand_cmd
+      ->add_option("--intrinsics", wand.intrinsics,
+                   "CAMERA.cam.json per camera; the first is the reference")
+      ->required();
+  wand_cmd->add_option("--frame", wand.frame, "frame.json: sets the world frame (with --obs)");
+  wand_cmd->add_option("--obs", wand.obs, "CAMERA.obs.json of the frame points (repeat)");
+  wand_cmd->add_option("-o,--output", wand.output, "calibration.json to write")->required();
+  wand_cmd->add_flag("--refine-intrinsics", wand.options.refine_intrinsics,
+                     "also refine K and distortion");
+  wand_cmd->add_option("--min-samples", wand.options.min_samples, "fewest usable samples")
+      ->capture_default_str();
+  wand_cmd
+      ->add_option("--pair-tolerance-us", wand.options.pair_tolerance_us,
+                   "capture-time pairing tolerance (0: half the frame period)")
+      ->capture_default_str();
+  wand_cmd->add_option("--max-rms-px", wand.options.max_rms_px, "card threshold")
+      ->capture_default_str();
+  wand_cmd->add_option("--max-length-sd-mm", wand.options.max_length_sd_mm, "card threshold")
+      ->capture_default_str();
+  wand_cmd
+      ->add_option("--min-coverage", wand.options.min_coverage,
+                   "card threshold (fraction of the cube)")
+      ->capture_default_str();
+  wand_cmd->add_option("--workspace-mm", wand.options.workspace_mm, "edge of the workspace cube")
+      ->capture_default_str();
+
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {
@@ -334,6 +512,9 @@ int RunCalibCli(int argc, char** argv) {
   } else if (intr_cmd->parsed()) {
     name = "intrinsics";
     run = [&] { return RunIntrinsics(intr); };
+  } else if (wand_cmd->parsed()) {
+    name = "wand";
+    run = [&] { return RunWand(wand); };
   } else if (reg_cmd->parsed()) {
     name = "register";
     run = [&] { return RunRegister(reg); };

@@ -72,6 +72,44 @@ core::PointObservations Observe(const core::Camera& camera, const core::PointSet
   return obs;
 }
 
+// A recording: the wand waved through the 50 cm workspace at 30 fps, each
+// camera's capture offset by a few ms, raw pixels with `noise_px` noise.
+// `planar` keeps the wand in one horizontal plane (degenerate motion).
+std::vector<core::FrameMessage> WandRecording(const std::vector<core::Camera>& rig, double wand_mm,
+                                              int instants, double noise_px, unsigned seed,
+                                              bool planar, int visible_cameras) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  std::normal_distribution<double> noise(0.0, noise_px);
+  std::vector<core::FrameMessage> frames;
+  for (int i = 0; i < instants; ++i) {
+    const Eigen::Vector3d mid =
+        testing::WorkspaceCentre() +
+        Eigen::Vector3d(u(rng) * 200, u(rng) * 200, planar ? 0.0 : u(rng) * 200);
+    Eigen::Vector3d dir(u(rng), u(rng), planar ? 0.0 : u(rng));
+    dir.normalize();
+    const Eigen::Vector3d a = mid + dir * (wand_mm / 2), b = mid - dir * (wand_mm / 2);
+    for (size_t c = 0; c < rig.size(); ++c) {
+      core::FrameMessage f;
+      f.camera = rig[c].name();
+      f.seq = i;
+      f.t_us = 1'000'000 + i * 33'333 + static_cast<int64_t>(c) * 4'000;
+      if (visible_cameras < 0 || static_cast<int>(c) < visible_cameras) {
+        int id = 1;
+        for (const auto& p : {a, b}) {
+          auto px = rig[c].Project(p);
+          if (px && rig[c].Contains(*px)) {
+            f.markers.push_back({id, px->x() + noise(rng), px->y() + noise(rng), 40.0});
+          }
+          ++id;
+        }
+      }
+      frames.push_back(f);
+    }
+  }
+  return frames;
+}
+
 std::filesystem::path MakeTempDir(const std::string& prefix) {
   std::random_device rd;
   for (int attempt = 0; attempt < 100; ++attempt) {

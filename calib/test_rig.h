@@ -11,6 +11,7 @@
 
 #include "core/camera.h"
 #include "core/files.h"
+#include "core/protocol.h"
 
 namespace station::calib::testing {
 
@@ -38,6 +39,15 @@ core::PointSet ThesisFrame();
 // sigma `noise_px` per axis.
 core::PointObservations Observe(const core::Camera& camera, const core::PointSet& points,
                                 double noise_px, std::mt19937& rng);
+
+// A recording of a two-marker wand (ids 1 and 2, `wand_mm` apart) waved
+// through the workspace at 30 fps, camera c capturing 4c ms after camera 0,
+// raw pixels with `noise_px` noise. `planar` keeps it in one horizontal
+// plane (degenerate motion); only the first `visible_cameras` cameras (all
+// when < 0) see it.
+std::vector<core::FrameMessage> WandRecording(const std::vector<core::Camera>& rig, double wand_mm,
+                                              int instants, double noise_px, unsigned seed,
+                                              bool planar = false, int visible_cameras = -1);
 
 // A fresh empty folder under the system temp folder (removed by the caller).
 std::filesystem::path MakeTempDir(const std::string& prefix);

@@ -1,0 +1,534 @@
+// Wand calibration: pairing, essential-matrix initialisation (Nistér's
+// five-point algorithm in RANSAC, via OpenCV), bundle adjustment (Triggs et
+// al. 2000) with a wand-length constraint, and the optional world frame.
+#include "calib/wand_calibration.h"
+
+#include <ceres/ceres.h>
+
+#include <Eigen/Geometry>
+#include <Eigen/SVD>
+#include <algorithm>
+#include <cmath>
+#include <numeric>
+#include <opencv2/calib3d.hpp>
+#include <opencv2/core/eigen.hpp>
+
+#include "core/rigid_fit.h"
+#include "core/triangulation.h"
+
+namespace station::calib {
+namespace {
+
+using core::Fail;
+using core::Result;
+
+void Progress(const WandOptions& o, const std::string& line) {
+  if (o.progress) o.progress(line);
+}
+
+// (|A - B| - L) / sigma: the wand is rigid and its length known.
+struct WandLengthResidual {
+  WandLengthResidual(double length_mm, double sigma_mm)
+      : length_mm_(length_mm), sigma_mm_(sigma_mm) {}
+  template <typename T>
+  bool operator()(const T* a, const T* b, T* residual) const {
+    const T dx = a[0] - b[0], dy = a[1] - b[1], dz = a[2] - b[2];
+    residual[0] = (ceres::sqrt(dx * dx + dy * dy + dz * dz) - T(length_mm_)) / T(sigma_mm_);
+    return true;
+  }
+  double length_mm_, sigma_mm_;
+};
+
+struct Observation {
+  size_t sample = 0;
+  size_t camera = 0;
+  int marker = 0;  // 0 = id_a, 1 = id_b
+  Eigen::Vector2d raw_px;
+  bool active = true;
+};
+
+double Median(std::vector<double> v) {
+  if (v.empty()) return 0.0;
+  std::nth_element(v.begin(), v.begin() + static_cast<long>(v.size() / 2), v.end());
+  return v[v.size() / 2];
+}
+
+// c_from_k from shared samples (normalised coordinates), scaled so the
+// median triangulated wand length is the true one.
+Result<core::RigidTransform> RelativePose(const std::vector<std::array<Eigen::Vector2d, 2>>& in_k,
+                                          const std::vector<std::array<Eigen::Vector2d, 2>>& in_c,
+                                          double threshold_normalised, double wand_length_mm,
+                                          int* inliers) {
+  std::vector<cv::Point2d> pk, pc;
+  for (size_t i = 0; i < in_k.size(); ++i) {
+    for (int m = 0; m < 2; ++m) {
+      pk.emplace_back(in_k[i][m].x(), in_k[i][m].y());
+      pc.emplace_back(in_c[i][m].x(), in_c[i][m].y());
+    }
+  }
+  cv::Mat mask;
+  cv::Mat E;
+  try {
+    E = cv::findEssentialMat(pk, pc, 1.0, cv::Point2d(0, 0), cv::RANSAC, 0.9999,
+                             threshold_normalised, mask);
+  } catch (const cv::Exception& e) {
+    return Fail(std::string("essential matrix: ") + e.what());
+  }
+  if (E.rows != 3 || E.cols != 3) return Fail("no essential matrix found (degenerate motion?)");
+  cv::Mat R, t;
+  *inliers = cv::recoverPose(E, pk, pc, R, t, 1.0, cv::Point2d(0, 0), mask);
+  if (*inliers < 8)
+    return Fail("essential matrix has only " + std::to_string(*inliers) + " inliers");
+  core::RigidTransform c_from_k;
+  cv::cv2eigen(R, c_from_k.rotation);
+  c_from_k.translation = Eigen::Vector3d(t.at<double>(0), t.at<double>(1), t.at<double>(2));
+  // Scale from the wand: triangulate with the unit baseline.
+  core::Matrix34d Pk = core::RigidTransform::Identity().Matrix3x4();
+  core::Matrix34d Pc = c_from_k.Matrix3x4();
+  core::TriangulationOptions topt;
+  topt.min_ray_angle_deg = 0.1;
+  std::vector<double> lengths;
+  for (size_t i = 0; i < in_k.size(); ++i) {
+    auto a = core::Triangulate({{Pk, in_k[i][0]}, {Pc, in_c[i][0]}}, topt);
+    auto b = core::Triangulate({{Pk, in_k[i][1]}, {Pc, in_c[i][1]}}, topt);
+    if (a && b) lengths.push_back((a->point_in_world - b->point_in_world).norm());
+  }
+  const double median = Median(lengths);
+  if (lengths.size() < 5 || !(median > 0)) return Fail("cannot triangulate the wand for scale");
+  c_from_k.translation *= wand_length_mm / median;
+  return c_from_k;
+}
+
+}  // namespace
+
+core::Status WandOptions::Validate() const {
+  if (!(wand_length_mm > 0)) return Fail("the wand length must be > 0 mm");
+  if (id_a == id_b) return Fail("the wand's two marker ids must differ");
+  if (pair_tolerance_us < 0) return Fail("pair tolerance must be >= 0");
+  if (min_samples < 5) return Fail("min_samples must be >= 5");
+  if (!(huber_px > 0) || !(length_sigma_mm > 0))
+    return Fail("huber_px and length_sigma_mm must be > 0");
+  if (max_iterations < 1) return Fail("max_iterations must be >= 1");
+  if (!(workspace_mm > 0)) return Fail("workspace_mm must be > 0");
+  return core::OkStatus();
+}
+
+Result<std::vector<WandSample>> PairWandSamples(const std::vector<core::FrameMessage>& frames,
+                                                const std::vector<std::string>& camera_names,
+                                                const WandOptions& options) {
+  STATION_RETURN_IF_ERROR(options.Validate());
+  struct Entry {
+    int64_t t_us;
+    std::array<Eigen::Vector2d, 2> px;
+  };
+  std::map<std::string, std::vector<Entry>> wand;     // frames that saw both markers
+  std::map<std::string, std::vector<int64_t>> times;  // every frame
+  for (const auto& f : frames) {
+    if (std::find(camera_names.begin(), camera_names.end(), f.camera) == camera_names.end())
+      continue;
+    times[f.camera].push_back(f.t_us);
+    std::optional<Eigen::Vector2d> a, b;
+    for (const auto& m : f.markers) {
+      if (m.id == options.id_a) a = Eigen::Vector2d(m.u, m.v);
+      if (m.id == options.id_b) b = Eigen::Vector2d(m.u, m.v);
+    }
+    if (a && b) wand[f.camera].push_back({f.t_us, {*a, *b}});
+  }
+  for (const auto& name : camera_names) {
+    if (wand[name].empty()) {
+      return Fail("camera '" + name + "' never sees both wand markers (ids " +
+                  std::to_string(options.id_a) + " and " + std::to_string(options.id_b) +
+                  ") in the recording");
+    }
+  }
+  for (auto& [name, v] : wand) {
+    std::sort(v.begin(), v.end(), [](const Entry& x, const Entry& y) { return x.t_us < y.t_us; });
+  }
+  const std::string& ref = camera_names.front();
+  int64_t tolerance = options.pair_tolerance_us;
+  if (tolerance == 0) {
+    std::vector<int64_t>& t = times[ref];
+    std::sort(t.begin(), t.end());
+    std::vector<double> periods;
+    for (size_t i = 1; i < t.size(); ++i) {
+      if (t[i] > t[i - 1]) periods.push_back(static_cast<double>(t[i] - t[i - 1]));
+    }
+    // Half a frame period: a frame of another camera closer than that is the
+    // same instant (agents capture free-running, clocks corrected by ping).
+    tolerance =
+        periods.empty() ? 1 : std::max<int64_t>(1, static_cast<int64_t>(Median(periods) / 2));
+  }
+  std::vector<WandSample> samples;
+  for (const auto& e : wand[ref]) {
+    WandSample s;
+    s.t_us = e.t_us;
+    s.pixels[ref] = e.px;
+    for (const auto& name : camera_names) {
+      if (name == ref) continue;
+      const auto& v = wand[name];
+      auto it = std::lower_bound(v.begin(), v.end(), e.t_us,
+                                 [](const Entry& x, int64_t t) { return x.t_us < t; });
+      const Entry* best = nullptr;
+      if (it != v.end()) best = &*it;
+      if (it != v.begin() &&
+          (!best || std::llabs(std::prev(it)->t_us - e.t_us) < std::llabs(best->t_us - e.t_us))) {
+        best = &*std::prev(it);
+      }
+      if (best && std::llabs(best->t_us - e.t_us) <= tolerance) s.pixels[name] = best->px;
+    }
+    if (s.pixels.size() >= 2) samples.push_back(std::move(s));
+  }
+  return samples;
+}
+
+Result<WandCalibrationResult> CalibrateWand(
+    const std::vector<WandSample>& samples_in,
+    const std::vector<core::CameraIntrinsicsFile>& intrinsics, const WandOptions& options,
+    const std::optional<WorldFrameInput>& world) {
+  STATION_RETURN_IF_ERROR(options.Validate());
+  const size_t n_cams = intrinsics.size();
+  if (n_cams < 2) return Fail("wand calibration needs at least 2 cameras with intrinsics");
+  std::map<std::string, size_t> index;
+  for (size_t c = 0; c < n_cams; ++c) {
+    if (!index.emplace(intrinsics[c].name, c).second) {
+      return Fail("intrinsics for camera '" + intrinsics[c].name + "' given twice");
+    }
+  }
+  if (static_cast<int>(samples_in.size()) < options.min_samples) {
+    return Fail("too few wand samples: " + std::to_string(samples_in.size()) +
+                " instants seen by >= 2 cameras, " + std::to_string(options.min_samples) +
+                " needed");
+  }
+
+  // Normalised (undistorted) coordinates of every observation.
+  std::vector<std::map<size_t, std::array<Eigen::Vector2d, 2>>> normalised(samples_in.size());
+  std::vector<Observation> obs;
+  for (size_t s = 0; s < samples_in.size(); ++s) {
+    for (const auto& [name, px] : samples_in[s].pixels) {
+      auto it = index.find(name);
+      if (it == index.end()) continue;
+      const core::Intrinsics& in = intrinsics[it->second].intrinsics;
+      auto a = in.UndistortToNormalised(px[0]);
+      auto b = in.UndistortToNormalised(px[1]);
+      if (!a.ok() || !b.ok()) continue;
+      normalised[s][it->second] = {*a, *b};
+      obs.push_back({s, it->second, 0, px[0], true});
+      obs.push_back({s, it->second, 1, px[1], true});
+    }
+  }
+
+  // Initial poses: camera 0 is the reference; each other camera from the
+  // initialised camera it shares most samples with (chaining for N cameras).
+  std::vector<std::optional<core::RigidTransform>> cam_from_ref(n_cams);
+  cam_from_ref[0] = core::RigidTransform::Identity();
+  for (size_t done = 1; done < n_cams; ++done) {
+    size_t best_c = 0, best_k = 0, best_shared = 0;
+    for (size_t c = 0; c < n_cams; ++c) {
+      if (cam_from_ref[c]) continue;
+      for (size_t k = 0; k < n_cams; ++k) {
+        if (!cam_from_ref[k]) continue;
+        size_t shared = 0;
+        for (const auto& m : normalised) shared += m.count(c) && m.count(k);
+        if (shared > best_shared) {
+          best_shared = shared;
+          best_c = c;
+          best_k = k;
+        }
+      }
+    }
+    if (best_shared < static_cast<size_t>(options.min_samples)) {
+      for (size_t c = 0; c < n_cams; ++c) {
+        if (!cam_from_ref[c]) {
+          return Fail("camera '" + intrinsics[c].name +
+                      "' sees the wand together with another camera in only " +
+                      std::to_string(best_shared) + " samples, " +
+                      std::to_string(options.min_samples) +
+                      " needed (is the wand seen by one camera only?)");
+        }
+      }
+    }
+    std::vector<std::array<Eigen::Vector2d, 2>> in_k, in_c;
+    for (const auto& m : normalised) {
+      if (m.count(best_c) && m.count(best_k)) {
+        in_k.push_back(m.at(best_k));
+        in_c.push_back(m.at(best_c));
+      }
+    }
+    const double f =
+        0.5 * (intrinsics[best_c].intrinsics.K(0, 0) + intrinsics[best_k].intrinsics.K(0, 0));
+    int inliers = 0;
+    auto c_from_k = RelativePose(in_k, in_c, 1.0 / f, options.wand_length_mm, &inliers);
+    if (!c_from_k.ok()) {
+      return Fail("camera '" + intrinsics[best_c].name + "' vs '" + intrinsics[best_k].name +
+                  "': " + c_from_k.error().message);
+    }
+    cam_from_ref[best_c] = *c_from_k * *cam_from_ref[best_k];
+    Progress(options, "initialised camera " + intrinsics[best_c].name + " from " +
+                          intrinsics[best_k].name + " (" + std::to_string(best_shared) +
+                          " shared samples, " + std::to_string(inliers) +
+                          " essential-matrix inliers)");
+  }
+
+  // Initial points: N-view triangulation with the initial poses.
+  std::vector<core::Camera> cams;
+  for (size_t c = 0; c < n_cams; ++c) {
+    cams.push_back(
+        core::Camera::FromModel(intrinsics[c].name, intrinsics[c].intrinsics, *cam_from_ref[c]));
+  }
+  std::vector<std::array<Eigen::Vector3d, 2>> points(samples_in.size());
+  std::vector<bool> sample_ok(samples_in.size(), true);
+  for (size_t s = 0; s < samples_in.size(); ++s) {
+    for (int m = 0; m < 2; ++m) {
+      std::vector<core::ViewObservation> views;
+      for (const auto& [c, n] : normalised[s]) {
+        views.push_back({cams[c].ideal_projection(),
+                         (cams[c].intrinsics().K * n[m].homogeneous()).hnormalized()});
+      }
+      auto tri = core::Triangulate(views);
+      if (!tri) {
+        sample_ok[s] = false;
+        break;
+      }
+      points[s][m] = tri->point_in_world;
+    }
+  }
+  for (auto& o : obs) o.active = sample_ok[o.sample];
+
+  // Degenerate motion: a planar or tiny cloud leaves the poses ill-posed.
+  {
+    std::vector<Eigen::Vector3d> cloud;
+    for (size_t s = 0; s < points.size(); ++s) {
+      if (sample_ok[s]) cloud.insert(cloud.end(), points[s].begin(), points[s].end());
+    }
+    if (static_cast<int>(cloud.size()) < 2 * options.min_samples) {
+      return Fail("too few wand samples could be triangulated: " +
+                  std::to_string(cloud.size() / 2));
+    }
+    Eigen::MatrixXd A(cloud.size(), 3);
+    const Eigen::Vector3d mean =
+        std::accumulate(cloud.begin(), cloud.end(), Eigen::Vector3d(Eigen::Vector3d::Zero())) /
+        static_cast<double>(cloud.size());
+    for (size_t i = 0; i < cloud.size(); ++i)
+      A.row(static_cast<Eigen::Index>(i)) = (cloud[i] - mean).transpose();
+    const Eigen::Vector3d sv = Eigen::JacobiSVD<Eigen::MatrixXd>(A).singularValues();
+    const double thickness = sv(2) / std::sqrt(static_cast<double>(cloud.size()));
+    if (thickness < options.min_thickness_mm) {
+      return Fail("degenerate motion: the wand samples are nearly planar (" +
+                  std::to_string(thickness) + " mm RMS off their plane, " +
+                  std::to_string(options.min_thickness_mm) +
+                  " mm needed); wave the wand through the whole volume");
+    }
+  }
+
+  // Bundle adjustment (camera 0 fixed: it is the gauge; the length fixes scale).
+  std::vector<PoseBlock> poses(n_cams);
+  std::vector<IntrinsicsBlock> intr(n_cams);
+  for (size_t c = 0; c < n_cams; ++c) {
+    poses[c] = ToBlock(*cam_from_ref[c]);
+    intr[c] = ToBlock(intrinsics[c].intrinsics);
+  }
+  WandCalibrationResult result;
+  auto solve = [&](int pass) {
+    ceres::Problem problem;
+    for (const auto& o : obs) {
+      if (!o.active) continue;
+      auto* cost = new ceres::AutoDiffCostFunction<ReprojectionResidual, 2, 10, 6, 3>(
+          new ReprojectionResidual(o.raw_px));
+      problem.AddResidualBlock(cost, new ceres::HuberLoss(options.huber_px), intr[o.camera].data(),
+                               poses[o.camera].data(),
+                               points[o.sample][static_cast<size_t>(o.marker)].data());
+    }
+    for (size_t s = 0; s < points.size(); ++s) {
+      if (!sample_ok[s]) continue;
+      problem.AddResidualBlock(
+          new ceres::AutoDiffCostFunction<WandLengthResidual, 1, 3, 3>(
+              new WandLengthResidual(options.wand_length_mm, options.length_sigma_mm)),
+          nullptr, points[s][0].data(), points[s][1].data());
+    }
+    for (size_t c = 0; c < n_cams; ++c) {
+      if (!problem.HasParameterBlock(intr[c].data())) continue;
+      if (options.refine_intrinsics) {
+        // Skew stays as given (zero for every real camera).
+        problem.SetManifold(intr[c].data(), new ceres::SubsetManifold(10, {4}));
+      } else {
+        problem.SetParameterBlockConstant(intr[c].data());
+      }
+    }
+    problem.SetParameterBlockConstant(poses[0].data());
+    ceres::Solver::Options so;
+    so.linear_solver_type = ceres::DENSE_SCHUR;
+    so.max_num_iterations = options.max_iterations;
+    so.function_tolerance = 1e-10;
+    so.parameter_tolerance = 1e-10;
+    ceres::Solver::Summary summary;
+    ceres::Solve(so, &problem, &summary);
+    result.bundle.converged = summary.termination_type == ceres::CONVERGENCE;
+    result.bundle.iterations += static_cast<int>(summary.iterations.size());
+    result.bundle.message = summary.BriefReport();
+    Progress(options,
+             "bundle adjustment pass " + std::to_string(pass) + ": " + summary.BriefReport());
+    return summary.IsSolutionUsable();
+  };
+  auto residual_of = [&](const Observation& o) {
+    const core::Camera cam =
+        core::Camera::FromModel("",
+                                FromBlock(intr[o.camera], intrinsics[o.camera].intrinsics.width,
+                                          intrinsics[o.camera].intrinsics.height),
+                                FromBlock(poses[o.camera]));
+    auto px = cam.Project(points[o.sample][static_cast<size_t>(o.marker)]);
+    return px ? (*px - o.raw_px).norm() : 1e9;
+  };
+  {
+    double sum2 = 0;
+    int n = 0;
+    for (const auto& o : obs) {
+      if (!o.active) continue;
+      const double r = residual_of(o);
+      sum2 += r * r;
+      ++n;
+    }
+    result.bundle.initial_rms_px = std::sqrt(sum2 / std::max(n, 1));
+  }
+  if (!solve(1)) return Fail("bundle adjustment failed: " + result.bundle.message);
+  // Outliers (mislabelled or merged blobs): drop observations beyond
+  // 4 Huber scales and solve again.
+  const double outlier_px = 4.0 * options.huber_px;
+  for (auto& o : obs) {
+    if (o.active && residual_of(o) > outlier_px) {
+      o.active = false;
+      ++result.rejected_observations;
+    }
+  }
+  if (result.rejected_observations > 0) {
+    // A point needs 2 views; drop samples that lost them.
+    std::vector<std::array<int, 2>> views(points.size(), {0, 0});
+    for (const auto& o : obs) views[o.sample][static_cast<size_t>(o.marker)] += o.active;
+    for (size_t s = 0; s < points.size(); ++s) {
+      if (views[s][0] < 2 || views[s][1] < 2) sample_ok[s] = false;
+    }
+    for (auto& o : obs) o.active = o.active && sample_ok[o.sample];
+    Progress(options, "rejected " + std::to_string(result.rejected_observations) +
+                          " outlier observations (> " + std::to_string(outlier_px) + " px)");
+    if (!solve(2)) return Fail("bundle adjustment failed: " + result.bundle.message);
+  }
+
+  // The calibration in the reference camera's frame.
+  std::vector<core::Camera> final_cams;
+  for (size_t c = 0; c < n_cams; ++c) {
+    final_cams.push_back(core::Camera::FromModel(
+        intrinsics[c].name,
+        FromBlock(intr[c], intrinsics[c].intrinsics.width, intrinsics[c].intrinsics.height),
+        FromBlock(poses[c])));
+  }
+
+  // World frame from the calibration frame: triangulate its points with the
+  // wand calibration and align. The alignment is rigid: the wand's length
+  // (thousands of samples) sets the scale better than 12 hand-measured
+  // points; the similarity's scale is reported as a cross-check.
+  core::RigidTransform ref_from_world = core::RigidTransform::Identity();
+  if (world) {
+    std::vector<Eigen::Vector3d> in_ref, in_world;
+    for (const auto& [id, xyz] : world->frame.points) {
+      std::vector<core::ViewObservation> views;
+      for (const auto& ob : world->observations) {
+        auto it = index.find(ob.camera);
+        if (it == index.end())
+          return Fail("frame observations of unknown camera '" + ob.camera + "'");
+        auto px = ob.points.find(id);
+        if (px == ob.points.end()) continue;
+        auto ideal = final_cams[it->second].Undistort(px->second);
+        if (ideal.ok()) views.push_back({final_cams[it->second].ideal_projection(), *ideal});
+      }
+      auto tri = core::Triangulate(views);
+      if (!tri) continue;
+      in_ref.push_back(tri->point_in_world);
+      in_world.push_back(xyz);
+    }
+    if (in_ref.size() < 3) {
+      return Fail("only " + std::to_string(in_ref.size()) +
+                  " frame points are seen by 2 cameras; 3 are needed to set the world frame");
+    }
+    auto world_from_ref = core::FitRigidTransform(in_ref, in_world);
+    if (!world_from_ref.ok()) return Fail("world frame: " + world_from_ref.error().message);
+    double sum2 = 0;
+    for (size_t i = 0; i < in_ref.size(); ++i)
+      sum2 += (*world_from_ref * in_ref[i] - in_world[i]).squaredNorm();
+    result.frame_alignment_rms_mm = std::sqrt(sum2 / static_cast<double>(in_ref.size()));
+    Eigen::Matrix3Xd src(3, in_ref.size()), dst(3, in_ref.size());
+    for (size_t i = 0; i < in_ref.size(); ++i) {
+      src.col(static_cast<Eigen::Index>(i)) = in_ref[i];
+      dst.col(static_cast<Eigen::Index>(i)) = in_world[i];
+    }
+    // Umeyama (1991) eq. (42)-(43): scale of the similarity.
+    const Eigen::Matrix4d sim = Eigen::umeyama(src, dst, true);
+    result.frame_scale = sim.topLeftCorner<3, 3>().col(0).norm();
+    ref_from_world = world_from_ref->Inverse();
+    result.world_from_frame = true;
+  }
+
+  std::vector<std::vector<double>> cam_res(n_cams);
+  for (const auto& o : obs) {
+    if (o.active) cam_res[o.camera].push_back(residual_of(o));
+  }
+  for (size_t c = 0; c < n_cams; ++c) {
+    double sum2 = 0;
+    for (double r : cam_res[c]) sum2 += r * r;
+    const double rms =
+        std::sqrt(sum2 / static_cast<double>(std::max<size_t>(cam_res[c].size(), 1)));
+    result.cameras.push_back({intrinsics[c].name, static_cast<int>(cam_res[c].size()), rms});
+    result.calibration.cameras.push_back(
+        core::Camera::FromModel(intrinsics[c].name, final_cams[c].intrinsics(),
+                                final_cams[c].camera_from_world() * ref_from_world, rms));
+  }
+
+  // Wand length from free (unconstrained) triangulation: the honest check.
+  std::vector<double> length_errors;
+  Eigen::Vector3d lo = Eigen::Vector3d::Constant(1e18), hi = Eigen::Vector3d::Constant(-1e18);
+  const core::RigidTransform world_from_ref = ref_from_world.Inverse();
+  std::vector<std::vector<core::ViewObservation>> views(2);
+  for (size_t s = 0; s < points.size(); ++s) {
+    if (!sample_ok[s]) continue;
+    ++result.samples;
+    views[0].clear();
+    views[1].clear();
+    for (const auto& o : obs) {
+      if (o.sample != s || !o.active) continue;
+      auto ideal = final_cams[o.camera].Undistort(o.raw_px);
+      if (ideal.ok())
+        views[static_cast<size_t>(o.marker)].push_back(
+            {final_cams[o.camera].ideal_projection(), *ideal});
+    }
+    auto a = core::Triangulate(views[0]);
+    auto b = core::Triangulate(views[1]);
+    if (a && b)
+      length_errors.push_back((a->point_in_world - b->point_in_world).norm() -
+                              options.wand_length_mm);
+    for (const auto& p : points[s]) {
+      const Eigen::Vector3d w = world_from_ref * p;
+      lo = lo.cwiseMin(w);
+      hi = hi.cwiseMax(w);
+    }
+  }
+  if (!length_errors.empty()) {
+    const double n = static_cast<double>(length_errors.size());
+    const double mean = std::accumulate(length_errors.begin(), length_errors.end(), 0.0) / n;
+    double var = 0;
+    for (double e : length_errors) var += (e - mean) * (e - mean);
+    result.length_mean_error_mm = mean;
+    result.length_sd_mm = std::sqrt(var / std::max(n - 1.0, 1.0));
+  }
+  result.extent_mm = (hi - lo).cwiseMax(0.0);
+  result.coverage = std::min(1.0, result.extent_mm.prod() / std::pow(options.workspace_mm, 3));
+  double sum2 = 0;
+  int n = 0;
+  for (const auto& c : cam_res) {
+    for (double r : c) {
+      sum2 += r * r;
+      ++n;
+    }
+  }
+  result.bundle.final_rms_px = std::sqrt(sum2 / std::max(n, 1));
+  return result;
+}
+
+}  // namespace station::calib
