@@ -1,0 +1,536 @@
+// `calib` subcommands: argument parsing (CLI11), file loading, reports.
+#include "calib/commands.h"
+
+#include <fmt/core.h>
+
+#include <CLI/CLI.hpp>
+#include <cstdio>
+#include <filesystem>
+#include <functional>
+#include <optional>
+#include <sstream>
+#include <string>
+#include <vector>
+
+#include "calib/card.h"
+#include "calib/frame_calibration.h"
+#include "calib/intrinsics_calibration.h"
+#include "calib/point_registration.h"
+#include "calib/wand_calibration.h"
+#include "core/files.h"
+#include "core/io/file_io.h"
+#include "core/protocol.h"
+
+namespace station::calib {
+namespace {
+
+using core::Result;
+using core::Status;
+
+// The report goes to stdout; progress and errors to stderr so that the
+// report can be piped on its own.
+void Out(const std::string& line) { std::fprintf(stdout, "%s\n", line.c_str()); }
+void Progress(const std::string& line) { std::fprintf(stderr, "  ... %s\n", line.c_str()); }
+
+// Prints the summary lines of the card and writes output + card. The output
+// is written first: a card never describes a file that is not there.
+Status WriteOutputs(const std::filesystem::path& output, const std::string& contents,
+                    CalibrationCard card) {
+  STATION_RETURN_IF_ERROR(core::WriteFileAtomic(output, contents));
+  card.output = output.string();
+  card.created_utc = NowUtcIso8601();
+  STATION_RETURN_IF_ERROR(WriteCard(card));
+  Out(fmt::format("wrote {} and {}", output.string(), CardPathFor(output).string()));
+  return core::OkStatus();
+}
+
+// Fails before any work when the output could not be written anyway.
+Status CheckOutputFolder(const std::filesystem::path& output) {
+  const std::filesystem::path dir = output.has_parent_path() ? output.parent_path() : ".";
+  std::error_code ec;
+  if (!std::filesystem::is_directory(dir, ec)) {
+    return core::Fail("cannot write '" + output.string() + "': folder '" + dir.string() +
+                      "' does not exist");
+  }
+  return core::OkStatus();
+}
+
+void AddInput(CalibrationCard& card, const std::string& role, const std::string& path) {
+  card.inputs.push_back({role, path, Sha256OfFile(path)});
+}
+
+void Emit(CalibrationCard& card, const std::string& line) {
+  Out(line);
+  card.summary.push_back(line);
+}
+
+// ---- calib frame ----
+struct FrameArgs {
+  std::string frame;
+  std::vector<std::string> obs;
+  std::vector<std::string> intrinsics;
+  std::string output;
+  FrameCalibrationOptions options;
+};
+
+Status RunFrame(const FrameArgs& args) {
+  STATION_RETURN_IF_ERROR(CheckOutputFolder(args.output));
+  auto frame = core::LoadPointSet(args.frame);
+  if (!frame.ok()) return frame.error();
+  std::vector<core::PointObservations> observations;
+  for (const auto& path : args.obs) {
+    auto obs = core::LoadPointObservations(path);
+    if (!obs.ok()) return obs.error();
+    observations.push_back(std::move(*obs));
+  }
+  std::vector<core::CameraIntrinsicsFile> intrinsics;
+  for (const auto& path : args.intrinsics) {
+    auto in = core::LoadCameraIntrinsics(path);
+    if (!in.ok()) return in.error();
+    intrinsics.push_back(std::move(*in));
+  }
+  if (!intrinsics.empty() && intrinsics.size() != observations.size()) {
+    return core::Fail(std::to_string(observations.size()) + " --obs files but " +
+                      std::to_string(intrinsics.size()) +
+                      " --intrinsics files: give one per camera or none");
+  }
+  FrameCalibrationOptions options = args.options;
+  options.progress = Progress;
+  auto result = CalibrateFromFrame(*frame, observations, intrinsics, options);
+  if (!result.ok()) return result.error();
+
+  CalibrationCard card;
+  card.command = "frame";
+  AddInput(card, "frame", args.frame);
+  for (const auto& p : args.obs) AddInput(card, "obs", p);
+  for (const auto& p : args.intrinsics) AddInput(card, "intrinsics", p);
+  Emit(card, fmt::format("calib frame: {} cameras, {} frame points, {}", result->cameras.size(),
+                         frame->points.size(),
+                         result->used_intrinsics ? "intrinsics + pose refinement (Huber)"
+                                                 : "DLT (no lens model)"));
+  bool pass = true;
+  for (const auto& cam : result->cameras) {
+    const bool ok = cam.rms_px <= options.max_rms_px;
+    pass = pass && ok;
+    card.cameras.push_back({cam.name, cam.rms_px, cam.points, options.max_rms_px, ok});
+    std::string line = fmt::format("camera {}: reprojection RMS {:.3f} px ({} points)", cam.name,
+                                   cam.rms_px, cam.points);
+    if (result->used_intrinsics) {
+      line += fmt::format(", refinement {} in {} iterations",
+                          cam.refinement.converged ? "converged" : "stopped",
+                          cam.refinement.iterations);
+    }
+    Emit(card, line);
+  }
+  if (result->point_errors.empty()) {
+    Emit(card, "frame point reconstruction error: not available (no point seen by 2 cameras)");
+  } else {
+    const bool ok = result->reconstruction_rms_mm <= options.max_reconstruction_rms_mm;
+    pass = pass && ok;
+    Emit(card,
+         fmt::format("frame point reconstruction error: RMS {:.3f} mm, max {:.3f} mm ({} points)",
+                     result->reconstruction_rms_mm, result->reconstruction_max_mm,
+                     result->point_errors.size()));
+    for (const auto& e : result->point_errors) {
+      Emit(card, fmt::format("  point {}: {:.3f} mm ({} cameras)", e.id, e.error_mm, e.views));
+    }
+    card.metrics["reconstruction_rms_mm"] = result->reconstruction_rms_mm;
+    card.metrics["reconstruction_max_mm"] = result->reconstruction_max_mm;
+  }
+  card.thresholds["max_rms_px"] = options.max_rms_px;
+  card.thresholds["max_reconstruction_rms_mm"] = options.max_reconstruction_rms_mm;
+  card.pass = pass;
+  Emit(card,
+       fmt::format("quality: {} (thresholds: RMS <= {} px, reconstruction RMS <= {} mm)",
+                   pass ? "PASS" : "FAIL", options.max_rms_px, options.max_reconstruction_rms_mm));
+  return WriteOutputs(args.output, core::EncodeCalibration(result->calibration), card);
+}
+
+// ---- calib register ----
+struct RegisterArgs {
+  std::string ct_points;
+  std::string world_points;
+  std::string output;
+  double max_fre_mm = 2.0;
+};
+
+Status RunRegister(const RegisterArgs& args) {
+  STATION_RETURN_IF_ERROR(CheckOutputFolder(args.output));
+  auto ct = core::LoadPointSet(args.ct_points);
+  if (!ct.ok()) return ct.error();
+  auto world = core::LoadPointSet(args.world_points);
+  if (!world.ok()) return world.error();
+  auto result = RegisterPointSets(*ct, *world);
+  if (!result.ok()) return result.error();
+  const core::Registration& reg = result->registration;
+
+  CalibrationCard card;
+  card.command = "register";
+  AddInput(card, "ct-points", args.ct_points);
+  AddInput(card, "world-points", args.world_points);
+  Emit(card,
+       fmt::format("calib register: {} points, FRE {:.3f} mm", reg.points.size(), reg.fre_mm));
+  double max_error = 0;
+  for (const auto& p : reg.points) {
+    Emit(card, fmt::format("  point {}: {:.3f} mm", p.id, p.error_mm));
+    max_error = std::max(max_error, p.error_mm);
+  }
+  Emit(card,
+       fmt::format("estimated FLE {:.3f} mm; predicted TRE {:.3f} mm at the fiducials' centroid, "
+                   "up to {:.3f} mm at a fiducial (Fitzpatrick et al. 1998)",
+                   result->fle_estimate_mm, result->predicted_tre_centroid_mm,
+                   result->predicted_tre_max_mm));
+  card.metrics["fre_mm"] = reg.fre_mm;
+  card.metrics["max_point_error_mm"] = max_error;
+  card.metrics["fle_estimate_mm"] = result->fle_estimate_mm;
+  card.metrics["predicted_tre_centroid_mm"] = result->predicted_tre_centroid_mm;
+  card.thresholds["max_fre_mm"] = args.max_fre_mm;
+  card.pass = reg.fre_mm <= args.max_fre_mm;
+  Emit(card, fmt::format("quality: {} (threshold: FRE <= {} mm)", card.pass ? "PASS" : "FAIL",
+                         args.max_fre_mm));
+  return WriteOutputs(args.output, core::EncodeRegistration(reg), card);
+}
+
+// ---- calib intrinsics ----
+struct IntrinsicsArgs {
+  std::string images;
+  std::string board = "9x6";
+  double square_mm = 25.0;
+  std::string camera;
+  std::string output;
+  double max_rms_px = 1.0;
+  ChessboardOptions options;
+};
+
+Status ParseBoard(const std::string& text, ChessboardOptions* options) {
+  const auto x = text.find('x');
+  try {
+    if (x == std::string::npos) throw std::invalid_argument("no x");
+    size_t used_cols = 0, used_rows = 0;
+    options->cols = std::stoi(text.substr(0, x), &used_cols);
+    options->rows = std::stoi(text.substr(x + 1), &used_rows);
+    if (used_cols != x || used_rows != text.size() - x - 1) throw std::invalid_argument("junk");
+  } catch (const std::exception&) {
+    return core::Fail("--board '" + text + "': expected COLSxROWS inner corners, e.g. 9x6");
+  }
+  return core::OkStatus();
+}
+
+Status RunIntrinsics(const IntrinsicsArgs& args) {
+  STATION_RETURN_IF_ERROR(CheckOutputFolder(args.output));
+  ChessboardOptions options = args.options;
+  STATION_RETURN_IF_ERROR(ParseBoard(args.board, &options));
+  options.square_mm = args.square_mm;
+  options.progress = Progress;
+  if (args.camera.empty() || args.camera.size() > 64)
+    return core::Fail("--camera must be 1 to 64 characters");
+  const std::vector<std::string> paths = ExpandGlob(args.images);
+  if (paths.empty()) return core::Fail("no images match '" + args.images + "'");
+  auto result = CalibrateIntrinsicsFromImages(paths, args.camera, options);
+  if (!result.ok()) return result.error();
+
+  CalibrationCard card;
+  card.command = "intrinsics";
+  for (const auto& p : paths) AddInput(card, "image", p);
+  const core::Intrinsics& in = result->camera.intrinsics;
+  const core::Distortion& d = in.distortion;
+  Emit(card,
+       fmt::format("calib intrinsics: camera {}, {}x{} board, {} mm squares, {} of {} images used",
+                   args.camera, options.cols, options.rows, options.square_mm, result->views.size(),
+                   paths.size()));
+  for (const auto& im : result->images) {
+    Emit(card, im.used ? fmt::format("  {}: {:.3f} px (edge width {:.2f} px)", im.source, im.rms_px,
+                                     im.edge_width_px)
+                       : fmt::format("  {}: rejected, {}", im.source, im.reason));
+  }
+  Emit(card, fmt::format("K: fx {:.2f} fy {:.2f} cx {:.2f} cy {:.2f} ({}x{} px)", in.K(0, 0),
+                         in.K(1, 1), in.K(0, 2), in.K(1, 2), in.width, in.height));
+  Emit(card, fmt::format("dist: k1 {:.5f} k2 {:.5f} p1 {:.5f} p2 {:.5f} k3 {:.5f}", d.k1, d.k2,
+                         d.p1, d.p2, d.k3));
+  const bool pass = result->rms_px <= args.max_rms_px;
+  card.cameras.push_back(
+      {args.camera, result->rms_px, static_cast<int>(result->views.size()), args.max_rms_px, pass});
+  card.metrics["rms_px"] = result->rms_px;
+  card.metrics["images_used"] = static_cast<double>(result->views.size());
+  card.metrics["images_rejected"] = static_cast<double>(paths.size() - result->views.size());
+  card.thresholds["max_rms_px"] = args.max_rms_px;
+  card.pass = pass;
+  Emit(card,
+       fmt::format("camera {}: reprojection RMS {:.3f} px; quality: {} (threshold: RMS <= {} px)",
+                   args.camera, result->rms_px, pass ? "PASS" : "FAIL", args.max_rms_px));
+  return WriteOutputs(args.output, core::EncodeCameraIntrinsics(result->camera), card);
+}
+
+// ---- calib wand ----
+struct WandArgs {
+  std::string recording;
+  double wand_length_mm = 0;
+  std::string wand_ids = "1,2";
+  std::vector<std::string> intrinsics;
+  std::string frame;
+  std::vector<std::string> obs;
+  std::string output;
+  WandOptions options;
+};
+
+// Reads a `.jsonl` recording: one agent frame message per line; other
+// message types are skipped, a malformed line is an error naming it.
+Result<std::vector<core::FrameMessage>> LoadRecording(const std::string& path) {
+  auto text = core::ReadTextFile(path);
+  if (!text.ok()) return text.error();
+  std::vector<core::FrameMessage> frames;
+  std::istringstream in(*text);
+  int line_no = 0;
+  for (std::string line; std::getline(in, line);) {
+    ++line_no;
+    if (line.find_first_not_of(" \t\r") == std::string::npos) continue;
+    auto msg = core::ParseAgentMessage(line);
+    if (!msg.ok())
+      return core::Fail(path + ":" + std::to_string(line_no) + ": " + msg.error().message);
+    if (auto* f = std::get_if<core::FrameMessage>(&*msg)) frames.push_back(std::move(*f));
+  }
+  return frames;
+}
+
+Status RunWand(const WandArgs& args) {
+  STATION_RETURN_IF_ERROR(CheckOutputFolder(args.output));
+  WandOptions options = args.options;
+  options.wand_length_mm = args.wand_length_mm;
+  options.progress = Progress;
+  {
+    const auto comma = args.wand_ids.find(',');
+    try {
+      if (comma == std::string::npos) throw std::invalid_argument("no comma");
+      options.id_a = std::stoi(args.wand_ids.substr(0, comma));
+      options.id_b = std::stoi(args.wand_ids.substr(comma + 1));
+    } catch (const std::exception&) {
+      return core::Fail("--wand-ids '" + args.wand_ids + "': expected two marker ids, e.g. 1,2");
+    }
+  }
+  STATION_RETURN_IF_ERROR(options.Validate());
+  std::vector<core::CameraIntrinsicsFile> intrinsics;
+  std::vector<std::string> names;
+  for (const auto& path : args.intrinsics) {
+    auto in = core::LoadCameraIntrinsics(path);
+    if (!in.ok()) return in.error();
+    names.push_back(in->name);
+    intrinsics.push_back(std::move(*in));
+  }
+  if (intrinsics.size() < 2)
+    return core::Fail("wand calibration needs --intrinsics for at least 2 cameras");
+  std::optional<WorldFrameInput> world;
+  if (!args.frame.empty() || !args.obs.empty()) {
+    if (args.frame.empty() || args.obs.empty()) return core::Fail("--frame and --obs go together");
+    auto frame = core::LoadPointSet(args.frame);
+    if (!frame.ok()) return frame.error();
+    world = WorldFrameInput{*frame, {}};
+    for (const auto& path : args.obs) {
+      auto obs = core::LoadPointObservations(path);
+      if (!obs.ok()) return obs.error();
+      world->observations.push_back(std::move(*obs));
+    }
+  }
+  auto frames = LoadRecording(args.recording);
+  if (!frames.ok()) return frames.error();
+  Progress(args.recording + ": " + std::to_string(frames->size()) + " frame messages");
+  auto samples = PairWandSamples(*frames, names, options);
+  if (!samples.ok()) return samples.error();
+  Progress(std::to_string(samples->size()) + " capture instants with the wand in >= 2 cameras");
+  auto result = CalibrateWand(*samples, intrinsics, options, world);
+  if (!result.ok()) return result.error();
+
+  CalibrationCard card;
+  card.command = "wand";
+  AddInput(card, "recording", args.recording);
+  for (const auto& p : args.intrinsics) AddInput(card, "intrinsics", p);
+  if (world) {
+    AddInput(card, "frame", args.frame);
+    for (const auto& p : args.obs) AddInput(card, "obs", p);
+  }
+  Emit(card,
+       fmt::format(
+           "calib wand: {} cameras, {} samples, wand {} mm (ids {},{}), {} outlier observations "
+           "rejected, bundle adjustment {} ({} iterations, RMS {:.3f} -> {:.3f} px)",
+           intrinsics.size(), result->samples, options.wand_length_mm, options.id_a, options.id_b,
+           result->rejected_observations, result->bundle.converged ? "converged" : "stopped",
+           result->bundle.iterations, result->bundle.initial_rms_px, result->bundle.final_rms_px));
+  bool pass = true;
+  for (const auto& cam : result->cameras) {
+    const bool ok = cam.rms_px <= options.max_rms_px;
+    pass = pass && ok;
+    card.cameras.push_back({cam.name, cam.rms_px, cam.observations, options.max_rms_px, ok});
+    Emit(card, fmt::format("camera {}: reprojection RMS {:.3f} px ({} observations)", cam.name,
+                           cam.rms_px, cam.observations));
+  }
+  const bool length_ok = result->length_sd_mm <= options.max_length_sd_mm;
+  const bool coverage_ok = result->coverage >= options.min_coverage;
+  pass = pass && length_ok && coverage_ok;
+  Emit(card, fmt::format("wand length error: mean {:+.3f} mm, SD {:.3f} mm",
+                         result->length_mean_error_mm, result->length_sd_mm));
+  Emit(card,
+       fmt::format(
+           "volume coverage: {:.0f} x {:.0f} x {:.0f} mm bounding box, {:.0f}% of a {} mm cube",
+           result->extent_mm.x(), result->extent_mm.y(), result->extent_mm.z(),
+           100.0 * result->coverage, options.workspace_mm));
+  if (result->world_from_frame) {
+    Emit(card,
+         fmt::format(
+             "world frame from the calibration frame: alignment RMS {:.3f} mm, frame/wand scale "
+             "{:.5f}",
+             result->frame_alignment_rms_mm, result->frame_scale));
+    card.metrics["frame_alignment_rms_mm"] = result->frame_alignment_rms_mm;
+    card.metrics["frame_scale"] = result->frame_scale;
+  } else {
+    Emit(card, "world frame: camera " + intrinsics.front().name);
+  }
+  card.metrics["samples"] = result->samples;
+  card.metrics["length_mean_error_mm"] = result->length_mean_error_mm;
+  card.metrics["length_sd_mm"] = result->length_sd_mm;
+  card.metrics["coverage"] = result->coverage;
+  card.metrics["bundle_final_rms_px"] = result->bundle.final_rms_px;
+  card.thresholds["max_rms_px"] = options.max_rms_px;
+  card.thresholds["max_length_sd_mm"] = options.max_length_sd_mm;
+  card.thresholds["min_coverage"] = options.min_coverage;
+  card.pass = pass;
+  Emit(card, fmt::format(
+                 "quality: {} (thresholds: RMS <= {} px, length SD <= {} mm, coverage >= {:.0f}%)",
+                 pass ? "PASS" : "FAIL", options.max_rms_px, options.max_length_sd_mm,
+                 100.0 * options.min_coverage));
+  return WriteOutputs(args.output, core::EncodeCalibration(result->calibration), card);
+}
+
+}  // namespace
+
+int RunCalibCli(int argc, char** argv) {
+  CLI::App app{"calib: camera, tool and registration calibration for the training station"};
+  app.require_subcommand(1);
+
+  FrameArgs frame;
+  CLI::App* frame_cmd = app.add_subcommand("frame",
+                                           "calibrate each camera from the calibration frame (DLT, "
+                                           "or pose + refinement with intrinsics)");
+  frame_cmd->add_option("--frame", frame.frame, "frame.json: the frame points (world mm)")
+      ->required();
+  frame_cmd
+      ->add_option("--obs", frame.obs,
+                   "CAMERA.obs.json: one camera's pixels of the frame points (repeat)")
+      ->required();
+  frame_cmd->add_option("--intrinsics", frame.intrinsics,
+                        "CAMERA.cam.json: intrinsics, one per --obs camera");
+  frame_cmd->add_option("-o,--output", frame.output, "calibration.json to write")->required();
+  frame_cmd
+      ->add_option("--max-rms-px", frame.options.max_rms_px, "card threshold on each camera's RMS")
+      ->capture_default_str();
+  frame_cmd
+      ->add_option("--max-reconstruction-mm", frame.options.max_reconstruction_rms_mm,
+                   "card threshold on the frame points' reconstruction RMS")
+      ->capture_default_str();
+
+  RegisterArgs reg;
+  CLI::App* reg_cmd = app.add_subcommand(
+      "register", "paired-point registration of CT fiducials to their world positions");
+  reg_cmd->add_option("--ct-points", reg.ct_points, "points file in CT coordinates (LPS mm)")
+      ->required();
+  reg_cmd
+      ->add_option("--world-points", reg.world_points, "the same points in world coordinates (mm)")
+      ->required();
+  reg_cmd->add_option("-o,--output", reg.output, "registration.json to write")->required();
+  reg_cmd->add_option("--max-fre-mm", reg.max_fre_mm, "card threshold on the FRE")
+      ->capture_default_str();
+
+  IntrinsicsArgs intr;
+  CLI::App* intr_cmd = app.add_subcommand("intrinsics", "camera intrinsics from chessboard images");
+  intr_cmd->add_option("--images", intr.images, "glob of the images, quoted: 'DIR/*.png'")
+      ->required();
+  intr_cmd->add_option("--board", intr.board, "inner corners COLSxROWS, e.g. 9x6")->required();
+  intr_cmd->add_option("--square", intr.square_mm, "square size in mm")->required();
+  intr_cmd->add_option("--camera", intr.camera, "camera name (as in calibration.json)")->required();
+  intr_cmd->add_option("-o,--output", intr.output, "NAME.cam.json to write")->required();
+  intr_cmd->add_option("--max-rms-px", intr.max_rms_px, "card threshold on the RMS")
+      ->capture_default_str();
+  intr_cmd
+      ->add_option("--max-edge-width-px", intr.options.max_edge_width_px,
+                   "reject boards blurrier than this (cv::estimateChessboardSharpness)")
+      ->capture_default_str();
+  intr_cmd->add_flag("--fix-aspect-ratio", intr.options.fix_aspect_ratio,
+                     "keep fx/fy fixed (square pixels)");
+  intr_cmd->add_option("--min-images", intr.options.min_images, "fewest usable images")
+      ->capture_default_str();
+
+  WandArgs wand;
+  CLI::App* wand_cmd =
+      app.add_subcommand("wand", "camera poses from a two-marker wand waved through the volume");
+  wand_cmd->add_option("--recording", wand.recording, "wand.jsonl: agent frame messages")
+      ->required();
+  wand_cmd
+      ->add_option("--wand-length", wand.wand_length_mm, "distance between the wand's markers, mm")
+      ->required();
+  wand_cmd->add_option("--wand-ids", wand.wand_ids, "the wand's two marker ids")
+      ->capture_default_str();
+  wand_cmd
+      ->add_option("--intrinsics", wand.intrinsics,
+                   "CAMERA.cam.json per camera; the first is the reference")
+      ->required();
+  wand_cmd->add_option("--frame", wand.frame, "frame.json: sets the world frame (with --obs)");
+  wand_cmd->add_option("--obs", wand.obs, "CAMERA.obs.json of the frame points (repeat)");
+  wand_cmd->add_option("-o,--output", wand.output, "calibration.json to write")->required();
+  wand_cmd->add_flag("--refine-intrinsics", wand.options.refine_intrinsics,
+                     "also refine K and distortion");
+  wand_cmd->add_option("--min-samples", wand.options.min_samples, "fewest usable samples")
+      ->capture_default_str();
+  wand_cmd
+      ->add_option("--pair-tolerance-us", wand.options.pair_tolerance_us,
+                   "capture-time pairing tolerance (0: half the frame period)")
+      ->capture_default_str();
+  wand_cmd->add_option("--max-rms-px", wand.options.max_rms_px, "card threshold")
+      ->capture_default_str();
+  wand_cmd->add_option("--max-length-sd-mm", wand.options.max_length_sd_mm, "card threshold")
+      ->capture_default_str();
+  wand_cmd
+      ->add_option("--min-coverage", wand.options.min_coverage,
+                   "card threshold (fraction of the cube)")
+      ->capture_default_str();
+  wand_cmd->add_option("--workspace-mm", wand.options.workspace_mm, "edge of the workspace cube")
+      ->capture_default_str();
+
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::CallForHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::CallForAllHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::ParseError& e) {
+    std::fprintf(stderr, "calib: error: %s (try --help)\n", e.what());
+    return 1;
+  }
+
+  std::function<Status()> run;
+  std::string name;
+  if (frame_cmd->parsed()) {
+    name = "frame";
+    run = [&] { return RunFrame(frame); };
+  } else if (intr_cmd->parsed()) {
+    name = "intrinsics";
+    run = [&] { return RunIntrinsics(intr); };
+  } else if (wand_cmd->parsed()) {
+    name = "wand";
+    run = [&] { return RunWand(wand); };
+  } else if (reg_cmd->parsed()) {
+    name = "register";
+    run = [&] { return RunRegister(reg); };
+  }
+  try {
+    const Status status = run();
+    if (!status.ok()) {
+      std::fprintf(stderr, "calib %s: error: %s\n", name.c_str(), status.error().message.c_str());
+      return 1;
+    }
+  } catch (const std::exception& e) {
+    // A broken precondition is a bug, but the user still gets one line.
+    std::fprintf(stderr, "calib %s: internal error: %s\n", name.c_str(), e.what());
+    return 1;
+  }
+  return 0;
+}
+
+}  // namespace station::calib
