@@ -1,0 +1,85 @@
+// One-pass colour-marker segmentation: label every pixel for all marker
+// colours with a lookup table, find connected components on run-lengths,
+// filter them by area and shape, and measure a sub-pixel centroid per marker.
+#pragma once
+
+#include <memory>
+#include <mutex>
+#include <string>
+#include <vector>
+
+#include <opencv2/core.hpp>
+
+#include "core/protocol.h"
+#include "core/result.h"
+#include "pi-agent/color_lut.h"
+#include "pi-agent/marker_config.h"
+
+namespace station::agent {
+
+struct SegmentOptions {
+  // Label only every coarse_step-th pixel of every coarse_step-th row first,
+  // then label fully only around what was found. 1 labels every pixel. A
+  // blob narrower than coarse_step pixels may be missed, far below any
+  // marker's min_area.
+  int coarse_step = 2;
+  // Two plausible blobs of one colour make that marker ambiguous (nothing is
+  // reported) unless the second is smaller than this fraction of the first.
+  double ambiguity_ratio = 0.4;
+  // Pixels around a blob used for the sub-pixel edge estimate (>= 2).
+  int margin_px = 3;
+
+  core::Status Validate() const;
+};
+
+// Why a blob was not reported.
+enum class BlobVerdict { kAccepted, kTooSmall, kTooLarge, kNotRound, kElongated, kAmbiguous, kOutranked };
+const char* ToString(BlobVerdict verdict);
+
+// One connected blob of one marker colour. Pixel coordinates follow OpenCV
+// (origin at the centre of the top-left pixel).
+struct Blob {
+  int id = 0;                // marker id of the colour
+  cv::Rect bbox;             // of the labelled pixels
+  double pixel_count = 0;    // labelled pixels
+  double area_px = 0;        // sub-pixel area (sum of edge coverage weights)
+  double u = 0, v = 0;       // sub-pixel centroid (only for kAccepted, kAmbiguous, kOutranked)
+  double circularity = 0;    // 1 - |blob xor moment ellipse| / pixel_count; 1 for a disc
+  double aspect = 0;         // minor / major axis of the moment ellipse
+  BlobVerdict verdict = BlobVerdict::kAccepted;
+};
+
+struct Segmentation {
+  std::vector<core::MarkerObservation> markers;  // accepted, by ascending id
+  std::vector<Blob> blobs;                        // every blob at least min_area/4, for previews and tests
+};
+
+// Segments one 8-bit BGR frame (CV_8UC3) with a fixed table. Pure; safe to
+// call from many threads on one table.
+Segmentation SegmentFrame(const cv::Mat& bgr, const ColorLut& lut, const SegmentOptions& options = {});
+
+// Holds the current table; the server's `config` message swaps it while the
+// capture thread segments. Segment() and UpdateConfig() are thread-safe.
+class Segmenter {
+ public:
+  explicit Segmenter(const MarkerConfig& config, SegmentOptions options = {});
+
+  Segmentation Segment(const cv::Mat& bgr) const;
+  // Builds a new table off the lock and swaps it in; a frame being segmented
+  // keeps the table it started with.
+  core::Status UpdateConfig(const MarkerConfig& config);
+  MarkerConfig config() const;
+
+ private:
+  std::shared_ptr<const ColorLut> Current() const;
+
+  SegmentOptions options_;
+  mutable std::mutex mutex_;
+  std::shared_ptr<const ColorLut> lut_;
+};
+
+// Draws blobs (green circle: accepted, red box: rejected, with ids) onto a
+// copy of `bgr` for the preview.
+cv::Mat DrawSegmentation(const cv::Mat& bgr, const Segmentation& segmentation, const MarkerConfig& config);
+
+}  // namespace station::agent

@@ -1,0 +1,344 @@
+// Ray-cast rendering of spheres through the distorted camera model.
+#include "pi-agent/synthetic_scene.h"
+
+#include <algorithm>
+#include <cmath>
+#include <random>
+
+#include <Eigen/Geometry>
+#include <opencv2/imgproc.hpp>
+
+namespace station::agent {
+namespace {
+
+constexpr int kNoiseMargin = 64;
+
+struct CameraSphere {
+  const Sphere* sphere;
+  Eigen::Vector3d centre;  // camera frame
+  cv::Rect bbox;
+  int truth_index = -1;
+};
+
+// Nearest hit of the unit ray d (from the camera centre) with a sphere;
+// returns the ray parameter or -1. |d| = 1, so t^2 - 2 t (d.c) + |c|^2 - R^2 = 0.
+double Intersect(const Eigen::Vector3d& d, const Eigen::Vector3d& c, double radius) {
+  const double b = d.dot(c);
+  const double disc = b * b - c.squaredNorm() + radius * radius;
+  if (disc < 0) return -1;
+  const double t = b - std::sqrt(disc);
+  return t > 0 ? t : -1;
+}
+
+}  // namespace
+
+cv::Vec3b MarkerColour(int id) {
+  switch (id) {
+    case 1: return {40, 200, 40};   // green, hue 60
+    case 2: return {30, 200, 210};  // yellow, hue 28
+    case 3: return {210, 60, 30};   // blue, hue 115
+    case 4: return {40, 30, 210};   // red, hue 178
+    default: return {128, 128, 128};
+  }
+}
+
+core::Camera DefaultSimCamera(int width, int height) {
+  core::Intrinsics in;
+  in.width = width;
+  in.height = height;
+  const double f = 1000.0 * width / 1280.0;
+  in.K << f, 0, (width - 1) / 2.0 + 3.5, 0, f, (height - 1) / 2.0 - 2.5, 0, 0, 1;
+  in.distortion = {-0.12, 0.05, 0.0005, -0.0003, 0.0};
+  return core::Camera::FromModel("left", in, core::RigidTransform::Identity());
+}
+
+SceneRenderer::SceneRenderer(core::Camera camera, SceneOptions options)
+    : camera_(std::move(camera)), options_(options) {
+  STATION_CHECK(camera_.has_model(), "the synthetic scene needs a camera with intrinsics (not DLT only)");
+  const int w = camera_.width(), h = camera_.height();
+  std::mt19937_64 rng(options_.seed);
+  std::uniform_real_distribution<double> uni(0.0, 1.0);
+  // Dark background with a vertical gradient, as the thesis' black-painted
+  // rig and cloth (section 4.3).
+  background_.create(h, w, CV_8UC3);
+  for (int y = 0; y < h; ++y) {
+    const auto g = static_cast<uint8_t>(14 + 16.0 * y / std::max(1, h - 1));
+    background_.row(y).setTo(cv::Scalar(g + 2, g, g));
+  }
+  const double scale = w / 640.0;
+  // Clutter: dim or unsaturated shapes (cables, cloth folds, a hand in shadow).
+  for (int i = 0; i < options_.clutter; ++i) {
+    const cv::Point p(static_cast<int>(uni(rng) * w), static_cast<int>(uni(rng) * h));
+    const bool grey = uni(rng) < 0.5;
+    const double level = grey ? 40 + 80 * uni(rng) : 20 + 20 * uni(rng);
+    cv::Scalar colour = grey ? cv::Scalar(level, level * 0.95, level * 1.05)
+                             : cv::Scalar(level * uni(rng), level * uni(rng), level * uni(rng));
+    const int kind = static_cast<int>(uni(rng) * 3);
+    const int size = static_cast<int>((10 + 60 * uni(rng)) * scale);
+    if (kind == 0) {
+      cv::rectangle(background_, p, p + cv::Point(size, size / 2), colour, cv::FILLED, cv::LINE_AA);
+    } else if (kind == 1) {
+      cv::line(background_, p, p + cv::Point(size * 2, size / 3), colour, std::max(1, size / 8), cv::LINE_AA);
+    } else {
+      cv::circle(background_, p, size / 2, colour, cv::FILLED, cv::LINE_AA);
+    }
+  }
+  // Decoys: saturated marker hues in shapes no sphere makes (bars, rings,
+  // crosses, squares), to test that shape filters reject them.
+  for (int i = 0; i < options_.decoys; ++i) {
+    const int id = 1 + i % 4;
+    const cv::Vec3b c = MarkerColour(id);
+    const cv::Scalar colour(c[0], c[1], c[2]);
+    const cv::Point p(static_cast<int>((0.1 + 0.8 * uni(rng)) * w), static_cast<int>((0.1 + 0.8 * uni(rng)) * h));
+    const int size = static_cast<int>((12 + 14 * uni(rng)) * scale);
+    switch ((i / 4) % 4) {
+      case 0: {  // a bar at a random angle
+        const double a = uni(rng) * CV_PI;
+        const cv::Point d(static_cast<int>(2 * size * std::cos(a)), static_cast<int>(2 * size * std::sin(a)));
+        cv::line(background_, p - d, p + d, colour, std::max(3, size / 3), cv::LINE_AA);
+        break;
+      }
+      case 1:  // a ring
+        cv::circle(background_, p, size, colour, std::max(2, size / 4), cv::LINE_AA);
+        break;
+      case 2:  // a cross
+        cv::line(background_, p - cv::Point(size, 0), p + cv::Point(size, 0), colour, std::max(3, size / 3), cv::LINE_AA);
+        cv::line(background_, p - cv::Point(0, size), p + cv::Point(0, size), colour, std::max(3, size / 3), cv::LINE_AA);
+        break;
+      default: {  // a rotated square
+        const cv::RotatedRect r(p, cv::Size2f(static_cast<float>(1.6 * size), static_cast<float>(1.6 * size)),
+                                static_cast<float>(uni(rng) * 90));
+        cv::Point2f v[4];
+        r.points(v);
+        std::vector<cv::Point> poly(v, v + 4);
+        cv::fillConvexPoly(background_, poly, colour, cv::LINE_AA);
+        break;
+      }
+    }
+  }
+  noise_.create(h + kNoiseMargin, w + kNoiseMargin, CV_16SC3);
+  cv::RNG cv_rng(options_.seed * 7919 + 17);
+  cv_rng.fill(noise_, cv::RNG::NORMAL, cv::Scalar::all(0), cv::Scalar::all(options_.noise_sigma));
+}
+
+std::vector<Sphere> SceneRenderer::ToolSpheres(const core::ToolDefinition& tool,
+                                               const core::RigidTransform& world_from_tool, double diameter_mm) {
+  std::vector<Sphere> spheres;
+  for (const auto& [id, p] : tool.markers_in_tool) {
+    spheres.push_back({id, world_from_tool * p, diameter_mm / 2.0, MarkerColour(id)});
+  }
+  return spheres;
+}
+
+cv::Mat SceneRenderer::Render(const std::vector<Sphere>& spheres, double light_gain, int noise_offset_x,
+                              int noise_offset_y, std::vector<MarkerTruth>* truth,
+                              const core::RigidTransform* world_from_tool) const {
+  const int w = camera_.width(), h = camera_.height();
+  cv::Mat img;
+  background_.convertTo(img, CV_8UC3, light_gain);
+  const core::Intrinsics& in = camera_.intrinsics();
+  const core::RigidTransform& camera_from_world = camera_.camera_from_world();
+  const double f = in.K(0, 0);
+
+  if (options_.draw_shaft && world_from_tool != nullptr) {
+    // The shaft runs along the tool's y axis from the tip, in the marker
+    // plane's back (z = 0); drawn first so the markers cover it.
+    const auto a = camera_.Project(*world_from_tool * Eigen::Vector3d(0, 0, 0));
+    const auto b = camera_.Project(*world_from_tool * Eigen::Vector3d(0, 270, 0));
+    const Eigen::Vector3d mid = camera_from_world * (*world_from_tool * Eigen::Vector3d(0, 135, 0));
+    if (a && b && mid.z() > 1) {
+      const int thick = std::max(1, static_cast<int>(std::lround(f * 4.0 / mid.z())));
+      const double g = 60 * light_gain;
+      cv::line(img, cv::Point(cvRound(a->x()), cvRound(a->y())), cv::Point(cvRound(b->x()), cvRound(b->y())),
+               cv::Scalar(g, g, g * 1.05), thick, cv::LINE_AA);
+    }
+  }
+
+  std::vector<CameraSphere> cams;
+  if (truth) truth->clear();
+  const cv::Rect image(0, 0, w, h);
+  for (const Sphere& s : spheres) {
+    CameraSphere cs{&s, camera_from_world * s.centre_in_world, {}, -1};
+    const double dist = cs.centre.norm();
+    if (cs.centre.z() <= s.radius_mm || dist <= s.radius_mm * 1.01) continue;
+    const auto c = camera_.Project(s.centre_in_world);
+    if (!c) continue;
+    // Angular radius asin(R/|c|), mapped to pixels with margin for the
+    // off-axis stretch and the local distortion scale.
+    const double r_px = f * std::tan(std::asin(s.radius_mm / dist)) * 1.6 + 4;
+    cs.bbox = cv::Rect(cv::Point(static_cast<int>(std::floor(c->x() - r_px)), static_cast<int>(std::floor(c->y() - r_px))),
+                       cv::Point(static_cast<int>(std::ceil(c->x() + r_px)) + 1, static_cast<int>(std::ceil(c->y() + r_px)) + 1));
+    if (truth && s.id != 0) {
+      cs.truth_index = static_cast<int>(truth->size());
+      MarkerTruth t;
+      t.id = s.id;
+      t.centre_projection = *c;
+      t.in_image = (cs.bbox & image) == cs.bbox;
+      truth->push_back(t);
+    }
+    cs.bbox &= image;
+    cams.push_back(cs);
+  }
+  // Light from near the camera (a ring light), slightly above and left.
+  const Eigen::Vector3d to_light = Eigen::Vector3d(-0.25, -0.35, -1.0).normalized();
+  const int ss = std::max(1, options_.supersample);
+  std::vector<double> full_area(truth ? truth->size() : 0, 0), vis_area(full_area.size(), 0);
+  std::vector<double> sum_u(full_area.size(), 0), sum_v(full_area.size(), 0);
+  std::vector<char> done_pixel;
+
+  // Ray of a (sub)pixel: undistort to normalised coordinates, normalise.
+  const auto ray = [&](double u, double v, Eigen::Vector3d* d) {
+    auto n = in.UndistortToNormalised(Eigen::Vector2d(u, v));
+    if (!n.ok()) return false;
+    *d = Eigen::Vector3d(n->x(), n->y(), 1.0).normalized();
+    return true;
+  };
+
+  for (size_t k = 0; k < cams.size(); ++k) {
+    const cv::Rect& box = cams[k].bbox;
+    for (int y = box.y; y < box.y + box.height; ++y) {
+      cv::Vec3b* row = img.ptr<cv::Vec3b>(y);
+      for (int x = box.x; x < box.x + box.width; ++x) {
+        // A pixel is shaded once, by the first sphere whose box holds it;
+        // that pass considers every sphere, so overlaps are depth-tested.
+        bool owned_earlier = false;
+        for (size_t j = 0; j < k && !owned_earlier; ++j) owned_earlier = cams[j].bbox.contains(cv::Point(x, y));
+        if (owned_earlier) continue;
+        Eigen::Vector3d d;
+        if (!ray(x, y, &d)) continue;
+        // Edge test at the pixel centre: is any sphere's silhouette within
+        // ~2 pixels (angle 2/f)? If not, one sample decides the pixel.
+        bool edge = false;
+        for (const auto& cs : cams) {
+          if (!cs.bbox.contains(cv::Point(x, y))) continue;
+          const double along = d.dot(cs.centre);
+          const double off = std::sqrt(std::max(0.0, cs.centre.squaredNorm() - along * along));
+          if (std::abs(off - cs.sphere->radius_mm) < 2.5 * along / f) edge = true;
+        }
+        const int n_side = edge ? ss : 1;
+        Eigen::Vector3d colour_sum = Eigen::Vector3d::Zero();
+        double covered = 0;
+        for (int sy = 0; sy < n_side; ++sy) {
+          for (int sx = 0; sx < n_side; ++sx) {
+            const double su = x + (sx + 0.5) / n_side - 0.5, sv = y + (sy + 0.5) / n_side - 0.5;
+            Eigen::Vector3d ds = d;
+            if (n_side > 1 && !ray(su, sv, &ds)) continue;
+            double best_t = -1;
+            const CameraSphere* best = nullptr;
+            for (const auto& cs : cams) {
+              const double t = Intersect(ds, cs.centre, cs.sphere->radius_mm);
+              if (t < 0) continue;
+              if (cs.truth_index >= 0) {
+                full_area[cs.truth_index] += 1.0 / (n_side * n_side);
+                sum_u[cs.truth_index] += su / (n_side * n_side);
+                sum_v[cs.truth_index] += sv / (n_side * n_side);
+              }
+              if (best == nullptr || t < best_t) {
+                best_t = t;
+                best = &cs;
+              }
+            }
+            if (best == nullptr) continue;
+            if (best->truth_index >= 0) vis_area[best->truth_index] += 1.0 / (n_side * n_side);
+            const Eigen::Vector3d normal = (best_t * ds - best->centre) / best->sphere->radius_mm;
+            const double shade = options_.ambient + options_.diffuse * std::max(0.0, normal.dot(to_light));
+            const cv::Vec3b c = best->sphere->bgr;
+            colour_sum += Eigen::Vector3d(c[0], c[1], c[2]) * shade * light_gain;
+            covered += 1;
+          }
+        }
+        if (covered == 0) continue;
+        const double alpha = covered / (n_side * n_side);
+        const Eigen::Vector3d fg = colour_sum / covered;
+        cv::Vec3b& px = row[x];
+        for (int ch = 0; ch < 3; ++ch) {
+          px[ch] = cv::saturate_cast<uint8_t>(alpha * fg[ch] + (1 - alpha) * px[ch]);
+        }
+      }
+    }
+  }
+  if (truth) {
+    for (size_t i = 0; i < truth->size(); ++i) {
+      MarkerTruth& t = (*truth)[i];
+      t.area_px = full_area[i];
+      t.radius_px = std::sqrt(full_area[i] / CV_PI);
+      t.visible_fraction = full_area[i] > 0 ? vis_area[i] / full_area[i] : 0;
+      if (full_area[i] > 0) {
+        t.u = sum_u[i] / full_area[i];
+        t.v = sum_v[i] / full_area[i];
+      }
+    }
+  }
+  if (options_.noise_sigma > 0) {
+    const int ox = ((noise_offset_x % kNoiseMargin) + kNoiseMargin) % kNoiseMargin;
+    const int oy = ((noise_offset_y % kNoiseMargin) + kNoiseMargin) % kNoiseMargin;
+    cv::Mat noisy;
+    cv::add(img, noise_(cv::Rect(ox, oy, w, h)), noisy, cv::noArray(), CV_8UC3);
+    return noisy;
+  }
+  return img;
+}
+
+ProbePath::ProbePath(const core::Camera& camera, PathKind kind, double distance_mm, uint64_t seed,
+                     const core::ToolDefinition& tool)
+    : kind_(kind), distance_mm_(distance_mm) {
+  world_from_camera_ = camera.has_model() ? camera.camera_from_world().Inverse() : core::RigidTransform::Identity();
+  Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+  for (const auto& [id, p] : tool.markers_in_tool) sum += p;
+  markers_centroid_in_tool_ = tool.markers_in_tool.empty() ? sum : Eigen::Vector3d(sum / tool.markers_in_tool.size());
+  // Half the field of view at the working distance.
+  double fx = 1000, fy = 1000;
+  if (camera.has_model()) {
+    fx = camera.intrinsics().K(0, 0);
+    fy = camera.intrinsics().K(1, 1);
+  }
+  half_width_mm_ = distance_mm * camera.width() / (2 * fx);
+  half_height_mm_ = distance_mm * camera.height() / (2 * fy);
+  std::mt19937_64 rng(seed);
+  std::uniform_real_distribution<double> uni(0.0, 1.0);
+  for (int i = 0; i < 6; ++i) {
+    freq_[i] = 0.05 + 0.2 * uni(rng);
+    phase_[i] = 2 * CV_PI * uni(rng);
+  }
+}
+
+core::RigidTransform ProbePath::WorldFromTool(double t_s) const {
+  // Camera axes: x right, y down, z forward. At rest the tool's marker plane
+  // (normal +z_tool) faces the camera and its shaft points up in the image.
+  Eigen::Matrix3d camera_from_tool_rest;
+  camera_from_tool_rest << 1, 0, 0, 0, -1, 0, 0, 0, -1;
+  Eigen::Vector3d offset = Eigen::Vector3d::Zero();
+  double yaw = 0.15, pitch = -0.1, roll = 0.05;  // radians; a fixed tilt for kStatic
+  // The probe spans ~150 mm, so only part of the field is free to move in.
+  const double ax = std::max(0.0, 0.5 * half_width_mm_ - 60), ay = std::max(0.0, 0.5 * half_height_mm_ - 70);
+  const double w = 2 * CV_PI / 8.0;  // one figure of eight per 8 s
+  switch (kind_) {
+    case PathKind::kFigure8:
+      offset = Eigen::Vector3d(ax * std::sin(w * t_s), ay * std::sin(2 * w * t_s), 0.08 * distance_mm_ * std::sin(0.5 * w * t_s));
+      yaw = 0.35 * std::sin(w * t_s + 0.3);
+      pitch = 0.25 * std::sin(0.7 * w * t_s);
+      roll = 0.3 * std::sin(0.5 * w * t_s + 1.0);
+      break;
+    case PathKind::kRandom: {
+      const auto s = [&](int i, double amp) { return amp * std::sin(2 * CV_PI * freq_[i] * t_s + phase_[i]); };
+      offset = Eigen::Vector3d(s(0, ax), s(1, ay), s(2, 0.08 * distance_mm_));
+      yaw = s(3, 0.35);
+      pitch = s(4, 0.25);
+      roll = s(5, 0.3);
+      break;
+    }
+    case PathKind::kStatic:
+      break;
+  }
+  const Eigen::Matrix3d wobble = (Eigen::AngleAxisd(yaw, Eigen::Vector3d::UnitY()) *
+                                  Eigen::AngleAxisd(pitch, Eigen::Vector3d::UnitX()) *
+                                  Eigen::AngleAxisd(roll, Eigen::Vector3d::UnitZ()))
+                                     .toRotationMatrix();
+  const Eigen::Matrix3d camera_from_tool_r = wobble * camera_from_tool_rest;
+  const Eigen::Vector3d centroid_in_camera = Eigen::Vector3d(0, 0, distance_mm_) + offset;
+  const core::RigidTransform camera_from_tool{camera_from_tool_r,
+                                              centroid_in_camera - camera_from_tool_r * markers_centroid_in_tool_};
+  return world_from_camera_ * camera_from_tool;
+}
+
+}  // namespace station::agent

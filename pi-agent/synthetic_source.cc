@@ -1,0 +1,206 @@
+// `sim:` spec parsing and the synthetic frame source.
+#include "pi-agent/synthetic_source.h"
+
+#include <charconv>
+#include <cmath>
+#include <thread>
+
+#include <nlohmann/json.hpp>
+#include <spdlog/spdlog.h>
+
+#include "core/io/file_io.h"
+
+namespace station::agent {
+namespace {
+
+core::Result<double> ParseNumber(const std::string& key, const std::string& value, double min, double max) {
+  double out = 0;
+  const auto [end, ec] = std::from_chars(value.data(), value.data() + value.size(), out);
+  if (ec != std::errc() || end != value.data() + value.size() || !(out >= min && out <= max)) {
+    return core::Fail("sim: " + key + ": expected a number in [" + std::to_string(min) + ", " + std::to_string(max) +
+                      "], got '" + value + "'");
+  }
+  return out;
+}
+
+core::Result<int64_t> ParseInt(const std::string& key, const std::string& value, int64_t min, int64_t max) {
+  int64_t out = 0;
+  const auto [end, ec] = std::from_chars(value.data(), value.data() + value.size(), out);
+  if (ec != std::errc() || end != value.data() + value.size() || out < min || out > max) {
+    return core::Fail("sim: " + key + ": expected an integer in [" + std::to_string(min) + ", " + std::to_string(max) +
+                      "], got '" + value + "'");
+  }
+  return out;
+}
+
+nlohmann::json TruthLine(int64_t index, int64_t capture_us, const std::string& camera,
+                         const core::RigidTransform& world_from_tool, const std::vector<MarkerTruth>& truth) {
+  nlohmann::json markers = nlohmann::json::array();
+  for (const auto& t : truth) {
+    markers.push_back({{"id", t.id},
+                       {"u", t.u},
+                       {"v", t.v},
+                       {"area", t.area_px},
+                       {"radius_px", t.radius_px},
+                       {"visible_fraction", t.visible_fraction},
+                       {"in_image", t.in_image},
+                       {"centre_projection", {t.centre_projection.x(), t.centre_projection.y()}}});
+  }
+  const Eigen::Quaterniond q = world_from_tool.Quaternion();
+  const Eigen::Vector3d& p = world_from_tool.translation;
+  return {{"seq", index},
+          {"capture_us", capture_us},
+          {"camera", camera},
+          {"world_from_tool", {{"rotation", {q.w(), q.x(), q.y(), q.z()}}, {"t", {p.x(), p.y(), p.z()}}}},
+          {"markers", markers}};
+}
+
+}  // namespace
+
+core::Result<SimSpec> ParseSimSpec(const std::string& text) {
+  if (text.rfind("sim:", 0) != 0) return core::Fail("sim: a synthetic source starts with 'sim:'");
+  SimSpec spec;
+  std::string rest = text.substr(4);
+  size_t pos = 0;
+  while (pos < rest.size()) {
+    size_t comma = rest.find(',', pos);
+    if (comma == std::string::npos) comma = rest.size();
+    const std::string item = rest.substr(pos, comma - pos);
+    pos = comma + 1;
+    if (item.empty()) continue;
+    const size_t eq = item.find('=');
+    if (eq == std::string::npos || eq == 0) return core::Fail("sim: expected key=value, got '" + item + "'");
+    const std::string key = item.substr(0, eq), value = item.substr(eq + 1);
+    if (key == "calibration") {
+      spec.calibration = value;
+    } else if (key == "camera") {
+      spec.camera = value;
+    } else if (key == "path") {
+      if (value == "figure8") spec.path = PathKind::kFigure8;
+      else if (value == "random") spec.path = PathKind::kRandom;
+      else if (value == "static") spec.path = PathKind::kStatic;
+      else return core::Fail("sim: path: expected figure8, random or static, got '" + value + "'");
+    } else if (key == "gt") {
+      spec.gt = value;
+    } else if (key == "seed") {
+      auto v = ParseInt(key, value, 0, INT64_MAX);
+      if (!v.ok()) return v.error();
+      spec.seed = static_cast<uint64_t>(*v);
+    } else if (key == "frames") {
+      auto v = ParseInt(key, value, 0, INT64_MAX);
+      if (!v.ok()) return v.error();
+      spec.frames = *v;
+    } else if (key == "width" || key == "height") {
+      auto v = ParseInt(key, value, 64, 8192);
+      if (!v.ok()) return v.error();
+      (key == "width" ? spec.width : spec.height) = static_cast<int>(*v);
+    } else if (key == "clutter" || key == "decoys") {
+      auto v = ParseInt(key, value, 0, 1000);
+      if (!v.ok()) return v.error();
+      (key == "clutter" ? spec.clutter : spec.decoys) = static_cast<int>(*v);
+    } else if (key == "fps") {
+      auto v = ParseNumber(key, value, 0.1, 1000);
+      if (!v.ok()) return v.error();
+      spec.fps = *v;
+    } else if (key == "noise") {
+      auto v = ParseNumber(key, value, 0, 64);
+      if (!v.ok()) return v.error();
+      spec.noise = *v;
+    } else if (key == "distance") {
+      auto v = ParseNumber(key, value, 50, 10000);
+      if (!v.ok()) return v.error();
+      spec.distance_mm = *v;
+    } else if (key == "light") {
+      auto v = ParseNumber(key, value, 0, 0.9);
+      if (!v.ok()) return v.error();
+      spec.light = *v;
+    } else {
+      return core::Fail("sim: unknown key '" + key +
+                        "' (known: calibration, camera, path, seed, fps, frames, noise, distance, width, height, "
+                        "clutter, decoys, light, gt)");
+    }
+  }
+  return spec;
+}
+
+core::Result<std::unique_ptr<SyntheticFrameSource>> SyntheticFrameSource::Create(const SimSpec& spec,
+                                                                                const SourceOptions& options) {
+  SimSpec s = spec;
+  if (s.camera.empty()) s.camera = options.camera;
+  core::Camera camera = DefaultSimCamera(s.width, s.height);
+  if (!s.calibration.empty()) {
+    auto calibration = core::LoadCalibration(s.calibration);
+    if (!calibration.ok()) return core::Fail("sim: " + calibration.error().message);
+    const core::Camera* found = calibration->Find(s.camera);
+    if (found == nullptr) {
+      return core::Fail("sim: calibration '" + s.calibration + "' has no camera named '" + s.camera + "'");
+    }
+    if (!found->has_model()) {
+      return core::Fail("sim: camera '" + s.camera + "' of '" + s.calibration +
+                        "' is DLT only (P); the renderer needs K, dist, R, t");
+    }
+    camera = *found;
+  } else {
+    camera = core::Camera::FromModel(s.camera, camera.intrinsics(), camera.camera_from_world());
+  }
+  if (s.distance_mm == 0) {
+    // Default: 600 mm (the thesis rig's camera distance), but no closer than
+    // fits the whole probe (about 150 mm) in the shorter image side.
+    const double f = camera.intrinsics().K(1, 1);
+    s.distance_mm = std::max(600.0, 1.3 * 180.0 * f / camera.height());
+  }
+  auto source = std::unique_ptr<SyntheticFrameSource>(new SyntheticFrameSource(s, options, camera));
+  if (!s.gt.empty()) {
+    auto writer = JsonlWriter::Open(s.gt);
+    if (!writer.ok()) return core::Fail("sim: gt: " + writer.error().message);
+    source->gt_ = std::move(*writer);
+  }
+  return source;
+}
+
+SyntheticFrameSource::SyntheticFrameSource(SimSpec spec, const SourceOptions& options, core::Camera camera)
+    : spec_(std::move(spec)),
+      options_(options),
+      renderer_(camera, SceneOptions{spec_.noise, 4, spec_.clutter, spec_.decoys, 0.45, 0.55, true, spec_.seed}),
+      path_(camera, spec_.path, spec_.distance_mm, spec_.seed, core::ThesisProbe()),
+      tool_(core::ThesisProbe()) {}
+
+SyntheticFrameSource::~SyntheticFrameSource() {
+  if (gt_) {
+    if (auto st = gt_->Commit(); !st.ok()) spdlog::error("{}", st.error().message);
+  }
+}
+
+core::Result<std::optional<Frame>> SyntheticFrameSource::Next() {
+  if (spec_.frames > 0 && next_index_ >= spec_.frames) return std::optional<Frame>();
+  const int64_t index = next_index_++;
+  const double t_s = index / spec_.fps;
+  if (options_.paced) {
+    if (index == 0) start_us_ = MonotonicMicros();
+    const int64_t due = start_us_ + static_cast<int64_t>(std::llround(t_s * 1e6));
+    const int64_t wait = due - MonotonicMicros();
+    if (wait > 0) std::this_thread::sleep_for(std::chrono::microseconds(wait));
+  }
+  const core::RigidTransform world_from_tool = path_.WorldFromTool(t_s);
+  // Lighting drifts slowly (a 7 s period), as daylight or a flickering lamp.
+  const double gain = 1.0 - spec_.light * 0.5 + spec_.light * 0.5 * std::sin(2 * CV_PI * t_s / 7.0);
+  std::vector<MarkerTruth> truth;
+  Frame frame;
+  // Noise window moves pseudo-randomly so that frames' noise is uncorrelated.
+  const auto ox = static_cast<int>((index * 37 + 11) % 61), oy = static_cast<int>((index * 53 + 5) % 59);
+  frame.bgr = renderer_.Render(SceneRenderer::ToolSpheres(tool_, world_from_tool), gain, ox, oy, &truth,
+                               &world_from_tool);
+  frame.index = index;
+  frame.capture_us = MonotonicMicros();
+  if (gt_) {
+    STATION_RETURN_IF_ERROR(gt_->Write(TruthLine(index, frame.capture_us, renderer_.camera().name(), world_from_tool, truth).dump()));
+  }
+  return std::optional<Frame>(std::move(frame));
+}
+
+std::string SyntheticFrameSource::Describe() const {
+  return "sim: " + std::to_string(width()) + "x" + std::to_string(height()) + " camera '" + renderer_.camera().name() +
+         "', " + std::to_string(spec_.distance_mm) + " mm";
+}
+
+}  // namespace station::agent

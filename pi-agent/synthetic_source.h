@@ -1,0 +1,60 @@
+// The `sim:` frame source: the rendered probe moving along a path, with
+// optional ground truth beside it.
+#pragma once
+
+#include <memory>
+#include <string>
+
+#include "core/result.h"
+#include "pi-agent/frame_source.h"
+#include "pi-agent/jsonl_writer.h"
+#include "pi-agent/synthetic_scene.h"
+
+namespace station::agent {
+
+// `sim:key=value,key=value,...`; every key is optional.
+struct SimSpec {
+  std::string calibration;   // calibration.json; empty = DefaultSimCamera()
+  std::string camera;        // camera of the calibration; empty = SourceOptions::camera
+  PathKind path = PathKind::kFigure8;
+  uint64_t seed = 1;
+  double fps = 30;
+  int64_t frames = 0;        // 0 = endless
+  double noise = 2.0;        // noise sigma, 8-bit levels
+  double distance_mm = 0;    // 0 = 600 mm, or the calibration's working distance guess
+  int width = 1280, height = 720;  // of the default camera only
+  int clutter = 24;
+  int decoys = 4;
+  double light = 0.2;        // lighting change amplitude (gain 1 +- light, 7 s period)
+  std::string gt;            // ground-truth JSONL path; empty = none
+};
+
+// Errors name the key ("sim: noise: expected a number >= 0, got 'x'").
+core::Result<SimSpec> ParseSimSpec(const std::string& spec);
+
+class SyntheticFrameSource : public FrameSource {
+ public:
+  static core::Result<std::unique_ptr<SyntheticFrameSource>> Create(const SimSpec& spec, const SourceOptions& options);
+  ~SyntheticFrameSource() override;
+
+  core::Result<std::optional<Frame>> Next() override;
+  int width() const override { return renderer_.camera().width(); }
+  int height() const override { return renderer_.camera().height(); }
+  double fps() const override { return spec_.fps; }
+  std::string Describe() const override;
+  const SceneRenderer& renderer() const { return renderer_; }
+
+ private:
+  SyntheticFrameSource(SimSpec spec, const SourceOptions& options, core::Camera camera);
+
+  SimSpec spec_;
+  SourceOptions options_;
+  SceneRenderer renderer_;
+  ProbePath path_;
+  core::ToolDefinition tool_;
+  std::unique_ptr<JsonlWriter> gt_;
+  int64_t next_index_ = 0;
+  int64_t start_us_ = 0;
+};
+
+}  // namespace station::agent
