@@ -43,6 +43,7 @@ MarkerSpec ReadMarker(const FieldReader& r, const Json& m, const std::string& pt
   spec.max_area_px = r.NumberOr(m, ptr, "max_area", spec.max_area_px);
   spec.min_circularity = r.NumberOr(m, ptr, "min_circularity", spec.min_circularity);
   spec.min_aspect = r.NumberOr(m, ptr, "min_aspect", spec.min_aspect);
+  spec.max_edge_error_px = r.NumberOr(m, ptr, "max_edge_error", spec.max_edge_error_px);
   return spec;
 }
 
@@ -64,6 +65,7 @@ core::Status MarkerConfig::Validate() const {
     if (!(m.max_area_px >= m.min_area_px)) return core::Fail(at + ".max_area: must be >= min_area");
     if (!(m.min_circularity >= 0.0 && m.min_circularity <= 1.0)) return core::Fail(at + ".min_circularity: must be 0..1");
     if (!(m.min_aspect >= 0.0 && m.min_aspect <= 1.0)) return core::Fail(at + ".min_aspect: must be 0..1");
+    if (!(m.max_edge_error_px > 0.0)) return core::Fail(at + ".max_edge_error: must be > 0");
   }
   return core::OkStatus();
 }
@@ -135,7 +137,8 @@ nlohmann::json ToJson(const MarkerConfig& config) {
                            {"min_area", m.min_area_px},
                            {"max_area", m.max_area_px},
                            {"min_circularity", m.min_circularity},
-                           {"min_aspect", m.min_aspect}});
+                           {"min_aspect", m.min_aspect},
+                           {"max_edge_error", m.max_edge_error_px}});
   }
   return Json{{"markers", markers}};
 }

@@ -23,8 +23,9 @@ struct MarkerSpec {
   int v_min = 0, v_max = 255;
   double min_area_px = 20.0;       // smaller blobs are noise
   double max_area_px = 200000.0;   // larger blobs are not a marker
-  double min_circularity = 0.85;   // 1 - |blob xor moment ellipse| / area, see segmenter.h
-  double min_aspect = 0.6;         // minor / major axis of the moment ellipse
+  double min_circularity = 0.92;   // 1 - |blob xor moment ellipse| / area, see segmenter.h
+  double min_aspect = 0.7;         // minor / major axis of the moment ellipse
+  double max_edge_error_px = 1.0;  // boundary deviation from the moment ellipse, see segmenter.h
 
   bool HueContains(int h) const {
     return h_min <= h_max ? (h >= h_min && h <= h_max) : (h >= h_min || h <= h_max);
@@ -52,8 +53,9 @@ struct MarkerConfig {
 MarkerConfig DefaultMarkerConfig();
 
 // Parses `{"markers":[{"id":1,"name":"green","h":[45,80],"s":[90,255],
-// "v":[50,255],"min_area":20,"max_area":200000,"min_circularity":0.85,
-// "min_aspect":0.6}, ...]}`. Fields left out keep the value from `base` for
+// "v":[50,255],"min_area":20,"max_area":200000,"min_circularity":0.92,
+// "min_aspect":0.7,
+// "max_edge_error":1.0}, ...]}`. Fields left out keep the value from `base` for
 // a marker id present there (so a partial update only names what changes),
 // otherwise MarkerSpec's defaults. Markers of `base` not named are kept.
 // `source` names the input in errors ("agent.json:7: markers[1].h: ...").

@@ -186,6 +186,34 @@ Blob Measure(const cv::Mat& bgr, const ColorLut& lut, const Component& c, const 
   }
   blob.circularity = std::max(0.0, 1.0 - mismatch / n);
 
+  // Edge deviation: boundary pixels of an ellipse all lie at Mahalanobis
+  // radius ~1 (half-pixel digitisation aside); a bite, notch or corner puts
+  // some well inside or outside. Measured in pixels along the equivalent
+  // radius 2 (l1 l2)^(1/4), because the centroid error a bite causes grows
+  // with its depth in pixels, whatever the marker's size.
+  double rho_sum = 0;
+  std::vector<double> rho;
+  for (int y = 0; y < win.height; ++y) {
+    const uint8_t* mr = mask.ptr<uint8_t>(y);
+    const uint8_t* up = y > 0 ? mask.ptr<uint8_t>(y - 1) : nullptr;
+    const uint8_t* down = y + 1 < win.height ? mask.ptr<uint8_t>(y + 1) : nullptr;
+    const double dy = win.y + y - my;
+    for (int x = 0; x < win.width; ++x) {
+      if (mr[x] == 0) continue;
+      const bool boundary = x == 0 || x + 1 == win.width || mr[x - 1] == 0 || mr[x + 1] == 0 || up == nullptr ||
+                            down == nullptr || up[x] == 0 || down[x] == 0;
+      if (!boundary) continue;
+      const double dx = win.x + x - mx;
+      rho.push_back(std::sqrt(dx * dx * ixx + 2.0 * dx * dy * ixy + dy * dy * iyy) / 2.0);
+      rho_sum += rho.back();
+    }
+  }
+  const double rho_mean = rho.empty() ? 0.0 : rho_sum / static_cast<double>(rho.size());
+  const double radius_eq = 2.0 * std::pow(l1 * l2, 0.25);
+  double max_dev = 0;
+  for (double r : rho) max_dev = std::max(max_dev, std::abs(r - rho_mean));
+  blob.edge_error_px = max_dev * radius_eq;
+
   // Sub-pixel centroid: the centre of the marker's silhouette is the
   // coverage-weighted mean of pixel centres. Inside the blob a pixel is
   // fully covered; at the edge, with a dark background, the pixel is a blend
@@ -279,13 +307,16 @@ Blob Measure(const cv::Mat& bgr, const ColorLut& lut, const Component& c, const 
     blob.v = my;
   }
 
-  if (n < spec.min_area_px) {
+  const bool clipped = c.x0 == 0 || c.y0 == 0 || c.x1 == bgr.cols - 1 || c.y1 == bgr.rows - 1;
+  if (clipped) {
+    blob.verdict = BlobVerdict::kClipped;  // partly outside the image: its centroid would be biased
+  } else if (n < spec.min_area_px) {
     blob.verdict = BlobVerdict::kTooSmall;
   } else if (n > spec.max_area_px) {
     blob.verdict = BlobVerdict::kTooLarge;
   } else if (blob.aspect < spec.min_aspect) {
     blob.verdict = BlobVerdict::kElongated;
-  } else if (blob.circularity < spec.min_circularity) {
+  } else if (blob.circularity < spec.min_circularity || blob.edge_error_px > spec.max_edge_error_px) {
     blob.verdict = BlobVerdict::kNotRound;
   }
   return blob;
@@ -311,6 +342,7 @@ const char* ToString(BlobVerdict verdict) {
     case BlobVerdict::kElongated: return "elongated";
     case BlobVerdict::kAmbiguous: return "ambiguous";
     case BlobVerdict::kOutranked: return "outranked";
+    case BlobVerdict::kClipped: return "clipped";
   }
   return "?";
 }

@@ -33,7 +33,7 @@ struct SegmentOptions {
 };
 
 // Why a blob was not reported.
-enum class BlobVerdict { kAccepted, kTooSmall, kTooLarge, kNotRound, kElongated, kAmbiguous, kOutranked };
+enum class BlobVerdict { kAccepted, kTooSmall, kTooLarge, kNotRound, kElongated, kAmbiguous, kOutranked, kClipped };
 const char* ToString(BlobVerdict verdict);
 
 // One connected blob of one marker colour. Pixel coordinates follow OpenCV
@@ -46,6 +46,7 @@ struct Blob {
   double u = 0, v = 0;       // sub-pixel centroid (only for kAccepted, kAmbiguous, kOutranked)
   double circularity = 0;    // 1 - |blob xor moment ellipse| / pixel_count; 1 for a disc
   double aspect = 0;         // minor / major axis of the moment ellipse
+  double edge_error_px = 0;  // largest distance of a boundary pixel from the moment ellipse's shape
   BlobVerdict verdict = BlobVerdict::kAccepted;
 };
 

@@ -174,7 +174,7 @@ SyntheticFrameSource::~SyntheticFrameSource() {
 core::Result<std::optional<Frame>> SyntheticFrameSource::Next() {
   if (spec_.frames > 0 && next_index_ >= spec_.frames) return std::optional<Frame>();
   const int64_t index = next_index_++;
-  const double t_s = index / spec_.fps;
+  const double t_s = static_cast<double>(index) / spec_.fps;
   if (options_.paced) {
     if (index == 0) start_us_ = MonotonicMicros();
     const int64_t due = start_us_ + static_cast<int64_t>(std::llround(t_s * 1e6));

@@ -1,0 +1,482 @@
+// Boost.Beast implementation of the agent's WebSocket client: one io_context
+// on one thread, so handlers never run concurrently and need no strand.
+#include "pi-agent/ws_client.h"
+
+#include <algorithm>
+#include <charconv>
+
+#include <boost/asio/connect.hpp>
+#include <boost/asio/io_context.hpp>
+#include <boost/asio/ip/tcp.hpp>
+#include <boost/asio/post.hpp>
+#include <boost/asio/steady_timer.hpp>
+#include <boost/beast/core.hpp>
+#include <boost/beast/http.hpp>
+#include <boost/beast/websocket.hpp>
+#include <spdlog/spdlog.h>
+
+#include "pi-agent/frame_source.h"
+
+namespace station::agent {
+namespace {
+
+namespace beast = boost::beast;
+namespace http = beast::http;
+namespace websocket = beast::websocket;
+namespace net = boost::asio;
+using tcp = net::ip::tcp;
+
+int64_t SystemMinusMonotonicUs() {
+  const int64_t sys = std::chrono::duration_cast<std::chrono::microseconds>(
+                          std::chrono::system_clock::now().time_since_epoch())
+                          .count();
+  return sys - MonotonicMicros();
+}
+
+}  // namespace
+
+core::Result<WsUrl> ParseWsUrl(const std::string& url) {
+  const std::string scheme = "ws://";
+  if (url.rfind("wss://", 0) == 0) return core::Fail("server '" + url + "': wss:// is not supported, use ws://");
+  if (url.rfind(scheme, 0) != 0) return core::Fail("server '" + url + "': expected ws://HOST:PORT[/PATH]");
+  const std::string rest = url.substr(scheme.size());
+  const size_t slash = rest.find_first_of("/?");
+  const std::string authority = rest.substr(0, slash);
+  std::string target = slash == std::string::npos ? "" : rest.substr(slash);
+  if (target.empty() || target[0] == '?') target = "/ws/agent" + target;
+  WsUrl out;
+  out.target = target;
+  if (!authority.empty() && authority[0] == '[') {  // [IPv6]:port
+    const size_t close = authority.find(']');
+    if (close == std::string::npos) return core::Fail("server '" + url + "': unterminated IPv6 address");
+    out.host = authority.substr(1, close - 1);
+    if (close + 1 < authority.size() && authority[close + 1] == ':') out.port = authority.substr(close + 2);
+  } else {
+    const size_t colon = authority.rfind(':');
+    out.host = authority.substr(0, colon);
+    if (colon != std::string::npos) out.port = authority.substr(colon + 1);
+  }
+  if (out.host.empty()) return core::Fail("server '" + url + "': missing host");
+  if (out.port.empty()) out.port = "80";
+  int port = 0;
+  const auto [end, ec] = std::from_chars(out.port.data(), out.port.data() + out.port.size(), port);
+  if (ec != std::errc() || end != out.port.data() + out.port.size() || port < 1 || port > 65535) {
+    return core::Fail("server '" + url + "': port must be 1..65535");
+  }
+  return out;
+}
+
+core::Status WsClientOptions::Validate() const {
+  STATION_RETURN_IF_ERROR(ParseWsUrl(url));
+  if (max_queued_frames == 0) return core::Fail("ws client: max_queued_frames must be >= 1");
+  if (connect_timeout.count() <= 0) return core::Fail("ws client: connect timeout must be > 0");
+  if (initial_backoff.count() <= 0 || max_backoff < initial_backoff) {
+    return core::Fail("ws client: need 0 < initial backoff <= max backoff");
+  }
+  if (hello.camera.empty()) return core::Fail("ws client: hello needs a camera name");
+  return core::OkStatus();
+}
+
+struct Connection {
+  explicit Connection(net::io_context& ioc) : ws(ioc) {}
+  websocket::stream<beast::tcp_stream> ws;
+  beast::flat_buffer buffer;
+  websocket::response_type response;
+};
+
+struct WsClient::Impl {
+  Impl(WsClientOptions o, ConfigHandler h, std::atomic<bool>* gave_up_flag)
+      : options(std::move(o)),
+        on_config(std::move(h)),
+        gave_up(gave_up_flag),
+        work(net::make_work_guard(ioc)),
+        resolver(ioc),
+        retry_timer(ioc),
+        ping_timer(ioc),
+        backoff(options.initial_backoff) {}
+
+  WsClientOptions options;
+  ConfigHandler on_config;
+  std::atomic<bool>* gave_up;
+  WsUrl url;
+  net::io_context ioc;
+  net::executor_work_guard<net::io_context::executor_type> work;
+  tcp::resolver resolver;
+  net::steady_timer retry_timer, ping_timer;
+  std::thread thread;
+
+  // Network-thread state.
+  std::shared_ptr<Connection> conn;
+  bool writing = false, closing = false, close_after_write = false, ping_due = false, offset_stale = false;
+  std::deque<std::string> control;  // hello and pongs go before frames
+  std::chrono::milliseconds backoff;
+  int failures = 0;
+  int64_t ping_sent_us = 0;
+
+  // Shared with the capture thread.
+  mutable std::mutex mu;
+  std::deque<std::string> frames;
+  std::optional<std::string> preview;
+  WsClientStats stats;
+  ClockOffsetEstimator clock;
+  std::string last_error;
+  std::atomic<bool> busy{false};  // a write is in flight
+
+  void Connect() {
+    auto c = std::make_shared<Connection>(ioc);
+    conn = c;
+    resolver.async_resolve(url.host, url.port, [this, c](beast::error_code ec, tcp::resolver::results_type results) {
+      if (c != conn) return;
+      if (ec) return Fail(c, "cannot resolve " + url.host, ec);
+      beast::get_lowest_layer(c->ws).expires_after(options.connect_timeout);
+      beast::get_lowest_layer(c->ws).async_connect(results, [this, c](beast::error_code ec2, const tcp::endpoint&) {
+        if (c != conn) return;
+        if (ec2) return Fail(c, "cannot connect", ec2);
+        const std::string token = options.token;
+        c->ws.set_option(websocket::stream_base::decorator([token](websocket::request_type& req) {
+          req.set(http::field::user_agent, "pi-agent/1.0");
+          if (!token.empty()) req.set(http::field::authorization, "Bearer " + token);
+        }));
+        c->ws.control_callback([this](websocket::frame_type kind, beast::string_view payload) {
+          if (kind != websocket::frame_type::pong) return;
+          int64_t sent = 0;
+          const auto [end, err] = std::from_chars(payload.data(), payload.data() + payload.size(), sent);
+          if (err != std::errc() || sent != ping_sent_us) return;
+          std::lock_guard<std::mutex> lock(mu);
+          clock.AddRoundTrip(MonotonicMicros() - sent);
+        });
+        c->ws.async_handshake(c->response, url.host + ":" + url.port, url.target, [this, c](beast::error_code ec3) {
+          if (c != conn) return;
+          if (ec3) {
+            if (ec3 == websocket::error::upgrade_declined) {
+              const unsigned status = c->response.result_int();
+              return Fail(c, "server refused the WebSocket upgrade with HTTP " + std::to_string(status) +
+                                 (status == 401 ? " (wrong or missing agent token)" : ""),
+                          ec3);
+            }
+            return Fail(c, "WebSocket handshake failed", ec3);
+          }
+          OnConnected(c);
+        });
+      });
+    });
+  }
+
+  void OnConnected(const std::shared_ptr<Connection>& c) {
+    beast::get_lowest_layer(c->ws).expires_never();
+    websocket::stream_base::timeout timeouts{};
+    timeouts.handshake_timeout = options.connect_timeout;
+    timeouts.idle_timeout = options.idle_timeout;
+    timeouts.keep_alive_pings = true;
+    c->ws.set_option(timeouts);
+    c->ws.text(true);
+    c->ws.read_message_max(1 << 20);
+    failures = 0;
+    backoff = options.initial_backoff;
+    offset_stale = true;  // the server may have restarted with another clock
+    {
+      std::lock_guard<std::mutex> lock(mu);
+      ++stats.connections;
+      stats.connected = true;
+    }
+    spdlog::info("connected to ws://{}:{}{} as camera '{}'", url.host, url.port, url.target, options.hello.camera);
+    control.clear();
+    control.push_back(core::Encode(options.hello));
+    DoRead(c);
+    SchedulePing(c);
+    DoWrite();
+  }
+
+  void DoRead(const std::shared_ptr<Connection>& c) {
+    c->ws.async_read(c->buffer, [this, c](beast::error_code ec, std::size_t) {
+      const int64_t received_us = MonotonicMicros();
+      if (c != conn) return;
+      if (ec) return Fail(c, "connection lost", ec);
+      const std::string text = beast::buffers_to_string(c->buffer.data());
+      c->buffer.consume(c->buffer.size());
+      Handle(text, received_us);
+      DoRead(c);
+    });
+  }
+
+  void Handle(const std::string& text, int64_t received_us) {
+    auto msg = core::ParseServerToAgentMessage(text);
+    if (!msg.ok()) {
+      spdlog::warn("ignoring a server message: {}", msg.error().message);
+      return;
+    }
+    if (const auto* ping = std::get_if<core::PingMessage>(&*msg)) {
+      int64_t agent_us = 0;
+      {
+        std::lock_guard<std::mutex> lock(mu);
+        if (offset_stale) clock.Reset();
+        offset_stale = false;
+        clock.AddPing(ping->server_us, received_us);
+        ++stats.pings;
+        agent_us = received_us + *clock.OffsetUs();
+      }
+      // agent_us: the ping's arrival on the clock the agent stamps frames
+      // with (server time as the agent estimates it).
+      control.push_back(core::Encode(core::PongMessage{ping->server_us, agent_us}));
+      DoWrite();
+    } else if (const auto* config = std::get_if<core::ConfigMessage>(&*msg)) {
+      {
+        std::lock_guard<std::mutex> lock(mu);
+        ++stats.configs;
+      }
+      if (on_config) {
+        try {
+          on_config(*config);
+        } catch (const std::exception& e) {
+          spdlog::error("config message handler failed: {}", e.what());
+        }
+      }
+    } else if (const auto* error = std::get_if<core::ErrorMessage>(&*msg)) {
+      spdlog::warn("server reports: {}", error->message);
+    }
+  }
+
+  void SchedulePing(const std::shared_ptr<Connection>& c) {
+    if (options.rtt_ping_interval.count() <= 0) return;
+    ping_timer.expires_after(options.rtt_ping_interval);
+    ping_timer.async_wait([this, c](beast::error_code ec) {
+      if (ec || c != conn) return;
+      ping_due = true;
+      DoWrite();
+      SchedulePing(c);
+    });
+  }
+
+  // Starts the next write: a due RTT ping, then control messages, frames,
+  // the preview. One write is in flight at a time (Beast's rule).
+  void DoWrite() {
+    const std::shared_ptr<Connection> c = conn;
+    if (!c || writing || !IsConnected()) return;
+    if (closing) {
+      if (close_after_write) DoClose();
+      return;
+    }
+    if (ping_due) {
+      ping_due = false;
+      ping_sent_us = MonotonicMicros();
+      writing = true;
+      busy = true;
+      c->ws.async_ping(websocket::ping_data(std::to_string(ping_sent_us)), [this, c](beast::error_code ec) {
+        if (c != conn) return;
+        writing = false;
+        busy = false;
+        if (ec) return Fail(c, "connection lost", ec);
+        DoWrite();
+      });
+      return;
+    }
+    auto message = std::make_shared<std::string>();
+    bool is_frame = false;
+    if (!control.empty()) {
+      *message = std::move(control.front());
+      control.pop_front();
+    } else {
+      std::lock_guard<std::mutex> lock(mu);
+      if (!frames.empty()) {
+        *message = std::move(frames.front());
+        frames.pop_front();
+        is_frame = true;
+      } else if (preview) {
+        *message = std::move(*preview);
+        preview.reset();
+      } else {
+        return;
+      }
+    }
+    writing = true;
+    busy = true;
+    c->ws.async_write(net::buffer(*message), [this, c, message, is_frame](beast::error_code ec, std::size_t) {
+      if (c != conn) return;
+      writing = false;
+      busy = false;
+      if (ec) {
+        if (is_frame) {
+          std::lock_guard<std::mutex> lock(mu);
+          ++stats.frames_dropped;
+        }
+        return Fail(c, "connection lost", ec);
+      }
+      if (is_frame) {
+        std::lock_guard<std::mutex> lock(mu);
+        ++stats.frames_sent;
+      }
+      if (closing) return DoClose();
+      DoWrite();
+    });
+  }
+
+  bool IsConnected() const {
+    std::lock_guard<std::mutex> lock(mu);
+    return stats.connected;
+  }
+
+  void Fail(const std::shared_ptr<Connection>& c, const std::string& what, beast::error_code ec) {
+    if (c != conn) return;
+    const bool was_connected = IsConnected();
+    conn.reset();
+    writing = false;
+    busy = false;
+    ping_timer.cancel();
+    beast::error_code ignored;
+    beast::get_lowest_layer(c->ws).socket().close(ignored);
+    const std::string where = "ws://" + url.host + ":" + url.port + url.target;
+    const std::string reason = what + ": " + ec.message();
+    {
+      std::lock_guard<std::mutex> lock(mu);
+      stats.connected = false;
+      last_error = where + ": " + reason;
+      if (!was_connected) ++stats.failed_attempts;
+    }
+    if (closing) return Finish();
+    if (was_connected) {
+      spdlog::warn("{}: {}; reconnecting", where, reason);
+      backoff = options.initial_backoff;
+    } else {
+      ++failures;
+      if (options.max_retries >= 0 && failures > options.max_retries) {
+        spdlog::error("{}: {}; giving up after {} attempts", where, reason, failures);
+        gave_up->store(true);
+        return Finish();
+      }
+      spdlog::warn("{}: {} (attempt {}); retrying in {} ms", where, reason, failures, backoff.count());
+    }
+    retry_timer.expires_after(backoff);
+    backoff = std::min(backoff * 2, options.max_backoff);
+    retry_timer.async_wait([this](beast::error_code tec) {
+      if (tec || closing) return;
+      Connect();
+    });
+  }
+
+  void RequestClose() {
+    closing = true;
+    retry_timer.cancel();
+    ping_timer.cancel();
+    if (!conn || !IsConnected()) return Finish();
+    if (writing) {
+      close_after_write = true;
+      return;
+    }
+    DoClose();
+  }
+
+  void DoClose() {
+    const std::shared_ptr<Connection> c = conn;
+    if (!c) return Finish();
+    writing = true;
+    c->ws.async_close(websocket::close_code::normal, [this, c](beast::error_code) {
+      if (c != conn) return;
+      Finish();
+    });
+  }
+
+  void Finish() {
+    if (conn) {
+      beast::error_code ignored;
+      beast::get_lowest_layer(conn->ws).socket().close(ignored);
+      conn.reset();
+    }
+    {
+      std::lock_guard<std::mutex> lock(mu);
+      stats.connected = false;
+    }
+    retry_timer.cancel();
+    ping_timer.cancel();
+    resolver.cancel();
+    work.reset();
+  }
+};
+
+WsClient::WsClient(WsClientOptions options, ConfigHandler on_config)
+    : impl_(std::make_unique<Impl>(std::move(options), std::move(on_config), &gave_up_)) {}
+
+WsClient::~WsClient() { Stop(std::chrono::milliseconds(0)); }
+
+core::Status WsClient::Start() {
+  STATION_RETURN_IF_ERROR(impl_->options.Validate());
+  auto url = ParseWsUrl(impl_->options.url);
+  impl_->url = *url;
+  if (impl_->thread.joinable()) return core::Fail("ws client: already started");
+  net::post(impl_->ioc, [impl = impl_.get()] { impl->Connect(); });
+  impl_->thread = std::thread([impl = impl_.get()] {
+    try {
+      impl->ioc.run();
+    } catch (const std::exception& e) {
+      spdlog::error("network thread stopped: {}", e.what());
+    }
+  });
+  return core::OkStatus();
+}
+
+void WsClient::SendFrame(std::string message) {
+  {
+    std::lock_guard<std::mutex> lock(impl_->mu);
+    if (impl_->frames.size() >= impl_->options.max_queued_frames) {
+      impl_->frames.pop_front();
+      ++impl_->stats.frames_dropped;
+    }
+    impl_->frames.push_back(std::move(message));
+  }
+  net::post(impl_->ioc, [impl = impl_.get()] { impl->DoWrite(); });
+}
+
+void WsClient::SendPreview(std::string message) {
+  {
+    std::lock_guard<std::mutex> lock(impl_->mu);
+    impl_->preview = std::move(message);
+  }
+  net::post(impl_->ioc, [impl = impl_.get()] { impl->DoWrite(); });
+}
+
+int64_t WsClient::ServerTimeUs(int64_t local_monotonic_us) const {
+  std::lock_guard<std::mutex> lock(impl_->mu);
+  const auto offset = impl_->clock.OffsetUs();
+  return local_monotonic_us + (offset ? *offset : SystemMinusMonotonicUs());
+}
+
+std::optional<int64_t> WsClient::ClockOffsetUs() const {
+  std::lock_guard<std::mutex> lock(impl_->mu);
+  return impl_->clock.OffsetUs();
+}
+
+std::string WsClient::last_error() const {
+  std::lock_guard<std::mutex> lock(impl_->mu);
+  return impl_->last_error;
+}
+
+WsClientStats WsClient::stats() const {
+  std::lock_guard<std::mutex> lock(impl_->mu);
+  return impl_->stats;
+}
+
+void WsClient::Stop(std::chrono::milliseconds drain) {
+  if (!impl_->thread.joinable()) return;
+  // Let the network thread send what is queued while the link is up.
+  const auto deadline = std::chrono::steady_clock::now() + drain;
+  while (std::chrono::steady_clock::now() < deadline) {
+    bool pending = false;
+    {
+      std::lock_guard<std::mutex> lock(impl_->mu);
+      if (!impl_->stats.connected) break;
+      pending = !impl_->frames.empty() || impl_->preview.has_value();
+    }
+    if (!pending && !impl_->busy) break;
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+  net::post(impl_->ioc, [impl = impl_.get()] { impl->RequestClose(); });
+  // The close handshake is bounded by the stream's handshake timeout; stop
+  // the loop outright if the server never answers.
+  const auto hard_deadline = std::chrono::steady_clock::now() + impl_->options.connect_timeout + std::chrono::seconds(1);
+  while (!impl_->ioc.stopped() && std::chrono::steady_clock::now() < hard_deadline) {
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+  impl_->ioc.stop();
+  impl_->thread.join();
+}
+
+}  // namespace station::agent
