@@ -1,0 +1,191 @@
+// The agent loop end to end on the synthetic source, and the pi-agent
+// command line's errors.
+#include "pi-agent/agent_runner.h"
+
+#include <sys/wait.h>
+
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+
+namespace station::agent {
+namespace {
+
+std::filesystem::path TempDir(const std::string& name) {
+  auto dir = std::filesystem::temp_directory_path() / (name + "_" + std::to_string(::getpid()));
+  std::filesystem::create_directories(dir);
+  return dir;
+}
+
+TEST(RunAgent, RecordsFramesOfTheSimulatedProbe) {
+  const auto dir = TempDir("agent_run");
+  AgentOptions o;
+  o.source = "sim:width=640,height=480,frames=6,distance=400,decoys=2,gt=" + (dir / "gt.jsonl").string();
+  o.out = (dir / "rec.jsonl").string();
+  std::atomic<bool> stop{false};
+  auto stats = RunAgent(o, stop);
+  ASSERT_TRUE(stats.ok()) << stats.error().message;
+  EXPECT_EQ(stats->frames, 6);
+  EXPECT_GT(stats->segment_ms_mean, 0);
+  EXPECT_GE(stats->segment_ms_p99, stats->segment_ms_mean * 0.5);
+  const auto j = nlohmann::json::parse(stats->ToJson());
+  EXPECT_EQ(j.size(), 4u);
+  for (const char* key : {"frames", "segment_ms_mean", "segment_ms_p99", "fps"}) EXPECT_TRUE(j.contains(key)) << key;
+
+  std::ifstream rec(o.out), gt((dir / "gt.jsonl").string());
+  std::string line, truth_line;
+  int n = 0, markers = 0;
+  while (std::getline(rec, line) && std::getline(gt, truth_line)) {
+    auto msg = core::ParseAgentMessage(line);
+    ASSERT_TRUE(msg.ok()) << msg.error().message;
+    const auto& frame = std::get<core::FrameMessage>(*msg);
+    EXPECT_EQ(frame.camera, "left");
+    EXPECT_EQ(frame.seq, n);
+    EXPECT_TRUE(core::ValidateFrameForImage(frame, 640, 480).ok());
+    const auto truth = nlohmann::json::parse(truth_line);
+    for (const auto& m : frame.markers) {
+      for (const auto& t : truth["markers"]) {
+        if (t["id"] == m.id) {
+          EXPECT_NEAR(m.u, t["u"].get<double>(), 0.3);
+          EXPECT_NEAR(m.v, t["v"].get<double>(), 0.3);
+        }
+      }
+      ++markers;
+    }
+    ++n;
+  }
+  EXPECT_EQ(n, 6);
+  EXPECT_GE(markers, 20);
+  std::filesystem::remove_all(dir);
+}
+
+TEST(RunAgent, StopsOnRequestAndKeepsTheRecording) {
+  const auto dir = TempDir("agent_stop");
+  AgentOptions o;
+  o.source = "sim:width=320,height=240";  // endless
+  o.out = (dir / "rec.jsonl").string();
+  std::atomic<bool> stop{true};  // as if SIGINT arrived at once
+  auto stats = RunAgent(o, stop);
+  ASSERT_TRUE(stats.ok());
+  EXPECT_EQ(stats->frames, 0);
+  EXPECT_TRUE(std::filesystem::exists(o.out));
+  std::filesystem::remove_all(dir);
+}
+
+TEST(RunAgent, BadInputsAreOneLineErrors) {
+  const auto dir = TempDir("agent_bad");
+  std::atomic<bool> stop{false};
+  const auto error = [&](AgentOptions o) {
+    auto r = RunAgent(o, stop);
+    return r.ok() ? std::string("(ran)") : r.error().message;
+  };
+  AgentOptions o;
+  o.source = (dir / "missing").string();
+  EXPECT_NE(error(o).find("no such file"), std::string::npos);
+  o.source = dir.string();  // an empty folder
+  EXPECT_NE(error(o).find("no .png"), std::string::npos);
+  o.source = "sim:noise=x";
+  EXPECT_NE(error(o).find("noise"), std::string::npos);
+  {
+    std::ofstream(dir / "bad.json") << "{\"markers\": [\n{\"id\": 1, \"h\": [0, 900]}\n]}";
+  }
+  o.source = "sim:frames=1";
+  o.config = (dir / "bad.json").string();
+  const std::string e = error(o);
+  EXPECT_NE(e.find("bad.json:2"), std::string::npos) << e;
+  EXPECT_NE(e.find("markers[0].h"), std::string::npos) << e;
+  o.config.clear();
+  o.out = (dir / "no-dir" / "rec.jsonl").string();
+  EXPECT_NE(error(o).find("does not exist"), std::string::npos);
+  o.out.clear();
+  o.server = "http://x";
+  EXPECT_NE(error(o).find("ws://"), std::string::npos);
+  o.server.clear();
+  o.pace = "sometimes";
+  EXPECT_NE(error(o).find("--pace"), std::string::npos);
+  std::filesystem::remove_all(dir);
+}
+
+TEST(RunAgent, ReadsAnImageFolderInNameOrder) {
+  const auto dir = TempDir("agent_folder");
+  {
+    // Two frames written by the synthetic source itself.
+    AgentOptions o;
+    auto src = OpenFrameSource("sim:width=320,height=240,frames=2,distance=250", SourceOptions{});
+    ASSERT_TRUE(src.ok());
+    for (int i = 0; i < 2; ++i) {
+      auto f = (*src)->Next();
+      ASSERT_TRUE(f.ok() && f->has_value());
+      cv::imwrite((dir / ("frame" + std::to_string(i) + ".png")).string(), (*f)->bgr);
+    }
+    std::ofstream(dir / "notes.txt") << "ignored";
+  }
+  auto src = OpenFrameSource(dir.string(), SourceOptions{});
+  ASSERT_TRUE(src.ok()) << src.error().message;
+  EXPECT_EQ((*src)->width(), 320);
+  int frames = 0;
+  while (true) {
+    auto f = (*src)->Next();
+    ASSERT_TRUE(f.ok());
+    if (!f->has_value()) break;
+    ++frames;
+  }
+  EXPECT_EQ(frames, 2);
+  std::filesystem::remove_all(dir);
+}
+
+// Runs the pi-agent executable; returns its exit status, stdout and stderr.
+struct CliRun {
+  int status = -1;
+  std::string out, err;
+};
+CliRun RunCli(const std::string& args) {
+  const char* bin = std::getenv("STATION_BINARY_DIR");
+  const auto dir = TempDir("agent_cli");
+  const std::string cmd = std::string(bin ? bin : "build/dev") + "/bin/pi-agent " + args + " >" +
+                          (dir / "out").string() + " 2>" + (dir / "err").string();
+  const int rc = std::system(cmd.c_str());
+  CliRun r;
+  r.status = WIFEXITED(rc) ? WEXITSTATUS(rc) : -1;
+  std::ifstream o(dir / "out"), e(dir / "err");
+  r.out.assign(std::istreambuf_iterator<char>(o), {});
+  r.err.assign(std::istreambuf_iterator<char>(e), {});
+  std::filesystem::remove_all(dir);
+  return r;
+}
+
+TEST(PiAgentCli, HelpStatsAndErrors) {
+  const CliRun help = RunCli("--help");
+  EXPECT_EQ(help.status, 0);
+  EXPECT_NE(help.out.find("--server"), std::string::npos);
+
+  const CliRun stats = RunCli("--source sim:width=320,height=240,frames=3 --stats");
+  EXPECT_EQ(stats.status, 0) << stats.err;
+  const auto j = nlohmann::json::parse(stats.out);
+  EXPECT_EQ(j["frames"], 3);
+
+  const CliRun missing = RunCli("--source /nonexistent/video.mp4");
+  EXPECT_EQ(missing.status, 1);
+  EXPECT_NE(missing.err.find("pi-agent: error: source '/nonexistent/video.mp4': no such file"), std::string::npos)
+      << missing.err;
+  EXPECT_TRUE(missing.out.empty());
+
+  const CliRun no_source = RunCli("--camera left");
+  EXPECT_NE(no_source.status, 0);
+  EXPECT_NE(no_source.err.find("--source"), std::string::npos);
+
+  // Nothing listens on port 1: connection refused, give up after 1 retry.
+  const CliRun unreachable = RunCli(
+      "--server ws://127.0.0.1:1 --token t --source sim:width=320,height=240 --connect-timeout 0.5 "
+      "--max-retries 1 --log-level off");
+  EXPECT_EQ(unreachable.status, 1);
+  EXPECT_NE(unreachable.err.find("cannot reach the server"), std::string::npos) << unreachable.err;
+  EXPECT_NE(unreachable.err.find("ws://127.0.0.1:1/ws/agent"), std::string::npos) << unreachable.err;
+}
+
+}  // namespace
+}  // namespace station::agent

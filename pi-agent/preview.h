@@ -1,0 +1,33 @@
+// Low-rate JPEG previews with the detections drawn, for aiming cameras and
+// tuning thresholds from the dashboard (a protocol extension, see
+// docs/pi-agent.md).
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <string_view>
+
+#include <opencv2/core.hpp>
+
+#include "pi-agent/segmenter.h"
+
+namespace station::agent {
+
+// RFC 4648 base64 with padding.
+std::string Base64Encode(std::string_view bytes);
+
+struct PreviewOptions {
+  int max_width = 480;   // downscaled to at most this width
+  int jpeg_quality = 70;
+  // Stay well under the server's 64 KiB message limit: quality is lowered
+  // until the encoded message fits.
+  size_t max_message_bytes = 60 * 1024;
+};
+
+// `{"type":"preview","camera":..,"seq":..,"width":..,"height":..,"jpeg_base64":..}`;
+// empty if even the lowest quality does not fit.
+std::string EncodePreviewMessage(const std::string& camera, int64_t seq, const cv::Mat& bgr,
+                                 const Segmentation& segmentation, const MarkerConfig& config,
+                                 const PreviewOptions& options = {});
+
+}  // namespace station::agent
