@@ -1,13 +1,13 @@
 // Segmentation speed and centroid error: the thesis' four-pass method
 // (Appendix B) against the one-pass lookup-table segmenter, on the same
 // rendered 1920x1080 and 960x540 frames, one thread.
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
-#include <vector>
-
 #include <opencv2/core.hpp>
 #include <opencv2/imgproc.hpp>
+#include <vector>
 
 #include "pi-agent/segmenter.h"
 #include "pi-agent/synthetic_scene.h"
@@ -35,11 +35,14 @@ std::vector<Centroid> ThesisFourPass(const cv::Mat& image, const MarkerConfig& c
     cv::Mat hsv, mask, rgb, gray;
     cv::cvtColor(image, hsv, cv::COLOR_BGR2HSV);
     if (m.h_min <= m.h_max) {
-      cv::inRange(hsv, cv::Scalar(m.h_min, m.s_min, m.v_min), cv::Scalar(m.h_max, m.s_max, m.v_max), mask);
+      cv::inRange(hsv, cv::Scalar(m.h_min, m.s_min, m.v_min), cv::Scalar(m.h_max, m.s_max, m.v_max),
+                  mask);
     } else {
       cv::Mat mask2;
-      cv::inRange(hsv, cv::Scalar(m.h_min, m.s_min, m.v_min), cv::Scalar(179, m.s_max, m.v_max), mask);
-      cv::inRange(hsv, cv::Scalar(0, m.s_min, m.v_min), cv::Scalar(m.h_max, m.s_max, m.v_max), mask2);
+      cv::inRange(hsv, cv::Scalar(m.h_min, m.s_min, m.v_min), cv::Scalar(179, m.s_max, m.v_max),
+                  mask);
+      cv::inRange(hsv, cv::Scalar(0, m.s_min, m.v_min), cv::Scalar(m.h_max, m.s_max, m.v_max),
+                  mask2);
       cv::bitwise_or(mask, mask2, mask);
     }
     cv::bitwise_and(image, image, rgb, mask);
@@ -65,9 +68,11 @@ std::vector<Centroid> ThesisFourPass(const cv::Mat& image, const MarkerConfig& c
   return out;
 }
 
-std::vector<Centroid> OnePass(const cv::Mat& image, const ColorLut& lut, const station::agent::SegmentOptions& o) {
+std::vector<Centroid> OnePass(const cv::Mat& image, const ColorLut& lut,
+                              const station::agent::SegmentOptions& o) {
   std::vector<Centroid> out;
-  for (const auto& m : station::agent::SegmentFrame(image, lut, o).markers) out.push_back({m.id, m.u, m.v});
+  for (const auto& m : station::agent::SegmentFrame(image, lut, o).markers)
+    out.push_back({m.id, m.u, m.v});
   return out;
 }
 
@@ -86,7 +91,8 @@ Scene Render(int width, int height, int n) {
   const double f = 1663.0 * width / 1920.0;
   in.K << f, 0, (width - 1) / 2.0, 0, f, (height - 1) / 2.0, 0, 0, 1;
   in.distortion = {-0.1, 0.03, 0, 0, 0};
-  const auto camera = station::core::Camera::FromModel("left", in, station::core::RigidTransform::Identity());
+  const auto camera =
+      station::core::Camera::FromModel("left", in, station::core::RigidTransform::Identity());
   station::agent::SceneOptions options;
   options.seed = 3;
   const station::agent::SceneRenderer renderer(camera, options);
@@ -97,8 +103,8 @@ Scene Render(int width, int height, int n) {
     const auto pose = path.WorldFromTool(i * 0.45);
     std::vector<MarkerTruth> truth;
     s.frames.push_back(renderer.Render(
-        station::agent::SceneRenderer::ToolSpheres(station::core::ThesisProbe(), pose), 0.9 + 0.1 * std::sin(i), i * 7,
-        i * 3, &truth, &pose));
+        station::agent::SceneRenderer::ToolSpheres(station::core::ThesisProbe(), pose),
+        0.9 + 0.1 * std::sin(i), i * 7, i * 3, &truth, &pose));
     s.truth.push_back(truth);
   }
   return s;
@@ -127,15 +133,19 @@ Result Measure(const Scene& scene, int repeats, F&& method) {
     }
   }
   r.rms_px = r.found > 0 ? std::sqrt(sum_sq / r.found) : 0;
-  const auto t0 = std::chrono::steady_clock::now();
+  // The fastest of `repeats` passes over all frames: the machine this runs
+  // on may be shared, and interference only ever adds time.
+  r.ms = 1e300;
   for (int k = 0; k < repeats; ++k) {
+    const auto t0 = std::chrono::steady_clock::now();
     for (const auto& frame : scene.frames) {
       const auto c = method(frame);
       if (c.size() > 100) std::printf("?");  // keeps the call from being optimised away
     }
+    const auto t1 = std::chrono::steady_clock::now();
+    r.ms = std::min(r.ms, std::chrono::duration<double, std::milli>(t1 - t0).count() /
+                              static_cast<double>(scene.frames.size()));
   }
-  const auto t1 = std::chrono::steady_clock::now();
-  r.ms = std::chrono::duration<double, std::milli>(t1 - t0).count() / (repeats * static_cast<double>(scene.frames.size()));
   return r;
 }
 
@@ -147,19 +157,27 @@ int main() {
   const ColorLut lut(config);
   station::agent::SegmentOptions coarse, full;
   full.coarse_step = 1;
-  std::printf("segmentation_bench: one thread (cv::setNumThreads(1)), %s\n", cv::getBuildInformation().find("AVX2") != std::string::npos ? "OpenCV with AVX2 dispatch" : "OpenCV");
-  std::printf("%-10s %-28s %10s %9s %9s %10s %9s\n", "frame", "method", "ms/frame", "ns/pixel", "speedup", "rms px", "found");
+  std::printf(
+      "segmentation_bench: one thread (cv::setNumThreads(1)), best of N passes over 12 frames, "
+      "%s\n",
+      cv::getBuildInformation().find("AVX2") != std::string::npos ? "OpenCV with AVX2 dispatch"
+                                                                  : "OpenCV");
+  std::printf("%-10s %-28s %10s %9s %9s %10s %9s\n", "frame", "method", "ms/frame", "ns/pixel",
+              "speedup", "rms px", "found");
   for (const auto& [w, h] : std::vector<std::pair<int, int>>{{1920, 1080}, {960, 540}}) {
     const Scene scene = Render(w, h, 12);
     const int repeats = w > 1000 ? 8 : 20;
-    const Result base = Measure(scene, repeats, [&](const cv::Mat& f) { return ThesisFourPass(f, config); });
-    const Result one_full = Measure(scene, repeats * 4, [&](const cv::Mat& f) { return OnePass(f, lut, full); });
-    const Result one = Measure(scene, repeats * 4, [&](const cv::Mat& f) { return OnePass(f, lut, coarse); });
+    const Result base =
+        Measure(scene, repeats, [&](const cv::Mat& f) { return ThesisFourPass(f, config); });
+    const Result one_full =
+        Measure(scene, repeats * 4, [&](const cv::Mat& f) { return OnePass(f, lut, full); });
+    const Result one =
+        Measure(scene, repeats * 4, [&](const cv::Mat& f) { return OnePass(f, lut, coarse); });
     const double pixels = static_cast<double>(w) * h;
     const std::string res = std::to_string(w) + "x" + std::to_string(h);
     const auto row = [&](const char* name, const Result& r) {
-      std::printf("%-10s %-28s %10.3f %9.3f %8.1fx %10.3f %5d/%d\n", res.c_str(), name, r.ms, r.ms * 1e6 / pixels,
-                  base.ms / r.ms, r.rms_px, r.found, r.expected);
+      std::printf("%-10s %-28s %10.3f %9.3f %8.1fx %10.3f %5d/%d\n", res.c_str(), name, r.ms,
+                  r.ms * 1e6 / pixels, base.ms / r.ms, r.rms_px, r.found, r.expected);
     };
     row("thesis four-pass (App. B)", base);
     row("one-pass LUT, every pixel", one_full);

@@ -1,13 +1,13 @@
 // The agent's capture -> segment -> stamp -> send/record loop.
 #include "pi-agent/agent_runner.h"
 
+#include <spdlog/spdlog.h>
+
 #include <algorithm>
 #include <chrono>
 #include <cmath>
-#include <vector>
-
 #include <nlohmann/json.hpp>
-#include <spdlog/spdlog.h>
+#include <vector>
 
 #include "core/io/file_io.h"
 #include "pi-agent/jsonl_writer.h"
@@ -46,7 +46,8 @@ core::Result<AgentStats> RunAgent(const AgentOptions& options, const std::atomic
 
   SourceOptions source_options = options.source_options;
   source_options.camera = options.camera;
-  source_options.paced = options.pace == "on" || (options.pace == "auto" && !options.server.empty());
+  source_options.paced =
+      options.pace == "on" || (options.pace == "auto" && !options.server.empty());
   auto source = OpenFrameSource(options.source, source_options);
   if (!source.ok()) return source.error();
   spdlog::info("source: {}", (*source)->Describe());
@@ -63,8 +64,10 @@ core::Result<AgentStats> RunAgent(const AgentOptions& options, const std::atomic
     WsClientOptions wo;
     wo.url = options.server;
     wo.token = options.token;
-    wo.hello = core::HelloMessage{options.camera, (*source)->width(), (*source)->height(), (*source)->fps(), "pi-agent/1.0"};
-    wo.connect_timeout = std::chrono::milliseconds(static_cast<int64_t>(options.connect_timeout_s * 1000));
+    wo.hello = core::HelloMessage{options.camera, (*source)->width(), (*source)->height(),
+                                  (*source)->fps(), "pi-agent/1.0"};
+    wo.connect_timeout =
+        std::chrono::milliseconds(static_cast<int64_t>(options.connect_timeout_s * 1000));
     wo.max_retries = options.max_retries;
     wo.max_queued_frames = options.queue_frames;
     client = std::make_unique<WsClient>(wo, [&segmenter](const core::ConfigMessage& m) {
@@ -85,10 +88,10 @@ core::Result<AgentStats> RunAgent(const AgentOptions& options, const std::atomic
 
   // Without a server, stamp frames with the system clock (microseconds
   // since the Unix epoch), fixed once so that stamps stay monotonic.
-  const int64_t system_minus_monotonic =
-      std::chrono::duration_cast<std::chrono::microseconds>(std::chrono::system_clock::now().time_since_epoch())
-          .count() -
-      MonotonicMicros();
+  const int64_t system_minus_monotonic = std::chrono::duration_cast<std::chrono::microseconds>(
+                                             std::chrono::system_clock::now().time_since_epoch())
+                                             .count() -
+                                         MonotonicMicros();
 
   std::vector<double> segment_ms;
   const auto started = std::chrono::steady_clock::now();
@@ -98,7 +101,8 @@ core::Result<AgentStats> RunAgent(const AgentOptions& options, const std::atomic
       failure = "cannot reach the server: " + client->last_error();
       break;
     }
-    if (options.max_frames > 0 && static_cast<int64_t>(segment_ms.size()) >= options.max_frames) break;
+    if (options.max_frames > 0 && static_cast<int64_t>(segment_ms.size()) >= options.max_frames)
+      break;
     auto next = (*source)->Next();
     if (!next.ok()) {
       failure = next.error().message;
@@ -114,7 +118,8 @@ core::Result<AgentStats> RunAgent(const AgentOptions& options, const std::atomic
     core::FrameMessage message;
     message.camera = options.camera;
     message.seq = frame.index;
-    message.t_us = client ? client->ServerTimeUs(frame.capture_us) : frame.capture_us + system_minus_monotonic;
+    message.t_us =
+        client ? client->ServerTimeUs(frame.capture_us) : frame.capture_us + system_minus_monotonic;
     message.markers = std::move(seg.markers);
     const std::string text = core::Encode(message);
     if (out) {
@@ -126,16 +131,19 @@ core::Result<AgentStats> RunAgent(const AgentOptions& options, const std::atomic
     if (client) {
       client->SendFrame(text);
       if (options.preview_every > 0 && frame.index % options.preview_every == 0) {
-        std::string preview = EncodePreviewMessage(options.camera, frame.index, frame.bgr, seg, segmenter.config());
+        std::string preview =
+            EncodePreviewMessage(options.camera, frame.index, frame.bgr, seg, segmenter.config());
         if (!preview.empty()) client->SendPreview(std::move(preview));
       }
     }
   }
-  const double elapsed_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
+  const double elapsed_s =
+      std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
   if (client) {
     client->Stop(std::chrono::milliseconds(2000));
     const auto ws = client->stats();
-    spdlog::info("sent {} frames, dropped {}, {} connection(s)", ws.frames_sent, ws.frames_dropped, ws.connections);
+    spdlog::info("sent {} frames, dropped {}, {} connection(s)", ws.frames_sent, ws.frames_dropped,
+                 ws.connections);
   }
   if (out) {
     if (auto st = out->Commit(); !st.ok() && failure.empty()) failure = st.error().message;

@@ -14,18 +14,18 @@
 namespace station::agent {
 
 struct AgentOptions {
-  std::string server;        // ws://HOST:PORT; empty = no streaming
+  std::string server;  // ws://HOST:PORT; empty = no streaming
   std::string token;
   std::string camera = "left";
   std::string source;
-  std::string out;           // recording (JSONL of frame messages); empty = none
-  std::string config;        // marker config JSON; empty = defaults
-  bool stats = false;        // print the --stats line to `stats_out` at exit
+  std::string out;     // recording (JSONL of frame messages); empty = none
+  std::string config;  // marker config JSON; empty = defaults
+  bool stats = false;  // print the --stats line to `stats_out` at exit
   SourceOptions source_options;
   SegmentOptions segment_options;
-  std::string pace = "auto"; // on | off | auto (on when streaming)
-  int64_t max_frames = 0;    // 0 = until the source ends or a signal
-  int preview_every = 0;     // send a preview every N frames; 0 = never
+  std::string pace = "auto";  // on | off | auto (on when streaming)
+  int64_t max_frames = 0;     // 0 = until the source ends or a signal
+  int preview_every = 0;      // send a preview every N frames; 0 = never
   double connect_timeout_s = 3.0;
   int max_retries = -1;
   size_t queue_frames = 64;

@@ -2,13 +2,12 @@
 // command line's errors.
 #include "pi-agent/agent_runner.h"
 
+#include <gtest/gtest.h>
 #include <sys/wait.h>
 
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
-
-#include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 
@@ -24,7 +23,8 @@ std::filesystem::path TempDir(const std::string& name) {
 TEST(RunAgent, RecordsFramesOfTheSimulatedProbe) {
   const auto dir = TempDir("agent_run");
   AgentOptions o;
-  o.source = "sim:width=640,height=480,frames=6,distance=400,decoys=2,gt=" + (dir / "gt.jsonl").string();
+  o.source =
+      "sim:width=640,height=480,frames=6,distance=400,decoys=2,gt=" + (dir / "gt.jsonl").string();
   o.out = (dir / "rec.jsonl").string();
   std::atomic<bool> stop{false};
   auto stats = RunAgent(o, stop);
@@ -34,7 +34,8 @@ TEST(RunAgent, RecordsFramesOfTheSimulatedProbe) {
   EXPECT_GE(stats->segment_ms_p99, stats->segment_ms_mean * 0.5);
   const auto j = nlohmann::json::parse(stats->ToJson());
   EXPECT_EQ(j.size(), 4u);
-  for (const char* key : {"frames", "segment_ms_mean", "segment_ms_p99", "fps"}) EXPECT_TRUE(j.contains(key)) << key;
+  for (const char* key : {"frames", "segment_ms_mean", "segment_ms_p99", "fps"})
+    EXPECT_TRUE(j.contains(key)) << key;
 
   std::ifstream rec(o.out), gt((dir / "gt.jsonl").string());
   std::string line, truth_line;
@@ -90,9 +91,7 @@ TEST(RunAgent, BadInputsAreOneLineErrors) {
   EXPECT_NE(error(o).find("no .png"), std::string::npos);
   o.source = "sim:noise=x";
   EXPECT_NE(error(o).find("noise"), std::string::npos);
-  {
-    std::ofstream(dir / "bad.json") << "{\"markers\": [\n{\"id\": 1, \"h\": [0, 900]}\n]}";
-  }
+  { std::ofstream(dir / "bad.json") << "{\"markers\": [\n{\"id\": 1, \"h\": [0, 900]}\n]}"; }
   o.source = "sim:frames=1";
   o.config = (dir / "bad.json").string();
   const std::string e = error(o);
@@ -170,7 +169,8 @@ TEST(PiAgentCli, HelpStatsAndErrors) {
 
   const CliRun missing = RunCli("--source /nonexistent/video.mp4");
   EXPECT_EQ(missing.status, 1);
-  EXPECT_NE(missing.err.find("pi-agent: error: source '/nonexistent/video.mp4': no such file"), std::string::npos)
+  EXPECT_NE(missing.err.find("pi-agent: error: source '/nonexistent/video.mp4': no such file"),
+            std::string::npos)
       << missing.err;
   EXPECT_TRUE(missing.out.empty());
 
@@ -184,7 +184,8 @@ TEST(PiAgentCli, HelpStatsAndErrors) {
       "--max-retries 1 --log-level off");
   EXPECT_EQ(unreachable.status, 1);
   EXPECT_NE(unreachable.err.find("cannot reach the server"), std::string::npos) << unreachable.err;
-  EXPECT_NE(unreachable.err.find("ws://127.0.0.1:1/ws/agent"), std::string::npos) << unreachable.err;
+  EXPECT_NE(unreachable.err.find("ws://127.0.0.1:1/ws/agent"), std::string::npos)
+      << unreachable.err;
 }
 
 }  // namespace

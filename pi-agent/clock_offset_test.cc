@@ -1,9 +1,9 @@
 // The clock offset estimator against simulated jittery links.
 #include "pi-agent/clock_offset.h"
 
-#include <random>
-
 #include <gtest/gtest.h>
+
+#include <random>
 
 namespace station::agent {
 namespace {
@@ -34,7 +34,8 @@ TEST(ClockOffsetEstimator, RobustToJitterAndSpikes) {
       e.AddPing(local + offset - delay, local);
       e.AddRoundTrip(static_cast<int64_t>(400 + jitter(rng)));
       if (i >= 8) {
-        ASSERT_NEAR(static_cast<double>(*e.OffsetUs()), static_cast<double>(offset), 1500.0) << "seed " << seed << " ping " << i;
+        ASSERT_NEAR(static_cast<double>(*e.OffsetUs()), static_cast<double>(offset), 1500.0)
+            << "seed " << seed << " ping " << i;
       }
     }
   }

@@ -13,14 +13,16 @@ std::array<int, 3> BgrToHsv(uint8_t b, uint8_t g, uint8_t r) {
   return {p[0], p[1], p[2]};
 }
 
-ColorLut::ColorLut(const MarkerConfig& config) : config_(config), table_(size_t{1} << (3 * kBits), 0) {
+ColorLut::ColorLut(const MarkerConfig& config)
+    : config_(config), table_(size_t{1} << (3 * kBits), 0) {
   // Convert all representative colours in one cvtColor call (64^3 pixels).
   cv::Mat bgr(kCells * kCells, kCells, CV_8UC3);
   for (int b = 0; b < kCells; ++b) {
     for (int g = 0; g < kCells; ++g) {
       auto* row = bgr.ptr<cv::Vec3b>(b * kCells + g);
       for (int r = 0; r < kCells; ++r) {
-        row[r] = cv::Vec3b(static_cast<uint8_t>((b << kShift) + 2), static_cast<uint8_t>((g << kShift) + 2),
+        row[r] = cv::Vec3b(static_cast<uint8_t>((b << kShift) + 2),
+                           static_cast<uint8_t>((g << kShift) + 2),
                            static_cast<uint8_t>((r << kShift) + 2));
       }
     }

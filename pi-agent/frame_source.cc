@@ -4,11 +4,10 @@
 #include <algorithm>
 #include <chrono>
 #include <filesystem>
-#include <thread>
-#include <vector>
-
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/videoio.hpp>
+#include <thread>
+#include <vector>
 
 #include "pi-agent/synthetic_source.h"
 
@@ -27,7 +26,8 @@ void Pace(int64_t index, double fps, int64_t* start_us) {
 // Camera devices and video files both go through cv::VideoCapture.
 class VideoFrameSource : public FrameSource {
  public:
-  VideoFrameSource(std::unique_ptr<cv::VideoCapture> capture, std::string name, bool live, bool paced)
+  VideoFrameSource(std::unique_ptr<cv::VideoCapture> capture, std::string name, bool live,
+                   bool paced)
       : capture_(std::move(capture)), name_(std::move(name)), live_(live), paced_(paced) {
     width_ = static_cast<int>(capture_->get(cv::CAP_PROP_FRAME_WIDTH));
     height_ = static_cast<int>(capture_->get(cv::CAP_PROP_FRAME_HEIGHT));
@@ -53,7 +53,8 @@ class VideoFrameSource : public FrameSource {
   int height() const override { return height_; }
   double fps() const override { return fps_; }
   std::string Describe() const override {
-    return name_ + " " + std::to_string(width_) + "x" + std::to_string(height_) + " @ " + std::to_string(fps_) + " fps";
+    return name_ + " " + std::to_string(width_) + "x" + std::to_string(height_) + " @ " +
+           std::to_string(fps_) + " fps";
   }
 
  private:
@@ -67,8 +68,13 @@ class VideoFrameSource : public FrameSource {
 
 class FolderFrameSource : public FrameSource {
  public:
-  FolderFrameSource(std::string folder, std::vector<std::filesystem::path> files, cv::Size size, double fps, bool paced)
-      : folder_(std::move(folder)), files_(std::move(files)), size_(size), fps_(fps), paced_(paced) {}
+  FolderFrameSource(std::string folder, std::vector<std::filesystem::path> files, cv::Size size,
+                    double fps, bool paced)
+      : folder_(std::move(folder)),
+        files_(std::move(files)),
+        size_(size),
+        fps_(fps),
+        paced_(paced) {}
 
   core::Result<std::optional<Frame>> Next() override {
     if (index_ >= static_cast<int64_t>(files_.size())) return std::optional<Frame>();
@@ -79,8 +85,8 @@ class FolderFrameSource : public FrameSource {
     if (frame.bgr.empty()) return core::Fail("cannot decode image '" + path.string() + "'");
     if (frame.bgr.size() != size_) {
       return core::Fail("image '" + path.string() + "' is " + std::to_string(frame.bgr.cols) + "x" +
-                        std::to_string(frame.bgr.rows) + ", the folder's first image is " + std::to_string(size_.width) +
-                        "x" + std::to_string(size_.height));
+                        std::to_string(frame.bgr.rows) + ", the folder's first image is " +
+                        std::to_string(size_.width) + "x" + std::to_string(size_.height));
     }
     frame.capture_us = MonotonicMicros();
     frame.index = index_++;
@@ -104,16 +110,19 @@ class FolderFrameSource : public FrameSource {
 
 bool IsImageFile(const std::filesystem::path& p) {
   std::string ext = p.extension().string();
-  std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
+  std::transform(ext.begin(), ext.end(), ext.begin(),
+                 [](unsigned char c) { return static_cast<char>(std::tolower(c)); });
   return ext == ".png" || ext == ".jpg" || ext == ".jpeg";
 }
 
-core::Result<std::unique_ptr<FrameSource>> OpenDevice(const std::string& spec, const SourceOptions& options) {
+core::Result<std::unique_ptr<FrameSource>> OpenDevice(const std::string& spec,
+                                                      const SourceOptions& options) {
   auto capture = std::make_unique<cv::VideoCapture>();
   const bool numeric = !spec.empty() && std::all_of(spec.begin(), spec.end(), ::isdigit);
   bool opened = false;
   try {
-    opened = numeric ? capture->open(std::stoi(spec), cv::CAP_V4L2) : capture->open(spec, cv::CAP_V4L2);
+    opened =
+        numeric ? capture->open(std::stoi(spec), cv::CAP_V4L2) : capture->open(spec, cv::CAP_V4L2);
   } catch (const cv::Exception& e) {
     return core::Fail("camera '" + spec + "': " + e.what());
   }
@@ -125,18 +134,23 @@ core::Result<std::unique_ptr<FrameSource>> OpenDevice(const std::string& spec, c
   if (options.fps > 0) capture->set(cv::CAP_PROP_FPS, options.fps);
   // One buffered frame: the newest frame is what we want, not a backlog.
   capture->set(cv::CAP_PROP_BUFFERSIZE, 1);
-  return std::unique_ptr<FrameSource>(new VideoFrameSource(std::move(capture), "camera " + spec, true, false));
+  return std::unique_ptr<FrameSource>(
+      new VideoFrameSource(std::move(capture), "camera " + spec, true, false));
 }
 
 }  // namespace
 
 int64_t MonotonicMicros() {
-  return std::chrono::duration_cast<std::chrono::microseconds>(std::chrono::steady_clock::now().time_since_epoch())
+  return std::chrono::duration_cast<std::chrono::microseconds>(
+             std::chrono::steady_clock::now().time_since_epoch())
       .count();
 }
 
-core::Result<std::unique_ptr<FrameSource>> OpenFrameSource(const std::string& spec, const SourceOptions& options) {
-  if (spec.empty()) return core::Fail("source: empty (expected a device, a video file, an image folder or sim:...)");
+core::Result<std::unique_ptr<FrameSource>> OpenFrameSource(const std::string& spec,
+                                                           const SourceOptions& options) {
+  if (spec.empty())
+    return core::Fail(
+        "source: empty (expected a device, a video file, an image folder or sim:...)");
   if (spec.rfind("sim:", 0) == 0) {
     auto sim = ParseSimSpec(spec);
     if (!sim.ok()) return sim.error();
@@ -148,19 +162,22 @@ core::Result<std::unique_ptr<FrameSource>> OpenFrameSource(const std::string& sp
   if (numeric || spec.rfind("/dev/video", 0) == 0) return OpenDevice(spec, options);
   std::error_code ec;
   const std::filesystem::path path(spec);
-  if (!std::filesystem::exists(path, ec)) return core::Fail("source '" + spec + "': no such file, folder or device");
+  if (!std::filesystem::exists(path, ec))
+    return core::Fail("source '" + spec + "': no such file, folder or device");
   if (std::filesystem::is_directory(path, ec)) {
     std::vector<std::filesystem::path> files;
     for (const auto& entry : std::filesystem::directory_iterator(path, ec)) {
       if (entry.is_regular_file() && IsImageFile(entry.path())) files.push_back(entry.path());
     }
     if (ec) return core::Fail("source '" + spec + "': " + ec.message());
-    if (files.empty()) return core::Fail("source '" + spec + "': folder holds no .png, .jpg or .jpeg images");
+    if (files.empty())
+      return core::Fail("source '" + spec + "': folder holds no .png, .jpg or .jpeg images");
     std::sort(files.begin(), files.end());
     const cv::Mat first = cv::imread(files.front().string(), cv::IMREAD_COLOR);
     if (first.empty()) return core::Fail("cannot decode image '" + files.front().string() + "'");
     const double fps = options.fps > 0 ? options.fps : 30.0;
-    return std::unique_ptr<FrameSource>(new FolderFrameSource(spec, std::move(files), first.size(), fps, options.paced));
+    return std::unique_ptr<FrameSource>(
+        new FolderFrameSource(spec, std::move(files), first.size(), fps, options.paced));
   }
   auto capture = std::make_unique<cv::VideoCapture>();
   bool opened = false;
@@ -169,8 +186,10 @@ core::Result<std::unique_ptr<FrameSource>> OpenFrameSource(const std::string& sp
   } catch (const cv::Exception& e) {
     return core::Fail("video '" + spec + "': " + e.what());
   }
-  if (!opened) return core::Fail("video '" + spec + "': cannot open (not a video OpenCV can decode)");
-  return std::unique_ptr<FrameSource>(new VideoFrameSource(std::move(capture), "video '" + spec + "'", false, options.paced));
+  if (!opened)
+    return core::Fail("video '" + spec + "': cannot open (not a video OpenCV can decode)");
+  return std::unique_ptr<FrameSource>(
+      new VideoFrameSource(std::move(capture), "video '" + spec + "'", false, options.paced));
 }
 
 }  // namespace station::agent

@@ -4,19 +4,18 @@
 
 #include <cstdint>
 #include <memory>
+#include <opencv2/core.hpp>
 #include <optional>
 #include <string>
-
-#include <opencv2/core.hpp>
 
 #include "core/result.h"
 
 namespace station::agent {
 
 struct Frame {
-  cv::Mat bgr;            // CV_8UC3
-  int64_t index = 0;      // 0, 1, 2, ... in capture order
-  int64_t capture_us = 0; // capture instant on the agent's monotonic clock (MonotonicMicros)
+  cv::Mat bgr;             // CV_8UC3
+  int64_t index = 0;       // 0, 1, 2, ... in capture order
+  int64_t capture_us = 0;  // capture instant on the agent's monotonic clock (MonotonicMicros)
 };
 
 // Microseconds of std::chrono::steady_clock: the agent's local clock.
@@ -53,6 +52,7 @@ struct SourceOptions {
 //   /dev/videoN or N       a V4L2 camera device
 //   a folder               its *.png / *.jpg / *.jpeg files, sorted by name
 //   any other file         a video file
-core::Result<std::unique_ptr<FrameSource>> OpenFrameSource(const std::string& spec, const SourceOptions& options);
+core::Result<std::unique_ptr<FrameSource>> OpenFrameSource(const std::string& spec,
+                                                           const SourceOptions& options);
 
 }  // namespace station::agent

@@ -13,12 +13,16 @@ core::Result<std::unique_ptr<JsonlWriter>> JsonlWriter::Open(const std::filesyst
   const std::filesystem::path dir = path.has_parent_path() ? path.parent_path() : ".";
   std::error_code ec;
   if (!std::filesystem::is_directory(dir, ec)) {
-    return core::Fail("cannot write '" + path.string() + "': folder '" + dir.string() + "' does not exist");
+    return core::Fail("cannot write '" + path.string() + "': folder '" + dir.string() +
+                      "' does not exist");
   }
-  if (std::filesystem::is_directory(path, ec)) return core::Fail("cannot write '" + path.string() + "': it is a folder");
-  const std::filesystem::path tmp = dir / ("." + path.filename().string() + ".part" + std::to_string(::getpid()));
+  if (std::filesystem::is_directory(path, ec))
+    return core::Fail("cannot write '" + path.string() + "': it is a folder");
+  const std::filesystem::path tmp =
+      dir / ("." + path.filename().string() + ".part" + std::to_string(::getpid()));
   std::FILE* f = std::fopen(tmp.c_str(), "wb");
-  if (f == nullptr) return core::Fail("cannot write '" + path.string() + "': " + std::strerror(errno));
+  if (f == nullptr)
+    return core::Fail("cannot write '" + path.string() + "': " + std::strerror(errno));
   return std::unique_ptr<JsonlWriter>(new JsonlWriter(path, tmp, f));
 }
 
@@ -29,7 +33,8 @@ JsonlWriter::~JsonlWriter() { (void)Commit(); }
 
 core::Status JsonlWriter::Write(std::string_view line) {
   if (file_ == nullptr) return core::Fail("cannot write '" + path_.string() + "': already closed");
-  if (std::fwrite(line.data(), 1, line.size(), file_) != line.size() || std::fputc('\n', file_) == EOF) {
+  if (std::fwrite(line.data(), 1, line.size(), file_) != line.size() ||
+      std::fputc('\n', file_) == EOF) {
     failed_ = true;
     return core::Fail("cannot write '" + path_.string() + "': " + std::strerror(errno));
   }

@@ -1,12 +1,12 @@
 // pi-agent: segments coloured markers in camera frames and streams their
 // centroids to the station server (spec sections 1 and 5).
+#include <spdlog/sinks/stdout_color_sinks.h>
+#include <spdlog/spdlog.h>
+
+#include <CLI/CLI.hpp>
 #include <csignal>
 #include <cstdio>
 #include <cstdlib>
-
-#include <CLI/CLI.hpp>
-#include <spdlog/sinks/stdout_color_sinks.h>
-#include <spdlog/spdlog.h>
 
 #include "pi-agent/agent_runner.h"
 
@@ -23,33 +23,47 @@ int main(int argc, char** argv) {
   spdlog::set_default_logger(spdlog::stderr_color_mt("pi-agent"));
   station::agent::AgentOptions o;
   std::string log_level = "info";
-  CLI::App app{"pi-agent: one-pass colour-marker segmentation and the centroid stream to station-server"};
-  app.add_option("--server", o.server, "server, ws://HOST:PORT (path /ws/agent); without it frames are only recorded");
-  app.add_option("--camera", o.camera, "camera name in the calibration (sent in hello and frames)")->capture_default_str();
-  app.add_option("--source", o.source,
-                 "camera device (/dev/video0 or 0), video file, image folder, or sim:[key=value,...]")
+  CLI::App app{
+      "pi-agent: one-pass colour-marker segmentation and the centroid stream to station-server"};
+  app.add_option("--server", o.server,
+                 "server, ws://HOST:PORT (path /ws/agent); without it frames are only recorded");
+  app.add_option("--camera", o.camera, "camera name in the calibration (sent in hello and frames)")
+      ->capture_default_str();
+  app.add_option(
+         "--source", o.source,
+         "camera device (/dev/video0 or 0), video file, image folder, or sim:[key=value,...]")
       ->required();
   app.add_option("--out", o.out, "write every frame message to this JSONL recording");
-  app.add_flag("--stats", o.stats, "print {\"frames\",\"segment_ms_mean\",\"segment_ms_p99\",\"fps\"} on stdout at exit");
+  app.add_flag(
+      "--stats", o.stats,
+      "print {\"frames\",\"segment_ms_mean\",\"segment_ms_p99\",\"fps\"} on stdout at exit");
   app.add_option("--token", o.token, "agent token (default: env STATION_AGENT_TOKEN)");
   app.add_option("--config", o.config, "marker thresholds JSON (see docs/pi-agent.md)");
   app.add_option("--width", o.source_options.width, "camera capture width (devices)");
   app.add_option("--height", o.source_options.height, "camera capture height (devices)");
-  app.add_option("--fps", o.source_options.fps, "camera frame rate (devices), or image folder rate");
-  app.add_option("--pace", o.pace, "deliver file/folder/sim frames at their fps: on, off, auto (on with --server)")
+  app.add_option("--fps", o.source_options.fps,
+                 "camera frame rate (devices), or image folder rate");
+  app.add_option("--pace", o.pace,
+                 "deliver file/folder/sim frames at their fps: on, off, auto (on with --server)")
       ->capture_default_str();
   app.add_option("--max-frames", o.max_frames, "stop after N frames (0: at the end of the source)");
-  app.add_option("--preview-every", o.preview_every, "send a JPEG preview every N frames (0: never)");
-  app.add_option("--coarse-step", o.segment_options.coarse_step, "first-pass sampling step, 1..8")->capture_default_str();
-  app.add_option("--connect-timeout", o.connect_timeout_s, "seconds for TCP connect + WebSocket handshake")
+  app.add_option("--preview-every", o.preview_every,
+                 "send a JPEG preview every N frames (0: never)");
+  app.add_option("--coarse-step", o.segment_options.coarse_step, "first-pass sampling step, 1..8")
+      ->capture_default_str();
+  app.add_option("--connect-timeout", o.connect_timeout_s,
+                 "seconds for TCP connect + WebSocket handshake")
       ->capture_default_str()
       ->check(CLI::Range(0.05, 600.0));
-  app.add_option("--max-retries", o.max_retries, "give up after N failed connection attempts in a row (-1: never)")
+  app.add_option("--max-retries", o.max_retries,
+                 "give up after N failed connection attempts in a row (-1: never)")
       ->capture_default_str();
-  app.add_option("--queue", o.queue_frames, "frames queued while the link stalls before the oldest drop")
+  app.add_option("--queue", o.queue_frames,
+                 "frames queued while the link stalls before the oldest drop")
       ->capture_default_str()
       ->check(CLI::Range(1, 100000));
-  app.add_option("--log-level", log_level, "trace, debug, info, warn, error, off")->capture_default_str();
+  app.add_option("--log-level", log_level, "trace, debug, info, warn, error, off")
+      ->capture_default_str();
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
@@ -59,7 +73,8 @@ int main(int argc, char** argv) {
   if (o.token.empty()) {
     if (const char* env = std::getenv("STATION_AGENT_TOKEN")) o.token = env;
   }
-  if (!o.server.empty() && o.token.empty()) spdlog::warn("no agent token (--token or STATION_AGENT_TOKEN); the server will refuse");
+  if (!o.server.empty() && o.token.empty())
+    spdlog::warn("no agent token (--token or STATION_AGENT_TOKEN); the server will refuse");
 
   std::signal(SIGINT, OnSignal);
   std::signal(SIGTERM, OnSignal);

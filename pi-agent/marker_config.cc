@@ -12,8 +12,8 @@ using core::FieldReader;
 using core::Json;
 
 // Reads a two-element integer range [lo, hi] within [0, limit].
-void ReadRange(const FieldReader& r, const Json& obj, const std::string& ptr, const std::string& key,
-               int limit, int* lo, int* hi) {
+void ReadRange(const FieldReader& r, const Json& obj, const std::string& ptr,
+               const std::string& key, int limit, int* lo, int* hi) {
   if (!r.Has(obj, key)) return;
   const Json& a = r.Array(obj, ptr, key);
   if (a.size() != 2 || !a[0].is_number_integer() || !a[1].is_number_integer()) {
@@ -27,7 +27,8 @@ void ReadRange(const FieldReader& r, const Json& obj, const std::string& ptr, co
   *hi = static_cast<int>(a1);
 }
 
-MarkerSpec ReadMarker(const FieldReader& r, const Json& m, const std::string& ptr, const MarkerConfig& base) {
+MarkerSpec ReadMarker(const FieldReader& r, const Json& m, const std::string& ptr,
+                      const MarkerConfig& base) {
   if (!m.is_object()) r.Fail(ptr, "expected an object");
   const int64_t id = r.Integer(m, ptr, "id");
   if (id < 1 || id > 255) r.Fail(ptr + "/id", "must be 1..255");
@@ -57,14 +58,20 @@ core::Status MarkerConfig::Validate() const {
     const MarkerSpec& m = markers[i];
     const std::string at = "markers[" + std::to_string(i) + "]";
     if (m.id < 1 || m.id > 255) return core::Fail(at + ".id: must be 1..255");
-    if (!ids.insert(m.id).second) return core::Fail(at + ".id: duplicate marker id " + std::to_string(m.id));
-    if (m.h_min < 0 || m.h_min > 179 || m.h_max < 0 || m.h_max > 179) return core::Fail(at + ".h: must be 0..179");
-    if (m.s_min > m.s_max || m.s_min < 0 || m.s_max > 255) return core::Fail(at + ".s: need 0 <= min <= max <= 255");
-    if (m.v_min > m.v_max || m.v_min < 0 || m.v_max > 255) return core::Fail(at + ".v: need 0 <= min <= max <= 255");
+    if (!ids.insert(m.id).second)
+      return core::Fail(at + ".id: duplicate marker id " + std::to_string(m.id));
+    if (m.h_min < 0 || m.h_min > 179 || m.h_max < 0 || m.h_max > 179)
+      return core::Fail(at + ".h: must be 0..179");
+    if (m.s_min > m.s_max || m.s_min < 0 || m.s_max > 255)
+      return core::Fail(at + ".s: need 0 <= min <= max <= 255");
+    if (m.v_min > m.v_max || m.v_min < 0 || m.v_max > 255)
+      return core::Fail(at + ".v: need 0 <= min <= max <= 255");
     if (!(m.min_area_px >= 1.0)) return core::Fail(at + ".min_area: must be >= 1");
     if (!(m.max_area_px >= m.min_area_px)) return core::Fail(at + ".max_area: must be >= min_area");
-    if (!(m.min_circularity >= 0.0 && m.min_circularity <= 1.0)) return core::Fail(at + ".min_circularity: must be 0..1");
-    if (!(m.min_aspect >= 0.0 && m.min_aspect <= 1.0)) return core::Fail(at + ".min_aspect: must be 0..1");
+    if (!(m.min_circularity >= 0.0 && m.min_circularity <= 1.0))
+      return core::Fail(at + ".min_circularity: must be 0..1");
+    if (!(m.min_aspect >= 0.0 && m.min_aspect <= 1.0))
+      return core::Fail(at + ".min_aspect: must be 0..1");
     if (!(m.max_edge_error_px > 0.0)) return core::Fail(at + ".max_edge_error: must be > 0");
   }
   return core::OkStatus();
@@ -104,7 +111,8 @@ core::Result<MarkerConfig> ParseMarkerConfig(std::string_view text, const std::s
     for (size_t i = 0; i < markers.size(); ++i) {
       const std::string ptr = "/markers/" + std::to_string(i);
       MarkerSpec spec = ReadMarker(r, markers[i], ptr, base);
-      if (!seen.insert(spec.id).second) r.Fail(ptr + "/id", "duplicate marker id " + std::to_string(spec.id));
+      if (!seen.insert(spec.id).second)
+        r.Fail(ptr + "/id", "duplicate marker id " + std::to_string(spec.id));
       bool replaced = false;
       for (auto& m : out.markers) {
         if (m.id == spec.id) {
@@ -121,7 +129,8 @@ core::Result<MarkerConfig> ParseMarkerConfig(std::string_view text, const std::s
   return config;
 }
 
-core::Result<MarkerConfig> MarkerConfigFromJson(const nlohmann::json& body, const std::string& source,
+core::Result<MarkerConfig> MarkerConfigFromJson(const nlohmann::json& body,
+                                                const std::string& source,
                                                 const MarkerConfig& base) {
   return ParseMarkerConfig(body.dump(), source, base);
 }

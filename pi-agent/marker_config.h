@@ -2,11 +2,10 @@
 // JSON codec (agent config file and the server's `config` message).
 #pragma once
 
+#include <nlohmann/json.hpp>
 #include <string>
 #include <string_view>
 #include <vector>
-
-#include <nlohmann/json.hpp>
 
 #include "core/result.h"
 
@@ -16,8 +15,8 @@ namespace station::agent {
 // degrees / 2); saturation and value are 0..255. A hue range with
 // h_min > h_max wraps around 180 (red: [170, 8] means 170..179 and 0..8).
 struct MarkerSpec {
-  int id = 0;            // tool marker id (protocol `markers[].id`)
-  std::string name;      // for logs and the preview ("green")
+  int id = 0;        // tool marker id (protocol `markers[].id`)
+  std::string name;  // for logs and the preview ("green")
   int h_min = 0, h_max = 179;
   int s_min = 0, s_max = 255;
   int v_min = 0, v_max = 255;
@@ -62,7 +61,8 @@ MarkerConfig DefaultMarkerConfig();
 core::Result<MarkerConfig> ParseMarkerConfig(std::string_view text, const std::string& source,
                                              const MarkerConfig& base = DefaultMarkerConfig());
 // The same from an already parsed object (the server's `config` message).
-core::Result<MarkerConfig> MarkerConfigFromJson(const nlohmann::json& body, const std::string& source,
+core::Result<MarkerConfig> MarkerConfigFromJson(const nlohmann::json& body,
+                                                const std::string& source,
                                                 const MarkerConfig& base = DefaultMarkerConfig());
 nlohmann::json ToJson(const MarkerConfig& config);
 

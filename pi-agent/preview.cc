@@ -1,16 +1,16 @@
 // Preview rendering, JPEG encoding and base64.
 #include "pi-agent/preview.h"
 
-#include <vector>
-
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
+#include <vector>
 
 namespace station::agent {
 
 std::string Base64Encode(std::string_view bytes) {
-  static constexpr char kAlphabet[] = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+  static constexpr char kAlphabet[] =
+      "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
   std::string out;
   out.reserve((bytes.size() + 2) / 3 * 4);
   size_t i = 0;
@@ -51,12 +51,14 @@ std::string EncodePreviewMessage(const std::string& camera, int64_t seq, const c
   for (int quality = options.jpeg_quality; quality >= 20; quality -= 15) {
     std::vector<uint8_t> jpeg;
     cv::imencode(".jpg", drawn, jpeg, {cv::IMWRITE_JPEG_QUALITY, quality});
-    nlohmann::json j{{"type", "preview"},
-                     {"camera", camera},
-                     {"seq", seq},
-                     {"width", drawn.cols},
-                     {"height", drawn.rows},
-                     {"jpeg_base64", Base64Encode(std::string_view(reinterpret_cast<const char*>(jpeg.data()), jpeg.size()))}};
+    nlohmann::json j{
+        {"type", "preview"},
+        {"camera", camera},
+        {"seq", seq},
+        {"width", drawn.cols},
+        {"height", drawn.rows},
+        {"jpeg_base64",
+         Base64Encode(std::string_view(reinterpret_cast<const char*>(jpeg.data()), jpeg.size()))}};
     std::string text = j.dump();
     if (text.size() <= options.max_message_bytes) return text;
   }

@@ -4,10 +4,9 @@
 #pragma once
 
 #include <cstdint>
+#include <opencv2/core.hpp>
 #include <string>
 #include <string_view>
-
-#include <opencv2/core.hpp>
 
 #include "pi-agent/segmenter.h"
 
@@ -17,7 +16,7 @@ namespace station::agent {
 std::string Base64Encode(std::string_view bytes);
 
 struct PreviewOptions {
-  int max_width = 480;   // downscaled to at most this width
+  int max_width = 480;  // downscaled to at most this width
   int jpeg_quality = 70;
   // Stay well under the server's 64 KiB message limit: quality is lowered
   // until the encoded message fits.

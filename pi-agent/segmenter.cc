@@ -6,7 +6,7 @@
 #include <cmath>
 #include <cstring>
 #include <numeric>
-
+#include <opencv2/core/hal/intrin.hpp>
 #include <opencv2/imgproc.hpp>
 
 namespace station::agent {
@@ -36,6 +36,33 @@ void Unite(std::vector<Run>& runs, int a, int b) {
   runs[a].parent = b;
 }
 
+constexpr int kBlock = 16;  // pixels per dark-skip block (48 bytes)
+
+// Every marker needs V = max(B, G, R) >= v_min. The table classifies a
+// pixel by its cell's representative colour, whose channels exceed the
+// pixel's by at most 2, so a pixel whose channels are all below
+// min(v_min) - 2 is background in the table too: skipping it changes
+// nothing. 0 disables skipping (some marker accepts V near 0).
+int DarkSkipThreshold(const MarkerConfig& config) {
+  int v_min = 255;
+  for (const auto& m : config.markers) v_min = std::min(v_min, m.v_min);
+  return v_min > 8 ? v_min - 2 : 0;
+}
+
+// True when all 48 bytes (16 BGR pixels) at p are below `below`.
+bool IsDarkBlock(const uint8_t* p, int below) {
+#if CV_SIMD128
+  const cv::v_uint8x16 a = cv::v_load(p), b = cv::v_load(p + 16), c = cv::v_load(p + 32);
+  const cv::v_uint8x16 m = cv::v_max(cv::v_max(a, b), c);
+  return cv::v_check_all(m < cv::v_setall_u8(static_cast<uint8_t>(below)));
+#else
+  for (int k = 0; k < 3 * kBlock; ++k) {
+    if (p[k] >= below) return false;
+  }
+  return true;
+#endif
+}
+
 // A connected component of samples (8-connectivity), in pixel coordinates.
 struct Component {
   uint8_t label = 0;
@@ -47,9 +74,10 @@ struct Component {
 // Labels the samples (x0 + i*step, y0 + j*step) inside `roi` and returns their
 // 8-connected components. With only_label != 0 other labels count as
 // background. Runs are returned so that a component's pixels can be listed.
-std::vector<Component> FindComponents(const cv::Mat& bgr, const ColorLut& lut, const cv::Rect& roi, int step,
-                                      uint8_t only_label, std::vector<Run>* runs_out) {
+std::vector<Component> FindComponents(const cv::Mat& bgr, const ColorLut& lut, const cv::Rect& roi,
+                                      int step, uint8_t only_label, std::vector<Run>* runs_out) {
   std::vector<Run>& runs = *runs_out;
+  const int skip_below = DarkSkipThreshold(lut.config());
   runs.clear();
   const uint8_t* table = lut.data();
   int prev_begin = 0, prev_end = 0;
@@ -60,14 +88,29 @@ std::vector<Component> FindComponents(const cv::Mat& bgr, const ColorLut& lut, c
     const int row_begin = static_cast<int>(runs.size());
     uint8_t current = 0;
     int start = 0;
-    for (int i = 0; i < cols; ++i) {
-      const uint8_t* p = row + 3 * i * step;
-      uint8_t l = table[ColorLut::Index(p[0], p[1], p[2])];
-      if (only_label != 0 && l != only_label) l = 0;
-      if (l != current) {
-        if (current != 0) runs.push_back({j, start, i - 1, current, static_cast<int>(runs.size())});
-        current = l;
-        start = i;
+    // Blocks of 16 pixels whose every byte is below skip_below hold no
+    // marker pixel (see DarkSkipThreshold) and are passed over with three
+    // vector loads instead of 16 / step table lookups.
+    for (int block = 0; block < roi.width; block += kBlock) {
+      const int block_end = std::min(block + kBlock, roi.width);
+      const int i_begin = (block + step - 1) / step, i_end = (block_end + step - 1) / step;
+      if (skip_below > 0 && block_end - block == kBlock &&
+          IsDarkBlock(row + 3 * block, skip_below)) {
+        if (current != 0)
+          runs.push_back({j, start, i_begin - 1, current, static_cast<int>(runs.size())});
+        current = 0;
+        continue;
+      }
+      for (int i = i_begin; i < i_end; ++i) {
+        const uint8_t* p = row + 3 * i * step;
+        uint8_t l = table[ColorLut::Index(p[0], p[1], p[2])];
+        if (only_label != 0 && l != only_label) l = 0;
+        if (l != current) {
+          if (current != 0)
+            runs.push_back({j, start, i - 1, current, static_cast<int>(runs.size())});
+          current = l;
+          start = i;
+        }
       }
     }
     if (current != 0) runs.push_back({j, start, cols - 1, current, static_cast<int>(runs.size())});
@@ -125,8 +168,9 @@ void MergeOverlapping(std::vector<cv::Rect>& rects) {
 }
 
 // Shape and centroid of one full-resolution component.
-Blob Measure(const cv::Mat& bgr, const ColorLut& lut, const Component& c, const std::vector<Run>& runs,
-             const cv::Rect& fine_roi, const SegmentOptions& options) {
+Blob Measure(const cv::Mat& bgr, const ColorLut& lut, const Component& c,
+             const std::vector<Run>& runs, const cv::Rect& fine_roi,
+             const SegmentOptions& options) {
   const MarkerSpec& spec = lut.config().markers[c.label - 1];
   Blob blob;
   blob.id = spec.id;
@@ -135,8 +179,9 @@ Blob Measure(const cv::Mat& bgr, const ColorLut& lut, const Component& c, const 
 
   // Working window: the blob plus a margin, and its mask from the runs.
   const int m = options.margin_px;
-  const cv::Rect win = cv::Rect(c.x0 - m, c.y0 - m, blob.bbox.width + 2 * m, blob.bbox.height + 2 * m) &
-                       cv::Rect(0, 0, bgr.cols, bgr.rows);
+  const cv::Rect win =
+      cv::Rect(c.x0 - m, c.y0 - m, blob.bbox.width + 2 * m, blob.bbox.height + 2 * m) &
+      cv::Rect(0, 0, bgr.cols, bgr.rows);
   cv::Mat mask(win.size(), CV_8U, cv::Scalar(0));
   double sx = 0, sy = 0, sxx = 0, syy = 0, sxy = 0;
   for (int r : c.runs) {
@@ -200,8 +245,8 @@ Blob Measure(const cv::Mat& bgr, const ColorLut& lut, const Component& c, const 
     const double dy = win.y + y - my;
     for (int x = 0; x < win.width; ++x) {
       if (mr[x] == 0) continue;
-      const bool boundary = x == 0 || x + 1 == win.width || mr[x - 1] == 0 || mr[x + 1] == 0 || up == nullptr ||
-                            down == nullptr || up[x] == 0 || down[x] == 0;
+      const bool boundary = x == 0 || x + 1 == win.width || mr[x - 1] == 0 || mr[x + 1] == 0 ||
+                            up == nullptr || down == nullptr || up[x] == 0 || down[x] == 0;
       if (!boundary) continue;
       const double dx = win.x + x - mx;
       rho.push_back(std::sqrt(dx * dx * ixx + 2.0 * dx * dy * ixy + dy * dy * iyy) / 2.0);
@@ -238,7 +283,8 @@ Blob Measure(const cv::Mat& bgr, const ColorLut& lut, const Component& c, const 
     for (int x = 0; x < win.width; ++x) {
       const bool inside = in_mask(x, y);
       if (inside) max_chroma = std::max(max_chroma, static_cast<double>(chroma.at<float>(y, x)));
-      if (inside && in_mask(x - 1, y) && in_mask(x + 1, y) && in_mask(x, y - 1) && in_mask(x, y + 1)) {
+      if (inside && in_mask(x - 1, y) && in_mask(x + 1, y) && in_mask(x, y - 1) &&
+          in_mask(x, y + 1)) {
         cls.at<uint8_t>(y, x) = 2;
         interior_sum += chroma.at<float>(y, x);
         interior_n += 1;
@@ -279,7 +325,8 @@ Blob Measure(const cv::Mat& bgr, const ColorLut& lut, const Component& c, const 
           for (int dy = -radius; dy <= radius; ++dy) {
             for (int dx = -radius; dx <= radius; ++dx) {
               const int xx = x + dx, yy = y + dy;
-              if (xx >= 0 && yy >= 0 && xx < win.width && yy < win.height && cls.at<uint8_t>(yy, xx) == 2) {
+              if (xx >= 0 && yy >= 0 && xx < win.width && yy < win.height &&
+                  cls.at<uint8_t>(yy, xx) == 2) {
                 ref += chroma.at<float>(yy, xx);
                 ref_n += 1;
               }
@@ -316,7 +363,8 @@ Blob Measure(const cv::Mat& bgr, const ColorLut& lut, const Component& c, const 
     blob.verdict = BlobVerdict::kTooLarge;
   } else if (blob.aspect < spec.min_aspect) {
     blob.verdict = BlobVerdict::kElongated;
-  } else if (blob.circularity < spec.min_circularity || blob.edge_error_px > spec.max_edge_error_px) {
+  } else if (blob.circularity < spec.min_circularity ||
+             blob.edge_error_px > spec.max_edge_error_px) {
     blob.verdict = BlobVerdict::kNotRound;
   }
   return blob;
@@ -325,24 +373,34 @@ Blob Measure(const cv::Mat& bgr, const ColorLut& lut, const Component& c, const 
 }  // namespace
 
 core::Status SegmentOptions::Validate() const {
-  if (coarse_step < 1 || coarse_step > 8) return core::Fail("segment options: coarse_step must be 1..8");
+  if (coarse_step < 1 || coarse_step > 8)
+    return core::Fail("segment options: coarse_step must be 1..8");
   if (!(ambiguity_ratio > 0.0 && ambiguity_ratio <= 1.0)) {
     return core::Fail("segment options: ambiguity_ratio must be in (0, 1]");
   }
-  if (margin_px < 2 || margin_px > 16) return core::Fail("segment options: margin_px must be 2..16");
+  if (margin_px < 2 || margin_px > 16)
+    return core::Fail("segment options: margin_px must be 2..16");
   return core::OkStatus();
 }
 
 const char* ToString(BlobVerdict verdict) {
   switch (verdict) {
-    case BlobVerdict::kAccepted: return "accepted";
-    case BlobVerdict::kTooSmall: return "too small";
-    case BlobVerdict::kTooLarge: return "too large";
-    case BlobVerdict::kNotRound: return "not round";
-    case BlobVerdict::kElongated: return "elongated";
-    case BlobVerdict::kAmbiguous: return "ambiguous";
-    case BlobVerdict::kOutranked: return "outranked";
-    case BlobVerdict::kClipped: return "clipped";
+    case BlobVerdict::kAccepted:
+      return "accepted";
+    case BlobVerdict::kTooSmall:
+      return "too small";
+    case BlobVerdict::kTooLarge:
+      return "too large";
+    case BlobVerdict::kNotRound:
+      return "not round";
+    case BlobVerdict::kElongated:
+      return "elongated";
+    case BlobVerdict::kAmbiguous:
+      return "ambiguous";
+    case BlobVerdict::kOutranked:
+      return "outranked";
+    case BlobVerdict::kClipped:
+      return "clipped";
   }
   return "?";
 }
@@ -364,7 +422,8 @@ Segmentation SegmentFrame(const cv::Mat& bgr, const ColorLut& lut, const Segment
   } else {
     for (const Component& c : FindComponents(bgr, lut, image, step, 0, &runs)) {
       const int grow = step + options.margin_px;
-      windows[c.label].push_back(cv::Rect(cv::Point(c.x0 - grow, c.y0 - grow), cv::Point(c.x1 + grow + 1, c.y1 + grow + 1)) &
+      windows[c.label].push_back(cv::Rect(cv::Point(c.x0 - grow, c.y0 - grow),
+                                          cv::Point(c.x1 + grow + 1, c.y1 + grow + 1)) &
                                  image);
     }
     for (auto& w : windows) MergeOverlapping(w);
@@ -394,7 +453,8 @@ Segmentation SegmentFrame(const cv::Mat& bgr, const ColorLut& lut, const Segment
     std::sort(plausible.begin(), plausible.end(), [](const Blob* a, const Blob* b) {
       return a->pixel_count * a->circularity > b->pixel_count * b->circularity;
     });
-    if (plausible.size() >= 2 && plausible[1]->pixel_count >= options.ambiguity_ratio * plausible[0]->pixel_count) {
+    if (plausible.size() >= 2 &&
+        plausible[1]->pixel_count >= options.ambiguity_ratio * plausible[0]->pixel_count) {
       for (Blob* b : plausible) b->verdict = BlobVerdict::kAmbiguous;
     } else if (!plausible.empty()) {
       for (size_t i = 1; i < plausible.size(); ++i) plausible[i]->verdict = BlobVerdict::kOutranked;
@@ -404,7 +464,9 @@ Segmentation SegmentFrame(const cv::Mat& bgr, const ColorLut& lut, const Segment
     for (Blob& b : blobs) out.blobs.push_back(b);
   }
   std::sort(out.markers.begin(), out.markers.end(),
-            [](const core::MarkerObservation& a, const core::MarkerObservation& b) { return a.id < b.id; });
+            [](const core::MarkerObservation& a, const core::MarkerObservation& b) {
+              return a.id < b.id;
+            });
   return out;
 }
 
@@ -418,7 +480,9 @@ std::shared_ptr<const ColorLut> Segmenter::Current() const {
   return lut_;
 }
 
-Segmentation Segmenter::Segment(const cv::Mat& bgr) const { return SegmentFrame(bgr, *Current(), options_); }
+Segmentation Segmenter::Segment(const cv::Mat& bgr) const {
+  return SegmentFrame(bgr, *Current(), options_);
+}
 
 core::Status Segmenter::UpdateConfig(const MarkerConfig& config) {
   STATION_RETURN_IF_ERROR(config.Validate());
@@ -430,21 +494,25 @@ core::Status Segmenter::UpdateConfig(const MarkerConfig& config) {
 
 MarkerConfig Segmenter::config() const { return Current()->config(); }
 
-cv::Mat DrawSegmentation(const cv::Mat& bgr, const Segmentation& segmentation, const MarkerConfig& config) {
+cv::Mat DrawSegmentation(const cv::Mat& bgr, const Segmentation& segmentation,
+                         const MarkerConfig& config) {
   cv::Mat out = bgr.clone();
   for (const Blob& b : segmentation.blobs) {
     const MarkerSpec* spec = config.Find(b.id);
     const std::string name = spec ? spec->name : std::to_string(b.id);
     if (b.verdict == BlobVerdict::kAccepted) {
       const double r = std::sqrt(b.area_px / CV_PI);
-      cv::circle(out, cv::Point(cvRound(b.u), cvRound(b.v)), cvRound(r) + 3, cv::Scalar(0, 255, 0), 1, cv::LINE_AA);
-      cv::drawMarker(out, cv::Point(cvRound(b.u), cvRound(b.v)), cv::Scalar(0, 255, 0), cv::MARKER_CROSS, 6);
+      cv::circle(out, cv::Point(cvRound(b.u), cvRound(b.v)), cvRound(r) + 3, cv::Scalar(0, 255, 0),
+                 1, cv::LINE_AA);
+      cv::drawMarker(out, cv::Point(cvRound(b.u), cvRound(b.v)), cv::Scalar(0, 255, 0),
+                     cv::MARKER_CROSS, 6);
       cv::putText(out, "#" + std::to_string(b.id) + " " + name, b.bbox.br() + cv::Point(2, 0),
                   cv::FONT_HERSHEY_SIMPLEX, 0.4, cv::Scalar(0, 255, 0), 1, cv::LINE_AA);
     } else if (b.pixel_count >= (spec ? spec->min_area_px : 0)) {
       cv::rectangle(out, b.bbox, cv::Scalar(0, 0, 255), 1);
-      cv::putText(out, "#" + std::to_string(b.id) + " " + ToString(b.verdict), b.bbox.br() + cv::Point(2, 0),
-                  cv::FONT_HERSHEY_SIMPLEX, 0.35, cv::Scalar(0, 0, 255), 1, cv::LINE_AA);
+      cv::putText(out, "#" + std::to_string(b.id) + " " + ToString(b.verdict),
+                  b.bbox.br() + cv::Point(2, 0), cv::FONT_HERSHEY_SIMPLEX, 0.35,
+                  cv::Scalar(0, 0, 255), 1, cv::LINE_AA);
     }
   }
   return out;

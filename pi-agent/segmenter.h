@@ -5,10 +5,9 @@
 
 #include <memory>
 #include <mutex>
+#include <opencv2/core.hpp>
 #include <string>
 #include <vector>
-
-#include <opencv2/core.hpp>
 
 #include "core/protocol.h"
 #include "core/result.h"
@@ -33,7 +32,16 @@ struct SegmentOptions {
 };
 
 // Why a blob was not reported.
-enum class BlobVerdict { kAccepted, kTooSmall, kTooLarge, kNotRound, kElongated, kAmbiguous, kOutranked, kClipped };
+enum class BlobVerdict {
+  kAccepted,
+  kTooSmall,
+  kTooLarge,
+  kNotRound,
+  kElongated,
+  kAmbiguous,
+  kOutranked,
+  kClipped
+};
 const char* ToString(BlobVerdict verdict);
 
 // One connected blob of one marker colour. Pixel coordinates follow OpenCV
@@ -52,12 +60,13 @@ struct Blob {
 
 struct Segmentation {
   std::vector<core::MarkerObservation> markers;  // accepted, by ascending id
-  std::vector<Blob> blobs;                        // every blob at least min_area/4, for previews and tests
+  std::vector<Blob> blobs;  // every blob at least min_area/4, for previews and tests
 };
 
 // Segments one 8-bit BGR frame (CV_8UC3) with a fixed table. Pure; safe to
 // call from many threads on one table.
-Segmentation SegmentFrame(const cv::Mat& bgr, const ColorLut& lut, const SegmentOptions& options = {});
+Segmentation SegmentFrame(const cv::Mat& bgr, const ColorLut& lut,
+                          const SegmentOptions& options = {});
 
 // Holds the current table; the server's `config` message swaps it while the
 // capture thread segments. Segment() and UpdateConfig() are thread-safe.
@@ -81,6 +90,7 @@ class Segmenter {
 
 // Draws blobs (green circle: accepted, red box: rejected, with ids) onto a
 // copy of `bgr` for the preview.
-cv::Mat DrawSegmentation(const cv::Mat& bgr, const Segmentation& segmentation, const MarkerConfig& config);
+cv::Mat DrawSegmentation(const cv::Mat& bgr, const Segmentation& segmentation,
+                         const MarkerConfig& config);
 
 }  // namespace station::agent

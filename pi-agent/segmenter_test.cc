@@ -2,11 +2,11 @@
 // filters, ambiguity handling and the lookup table against cv::inRange.
 #include "pi-agent/segmenter.h"
 
-#include <cmath>
-#include <random>
-
 #include <gtest/gtest.h>
+
+#include <cmath>
 #include <opencv2/imgproc.hpp>
+#include <random>
 
 #include "pi-agent/synthetic_scene.h"
 
@@ -42,8 +42,9 @@ TEST(SegmentFrame, SubPixelCentroidsOnRenderedProbe) {
     const double t = frame * 0.37;
     const auto pose = path.WorldFromTool(t);
     std::vector<MarkerTruth> truth;
-    const cv::Mat img = renderer.Render(SceneRenderer::ToolSpheres(core::ThesisProbe(), pose),
-                                        0.85 + 0.15 * std::sin(t), frame * 13, frame * 7, &truth, &pose);
+    const cv::Mat img =
+        renderer.Render(SceneRenderer::ToolSpheres(core::ThesisProbe(), pose),
+                        0.85 + 0.15 * std::sin(t), frame * 13, frame * 7, &truth, &pose);
     const Segmentation seg = SegmentFrame(img, lut);
     for (const auto& tr : truth) {
       if (!tr.in_image || tr.visible_fraction < 0.999) continue;
@@ -52,8 +53,9 @@ TEST(SegmentFrame, SubPixelCentroidsOnRenderedProbe) {
       if (m == nullptr) {
         ++missed;
         for (const auto& b : seg.blobs) {
-          if (b.id == tr.id) ADD_FAILURE() << "frame " << frame << " id " << tr.id << ": " << ToString(b.verdict)
-                                           << " circ " << b.circularity << " aspect " << b.aspect;
+          if (b.id == tr.id)
+            ADD_FAILURE() << "frame " << frame << " id " << tr.id << ": " << ToString(b.verdict)
+                          << " circ " << b.circularity << " aspect " << b.aspect;
         }
         continue;
       }
@@ -70,13 +72,14 @@ TEST(SegmentFrame, SubPixelCentroidsOnRenderedProbe) {
   EXPECT_LE(rms, 0.1);
 }
 
-
 // The probe at a fixed pose, 10+ px markers, for the occlusion tests.
 core::RigidTransform FixedPose(const core::Camera& camera) {
   return ProbePath(camera, PathKind::kStatic, 380.0, 1, core::ThesisProbe()).WorldFromTool(0);
 }
 
-double Distance(const core::MarkerObservation& m, const MarkerTruth& t) { return std::hypot(m.u - t.u, m.v - t.v); }
+double Distance(const core::MarkerObservation& m, const MarkerTruth& t) {
+  return std::hypot(m.u - t.u, m.v - t.v);
+}
 
 const MarkerTruth* FindTruth(const std::vector<MarkerTruth>& truth, int id) {
   for (const auto& t : truth) {
@@ -96,11 +99,13 @@ TEST(SegmentFrame, PlainMaskCentroidIsWorseThanEdgeWeighted) {
   for (int frame = 0; frame < 12; ++frame) {
     const auto pose = path.WorldFromTool(frame * 0.61);
     std::vector<MarkerTruth> truth;
-    const cv::Mat img = renderer.Render(SceneRenderer::ToolSpheres(core::ThesisProbe(), pose), 1.0, frame, frame, &truth);
+    const cv::Mat img = renderer.Render(SceneRenderer::ToolSpheres(core::ThesisProbe(), pose), 1.0,
+                                        frame, frame, &truth);
     const Segmentation seg = SegmentFrame(img, lut);
     for (const Blob& b : seg.blobs) {
       const MarkerTruth* t = FindTruth(truth, b.id);
-      if (b.verdict != BlobVerdict::kAccepted || t == nullptr || t->visible_fraction < 0.999) continue;
+      if (b.verdict != BlobVerdict::kAccepted || t == nullptr || t->visible_fraction < 0.999)
+        continue;
       // Plain centroid of the blob's labelled pixels.
       double sx = 0, sy = 0, c = 0;
       for (int y = b.bbox.y; y < b.bbox.y + b.bbox.height; ++y) {
@@ -134,8 +139,8 @@ TEST(SegmentFrame, NoDetectionOnNonRoundClutterOfMarkerHues) {
     int big = 0;
     for (const Blob& b : seg.blobs) big += b.pixel_count >= 20 ? 1 : 0;
     EXPECT_GT(big, 10) << "seed " << seed << ": the decoys were not even segmented";
-    EXPECT_TRUE(seg.markers.empty()) << "seed " << seed << ": " << seg.markers.size() << " false detections, first id "
-                                     << seg.markers.front().id;
+    EXPECT_TRUE(seg.markers.empty()) << "seed " << seed << ": " << seg.markers.size()
+                                     << " false detections, first id " << seg.markers.front().id;
   }
 }
 
@@ -150,7 +155,8 @@ TEST(SegmentFrame, DecoysNeverCauseAWrongCentroid) {
   for (int frame = 0; frame < 20; ++frame) {
     const auto pose = path.WorldFromTool(frame * 0.5);
     std::vector<MarkerTruth> truth;
-    const cv::Mat img = renderer.Render(SceneRenderer::ToolSpheres(core::ThesisProbe(), pose), 1.0, frame, 0, &truth);
+    const cv::Mat img = renderer.Render(SceneRenderer::ToolSpheres(core::ThesisProbe(), pose), 1.0,
+                                        frame, 0, &truth);
     const Segmentation seg = SegmentFrame(img, lut);
     for (const auto& t : truth) visible += (t.in_image && t.visible_fraction > 0.999) ? 1 : 0;
     for (const auto& m : seg.markers) {
@@ -209,7 +215,8 @@ TEST(SegmentFrame, PartlyOccludedMarkerIsDroppedRatherThanWrong) {
     auto spheres = markers;
     Sphere occluder;
     occluder.radius_mm = 6.0;
-    occluder.centre_in_world = c * (1.0 - 40.0 / c.norm()) + Eigen::Vector3d(shift * 0.6, shift * 0.8, 0) * 0.9;
+    occluder.centre_in_world =
+        c * (1.0 - 40.0 / c.norm()) + Eigen::Vector3d(shift * 0.6, shift * 0.8, 0) * 0.9;
     occluder.bgr = {70, 70, 72};
     spheres.push_back(occluder);
     std::vector<MarkerTruth> truth;
@@ -221,7 +228,8 @@ TEST(SegmentFrame, PartlyOccludedMarkerIsDroppedRatherThanWrong) {
     if (m != nullptr) {
       // A bite of up to ~3% of the silhouette can pass the shape filters; its
       // bias stays below a third of a pixel. Anything larger is dropped.
-      EXPECT_LT(Distance(*m, t), 0.35) << "visible " << t.visible_fraction << ": a wrong centroid was reported";
+      EXPECT_LT(Distance(*m, t), 0.35)
+          << "visible " << t.visible_fraction << ": a wrong centroid was reported";
     }
     if (t.visible_fraction < 0.85) {
       ++heavy;
@@ -242,7 +250,8 @@ TEST(SegmentFrame, CoarseStepFindsTheSameMarkers) {
   full.coarse_step = 1;
   for (int frame = 0; frame < 8; ++frame) {
     const auto pose = path.WorldFromTool(frame);
-    const cv::Mat img = renderer.Render(SceneRenderer::ToolSpheres(core::ThesisProbe(), pose), 1.0, frame, 1, nullptr);
+    const cv::Mat img = renderer.Render(SceneRenderer::ToolSpheres(core::ThesisProbe(), pose), 1.0,
+                                        frame, 1, nullptr);
     const auto a = SegmentFrame(img, lut, full), b = SegmentFrame(img, lut);
     ASSERT_EQ(a.markers.size(), b.markers.size()) << "frame " << frame;
     for (size_t i = 0; i < a.markers.size(); ++i) {
@@ -266,11 +275,13 @@ TEST(SegmentFrame, EmptyAndUniformFrames) {
 TEST(Segmenter, UpdateConfigSwapsThresholds) {
   const SceneRenderer renderer(TestCamera(), SceneOptions{});
   const auto pose = FixedPose(renderer.camera());
-  const cv::Mat img = renderer.Render(SceneRenderer::ToolSpheres(core::ThesisProbe(), pose), 1.0, 0, 0, nullptr);
+  const cv::Mat img =
+      renderer.Render(SceneRenderer::ToolSpheres(core::ThesisProbe(), pose), 1.0, 0, 0, nullptr);
   Segmenter segmenter(DefaultMarkerConfig());
   EXPECT_EQ(segmenter.Segment(img).markers.size(), 4u);
-  auto narrowed = MarkerConfigFromJson(nlohmann::json::parse(R"({"type":"config","markers":[{"id":1,"h":[90,95]}]})"),
-                                       "config", segmenter.config());
+  auto narrowed = MarkerConfigFromJson(
+      nlohmann::json::parse(R"({"type":"config","markers":[{"id":1,"h":[90,95]}]})"), "config",
+      segmenter.config());
   ASSERT_TRUE(narrowed.ok()) << narrowed.error().message;
   ASSERT_TRUE(segmenter.UpdateConfig(*narrowed).ok());
   const auto seg = segmenter.Segment(img);
@@ -294,10 +305,13 @@ TEST(ColorLut, AgreesWithCvtColorAndInRange) {
       const MarkerSpec& m = config.markers[k];
       cv::Mat mask, mask2;
       if (m.h_min <= m.h_max) {
-        cv::inRange(hsv, cv::Scalar(m.h_min, m.s_min, m.v_min), cv::Scalar(m.h_max, m.s_max, m.v_max), mask);
+        cv::inRange(hsv, cv::Scalar(m.h_min, m.s_min, m.v_min),
+                    cv::Scalar(m.h_max, m.s_max, m.v_max), mask);
       } else {
-        cv::inRange(hsv, cv::Scalar(m.h_min, m.s_min, m.v_min), cv::Scalar(179, m.s_max, m.v_max), mask);
-        cv::inRange(hsv, cv::Scalar(0, m.s_min, m.v_min), cv::Scalar(m.h_max, m.s_max, m.v_max), mask2);
+        cv::inRange(hsv, cv::Scalar(m.h_min, m.s_min, m.v_min), cv::Scalar(179, m.s_max, m.v_max),
+                    mask);
+        cv::inRange(hsv, cv::Scalar(0, m.s_min, m.v_min), cv::Scalar(m.h_max, m.s_max, m.v_max),
+                    mask2);
         mask |= mask2;
       }
       labels.setTo(static_cast<int>(k + 1), mask);
@@ -309,7 +323,8 @@ TEST(ColorLut, AgreesWithCvtColorAndInRange) {
   for (int i = 0; i < reps.rows; ++i) {
     for (int r = 0; r < reps.cols; ++r) {
       reps.at<cv::Vec3b>(i, r) = cv::Vec3b(static_cast<uint8_t>((i / ColorLut::kCells) * 4 + 2),
-                                           static_cast<uint8_t>((i % ColorLut::kCells) * 4 + 2), static_cast<uint8_t>(r * 4 + 2));
+                                           static_cast<uint8_t>((i % ColorLut::kCells) * 4 + 2),
+                                           static_cast<uint8_t>(r * 4 + 2));
     }
   }
   const cv::Mat ref = reference(reps);
@@ -353,7 +368,8 @@ TEST(MarkerConfig, DefaultsAreValidAndSeparate) {
   for (int id = 1; id <= 4; ++id) {
     const cv::Vec3b bgr = MarkerColour(id);
     const auto hsv = BgrToHsv(bgr[0], bgr[1], bgr[2]);
-    for (const auto& m : c.markers) EXPECT_EQ(m.Contains(hsv[0], hsv[1], hsv[2]), m.id == id) << id << " in " << m.name;
+    for (const auto& m : c.markers)
+      EXPECT_EQ(m.Contains(hsv[0], hsv[1], hsv[2]), m.id == id) << id << " in " << m.name;
   }
   EXPECT_TRUE(c.Find(4)->HueContains(178));
   EXPECT_TRUE(c.Find(4)->HueContains(3));
@@ -361,8 +377,9 @@ TEST(MarkerConfig, DefaultsAreValidAndSeparate) {
 }
 
 TEST(MarkerConfig, ParsesAndMergesPartialUpdates) {
-  auto c = ParseMarkerConfig(R"({"markers":[{"id":2,"v":[80,255],"min_area":40},{"id":9,"name":"violet","h":[140,160]}]})",
-                             "agent.json");
+  auto c = ParseMarkerConfig(
+      R"({"markers":[{"id":2,"v":[80,255],"min_area":40},{"id":9,"name":"violet","h":[140,160]}]})",
+      "agent.json");
   ASSERT_TRUE(c.ok()) << c.error().message;
   EXPECT_EQ(c->markers.size(), 5u);
   EXPECT_EQ(c->Find(2)->v_min, 80);
@@ -380,13 +397,15 @@ TEST(MarkerConfig, BadFilesGiveClearErrors) {
     auto c = ParseMarkerConfig(text, "agent.json");
     return c.ok() ? std::string("(accepted)") : c.error().message;
   };
-  EXPECT_EQ(error("{\"markers\": [\n  {\"id\": 1,}\n]}").rfind("agent.json:2:", 0), 0u) << error("{\"markers\": [\n  {\"id\": 1,}\n]}");
+  EXPECT_EQ(error("{\"markers\": [\n  {\"id\": 1,}\n]}").rfind("agent.json:2:", 0), 0u)
+      << error("{\"markers\": [\n  {\"id\": 1,}\n]}");
   EXPECT_NE(error(R"({"markers":[{"id":1,"h":[0,200]}]})").find("markers[0].h"), std::string::npos);
   EXPECT_NE(error(R"({"markers":[{"id":1,"h":[10]}]})").find("two integers"), std::string::npos);
   EXPECT_NE(error(R"({"markers":[{"id":1},{"id":1}]})").find("duplicate"), std::string::npos);
   EXPECT_NE(error(R"({"markers":[{"id":0}]})").find("1..255"), std::string::npos);
   EXPECT_NE(error(R"({"markers":[{"id":1,"s":[200,100]}]})").find(".s"), std::string::npos);
-  EXPECT_NE(error(R"({"markers":[{"id":1,"min_circularity":2}]})").find("min_circularity"), std::string::npos);
+  EXPECT_NE(error(R"({"markers":[{"id":1,"min_circularity":2}]})").find("min_circularity"),
+            std::string::npos);
   EXPECT_NE(error(R"({"marker":[]})").find("markers"), std::string::npos);
   EXPECT_NE(error("[1,2]").find("object"), std::string::npos);
 }

@@ -1,12 +1,11 @@
 // Ray-cast rendering of spheres through the distorted camera model.
 #include "pi-agent/synthetic_scene.h"
 
+#include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
-#include <random>
-
-#include <Eigen/Geometry>
 #include <opencv2/imgproc.hpp>
+#include <random>
 
 namespace station::agent {
 namespace {
@@ -34,11 +33,16 @@ double Intersect(const Eigen::Vector3d& d, const Eigen::Vector3d& c, double radi
 
 cv::Vec3b MarkerColour(int id) {
   switch (id) {
-    case 1: return {40, 200, 40};   // green, hue 60
-    case 2: return {30, 200, 210};  // yellow, hue 28
-    case 3: return {210, 60, 30};   // blue, hue 115
-    case 4: return {40, 30, 210};   // red, hue 178
-    default: return {128, 128, 128};
+    case 1:
+      return {40, 200, 40};  // green, hue 60
+    case 2:
+      return {30, 200, 210};  // yellow, hue 28
+    case 3:
+      return {210, 60, 30};  // blue, hue 115
+    case 4:
+      return {40, 30, 210};  // red, hue 178
+    default:
+      return {128, 128, 128};
   }
 }
 
@@ -54,7 +58,8 @@ core::Camera DefaultSimCamera(int width, int height) {
 
 SceneRenderer::SceneRenderer(core::Camera camera, SceneOptions options)
     : camera_(std::move(camera)), options_(options) {
-  STATION_CHECK(camera_.has_model(), "the synthetic scene needs a camera with intrinsics (not DLT only)");
+  STATION_CHECK(camera_.has_model(),
+                "the synthetic scene needs a camera with intrinsics (not DLT only)");
   const int w = camera_.width(), h = camera_.height();
   std::mt19937_64 rng(options_.seed);
   std::uniform_real_distribution<double> uni(0.0, 1.0);
@@ -78,7 +83,8 @@ SceneRenderer::SceneRenderer(core::Camera camera, SceneOptions options)
     if (kind == 0) {
       cv::rectangle(background_, p, p + cv::Point(size, size / 2), colour, cv::FILLED, cv::LINE_AA);
     } else if (kind == 1) {
-      cv::line(background_, p, p + cv::Point(size * 2, size / 3), colour, std::max(1, size / 8), cv::LINE_AA);
+      cv::line(background_, p, p + cv::Point(size * 2, size / 3), colour, std::max(1, size / 8),
+               cv::LINE_AA);
     } else {
       cv::circle(background_, p, size / 2, colour, cv::FILLED, cv::LINE_AA);
     }
@@ -89,12 +95,14 @@ SceneRenderer::SceneRenderer(core::Camera camera, SceneOptions options)
     const int id = 1 + i % 4;
     const cv::Vec3b c = MarkerColour(id);
     const cv::Scalar colour(c[0], c[1], c[2]);
-    const cv::Point p(static_cast<int>((0.1 + 0.8 * uni(rng)) * w), static_cast<int>((0.1 + 0.8 * uni(rng)) * h));
+    const cv::Point p(static_cast<int>((0.1 + 0.8 * uni(rng)) * w),
+                      static_cast<int>((0.1 + 0.8 * uni(rng)) * h));
     const int size = static_cast<int>((12 + 14 * uni(rng)) * scale);
     switch ((i / 4) % 4) {
       case 0: {  // a bar at a random angle
         const double a = uni(rng) * CV_PI;
-        const cv::Point d(static_cast<int>(2 * size * std::cos(a)), static_cast<int>(2 * size * std::sin(a)));
+        const cv::Point d(static_cast<int>(2 * size * std::cos(a)),
+                          static_cast<int>(2 * size * std::sin(a)));
         cv::line(background_, p - d, p + d, colour, std::max(3, size / 3), cv::LINE_AA);
         break;
       }
@@ -102,12 +110,15 @@ SceneRenderer::SceneRenderer(core::Camera camera, SceneOptions options)
         cv::circle(background_, p, size, colour, std::max(2, size / 4), cv::LINE_AA);
         break;
       case 2:  // a cross
-        cv::line(background_, p - cv::Point(size, 0), p + cv::Point(size, 0), colour, std::max(3, size / 3), cv::LINE_AA);
-        cv::line(background_, p - cv::Point(0, size), p + cv::Point(0, size), colour, std::max(3, size / 3), cv::LINE_AA);
+        cv::line(background_, p - cv::Point(size, 0), p + cv::Point(size, 0), colour,
+                 std::max(3, size / 3), cv::LINE_AA);
+        cv::line(background_, p - cv::Point(0, size), p + cv::Point(0, size), colour,
+                 std::max(3, size / 3), cv::LINE_AA);
         break;
       default: {  // a rotated square
-        const cv::RotatedRect r(p, cv::Size2f(static_cast<float>(1.6 * size), static_cast<float>(1.6 * size)),
-                                static_cast<float>(uni(rng) * 90));
+        const cv::RotatedRect r(
+            p, cv::Size2f(static_cast<float>(1.6 * size), static_cast<float>(1.6 * size)),
+            static_cast<float>(uni(rng) * 90));
         cv::Point2f v[4];
         r.points(v);
         std::vector<cv::Point> poly(v, v + 4);
@@ -122,7 +133,8 @@ SceneRenderer::SceneRenderer(core::Camera camera, SceneOptions options)
 }
 
 std::vector<Sphere> SceneRenderer::ToolSpheres(const core::ToolDefinition& tool,
-                                               const core::RigidTransform& world_from_tool, double diameter_mm) {
+                                               const core::RigidTransform& world_from_tool,
+                                               double diameter_mm) {
   std::vector<Sphere> spheres;
   for (const auto& [id, p] : tool.markers_in_tool) {
     spheres.push_back({id, world_from_tool * p, diameter_mm / 2.0, MarkerColour(id)});
@@ -130,8 +142,9 @@ std::vector<Sphere> SceneRenderer::ToolSpheres(const core::ToolDefinition& tool,
   return spheres;
 }
 
-cv::Mat SceneRenderer::Render(const std::vector<Sphere>& spheres, double light_gain, int noise_offset_x,
-                              int noise_offset_y, std::vector<MarkerTruth>* truth,
+cv::Mat SceneRenderer::Render(const std::vector<Sphere>& spheres, double light_gain,
+                              int noise_offset_x, int noise_offset_y,
+                              std::vector<MarkerTruth>* truth,
                               const core::RigidTransform* world_from_tool) const {
   const int w = camera_.width(), h = camera_.height();
   cv::Mat img;
@@ -149,8 +162,9 @@ cv::Mat SceneRenderer::Render(const std::vector<Sphere>& spheres, double light_g
     if (a && b && mid.z() > 1) {
       const int thick = std::max(1, static_cast<int>(std::lround(f * 4.0 / mid.z())));
       const double g = 60 * light_gain;
-      cv::line(img, cv::Point(cvRound(a->x()), cvRound(a->y())), cv::Point(cvRound(b->x()), cvRound(b->y())),
-               cv::Scalar(g, g, g * 1.05), thick, cv::LINE_AA);
+      cv::line(img, cv::Point(cvRound(a->x()), cvRound(a->y())),
+               cv::Point(cvRound(b->x()), cvRound(b->y())), cv::Scalar(g, g, g * 1.05), thick,
+               cv::LINE_AA);
     }
   }
 
@@ -166,8 +180,10 @@ cv::Mat SceneRenderer::Render(const std::vector<Sphere>& spheres, double light_g
     // Angular radius asin(R/|c|), mapped to pixels with margin for the
     // off-axis stretch and the local distortion scale.
     const double r_px = f * std::tan(std::asin(s.radius_mm / dist)) * 1.6 + 4;
-    cs.bbox = cv::Rect(cv::Point(static_cast<int>(std::floor(c->x() - r_px)), static_cast<int>(std::floor(c->y() - r_px))),
-                       cv::Point(static_cast<int>(std::ceil(c->x() + r_px)) + 1, static_cast<int>(std::ceil(c->y() + r_px)) + 1));
+    cs.bbox = cv::Rect(cv::Point(static_cast<int>(std::floor(c->x() - r_px)),
+                                 static_cast<int>(std::floor(c->y() - r_px))),
+                       cv::Point(static_cast<int>(std::ceil(c->x() + r_px)) + 1,
+                                 static_cast<int>(std::ceil(c->y() + r_px)) + 1));
     if (truth && s.id != 0) {
       cs.truth_index = static_cast<int>(truth->size());
       MarkerTruth t;
@@ -202,7 +218,8 @@ cv::Mat SceneRenderer::Render(const std::vector<Sphere>& spheres, double light_g
         // A pixel is shaded once, by the first sphere whose box holds it;
         // that pass considers every sphere, so overlaps are depth-tested.
         bool owned_earlier = false;
-        for (size_t j = 0; j < k && !owned_earlier; ++j) owned_earlier = cams[j].bbox.contains(cv::Point(x, y));
+        for (size_t j = 0; j < k && !owned_earlier; ++j)
+          owned_earlier = cams[j].bbox.contains(cv::Point(x, y));
         if (owned_earlier) continue;
         Eigen::Vector3d d;
         if (!ray(x, y, &d)) continue;
@@ -241,7 +258,8 @@ cv::Mat SceneRenderer::Render(const std::vector<Sphere>& spheres, double light_g
             if (best == nullptr) continue;
             if (best->truth_index >= 0) vis_area[best->truth_index] += 1.0 / (n_side * n_side);
             const Eigen::Vector3d normal = (best_t * ds - best->centre) / best->sphere->radius_mm;
-            const double shade = options_.ambient + options_.diffuse * std::max(0.0, normal.dot(to_light));
+            const double shade =
+                options_.ambient + options_.diffuse * std::max(0.0, normal.dot(to_light));
             const cv::Vec3b c = best->sphere->bgr;
             colour_sum += Eigen::Vector3d(c[0], c[1], c[2]) * shade * light_gain;
             covered += 1;
@@ -279,13 +297,66 @@ cv::Mat SceneRenderer::Render(const std::vector<Sphere>& spheres, double light_g
   return img;
 }
 
+namespace {
+
+core::RigidTransform CameraStage(const core::Camera& camera, double distance_mm) {
+  const core::RigidTransform world_from_camera =
+      camera.has_model() ? camera.camera_from_world().Inverse() : core::RigidTransform::Identity();
+  return world_from_camera *
+         core::RigidTransform{Eigen::Matrix3d::Identity(), Eigen::Vector3d(0, 0, distance_mm)};
+}
+
+}  // namespace
+
+core::Result<core::RigidTransform> RigStage(const std::vector<core::Camera>& cameras,
+                                            double* mean_distance_mm) {
+  std::vector<const core::Camera*> rig;
+  for (const auto& c : cameras) {
+    if (c.has_model()) rig.push_back(&c);
+  }
+  if (rig.size() < 2)
+    return core::Fail("a rig stage needs at least two cameras with intrinsics and pose");
+  // Closest point to the lines c_i + t d_i: sum_i (I - d_i d_i^T) (p - c_i) = 0.
+  Eigen::Matrix3d A = Eigen::Matrix3d::Zero();
+  Eigen::Vector3d b = Eigen::Vector3d::Zero(), mean_dir = Eigen::Vector3d::Zero();
+  for (const core::Camera* c : rig) {
+    const Eigen::Vector3d centre = c->CentreInWorld();
+    const Eigen::Vector3d d = c->camera_from_world().rotation.row(2).transpose().normalized();
+    const Eigen::Matrix3d P = Eigen::Matrix3d::Identity() - d * d.transpose();
+    A += P;
+    b += P * centre;
+    mean_dir += d;
+  }
+  if (std::abs(A.determinant()) < 1e-9 || mean_dir.norm() < 1e-9)
+    return core::Fail("the cameras' optical axes are parallel");
+  const Eigen::Vector3d origin = A.ldlt().solve(b);
+  const Eigen::Vector3d z = mean_dir.normalized();
+  Eigen::Vector3d x = rig[0]->camera_from_world().rotation.row(0).transpose();
+  x = (x - x.dot(z) * z).normalized();
+  const Eigen::Vector3d y = z.cross(x);
+  double sum = 0;
+  for (const core::Camera* c : rig) sum += (c->CentreInWorld() - origin).norm();
+  if (mean_distance_mm) *mean_distance_mm = sum / static_cast<double>(rig.size());
+  core::RigidTransform stage;
+  stage.rotation.col(0) = x;
+  stage.rotation.col(1) = y;
+  stage.rotation.col(2) = z;
+  stage.translation = origin;
+  return stage;
+}
+
 ProbePath::ProbePath(const core::Camera& camera, PathKind kind, double distance_mm, uint64_t seed,
                      const core::ToolDefinition& tool)
-    : kind_(kind), distance_mm_(distance_mm) {
-  world_from_camera_ = camera.has_model() ? camera.camera_from_world().Inverse() : core::RigidTransform::Identity();
+    : ProbePath(camera, CameraStage(camera, distance_mm), kind, distance_mm, seed, tool) {}
+
+ProbePath::ProbePath(const core::Camera& camera, const core::RigidTransform& world_from_stage,
+                     PathKind kind, double distance_mm, uint64_t seed,
+                     const core::ToolDefinition& tool)
+    : kind_(kind), world_from_stage_(world_from_stage), distance_mm_(distance_mm) {
   Eigen::Vector3d sum = Eigen::Vector3d::Zero();
   for (const auto& [id, p] : tool.markers_in_tool) sum += p;
-  markers_centroid_in_tool_ = tool.markers_in_tool.empty() ? sum : Eigen::Vector3d(sum / tool.markers_in_tool.size());
+  markers_centroid_in_tool_ =
+      tool.markers_in_tool.empty() ? sum : Eigen::Vector3d(sum / tool.markers_in_tool.size());
   // Half the field of view at the working distance.
   double fx = 1000, fy = 1000;
   if (camera.has_model()) {
@@ -303,24 +374,28 @@ ProbePath::ProbePath(const core::Camera& camera, PathKind kind, double distance_
 }
 
 core::RigidTransform ProbePath::WorldFromTool(double t_s) const {
-  // Camera axes: x right, y down, z forward. At rest the tool's marker plane
-  // (normal +z_tool) faces the camera and its shaft points up in the image.
-  Eigen::Matrix3d camera_from_tool_rest;
-  camera_from_tool_rest << 1, 0, 0, 0, -1, 0, 0, 0, -1;
+  // Stage axes as a camera's: x right, y down, z forward. At rest the tool's
+  // marker plane (normal +z_tool) faces the cameras, its shaft points up.
+  Eigen::Matrix3d stage_from_tool_rest;
+  stage_from_tool_rest << 1, 0, 0, 0, -1, 0, 0, 0, -1;
   Eigen::Vector3d offset = Eigen::Vector3d::Zero();
   double yaw = 0.15, pitch = -0.1, roll = 0.05;  // radians; a fixed tilt for kStatic
   // The probe spans ~150 mm, so only part of the field is free to move in.
-  const double ax = std::max(0.0, 0.5 * half_width_mm_ - 60), ay = std::max(0.0, 0.5 * half_height_mm_ - 70);
+  const double ax = std::max(0.0, 0.5 * half_width_mm_ - 60),
+               ay = std::max(0.0, 0.5 * half_height_mm_ - 70);
   const double w = 2 * CV_PI / 8.0;  // one figure of eight per 8 s
   switch (kind_) {
     case PathKind::kFigure8:
-      offset = Eigen::Vector3d(ax * std::sin(w * t_s), ay * std::sin(2 * w * t_s), 0.08 * distance_mm_ * std::sin(0.5 * w * t_s));
+      offset = Eigen::Vector3d(ax * std::sin(w * t_s), ay * std::sin(2 * w * t_s),
+                               0.08 * distance_mm_ * std::sin(0.5 * w * t_s));
       yaw = 0.35 * std::sin(w * t_s + 0.3);
       pitch = 0.25 * std::sin(0.7 * w * t_s);
       roll = 0.3 * std::sin(0.5 * w * t_s + 1.0);
       break;
     case PathKind::kRandom: {
-      const auto s = [&](int i, double amp) { return amp * std::sin(2 * CV_PI * freq_[i] * t_s + phase_[i]); };
+      const auto s = [&](int i, double amp) {
+        return amp * std::sin(2 * CV_PI * freq_[i] * t_s + phase_[i]);
+      };
       offset = Eigen::Vector3d(s(0, ax), s(1, ay), s(2, 0.08 * distance_mm_));
       yaw = s(3, 0.35);
       pitch = s(4, 0.25);
@@ -334,11 +409,10 @@ core::RigidTransform ProbePath::WorldFromTool(double t_s) const {
                                   Eigen::AngleAxisd(pitch, Eigen::Vector3d::UnitX()) *
                                   Eigen::AngleAxisd(roll, Eigen::Vector3d::UnitZ()))
                                      .toRotationMatrix();
-  const Eigen::Matrix3d camera_from_tool_r = wobble * camera_from_tool_rest;
-  const Eigen::Vector3d centroid_in_camera = Eigen::Vector3d(0, 0, distance_mm_) + offset;
-  const core::RigidTransform camera_from_tool{camera_from_tool_r,
-                                              centroid_in_camera - camera_from_tool_r * markers_centroid_in_tool_};
-  return world_from_camera_ * camera_from_tool;
+  const Eigen::Matrix3d stage_from_tool_r = wobble * stage_from_tool_rest;
+  const core::RigidTransform stage_from_tool{
+      stage_from_tool_r, offset - stage_from_tool_r * markers_centroid_in_tool_};
+  return world_from_stage_ * stage_from_tool;
 }
 
 }  // namespace station::agent

@@ -3,13 +3,13 @@
 // the tests and the benchmark.
 #pragma once
 
+#include <Eigen/Core>
 #include <cstdint>
+#include <opencv2/core.hpp>
 #include <vector>
 
-#include <Eigen/Core>
-#include <opencv2/core.hpp>
-
 #include "core/camera.h"
+#include "core/result.h"
 #include "core/rigid_fit.h"
 #include "core/rigid_transform.h"
 
@@ -33,17 +33,17 @@ struct MarkerTruth {
   double radius_px = 0;         // sqrt(area / pi)
   double visible_fraction = 0;  // visible / unoccluded silhouette area
   Eigen::Vector2d centre_projection = Eigen::Vector2d::Zero();  // Camera::Project(centre)
-  bool in_image = false;        // silhouette entirely inside the image
+  bool in_image = false;  // silhouette entirely inside the image
 };
 
 struct SceneOptions {
-  double noise_sigma = 2.0;       // Gaussian noise per channel, 8-bit levels
-  int supersample = 4;            // samples per pixel side at silhouette edges
-  int clutter = 24;               // dim, unsaturated background shapes
-  int decoys = 0;                 // bright marker-coloured shapes that are not round
-  double ambient = 0.45;          // shading: ambient + diffuse * max(0, n.l)
+  double noise_sigma = 2.0;  // Gaussian noise per channel, 8-bit levels
+  int supersample = 4;       // samples per pixel side at silhouette edges
+  int clutter = 24;          // dim, unsaturated background shapes
+  int decoys = 0;            // bright marker-coloured shapes that are not round
+  double ambient = 0.45;     // shading: ambient + diffuse * max(0, n.l)
   double diffuse = 0.55;
-  bool draw_shaft = true;         // the probe's grey shaft behind the markers
+  bool draw_shaft = true;  // the probe's grey shaft behind the markers
   uint64_t seed = 1;
 };
 
@@ -60,11 +60,13 @@ class SceneRenderer {
   // Renders spheres (depth-tested, shaded, anti-aliased) over the
   // background scaled by `light_gain`, then adds noise; `noise_offset`
   // picks the window of the precomputed noise field (any integers).
-  cv::Mat Render(const std::vector<Sphere>& spheres, double light_gain, int noise_offset_x, int noise_offset_y,
-                 std::vector<MarkerTruth>* truth, const core::RigidTransform* world_from_tool = nullptr) const;
+  cv::Mat Render(const std::vector<Sphere>& spheres, double light_gain, int noise_offset_x,
+                 int noise_offset_y, std::vector<MarkerTruth>* truth,
+                 const core::RigidTransform* world_from_tool = nullptr) const;
 
   // The four marker spheres of `tool` at a pose.
-  static std::vector<Sphere> ToolSpheres(const core::ToolDefinition& tool, const core::RigidTransform& world_from_tool,
+  static std::vector<Sphere> ToolSpheres(const core::ToolDefinition& tool,
+                                         const core::RigidTransform& world_from_tool,
                                          double diameter_mm = 12.7);
 
  private:
@@ -74,24 +76,40 @@ class SceneRenderer {
   cv::Mat noise_;       // CV_16SC3, larger than the image by kNoiseMargin
 };
 
-// Poses of the probe along a path in front of a camera, as a function of
-// time: its marker centroid stays near `distance_mm` along the optical axis.
+// Poses of the probe along a path, as a function of time. The path lives in
+// a "stage" frame: origin where the probe's marker centroid rests, z
+// pointing away from the camera(s), x roughly along the image's u. At rest
+// the probe's marker plane faces -z (the cameras).
 enum class PathKind { kFigure8, kRandom, kStatic };
 
 class ProbePath {
  public:
+  // Stage `distance_mm` along the camera's optical axis, axes of the camera.
   ProbePath(const core::Camera& camera, PathKind kind, double distance_mm, uint64_t seed,
             const core::ToolDefinition& tool);
+  // Explicit stage (see RigStage); `distance_mm` and `camera` scale the
+  // motion to the field of view.
+  ProbePath(const core::Camera& camera, const core::RigidTransform& world_from_stage, PathKind kind,
+            double distance_mm, uint64_t seed, const core::ToolDefinition& tool);
   core::RigidTransform WorldFromTool(double t_s) const;
 
  private:
   PathKind kind_;
-  core::RigidTransform world_from_camera_;
+  core::RigidTransform world_from_stage_;
   Eigen::Vector3d markers_centroid_in_tool_;
   double distance_mm_;
   double half_width_mm_, half_height_mm_;
   double freq_[6] = {}, phase_[6] = {};
 };
+
+// A stage every camera of a rig sees: origin at the point closest (least
+// squares) to all optical axes, z along their mean viewing direction, x along
+// the first camera's x made orthogonal to z. Agents rendering different
+// cameras of one calibration with the same path and seed thus render the
+// same world pose. `mean_distance_mm` receives the mean camera-to-origin
+// distance. Error for fewer than two cameras with a model, or parallel axes.
+core::Result<core::RigidTransform> RigStage(const std::vector<core::Camera>& cameras,
+                                            double* mean_distance_mm);
 
 // The camera used when `sim:` names no calibration: 1280x720, f = 1000 px,
 // mild barrel distortion, at the world origin looking along +z.

@@ -1,40 +1,43 @@
 // `sim:` spec parsing and the synthetic frame source.
 #include "pi-agent/synthetic_source.h"
 
+#include <spdlog/spdlog.h>
+
 #include <charconv>
 #include <cmath>
-#include <thread>
-
 #include <nlohmann/json.hpp>
-#include <spdlog/spdlog.h>
+#include <thread>
 
 #include "core/io/file_io.h"
 
 namespace station::agent {
 namespace {
 
-core::Result<double> ParseNumber(const std::string& key, const std::string& value, double min, double max) {
+core::Result<double> ParseNumber(const std::string& key, const std::string& value, double min,
+                                 double max) {
   double out = 0;
   const auto [end, ec] = std::from_chars(value.data(), value.data() + value.size(), out);
   if (ec != std::errc() || end != value.data() + value.size() || !(out >= min && out <= max)) {
-    return core::Fail("sim: " + key + ": expected a number in [" + std::to_string(min) + ", " + std::to_string(max) +
-                      "], got '" + value + "'");
+    return core::Fail("sim: " + key + ": expected a number in [" + std::to_string(min) + ", " +
+                      std::to_string(max) + "], got '" + value + "'");
   }
   return out;
 }
 
-core::Result<int64_t> ParseInt(const std::string& key, const std::string& value, int64_t min, int64_t max) {
+core::Result<int64_t> ParseInt(const std::string& key, const std::string& value, int64_t min,
+                               int64_t max) {
   int64_t out = 0;
   const auto [end, ec] = std::from_chars(value.data(), value.data() + value.size(), out);
   if (ec != std::errc() || end != value.data() + value.size() || out < min || out > max) {
-    return core::Fail("sim: " + key + ": expected an integer in [" + std::to_string(min) + ", " + std::to_string(max) +
-                      "], got '" + value + "'");
+    return core::Fail("sim: " + key + ": expected an integer in [" + std::to_string(min) + ", " +
+                      std::to_string(max) + "], got '" + value + "'");
   }
   return out;
 }
 
 nlohmann::json TruthLine(int64_t index, int64_t capture_us, const std::string& camera,
-                         const core::RigidTransform& world_from_tool, const std::vector<MarkerTruth>& truth) {
+                         const core::RigidTransform& world_from_tool,
+                         const std::vector<MarkerTruth>& truth) {
   nlohmann::json markers = nlohmann::json::array();
   for (const auto& t : truth) {
     markers.push_back({{"id", t.id},
@@ -51,7 +54,8 @@ nlohmann::json TruthLine(int64_t index, int64_t capture_us, const std::string& c
   return {{"seq", index},
           {"capture_us", capture_us},
           {"camera", camera},
-          {"world_from_tool", {{"rotation", {q.w(), q.x(), q.y(), q.z()}}, {"t", {p.x(), p.y(), p.z()}}}},
+          {"world_from_tool",
+           {{"rotation", {q.w(), q.x(), q.y(), q.z()}}, {"t", {p.x(), p.y(), p.z()}}}},
           {"markers", markers}};
 }
 
@@ -69,17 +73,22 @@ core::Result<SimSpec> ParseSimSpec(const std::string& text) {
     pos = comma + 1;
     if (item.empty()) continue;
     const size_t eq = item.find('=');
-    if (eq == std::string::npos || eq == 0) return core::Fail("sim: expected key=value, got '" + item + "'");
+    if (eq == std::string::npos || eq == 0)
+      return core::Fail("sim: expected key=value, got '" + item + "'");
     const std::string key = item.substr(0, eq), value = item.substr(eq + 1);
     if (key == "calibration") {
       spec.calibration = value;
     } else if (key == "camera") {
       spec.camera = value;
     } else if (key == "path") {
-      if (value == "figure8") spec.path = PathKind::kFigure8;
-      else if (value == "random") spec.path = PathKind::kRandom;
-      else if (value == "static") spec.path = PathKind::kStatic;
-      else return core::Fail("sim: path: expected figure8, random or static, got '" + value + "'");
+      if (value == "figure8")
+        spec.path = PathKind::kFigure8;
+      else if (value == "random")
+        spec.path = PathKind::kRandom;
+      else if (value == "static")
+        spec.path = PathKind::kStatic;
+      else
+        return core::Fail("sim: path: expected figure8, random or static, got '" + value + "'");
     } else if (key == "gt") {
       spec.gt = value;
     } else if (key == "seed") {
@@ -115,16 +124,17 @@ core::Result<SimSpec> ParseSimSpec(const std::string& text) {
       if (!v.ok()) return v.error();
       spec.light = *v;
     } else {
-      return core::Fail("sim: unknown key '" + key +
-                        "' (known: calibration, camera, path, seed, fps, frames, noise, distance, width, height, "
-                        "clutter, decoys, light, gt)");
+      return core::Fail(
+          "sim: unknown key '" + key +
+          "' (known: calibration, camera, path, seed, fps, frames, noise, distance, width, height, "
+          "clutter, decoys, light, gt)");
     }
   }
   return spec;
 }
 
-core::Result<std::unique_ptr<SyntheticFrameSource>> SyntheticFrameSource::Create(const SimSpec& spec,
-                                                                                const SourceOptions& options) {
+core::Result<std::unique_ptr<SyntheticFrameSource>> SyntheticFrameSource::Create(
+    const SimSpec& spec, const SourceOptions& options) {
   SimSpec s = spec;
   if (s.camera.empty()) s.camera = options.camera;
   core::Camera camera = DefaultSimCamera(s.width, s.height);
@@ -133,13 +143,25 @@ core::Result<std::unique_ptr<SyntheticFrameSource>> SyntheticFrameSource::Create
     if (!calibration.ok()) return core::Fail("sim: " + calibration.error().message);
     const core::Camera* found = calibration->Find(s.camera);
     if (found == nullptr) {
-      return core::Fail("sim: calibration '" + s.calibration + "' has no camera named '" + s.camera + "'");
+      return core::Fail("sim: calibration '" + s.calibration + "' has no camera named '" +
+                        s.camera + "'");
     }
     if (!found->has_model()) {
       return core::Fail("sim: camera '" + s.camera + "' of '" + s.calibration +
                         "' is DLT only (P); the renderer needs K, dist, R, t");
     }
     camera = *found;
+    // With two or more cameras, every agent renders the probe at the same
+    // world pose (the rig's common stage), so the server can triangulate.
+    double rig_distance = 0;
+    auto stage = RigStage(calibration->cameras, &rig_distance);
+    if (stage.ok()) {
+      s.stage = *stage;
+      for (const auto& c : calibration->cameras) {
+        if (c.has_model() && !s.stage_camera) s.stage_camera = c;
+      }
+      if (s.distance_mm == 0) s.distance_mm = rig_distance;
+    }
   } else {
     camera = core::Camera::FromModel(s.camera, camera.intrinsics(), camera.camera_from_world());
   }
@@ -158,11 +180,16 @@ core::Result<std::unique_ptr<SyntheticFrameSource>> SyntheticFrameSource::Create
   return source;
 }
 
-SyntheticFrameSource::SyntheticFrameSource(SimSpec spec, const SourceOptions& options, core::Camera camera)
+SyntheticFrameSource::SyntheticFrameSource(SimSpec spec, const SourceOptions& options,
+                                           core::Camera camera)
     : spec_(std::move(spec)),
       options_(options),
-      renderer_(camera, SceneOptions{spec_.noise, 4, spec_.clutter, spec_.decoys, 0.45, 0.55, true, spec_.seed}),
-      path_(camera, spec_.path, spec_.distance_mm, spec_.seed, core::ThesisProbe()),
+      renderer_(camera, SceneOptions{spec_.noise, 4, spec_.clutter, spec_.decoys, 0.45, 0.55, true,
+                                     spec_.seed}),
+      path_(spec_.stage ? ProbePath(spec_.stage_camera ? *spec_.stage_camera : camera, *spec_.stage,
+                                    spec_.path, spec_.distance_mm, spec_.seed, core::ThesisProbe())
+                        : ProbePath(camera, spec_.path, spec_.distance_mm, spec_.seed,
+                                    core::ThesisProbe())),
       tool_(core::ThesisProbe()) {}
 
 SyntheticFrameSource::~SyntheticFrameSource() {
@@ -187,20 +214,23 @@ core::Result<std::optional<Frame>> SyntheticFrameSource::Next() {
   std::vector<MarkerTruth> truth;
   Frame frame;
   // Noise window moves pseudo-randomly so that frames' noise is uncorrelated.
-  const auto ox = static_cast<int>((index * 37 + 11) % 61), oy = static_cast<int>((index * 53 + 5) % 59);
-  frame.bgr = renderer_.Render(SceneRenderer::ToolSpheres(tool_, world_from_tool), gain, ox, oy, &truth,
-                               &world_from_tool);
+  const auto ox = static_cast<int>((index * 37 + 11) % 61),
+             oy = static_cast<int>((index * 53 + 5) % 59);
+  frame.bgr = renderer_.Render(SceneRenderer::ToolSpheres(tool_, world_from_tool), gain, ox, oy,
+                               &truth, &world_from_tool);
   frame.index = index;
   frame.capture_us = MonotonicMicros();
   if (gt_) {
-    STATION_RETURN_IF_ERROR(gt_->Write(TruthLine(index, frame.capture_us, renderer_.camera().name(), world_from_tool, truth).dump()));
+    STATION_RETURN_IF_ERROR(gt_->Write(
+        TruthLine(index, frame.capture_us, renderer_.camera().name(), world_from_tool, truth)
+            .dump()));
   }
   return std::optional<Frame>(std::move(frame));
 }
 
 std::string SyntheticFrameSource::Describe() const {
-  return "sim: " + std::to_string(width()) + "x" + std::to_string(height()) + " camera '" + renderer_.camera().name() +
-         "', " + std::to_string(spec_.distance_mm) + " mm";
+  return "sim: " + std::to_string(width()) + "x" + std::to_string(height()) + " camera '" +
+         renderer_.camera().name() + "', " + std::to_string(spec_.distance_mm) + " mm";
 }
 
 }  // namespace station::agent

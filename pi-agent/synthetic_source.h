@@ -3,6 +3,7 @@
 #pragma once
 
 #include <memory>
+#include <optional>
 #include <string>
 
 #include "core/result.h"
@@ -14,19 +15,23 @@ namespace station::agent {
 
 // `sim:key=value,key=value,...`; every key is optional.
 struct SimSpec {
-  std::string calibration;   // calibration.json; empty = DefaultSimCamera()
-  std::string camera;        // camera of the calibration; empty = SourceOptions::camera
+  std::string calibration;  // calibration.json; empty = DefaultSimCamera()
+  std::string camera;       // camera of the calibration; empty = SourceOptions::camera
   PathKind path = PathKind::kFigure8;
   uint64_t seed = 1;
   double fps = 30;
-  int64_t frames = 0;        // 0 = endless
-  double noise = 2.0;        // noise sigma, 8-bit levels
-  double distance_mm = 0;    // 0 = 600 mm, or the calibration's working distance guess
+  int64_t frames = 0;              // 0 = endless
+  double noise = 2.0;              // noise sigma, 8-bit levels
+  double distance_mm = 0;          // 0 = 600 mm, or the calibration's working distance guess
   int width = 1280, height = 720;  // of the default camera only
   int clutter = 24;
   int decoys = 4;
-  double light = 0.2;        // lighting change amplitude (gain 1 +- light, 7 s period)
-  std::string gt;            // ground-truth JSONL path; empty = none
+  double light = 0.2;  // lighting change amplitude (gain 1 +- light, 7 s period)
+  std::string gt;      // ground-truth JSONL path; empty = none
+  // Set by Create() from a calibration with >= 2 cameras (RigStage); not a key.
+  std::optional<core::RigidTransform> stage;
+  // The rig's first camera: scales the motion identically for every agent.
+  std::optional<core::Camera> stage_camera;
 };
 
 // Errors name the key ("sim: noise: expected a number >= 0, got 'x'").
@@ -34,7 +39,8 @@ core::Result<SimSpec> ParseSimSpec(const std::string& spec);
 
 class SyntheticFrameSource : public FrameSource {
  public:
-  static core::Result<std::unique_ptr<SyntheticFrameSource>> Create(const SimSpec& spec, const SourceOptions& options);
+  static core::Result<std::unique_ptr<SyntheticFrameSource>> Create(const SimSpec& spec,
+                                                                    const SourceOptions& options);
   ~SyntheticFrameSource() override;
 
   core::Result<std::optional<Frame>> Next() override;

@@ -2,11 +2,11 @@
 // geometry against the camera model.
 #include "pi-agent/synthetic_source.h"
 
+#include <gtest/gtest.h>
+
 #include <cmath>
 #include <filesystem>
 #include <fstream>
-
-#include <gtest/gtest.h>
 #include <nlohmann/json.hpp>
 
 #include "core/io/file_io.h"
@@ -25,8 +25,9 @@ TEST(ParseSimSpec, DefaultsAndKeys) {
   EXPECT_EQ(d->path, PathKind::kFigure8);
   EXPECT_EQ(d->frames, 0);
   EXPECT_DOUBLE_EQ(d->fps, 30);
-  auto s = ParseSimSpec("sim:calibration=a.json,camera=right,path=random,seed=9,fps=25,frames=100,noise=1.5,"
-                        "distance=450,clutter=3,decoys=0,light=0,gt=truth.jsonl,width=800,height=600");
+  auto s = ParseSimSpec(
+      "sim:calibration=a.json,camera=right,path=random,seed=9,fps=25,frames=100,noise=1.5,"
+      "distance=450,clutter=3,decoys=0,light=0,gt=truth.jsonl,width=800,height=600");
   ASSERT_TRUE(s.ok()) << s.error().message;
   EXPECT_EQ(s->calibration, "a.json");
   EXPECT_EQ(s->camera, "right");
@@ -55,7 +56,8 @@ TEST(ParseSimSpec, BadSpecsNameTheKey) {
 }
 
 TEST(SyntheticFrameSource, FiniteRunWritesGroundTruth) {
-  const auto dir = std::filesystem::temp_directory_path() / ("sim_gt_" + std::to_string(::getpid()));
+  const auto dir =
+      std::filesystem::temp_directory_path() / ("sim_gt_" + std::to_string(::getpid()));
   std::filesystem::create_directories(dir);
   const std::string gt = (dir / "truth.jsonl").string();
   {
@@ -89,7 +91,8 @@ TEST(SyntheticFrameSource, FiniteRunWritesGroundTruth) {
 }
 
 TEST(SyntheticFrameSource, CalibrationCamerasAndErrors) {
-  auto spec = ParseSimSpec("sim:calibration=" + TestData("calibration.json") + ",camera=right,frames=1");
+  auto spec =
+      ParseSimSpec("sim:calibration=" + TestData("calibration.json") + ",camera=right,frames=1");
   ASSERT_TRUE(spec.ok());
   auto source = SyntheticFrameSource::Create(*spec, SourceOptions{});
   ASSERT_TRUE(source.ok()) << source.error().message;
@@ -111,6 +114,41 @@ TEST(SyntheticFrameSource, CalibrationCamerasAndErrors) {
   auto none = SyntheticFrameSource::Create(*spec, SourceOptions{});
   ASSERT_FALSE(none.ok());
   EXPECT_NE(none.error().message.find("no-such.json"), std::string::npos);
+}
+
+TEST(SyntheticFrameSource, CamerasOfOneRigRenderTheSameWorldPose) {
+  // Two agents (left, right) of one calibration, same seed and path: the
+  // ground truth pose per frame is identical and every marker is in view of
+  // both cameras, so the server can triangulate them.
+  std::vector<nlohmann::json> lines[2];
+  const auto dir =
+      std::filesystem::temp_directory_path() / ("sim_rig_" + std::to_string(::getpid()));
+  std::filesystem::create_directories(dir);
+  const char* names[2] = {"left", "right"};
+  for (int k = 0; k < 2; ++k) {
+    const std::string gt = (dir / (std::string(names[k]) + ".jsonl")).string();
+    {
+      auto spec = ParseSimSpec("sim:calibration=" + TestData("calibration.json") +
+                               ",camera=" + names[k] + ",frames=5,seed=4,noise=0,gt=" + gt);
+      ASSERT_TRUE(spec.ok());
+      auto source = SyntheticFrameSource::Create(*spec, SourceOptions{});
+      ASSERT_TRUE(source.ok()) << source.error().message;
+      for (int i = 0; i < 5; ++i) ASSERT_TRUE((*source)->Next().ok());
+    }
+    std::ifstream in(gt);
+    std::string line;
+    while (std::getline(in, line)) lines[k].push_back(nlohmann::json::parse(line));
+  }
+  ASSERT_EQ(lines[0].size(), 5u);
+  ASSERT_EQ(lines[1].size(), 5u);
+  for (size_t i = 0; i < 5; ++i) {
+    EXPECT_EQ(lines[0][i]["world_from_tool"], lines[1][i]["world_from_tool"]) << "frame " << i;
+    for (int k = 0; k < 2; ++k) {
+      for (const auto& m : lines[k][i]["markers"])
+        EXPECT_TRUE(m["in_image"].get<bool>()) << names[k] << " frame " << i;
+    }
+  }
+  std::filesystem::remove_all(dir);
 }
 
 TEST(SceneRenderer, SilhouetteCentreMatchesTheExactConic) {
@@ -139,20 +177,30 @@ TEST(SceneRenderer, SilhouetteCentreMatchesTheExactConic) {
     renderer.Render({s}, 1.0, 0, 0, &truth);
     ASSERT_EQ(truth.size(), 1u);
     const double dist = s.centre_in_world.norm();
-    const double theta = std::acos(s.centre_in_world.z() / dist), alpha = std::asin(s.radius_mm / dist);
+    const double theta = std::acos(s.centre_in_world.z() / dist),
+                 alpha = std::asin(s.radius_mm / dist);
     const double r_exact = 500 * (std::tan(theta + alpha) + std::tan(theta - alpha)) / 2;
-    const Eigen::Vector2d dir = Eigen::Vector2d(s.centre_in_world.x(), s.centre_in_world.y()).normalized();
-    const Eigen::Vector2d exact = x_mm == 0 ? Eigen::Vector2d(320, 240) : Eigen::Vector2d(Eigen::Vector2d(320, 240) + r_exact * dir);
+    const Eigen::Vector2d dir =
+        Eigen::Vector2d(s.centre_in_world.x(), s.centre_in_world.y()).normalized();
+    const Eigen::Vector2d exact = x_mm == 0
+                                      ? Eigen::Vector2d(320, 240)
+                                      : Eigen::Vector2d(Eigen::Vector2d(320, 240) + r_exact * dir);
     EXPECT_NEAR(truth[0].u, exact.x(), 0.01) << x_mm;
     EXPECT_NEAR(truth[0].v, exact.y(), 0.01) << x_mm;
     // Its semi-axes: radial f sin(a) cos(a) / (cos^2 t - sin^2 a),
     // tangential f sin(a) / sqrt(cos^2 t - sin^2 a).
     const double k = std::cos(theta) * std::cos(theta) - std::sin(alpha) * std::sin(alpha);
-    const double area = CV_PI * (500 * std::sin(alpha) * std::cos(alpha) / k) * (500 * std::sin(alpha) / std::sqrt(k));
+    const double area = CV_PI * (500 * std::sin(alpha) * std::cos(alpha) / k) *
+                        (500 * std::sin(alpha) / std::sqrt(k));
     EXPECT_NEAR(truth[0].area_px / area, 1.0, 0.002) << x_mm;
-    EXPECT_NEAR((truth[0].centre_projection - Eigen::Vector2d(320 + 500 * std::tan(theta) * dir.x(), 240 + 500 * std::tan(theta) * dir.y())).norm(), 0.0, 1e-9);
+    EXPECT_NEAR(
+        (truth[0].centre_projection - Eigen::Vector2d(320 + 500 * std::tan(theta) * dir.x(),
+                                                      240 + 500 * std::tan(theta) * dir.y()))
+            .norm(),
+        0.0, 1e-9);
     if (x_mm > 0) {
-      EXPECT_GT((Eigen::Vector2d(truth[0].u, truth[0].v) - truth[0].centre_projection).norm(), 0.02);
+      EXPECT_GT((Eigen::Vector2d(truth[0].u, truth[0].v) - truth[0].centre_projection).norm(),
+                0.02);
     }
   }
 }
@@ -171,7 +219,8 @@ TEST(SceneRenderer, DistortedSilhouetteFollowsTheCameraModel) {
   for (int i = 0; i < 10; ++i) {
     const auto pose = path.WorldFromTool(i * 0.8);
     std::vector<MarkerTruth> truth;
-    const cv::Mat img = renderer.Render(SceneRenderer::ToolSpheres(core::ThesisProbe(), pose), 1.0, 0, 0, &truth, &pose);
+    const cv::Mat img = renderer.Render(SceneRenderer::ToolSpheres(core::ThesisProbe(), pose), 1.0,
+                                        0, 0, &truth, &pose);
     ASSERT_EQ(truth.size(), 4u);
     for (const auto& t : truth) {
       const auto p = camera.Project(pose * core::ThesisProbe().markers_in_tool.at(t.id));

@@ -2,9 +2,9 @@
 // on one thread, so handlers never run concurrently and need no strand.
 #include "pi-agent/ws_client.h"
 
-#include <algorithm>
-#include <charconv>
+#include <spdlog/spdlog.h>
 
+#include <algorithm>
 #include <boost/asio/connect.hpp>
 #include <boost/asio/io_context.hpp>
 #include <boost/asio/ip/tcp.hpp>
@@ -13,7 +13,7 @@
 #include <boost/beast/core.hpp>
 #include <boost/beast/http.hpp>
 #include <boost/beast/websocket.hpp>
-#include <spdlog/spdlog.h>
+#include <charconv>
 
 #include "pi-agent/frame_source.h"
 
@@ -37,8 +37,10 @@ int64_t SystemMinusMonotonicUs() {
 
 core::Result<WsUrl> ParseWsUrl(const std::string& url) {
   const std::string scheme = "ws://";
-  if (url.rfind("wss://", 0) == 0) return core::Fail("server '" + url + "': wss:// is not supported, use ws://");
-  if (url.rfind(scheme, 0) != 0) return core::Fail("server '" + url + "': expected ws://HOST:PORT[/PATH]");
+  if (url.rfind("wss://", 0) == 0)
+    return core::Fail("server '" + url + "': wss:// is not supported, use ws://");
+  if (url.rfind(scheme, 0) != 0)
+    return core::Fail("server '" + url + "': expected ws://HOST:PORT[/PATH]");
   const std::string rest = url.substr(scheme.size());
   const size_t slash = rest.find_first_of("/?");
   const std::string authority = rest.substr(0, slash);
@@ -48,9 +50,11 @@ core::Result<WsUrl> ParseWsUrl(const std::string& url) {
   out.target = target;
   if (!authority.empty() && authority[0] == '[') {  // [IPv6]:port
     const size_t close = authority.find(']');
-    if (close == std::string::npos) return core::Fail("server '" + url + "': unterminated IPv6 address");
+    if (close == std::string::npos)
+      return core::Fail("server '" + url + "': unterminated IPv6 address");
     out.host = authority.substr(1, close - 1);
-    if (close + 1 < authority.size() && authority[close + 1] == ':') out.port = authority.substr(close + 2);
+    if (close + 1 < authority.size() && authority[close + 1] == ':')
+      out.port = authority.substr(close + 2);
   } else {
     const size_t colon = authority.rfind(':');
     out.host = authority.substr(0, colon);
@@ -107,7 +111,8 @@ struct WsClient::Impl {
 
   // Network-thread state.
   std::shared_ptr<Connection> conn;
-  bool writing = false, closing = false, close_after_write = false, ping_due = false, offset_stale = false;
+  bool writing = false, closing = false, close_after_write = false, ping_due = false,
+       offset_stale = false;
   std::deque<std::string> control;  // hello and pongs go before frames
   std::chrono::milliseconds backoff;
   int failures = 0;
@@ -125,41 +130,49 @@ struct WsClient::Impl {
   void Connect() {
     auto c = std::make_shared<Connection>(ioc);
     conn = c;
-    resolver.async_resolve(url.host, url.port, [this, c](beast::error_code ec, tcp::resolver::results_type results) {
-      if (c != conn) return;
-      if (ec) return Fail(c, "cannot resolve " + url.host, ec);
-      beast::get_lowest_layer(c->ws).expires_after(options.connect_timeout);
-      beast::get_lowest_layer(c->ws).async_connect(results, [this, c](beast::error_code ec2, const tcp::endpoint&) {
-        if (c != conn) return;
-        if (ec2) return Fail(c, "cannot connect", ec2);
-        const std::string token = options.token;
-        c->ws.set_option(websocket::stream_base::decorator([token](websocket::request_type& req) {
-          req.set(http::field::user_agent, "pi-agent/1.0");
-          if (!token.empty()) req.set(http::field::authorization, "Bearer " + token);
-        }));
-        c->ws.control_callback([this](websocket::frame_type kind, beast::string_view payload) {
-          if (kind != websocket::frame_type::pong) return;
-          int64_t sent = 0;
-          const auto [end, err] = std::from_chars(payload.data(), payload.data() + payload.size(), sent);
-          if (err != std::errc() || sent != ping_sent_us) return;
-          std::lock_guard<std::mutex> lock(mu);
-          clock.AddRoundTrip(MonotonicMicros() - sent);
-        });
-        c->ws.async_handshake(c->response, url.host + ":" + url.port, url.target, [this, c](beast::error_code ec3) {
+    resolver.async_resolve(
+        url.host, url.port, [this, c](beast::error_code ec, tcp::resolver::results_type results) {
           if (c != conn) return;
-          if (ec3) {
-            if (ec3 == websocket::error::upgrade_declined) {
-              const unsigned status = c->response.result_int();
-              return Fail(c, "server refused the WebSocket upgrade with HTTP " + std::to_string(status) +
-                                 (status == 401 ? " (wrong or missing agent token)" : ""),
-                          ec3);
-            }
-            return Fail(c, "WebSocket handshake failed", ec3);
-          }
-          OnConnected(c);
+          if (ec) return Fail(c, "cannot resolve " + url.host, ec);
+          beast::get_lowest_layer(c->ws).expires_after(options.connect_timeout);
+          beast::get_lowest_layer(c->ws).async_connect(results, [this, c](beast::error_code ec2,
+                                                                          const tcp::endpoint&) {
+            if (c != conn) return;
+            if (ec2) return Fail(c, "cannot connect", ec2);
+            const std::string token = options.token;
+            c->ws.set_option(
+                websocket::stream_base::decorator([token](websocket::request_type& req) {
+                  req.set(http::field::user_agent, "pi-agent/1.0");
+                  if (!token.empty()) req.set(http::field::authorization, "Bearer " + token);
+                }));
+            c->ws.control_callback([this](websocket::frame_type kind, beast::string_view payload) {
+              if (kind != websocket::frame_type::pong) return;
+              int64_t sent = 0;
+              const auto [end, err] =
+                  std::from_chars(payload.data(), payload.data() + payload.size(), sent);
+              if (err != std::errc() || sent != ping_sent_us) return;
+              std::lock_guard<std::mutex> lock(mu);
+              clock.AddRoundTrip(MonotonicMicros() - sent);
+            });
+            c->ws.async_handshake(
+                c->response, url.host + ":" + url.port, url.target,
+                [this, c](beast::error_code ec3) {
+                  if (c != conn) return;
+                  if (ec3) {
+                    if (ec3 == websocket::error::upgrade_declined) {
+                      const unsigned status = c->response.result_int();
+                      return Fail(c,
+                                  "server refused the WebSocket upgrade with HTTP " +
+                                      std::to_string(status) +
+                                      (status == 401 ? " (wrong or missing agent token)" : ""),
+                                  ec3);
+                    }
+                    return Fail(c, "WebSocket handshake failed", ec3);
+                  }
+                  OnConnected(c);
+                });
+          });
         });
-      });
-    });
   }
 
   void OnConnected(const std::shared_ptr<Connection>& c) {
@@ -179,7 +192,8 @@ struct WsClient::Impl {
       ++stats.connections;
       stats.connected = true;
     }
-    spdlog::info("connected to ws://{}:{}{} as camera '{}'", url.host, url.port, url.target, options.hello.camera);
+    spdlog::info("connected to ws://{}:{}{} as camera '{}'", url.host, url.port, url.target,
+                 options.hello.camera);
     control.clear();
     control.push_back(core::Encode(options.hello));
     DoRead(c);
@@ -261,13 +275,14 @@ struct WsClient::Impl {
       ping_sent_us = MonotonicMicros();
       writing = true;
       busy = true;
-      c->ws.async_ping(websocket::ping_data(std::to_string(ping_sent_us)), [this, c](beast::error_code ec) {
-        if (c != conn) return;
-        writing = false;
-        busy = false;
-        if (ec) return Fail(c, "connection lost", ec);
-        DoWrite();
-      });
+      c->ws.async_ping(websocket::ping_data(std::to_string(ping_sent_us)),
+                       [this, c](beast::error_code ec) {
+                         if (c != conn) return;
+                         writing = false;
+                         busy = false;
+                         if (ec) return Fail(c, "connection lost", ec);
+                         DoWrite();
+                       });
       return;
     }
     auto message = std::make_shared<std::string>();
@@ -290,24 +305,25 @@ struct WsClient::Impl {
     }
     writing = true;
     busy = true;
-    c->ws.async_write(net::buffer(*message), [this, c, message, is_frame](beast::error_code ec, std::size_t) {
-      if (c != conn) return;
-      writing = false;
-      busy = false;
-      if (ec) {
-        if (is_frame) {
-          std::lock_guard<std::mutex> lock(mu);
-          ++stats.frames_dropped;
-        }
-        return Fail(c, "connection lost", ec);
-      }
-      if (is_frame) {
-        std::lock_guard<std::mutex> lock(mu);
-        ++stats.frames_sent;
-      }
-      if (closing) return DoClose();
-      DoWrite();
-    });
+    c->ws.async_write(net::buffer(*message),
+                      [this, c, message, is_frame](beast::error_code ec, std::size_t) {
+                        if (c != conn) return;
+                        writing = false;
+                        busy = false;
+                        if (ec) {
+                          if (is_frame) {
+                            std::lock_guard<std::mutex> lock(mu);
+                            ++stats.frames_dropped;
+                          }
+                          return Fail(c, "connection lost", ec);
+                        }
+                        if (is_frame) {
+                          std::lock_guard<std::mutex> lock(mu);
+                          ++stats.frames_sent;
+                        }
+                        if (closing) return DoClose();
+                        DoWrite();
+                      });
   }
 
   bool IsConnected() const {
@@ -343,7 +359,8 @@ struct WsClient::Impl {
         gave_up->store(true);
         return Finish();
       }
-      spdlog::warn("{}: {} (attempt {}); retrying in {} ms", where, reason, failures, backoff.count());
+      spdlog::warn("{}: {} (attempt {}); retrying in {} ms", where, reason, failures,
+                   backoff.count());
     }
     retry_timer.expires_after(backoff);
     backoff = std::min(backoff * 2, options.max_backoff);
@@ -471,7 +488,8 @@ void WsClient::Stop(std::chrono::milliseconds drain) {
   net::post(impl_->ioc, [impl = impl_.get()] { impl->RequestClose(); });
   // The close handshake is bounded by the stream's handshake timeout; stop
   // the loop outright if the server never answers.
-  const auto hard_deadline = std::chrono::steady_clock::now() + impl_->options.connect_timeout + std::chrono::seconds(1);
+  const auto hard_deadline =
+      std::chrono::steady_clock::now() + impl_->options.connect_timeout + std::chrono::seconds(1);
   while (!impl_->ioc.stopped() && std::chrono::steady_clock::now() < hard_deadline) {
     std::this_thread::sleep_for(std::chrono::milliseconds(5));
   }

@@ -31,24 +31,25 @@ core::Result<WsUrl> ParseWsUrl(const std::string& url);
 
 struct WsClientOptions {
   std::string url;
-  std::string token;               // sent as "Authorization: Bearer TOKEN" when not empty
-  core::HelloMessage hello;        // sent first on every connection
-  size_t max_queued_frames = 64;   // about 2 s at 30 fps; older frames are dropped
+  std::string token;              // sent as "Authorization: Bearer TOKEN" when not empty
+  core::HelloMessage hello;       // sent first on every connection
+  size_t max_queued_frames = 64;  // about 2 s at 30 fps; older frames are dropped
   std::chrono::milliseconds connect_timeout{3000};  // TCP connect + WebSocket handshake
-  int max_retries = -1;            // consecutive failed connection attempts before giving up; -1 = never
+  int max_retries = -1;  // consecutive failed connection attempts before giving up; -1 = never
   std::chrono::milliseconds initial_backoff{100};
   std::chrono::milliseconds max_backoff{5000};
-  std::chrono::milliseconds rtt_ping_interval{1000};  // WebSocket ping frames to measure the round trip
-  std::chrono::milliseconds idle_timeout{10000};      // no data from the server this long = a dead link
+  std::chrono::milliseconds rtt_ping_interval{
+      1000};                                      // WebSocket ping frames to measure the round trip
+  std::chrono::milliseconds idle_timeout{10000};  // no data from the server this long = a dead link
 
   core::Status Validate() const;
 };
 
 struct WsClientStats {
   int64_t frames_sent = 0;
-  int64_t frames_dropped = 0;  // dropped from the queue while the link stalled or was down
-  int64_t connections = 0;     // successful handshakes
-  int64_t failed_attempts = 0; // connection attempts that failed
+  int64_t frames_dropped = 0;   // dropped from the queue while the link stalled or was down
+  int64_t connections = 0;      // successful handshakes
+  int64_t failed_attempts = 0;  // connection attempts that failed
   int64_t pings = 0;
   int64_t configs = 0;
   bool connected = false;

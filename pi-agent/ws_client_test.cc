@@ -3,18 +3,17 @@
 // unreachable servers.
 #include "pi-agent/ws_client.h"
 
+#include <gtest/gtest.h>
 #include <sys/socket.h>
 
 #include <atomic>
-#include <future>
-#include <thread>
-#include <vector>
-
 #include <boost/asio/ip/tcp.hpp>
 #include <boost/beast/core.hpp>
 #include <boost/beast/http.hpp>
 #include <boost/beast/websocket.hpp>
-#include <gtest/gtest.h>
+#include <future>
+#include <thread>
+#include <vector>
 
 #include "pi-agent/frame_source.h"
 
@@ -160,9 +159,11 @@ TEST(WsClient, HelloFramesPingPongAndReconnect) {
   int64_t seq = 0;
   const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(20);
   while (logs_future.wait_for(std::chrono::milliseconds(10)) != std::future_status::ready) {
-    ASSERT_LT(std::chrono::steady_clock::now(), deadline) << "server script did not finish: " << server.error_;
+    ASSERT_LT(std::chrono::steady_clock::now(), deadline)
+        << "server script did not finish: " << server.error_;
     if (!client.ClockOffsetUs()) continue;  // stamp frames only once the clock is synchronised
-    core::FrameMessage f{"left", seq++, client.ServerTimeUs(MonotonicMicros()), {{1, 100.5, 200.25, 50}}};
+    core::FrameMessage f{
+        "left", seq++, client.ServerTimeUs(MonotonicMicros()), {{1, 100.5, 200.25, 50}}};
     client.SendFrame(core::Encode(f));
   }
   const auto logs = logs_future.get();
