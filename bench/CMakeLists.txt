@@ -16,6 +16,7 @@ endif()
 # CT: DRR timings against plastimatch, preview and JPEG encode.
 if(TARGET station_ct)
   station_add_executable(NAME drr_bench SRCS drr_bench.cc DEPS station_ct CLI11::CLI11)
+endif()
 
 # pi-agent: one-pass segmentation against the thesis' four-pass method.
 if(TARGET station_agent)
