@@ -4,8 +4,10 @@ if(NOT STATION_BUILD_BENCH)
 endif()
 
 # Tip accuracy of the thesis' pipeline beside ours on the synthetic rig.
-station_add_executable(NAME thesis_pipeline_bench SRCS thesis_pipeline_bench.cc
-  DEPS station_core station_test_support)
+if(TARGET station_test_support)
+  station_add_executable(NAME thesis_pipeline_bench SRCS thesis_pipeline_bench.cc
+    DEPS station_core station_test_support)
+endif()
 
 # station-server: latency, ingestion and accuracy against the noise floor.
 if(TARGET station_server AND TARGET station_ws_test_client)

@@ -22,8 +22,15 @@ station_add_library(NAME station_server_views
   SRCS views/ct_view_provider.cc
   DEPS station_server station_ct spdlog::spdlog Threads::Threads)
 
+# The demo calibration compiled in from data/demo/ (re-generated when it changes).
+set(demo_calibration ${PROJECT_SOURCE_DIR}/data/demo/calibration.json)
+set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS ${demo_calibration})
+file(READ ${demo_calibration} STATION_DEMO_CALIBRATION_JSON)
+configure_file(app/demo_data.cc.in ${CMAKE_CURRENT_BINARY_DIR}/demo_data.cc @ONLY)
+set(demo_data_cc ${CMAKE_CURRENT_BINARY_DIR}/demo_data.cc)
+
 station_add_executable(NAME station-server OUTPUT_NAME station-server
-  SRCS app/main.cc app/agent_token.cc app/demo_data.cc
+  SRCS app/main.cc app/agent_token.cc ${demo_data_cc}
   DEPS station_server station_server_views station_core_io CLI11::CLI11 PkgConfig::SODIUM)
 target_compile_definitions(station-server PRIVATE STATION_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 
@@ -34,7 +41,7 @@ station_add_test(NAME server_tracking_test
 
 station_add_test(NAME server_net_test
   SRCS net/router_test.cc net/static_files_test.cc net/hub_test.cc metrics_test.cc
-       app/agent_token_test.cc app/agent_token.cc app/demo_data.cc
+       app/agent_token_test.cc app/agent_token.cc ${demo_data_cc}
   DEPS station_server station_core_io PkgConfig::SODIUM)
 
 station_add_test(NAME server_views_test
