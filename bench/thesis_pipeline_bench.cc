@@ -2,6 +2,7 @@
 // two-view linear reconstruction, Kabsch) beside the project's pipeline, on
 // the synthetic rig, measured in the same run with the same observations.
 //   thesis_pipeline_bench [--poses N] [--noise PX] [--seed S]
+#include <Eigen/Dense>
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -11,8 +12,6 @@
 #include <random>
 #include <string>
 #include <vector>
-
-#include <Eigen/Dense>
 
 #include "core/dlt.h"
 #include "core/rigid_fit.h"
@@ -42,7 +41,8 @@ Eigen::Vector3d ThesisReconstruct(const std::vector<core::Matrix34d>& Ps,
 }
 
 // Kabsch (1976) via SVD, as the thesis' Transformation.transformation_3d.
-core::RigidTransform Kabsch(const std::vector<Eigen::Vector3d>& from, const std::vector<Eigen::Vector3d>& to) {
+core::RigidTransform Kabsch(const std::vector<Eigen::Vector3d>& from,
+                            const std::vector<Eigen::Vector3d>& to) {
   Eigen::Vector3d cf = Eigen::Vector3d::Zero(), ct = Eigen::Vector3d::Zero();
   for (size_t i = 0; i < from.size(); ++i) {
     cf += from[i];
@@ -94,9 +94,12 @@ int main(int argc, char** argv) {
       std::fprintf(stderr, "thesis_pipeline_bench: %s needs a value\n", a.c_str());
       return 2;
     }
-    if (a == "--poses") poses = std::atoi(argv[++i]);
-    else if (a == "--noise") noise_px = std::atof(argv[++i]);
-    else if (a == "--seed") seed = static_cast<unsigned>(std::atoi(argv[++i]));
+    if (a == "--poses")
+      poses = std::atoi(argv[++i]);
+    else if (a == "--noise")
+      noise_px = std::atof(argv[++i]);
+    else if (a == "--seed")
+      seed = static_cast<unsigned>(std::atoi(argv[++i]));
     else {
       std::fprintf(stderr, "thesis_pipeline_bench: unknown option %s\n", a.c_str());
       return 2;
@@ -130,7 +133,8 @@ int main(int argc, char** argv) {
   for (int n = 0; n < poses; ++n) {
     const core::RigidTransform pose = testing::RandomToolPose(rig, rng);
     std::vector<std::map<int, Eigen::Vector2d>> seen;
-    for (const auto& cam : rig.cameras) seen.push_back(testing::ObserveMarkers(cam, probe, pose, noise_px, rng));
+    for (const auto& cam : rig.cameras)
+      seen.push_back(testing::ObserveMarkers(cam, probe, pose, noise_px, rng));
     bool all = true;
     for (const auto& s : seen) all = all && s.size() == probe.markers_in_tool.size();
     if (!all) continue;  // the thesis pipeline needs all four markers in both views
@@ -163,21 +167,26 @@ int main(int argc, char** argv) {
       core::ToolFitOptions loose;
       loose.max_rms_mm = 1e9;  // measure, do not gate
       if (auto fit = core::FitTool(probe, markers, loose)) {
-        (variant == 0 ? project_dlt : project_exact).Add((fit->tip_in_world - pose.translation).norm());
+        (variant == 0 ? project_dlt : project_exact)
+            .Add((fit->tip_in_world - pose.translation).norm());
       }
     }
     floor.Add(testing::TipErrorFloorMm(rig.cameras, probe, pose, noise_px));
   }
 
-  std::printf("Synthetic rig: 2 cameras 1920x1080, Pi Camera V2-like distortion, %.2f px centroid noise,\n"
-              "thesis probe, %zu poses over the 50 cm workspace (seed %u)\n\n",
-              noise_px, thesis.errors.size(), seed);
+  std::printf(
+      "Synthetic rig: 2 cameras 1920x1080, Pi Camera V2-like distortion, %.2f px centroid noise,\n"
+      "thesis probe, %zu poses over the 50 cm workspace (seed %u)\n\n",
+      noise_px, thesis.errors.size(), seed);
   std::printf("%-58s %10s %10s\n", "method", "tip RMS mm", "p95 mm");
-  auto row = [](const char* name, const Stats& s) { std::printf("%-58s %10.3f %10.3f\n", name, s.Rms(), s.P95()); };
+  auto row = [](const char* name, const Stats& s) {
+    std::printf("%-58s %10.3f %10.3f\n", name, s.Rms(), s.P95());
+  };
   row("thesis: 12-point DLT + 2-view linear + Kabsch", thesis);
   row("project pipeline, same DLT calibration", project_dlt);
   row("project pipeline, exact lens model (calibration target)", project_exact);
   row("Cramer-Rao floor (exact calibration)", floor);
-  std::printf("\nratio thesis / project-with-lens-model: %.1fx\n", thesis.Rms() / project_exact.Rms());
+  std::printf("\nratio thesis / project-with-lens-model: %.1fx\n",
+              thesis.Rms() / project_exact.Rms());
   return 0;
 }

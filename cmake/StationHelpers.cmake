@@ -9,6 +9,12 @@ endif()
 
 set(STATION_WARNINGS -Wall -Wextra -Wshadow -Wconversion -Wno-sign-conversion
     -Wnon-virtual-dtor -Woverloaded-virtual -Wpedantic)
+# GCC 12 at -O2/-O3 reports -Wrestrict false positives inside libstdc++'s
+# inlined std::string concatenation (GCC bug 105329); the warning stays on
+# for other compilers.
+if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND CMAKE_CXX_COMPILER_VERSION VERSION_LESS 13)
+  list(APPEND STATION_WARNINGS -Wno-restrict)
+endif()
 
 function(station_apply_options target)
   target_compile_options(${target} PRIVATE ${STATION_WARNINGS})

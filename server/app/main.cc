@@ -14,12 +14,12 @@
 #include <vector>
 
 #include "core/io/file_io.h"
+#include "ct/volume_io.h"
 #include "server/app/agent_token.h"
 #include "server/app/demo_data.h"
 #include "server/replay.h"
 #include "server/station_server.h"
 #include "server/views/ct_view_provider.h"
-#include "ct/volume_io.h"
 
 #ifndef STATION_SOURCE_DIR
 #define STATION_SOURCE_DIR ""

@@ -3,10 +3,9 @@
 
 #include <spdlog/spdlog.h>
 
+#include <Eigen/Dense>
 #include <chrono>
 #include <cmath>
-
-#include <Eigen/Dense>
 
 #include "ct/jpeg.h"
 
@@ -57,8 +56,9 @@ core::RigidTransform DefaultCtFromWorld(const core::Calibration& calibration,
     A += proj;
     b += proj * c;
   }
-  const Eigen::Vector3d centre =
-      calibration.cameras.size() >= 2 ? Eigen::Vector3d(A.ldlt().solve(b)) : Eigen::Vector3d::Zero();
+  const Eigen::Vector3d centre = calibration.cameras.size() >= 2
+                                     ? Eigen::Vector3d(A.ldlt().solve(b))
+                                     : Eigen::Vector3d::Zero();
   core::RigidTransform ct_from_world;
   // Columns: world x -> patient left (+x LPS), world y -> superior (+z),
   // world z (up) -> anterior (-y).
@@ -70,7 +70,8 @@ core::RigidTransform DefaultCtFromWorld(const core::Calibration& calibration,
 core::Result<std::shared_ptr<CtViewProvider>> CtViewProvider::Create(
     ct::Volume volume, core::RigidTransform ct_from_world, CtViewOptions options) {
   if (auto s = options.Validate(); !s.ok()) return core::Fail("C-arm views: " + s.error().message);
-  const Eigen::Vector3d iso = options.isocentre_mm ? *options.isocentre_mm : DefaultIsocentre(volume);
+  const Eigen::Vector3d iso =
+      options.isocentre_mm ? *options.isocentre_mm : DefaultIsocentre(volume);
   return std::shared_ptr<CtViewProvider>(
       new CtViewProvider(std::move(volume), ct_from_world, std::move(options), iso));
 }
@@ -82,7 +83,8 @@ CtViewProvider::CtViewProvider(ct::Volume volume, core::RigidTransform ct_from_w
       isocentre_mm_(isocentre_mm),
       ct_from_world_(ct_from_world) {
   for (const auto& spec : options_.presets) {
-    views_.push_back(ct::MakeView(options_.geometry, spec, isocentre_mm_, options_.width, options_.height));
+    views_.push_back(
+        ct::MakeView(options_.geometry, spec, isocentre_mm_, options_.width, options_.height));
   }
 }
 
@@ -152,7 +154,8 @@ core::Result<std::string> CtViewProvider::RenderJpeg(double orbital_deg, double 
     return core::Fail("angular angle must be within [-90, 90] degrees");
   }
   ct::ViewSpec spec{"custom", "custom", orbital_deg, angular_deg};
-  return RenderView(ct::MakeView(options_.geometry, spec, isocentre_mm_, options_.width, options_.height));
+  return RenderView(
+      ct::MakeView(options_.geometry, spec, isocentre_mm_, options_.width, options_.height));
 }
 
 void CtViewProvider::SetCtFromWorld(const core::RigidTransform& ct_from_world) {

@@ -3,6 +3,7 @@
 // once in the background and cached; any other angle on request.
 #pragma once
 
+#include <Eigen/Core>
 #include <atomic>
 #include <map>
 #include <memory>
@@ -11,8 +12,6 @@
 #include <string>
 #include <thread>
 #include <vector>
-
-#include <Eigen/Core>
 
 #include "core/files.h"
 #include "core/result.h"

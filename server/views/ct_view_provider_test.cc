@@ -26,7 +26,8 @@ ct::Volume SmallVolume() {
       }
     }
   }
-  return ct::Volume({40, 40, 40}, {2, 2, 2}, Eigen::Matrix3d::Identity(), {-40, -40, -40}, hu, "test");
+  return ct::Volume({40, 40, 40}, {2, 2, 2}, Eigen::Matrix3d::Identity(), {-40, -40, -40}, hu,
+                    "test");
 }
 
 CtViewOptions SmallOptions() {
@@ -62,7 +63,8 @@ TEST(CtViewProvider, ViewsProjectWorldPointsThroughTheRegistration) {
                                    (*provider)->isocentre_mm(), 64, 64);
   const Eigen::Vector3d world(3, 4, 5);
   const Eigen::Vector2d expected = (ap.P * (ct_from_world * world).homogeneous()).hnormalized();
-  EXPECT_THAT(Eigen::Vector2d((views[0].P * world.homogeneous()).hnormalized()), EigenNear(expected, 1e-9));
+  EXPECT_THAT(Eigen::Vector2d((views[0].P * world.homogeneous()).hnormalized()),
+              EigenNear(expected, 1e-9));
 
   // A new registration moves the views' P with it.
   (*provider)->SetCtFromWorld(core::RigidTransform::Identity());
@@ -71,7 +73,8 @@ TEST(CtViewProvider, ViewsProjectWorldPointsThroughTheRegistration) {
 }
 
 TEST(CtViewProvider, RendersPresetsAndAnyAngleAsJpeg) {
-  auto provider = CtViewProvider::Create(SmallVolume(), core::RigidTransform::Identity(), SmallOptions());
+  auto provider =
+      CtViewProvider::Create(SmallVolume(), core::RigidTransform::Identity(), SmallOptions());
   ASSERT_TRUE(provider.ok());
   (*provider)->StartPresetRendering();
   (*provider)->WaitForPresets();
