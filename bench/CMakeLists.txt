@@ -17,3 +17,10 @@ endif()
 if(TARGET station_ct)
   station_add_executable(NAME drr_bench SRCS drr_bench.cc DEPS station_ct CLI11::CLI11)
 endif()
+
+# Calibration: tip accuracy of chessboard + wand calibration against the
+# perfect-calibration floor and the thesis' DLT.
+if(TARGET station_calib AND TARGET station_test_support)
+  station_add_executable(NAME calib_accuracy_bench SRCS calib_accuracy_bench.cc
+    DEPS station_calib station_test_support)
+endif()

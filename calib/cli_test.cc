@@ -10,6 +10,7 @@
 #include "calib/card.h"
 #include "calib/test_rig.h"
 #include "core/io/file_io.h"
+#include "tests/support/synthetic_rig.h"
 
 namespace station::calib {
 namespace {
@@ -149,7 +150,7 @@ TEST_F(CalibCli, RegisterPrintsFreAndEachPoint) {
 }
 
 TEST_F(CalibCli, HelpForEachSubcommand) {
-  for (const std::string sub : {"", "frame ", "register ", "intrinsics ", "wand "}) {
+  for (const std::string sub : {"", "frame ", "register ", "intrinsics ", "wand ", "pivot "}) {
     const RunResult r = Run(sub + "--help");
     EXPECT_EQ(r.exit_code, 0) << sub;
     EXPECT_NE(r.out.find("Usage"), std::string::npos) << sub << r.out;
@@ -309,6 +310,65 @@ TEST_F(CalibCli, WandRejectsBadRecordings) {
   ExpectRejected("wand --recording " + P("flat.jsonl") + cams, "cal.json", "degenerate motion");
   Write("bad.jsonl", Slurp(dir_ / "few.jsonl") + "{\"type\":\"frame\",\"camera\":\"left\"}\n");
   ExpectRejected("wand --recording " + P("bad.jsonl") + cams, "cal.json", "bad.jsonl:25:");
+}
+
+// A pivot recording of the thesis probe on the shared rig (cameras "left"
+// and "right"), its calibration, and a tool.json whose tip is unknown.
+class CalibPivotCli : public CalibCli {
+ protected:
+  void WritePivotInputs(int poses, double max_tilt_deg, unsigned seed) {
+    const station::testing::Rig rig = station::testing::MakeRig();
+    std::mt19937 rng(seed);
+    const auto frames = station::testing::RecordTool(
+        rig, truth_,
+        station::testing::PivotToolPoses(truth_, rig.workspace_centre, poses, max_tilt_deg, rng),
+        0.3, rng);
+    WriteRecording(dir_ / "pivot.jsonl", frames);
+    Write("calibration.json", core::EncodeCalibration(station::testing::RigCalibration(rig)));
+    Write("tool.json", core::EncodeTool(core::ThesisProbe()));
+  }
+  std::string Args() const {
+    return "pivot --recording " + P("pivot.jsonl") + " --calibration " + P("calibration.json") +
+           " --tool " + P("tool.json") + " -o " + P("out.tool.json");
+  }
+  core::ToolDefinition truth_ = [] {
+    core::ToolDefinition t = core::ThesisProbe();
+    t.tip_in_tool = Eigen::Vector3d(-1.2, 2.0, 0.7);
+    return t;
+  }();
+};
+
+TEST_F(CalibPivotCli, WritesToolWithCalibratedTipAndCard) {
+  WritePivotInputs(80, 30.0, 21);
+  const RunResult r = Run(Args());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.out.find("poses used"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("pivot residual: RMSE"), std::string::npos) << r.out;
+  EXPECT_NE(r.out.find("quality: PASS"), std::string::npos) << r.out;
+  auto tool = core::LoadTool(dir_ / "out.tool.json");
+  ASSERT_TRUE(tool.ok()) << tool.error().message;
+  EXPECT_LT((tool->tip_in_tool - truth_.tip_in_tool).norm(), 0.5) << tool->tip_in_tool.transpose();
+  EXPECT_EQ(tool->markers_in_tool.size(), 4u);
+  auto card = ParseCard(Slurp(dir_ / "out.tool.card.json"), "card");
+  ASSERT_TRUE(card.ok()) << card.error().message;
+  EXPECT_EQ(card->command, "pivot");
+  EXPECT_EQ(card->inputs.size(), 3u);
+  EXPECT_TRUE(card->metrics.count("rmse_mm"));
+  EXPECT_TRUE(card->metrics.count("rotation_spread_deg"));
+}
+
+TEST_F(CalibPivotCli, RejectsBadRecordings) {
+  WritePivotInputs(6, 30.0, 22);
+  ExpectRejected(Args(), "out.tool.json", "at least 10 poses, got 6");
+  WritePivotInputs(40, 4.0, 23);
+  ExpectRejected(Args(), "out.tool.json", "rotates by only");
+  Write("pivot.jsonl", Slurp(dir_ / "pivot.jsonl") +
+                           "{\"type\":\"frame\",\"camera\":\"attic\",\"seq\":1,\"t_us\":5,"
+                           "\"markers\":[]}\n");
+  ExpectRejected(Args(), "out.tool.json", "camera 'attic', which is not in the calibration");
+  Write("tool.json", "{\"name\": 3}");
+  ExpectRejected(Args(), "out.tool.json", "tool.json");
+  ExpectRejected(Args() + " --min-poses 3", "out.tool.json", "at least 10 poses");
 }
 
 }  // namespace

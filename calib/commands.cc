@@ -15,6 +15,7 @@
 #include "calib/card.h"
 #include "calib/frame_calibration.h"
 #include "calib/intrinsics_calibration.h"
+#include "calib/pivot_calibration.h"
 #include "calib/point_registration.h"
 #include "calib/wand_calibration.h"
 #include "core/files.h"
@@ -399,6 +400,64 @@ Status RunWand(const WandArgs& args) {
   return WriteOutputs(args.output, core::EncodeCalibration(result->calibration), card);
 }
 
+// ---- calib pivot ----
+struct PivotArgs {
+  std::string recording;
+  std::string calibration;
+  std::string tool;
+  std::string output;
+  PivotOptions options;
+};
+
+Status RunPivot(const PivotArgs& args) {
+  STATION_RETURN_IF_ERROR(CheckOutputFolder(args.output));
+  PivotOptions options = args.options;
+  options.progress = Progress;
+  STATION_RETURN_IF_ERROR(options.Validate());
+  auto calibration = core::LoadCalibration(args.calibration);
+  if (!calibration.ok()) return calibration.error();
+  auto tool = core::LoadTool(args.tool);
+  if (!tool.ok()) return tool.error();
+  auto frames = LoadRecording(args.recording);
+  if (!frames.ok()) return frames.error();
+  Progress(args.recording + ": " + std::to_string(frames->size()) + " frame messages");
+  auto poses = ToolPosesFromRecording(*frames, *calibration, *tool, options);
+  if (!poses.ok()) return poses.error();
+  auto result = SolvePivot(std::move(*poses), options);
+  if (!result.ok()) return result.error();
+
+  CalibrationCard card;
+  card.command = "pivot";
+  AddInput(card, "recording", args.recording);
+  AddInput(card, "calibration", args.calibration);
+  AddInput(card, "tool", args.tool);
+  const Eigen::Vector3d& tip = result->tip_in_tool;
+  const Eigen::Vector3d& pivot = result->pivot_in_world;
+  Emit(card, fmt::format("calib pivot: tool {}, {} poses used, {} rejected as outliers, rotation "
+                         "spread {:.1f} deg",
+                         tool->name, result->poses_used, result->poses_rejected,
+                         result->rotation_spread_deg));
+  Emit(card, fmt::format("tip in tool: ({:.3f}, {:.3f}, {:.3f}) mm (was ({:.3f}, {:.3f}, {:.3f}))",
+                         tip.x(), tip.y(), tip.z(), tool->tip_in_tool.x(), tool->tip_in_tool.y(),
+                         tool->tip_in_tool.z()));
+  Emit(card, fmt::format("pivot point in world: ({:.3f}, {:.3f}, {:.3f}) mm", pivot.x(), pivot.y(),
+                         pivot.z()));
+  Emit(card, fmt::format("pivot residual: RMSE {:.3f} mm, max {:.3f} mm", result->rmse_mm,
+                         result->max_residual_mm));
+  card.metrics["rmse_mm"] = result->rmse_mm;
+  card.metrics["max_residual_mm"] = result->max_residual_mm;
+  card.metrics["poses_used"] = result->poses_used;
+  card.metrics["poses_rejected"] = result->poses_rejected;
+  card.metrics["rotation_spread_deg"] = result->rotation_spread_deg;
+  card.thresholds["max_rmse_mm"] = options.max_rmse_mm;
+  card.pass = result->rmse_mm <= options.max_rmse_mm;
+  Emit(card, fmt::format("quality: {} (threshold: RMSE <= {} mm)", card.pass ? "PASS" : "FAIL",
+                         options.max_rmse_mm));
+  core::ToolDefinition calibrated = *tool;
+  calibrated.tip_in_tool = tip;
+  return WriteOutputs(args.output, core::EncodeTool(calibrated), card);
+}
+
 }  // namespace
 
 int RunCalibCli(int argc, char** argv) {
@@ -493,6 +552,33 @@ int RunCalibCli(int argc, char** argv) {
   wand_cmd->add_option("--workspace-mm", wand.options.workspace_mm, "edge of the workspace cube")
       ->capture_default_str();
 
+  PivotArgs pivot;
+  CLI::App* pivot_cmd =
+      app.add_subcommand("pivot", "tool tip offset from poses pivoting about the tip");
+  pivot_cmd->add_option("--recording", pivot.recording, "pivot.jsonl: agent frame messages")
+      ->required();
+  pivot_cmd->add_option("--calibration", pivot.calibration, "calibration.json of the cameras")
+      ->required();
+  pivot_cmd->add_option("--tool", pivot.tool, "tool.json: the tool's markers (tip is replaced)")
+      ->required();
+  pivot_cmd->add_option("-o,--output", pivot.output, "tool.json to write")->required();
+  pivot_cmd->add_option("--min-poses", pivot.options.min_poses, "fewest usable poses (>= 10)")
+      ->capture_default_str();
+  pivot_cmd
+      ->add_option("--min-rotation-deg", pivot.options.min_rotation_deg,
+                   "smallest rotation spread of the poses")
+      ->capture_default_str();
+  pivot_cmd
+      ->add_option("--outlier-factor", pivot.options.outlier_factor,
+                   "drop poses whose residual exceeds this x the median")
+      ->capture_default_str();
+  pivot_cmd
+      ->add_option("--pair-tolerance-us", pivot.options.pair_tolerance_us,
+                   "capture-time pairing tolerance (0: half the frame period)")
+      ->capture_default_str();
+  pivot_cmd->add_option("--max-rmse-mm", pivot.options.max_rmse_mm, "card threshold")
+      ->capture_default_str();
+
   try {
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {
@@ -515,6 +601,9 @@ int RunCalibCli(int argc, char** argv) {
   } else if (wand_cmd->parsed()) {
     name = "wand";
     run = [&] { return RunWand(wand); };
+  } else if (pivot_cmd->parsed()) {
+    name = "pivot";
+    run = [&] { return RunPivot(pivot); };
   } else if (reg_cmd->parsed()) {
     name = "register";
     run = [&] { return RunRegister(reg); };

@@ -97,6 +97,26 @@ core::RigidTransform ScriptedToolPose(const Rig& rig, double t) {
   return {R, tip};
 }
 
+std::vector<core::RigidTransform> PivotToolPoses(const core::ToolDefinition& tool,
+                                                 const Eigen::Vector3d& pivot, int n,
+                                                 double max_tilt_deg, std::mt19937& rng) {
+  std::uniform_real_distribution<double> azimuth(0.0, 2.0 * M_PI);
+  std::uniform_real_distribution<double> tilt(0.0, max_tilt_deg * kDegToRad);
+  std::uniform_real_distribution<double> spin(-0.3, 0.3);
+  const Eigen::Matrix3d up =
+      Eigen::AngleAxisd(M_PI / 2, Eigen::Vector3d::UnitX()).toRotationMatrix();
+  std::vector<core::RigidTransform> poses;
+  for (int i = 0; i < n; ++i) {
+    const double a = azimuth(rng);
+    const Eigen::Matrix3d R =
+        Eigen::AngleAxisd(tilt(rng), Eigen::Vector3d(std::cos(a), std::sin(a), 0.0))
+            .toRotationMatrix() *
+        Eigen::AngleAxisd(spin(rng), Eigen::Vector3d::UnitZ()).toRotationMatrix() * up;
+    poses.push_back({R, pivot - R * tool.tip_in_tool});
+  }
+  return poses;
+}
+
 std::map<int, Eigen::Vector2d> ObservePoints(const core::Camera& camera,
                                              const std::map<int, Eigen::Vector3d>& points,
                                              double noise_px, std::mt19937& rng) {
@@ -119,6 +139,24 @@ std::map<int, Eigen::Vector2d> ObserveMarkers(const core::Camera& camera,
   std::map<int, Eigen::Vector3d> world;
   for (const auto& [id, p] : tool.markers_in_tool) world[id] = world_from_tool * p;
   return ObservePoints(camera, world, noise_px, rng);
+}
+
+std::vector<core::FrameMessage> RecordTool(const Rig& rig, const core::ToolDefinition& tool,
+                                           const std::vector<core::RigidTransform>& poses,
+                                           double noise_px, std::mt19937& rng, int64_t period_us) {
+  std::vector<core::FrameMessage> frames;
+  for (size_t i = 0; i < poses.size(); ++i) {
+    for (size_t c = 0; c < rig.cameras.size(); ++c) {
+      core::FrameMessage f;
+      f.camera = rig.cameras[c].name();
+      f.seq = static_cast<int64_t>(i);
+      f.t_us = 1'000'000 + static_cast<int64_t>(i) * period_us + static_cast<int64_t>(c) * 3'000;
+      for (const auto& [id, px] : ObserveMarkers(rig.cameras[c], tool, poses[i], noise_px, rng))
+        f.markers.push_back({id, px.x(), px.y(), 40.0});
+      frames.push_back(std::move(f));
+    }
+  }
+  return frames;
 }
 
 double TipErrorFloorMm(const std::vector<core::Camera>& cameras, const core::ToolDefinition& tool,

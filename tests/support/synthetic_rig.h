@@ -10,6 +10,7 @@
 
 #include "core/camera.h"
 #include "core/files.h"
+#include "core/protocol.h"
 #include "core/rigid_fit.h"
 #include "core/rigid_transform.h"
 
@@ -52,6 +53,13 @@ core::RigidTransform RandomToolPose(const Rig& rig, std::mt19937& rng, double fr
 // through the workspace with a slowly rocking shaft.
 core::RigidTransform ScriptedToolPose(const Rig& rig, double t_s);
 
+// `n` poses of `tool` pivoting about its tip resting at `pivot` (world mm):
+// the shaft (tool +y) tilted from vertical by up to `max_tilt_deg` in random
+// directions and spun about itself by up to +-17 deg, as in pivot calibration.
+std::vector<core::RigidTransform> PivotToolPoses(const core::ToolDefinition& tool,
+                                                 const Eigen::Vector3d& pivot, int n,
+                                                 double max_tilt_deg, std::mt19937& rng);
+
 // Raw (distorted) pixels of the tool's markers in `camera`, each perturbed by
 // isotropic Gaussian noise of `noise_px` per axis; markers outside the image or
 // behind the camera are left out.
@@ -64,6 +72,14 @@ std::map<int, Eigen::Vector2d> ObserveMarkers(const core::Camera& camera,
 std::map<int, Eigen::Vector2d> ObservePoints(const core::Camera& camera,
                                              const std::map<int, Eigen::Vector3d>& points,
                                              double noise_px, std::mt19937& rng);
+
+// Agent frame messages of `tool` at each of `poses` (one capture instant
+// each, `period_us` apart; camera c captures c x 3 ms after the first, as
+// free-running agents do), with the pixels of ObserveMarkers.
+std::vector<core::FrameMessage> RecordTool(const Rig& rig, const core::ToolDefinition& tool,
+                                           const std::vector<core::RigidTransform>& poses,
+                                           double noise_px, std::mt19937& rng,
+                                           int64_t period_us = 33'333);
 
 // Cramér-Rao lower bound of the RMS tip error (mm) for pixel noise `noise_px`
 // when every camera sees every marker: sqrt(trace(J_tip F^-1 J_tip^T)) with

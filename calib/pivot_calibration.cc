@@ -1,0 +1,221 @@
+// Pivot calibration: tool poses from a recording, then the fixed-point least
+// squares with iterative outlier rejection.
+#include "calib/pivot_calibration.h"
+
+#include <Eigen/Dense>
+#include <algorithm>
+#include <cmath>
+#include <map>
+#include <optional>
+#include <set>
+
+#include "core/triangulation.h"
+
+namespace station::calib {
+namespace {
+
+using core::Fail;
+using core::Result;
+
+double Median(std::vector<double> v) {
+  const size_t mid = v.size() / 2;
+  std::nth_element(v.begin(), v.begin() + static_cast<std::ptrdiff_t>(mid), v.end());
+  return v[mid];
+}
+
+std::string Deg(double deg) {
+  char buf[32];
+  std::snprintf(buf, sizeof(buf), "%.1f", deg);
+  return buf;
+}
+
+}  // namespace
+
+core::Status PivotOptions::Validate() const {
+  if (min_poses < 10) return Fail("pivot calibration needs at least 10 poses (min_poses)");
+  if (!(min_rotation_deg > 0.0)) return Fail("min_rotation_deg must be > 0");
+  if (!(outlier_factor > 1.0)) return Fail("outlier_factor must be > 1");
+  if (!(outlier_floor_mm >= 0.0)) return Fail("outlier_floor_mm must be >= 0");
+  if (max_outlier_rounds < 0) return Fail("max_outlier_rounds must be >= 0");
+  if (pair_tolerance_us < 0) return Fail("pair_tolerance_us must be >= 0");
+  return core::OkStatus();
+}
+
+double RotationSpreadDeg(const std::vector<const core::RigidTransform*>& poses) {
+  // The angle of R_a^T R_b is acos((trace - 1) / 2); the smallest trace is the
+  // largest angle, so only one acos is needed.
+  double min_trace = 3.0;
+  for (size_t a = 0; a < poses.size(); ++a) {
+    for (size_t b = a + 1; b < poses.size(); ++b) {
+      const double trace = (poses[a]->rotation.transpose() * poses[b]->rotation).trace();
+      min_trace = std::min(min_trace, trace);
+    }
+  }
+  const double c = std::clamp((min_trace - 1.0) / 2.0, -1.0, 1.0);
+  return std::acos(c) * 180.0 / M_PI;
+}
+
+Result<std::vector<PivotPose>> ToolPosesFromRecording(const std::vector<core::FrameMessage>& frames,
+                                                      const core::Calibration& calibration,
+                                                      const core::ToolDefinition& tool,
+                                                      const PivotOptions& options) {
+  STATION_RETURN_IF_ERROR(options.Validate());
+  std::map<std::string, std::vector<const core::FrameMessage*>> by_camera;
+  for (const auto& f : frames) {
+    if (!calibration.Find(f.camera)) {
+      return Fail("the recording has frames of camera '" + f.camera +
+                  "', which is not in the calibration");
+    }
+    by_camera[f.camera].push_back(&f);
+  }
+  if (by_camera.size() < 2) {
+    return Fail("the recording has frames of " + std::to_string(by_camera.size()) +
+                " camera(s); triangulation needs at least 2");
+  }
+  std::string ref;
+  for (auto& [name, v] : by_camera) {
+    std::sort(v.begin(), v.end(), [](const core::FrameMessage* x, const core::FrameMessage* y) {
+      return x->t_us < y->t_us;
+    });
+    if (ref.empty() || v.size() > by_camera[ref].size()) ref = name;
+  }
+  int64_t tolerance = options.pair_tolerance_us;
+  if (tolerance == 0) {
+    // Half a frame period: a frame of another camera closer than that is the
+    // same instant (agents capture free-running, clocks corrected by ping).
+    std::vector<double> periods;
+    const auto& v = by_camera[ref];
+    for (size_t i = 1; i < v.size(); ++i) {
+      if (v[i]->t_us > v[i - 1]->t_us)
+        periods.push_back(static_cast<double>(v[i]->t_us - v[i - 1]->t_us));
+    }
+    tolerance =
+        periods.empty() ? 1 : std::max<int64_t>(1, static_cast<int64_t>(Median(periods) / 2));
+  }
+
+  std::vector<PivotPose> poses;
+  int unfitted = 0;
+  for (const core::FrameMessage* rf : by_camera[ref]) {
+    // The frame of each camera nearest to the reference instant.
+    std::vector<const core::FrameMessage*> instant{rf};
+    for (const auto& [name, v] : by_camera) {
+      if (name == ref) continue;
+      auto it =
+          std::lower_bound(v.begin(), v.end(), rf->t_us,
+                           [](const core::FrameMessage* x, int64_t t) { return x->t_us < t; });
+      const core::FrameMessage* best = it != v.end() ? *it : nullptr;
+      if (it != v.begin() && (!best || std::llabs((*std::prev(it))->t_us - rf->t_us) <
+                                           std::llabs(best->t_us - rf->t_us)))
+        best = *std::prev(it);
+      if (best && std::llabs(best->t_us - rf->t_us) <= tolerance) instant.push_back(best);
+    }
+    if (instant.size() < 2) continue;
+    std::map<int, std::vector<core::ViewObservation>> views;
+    for (const core::FrameMessage* f : instant) {
+      const core::Camera* cam = calibration.Find(f->camera);
+      for (const auto& m : f->markers) {
+        if (!tool.markers_in_tool.count(m.id)) continue;
+        auto ideal = cam->Undistort(Eigen::Vector2d(m.u, m.v));
+        if (!ideal.ok()) continue;  // far outside the lens model: not a usable centroid
+        views[m.id].push_back({cam->ideal_projection(), *ideal});
+      }
+    }
+    std::map<int, Eigen::Vector3d> markers;
+    for (const auto& [id, v] : views) {
+      if (v.size() < 2) continue;
+      if (auto p = core::Triangulate(v)) markers[id] = p->point_in_world;
+    }
+    auto fit = core::FitTool(tool, markers, options.fit);
+    if (!fit) {
+      ++unfitted;
+      continue;
+    }
+    PivotPose pose;
+    pose.t_us = rf->t_us;
+    pose.world_from_tool = fit->world_from_tool;
+    pose.fit_rms_mm = fit->rms_mm;
+    poses.push_back(pose);
+  }
+  if (options.progress) {
+    options.progress(std::to_string(poses.size()) + " tool poses fitted (" +
+                     std::to_string(unfitted) + " instants without a fit, reference camera " + ref +
+                     ")");
+  }
+  if (poses.empty()) {
+    return Fail("no instant of the recording shows tool '" + tool.name +
+                "' with >= 3 of its markers in >= 2 cameras");
+  }
+  return poses;
+}
+
+Result<PivotResult> SolvePivot(std::vector<PivotPose> poses, const PivotOptions& options) {
+  STATION_RETURN_IF_ERROR(options.Validate());
+  PivotResult result;
+  std::vector<size_t> used(poses.size());
+  for (size_t i = 0; i < used.size(); ++i) used[i] = i;
+  for (int round = 0;; ++round) {
+    if (static_cast<int>(used.size()) < options.min_poses) {
+      return Fail("pivot calibration needs at least " + std::to_string(options.min_poses) +
+                  " poses, got " + std::to_string(used.size()) +
+                  (used.size() < poses.size() ? " after outlier rejection" : ""));
+    }
+    std::vector<const core::RigidTransform*> rotations;
+    for (size_t i : used) rotations.push_back(&poses[i].world_from_tool);
+    result.rotation_spread_deg = RotationSpreadDeg(rotations);
+    if (result.rotation_spread_deg < options.min_rotation_deg) {
+      return Fail("the tool rotates by only " + Deg(result.rotation_spread_deg) +
+                  " deg; pivot it by at least " + Deg(options.min_rotation_deg) +
+                  " deg about its tip");
+    }
+    // R_i t_tip + t_i = p_pivot for every pose i.
+    const auto n = static_cast<Eigen::Index>(used.size());
+    Eigen::MatrixXd A(3 * n, 6);
+    Eigen::VectorXd b(3 * n);
+    for (Eigen::Index k = 0; k < n; ++k) {
+      const core::RigidTransform& T = poses[used[static_cast<size_t>(k)]].world_from_tool;
+      A.block<3, 3>(3 * k, 0) = T.rotation;
+      A.block<3, 3>(3 * k, 3) = -Eigen::Matrix3d::Identity();
+      b.segment<3>(3 * k) = -T.translation;
+    }
+    const Eigen::JacobiSVD<Eigen::MatrixXd> svd(A, Eigen::ComputeThinU | Eigen::ComputeThinV);
+    const Eigen::VectorXd s = svd.singularValues();
+    // Rotations about a single axis leave the tip's position along that axis
+    // undetermined: A loses rank however large the angle.
+    if (s(5) < 1e-3 * s(0)) {
+      return Fail(
+          "the poses rotate about a single axis only; tilt the tool in two directions "
+          "about its tip");
+    }
+    const Eigen::VectorXd x = svd.solve(b);
+    result.tip_in_tool = x.head<3>();
+    result.pivot_in_world = x.tail<3>();
+    for (auto& p : poses) {
+      p.residual_mm = (p.world_from_tool * result.tip_in_tool - result.pivot_in_world).norm();
+    }
+    std::vector<double> residuals;
+    for (size_t i : used) residuals.push_back(poses[i].residual_mm);
+    const double limit =
+        std::max(options.outlier_floor_mm, options.outlier_factor * Median(residuals));
+    std::vector<size_t> kept;
+    for (size_t i : used) {
+      if (poses[i].residual_mm <= limit) kept.push_back(i);
+    }
+    if (kept.size() == used.size() || round >= options.max_outlier_rounds) break;
+    used = std::move(kept);
+  }
+  const std::set<size_t> used_set(used.begin(), used.end());
+  double sum_sq = 0.0;
+  for (size_t i = 0; i < poses.size(); ++i) {
+    poses[i].rejected = !used_set.count(i);
+    if (poses[i].rejected) continue;
+    sum_sq += poses[i].residual_mm * poses[i].residual_mm;
+    result.max_residual_mm = std::max(result.max_residual_mm, poses[i].residual_mm);
+  }
+  result.poses_used = static_cast<int>(used.size());
+  result.poses_rejected = static_cast<int>(poses.size() - used.size());
+  result.rmse_mm = std::sqrt(sum_sq / static_cast<double>(used.size()));
+  result.poses = std::move(poses);
+  return result;
+}
+
+}  // namespace station::calib

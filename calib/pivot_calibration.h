@@ -1,0 +1,76 @@
+// Tip offset of a tracked tool by pivot calibration (`calib pivot`): the tool
+// is rotated about its tip resting in a divot, and the fixed point of all its
+// poses is found by linear least squares with outlier rejection.
+#pragma once
+
+#include <Eigen/Core>
+#include <cstdint>
+#include <functional>
+#include <string>
+#include <vector>
+
+#include "core/files.h"
+#include "core/protocol.h"
+#include "core/result.h"
+#include "core/rigid_fit.h"
+#include "core/rigid_transform.h"
+
+namespace station::calib {
+
+struct PivotOptions {
+  int min_poses = 10;              // after outlier rejection
+  double min_rotation_deg = 15.0;  // largest angle between two used poses
+  double outlier_factor = 3.0;     // drop poses with residual > factor x median
+  double outlier_floor_mm = 0.05;  // ... but never below this (noise-free data)
+  int max_outlier_rounds = 10;
+  // Frames of different cameras within this of each other are one capture
+  // instant; 0 = half the reference camera's median frame period.
+  int64_t pair_tolerance_us = 0;
+  core::ToolFitOptions fit;
+  double max_rmse_mm = 0.5;  // card threshold
+  std::function<void(const std::string&)> progress;
+
+  core::Status Validate() const;
+};
+
+// One tool pose of the recording, as triangulated and fitted.
+struct PivotPose {
+  int64_t t_us = 0;
+  core::RigidTransform world_from_tool;
+  double fit_rms_mm = 0.0;   // marker residual of FitTool
+  double residual_mm = 0.0;  // |R t_tip + t - p_pivot| after the solve
+  bool rejected = false;     // an outlier of the pivot fit
+};
+
+// Pairs the recording's frames by capture time (reference: the calibration
+// camera with the most frames), undistorts and triangulates every marker
+// seen by >= 2 cameras and fits `tool` to them (its tip is not used).
+// Errors: a frame naming a camera that is not in the calibration, fewer
+// than 2 cameras in the recording, no pose that could be fitted.
+core::Result<std::vector<PivotPose>> ToolPosesFromRecording(
+    const std::vector<core::FrameMessage>& frames, const core::Calibration& calibration,
+    const core::ToolDefinition& tool, const PivotOptions& options);
+
+struct PivotResult {
+  Eigen::Vector3d tip_in_tool = Eigen::Vector3d::Zero();
+  Eigen::Vector3d pivot_in_world = Eigen::Vector3d::Zero();
+  double rmse_mm = 0.0;  // over the used poses
+  double max_residual_mm = 0.0;
+  int poses_used = 0;
+  int poses_rejected = 0;
+  double rotation_spread_deg = 0.0;  // over the used poses
+  std::vector<PivotPose> poses;      // all, with residual and rejected set
+};
+
+// Solves [R_i  -I] [t_tip; p_pivot] = -t_i in the least-squares sense over
+// all poses (the standard pivot calibration, e.g. Yaniv 2015, "Which pivot
+// calibration?", SPIE 9415), drops poses whose residual exceeds
+// options.outlier_factor x the median and refits until none is dropped.
+// Errors: fewer than options.min_poses poses, less rotation than
+// options.min_rotation_deg, or rotation about one axis only.
+core::Result<PivotResult> SolvePivot(std::vector<PivotPose> poses, const PivotOptions& options);
+
+// Largest rotation angle (deg) between any two of the poses.
+double RotationSpreadDeg(const std::vector<const core::RigidTransform*>& poses);
+
+}  // namespace station::calib

@@ -1,0 +1,141 @@
+// Pivot calibration on the shared synthetic rig: a known tip offset is
+// recovered from a noisy recording; too few poses, too little rotation,
+// rotation about one axis and unknown cameras are clear errors.
+#include "calib/pivot_calibration.h"
+
+#include <gtest/gtest.h>
+
+#include <Eigen/Geometry>
+#include <random>
+
+#include "tests/support/synthetic_rig.h"
+
+namespace station::calib {
+namespace {
+
+namespace st = station::testing;
+
+// The thesis probe with its tip where a real, hand-assembled one might have
+// it: a few mm off the nominal origin of the marker frame.
+core::ToolDefinition TrueProbe() {
+  core::ToolDefinition tool = core::ThesisProbe();
+  tool.tip_in_tool = Eigen::Vector3d(1.8, -2.5, 0.9);
+  return tool;
+}
+
+class PivotTest : public ::testing::Test {
+ protected:
+  st::Rig rig_ = st::MakeRig();
+  core::Calibration calibration_ = st::RigCalibration(rig_);
+  core::ToolDefinition truth_ = TrueProbe();
+  core::ToolDefinition nominal_ = core::ThesisProbe();  // tip unknown (origin)
+  Eigen::Vector3d pivot_ = rig_.workspace_centre + Eigen::Vector3d(20.0, -30.0, -60.0);
+};
+
+TEST_F(PivotTest, RecoversKnownTipOffsetFromNoisyRecording) {
+  std::mt19937 rng(11);
+  const auto poses = st::PivotToolPoses(truth_, pivot_, 120, 30.0, rng);
+  const auto frames = st::RecordTool(rig_, truth_, poses, 0.3, rng);
+  PivotOptions options;
+  auto fitted = ToolPosesFromRecording(frames, calibration_, nominal_, options);
+  ASSERT_TRUE(fitted.ok()) << fitted.error().message;
+  EXPECT_EQ(fitted->size(), poses.size());
+  auto result = SolvePivot(*fitted, options);
+  ASSERT_TRUE(result.ok()) << result.error().message;
+  EXPECT_LT((result->tip_in_tool - truth_.tip_in_tool).norm(), 0.5)
+      << result->tip_in_tool.transpose();
+  EXPECT_LT((result->pivot_in_world - pivot_).norm(), 0.5) << result->pivot_in_world.transpose();
+  EXPECT_GT(result->rotation_spread_deg, 40.0);
+  EXPECT_GE(result->poses_used, 100);
+  EXPECT_EQ(result->poses_used + result->poses_rejected, 120);
+  // Per-pose residuals are the tip error of one pose: of the order of the
+  // Cramér-Rao floor at this noise, well under a millimetre.
+  EXPECT_GT(result->rmse_mm, 0.05);
+  EXPECT_LT(result->rmse_mm, 1.0);
+}
+
+TEST_F(PivotTest, RejectsOutlierPoses) {
+  std::mt19937 rng(12);
+  auto poses = st::PivotToolPoses(truth_, pivot_, 40, 25.0, rng);
+  std::vector<PivotPose> input;
+  for (const auto& p : poses) input.push_back({0, p, 0.0, 0.0, false});
+  // Three poses where the tip slipped out of the divot by 15 mm.
+  for (size_t i : {3u, 17u, 29u}) input[i].world_from_tool.translation += Eigen::Vector3d(15, 0, 0);
+  auto result = SolvePivot(input, {});
+  ASSERT_TRUE(result.ok()) << result.error().message;
+  EXPECT_EQ(result->poses_rejected, 3);
+  EXPECT_TRUE(result->poses[3].rejected && result->poses[17].rejected &&
+              result->poses[29].rejected);
+  EXPECT_LT((result->tip_in_tool - truth_.tip_in_tool).norm(), 1e-6);
+  EXPECT_LT(result->rmse_mm, 1e-6);
+}
+
+TEST_F(PivotTest, TooFewPosesIsAnError) {
+  std::mt19937 rng(13);
+  std::vector<PivotPose> input;
+  for (const auto& p : st::PivotToolPoses(truth_, pivot_, 9, 30.0, rng))
+    input.push_back({0, p, 0, 0, false});
+  auto result = SolvePivot(input, {});
+  ASSERT_FALSE(result.ok());
+  EXPECT_NE(result.error().message.find("at least 10 poses, got 9"), std::string::npos)
+      << result.error().message;
+}
+
+TEST_F(PivotTest, TooLittleRotationIsAnError) {
+  std::mt19937 rng(14);
+  std::vector<PivotPose> input;
+  for (const auto& p : st::PivotToolPoses(truth_, pivot_, 50, 5.0, rng))
+    input.push_back({0, p, 0, 0, false});
+  auto result = SolvePivot(input, {});
+  ASSERT_FALSE(result.ok());
+  EXPECT_NE(result.error().message.find("rotates by only"), std::string::npos)
+      << result.error().message;
+}
+
+TEST_F(PivotTest, RotationAboutOneAxisIsAnError) {
+  std::vector<PivotPose> input;
+  const Eigen::Matrix3d up =
+      Eigen::AngleAxisd(M_PI / 2, Eigen::Vector3d::UnitX()).toRotationMatrix();
+  for (int i = 0; i < 20; ++i) {
+    const Eigen::Matrix3d R =
+        Eigen::AngleAxisd(-0.4 + 0.04 * i, Eigen::Vector3d::UnitX()).toRotationMatrix() * up;
+    input.push_back({0, {R, pivot_ - R * truth_.tip_in_tool}, 0, 0, false});
+  }
+  auto result = SolvePivot(input, {});
+  ASSERT_FALSE(result.ok());
+  EXPECT_NE(result.error().message.find("single axis"), std::string::npos)
+      << result.error().message;
+}
+
+TEST_F(PivotTest, UnknownCameraInRecordingIsAnError) {
+  std::mt19937 rng(15);
+  auto frames =
+      st::RecordTool(rig_, truth_, st::PivotToolPoses(truth_, pivot_, 20, 30.0, rng), 0.3, rng);
+  frames[5].camera = "attic";
+  auto result = ToolPosesFromRecording(frames, calibration_, nominal_, {});
+  ASSERT_FALSE(result.ok());
+  EXPECT_NE(result.error().message.find("camera 'attic'"), std::string::npos)
+      << result.error().message;
+}
+
+TEST_F(PivotTest, SingleCameraRecordingIsAnError) {
+  std::mt19937 rng(16);
+  auto frames =
+      st::RecordTool(rig_, truth_, st::PivotToolPoses(truth_, pivot_, 20, 30.0, rng), 0.3, rng);
+  std::erase_if(frames, [&](const core::FrameMessage& f) { return f.camera != "left"; });
+  auto result = ToolPosesFromRecording(frames, calibration_, nominal_, {});
+  ASSERT_FALSE(result.ok());
+  EXPECT_NE(result.error().message.find("at least 2"), std::string::npos) << result.error().message;
+}
+
+TEST(RotationSpread, IsTheLargestPairwiseAngle) {
+  const core::RigidTransform a,
+      b{Eigen::AngleAxisd(0.3, Eigen::Vector3d::UnitX()).toRotationMatrix(),
+        Eigen::Vector3d::Zero()},
+      c{Eigen::AngleAxisd(-0.2, Eigen::Vector3d::UnitX()).toRotationMatrix(),
+        Eigen::Vector3d::Zero()};
+  EXPECT_NEAR(RotationSpreadDeg({&a, &b, &c}), 0.5 * 180.0 / M_PI, 1e-9);
+}
+
+}  // namespace
+}  // namespace station::calib
