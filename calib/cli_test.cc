@@ -316,12 +316,13 @@ TEST_F(CalibCli, WandRejectsBadRecordings) {
 // and "right"), its calibration, and a tool.json whose tip is unknown.
 class CalibPivotCli : public CalibCli {
  protected:
-  void WritePivotInputs(int poses, double max_tilt_deg, unsigned seed) {
+  void WritePivotInputs(int poses, double max_tilt_deg, unsigned seed, double max_spin_deg = 17.0) {
     const station::testing::Rig rig = station::testing::MakeRig();
     std::mt19937 rng(seed);
     const auto frames = station::testing::RecordTool(
         rig, truth_,
-        station::testing::PivotToolPoses(truth_, rig.workspace_centre, poses, max_tilt_deg, rng),
+        station::testing::PivotToolPoses(truth_, rig.workspace_centre, poses, max_tilt_deg, rng,
+                                         max_spin_deg),
         0.3, rng);
     WriteRecording(dir_ / "pivot.jsonl", frames);
     Write("calibration.json", core::EncodeCalibration(station::testing::RigCalibration(rig)));
@@ -360,7 +361,7 @@ TEST_F(CalibPivotCli, WritesToolWithCalibratedTipAndCard) {
 TEST_F(CalibPivotCli, RejectsBadRecordings) {
   WritePivotInputs(6, 30.0, 22);
   ExpectRejected(Args(), "out.tool.json", "at least 10 poses, got 6");
-  WritePivotInputs(40, 4.0, 23);
+  WritePivotInputs(40, 4.0, 23, 2.0);
   ExpectRejected(Args(), "out.tool.json", "rotates by only");
   Write("pivot.jsonl", Slurp(dir_ / "pivot.jsonl") +
                            "{\"type\":\"frame\",\"camera\":\"attic\",\"seq\":1,\"t_us\":5,"

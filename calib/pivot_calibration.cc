@@ -196,11 +196,13 @@ Result<PivotResult> SolvePivot(std::vector<PivotPose> poses, const PivotOptions&
     for (size_t i : used) residuals.push_back(poses[i].residual_mm);
     const double limit =
         std::max(options.outlier_floor_mm, options.outlier_factor * Median(residuals));
+    // Every pose is judged against the current fit, so that a good pose
+    // dropped while the outliers still pulled the first fit comes back.
     std::vector<size_t> kept;
-    for (size_t i : used) {
+    for (size_t i = 0; i < poses.size(); ++i) {
       if (poses[i].residual_mm <= limit) kept.push_back(i);
     }
-    if (kept.size() == used.size() || round >= options.max_outlier_rounds) break;
+    if (kept == used || round >= options.max_outlier_rounds) break;
     used = std::move(kept);
   }
   const std::set<size_t> used_set(used.begin(), used.end());

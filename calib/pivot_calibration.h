@@ -63,9 +63,10 @@ struct PivotResult {
 };
 
 // Solves [R_i  -I] [t_tip; p_pivot] = -t_i in the least-squares sense over
-// all poses (the standard pivot calibration, e.g. Yaniv 2015, "Which pivot
-// calibration?", SPIE 9415), drops poses whose residual exceeds
-// options.outlier_factor x the median and refits until none is dropped.
+// the poses (the standard pivot calibration, e.g. Yaniv 2015, "Which pivot
+// calibration?", SPIE 9415), then keeps the poses whose residual is within
+// options.outlier_factor x the median of the poses used and refits, until
+// the set of used poses no longer changes.
 // Errors: fewer than options.min_poses poses, less rotation than
 // options.min_rotation_deg, or rotation about one axis only.
 core::Result<PivotResult> SolvePivot(std::vector<PivotPose> poses, const PivotOptions& options);

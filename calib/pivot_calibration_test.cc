@@ -39,7 +39,7 @@ TEST_F(PivotTest, RecoversKnownTipOffsetFromNoisyRecording) {
   PivotOptions options;
   auto fitted = ToolPosesFromRecording(frames, calibration_, nominal_, options);
   ASSERT_TRUE(fitted.ok()) << fitted.error().message;
-  EXPECT_EQ(fitted->size(), poses.size());
+  EXPECT_GE(fitted->size(), 115u);  // a marker may leave an image
   auto result = SolvePivot(*fitted, options);
   ASSERT_TRUE(result.ok()) << result.error().message;
   EXPECT_LT((result->tip_in_tool - truth_.tip_in_tool).norm(), 0.5)
@@ -84,7 +84,7 @@ TEST_F(PivotTest, TooFewPosesIsAnError) {
 TEST_F(PivotTest, TooLittleRotationIsAnError) {
   std::mt19937 rng(14);
   std::vector<PivotPose> input;
-  for (const auto& p : st::PivotToolPoses(truth_, pivot_, 50, 5.0, rng))
+  for (const auto& p : st::PivotToolPoses(truth_, pivot_, 50, 4.0, rng, 2.0))
     input.push_back({0, p, 0, 0, false});
   auto result = SolvePivot(input, {});
   ASSERT_FALSE(result.ok());

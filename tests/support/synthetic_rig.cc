@@ -99,10 +99,11 @@ core::RigidTransform ScriptedToolPose(const Rig& rig, double t) {
 
 std::vector<core::RigidTransform> PivotToolPoses(const core::ToolDefinition& tool,
                                                  const Eigen::Vector3d& pivot, int n,
-                                                 double max_tilt_deg, std::mt19937& rng) {
+                                                 double max_tilt_deg, std::mt19937& rng,
+                                                 double max_spin_deg) {
   std::uniform_real_distribution<double> azimuth(0.0, 2.0 * M_PI);
   std::uniform_real_distribution<double> tilt(0.0, max_tilt_deg * kDegToRad);
-  std::uniform_real_distribution<double> spin(-0.3, 0.3);
+  std::uniform_real_distribution<double> spin(-max_spin_deg * kDegToRad, max_spin_deg * kDegToRad);
   const Eigen::Matrix3d up =
       Eigen::AngleAxisd(M_PI / 2, Eigen::Vector3d::UnitX()).toRotationMatrix();
   std::vector<core::RigidTransform> poses;

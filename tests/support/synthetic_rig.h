@@ -55,10 +55,11 @@ core::RigidTransform ScriptedToolPose(const Rig& rig, double t_s);
 
 // `n` poses of `tool` pivoting about its tip resting at `pivot` (world mm):
 // the shaft (tool +y) tilted from vertical by up to `max_tilt_deg` in random
-// directions and spun about itself by up to +-17 deg, as in pivot calibration.
+// directions and spun about itself by up to +-`max_spin_deg`.
 std::vector<core::RigidTransform> PivotToolPoses(const core::ToolDefinition& tool,
                                                  const Eigen::Vector3d& pivot, int n,
-                                                 double max_tilt_deg, std::mt19937& rng);
+                                                 double max_tilt_deg, std::mt19937& rng,
+                                                 double max_spin_deg = 17.0);
 
 // Raw (distorted) pixels of the tool's markers in `camera`, each perturbed by
 // isotropic Gaussian noise of `noise_px` per axis; markers outside the image or
