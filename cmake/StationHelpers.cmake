@@ -68,10 +68,10 @@ function(station_add_test)
   if(NOT ARG_TIMEOUT)
     set(ARG_TIMEOUT 120)
   endif()
-  # The escaped ';' keeps both variables in the one ENVIRONMENT value when
-  # gtest_discover_tests forwards the property list.
-  set(props TIMEOUT ${ARG_TIMEOUT}
-    ENVIRONMENT "STATION_SOURCE_DIR=${PROJECT_SOURCE_DIR}\\;STATION_BINARY_DIR=${PROJECT_BINARY_DIR}")
+  # One variable only: gtest_discover_tests splits a ';'-separated ENVIRONMENT
+  # list into separate properties. Tests run in the source dir (their
+  # working directory), so STATION_SOURCE_DIR is not needed.
+  set(props TIMEOUT ${ARG_TIMEOUT} ENVIRONMENT "STATION_BINARY_DIR=${PROJECT_BINARY_DIR}")
   if(ARG_LABELS)
     list(APPEND props LABELS "${ARG_LABELS}")
   endif()
