@@ -1,0 +1,163 @@
+// Instructor accounts, tokens and the login rate limiter.
+#include "server/sessions/accounts.h"
+
+#include <algorithm>
+#include <chrono>
+#include <utility>
+
+#include "core/check.h"
+
+namespace station::sessions {
+
+int64_t SystemNowUs() {
+  return std::chrono::duration_cast<std::chrono::microseconds>(
+             std::chrono::system_clock::now().time_since_epoch())
+      .count();
+}
+
+core::Status RateLimiterOptions::Validate() const {
+  if (max_failures < 1) return core::Fail("rate limit: max_failures must be >= 1");
+  if (window_us <= 0) return core::Fail("rate limit: window must be positive");
+  if (max_keys < 1) return core::Fail("rate limit: max_keys must be >= 1");
+  return core::OkStatus();
+}
+
+void LoginRateLimiter::Prune(std::deque<int64_t>& failures, int64_t now_us) const {
+  while (!failures.empty() && failures.front() <= now_us - options_.window_us) failures.pop_front();
+}
+
+int64_t LoginRateLimiter::RetryAfterS(const std::string& key, int64_t now_us) {
+  std::lock_guard lock(mutex_);
+  auto it = failures_.find(key);
+  if (it == failures_.end()) return 0;
+  Prune(it->second, now_us);
+  if (static_cast<int>(it->second.size()) < options_.max_failures) return 0;
+  // Allowed again once enough of the window's failures have aged out.
+  const int64_t free_at = it->second[it->second.size() - static_cast<size_t>(options_.max_failures)] +
+                          options_.window_us;
+  return std::max<int64_t>(1, (free_at - now_us + 999'999) / 1'000'000);
+}
+
+void LoginRateLimiter::RecordFailure(const std::string& key, int64_t now_us) {
+  std::lock_guard lock(mutex_);
+  if (failures_.size() >= options_.max_keys && !failures_.contains(key)) {
+    // Bounded memory under a flood of names or addresses: drop stale keys,
+    // then (if still full) the key whose last failure is oldest.
+    for (auto it = failures_.begin(); it != failures_.end();) {
+      Prune(it->second, now_us);
+      it = it->second.empty() ? failures_.erase(it) : std::next(it);
+    }
+    if (failures_.size() >= options_.max_keys) {
+      auto oldest = std::min_element(failures_.begin(), failures_.end(), [](auto& a, auto& b) {
+        return a.second.back() < b.second.back();
+      });
+      failures_.erase(oldest);
+    }
+  }
+  auto& list = failures_[key];
+  Prune(list, now_us);
+  list.push_back(now_us);
+  // Only the last max_failures matter for the decision.
+  while (static_cast<int>(list.size()) > options_.max_failures) list.pop_front();
+}
+
+void LoginRateLimiter::Reset(const std::string& key) {
+  std::lock_guard lock(mutex_);
+  failures_.erase(key);
+}
+
+core::Status AccountsOptions::Validate() const {
+  STATION_RETURN_IF_ERROR(hash.Validate());
+  STATION_RETURN_IF_ERROR(rate_limit.Validate());
+  if (token_lifetime_us <= 0) return core::Fail("token lifetime must be positive");
+  return core::OkStatus();
+}
+
+Accounts::Accounts(SessionStore& store, AccountsOptions options, Clock clock)
+    : store_(store),
+      options_(std::move(options)),
+      clock_(std::move(clock)),
+      limiter_(options_.rate_limit) {
+  const auto valid = options_.Validate();
+  STATION_CHECK(valid.ok(), valid.ok() ? "" : valid.error().message);
+  auto dummy = HashPassword("not a password of anyone", options_.hash);
+  STATION_CHECK(dummy.ok(), dummy.ok() ? "" : dummy.error().message);
+  dummy_hash_ = std::move(dummy).value();
+}
+
+core::Result<int64_t> Accounts::CreateInstructor(const std::string& name,
+                                                 const std::string& password) {
+  STATION_RETURN_IF_ERROR(ValidateUserName(name));
+  STATION_RETURN_IF_ERROR(ValidatePassword(password, name));
+  auto hash = HashPassword(password, options_.hash);
+  if (!hash.ok()) return hash.error();
+  return store_.AddInstructor(name, *hash, clock_());
+}
+
+LoginResult Accounts::Login(const std::string& name, const std::string& password,
+                            const std::string& remote) {
+  LoginResult result;
+  const int64_t now = clock_();
+  const std::string user_key = "user:" + name;
+  const std::string addr_key = "addr:" + remote;
+  // Refuse before hashing: a blocked client cannot make us spend Argon2 time.
+  const int64_t wait_s =
+      std::max(limiter_.RetryAfterS(user_key, now), limiter_.RetryAfterS(addr_key, now));
+  if (wait_s > 0) {
+    result.outcome = LoginResult::Outcome::kRateLimited;
+    result.retry_after_s = wait_s;
+    result.message = "too many failed logins; try again in " + std::to_string(wait_s) + " s";
+    return result;
+  }
+  auto found = store_.FindInstructor(name);
+  if (!found.ok()) {
+    result.message = found.error().message;
+    return result;
+  }
+  const bool known = found->has_value();
+  const bool verified = VerifyPassword(password, known ? (*found)->password_hash : dummy_hash_);
+  if (!known || !verified) {
+    limiter_.RecordFailure(user_key, now);
+    limiter_.RecordFailure(addr_key, now);
+    result.outcome = LoginResult::Outcome::kBadCredentials;
+    result.message = "wrong user name or password";
+    return result;
+  }
+  limiter_.Reset(user_key);
+  const Instructor& instructor = **found;
+  if (NeedsRehash(instructor.password_hash, options_.hash)) {
+    // The cost settings changed since the hash was made: upgrade it now that
+    // we hold the plain password. A failure here is not a login failure.
+    if (auto rehash = HashPassword(password, options_.hash); rehash.ok()) {
+      (void)store_.UpdatePasswordHash(instructor.id, *rehash);
+    }
+  }
+  (void)store_.DeleteExpiredTokens(now);
+  TokenRecord record;
+  result.token.token = NewToken();
+  result.token.expires_us = now + options_.token_lifetime_us;
+  record.token_hash = TokenHash(result.token.token);
+  record.instructor_id = instructor.id;
+  record.created_us = now;
+  record.expires_us = result.token.expires_us;
+  if (auto s = store_.AddToken(record); !s.ok()) {
+    result.message = s.error().message;
+    return result;
+  }
+  result.outcome = LoginResult::Outcome::kOk;
+  return result;
+}
+
+core::Result<Instructor> Accounts::Authenticate(const std::string& token) {
+  if (token.size() != 64) return core::Fail("invalid token");
+  auto record = store_.FindToken(TokenHash(token));
+  if (!record.ok()) return record.error();
+  if (!record->has_value()) return core::Fail("invalid token");
+  if ((*record)->expires_us <= clock_()) return core::Fail("token expired; log in again");
+  auto instructor = store_.FindInstructorById((*record)->instructor_id);
+  if (!instructor.ok()) return instructor.error();
+  if (!instructor->has_value()) return core::Fail("invalid token");
+  return **instructor;
+}
+
+}  // namespace station::sessions

@@ -1,0 +1,88 @@
+// Instructor accounts: creation with a password policy, login that hands out
+// an expiring token, token authentication, and a login rate limiter.
+#pragma once
+
+#include <cstdint>
+#include <deque>
+#include <functional>
+#include <map>
+#include <mutex>
+#include <optional>
+#include <string>
+
+#include "core/result.h"
+#include "server/sessions/password.h"
+#include "server/sessions/session_store.h"
+
+namespace station::sessions {
+
+// Wall-clock microseconds since the Unix epoch (injectable for tests).
+using Clock = std::function<int64_t()>;
+int64_t SystemNowUs();
+
+struct RateLimiterOptions {
+  int max_failures = 5;          // failures within the window before refusal
+  int64_t window_us = 60'000'000;  // one minute
+  size_t max_keys = 10'000;      // memory bound: oldest keys are forgotten first
+  core::Status Validate() const;
+};
+
+// Sliding-window failure counter per key ("user:NAME", "addr:IP").
+// Thread-safe.
+class LoginRateLimiter {
+ public:
+  explicit LoginRateLimiter(RateLimiterOptions options = {}) : options_(options) {}
+  // Seconds until `key` may try again (0: it may try now).
+  int64_t RetryAfterS(const std::string& key, int64_t now_us);
+  void RecordFailure(const std::string& key, int64_t now_us);
+  void Reset(const std::string& key);
+
+ private:
+  void Prune(std::deque<int64_t>& failures, int64_t now_us) const;
+  RateLimiterOptions options_;
+  std::mutex mutex_;
+  std::map<std::string, std::deque<int64_t>> failures_;
+};
+
+struct AccountsOptions {
+  PasswordHashOptions hash;
+  int64_t token_lifetime_us = int64_t{12} * 3600 * 1'000'000;  // 12 h
+  RateLimiterOptions rate_limit;
+  core::Status Validate() const;
+};
+
+struct LoginToken {
+  std::string token;
+  int64_t expires_us = 0;
+};
+
+struct LoginResult {
+  enum class Outcome { kOk, kBadCredentials, kRateLimited, kError };
+  Outcome outcome = Outcome::kError;
+  LoginToken token;             // kOk
+  int64_t retry_after_s = 0;    // kRateLimited
+  std::string message;          // why, for everything but kOk
+};
+
+// Thread-safe. Login is slow on purpose (Argon2id); call it off I/O threads.
+class Accounts {
+ public:
+  Accounts(SessionStore& store, AccountsOptions options = {}, Clock clock = SystemNowUs);
+
+  // Fails for an invalid name, a weak password or a name already taken.
+  core::Result<int64_t> CreateInstructor(const std::string& name, const std::string& password);
+  // `remote` identifies the client (its address) for the rate limiter.
+  LoginResult Login(const std::string& name, const std::string& password,
+                    const std::string& remote);
+  // The instructor a token belongs to; error when unknown or expired.
+  core::Result<Instructor> Authenticate(const std::string& token);
+
+ private:
+  SessionStore& store_;
+  AccountsOptions options_;
+  Clock clock_;
+  LoginRateLimiter limiter_;
+  std::string dummy_hash_;  // verified for unknown names, so timing does not reveal them
+};
+
+}  // namespace station::sessions

@@ -1,0 +1,80 @@
+// SampleRecorder: takes a running session's pose samples and events from the
+// tracking and I/O threads without blocking them, and writes them to the
+// SessionStore on its own thread in small transactions, so that a crash
+// loses at most the last flush period.
+#pragma once
+
+#include <condition_variable>
+#include <cstdint>
+#include <mutex>
+#include <thread>
+#include <vector>
+
+#include "core/result.h"
+#include "server/sessions/session_store.h"
+
+namespace station::sessions {
+
+struct SampleRecorderOptions {
+  // At most this long between a sample arriving and its commit (plus the
+  // commit itself). 50 ms keeps a kill -9 loss well under 200 ms.
+  int64_t flush_period_ms = 50;
+  // Samples waiting for the writer; beyond this (a stalled disk) new samples
+  // are dropped and counted rather than blocking the tracking thread. 8192
+  // is over a minute at 120 Hz.
+  size_t queue_capacity = 8192;
+  core::Status Validate() const;
+};
+
+struct SampleRecorderStats {
+  int64_t samples_written = 0;
+  int64_t events_written = 0;
+  int64_t samples_dropped = 0;  // queue full or a batch that could not be written
+  int64_t batches = 0;
+  int64_t write_errors = 0;
+  int64_t max_commit_us = 0;  // slowest transaction
+};
+
+// Thread-safe. One recorder per running session.
+class SampleRecorder {
+ public:
+  // Starts the writer thread. Precondition: options.Validate() ok.
+  SampleRecorder(SessionStore& store, int64_t session_id, SampleRecorderOptions options = {});
+  ~SampleRecorder();  // Stop()s
+  SampleRecorder(const SampleRecorder&) = delete;
+  SampleRecorder& operator=(const SampleRecorder&) = delete;
+
+  // Never blocks on the database. False (and counted) when the queue is
+  // full or the recorder has stopped.
+  bool Add(Sample sample);
+  // Events are rare and never dropped for a full queue.
+  void AddEvent(Event event);
+  // Writes everything queued, then ends the thread. Error if some samples
+  // could not be written (the rest were). Idempotent.
+  core::Status Stop();
+
+  SampleRecorderStats stats() const;
+  int64_t session_id() const { return session_id_; }
+
+ private:
+  void Run();
+  // Writes a batch, retrying a failed one on the next period; returns false
+  // when it gave up on it.
+  bool WriteBatch(std::vector<Sample>& samples, std::vector<Event>& events);
+
+  SessionStore& store_;
+  const int64_t session_id_;
+  const SampleRecorderOptions options_;
+  std::mutex stop_mutex_;  // serialises Stop() callers around the join
+  mutable std::mutex mutex_;
+  std::condition_variable wake_;
+  std::vector<Sample> samples_;
+  std::vector<Event> events_;
+  bool stopping_ = false;
+  bool stopped_ = false;
+  SampleRecorderStats stats_;
+  std::string last_error_;
+  std::thread thread_;
+};
+
+}  // namespace station::sessions

@@ -1,0 +1,258 @@
+// Session metrics: segmenting, resampling, smoothing and differentiating the
+// recorded tip path; counting views and shots.
+#include "server/sessions/session_metrics.h"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <numbers>
+
+#include "core/check.h"
+
+namespace station::sessions {
+namespace {
+
+using Eigen::Vector3d;
+
+Vector3d Tip(const Sample& s) { return {s.tip[0], s.tip[1], s.tip[2]}; }
+
+// Runs of visible samples without a gap longer than max_gap_us.
+std::vector<std::span<const Sample>> VisibleSegments(std::span<const Sample> samples,
+                                                     int64_t max_gap_us) {
+  std::vector<std::span<const Sample>> out;
+  size_t i = 0;
+  while (i < samples.size()) {
+    if (!samples[i].visible) {
+      ++i;
+      continue;
+    }
+    size_t j = i + 1;
+    while (j < samples.size() && samples[j].visible &&
+           samples[j].t_us - samples[j - 1].t_us <= max_gap_us) {
+      ++j;
+    }
+    out.push_back(samples.subspan(i, j - i));
+    i = j;
+  }
+  return out;
+}
+
+// Linear interpolation of a segment onto t0 + k * dt, k = 0..n-1.
+std::vector<Vector3d> Resample(std::span<const Sample> segment, double dt_s) {
+  // Times relative to the segment's start: absolute epoch microseconds as a
+  // double would keep only ~0.2 us of resolution.
+  const int64_t t0_us = segment.front().t_us;
+  auto rel_s = [&](const Sample& s) { return static_cast<double>(s.t_us - t0_us) * 1e-6; };
+  const double span_s = static_cast<double>(segment.back().t_us - segment.front().t_us) * 1e-6;
+  // The epsilon keeps a grid point that lands on the last sample despite
+  // rounding (e.g. exactly 1 s at 100 Hz).
+  const auto n = static_cast<size_t>(std::floor(span_s / dt_s + 1e-9)) + 1;
+  std::vector<Vector3d> out;
+  out.reserve(n);
+  if (segment.size() == 1) {
+    out.push_back(Tip(segment.front()));
+    return out;
+  }
+  size_t j = 0;  // segment[j] .. segment[j + 1] brackets t
+  for (size_t k = 0; k < n; ++k) {
+    const double t = static_cast<double>(k) * dt_s;
+    while (j + 2 < segment.size() && rel_s(segment[j + 1]) <= t) ++j;
+    const double ta = rel_s(segment[j]);
+    const double tb = rel_s(segment[j + 1]);
+    const double w = tb > ta ? std::clamp((t - ta) / (tb - ta), 0.0, 1.0) : 0.0;
+    out.push_back((1.0 - w) * Tip(segment[j]) + w * Tip(segment[j + 1]));
+  }
+  return out;
+}
+
+}  // namespace
+
+namespace internal {
+
+std::vector<double> LowPassZeroPhase(std::span<const double> x, double cutoff_hz,
+                                     double sample_hz) {
+  const size_t n = x.size();
+  if (n < 2 || cutoff_hz <= 0) return {x.begin(), x.end()};
+  // Bilinear transform of the analogue 2nd-order Butterworth with frequency
+  // pre-warping, K = tan(pi fc / fs) (e.g. Smith, Introduction to Digital
+  // Filters, "Bilinear transformation").
+  const double k = std::tan(std::numbers::pi * std::min(cutoff_hz, 0.49 * sample_hz) / sample_hz);
+  const double norm = 1.0 / (1.0 + std::numbers::sqrt2 * k + k * k);
+  const double b0 = k * k * norm, b1 = 2.0 * b0, b2 = b0;
+  const double a1 = 2.0 * (k * k - 1.0) * norm;
+  const double a2 = (1.0 - std::numbers::sqrt2 * k + k * k) * norm;
+
+  // Odd reflection about each end (as scipy's filtfilt) continues the local
+  // trend, so the start-up transient does not bend the path's ends.
+  const size_t pad = std::min(n - 1, static_cast<size_t>(std::ceil(3.0 * sample_hz / cutoff_hz)));
+  std::vector<double> ext;
+  ext.reserve(n + 2 * pad);
+  for (size_t i = pad; i >= 1; --i) ext.push_back(2.0 * x[0] - x[i]);
+  ext.insert(ext.end(), x.begin(), x.end());
+  for (size_t i = 1; i <= pad; ++i) ext.push_back(2.0 * x[n - 1] - x[n - 1 - i]);
+
+  auto pass = [&](std::vector<double>& v) {
+    // Start in the steady state of a constant input v[0] (unit DC gain).
+    double x1 = v[0], x2 = v[0], y1 = v[0], y2 = v[0];
+    for (double& value : v) {
+      const double y = b0 * value + b1 * x1 + b2 * x2 - a1 * y1 - a2 * y2;
+      x2 = x1;
+      x1 = value;
+      y2 = y1;
+      y1 = y;
+      value = y;
+    }
+  };
+  pass(ext);
+  std::reverse(ext.begin(), ext.end());
+  pass(ext);
+  std::reverse(ext.begin(), ext.end());
+  return {ext.begin() + static_cast<std::ptrdiff_t>(pad),
+          ext.begin() + static_cast<std::ptrdiff_t>(pad + n)};
+}
+
+}  // namespace internal
+
+core::Status MetricsOptions::Validate() const {
+  if (!(max_gap_s > 0)) return core::Fail("metrics: max_gap_s must be positive");
+  if (!(resample_hz >= 10 && resample_hz <= 10000))
+    return core::Fail("metrics: resample_hz must be in [10, 10000]");
+  if (!(cutoff_hz >= 0 && cutoff_hz < resample_hz / 2))
+    return core::Fail("metrics: cutoff_hz must be in [0, resample_hz / 2)");
+  if (!(pulse_s >= 0)) return core::Fail("metrics: pulse_s must be >= 0");
+  return core::OkStatus();
+}
+
+SessionMetrics ComputeMetrics(const MetricsInput& in, const MetricsOptions& options) {
+  STATION_CHECK(options.Validate().ok(), "invalid MetricsOptions");
+  SessionMetrics m;
+  const auto max_gap_us = static_cast<int64_t>(options.max_gap_s * 1e6);
+  int64_t start_us = in.started_us;
+  int64_t stop_us = in.stopped_us;
+  if (stop_us <= start_us && !in.samples.empty()) {
+    start_us = in.samples.front().t_us;
+    stop_us = in.samples.back().t_us;
+  }
+  m.duration_s = static_cast<double>(std::max<int64_t>(0, stop_us - start_us)) * 1e-6;
+  m.samples = static_cast<int64_t>(in.samples.size());
+
+  // Visible time: each visible sample stands for the interval to the next
+  // sample, unless that is a gap (tracking lost without invisible poses).
+  for (size_t i = 0; i < in.samples.size(); ++i) {
+    if (!in.samples[i].visible) continue;
+    ++m.visible_samples;
+    if (i + 1 < in.samples.size()) {
+      const int64_t dt = in.samples[i + 1].t_us - in.samples[i].t_us;
+      if (dt > 0 && dt <= max_gap_us) m.visible_time_s += static_cast<double>(dt) * 1e-6;
+    }
+  }
+  m.visible_fraction = m.duration_s > 0 ? std::min(1.0, m.visible_time_s / m.duration_s) : 0.0;
+
+  // Kinematics on the smoothed, uniformly resampled visible segments.
+  const double dt = 1.0 / options.resample_hz;
+  double moving_time_s = 0, jerk_sq_integral = 0;
+  int64_t jerk_count = 0;
+  for (auto segment : VisibleSegments(in.samples, max_gap_us)) {
+    std::vector<Vector3d> p = Resample(segment, dt);
+    const size_t n = p.size();
+    if (n < 2) continue;
+    if (options.cutoff_hz > 0) {
+      std::vector<double> axis(n);
+      for (int a = 0; a < 3; ++a) {
+        for (size_t i = 0; i < n; ++i) axis[i] = p[i][a];
+        const auto smooth = internal::LowPassZeroPhase(axis, options.cutoff_hz, options.resample_hz);
+        for (size_t i = 0; i < n; ++i) p[i][a] = smooth[i];
+      }
+    }
+    moving_time_s += static_cast<double>(n - 1) * dt;
+    for (size_t i = 0; i + 1 < n; ++i) m.path_length_mm += (p[i + 1] - p[i]).norm();
+    // Central differences: speed O(dt^2); jerk with the 5-point stencil
+    // (x[i+2] - 2x[i+1] + 2x[i-1] - x[i-2]) / (2 dt^3).
+    for (size_t i = 1; i + 1 < n; ++i) {
+      m.peak_speed_mm_s = std::max(m.peak_speed_mm_s, ((p[i + 1] - p[i - 1]) / (2 * dt)).norm());
+    }
+    if (n == 2) m.peak_speed_mm_s = std::max(m.peak_speed_mm_s, (p[1] - p[0]).norm() / dt);
+    for (size_t i = 2; i + 2 < n; ++i) {
+      const Vector3d jerk =
+          (p[i + 2] - 2.0 * p[i + 1] + 2.0 * p[i - 1] - p[i - 2]) / (2.0 * dt * dt * dt);
+      jerk_sq_integral += jerk.squaredNorm() * dt;
+      ++jerk_count;
+    }
+  }
+  if (moving_time_s > 0) m.mean_speed_mm_s = m.path_length_mm / moving_time_s;
+  if (jerk_count > 0) {
+    m.rms_jerk_mm_s3 = std::sqrt(jerk_sq_integral / moving_time_s);
+    if (m.path_length_mm > 1e-9 && jerk_sq_integral > 0) {
+      const double dimensionless = std::pow(moving_time_s, 5) /
+                                   (m.path_length_mm * m.path_length_mm) * jerk_sq_integral;
+      m.log_dimensionless_jerk = -std::log(dimensionless);
+    }
+  }
+
+  // Views: a `view` message that names the view already shown is no change.
+  std::string current = in.initial_view;
+  int64_t since_us = start_us;
+  for (const Event& e : in.events) {
+    if (e.kind == EventKind::kShot) {
+      if (in.mode == SessionMode::kRealistic) ++m.shots;
+      continue;
+    }
+    if (e.view == current) continue;
+    const int64_t at = std::clamp(e.t_us, start_us, std::max(start_us, stop_us));
+    if (!current.empty()) m.time_per_view_s[current] += static_cast<double>(at - since_us) * 1e-6;
+    current = e.view;
+    since_us = at;
+    ++m.view_changes;
+  }
+  if (!current.empty() && stop_us > since_us) {
+    m.time_per_view_s[current] += static_cast<double>(stop_us - since_us) * 1e-6;
+  }
+  if (in.mode == SessionMode::kLive) {
+    m.shots = m.view_changes;
+    m.exposure_s = m.duration_s;
+  } else {
+    m.exposure_s = static_cast<double>(m.shots) * options.pulse_s;
+  }
+
+  for (const Target& target : in.targets) {
+    TargetApproach approach{target.name, std::numeric_limits<double>::infinity(), 0};
+    for (const Sample& s : in.samples) {
+      if (!s.visible) continue;
+      const double d = (Tip(s) - target.position_in_world).norm();
+      if (d < approach.closest_mm) {
+        approach.closest_mm = d;
+        approach.t_us = s.t_us;
+      }
+    }
+    if (std::isfinite(approach.closest_mm)) m.targets.push_back(approach);
+  }
+  return m;
+}
+
+nlohmann::json MetricsToJson(const SessionMetrics& m) {
+  nlohmann::json targets = nlohmann::json::array();
+  for (const auto& t : m.targets) {
+    targets.push_back({{"name", t.name}, {"closest_mm", t.closest_mm}, {"t_us", t.t_us}});
+  }
+  nlohmann::json per_view = nlohmann::json::object();
+  for (const auto& [view, seconds] : m.time_per_view_s) per_view[view] = seconds;
+  nlohmann::json j = {{"duration_s", m.duration_s},
+                      {"samples", m.samples},
+                      {"visible_samples", m.visible_samples},
+                      {"visible_time_s", m.visible_time_s},
+                      {"visible_fraction", m.visible_fraction},
+                      {"path_length_mm", m.path_length_mm},
+                      {"mean_speed_mm_s", m.mean_speed_mm_s},
+                      {"peak_speed_mm_s", m.peak_speed_mm_s},
+                      {"rms_jerk_mm_s3", m.rms_jerk_mm_s3},
+                      {"log_dimensionless_jerk", nullptr},
+                      {"view_changes", m.view_changes},
+                      {"shots", m.shots},
+                      {"exposure_s", m.exposure_s},
+                      {"time_per_view_s", per_view},
+                      {"targets", targets}};
+  if (m.log_dimensionless_jerk) j["log_dimensionless_jerk"] = *m.log_dimensionless_jerk;
+  return j;
+}
+
+}  // namespace station::sessions

@@ -1,0 +1,244 @@
+// REST handlers of login and sessions: parse and validate the request, call
+// Accounts / SessionService, map their outcome to a status and JSON body.
+#include "server/sessions/session_routes.h"
+
+#include <charconv>
+#include <optional>
+
+#include "server/sessions/path_export.h"
+
+namespace station::sessions {
+namespace {
+
+using server::ErrorResponse;
+using server::HttpRequest;
+using server::HttpResponse;
+using server::JsonResponse;
+
+constexpr size_t kMaxJsonBody = 64 * 1024;
+
+HttpResponse Unauthorized(const std::string& message) {
+  HttpResponse r = ErrorResponse(401, message);
+  r.headers.emplace_back("WWW-Authenticate", "Bearer");
+  return r;
+}
+
+HttpResponse FromError(const ServiceError& error) {
+  switch (error.code) {
+    case ErrorCode::kInvalidArgument:
+      return ErrorResponse(400, error.message);
+    case ErrorCode::kNotFound:
+      return ErrorResponse(404, error.message);
+    case ErrorCode::kConflict:
+      return ErrorResponse(409, error.message);
+    case ErrorCode::kInternal:
+      break;
+  }
+  return ErrorResponse(500, error.message);
+}
+
+// The body as a JSON object, or the 400 to answer.
+std::variant<nlohmann::json, HttpResponse> JsonBody(const HttpRequest& request) {
+  if (request.body.size() > kMaxJsonBody) return ErrorResponse(413, "request body too large");
+  auto body = nlohmann::json::parse(request.body, nullptr, /*allow_exceptions=*/false);
+  if (body.is_discarded()) return ErrorResponse(400, "request body is not valid JSON");
+  if (!body.is_object()) return ErrorResponse(400, "request body must be a JSON object");
+  return body;
+}
+
+// A string field: nullopt with `error` set when missing (if required) or of
+// another type.
+std::optional<std::string> StringField(const nlohmann::json& body, const char* name,
+                                       bool required, HttpResponse* error) {
+  auto it = body.find(name);
+  if (it == body.end()) {
+    if (required) *error = ErrorResponse(400, std::string("missing field \"") + name + "\"");
+    return std::nullopt;
+  }
+  if (!it->is_string()) {
+    *error = ErrorResponse(400, std::string("field \"") + name + "\" must be a string");
+    return std::nullopt;
+  }
+  return it->get<std::string>();
+}
+
+// Session ids are positive decimal integers.
+std::optional<int64_t> ParseId(const std::string& text) {
+  if (text.empty() || text.size() > 18 || text.front() == '0') return std::nullopt;
+  int64_t id = 0;
+  const auto r = std::from_chars(text.data(), text.data() + text.size(), id);
+  if (r.ec != std::errc() || r.ptr != text.data() + text.size() || id <= 0) return std::nullopt;
+  return id;
+}
+
+// Where a login attempt comes from, for the per-address rate limit.
+std::string RemoteOf(const HttpRequest& request) { return request.remote_address; }
+
+using AuthedHandler = std::function<HttpResponse(const HttpRequest&, const Instructor&)>;
+
+server::RouteHandler WithAuth(Accounts& accounts, AuthedHandler handler) {
+  return [&accounts, handler = std::move(handler)](const HttpRequest& request) {
+    const std::string token = BearerToken(request);
+    if (token.empty()) {
+      return Unauthorized("missing \"Authorization: Bearer <token>\"; log in with POST /api/login");
+    }
+    auto instructor = accounts.Authenticate(token);
+    if (!instructor.ok()) return Unauthorized(instructor.error().message);
+    return handler(request, *instructor);
+  };
+}
+
+// The {id} of the route, or the 400 to answer.
+std::variant<int64_t, HttpResponse> IdParam(const HttpRequest& request) {
+  auto it = request.params.find("id");
+  auto id = it == request.params.end() ? std::nullopt : ParseId(it->second);
+  if (!id) {
+    return ErrorResponse(400, "bad session id \"" +
+                                  (it == request.params.end() ? std::string() : it->second) +
+                                  "\": expected a positive integer");
+  }
+  return *id;
+}
+
+HttpResponse Login(Accounts& accounts, const HttpRequest& request) {
+  auto body = JsonBody(request);
+  if (auto* error = std::get_if<HttpResponse>(&body)) return *error;
+  const auto& json = std::get<nlohmann::json>(body);
+  HttpResponse error;
+  auto user = StringField(json, "user", true, &error);
+  if (!user) return error;
+  auto password = StringField(json, "password", true, &error);
+  if (!password) return error;
+  const LoginResult result = accounts.Login(*user, *password, RemoteOf(request));
+  switch (result.outcome) {
+    case LoginResult::Outcome::kOk:
+      return JsonResponse({{"token", result.token.token}, {"expires_us", result.token.expires_us}});
+    case LoginResult::Outcome::kBadCredentials:
+      return Unauthorized(result.message);
+    case LoginResult::Outcome::kRateLimited: {
+      HttpResponse r = ErrorResponse(429, result.message);
+      r.headers.emplace_back("Retry-After", std::to_string(result.retry_after_s));
+      return r;
+    }
+    case LoginResult::Outcome::kError:
+      break;
+  }
+  return ErrorResponse(500, result.message);
+}
+
+HttpResponse Create(SessionService& sessions, const HttpRequest& request,
+                    const Instructor& instructor) {
+  auto body = JsonBody(request);
+  if (auto* error = std::get_if<HttpResponse>(&body)) return *error;
+  const auto& json = std::get<nlohmann::json>(body);
+  HttpResponse error;
+  auto trainee = StringField(json, "trainee", true, &error);
+  if (!trainee) return error;
+  auto task = StringField(json, "task", false, &error);
+  if (!task && error.status != 200) return error;
+  auto mode_text = StringField(json, "mode", false, &error);
+  if (!mode_text && error.status != 200) return error;
+  SessionMode mode = SessionMode::kLive;
+  if (mode_text) {
+    auto parsed = ParseSessionMode(*mode_text);
+    if (!parsed) return ErrorResponse(400, "field \"mode\" must be \"live\" or \"realistic\"");
+    mode = *parsed;
+  }
+  auto created = sessions.Create(instructor.id, *trainee, task.value_or(""), mode);
+  if (!created.ok()) return FromError(created.error());
+  return JsonResponse(SessionService::ToJson(created.value()), 201);
+}
+
+HttpResponse PathResponse(SessionService& sessions, const HttpRequest& request, int64_t id) {
+  auto format_it = request.query.find("format");
+  const std::string format = format_it == request.query.end() ? "json" : format_it->second;
+  if (format != "json" && format != "csv") {
+    return ErrorResponse(400, "format must be \"json\" or \"csv\"");
+  }
+  auto session = sessions.Get(id);
+  if (!session.ok()) return FromError(session.error());
+  auto samples = sessions.Path(id);
+  if (!samples.ok()) return FromError(samples.error());
+  HttpResponse r;
+  if (format == "csv") {
+    r.content_type = "text/csv; charset=utf-8";
+    r.body = PathToCsv(session.value(), samples.value());
+    r.headers.emplace_back("Content-Disposition",
+                           "attachment; filename=\"session-" + std::to_string(id) + ".csv\"");
+  } else {
+    r.body = PathToJson(samples.value());
+  }
+  return r;
+}
+
+}  // namespace
+
+std::string BearerToken(const HttpRequest& request) {
+  const std::string value = request.Header("authorization");
+  // The scheme is case-insensitive (RFC 7235 section 2.1).
+  if (value.size() < 7) return {};
+  std::string scheme = value.substr(0, 7);
+  for (char& c : scheme) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
+  if (scheme != "bearer ") return {};
+  const size_t start = value.find_first_not_of(' ', 7);
+  if (start == std::string::npos) return {};
+  const size_t end = value.find_last_not_of(' ');
+  return value.substr(start, end - start + 1);
+}
+
+void AddSessionRoutes(server::Router& router, Accounts& accounts, SessionService& sessions) {
+  // Everything here waits on the database (commits are fsynced; stop reads
+  // every sample for the metrics) or on Argon2id (~0.1 s, 64 MiB per login):
+  // all of it runs on the worker pool, never on an I/O thread.
+  const server::RouteOptions kDatabase{.blocking = true};
+  router.Add(
+      "POST", "/api/login", [&accounts](const HttpRequest& r) { return Login(accounts, r); },
+      kDatabase);
+  router.Add("POST", "/api/sessions",
+             WithAuth(accounts, [&sessions](const HttpRequest& r, const Instructor& who) {
+               return Create(sessions, r, who);
+             }),
+             kDatabase);
+  router.Add("GET", "/api/sessions",
+             WithAuth(accounts, [&sessions](const HttpRequest&, const Instructor&) {
+               auto list = sessions.List();
+               if (!list.ok()) return FromError(list.error());
+               nlohmann::json out = nlohmann::json::array();
+               for (const auto& s : list.value()) out.push_back(SessionService::ToJson(s));
+               return JsonResponse(out);
+             }),
+             kDatabase);
+  router.Add("GET", "/api/sessions/{id}",
+             WithAuth(accounts, [&sessions](const HttpRequest& r, const Instructor&) {
+               auto id = IdParam(r);
+               if (auto* error = std::get_if<HttpResponse>(&id)) return *error;
+               auto s = sessions.Get(std::get<int64_t>(id));
+               if (!s.ok()) return FromError(s.error());
+               return JsonResponse(SessionService::ToJson(s.value(), /*with_setup=*/true));
+             }),
+             kDatabase);
+  for (const char* action : {"start", "stop"}) {
+    const bool start = std::string_view(action) == "start";
+    router.Add("POST", std::string("/api/sessions/{id}/") + action,
+               WithAuth(accounts,
+                        [&sessions, start](const HttpRequest& r, const Instructor&) {
+                          auto id = IdParam(r);
+                          if (auto* error = std::get_if<HttpResponse>(&id)) return *error;
+                          auto s = start ? sessions.Start(std::get<int64_t>(id))
+                                         : sessions.Stop(std::get<int64_t>(id));
+                          if (!s.ok()) return FromError(s.error());
+                          return JsonResponse(SessionService::ToJson(s.value()));
+                        }),
+               kDatabase);
+  }
+  router.Add("GET", "/api/sessions/{id}/path",
+             WithAuth(accounts,
+                      [&sessions](const HttpRequest& r, const Instructor&) {
+                        auto id = IdParam(r);
+                        if (auto* error = std::get_if<HttpResponse>(&id)) return *error;
+                        return PathResponse(sessions, r, std::get<int64_t>(id));
+                      }),
+             kDatabase);
+}
+
+}  // namespace station::sessions

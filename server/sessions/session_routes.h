@@ -1,0 +1,23 @@
+// REST routes of instructors and sessions (spec section 3): login, create,
+// start, stop, list and get sessions, and the recorded path as JSON or CSV.
+#pragma once
+
+#include <string>
+
+#include "server/net/router.h"
+#include "server/sessions/accounts.h"
+#include "server/sessions/session_service.h"
+
+namespace station::sessions {
+
+// Adds the routes to `router`. Every /api/sessions route needs
+// `Authorization: Bearer <token>` from POST /api/login and answers 401
+// without a valid, unexpired one. `accounts` and `sessions` must outlive
+// the router.
+void AddSessionRoutes(server::Router& router, Accounts& accounts, SessionService& sessions);
+
+// The token of `Authorization: Bearer <token>` ("" when absent or another
+// scheme).
+std::string BearerToken(const server::HttpRequest& request);
+
+}  // namespace station::sessions

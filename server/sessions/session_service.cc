@@ -1,0 +1,309 @@
+// The training-session workflow: validation, state changes and recording.
+#include "server/sessions/session_service.h"
+
+#include <spdlog/spdlog.h>
+
+#include <utility>
+
+#include "server/sessions/password.h"
+
+namespace station::sessions {
+namespace {
+
+ServiceError Invalid(std::string message) {
+  return {ErrorCode::kInvalidArgument, std::move(message)};
+}
+ServiceError Internal(const core::Error& error) { return {ErrorCode::kInternal, error.message}; }
+ServiceError NotFound(int64_t id) {
+  return {ErrorCode::kNotFound, "no session " + std::to_string(id)};
+}
+
+// Free text from a browser: valid UTF-8, no control characters.
+core::Status ValidateText(std::string_view what, std::string_view text, size_t max_chars,
+                          bool allow_empty) {
+  if (!allow_empty && text.empty()) return core::Fail(std::string(what) + " is empty");
+  const int64_t length = Utf8Length(text);
+  if (length < 0) return core::Fail(std::string(what) + " is not valid UTF-8");
+  if (static_cast<size_t>(length) > max_chars) {
+    return core::Fail(std::string(what) + " is longer than " + std::to_string(max_chars) +
+                      " characters");
+  }
+  for (char ch : text) {
+    const auto c = static_cast<unsigned char>(ch);
+    if (c < 0x20 || c == 0x7F) return core::Fail(std::string(what) + " contains a control character");
+  }
+  return core::OkStatus();
+}
+
+nlohmann::json ParseStoredJson(const std::string& text) {
+  if (text.empty()) return nullptr;
+  auto j = nlohmann::json::parse(text, nullptr, /*allow_exceptions=*/false);
+  return j.is_discarded() ? nlohmann::json(nullptr) : j;
+}
+
+std::string JoinCameras(const std::vector<std::string>& cameras) {
+  std::string out;
+  for (const auto& c : cameras) {
+    if (!out.empty()) out += ',';
+    out += c;
+  }
+  return out;
+}
+
+}  // namespace
+
+core::Status SessionServiceOptions::Validate() const {
+  STATION_RETURN_IF_ERROR(recorder.Validate());
+  STATION_RETURN_IF_ERROR(metrics.Validate());
+  if (max_trainee_chars < 1 || max_task_chars < 1) return core::Fail("text limits must be >= 1");
+  return core::OkStatus();
+}
+
+SessionService::SessionService(SessionStore& store, SetupProvider setup,
+                               SessionServiceOptions options, Clock clock)
+    : store_(store), setup_(std::move(setup)), options_(std::move(options)), clock_(std::move(clock)) {
+  const auto valid = options_.Validate();
+  STATION_CHECK(valid.ok(), valid.ok() ? "" : valid.error().message);
+  if (auto recovered = Recover(); !recovered.ok()) {
+    spdlog::error("sessions: recovery failed: {}", recovered.error().message);
+  } else if (recovered.value() > 0) {
+    spdlog::warn("sessions: closed {} session(s) interrupted by a crash", recovered.value());
+  }
+}
+
+SessionService::~SessionService() {
+  if (auto id = Running()) {
+    if (auto stopped = Stop(*id); !stopped.ok()) {
+      spdlog::error("sessions: stopping session {} at shutdown: {}", *id, stopped.error().message);
+    }
+  }
+}
+
+void SessionService::SetEventListener(std::function<void(const std::string&)> listener) {
+  std::lock_guard lock(mutex_);
+  listener_ = std::move(listener);
+}
+
+Outcome<SessionRecord> SessionService::Create(int64_t instructor_id, const std::string& trainee,
+                                              const std::string& task, SessionMode mode) {
+  if (auto s = ValidateText("trainee", trainee, options_.max_trainee_chars, false); !s.ok())
+    return Invalid(s.error().message);
+  if (auto s = ValidateText("task", task, options_.max_task_chars, true); !s.ok())
+    return Invalid(s.error().message);
+  auto id = store_.CreateSession(trainee, task, mode, instructor_id, clock_());
+  if (!id.ok()) return Internal(id.error());
+  return Get(*id);
+}
+
+Outcome<SessionRecord> SessionService::Get(int64_t id) {
+  auto session = store_.GetSession(id);
+  if (!session.ok()) return Internal(session.error());
+  if (!session->has_value()) return NotFound(id);
+  return **session;
+}
+
+Outcome<std::vector<SessionRecord>> SessionService::List() {
+  auto list = store_.ListSessions();
+  if (!list.ok()) return Internal(list.error());
+  return std::move(list).value();
+}
+
+Outcome<std::vector<Sample>> SessionService::Path(int64_t id) {
+  auto session = Get(id);
+  if (!session.ok()) return session.error();
+  auto samples = store_.LoadSamples(id);
+  if (!samples.ok()) return Internal(samples.error());
+  return std::move(samples).value();
+}
+
+std::optional<int64_t> SessionService::Running() const {
+  std::lock_guard lock(mutex_);
+  return recorder_ ? std::optional<int64_t>(running_id_) : std::nullopt;
+}
+
+Outcome<SessionRecord> SessionService::Start(int64_t id) {
+  std::lock_guard control(control_mutex_);
+  auto session = Get(id);
+  if (!session.ok()) return session;
+  if (session->started_us) {
+    return ServiceError{ErrorCode::kConflict, "session " + std::to_string(id) + " was already " +
+                                                  (session->stopped_us ? "recorded" : "started")};
+  }
+  if (auto running = Running()) {
+    return ServiceError{ErrorCode::kConflict,
+                        "session " + std::to_string(*running) + " is recording; stop it first"};
+  }
+  SessionSetup setup = setup_ ? setup_() : SessionSetup{};
+  std::string initial_view;
+  {
+    std::lock_guard lock(mutex_);
+    initial_view = current_view_;
+  }
+  const int64_t started_us = clock_();
+  if (auto s = store_.MarkStarted(id, started_us, setup.calibration_json, setup.registration_json,
+                                  initial_view);
+      !s.ok()) {
+    return Internal(s.error());
+  }
+  {
+    std::lock_guard lock(mutex_);
+    recorder_ = std::make_shared<SampleRecorder>(store_, id, options_.recorder);
+    running_id_ = id;
+    running_targets_ = std::move(setup.targets);
+  }
+  auto started = Get(id);
+  if (started.ok()) Notify(started.value(), "started");
+  return started;
+}
+
+Outcome<SessionRecord> SessionService::Stop(int64_t id) {
+  std::lock_guard control(control_mutex_);
+  auto session = Get(id);
+  if (!session.ok()) return session;
+  std::shared_ptr<SampleRecorder> recorder;
+  std::vector<Target> targets;
+  {
+    std::lock_guard lock(mutex_);
+    if (!recorder_ || running_id_ != id) {
+      return ServiceError{ErrorCode::kConflict, "session " + std::to_string(id) + " is not recording"};
+    }
+    // Detach first: poses arriving from now on are not recorded.
+    recorder = std::move(recorder_);
+    recorder_.reset();
+    running_id_ = 0;
+    targets = std::move(running_targets_);
+  }
+  const int64_t stopped_us = clock_();
+  if (auto flushed = recorder->Stop(); !flushed.ok()) {
+    // Some samples were lost (disk full, ...): the rest is still a record.
+    spdlog::error("session {}: {}", id, flushed.error().message);
+  }
+  auto finished = Finish(session.value(), stopped_us, false, targets);
+  if (finished.ok()) Notify(finished.value(), "stopped");
+  return finished;
+}
+
+Outcome<SessionRecord> SessionService::Finish(const SessionRecord& session, int64_t stopped_us,
+                                              bool interrupted,
+                                              const std::vector<Target>& targets) {
+  auto samples = store_.LoadSamples(session.id);
+  if (!samples.ok()) return Internal(samples.error());
+  auto events = store_.LoadEvents(session.id);
+  if (!events.ok()) return Internal(events.error());
+  MetricsInput input;
+  input.mode = session.mode;
+  input.started_us = session.started_us.value_or(stopped_us);
+  input.stopped_us = stopped_us;
+  input.initial_view = session.initial_view;
+  input.samples = *samples;
+  input.events = *events;
+  input.targets = targets;
+  nlohmann::json metrics = MetricsToJson(ComputeMetrics(input, options_.metrics));
+  if (interrupted) metrics["interrupted"] = true;
+  if (auto s = store_.MarkStopped(session.id, stopped_us, metrics.dump()); !s.ok()) {
+    return Internal(s.error());
+  }
+  return Get(session.id);
+}
+
+Outcome<int> SessionService::Recover() {
+  std::lock_guard control(control_mutex_);
+  auto list = store_.ListSessions();
+  if (!list.ok()) return Internal(list.error());
+  int closed = 0;
+  for (const SessionRecord& session : *list) {
+    if (!session.started_us || session.stopped_us) continue;
+    {
+      std::lock_guard lock(mutex_);
+      if (recorder_ && running_id_ == session.id) continue;
+    }
+    auto samples = store_.LoadSamples(session.id);
+    if (!samples.ok()) return Internal(samples.error());
+    const int64_t stopped_us = samples->empty() ? *session.started_us
+                                                : std::max(*session.started_us, samples->back().t_us);
+    auto finished = Finish(session, stopped_us, true, {});
+    if (!finished.ok()) return finished.error();
+    ++closed;
+  }
+  return closed;
+}
+
+void SessionService::OnPose(const core::PoseMessage& pose) {
+  std::shared_ptr<SampleRecorder> recorder;
+  Sample sample;
+  {
+    std::lock_guard lock(mutex_);
+    if (!recorder_) return;
+    recorder = recorder_;
+    sample.view = current_view_;
+  }
+  sample.t_us = pose.t_us;
+  sample.visible = pose.visible;
+  if (pose.visible) {
+    for (int k = 0; k < 3; ++k) sample.tip[k] = pose.tip[k];
+    sample.rotation[0] = pose.rotation.w();
+    sample.rotation[1] = pose.rotation.x();
+    sample.rotation[2] = pose.rotation.y();
+    sample.rotation[3] = pose.rotation.z();
+    sample.rms_mm = pose.rms_mm;
+  }
+  sample.cameras = JoinCameras(pose.cameras);
+  recorder->Add(std::move(sample));
+}
+
+void SessionService::OnBrowserMessage(const core::BrowserMessage& message) {
+  Event event;
+  event.t_us = clock_();
+  std::shared_ptr<SampleRecorder> recorder;
+  {
+    std::lock_guard lock(mutex_);
+    if (const auto* view = std::get_if<core::ViewMessage>(&message)) {
+      event.kind = EventKind::kView;
+      event.view = view->id;
+      current_view_ = view->id;
+    } else {
+      event.kind = EventKind::kShot;
+      event.view = std::get<core::ShotMessage>(message).view;
+    }
+    recorder = recorder_;
+  }
+  if (recorder) recorder->AddEvent(std::move(event));
+}
+
+void SessionService::Notify(const SessionRecord& session, const char* event) {
+  std::function<void(const std::string&)> listener;
+  {
+    std::lock_guard lock(mutex_);
+    listener = listener_;
+  }
+  if (!listener) return;
+  nlohmann::json j = ToJson(session);
+  j["type"] = "session";
+  j["event"] = event;
+  listener(j.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace));
+}
+
+nlohmann::json SessionService::ToJson(const SessionRecord& s, bool with_setup) {
+  const char* state = !s.started_us ? "created" : !s.stopped_us ? "recording" : "stopped";
+  nlohmann::json j = {{"id", s.id},
+                      {"trainee", s.trainee},
+                      {"task", s.task},
+                      {"mode", ToString(s.mode)},
+                      {"instructor", s.instructor},
+                      {"state", state},
+                      {"created_us", s.created_us},
+                      {"started_us", nullptr},
+                      {"stopped_us", nullptr},
+                      {"initial_view", s.initial_view},
+                      {"samples", s.sample_count},
+                      {"metrics", ParseStoredJson(s.metrics_json)}};
+  if (s.started_us) j["started_us"] = *s.started_us;
+  if (s.stopped_us) j["stopped_us"] = *s.stopped_us;
+  if (with_setup) {
+    j["calibration"] = ParseStoredJson(s.calibration_json);
+    j["registration"] = ParseStoredJson(s.registration_json);
+  }
+  return j;
+}
+
+}  // namespace station::sessions

@@ -1,0 +1,129 @@
+// SessionService: the training-session workflow behind the REST API, free of
+// HTTP: create, start (snapshot of the set-up), record live poses and browser
+// events, stop (flush, metrics), list, and recovery after a crash.
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+#include <variant>
+#include <vector>
+
+#include <nlohmann/json.hpp>
+
+#include "core/protocol.h"
+#include "server/sessions/accounts.h"
+#include "server/sessions/sample_recorder.h"
+#include "server/sessions/session_metrics.h"
+#include "server/sessions/session_store.h"
+
+namespace station::sessions {
+
+// Why a request failed, as the REST layer maps it (400, 404, 409, 500).
+enum class ErrorCode { kInvalidArgument, kNotFound, kConflict, kInternal };
+struct ServiceError {
+  ErrorCode code = ErrorCode::kInternal;
+  std::string message;
+};
+
+// A value or a ServiceError.
+template <typename T>
+class [[nodiscard]] Outcome {
+ public:
+  Outcome(T value) : data_(std::move(value)) {}         // NOLINT: implicit by design
+  Outcome(ServiceError error) : data_(std::move(error)) {}  // NOLINT: implicit by design
+  bool ok() const { return std::holds_alternative<T>(data_); }
+  const T& value() const& {
+    STATION_CHECK(ok(), "Outcome::value() on error: " + std::get<ServiceError>(data_).message);
+    return std::get<T>(data_);
+  }
+  T&& value() && {
+    STATION_CHECK(ok(), "Outcome::value() on error: " + std::get<ServiceError>(data_).message);
+    return std::get<T>(std::move(data_));
+  }
+  const T* operator->() const { return &value(); }
+  const ServiceError& error() const {
+    STATION_CHECK(!ok(), "Outcome::error() on a value");
+    return std::get<ServiceError>(data_);
+  }
+
+ private:
+  std::variant<T, ServiceError> data_;
+};
+
+// What is in force when a session starts, recorded with it.
+struct SessionSetup {
+  std::string calibration_json;   // the calibration card ("" if none)
+  std::string registration_json;  // registration.json content ("" if none)
+  std::vector<Target> targets;    // CT targets in the world frame (may be empty)
+};
+using SetupProvider = std::function<SessionSetup()>;
+
+struct SessionServiceOptions {
+  SampleRecorderOptions recorder;
+  MetricsOptions metrics;
+  size_t max_trainee_chars = 128;
+  size_t max_task_chars = 256;
+  core::Status Validate() const;
+};
+
+// Thread-safe. At most one session records at a time (one station, one
+// tool). OnPose / OnBrowserMessage are cheap and never touch the database.
+class SessionService {
+ public:
+  // Sessions left recording by a crash are stopped first (see Recover).
+  SessionService(SessionStore& store, SetupProvider setup, SessionServiceOptions options = {},
+                 Clock clock = SystemNowUs);
+  ~SessionService();  // stops a running session
+
+  Outcome<SessionRecord> Create(int64_t instructor_id, const std::string& trainee,
+                                const std::string& task, SessionMode mode);
+  Outcome<SessionRecord> Start(int64_t id);
+  Outcome<SessionRecord> Stop(int64_t id);
+  Outcome<SessionRecord> Get(int64_t id);
+  Outcome<std::vector<SessionRecord>> List();
+  Outcome<std::vector<Sample>> Path(int64_t id);
+  // The running session's id, if any.
+  std::optional<int64_t> Running() const;
+
+  // From the tracking thread: records the pose if a session is running.
+  void OnPose(const core::PoseMessage& pose);
+  // From an I/O thread: a browser's `view` or `shot`.
+  void OnBrowserMessage(const core::BrowserMessage& message);
+
+  // `{"type":"session","event":"started"|"stopped",...}` after each start
+  // and stop, for broadcast to live clients.
+  void SetEventListener(std::function<void(const std::string& json_text)> listener);
+
+  // Stops sessions that were recording when the process died: stopped at
+  // their last sample, metrics computed, `"interrupted": true` in them.
+  // Returns how many it closed.
+  Outcome<int> Recover();
+
+  // The JSON of a session as the REST API shows it (metrics included;
+  // `with_setup` adds the calibration card and registration recorded at start).
+  static nlohmann::json ToJson(const SessionRecord& session, bool with_setup = false);
+
+ private:
+  Outcome<SessionRecord> Finish(const SessionRecord& session, int64_t stopped_us,
+                                bool interrupted, const std::vector<Target>& targets);
+  void Notify(const SessionRecord& session, const char* event);
+
+  SessionStore& store_;
+  SetupProvider setup_;
+  const SessionServiceOptions options_;
+  Clock clock_;
+  // Serialises Start/Stop so two requests cannot both start a session.
+  std::mutex control_mutex_;
+  mutable std::mutex mutex_;  // guards what the hot paths read
+  std::shared_ptr<SampleRecorder> recorder_;
+  int64_t running_id_ = 0;
+  std::vector<Target> running_targets_;
+  std::string current_view_;
+  std::function<void(const std::string&)> listener_;
+};
+
+}  // namespace station::sessions

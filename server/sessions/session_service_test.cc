@@ -1,0 +1,194 @@
+// Tests of the session workflow: states, recording of poses and browser
+// events, metrics on stop, set-up snapshot, events and crash recovery.
+#include "server/sessions/session_service.h"
+
+#include <gtest/gtest.h>
+
+#include <atomic>
+
+#include "server/sessions/sqlite_session_store.h"
+#include "server/sessions/test_util.h"
+
+namespace station::sessions {
+namespace {
+
+constexpr int64_t kSecond = 1'000'000;
+
+class SessionServiceTest : public ::testing::Test {
+ protected:
+  SessionServiceTest() {
+    store_ = std::move(SqliteSessionStore::Open(dir_ / "station.db")).value();
+    ann_ = store_->AddInstructor("ann", "h", 1).value();
+    service_ = MakeService();
+  }
+  std::unique_ptr<SessionService> MakeService() {
+    SessionServiceOptions options;
+    options.recorder.flush_period_ms = 10;
+    return std::make_unique<SessionService>(
+        *store_,
+        [this] {
+          SessionSetup setup;
+          setup.calibration_json = R"({"cameras":[{"name":"left","rms_px":0.3}]})";
+          setup.registration_json = R"({"fre_mm":0.4})";
+          setup.targets = {{"lesion", Eigen::Vector3d(10, 0, 0)}};
+          return setup;
+        },
+        options, [this] { return now_us_.load(); });
+  }
+  core::PoseMessage Pose(int64_t t_us, double x) {
+    core::PoseMessage p;
+    p.t_us = t_us;
+    p.visible = true;
+    p.tip = Eigen::Vector3d(x, 0, 0);
+    p.rms_mm = 0.2;
+    p.cameras = {"left", "right"};
+    return p;
+  }
+
+  testing::TempDir dir_;
+  std::atomic<int64_t> now_us_{1000 * kSecond};
+  std::unique_ptr<SqliteSessionStore> store_;
+  int64_t ann_ = 0;
+  std::unique_ptr<SessionService> service_;
+};
+
+TEST_F(SessionServiceTest, RecordsPosesAndEventsAndComputesMetrics) {
+  std::vector<std::string> notices;
+  service_->SetEventListener([&](const std::string& text) { notices.push_back(text); });
+  service_->OnBrowserMessage(core::ViewMessage{"ap"});  // before the session: sets the view
+  auto created = service_->Create(ann_, "Zoë \"Z\" 李", "menisc", SessionMode::kLive);
+  ASSERT_TRUE(created.ok()) << created.error().message;
+  const int64_t id = created->id;
+  EXPECT_FALSE(service_->Running().has_value());
+  service_->OnPose(Pose(now_us_, 0));  // not recording yet: ignored
+
+  auto started = service_->Start(id);
+  ASSERT_TRUE(started.ok()) << started.error().message;
+  EXPECT_EQ(service_->Running(), id);
+  EXPECT_EQ(started->initial_view, "ap");
+  EXPECT_NE(started->calibration_json.find("rms_px"), std::string::npos);
+  EXPECT_EQ(started->registration_json, R"({"fre_mm":0.4})");
+  // 2 s at 100 Hz moving 10 mm/s along x; a view change after 1 s.
+  const int64_t t0 = now_us_;
+  for (int i = 0; i <= 200; ++i) {
+    service_->OnPose(Pose(t0 + i * 10'000, 0.1 * i));
+    if (i == 100) {
+      now_us_ = t0 + kSecond;
+      service_->OnBrowserMessage(core::ViewMessage{"lat"});
+    }
+  }
+  service_->OnBrowserMessage(core::ShotMessage{"lat"});  // ignored for shots in live mode
+  now_us_ = t0 + 2 * kSecond;
+  auto stopped = service_->Stop(id);
+  ASSERT_TRUE(stopped.ok()) << stopped.error().message;
+  EXPECT_FALSE(service_->Running().has_value());
+  EXPECT_EQ(stopped->sample_count, 201);
+  const auto metrics = nlohmann::json::parse(stopped->metrics_json);
+  EXPECT_DOUBLE_EQ(metrics["duration_s"].get<double>(), 2.0);
+  EXPECT_NEAR(metrics["path_length_mm"].get<double>(), 20.0, 1e-3);
+  EXPECT_NEAR(metrics["mean_speed_mm_s"].get<double>(), 10.0, 1e-3);
+  EXPECT_EQ(metrics["view_changes"], 1);
+  EXPECT_EQ(metrics["shots"], 1);
+  EXPECT_DOUBLE_EQ(metrics["time_per_view_s"]["ap"].get<double>(), 1.0);
+  EXPECT_DOUBLE_EQ(metrics["time_per_view_s"]["lat"].get<double>(), 1.0);
+  EXPECT_NEAR(metrics["targets"][0]["closest_mm"].get<double>(), 0.0, 1e-9);
+  // The samples carry the view shown when each was taken.
+  auto path = service_->Path(id);
+  ASSERT_TRUE(path.ok());
+  EXPECT_EQ(path->front().view, "ap");
+  EXPECT_EQ(path->back().view, "lat");
+  EXPECT_EQ(path->front().cameras, "left,right");
+  // Start and stop were announced.
+  ASSERT_EQ(notices.size(), 2u);
+  const auto n0 = nlohmann::json::parse(notices[0]);
+  EXPECT_EQ(n0["type"], "session");
+  EXPECT_EQ(n0["event"], "started");
+  EXPECT_EQ(n0["trainee"], "Zoë \"Z\" 李");
+  const auto n1 = nlohmann::json::parse(notices[1]);
+  EXPECT_EQ(n1["event"], "stopped");
+  EXPECT_TRUE(n1["metrics"].is_object());
+  const auto listed = SessionService::ToJson(stopped.value(), true);
+  EXPECT_EQ(listed["state"], "stopped");
+  EXPECT_EQ(listed["calibration"]["cameras"][0]["name"], "left");
+}
+
+TEST_F(SessionServiceTest, EnforcesStates) {
+  const int64_t a = service_->Create(ann_, "A", "", SessionMode::kLive)->id;
+  const int64_t b = service_->Create(ann_, "B", "", SessionMode::kRealistic)->id;
+  EXPECT_EQ(service_->Stop(a).error().code, ErrorCode::kConflict);
+  ASSERT_TRUE(service_->Start(a).ok());
+  // One recording at a time.
+  auto second = service_->Start(b);
+  ASSERT_FALSE(second.ok());
+  EXPECT_EQ(second.error().code, ErrorCode::kConflict);
+  EXPECT_EQ(service_->Start(a).error().code, ErrorCode::kConflict);
+  EXPECT_EQ(service_->Stop(b).error().code, ErrorCode::kConflict);
+  ASSERT_TRUE(service_->Stop(a).ok());
+  EXPECT_EQ(service_->Stop(a).error().code, ErrorCode::kConflict);
+  EXPECT_EQ(service_->Start(a).error().code, ErrorCode::kConflict);  // recorded already
+  ASSERT_TRUE(service_->Start(b).ok());
+  EXPECT_EQ(service_->Start(999).error().code, ErrorCode::kNotFound);
+  EXPECT_EQ(service_->Stop(999).error().code, ErrorCode::kNotFound);
+  EXPECT_EQ(service_->Get(999).error().code, ErrorCode::kNotFound);
+  EXPECT_EQ(service_->Path(999).error().code, ErrorCode::kNotFound);
+  EXPECT_EQ(service_->List()->size(), 2u);
+}
+
+TEST_F(SessionServiceTest, ValidatesTraineeAndTask) {
+  EXPECT_EQ(service_->Create(ann_, "", "x", SessionMode::kLive).error().code,
+            ErrorCode::kInvalidArgument);
+  EXPECT_EQ(service_->Create(ann_, std::string(129, 'a'), "x", SessionMode::kLive).error().code,
+            ErrorCode::kInvalidArgument);
+  EXPECT_EQ(service_->Create(ann_, "ok", "bad\x01", SessionMode::kLive).error().code,
+            ErrorCode::kInvalidArgument);
+  EXPECT_EQ(service_->Create(ann_, "bad\xff", "", SessionMode::kLive).error().code,
+            ErrorCode::kInvalidArgument);
+  EXPECT_TRUE(service_->Create(ann_, std::string(128, 'a'), "", SessionMode::kLive).ok());
+  EXPECT_TRUE(service_->List()->size() == 1);
+}
+
+TEST_F(SessionServiceTest, CountsShotsInRealisticMode) {
+  const int64_t id = service_->Create(ann_, "A", "", SessionMode::kRealistic)->id;
+  ASSERT_TRUE(service_->Start(id).ok());
+  service_->OnBrowserMessage(core::ShotMessage{"ap"});
+  service_->OnBrowserMessage(core::ViewMessage{"lat"});
+  service_->OnBrowserMessage(core::ShotMessage{"lat"});
+  service_->OnBrowserMessage(core::ShotMessage{"lat"});
+  now_us_ += 10 * kSecond;
+  auto stopped = service_->Stop(id);
+  ASSERT_TRUE(stopped.ok());
+  const auto metrics = nlohmann::json::parse(stopped->metrics_json);
+  EXPECT_EQ(metrics["shots"], 3);
+  EXPECT_EQ(metrics["view_changes"], 1);
+  EXPECT_NEAR(metrics["exposure_s"].get<double>(), 3 * 0.2, 1e-12);
+}
+
+// A session left recording by a crash is closed on the next start-up.
+TEST_F(SessionServiceTest, RecoversSessionsInterruptedByACrash) {
+  // What a process killed while recording leaves behind: a started session
+  // with samples and no stop.
+  const int64_t id = store_->CreateSession("A", "", SessionMode::kLive, ann_, now_us_).value();
+  const int64_t t0 = now_us_;
+  ASSERT_TRUE(store_->MarkStarted(id, t0, "", "", "ap").ok());
+  std::vector<Sample> samples;
+  for (int i = 0; i < 50; ++i) {
+    Sample s;
+    s.t_us = t0 + i * 20'000;
+    s.visible = true;
+    s.tip[1] = i;
+    samples.push_back(s);
+  }
+  ASSERT_TRUE(store_->Append(id, samples, {}).ok());
+  auto restarted = MakeService();
+  auto s = restarted->Get(id);
+  ASSERT_TRUE(s.ok());
+  ASSERT_TRUE(s->stopped_us.has_value());
+  EXPECT_EQ(*s->stopped_us, t0 + 49 * 20'000);  // the last sample
+  const auto metrics = nlohmann::json::parse(s->metrics_json);
+  EXPECT_EQ(metrics["interrupted"], true);
+  EXPECT_EQ(metrics["samples"], 50);
+  EXPECT_FALSE(restarted->Running().has_value());
+}
+
+}  // namespace
+}  // namespace station::sessions

@@ -1,0 +1,126 @@
+// SessionStore: the persistent record of instructors, trainees, training
+// sessions and every recorded pose sample, behind a small interface so the
+// station's SQLite file could be swapped for a shared database (docs/scaling.md).
+#pragma once
+
+#include <cstdint>
+#include <optional>
+#include <span>
+#include <string>
+#include <vector>
+
+#include "core/result.h"
+
+namespace station::sessions {
+
+// How the trainee's fluoroscopy monitor behaves (docs/ui.md): `kLive` draws
+// the tool continuously, `kRealistic` holds the last shot like a real C-arm.
+enum class SessionMode { kLive, kRealistic };
+const char* ToString(SessionMode mode);
+std::optional<SessionMode> ParseSessionMode(std::string_view text);
+
+struct Instructor {
+  int64_t id = 0;
+  std::string name;
+  std::string password_hash;  // libsodium crypto_pwhash_str (Argon2id) string
+  int64_t created_us = 0;
+};
+
+// A login token, stored only as its hash so a copy of the database does not
+// hand out live sessions.
+struct TokenRecord {
+  std::string token_hash;  // hex SHA-256 of the token
+  int64_t instructor_id = 0;
+  int64_t created_us = 0;
+  int64_t expires_us = 0;
+};
+
+struct SessionRecord {
+  int64_t id = 0;
+  int64_t trainee_id = 0;
+  std::string trainee;  // the trainee's name
+  std::string task;
+  SessionMode mode = SessionMode::kLive;
+  int64_t instructor_id = 0;
+  std::string instructor;  // the instructor's name
+  int64_t created_us = 0;
+  std::optional<int64_t> started_us;
+  std::optional<int64_t> stopped_us;
+  // The set-up in force at start, so a result can be traced to what made it:
+  // the calibration card and registration as JSON text ("" when none).
+  std::string calibration_json;
+  std::string registration_json;
+  std::string initial_view;  // C-arm view shown at start ("" if unknown)
+  std::string metrics_json;  // SessionMetrics as JSON, set on stop ("" before)
+  int64_t sample_count = 0;
+};
+
+// One recorded pose (spec section 2 `pose`, world frame, mm). World-frame
+// tip and world_from_tool rotation; `tip`/`rotation` meaningless when
+// !visible.
+struct Sample {
+  int64_t t_us = 0;
+  bool visible = false;
+  double tip[3] = {0, 0, 0};
+  double rotation[4] = {1, 0, 0, 0};  // w, x, y, z
+  double rms_mm = 0;
+  std::string cameras;  // camera names joined by ','
+  std::string view;     // C-arm view the trainee was shown ("" if unknown)
+};
+
+// A browser event of a running session (spec section 2): a C-arm view change
+// or a shot in realistic mode.
+enum class EventKind { kView, kShot };
+struct Event {
+  int64_t t_us = 0;
+  EventKind kind = EventKind::kView;
+  std::string view;
+};
+
+// Thread-safe: every method may be called from any thread; reads run
+// concurrently with writes (SQLite WAL). Expected failures (busy, full disk,
+// constraint) come back as errors; nothing is partly written.
+class SessionStore {
+ public:
+  virtual ~SessionStore() = default;
+
+  // Instructors. `AddInstructor` fails if the name is taken.
+  virtual core::Result<int64_t> AddInstructor(const std::string& name,
+                                              const std::string& password_hash,
+                                              int64_t created_us) = 0;
+  virtual core::Result<std::optional<Instructor>> FindInstructor(const std::string& name) = 0;
+  virtual core::Result<std::optional<Instructor>> FindInstructorById(int64_t id) = 0;
+  virtual core::Status UpdatePasswordHash(int64_t instructor_id,
+                                          const std::string& password_hash) = 0;
+
+  // Tokens. `FindToken` returns the record whatever its expiry (the caller
+  // decides); `DeleteExpiredTokens` prunes those that ended before `now_us`.
+  virtual core::Status AddToken(const TokenRecord& token) = 0;
+  virtual core::Result<std::optional<TokenRecord>> FindToken(const std::string& token_hash) = 0;
+  virtual core::Status DeleteExpiredTokens(int64_t now_us) = 0;
+
+  // Sessions. The trainee is created on first use of the name.
+  virtual core::Result<int64_t> CreateSession(const std::string& trainee, const std::string& task,
+                                              SessionMode mode, int64_t instructor_id,
+                                              int64_t created_us) = 0;
+  virtual core::Result<std::optional<SessionRecord>> GetSession(int64_t id) = 0;
+  // Newest first.
+  virtual core::Result<std::vector<SessionRecord>> ListSessions() = 0;
+  // Fails unless the session exists and has not started.
+  virtual core::Status MarkStarted(int64_t id, int64_t started_us,
+                                   const std::string& calibration_json,
+                                   const std::string& registration_json,
+                                   const std::string& initial_view) = 0;
+  // Fails unless the session has started and not stopped.
+  virtual core::Status MarkStopped(int64_t id, int64_t stopped_us,
+                                   const std::string& metrics_json) = 0;
+
+  // Appends samples and events of a session in one transaction: all or none.
+  virtual core::Status Append(int64_t session_id, std::span<const Sample> samples,
+                              std::span<const Event> events) = 0;
+  // In time order.
+  virtual core::Result<std::vector<Sample>> LoadSamples(int64_t session_id) = 0;
+  virtual core::Result<std::vector<Event>> LoadEvents(int64_t session_id) = 0;
+};
+
+}  // namespace station::sessions

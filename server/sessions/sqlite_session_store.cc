@@ -1,0 +1,565 @@
+// SqliteSessionStore: schema, migrations and queries (all with bound
+// parameters).
+#include "server/sessions/sqlite_session_store.h"
+
+#include <cmath>
+#include <system_error>
+#include <utility>
+
+namespace station::sessions {
+namespace {
+
+// Statements handed out by Database::Prepare keep a read snapshot open until
+// reset; this resets them on every exit path.
+class ResetOnExit {
+ public:
+  explicit ResetOnExit(Statement* stmt) : stmt_(stmt) {}
+  ~ResetOnExit() { stmt_->Reset(); }
+  ResetOnExit(const ResetOnExit&) = delete;
+  ResetOnExit& operator=(const ResetOnExit&) = delete;
+
+ private:
+  Statement* stmt_;
+};
+
+const char* EventKindName(EventKind kind) { return kind == EventKind::kShot ? "shot" : "view"; }
+
+bool AllFinite(const Sample& s) {
+  if (!std::isfinite(s.rms_mm)) return false;
+  for (double v : s.tip)
+    if (!std::isfinite(v)) return false;
+  for (double v : s.rotation)
+    if (!std::isfinite(v)) return false;
+  return true;
+}
+
+constexpr const char* kSessionColumns =
+    "SELECT s.id, s.trainee_id, t.name, s.task, s.mode, s.instructor_id, i.name, s.created_us, "
+    "s.started_us, s.stopped_us, s.calibration_json, s.registration_json, s.initial_view, "
+    "COALESCE(s.metrics_json, ''), s.sample_count "
+    "FROM sessions s JOIN trainees t ON t.id = s.trainee_id "
+    "JOIN instructors i ON i.id = s.instructor_id ";
+
+SessionRecord ReadSession(const Statement& st) {
+  SessionRecord r;
+  r.id = st.Int(0);
+  r.trainee_id = st.Int(1);
+  r.trainee = st.Text(2);
+  r.task = st.Text(3);
+  r.mode = ParseSessionMode(st.Text(4)).value_or(SessionMode::kLive);
+  r.instructor_id = st.Int(5);
+  r.instructor = st.Text(6);
+  r.created_us = st.Int(7);
+  if (!st.IsNull(8)) r.started_us = st.Int(8);
+  if (!st.IsNull(9)) r.stopped_us = st.Int(9);
+  r.calibration_json = st.Text(10);
+  r.registration_json = st.Text(11);
+  r.initial_view = st.Text(12);
+  r.metrics_json = st.Text(13);
+  r.sample_count = st.Int(14);
+  return r;
+}
+
+Instructor ReadInstructor(const Statement& st) {
+  return Instructor{st.Int(0), st.Text(1), st.Text(2), st.Int(3)};
+}
+
+}  // namespace
+
+const char* ToString(SessionMode mode) {
+  return mode == SessionMode::kRealistic ? "realistic" : "live";
+}
+
+std::optional<SessionMode> ParseSessionMode(std::string_view text) {
+  if (text == "live") return SessionMode::kLive;
+  if (text == "realistic") return SessionMode::kRealistic;
+  return std::nullopt;
+}
+
+const std::vector<std::string>& SchemaMigrations() {
+  // Append only: a released migration is never edited, since databases in
+  // the field are already past it.
+  static const std::vector<std::string> kMigrations = {
+      // 0 -> 1: accounts, trainees, sessions and their pose samples.
+      R"sql(
+CREATE TABLE instructors (
+  id INTEGER PRIMARY KEY,
+  name TEXT NOT NULL UNIQUE,
+  password_hash TEXT NOT NULL,
+  created_us INTEGER NOT NULL);
+CREATE TABLE trainees (
+  id INTEGER PRIMARY KEY,
+  name TEXT NOT NULL UNIQUE,
+  created_us INTEGER NOT NULL);
+CREATE TABLE sessions (
+  id INTEGER PRIMARY KEY,
+  trainee_id INTEGER NOT NULL REFERENCES trainees(id),
+  instructor_id INTEGER NOT NULL REFERENCES instructors(id),
+  task TEXT NOT NULL,
+  created_us INTEGER NOT NULL,
+  started_us INTEGER,
+  stopped_us INTEGER,
+  metrics_json TEXT);
+CREATE TABLE samples (
+  session_id INTEGER NOT NULL REFERENCES sessions(id) ON DELETE CASCADE,
+  t_us INTEGER NOT NULL,
+  visible INTEGER NOT NULL,
+  x REAL, y REAL, z REAL,
+  qw REAL, qx REAL, qy REAL, qz REAL,
+  rms_mm REAL,
+  cameras TEXT NOT NULL DEFAULT '');
+CREATE INDEX samples_by_session_time ON samples(session_id, t_us);
+)sql",
+      // 1 -> 2: session mode and set-up, the view shown per sample, browser
+      // events, and a sample counter so listing sessions does not scan samples.
+      R"sql(
+ALTER TABLE sessions ADD COLUMN mode TEXT NOT NULL DEFAULT 'live'
+  CHECK (mode IN ('live', 'realistic'));
+ALTER TABLE sessions ADD COLUMN calibration_json TEXT NOT NULL DEFAULT '';
+ALTER TABLE sessions ADD COLUMN registration_json TEXT NOT NULL DEFAULT '';
+ALTER TABLE sessions ADD COLUMN initial_view TEXT NOT NULL DEFAULT '';
+ALTER TABLE sessions ADD COLUMN sample_count INTEGER NOT NULL DEFAULT 0;
+UPDATE sessions SET sample_count = (SELECT COUNT(*) FROM samples WHERE session_id = sessions.id);
+ALTER TABLE samples ADD COLUMN view TEXT NOT NULL DEFAULT '';
+CREATE TABLE events (
+  id INTEGER PRIMARY KEY,
+  session_id INTEGER NOT NULL REFERENCES sessions(id) ON DELETE CASCADE,
+  t_us INTEGER NOT NULL,
+  kind TEXT NOT NULL CHECK (kind IN ('view', 'shot')),
+  view TEXT NOT NULL);
+CREATE INDEX events_by_session_time ON events(session_id, t_us);
+)sql",
+      // 2 -> 3: login tokens (hashes only) with their expiry.
+      R"sql(
+CREATE TABLE tokens (
+  token_hash TEXT PRIMARY KEY,
+  instructor_id INTEGER NOT NULL REFERENCES instructors(id) ON DELETE CASCADE,
+  created_us INTEGER NOT NULL,
+  expires_us INTEGER NOT NULL) WITHOUT ROWID;
+CREATE INDEX tokens_by_expiry ON tokens(expires_us);
+)sql",
+  };
+  return kMigrations;
+}
+
+int LatestSchemaVersion() { return static_cast<int>(SchemaMigrations().size()); }
+
+class SqliteSessionStore::Reader {
+ public:
+  Reader(SqliteSessionStore* store, std::unique_ptr<Database> db)
+      : store_(store), db_(std::move(db)) {}
+  Reader(Reader&& other) noexcept = default;
+  ~Reader() {
+    if (db_) store_->ReleaseReader(std::move(db_));
+  }
+  Database& operator*() { return *db_; }
+  Database* operator->() { return db_.get(); }
+
+ private:
+  SqliteSessionStore* store_;
+  std::unique_ptr<Database> db_;
+};
+
+std::filesystem::path SqliteSessionStore::DefaultPath(const std::filesystem::path& data_dir) {
+  return data_dir / "station.db";
+}
+
+core::Result<std::unique_ptr<SqliteSessionStore>> SqliteSessionStore::Open(
+    const std::filesystem::path& path, const SqliteSessionStoreOptions& options) {
+  if (path.has_parent_path()) {
+    std::error_code ec;
+    std::filesystem::create_directories(path.parent_path(), ec);
+    if (ec) {
+      return core::Fail("cannot create folder '" + path.parent_path().string() +
+                        "': " + ec.message());
+    }
+  }
+  Database::Options db_options;
+  db_options.busy_timeout_ms = options.busy_timeout_ms;
+  db_options.synchronous_full = options.synchronous_full;
+  auto db = Database::Open(path, db_options);
+  if (!db.ok()) return db.error();
+  Database& writer = **db;
+
+  // Migrate in one transaction: a failure leaves the old schema untouched.
+  Transaction tx(writer);
+  STATION_RETURN_IF_ERROR(tx.Begin());
+  auto version = writer.QueryInt("PRAGMA user_version");
+  if (!version.ok()) return version.error();
+  const auto& migrations = SchemaMigrations();
+  if (*version > LatestSchemaVersion()) {
+    return core::Fail("database '" + path.string() + "' has schema version " +
+                      std::to_string(*version) + ", newer than this build's " +
+                      std::to_string(LatestSchemaVersion()) + "; use a newer station-server");
+  }
+  for (auto v = static_cast<size_t>(*version); v < migrations.size(); ++v) {
+    if (auto s = writer.Exec(migrations[v]); !s.ok()) {
+      return core::Fail("database '" + path.string() + "': migration to version " +
+                        std::to_string(v + 1) + " failed: " + s.error().message);
+    }
+  }
+  if (static_cast<size_t>(*version) != migrations.size()) {
+    // PRAGMA takes no bound parameters; the value is our own constant.
+    STATION_RETURN_IF_ERROR(
+        writer.Exec("PRAGMA user_version = " + std::to_string(migrations.size())));
+  }
+  if (auto fk = writer.Exec("PRAGMA foreign_key_check"); !fk.ok()) return fk.error();
+  STATION_RETURN_IF_ERROR(tx.Commit());
+  return std::unique_ptr<SqliteSessionStore>(
+      new SqliteSessionStore(path, options, std::move(db).value()));
+}
+
+SqliteSessionStore::SqliteSessionStore(std::filesystem::path path,
+                                       SqliteSessionStoreOptions options,
+                                       std::unique_ptr<Database> writer)
+    : path_(std::move(path)), options_(options), writer_(std::move(writer)) {}
+
+core::Result<SqliteSessionStore::Reader> SqliteSessionStore::AcquireReader() {
+  {
+    std::lock_guard lock(readers_mutex_);
+    if (!idle_readers_.empty()) {
+      auto db = std::move(idle_readers_.back());
+      idle_readers_.pop_back();
+      return Reader(this, std::move(db));
+    }
+  }
+  Database::Options db_options;
+  db_options.busy_timeout_ms = options_.busy_timeout_ms;
+  db_options.read_only = true;
+  auto db = Database::Open(path_, db_options);
+  if (!db.ok()) return db.error();
+  return Reader(this, std::move(db).value());
+}
+
+void SqliteSessionStore::ReleaseReader(std::unique_ptr<Database> db) {
+  std::lock_guard lock(readers_mutex_);
+  if (idle_readers_.size() < options_.max_idle_readers) idle_readers_.push_back(std::move(db));
+}
+
+core::Result<int64_t> SqliteSessionStore::AddInstructor(const std::string& name,
+                                                        const std::string& password_hash,
+                                                        int64_t created_us) {
+  std::lock_guard lock(write_mutex_);
+  auto exists = writer_->Prepare("SELECT 1 FROM instructors WHERE name = ?1");
+  if (!exists.ok()) return exists.error();
+  {
+    ResetOnExit reset(*exists);
+    auto row = (*exists)->Bind(1, name).Step();
+    if (!row.ok()) return row.error();
+    if (*row) return core::Fail("instructor '" + name + "' already exists");
+  }
+  auto st = writer_->Prepare(
+      "INSERT INTO instructors (name, password_hash, created_us) VALUES (?1, ?2, ?3)");
+  if (!st.ok()) return st.error();
+  ResetOnExit reset(*st);
+  STATION_RETURN_IF_ERROR((*st)->Bind(1, name).Bind(2, password_hash).Bind(3, created_us).Run());
+  return writer_->LastInsertRowId();
+}
+
+core::Result<std::optional<Instructor>> SqliteSessionStore::FindInstructor(
+    const std::string& name) {
+  auto reader = AcquireReader();
+  if (!reader.ok()) return reader.error();
+  auto st = (*reader)->Prepare(
+      "SELECT id, name, password_hash, created_us FROM instructors WHERE name = ?1");
+  if (!st.ok()) return st.error();
+  ResetOnExit reset(*st);
+  auto row = (*st)->Bind(1, name).Step();
+  if (!row.ok()) return row.error();
+  if (!*row) return std::optional<Instructor>();
+  return std::optional<Instructor>(ReadInstructor(**st));
+}
+
+core::Result<std::optional<Instructor>> SqliteSessionStore::FindInstructorById(int64_t id) {
+  auto reader = AcquireReader();
+  if (!reader.ok()) return reader.error();
+  auto st = (*reader)->Prepare(
+      "SELECT id, name, password_hash, created_us FROM instructors WHERE id = ?1");
+  if (!st.ok()) return st.error();
+  ResetOnExit reset(*st);
+  auto row = (*st)->Bind(1, id).Step();
+  if (!row.ok()) return row.error();
+  if (!*row) return std::optional<Instructor>();
+  return std::optional<Instructor>(ReadInstructor(**st));
+}
+
+core::Status SqliteSessionStore::UpdatePasswordHash(int64_t instructor_id,
+                                                    const std::string& password_hash) {
+  std::lock_guard lock(write_mutex_);
+  auto st = writer_->Prepare("UPDATE instructors SET password_hash = ?2 WHERE id = ?1");
+  if (!st.ok()) return st.error();
+  ResetOnExit reset(*st);
+  STATION_RETURN_IF_ERROR((*st)->Bind(1, instructor_id).Bind(2, password_hash).Run());
+  if (writer_->Changes() == 0) return core::Fail("no instructor " + std::to_string(instructor_id));
+  return core::OkStatus();
+}
+
+core::Status SqliteSessionStore::AddToken(const TokenRecord& token) {
+  std::lock_guard lock(write_mutex_);
+  auto st = writer_->Prepare(
+      "INSERT INTO tokens (token_hash, instructor_id, created_us, expires_us) "
+      "VALUES (?1, ?2, ?3, ?4)");
+  if (!st.ok()) return st.error();
+  ResetOnExit reset(*st);
+  return (*st)
+      ->Bind(1, token.token_hash)
+      .Bind(2, token.instructor_id)
+      .Bind(3, token.created_us)
+      .Bind(4, token.expires_us)
+      .Run();
+}
+
+core::Result<std::optional<TokenRecord>> SqliteSessionStore::FindToken(
+    const std::string& token_hash) {
+  auto reader = AcquireReader();
+  if (!reader.ok()) return reader.error();
+  auto st = (*reader)->Prepare(
+      "SELECT token_hash, instructor_id, created_us, expires_us FROM tokens "
+      "WHERE token_hash = ?1");
+  if (!st.ok()) return st.error();
+  ResetOnExit reset(*st);
+  auto row = (*st)->Bind(1, token_hash).Step();
+  if (!row.ok()) return row.error();
+  if (!*row) return std::optional<TokenRecord>();
+  return std::optional<TokenRecord>(
+      TokenRecord{(*st)->Text(0), (*st)->Int(1), (*st)->Int(2), (*st)->Int(3)});
+}
+
+core::Status SqliteSessionStore::DeleteExpiredTokens(int64_t now_us) {
+  std::lock_guard lock(write_mutex_);
+  auto st = writer_->Prepare("DELETE FROM tokens WHERE expires_us <= ?1");
+  if (!st.ok()) return st.error();
+  ResetOnExit reset(*st);
+  return (*st)->Bind(1, now_us).Run();
+}
+
+core::Result<int64_t> SqliteSessionStore::CreateSession(const std::string& trainee,
+                                                        const std::string& task,
+                                                        SessionMode mode, int64_t instructor_id,
+                                                        int64_t created_us) {
+  std::lock_guard lock(write_mutex_);
+  Transaction tx(*writer_);
+  STATION_RETURN_IF_ERROR(tx.Begin());
+  auto add_trainee = writer_->Prepare(
+      "INSERT INTO trainees (name, created_us) VALUES (?1, ?2) ON CONFLICT (name) DO NOTHING");
+  if (!add_trainee.ok()) return add_trainee.error();
+  {
+    ResetOnExit reset(*add_trainee);
+    STATION_RETURN_IF_ERROR((*add_trainee)->Bind(1, trainee).Bind(2, created_us).Run());
+  }
+  auto st = writer_->Prepare(
+      "INSERT INTO sessions (trainee_id, instructor_id, task, mode, created_us) "
+      "SELECT id, ?2, ?3, ?4, ?5 FROM trainees WHERE name = ?1");
+  if (!st.ok()) return st.error();
+  {
+    ResetOnExit reset(*st);
+    auto run = (*st)
+                   ->Bind(1, trainee)
+                   .Bind(2, instructor_id)
+                   .Bind(3, task)
+                   .Bind(4, std::string_view(ToString(mode)))
+                   .Bind(5, created_us)
+                   .Run();
+    if (!run.ok()) return core::Fail("cannot create session: " + run.error().message);
+  }
+  const int64_t id = writer_->LastInsertRowId();
+  STATION_RETURN_IF_ERROR(tx.Commit());
+  return id;
+}
+
+core::Result<std::optional<SessionRecord>> SqliteSessionStore::GetSession(int64_t id) {
+  auto reader = AcquireReader();
+  if (!reader.ok()) return reader.error();
+  auto st = (*reader)->Prepare(std::string(kSessionColumns) + "WHERE s.id = ?1");
+  if (!st.ok()) return st.error();
+  ResetOnExit reset(*st);
+  auto row = (*st)->Bind(1, id).Step();
+  if (!row.ok()) return row.error();
+  if (!*row) return std::optional<SessionRecord>();
+  return std::optional<SessionRecord>(ReadSession(**st));
+}
+
+core::Result<std::vector<SessionRecord>> SqliteSessionStore::ListSessions() {
+  auto reader = AcquireReader();
+  if (!reader.ok()) return reader.error();
+  auto st = (*reader)->Prepare(std::string(kSessionColumns) + "ORDER BY s.id DESC");
+  if (!st.ok()) return st.error();
+  ResetOnExit reset(*st);
+  std::vector<SessionRecord> out;
+  for (;;) {
+    auto row = (*st)->Step();
+    if (!row.ok()) return row.error();
+    if (!*row) break;
+    out.push_back(ReadSession(**st));
+  }
+  return out;
+}
+
+core::Status SqliteSessionStore::MarkStarted(int64_t id, int64_t started_us,
+                                             const std::string& calibration_json,
+                                             const std::string& registration_json,
+                                             const std::string& initial_view) {
+  std::lock_guard lock(write_mutex_);
+  auto st = writer_->Prepare(
+      "UPDATE sessions SET started_us = ?2, calibration_json = ?3, registration_json = ?4, "
+      "initial_view = ?5 WHERE id = ?1 AND started_us IS NULL");
+  if (!st.ok()) return st.error();
+  ResetOnExit reset(*st);
+  STATION_RETURN_IF_ERROR((*st)
+                              ->Bind(1, id)
+                              .Bind(2, started_us)
+                              .Bind(3, calibration_json)
+                              .Bind(4, registration_json)
+                              .Bind(5, initial_view)
+                              .Run());
+  if (writer_->Changes() == 0) {
+    return core::Fail("session " + std::to_string(id) + " does not exist or was already started");
+  }
+  return core::OkStatus();
+}
+
+core::Status SqliteSessionStore::MarkStopped(int64_t id, int64_t stopped_us,
+                                             const std::string& metrics_json) {
+  std::lock_guard lock(write_mutex_);
+  auto st = writer_->Prepare(
+      "UPDATE sessions SET stopped_us = ?2, metrics_json = ?3 "
+      "WHERE id = ?1 AND started_us IS NOT NULL AND stopped_us IS NULL");
+  if (!st.ok()) return st.error();
+  ResetOnExit reset(*st);
+  STATION_RETURN_IF_ERROR((*st)->Bind(1, id).Bind(2, stopped_us).Bind(3, metrics_json).Run());
+  if (writer_->Changes() == 0) {
+    return core::Fail("session " + std::to_string(id) + " is not recording");
+  }
+  return core::OkStatus();
+}
+
+core::Status SqliteSessionStore::Append(int64_t session_id, std::span<const Sample> samples,
+                                        std::span<const Event> events) {
+  for (const Sample& s : samples) {
+    if (!AllFinite(s)) return core::Fail("sample at t_us " + std::to_string(s.t_us) + ": not finite");
+  }
+  std::lock_guard lock(write_mutex_);
+  Transaction tx(*writer_);
+  STATION_RETURN_IF_ERROR(tx.Begin());
+  // Only a running session takes samples; this also proves it exists.
+  auto count = writer_->Prepare(
+      "UPDATE sessions SET sample_count = sample_count + ?2 "
+      "WHERE id = ?1 AND started_us IS NOT NULL AND stopped_us IS NULL");
+  if (!count.ok()) return count.error();
+  {
+    ResetOnExit reset(*count);
+    STATION_RETURN_IF_ERROR(
+        (*count)->Bind(1, session_id).Bind(2, static_cast<int64_t>(samples.size())).Run());
+    if (writer_->Changes() == 0) {
+      return core::Fail("session " + std::to_string(session_id) + " is not recording");
+    }
+  }
+  if (!samples.empty()) {
+    auto st = writer_->Prepare(
+        "INSERT INTO samples (session_id, t_us, visible, x, y, z, qw, qx, qy, qz, rms_mm, "
+        "cameras, view) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13)");
+    if (!st.ok()) return st.error();
+    for (const Sample& s : samples) {
+      ResetOnExit reset(*st);
+      Statement& q = **st;
+      q.Bind(1, session_id).Bind(2, s.t_us).Bind(3, int64_t{s.visible ? 1 : 0});
+      if (s.visible) {
+        for (int k = 0; k < 3; ++k) q.Bind(4 + k, s.tip[k]);
+        for (int k = 0; k < 4; ++k) q.Bind(7 + k, s.rotation[k]);
+        q.Bind(11, s.rms_mm);
+      } else {
+        for (int k = 4; k <= 11; ++k) q.BindNull(k);
+      }
+      q.Bind(12, s.cameras).Bind(13, s.view);
+      STATION_RETURN_IF_ERROR(q.Run());
+    }
+  }
+  if (!events.empty()) {
+    auto st = writer_->Prepare(
+        "INSERT INTO events (session_id, t_us, kind, view) VALUES (?1, ?2, ?3, ?4)");
+    if (!st.ok()) return st.error();
+    for (const Event& e : events) {
+      ResetOnExit reset(*st);
+      STATION_RETURN_IF_ERROR((*st)
+                                  ->Bind(1, session_id)
+                                  .Bind(2, e.t_us)
+                                  .Bind(3, std::string_view(EventKindName(e.kind)))
+                                  .Bind(4, e.view)
+                                  .Run());
+    }
+  }
+  return tx.Commit();
+}
+
+core::Result<std::vector<Sample>> SqliteSessionStore::LoadSamples(int64_t session_id) {
+  auto reader = AcquireReader();
+  if (!reader.ok()) return reader.error();
+  auto st = (*reader)->Prepare(
+      "SELECT t_us, visible, x, y, z, qw, qx, qy, qz, rms_mm, cameras, view FROM samples "
+      "WHERE session_id = ?1 ORDER BY t_us, rowid");
+  if (!st.ok()) return st.error();
+  ResetOnExit reset(*st);
+  (*st)->Bind(1, session_id);
+  std::vector<Sample> out;
+  for (;;) {
+    auto row = (*st)->Step();
+    if (!row.ok()) return row.error();
+    if (!*row) break;
+    const Statement& q = **st;
+    Sample s;
+    s.t_us = q.Int(0);
+    s.visible = q.Int(1) != 0;
+    if (s.visible) {
+      for (int k = 0; k < 3; ++k) s.tip[k] = q.Double(2 + k);
+      for (int k = 0; k < 4; ++k) s.rotation[k] = q.Double(5 + k);
+      s.rms_mm = q.Double(9);
+    }
+    s.cameras = q.Text(10);
+    s.view = q.Text(11);
+    out.push_back(std::move(s));
+  }
+  return out;
+}
+
+core::Result<std::vector<Event>> SqliteSessionStore::LoadEvents(int64_t session_id) {
+  auto reader = AcquireReader();
+  if (!reader.ok()) return reader.error();
+  auto st = (*reader)->Prepare(
+      "SELECT t_us, kind, view FROM events WHERE session_id = ?1 ORDER BY t_us, id");
+  if (!st.ok()) return st.error();
+  ResetOnExit reset(*st);
+  (*st)->Bind(1, session_id);
+  std::vector<Event> out;
+  for (;;) {
+    auto row = (*st)->Step();
+    if (!row.ok()) return row.error();
+    if (!*row) break;
+    out.push_back(Event{(*st)->Int(0), (*st)->Text(1) == "shot" ? EventKind::kShot : EventKind::kView,
+                        (*st)->Text(2)});
+  }
+  return out;
+}
+
+core::Result<std::string> SqliteSessionStore::IntegrityCheck() {
+  auto reader = AcquireReader();
+  if (!reader.ok()) return reader.error();
+  auto st = (*reader)->Prepare("PRAGMA integrity_check");
+  if (!st.ok()) return st.error();
+  ResetOnExit reset(*st);
+  std::string result;
+  for (;;) {
+    auto row = (*st)->Step();
+    if (!row.ok()) return row.error();
+    if (!*row) break;
+    if (!result.empty()) result += "; ";
+    result += (*st)->Text(0);
+  }
+  return result;
+}
+
+core::Result<int64_t> SqliteSessionStore::SchemaVersion() {
+  std::lock_guard lock(write_mutex_);
+  return writer_->QueryInt("PRAGMA user_version");
+}
+
+}  // namespace station::sessions
