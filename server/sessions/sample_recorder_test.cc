@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <chrono>
+#include <cmath>
 #include <thread>
 
 #include "server/sessions/sqlite_session_store.h"
@@ -109,11 +110,23 @@ TEST(SampleRecorder, SustainsHighRates) {
   testing::TempDir dir;
   auto store = std::move(SqliteSessionStore::Open(dir / "s.db")).value();
   const int64_t id = Started(*store);
-  SampleRecorder recorder(*store, id);
   constexpr int kSamples = 20000;
+  SampleRecorderOptions options;
+  options.queue_capacity = kSamples;  // produced in a burst, far faster than real time
+  SampleRecorder recorder(*store, id, options);
   const auto t0 = steady_clock::now();
   for (int i = 0; i < kSamples; ++i) {
-    Sample s = At(i);
+    // Realistic values: non-integral doubles take their full 8 bytes.
+    Sample s = At(1'765'000'000'000'000 + i * 8'333);
+    const double t = i * 0.008333;
+    s.tip[0] = 271.3 + 40 * std::sin(t);
+    s.tip[1] = -18.2 + 40 * std::cos(t);
+    s.tip[2] = 31.01 + t;
+    s.rotation[0] = std::cos(t / 2);
+    s.rotation[1] = 0.01 * std::sin(t / 2);
+    s.rotation[2] = 0.02 * std::sin(t / 2);
+    s.rotation[3] = std::sin(t / 2);
+    s.rms_mm = 0.21 + 0.001 * (i % 7);
     s.cameras = "left,right";
     s.view = "ap";
     ASSERT_TRUE(recorder.Add(std::move(s)));

@@ -84,7 +84,9 @@ std::vector<double> LowPassZeroPhase(std::span<const double> x, double cutoff_hz
 
   // Odd reflection about each end (as scipy's filtfilt) continues the local
   // trend, so the start-up transient does not bend the path's ends.
-  const size_t pad = std::min(n - 1, static_cast<size_t>(std::ceil(3.0 * sample_hz / cutoff_hz)));
+  // 5 / fc seconds: the start-up transient (time constant 1 / (sqrt(2) pi fc))
+  // has decayed by e^-22 when the signal proper begins.
+  const size_t pad = std::min(n - 1, static_cast<size_t>(std::ceil(5.0 * sample_hz / cutoff_hz)));
   std::vector<double> ext;
   ext.reserve(n + 2 * pad);
   for (size_t i = pad; i >= 1; --i) ext.push_back(2.0 * x[0] - x[i]);

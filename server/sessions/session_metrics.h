@@ -95,7 +95,7 @@ namespace internal {
 // Zero-phase 2nd-order Butterworth low-pass of a uniformly sampled signal
 // (forward then backward pass, odd-reflection padding): unit gain at DC, and
 // a linear signal passes unchanged once the start-up transient has decayed
-// inside the padding (about 3 / cutoff_hz seconds of it).
+// inside the padding (5 / cutoff_hz seconds of it).
 std::vector<double> LowPassZeroPhase(std::span<const double> x, double cutoff_hz,
                                      double sample_hz);
 }  // namespace internal

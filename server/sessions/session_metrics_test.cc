@@ -47,7 +47,7 @@ TEST(ComputeMetrics, StraightLineAtConstantSpeed) {
   EXPECT_NEAR(m.path_length_mm, 100.0, 1e-6);
   EXPECT_NEAR(m.mean_speed_mm_s, 50.0, 1e-6);
   EXPECT_NEAR(m.peak_speed_mm_s, 50.0, 1e-6);
-  EXPECT_LT(m.rms_jerk_mm_s3, 1e-3);
+  EXPECT_LT(m.rms_jerk_mm_s3, 1e-3);  // of 50 mm/s over 2 s: none
   EXPECT_NEAR(m.visible_time_s, 2.0, 1e-9);
   EXPECT_NEAR(m.visible_fraction, 1.0, 1e-9);
 }
@@ -67,22 +67,26 @@ Vector3d MinimumJerk(double t) {
 }
 
 TEST(ComputeMetrics, MinimumJerkReachMatchesClosedForm) {
-  const auto samples = Script(0, 2'000'000, 10'000, MinimumJerk);
+  // Sampled and resampled at 1 kHz: the jerk stencil spans 4 ms, so the
+  // jumps of jerk at the start and end of the reach cost well under 1 %.
+  const auto samples = Script(0, 2'000'000, 1'000, MinimumJerk);
   MetricsOptions raw;
   raw.cutoff_hz = 0;  // the closed form has no noise to remove
+  raw.resample_hz = 1000;
   const SessionMetrics m = ComputeMetrics(Input(samples, 0, 2'000'000), raw);
   EXPECT_NEAR(m.path_length_mm, 100.0, 1e-6);
   EXPECT_NEAR(m.mean_speed_mm_s, 50.0, 1e-6);
-  EXPECT_NEAR(m.peak_speed_mm_s, 187.5, 0.1);
-  EXPECT_NEAR(m.rms_jerk_mm_s3, 1897.4, 0.02 * 1897.4);
+  EXPECT_NEAR(m.peak_speed_mm_s, 187.5, 0.01);
+  EXPECT_NEAR(m.rms_jerk_mm_s3, 1897.4, 0.005 * 1897.4);
   ASSERT_TRUE(m.log_dimensionless_jerk.has_value());
-  EXPECT_NEAR(*m.log_dimensionless_jerk, -std::log(23040.0), 0.04);
-  // With the default smoothing the values barely move (the reach has little
-  // energy above 6 Hz).
-  const SessionMetrics smooth = ComputeMetrics(Input(samples, 0, 2'000'000));
-  EXPECT_NEAR(smooth.path_length_mm, 100.0, 0.1);
+  EXPECT_NEAR(*m.log_dimensionless_jerk, -std::log(23040.0), 0.01);
+  // With the defaults (100 Hz, 6 Hz low-pass) the values barely move: the
+  // filter only rounds the jerk jumps at the ends of the reach.
+  const auto coarse = Script(0, 2'000'000, 10'000, MinimumJerk);
+  const SessionMetrics smooth = ComputeMetrics(Input(coarse, 0, 2'000'000));
+  EXPECT_NEAR(smooth.path_length_mm, 100.0, 0.2);
   EXPECT_NEAR(smooth.peak_speed_mm_s, 187.5, 0.02 * 187.5);
-  EXPECT_NEAR(*smooth.log_dimensionless_jerk, -std::log(23040.0), 0.1);
+  EXPECT_NEAR(*smooth.log_dimensionless_jerk, -std::log(23040.0), 0.2);
 }
 
 TEST(ComputeMetrics, CircleHasConstantSpeed) {

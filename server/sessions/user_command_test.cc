@@ -41,7 +41,8 @@ TEST(RunUserAdd, FailsWithOneLineAndCreatesNothing) {
     std::ostringstream out, err;
     EXPECT_EQ(RunUserAdd("ann", dir.path(), in, out, err, options), 1);
     EXPECT_NE(err.str().find("too short"), std::string::npos);
-    EXPECT_EQ(std::count(err.str().begin(), err.str().end(), '\n'), 1);
+    const std::string text = err.str();
+    EXPECT_EQ(std::count(text.begin(), text.end(), '\n'), 1);  // one line
   }
   {
     std::istringstream in("tibia-fibula-42\n");
