@@ -6,6 +6,15 @@ station_add_library(NAME station_sessions
   DEPS station_core SQLite::SQLite3 PkgConfig::SODIUM nlohmann_json::nlohmann_json
        spdlog::spdlog Threads::Threads)
 
+# The REST routes and the hook-up to the station server.
+station_add_library(NAME station_session_routes
+  SRCS session_routes.cc sessions_module.cc
+  DEPS station_sessions station_server)
+
+station_add_test(NAME session_routes_test
+  SRCS session_routes_test.cc
+  DEPS station_session_routes)
+
 # The crash-safety test runs this as a child process and kill -9s it.
 # A test helper, so not installed.
 if(STATION_BUILD_TESTS)
