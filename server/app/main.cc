@@ -14,6 +14,7 @@
 #include <vector>
 
 #include "core/io/file_io.h"
+#include "ct/volume_io.h"
 #include "server/app/agent_token.h"
 #include "server/app/demo_data.h"
 #include "server/replay.h"
@@ -21,7 +22,6 @@
 #include "server/sessions/user_command.h"
 #include "server/station_server.h"
 #include "server/views/ct_view_provider.h"
-#include "ct/volume_io.h"
 
 #ifndef STATION_SOURCE_DIR
 #define STATION_SOURCE_DIR ""
@@ -109,8 +109,8 @@ int main(int argc, char** argv) {
   std::string user_name;
   CLI::App* user = app.add_subcommand("user", "manage instructor accounts");
   user->require_subcommand(1);
-  CLI::App* user_add =
-      user->add_subcommand("add", "create an instructor; the password is read from stdin (one line)");
+  CLI::App* user_add = user->add_subcommand(
+      "add", "create an instructor; the password is read from stdin (one line)");
   user_add->add_option("NAME", user_name, "instructor name")->required();
   user_add->add_option("--data", data_dir, "folder for the database and state")
       ->capture_default_str();
@@ -118,7 +118,8 @@ int main(int argc, char** argv) {
   if (*user_add) {
     station::sessions::ScopedNoEcho no_echo;
     if (no_echo.active()) std::cerr << "password for " << user_name << ": " << std::flush;
-    const int rc = station::sessions::RunUserAdd(user_name, data_dir, std::cin, std::cout, std::cerr);
+    const int rc =
+        station::sessions::RunUserAdd(user_name, data_dir, std::cin, std::cout, std::cerr);
     if (no_echo.active()) std::cerr << "\n";
     return rc;
   }
@@ -223,8 +224,8 @@ int main(int argc, char** argv) {
 
   // Sessions: each records the calibration and registration in force.
   auto sessions = station::sessions::SessionsModule::Open(
-      data_dir, [calibration_json = station::core::EncodeCalibration(calibration),
-                 registration_json] {
+      data_dir,
+      [calibration_json = station::core::EncodeCalibration(calibration), registration_json] {
         return station::sessions::SessionSetup{calibration_json, registration_json, {}};
       });
   if (!sessions.ok()) return Fail(sessions.error().message);

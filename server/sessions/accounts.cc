@@ -33,8 +33,9 @@ int64_t LoginRateLimiter::RetryAfterS(const std::string& key, int64_t now_us) {
   Prune(it->second, now_us);
   if (static_cast<int>(it->second.size()) < options_.max_failures) return 0;
   // Allowed again once enough of the window's failures have aged out.
-  const int64_t free_at = it->second[it->second.size() - static_cast<size_t>(options_.max_failures)] +
-                          options_.window_us;
+  const int64_t free_at =
+      it->second[it->second.size() - static_cast<size_t>(options_.max_failures)] +
+      options_.window_us;
   return std::max<int64_t>(1, (free_at - now_us + 999'999) / 1'000'000);
 }
 

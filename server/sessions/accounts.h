@@ -21,9 +21,9 @@ using Clock = std::function<int64_t()>;
 int64_t SystemNowUs();
 
 struct RateLimiterOptions {
-  int max_failures = 5;          // failures within the window before refusal
+  int max_failures = 5;            // failures within the window before refusal
   int64_t window_us = 60'000'000;  // one minute
-  size_t max_keys = 10'000;      // memory bound: oldest keys are forgotten first
+  size_t max_keys = 10'000;        // memory bound: oldest keys are forgotten first
   core::Status Validate() const;
 };
 
@@ -59,9 +59,9 @@ struct LoginToken {
 struct LoginResult {
   enum class Outcome { kOk, kBadCredentials, kRateLimited, kError };
   Outcome outcome = Outcome::kError;
-  LoginToken token;             // kOk
-  int64_t retry_after_s = 0;    // kRateLimited
-  std::string message;          // why, for everything but kOk
+  LoginToken token;           // kOk
+  int64_t retry_after_s = 0;  // kRateLimited
+  std::string message;        // why, for everything but kOk
 };
 
 // Thread-safe. Login is slow on purpose (Argon2id); call it off I/O threads.

@@ -28,10 +28,10 @@ std::string Lower(std::string_view s) {
 // The most common passwords of breach corpora that are 8+ characters long
 // (the shorter ones fail the length rule anyway).
 constexpr std::array<std::string_view, 24> kCommonPasswords = {
-    "password",  "password1", "password123", "12345678",  "123456789", "1234567890",
-    "qwertyuiop", "qwerty123", "iloveyou",   "sunshine",  "princess",  "football",
-    "baseball",  "welcome1",  "abc12345",    "11111111",  "00000000",  "trustno1",
-    "letmein1",  "passw0rd",  "superman",    "starwars",  "changeme",  "administrator"};
+    "password",   "password1", "password123", "12345678", "123456789", "1234567890",
+    "qwertyuiop", "qwerty123", "iloveyou",    "sunshine", "princess",  "football",
+    "baseball",   "welcome1",  "abc12345",    "11111111", "00000000",  "trustno1",
+    "letmein1",   "passw0rd",  "superman",    "starwars", "changeme",  "administrator"};
 
 bool IsSequential(std::string_view s) {
   if (s.size() < 2) return false;

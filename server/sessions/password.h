@@ -14,8 +14,8 @@ namespace station::sessions {
 // Argon2id cost. The defaults are libsodium's "interactive" limits (2 passes,
 // 64 MiB: about 0.1 s per login on a desktop CPU); tests use Minimum().
 struct PasswordHashOptions {
-  uint64_t ops_limit = 2;            // crypto_pwhash_OPSLIMIT_INTERACTIVE
-  size_t mem_limit = size_t{64} << 20;  // crypto_pwhash_MEMLIMIT_INTERACTIVE
+  uint64_t ops_limit = 2;                // crypto_pwhash_OPSLIMIT_INTERACTIVE
+  size_t mem_limit = size_t{64} << 20;   // crypto_pwhash_MEMLIMIT_INTERACTIVE
   static PasswordHashOptions Minimum();  // libsodium's lowest allowed cost
   core::Status Validate() const;
 };

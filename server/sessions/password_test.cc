@@ -75,9 +75,9 @@ TEST(Utf8Length, CountsCodePointsAndRejectsInvalid) {
   EXPECT_EQ(Utf8Length("Zoë"), 3);
   EXPECT_EQ(Utf8Length("李"), 1);
   EXPECT_EQ(Utf8Length("\xF0\x9F\x98\x80"), 1);  // U+1F600
-  EXPECT_EQ(Utf8Length("\xC0\xAF"), -1);          // overlong '/'
-  EXPECT_EQ(Utf8Length("\xED\xA0\x80"), -1);      // surrogate
-  EXPECT_EQ(Utf8Length("\xE2\x82"), -1);          // truncated
+  EXPECT_EQ(Utf8Length("\xC0\xAF"), -1);         // overlong '/'
+  EXPECT_EQ(Utf8Length("\xED\xA0\x80"), -1);     // surrogate
+  EXPECT_EQ(Utf8Length("\xE2\x82"), -1);         // truncated
 }
 
 TEST(NewToken, IsRandomHexOf32Bytes) {

@@ -48,9 +48,9 @@ void SampleRecorder::AddEvent(Event event) {
 bool SampleRecorder::WriteBatch(std::vector<Sample>& samples, std::vector<Event>& events) {
   const auto t0 = std::chrono::steady_clock::now();
   const core::Status status = store_.Append(session_id_, samples, events);
-  const auto commit_us = std::chrono::duration_cast<std::chrono::microseconds>(
-                             std::chrono::steady_clock::now() - t0)
-                             .count();
+  const auto commit_us =
+      std::chrono::duration_cast<std::chrono::microseconds>(std::chrono::steady_clock::now() - t0)
+          .count();
   std::lock_guard lock(mutex_);
   stats_.max_commit_us = std::max<int64_t>(stats_.max_commit_us, commit_us);
   if (status.ok()) {

@@ -134,13 +134,14 @@ TEST(SampleRecorder, SustainsHighRates) {
   ASSERT_TRUE(recorder.Stop().ok());
   const double seconds = std::chrono::duration<double>(steady_clock::now() - t0).count();
   const auto stats = recorder.stats();
-  std::printf("recorded %d samples in %.3f s (%.0f samples/s), %lld batches, max commit %.1f ms, "
-              "%.0f bytes/sample on disk\n",
-              kSamples, seconds, kSamples / seconds, static_cast<long long>(stats.batches),
-              static_cast<double>(stats.max_commit_us) * 1e-3,
-              static_cast<double>(std::filesystem::file_size(dir / "s.db") +
-                                  std::filesystem::file_size(dir / "s.db-wal")) /
-                  kSamples);
+  std::printf(
+      "recorded %d samples in %.3f s (%.0f samples/s), %lld batches, max commit %.1f ms, "
+      "%.0f bytes/sample on disk\n",
+      kSamples, seconds, kSamples / seconds, static_cast<long long>(stats.batches),
+      static_cast<double>(stats.max_commit_us) * 1e-3,
+      static_cast<double>(std::filesystem::file_size(dir / "s.db") +
+                          std::filesystem::file_size(dir / "s.db-wal")) /
+          kSamples);
   EXPECT_EQ(stats.samples_written, kSamples);
 }
 

@@ -162,7 +162,8 @@ SessionMetrics ComputeMetrics(const MetricsInput& in, const MetricsOptions& opti
       std::vector<double> axis(n);
       for (int a = 0; a < 3; ++a) {
         for (size_t i = 0; i < n; ++i) axis[i] = p[i][a];
-        const auto smooth = internal::LowPassZeroPhase(axis, options.cutoff_hz, options.resample_hz);
+        const auto smooth =
+            internal::LowPassZeroPhase(axis, options.cutoff_hz, options.resample_hz);
         for (size_t i = 0; i < n; ++i) p[i][a] = smooth[i];
       }
     }
@@ -185,8 +186,8 @@ SessionMetrics ComputeMetrics(const MetricsInput& in, const MetricsOptions& opti
   if (jerk_count > 0) {
     m.rms_jerk_mm_s3 = std::sqrt(jerk_sq_integral / moving_time_s);
     if (m.path_length_mm > 1e-9 && jerk_sq_integral > 0) {
-      const double dimensionless = std::pow(moving_time_s, 5) /
-                                   (m.path_length_mm * m.path_length_mm) * jerk_sq_integral;
+      const double dimensionless =
+          std::pow(moving_time_s, 5) / (m.path_length_mm * m.path_length_mm) * jerk_sq_integral;
       m.log_dimensionless_jerk = -std::log(dimensionless);
     }
   }

@@ -2,15 +2,14 @@
 // samples and browser events: pure functions, no I/O.
 #pragma once
 
+#include <Eigen/Core>
 #include <cstdint>
 #include <map>
+#include <nlohmann/json.hpp>
 #include <optional>
 #include <span>
 #include <string>
 #include <vector>
-
-#include <Eigen/Core>
-#include <nlohmann/json.hpp>
 
 #include "core/result.h"
 #include "server/sessions/session_store.h"
@@ -63,7 +62,7 @@ struct SessionMetrics {
   int64_t visible_samples = 0;
   double visible_time_s = 0;  // time the tool was posed (gaps over max_gap_s excluded)
   double visible_fraction = 0;
-  double path_length_mm = 0;  // of the smoothed tip path
+  double path_length_mm = 0;   // of the smoothed tip path
   double mean_speed_mm_s = 0;  // path length / moving time (visible segments)
   double peak_speed_mm_s = 0;
   // sqrt(integral |d3x/dt3|^2 dt / T), T the moving time (visible segments).
@@ -96,8 +95,7 @@ namespace internal {
 // (forward then backward pass, odd-reflection padding): unit gain at DC, and
 // a linear signal passes unchanged once the start-up transient has decayed
 // inside the padding (5 / cutoff_hz seconds of it).
-std::vector<double> LowPassZeroPhase(std::span<const double> x, double cutoff_hz,
-                                     double sample_hz);
+std::vector<double> LowPassZeroPhase(std::span<const double> x, double cutoff_hz, double sample_hz);
 }  // namespace internal
 
 }  // namespace station::sessions

@@ -40,7 +40,8 @@ MetricsInput Input(const std::vector<Sample>& samples, int64_t start_us, int64_t
 
 TEST(ComputeMetrics, StraightLineAtConstantSpeed) {
   // 50 mm/s along x for 2 s: L = 100 mm, every speed 50 mm/s, no jerk.
-  const auto samples = Script(0, 2'000'000, 10'000, [](double t) { return Vector3d(50 * t, 0, 0); });
+  const auto samples =
+      Script(0, 2'000'000, 10'000, [](double t) { return Vector3d(50 * t, 0, 0); });
   const SessionMetrics m = ComputeMetrics(Input(samples, 0, 2'000'000));
   EXPECT_DOUBLE_EQ(m.duration_s, 2.0);
   EXPECT_EQ(m.samples, 201);
@@ -156,7 +157,7 @@ TEST(ComputeMetrics, CountsViewChangesShotsAndTimePerView) {
   in.mode = SessionMode::kLive;
   const SessionMetrics live = ComputeMetrics(in);
   EXPECT_EQ(live.view_changes, 2);
-  EXPECT_EQ(live.shots, 2);             // each change in live mode
+  EXPECT_EQ(live.shots, 2);                 // each change in live mode
   EXPECT_DOUBLE_EQ(live.exposure_s, 10.0);  // live fluoroscopy all along
   EXPECT_DOUBLE_EQ(live.time_per_view_s.at("ap"), 2.0 + 4.0);
   EXPECT_DOUBLE_EQ(live.time_per_view_s.at("lat"), 4.0);
@@ -178,9 +179,9 @@ TEST(ComputeMetrics, CountsViewChangesShotsAndTimePerView) {
 
 TEST(ComputeMetrics, ClosestApproachToTargets) {
   // Along x at y = 3: the closest approach to (5, 0, 0) is 3 mm at x = 5.
-  const auto samples = Script(0, 1'000'000, 100'000, [](double t) { return Vector3d(10 * t, 3, 0); });
-  const std::vector<Target> targets = {{"lesion", Vector3d(5, 0, 0)},
-                                       {"far", Vector3d(0, 0, 40)}};
+  const auto samples =
+      Script(0, 1'000'000, 100'000, [](double t) { return Vector3d(10 * t, 3, 0); });
+  const std::vector<Target> targets = {{"lesion", Vector3d(5, 0, 0)}, {"far", Vector3d(0, 0, 40)}};
   MetricsInput in = Input(samples, 0, 1'000'000);
   in.targets = targets;
   const SessionMetrics m = ComputeMetrics(in);

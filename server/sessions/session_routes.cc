@@ -48,8 +48,8 @@ std::variant<nlohmann::json, HttpResponse> JsonBody(const HttpRequest& request) 
 
 // A string field: nullopt with `error` set when missing (if required) or of
 // another type.
-std::optional<std::string> StringField(const nlohmann::json& body, const char* name,
-                                       bool required, HttpResponse* error) {
+std::optional<std::string> StringField(const nlohmann::json& body, const char* name, bool required,
+                                       HttpResponse* error) {
   auto it = body.find(name);
   if (it == body.end()) {
     if (required) *error = ErrorResponse(400, std::string("missing field \"") + name + "\"");
@@ -194,28 +194,30 @@ void AddSessionRoutes(server::Router& router, Accounts& accounts, SessionService
   router.Add(
       "POST", "/api/login", [&accounts](const HttpRequest& r) { return Login(accounts, r); },
       kDatabase);
-  router.Add("POST", "/api/sessions",
-             WithAuth(accounts, [&sessions](const HttpRequest& r, const Instructor& who) {
-               return Create(sessions, r, who);
-             }),
-             kDatabase);
+  router.Add(
+      "POST", "/api/sessions",
+      WithAuth(accounts, [&sessions](const HttpRequest& r,
+                                     const Instructor& who) { return Create(sessions, r, who); }),
+      kDatabase);
   router.Add("GET", "/api/sessions",
-             WithAuth(accounts, [&sessions](const HttpRequest&, const Instructor&) {
-               auto list = sessions.List();
-               if (!list.ok()) return FromError(list.error());
-               nlohmann::json out = nlohmann::json::array();
-               for (const auto& s : list.value()) out.push_back(SessionService::ToJson(s));
-               return JsonResponse(out);
-             }),
+             WithAuth(accounts,
+                      [&sessions](const HttpRequest&, const Instructor&) {
+                        auto list = sessions.List();
+                        if (!list.ok()) return FromError(list.error());
+                        nlohmann::json out = nlohmann::json::array();
+                        for (const auto& s : list.value()) out.push_back(SessionService::ToJson(s));
+                        return JsonResponse(out);
+                      }),
              kDatabase);
   router.Add("GET", "/api/sessions/{id}",
-             WithAuth(accounts, [&sessions](const HttpRequest& r, const Instructor&) {
-               auto id = IdParam(r);
-               if (auto* error = std::get_if<HttpResponse>(&id)) return *error;
-               auto s = sessions.Get(std::get<int64_t>(id));
-               if (!s.ok()) return FromError(s.error());
-               return JsonResponse(SessionService::ToJson(s.value(), /*with_setup=*/true));
-             }),
+             WithAuth(accounts,
+                      [&sessions](const HttpRequest& r, const Instructor&) {
+                        auto id = IdParam(r);
+                        if (auto* error = std::get_if<HttpResponse>(&id)) return *error;
+                        auto s = sessions.Get(std::get<int64_t>(id));
+                        if (!s.ok()) return FromError(s.error());
+                        return JsonResponse(SessionService::ToJson(s.value(), /*with_setup=*/true));
+                      }),
              kDatabase);
   for (const char* action : {"start", "stop"}) {
     const bool start = std::string_view(action) == "start";

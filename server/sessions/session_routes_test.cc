@@ -13,9 +13,9 @@
 namespace station::sessions {
 namespace {
 
+using nlohmann::json;
 using server::HttpRequest;
 using server::HttpResponse;
-using nlohmann::json;
 
 constexpr int64_t kSecond = 1'000'000;
 const std::string kTrainee = "Zoë \"Z\" O'Neil, 李";
@@ -32,7 +32,11 @@ class SessionRoutesTest : public ::testing::Test {
     SessionServiceOptions service_options;
     service_options.recorder.flush_period_ms = 10;
     service_ = std::make_unique<SessionService>(
-        *store_, [] { return SessionSetup{R"({"cameras":[]})", "", {}}; }, service_options, clock);
+        *store_,
+        [] {
+          return SessionSetup{R"({"cameras":[]})", "", {}};
+        },
+        service_options, clock);
     AddSessionRoutes(router_, *accounts_, *service_);
     STATION_CHECK(accounts_->CreateInstructor("ann", "tibia-fibula-42").ok(), "instructor");
   }
@@ -79,7 +83,8 @@ TEST_F(SessionRoutesTest, LoginRejectsBadInput) {
   EXPECT_EQ(Call("POST", "/api/login", "[1,2]").status, 400);
   EXPECT_EQ(Call("POST", "/api/login", R"({"user":"ann"})").status, 400);
   EXPECT_EQ(Call("POST", "/api/login", R"({"user":1,"password":"x"})").status, 400);
-  EXPECT_NE(Error(Call("POST", "/api/login", "{bad json")).find("not valid JSON"), std::string::npos);
+  EXPECT_NE(Error(Call("POST", "/api/login", "{bad json")).find("not valid JSON"),
+            std::string::npos);
   EXPECT_EQ(Call("POST", "/api/login", std::string(70 * 1024, ' ')).status, 413);
 }
 
@@ -104,9 +109,12 @@ TEST_F(SessionRoutesTest, EveryInstructorEndpointNeedsAValidToken) {
   const std::string token = Login();
   ASSERT_EQ(Call("POST", "/api/sessions", R"({"trainee":"A","task":"t"})", token).status, 201);
   const std::vector<std::pair<std::string, std::string>> endpoints = {
-      {"POST", "/api/sessions"},         {"GET", "/api/sessions"},
-      {"GET", "/api/sessions/1"},        {"POST", "/api/sessions/1/start"},
-      {"POST", "/api/sessions/1/stop"},  {"GET", "/api/sessions/1/path"},
+      {"POST", "/api/sessions"},
+      {"GET", "/api/sessions"},
+      {"GET", "/api/sessions/1"},
+      {"POST", "/api/sessions/1/start"},
+      {"POST", "/api/sessions/1/stop"},
+      {"GET", "/api/sessions/1/path"},
       {"GET", "/api/sessions/1/path?format=csv"}};
   for (const auto& [method, target] : endpoints) {
     SCOPED_TRACE(method + " " + target);
@@ -133,10 +141,10 @@ TEST_F(SessionRoutesTest, EveryInstructorEndpointNeedsAValidToken) {
 
 TEST_F(SessionRoutesTest, FullSessionWithUnicodeTrainee) {
   const std::string token = Login();
-  auto created = Call("POST", "/api/sessions",
-                      json{{"trainee", kTrainee}, {"task", "menisc, \"left\""}, {"mode", "realistic"}}
-                          .dump(),
-                      token);
+  auto created =
+      Call("POST", "/api/sessions",
+           json{{"trainee", kTrainee}, {"task", "menisc, \"left\""}, {"mode", "realistic"}}.dump(),
+           token);
   ASSERT_EQ(created.status, 201) << created.body;
   const int64_t id = json::parse(created.body)["id"];
   const std::string base = "/api/sessions/" + std::to_string(id);

@@ -30,7 +30,8 @@ core::Status ValidateText(std::string_view what, std::string_view text, size_t m
   }
   for (char ch : text) {
     const auto c = static_cast<unsigned char>(ch);
-    if (c < 0x20 || c == 0x7F) return core::Fail(std::string(what) + " contains a control character");
+    if (c < 0x20 || c == 0x7F)
+      return core::Fail(std::string(what) + " contains a control character");
   }
   return core::OkStatus();
 }
@@ -61,7 +62,10 @@ core::Status SessionServiceOptions::Validate() const {
 
 SessionService::SessionService(SessionStore& store, SetupProvider setup,
                                SessionServiceOptions options, Clock clock)
-    : store_(store), setup_(std::move(setup)), options_(std::move(options)), clock_(std::move(clock)) {
+    : store_(store),
+      setup_(std::move(setup)),
+      options_(std::move(options)),
+      clock_(std::move(clock)) {
   const auto valid = options_.Validate();
   STATION_CHECK(valid.ok(), valid.ok() ? "" : valid.error().message);
   if (auto recovered = Recover(); !recovered.ok()) {
@@ -165,7 +169,8 @@ Outcome<SessionRecord> SessionService::Stop(int64_t id) {
   {
     std::lock_guard lock(mutex_);
     if (!recorder_ || running_id_ != id) {
-      return ServiceError{ErrorCode::kConflict, "session " + std::to_string(id) + " is not recording"};
+      return ServiceError{ErrorCode::kConflict,
+                          "session " + std::to_string(id) + " is not recording"};
     }
     // Detach first: poses arriving from now on are not recorded.
     recorder = std::move(recorder_);
@@ -219,8 +224,9 @@ Outcome<int> SessionService::Recover() {
     }
     auto samples = store_.LoadSamples(session.id);
     if (!samples.ok()) return Internal(samples.error());
-    const int64_t stopped_us = samples->empty() ? *session.started_us
-                                                : std::max(*session.started_us, samples->back().t_us);
+    const int64_t stopped_us = samples->empty()
+                                   ? *session.started_us
+                                   : std::max(*session.started_us, samples->back().t_us);
     auto finished = Finish(session, stopped_us, true, {});
     if (!finished.ok()) return finished.error();
     ++closed;

@@ -7,12 +7,11 @@
 #include <functional>
 #include <memory>
 #include <mutex>
+#include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
 #include <variant>
 #include <vector>
-
-#include <nlohmann/json.hpp>
 
 #include "core/protocol.h"
 #include "server/sessions/accounts.h"
@@ -33,7 +32,7 @@ struct ServiceError {
 template <typename T>
 class [[nodiscard]] Outcome {
  public:
-  Outcome(T value) : data_(std::move(value)) {}         // NOLINT: implicit by design
+  Outcome(T value) : data_(std::move(value)) {}             // NOLINT: implicit by design
   Outcome(ServiceError error) : data_(std::move(error)) {}  // NOLINT: implicit by design
   bool ok() const { return std::holds_alternative<T>(data_); }
   const T& value() const& {
@@ -108,8 +107,8 @@ class SessionService {
   static nlohmann::json ToJson(const SessionRecord& session, bool with_setup = false);
 
  private:
-  Outcome<SessionRecord> Finish(const SessionRecord& session, int64_t stopped_us,
-                                bool interrupted, const std::vector<Target>& targets);
+  Outcome<SessionRecord> Finish(const SessionRecord& session, int64_t stopped_us, bool interrupted,
+                                const std::vector<Target>& targets);
   void Notify(const SessionRecord& session, const char* event);
 
   SessionStore& store_;

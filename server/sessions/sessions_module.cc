@@ -35,8 +35,7 @@ void SessionsModule::Attach(server::StationServer& server) {
 void SessionsModule::Detach() {
   if (auto id = service_->Running()) {
     if (auto stopped = service_->Stop(*id); !stopped.ok()) {
-      spdlog::error("sessions: stopping session {} at shutdown: {}", *id,
-                    stopped.error().message);
+      spdlog::error("sessions: stopping session {} at shutdown: {}", *id, stopped.error().message);
     } else {
       spdlog::info("sessions: session {} stopped at shutdown", *id);
     }

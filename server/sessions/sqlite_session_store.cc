@@ -334,9 +334,8 @@ core::Status SqliteSessionStore::DeleteExpiredTokens(int64_t now_us) {
 }
 
 core::Result<int64_t> SqliteSessionStore::CreateSession(const std::string& trainee,
-                                                        const std::string& task,
-                                                        SessionMode mode, int64_t instructor_id,
-                                                        int64_t created_us) {
+                                                        const std::string& task, SessionMode mode,
+                                                        int64_t instructor_id, int64_t created_us) {
   std::lock_guard lock(write_mutex_);
   Transaction tx(*writer_);
   STATION_RETURN_IF_ERROR(tx.Begin());
@@ -436,7 +435,8 @@ core::Status SqliteSessionStore::MarkStopped(int64_t id, int64_t stopped_us,
 core::Status SqliteSessionStore::Append(int64_t session_id, std::span<const Sample> samples,
                                         std::span<const Event> events) {
   for (const Sample& s : samples) {
-    if (!AllFinite(s)) return core::Fail("sample at t_us " + std::to_string(s.t_us) + ": not finite");
+    if (!AllFinite(s))
+      return core::Fail("sample at t_us " + std::to_string(s.t_us) + ": not finite");
   }
   std::lock_guard lock(write_mutex_);
   Transaction tx(*writer_);
@@ -534,7 +534,8 @@ core::Result<std::vector<Event>> SqliteSessionStore::LoadEvents(int64_t session_
     auto row = (*st)->Step();
     if (!row.ok()) return row.error();
     if (!*row) break;
-    out.push_back(Event{(*st)->Int(0), (*st)->Text(1) == "shot" ? EventKind::kShot : EventKind::kView,
+    out.push_back(Event{(*st)->Int(0),
+                        (*st)->Text(1) == "shot" ? EventKind::kShot : EventKind::kView,
                         (*st)->Text(2)});
   }
   return out;

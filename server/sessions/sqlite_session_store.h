@@ -57,7 +57,8 @@ class SqliteSessionStore final : public SessionStore {
   core::Status MarkStarted(int64_t id, int64_t started_us, const std::string& calibration_json,
                            const std::string& registration_json,
                            const std::string& initial_view) override;
-  core::Status MarkStopped(int64_t id, int64_t stopped_us, const std::string& metrics_json) override;
+  core::Status MarkStopped(int64_t id, int64_t stopped_us,
+                           const std::string& metrics_json) override;
 
   core::Status Append(int64_t session_id, std::span<const Sample> samples,
                       std::span<const Event> events) override;

@@ -50,8 +50,8 @@ int64_t StartedSession(SessionStore& store, const std::string& trainee = "Bob") 
   } else {
     instructor_id = store.AddInstructor("ann", "hash", 1).value();
   }
-  const int64_t id = store.CreateSession(trainee, "drill", SessionMode::kLive, instructor_id, 10)
-                         .value();
+  const int64_t id =
+      store.CreateSession(trainee, "drill", SessionMode::kLive, instructor_id, 10).value();
   STATION_CHECK(store.MarkStarted(id, 20, R"({"card":1})", "", "ap").ok(), "start");
   return id;
 }
@@ -87,14 +87,16 @@ TEST(SqliteSessionStore, SessionLifecycleAndStateChecks) {
   auto store = OpenStore(dir / "s.db");
   const int64_t ann = store->AddInstructor("ann", "h", 1).value();
   const std::string trainee = "Zoë \"Z\" O'Neil, 李";
-  const int64_t id = store->CreateSession(trainee, "knee", SessionMode::kRealistic, ann, 10).value();
+  const int64_t id =
+      store->CreateSession(trainee, "knee", SessionMode::kRealistic, ann, 10).value();
   // Stop before start and samples before start are refused.
   EXPECT_FALSE(store->MarkStopped(id, 30, "{}").ok());
   EXPECT_FALSE(store->Append(id, std::vector<Sample>{MakeSample(1, 1)}, {}).ok());
   ASSERT_TRUE(store->MarkStarted(id, 20, "{\"c\":1}", "{\"r\":2}", "lat").ok());
   EXPECT_FALSE(store->MarkStarted(id, 21, "", "", "").ok());
-  ASSERT_TRUE(store->Append(id, std::vector<Sample>{MakeSample(25, 1), MakeSample(26, 2)},
-                            std::vector<Event>{{25, EventKind::kShot, "lat"}})
+  ASSERT_TRUE(store
+                  ->Append(id, std::vector<Sample>{MakeSample(25, 1), MakeSample(26, 2)},
+                           std::vector<Event>{{25, EventKind::kShot, "lat"}})
                   .ok());
   ASSERT_TRUE(store->MarkStopped(id, 30, "{\"m\":3}").ok());
   EXPECT_FALSE(store->Append(id, std::vector<Sample>{MakeSample(31, 1)}, {}).ok());

@@ -18,8 +18,8 @@ class TempDir {
     static std::atomic<int> counter{0};
     const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
     path_ = std::filesystem::temp_directory_path() /
-            ("station_sessions_" + std::to_string(::getpid()) + "_" +
-             std::to_string(counter++) + "_" + (info ? info->name() : "x"));
+            ("station_sessions_" + std::to_string(::getpid()) + "_" + std::to_string(counter++) +
+             "_" + (info ? info->name() : "x"));
     std::filesystem::remove_all(path_);
     std::filesystem::create_directories(path_);
   }

@@ -2,7 +2,6 @@
 #include "server/sessions/user_command.h"
 
 #include <gtest/gtest.h>
-
 #include <unistd.h>
 
 #include <algorithm>
