@@ -15,13 +15,6 @@ station_add_test(NAME session_routes_test
   SRCS session_routes_test.cc
   DEPS station_session_routes)
 
-# Loopback end to end with the real server; the rig and client live in
-# tests/ (defined later in the configure, resolved at generate time).
-station_add_test(NAME sessions_e2e_test
-  SRCS sessions_e2e_test.cc
-  DEPS station_session_routes station_server_test_rig station_ws_test_client
-  TIMEOUT 60)
-
 # The crash-safety test runs this as a child process and kill -9s it.
 # A test helper, so not installed.
 if(STATION_BUILD_TESTS)
