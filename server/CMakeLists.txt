@@ -31,7 +31,8 @@ set(demo_data_cc ${CMAKE_CURRENT_BINARY_DIR}/demo_data.cc)
 
 station_add_executable(NAME station-server OUTPUT_NAME station-server
   SRCS app/main.cc app/agent_token.cc ${demo_data_cc}
-  DEPS station_server station_server_views station_core_io CLI11::CLI11 PkgConfig::SODIUM)
+  DEPS station_server station_server_views station_session_routes station_core_io CLI11::CLI11
+       PkgConfig::SODIUM)
 target_compile_definitions(station-server PRIVATE STATION_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 
 station_add_test(NAME server_tracking_test
@@ -47,3 +48,6 @@ station_add_test(NAME server_net_test
 station_add_test(NAME server_views_test
   SRCS views/ct_view_provider_test.cc
   DEPS station_server_views station_test_support)
+
+# Instructors, sessions and their REST routes (server/sessions/).
+add_subdirectory(sessions)

@@ -18,6 +18,8 @@
 #include "server/app/agent_token.h"
 #include "server/app/demo_data.h"
 #include "server/replay.h"
+#include "server/sessions/sessions_module.h"
+#include "server/sessions/user_command.h"
 #include "server/station_server.h"
 #include "server/views/ct_view_provider.h"
 
@@ -103,7 +105,24 @@ int main(int argc, char** argv) {
       ->check(CLI::Range(1, 64));
   app.add_option("--log-level", log_level, "trace, debug, info, warn, error")
       ->capture_default_str();
+  // `station-server user add NAME [--data DIR]`, password on stdin (spec section 5).
+  std::string user_name;
+  CLI::App* user = app.add_subcommand("user", "manage instructor accounts");
+  user->require_subcommand(1);
+  CLI::App* user_add = user->add_subcommand(
+      "add", "create an instructor; the password is read from stdin (one line)");
+  user_add->add_option("NAME", user_name, "instructor name")->required();
+  user_add->add_option("--data", data_dir, "folder for the database and state")
+      ->capture_default_str();
   CLI11_PARSE(app, argc, argv);
+  if (*user_add) {
+    station::sessions::ScopedNoEcho no_echo;
+    if (no_echo.active()) std::cerr << "password for " << user_name << ": " << std::flush;
+    const int rc =
+        station::sessions::RunUserAdd(user_name, data_dir, std::cin, std::cout, std::cerr);
+    if (no_echo.active()) std::cerr << "\n";
+    return rc;
+  }
 
   spdlog::set_level(spdlog::level::from_str(log_level));
   if (replay_fast && replay_path.empty()) return Fail("--replay-fast needs --replay FILE");
@@ -137,11 +156,13 @@ int main(int argc, char** argv) {
     if (!t.ok()) return Fail(t.error().message);
     tool = std::move(t).value();
   }
+  std::string registration_json;  // recorded with each session
   std::optional<station::core::RigidTransform> ct_from_world;
   if (!registration_path.empty()) {
     auto r = station::core::LoadRegistration(registration_path);
     if (!r.ok()) return Fail(r.error().message);
     spdlog::info("registration: {} (FRE {:.2f} mm)", registration_path, r->fre_mm);
+    registration_json = station::core::EncodeRegistration(*r);
     ct_from_world = r->ct_from_world;
   }
   // The C-arm views: the given CT, else the bundled pelvis CT.
@@ -201,7 +222,16 @@ int main(int argc, char** argv) {
   sigaddset(&signals, SIGTERM);
   pthread_sigmask(SIG_BLOCK, &signals, nullptr);
 
+  // Sessions: each records the calibration and registration in force.
+  auto sessions = station::sessions::SessionsModule::Open(
+      data_dir,
+      [calibration_json = station::core::EncodeCalibration(calibration), registration_json] {
+        return station::sessions::SessionSetup{calibration_json, registration_json, {}};
+      });
+  if (!sessions.ok()) return Fail(sessions.error().message);
+
   station::server::StationServer server(std::move(calibration), std::move(tool), options);
+  (*sessions)->Attach(server);
   if (views) {
     server.SetViewProvider(views);
     views->StartPresetRendering();  // its own thread, off the I/O threads
@@ -224,6 +254,7 @@ int main(int argc, char** argv) {
   spdlog::info("received {}", signal_number == SIGINT ? "SIGINT" : "SIGTERM");
   stop = true;
   if (replay_thread.joinable()) replay_thread.join();
+  (*sessions)->Detach();
   server.Stop();
   return 0;
 }

@@ -80,6 +80,9 @@ void HttpSession::OnRead(beast::error_code ec, size_t) {
   if (!ToHttpRequest(request, &req)) {
     return Respond(req, ErrorResponse(400, "malformed request target"), version, false);
   }
+  beast::error_code remote_ec;
+  const auto remote = stream_.socket().remote_endpoint(remote_ec);
+  if (!remote_ec) req.remote_address = remote.address().to_string();
   Router::Match match = context_.router->Find(req.method, req.path);
   if (match.handler) {
     req.params = std::move(match.params);

@@ -20,6 +20,7 @@ struct HttpRequest {
   std::map<std::string, std::string> headers;  // names in lower case
   std::map<std::string, std::string> params;   // from the route pattern, e.g. {id}
   std::string body;
+  std::string remote_address;  // the client's IP address (login rate limit); "" if unknown
 
   // Header value or "" (name in lower case).
   std::string Header(std::string_view name) const;

@@ -1,0 +1,46 @@
+// Wiring of the sessions module into the station server.
+#include "server/sessions/sessions_module.h"
+
+#include <spdlog/spdlog.h>
+
+#include "server/sessions/session_routes.h"
+
+namespace station::sessions {
+
+core::Result<std::unique_ptr<SessionsModule>> SessionsModule::Open(
+    const std::filesystem::path& data_dir, SetupProvider setup, SessionsModuleOptions options) {
+  STATION_RETURN_IF_ERROR(options.accounts.Validate());
+  STATION_RETURN_IF_ERROR(options.service.Validate());
+  auto store = SqliteSessionStore::Open(SqliteSessionStore::DefaultPath(data_dir), options.store);
+  if (!store.ok()) return store.error();
+  std::unique_ptr<SessionsModule> module(new SessionsModule());
+  module->store_ = std::move(store).value();
+  module->accounts_ = std::make_unique<Accounts>(*module->store_, options.accounts);
+  module->service_ =
+      std::make_unique<SessionService>(*module->store_, std::move(setup), options.service);
+  spdlog::info("sessions: database {}", SqliteSessionStore::DefaultPath(data_dir).string());
+  return module;
+}
+
+void SessionsModule::Attach(server::StationServer& server) {
+  AddSessionRoutes(server.router(), *accounts_, *service_);
+  SessionService* service = service_.get();
+  server.AddPoseObserver([service](const core::PoseMessage& pose) { service->OnPose(pose); });
+  server.SetLiveMessageHandler(
+      [service](const core::BrowserMessage& message) { service->OnBrowserMessage(message); });
+  service_->SetEventListener(
+      [&server](const std::string& json_text) { server.BroadcastEvent(json_text); });
+}
+
+void SessionsModule::Detach() {
+  if (auto id = service_->Running()) {
+    if (auto stopped = service_->Stop(*id); !stopped.ok()) {
+      spdlog::error("sessions: stopping session {} at shutdown: {}", *id, stopped.error().message);
+    } else {
+      spdlog::info("sessions: session {} stopped at shutdown", *id);
+    }
+  }
+  service_->SetEventListener(nullptr);
+}
+
+}  // namespace station::sessions
