@@ -1,0 +1,295 @@
+// Dashboard "Live" page: one card per camera, session control, and the live
+// view with the current session's path traced over it.
+
+import { api } from './api.js';
+import { cameraIsStale } from './live.js';
+import { el, toast, fmtDuration, fmtNumber } from './ui.js';
+import { fluoroPanel } from './dash-common.js';
+import { metricsOf, stateOf } from './sessions.js';
+
+const TASKS = [
+  'Free navigation',
+  'Touch the fiducial beads in order',
+  'Reach the femoral head centre',
+  'Trace the acetabular rim',
+];
+
+function cameraCard(name) {
+  const f = (key, label) => el('div', { class: 'kv' }, el('span', { class: 'k' }, label), el('span', { class: 'v', 'data-k': key }, '–'));
+  const card = el('div', { class: 'card camera-card', 'data-camera': name },
+    el('div', { class: 'card-head' }, el('h3', {}, name), el('span', { class: 'badge', 'data-k': 'state' }, '–')),
+    el('div', { class: 'camera-body' },
+      el('div', { class: 'preview' }, el('img', { alt: `${name} preview`, class: 'hidden' }), el('span', { class: 'muted small preview-none' }, 'no preview')),
+      el('div', { class: 'kvs' },
+        f('fps', 'fps'), f('dropped', 'dropped frames'), f('markers', 'markers seen'),
+        f('offset', 'clock offset'), f('age', 'last frame'), f('calib', 'calibration'))));
+  return card;
+}
+
+function updateCameraCard(card, c, info) {
+  const set = (k, v, cls) => {
+    const n = card.querySelector(`[data-k="${k}"]`);
+    n.textContent = v;
+    if (cls !== undefined) n.className = `${n.classList.contains('badge') ? 'badge ' : 'v '}${cls}`;
+  };
+  const stale = cameraIsStale(c);
+  set('state', !c.connected ? 'disconnected' : stale ? 'stale' : 'ok', !c.connected ? 'bad' : stale ? 'warn' : 'ok');
+  card.dataset.state = !c.connected ? 'disconnected' : stale ? 'stale' : 'ok';
+  set('fps', fmtNumber(c.fps, 1));
+  set('dropped', String(c.dropped_frames ?? '–'), c.dropped_frames > 0 ? 'warn' : '');
+  const seen = c.markers_seen;
+  set('markers', seen === undefined ? '–' : `${seen} / 4`, seen >= 3 ? 'ok' : seen > 0 ? 'warn' : 'bad');
+  set('offset', Number.isFinite(c.clock_offset_us) ? `${(c.clock_offset_us / 1000).toFixed(2)} ms` : '–');
+  const age = c.last_frame_age_ms;
+  set('age', age === undefined || age < 0 ? 'never' : age < 1000 ? `${Math.round(age)} ms ago` : `${(age / 1000).toFixed(1)} s ago`);
+  const cardInfo = info?.calibration_card || info?.card || c.calibration_card || c.card;
+  const rms = info?.rms_px ?? c.rms_px;
+  if (cardInfo && typeof cardInfo === 'object') {
+    const cam = (cardInfo.cameras || []).find((x) => x.name === c.name);
+    const pass = cam ? cam.pass : cardInfo.pass;
+    const when = cardInfo.created_utc ? ` · ${cardInfo.created_utc.replace('T', ' ').replace('Z', ' UTC')}` : '';
+    set('calib', `${pass ? 'PASS' : 'FAIL'} · ${fmtNumber(cam?.rms_px ?? rms, 2)} px${when}`, pass ? 'ok' : 'bad');
+  } else if (Number.isFinite(rms)) {
+    set('calib', `${fmtNumber(rms, 2)} px rms`, rms <= 1 ? 'ok' : 'warn');
+    card.querySelector('[data-k="calib"]').title = `${info?.model || c.model || ''} calibration, reprojection RMS; no calibration card on this server`;
+  }
+  const preview = c.preview || info?.preview || c.preview_jpeg;
+  const url = c.preview_url || info?.preview_url;
+  const img = card.querySelector('.preview img');
+  const src = url ? `${url}${url.includes('?') ? '&' : '?'}t=${Date.now() >> 10}` : preview ? (String(preview).startsWith('data:') ? preview : `data:image/jpeg;base64,${preview}`) : null;
+  if (src) {
+    if (img.getAttribute('src') !== src) img.src = src;
+    img.classList.remove('hidden');
+    card.querySelector('.preview-none').classList.add('hidden');
+  }
+}
+
+export async function renderLive(app, ctx) {
+  let running = null;       // the running session object
+  let poll = null;          // its metrics poll timer
+  const camerasGrid = el('div', { class: 'camera-grid', id: 'cameras' });
+  const panel = fluoroPanel(ctx, { id: 'live-fluoro', keys: true });
+  const sessionBox = el('div', { class: 'card session-card', id: 'session-control' });
+  app.append(
+    el('section', { class: 'section live-grid' },
+      el('div', { class: 'live-left' }, sessionBox, el('h2', { class: 'cameras-title' }, 'Cameras'), camerasGrid),
+      el('div', { class: 'card live-card' }, el('div', { class: 'card-head' }, el('h3', {}, 'Live view'),
+        el('span', { class: 'muted small', id: 'live-tip' }, '–')), panel.root)));
+
+  // Cameras: the list (calibration) from REST, the status from `cameras` messages.
+  const cards = new Map();
+  let infos = new Map();
+  const showCameras = (list) => {
+    if (!list.length && !cards.size) {
+      camerasGrid.replaceChildren(el('div', { class: 'muted' }, 'No cameras in the calibration.'));
+      return;
+    }
+    for (const c of list) {
+      if (!cards.has(c.name)) {
+        const card = cameraCard(c.name);
+        cards.set(c.name, card);
+        if (cards.size === 1) camerasGrid.replaceChildren();
+        camerasGrid.append(card);
+      }
+      updateCameraCard(cards.get(c.name), c, infos.get(c.name));
+    }
+  };
+  const loadCameras = async () => {
+    try {
+      const list = await api('/api/cameras');
+      const arr = Array.isArray(list) ? list : list?.cameras || [];
+      infos = new Map(arr.map((c) => [c.name, c]));
+      showCameras(arr);
+    } catch (err) {
+      if (err.status !== 401 && !cards.size) camerasGrid.replaceChildren(el('div', { class: 'card error-card' }, err.message));
+    }
+  };
+  camerasGrid.append(el('div', { class: 'muted' }, 'Loading cameras…'));
+  await loadCameras();
+  const camTimer = setInterval(loadCameras, 5000);
+  const onCameras = (e) => showCameras(e.detail.cameras || []);
+  ctx.live.addEventListener('cameras', onCameras);
+  if (ctx.live.lastCameras) showCameras(ctx.live.lastCameras.cameras || []);
+
+  // Live view: the tool and the running session's path.
+  const path = { points: [], color: 'rgba(0, 190, 255, 0.95)', width: 2.5 };
+  panel.fluoro.paths = [path];
+  const onPose = (e) => {
+    const p = e.detail;
+    panel.fluoro.setPose(p.visible ? p : null);
+    $tip.textContent = p.visible ? `tip ${p.tip.map((x) => x.toFixed(1)).join(', ')} mm · rms ${fmtNumber(p.rms_mm, 2)} mm` : 'tool not seen by cameras';
+    $tip.classList.toggle('bad', !p.visible);
+    if (running && p.visible) {
+      path.points.push(p.tip);
+      if (path.points.length > 20000) path.points.splice(0, path.points.length - 20000);
+    }
+  };
+  const $tip = app.querySelector('#live-tip');
+  ctx.live.addEventListener('pose', onPose);
+
+  // Session control.
+  const renderControl = () => {
+    sessionBox.replaceChildren();
+    if (running) {
+      const m = metricsOf(running);
+      const started = m.started ? m.started / 1000 : Date.now();
+      const elapsed = el('div', { class: 'big-number', id: 'session-elapsed' }, fmtDuration((Date.now() - started) / 1000));
+      const shots = el('div', { class: 'big-number', id: 'session-shots' }, m.shots === null ? '–' : String(m.shots));
+      const stop = el('button', { class: 'btn btn-danger btn-big', id: 'stop-session' }, 'Stop session');
+      stop.addEventListener('click', () => stopSession(stop));
+      sessionBox.append(
+        el('div', { class: 'card-head' }, el('h3', {}, 'Session'), el('span', { class: 'badge bad rec-badge' }, '● recording')),
+        el('div', { class: 'session-who' }, el('div', { class: 'trainee', id: 'session-trainee' }, running.trainee || '–'),
+          el('div', { class: 'muted' }, `${running.task || ''}${running.mode ? ` · ${running.mode} mode` : ''}`)),
+        el('div', { class: 'session-numbers' },
+          el('div', {}, el('div', { class: 'tile-label' }, 'elapsed'), elapsed),
+          el('div', {}, el('div', { class: 'tile-label' }, 'shots'), shots)),
+        stop);
+      sessionBox.dataset.state = 'running';
+      sessionBox.dataset.sessionId = String(running.id);
+      const t = setInterval(() => { elapsed.textContent = fmtDuration((Date.now() - started) / 1000); }, 250);
+      ctx.cleanup.push(() => clearInterval(t));
+    } else {
+      const trainee = el('input', { type: 'text', id: 'trainee', name: 'trainee', placeholder: 'e.g. Dr A. Novak', list: 'trainee-names', required: true, autocomplete: 'off' });
+      const task = el('input', { type: 'text', id: 'task', name: 'task', list: 'task-names', value: TASKS[0] });
+      const mode = el('select', { id: 'mode', name: 'mode' }, el('option', { value: 'live' }, 'live – tool drawn continuously'), el('option', { value: 'realistic' }, 'realistic – shots with the pedal'));
+      const start = el('button', { class: 'btn btn-primary btn-big', type: 'submit', id: 'start-session' }, 'Start session');
+      const message = el('div', { class: 'form-message hidden', role: 'alert' });
+      const form = el('form', { class: 'session-form', id: 'session-form' },
+        el('label', {}, 'Trainee', trainee), el('label', {}, 'Task', task), el('label', {}, 'Mode', mode), message, start,
+        el('datalist', { id: 'trainee-names' }), el('datalist', { id: 'task-names' }, TASKS.map((t) => el('option', { value: t }))));
+      form.addEventListener('submit', (e) => { e.preventDefault(); startSession(form, start, message); });
+      sessionBox.append(el('div', { class: 'card-head' }, el('h3', {}, 'New session'), el('span', { class: 'badge' }, 'idle')), form);
+      sessionBox.dataset.state = 'idle';
+      delete sessionBox.dataset.sessionId;
+      fillTraineeNames(form.querySelector('#trainee-names'));
+    }
+  };
+
+  const fillTraineeNames = async (list) => {
+    try {
+      const all = await api('/api/sessions');
+      const names = [...new Set((Array.isArray(all) ? all : all?.sessions || []).map((s) => s.trainee).filter(Boolean))];
+      list.replaceChildren(...names.map((n) => el('option', { value: n })));
+    } catch { /* the list is a convenience */ }
+  };
+
+  const startSession = async (form, button, message) => {
+    const trainee = form.trainee.value.trim();
+    const task = form.task.value.trim();
+    const mode = form.mode.value;
+    if (!trainee) {
+      message.textContent = 'Type the trainee\'s name first.';
+      message.classList.remove('hidden');
+      form.trainee.focus();
+      return;
+    }
+    button.disabled = true;
+    button.textContent = 'Starting…';
+    try {
+      const created = await api('/api/sessions', { method: 'POST', body: { trainee, task, mode } });
+      const id = created?.id ?? created?.session?.id;
+      if (id === undefined) throw new Error('The server did not return a session id.');
+      const startedAnswer = await api(`/api/sessions/${encodeURIComponent(id)}/start`, { method: 'POST', body: {} });
+      running = { ...created, ...(startedAnswer && typeof startedAnswer === 'object' ? startedAnswer : {}), id, trainee, task, mode };
+      if (!metricsOf(running).started) running.started_us = Date.now() * 1000;
+      path.points = [];
+      toast(`Recording ${trainee}: ${task}`, 'ok');
+      renderControl();
+      startPolling();
+    } catch (err) {
+      message.textContent = `Could not start the session. ${err.message}`;
+      message.classList.remove('hidden');
+      button.disabled = false;
+      button.textContent = 'Start session';
+    }
+  };
+
+  const stopSession = async (button) => {
+    if (!running) return;
+    button.disabled = true;
+    button.textContent = 'Stopping…';
+    const id = running.id;
+    try {
+      const answer = await api(`/api/sessions/${encodeURIComponent(id)}/stop`, { method: 'POST', body: {} });
+      let done = answer && typeof answer === 'object' && answer.id !== undefined ? answer : null;
+      if (!done) { try { done = await api(`/api/sessions/${encodeURIComponent(id)}`); } catch { done = null; } }
+      const m = metricsOf(done || {});
+      const who = running.trainee;
+      running = null;
+      stopPolling();
+      renderControl();
+      const t = toast(el('span', {}, `Session of ${who} saved`,
+        m.pathLength !== null ? ` · path ${fmtNumber(m.pathLength, 0)} mm` : '',
+        m.duration !== null ? ` · ${fmtDuration(m.duration)}` : '', ' · ',
+        el('a', { href: `#/session/${encodeURIComponent(id)}` }, 'review')), 'ok', 8000);
+      t.dataset.sessionId = String(id);
+    } catch (err) {
+      toast(`Could not stop the session: ${err.message}`, 'error');
+      button.disabled = false;
+      button.textContent = 'Stop session';
+    }
+  };
+
+  const startPolling = () => {
+    stopPolling();
+    poll = setInterval(async () => {
+      if (!running) return;
+      try {
+        const s = await api(`/api/sessions/${encodeURIComponent(running.id)}`);
+        if (s && stateOf(s) === 'stopped') {
+          running = null; stopPolling(); renderControl();
+          toast('The session was stopped elsewhere.', 'info');
+          return;
+        }
+        const shots = metricsOf(s).shots;
+        const node = sessionBox.querySelector('#session-shots');
+        if (node && shots !== null) node.textContent = String(shots);
+      } catch { /* keep the last numbers */ }
+    }, 1000);
+  };
+  const stopPolling = () => { if (poll) clearInterval(poll); poll = null; };
+
+  // Session events from other dashboards / the server.
+  const onSession = async (e) => {
+    const m = e.detail;
+    const what = String(m.event || m.state || m.status || '').toLowerCase();
+    if (/stop|end/.test(what) && running && String(m.id ?? running.id) === String(running.id)) {
+      running = null; stopPolling(); renderControl();
+    }
+  };
+  ctx.live.addEventListener('session', onSession);
+
+  // A session already running (started before this page opened)?
+  try {
+    const all = await api('/api/sessions');
+    const list = Array.isArray(all) ? all : all?.sessions || [];
+    running = list.find((s) => stateOf(s) === 'running') || null;
+    if (running) {
+      try {
+        const samples = await api(`/api/sessions/${encodeURIComponent(running.id)}/path`);
+        path.points = (Array.isArray(samples) ? samples : samples?.samples || []).map((r) => r.tip).filter(Array.isArray);
+      } catch { /* the live trace starts now */ }
+      startPolling();
+    }
+  } catch (err) {
+    if (err.status === 401) throw err;
+    toast(`Sessions unavailable: ${err.message}`, 'error');
+  }
+  renderControl();
+
+  const onKey = (e) => {
+    if (e.target && /INPUT|TEXTAREA|SELECT/.test(e.target.tagName)) return;
+    if ((e.key === 'n' || e.key === 'N') && !running) { e.preventDefault(); sessionBox.querySelector('#trainee')?.focus(); }
+  };
+  document.addEventListener('keydown', onKey);
+
+  ctx.cleanup.push(() => {
+    clearInterval(camTimer);
+    stopPolling();
+    ctx.live.removeEventListener('cameras', onCameras);
+    ctx.live.removeEventListener('pose', onPose);
+    ctx.live.removeEventListener('session', onSession);
+    document.removeEventListener('keydown', onKey);
+  });
+}

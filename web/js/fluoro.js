@@ -1,0 +1,185 @@
+// A virtual fluoroscopy monitor on a canvas: the view's image, the tool drawn
+// with the view's P (shaft as a dark line of the instrument's projected
+// width, tip marked) and optional traced paths. Used by the trainee view,
+// the dashboard's live panel and the session review.
+//
+// The canvas has the image's resolution, so a pixel (u, v) of P (OpenCV:
+// origin at the centre of the top-left pixel) is canvas point (u + 0.5, v + 0.5).
+// After each draw the canvas carries data-tip-px="u,v" (pixels of P, not
+// canvas points) and data-tip-t-us (the pose drawn) for tests and tools.
+
+import { project, toolInWorld, shaftWidthPx, add, scale, sub } from './geometry.js';
+
+export class FluoroView {
+  constructor(canvas) {
+    this.canvas = canvas;
+    this.ctx = canvas.getContext('2d');
+    this.view = null;
+    this.image = null;        // HTMLImageElement once loaded
+    this.imageOk = false;
+    this.pose = null;         // pose to draw (null: none)
+    this.showImage = true;    // false: dark screen (realistic mode before a shot)
+    this.paths = [];          // [{points: [[x,y,z],...], color, width}]
+    this.extraMarks = [];     // [{x:[x,y,z], color, label}]
+    this._loadToken = 0;
+    this._frame = 0;
+  }
+
+  /** Selects a view (an entry of GET /api/views); resolves when its image is loaded or failed. */
+  setView(view) {
+    this.view = view;
+    const w = Math.max(1, Math.round(view?.width || 512));
+    const h = Math.max(1, Math.round(view?.height || 512));
+    if (this.canvas.width !== w || this.canvas.height !== h) {
+      this.canvas.width = w;
+      this.canvas.height = h;
+    }
+    this.canvas.dataset.view = view ? view.id : '';
+    this.imageOk = false;
+    const token = ++this._loadToken;
+    this.requestDraw();
+    if (!view) return Promise.resolve(false);
+    return new Promise((resolve) => {
+      const img = new Image();
+      img.decoding = 'async';
+      img.onload = () => {
+        if (token !== this._loadToken) return resolve(false);
+        this.image = img;
+        this.imageOk = true;
+        this.canvas.dataset.imageLoaded = view.id;
+        this.requestDraw();
+        resolve(true);
+      };
+      img.onerror = () => {
+        if (token !== this._loadToken) return resolve(false);
+        this.image = null;
+        this.canvas.dataset.imageLoaded = '';
+        this.requestDraw();
+        resolve(false);
+      };
+      img.src = `/api/views/${encodeURIComponent(view.id)}/image.jpg`;
+    });
+  }
+
+  setPose(pose) {
+    this.pose = pose;
+    this.requestDraw();
+  }
+
+  requestDraw() {
+    if (this._frame) return;
+    this._frame = requestAnimationFrame(() => {
+      this._frame = 0;
+      this.draw();
+    });
+  }
+
+  /** Pixel of a world point in the current view (null when none or behind the source). */
+  pixelOf(x) {
+    return this.view?.P ? project(this.view.P, x) : null;
+  }
+
+  draw() {
+    const { ctx, canvas } = this;
+    const W = canvas.width, H = canvas.height;
+    ctx.save();
+    ctx.setTransform(1, 0, 0, 1, 0, 0);
+    ctx.fillStyle = '#000';
+    ctx.fillRect(0, 0, W, H);
+    if (this.showImage) {
+      if (this.imageOk && this.image) {
+        ctx.drawImage(this.image, 0, 0, W, H);
+      } else {
+        // No image (yet): a neutral fluoro grey so the tool still reads.
+        ctx.fillStyle = '#9a9a9a';
+        ctx.fillRect(0, 0, W, H);
+      }
+    }
+    // Canvas point of pixel (u, v): (u + 0.5, v + 0.5).
+    ctx.translate(0.5, 0.5);
+    const P = this.view?.P;
+    if (P && this.showImage) {
+      for (const path of this.paths) this._drawPath(P, path);
+      for (const m of this.extraMarks) this._drawMark(P, m);
+    }
+    let tipPx = null;
+    if (P && this.showImage && this.pose) tipPx = this._drawTool(P, this.pose);
+    ctx.restore();
+    if (tipPx) {
+      canvas.dataset.tipPx = `${tipPx[0].toFixed(2)},${tipPx[1].toFixed(2)}`;
+      canvas.dataset.tipTUs = String(this.pose.t_us ?? '');
+    } else {
+      delete canvas.dataset.tipPx;
+      delete canvas.dataset.tipTUs;
+    }
+  }
+
+  _drawTool(P, pose) {
+    const tool = toolInWorld(pose);
+    if (!tool) return null;
+    const tip = project(P, tool.tip);
+    if (!tip) return null;
+    const { ctx } = this;
+    const scalePx = this.canvas.width / 512;
+    if (tool.end) {
+      // Extend the shaft beyond marker 1: a real instrument leaves the field.
+      const far = add(tool.tip, scale(sub(tool.end, tool.tip), 2.5));
+      const end = project(P, far) || project(P, tool.end);
+      if (end) {
+        const width = Math.max(2, shaftWidthPx(P, tool.tip, tool.axis));
+        ctx.lineCap = 'round';
+        // Metal is radio-opaque: near-black core with a soft darker halo.
+        ctx.strokeStyle = 'rgba(0,0,0,0.35)';
+        ctx.lineWidth = width + 2 * scalePx;
+        ctx.beginPath(); ctx.moveTo(tip[0], tip[1]); ctx.lineTo(end[0], end[1]); ctx.stroke();
+        ctx.strokeStyle = '#0b0b0b';
+        ctx.lineWidth = width;
+        ctx.beginPath(); ctx.moveTo(tip[0], tip[1]); ctx.lineTo(end[0], end[1]); ctx.stroke();
+      }
+    }
+    // Tip mark: a thin bright ring around a dark dot.
+    const r = Math.max(4, 7 * scalePx);
+    ctx.fillStyle = '#050505';
+    ctx.beginPath(); ctx.arc(tip[0], tip[1], Math.max(2, 2.5 * scalePx), 0, 2 * Math.PI); ctx.fill();
+    ctx.strokeStyle = '#ffb020';
+    ctx.lineWidth = Math.max(1.5, 2 * scalePx);
+    ctx.beginPath(); ctx.arc(tip[0], tip[1], r, 0, 2 * Math.PI); ctx.stroke();
+    return tip;
+  }
+
+  _drawPath(P, path) {
+    const { ctx } = this;
+    const pts = path.points;
+    if (!pts || pts.length < 2) return;
+    ctx.strokeStyle = path.color || 'rgba(0, 200, 255, 0.9)';
+    ctx.lineWidth = (path.width || 2) * (this.canvas.width / 512);
+    ctx.lineJoin = 'round';
+    ctx.lineCap = 'round';
+    ctx.beginPath();
+    let pen = false;
+    for (const x of pts) {
+      const p = x ? project(P, x) : null;
+      if (!p) { pen = false; continue; }
+      if (pen) ctx.lineTo(p[0], p[1]); else ctx.moveTo(p[0], p[1]);
+      pen = true;
+    }
+    ctx.stroke();
+  }
+
+  _drawMark(P, m) {
+    const p = project(P, m.x);
+    if (!p) return;
+    const { ctx } = this;
+    const s = this.canvas.width / 512;
+    ctx.fillStyle = m.color || '#ff4d4d';
+    ctx.beginPath(); ctx.arc(p[0], p[1], (m.radius || 5) * s, 0, 2 * Math.PI); ctx.fill();
+    if (m.label) {
+      ctx.font = `${Math.round(14 * s)}px system-ui, sans-serif`;
+      ctx.fillStyle = '#fff';
+      ctx.strokeStyle = '#000';
+      ctx.lineWidth = 3 * s;
+      ctx.strokeText(m.label, p[0] + 8 * s, p[1] - 8 * s);
+      ctx.fillText(m.label, p[0] + 8 * s, p[1] - 8 * s);
+    }
+  }
+}

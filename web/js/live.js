@@ -1,0 +1,112 @@
+// The /ws/live connection (spec section 2): reconnects by itself, hands
+// pose / cameras / session messages to listeners and keeps the small
+// statistics the status strip shows (pose rate, latency, last pose age).
+
+export class LiveSocket extends EventTarget {
+  constructor(url = LiveSocket.defaultUrl()) {
+    super();
+    this.url = url;
+    this.ws = null;
+    this.connected = false;
+    this.lastPose = null;          // last pose message (any visibility)
+    this.lastPoseAt = 0;           // performance.now() of its arrival
+    this.lastVisiblePose = null;
+    this.lastCameras = null;
+    this.lastCamerasAt = 0;
+    this.retryMs = 500;
+    this._poseTimes = [];          // arrival times over the last second
+    this._closedByUs = false;
+    this._pending = [];            // messages to send once connected
+  }
+
+  static defaultUrl() {
+    const proto = location.protocol === 'https:' ? 'wss' : 'ws';
+    return `${proto}://${location.host}/ws/live`;
+  }
+
+  start() {
+    this._closedByUs = false;
+    this._open();
+    return this;
+  }
+
+  stop() {
+    this._closedByUs = true;
+    if (this.ws) this.ws.close();
+  }
+
+  /** Sends a browser message ({type:"view"|"shot", ...}); queued while reconnecting. */
+  send(message) {
+    const text = JSON.stringify(message);
+    if (this.ws && this.ws.readyState === WebSocket.OPEN) this.ws.send(text);
+    else {
+      this._pending.push(text);
+      if (this._pending.length > 16) this._pending.shift();
+    }
+  }
+
+  /** Poses per second over the last second. */
+  poseRate(now = performance.now()) {
+    while (this._poseTimes.length && now - this._poseTimes[0] > 1000) this._poseTimes.shift();
+    return this._poseTimes.length;
+  }
+
+  _open() {
+    let ws;
+    try {
+      ws = new WebSocket(this.url);
+    } catch (e) {
+      this._scheduleRetry();
+      return;
+    }
+    this.ws = ws;
+    ws.onopen = () => {
+      this.connected = true;
+      this.retryMs = 500;
+      for (const text of this._pending.splice(0)) ws.send(text);
+      this.dispatchEvent(new CustomEvent('open'));
+    };
+    ws.onclose = () => {
+      const was = this.connected;
+      this.connected = false;
+      if (this.ws === ws) this.ws = null;
+      if (was) this.dispatchEvent(new CustomEvent('close'));
+      if (!this._closedByUs) this._scheduleRetry();
+    };
+    ws.onerror = () => { /* onclose follows and reconnects */ };
+    ws.onmessage = (event) => {
+      let m;
+      try {
+        m = JSON.parse(event.data);
+      } catch {
+        return;
+      }
+      const now = performance.now();
+      if (m.type === 'pose') {
+        this.lastPose = m;
+        this.lastPoseAt = now;
+        if (m.visible) this.lastVisiblePose = m;
+        this._poseTimes.push(now);
+        if (this._poseTimes.length > 2000) this._poseTimes.shift();
+      } else if (m.type === 'cameras') {
+        this.lastCameras = m;
+        this.lastCamerasAt = now;
+      }
+      this.dispatchEvent(new CustomEvent(m.type, { detail: m }));
+      this.dispatchEvent(new CustomEvent('message', { detail: m }));
+    };
+  }
+
+  _scheduleRetry() {
+    const delay = this.retryMs;
+    this.retryMs = Math.min(this.retryMs * 2, 4000);
+    setTimeout(() => { if (!this._closedByUs) this._open(); }, delay);
+  }
+}
+
+/** Whether a camera in a `cameras` message is stale (disconnected or no frame for 1 s). */
+export function cameraIsStale(c) {
+  if (!c.connected) return true;
+  const age = c.last_frame_age_ms;
+  return typeof age === 'number' && (age < 0 || age > 1000);
+}
