@@ -1,0 +1,84 @@
+// Unit tests of the web app's pure modules (no server, no browser):
+// projection with P, quaternion rotation, the X-ray source of P, DICOM angle
+// readout and orientation letters, tip speed from a path.
+
+import { test } from 'node:test';
+import assert from 'node:assert/strict';
+import { project, rotate, sourceOf, toolInWorld, shaftWidthPx, angleReadout, orientationLetters } from '../../web/js/geometry.js';
+import { pathSeries, indexAt, metricsOf, stateOf } from '../../web/js/sessions.js';
+
+const near = (a, b, tol = 1e-9, what = '') => assert.ok(Math.abs(a - b) <= tol, `${what} ${a} != ${b}`);
+
+// A pinhole P = K [R | t] with a known centre.
+function pinhole(f, cx, cy, R, centre) {
+  const t = R.map((r) => -(r[0] * centre[0] + r[1] * centre[1] + r[2] * centre[2]));
+  const K = [[f, 0, cx], [0, f, cy], [0, 0, 1]];
+  return K.map((k) => [0, 1, 2, 3].map((j) => k.reduce((s, kv, i) => s + kv * (j < 3 ? R[i][j] : t[i]), 0)));
+}
+
+test('project: dehomogenised P·[x,1]; principal point for the optical axis; null behind', () => {
+  const P = pinhole(1000, 255.5, 255.5, [[1, 0, 0], [0, 1, 0], [0, 0, 1]], [10, 20, -500]);
+  const p = project(P, [10, 20, 0]);
+  near(p[0], 255.5); near(p[1], 255.5);
+  const q = project(P, [20, 20, 0]);
+  near(q[0], 255.5 + 1000 * 10 / 500, 1e-9, 'u');
+  assert.equal(project(P, [10, 20, -600]), null);
+});
+
+test('sourceOf recovers the camera centre of P', () => {
+  const c = Math.cos(0.3), s = Math.sin(0.3);
+  const P = pinhole(1200, 300, 200, [[c, 0, s], [0, 1, 0], [-s, 0, c]], [12, -34, 56]);
+  const src = sourceOf(P);
+  near(src[0], 12, 1e-6); near(src[1], -34, 1e-6); near(src[2], 56, 1e-6);
+});
+
+test('rotate: quaternion [w,x,y,z] rotation, 90 degrees about z maps x to y', () => {
+  const h = Math.SQRT1_2;
+  const v = rotate([h, 0, 0, h], [1, 0, 0]);
+  near(v[0], 0, 1e-12); near(v[1], 1, 1e-12); near(v[2], 0, 1e-12);
+});
+
+test('toolInWorld: the shaft runs from the tip towards marker 1', () => {
+  const tool = toolInWorld({ visible: true, tip: [1, 2, 3], rotation: [1, 0, 0, 0] });
+  assert.deepEqual(tool.tip, [1, 2, 3]);
+  near(tool.end[1], 2 + 126.617, 1e-9); near(tool.end[2], 3 + 16.553, 1e-9);
+  assert.equal(toolInWorld({ visible: false }), null);
+});
+
+test('shaftWidthPx: a 4 mm shaft 500 mm from a f=1000 px camera is 8 px wide', () => {
+  const P = pinhole(1000, 255.5, 255.5, [[1, 0, 0], [0, 1, 0], [0, 0, 1]], [0, 0, -500]);
+  near(shaftWidthPx(P, [0, 0, 0], [0, 1, 0], 4), 8, 1e-6);
+});
+
+test('angle readout in DICOM terms', () => {
+  assert.equal(angleReadout({ orbital: 30, angular: 10 }), 'LAO 30°  CRA 10°');
+  assert.equal(angleReadout({ orbital: -45, angular: -20 }), 'RAO 45°  CAU 20°');
+  assert.equal(angleReadout({ orbital: 0, angular: 0 }), 'LAO 0°  CRA 0°');
+});
+
+test('orientation letters: AP has R on the left and H at the top; lateral (LAO 90) A on the left', () => {
+  assert.deepEqual(orientationLetters({ orbital: 0, angular: 0 }), { left: 'R', right: 'L', top: 'H', bottom: 'F' });
+  const lat = orientationLetters({ orbital: 90, angular: 0 });
+  assert.equal(lat.left, 'A'); assert.equal(lat.right, 'P'); assert.equal(lat.top, 'H');
+  const lao45 = orientationLetters({ orbital: 45, angular: 0 });
+  assert.equal(lao45.left, 'RA'); assert.equal(lao45.right, 'LP');
+});
+
+test('pathSeries: speed of a straight line at 100 mm/s', () => {
+  const samples = Array.from({ length: 60 }, (_, i) => ({ t_us: 1e15 + i * 10000, tip: [i, 0, 0], rotation: [1, 0, 0, 0] }));
+  const s = pathSeries(samples.reverse());
+  assert.equal(s.t.length, 60);
+  near(s.t[59], 0.59, 1e-9);
+  for (const v of s.speed) near(v, 100, 1e-6, 'speed');
+  assert.equal(indexAt(s.t, 0.255), 25);
+  assert.equal(indexAt(s.t, -1), 0);
+  assert.equal(indexAt(s.t, 99), 59);
+});
+
+test('metricsOf reads metrics at the top level or under "metrics"', () => {
+  const m = metricsOf({ id: 1, metrics: { duration_s: 12.5, path_length_mm: 340, shots: 4 }, exposure_s: 2 });
+  assert.equal(m.duration, 12.5); assert.equal(m.pathLength, 340); assert.equal(m.shots, 4); assert.equal(m.exposure, 2);
+  assert.equal(metricsOf({ started_us: 1e6, stopped_us: 4e6 }).duration, 3);
+  assert.equal(stateOf({ state: 'recording' }), 'running');
+  assert.equal(stateOf({ started_us: 1, stopped_us: 2 }), 'stopped');
+});

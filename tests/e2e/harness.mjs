@@ -1,0 +1,219 @@
+// Test harness for the browser tests: starts the real station-server on a
+// free port with a temporary --data folder and a test instructor, two
+// simulated pi-agents (sim: sources) feeding it, and headless Debian
+// Chromium driven by playwright-core. Logs and screenshots go to artifacts/.
+
+import { spawn, spawnSync } from 'node:child_process';
+import fs from 'node:fs';
+import net from 'node:net';
+import os from 'node:os';
+import path from 'node:path';
+import { fileURLToPath } from 'node:url';
+import { chromium } from 'playwright-core';
+
+const here = path.dirname(fileURLToPath(import.meta.url));
+export const repoRoot = path.resolve(here, '..', '..');
+export const artifactsDir = path.join(here, 'artifacts');
+fs.mkdirSync(artifactsDir, { recursive: true });
+
+export const INSTRUCTOR = { user: 'e2e-instructor', password: 'correct horse battery staple' };
+const AGENT_TOKEN = 'e2e-agent-token-0123456789abcdef';
+
+export const CHROMIUM = process.env.CHROMIUM || '/usr/bin/chromium';
+const CHROMIUM_ARGS = ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run',
+  '--disable-background-networking', '--disable-component-update', '--disable-sync'];
+
+/** Folder of station-server and pi-agent: env STATION_BINARY_DIR (ctest sets it), else build/dev/bin. */
+export function binaryDir() {
+  return process.env.STATION_BINARY_DIR || path.join(repoRoot, 'build', 'dev', 'bin');
+}
+
+export function binary(name) {
+  const p = path.join(binaryDir(), name);
+  if (!fs.existsSync(p)) {
+    throw new Error(`${name} not found in ${binaryDir()}: build it first (cmake --build --preset dev) or set STATION_BINARY_DIR`);
+  }
+  return p;
+}
+
+export function freePort() {
+  return new Promise((resolve, reject) => {
+    const s = net.createServer();
+    s.unref();
+    s.on('error', reject);
+    s.listen(0, '127.0.0.1', () => {
+      const { port } = s.address();
+      s.close(() => resolve(port));
+    });
+  });
+}
+
+export const sleep = (ms) => new Promise((r) => setTimeout(r, ms));
+
+async function waitFor(fn, { timeoutMs = 20000, intervalMs = 100, what = 'condition' } = {}) {
+  const end = Date.now() + timeoutMs;
+  let lastErr;
+  while (Date.now() < end) {
+    try {
+      const v = await fn();
+      if (v) return v;
+    } catch (e) {
+      lastErr = e;
+    }
+    await sleep(intervalMs);
+  }
+  throw new Error(`timed out after ${timeoutMs} ms waiting for ${what}${lastErr ? `: ${lastErr.message}` : ''}`);
+}
+
+function logStream(name) {
+  return fs.createWriteStream(path.join(artifactsDir, `${name}.log`), { flags: 'w' });
+}
+
+function startProcess(name, cmd, args, env = {}) {
+  const log = logStream(name);
+  log.write(`$ ${cmd} ${args.join(' ')}\n`);
+  const child = spawn(cmd, args, { env: { ...process.env, ...env }, stdio: ['ignore', 'pipe', 'pipe'] });
+  child.stdout.pipe(log, { end: false });
+  child.stderr.pipe(log, { end: false });
+  child.exited = new Promise((resolve) => child.on('exit', (code, signal) => { log.write(`\n[exit ${code ?? signal}]\n`); resolve(code ?? signal); }));
+  child.logPath = log.path;
+  return child;
+}
+
+async function stopProcess(child, timeoutMs = 5000) {
+  if (!child || child.exitCode !== null || child.signalCode !== null) return;
+  child.kill('SIGTERM');
+  const done = await Promise.race([child.exited.then(() => true), sleep(timeoutMs).then(() => false)]);
+  if (!done) {
+    child.kill('SIGKILL');
+    await child.exited;
+  }
+}
+
+function tail(file, n = 30) {
+  try {
+    return fs.readFileSync(file, 'utf8').split('\n').slice(-n).join('\n');
+  } catch {
+    return '';
+  }
+}
+
+/**
+ * A running station: server + agents. `name` prefixes the log files.
+ * Options: agents (default true).
+ */
+export class Station {
+  constructor(name) {
+    this.name = name;
+    this.agents = [];
+  }
+
+  async start({ agents = true } = {}) {
+    this.port = await freePort();
+    this.base = `http://127.0.0.1:${this.port}`;
+    this.dataDir = fs.mkdtempSync(path.join(os.tmpdir(), 'station-e2e-'));
+    this.calibration = path.join(here, 'fixtures', 'calibration.json');
+    const server = binary('station-server');
+
+    // A test instructor: `station-server user add NAME --data DIR`, password on stdin.
+    const add = spawnSync(server, ['user', 'add', INSTRUCTOR.user, '--data', this.dataDir], { input: `${INSTRUCTOR.password}\n`, encoding: 'utf8' });
+    fs.writeFileSync(path.join(artifactsDir, `${this.name}-user-add.log`), `${add.stdout}\n${add.stderr}\n[exit ${add.status}]\n`);
+    this.userAdded = add.status === 0;
+
+    this.server = startProcess(`${this.name}-server`, server, [
+      '--port', String(this.port), '--bind', '127.0.0.1', '--data', this.dataDir,
+      '--calibration', this.calibration, '--web', path.join(repoRoot, 'web'), '--agent-token', AGENT_TOKEN,
+    ], { STATION_SOURCE_DIR: repoRoot });
+    await waitFor(async () => {
+      if (this.server.exitCode !== null) throw new Error(`station-server exited:\n${tail(this.server.logPath)}`);
+      const r = await fetch(`${this.base}/api/health`);
+      return r.ok;
+    }, { timeoutMs: 60000, what: `station-server on port ${this.port} (log ${this.server.logPath})` });
+    if (agents) await this.startAgents();
+    return this;
+  }
+
+  async startAgents() {
+    const agent = binary('pi-agent');
+    const help = spawnSync(agent, ['--help'], { encoding: 'utf8' });
+    const helpText = `${help.stdout}${help.stderr}`;
+    const tokenFlag = ['--agent-token', '--token'].find((f) => helpText.includes(f));
+    for (const camera of ['left', 'right']) {
+      const args = ['--server', `ws://127.0.0.1:${this.port}`, '--camera', camera,
+        '--source', `sim:calibration=${this.calibration},camera=${camera},path=figure8,fps=30`];
+      if (tokenFlag) args.push(tokenFlag, AGENT_TOKEN);
+      this.agents.push(startProcess(`${this.name}-agent-${camera}`, agent, args, { STATION_AGENT_TOKEN: AGENT_TOKEN }));
+    }
+  }
+
+  async stopAgents() {
+    await Promise.all(this.agents.map((a) => stopProcess(a)));
+    this.agents = [];
+  }
+
+  /** Resolves once /ws/live carries visible poses. */
+  async waitForVisiblePoses(timeoutMs = 45000) {
+    const client = this.liveClient();
+    try {
+      await waitFor(() => client.poses.some((p) => p.visible), { timeoutMs, what: `visible poses on /ws/live (agent logs: ${this.agents.map((a) => a.logPath).join(', ')})` });
+    } finally {
+      client.close();
+    }
+  }
+
+  async stop() {
+    await this.stopAgents();
+    await stopProcess(this.server);
+    fs.rmSync(this.dataDir, { recursive: true, force: true });
+  }
+
+  async json(pathname, options = {}) {
+    const r = await fetch(`${this.base}${pathname}`, options);
+    const text = await r.text();
+    let body = null;
+    try { body = text ? JSON.parse(text) : null; } catch { body = text; }
+    return { status: r.status, body, headers: r.headers };
+  }
+
+  /** Our own /ws/live client (independent of the page's): keeps every pose by t_us. */
+  liveClient() {
+    const ws = new WebSocket(`ws://127.0.0.1:${this.port}/ws/live`);
+    const client = { poses: [], byTime: new Map(), cameras: null, ws, close: () => ws.close() };
+    ws.onmessage = (e) => {
+      const m = JSON.parse(e.data);
+      if (m.type === 'pose') {
+        client.poses.push(m);
+        client.byTime.set(String(m.t_us), m);
+        if (client.poses.length > 5000) client.byTime.delete(String(client.poses.shift().t_us));
+      } else if (m.type === 'cameras') client.cameras = m;
+    };
+    return client;
+  }
+}
+
+/** Headless Chromium with a fresh profile; returns {browser (context), page, close}. */
+export async function launchBrowser({ width = 1920, height = 1080 } = {}) {
+  const profile = fs.mkdtempSync(path.join(os.tmpdir(), 'station-e2e-chromium-'));
+  const context = await chromium.launchPersistentContext(profile, {
+    executablePath: CHROMIUM, headless: true, args: CHROMIUM_ARGS,
+    viewport: { width, height }, acceptDownloads: true,
+  });
+  const page = context.pages()[0] || await context.newPage();
+  const errors = [];
+  page.on('pageerror', (e) => errors.push(e.message));
+  return {
+    context, page, errors,
+    async close() {
+      await context.close();
+      fs.rmSync(profile, { recursive: true, force: true });
+    },
+  };
+}
+
+export async function screenshot(page, name) {
+  const file = path.join(artifactsDir, `${name}.png`);
+  await page.screenshot({ path: file });
+  return file;
+}
+
+export { waitFor };
