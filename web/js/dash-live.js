@@ -53,7 +53,7 @@ function updateCameraCard(card, c, info) {
     set('calib', `${fmtNumber(rms, 2)} px rms`, rms <= 1 ? 'ok' : 'warn');
     card.querySelector('[data-k="calib"]').title = `${info?.model || c.model || ''} calibration, reprojection RMS; no calibration card on this server`;
   }
-  const preview = c.preview || info?.preview || c.preview_jpeg;
+  const preview = c.preview || info?.preview || c.preview_jpeg || c.preview_jpeg_base64 || c.jpeg_base64 || info?.preview_jpeg_base64;
   const url = c.preview_url || info?.preview_url;
   const img = card.querySelector('.preview img');
   const src = url ? `${url}${url.includes('?') ? '&' : '?'}t=${Date.now() >> 10}` : preview ? (String(preview).startsWith('data:') ? preview : `data:image/jpeg;base64,${preview}`) : null;
@@ -109,6 +109,18 @@ export async function renderLive(app, ctx) {
   const camTimer = setInterval(loadCameras, 5000);
   const onCameras = (e) => showCameras(e.detail.cameras || []);
   ctx.live.addEventListener('cameras', onCameras);
+  // Agent previews relayed by the server: {"type":"preview","camera","jpeg_base64",...}.
+  const onPreview = (e) => {
+    const m = e.detail;
+    const card = cards.get(m.camera);
+    const b64 = m.jpeg_base64 || m.preview;
+    if (!card || !b64) return;
+    const img = card.querySelector('.preview img');
+    img.src = String(b64).startsWith('data:') ? b64 : `data:image/jpeg;base64,${b64}`;
+    img.classList.remove('hidden');
+    card.querySelector('.preview-none').classList.add('hidden');
+  };
+  ctx.live.addEventListener('preview', onPreview);
   if (ctx.live.lastCameras) showCameras(ctx.live.lastCameras.cameras || []);
 
   // Live view: the tool and the running session's path.
@@ -288,6 +300,7 @@ export async function renderLive(app, ctx) {
     clearInterval(camTimer);
     stopPolling();
     ctx.live.removeEventListener('cameras', onCameras);
+    ctx.live.removeEventListener('preview', onPreview);
     ctx.live.removeEventListener('pose', onPose);
     ctx.live.removeEventListener('session', onSession);
     document.removeEventListener('keydown', onKey);
