@@ -248,10 +248,10 @@ export async function renderCompare(app, ctx, idA, idB) {
     ['Exposure', 'exposure', (v) => fmtNumber(v, 1, 's'), true],
     ['Tool visible', 'visible', (v) => fmtDuration(v), false],
   ];
-  const label = (s, m) => `${fmtTime(m.started || m.created)} · ${s.task || ''}`;
+  const label = (s, m, name) => el('span', {}, el('b', {}, name), el('br'), el('span', { class: 'muted small' }, `${fmtTime(m.started || m.created)} · ${s.task || ''}`));
   const table = el('table', { class: 'table compare-table', id: 'compare-table' },
-    el('thead', {}, el('tr', {}, el('th', {}, ''), el('th', { class: 'num' }, el('span', { class: 'swatch', style: `background:${colors[0]}` }), label(a.session, ma)),
-      el('th', { class: 'num' }, el('span', { class: 'swatch', style: `background:${colors[1]}` }), label(b.session, mb)), el('th', { class: 'num' }, 'change'))),
+    el('thead', {}, el('tr', {}, el('th', {}, ''), el('th', { class: 'num' }, el('span', { class: 'swatch', style: `background:${colors[0]}` }), label(a.session, ma, `Session ${a.session.id}`)),
+      el('th', { class: 'num' }, el('span', { class: 'swatch', style: `background:${colors[1]}` }), label(b.session, mb, `Session ${b.session.id}`)), el('th', { class: 'num' }, 'change'))),
     el('tbody', {}, rowsDef.map(([name, key, fmt, lowerIsBetter]) => {
       const va = ma[key], vb = mb[key];
       let change = '–', cls = '';
