@@ -10,6 +10,7 @@ import os from 'node:os';
 import path from 'node:path';
 import { fileURLToPath } from 'node:url';
 import { chromium } from 'playwright-core';
+import { startScriptedAgents } from './scripted-agent.mjs';
 
 const here = path.dirname(fileURLToPath(import.meta.url));
 export const repoRoot = path.resolve(here, '..', '..');
@@ -134,6 +135,10 @@ export class Station {
   }
 
   async startAgents() {
+    if (process.env.STATION_E2E_AGENT === 'scripted') {
+      this.scripted = startScriptedAgents({ port: this.port, token: AGENT_TOKEN, calibrationPath: this.calibration });
+      return;
+    }
     const agent = binary('pi-agent');
     const help = spawnSync(agent, ['--help'], { encoding: 'utf8' });
     const helpText = `${help.stdout}${help.stderr}`;
@@ -147,6 +152,8 @@ export class Station {
   }
 
   async stopAgents() {
+    this.scripted?.stop();
+    this.scripted = null;
     await Promise.all(this.agents.map((a) => stopProcess(a)));
     this.agents = [];
   }
@@ -155,7 +162,7 @@ export class Station {
   async waitForVisiblePoses(timeoutMs = 45000) {
     const client = this.liveClient();
     try {
-      await waitFor(() => client.poses.some((p) => p.visible), { timeoutMs, what: `visible poses on /ws/live (agent logs: ${this.agents.map((a) => a.logPath).join(', ')})` });
+      await waitFor(() => client.poses.some((p) => p.visible), { timeoutMs, what: `visible poses on /ws/live (${client.poses.length} poses seen, none visible; agent logs: ${this.agents.map((a) => a.logPath).join(', ') || 'scripted agents'})` });
     } finally {
       client.close();
     }

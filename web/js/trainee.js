@@ -97,6 +97,7 @@ function setMode(mode, fromSession = false) {
 }
 
 function applyMode() {
+  if (!state.views.length && document.body.dataset.ready === 'true') return;
   const realistic = state.mode === 'realistic';
   document.body.dataset.mode = state.mode;
   $('#mode').textContent = realistic ? 'LAST IMAGE HOLD' : 'LIVE';
@@ -221,7 +222,8 @@ function tick() {
   if (!live.connected) warn = 'No connection to the station server – reconnecting…';
   else if (cams.length && camsAge > 3000) warn = 'Camera status is late – the server may be overloaded';
   else if (stale.length) {
-    warn = stale.map((c) => (c.connected ? `camera ${c.name} stale` : `camera ${c.name} disconnected`)).join(' · ');
+    warn = stale.map((c) => (c.connected ? `camera ${c.name} stale` : `camera ${c.name} disconnected`)).join(' · ') +
+      ' – check the agent (power, cable, network)';
   }
   staleBanner.textContent = warn;
   staleBanner.classList.toggle('hidden', !warn);
@@ -232,7 +234,7 @@ function tick() {
   const rate = live.poseRate(now);
   $('#st-rate').textContent = `${rate} poses/s`;
   const lat = live.lastPose?.latency_us;
-  $('#st-latency').textContent = Number.isFinite(lat) ? `latency ${(lat / 1000).toFixed(1)} ms` : 'latency –';
+  $('#st-latency').textContent = Number.isFinite(lat) && rate > 0 ? `latency ${(lat / 1000).toFixed(1)} ms` : 'latency –';
 }
 
 // ---- keys and buttons ----
@@ -292,6 +294,15 @@ async function init() {
   }
   setHint('');
   renderViewButtons();
+  if (!state.views.length) {
+    fluoro.showImage = false;
+    fluoro.requestDraw();
+    $('#angles').textContent = '';
+    $('#view-name').textContent = '';
+    setHint('No C-arm views: start station-server with a CT (--ct) to see fluoroscopy');
+    document.body.dataset.ready = 'true';
+    return;
+  }
   const wanted = decodeURIComponent((location.hash.match(/view=([^&]+)/) || [])[1] || '');
   const i = Math.max(0, state.views.findIndex((v) => v.id === wanted));
   selectView(i, { send: false });

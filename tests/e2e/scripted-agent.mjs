@@ -1,0 +1,80 @@
+// A scripted camera agent for the browser tests: one probe moving on a
+// figure-eight IN THE WORLD FRAME, projected into every camera of the
+// calibration (pinhole + Brown-Conrady distortion, spec section 4) and sent
+// over /ws/agent as `hello` + `frame` messages on the server's clock.
+//
+// Used only when STATION_E2E_AGENT=scripted: the default harness runs
+// `pi-agent --source sim:...`. It exists because a `sim:` source animates
+// its probe relative to its own camera, so two sim agents show two different
+// probes and the server cannot triangulate one (see docs/web.md).
+
+import fs from 'node:fs';
+
+const TOOL = [[1, [0, 126.617, 16.553]], [2, [0, 177.277, 16.553]], [3, [-29.88, 226.424, 16.553]], [4, [29.403, 262.097, 16.553]]];
+
+function matVec(R, v) { return [0, 1, 2].map((i) => R[i][0] * v[0] + R[i][1] * v[1] + R[i][2] * v[2]); }
+function rotX(a) { const c = Math.cos(a), s = Math.sin(a); return [[1, 0, 0], [0, c, -s], [0, s, c]]; }
+function rotZ(a) { const c = Math.cos(a), s = Math.sin(a); return [[c, -s, 0], [s, c, 0], [0, 0, 1]]; }
+function matMul(A, B) { return [0, 1, 2].map((i) => [0, 1, 2].map((j) => A[i][0] * B[0][j] + A[i][1] * B[1][j] + A[i][2] * B[2][j])); }
+
+/** World pose of the probe at time t (s): tip on a figure-eight around the demo workspace centre. */
+export function probePose(t) {
+  const w = (2 * Math.PI) / 8;
+  const tip = [270 + 40 * Math.sin(w * t), -20 + 25 * Math.sin(2 * w * t), 30 + 8 * Math.sin(0.5 * w * t)];
+  // Shaft (+y_tool) tilted up out of the workspace (+z world), markers facing the cameras.
+  const R = matMul(rotZ(0.3 * Math.sin(w * t)), rotX(Math.PI / 2 + 0.25 * Math.sin(0.7 * w * t)));
+  return { tip, R };
+}
+
+function projectCamera(cam, x) {
+  const xc = matVec(cam.R, x).map((v, i) => v + cam.t[i]);
+  if (xc[2] <= 0) return null;
+  const a = xc[0] / xc[2], b = xc[1] / xc[2];
+  const [k1 = 0, k2 = 0, p1 = 0, p2 = 0, k3 = 0] = cam.dist || [];
+  const r2 = a * a + b * b;
+  const radial = 1 + k1 * r2 + k2 * r2 * r2 + k3 * r2 * r2 * r2;
+  const ad = a * radial + 2 * p1 * a * b + p2 * (r2 + 2 * a * a);
+  const bd = b * radial + p1 * (r2 + 2 * b * b) + 2 * p2 * a * b;
+  return [cam.K[0][0] * ad + cam.K[0][1] * bd + cam.K[0][2], cam.K[1][1] * bd + cam.K[1][2]];
+}
+
+/** Starts one agent per camera; returns {stop()}. */
+export function startScriptedAgents({ port, token, calibrationPath, fps = 30 }) {
+  const calibration = JSON.parse(fs.readFileSync(calibrationPath, 'utf8'));
+  const sockets = [];
+  const timers = [];
+  const t0 = Date.now();
+  for (const cam of calibration.cameras) {
+    const ws = new WebSocket(`ws://127.0.0.1:${port}/ws/agent?token=${encodeURIComponent(token)}`);
+    let offsetUs = 0, seq = 0;
+    ws.onopen = () => {
+      ws.send(JSON.stringify({ type: 'hello', camera: cam.name, width: cam.width, height: cam.height, fps, agent: 'e2e-scripted-agent/1.0' }));
+      timers.push(setInterval(() => {
+        const nowUs = Date.now() * 1000;
+        const { tip, R } = probePose((Date.now() - t0) / 1000);
+        const markers = [];
+        for (const [id, m] of TOOL) {
+          const p = projectCamera(cam, matVec(R, m).map((v, i) => v + tip[i]));
+          if (p && p[0] >= 0 && p[1] >= 0 && p[0] <= cam.width - 1 && p[1] <= cam.height - 1) markers.push({ id, u: p[0], v: p[1], area: 300 });
+        }
+        if (ws.readyState === WebSocket.OPEN) ws.send(JSON.stringify({ type: 'frame', camera: cam.name, seq: seq++, t_us: nowUs + offsetUs, markers }));
+      }, 1000 / fps));
+    };
+    ws.onmessage = (e) => {
+      const m = JSON.parse(e.data);
+      if (m.type === 'ping') {
+        const agentUs = Date.now() * 1000;
+        offsetUs = m.server_us - agentUs;   // server clock = ours + offset (loopback: no transit time to speak of)
+        ws.send(JSON.stringify({ type: 'pong', server_us: m.server_us, agent_us: agentUs }));
+      }
+    };
+    ws.onerror = () => {};
+    sockets.push(ws);
+  }
+  return {
+    stop() {
+      for (const t of timers) clearInterval(t);
+      for (const ws of sockets) ws.close();
+    },
+  };
+}
