@@ -34,6 +34,7 @@ function explain(status, path, serverMessage) {
   if (status === 0) return `The station server does not answer (${path}). Check that station-server is running, then try again.`;
   if (status === 401) return `Not logged in or the login expired${what}. Log in again.`;
   if (status === 404) return `Not found (${path})${what}. This server may not have that feature yet, or the item was removed.`;
+  if (status === 409) return `Not possible now${what}. Reload the page to see the current state, then try again.`;
   if (status === 429) return `Too many attempts${what}. Wait a minute, then try again.`;
   if (status >= 500) return `The server failed (${status})${what}. Try again; if it keeps failing, check the server log.`;
   return `Request refused (${status})${what}.`;

@@ -202,7 +202,7 @@ export async function renderLive(app, ctx) {
       const created = await api('/api/sessions', { method: 'POST', body: { trainee, task, mode } });
       const id = created?.id ?? created?.session?.id;
       if (id === undefined) throw new Error('The server did not return a session id.');
-      const startedAnswer = await api(`/api/sessions/${encodeURIComponent(id)}/start`, { method: 'POST', body: {} });
+      const startedAnswer = await api(`/api/sessions/${encodeURIComponent(id)}/start`, { method: 'POST' });
       running = { ...created, ...(startedAnswer && typeof startedAnswer === 'object' ? startedAnswer : {}), id, trainee, task, mode };
       if (!metricsOf(running).started) running.started_us = Date.now() * 1000;
       path.points = [];
@@ -223,7 +223,7 @@ export async function renderLive(app, ctx) {
     button.textContent = 'Stopping…';
     const id = running.id;
     try {
-      const answer = await api(`/api/sessions/${encodeURIComponent(id)}/stop`, { method: 'POST', body: {} });
+      const answer = await api(`/api/sessions/${encodeURIComponent(id)}/stop`, { method: 'POST' });
       let done = answer && typeof answer === 'object' && answer.id !== undefined ? answer : null;
       if (!done) { try { done = await api(`/api/sessions/${encodeURIComponent(id)}`); } catch { done = null; } }
       const m = metricsOf(done || {});

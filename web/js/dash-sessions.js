@@ -106,7 +106,9 @@ function metricTiles(m) {
     tile('Shots', fmtNumber(m.shots, 0), { id: 'm-shots' }),
     tile('Exposure', fmtNumber(m.exposure, 1, 's'), { id: 'm-exposure' }),
     tile('Tool visible', m.visible === null ? '–' : `${fmtDuration(m.visible)}`, { id: 'm-visible' }),
-    m.closest !== null ? tile('Closest approach', fmtNumber(m.closest, 1, 'mm'), { id: 'm-closest' }) : null);
+    m.closest !== null ? tile('Closest approach', fmtNumber(m.closest, 1, 'mm'), { id: 'm-closest' }) : null,
+    m.timePerView ? Object.entries(m.timePerView).map(([v, sec]) => tile(`time in ${v}`, fmtDuration(Number(sec)))) : null,
+    m.interrupted ? tile('Note', 'interrupted', { hint: 'closed by crash recovery at its last sample' }) : null);
 }
 
 async function loadSession(id) {

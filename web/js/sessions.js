@@ -29,6 +29,13 @@ export function metricsOf(s) {
     const f = pick(s, ['visible_fraction']);
     if (f !== null && duration !== null) visible = f * duration;
   }
+  let closest = pick(s, ['closest_approach_mm', 'closest_mm', 'min_target_distance_mm']);
+  const targets = s?.metrics?.targets;
+  if (closest === null && targets && typeof targets === 'object') {
+    const d = Object.values(targets).map((x) => Number(x?.closest_mm)).filter(Number.isFinite);
+    if (d.length) closest = Math.min(...d);
+  }
+  const perView = s?.metrics?.time_per_view_s;
   return {
     duration,
     pathLength: pick(s, ['path_length_mm', 'path_mm', 'length_mm']),
@@ -39,7 +46,9 @@ export function metricsOf(s) {
     exposure: pick(s, ['exposure_s', 'exposure_time_s', 'fluoro_time_s']),
     visible,
     samples: pick(s, ['samples', 'sample_count', 'n_samples']),
-    closest: pick(s, ['closest_approach_mm', 'closest_mm', 'min_target_distance_mm']),
+    closest,
+    timePerView: perView && typeof perView === 'object' ? perView : null,
+    interrupted: !!s?.metrics?.interrupted,
     started,
     stopped,
     created: pick(s, ['created_us', 'create_us']),

@@ -9,7 +9,7 @@ import { angleReadout, orientationLetters } from './geometry.js';
 import { $, el, installShortcutHelp, isTyping, fmtNumber } from './ui.js';
 
 const NOT_SEEN_AFTER_MS = 500;   // no pose this long = tool not seen
-const MIN_SHOT_S = 0.1;          // a tap of the pedal is one pulse of this length
+const PULSE_S = 0.2;             // one shot = one pulse (as the server's session metrics count it)
 
 const params = new URLSearchParams(location.search);
 const state = {
@@ -63,7 +63,7 @@ function selectView(i, { send = true } = {}) {
     if (send) {
       live.send({ type: 'view', id: view.id });
       // Live mode: each view change is one fluoro shot (spec section 2).
-      if (state.mode === 'live') addShot(MIN_SHOT_S);
+      if (state.mode === 'live') addShot(0);
     }
   }
   applyMode();
@@ -85,7 +85,7 @@ function renderCounters() {
 }
 
 function currentExposure() {
-  return state.exposureS + (state.exposingSince ? (performance.now() - state.exposingSince) / 1000 : 0);
+  return state.exposureS;
 }
 
 function setMode(mode, fromSession = false) {
@@ -108,10 +108,6 @@ function applyMode() {
     fluoro.showImage = true;
     fluoro.setPose(live.lastPose?.visible ? live.lastPose : null);
     setHint('');
-  } else if (state.exposingSince) {
-    fluoro.showImage = true;
-    fluoro.setPose(live.lastPose?.visible ? live.lastPose : null);
-    setHint('');
   } else if (view && state.heldView === view.id) {
     fluoro.showImage = true;
     fluoro.setPose(state.heldPose);
@@ -126,35 +122,34 @@ function applyMode() {
 
 function pedalDown() {
   if (state.mode !== 'realistic' || state.exposingSince || !state.views.length) return;
+  // One shot: a pulse that captures the tool where it is now; the image then holds.
   state.exposingSince = performance.now();
   state.shots += 1;
+  state.exposureS += PULSE_S;
   const view = state.views[state.index];
   live.send({ type: 'shot', view: view.id });
+  state.heldPose = live.lastPose?.visible && performance.now() - live.lastPoseAt < NOT_SEEN_AFTER_MS ? live.lastPose : null;
+  state.heldView = view.id;
   $('#xray-on').classList.remove('hidden');
   $('#shot-button').classList.add('pressed');
   applyMode();
   renderCounters();
+  setTimeout(() => {
+    state.exposingSince = 0;
+    $('#xray-on').classList.add('hidden');
+    applyMode();
+  }, PULSE_S * 1000);
 }
 
 function pedalUp() {
-  if (!state.exposingSince) return;
-  const held = (performance.now() - state.exposingSince) / 1000;
-  state.exposureS += Math.max(MIN_SHOT_S, held);
-  state.exposingSince = 0;
-  // Last image hold: the tool stays where the last exposure saw it.
-  state.heldPose = live.lastPose?.visible ? live.lastPose : null;
-  state.heldView = state.views[state.index]?.id ?? null;
-  $('#xray-on').classList.add('hidden');
   $('#shot-button').classList.remove('pressed');
-  applyMode();
-  renderCounters();
 }
 
 // ---- live messages ----
 
 live.addEventListener('pose', (e) => {
   const pose = e.detail;
-  if (state.mode === 'live' || state.exposingSince) fluoro.setPose(pose.visible ? pose : null);
+  if (state.mode === 'live') fluoro.setPose(pose.visible ? pose : null);
 });
 
 live.addEventListener('session', (e) => {
@@ -202,12 +197,12 @@ function tick() {
   const notSeen = !live.lastPose || !live.lastPose.visible || poseAge > NOT_SEEN_AFTER_MS;
   $('#not-visible').classList.toggle('hidden', !notSeen);
   document.body.dataset.toolVisible = notSeen ? 'false' : 'true';
-  if (notSeen && (state.mode === 'live' || state.exposingSince) && fluoro.pose) fluoro.setPose(null);
+  if (notSeen && state.mode === 'live' && fluoro.pose) fluoro.setPose(null);
 
-  // Live mode: the image is "on" while the tool is seen, and that counts as exposure.
+  // Live mode is continuous fluoroscopy: all of its time counts as exposure.
   const dt = (now - state.lastTick) / 1000;
   state.lastTick = now;
-  if (state.mode === 'live' && !notSeen && state.views.length) state.exposureS += dt;
+  if (state.mode === 'live' && state.views.length) state.exposureS += dt;
   renderCounters();
 
   const conn = $('#st-conn');
@@ -269,7 +264,7 @@ shotButton.addEventListener('pointercancel', pedalUp);
 const toggleHelp = installShortcutHelp([
   ['1 … 9', 'select C-arm view'],
   ['← →', 'previous / next view'],
-  ['space', 'pedal: take a shot (realistic mode; hold for continuous)'],
+  ['space', 'pedal: take a shot (realistic mode)'],
   ['M', 'switch live / realistic mode (when no session runs)'],
   ['F', 'full screen'],
   ['?', 'show this list'],
