@@ -162,7 +162,11 @@ export class Station {
   async waitForVisiblePoses(timeoutMs = 45000) {
     const client = this.liveClient();
     try {
-      await waitFor(() => client.poses.some((p) => p.visible), { timeoutMs, what: `visible poses on /ws/live (${client.poses.length} poses seen, none visible; agent logs: ${this.agents.map((a) => a.logPath).join(', ') || 'scripted agents'})` });
+      await waitFor(() => client.poses.some((p) => p.visible), {
+        timeoutMs,
+        what: `visible poses on /ws/live (${client.poses.length} poses seen, none visible; agent logs: ${this.agents.map((a) => a.logPath).join(', ') || 'scripted agents'}). ` +
+          'If the sim agents run but the tool is never visible, their probes do not agree in the world frame; STATION_E2E_AGENT=scripted uses a world-frame probe instead (docs/web.md)',
+      });
     } finally {
       client.close();
     }
