@@ -125,7 +125,7 @@ function pathThumbnails(ctx, series, { color = 'rgba(0,190,255,0.95)' } = {}) {
   const views = ctx.views.map((v) => {
     const canvas = el('canvas', { class: 'thumb', width: v.width || 512, height: v.height || 512, 'data-view': v.id });
     const f = new FluoroView(canvas);
-    f.paths = [{ points: series.tip, color, width: 3 }];
+    f.paths = [{ points: series.tip, color, width: 7 }];
     f.setView(v);
     grid.append(el('figure', { class: 'thumb-fig' }, canvas, el('figcaption', {}, v.label || v.id)));
     return f;
@@ -182,7 +182,7 @@ export async function renderReview(app, ctx, id) {
     const row = series.rows[i];
     trail.points = series.tip.slice(0, i + 1);
     panel.fluoro.setPose({ visible: true, tip: series.tip[i], rotation: row.rotation, t_us: row.t_us });
-    for (const f of thumbs.views) { f.extraMarks = [{ x: series.tip[i], color: '#ffb020', radius: 7 }]; f.requestDraw(); }
+    for (const f of thumbs.views) { f.extraMarks = [{ x: series.tip[i], color: '#ffb020', radius: 14 }]; f.requestDraw(); }
   };
   const frame = (now) => {
     if (!playing) return;
