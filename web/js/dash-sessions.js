@@ -126,6 +126,7 @@ function pathThumbnails(ctx, series, { color = 'rgba(0,190,255,0.95)' } = {}) {
     const canvas = el('canvas', { class: 'thumb', width: v.width || 512, height: v.height || 512, 'data-view': v.id });
     const f = new FluoroView(canvas);
     f.paths = [{ points: series.tip, color, width: 7 }];
+    f.cacheStatic = true;
     f.setView(v);
     grid.append(el('figure', { class: 'thumb-fig' }, canvas, el('figcaption', {}, v.label || v.id)));
     return f;

@@ -23,11 +23,16 @@ export class FluoroView {
     this.extraMarks = [];     // [{x:[x,y,z], color, label}]
     this._loadToken = 0;
     this._frame = 0;
+    // cacheStatic: paths do not change after setView, so image + paths are
+    // drawn once into an offscreen canvas (the review's per-view thumbnails).
+    this.cacheStatic = false;
+    this._base = null;
   }
 
   /** Selects a view (an entry of GET /api/views); resolves when its image is loaded or failed. */
   setView(view) {
     this.view = view;
+    this._base = null;
     const w = Math.max(1, Math.round(view?.width || 512));
     const h = Math.max(1, Math.round(view?.height || 512));
     if (this.canvas.width !== w || this.canvas.height !== h) {
@@ -46,6 +51,7 @@ export class FluoroView {
         if (token !== this._loadToken) return resolve(false);
         this.image = img;
         this.imageOk = true;
+        this._base = null;
         this.canvas.dataset.imageLoaded = view.id;
         this.requestDraw();
         resolve(true);
@@ -86,7 +92,11 @@ export class FluoroView {
     ctx.setTransform(1, 0, 0, 1, 0, 0);
     ctx.fillStyle = '#000';
     ctx.fillRect(0, 0, W, H);
-    if (this.showImage) {
+    const P = this.view?.P;
+    if (this.cacheStatic && this.showImage && this._base) {
+      ctx.drawImage(this._base, 0, 0);
+      ctx.translate(0.5, 0.5);
+    } else if (this.showImage) {
       if (this.imageOk && this.image) {
         ctx.drawImage(this.image, 0, 0, W, H);
       } else {
@@ -94,14 +104,17 @@ export class FluoroView {
         ctx.fillStyle = '#9a9a9a';
         ctx.fillRect(0, 0, W, H);
       }
+      // Canvas point of pixel (u, v): (u + 0.5, v + 0.5).
+      ctx.translate(0.5, 0.5);
+      if (P) for (const path of this.paths) this._drawPath(P, path);
+      if (this.cacheStatic && this.imageOk) {
+        this._base = document.createElement('canvas');
+        this._base.width = W;
+        this._base.height = H;
+        this._base.getContext('2d').drawImage(canvas, 0, 0);
+      }
     }
-    // Canvas point of pixel (u, v): (u + 0.5, v + 0.5).
-    ctx.translate(0.5, 0.5);
-    const P = this.view?.P;
-    if (P && this.showImage) {
-      for (const path of this.paths) this._drawPath(P, path);
-      for (const m of this.extraMarks) this._drawMark(P, m);
-    }
+    if (P && this.showImage) for (const m of this.extraMarks) this._drawMark(P, m);
     let tipPx = null;
     if (P && this.showImage && this.pose) tipPx = this._drawTool(P, this.pose);
     ctx.restore();
