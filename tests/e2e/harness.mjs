@@ -30,7 +30,9 @@ export function binaryDir() {
 }
 
 export function binary(name) {
-  const p = path.join(binaryDir(), name);
+  // Accept the build folder itself as well as its bin/ (build/ci or build/ci/bin).
+  const dir = binaryDir();
+  const p = [path.join(dir, name), path.join(dir, 'bin', name)].find((f) => fs.existsSync(f)) || path.join(dir, name);
   if (!fs.existsSync(p)) {
     throw new Error(`${name} not found in ${binaryDir()}: build it first (cmake --build --preset dev) or set STATION_BINARY_DIR`);
   }
@@ -113,7 +115,8 @@ export class Station {
     this.port = await freePort();
     this.base = `http://127.0.0.1:${this.port}`;
     this.dataDir = fs.mkdtempSync(path.join(os.tmpdir(), 'station-e2e-'));
-    this.calibration = path.join(here, 'fixtures', 'calibration.json');
+    // The bundled demo rig, as scripts/run-station uses it: server and agents share it.
+    this.calibration = path.join(repoRoot, 'data', 'demo', 'calibration.json');
     const server = binary('station-server');
 
     // A test instructor: `station-server user add NAME --data DIR`, password on stdin.

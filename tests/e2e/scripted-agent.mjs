@@ -17,10 +17,27 @@ function rotX(a) { const c = Math.cos(a), s = Math.sin(a); return [[1, 0, 0], [0
 function rotZ(a) { const c = Math.cos(a), s = Math.sin(a); return [[c, -s, 0], [s, c, 0], [0, 0, 1]]; }
 function matMul(A, B) { return [0, 1, 2].map((i) => [0, 1, 2].map((j) => A[i][0] * B[0][j] + A[i][1] * B[1][j] + A[i][2] * B[2][j])); }
 
-/** World pose of the probe at time t (s): tip on a figure-eight around the demo workspace centre. */
-export function probePose(t) {
+// The workspace centre: the point nearest to every camera's optical axis (least squares).
+export function workspaceCentre(cameras) {
+  const A = [[0, 0, 0], [0, 0, 0], [0, 0, 0]], b = [0, 0, 0];
+  for (const cam of cameras) {
+    const c = [0, 1, 2].map((j) => -(cam.R[0][j] * cam.t[0] + cam.R[1][j] * cam.t[1] + cam.R[2][j] * cam.t[2]));
+    const d = [cam.R[2][0], cam.R[2][1], cam.R[2][2]];   // optical axis in world
+    for (let i = 0; i < 3; i++) for (let j = 0; j < 3; j++) {
+      const m = (i === j ? 1 : 0) - d[i] * d[j];
+      A[i][j] += m;
+      b[i] += m * c[j];
+    }
+  }
+  const det = (M) => M[0][0] * (M[1][1] * M[2][2] - M[1][2] * M[2][1]) - M[0][1] * (M[1][0] * M[2][2] - M[1][2] * M[2][0]) + M[0][2] * (M[1][0] * M[2][1] - M[1][1] * M[2][0]);
+  const D = det(A);
+  return [0, 1, 2].map((k) => det(A.map((row, i) => row.map((v, j) => (j === k ? b[i] : v)))) / D);
+}
+
+/** World pose of the probe at time t (s): tip on a figure-eight around `centre`, shaft up (+z). */
+export function probePose(t, centre = [0, 0, 0]) {
   const w = (2 * Math.PI) / 8;
-  const tip = [270 + 40 * Math.sin(w * t), -20 + 25 * Math.sin(2 * w * t), 30 + 8 * Math.sin(0.5 * w * t)];
+  const tip = [centre[0] + 40 * Math.sin(w * t), centre[1] + 25 * Math.sin(2 * w * t), centre[2] - 40 + 8 * Math.sin(0.5 * w * t)];
   // Shaft (+y_tool) tilted up out of the workspace (+z world), markers facing the cameras.
   const R = matMul(rotZ(0.3 * Math.sin(w * t)), rotX(Math.PI / 2 + 0.25 * Math.sin(0.7 * w * t)));
   return { tip, R };
@@ -44,6 +61,7 @@ export function startScriptedAgents({ port, token, calibrationPath, fps = 30 }) 
   const sockets = [];
   const timers = [];
   const t0 = Date.now();
+  const centre = workspaceCentre(calibration.cameras);
   for (const cam of calibration.cameras) {
     const ws = new WebSocket(`ws://127.0.0.1:${port}/ws/agent?token=${encodeURIComponent(token)}`);
     let offsetUs = 0, seq = 0;
@@ -51,7 +69,7 @@ export function startScriptedAgents({ port, token, calibrationPath, fps = 30 }) 
       ws.send(JSON.stringify({ type: 'hello', camera: cam.name, width: cam.width, height: cam.height, fps, agent: 'e2e-scripted-agent/1.0' }));
       timers.push(setInterval(() => {
         const nowUs = Date.now() * 1000;
-        const { tip, R } = probePose((Date.now() - t0) / 1000);
+        const { tip, R } = probePose((Date.now() - t0) / 1000, centre);
         const markers = [];
         for (const [id, m] of TOOL) {
           const p = projectCamera(cam, matVec(R, m).map((v, i) => v + tip[i]));
