@@ -146,7 +146,7 @@ export async function renderLive(app, ctx) {
       const m = metricsOf(running);
       const started = m.started ? m.started / 1000 : Date.now();
       const elapsed = el('div', { class: 'big-number', id: 'session-elapsed' }, fmtDuration((Date.now() - started) / 1000));
-      const shots = el('div', { class: 'big-number', id: 'session-shots' }, m.shots === null ? '–' : String(m.shots));
+      const shots = el('div', { class: 'big-number', id: 'session-shots', title: 'shots so far (final count with the metrics at stop)' }, m.shots === null ? (liveShots ? String(liveShots) : '–') : String(m.shots));
       const stop = el('button', { class: 'btn btn-danger btn-big', id: 'stop-session' }, 'Stop session');
       stop.addEventListener('click', () => stopSession(stop));
       sessionBox.append(
@@ -204,6 +204,7 @@ export async function renderLive(app, ctx) {
       if (id === undefined) throw new Error('The server did not return a session id.');
       const startedAnswer = await api(`/api/sessions/${encodeURIComponent(id)}/start`, { method: 'POST' });
       running = { ...created, ...(startedAnswer && typeof startedAnswer === 'object' ? startedAnswer : {}), id, trainee, task, mode };
+      liveShots = 0;
       if (!metricsOf(running).started) running.started_us = Date.now() * 1000;
       path.points = [];
       toast(`Recording ${trainee}: ${task}`, 'ok');
@@ -262,6 +263,25 @@ export async function renderLive(app, ctx) {
   };
   const stopPolling = () => { if (poll) clearInterval(poll); poll = null; };
 
+  // If the server relays the trainee's browser messages ({"type":"view"} /
+  // {"type":"shot"}), follow the trainee's view and count shots live; the
+  // session's own count arrives with its metrics when it stops.
+  let liveShots = 0;
+  const onTraineeView = (e) => {
+    const id = e.detail.id ?? e.detail.view;
+    const i = ctx.views.findIndex((v) => v.id === id);
+    if (i >= 0 && i !== panel.index) panel.select(i);
+    if (running && (running.mode || 'live') === 'live') bumpShots();
+  };
+  const onTraineeShot = () => { if (running && running.mode === 'realistic') bumpShots(); };
+  const bumpShots = () => {
+    liveShots += 1;
+    const node = sessionBox.querySelector('#session-shots');
+    if (node) node.textContent = String(liveShots);
+  };
+  ctx.live.addEventListener('view', onTraineeView);
+  ctx.live.addEventListener('shot', onTraineeShot);
+
   // Session events from other dashboards / the server.
   const onSession = async (e) => {
     const m = e.detail;
@@ -303,6 +323,8 @@ export async function renderLive(app, ctx) {
     ctx.live.removeEventListener('preview', onPreview);
     ctx.live.removeEventListener('pose', onPose);
     ctx.live.removeEventListener('session', onSession);
+    ctx.live.removeEventListener('view', onTraineeView);
+    ctx.live.removeEventListener('shot', onTraineeShot);
     document.removeEventListener('keydown', onKey);
   });
 }

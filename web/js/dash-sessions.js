@@ -157,7 +157,8 @@ export async function renderReview(app, ctx, id) {
     el('div', { class: 'section-head' },
       el('div', {}, el('a', { href: '#/sessions', class: 'muted small' }, '← all sessions'),
         el('h2', { id: 'review-title' }, `${session.trainee || 'Trainee'} · ${session.task || 'session'}`),
-        el('div', { class: 'muted' }, `${when ? fmtTime(when) : ''}${session.mode ? ` · ${session.mode} mode` : ''} · ${n} samples · ${stateOf(session)}`)),
+        el('div', { class: 'muted' }, `${when ? fmtTime(when) : ''}${session.mode ? ` · ${session.mode} mode` : ''} · ${n} samples · ${stateOf(session)}${session.instructor ? ` · instructor ${session.instructor}` : ''}`),
+        setupLine(session)),
       el('div', { class: 'row' },
         el('button', { class: 'btn', id: 'download-csv', onclick: () => download(`/api/sessions/${encodeURIComponent(id)}/path?format=csv`, `session-${id}.csv`) }, '↓ CSV'),
         el('button', { class: 'btn', id: 'download-json', onclick: () => download(`/api/sessions/${encodeURIComponent(id)}/path`, `session-${id}.json`) }, '↓ JSON'),
@@ -216,6 +217,18 @@ export async function renderReview(app, ctx, id) {
   ctx.cleanup.push(() => { cancelAnimationFrame(raf); document.removeEventListener('keydown', onKey); });
   if (!n) app.querySelector('.timeline').append(el('span', { class: 'muted' }, 'This session has no recorded samples (was the tool visible while it ran?).'));
   show(0);
+}
+
+// The set-up the session was recorded with (calibration card, registration).
+function setupLine(session) {
+  const parts = [];
+  const cal = session.calibration;
+  const cams = Array.isArray(cal?.cameras) ? cal.cameras : Array.isArray(cal) ? cal : [];
+  if (cams.length) parts.push(`calibration ${cams.map((c) => `${c.name} ${fmtNumber(c.rms_px, 2)} px`).join(', ')}`);
+  const reg = session.registration;
+  if (reg && Number.isFinite(Number(reg.fre_mm))) parts.push(`registration FRE ${fmtNumber(reg.fre_mm, 2)} mm`);
+  else if (session.calibration !== undefined || session.registration !== undefined) parts.push(reg ? 'registration recorded' : 'no registration');
+  return parts.length ? el('div', { class: 'muted small', id: 'review-setup' }, `Set-up: ${parts.join(' · ')}`) : null;
 }
 
 async function compareWith(ctx, session) {
