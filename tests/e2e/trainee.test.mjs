@@ -142,6 +142,15 @@ test('realistic mode: the pedal takes a shot and the image holds', async (t) => 
   await page.waitForSelector('body[data-ready="true"][data-mode="live"]');
 });
 
+test('? lists the keyboard shortcuts', async () => {
+  await page.keyboard.press('?');
+  await page.waitForSelector('#shortcuts:not(.hidden)');
+  assert.match(await page.textContent('#shortcuts'), /select C-arm view/);
+  await screenshot(page, 'trainee-shortcuts');
+  await page.keyboard.press('Escape');
+  await page.waitForSelector('#shortcuts.hidden', { state: 'attached' });
+});
+
 test('tablet layouts keep the square image on screen', async () => {
   for (const [w, h] of [[1024, 768], [768, 1024]]) {
     await page.setViewportSize({ width: w, height: h });

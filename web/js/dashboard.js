@@ -135,7 +135,7 @@ const toggleHelp = installShortcutHelp([
   ['N', 'live page: type a trainee name for a new session'],
   ['space', 'review: play / pause the replay'],
   ['← →', 'review: step 1 s back / forward'],
-  ['1 … 9', 'select C-arm view (live and review)'],
+  ['1–9', 'select C-arm view (live and review)'],
   ['C', 'registration: capture the selected fiducial'],
   ['?', 'show this list'],
 ]);

@@ -262,7 +262,7 @@ shotButton.addEventListener('pointerleave', pedalUp);
 shotButton.addEventListener('pointercancel', pedalUp);
 
 const toggleHelp = installShortcutHelp([
-  ['1 … 9', 'select C-arm view'],
+  ['1–9', 'select C-arm view'],
   ['← →', 'previous / next view'],
   ['space', 'pedal: take a shot (realistic mode)'],
   ['M', 'switch live / realistic mode (when no session runs)'],
