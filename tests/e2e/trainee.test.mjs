@@ -31,7 +31,7 @@ after(async () => {
 test('shows the fluoroscopy image of the first view', async (t) => {
   if (viewsProblem()) return t.skip(viewsProblem());
   const first = views[0];
-  await page.waitForSelector(`canvas#fluoro[data-image-loaded="${first.id}"]`, { timeout: 15000 });
+  await page.waitForSelector(`canvas#fluoro[data-image-loaded="${first.id}"]`, { timeout: 30000 });
   const image = await fetch(`${station.base}/api/views/${first.id}/image.jpg`);
   assert.equal(image.status, 200);
   assert.match(image.headers.get('content-type') || '', /jpeg/);

@@ -148,6 +148,17 @@ document.addEventListener('keydown', (e) => {
   else if (k === 'r') location.hash = '#/registration';
 });
 
+// The server may still be rendering its views at start-up: retry, then redraw the page.
+async function retryViews(delayMs = 2000) {
+  await new Promise((r) => setTimeout(r, delayMs));
+  try {
+    ctx.views = await loadViews();
+    if (ctx.views.length) { toast('C-arm views loaded', 'ok'); route(); }
+  } catch {
+    retryViews(Math.min(10000, delayMs * 2));
+  }
+}
+
 // ---- start ----
 
 async function init() {
@@ -155,7 +166,8 @@ async function init() {
   try {
     ctx.views = await loadViews();
   } catch (err) {
-    toast(`C-arm views unavailable: ${err.message}`, 'error');
+    toast(`C-arm views not available yet (${err.message}); retrying in the background.`, 'error');
+    retryViews();
   }
   await route();
   document.body.dataset.ready = 'true';

@@ -56,12 +56,18 @@ export class FluoroView {
         this.requestDraw();
         resolve(true);
       };
+      let attempt = 0;
       img.onerror = () => {
         if (token !== this._loadToken) return resolve(false);
         this.image = null;
         this.canvas.dataset.imageLoaded = '';
         this.requestDraw();
-        resolve(false);
+        // The server renders its views at start-up: keep asking while this view is selected.
+        attempt += 1;
+        setTimeout(() => {
+          if (token === this._loadToken) img.src = `/api/views/${encodeURIComponent(view.id)}/image.jpg?retry=${attempt}`;
+        }, Math.min(5000, 500 * attempt));
+        if (attempt === 1) resolve(false);
       };
       img.src = `/api/views/${encodeURIComponent(view.id)}/image.jpg`;
     });
