@@ -104,7 +104,7 @@ test('review: metrics, speed plot, path in each view, replay, CSV download', asy
   });
   assert.ok(plotInk > 50, `speed plot has ${plotInk} line pixels`);
   const thumbs = await page.$$eval('#path-views canvas.thumb', (cs) => cs.length);
-  const views = (await station.json('/api/views')).body;
+  const views = await station.views();
   if (Array.isArray(views)) assert.equal(thumbs, views.length, 'one path view per C-arm view');
 
   // Replay: play advances the time and moves the tool.

@@ -181,6 +181,17 @@ export class Station {
     fs.rmSync(this.dataDir, { recursive: true, force: true });
   }
 
+  /** GET /api/views, waiting while the server still renders them (5xx); [] when it has none (404). */
+  async views(timeoutMs = 60000) {
+    const end = Date.now() + timeoutMs;
+    for (;;) {
+      const r = await this.json('/api/views');
+      if (r.status === 200) return Array.isArray(r.body) ? r.body : r.body?.views || [];
+      if (r.status === 404 || Date.now() > end) return [];
+      await sleep(500);
+    }
+  }
+
   async json(pathname, options = {}) {
     const r = await fetch(`${this.base}${pathname}`, options);
     const text = await r.text();

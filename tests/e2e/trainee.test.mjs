@@ -12,8 +12,7 @@ const viewsProblem = () => (views.length ? null : 'GET /api/views has no views o
 before(async () => {
   station = await new Station('trainee').start();
   await station.waitForVisiblePoses();
-  const r = await station.json('/api/views');
-  views = r.status === 200 && Array.isArray(r.body) ? r.body : [];
+  views = await station.views();
   browser = await launchBrowser({ width: 1920, height: 1080 });
   page = browser.page;
   await page.goto(`${station.base}/`);
