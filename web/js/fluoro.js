@@ -10,6 +10,26 @@
 
 import { project, toolInWorld, shaftWidthPx, add, scale, sub } from './geometry.js';
 
+// A circular collimator: black corners around a bright disc. Returns the
+// disc in canvas points {cx, cy, r}, or null for a full-field image.
+function findCollimator(img) {
+  const W = img.naturalWidth, H = img.naturalHeight;
+  if (!W || !H) return null;
+  const c = document.createElement('canvas');
+  c.width = W; c.height = H;
+  const g = c.getContext('2d', { willReadFrequently: true });
+  g.drawImage(img, 0, 0);
+  const row = g.getImageData(0, Math.floor(H / 2), W, 1).data;
+  const corner = g.getImageData(1, 1, 1, 1).data;
+  if (corner[0] > 12) return null;
+  let left = 0;
+  while (left < W / 2 && row[4 * left] <= 12) left++;
+  let right = W - 1;
+  while (right > W / 2 && row[4 * right] <= 12) right--;
+  if (left === 0 || right - left < W / 4) return null;
+  return { cx: (left + right + 1) / 2, cy: H / 2, r: (right - left + 1) / 2 };
+}
+
 export class FluoroView {
   constructor(canvas) {
     this.canvas = canvas;
@@ -52,6 +72,7 @@ export class FluoroView {
         this.image = img;
         this.imageOk = true;
         this._base = null;
+        this.collimator = findCollimator(img);
         this.canvas.dataset.imageLoaded = view.id;
         this.requestDraw();
         resolve(true);
@@ -122,7 +143,18 @@ export class FluoroView {
     }
     if (P && this.showImage) for (const m of this.extraMarks) this._drawMark(P, m);
     let tipPx = null;
-    if (P && this.showImage && this.pose) tipPx = this._drawTool(P, this.pose);
+    if (P && this.showImage && this.pose) {
+      // Like the real image, the tool shows only inside the collimated field.
+      ctx.save();
+      if (this.collimator && this.imageOk) {
+        const c = this.collimator;
+        ctx.beginPath();
+        ctx.arc(c.cx - 0.5, c.cy - 0.5, c.r, 0, 2 * Math.PI);
+        ctx.clip();
+      }
+      tipPx = this._drawTool(P, this.pose);
+      ctx.restore();
+    }
     ctx.restore();
     if (tipPx) {
       canvas.dataset.tipPx = `${tipPx[0].toFixed(2)},${tipPx[1].toFixed(2)}`;
