@@ -12,3 +12,13 @@ if(TARGET station_server AND TARGET station_ws_test_client)
   station_add_executable(NAME server_bench SRCS server_bench.cc
     DEPS station_server station_server_test_rig station_ws_test_client CLI11::CLI11)
 endif()
+
+# CT: DRR timings against plastimatch, preview and JPEG encode.
+if(TARGET station_ct)
+  station_add_executable(NAME drr_bench SRCS drr_bench.cc DEPS station_ct CLI11::CLI11)
+endif()
+
+# pi-agent: one-pass segmentation against the thesis' four-pass method.
+if(TARGET station_agent)
+  station_add_executable(NAME segmentation_bench SRCS segmentation_bench.cc DEPS station_agent)
+endif()
