@@ -120,7 +120,7 @@ export class Station {
     const server = binary('station-server');
 
     // A test instructor: `station-server user add NAME --data DIR`, password on stdin.
-    const add = spawnSync(server, ['user', 'add', INSTRUCTOR.user, '--data', this.dataDir], { input: `${INSTRUCTOR.password}\n`, encoding: 'utf8' });
+    const add = spawnSync(server, ['user', 'add', INSTRUCTOR.user, '--data', this.dataDir], { input: `${INSTRUCTOR.password}\n`, encoding: 'utf8', timeout: 15000, killSignal: 'SIGKILL' });
     fs.writeFileSync(path.join(artifactsDir, `${this.name}-user-add.log`), `${add.stdout}\n${add.stderr}\n[exit ${add.status}]\n`);
     this.userAdded = add.status === 0;
 
