@@ -17,3 +17,9 @@ if(TARGET station_server AND NOT TARGET station_ws_test_client)
     DEPS station_server station_server_test_rig station_ws_test_client nlohmann_json::nlohmann_json
     TIMEOUT 60)
 endif()
+
+# Browser tests of the web app against the real server and agents
+# (tests/e2e, docs/web.md): ctest label "e2e".
+if(TARGET station-server AND TARGET pi_agent)
+  add_subdirectory(e2e)
+endif()
