@@ -5,7 +5,8 @@ station_add_test(NAME tracking_accuracy_test
 
 # Server test rig: synthetic cameras, probe path, observations, noise floor.
 if(TARGET station_core AND NOT TARGET station_server_test_rig)
-  station_add_library(NAME station_server_test_rig SRCS support/server_rig.cc DEPS station_core)
+  station_add_library(NAME station_server_test_rig SRCS support/server_rig.cc
+    DEPS station_core station_test_support)
 endif()
 
 # Loopback WebSocket/HTTP client for the server's end-to-end tests and bench.

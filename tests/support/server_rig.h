@@ -15,6 +15,7 @@
 #include "core/protocol.h"
 #include "core/rigid_fit.h"
 #include "core/rigid_transform.h"
+#include "tests/support/synthetic_rig.h"  // TipErrorFloorMm
 
 namespace station::testing {
 
@@ -48,11 +49,5 @@ core::RigidTransform ScriptedProbePose(const ServerRig& rig, double t_s);
 core::FrameMessage ObserveFrame(const ServerRig& rig, size_t camera,
                                 const core::RigidTransform& world_from_tool, int64_t seq,
                                 int64_t t_us, double noise_px, std::mt19937& rng);
-
-// Cramér-Rao lower bound of the RMS tip error (mm) for isotropic pixel noise
-// `noise_px` in `cameras`, all markers seen: sqrt(trace(J_tip F^-1 J_tip^T))
-// with the Fisher information F = J^T J / sigma^2 of the 6-dof pose.
-double TipErrorFloorMm(const std::vector<core::Camera>& cameras, const core::ToolDefinition& tool,
-                       const core::RigidTransform& world_from_tool, double noise_px);
 
 }  // namespace station::testing
