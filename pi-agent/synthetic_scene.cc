@@ -127,9 +127,14 @@ SceneRenderer::SceneRenderer(core::Camera camera, SceneOptions options)
       }
     }
   }
-  noise_.create(h + kNoiseMargin, w + kNoiseMargin, CV_16SC3);
+  cv::Mat noise(h + kNoiseMargin, w + kNoiseMargin, CV_16SC3);
   cv::RNG cv_rng(options_.seed * 7919 + 17);
-  cv_rng.fill(noise_, cv::RNG::NORMAL, cv::Scalar::all(0), cv::Scalar::all(options_.noise_sigma));
+  cv_rng.fill(noise, cv::RNG::NORMAL, cv::Scalar::all(0), cv::Scalar::all(options_.noise_sigma));
+  // One of the two parts is zero at each sample, so img + up - down, each
+  // step saturating, equals saturate(img + noise).
+  noise.convertTo(noise_up_, CV_8UC3);
+  cv::Mat negated = -noise;
+  negated.convertTo(noise_down_, CV_8UC3);
 }
 
 std::vector<Sphere> SceneRenderer::ToolSpheres(const core::ToolDefinition& tool,
@@ -290,9 +295,9 @@ cv::Mat SceneRenderer::Render(const std::vector<Sphere>& spheres, double light_g
   if (options_.noise_sigma > 0) {
     const int ox = ((noise_offset_x % kNoiseMargin) + kNoiseMargin) % kNoiseMargin;
     const int oy = ((noise_offset_y % kNoiseMargin) + kNoiseMargin) % kNoiseMargin;
-    cv::Mat noisy;
-    cv::add(img, noise_(cv::Rect(ox, oy, w, h)), noisy, cv::noArray(), CV_8UC3);
-    return noisy;
+    const cv::Rect window(ox, oy, w, h);
+    cv::add(img, noise_up_(window), img);
+    cv::subtract(img, noise_down_(window), img);
   }
   return img;
 }

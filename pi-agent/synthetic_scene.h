@@ -73,7 +73,10 @@ class SceneRenderer {
   core::Camera camera_;
   SceneOptions options_;
   cv::Mat background_;  // CV_8UC3
-  cv::Mat noise_;       // CV_16SC3, larger than the image by kNoiseMargin
+  // Gaussian noise split into its positive and negative parts (CV_8UC3, larger
+  // than the image by kNoiseMargin): two saturating 8-bit passes add it as
+  // fast as a copy, where a mixed 8/16-bit cv::add is several times slower.
+  cv::Mat noise_up_, noise_down_;
 };
 
 // Poses of the probe along a path, as a function of time. The path lives in

@@ -201,12 +201,22 @@ SyntheticFrameSource::~SyntheticFrameSource() {
 core::Result<std::optional<Frame>> SyntheticFrameSource::Next() {
   if (spec_.frames > 0 && next_index_ >= spec_.frames) return std::optional<Frame>();
   const int64_t index = next_index_++;
-  const double t_s = static_cast<double>(index) / spec_.fps;
+  double t_s = static_cast<double>(index) / spec_.fps;
+  int64_t exposure_us = 0;
   if (options_.paced) {
-    if (index == 0) start_us_ = MonotonicMicros();
-    const int64_t due = start_us_ + static_cast<int64_t>(std::llround(t_s * 1e6));
-    const int64_t wait = due - MonotonicMicros();
+    // Live, the simulated cameras are genlocked: exposures fall on one grid
+    // of the host's monotonic clock and the path is a function of that clock,
+    // so agents on one host render the same probe pose at the same instant
+    // however far apart they started (a late frame skips to the next slot,
+    // as a real camera's would).
+    const auto period_us = static_cast<int64_t>(std::llround(1e6 / spec_.fps));
+    const int64_t now_us = MonotonicMicros();
+    const int64_t slot = std::max(last_slot_ + 1, (now_us + period_us - 1) / period_us);
+    last_slot_ = slot;
+    exposure_us = slot * period_us;
+    const int64_t wait = exposure_us - now_us;
     if (wait > 0) std::this_thread::sleep_for(std::chrono::microseconds(wait));
+    t_s = static_cast<double>(exposure_us) * 1e-6;
   }
   const core::RigidTransform world_from_tool = path_.WorldFromTool(t_s);
   // Lighting drifts slowly (a 7 s period), as daylight or a flickering lamp.
@@ -219,7 +229,8 @@ core::Result<std::optional<Frame>> SyntheticFrameSource::Next() {
   frame.bgr = renderer_.Render(SceneRenderer::ToolSpheres(tool_, world_from_tool), gain, ox, oy,
                                &truth, &world_from_tool);
   frame.index = index;
-  frame.capture_us = MonotonicMicros();
+  // The exposure instant, not the end of rendering (which varies per frame).
+  frame.capture_us = options_.paced ? exposure_us : MonotonicMicros();
   if (gt_) {
     STATION_RETURN_IF_ERROR(gt_->Write(
         TruthLine(index, frame.capture_us, renderer_.camera().name(), world_from_tool, truth)

@@ -60,7 +60,7 @@ class SyntheticFrameSource : public FrameSource {
   core::ToolDefinition tool_;
   std::unique_ptr<JsonlWriter> gt_;
   int64_t next_index_ = 0;
-  int64_t start_us_ = 0;
+  int64_t last_slot_ = -1;  // paced: the previous exposure's slot on the frame grid
 };
 
 }  // namespace station::agent

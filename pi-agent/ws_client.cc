@@ -139,6 +139,10 @@ struct WsClient::Impl {
                                                                           const tcp::endpoint&) {
             if (c != conn) return;
             if (ec2) return Fail(c, "cannot connect", ec2);
+            // Frames are small and time-critical, and a Nagle-delayed ping
+            // (40 ms behind a delayed ACK) would bias the clock offset by half.
+            beast::error_code nodelay_ec;
+            beast::get_lowest_layer(c->ws).socket().set_option(tcp::no_delay(true), nodelay_ec);
             const std::string token = options.token;
             c->ws.set_option(
                 websocket::stream_base::decorator([token](websocket::request_type& req) {

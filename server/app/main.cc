@@ -96,7 +96,9 @@ int main(int argc, char** argv) {
   app.add_flag("--replay-fast", replay_fast,
                "replay as fast as possible instead of at the recorded pace");
   app.add_option("--web", web_dir, "folder of the web app (default: the bundled web/)");
-  app.add_option("--fps", fps, "nominal camera frame rate; sets the synchronisation window")
+  app.add_option("--fps", fps,
+                 "nominal camera frame rate, for the synchronisation window until the "
+                 "cameras' own rates are known")
       ->capture_default_str()
       ->check(CLI::Range(1.0, 1000.0));
   app.add_flag("--raw", raw, "no jitter filter: publish the unfiltered poses");

@@ -120,7 +120,7 @@ void AgentSession::HandleHello(const core::HelloMessage& hello) {
     previous->Replace();
   }
   context_.registry->OnConnected(*index, hello.fps, hello.agent, SteadyNowUs());
-  context_.pipeline->CameraConnected(*index);
+  context_.pipeline->CameraConnected(*index, hello.fps);
   spdlog::info("agent {}: camera '{}' ({}x{} at {} fps, {})", remote_, hello.camera, hello.width,
                hello.height, hello.fps, hello.agent.empty() ? "unnamed agent" : hello.agent);
   SendPing();

@@ -21,8 +21,10 @@ void CameraRegistry::OnConnected(size_t camera, double fps, const std::string& a
   ++s.connections;
   s.agent = agent;
   s.nominal_fps = fps;
-  // A new agent restarts its sequence numbers: no false gap.
+  // A new agent restarts its sequence numbers and may run at another rate.
   s.last_seq.reset();
+  s.last_capture_us = INT64_MIN;
+  s.mean_interval_us = 0;
 }
 
 void CameraRegistry::OnDisconnected(size_t camera) {
@@ -36,12 +38,22 @@ void CameraRegistry::OnFrame(size_t camera, const core::FrameMessage& frame, int
   State& s = states_.at(camera);
   ++s.frames;
   if (s.last_seq && frame.seq > *s.last_seq + 1) s.dropped += frame.seq - *s.last_seq - 1;
+  // Frames since the previous one (a dropped frame must not halve the rate).
+  const int64_t frames_apart = s.last_seq && frame.seq > *s.last_seq ? frame.seq - *s.last_seq : 1;
   s.last_seq = frame.seq;
-  if (s.last_frame_us != INT64_MIN && now_us > s.last_frame_us) {
-    const double inst = 1e6 / static_cast<double>(now_us - s.last_frame_us);
+  // The camera's rate from its capture times (arrival bunches frames up), as
+  // the mean interval: averaging 1/interval would overweight the short ones.
+  if (s.last_capture_us != INT64_MIN && frame.t_us > s.last_capture_us &&
+      frame.t_us - s.last_capture_us < 1'000'000) {
+    const double interval =
+        static_cast<double>(frame.t_us - s.last_capture_us) / static_cast<double>(frames_apart);
     // Time constant of ~30 frames: steady on screen, follows a rate change.
-    s.fps = s.fps == 0 ? inst : s.fps + (inst - s.fps) / 30.0;
+    s.mean_interval_us = s.mean_interval_us == 0
+                             ? interval
+                             : s.mean_interval_us + (interval - s.mean_interval_us) / 30.0;
+    s.fps = 1e6 / s.mean_interval_us;
   }
+  s.last_capture_us = frame.t_us;
   s.last_frame_us = now_us;
   s.markers_seen = static_cast<int>(frame.markers.size());
 }

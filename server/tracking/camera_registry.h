@@ -40,7 +40,9 @@ class CameraRegistry {
     int connections = 0;
     std::string agent;
     double nominal_fps = 0;
-    double fps = 0;  // measured: exponential average of frame intervals
+    double fps = 0;  // measured: 1 / exponential average of capture intervals
+    double mean_interval_us = 0;
+    int64_t last_capture_us = INT64_MIN;
     int64_t frames = 0;
     int64_t dropped = 0;
     std::optional<int64_t> last_seq;

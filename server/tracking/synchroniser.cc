@@ -27,12 +27,24 @@ int64_t SynchroniserOptions::EffectiveWindowUs() const {
 
 int64_t SynchroniserOptions::EffectiveMaxWaitUs() const {
   if (max_wait_us > 0) return max_wait_us;
+  return Synchroniser::MaxWaitForWindowUs(EffectiveWindowUs());
+}
+
+int64_t Synchroniser::MaxWaitForWindowUs(int64_t window_us) {
   // Two windows, but never less than 50 ms: agents' frames of one instant can
   // arrive that far apart (Wi-Fi, a busy host), and a set closed early loses
   // the camera. A camera that merely dropped a frame still closes the set at
   // once with its next frame, so the wait only costs latency when a live
   // camera goes silent.
-  return std::max<int64_t>(2 * EffectiveWindowUs(), 50'000);
+  return std::max<int64_t>(2 * window_us, 50'000);
+}
+
+int64_t Synchroniser::Rate::MedianUs() const {
+  if (count < 3) return 0;  // too few to tell a period from a drop
+  int64_t sorted[kIntervals];
+  std::copy(intervals, intervals + count, sorted);
+  std::nth_element(sorted, sorted + count / 2, sorted + count);
+  return sorted[count / 2];
 }
 
 bool Synchroniser::Pending::Has(size_t camera) const {
@@ -46,7 +58,8 @@ Synchroniser::Synchroniser(size_t num_cameras, SynchroniserOptions options)
       window_us_(options.EffectiveWindowUs()),
       max_wait_us_(options.EffectiveMaxWaitUs()),
       last_receipt_us_(num_cameras, INT64_MIN),
-      latest_t_us_(num_cameras, INT64_MIN) {
+      latest_t_us_(num_cameras, INT64_MIN),
+      rates_(num_cameras) {
   const auto status = options.Validate();
   STATION_CHECK(status.ok(), status.ok() ? std::string() : status.error().message);
 }
@@ -57,7 +70,9 @@ std::vector<FrameSet> Synchroniser::Add(TimedFrame frame, int64_t now_us) {
   const size_t cam = frame.camera_index;
   const int64_t t = frame.frame.t_us;
   last_receipt_us_[cam] = frame.receipt_us;
+  NoteCaptureTime(cam, t);
   latest_t_us_[cam] = std::max(latest_t_us_[cam], t);
+  UpdateWindow(now_us);
 
   // Its instant is gone already: joining it would reorder poses in time.
   if (emitted_any_ && t <= last_emitted_t_us_ + window_us_) {
@@ -112,9 +127,50 @@ std::vector<FrameSet> Synchroniser::Flush() {
   return out;
 }
 
-void Synchroniser::MarkLive(size_t camera_index, int64_t now_us) {
+void Synchroniser::MarkLive(size_t camera_index, int64_t now_us, double fps) {
   STATION_CHECK(camera_index < num_cameras_, "synchroniser: camera index out of range");
   last_receipt_us_[camera_index] = now_us;
+  // A (re)connected agent may run at another rate: start measuring afresh.
+  Rate& rate = rates_[camera_index];
+  rate = Rate{};
+  if (fps > 0 && fps <= 10000) rate.announced_period_us = std::llround(1e6 / fps);
+  latest_t_us_[camera_index] = INT64_MIN;
+  UpdateWindow(now_us);
+}
+
+int64_t Synchroniser::FramePeriodUs(size_t camera_index) const {
+  STATION_CHECK(camera_index < num_cameras_, "synchroniser: camera index out of range");
+  const Rate& rate = rates_[camera_index];
+  if (const int64_t measured = rate.MedianUs(); measured > 0) return measured;
+  if (rate.announced_period_us > 0) return rate.announced_period_us;
+  return std::llround(1e6 / options_.fps);
+}
+
+void Synchroniser::NoteCaptureTime(size_t camera, int64_t t_us) {
+  const int64_t previous = latest_t_us_[camera];
+  if (previous == INT64_MIN || t_us <= previous) return;
+  const int64_t interval = t_us - previous;
+  if (interval > 1'000'000) return;  // a pause, not a frame period
+  Rate& rate = rates_[camera];
+  rate.intervals[rate.next] = interval;
+  rate.next = (rate.next + 1) % Rate::kIntervals;
+  rate.count = std::min(rate.count + 1, Rate::kIntervals);
+}
+
+void Synchroniser::UpdateWindow(int64_t now_us) {
+  if (options_.window_us > 0) return;  // fixed by the operator
+  int64_t fastest = INT64_MAX;
+  for (size_t c = 0; c < num_cameras_; ++c) {
+    if (Live(c, now_us)) fastest = std::min(fastest, FramePeriodUs(c));
+  }
+  if (fastest == INT64_MAX) return;  // nobody live: keep the last window
+  window_us_ = std::max<int64_t>(fastest / 2, 50);
+  if (options_.max_wait_us == 0) max_wait_us_ = MaxWaitForWindowUs(window_us_);
+}
+
+bool Synchroniser::Live(size_t camera, int64_t now_us) const {
+  return last_receipt_us_[camera] != INT64_MIN &&
+         now_us - last_receipt_us_[camera] <= options_.live_timeout_us;
 }
 
 void Synchroniser::MarkLost(size_t camera_index) {
@@ -133,9 +189,7 @@ bool Synchroniser::Ready(const Pending& p, int64_t now_us) const {
   if (now_us >= p.first_receipt_us + max_wait_us_) return true;
   for (size_t c = 0; c < num_cameras_; ++c) {
     if (p.Has(c)) continue;
-    const bool live = last_receipt_us_[c] != INT64_MIN &&
-                      now_us - last_receipt_us_[c] <= options_.live_timeout_us;
-    if (!live) continue;
+    if (!Live(c, now_us)) continue;
     // Frames of one camera arrive in capture order, so a newer frame beyond the
     // window means this camera has nothing for the instant.
     if (latest_t_us_[c] > p.anchor_t_us + window_us_) continue;

@@ -29,10 +29,13 @@ struct FrameSet {
 
 struct SynchroniserOptions {
   // Frames whose capture times differ by at most this belong to one instant.
-  // 0: half the frame period of `fps`, the widest window that still cannot put
-  // two consecutive captures of a free-running camera in one set.
+  // 0: half the frame period of the fastest live camera (measured from its
+  // capture times, else the fps its hello announced, else `fps`): the widest
+  // window that still cannot put two consecutive captures of a free-running
+  // camera in one set, and wide enough that free-running cameras at that rate
+  // always pair.
   int64_t window_us = 0;
-  double fps = 30.0;
+  double fps = 30.0;  // nominal rate until the cameras' own rates are known
   // A set is emitted at the latest this long after its first frame arrived,
   // even if a live camera never reported. 0: max(two windows, 50 ms).
   int64_t max_wait_us = 0;
@@ -41,6 +44,7 @@ struct SynchroniserOptions {
   size_t max_pending_sets = 64;
 
   core::Status Validate() const;
+  // For the nominal `fps` (or the fixed window), before any camera is known.
   int64_t EffectiveWindowUs() const;
   int64_t EffectiveMaxWaitUs() const;
 };
@@ -65,16 +69,24 @@ class Synchroniser {
   std::vector<FrameSet> Poll(int64_t now_us);
   // Emits every pending set (end of a replay, shutdown).
   std::vector<FrameSet> Flush();
-  // An agent said hello for the camera: wait for it from now on.
-  void MarkLive(size_t camera_index, int64_t now_us);
+  // An agent said hello for the camera: wait for it from now on. `fps` is the
+  // rate it announced (0: unknown), used until its capture times tell.
+  void MarkLive(size_t camera_index, int64_t now_us, double fps = 0);
   // The camera went away (agent disconnected): stop waiting for it at once.
   void MarkLost(size_t camera_index);
+  // The wait that goes with a window: two windows, at least 50 ms.
+  static int64_t MaxWaitForWindowUs(int64_t window_us);
   // Steady time at which Poll next has work; INT64_MAX if nothing is pending.
   int64_t NextDeadlineUs() const;
 
   size_t pending() const { return pending_.size(); }
   const SynchroniserStats& stats() const { return stats_; }
   const SynchroniserOptions& options() const { return options_; }
+  // The pairing window and set wait in force now.
+  int64_t window_us() const { return window_us_; }
+  int64_t max_wait_us() const { return max_wait_us_; }
+  // A camera's frame period: measured, announced or nominal.
+  int64_t FramePeriodUs(size_t camera_index) const;
 
  private:
   struct Pending {
@@ -86,6 +98,20 @@ class Synchroniser {
   bool Ready(const Pending& p, int64_t now_us) const;
   void EmitReady(int64_t now_us, std::vector<FrameSet>& out);
   FrameSet Close(Pending p);
+  bool Live(size_t camera, int64_t now_us) const;
+  void NoteCaptureTime(size_t camera, int64_t t_us);
+  void UpdateWindow(int64_t now_us);
+
+  // Recent capture-time intervals of one camera; their median is its period
+  // (robust to a dropped frame, which doubles one interval).
+  struct Rate {
+    static constexpr size_t kIntervals = 9;
+    int64_t announced_period_us = 0;  // from hello; 0: unknown
+    int64_t intervals[kIntervals] = {};
+    size_t count = 0;  // intervals recorded (saturates at kIntervals)
+    size_t next = 0;
+    int64_t MedianUs() const;
+  };
 
   size_t num_cameras_;
   SynchroniserOptions options_;
@@ -94,6 +120,7 @@ class Synchroniser {
   std::deque<Pending> pending_;           // sorted by anchor_t_us
   std::vector<int64_t> last_receipt_us_;  // per camera; INT64_MIN: never / lost
   std::vector<int64_t> latest_t_us_;      // per camera: newest capture time seen
+  std::vector<Rate> rates_;               // per camera
   bool emitted_any_ = false;
   int64_t last_emitted_t_us_ = 0;
   SynchroniserStats stats_;

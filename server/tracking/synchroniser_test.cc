@@ -4,6 +4,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <random>
 
 namespace station::server {
@@ -162,6 +163,90 @@ TEST(Synchroniser, PairsFreeRunningCamerasByNearestCaptureTime) {
     EXPECT_EQ(s.frames[1].frame.t_us - s.frames[0].frame.t_us, 3700);
   }
   for (size_t i = 1; i < sets.size(); ++i) EXPECT_GT(sets[i].t_us, sets[i - 1].t_us);
+}
+
+// Two free-running cameras at `fps` with a capture-phase offset of `phase_us`,
+// frames arriving 2 ms after capture; returns the emitted sets.
+std::vector<FrameSet> RunFreeRunning(Synchroniser& sync, double fps, int64_t phase_us, int frames) {
+  std::vector<FrameSet> sets;
+  const auto period = static_cast<int64_t>(1e6 / fps);
+  for (int i = 0; i < frames; ++i) {
+    for (size_t c = 0; c < 2; ++c) {
+      const int64_t t = i * period + (c == 1 ? phase_us : 0);
+      for (auto& s : sync.Add(Frame(c, t, t + 2000, i), t + 2000)) sets.push_back(std::move(s));
+    }
+  }
+  for (auto& s : sync.Flush()) sets.push_back(std::move(s));
+  return sets;
+}
+
+size_t CompleteSets(const std::vector<FrameSet>& sets) {
+  return static_cast<size_t>(std::count_if(sets.begin(), sets.end(),
+                                           [](const FrameSet& s) { return s.frames.size() == 2; }));
+}
+
+TEST(Synchroniser, WindowFollowsTheCamerasMeasuredRateNotTheNominalOne) {
+  // Cameras at 10 fps, 40 ms out of phase, on a server told 30 fps: the 16.7 ms
+  // nominal window would pair nothing; the measured 100 ms period pairs all.
+  SynchroniserOptions o;
+  o.fps = 30;
+  Synchroniser sync(2, o);
+  AllLive(sync, 2);
+  EXPECT_EQ(sync.window_us(), 16666);  // half of 33,333 us
+  const auto sets = RunFreeRunning(sync, 10, 40000, 100);
+  EXPECT_EQ(sync.FramePeriodUs(0), 100000);
+  EXPECT_EQ(sync.window_us(), 50000);
+  EXPECT_EQ(sync.max_wait_us(), 100000);
+  // Until three intervals are measured the nominal window splits the pairs.
+  EXPECT_GE(CompleteSets(sets), 96u);
+  EXPECT_EQ(sync.stats().duplicate_frames, 0);
+}
+
+TEST(Synchroniser, AnnouncedRateSetsTheWindowBeforeAnyFrame) {
+  SynchroniserOptions o;
+  o.fps = 30;
+  Synchroniser sync(2, o);
+  sync.MarkLive(0, 0, 10);
+  sync.MarkLive(1, 0, 10);
+  EXPECT_EQ(sync.window_us(), 50000);
+  const auto sets = RunFreeRunning(sync, 10, 45000, 50);
+  EXPECT_EQ(CompleteSets(sets), 50u);
+}
+
+TEST(Synchroniser, MixedRatesUseTheFastestCamerasHalfPeriod) {
+  // A 40 fps and a 10 fps camera: the window must stay below the fast one's
+  // period (25 ms) or two of its captures would share a set.
+  SynchroniserOptions o;
+  o.fps = 30;
+  Synchroniser sync(2, o);
+  sync.MarkLive(0, 0, 40);
+  sync.MarkLive(1, 0, 10);
+  EXPECT_EQ(sync.window_us(), 12500);
+  std::vector<FrameSet> sets;
+  for (int i = 0; i < 400; ++i) {
+    const int64_t t = i * 25000;
+    for (auto& s : sync.Add(Frame(0, t, t + 1000, i), t + 1000)) sets.push_back(std::move(s));
+    if (i % 4 == 0) {
+      const int64_t t1 = t + 7000;
+      for (auto& s : sync.Add(Frame(1, t1, t1 + 1000, i / 4), t1 + 1000)) {
+        sets.push_back(std::move(s));
+      }
+    }
+  }
+  for (auto& s : sync.Flush()) sets.push_back(std::move(s));
+  EXPECT_EQ(sets.size(), 400u);
+  EXPECT_EQ(CompleteSets(sets), 100u);
+  EXPECT_EQ(sync.window_us(), 12500);
+}
+
+TEST(Synchroniser, AFixedWindowIsKept) {
+  SynchroniserOptions o;
+  o.window_us = 3000;
+  Synchroniser sync(2, o);
+  sync.MarkLive(0, 0, 10);
+  sync.MarkLive(1, 0, 10);
+  RunFreeRunning(sync, 10, 40000, 20);
+  EXPECT_EQ(sync.window_us(), 3000);
 }
 
 TEST(Synchroniser, BoundsPendingSets) {

@@ -86,10 +86,10 @@ void TrackingPipeline::PushWaiting(TimedFrame frame) {
   Push(std::move(frame));
 }
 
-void TrackingPipeline::CameraConnected(size_t camera_index) {
+void TrackingPipeline::CameraConnected(size_t camera_index, double fps) {
   TimedFrame f;
   f.camera_index = camera_index;
-  Enqueue(Item{Item::Kind::kConnected, std::move(f)}, nullptr);
+  Enqueue(Item{Item::Kind::kConnected, std::move(f), fps}, nullptr);
 }
 
 void TrackingPipeline::CameraLost(size_t camera_index) {
@@ -154,7 +154,7 @@ void TrackingPipeline::Run() {
           break;
         }
         case Item::Kind::kConnected:
-          sync_.MarkLive(item.frame.camera_index, SteadyNowUs());
+          sync_.MarkLive(item.frame.camera_index, SteadyNowUs(), item.fps);
           break;
         case Item::Kind::kLost:
           sync_.MarkLost(item.frame.camera_index);

@@ -59,8 +59,9 @@ class TrackingPipeline {
   // Thread-safe: waits for room instead of dropping (replays, which must not
   // lose frames however fast they feed).
   void PushWaiting(TimedFrame frame);
-  // Thread-safe: an agent said hello for the camera; sets wait for it.
-  void CameraConnected(size_t camera_index);
+  // Thread-safe: an agent said hello for the camera; sets wait for it. `fps`:
+  // the rate the agent announced (0: unknown), until its frames tell.
+  void CameraConnected(size_t camera_index, double fps = 0);
   // Thread-safe: the camera's agent went away; stop waiting for it.
   void CameraLost(size_t camera_index);
   // Thread-safe: process everything queued and pending now (end of a replay).
@@ -72,6 +73,7 @@ class TrackingPipeline {
   struct Item {
     enum class Kind { kFrame, kConnected, kLost, kFlush } kind;
     TimedFrame frame;
+    double fps = 0;  // kConnected: the announced rate
   };
   void Run();
   void Emit(std::vector<FrameSet> sets);

@@ -77,10 +77,12 @@ TEST(CameraRegistry, CountsFramesGapsAndConnections) {
   f.camera = "right";
   for (int64_t seq : {1, 2, 5, 6}) {
     f.seq = seq;
-    registry.OnFrame(1, f, seq * 33333);
+    f.t_us = seq * 33333;
+    // Arrivals bunch up (10 us apart): the rate comes from capture times.
+    registry.OnFrame(1, f, 200000 + seq * 10);
   }
   registry.OnClockOffset(1, -1500, 800);
-  auto status = registry.Status(6 * 33333 + 1000);
+  auto status = registry.Status(200000 + 6 * 10 + 1000);
   ASSERT_EQ(status.cameras.size(), 2u);
   EXPECT_FALSE(status.cameras[0].connected);
   EXPECT_EQ(status.cameras[0].last_frame_age_ms, -1);

@@ -69,6 +69,7 @@ test('start a session for a trainee, see the live path, stop it', async (t) => {
   assert.equal(listed.status, 200);
   await page.click('#stop-session');
   await page.waitForSelector('#session-control[data-state="idle"]', { timeout: 10000 });
+  await screenshot(page, 'dashboard-session-stopped');
   await page.waitForSelector(`.toast[data-session-id="${sessionId}"]`, { timeout: 5000 });
 });
 

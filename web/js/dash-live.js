@@ -222,13 +222,14 @@ export async function renderLive(app, ctx) {
     if (!running) return;
     button.disabled = true;
     button.textContent = 'Stopping…';
-    const id = running.id;
+    // The status poll may see the stop land before its answer does.
+    stopPolling();
+    const { id, trainee: who } = running;
     try {
       const answer = await api(`/api/sessions/${encodeURIComponent(id)}/stop`, { method: 'POST' });
       let done = answer && typeof answer === 'object' && answer.id !== undefined ? answer : null;
       if (!done) { try { done = await api(`/api/sessions/${encodeURIComponent(id)}`); } catch { done = null; } }
       const m = metricsOf(done || {});
-      const who = running.trainee;
       running = null;
       stopPolling();
       renderControl();
@@ -239,6 +240,7 @@ export async function renderLive(app, ctx) {
       t.dataset.sessionId = String(id);
     } catch (err) {
       toast(`Could not stop the session: ${err.message}`, 'error');
+      startPolling();
       button.disabled = false;
       button.textContent = 'Stop session';
     }
