@@ -2,12 +2,38 @@
 #include "core/registration.h"
 
 #include <Eigen/Eigenvalues>
+#include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <set>
 
 #include "core/rigid_fit.h"
 
 namespace station::core {
+
+namespace {
+
+// Eigenvalues (ascending) of the points' covariance about their centroid.
+Eigen::Vector3d SpreadEigenvalues(const std::vector<Eigen::Vector3d>& points) {
+  Eigen::Vector3d c = Eigen::Vector3d::Zero();
+  for (const auto& p : points) c += p;
+  c /= static_cast<double>(points.size());
+  Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
+  for (const auto& p : points) cov += (p - c) * (p - c).transpose();
+  cov /= static_cast<double>(points.size());
+  return Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(cov).eigenvalues().cwiseMax(0.0);
+}
+
+// RMS distance of the points from their principal line, and along it.
+double OffLineRms(const std::vector<Eigen::Vector3d>& points) {
+  const Eigen::Vector3d ev = SpreadEigenvalues(points);
+  return std::sqrt(ev(0) + ev(1));
+}
+double AlongLineRms(const std::vector<Eigen::Vector3d>& points) {
+  return std::sqrt(SpreadEigenvalues(points)(2));
+}
+
+}  // namespace
 
 Result<RegistrationResult> RegisterPairedPoints(const std::vector<PairedPoint>& points) {
   if (points.size() < 3) {
@@ -21,6 +47,19 @@ Result<RegistrationResult> RegisterPairedPoints(const std::vector<PairedPoint>& 
       return Fail("registration: duplicate point id " + std::to_string(p.id));
     fixed.push_back(p.fixed);
     moving.push_back(p.moving);
+  }
+  // Nearly collinear fiducials leave the rotation about their line poorly
+  // determined (a tiny tip error swings it): refuse them in either frame.
+  for (const auto* set : {&fixed, &moving}) {
+    const double off_line = OffLineRms(*set), along = AlongLineRms(*set);
+    if (off_line < std::max(1.0, 0.05 * along)) {
+      char text[200];
+      std::snprintf(text, sizeof text,
+                    "registration: the %s points are (nearly) collinear, %.2f mm RMS off their "
+                    "line: use fiducials spread in two directions",
+                    set == &fixed ? "fixed (CT)" : "moving (world)", off_line);
+      return Fail(text);
+    }
   }
   auto t = FitRigidTransform(moving, fixed);
   if (!t.ok()) return Fail("registration: " + t.error().message);

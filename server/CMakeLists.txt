@@ -31,8 +31,8 @@ set(demo_data_cc ${CMAKE_CURRENT_BINARY_DIR}/demo_data.cc)
 
 station_add_executable(NAME station-server OUTPUT_NAME station-server
   SRCS app/main.cc app/agent_token.cc ${demo_data_cc}
-  DEPS station_server station_server_views station_session_routes station_core_io CLI11::CLI11
-       PkgConfig::SODIUM)
+  DEPS station_server station_server_views station_session_routes station_server_registration
+       station_core_io CLI11::CLI11 PkgConfig::SODIUM)
 target_compile_definitions(station-server PRIVATE STATION_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 
 station_add_test(NAME server_tracking_test
@@ -51,3 +51,13 @@ station_add_test(NAME server_views_test
 
 # Instructors, sessions and their REST routes (server/sessions/).
 add_subdirectory(sessions)
+
+# Live CT-to-world registration: fiducial capture, solve, REST routes.
+station_add_library(NAME station_server_registration
+  SRCS registration/registration_service.cc registration/registration_routes.cc
+  DEPS station_session_routes station_server_tracking station_core_io
+       nlohmann_json::nlohmann_json)
+
+station_add_test(NAME server_registration_test
+  SRCS registration/registration_service_test.cc
+  DEPS station_server_registration station_sessions)

@@ -8,7 +8,9 @@
 #include <atomic>
 #include <cstdlib>
 #include <filesystem>
+#include <functional>
 #include <iostream>
+#include <nlohmann/json.hpp>
 #include <optional>
 #include <thread>
 #include <vector>
@@ -17,6 +19,8 @@
 #include "ct/volume_io.h"
 #include "server/app/agent_token.h"
 #include "server/app/demo_data.h"
+#include "server/registration/registration_routes.h"
+#include "server/registration/registration_service.h"
 #include "server/replay.h"
 #include "server/sessions/sessions_module.h"
 #include "server/sessions/user_command.h"
@@ -71,7 +75,7 @@ int main(int argc, char** argv) {
   CLI::App app{
       "station-server: synchronises the cameras' marker centroids, triangulates and fits the "
       "tool, and serves live poses, REST and the web app on one port."};
-  std::string calibration_path, tool_path, ct_path, registration_path, replay_path,
+  std::string calibration_path, tool_path, ct_path, registration_path, fiducials_path, replay_path,
       bind = "127.0.0.1";
   std::string data_dir = "./station-data", agent_token_flag, web_dir, log_level = "info";
   int port = 8080, io_threads = 2;
@@ -82,6 +86,9 @@ int main(int argc, char** argv) {
   app.add_option("--tool", tool_path, "tool.json (default: the thesis probe)");
   app.add_option("--ct", ct_path, "CT series folder or volume for the virtual fluoroscopy views");
   app.add_option("--registration", registration_path, "registration.json (CT from world)");
+  app.add_option("--fiducials", fiducials_path,
+                 "the CT's fiducial beads (frame.json format, CT patient mm) for the "
+                 "registration wizard (default: fiducials.json beside the CT)");
   app.add_option("--port", port, "TCP port (0: any free port)")
       ->capture_default_str()
       ->check(CLI::Range(0, 65535));
@@ -158,17 +165,20 @@ int main(int argc, char** argv) {
     if (!t.ok()) return Fail(t.error().message);
     tool = std::move(t).value();
   }
-  std::string registration_json;  // recorded with each session
+  namespace reg = station::registration;
+  reg::RegistrationState registration;  // in force; recorded with each session
   std::optional<station::core::RigidTransform> ct_from_world;
   if (!registration_path.empty()) {
     auto r = station::core::LoadRegistration(registration_path);
     if (!r.ok()) return Fail(r.error().message);
     spdlog::info("registration: {} (FRE {:.2f} mm)", registration_path, r->fre_mm);
-    registration_json = station::core::EncodeRegistration(*r);
+    registration = {*r, reg::RegistrationSource::kFile};
     ct_from_world = r->ct_from_world;
   }
+  const fs::path saved_registration = fs::path(data_dir) / "registration.json";
   // The C-arm views: the given CT, else the bundled pelvis CT.
   std::shared_ptr<station::server::CtViewProvider> views;
+  std::string ct_source_text;
   {
     fs::path ct_source = ct_path.empty() ? FindBundled(kBundledCt) : fs::path(ct_path);
     if (ct_source.empty()) {
@@ -177,10 +187,23 @@ int main(int argc, char** argv) {
       spdlog::info("CT: loading {}", ct_source.string());
       auto volume = station::ct::LoadVolume(ct_source);
       if (!volume.ok()) return Fail("--ct: " + volume.error().message);
+      std::error_code ec;
+      ct_source_text = fs::weakly_canonical(ct_source, ec).string();
       const Eigen::Vector3d iso = station::server::DefaultIsocentre(*volume);
       if (!ct_from_world) {
-        ct_from_world = station::server::DefaultCtFromWorld(calibration, iso);
-        spdlog::info("CT: no registration given; the workspace centre is placed on the isocentre");
+        auto saved = reg::LoadSolvedRegistration(saved_registration.string(), ct_source_text);
+        if (!saved.ok()) return Fail(saved.error().message);
+        if (*saved) {
+          spdlog::info("registration: the last one solved for this CT, {} (FRE {:.2f} mm)",
+                       saved_registration.string(), (*saved)->fre_mm);
+          registration = {**saved, reg::RegistrationSource::kSolved};
+          ct_from_world = (*saved)->ct_from_world;
+        } else {
+          ct_from_world = station::server::DefaultCtFromWorld(calibration, iso);
+          registration.registration.ct_from_world = *ct_from_world;
+          spdlog::info(
+              "CT: no registration given; the workspace centre is placed on the isocentre");
+        }
       }
       station::server::CtViewOptions view_options;
       view_options.isocentre_mm = iso;
@@ -189,6 +212,15 @@ int main(int argc, char** argv) {
       if (!provider.ok()) return Fail(provider.error().message);
       views = std::move(provider).value();
     }
+  }
+  if (!fiducials_path.empty() && !views) return Fail("--fiducials needs a CT (--ct)");
+  auto fiducials = reg::FindFiducials(fiducials_path, ct_path);
+  if (!fiducials.ok()) return Fail("--fiducials: " + fiducials.error().message);
+  if (!fiducials->source.empty()) {
+    spdlog::info("registration: {} fiducials from {}", fiducials->fiducials.size(),
+                 fiducials->source);
+  } else if (views) {
+    spdlog::info("registration: this CT has no fiducial list (--fiducials): no live registration");
   }
   std::optional<std::vector<station::core::FrameMessage>> recording;
   if (!replay_path.empty()) {
@@ -224,16 +256,44 @@ int main(int argc, char** argv) {
   sigaddset(&signals, SIGTERM);
   pthread_sigmask(SIG_BLOCK, &signals, nullptr);
 
+  // A solved registration moves the views, is kept for the next start, and
+  // tells the browsers to reload the views' P.
+  std::function<void(std::string)> broadcast;  // set before the server starts
+  reg::RegistrationService registration_service(
+      std::move(fiducials->fiducials), registration,
+      [&views, &broadcast, saved_registration, ct_source_text](const reg::RegistrationState& s) {
+        if (views) views->SetCtFromWorld(s.registration.ct_from_world);
+        spdlog::info("registration: solved, FRE {:.2f} mm over {} fiducials", s.registration.fre_mm,
+                     s.registration.points.size());
+        if (auto st = reg::SaveSolvedRegistration(saved_registration.string(), s.registration,
+                                                  ct_source_text);
+            !st.ok()) {
+          spdlog::error("registration: not saved: {}", st.error().message);
+        }
+        if (broadcast) {
+          broadcast(nlohmann::json{{"type", "registration"},
+                                   {"source", reg::RegistrationService::SourceName(s.source)},
+                                   {"fre_mm", s.registration.fre_mm}}
+                        .dump());
+        }
+      });
+
   // Sessions: each records the calibration and registration in force.
   auto sessions = station::sessions::SessionsModule::Open(
       data_dir,
-      [calibration_json = station::core::EncodeCalibration(calibration), registration_json] {
-        return station::sessions::SessionSetup{calibration_json, registration_json, {}};
+      [calibration_json = station::core::EncodeCalibration(calibration), &registration_service] {
+        return station::sessions::SessionSetup{
+            calibration_json, reg::RegistrationJson(registration_service.current()), {}};
       });
   if (!sessions.ok()) return Fail(sessions.error().message);
 
   station::server::StationServer server(std::move(calibration), std::move(tool), options);
   (*sessions)->Attach(server);
+  reg::AddRegistrationRoutes(server.router(), (*sessions)->accounts(), registration_service);
+  server.AddPoseObserver([&registration_service](const station::core::PoseMessage& pose) {
+    registration_service.OnPose(pose, station::server::SteadyNowUs());
+  });
+  broadcast = [&server](std::string event) { server.BroadcastEvent(std::move(event)); };
   if (views) {
     server.SetViewProvider(views);
     views->StartPresetRendering();  // its own thread, off the I/O threads

@@ -74,7 +74,7 @@ std::optional<int64_t> ParseId(const std::string& text) {
 // Where a login attempt comes from, for the per-address rate limit.
 std::string RemoteOf(const HttpRequest& request) { return request.remote_address; }
 
-using AuthedHandler = std::function<HttpResponse(const HttpRequest&, const Instructor&)>;
+}  // namespace
 
 server::RouteHandler WithAuth(Accounts& accounts, AuthedHandler handler) {
   return [&accounts, handler = std::move(handler)](const HttpRequest& request) {
@@ -87,6 +87,8 @@ server::RouteHandler WithAuth(Accounts& accounts, AuthedHandler handler) {
     return handler(request, *instructor);
   };
 }
+
+namespace {
 
 // The {id} of the route, or the 400 to answer.
 std::variant<int64_t, HttpResponse> IdParam(const HttpRequest& request) {

@@ -2,6 +2,7 @@
 // start, stop, list and get sessions, and the recorded path as JSON or CSV.
 #pragma once
 
+#include <functional>
 #include <string>
 
 #include "server/net/router.h"
@@ -19,5 +20,12 @@ void AddSessionRoutes(server::Router& router, Accounts& accounts, SessionService
 // The token of `Authorization: Bearer <token>` ("" when absent or another
 // scheme).
 std::string BearerToken(const server::HttpRequest& request);
+
+// Wraps an instructor-only handler: 401 (with WWW-Authenticate) without a
+// valid, unexpired token. Authentication reads the database: register the
+// route with RouteOptions::blocking.
+using AuthedHandler =
+    std::function<server::HttpResponse(const server::HttpRequest&, const Instructor&)>;
+server::RouteHandler WithAuth(Accounts& accounts, AuthedHandler handler);
 
 }  // namespace station::sessions

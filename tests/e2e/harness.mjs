@@ -111,7 +111,13 @@ export class Station {
     this.agents = [];
   }
 
-  async start({ agents = true } = {}) {
+  /**
+   * Options: agents (true: two pi-agent sim processes; 'scripted': scripted
+   * agents driven by `poseAt`, see scripted-agent.mjs; false: none), ct (a CT
+   * for --ct instead of the bundled pelvis), poseAt.
+   */
+  async start({ agents = true, ct = null, poseAt = undefined } = {}) {
+    this.poseAt = poseAt;
     this.port = await freePort();
     this.base = `http://127.0.0.1:${this.port}`;
     this.dataDir = fs.mkdtempSync(path.join(os.tmpdir(), 'station-e2e-'));
@@ -127,19 +133,25 @@ export class Station {
     this.server = startProcess(`${this.name}-server`, server, [
       '--port', String(this.port), '--bind', '127.0.0.1', '--data', this.dataDir,
       '--calibration', this.calibration, '--web', path.join(repoRoot, 'web'), '--agent-token', AGENT_TOKEN,
+      ...(ct ? ['--ct', ct] : []),
     ], { STATION_SOURCE_DIR: repoRoot });
     await waitFor(async () => {
       if (this.server.exitCode !== null) throw new Error(`station-server exited:\n${tail(this.server.logPath)}`);
       const r = await fetch(`${this.base}/api/health`);
       return r.ok;
     }, { timeoutMs: 60000, what: `station-server on port ${this.port} (log ${this.server.logPath})` });
-    if (agents) await this.startAgents();
+    if (agents === 'scripted') this.startScripted();
+    else if (agents) await this.startAgents();
     return this;
+  }
+
+  startScripted() {
+    this.scripted = startScriptedAgents({ port: this.port, token: AGENT_TOKEN, calibrationPath: this.calibration, poseAt: this.poseAt });
   }
 
   async startAgents() {
     if (process.env.STATION_E2E_AGENT === 'scripted') {
-      this.scripted = startScriptedAgents({ port: this.port, token: AGENT_TOKEN, calibrationPath: this.calibration });
+      this.startScripted();
       return;
     }
     const agent = binary('pi-agent');

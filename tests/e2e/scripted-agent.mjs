@@ -55,8 +55,11 @@ function projectCamera(cam, x) {
   return [cam.K[0][0] * ad + cam.K[0][1] * bd + cam.K[0][2], cam.K[1][1] * bd + cam.K[1][2]];
 }
 
-/** Starts one agent per camera; returns {stop()}. */
-export function startScriptedAgents({ port, token, calibrationPath, fps = 30 }) {
+/**
+ * Starts one agent per camera; returns {stop()}. `poseAt(t, centre)` gives the
+ * probe's world pose at t seconds (default: the figure-eight of probePose).
+ */
+export function startScriptedAgents({ port, token, calibrationPath, fps = 30, poseAt = probePose }) {
   const calibration = JSON.parse(fs.readFileSync(calibrationPath, 'utf8'));
   const sockets = [];
   const timers = [];
@@ -69,7 +72,7 @@ export function startScriptedAgents({ port, token, calibrationPath, fps = 30 }) 
       ws.send(JSON.stringify({ type: 'hello', camera: cam.name, width: cam.width, height: cam.height, fps, agent: 'e2e-scripted-agent/1.0' }));
       timers.push(setInterval(() => {
         const nowUs = Date.now() * 1000;
-        const { tip, R } = probePose((Date.now() - t0) / 1000, centre);
+        const { tip, R } = poseAt((Date.now() - t0) / 1000, centre);
         const markers = [];
         for (const [id, m] of TOOL) {
           const p = projectCamera(cam, matVec(R, m).map((v, i) => v + tip[i]));

@@ -6,20 +6,19 @@
 import { api, loadViews } from './api.js';
 import { el, toast, fmtNumber } from './ui.js';
 
-// Fiducial list: the server's, when it publishes one; else ids 1..6.
+// The CT's fiducial list, the captures so far and the registration in force
+// (GET /api/registration). `fiducials` is empty when the CT has none.
 async function loadFiducials() {
-  for (const path of ['/api/registration/fiducials', '/api/registration', '/api/ct/fiducials']) {
-    try {
-      const r = await api(path);
-      const list = Array.isArray(r) ? r : r?.fiducials || r?.ct_fiducials || null;
-      if (Array.isArray(list) && list.length) {
-        return { fiducials: list.map((f) => ({ id: String(f.id), ct: f.ct || f.xyz || null, label: f.label || f.name || null, world: f.world || null })), current: Array.isArray(r) ? null : r, source: path };
-      }
-    } catch (err) {
-      if (err.status === 401) throw err;
-    }
-  }
-  return { fiducials: [1, 2, 3, 4, 5, 6].map((i) => ({ id: String(i), ct: null })), current: null, source: null };
+  const r = await api('/api/registration');
+  const list = Array.isArray(r?.fiducials) ? r.fiducials : [];
+  return { fiducials: list.map((f) => ({ id: String(f.id), ct: f.ct || null, label: f.label || null, world: f.world || null })), current: r };
+}
+
+function inForceText(current) {
+  if (!current) return 'CT to tracking world';
+  if (current.source === 'default') return 'in force: default placement (not measured)';
+  const from = current.source === 'file' ? 'from file' : 'solved';
+  return `in force (${from}): FRE ${fmtNumber(current.fre_mm, 2)} mm`;
 }
 
 /**
@@ -69,7 +68,17 @@ export function predictedTre(points, fre, target) {
 }
 
 export async function renderRegistration(app, ctx) {
-  const { fiducials, current, source } = await loadFiducials();
+  const { fiducials, current } = await loadFiducials();
+  if (!fiducials.length) {
+    app.append(el('section', { class: 'section' },
+      el('div', { class: 'section-head' }, el('h2', {}, 'Registration'), el('div', { class: 'muted', id: 'reg-in-force' }, inForceText(current))),
+      el('div', { class: 'card', id: 'reg-no-fiducials' },
+        el('h3', {}, 'This CT has no fiducial list'),
+        el('p', {}, 'Live registration needs the CT positions of the phantom\'s fiducial beads. Start the server with the phantom\'s CT and its list, e.g. ',
+          el('code', {}, 'station-ct phantom -o phantom && station-server --ct phantom/dicom'), ' (the list ', el('code', {}, 'phantom/fiducials.json'), ' is found beside the CT), or give ', el('code', {}, '--fiducials FILE'), '.'),
+        el('p', { class: 'muted' }, 'Without it the station places the CT at the cameras\' workspace centre.'))));
+    return;
+  }
   const captured = new Map();   // id -> world xyz
   for (const f of fiducials) if (Array.isArray(f.world)) captured.set(f.id, f.world);
   let selected = fiducials.find((f) => !captured.has(f.id))?.id ?? fiducials[0].id;
@@ -83,12 +92,11 @@ export async function renderRegistration(app, ctx) {
 
   app.append(el('section', { class: 'section' },
     el('div', { class: 'section-head' }, el('h2', {}, 'Registration'),
-      el('div', { class: 'muted' }, current?.fre_mm !== undefined ? `in force: FRE ${fmtNumber(current.fre_mm, 2)} mm` : 'CT to tracking world')),
+      el('div', { class: 'muted', id: 'reg-in-force' }, inForceText(current))),
     el('ol', { class: 'steps' },
       el('li', {}, 'Touch a fiducial bead of the phantom with the probe tip and hold still.'),
       el('li', {}, 'Press ', el('b', {}, 'Capture'), ' (key C). Repeat for every bead (3 at least, all for the best result).'),
       el('li', {}, el('b', {}, 'Solve'), ', check FRE and each point\'s error, then ', el('b', {}, 'Accept'), '.')),
-    source ? null : el('p', { class: 'muted small' }, 'This server does not list the CT\'s fiducials; ids 1–6 are offered. Use the ids of the phantom\'s fiducial list.'),
     el('div', { class: 'reg-grid' },
       el('div', { class: 'card' }, el('h3', {}, 'Probe tip'), tipBox, list, el('div', { class: 'row' }, solveBtn, resetBtn)),
       resultBox)));
@@ -147,18 +155,14 @@ export async function renderRegistration(app, ctx) {
         el('tbody', {}, pts.map((p) => el('tr', {}, el('td', {}, `#${p.id}`), el('td', { class: 'num mono' }, fmtNumber(p.error_mm, 2, 'mm')),
           el('td', { class: 'bar-cell' }, el('div', { class: `bar ${p.error_mm > 2 ? 'bad' : ''}`, style: `width:${(100 * (p.error_mm || 0)) / maxErr}%` })))))),
       el('p', { class: good ? 'ok' : 'bad' }, good ? 'Good: FRE under 1 mm.' : 'FRE above 1 mm: recapture the points with the largest error (hold the probe still on the bead), then solve again.'),
-      el('div', { class: 'row' }, el('button', { class: 'btn btn-primary btn-big', id: 'accept', onclick: accept }, 'Accept'), el('button', { class: 'btn', onclick: () => { result = null; showResult(); drawList(); } }, 'Discard')));
+      el('p', { class: 'muted small' }, 'The solve is in force already: the C-arm views and new sessions follow it. Recapture and solve again to replace it.'),
+      el('div', { class: 'row' }, el('button', { class: 'btn btn-primary btn-big', id: 'accept', onclick: accept }, 'Accept')));
   };
 
   const accept = async () => {
-    try {
-      await api('/api/registration/accept', { method: 'POST', body: result });
-    } catch (err) {
-      if (err.status !== 404 && err.status !== 405) { toast(`Accepting failed: ${err.message}`, 'error'); return; }
-      // This server applies the registration on solve.
-    }
     ctx.views = await loadViews().catch(() => ctx.views);
     toast(`Registration in force (FRE ${fmtNumber(result.fre_mm, 2)} mm). The C-arm views follow it.`, 'ok');
+    location.hash = '#/live';
   };
 
   solveBtn.addEventListener('click', async () => {
@@ -167,15 +171,25 @@ export async function renderRegistration(app, ctx) {
     try {
       result = await api('/api/registration/solve', { method: 'POST', body: {} });
       toast(`Solved: FRE ${fmtNumber(result?.fre_mm, 2)} mm`, 'ok');
+      app.querySelector('#reg-in-force').textContent = inForceText({ ...result, source: 'solved' });
     } catch (err) {
-      toast(`Solve failed: ${err.message} Capture at least 3 fiducials that are not in a line.`, 'error');
+      toast(`Solve failed: ${err.message}`, 'error');
     } finally {
       solveBtn.textContent = 'Solve registration';
       drawList();
       showResult();
     }
   });
-  resetBtn.addEventListener('click', () => { captured.clear(); result = null; selected = fiducials[0].id; drawList(); showResult(); toast('Captured points cleared on this page. Capture each fiducial again.', 'info'); });
+  resetBtn.addEventListener('click', async () => {
+    try {
+      await api('/api/registration/fiducials', { method: 'DELETE' });
+    } catch (err) {
+      toast(`Could not clear the captures: ${err.message}`, 'error');
+      return;
+    }
+    captured.clear(); result = null; selected = fiducials[0].id; drawList(); showResult();
+    toast('Captures cleared. Capture each fiducial again.', 'info');
+  });
 
   const onPose = (e) => {
     const p = e.detail;

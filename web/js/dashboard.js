@@ -159,6 +159,14 @@ async function retryViews(delayMs = 2000) {
   }
 }
 
+// A registration solved here or on another dashboard moves the views' P.
+ctx.live.addEventListener('registration', async () => {
+  try {
+    ctx.views = await loadViews();
+    if ((location.hash || '#/live').startsWith('#/live')) route();
+  } catch { /* kept until the next event */ }
+});
+
 // ---- start ----
 
 async function init() {

@@ -271,6 +271,20 @@ const toggleHelp = installShortcutHelp([
 ]);
 $('#help-button').addEventListener('click', () => toggleHelp());
 
+// A registration solved on the dashboard moves every view's P: reload them.
+live.addEventListener('registration', async () => {
+  try {
+    const views = await loadViews();
+    if (!views.length) return;
+    const id = state.views[state.index]?.id;
+    state.views = views;
+    const i = Math.max(0, views.findIndex((v) => v.id === id));
+    state.index = i;
+    fluoro.setView(views[i]);
+    fluoro.requestDraw();
+  } catch { /* the next event or a reload will pick it up */ }
+});
+
 // ---- start ----
 
 async function init() {

@@ -1,0 +1,94 @@
+// Registration routes: thin HTTP mapping around RegistrationService.
+#include "server/registration/registration_routes.h"
+
+#include <charconv>
+
+#include "core/registration.h"
+#include "server/sessions/session_routes.h"
+
+namespace station::registration {
+
+using server::ErrorResponse;
+using server::HttpRequest;
+using server::HttpResponse;
+using server::JsonResponse;
+using sessions::Instructor;
+using sessions::WithAuth;
+
+namespace {
+
+nlohmann::json Vec(const Eigen::Vector3d& v) {
+  return nlohmann::json::array({v.x(), v.y(), v.z()});
+}
+
+HttpResponse CaptureRoute(RegistrationService& service, const HttpRequest& request,
+                          int64_t now_us) {
+  const std::string& text = request.params.at("id");
+  int id = 0;
+  const auto r = std::from_chars(text.data(), text.data() + text.size(), id);
+  if (r.ec != std::errc() || r.ptr != text.data() + text.size()) {
+    return ErrorResponse(400, "bad fiducial id \"" + text + "\": expected an integer");
+  }
+  if (!service.HasFiducial(id)) {
+    return ErrorResponse(404, service.HasFiducials()
+                                  ? "unknown fiducial " + std::to_string(id)
+                                  : std::string("this CT has no fiducial list (start the server "
+                                                "with --fiducials FILE)"));
+  }
+  auto capture = service.CaptureFiducial(id, now_us);
+  if (!capture.ok()) return ErrorResponse(409, capture.error().message);
+  return JsonResponse({{"id", capture->id},
+                       {"world", Vec(capture->world)},
+                       {"spread_mm", capture->spread_mm},
+                       {"samples", capture->samples}});
+}
+
+HttpResponse SolveRoute(RegistrationService& service) {
+  auto solved = service.Solve();
+  if (!solved.ok()) return ErrorResponse(422, solved.error().message);
+  const core::Registration& reg = solved->registration;
+  nlohmann::json out = nlohmann::json::parse(core::EncodeRegistration(reg));
+  // Predicted TRE at the fiducials' centroid (extension; CT frame).
+  std::vector<Eigen::Vector3d> ct;
+  Eigen::Vector3d centroid = Eigen::Vector3d::Zero();
+  for (const auto& p : reg.points) {
+    ct.push_back(p.ct);
+    centroid += p.ct;
+  }
+  centroid /= static_cast<double>(ct.size());
+  out["predicted_tre_mm"] =
+      core::PredictedTreMm(ct, core::EstimateFleFromFre(reg.fre_mm, ct.size()), centroid);
+  return JsonResponse(out);
+}
+
+}  // namespace
+
+void AddRegistrationRoutes(server::Router& router, sessions::Accounts& accounts,
+                           RegistrationService& service, std::function<int64_t()> clock) {
+  const server::RouteOptions kAuth{.blocking = true};  // authentication reads the database
+  router.Add("GET", "/api/registration",
+             WithAuth(accounts,
+                      [&service](const HttpRequest&, const Instructor&) {
+                        return JsonResponse(service.StatusJson());
+                      }),
+             kAuth);
+  router.Add("POST", "/api/registration/fiducials/{id}",
+             WithAuth(accounts,
+                      [&service, clock](const HttpRequest& r, const Instructor&) {
+                        return CaptureRoute(service, r, clock());
+                      }),
+             kAuth);
+  router.Add("DELETE", "/api/registration/fiducials",
+             WithAuth(accounts,
+                      [&service](const HttpRequest&, const Instructor&) {
+                        service.ClearCaptures();
+                        return JsonResponse(service.StatusJson());
+                      }),
+             kAuth);
+  router.Add("POST", "/api/registration/solve",
+             WithAuth(accounts, [&service](const HttpRequest&,
+                                           const Instructor&) { return SolveRoute(service); }),
+             kAuth);
+}
+
+}  // namespace station::registration

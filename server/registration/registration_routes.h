@@ -1,0 +1,24 @@
+// REST routes of the live registration (spec section 3), instructor only:
+//   GET    /api/registration                the CT's fiducials, captures, registration in force
+//   POST   /api/registration/fiducials/{id} take the live tip as fiducial id's world position
+//   DELETE /api/registration/fiducials      forget the captures
+//   POST   /api/registration/solve          paired-point solve -> registration.json content
+#pragma once
+
+#include <cstdint>
+#include <functional>
+
+#include "server/net/router.h"
+#include "server/registration/registration_service.h"
+#include "server/sessions/accounts.h"
+#include "server/tracking/tracking_pipeline.h"
+
+namespace station::registration {
+
+// `accounts` and `service` must outlive the router. `clock`: the steady
+// clock the service's poses are stamped with.
+void AddRegistrationRoutes(server::Router& router, sessions::Accounts& accounts,
+                           RegistrationService& service,
+                           std::function<int64_t()> clock = server::SteadyNowUs);
+
+}  // namespace station::registration

@@ -1,0 +1,215 @@
+// Live registration: tip capture per fiducial, paired-point solve.
+#include "server/registration/registration_service.h"
+
+#include <filesystem>
+#include <utility>
+
+#include "core/io/file_io.h"
+#include "core/registration.h"
+
+namespace station::registration {
+
+namespace fs = std::filesystem;
+using core::Fail;
+
+namespace {
+
+nlohmann::json Vec(const Eigen::Vector3d& v) {
+  return nlohmann::json::array({v.x(), v.y(), v.z()});
+}
+
+constexpr int64_t kTipHistoryUs = 1'000'000;
+
+}  // namespace
+
+RegistrationService::RegistrationService(std::vector<Fiducial> fiducials, RegistrationState initial,
+                                         OnChange on_change, RegistrationServiceOptions options)
+    : fiducials_(std::move(fiducials)),
+      on_change_(std::move(on_change)),
+      options_(options),
+      current_(std::move(initial)) {}
+
+const char* RegistrationService::SourceName(RegistrationSource source) {
+  switch (source) {
+    case RegistrationSource::kDefault:
+      return "default";
+    case RegistrationSource::kFile:
+      return "file";
+    case RegistrationSource::kSolved:
+      return "solved";
+  }
+  return "default";
+}
+
+const Fiducial* RegistrationService::Find(int id) const {
+  for (const auto& f : fiducials_) {
+    if (f.id == id) return &f;
+  }
+  return nullptr;
+}
+
+void RegistrationService::OnPose(const core::PoseMessage& pose, int64_t now_us) {
+  std::lock_guard lock(mutex_);
+  if (pose.visible) tips_.push_back({now_us, pose.tip});
+  while (!tips_.empty() && tips_.front().received_us < now_us - kTipHistoryUs) tips_.pop_front();
+}
+
+core::Result<Capture> RegistrationService::CaptureFiducial(int id, int64_t now_us) {
+  if (Find(id) == nullptr) {
+    if (fiducials_.empty()) {
+      return Fail("this CT has no fiducial list (start the server with --fiducials FILE)");
+    }
+    return Fail("unknown fiducial " + std::to_string(id) + " (the CT lists " +
+                std::to_string(fiducials_.size()) + ")");
+  }
+  std::lock_guard lock(mutex_);
+  if (tips_.empty() || now_us - tips_.back().received_us > options_.max_pose_age_us) {
+    return Fail("the probe is not seen by the cameras: bring it into view on the bead");
+  }
+  const int64_t from = tips_.back().received_us - options_.capture_window_us;
+  Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+  int n = 0;
+  for (const auto& s : tips_) {
+    if (s.received_us < from) continue;
+    sum += s.tip;
+    ++n;
+  }
+  if (n < options_.min_capture_samples) {
+    return Fail("the probe was seen in only " + std::to_string(n) +
+                " poses of the last capture window: hold it in view on the bead");
+  }
+  Capture c;
+  c.id = id;
+  c.world = sum / n;
+  c.samples = n;
+  double sq = 0;
+  for (const auto& s : tips_) {
+    if (s.received_us >= from) sq += (s.tip - c.world).squaredNorm();
+  }
+  c.spread_mm = std::sqrt(sq / n);
+  if (c.spread_mm > options_.max_spread_mm) {
+    char text[160];
+    std::snprintf(text, sizeof text,
+                  "the probe moved during the capture (tip spread %.1f mm > %.1f mm): hold it "
+                  "still on the bead",
+                  c.spread_mm, options_.max_spread_mm);
+    return Fail(text);
+  }
+  captures_[id] = c;
+  return c;
+}
+
+void RegistrationService::ClearCaptures() {
+  std::lock_guard lock(mutex_);
+  captures_.clear();
+}
+
+core::Result<RegistrationState> RegistrationService::Solve() {
+  RegistrationState solved;
+  {
+    std::lock_guard lock(mutex_);
+    if (captures_.size() < 3) {
+      return Fail("capture at least 3 fiducials first (" + std::to_string(captures_.size()) +
+                  " captured)");
+    }
+    std::vector<core::PairedPoint> pairs;
+    for (const auto& [id, c] : captures_) pairs.push_back({id, Find(id)->ct, c.world});
+    auto result = core::RegisterPairedPoints(pairs);
+    if (!result.ok()) return result.error();
+    solved.source = RegistrationSource::kSolved;
+    solved.registration.ct_from_world = result->fixed_from_moving;
+    solved.registration.fre_mm = result->fre_mm;
+    for (size_t i = 0; i < pairs.size(); ++i) {
+      solved.registration.points.push_back(
+          {pairs[i].id, pairs[i].fixed, pairs[i].moving, result->errors_mm[i]});
+    }
+    current_ = solved;
+  }
+  if (on_change_) on_change_(solved);
+  return solved;
+}
+
+RegistrationState RegistrationService::current() const {
+  std::lock_guard lock(mutex_);
+  return current_;
+}
+
+nlohmann::json RegistrationService::StatusJson() const {
+  std::lock_guard lock(mutex_);
+  nlohmann::json list = nlohmann::json::array();
+  for (const auto& f : fiducials_) {
+    nlohmann::json item{{"id", f.id}, {"ct", Vec(f.ct)}, {"world", nullptr}};
+    if (auto it = captures_.find(f.id); it != captures_.end()) {
+      item["world"] = Vec(it->second.world);
+      item["spread_mm"] = it->second.spread_mm;
+    }
+    list.push_back(std::move(item));
+  }
+  nlohmann::json out = nlohmann::json::parse(core::EncodeRegistration(current_.registration));
+  out["fiducials"] = std::move(list);
+  out["source"] = SourceName(current_.source);
+  // The default placement was not measured: it has no FRE.
+  if (current_.source == RegistrationSource::kDefault) out["fre_mm"] = nullptr;
+  return out;
+}
+
+core::Result<FiducialList> FindFiducials(const std::string& explicit_path,
+                                         const std::string& ct_path) {
+  fs::path path = explicit_path;
+  if (path.empty() && !ct_path.empty()) {
+    const fs::path ct(ct_path);
+    const fs::path folder = fs::is_directory(ct) ? ct : ct.parent_path();
+    for (const fs::path& candidate :
+         {folder / "fiducials.json", folder.parent_path() / "fiducials.json"}) {
+      std::error_code ec;
+      if (fs::is_regular_file(candidate, ec)) {
+        path = candidate;
+        break;
+      }
+    }
+  }
+  FiducialList list;
+  if (path.empty()) return list;
+  auto points = core::LoadPointSet(path);
+  if (!points.ok()) return points.error();
+  if (points->points.empty()) return Fail(path.string() + ": no fiducials in \"points\"");
+  for (const auto& [id, xyz] : points->points) list.fiducials.push_back({id, xyz});
+  list.source = path.string();
+  return list;
+}
+
+}  // namespace station::registration
+
+namespace station::registration {
+
+std::string RegistrationJson(const RegistrationState& state) {
+  nlohmann::json out = nlohmann::json::parse(core::EncodeRegistration(state.registration));
+  out["source"] = RegistrationService::SourceName(state.source);
+  if (state.source == RegistrationSource::kDefault) out["fre_mm"] = nullptr;
+  return out.dump();
+}
+
+core::Status SaveSolvedRegistration(const std::string& path, const core::Registration& registration,
+                                    const std::string& ct_source) {
+  nlohmann::json out = nlohmann::json::parse(core::EncodeRegistration(registration));
+  out["ct"] = ct_source;
+  return core::WriteFileAtomic(path, out.dump(2) + "\n");
+}
+
+core::Result<std::optional<core::Registration>> LoadSolvedRegistration(
+    const std::string& path, const std::string& ct_source) {
+  std::error_code ec;
+  if (!fs::exists(path, ec)) return std::optional<core::Registration>();
+  auto text = core::ReadTextFile(path);
+  if (!text.ok()) return text.error();
+  auto json = nlohmann::json::parse(*text, nullptr, /*allow_exceptions=*/false);
+  if (!json.is_object() || !json.contains("ct") || !json["ct"].is_string()) {
+    return Fail(path + ": not a saved registration (no \"ct\")");
+  }
+  if (json["ct"].get<std::string>() != ct_source) return std::optional<core::Registration>();
+  auto registration = core::ParseRegistration(*text, path);
+  if (!registration.ok()) return registration.error();
+  return std::optional<core::Registration>(std::move(registration).value());
+}
+
+}  // namespace station::registration

@@ -1,0 +1,124 @@
+// Live CT-to-world registration (spec section 3): the CT's fiducial list, the
+// probe tip captured on each fiducial, the paired-point solve, and the
+// registration in force, which the C-arm views and new sessions follow.
+#pragma once
+
+#include <Eigen/Core>
+#include <deque>
+#include <functional>
+#include <map>
+#include <mutex>
+#include <nlohmann/json.hpp>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "core/files.h"
+#include "core/protocol.h"
+#include "core/result.h"
+
+namespace station::registration {
+
+struct Fiducial {
+  int id = 0;
+  Eigen::Vector3d ct;  // CT patient coordinates (LPS mm)
+};
+
+// Where the registration in force came from.
+enum class RegistrationSource { kDefault, kFile, kSolved };
+
+struct RegistrationState {
+  core::Registration registration;
+  RegistrationSource source = RegistrationSource::kDefault;
+};
+
+struct Capture {
+  int id = 0;
+  Eigen::Vector3d world;  // mean tip over the capture window
+  double spread_mm = 0;   // RMS distance of the window's tips from it
+  int samples = 0;
+};
+
+struct RegistrationServiceOptions {
+  int64_t capture_window_us = 300'000;  // tips averaged for one capture
+  int min_capture_samples = 3;          // visible poses in that window
+  double max_spread_mm = 1.5;           // the probe must rest on the bead
+  int64_t max_pose_age_us = 500'000;    // newest visible pose older: not seen
+};
+
+// Thread-safe: poses arrive on the tracking thread, requests on workers.
+class RegistrationService {
+ public:
+  // Called (outside the lock) with each newly solved registration.
+  using OnChange = std::function<void(const RegistrationState&)>;
+
+  RegistrationService(std::vector<Fiducial> fiducials, RegistrationState initial,
+                      OnChange on_change, RegistrationServiceOptions options = {});
+
+  // A live pose; `now_us` on the steady clock (SteadyNowUs).
+  void OnPose(const core::PoseMessage& pose, int64_t now_us);
+
+  // Takes the probe tip, averaged over the last capture window, as fiducial
+  // `id`'s world position. Errors: unknown id, probe not seen, probe moving.
+  core::Result<Capture> CaptureFiducial(int id, int64_t now_us);
+  void ClearCaptures();
+  // Paired-point registration of the captured fiducials (>= 3, not in a
+  // line); on success it is in force and OnChange has been called.
+  core::Result<RegistrationState> Solve();
+
+  RegistrationState current() const;
+  bool HasFiducials() const { return !fiducials_.empty(); }
+  bool HasFiducial(int id) const { return Find(id) != nullptr; }
+  // {"fiducials":[{"id","ct","world"|null,"spread_mm"}],"source",
+  //  "ct_from_world","fre_mm"|null,"points"}
+  nlohmann::json StatusJson() const;
+
+  static const char* SourceName(RegistrationSource source);
+
+ private:
+  struct TipSample {
+    int64_t received_us;
+    Eigen::Vector3d tip;
+  };
+  const Fiducial* Find(int id) const;
+
+  const std::vector<Fiducial> fiducials_;
+  const OnChange on_change_;
+  const RegistrationServiceOptions options_;
+  mutable std::mutex mutex_;
+  std::deque<TipSample> tips_;  // visible poses of the last second
+  std::map<int, Capture> captures_;
+  RegistrationState current_;
+};
+
+// The fiducial list of a CT: `explicit_path` when given, else a
+// fiducials.json in the CT's folder or the folder above (what `station-ct
+// phantom` writes beside its dicom/ folder). Frame format:
+// {"points":[{"id":1,"xyz":[x,y,z]}]} in CT patient coordinates. nullopt
+// Finding none is not an error (an empty list).
+struct FiducialList {
+  std::vector<Fiducial> fiducials;
+  std::string source;  // the file read; "" if none
+};
+core::Result<FiducialList> FindFiducials(const std::string& explicit_path,
+                                         const std::string& ct_path);
+
+}  // namespace station::registration
+
+namespace station::registration {
+
+// registration.json content of a state, with our extension "source"
+// ("default", "file", "solved"); the default placement has "fre_mm": null.
+std::string RegistrationJson(const RegistrationState& state);
+
+// The last solved registration kept in the data folder, so that a restart
+// keeps it: registration.json plus "ct", the CT it belongs to. Written
+// atomically.
+core::Status SaveSolvedRegistration(const std::string& path, const core::Registration& registration,
+                                    const std::string& ct_source);
+// The saved registration if `path` exists and belongs to `ct_source`;
+// nullopt otherwise (none, another CT). An unreadable file is an error.
+core::Result<std::optional<core::Registration>> LoadSolvedRegistration(
+    const std::string& path, const std::string& ct_source);
+
+}  // namespace station::registration

@@ -1,0 +1,119 @@
+// Registration wizard against the real station-server with the project's hip
+// phantom CT (station-ct phantom) and scripted agents whose probe tip is put
+// on each fiducial bead of a phantom placed by a KNOWN transform (the default
+// placement moved by 12 mm and 4 degrees): capture every bead in the page,
+// solve, read FRE, accept, and check the views' P now put each bead's
+// world position on the pixel of its CT position.
+
+import { test, before, after } from 'node:test';
+import assert from 'node:assert/strict';
+import fs from 'node:fs';
+import os from 'node:os';
+import path from 'node:path';
+import { spawnSync } from 'node:child_process';
+import { Station, INSTRUCTOR, binary, launchBrowser, screenshot, waitFor, sleep, artifactsDir } from './harness.mjs';
+
+// ---- small rigid-transform helpers (R row-major 3x3, t) ----
+const mv = (R, v) => [0, 1, 2].map((i) => R[i][0] * v[0] + R[i][1] * v[1] + R[i][2] * v[2]);
+const mm = (A, B) => [0, 1, 2].map((i) => [0, 1, 2].map((j) => A[i][0] * B[0][j] + A[i][1] * B[1][j] + A[i][2] * B[2][j]));
+const tr = (R) => [0, 1, 2].map((i) => [0, 1, 2].map((j) => R[j][i]));
+const apply = (T, x) => mv(T.R, x).map((v, i) => v + T.t[i]);
+const inverse = (T) => { const Rt = tr(T.R); return { R: Rt, t: mv(Rt, T.t).map((v) => -v) }; };
+const compose = (A, B) => ({ R: mm(A.R, B.R), t: apply(A, B.t) });   // A * B
+function project(P, x) {
+  const h = [0, 1, 2].map((i) => P[i][0] * x[0] + P[i][1] * x[1] + P[i][2] * x[2] + P[i][3]);
+  return [h[0] / h[2], h[1] / h[2]];
+}
+const rotZ = (a) => [[Math.cos(a), -Math.sin(a), 0], [Math.sin(a), Math.cos(a), 0], [0, 0, 1]];
+const rotX = (a) => [[1, 0, 0], [0, Math.cos(a), -Math.sin(a)], [0, Math.sin(a), Math.cos(a)]];
+
+let station, browser, page, phantomDir, token;
+let target = null;   // world position the scripted probe tip rests on (null: figure-eight)
+let fiducials = [], ctFromWorldDefault = null, truth = null, viewsBefore = [];
+
+before(async () => {
+  phantomDir = fs.mkdtempSync(path.join(os.tmpdir(), 'station-e2e-phantom-'));
+  const made = spawnSync(binary('station-ct'), ['phantom', '-o', phantomDir, '--spacing', '1,1,2'], { encoding: 'utf8', timeout: 120000 });
+  fs.writeFileSync(path.join(artifactsDir, 'registration-phantom.log'), `${made.stdout}\n${made.stderr}\n[exit ${made.status}]\n`);
+  assert.equal(made.status, 0, `station-ct phantom failed: ${made.stderr}`);
+  station = await new Station('registration').start({
+    agents: 'scripted', ct: path.join(phantomDir, 'dicom'),
+    // Shaft up, markers to the cameras; the tip held on `target` when set.
+    poseAt: (t, centre) => ({ tip: target || [centre[0] + 30 * Math.sin(t), centre[1], centre[2] - 40], R: rotX(Math.PI / 2) }),
+  });
+  await station.waitForVisiblePoses();
+  const login = await station.json('/api/login', { method: 'POST', headers: { 'Content-Type': 'application/json' }, body: JSON.stringify(INSTRUCTOR) });
+  assert.equal(login.status, 200, JSON.stringify(login.body));
+  token = login.body.token;
+  const reg = await station.json('/api/registration', { headers: { Authorization: `Bearer ${token}` } });
+  assert.equal(reg.status, 200, JSON.stringify(reg.body));
+  fiducials = reg.body.fiducials;
+  assert.ok(fiducials.length >= 4, `phantom lists ${fiducials.length} fiducials`);
+  assert.equal(reg.body.source, 'default');
+  ctFromWorldDefault = reg.body.ct_from_world;
+  // The phantom as it really lies: the default placement moved in the world by 12 mm and 4 degrees.
+  const move = { R: rotZ((4 * Math.PI) / 180), t: [12, -5, 3] };
+  truth = compose(ctFromWorldDefault, inverse(move));   // ct_from_world of the real phantom
+  viewsBefore = await station.views();
+  browser = await launchBrowser({ width: 1920, height: 1080 });
+  page = browser.page;
+});
+
+after(async () => {
+  if (browser) {
+    assert.deepEqual(browser.errors, [], `page errors: ${browser.errors.join('; ')}`);
+    await browser.close();
+  }
+  if (station) await station.stop();
+  if (phantomDir) fs.rmSync(phantomDir, { recursive: true, force: true });
+});
+
+test('the wizard lists the phantom fiducials with the default placement in force', async () => {
+  await page.goto(`${station.base}/dashboard`);
+  await page.fill('#login-user', INSTRUCTOR.user);
+  await page.fill('#login-password', INSTRUCTOR.password);
+  await page.click('#login-submit');
+  await page.waitForSelector('#session-form', { timeout: 10000 });
+  await page.goto(`${station.base}/dashboard#/registration`);
+  await page.waitForSelector('#fiducials .fiducial');
+  assert.equal(await page.$$eval('#fiducials .fiducial', (n) => n.length), fiducials.length);
+  assert.match(await page.textContent('#reg-in-force'), /default placement/);
+});
+
+test('capture each bead with the probe resting on it, solve, accept', async () => {
+  for (const f of fiducials) {
+    target = apply(inverse(truth), f.ct);   // where the bead is in the world
+    await sleep(600);                        // the probe rests there for a capture window
+    await page.click(`[data-capture="${f.id}"]`);
+    await page.waitForSelector(`.fiducial.done[data-fiducial="${f.id}"]`, { timeout: 5000 });
+  }
+  await screenshot(page, 'registration-captured');
+  await page.click('#solve');
+  await page.waitForSelector('#fre', { timeout: 10000 });
+  const fre = parseFloat(await page.textContent('#fre'));
+  assert.ok(fre < 0.5, `FRE ${fre} mm`);
+  await screenshot(page, 'registration-solved');
+  await page.click('#accept');
+  await page.waitForSelector('#session-form', { timeout: 10000 });
+});
+
+test('the views follow: each bead world position projects where its CT position did', async () => {
+  const reg = await station.json('/api/registration', { headers: { Authorization: `Bearer ${token}` } });
+  assert.equal(reg.body.source, 'solved');
+  const views = await station.views();
+  assert.equal(views.length, viewsBefore.length);
+  let worst = 0;
+  for (let i = 0; i < views.length; i++) {
+    for (const f of fiducials) {
+      // Before: the CT point sat at the default world position; now at the real one.
+      const wanted = project(viewsBefore[i].P, apply(inverse(ctFromWorldDefault), f.ct));
+      const got = project(views[i].P, apply(inverse(truth), f.ct));
+      worst = Math.max(worst, Math.hypot(got[0] - wanted[0], got[1] - wanted[1]));
+    }
+  }
+  assert.ok(worst < 1.0, `worst bead reprojection ${worst.toFixed(2)} px`);
+  // And the old P is off by the 12 mm move: the test would notice a P that did not follow.
+  const stale = project(viewsBefore[0].P, apply(inverse(truth), fiducials[0].ct));
+  const right = project(views[0].P, apply(inverse(truth), fiducials[0].ct));
+  assert.ok(Math.hypot(stale[0] - right[0], stale[1] - right[1]) > 5, 'the views did not move');
+});
