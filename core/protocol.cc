@@ -1,6 +1,8 @@
 // JSON codec for the WebSocket protocols, validating as the spec requires.
 #include "core/protocol.h"
 
+#include <algorithm>
+#include <cctype>
 #include <cmath>
 #include <set>
 
@@ -51,6 +53,27 @@ HelloMessage DecodeHello(const FieldReader& r, const ProtocolLimits& limits) {
     m.agent = r.String(j, "", "agent");
     if (m.agent.size() > 128) r.Fail("/agent", "must be at most 128 characters");
   }
+  return m;
+}
+
+PreviewMessage DecodePreview(const FieldReader& r, const ProtocolLimits& limits) {
+  const Json& j = r.Root();
+  PreviewMessage m;
+  m.camera = Name(r, j, "camera", limits);
+  m.seq = r.Integer(j, "", "seq");
+  if (m.seq < 0) r.Fail("/seq", "must be >= 0");
+  const int64_t w = r.Integer(j, "", "width"), h = r.Integer(j, "", "height");
+  if (w <= 0 || w > 16384) r.Fail("/width", "must be 1..16384");
+  if (h <= 0 || h > 16384) r.Fail("/height", "must be 1..16384");
+  m.width = static_cast<int>(w);
+  m.height = static_cast<int>(h);
+  m.jpeg_base64 = r.String(j, "", "jpeg_base64");
+  // "/9j/" is the base64 of a JPEG's FF D8 FF start.
+  if (m.jpeg_base64.rfind("/9j/", 0) != 0) r.Fail("/jpeg_base64", "must be a base64 JPEG");
+  const bool base64 = std::all_of(m.jpeg_base64.begin(), m.jpeg_base64.end(), [](char c) {
+    return std::isalnum(static_cast<unsigned char>(c)) || c == '+' || c == '/' || c == '=';
+  });
+  if (!base64 || m.jpeg_base64.size() % 4 != 0) r.Fail("/jpeg_base64", "must be base64");
   return m;
 }
 
@@ -122,6 +145,12 @@ Result<AgentMessage> ParseAgentMessage(std::string_view text, const ProtocolLimi
     auto m = DecodeTyped<PongMessage>(*doc, type, [](const FieldReader& r) {
       return PongMessage{r.Integer(r.Root(), "", "server_us"), r.Integer(r.Root(), "", "agent_us")};
     });
+    if (!m.ok()) return m.error();
+    return AgentMessage(*m);
+  }
+  if (type == "preview") {
+    auto m = DecodeTyped<PreviewMessage>(
+        *doc, type, [&](const FieldReader& r) { return DecodePreview(r, limits); });
     if (!m.ok()) return m.error();
     return AgentMessage(*m);
   }

@@ -49,7 +49,17 @@ struct PongMessage {
   int64_t agent_us = 0;
 };
 
-using AgentMessage = std::variant<HelloMessage, FrameMessage, PongMessage>;
+// Extension: a low-rate JPEG of what the camera sees (detections drawn), for
+// aiming cameras from the dashboard; only with the agent's --preview-every.
+struct PreviewMessage {
+  std::string camera;
+  int64_t seq = 0;
+  int width = 0;
+  int height = 0;
+  std::string jpeg_base64;  // standard base64 of a JPEG file
+};
+
+using AgentMessage = std::variant<HelloMessage, FrameMessage, PongMessage, PreviewMessage>;
 
 // ---- server -> agent ----
 struct PingMessage {

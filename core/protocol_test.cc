@@ -77,6 +77,31 @@ TEST(ParseAgentMessage, RejectsEveryInvalidInput) {
               HasSubstr("nested deeper"));
 }
 
+TEST(ParseAgentMessage, PreviewExtension) {
+  auto ok = ParseAgentMessage(
+      R"({"type":"preview","camera":"left","seq":3,"width":480,"height":270,"jpeg_base64":"/9j/4AAQSkZJRgAB"})");
+  ASSERT_TRUE(ok.ok()) << ok.error().message;
+  const auto& p = std::get<PreviewMessage>(*ok);
+  EXPECT_EQ(p.camera, "left");
+  EXPECT_EQ(p.seq, 3);
+  EXPECT_EQ(p.width, 480);
+  EXPECT_EQ(p.jpeg_base64, "/9j/4AAQSkZJRgAB");
+  EXPECT_THAT(
+      ErrorOf(
+          R"({"type":"preview","camera":"left","seq":3,"width":480,"height":270,"jpeg_base64":"iVBORw0KGgo="})"),
+      HasSubstr("jpeg_base64: must be a base64 JPEG"));
+  EXPECT_THAT(
+      ErrorOf(
+          R"({"type":"preview","camera":"left","seq":3,"width":480,"height":270,"jpeg_base64":"/9j/4A"})"),
+      HasSubstr("must be base64"));
+  EXPECT_THAT(
+      ErrorOf(
+          R"({"type":"preview","camera":"left","seq":3,"width":0,"height":270,"jpeg_base64":"/9j/4AAQSkZJRgAB"})"),
+      HasSubstr("width"));
+  EXPECT_THAT(ErrorOf(R"({"type":"preview","camera":"left","seq":3,"width":4,"height":3})"),
+              HasSubstr("jpeg_base64"));
+}
+
 TEST(ValidateFrameForImage, RejectsPixelsOutsideTheImage) {
   FrameMessage f{"left", 1, 1, {{1, 100, 100, 10}, {2, 1919.4, 1079.4, 5}}};
   EXPECT_TRUE(ValidateFrameForImage(f, 1920, 1080).ok());

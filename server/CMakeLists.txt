@@ -13,7 +13,8 @@ station_add_library(NAME station_server
   SRCS metrics.cc view_provider.cc replay.cc station_server.cc
        net/router.cc net/static_files.cc net/hub.cc net/server_context.cc
        net/http_session.cc net/agent_session.cc net/live_session.cc
-  DEPS station_server_tracking station_core Boost::headers spdlog::spdlog Threads::Threads)
+  DEPS station_server_tracking station_core Boost::headers spdlog::spdlog Threads::Threads
+       PkgConfig::SODIUM)
 # Asio without its deprecated parts (Boost headers are system includes).
 target_compile_definitions(station_server PUBLIC BOOST_ASIO_NO_DEPRECATED)
 

@@ -83,23 +83,28 @@ struct StationServer::Impl {
   }
 
   nlohmann::json CamerasJson() const {
-    const auto status = registry.Status(SteadyNowUs());
+    const int64_t now_us = SteadyNowUs();
+    const auto status = registry.Status(now_us);
     nlohmann::json out = nlohmann::json::array();
     for (size_t i = 0; i < status.cameras.size(); ++i) {
       const auto& c = registry.cameras()[i];
       const auto& s = status.cameras[i];
-      out.push_back({{"name", c.name()},
-                     {"width", c.width()},
-                     {"height", c.height()},
-                     {"model", c.has_model() ? "pinhole" : "dlt"},
-                     {"rms_px", c.rms_px()},
-                     {"connected", s.connected},
-                     {"fps", s.fps},
-                     {"frames", s.frames},
-                     {"dropped_frames", s.dropped_frames},
-                     {"clock_offset_us", s.clock_offset_us},
-                     {"markers_seen", s.markers_seen},
-                     {"last_frame_age_ms", s.last_frame_age_ms}});
+      const bool preview = registry.Preview(i, now_us).has_value();
+      out.push_back(
+          {{"name", c.name()},
+           {"preview_url", preview ? nlohmann::json("/api/cameras/" + c.name() + "/preview.jpg")
+                                   : nlohmann::json(nullptr)},
+           {"width", c.width()},
+           {"height", c.height()},
+           {"model", c.has_model() ? "pinhole" : "dlt"},
+           {"rms_px", c.rms_px()},
+           {"connected", s.connected},
+           {"fps", s.fps},
+           {"frames", s.frames},
+           {"dropped_frames", s.dropped_frames},
+           {"clock_offset_us", s.clock_offset_us},
+           {"markers_seen", s.markers_seen},
+           {"last_frame_age_ms", s.last_frame_age_ms}});
     }
     return out;
   }
@@ -118,6 +123,21 @@ struct StationServer::Impl {
     });
     router.Add("GET", "/api/cameras",
                [this](const HttpRequest&) { return JsonResponse(CamerasJson()); });
+    router.Add("GET", "/api/cameras/{name}/preview.jpg", [this](const HttpRequest& r) {
+      const std::string& name = r.params.at("name");
+      const auto index = registry.IndexOf(name);
+      if (!index) return ErrorResponse(404, "unknown camera '" + name + "'");
+      auto jpeg = registry.Preview(*index, SteadyNowUs());
+      if (!jpeg) {
+        return ErrorResponse(404, "no recent preview from camera '" + name +
+                                      "' (start its agent with --preview-every N)");
+      }
+      HttpResponse response;
+      response.content_type = "image/jpeg";
+      response.body = std::move(*jpeg);
+      response.headers.emplace_back("Cache-Control", "no-store");
+      return response;
+    });
     router.Add("GET", "/metrics", [this](const HttpRequest&) {
       Metrics::Extra extra;
       for (const auto& c : registry.Status(SteadyNowUs()).cameras)

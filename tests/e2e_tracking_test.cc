@@ -305,6 +305,44 @@ TEST(EndToEnd, ANewConnectionForACameraReplacesTheOld) {
   EXPECT_TRUE(j[0]["connected"].get<bool>());
 }
 
+TEST(EndToEnd, AnAgentPreviewIsServedForTheDashboard) {
+  Station s(2);
+  auto agent = s.Agent(0);
+  ASSERT_TRUE(agent);
+  auto cameras = [&] {
+    return nlohmann::json::parse(testing::HttpRequest(s.port(), "GET", "/api/cameras").body);
+  };
+  EXPECT_TRUE(cameras()[0]["preview_url"].is_null());
+  EXPECT_EQ(testing::HttpRequest(s.port(), "GET", "/api/cameras/left/preview.jpg").status, 404);
+  EXPECT_EQ(testing::HttpRequest(s.port(), "GET", "/api/cameras/nope/preview.jpg").status, 404);
+  // Bad previews: another camera's, not base64, not a JPEG.
+  for (
+      const std::string& bad :
+      {std::string(
+           R"({"type":"preview","camera":"right","seq":1,"width":4,"height":3,"jpeg_base64":"/9j/4AAQSkZJRgAB"})"),
+       std::string(
+           R"({"type":"preview","camera":"left","seq":1,"width":4,"height":3,"jpeg_base64":"/9j/4AA*SkZJRgAB"})"),
+       std::string(
+           R"({"type":"preview","camera":"left","seq":1,"width":4,"height":3,"jpeg_base64":"iVBORw0KGgoAAAAN"})")}) {
+    agent->Send(bad);
+    EXPECT_TRUE(IsError(NextNonPing(*agent, 2s))) << bad;
+  }
+  // "/9j/4AAQSkZJRgAB" is the base64 of a JPEG/JFIF file's first 12 bytes.
+  agent->Send(
+      R"({"type":"preview","camera":"left","seq":7,"width":4,"height":3,"jpeg_base64":"/9j/4AAQSkZJRgAB"})");
+  const std::string jfif("\xFF\xD8\xFF\xE0\x00\x10JFIF\x00\x01", 12);
+  testing::HttpResult image;
+  for (int i = 0; i < 50 && image.status != 200; ++i) {
+    std::this_thread::sleep_for(20ms);
+    image = testing::HttpRequest(s.port(), "GET", "/api/cameras/left/preview.jpg");
+  }
+  ASSERT_EQ(image.status, 200) << image.body;
+  EXPECT_EQ(image.content_type, "image/jpeg");
+  EXPECT_EQ(image.body, jfif);
+  EXPECT_EQ(cameras()[0]["preview_url"], "/api/cameras/left/preview.jpg");
+  EXPECT_TRUE(cameras()[1]["preview_url"].is_null());
+}
+
 TEST(EndToEnd, ASlowClientDoesNotDelayAFastOne) {
   std::mt19937 rng(3);
   Station s(2, false, 4);

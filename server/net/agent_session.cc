@@ -1,6 +1,7 @@
 // The agent WebSocket session.
 #include "server/net/agent_session.h"
 
+#include <sodium.h>
 #include <spdlog/spdlog.h>
 
 #include <chrono>
@@ -91,6 +92,7 @@ void AgentSession::Handle(std::string_view text, int64_t receipt_us) {
     if (!status.ok()) Reject(status.error().message);
     return;
   }
+  if (auto* preview = std::get_if<core::PreviewMessage>(&*parsed)) return HandlePreview(*preview);
   if (auto* pong = std::get_if<core::PongMessage>(&*parsed)) {
     const int64_t now_us = SystemNowUs();
     const int64_t round_trip_us = now_us - pong->server_us;
@@ -100,6 +102,23 @@ void AgentSession::Handle(std::string_view text, int64_t receipt_us) {
     const int64_t offset_us = pong->agent_us - (pong->server_us + round_trip_us / 2);
     context_.registry->OnClockOffset(*camera_, offset_us, round_trip_us);
   }
+}
+
+void AgentSession::HandlePreview(const core::PreviewMessage& preview) {
+  const std::string& expected = context_.registry->cameras()[*camera_].name();
+  if (preview.camera != expected) {
+    return Reject("preview: camera '" + preview.camera + "' but this connection said hello for '" +
+                  expected + "'");
+  }
+  std::string jpeg(preview.jpeg_base64.size() / 4 * 3, '\0');
+  size_t length = 0;
+  if (sodium_base642bin(reinterpret_cast<unsigned char*>(jpeg.data()), jpeg.size(),
+                        preview.jpeg_base64.data(), preview.jpeg_base64.size(), nullptr, &length,
+                        nullptr, sodium_base64_VARIANT_ORIGINAL) != 0) {
+    return Reject("preview: jpeg_base64 is not valid base64");
+  }
+  jpeg.resize(length);
+  context_.registry->OnPreview(*camera_, std::move(jpeg), SteadyNowUs());
 }
 
 void AgentSession::HandleHello(const core::HelloMessage& hello) {

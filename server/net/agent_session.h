@@ -31,6 +31,7 @@ class AgentSession : public AgentLink, public std::enable_shared_from_this<Agent
   void OnRead(beast::error_code ec, size_t bytes);
   void Handle(std::string_view text, int64_t receipt_us);
   void HandleHello(const core::HelloMessage& hello);
+  void HandlePreview(const core::PreviewMessage& preview);
   void Reject(const std::string& message);
   void Queue(std::string text);
   void DoWrite();

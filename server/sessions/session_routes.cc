@@ -207,20 +207,22 @@ void AddSessionRoutes(server::Router& router, Accounts& accounts, SessionService
                         auto list = sessions.List();
                         if (!list.ok()) return FromError(list.error());
                         nlohmann::json out = nlohmann::json::array();
-                        for (const auto& s : list.value()) out.push_back(SessionService::ToJson(s));
+                        for (const auto& s : list.value())
+                          out.push_back(sessions.ToJsonWithLive(s));
                         return JsonResponse(out);
                       }),
              kDatabase);
-  router.Add("GET", "/api/sessions/{id}",
-             WithAuth(accounts,
-                      [&sessions](const HttpRequest& r, const Instructor&) {
-                        auto id = IdParam(r);
-                        if (auto* error = std::get_if<HttpResponse>(&id)) return *error;
-                        auto s = sessions.Get(std::get<int64_t>(id));
-                        if (!s.ok()) return FromError(s.error());
-                        return JsonResponse(SessionService::ToJson(s.value(), /*with_setup=*/true));
-                      }),
-             kDatabase);
+  router.Add(
+      "GET", "/api/sessions/{id}",
+      WithAuth(accounts,
+               [&sessions](const HttpRequest& r, const Instructor&) {
+                 auto id = IdParam(r);
+                 if (auto* error = std::get_if<HttpResponse>(&id)) return *error;
+                 auto s = sessions.Get(std::get<int64_t>(id));
+                 if (!s.ok()) return FromError(s.error());
+                 return JsonResponse(sessions.ToJsonWithLive(s.value(), /*with_setup=*/true));
+               }),
+      kDatabase);
   for (const char* action : {"start", "stop"}) {
     const bool start = std::string_view(action) == "start";
     router.Add("POST", std::string("/api/sessions/{id}/") + action,

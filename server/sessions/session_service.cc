@@ -154,6 +154,9 @@ Outcome<SessionRecord> SessionService::Start(int64_t id) {
     recorder_ = std::make_shared<SampleRecorder>(store_, id, options_.recorder);
     running_id_ = id;
     running_targets_ = std::move(setup.targets);
+    running_mode_ = session->mode;
+    running_view_ = initial_view;
+    running_counts_ = {};
   }
   auto started = Get(id);
   if (started.ok()) Notify(started.value(), "started");
@@ -267,9 +270,17 @@ void SessionService::OnBrowserMessage(const core::BrowserMessage& message) {
       event.kind = EventKind::kView;
       event.view = view->id;
       current_view_ = view->id;
+      // As ComputeMetrics counts: naming the view shown is no change; in live
+      // mode each change is a shot.
+      if (recorder_ && view->id != running_view_) {
+        running_view_ = view->id;
+        ++running_counts_.view_changes;
+        if (running_mode_ == SessionMode::kLive) ++running_counts_.shots;
+      }
     } else {
       event.kind = EventKind::kShot;
       event.view = std::get<core::ShotMessage>(message).view;
+      if (recorder_ && running_mode_ == SessionMode::kRealistic) ++running_counts_.shots;
     }
     recorder = recorder_;
   }
@@ -287,6 +298,23 @@ void SessionService::Notify(const SessionRecord& session, const char* event) {
   j["type"] = "session";
   j["event"] = event;
   listener(j.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace));
+}
+
+std::optional<SessionService::LiveCounts> SessionService::Live(int64_t id) const {
+  std::lock_guard lock(mutex_);
+  if (!recorder_ || running_id_ != id) return std::nullopt;
+  return running_counts_;
+}
+
+nlohmann::json SessionService::ToJsonWithLive(const SessionRecord& session, bool with_setup) const {
+  nlohmann::json j = ToJson(session, with_setup);
+  if (session.started_us && !session.stopped_us) {
+    if (auto live = Live(session.id)) {
+      j["metrics"] = {
+          {"shots", live->shots}, {"view_changes", live->view_changes}, {"partial", true}};
+    }
+  }
+  return j;
 }
 
 nlohmann::json SessionService::ToJson(const SessionRecord& s, bool with_setup) {

@@ -87,6 +87,15 @@ class SessionService {
   Outcome<std::vector<Sample>> Path(int64_t id);
   // The running session's id, if any.
   std::optional<int64_t> Running() const;
+  // Fluoro shots and view changes of the running session so far, counted as
+  // its metrics will count them on stop; nullopt unless `id` is recording.
+  struct LiveCounts {
+    int shots = 0;
+    int view_changes = 0;
+  };
+  std::optional<LiveCounts> Live(int64_t id) const;
+  // ToJson, plus the live counts as partial metrics while it records.
+  nlohmann::json ToJsonWithLive(const SessionRecord& session, bool with_setup = false) const;
 
   // From the tracking thread: records the pose if a session is running.
   void OnPose(const core::PoseMessage& pose);
@@ -121,6 +130,9 @@ class SessionService {
   std::shared_ptr<SampleRecorder> recorder_;
   int64_t running_id_ = 0;
   std::vector<Target> running_targets_;
+  SessionMode running_mode_ = SessionMode::kLive;
+  std::string running_view_;  // the view shown, for counting changes
+  LiveCounts running_counts_;
   std::string current_view_;
   std::function<void(const std::string&)> listener_;
 };

@@ -78,6 +78,13 @@ TEST_F(SessionServiceTest, RecordsPosesAndEventsAndComputesMetrics) {
     }
   }
   service_->OnBrowserMessage(core::ShotMessage{"lat"});  // ignored for shots in live mode
+  service_->OnBrowserMessage(core::ViewMessage{"lat"});  // the view shown: no change
+  // While recording, the counts so far appear as partial metrics.
+  const auto live = service_->ToJsonWithLive(service_->Get(id).value());
+  EXPECT_EQ(live["state"], "recording");
+  EXPECT_EQ(live["metrics"]["shots"], 1);
+  EXPECT_EQ(live["metrics"]["view_changes"], 1);
+  EXPECT_TRUE(live["metrics"]["partial"].get<bool>());
   now_us_ = t0 + 2 * kSecond;
   auto stopped = service_->Stop(id);
   ASSERT_TRUE(stopped.ok()) << stopped.error().message;
@@ -154,9 +161,14 @@ TEST_F(SessionServiceTest, CountsShotsInRealisticMode) {
   service_->OnBrowserMessage(core::ViewMessage{"lat"});
   service_->OnBrowserMessage(core::ShotMessage{"lat"});
   service_->OnBrowserMessage(core::ShotMessage{"lat"});
+  ASSERT_TRUE(service_->Live(id).has_value());
+  EXPECT_EQ(service_->Live(id)->shots, 3);
+  EXPECT_EQ(service_->Live(id)->view_changes, 1);
   now_us_ += 10 * kSecond;
   auto stopped = service_->Stop(id);
   ASSERT_TRUE(stopped.ok());
+  EXPECT_FALSE(service_->Live(id).has_value());
+  EXPECT_TRUE(service_->ToJsonWithLive(stopped.value())["metrics"]["partial"].is_null());
   const auto metrics = nlohmann::json::parse(stopped->metrics_json);
   EXPECT_EQ(metrics["shots"], 3);
   EXPECT_EQ(metrics["view_changes"], 1);

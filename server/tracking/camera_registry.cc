@@ -86,3 +86,22 @@ core::CamerasMessage CameraRegistry::Status(int64_t now_us) const {
 }
 
 }  // namespace station::server
+
+namespace station::server {
+
+void CameraRegistry::OnPreview(size_t camera, std::string jpeg, int64_t now_us) {
+  std::lock_guard lock(mutex_);
+  State& s = states_.at(camera);
+  s.preview_jpeg = std::move(jpeg);
+  s.preview_us = now_us;
+}
+
+std::optional<std::string> CameraRegistry::Preview(size_t camera, int64_t now_us) const {
+  constexpr int64_t kPreviewMaxAgeUs = 10'000'000;  // an old image would mislead
+  std::lock_guard lock(mutex_);
+  const State& s = states_.at(camera);
+  if (s.preview_jpeg.empty() || now_us - s.preview_us > kPreviewMaxAgeUs) return std::nullopt;
+  return s.preview_jpeg;
+}
+
+}  // namespace station::server

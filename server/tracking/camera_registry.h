@@ -35,6 +35,11 @@ class CameraRegistry {
 
   core::CamerasMessage Status(int64_t now_us) const;
 
+  // The camera's latest preview (JPEG bytes) from its agent.
+  void OnPreview(size_t camera, std::string jpeg, int64_t now_us);
+  // The latest preview and its age; nullopt if none or older than 10 s.
+  std::optional<std::string> Preview(size_t camera, int64_t now_us) const;
+
  private:
   struct State {
     int connections = 0;
@@ -50,6 +55,8 @@ class CameraRegistry {
     int markers_seen = 0;
     int64_t clock_offset_us = 0;
     int64_t round_trip_us = -1;
+    std::string preview_jpeg;
+    int64_t preview_us = INT64_MIN;
   };
   const std::vector<core::Camera> cameras_;
   mutable std::mutex mutex_;

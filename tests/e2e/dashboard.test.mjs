@@ -49,7 +49,15 @@ test('camera cards show both simulated cameras connected', async (t) => {
   await page.waitForSelector('.camera-card[data-camera="left"][data-state="ok"]', { timeout: 10000 });
   await page.waitForSelector('.camera-card[data-camera="right"][data-state="ok"]', { timeout: 10000 });
   const fps = Number(await page.textContent('.camera-card[data-camera="left"] [data-k="fps"]'));
-  assert.ok(fps > 0, `left camera fps ${fps}`);
+  // Measured from capture times: never above the agents' 30 fps (a busy
+  // machine may make them skip frames, never add any).
+  assert.ok(fps > 0 && fps < 31, `left camera fps ${fps} (the agents run at 30)`);
+  // The agents send previews (--preview-every 15): the cards show them.
+  for (const camera of ['left', 'right']) {
+    await page.waitForSelector(`.camera-card[data-camera="${camera}"] .preview img:not(.hidden)`, { timeout: 15000 });
+  }
+  const shown = await page.$eval('.camera-card[data-camera="left"] .preview img', (img) => img.complete && img.naturalWidth);
+  assert.ok(shown > 0, 'the left preview image did not load');
   await screenshot(page, 'dashboard-live-idle');
 });
 

@@ -162,7 +162,8 @@ export class Station {
       // An uncluttered, noise-free scene: rendering stays well above 30 fps on
       // a busy CI machine (the tracking itself is tested elsewhere).
       const args = ['--server', `ws://127.0.0.1:${this.port}`, '--camera', camera,
-        '--source', `sim:calibration=${this.calibration},camera=${camera},path=figure8,fps=30,clutter=0,decoys=0,noise=0`];
+        '--source', `sim:calibration=${this.calibration},camera=${camera},path=figure8,fps=30,clutter=0,decoys=0,noise=0`,
+        '--preview-every', '15'];
       if (tokenFlag) args.push(tokenFlag, AGENT_TOKEN);
       this.agents.push(startProcess(`${this.name}-agent-${camera}`, agent, args, { STATION_AGENT_TOKEN: AGENT_TOKEN }));
     }
