@@ -8,6 +8,7 @@
 #include <Eigen/Geometry>
 #include <Eigen/SVD>
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <numeric>
 #include <opencv2/calib3d.hpp>
@@ -26,17 +27,40 @@ void Progress(const WandOptions& o, const std::string& line) {
   if (o.progress) o.progress(line);
 }
 
+// One wand sample's two ends, A then B, as one 6-double Ceres block. The
+// length residual couples the ends; as one block per sample they stay an
+// independent set that the Schur complement eliminates, and the reduced
+// system is the cameras' alone. (With a block per end, Ceres can eliminate
+// only one end of each sample and the other ends (3 x samples unknowns) go
+// into the dense reduced system: minutes per solve instead of seconds.)
+using WandEnds = std::array<Eigen::Vector3d, 2>;
+static_assert(sizeof(WandEnds) == 6 * sizeof(double), "wand ends must be 6 contiguous doubles");
+
 // (|A - B| - L) / sigma: the wand is rigid and its length known.
 struct WandLengthResidual {
   WandLengthResidual(double length_mm, double sigma_mm)
       : length_mm_(length_mm), sigma_mm_(sigma_mm) {}
   template <typename T>
-  bool operator()(const T* a, const T* b, T* residual) const {
+  bool operator()(const T* ends, T* residual) const {
+    const T* a = ends;
+    const T* b = ends + 3;
     const T dx = a[0] - b[0], dy = a[1] - b[1], dz = a[2] - b[2];
     residual[0] = (ceres::sqrt(dx * dx + dy * dy + dz * dz) - T(length_mm_)) / T(sigma_mm_);
     return true;
   }
   double length_mm_, sigma_mm_;
+};
+
+// Reprojection of end `marker` (0 = A, 1 = B) of a WandEnds block.
+struct WandEndResidual {
+  WandEndResidual(const Eigen::Vector2d& observed_px, int marker)
+      : reprojection_(observed_px), offset_(3 * marker) {}
+  template <typename T>
+  bool operator()(const T* intrinsics, const T* pose, const T* ends, T* residual) const {
+    return reprojection_(intrinsics, pose, ends + offset_, residual);
+  }
+  ReprojectionResidual reprojection_;
+  int offset_;
 };
 
 struct Observation {
@@ -275,7 +299,7 @@ Result<WandCalibrationResult> CalibrateWand(
     cams.push_back(
         core::Camera::FromModel(intrinsics[c].name, intrinsics[c].intrinsics, *cam_from_ref[c]));
   }
-  std::vector<std::array<Eigen::Vector3d, 2>> points(samples_in.size());
+  std::vector<WandEnds> points(samples_in.size());
   std::vector<bool> sample_ok(samples_in.size(), true);
   for (size_t s = 0; s < samples_in.size(); ++s) {
     for (int m = 0; m < 2; ++m) {
@@ -332,18 +356,17 @@ Result<WandCalibrationResult> CalibrateWand(
     ceres::Problem problem;
     for (const auto& o : obs) {
       if (!o.active) continue;
-      auto* cost = new ceres::AutoDiffCostFunction<ReprojectionResidual, 2, 10, 6, 3>(
-          new ReprojectionResidual(o.raw_px));
+      auto* cost = new ceres::AutoDiffCostFunction<WandEndResidual, 2, 10, 6, 6>(
+          new WandEndResidual(o.raw_px, o.marker));
       problem.AddResidualBlock(cost, new ceres::HuberLoss(options.huber_px), intr[o.camera].data(),
-                               poses[o.camera].data(),
-                               points[o.sample][static_cast<size_t>(o.marker)].data());
+                               poses[o.camera].data(), points[o.sample][0].data());
     }
     for (size_t s = 0; s < points.size(); ++s) {
       if (!sample_ok[s]) continue;
       problem.AddResidualBlock(
-          new ceres::AutoDiffCostFunction<WandLengthResidual, 1, 3, 3>(
+          new ceres::AutoDiffCostFunction<WandLengthResidual, 1, 6>(
               new WandLengthResidual(options.wand_length_mm, options.length_sigma_mm)),
-          nullptr, points[s][0].data(), points[s][1].data());
+          nullptr, points[s][0].data());
     }
     for (size_t c = 0; c < n_cams; ++c) {
       if (!problem.HasParameterBlock(intr[c].data())) continue;
