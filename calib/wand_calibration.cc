@@ -63,6 +63,24 @@ struct WandEndResidual {
   int offset_;
 };
 
+// Reprojection of a calibration-frame point (known world mm) through a
+// fixed camera (camera_from_ref) and the ref_from_world being estimated.
+struct FramePointResidual {
+  FramePointResidual(const Eigen::Vector2d& observed_px, const Eigen::Vector3d& point_in_world)
+      : reprojection_(observed_px), point_in_world_(point_in_world) {}
+  template <typename T>
+  bool operator()(const T* intrinsics, const T* camera_from_ref, const T* ref_from_world,
+                  T* residual) const {
+    const T x[3] = {T(point_in_world_.x()), T(point_in_world_.y()), T(point_in_world_.z())};
+    T p[3];
+    ceres::AngleAxisRotatePoint(ref_from_world, x, p);
+    for (int i = 0; i < 3; ++i) p[i] += ref_from_world[3 + i];
+    return reprojection_(intrinsics, camera_from_ref, p, residual);
+  }
+  ReprojectionResidual reprojection_;
+  Eigen::Vector3d point_in_world_;
+};
+
 struct Observation {
   size_t sample = 0;
   size_t camera = 0;
@@ -447,7 +465,11 @@ Result<WandCalibrationResult> CalibrateWand(
   // World frame from the calibration frame: triangulate its points with the
   // wand calibration and align. The alignment is rigid: the wand's length
   // (thousands of samples) sets the scale better than 12 hand-measured
-  // points; the similarity's scale is reported as a cross-check.
+  // points; the similarity's scale is reported as a cross-check. The rigid
+  // fit then starts a maximum-likelihood refinement on the frame points'
+  // pixels: the fit weighs every triangulated point alike although their
+  // errors are anisotropic (worst along the cameras' lines of sight), and
+  // with a 12-point frame this alignment is the calibration's largest error.
   core::RigidTransform ref_from_world = core::RigidTransform::Identity();
   if (world) {
     std::vector<Eigen::Vector3d> in_ref, in_world;
@@ -473,6 +495,34 @@ Result<WandCalibrationResult> CalibrateWand(
     }
     auto world_from_ref = core::FitRigidTransform(in_ref, in_world);
     if (!world_from_ref.ok()) return Fail("world frame: " + world_from_ref.error().message);
+    {
+      PoseBlock ref_from_world_block = ToBlock(world_from_ref->Inverse());
+      std::vector<IntrinsicsBlock> fixed_intr = intr;
+      std::vector<PoseBlock> fixed_poses = poses;
+      ceres::Problem problem;
+      for (const auto& ob : world->observations) {
+        const size_t c = index.at(ob.camera);
+        for (const auto& [id, px] : ob.points) {
+          auto xyz = world->frame.points.find(id);
+          if (xyz == world->frame.points.end()) continue;
+          problem.AddResidualBlock(new ceres::AutoDiffCostFunction<FramePointResidual, 2, 10, 6, 6>(
+                                       new FramePointResidual(px, xyz->second)),
+                                   new ceres::HuberLoss(options.huber_px), fixed_intr[c].data(),
+                                   fixed_poses[c].data(), ref_from_world_block.data());
+          problem.SetParameterBlockConstant(fixed_intr[c].data());
+          problem.SetParameterBlockConstant(fixed_poses[c].data());
+        }
+      }
+      ceres::Solver::Options so;
+      so.linear_solver_type = ceres::DENSE_QR;
+      so.max_num_iterations = options.max_iterations;
+      so.function_tolerance = 1e-12;
+      so.parameter_tolerance = 1e-12;
+      ceres::Solver::Summary summary;
+      ceres::Solve(so, &problem, &summary);
+      Progress(options, "world frame refinement: " + summary.BriefReport());
+      if (summary.IsSolutionUsable()) world_from_ref = FromBlock(ref_from_world_block).Inverse();
+    }
     double sum2 = 0;
     for (size_t i = 0; i < in_ref.size(); ++i)
       sum2 += (*world_from_ref * in_ref[i] - in_world[i]).squaredNorm();
