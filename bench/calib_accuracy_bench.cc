@@ -3,7 +3,10 @@
 // against the perfect-calibration floor and the thesis' 12-point DLT, all in
 // one run on the shared synthetic rig with the thesis probe.
 //   calib_accuracy_bench [--poses N] [--noise PX] [--corner-noise PX] [--seed S]
+//                        [--focal PX] [--board-views N] [--wand-instants N]
+//                        [--frame-captures K] [--refine-intrinsics] [--exact-intrinsics]
 #include <Eigen/Geometry>
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -35,6 +38,13 @@ struct Args {
   int wand_instants = 1500;
   double wand_mm = 250.0;
   unsigned seed = 1;
+  double focal_px = testing::RigOptions{}.focal_px;
+  bool refine_intrinsics = false;  // let the wand bundle adjustment refine them
+  bool exact_intrinsics = false;   // diagnostic: wand BA from the true intrinsics
+  // The static calibration frame's observations as the mean of this many
+  // captures (independent noise assumed: noise / sqrt(K)), for both methods.
+  int frame_captures = 1;
+  double FrameNoisePx() const { return noise_px / std::sqrt(static_cast<double>(frame_captures)); }
 };
 
 // Chessboard corners of `board_views` views of a 9x6 board with 40 mm
@@ -103,8 +113,21 @@ struct CalibrationReport {
 };
 
 // The station's calibration of `rig`, from simulated inputs only.
+// Each input draws from its own random stream (seeded from `seed`), so that
+// changing one input's size (e.g. --wand-instants) leaves the others as
+// they were.
+struct Streams {
+  explicit Streams(unsigned seed)
+      : board(seed * 7919u + 1u),
+        wand(seed * 7919u + 2u),
+        frame(seed * 7919u + 3u),
+        thesis_frame(seed * 7919u + 4u),
+        poses(seed * 7919u + 5u) {}
+  std::mt19937 board, wand, frame, thesis_frame, poses;
+};
+
 std::optional<CalibrationReport> CalibrateStation(const testing::Rig& rig, const Args& args,
-                                                  std::mt19937& rng) {
+                                                  Streams& rng) {
   const auto start = std::chrono::steady_clock::now();
   CalibrationReport report;
   calib::ChessboardOptions board;
@@ -112,7 +135,7 @@ std::optional<CalibrationReport> CalibrateStation(const testing::Rig& rig, const
   std::vector<core::CameraIntrinsicsFile> intrinsics;
   std::vector<std::string> names;
   for (const auto& cam : rig.cameras) {
-    const auto views = SimulateBoardViews(cam.intrinsics(), board, args, rng);
+    const auto views = SimulateBoardViews(cam.intrinsics(), board, args, rng.board);
     auto result =
         calib::CalibrateIntrinsicsFromViews(views, cam.width(), cam.height(), cam.name(), board);
     if (!result.ok()) {
@@ -125,16 +148,18 @@ std::optional<CalibrationReport> CalibrateStation(const testing::Rig& rig, const
         report.fx_error_pct,
         100.0 * std::abs(result->camera.intrinsics.K(0, 0) / cam.intrinsics().K(0, 0) - 1.0));
     intrinsics.push_back(result->camera);
+    if (args.exact_intrinsics) intrinsics.back().intrinsics = cam.intrinsics();
     names.push_back(cam.name());
   }
 
   core::ToolDefinition wand;
   wand.name = "wand";
   wand.markers_in_tool = {{1, {0.0, -args.wand_mm / 2, 0.0}}, {2, {0.0, args.wand_mm / 2, 0.0}}};
-  const auto frames =
-      testing::RecordTool(rig, wand, WandPoses(rig, args.wand_instants, rng), args.noise_px, rng);
+  const auto frames = testing::RecordTool(rig, wand, WandPoses(rig, args.wand_instants, rng.wand),
+                                          args.noise_px, rng.wand);
   calib::WandOptions options;
   options.wand_length_mm = args.wand_mm;
+  options.refine_intrinsics = args.refine_intrinsics;
   auto samples = calib::PairWandSamples(frames, names, options);
   if (!samples.ok()) {
     std::fprintf(stderr, "wand pairing failed: %s\n", samples.error().message.c_str());
@@ -144,7 +169,7 @@ std::optional<CalibrationReport> CalibrateStation(const testing::Rig& rig, const
   for (const auto& cam : rig.cameras) {
     core::PointObservations obs{
         cam.name(), cam.width(), cam.height(),
-        testing::ObservePoints(cam, world.frame.points, args.noise_px, rng)};
+        testing::ObservePoints(cam, world.frame.points, args.FrameNoisePx(), rng.frame)};
     world.observations.push_back(std::move(obs));
   }
   auto result = calib::CalibrateWand(*samples, intrinsics, options, world);
@@ -184,15 +209,55 @@ std::optional<double> PipelineTipError(const std::vector<const core::Camera*>& c
   return (fit->tip_in_world - pose * probe.tip_in_tool).norm();
 }
 
+// Diagnostic: `cameras` with their world moved onto the true world by the
+// rigid transform that best maps what they reconstruct onto the truth over
+// the workspace (noise-free projections of a 9x9x9 grid through the true
+// cameras, triangulated with `cameras`). What is left of their tip error is
+// the cameras' relative calibration; the rest was the world frame's.
+std::optional<std::vector<core::Camera>> AlignedToTruth(
+    const testing::Rig& rig, const std::vector<const core::Camera*>& cams) {
+  std::vector<Eigen::Vector3d> reconstructed, truth;
+  for (int i = 0; i < 9; ++i) {
+    for (int j = 0; j < 9; ++j) {
+      for (int k = 0; k < 9; ++k) {
+        const Eigen::Vector3d X = rig.workspace_centre + 0.8 * rig.workspace_mm *
+                                                             (Eigen::Vector3d(i, j, k) / 8.0 -
+                                                              Eigen::Vector3d::Constant(0.5));
+        std::vector<core::ViewObservation> views;
+        for (size_t c = 0; c < cams.size(); ++c) {
+          auto px = rig.cameras[c].Project(X);
+          if (!px || !rig.cameras[c].Contains(*px)) continue;
+          if (auto ideal = cams[c]->Undistort(*px); ideal.ok())
+            views.push_back({cams[c]->ideal_projection(), *ideal});
+        }
+        if (views.size() < 2) continue;
+        if (auto t = core::Triangulate(views)) {
+          reconstructed.push_back(t->point_in_world);
+          truth.push_back(X);
+        }
+      }
+    }
+  }
+  auto true_from_ours = core::FitRigidTransform(reconstructed, truth);
+  if (!true_from_ours.ok()) return std::nullopt;
+  std::vector<core::Camera> out;
+  for (const core::Camera* c : cams) {
+    out.push_back(core::Camera::FromModel(c->name(), c->intrinsics(),
+                                          c->camera_from_world() * true_from_ours->Inverse()));
+  }
+  return out;
+}
+
 struct RigResult {
   int cameras = 0;
-  Stats floor, exact, thesis, ours;
+  Stats floor, exact, thesis, ours, ours_aligned;
   CalibrationReport calibration;
 };
 
 std::optional<RigResult> RunRig(int num_cameras, const Args& args) {
-  std::mt19937 rng(args.seed + static_cast<unsigned>(num_cameras));
-  const testing::Rig rig = testing::MakeRig({.num_cameras = num_cameras});
+  Streams rng(args.seed * 16u + static_cast<unsigned>(num_cameras));
+  const testing::Rig rig =
+      testing::MakeRig({.num_cameras = num_cameras, .focal_px = args.focal_px});
   const core::ToolDefinition probe = core::ThesisProbe();
   RigResult out;
   out.cameras = num_cameras;
@@ -206,13 +271,18 @@ std::optional<RigResult> RunRig(int num_cameras, const Args& args) {
     if (!c) return std::nullopt;
     ours.push_back(c);
   }
+  const auto aligned = AlignedToTruth(rig, ours);
+  if (!aligned) return std::nullopt;
+  std::vector<const core::Camera*> ours_aligned;
+  for (const auto& c : *aligned) ours_aligned.push_back(&c);
   // The thesis' calibration: a DLT per camera from its 12 frame markers.
   const core::PointSet frame = testing::ThesisFrame();
   std::vector<core::Matrix34d> thesis_P;
   for (const auto& cam : rig.cameras) {
     std::vector<Eigen::Vector3d> X;
     std::vector<Eigen::Vector2d> x;
-    for (const auto& [id, px] : testing::ObservePoints(cam, frame.points, args.noise_px, rng)) {
+    for (const auto& [id, px] :
+         testing::ObservePoints(cam, frame.points, args.FrameNoisePx(), rng.thesis_frame)) {
       X.push_back(frame.points.at(id));
       x.push_back(px);
     }
@@ -222,10 +292,10 @@ std::optional<RigResult> RunRig(int num_cameras, const Args& args) {
   }
 
   for (int n = 0; n < args.poses; ++n) {
-    const core::RigidTransform pose = testing::RandomToolPose(rig, rng);
+    const core::RigidTransform pose = testing::RandomToolPose(rig, rng.poses);
     std::vector<std::map<int, Eigen::Vector2d>> seen;
     for (const auto& cam : rig.cameras)
-      seen.push_back(testing::ObserveMarkers(cam, probe, pose, args.noise_px, rng));
+      seen.push_back(testing::ObserveMarkers(cam, probe, pose, args.noise_px, rng.poses));
     bool all = true;
     for (const auto& s : seen) all = all && s.size() == probe.markers_in_tool.size();
     if (!all) continue;  // same poses for every method: all markers in every view
@@ -233,6 +303,7 @@ std::optional<RigResult> RunRig(int num_cameras, const Args& args) {
     out.floor.Add(testing::TipErrorFloorMm(rig.cameras, probe, pose, args.noise_px));
     if (auto e = PipelineTipError(exact, seen, probe, pose)) out.exact.Add(*e);
     if (auto e = PipelineTipError(ours, seen, probe, pose)) out.ours.Add(*e);
+    if (auto e = PipelineTipError(ours_aligned, seen, probe, pose)) out.ours_aligned.Add(*e);
     // Thesis: the first two cameras, linear reconstruction, Kabsch.
     std::vector<Eigen::Vector3d> model, measured;
     for (const auto& [id, m] : probe.markers_in_tool) {
@@ -250,8 +321,27 @@ bool ParseArgs(int argc, char** argv, Args* args) {
     const std::string a = argv[i];
     if (a == "--help" || a == "-h") {
       std::printf(
-          "usage: calib_accuracy_bench [--poses N] [--noise PX] [--corner-noise PX] [--seed S]\n");
+          "usage: calib_accuracy_bench [--poses N] [--noise PX] [--corner-noise PX] [--seed S]\n"
+          "                            [--focal PX] [--board-views N] [--wand-instants N]\n"
+          "                            [--frame-captures K] [--refine-intrinsics]\n"
+          "                            [--exact-intrinsics]\n"
+          "  --focal PX           rig focal length (default %.0f; a Pi Camera V2 binned to\n"
+          "                       1920x1080 from its full field of view: 1593)\n"
+          "  --frame-captures K   the calibration frame's pixels are the mean of K captures\n"
+          "                       (noise / sqrt(K)), for our method and the thesis'\n"
+          "  --refine-intrinsics  the wand bundle adjustment refines the intrinsics too\n"
+          "  --exact-intrinsics   diagnostic: the wand calibration starts from the true\n"
+          "                       intrinsics instead of the chessboard's\n",
+          testing::RigOptions{}.focal_px);
       std::exit(0);
+    }
+    if (a == "--refine-intrinsics") {
+      args->refine_intrinsics = true;
+      continue;
+    }
+    if (a == "--exact-intrinsics") {
+      args->exact_intrinsics = true;
+      continue;
     }
     if (i + 1 >= argc) {
       std::fprintf(stderr, "calib_accuracy_bench: %s needs a value\n", a.c_str());
@@ -264,6 +354,14 @@ bool ParseArgs(int argc, char** argv, Args* args) {
       args->noise_px = std::atof(v);
     } else if (a == "--corner-noise") {
       args->corner_noise_px = std::atof(v);
+    } else if (a == "--focal") {
+      args->focal_px = std::atof(v);
+    } else if (a == "--frame-captures") {
+      args->frame_captures = std::max(1, std::atoi(v));
+    } else if (a == "--board-views") {
+      args->board_views = std::atoi(v);
+    } else if (a == "--wand-instants") {
+      args->wand_instants = std::atoi(v);
     } else if (a == "--seed") {
       args->seed = static_cast<unsigned>(std::atoi(v));
     } else {
@@ -280,13 +378,18 @@ int main(int argc, char** argv) {
   Args args;
   if (!ParseArgs(argc, argv, &args)) return 2;
   std::printf(
-      "Synthetic rig: cameras 1920x1080 at 750 mm, Pi Camera V2-like distortion, %.2f px centroid "
-      "noise,\nthesis probe (tip ~200 mm from its markers), %d random poses over the 50 cm "
+      "Synthetic rig: cameras 1920x1080, f %.0f px, at 750 mm, Pi Camera V2-like distortion, %.2f "
+      "px centroid noise,\nthesis probe (tip ~200 mm from its markers), %d random poses over the "
+      "50 cm "
       "workspace (seed %u).\nOur calibration: %d simulated 9x6 chessboard views per camera "
       "(%.2f px corner noise),\n%d-instant wand recording (%.0f mm), world from the 12-point "
-      "frame.\n\n",
-      args.noise_px, args.poses, args.seed, args.board_views, args.corner_noise_px,
-      args.wand_instants, args.wand_mm);
+      "frame (%d capture%s).%s%s\n\n",
+      args.focal_px, args.noise_px, args.poses, args.seed, args.board_views, args.corner_noise_px,
+      args.wand_instants, args.wand_mm, args.frame_captures,
+      args.frame_captures == 1 ? "" : "s averaged",
+      args.refine_intrinsics ? "\nThe wand bundle adjustment refines the intrinsics." : "",
+      args.exact_intrinsics ? "\nDIAGNOSTIC: the wand calibration starts from the true intrinsics."
+                            : "");
   std::vector<RigResult> results;
   for (int cams : {2, 4}) {
     auto r = RunRig(cams, args);
@@ -313,12 +416,15 @@ int main(int argc, char** argv) {
     row("(a) pipeline with the exact cameras", r.cameras, r.exact);
     row("(b) thesis: 12-point DLT + 2-view linear + Kabsch", r.cameras, r.thesis);
     row("(c) ours: chessboard intrinsics + wand BA + frame", r.cameras, r.ours);
+    row("(d) diagnostic: (c) with its world aligned to the truth", r.cameras, r.ours_aligned);
   }
   std::printf("\n");
   for (const auto& r : results) {
-    std::printf("%d cameras: (c)/(a) exact = %.2f, (c)/(a) Cramer-Rao = %.2f, (b)/(c) = %.1fx\n",
-                r.cameras, r.ours.Rms() / r.exact.Rms(), r.ours.Rms() / r.floor.Rms(),
-                r.thesis.Rms() / r.ours.Rms());
+    std::printf(
+        "%d cameras: (c)/(a) exact = %.2f, (c)/(a) Cramer-Rao = %.2f, (d)/(a) Cramer-Rao = %.2f, "
+        "(b)/(c) = %.1fx\n",
+        r.cameras, r.ours.Rms() / r.exact.Rms(), r.ours.Rms() / r.floor.Rms(),
+        r.ours_aligned.Rms() / r.floor.Rms(), r.thesis.Rms() / r.ours.Rms());
   }
   std::printf(
       "targets (issue 6): 2 cameras (c) RMS <= 0.6 mm, p95 <= 1.0 mm, within ~20%% of (a); (b) "
