@@ -3,6 +3,8 @@
 
 #include <cmath>
 
+#include "tests/support/synthetic_rig.h"
+
 namespace station::calib::testing {
 
 core::Intrinsics PiCameraV2Intrinsics() {
@@ -47,28 +49,15 @@ std::vector<core::Camera> MakeRig(int n, double distance_mm, const core::Intrins
   return cams;
 }
 
-core::PointSet ThesisFrame() {
-  core::PointSet s;
-  s.points = {{1, {114.2, 11.4, -36.0}},   {2, {267.4, 10.6, -37.3}},  {3, {421.2, 11.4, -35.8}},
-              {4, {121.9, -16.2, 23.4}},   {5, {274.3, -15.7, 22.8}},  {6, {418.2, -16.0, 24.0}},
-              {7, {123.2, -18.9, 60.4}},   {8, {272.9, -20.3, 58.4}},  {9, {419.3, -20.4, 61.5}},
-              {10, {119.1, -49.0, 98.37}}, {11, {270.2, -48.7, 98.3}}, {12, {423.4, -48.6, 99.1}}};
-  return s;
-}
+core::PointSet ThesisFrame() { return ::station::testing::ThesisFrame(); }
 
 core::PointObservations Observe(const core::Camera& camera, const core::PointSet& points,
                                 double noise_px, std::mt19937& rng) {
-  std::normal_distribution<double> noise(0.0, noise_px);
   core::PointObservations obs;
   obs.camera = camera.name();
   obs.width = camera.width();
   obs.height = camera.height();
-  for (const auto& [id, p] : points.points) {
-    auto px = camera.Project(p);
-    if (!px) continue;
-    const Eigen::Vector2d noisy = *px + Eigen::Vector2d(noise(rng), noise(rng));
-    if (camera.Contains(noisy)) obs.points[id] = noisy;
-  }
+  obs.points = ::station::testing::ObservePoints(camera, points.points, noise_px, rng);
   return obs;
 }
 

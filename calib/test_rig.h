@@ -1,6 +1,8 @@
 // Test-only synthetic rig for the calib tests: Pi-camera-V2-like cameras
 // around the thesis calibration frame and a 50 cm workspace, with seeded
-// pixel noise. (tests/support/synthetic_rig is the cross-module version.)
+// pixel noise. The frame and the noisy observations are the cross-module
+// tests/support/synthetic_rig's; the rig geometry (1 m, cam0.., a 60 deg
+// pair) and the wand recording stay the calib tests' own.
 #pragma once
 
 #include <Eigen/Core>
@@ -32,11 +34,13 @@ Eigen::Vector3d WorkspaceCentre();
 std::vector<core::Camera> MakeRig(int n, double distance_mm = 1000.0,
                                   const core::Intrinsics& intrinsics = PiCameraV2Intrinsics());
 
-// The thesis calibration frame (Table 1, 12 points, mm).
+// The thesis calibration frame (Table 1, 12 points, mm):
+// station::testing::ThesisFrame().
 core::PointSet ThesisFrame();
 
 // Raw pixels of the points as `camera` sees them, with Gaussian noise of
-// sigma `noise_px` per axis.
+// sigma `noise_px` per axis (station::testing::ObservePoints), as a
+// camera's observations file.
 core::PointObservations Observe(const core::Camera& camera, const core::PointSet& points,
                                 double noise_px, std::mt19937& rng);
 
