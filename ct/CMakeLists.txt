@@ -6,8 +6,6 @@ station_add_library(NAME station_ct
   DEPS station_core Eigen3::Eigen nlohmann_json::nlohmann_json
   PRIVATE_DEPS gdcmMSFF station::nifti2 station::teem ZLIB::ZLIB PkgConfig::TURBOJPEG spdlog::spdlog
                Threads::Threads)
-# The ray caster's inner loop carries `#pragma omp simd` (no OpenMP runtime).
-set_source_files_properties(cpu_drr_renderer.cc PROPERTIES COMPILE_OPTIONS "-fopenmp-simd")
 
 station_add_executable(NAME station_ct_cli OUTPUT_NAME station-ct
   SRCS station_ct_main.cc

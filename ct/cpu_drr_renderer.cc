@@ -4,8 +4,13 @@
 #include <algorithm>
 #include <atomic>
 #include <cmath>
+#include <limits>
 #include <random>
 #include <thread>
+
+#if defined(__x86_64__)
+#include <immintrin.h>
+#endif
 
 #include "core/check.h"
 
@@ -118,20 +123,20 @@ struct CpuDrrRenderer::Prepared {
   std::uint64_t serial = 0;
   double mu_water = 0;
   double air_threshold = 0;
-  // mu per voxel (1/mm) on the grid padded with one zero voxel below and two
-  // above each axis, so every bilinear read of a clipped ray is in bounds.
+  // mu per voxel on the grid padded with one zero voxel below and two above
+  // each axis, so every bilinear read of a clipped ray is in bounds, stored as
+  // uint16 in units of mu_per_unit (1/mm; the largest mu / 65535, so the
+  // rounding error is below 1/131070 of the largest mu), plus one trailing
+  // element for the 32-bit pair loads.
   Eigen::Vector3i padded;
-  std::vector<float> mu;
+  std::vector<std::uint16_t> q;
+  double mu_per_unit = 1.0;
   Eigen::Vector3i blocks;
-  std::vector<std::uint8_t> occupied;  // per 8^3 block, dilated by one block
+  std::vector<std::uint8_t> occupied;  // per 8^3 block: may a sample in it be nonzero
   Eigen::Affine3d padded_index_from_patient;
-
-  bool Occupied(int bx, int by, int bz) const {
-    return occupied[static_cast<std::size_t>(bx + blocks.x() * (by + blocks.y() * bz))] != 0;
-  }
 };
 
-CpuDrrRenderer::CpuDrrRenderer() = default;
+CpuDrrRenderer::CpuDrrRenderer(bool use_simd) : use_simd_(use_simd) {}
 CpuDrrRenderer::~CpuDrrRenderer() = default;
 
 std::shared_ptr<const CpuDrrRenderer::Prepared> CpuDrrRenderer::Prepare(
@@ -155,49 +160,50 @@ std::shared_ptr<const CpuDrrRenderer::Prepared> CpuDrrRenderer::Prepare(
                 "CpuDrrRenderer: volume too large for 32-bit voxel offsets");
   const std::size_t px = static_cast<std::size_t>(p->padded.x());
   const std::size_t pxy = px * static_cast<std::size_t>(p->padded.y());
-  p->mu.assign(pxy * static_cast<std::size_t>(p->padded.z()), 0.0f);
   p->blocks = (p->padded + Eigen::Vector3i::Constant(kBlock - 1)) / kBlock;
-  std::vector<std::uint8_t> raw_occupied(
-      static_cast<std::size_t>(p->blocks.x()) * p->blocks.y() * p->blocks.z(), 0);
   const auto mu_w = static_cast<float>(options.mu_water_per_mm);
   const auto air = static_cast<float>(options.air_threshold_hu);
+  auto mu_of = [&](float h) { return h < air ? 0.0f : std::max(0.0f, mu_w * (1.0f + h * 0.001f)); };
   const std::vector<float>& hu = volume.hu();
+  // mu grows with HU, so the largest mu is that of the largest HU.
+  const float mu_max = hu.empty() ? 0.0f : mu_of(*std::max_element(hu.begin(), hu.end()));
+  p->mu_per_unit = mu_max > 0 ? static_cast<double>(mu_max) / 65535.0 : 1.0;
+  const auto units_per_mu = static_cast<float>(1.0 / p->mu_per_unit);
+  p->q.assign(pxy * static_cast<std::size_t>(p->padded.z()) + 1, 0);
+  // A sample of block b (its plane in b along the ray's dominant axis, its
+  // in-plane coordinates' floor in b) reads voxels 8 b .. 8 b + 8 along each
+  // in-plane axis, so a block is occupied when that range holds attenuation:
+  // a voxel marks its own block and, on a block's first layer, the block
+  // below. Per row: the x blocks it marks, then those rows' y and z blocks.
+  p->occupied.assign(static_cast<std::size_t>(p->blocks.x()) * p->blocks.y() * p->blocks.z(), 0);
+  std::vector<std::uint8_t> row_blocks(static_cast<std::size_t>(p->blocks.x()));
   for (int k = 0; k < n.z(); ++k) {
     for (int j = 0; j < n.y(); ++j) {
       const std::size_t src = (static_cast<std::size_t>(k) * n.y() + j) * n.x();
       const std::size_t dst = (k + 1) * pxy + (j + 1) * px + 1;
-      bool any = false;
+      std::uint8_t any = 0;
       for (int i = 0; i < n.x(); ++i) {
-        const float h = hu[src + i];
-        const float mu = h < air ? 0.0f : std::max(0.0f, mu_w * (1.0f + h * 0.001f));
-        p->mu[dst + i] = mu;
-        if (mu > 0) {
-          any = true;
-          raw_occupied[static_cast<std::size_t>(
-              (i + 1) / kBlock +
-              p->blocks.x() * ((j + 1) / kBlock + p->blocks.y() * ((k + 1) / kBlock)))] = 1;
-        }
+        const std::uint16_t value = static_cast<std::uint16_t>(
+            std::min(mu_of(hu[src + i]) * units_per_mu + 0.5f, 65535.0f));
+        p->q[dst + i] = value;
+        any |= value != 0 ? 1 : 0;
       }
-      (void)any;
-    }
-  }
-  // A sample in block b reads voxels up to one beyond it, so a block counts as
-  // occupied when it or its upper neighbours hold attenuation.
-  p->occupied.assign(raw_occupied.size(), 0);
-  const Eigen::Vector3i& b = p->blocks;
-  for (int z = 0; z < b.z(); ++z) {
-    for (int y = 0; y < b.y(); ++y) {
-      for (int x = 0; x < b.x(); ++x) {
-        std::uint8_t any = 0;
-        for (int dz = 0; dz < 2 && z + dz < b.z(); ++dz) {
-          for (int dy = 0; dy < 2 && y + dy < b.y(); ++dy) {
-            for (int dx = 0; dx < 2 && x + dx < b.x(); ++dx) {
-              any |= raw_occupied[static_cast<std::size_t>(x + dx +
-                                                           b.x() * (y + dy + b.y() * (z + dz)))];
-            }
-          }
+      if (any == 0) continue;
+      std::fill(row_blocks.begin(), row_blocks.end(), 0);
+      for (int x = 1; x <= n.x(); ++x) {
+        if (p->q[dst + x - 1] == 0) continue;
+        row_blocks[static_cast<std::size_t>(x / kBlock)] = 1;
+        if (x % kBlock == 0) row_blocks[static_cast<std::size_t>(x / kBlock - 1)] = 1;
+      }
+      const int y = j + 1;
+      const int z = k + 1;
+      for (int bz = (z % kBlock == 0 ? z / kBlock - 1 : z / kBlock); bz <= z / kBlock; ++bz) {
+        for (int by = (y % kBlock == 0 ? y / kBlock - 1 : y / kBlock); by <= y / kBlock; ++by) {
+          std::uint8_t* out = p->occupied.data() +
+                              static_cast<std::size_t>(p->blocks.x()) * (by + p->blocks.y() * bz);
+          for (int bx = 0; bx < p->blocks.x(); ++bx)
+            out[bx] |= row_blocks[static_cast<std::size_t>(bx)];
         }
-        p->occupied[static_cast<std::size_t>(x + b.x() * (y + b.y() * z))] = any;
       }
     }
   }
@@ -214,33 +220,216 @@ std::shared_ptr<const CpuDrrRenderer::Prepared> CpuDrrRenderer::Prepare(
 
 namespace {
 
-// Sum of bilinear samples at dominant-axis planes m0..m1 (inclusive). Written
-// as a flat loop with a declared reduction so GCC vectorises it (gathers in
-// the AVX2 clone, chosen at load time; scalar elsewhere).
-__attribute__((target_clones("avx2", "default"))) float SumPlanes(
-    const float* __restrict mu, int m0, int m1, float a_base, float a_slope, float b_base,
-    float b_slope, int stride_k, int stride_a, int stride_b, float a_max, float b_max) {
-  float sum = 0.0f;
-#pragma omp simd reduction(+ : sum)
-  for (int m = m0; m <= m1; ++m) {
-    const float fm = static_cast<float>(m);
-    const float fa = std::min(std::max(a_base + fm * a_slope, 0.0f), a_max);
-    const float fb = std::min(std::max(b_base + fm * b_slope, 0.0f), b_max);
-    const int ia = static_cast<int>(fa);
-    const int ib = static_cast<int>(fb);
-    const float wa = fa - static_cast<float>(ia);
-    const float wb = fb - static_cast<float>(ib);
-    const int idx = m * stride_k + ia * stride_a + ib * stride_b;
-    const float v00 = mu[idx];
-    const float v10 = mu[idx + stride_a];
-    const float v01 = mu[idx + stride_b];
-    const float v11 = mu[idx + stride_a + stride_b];
-    const float lo = v00 + wa * (v10 - v00);
-    const float hi = v01 + wa * (v11 - v01);
-    sum += lo + wb * (hi - lo);
+constexpr int kLanes = 16;  // rays per packet: neighbouring node columns of one row
+
+// One ray in index space, sampled at the planes m = m_lo..m_hi of its
+// dominant axis k, where its in-plane coordinates are a = a_base + m a_slope
+// and b = b_base + m b_slope (axes a = k + 1, b = k + 2 mod 3).
+struct RaySetup {
+  int k = -1;      // -1: the ray misses the volume box
+  int group = -1;  // 2 k + (ray runs towards +k): rays marched together share it
+  int m_lo = 0;
+  int m_hi = -1;
+  float a_base = 0, a_slope = 0, b_base = 0, b_slope = 0;
+  double step_mm = 0;  // path length between planes
+};
+
+// A run of planes m0..m1 sampled for a packet of rays that share the
+// dominant axis k. The in-plane axes are s (slow) and f (fast); when f is
+// the x axis its two neighbours f, f + 1 are adjacent uint16s and one 32-bit
+// load reads both. acc[l] += sum over m of the bilinear sample of lane l (in
+// quantised units), in plane order. Samples clamped to the padded box border
+// read only padding (or carry zero weight on padding), so they add exactly
+// 0; inactive lanes are parked outside the box.
+struct RunArgs {
+  const std::uint16_t* q;
+  int stride_k, stride_s, stride_f;
+  float s_max, f_max;
+  const float* s_base;
+  const float* s_slope;
+  const float* f_base;
+  const float* f_slope;
+};
+
+void SumRunScalar(const RunArgs& r, int m0, int m1, float* acc) {
+  for (int l = 0; l < kLanes; ++l) {
+    float sum = acc[l];
+    for (int m = m0; m <= m1; ++m) {
+      const float fm = static_cast<float>(m);
+      const float fs = std::min(std::max(r.s_base[l] + fm * r.s_slope[l], 0.0f), r.s_max);
+      const float ff = std::min(std::max(r.f_base[l] + fm * r.f_slope[l], 0.0f), r.f_max);
+      const int is = static_cast<int>(fs);
+      const int jf = static_cast<int>(ff);
+      const float ws = fs - static_cast<float>(is);
+      const float wf = ff - static_cast<float>(jf);
+      const std::uint16_t* at = r.q + m * r.stride_k + is * r.stride_s + jf * r.stride_f;
+      const float v00 = at[0];
+      const float v01 = at[r.stride_f];
+      const float v10 = at[r.stride_s];
+      const float v11 = at[r.stride_s + r.stride_f];
+      const float lo = v00 + wf * (v01 - v00);
+      const float hi = v10 + wf * (v11 - v10);
+      sum += lo + ws * (hi - lo);
+    }
+    acc[l] = sum;
   }
-  return sum;
 }
+
+// In-plane extent of the lanes that cross planes c..e (lane l when m_lo[l] <=
+// e and m_hi[l] >= c): {a_lo, a_hi, b_lo, b_hi}; a_lo > a_hi when none does.
+struct Extent {
+  float a_lo, a_hi, b_lo, b_hi;
+};
+
+Extent LaneExtentScalar(const float* a_base, const float* a_slope, const float* b_base,
+                        const float* b_slope, const int* m_lo, const int* m_hi, int c, int e) {
+  const auto f0 = static_cast<float>(c);
+  const auto f1 = static_cast<float>(e);
+  Extent x{std::numeric_limits<float>::infinity(), -std::numeric_limits<float>::infinity(),
+           std::numeric_limits<float>::infinity(), -std::numeric_limits<float>::infinity()};
+  for (int l = 0; l < kLanes; ++l) {
+    if (m_hi[l] < c || m_lo[l] > e) continue;
+    const float a0 = a_base[l] + f0 * a_slope[l];
+    const float a1 = a_base[l] + f1 * a_slope[l];
+    const float b0 = b_base[l] + f0 * b_slope[l];
+    const float b1 = b_base[l] + f1 * b_slope[l];
+    x.a_lo = std::min({x.a_lo, a0, a1});
+    x.a_hi = std::max({x.a_hi, a0, a1});
+    x.b_lo = std::min({x.b_lo, b0, b1});
+    x.b_hi = std::max({x.b_hi, b0, b1});
+  }
+  return x;
+}
+
+#if defined(__x86_64__)
+// The same, eight lanes at a time with AVX2 gathers: neighbouring rays read
+// neighbouring voxels of one plane, so the gathers mostly hit one or two
+// cache lines. With f = x, two gathers of voxel pairs per plane; otherwise
+// four.
+template <bool kPairs>
+__attribute__((target("avx2,fma"))) void SumRunAvx2(const RunArgs& r, int m0, int m1, float* acc) {
+  constexpr int kVectors = kLanes / 8;
+  const __m256 zero = _mm256_setzero_ps();
+  const __m256 s_max = _mm256_set1_ps(r.s_max);
+  const __m256 f_max = _mm256_set1_ps(r.f_max);
+  const __m256i stride_s = _mm256_set1_epi32(r.stride_s);
+  const __m256i stride_f = _mm256_set1_epi32(r.stride_f);
+  const __m256i low16 = _mm256_set1_epi32(0xffff);
+  const int* q = reinterpret_cast<const int*>(r.q);  // 32-bit loads at 2-byte offsets
+  __m256 sum[kVectors];
+  for (int g = 0; g < kVectors; ++g) sum[g] = _mm256_loadu_ps(acc + 8 * g);
+  for (int m = m0; m <= m1; ++m) {
+    const __m256 fm = _mm256_set1_ps(static_cast<float>(m));
+    const __m256i plane = _mm256_set1_epi32(m * r.stride_k);
+#pragma GCC unroll 4
+    for (int g = 0; g < kVectors; ++g) {
+      const __m256 fs =
+          _mm256_min_ps(_mm256_max_ps(_mm256_fmadd_ps(fm, _mm256_loadu_ps(r.s_slope + 8 * g),
+                                                      _mm256_loadu_ps(r.s_base + 8 * g)),
+                                      zero),
+                        s_max);
+      const __m256 ff =
+          _mm256_min_ps(_mm256_max_ps(_mm256_fmadd_ps(fm, _mm256_loadu_ps(r.f_slope + 8 * g),
+                                                      _mm256_loadu_ps(r.f_base + 8 * g)),
+                                      zero),
+                        f_max);
+      const __m256i is = _mm256_cvttps_epi32(fs);
+      const __m256i jf = _mm256_cvttps_epi32(ff);
+      const __m256 ws = _mm256_sub_ps(fs, _mm256_cvtepi32_ps(is));
+      const __m256 wf = _mm256_sub_ps(ff, _mm256_cvtepi32_ps(jf));
+      const __m256i row = _mm256_add_epi32(plane, _mm256_mullo_epi32(is, stride_s));
+      __m256 v00, v01, v10, v11;
+      if constexpr (kPairs) {
+        const __m256i i0 = _mm256_add_epi32(row, jf);
+        const __m256i g0 = _mm256_i32gather_epi32(q, i0, 2);
+        const __m256i g1 = _mm256_i32gather_epi32(q, _mm256_add_epi32(i0, stride_s), 2);
+        v00 = _mm256_cvtepi32_ps(_mm256_and_si256(g0, low16));
+        v01 = _mm256_cvtepi32_ps(_mm256_srli_epi32(g0, 16));
+        v10 = _mm256_cvtepi32_ps(_mm256_and_si256(g1, low16));
+        v11 = _mm256_cvtepi32_ps(_mm256_srli_epi32(g1, 16));
+      } else {
+        const __m256i i00 = _mm256_add_epi32(row, _mm256_mullo_epi32(jf, stride_f));
+        const __m256i i10 = _mm256_add_epi32(i00, stride_s);
+        const __m256i g00 = _mm256_i32gather_epi32(q, i00, 2);
+        const __m256i g01 = _mm256_i32gather_epi32(q, _mm256_add_epi32(i00, stride_f), 2);
+        const __m256i g10 = _mm256_i32gather_epi32(q, i10, 2);
+        const __m256i g11 = _mm256_i32gather_epi32(q, _mm256_add_epi32(i10, stride_f), 2);
+        v00 = _mm256_cvtepi32_ps(_mm256_and_si256(g00, low16));
+        v01 = _mm256_cvtepi32_ps(_mm256_and_si256(g01, low16));
+        v10 = _mm256_cvtepi32_ps(_mm256_and_si256(g10, low16));
+        v11 = _mm256_cvtepi32_ps(_mm256_and_si256(g11, low16));
+      }
+      const __m256 lo = _mm256_fmadd_ps(wf, _mm256_sub_ps(v01, v00), v00);
+      const __m256 hi = _mm256_fmadd_ps(wf, _mm256_sub_ps(v11, v10), v10);
+      sum[g] = _mm256_add_ps(sum[g], _mm256_fmadd_ps(ws, _mm256_sub_ps(hi, lo), lo));
+    }
+  }
+  for (int g = 0; g < kVectors; ++g) _mm256_storeu_ps(acc + 8 * g, sum[g]);
+}
+
+__attribute__((target("avx2,fma"))) inline float HorizontalMin(__m256 v) {
+  __m128 m = _mm_min_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
+  m = _mm_min_ps(m, _mm_movehl_ps(m, m));
+  m = _mm_min_ss(m, _mm_shuffle_ps(m, m, 1));
+  return _mm_cvtss_f32(m);
+}
+
+__attribute__((target("avx2,fma"))) inline float HorizontalMax(__m256 v) {
+  __m128 m = _mm_max_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
+  m = _mm_max_ps(m, _mm_movehl_ps(m, m));
+  m = _mm_max_ss(m, _mm_shuffle_ps(m, m, 1));
+  return _mm_cvtss_f32(m);
+}
+
+__attribute__((target("avx2,fma"))) Extent LaneExtentAvx2(const float* a_base, const float* a_slope,
+                                                          const float* b_base, const float* b_slope,
+                                                          const int* m_lo, const int* m_hi, int c,
+                                                          int e) {
+  const __m256 f0 = _mm256_set1_ps(static_cast<float>(c));
+  const __m256 f1 = _mm256_set1_ps(static_cast<float>(e));
+  const __m256i vc = _mm256_set1_epi32(c);
+  const __m256i ve = _mm256_set1_epi32(e);
+  const __m256 inf = _mm256_set1_ps(std::numeric_limits<float>::infinity());
+  const __m256 neg_inf = _mm256_set1_ps(-std::numeric_limits<float>::infinity());
+  __m256 a_lo = inf, a_hi = neg_inf, b_lo = inf, b_hi = neg_inf;
+  for (int g = 0; g < kLanes; g += 8) {
+    const __m256i lo = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(m_lo + g));
+    const __m256i hi = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(m_hi + g));
+    // Lanes outside: m_hi < c or m_lo > e.
+    const __m256 out = _mm256_castsi256_ps(
+        _mm256_or_si256(_mm256_cmpgt_epi32(vc, hi), _mm256_cmpgt_epi32(lo, ve)));
+    const __m256 ab = _mm256_loadu_ps(a_base + g);
+    const __m256 as = _mm256_loadu_ps(a_slope + g);
+    const __m256 bb = _mm256_loadu_ps(b_base + g);
+    const __m256 bs = _mm256_loadu_ps(b_slope + g);
+    const __m256 a0 = _mm256_fmadd_ps(f0, as, ab);
+    const __m256 a1 = _mm256_fmadd_ps(f1, as, ab);
+    const __m256 b0 = _mm256_fmadd_ps(f0, bs, bb);
+    const __m256 b1 = _mm256_fmadd_ps(f1, bs, bb);
+    a_lo = _mm256_min_ps(a_lo, _mm256_blendv_ps(_mm256_min_ps(a0, a1), inf, out));
+    a_hi = _mm256_max_ps(a_hi, _mm256_blendv_ps(_mm256_max_ps(a0, a1), neg_inf, out));
+    b_lo = _mm256_min_ps(b_lo, _mm256_blendv_ps(_mm256_min_ps(b0, b1), inf, out));
+    b_hi = _mm256_max_ps(b_hi, _mm256_blendv_ps(_mm256_max_ps(b0, b1), neg_inf, out));
+  }
+  return Extent{HorizontalMin(a_lo), HorizontalMax(a_hi), HorizontalMin(b_lo), HorizontalMax(b_hi)};
+}
+
+bool HaveAvx2() {
+  static const bool have = __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma");
+  return have;
+}
+#else
+bool HaveAvx2() { return false; }
+
+Extent LaneExtentAvx2(const float* a_base, const float* a_slope, const float* b_base,
+                      const float* b_slope, const int* m_lo, const int* m_hi, int c, int e) {
+  return LaneExtentScalar(a_base, a_slope, b_base, b_slope, m_lo, m_hi, c, e);
+}
+template <bool kPairs>
+void SumRunAvx2(const RunArgs& r, int m0, int m1, float* acc) {
+  SumRunScalar(r, m0, m1, acc);
+}
+#endif
 
 }  // namespace
 
@@ -275,93 +464,164 @@ ImageF CpuDrrRenderer::LineIntegralsAtPitch(const Volume& volume, const View& vi
   const Eigen::Matrix3d index_linear = p.padded_index_from_patient.linear();
   const Eigen::Vector3d source_index = p.padded_index_from_patient * source;
   const int strides[3] = {1, p.padded.x(), p.padded.x() * p.padded.y()};
+  const int block_strides[3] = {1, p.blocks.x(), p.blocks.x() * p.blocks.y()};
   const double box_max[3] = {p.padded.x() - 2.0, p.padded.y() - 2.0, p.padded.z() - 2.0};
 
-  auto render_row = [&](int row) {
-    const int v = node_v[static_cast<std::size_t>(row)];
-    for (int column = 0; column < out.width; ++column) {
-      const int u = node_u[static_cast<std::size_t>(column)];
-      Eigen::Vector3d dir = m_inv * Eigen::Vector3d(u, v, 1.0);
-      if (dir.dot(principal) < 0) dir = -dir;
-      dir.normalize();
-      const Eigen::Vector3d d = index_linear * dir;  // index units per mm
-      // Slab clipping against the padded box [0, n + 1] (Kay & Kajiya 1986).
-      double t0 = 0.0;
-      double t1 = std::numeric_limits<double>::infinity();
-      for (int a = 0; a < 3; ++a) {
-        if (std::abs(d[a]) < 1e-12) {
-          if (source_index[a] < 0 || source_index[a] > box_max[a]) t1 = -1;
-          continue;
-        }
-        double ta = (0.0 - source_index[a]) / d[a];
-        double tb = (box_max[a] - source_index[a]) / d[a];
-        if (ta > tb) std::swap(ta, tb);
-        t0 = std::max(t0, ta);
-        t1 = std::min(t1, tb);
+  // The ray through pixel (u, v), clipped to the padded box [0, n + 1] by
+  // slabs (Kay & Kajiya 1986).
+  auto setup_ray = [&](int u, int v) {
+    RaySetup ray;
+    Eigen::Vector3d dir = m_inv * Eigen::Vector3d(u, v, 1.0);
+    if (dir.dot(principal) < 0) dir = -dir;
+    dir.normalize();
+    const Eigen::Vector3d d = index_linear * dir;  // index units per mm
+    double t0 = 0.0;
+    double t1 = std::numeric_limits<double>::infinity();
+    for (int a = 0; a < 3; ++a) {
+      if (std::abs(d[a]) < 1e-12) {
+        if (source_index[a] < 0 || source_index[a] > box_max[a]) t1 = -1;
+        continue;
       }
-      if (!(t1 > t0)) continue;
-      int k = 0;
-      d.cwiseAbs().maxCoeff(&k);
-      const int a = (k + 1) % 3;
-      const int b = (k + 2) % 3;
-      const double ck0 = source_index[k] + t0 * d[k];
-      const double ck1 = source_index[k] + t1 * d[k];
-      const int m_lo = static_cast<int>(std::ceil(std::min(ck0, ck1) - 1e-9));
-      const int m_hi =
-          std::min(static_cast<int>(std::floor(std::max(ck0, ck1) + 1e-9)), p.padded[k] - 2);
-      if (m_hi < m_lo) continue;
-      // Along the ray, coordinate a = a_base + m * a_slope at plane m.
-      const double a_slope = d[a] / d[k];
-      const double b_slope = d[b] / d[k];
-      const double a_base = source_index[a] - source_index[k] * a_slope;
-      const double b_base = source_index[b] - source_index[k] * b_slope;
-      const double step_mm = 1.0 / std::abs(d[k]);  // path length between planes
-      auto block_of = [&](int axis, int mm) {
-        double c;
-        if (axis == k)
-          c = mm;
-        else if (axis == a)
-          c = a_base + mm * a_slope;
-        else
-          c = b_base + mm * b_slope;
-        return std::clamp(static_cast<int>(std::floor(c)) / kBlock, 0, p.blocks[axis] - 1);
-      };
-      // Walk block-aligned chunks along k; sum runs of occupied chunks.
-      double sum = 0.0;
-      int run_start = -1;
-      for (int c = m_lo; c <= m_hi;) {
-        const int next = std::min((c / kBlock + 1) * kBlock, m_hi + 1);
-        bool occupied = false;
-        const int bk = c / kBlock;
-        const int a0 = block_of(a, c), a1 = block_of(a, next - 1);
-        const int b0 = block_of(b, c), b1 = block_of(b, next - 1);
-        for (int ba = std::min(a0, a1); ba <= std::max(a0, a1) && !occupied; ++ba) {
-          for (int bb = std::min(b0, b1); bb <= std::max(b0, b1) && !occupied; ++bb) {
-            int idx[3];
-            idx[k] = bk;
-            idx[a] = ba;
-            idx[b] = bb;
-            occupied = p.Occupied(idx[0], idx[1], idx[2]);
+      double ta = (0.0 - source_index[a]) / d[a];
+      double tb = (box_max[a] - source_index[a]) / d[a];
+      if (ta > tb) std::swap(ta, tb);
+      t0 = std::max(t0, ta);
+      t1 = std::min(t1, tb);
+    }
+    if (!(t1 > t0)) return ray;
+    int k = 0;
+    d.cwiseAbs().maxCoeff(&k);
+    const int a = (k + 1) % 3;
+    const int b = (k + 2) % 3;
+    const double ck0 = source_index[k] + t0 * d[k];
+    const double ck1 = source_index[k] + t1 * d[k];
+    ray.m_lo = static_cast<int>(std::ceil(std::min(ck0, ck1) - 1e-9));
+    ray.m_hi = std::min(static_cast<int>(std::floor(std::max(ck0, ck1) + 1e-9)), p.padded[k] - 2);
+    if (ray.m_hi < ray.m_lo) return ray;
+    ray.k = k;
+    ray.group = 2 * k + (d[k] > 0 ? 1 : 0);
+    const double a_slope = d[a] / d[k];
+    const double b_slope = d[b] / d[k];
+    ray.a_slope = static_cast<float>(a_slope);
+    ray.b_slope = static_cast<float>(b_slope);
+    ray.a_base = static_cast<float>(source_index[a] - source_index[k] * a_slope);
+    ray.b_base = static_cast<float>(source_index[b] - source_index[k] * b_slope);
+    ray.step_mm = 1.0 / std::abs(d[k]);
+    return ray;
+  };
+
+  // Sums the packet lanes of one group (dominant axis k and direction; the
+  // others are parked outside the box and read as 0) over the runs of planes
+  // where some of those lanes cross an occupied block. The extra planes of
+  // the union of the lanes' clipped ranges lie outside the box for a lane and
+  // add exactly 0 to it, so a ray's sum does not depend on its neighbours.
+  const bool simd = use_simd_ && HaveAvx2();
+  auto march = [&](const RaySetup* rays, int group, float* sums) {
+    const int k = group / 2;
+    const int a = (k + 1) % 3;
+    const int b = (k + 2) % 3;
+    alignas(32) float a_base[kLanes], a_slope[kLanes], b_base[kLanes], b_slope[kLanes];
+    int m0 = std::numeric_limits<int>::max();
+    int m1 = -1;
+    alignas(32) int lane_lo[kLanes], lane_hi[kLanes];  // planes; empty when inactive
+    for (int l = 0; l < kLanes; ++l) {
+      sums[l] = 0.0f;
+      const RaySetup& ray = rays[l];
+      const bool active = ray.group == group;
+      a_base[l] = active ? ray.a_base : -4.0f;
+      a_slope[l] = active ? ray.a_slope : 0.0f;
+      b_base[l] = active ? ray.b_base : -4.0f;
+      b_slope[l] = active ? ray.b_slope : 0.0f;
+      lane_lo[l] = active ? ray.m_lo : std::numeric_limits<int>::max();
+      lane_hi[l] = active ? ray.m_hi : std::numeric_limits<int>::min();
+      if (active) {
+        m0 = std::min(m0, ray.m_lo);
+        m1 = std::max(m1, ray.m_hi);
+      }
+    }
+    // In-plane axes: f is x where x is in the plane (pairs of adjacent
+    // voxels), else b.
+    const bool pairs = k != 0;
+    const int s_axis = k == 2 ? b : a;
+    const int f_axis = k == 2 ? a : b;
+    const float* s_base = k == 2 ? b_base : a_base;
+    const float* s_slope = k == 2 ? b_slope : a_slope;
+    const float* f_base = k == 2 ? a_base : b_base;
+    const float* f_slope = k == 2 ? a_slope : b_slope;
+    const RunArgs args{p.q.data(),
+                       strides[k],
+                       strides[s_axis],
+                       strides[f_axis],
+                       static_cast<float>(p.padded[s_axis] - 2),
+                       static_cast<float>(p.padded[f_axis] - 2),
+                       s_base,
+                       s_slope,
+                       f_base,
+                       f_slope};
+    auto sum_run = [&](int first, int last) {
+      if (simd && pairs) {
+        SumRunAvx2<true>(args, first, last, sums);
+      } else if (simd) {
+        SumRunAvx2<false>(args, first, last, sums);
+      } else {
+        SumRunScalar(args, first, last, sums);
+      }
+    };
+    // Block index along `axis` of coordinate x (a margin of 1e-3 voxel keeps
+    // float rounding of the samples inside the blocks tested).
+    auto block_of = [&](int axis, float x) {
+      const float c = std::clamp(x, 0.0f, static_cast<float>(p.padded[axis] - 1));
+      return static_cast<int>(c) / kBlock;
+    };
+    int run_start = -1;
+    for (int c = m0; c <= m1;) {
+      const int next = std::min((c / kBlock + 1) * kBlock, m1 + 1);
+      const Extent x =
+          simd ? LaneExtentAvx2(a_base, a_slope, b_base, b_slope, lane_lo, lane_hi, c, next - 1)
+               : LaneExtentScalar(a_base, a_slope, b_base, b_slope, lane_lo, lane_hi, c, next - 1);
+      bool occupied = false;
+      if (x.a_lo <= x.a_hi) {
+        const std::uint8_t* plane = p.occupied.data() + (c / kBlock) * block_strides[k];
+        const int ba1 = block_of(a, x.a_hi + 1e-3f);
+        const int bb0 = block_of(b, x.b_lo - 1e-3f);
+        const int bb1 = block_of(b, x.b_hi + 1e-3f);
+        for (int ba = block_of(a, x.a_lo - 1e-3f); ba <= ba1 && !occupied; ++ba) {
+          for (int bb = bb0; bb <= bb1 && !occupied; ++bb) {
+            occupied = plane[ba * block_strides[a] + bb * block_strides[b]] != 0;
           }
         }
-        if (occupied && run_start < 0) run_start = c;
-        if (!occupied && run_start >= 0) {
-          sum +=
-              SumPlanes(p.mu.data(), run_start, c - 1, static_cast<float>(a_base),
-                        static_cast<float>(a_slope), static_cast<float>(b_base),
-                        static_cast<float>(b_slope), strides[k], strides[a], strides[b],
-                        static_cast<float>(p.padded[a] - 2), static_cast<float>(p.padded[b] - 2));
-          run_start = -1;
+      }
+      if (occupied && run_start < 0) run_start = c;
+      if (!occupied && run_start >= 0) {
+        sum_run(run_start, c - 1);
+        run_start = -1;
+      }
+      c = next;
+    }
+    if (run_start >= 0) sum_run(run_start, m1);
+  };
+
+  // Packets of kLanes neighbouring node columns of a row; lanes are grouped
+  // by dominant axis and direction (nearly always one group).
+  auto render_row = [&](int row) {
+    const int v = node_v[static_cast<std::size_t>(row)];
+    for (int c0 = 0; c0 < out.width; c0 += kLanes) {
+      RaySetup rays[kLanes];
+      const int n = std::min(kLanes, out.width - c0);
+      for (int l = 0; l < n; ++l) rays[l] = setup_ray(node_u[static_cast<std::size_t>(c0 + l)], v);
+      bool done[kLanes] = {};
+      for (int l = 0; l < n; ++l) {
+        if (done[l] || rays[l].k < 0) continue;
+        const int group = rays[l].group;
+        alignas(32) float sums[kLanes];
+        march(rays, group, sums);
+        for (int q = l; q < n; ++q) {
+          if (rays[q].group != group) continue;
+          out.at(c0 + q, row) =
+              static_cast<float>(static_cast<double>(sums[q]) * p.mu_per_unit * rays[q].step_mm);
+          done[q] = true;
         }
-        c = next;
       }
-      if (run_start >= 0) {
-        sum += SumPlanes(p.mu.data(), run_start, m_hi, static_cast<float>(a_base),
-                         static_cast<float>(a_slope), static_cast<float>(b_base),
-                         static_cast<float>(b_slope), strides[k], strides[a], strides[b],
-                         static_cast<float>(p.padded[a] - 2), static_cast<float>(p.padded[b] - 2));
-      }
-      out.at(column, row) = static_cast<float>(sum * step_mm);
     }
   };
 

@@ -16,15 +16,22 @@ namespace station::ct {
 // and the samples are trilinear (bilinear within the plane, since the third
 // weight is exact), summed with the path length per plane: Joseph, "An
 // improved algorithm for reprojecting rays through pixel images", IEEE TMI
-// 1(3), 1982. Air (below options.air_threshold_hu) is skipped in 8^3 blocks;
-// rays are clipped to the volume box. Rows are spread over threads.
+// 1(3), 1982. Rays are clipped to the volume box and marched in packets of
+// 16 neighbouring rays of a row, plane by plane (AVX2 gathers where the CPU
+// has them; neighbouring rays read neighbouring voxels); air (below
+// options.air_threshold_hu) is skipped in 8^3 blocks that no ray of the
+// packet can read attenuation from. mu is stored as uint16 scaled to the
+// volume's largest mu (rounding below 1/131070 of it per voxel). Rows are
+// spread over threads.
 //
 // The attenuation volume derived from a Volume is cached (keyed by
 // Volume::serial() and the attenuation options; a few volumes are kept), so
 // repeated views of one CT pay the conversion once. Thread-safe.
 class CpuDrrRenderer : public DrrRenderer {
  public:
-  CpuDrrRenderer();
+  // use_simd false forces the portable scalar kernel (tests compare the two);
+  // otherwise AVX2 is used where the CPU has it.
+  explicit CpuDrrRenderer(bool use_simd = true);
   ~CpuDrrRenderer() override;
   ImageF LineIntegrals(const Volume& volume, const View& view,
                        const DrrOptions& options) const override;
@@ -36,6 +43,7 @@ class CpuDrrRenderer : public DrrRenderer {
  private:
   std::shared_ptr<const Prepared> Prepare(const Volume& volume, const DrrOptions& options) const;
 
+  bool use_simd_ = true;
   mutable std::mutex mutex_;
   mutable std::vector<std::shared_ptr<const Prepared>> cache_;
 };

@@ -160,6 +160,101 @@ TEST(CpuDrrRenderer, CylinderLineIntegralsMatchClosedForm) {
   EXPECT_GT(checked, 100);
 }
 
+// Joseph's method written out plainly, in double: every plane of the
+// dominant axis, bilinear in the plane over the zero-extended mu volume, no
+// clipping, skipping, packets or quantisation.
+double ReferenceLineIntegral(const Volume& volume, const View& view, const DrrOptions& options,
+                             int u, int v) {
+  const Eigen::Affine3d index_from_patient = volume.IndexFromPatient();
+  const Eigen::Vector3d s = index_from_patient * SourceOf(view.P);
+  const Eigen::Vector3d d = index_from_patient.linear() * RayDirection(view, u, v);
+  const Eigen::Vector3i& n = volume.dims();
+  auto mu = [&](int i, int j, int k) {
+    if (i < 0 || j < 0 || k < 0 || i >= n.x() || j >= n.y() || k >= n.z()) return 0.0;
+    const double hu = volume.At(i, j, k);
+    return hu < options.air_threshold_hu
+               ? 0.0
+               : std::max(0.0, options.mu_water_per_mm * (1.0 + hu / 1000.0));
+  };
+  int k = 0;
+  d.cwiseAbs().maxCoeff(&k);
+  const int a = (k + 1) % 3;
+  const int b = (k + 2) % 3;
+  double sum = 0;
+  for (int m = 0; m < n[k]; ++m) {
+    const double t = (m - s[k]) / d[k];
+    if (t < 0) continue;
+    const double ca = s[a] + t * d[a];
+    const double cb = s[b] + t * d[b];
+    const int ia = static_cast<int>(std::floor(ca));
+    const int ib = static_cast<int>(std::floor(cb));
+    const double wa = ca - ia;
+    const double wb = cb - ib;
+    double value = 0;
+    for (int da = 0; da < 2; ++da) {
+      for (int db = 0; db < 2; ++db) {
+        int idx[3];
+        idx[k] = m;
+        idx[a] = ia + da;
+        idx[b] = ib + db;
+        value += (da ? wa : 1 - wa) * (db ? wb : 1 - wb) * mu(idx[0], idx[1], idx[2]);
+      }
+    }
+    sum += value;
+  }
+  return sum / std::abs(d[k]);
+}
+
+// The packet ray caster (AVX2 where the CPU has it, and the portable scalar
+// kernel) against the plain reference: the uint16 mu and float sums cost
+// under 1e-4 of the integral plus 2e-5 (the metal voxel, 20000 HU, sets the
+// quantisation step: 0.43 / 65535 per mm, 3.3e-6 per mm worst-case rounding), on views whose
+// dominant axis changes across the image, with partial packets (odd widths) and rays that miss.
+TEST(CpuDrrRenderer, PacketKernelsMatchPlainJoseph) {
+  const Eigen::Vector3d c(1.1, -0.7, 0.4);
+  const Eigen::Vector3d r(9, 6.5, 5);
+  auto inside = [&](const Eigen::Vector3d& p) {
+    return (p - c).cwiseQuotient(r).squaredNorm() < 1;
+  };
+  auto distance = [&](const Eigen::Vector3d& p) {
+    return ((p - c).cwiseQuotient(r).norm() - 1.0) * r.minCoeff();
+  };
+  const Volume smooth = AnalyticVolume(40, 0.5, 600.0, inside, distance);
+  std::vector<float> hu = smooth.hu();
+  hu[(static_cast<std::size_t>(20) * 40 + 18) * 40 + 21] = 20000.0f;  // a metal voxel
+  // Stray tissue in air, on the first x layer of a block (padded index 8):
+  // rays whose x floor lies in the block below read it too.
+  hu[(static_cast<std::size_t>(36) * 40 + 30) * 40 + 7] = -200.0f;
+  const Volume volume(smooth.dims(), smooth.spacing_mm(), smooth.direction(), smooth.origin_mm(),
+                      std::move(hu), "analytic+metal");
+  const CpuDrrRenderer simd;
+  const CpuDrrRenderer scalar(false);
+  DrrOptions options = PhysicsOptions();
+  int checked = 0;
+  CarmGeometry geometry;
+  geometry.detector_mm = 40;
+  // "x" and "t": the x and y (and z) components of the rays tie at the image
+  // centre, so the dominant axis changes across the image.
+  for (const ViewSpec& spec :
+       {ViewSpec{"ap", "AP", 0, 0}, ViewSpec{"o", "O", 35, 20}, ViewSpec{"l", "L", 90, -10},
+        ViewSpec{"x", "X", 45, 0}, ViewSpec{"t", "T", 45, 35.26}}) {
+    const View view = MakeView(geometry, spec, Eigen::Vector3d::Zero(), 61, 37);
+    const ImageF fast = simd.LineIntegrals(volume, view, options);
+    const ImageF portable = scalar.LineIntegrals(volume, view, options);
+    for (int v = 0; v < view.height; ++v) {
+      for (int u = 0; u < view.width; ++u) {
+        const double expected = ReferenceLineIntegral(volume, view, options, u, v);
+        EXPECT_NEAR(fast.at(u, v), expected, 2e-5 + 1e-4 * expected)
+            << spec.id << " pixel " << u << "," << v;
+        EXPECT_NEAR(portable.at(u, v), expected, 2e-5 + 1e-4 * expected)
+            << spec.id << " pixel " << u << "," << v;
+        checked += expected > 0.05 ? 1 : 0;
+      }
+    }
+  }
+  EXPECT_GT(checked, 1000);
+}
+
 TEST(CpuDrrRenderer, MetalBeadsAppearWithinOnePixelOfPx) {
   const std::vector<Eigen::Vector3d> beads = {
       {0, 0, 0}, {12, -8, 5}, {-15, 10, -12}, {8, 14, -18}, {-10, -16, 15}};
