@@ -302,10 +302,11 @@ Extent LaneExtentScalar(const float* a_base, const float* a_slope, const float* 
 }
 
 #if defined(__x86_64__)
-// The same, eight lanes at a time with AVX2 gathers: neighbouring rays read
-// neighbouring voxels of one plane, so the gathers mostly hit one or two
-// cache lines. With f = x, two gathers of voxel pairs per plane; otherwise
-// four.
+// The same with AVX2, eight lanes per instruction and all kLanes lanes per
+// plane step: neighbouring rays read neighbouring voxels of one plane, so
+// the gathers mostly hit one or two cache lines. With f = x, two gathers of
+// voxel pairs per eight lanes; otherwise four (each 32-bit load's upper half,
+// the next voxel, is dropped; q has a trailing element for the last one).
 template <bool kPairs>
 __attribute__((target("avx2,fma"))) void SumRunAvx2(const RunArgs& r, int m0, int m1, float* acc) {
   constexpr int kVectors = kLanes / 8;
