@@ -310,6 +310,7 @@ Extent LaneExtentScalar(const float* a_base, const float* a_slope, const float* 
 template <bool kPairs>
 __attribute__((target("avx2,fma"))) void SumRunAvx2(const RunArgs& r, int m0, int m1, float* acc) {
   constexpr int kVectors = kLanes / 8;
+  constexpr int kAhead = 4;  // planes
   const __m256 zero = _mm256_setzero_ps();
   const __m256 s_max = _mm256_set1_ps(r.s_max);
   const __m256 f_max = _mm256_set1_ps(r.f_max);
@@ -342,6 +343,17 @@ __attribute__((target("avx2,fma"))) void SumRunAvx2(const RunArgs& r, int m0, in
       __m256 v00, v01, v10, v11;
       if constexpr (kPairs) {
         const __m256i i0 = _mm256_add_epi32(row, jf);
+        if (g == 0 || g == kVectors - 1) {
+          // The hardware prefetchers do not follow gathers: fetch the
+          // packet's two rows kAhead planes on (prefetches never fault).
+          const int at = g == 0 ? _mm256_extract_epi32(i0, 0) : _mm256_extract_epi32(i0, 7);
+          const std::uintptr_t ahead =
+              reinterpret_cast<std::uintptr_t>(r.q) +
+              2 * static_cast<std::uintptr_t>(static_cast<unsigned>(at + kAhead * r.stride_k));
+          _mm_prefetch(reinterpret_cast<const char*>(ahead), _MM_HINT_T0);
+          _mm_prefetch(reinterpret_cast<const char*>(ahead + 2 * static_cast<unsigned>(r.stride_s)),
+                       _MM_HINT_T0);
+        }
         const __m256i g0 = _mm256_i32gather_epi32(q, i0, 2);
         const __m256i g1 = _mm256_i32gather_epi32(q, _mm256_add_epi32(i0, stride_s), 2);
         v00 = _mm256_cvtepi32_ps(_mm256_and_si256(g0, low16));
