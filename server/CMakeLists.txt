@@ -31,7 +31,7 @@ configure_file(app/demo_data.cc.in ${CMAKE_CURRENT_BINARY_DIR}/demo_data.cc @ONL
 set(demo_data_cc ${CMAKE_CURRENT_BINARY_DIR}/demo_data.cc)
 
 station_add_executable(NAME station-server OUTPUT_NAME station-server
-  SRCS app/main.cc app/agent_token.cc ${demo_data_cc}
+  SRCS app/main.cc app/agent_token.cc app/calibration_card.cc ${demo_data_cc}
   DEPS station_server station_server_views station_session_routes station_server_registration
        station_core_io CLI11::CLI11 PkgConfig::SODIUM)
 target_compile_definitions(station-server PRIVATE STATION_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
@@ -43,7 +43,8 @@ station_add_test(NAME server_tracking_test
 
 station_add_test(NAME server_net_test
   SRCS net/router_test.cc net/static_files_test.cc net/hub_test.cc metrics_test.cc
-       app/agent_token_test.cc app/agent_token.cc ${demo_data_cc}
+       app/agent_token_test.cc app/agent_token.cc app/calibration_card_test.cc
+       app/calibration_card.cc ${demo_data_cc}
   DEPS station_server station_core_io PkgConfig::SODIUM)
 
 station_add_test(NAME server_views_test

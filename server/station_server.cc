@@ -33,6 +33,9 @@ core::Status StationServerOptions::Validate() const {
   if (live_send_buffer_bytes < 0) return core::Fail("live send buffer must be >= 0 bytes");
   if (cameras_period_ms <= 0 || ping_period_ms <= 0) return core::Fail("periods must be > 0 ms");
   if (shutdown_timeout_ms < 0) return core::Fail("shutdown timeout must be >= 0 ms");
+  if (!calibration_card.is_null() && !calibration_card.is_object()) {
+    return core::Fail("the calibration card must be a JSON object");
+  }
   return tracking.Validate();
 }
 
@@ -92,6 +95,7 @@ struct StationServer::Impl {
       const bool preview = registry.Preview(i, now_us).has_value();
       out.push_back(
           {{"name", c.name()},
+           {"calibration_card", options.calibration_card},
            {"preview_url", preview ? nlohmann::json("/api/cameras/" + c.name() + "/preview.jpg")
                                    : nlohmann::json(nullptr)},
            {"width", c.width()},

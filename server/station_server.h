@@ -7,6 +7,7 @@
 #include <filesystem>
 #include <functional>
 #include <memory>
+#include <nlohmann/json.hpp>
 #include <string>
 
 #include "core/files.h"
@@ -38,6 +39,10 @@ struct StationServerOptions {
   int64_t ping_period_ms = 1000;     // ping to each agent
   size_t max_request_body_bytes = size_t{1} << 20;
   int64_t shutdown_timeout_ms = 2000;  // graceful close, then hard stop
+  // The calibration card (`*.card.json`, docs/calibration.md) of the loaded
+  // calibration, shown in each /api/cameras entry as "calibration_card";
+  // null: none.
+  nlohmann::json calibration_card;
 
   core::Status Validate() const;
 };

@@ -340,6 +340,7 @@ TEST(EndToEnd, AnAgentPreviewIsServedForTheDashboard) {
   EXPECT_EQ(image.content_type, "image/jpeg");
   EXPECT_EQ(image.body, jfif);
   EXPECT_EQ(cameras()[0]["preview_url"], "/api/cameras/left/preview.jpg");
+  EXPECT_TRUE(cameras()[0]["calibration_card"].is_null());  // this rig has no card
   EXPECT_TRUE(cameras()[1]["preview_url"].is_null());
 }
 

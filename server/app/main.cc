@@ -18,6 +18,7 @@
 #include "core/io/file_io.h"
 #include "ct/volume_io.h"
 #include "server/app/agent_token.h"
+#include "server/app/calibration_card.h"
 #include "server/app/demo_data.h"
 #include "server/registration/registration_routes.h"
 #include "server/registration/registration_service.h"
@@ -63,6 +64,15 @@ fs::path FindBundled(const fs::path& relative) {
 }
 
 constexpr const char* kBundledCt = "data/ct/totalseg-example-ct/example_ct.nii.gz";
+
+// What each session records of the calibration: the file's content, plus
+// its card under "card" when there is one.
+std::string SessionCalibrationJson(const station::core::Calibration& calibration,
+                                   const nlohmann::json& card) {
+  nlohmann::json out = nlohmann::json::parse(station::core::EncodeCalibration(calibration));
+  if (!card.is_null()) out["card"] = card;
+  return out.dump();
+}
 
 int Fail(const std::string& message) {
   std::cerr << "station-server: " << message << "\n";
@@ -138,10 +148,19 @@ int main(int argc, char** argv) {
 
   // Calibration and tool: files when given, the bundled demo otherwise.
   station::core::Calibration calibration;
+  nlohmann::json calibration_card;  // null: none beside the calibration
   if (!calibration_path.empty()) {
     auto c = station::core::LoadCalibration(calibration_path);
     if (!c.ok()) return Fail(c.error().message);
     calibration = std::move(c).value();
+    auto card = station::server::LoadCardBeside(calibration_path);
+    if (!card.ok()) return Fail(card.error().message);
+    calibration_card = std::move(card).value();
+    if (!calibration_card.is_null()) {
+      spdlog::info("calibration card: {} ({})",
+                   station::server::CardPathFor(calibration_path).string(),
+                   calibration_card.value("pass", false) ? "pass" : "FAIL: check the calibration");
+    }
   } else if (fs::path demo = FindBundled("data/demo/calibration.json"); !demo.empty()) {
     auto c = station::core::LoadCalibration(demo);
     if (!c.ok()) return Fail(c.error().message);
@@ -246,6 +265,7 @@ int main(int argc, char** argv) {
   options.web_root = web_dir.empty() ? FindBundled("web") : fs::path(web_dir);
   if (options.web_root.empty()) spdlog::warn("web app folder not found; only the API is served");
   options.tracking.sync.fps = fps;
+  options.calibration_card = calibration_card;
   options.tracking.estimator.filter = !raw;
   if (auto status = options.Validate(); !status.ok()) return Fail(status.error().message);
 
@@ -280,8 +300,8 @@ int main(int argc, char** argv) {
 
   // Sessions: each records the calibration and registration in force.
   auto sessions = station::sessions::SessionsModule::Open(
-      data_dir,
-      [calibration_json = station::core::EncodeCalibration(calibration), &registration_service] {
+      data_dir, [calibration_json = SessionCalibrationJson(calibration, calibration_card),
+                 &registration_service] {
         return station::sessions::SessionSetup{
             calibration_json, reg::RegistrationJson(registration_service.current()), {}};
       });

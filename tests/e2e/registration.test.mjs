@@ -83,9 +83,22 @@ test('the wizard lists the phantom fiducials with the default placement in force
 test('capture each bead with the probe resting on it, solve, accept', async () => {
   for (const f of fiducials) {
     target = apply(inverse(truth), f.ct);   // where the bead is in the world
-    await sleep(600);                        // the probe rests there for a capture window
-    await page.click(`[data-capture="${f.id}"]`);
-    await page.waitForSelector(`.fiducial.done[data-fiducial="${f.id}"]`, { timeout: 5000 });
+    // The page shows the tip resting on the bead, then a capture window passes.
+    await waitFor(async () => {
+      const xyz = ((await page.textContent('#reg-tip')) || '').split('mm')[0].split(',').map(Number);
+      return xyz.length === 3 && Math.hypot(...xyz.map((v, k) => v - target[k])) < 0.5;
+    }, { timeoutMs: 15000, what: `the page's tip readout at fiducial ${f.id} (${target.map((v) => v.toFixed(1))})` });
+    await sleep(500);
+    // As a user would, capture again if the station refused (a busy machine
+    // may delay poses); the refusal's message is kept for the failure report.
+    let done = false, refusals = [];
+    for (let attempt = 0; attempt < 3 && !done; attempt++) {
+      await page.click(`[data-capture="${f.id}"]`);
+      done = await page.waitForSelector(`.fiducial.done[data-fiducial="${f.id}"]`, { timeout: 3000 }).then(() => true, () => false);
+      if (!done) refusals.push(await page.$$eval('.toast-error', (ts) => ts.map((t) => t.textContent).join(' | ')));
+    }
+    if (!done) await screenshot(page, `registration-capture-${f.id}-failed`);
+    assert.ok(done, `fiducial ${f.id} not captured: ${refusals.join(' / ')}`);
   }
   await screenshot(page, 'registration-captured');
   await page.click('#solve');
