@@ -38,15 +38,20 @@ std::string Name(const FieldReader& r, const Json& obj, const std::string& key,
   return s;
 }
 
+// "width" and "height" of an image, 1..16384 px each.
+void ReadImageSize(const FieldReader& r, const Json& j, int* width, int* height) {
+  const int64_t w = r.Integer(j, "", "width"), h = r.Integer(j, "", "height");
+  if (w <= 0 || w > 16384) r.Fail("/width", "must be 1..16384");
+  if (h <= 0 || h > 16384) r.Fail("/height", "must be 1..16384");
+  *width = static_cast<int>(w);
+  *height = static_cast<int>(h);
+}
+
 HelloMessage DecodeHello(const FieldReader& r, const ProtocolLimits& limits) {
   const Json& j = r.Root();
   HelloMessage m;
   m.camera = Name(r, j, "camera", limits);
-  const int64_t w = r.Integer(j, "", "width"), h = r.Integer(j, "", "height");
-  if (w <= 0 || w > 16384) r.Fail("/width", "must be 1..16384");
-  if (h <= 0 || h > 16384) r.Fail("/height", "must be 1..16384");
-  m.width = static_cast<int>(w);
-  m.height = static_cast<int>(h);
+  ReadImageSize(r, j, &m.width, &m.height);
   m.fps = r.NumberOr(j, "", "fps", 0.0);
   if (m.fps < 0 || m.fps > 10000) r.Fail("/fps", "must be 0..10000");
   if (r.Has(j, "agent")) {
@@ -62,11 +67,7 @@ PreviewMessage DecodePreview(const FieldReader& r, const ProtocolLimits& limits)
   m.camera = Name(r, j, "camera", limits);
   m.seq = r.Integer(j, "", "seq");
   if (m.seq < 0) r.Fail("/seq", "must be >= 0");
-  const int64_t w = r.Integer(j, "", "width"), h = r.Integer(j, "", "height");
-  if (w <= 0 || w > 16384) r.Fail("/width", "must be 1..16384");
-  if (h <= 0 || h > 16384) r.Fail("/height", "must be 1..16384");
-  m.width = static_cast<int>(w);
-  m.height = static_cast<int>(h);
+  ReadImageSize(r, j, &m.width, &m.height);
   m.jpeg_base64 = r.String(j, "", "jpeg_base64");
   // "/9j/" is the base64 of a JPEG's FF D8 FF start.
   if (m.jpeg_base64.rfind("/9j/", 0) != 0) r.Fail("/jpeg_base64", "must be a base64 JPEG");
