@@ -177,9 +177,21 @@ Phantom MakeHipPhantom(const PhantomOptions& options) {
       }
     }
   }
+  // What a hip arthroscopy trainee aims at, on the bone surfaces.
+  // The head-neck junction where a cam lesion sits: on the neck's surface
+  // (radius 15 mm), anterosuperior (LPS: -y anterior, +z superior).
+  const Vector3d neck_dir = (anatomy.neck_end - anatomy.head).normalized();
+  const Vector3d anterosuperior = Vector3d(0, -1, 1).normalized();
+  const Vector3d off_axis = (anterosuperior - anterosuperior.dot(neck_dir) * neck_dir).normalized();
+  std::vector<AnatomicalTarget> targets = {
+      {"femoral head centre", anatomy.head},
+      {"anterosuperior head-neck junction",
+       anatomy.head + anatomy.head_r * neck_dir + 15.0 * off_axis},
+      {"greater trochanter tip", anatomy.trochanter + Vector3d(0, 0, 17.0)},
+  };
   return Phantom{Volume(dims, options.spacing_mm, Eigen::Matrix3d::Identity(), lo, std::move(hu),
                         "procedural hip phantom"),
-                 beads};
+                 beads, std::move(targets)};
 }
 
 nlohmann::json FiducialsJson(const std::vector<Fiducial>& fiducials) {
@@ -190,12 +202,21 @@ nlohmann::json FiducialsJson(const std::vector<Fiducial>& fiducials) {
   return {{"points", points}};
 }
 
+nlohmann::json TargetsJson(const std::vector<AnatomicalTarget>& targets) {
+  nlohmann::json list = nlohmann::json::array();
+  for (const AnatomicalTarget& t : targets) {
+    list.push_back({{"name", t.name}, {"ct", {t.xyz_mm.x(), t.xyz_mm.y(), t.xyz_mm.z()}}});
+  }
+  return {{"targets", list}};
+}
+
 core::Status WritePhantom(const Phantom& phantom, const std::filesystem::path& folder) {
   DicomWriteInfo info;
   info.series_description = "Station hip phantom";
   STATION_RETURN_IF_ERROR(WriteDicomSeries(phantom.volume, folder / "dicom", info));
-  return WriteFileAtomically(folder / "fiducials.json",
-                             FiducialsJson(phantom.fiducials).dump(2) + "\n");
+  STATION_RETURN_IF_ERROR(WriteFileAtomically(folder / "fiducials.json",
+                                              FiducialsJson(phantom.fiducials).dump(2) + "\n"));
+  return WriteFileAtomically(folder / "targets.json", TargetsJson(phantom.targets).dump(2) + "\n");
 }
 
 }  // namespace station::ct

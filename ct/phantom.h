@@ -6,6 +6,7 @@
 #include <cstdint>
 #include <filesystem>
 #include <nlohmann/json.hpp>
+#include <string>
 #include <vector>
 
 #include "core/result.h"
@@ -16,6 +17,13 @@ namespace station::ct {
 struct Fiducial {
   int id = 0;
   Eigen::Vector3d xyz_mm = Eigen::Vector3d::Zero();  // bead centre, CT LPS
+};
+
+// A named anatomical point a trainee aims at (session metric: the closest
+// approach of the tip).
+struct AnatomicalTarget {
+  std::string name;
+  Eigen::Vector3d xyz_mm = Eigen::Vector3d::Zero();  // CT LPS
 };
 
 struct PhantomOptions {
@@ -31,6 +39,7 @@ struct PhantomOptions {
 struct Phantom {
   Volume volume;
   std::vector<Fiducial> fiducials;
+  std::vector<AnatomicalTarget> targets;
 };
 
 // The phantom occupies x in [-100, 80], y in [-80, 80], z in [-150, 110] mm
@@ -44,9 +53,12 @@ Phantom MakeHipPhantom(const PhantomOptions& options);
 
 // `{"points":[{"id":1,"xyz":[x,y,z]}, ...]}` (the frame.json format).
 nlohmann::json FiducialsJson(const std::vector<Fiducial>& fiducials);
+// `{"targets":[{"name":"...","ct":[x,y,z]}, ...]}` (targets.json).
+nlohmann::json TargetsJson(const std::vector<AnatomicalTarget>& targets);
 
-// Writes the phantom as a DICOM CT series in `folder`/dicom and its bead
-// positions in `folder`/fiducials.json.
+// Writes the phantom as a DICOM CT series in `folder`/dicom, its bead
+// positions in `folder`/fiducials.json and its targets in
+// `folder`/targets.json.
 core::Status WritePhantom(const Phantom& phantom, const std::filesystem::path& folder);
 
 }  // namespace station::ct

@@ -56,6 +56,36 @@ TEST(WritePhantom, DicomRoundTripAndFiducials) {
   ASSERT_EQ(json["points"].size(), 6u);
   EXPECT_EQ(json["points"][0]["id"], 1);
   EXPECT_DOUBLE_EQ(json["points"][0]["xyz"][2].get<double>(), phantom.fiducials[0].xyz_mm.z());
+  std::ifstream targets_in(dir.path() / "targets.json");
+  const nlohmann::json targets = nlohmann::json::parse(targets_in);
+  ASSERT_EQ(targets["targets"].size(), phantom.targets.size());
+  EXPECT_EQ(targets["targets"][0]["name"], "femoral head centre");
+}
+
+TEST(HipPhantom, TargetsLieOnTheBone) {
+  PhantomOptions options;
+  options.spacing_mm = Eigen::Vector3d(1, 1, 1);
+  const Phantom phantom = MakeHipPhantom(options);
+  ASSERT_EQ(phantom.targets.size(), 3u);
+  auto hu_at = [&](const Eigen::Vector3d& p) {
+    const Eigen::Vector3d index = phantom.volume.IndexFromPatient() * p;
+    const Eigen::Vector3i n = phantom.volume.dims();
+    const int i = static_cast<int>(std::lround(index.x())),
+              j = static_cast<int>(std::lround(index.y())),
+              k = static_cast<int>(std::lround(index.z()));
+    return phantom.volume.hu()[(static_cast<std::size_t>(k) * n.y() + j) * n.x() + i];
+  };
+  // The head centre is trabecular bone; the surface targets are within 2 mm
+  // of cortical bone (a voxel of >= 1000 HU within that distance).
+  EXPECT_GT(hu_at(phantom.targets[0].xyz_mm), 150.0f);
+  for (size_t t = 1; t < phantom.targets.size(); ++t) {
+    float most = -1000;
+    for (int dx = -2; dx <= 2; ++dx)
+      for (int dy = -2; dy <= 2; ++dy)
+        for (int dz = -2; dz <= 2; ++dz)
+          most = std::max(most, hu_at(phantom.targets[t].xyz_mm + Eigen::Vector3d(dx, dy, dz)));
+    EXPECT_GE(most, 1000.0f) << phantom.targets[t].name;
+  }
 }
 
 TEST(PhantomOptions, ValidateRejectsBadSpacing) {

@@ -120,8 +120,8 @@ int Phantom(const fs::path& out, const std::vector<double>& spacing) {
   spdlog::info("{} x {} x {} voxels in {:.0f} ms; writing DICOM", phantom.volume.dims().x(),
                phantom.volume.dims().y(), phantom.volume.dims().z(), MsSince(start));
   if (auto s = ct::WritePhantom(phantom, out); !s.ok()) return Fail(s.error().message);
-  spdlog::info("wrote {}/dicom ({} slices) and {}/fiducials.json", out.string(),
-               phantom.volume.dims().z(), out.string());
+  spdlog::info("wrote {0}/dicom ({1} slices), {0}/fiducials.json and {0}/targets.json",
+               out.string(), phantom.volume.dims().z());
   return 0;
 }
 
@@ -160,7 +160,9 @@ int main(int argc, char** argv) {
   fs::path phantom_out;
   std::vector<double> spacing = {0.5, 0.5, 1.0};
   auto* phantom = app.add_subcommand("phantom", "write the hip phantom as a DICOM CT series");
-  phantom->add_option("-o,--output", phantom_out, "output folder (gets dicom/ and fiducials.json)")
+  phantom
+      ->add_option("-o,--output", phantom_out,
+                   "output folder (gets dicom/, fiducials.json and targets.json)")
       ->required();
   phantom->add_option("--spacing", spacing, "voxel size 'x,y,z' mm (thesis: 0.15,0.15,1)")
       ->delimiter(',')

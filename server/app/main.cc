@@ -85,8 +85,8 @@ int main(int argc, char** argv) {
   CLI::App app{
       "station-server: synchronises the cameras' marker centroids, triangulates and fits the "
       "tool, and serves live poses, REST and the web app on one port."};
-  std::string calibration_path, tool_path, ct_path, registration_path, fiducials_path, replay_path,
-      bind = "127.0.0.1";
+  std::string calibration_path, tool_path, ct_path, registration_path, fiducials_path, targets_path,
+      replay_path, bind = "127.0.0.1";
   std::string data_dir = "./station-data", agent_token_flag, web_dir, log_level = "info";
   int port = 8080, io_threads = 2;
   bool replay_fast = false, raw = false;
@@ -99,6 +99,10 @@ int main(int argc, char** argv) {
   app.add_option("--fiducials", fiducials_path,
                  "the CT's fiducial beads (frame.json format, CT patient mm) for the "
                  "registration wizard (default: fiducials.json beside the CT)");
+  app.add_option("--targets", targets_path,
+                 "the CT's anatomical targets ({\"targets\":[{\"name\",\"ct\":[x,y,z]}]}, CT "
+                 "patient mm): each session reports the tip's closest approach (default: "
+                 "targets.json beside the CT)");
   app.add_option("--port", port, "TCP port (0: any free port)")
       ->capture_default_str()
       ->check(CLI::Range(0, 65535));
@@ -241,6 +245,12 @@ int main(int argc, char** argv) {
   } else if (views) {
     spdlog::info("registration: this CT has no fiducial list (--fiducials): no live registration");
   }
+  if (!targets_path.empty() && !views) return Fail("--targets needs a CT (--ct)");
+  auto targets = reg::FindTargets(targets_path, ct_path);
+  if (!targets.ok()) return Fail("--targets: " + targets.error().message);
+  if (!targets->source.empty()) {
+    spdlog::info("sessions: {} CT targets from {}", targets->targets.size(), targets->source);
+  }
   std::optional<std::vector<station::core::FrameMessage>> recording;
   if (!replay_path.empty()) {
     auto r = station::server::LoadRecording(replay_path);
@@ -301,9 +311,15 @@ int main(int argc, char** argv) {
   // Sessions: each records the calibration and registration in force.
   auto sessions = station::sessions::SessionsModule::Open(
       data_dir, [calibration_json = SessionCalibrationJson(calibration, calibration_card),
-                 &registration_service] {
-        return station::sessions::SessionSetup{
-            calibration_json, reg::RegistrationJson(registration_service.current()), {}};
+                 &registration_service, ct_targets = targets->targets] {
+        // The CT's targets in the world through the registration in force.
+        const reg::RegistrationState state = registration_service.current();
+        const station::core::RigidTransform world_from_ct =
+            state.registration.ct_from_world.Inverse();
+        std::vector<station::sessions::Target> world_targets;
+        for (const auto& t : ct_targets) world_targets.push_back({t.name, world_from_ct * t.ct});
+        return station::sessions::SessionSetup{calibration_json, reg::RegistrationJson(state),
+                                               std::move(world_targets)};
       });
   if (!sessions.ok()) return Fail(sessions.error().message);
 

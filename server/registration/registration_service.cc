@@ -1,6 +1,7 @@
 // Live registration: tip capture per fiducial, paired-point solve.
 #include "server/registration/registration_service.h"
 
+#include <cmath>
 #include <filesystem>
 #include <utility>
 
@@ -153,21 +154,62 @@ nlohmann::json RegistrationService::StatusJson() const {
   return out;
 }
 
+namespace {
+
+// `explicit_path`, else `name` in the CT's folder or the folder above; "" if none.
+fs::path FindBesideCt(const std::string& explicit_path, const std::string& ct_path,
+                      const std::string& name) {
+  if (!explicit_path.empty() || ct_path.empty()) return explicit_path;
+  const fs::path ct(ct_path);
+  const fs::path folder = fs::is_directory(ct) ? ct : ct.parent_path();
+  for (const fs::path& candidate : {folder / name, folder.parent_path() / name}) {
+    std::error_code ec;
+    if (fs::is_regular_file(candidate, ec)) return candidate;
+  }
+  return {};
+}
+
+}  // namespace
+
+core::Result<CtTargetList> FindTargets(const std::string& explicit_path,
+                                       const std::string& ct_path) {
+  const fs::path path = FindBesideCt(explicit_path, ct_path, "targets.json");
+  CtTargetList list;
+  if (path.empty()) return list;
+  auto text = core::ReadTextFile(path, size_t{1} << 20);
+  if (!text.ok()) return text.error();
+  const auto json = nlohmann::json::parse(*text, nullptr, /*allow_exceptions=*/false);
+  const std::string where = path.string() + ": ";
+  if (!json.is_object() || !json.contains("targets") || !json["targets"].is_array()) {
+    return Fail(where + "expected {\"targets\":[{\"name\":...,\"ct\":[x,y,z]}]}");
+  }
+  for (size_t i = 0; i < json["targets"].size(); ++i) {
+    const auto& t = json["targets"][i];
+    const std::string at = where + "targets[" + std::to_string(i) + "]";
+    if (!t.is_object() || !t.contains("name") || !t["name"].is_string() ||
+        t["name"].get<std::string>().empty() || t["name"].get<std::string>().size() > 128) {
+      return Fail(at + ".name: expected a name of 1 to 128 characters");
+    }
+    if (!t.contains("ct") || !t["ct"].is_array() || t["ct"].size() != 3) {
+      return Fail(at + ".ct: expected [x, y, z] (CT patient mm)");
+    }
+    CtTarget target{t["name"].get<std::string>(), Eigen::Vector3d::Zero()};
+    for (int k = 0; k < 3; ++k) {
+      const auto& v = t["ct"][static_cast<size_t>(k)];
+      if (!v.is_number() || !std::isfinite(v.get<double>())) {
+        return Fail(at + ".ct: expected three finite numbers");
+      }
+      target.ct[k] = v.get<double>();
+    }
+    list.targets.push_back(std::move(target));
+  }
+  list.source = path.string();
+  return list;
+}
+
 core::Result<FiducialList> FindFiducials(const std::string& explicit_path,
                                          const std::string& ct_path) {
-  fs::path path = explicit_path;
-  if (path.empty() && !ct_path.empty()) {
-    const fs::path ct(ct_path);
-    const fs::path folder = fs::is_directory(ct) ? ct : ct.parent_path();
-    for (const fs::path& candidate :
-         {folder / "fiducials.json", folder.parent_path() / "fiducials.json"}) {
-      std::error_code ec;
-      if (fs::is_regular_file(candidate, ec)) {
-        path = candidate;
-        break;
-      }
-    }
-  }
+  const fs::path path = FindBesideCt(explicit_path, ct_path, "fiducials.json");
   FiducialList list;
   if (path.empty()) return list;
   auto points = core::LoadPointSet(path);

@@ -107,6 +107,20 @@ core::Result<FiducialList> FindFiducials(const std::string& explicit_path,
 
 namespace station::registration {
 
+// Named anatomical targets of a CT (session metric: the tip's closest
+// approach): `explicit_path`, else targets.json beside the CT as for the
+// fiducials. Format {"targets":[{"name":"...","ct":[x,y,z]}]}, CT patient mm.
+struct CtTarget {
+  std::string name;
+  Eigen::Vector3d ct;
+};
+struct CtTargetList {
+  std::vector<CtTarget> targets;
+  std::string source;  // the file read; "" if none
+};
+core::Result<CtTargetList> FindTargets(const std::string& explicit_path,
+                                       const std::string& ct_path);
+
 // registration.json content of a state, with our extension "source"
 // ("default", "file", "solved"); the default placement has "fre_mm": null.
 std::string RegistrationJson(const RegistrationState& state);

@@ -189,6 +189,30 @@ TEST(RegistrationFile, FiducialsAreFoundBesideTheCtOrGiven) {
   EXPECT_NE(bad.error().message.find("bad.json"), std::string::npos);
 }
 
+TEST(RegistrationFile, TargetsAreReadWithClearErrors) {
+  TempDir dir;
+  std::filesystem::create_directories(dir / "phantom" / "dicom");
+  EXPECT_TRUE(FindTargets("", (dir / "phantom" / "dicom").string())->targets.empty());
+  std::ofstream(dir / "phantom" / "targets.json")
+      << R"({"targets":[{"name":"femoral head centre","ct":[0,0,0]},{"name":"trochanter","ct":[-45,-5,-22]}]})";
+  auto found = FindTargets("", (dir / "phantom" / "dicom").string());
+  ASSERT_TRUE(found.ok()) << found.error().message;
+  ASSERT_EQ(found->targets.size(), 2u);
+  EXPECT_EQ(found->targets[1].name, "trochanter");
+  EXPECT_DOUBLE_EQ(found->targets[1].ct.x(), -45.0);
+  for (const auto& [text, expected] : std::vector<std::pair<std::string, std::string>>{
+           {R"({"targets":{}})", "expected {"},
+           {R"({"targets":[{"ct":[0,0,0]}]})", "targets[0].name"},
+           {R"({"targets":[{"name":"a","ct":[0,0]}]})", "targets[0].ct"},
+           {R"({"targets":[{"name":"a","ct":[0,"x",0]}]})", "finite numbers"}}) {
+    std::ofstream(dir / "bad.json") << text;
+    auto bad = FindTargets((dir / "bad.json").string(), "");
+    ASSERT_FALSE(bad.ok()) << text;
+    EXPECT_NE(bad.error().message.find(expected), std::string::npos) << bad.error().message;
+    EXPECT_NE(bad.error().message.find("bad.json"), std::string::npos);
+  }
+}
+
 class RegistrationRoutesTest : public ::testing::Test {
  protected:
   RegistrationRoutesTest() {

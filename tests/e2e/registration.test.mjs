@@ -3,7 +3,8 @@
 // on each fiducial bead of a phantom placed by a KNOWN transform (the default
 // placement moved by 12 mm and 4 degrees): capture every bead in the page,
 // solve, read FRE, accept, and check the views' P now put each bead's
-// world position on the pixel of its CT position.
+// world position on the pixel of its CT position; then a session records
+// that registration and the tip's closest approach to a CT target.
 
 import { test, before, after } from 'node:test';
 import assert from 'node:assert/strict';
@@ -129,4 +130,28 @@ test('the views follow: each bead world position projects where its CT position 
   const stale = project(viewsBefore[0].P, apply(inverse(truth), fiducials[0].ct));
   const right = project(views[0].P, apply(inverse(truth), fiducials[0].ct));
   assert.ok(Math.hypot(stale[0] - right[0], stale[1] - right[1]) > 5, 'the views did not move');
+});
+
+test('a session records the solved registration and the closest approach to the CT targets', async () => {
+  const auth = { Authorization: `Bearer ${token}`, 'Content-Type': 'application/json' };
+  // The phantom's targets.json (beside its dicom/, written by station-ct phantom).
+  const targets = JSON.parse(fs.readFileSync(path.join(phantomDir, 'targets.json'), 'utf8')).targets;
+  const head = targets.find((t) => t.name === 'femoral head centre');
+  assert.ok(head, 'the phantom lists the femoral head centre');
+  const created = await station.json('/api/sessions', { method: 'POST', headers: auth, body: JSON.stringify({ trainee: 'Registration Test', task: 'touch the head centre' }) });
+  assert.equal(created.status, 201, JSON.stringify(created.body));
+  const id = created.body.id;
+  // The tip rests 3 mm from the head centre (in the real phantom's placement).
+  const centre = apply(inverse(truth), head.ct);
+  target = [centre[0] + 3, centre[1], centre[2]];
+  await sleep(300);
+  assert.equal((await station.json(`/api/sessions/${id}/start`, { method: 'POST', headers: auth })).status, 200);
+  await sleep(1500);
+  assert.equal((await station.json(`/api/sessions/${id}/stop`, { method: 'POST', headers: auth })).status, 200);
+  const session = await station.json(`/api/sessions/${id}`, { headers: auth });
+  assert.equal(session.status, 200);
+  assert.equal(session.body.registration.source, 'solved');
+  const approach = session.body.metrics.targets.find((t) => t.name === 'femoral head centre');
+  assert.ok(approach, `no closest approach in ${JSON.stringify(session.body.metrics.targets)}`);
+  assert.ok(Math.abs(approach.closest_mm - 3) < 0.5, `closest approach ${approach.closest_mm} mm, expected 3`);
 });
