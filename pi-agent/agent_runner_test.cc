@@ -10,6 +10,7 @@
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/videoio.hpp>
 
 namespace station::agent {
 namespace {
@@ -134,6 +135,62 @@ TEST(RunAgent, ReadsAnImageFolderInNameOrder) {
     ++frames;
   }
   EXPECT_EQ(frames, 2);
+  std::filesystem::remove_all(dir);
+}
+
+TEST(RunAgent, ReadsAVideoFileAndFindsTheMarkers) {
+  // Six synthetic frames with ground truth, written as an MJPEG AVI by
+  // OpenCV's built-in writer (no codec package needed), read back as a
+  // video-file source: lossy, so centroids within 0.5 px of the truth.
+  const auto dir = TempDir("agent_video");
+  const std::string video = (dir / "probe.avi").string();
+  const std::string truth_path = (dir / "gt.jsonl").string();
+  {
+    auto src = OpenFrameSource(
+        "sim:width=640,height=480,frames=6,distance=400,noise=1,gt=" + truth_path, SourceOptions{});
+    ASSERT_TRUE(src.ok()) << src.error().message;
+    cv::VideoWriter writer(video, cv::CAP_OPENCV_MJPEG, cv::VideoWriter::fourcc('M', 'J', 'P', 'G'),
+                           30.0, cv::Size(640, 480));
+    ASSERT_TRUE(writer.isOpened()) << "OpenCV's MJPEG writer is not available";
+    writer.set(cv::VIDEOWRITER_PROP_QUALITY, 90);
+    for (int i = 0; i < 6; ++i) {
+      auto f = (*src)->Next();
+      ASSERT_TRUE(f.ok() && f->has_value());
+      writer.write((*f)->bgr);
+    }
+  }
+  // JPEG's half-resolution chroma leaves marker rims ~1.1-1.3 px ragged:
+  // compressed sources need a looser edge test than raw frames (the default
+  // 1.0 px drops about half of these markers; docs/pi-agent.md).
+  const std::string config = (dir / "compressed.json").string();
+  std::ofstream(config)
+      << R"({"markers":[{"id":1,"max_edge_error":2.0,"min_circularity":0.88},{"id":2,"max_edge_error":2.0,"min_circularity":0.88},)"
+      << R"({"id":3,"max_edge_error":2.0,"min_circularity":0.88},{"id":4,"max_edge_error":2.0,"min_circularity":0.88}]})";
+  AgentOptions o;
+  o.source = video;
+  o.config = config;
+  o.out = (dir / "rec.jsonl").string();
+  std::atomic<bool> stop{false};
+  auto stats = RunAgent(o, stop);
+  ASSERT_TRUE(stats.ok()) << stats.error().message;
+  EXPECT_EQ(stats->frames, 6);
+  std::ifstream rec(o.out), gt(truth_path);
+  std::string line, truth_line;
+  int matched = 0;
+  while (std::getline(rec, line) && std::getline(gt, truth_line)) {
+    auto msg = core::ParseAgentMessage(line);
+    ASSERT_TRUE(msg.ok()) << msg.error().message;
+    const auto truth = nlohmann::json::parse(truth_line);
+    for (const auto& m : std::get<core::FrameMessage>(*msg).markers) {
+      for (const auto& t : truth["markers"]) {
+        if (t["id"] != m.id) continue;
+        EXPECT_NEAR(m.u, t["u"].get<double>(), 0.5) << "marker " << m.id;
+        EXPECT_NEAR(m.v, t["v"].get<double>(), 0.5) << "marker " << m.id;
+        ++matched;
+      }
+    }
+  }
+  EXPECT_GE(matched, 20);  // of 24 markers in 6 frames
   std::filesystem::remove_all(dir);
 }
 
