@@ -198,7 +198,7 @@ int main(int argc, char** argv) {
     registration = {*r, reg::RegistrationSource::kFile};
     ct_from_world = r->ct_from_world;
   }
-  const fs::path saved_registration = fs::path(data_dir) / "registration.json";
+  const fs::path saved_registration = fs::path(data_dir) / "solved-registration.json";
   // The C-arm views: the given CT, else the bundled pelvis CT.
   std::shared_ptr<station::server::CtViewProvider> views;
   std::string ct_source_text;
