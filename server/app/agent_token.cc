@@ -26,12 +26,9 @@ std::string GenerateToken() {
   STATION_CHECK(sodium_init() >= 0, "libsodium failed to initialise");
   unsigned char bytes[32];
   randombytes_buf(bytes, sizeof bytes);
-  static constexpr char kHex[] = "0123456789abcdef";
-  std::string out;
-  for (unsigned char b : bytes) {
-    out.push_back(kHex[b >> 4]);
-    out.push_back(kHex[b & 15]);
-  }
+  std::string out(2 * sizeof bytes + 1, '\0');
+  sodium_bin2hex(out.data(), out.size(), bytes, sizeof bytes);
+  out.pop_back();  // the terminating NUL
   return out;
 }
 
