@@ -3,6 +3,16 @@
 
 namespace station::calib {
 
+ceres::Solver::Options CalibrationSolverOptions(ceres::LinearSolverType linear_solver,
+                                                int max_iterations, double tolerance) {
+  ceres::Solver::Options options;
+  options.linear_solver_type = linear_solver;
+  options.max_num_iterations = max_iterations;
+  options.function_tolerance = tolerance;
+  options.parameter_tolerance = tolerance;
+  return options;
+}
+
 IntrinsicsBlock ToBlock(const core::Intrinsics& in) {
   const core::Distortion& d = in.distortion;
   return {in.K(0, 0), in.K(1, 1), in.K(0, 2), in.K(1, 2), in.K(0, 1), d.k1, d.k2, d.p1, d.p2, d.k3};

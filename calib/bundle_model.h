@@ -3,6 +3,7 @@
 #pragma once
 
 #include <ceres/rotation.h>
+#include <ceres/solver.h>
 
 #include <Eigen/Core>
 #include <array>
@@ -27,6 +28,11 @@ struct SolverSummary {
 using IntrinsicsBlock = std::array<double, 10>;
 // camera_from_world as one Ceres block: angle-axis rotation, then translation.
 using PoseBlock = std::array<double, 6>;
+
+// Solver settings of the calibration problems: `linear_solver`, at most
+// `max_iterations`, and `tolerance` on both the cost and the parameters.
+ceres::Solver::Options CalibrationSolverOptions(ceres::LinearSolverType linear_solver,
+                                                int max_iterations, double tolerance);
 
 IntrinsicsBlock ToBlock(const core::Intrinsics& intrinsics);
 core::Intrinsics FromBlock(const IntrinsicsBlock& block, int width, int height);

@@ -103,11 +103,8 @@ Result<core::RigidTransform> EstimateCameraPose(const core::Intrinsics& intrinsi
     problem.SetParameterBlockConstant(points[i].data());
   }
   problem.SetParameterBlockConstant(intr.data());
-  ceres::Solver::Options solver;
-  solver.linear_solver_type = ceres::DENSE_QR;
-  solver.max_num_iterations = options.max_iterations;
-  solver.function_tolerance = 1e-12;
-  solver.parameter_tolerance = 1e-12;
+  const ceres::Solver::Options solver =
+      CalibrationSolverOptions(ceres::DENSE_QR, options.max_iterations, 1e-12);
   ceres::Solver::Summary ceres_summary;
   ceres::Solve(solver, &problem, &ceres_summary);
 

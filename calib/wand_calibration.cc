@@ -396,11 +396,8 @@ Result<WandCalibrationResult> CalibrateWand(
       }
     }
     problem.SetParameterBlockConstant(poses[0].data());
-    ceres::Solver::Options so;
-    so.linear_solver_type = ceres::DENSE_SCHUR;
-    so.max_num_iterations = options.max_iterations;
-    so.function_tolerance = 1e-10;
-    so.parameter_tolerance = 1e-10;
+    const ceres::Solver::Options so =
+        CalibrationSolverOptions(ceres::DENSE_SCHUR, options.max_iterations, 1e-10);
     ceres::Solver::Summary summary;
     ceres::Solve(so, &problem, &summary);
     result.bundle.converged = summary.termination_type == ceres::CONVERGENCE;
@@ -513,11 +510,8 @@ Result<WandCalibrationResult> CalibrateWand(
           problem.SetParameterBlockConstant(fixed_poses[c].data());
         }
       }
-      ceres::Solver::Options so;
-      so.linear_solver_type = ceres::DENSE_QR;
-      so.max_num_iterations = options.max_iterations;
-      so.function_tolerance = 1e-12;
-      so.parameter_tolerance = 1e-12;
+      const ceres::Solver::Options so =
+          CalibrationSolverOptions(ceres::DENSE_QR, options.max_iterations, 1e-12);
       ceres::Solver::Summary summary;
       ceres::Solve(so, &problem, &summary);
       Progress(options, "world frame refinement: " + summary.BriefReport());
