@@ -13,24 +13,28 @@ namespace station::core {
 
 namespace {
 
-// Eigenvalues (ascending) of the points' covariance about their centroid.
-Eigen::Vector3d SpreadEigenvalues(const std::vector<Eigen::Vector3d>& points) {
+// RMS distance of the points from their principal line, and along it: from
+// the eigenvalues (ascending) of their covariance about the centroid.
+struct LineSpread {
+  double off_line_rms;
+  double along_line_rms;
+};
+// Sum of (p - c)(p - c)^T over the points, c their centroid.
+Eigen::Matrix3d Scatter(const std::vector<Eigen::Vector3d>& points, Eigen::Vector3d* centroid) {
   Eigen::Vector3d c = Eigen::Vector3d::Zero();
   for (const auto& p : points) c += p;
   c /= static_cast<double>(points.size());
-  Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
-  for (const auto& p : points) cov += (p - c) * (p - c).transpose();
-  cov /= static_cast<double>(points.size());
-  return Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(cov).eigenvalues().cwiseMax(0.0);
+  Eigen::Matrix3d scatter = Eigen::Matrix3d::Zero();
+  for (const auto& p : points) scatter += (p - c) * (p - c).transpose();
+  if (centroid) *centroid = c;
+  return scatter;
 }
 
-// RMS distance of the points from their principal line, and along it.
-double OffLineRms(const std::vector<Eigen::Vector3d>& points) {
-  const Eigen::Vector3d ev = SpreadEigenvalues(points);
-  return std::sqrt(ev(0) + ev(1));
-}
-double AlongLineRms(const std::vector<Eigen::Vector3d>& points) {
-  return std::sqrt(SpreadEigenvalues(points)(2));
+LineSpread SpreadAboutLine(const std::vector<Eigen::Vector3d>& points) {
+  const Eigen::Matrix3d cov = Scatter(points, nullptr) / static_cast<double>(points.size());
+  const Eigen::Vector3d ev =
+      Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d>(cov).eigenvalues().cwiseMax(0.0);
+  return {std::sqrt(ev(0) + ev(1)), std::sqrt(ev(2))};
 }
 
 }  // namespace
@@ -51,8 +55,9 @@ Result<RegistrationResult> RegisterPairedPoints(const std::vector<PairedPoint>& 
   // Nearly collinear fiducials leave the rotation about their line poorly
   // determined (a tiny tip error swings it): refuse them in either frame.
   for (const auto* set : {&fixed, &moving}) {
-    const double off_line = OffLineRms(*set), along = AlongLineRms(*set);
-    if (off_line < std::max(1.0, 0.05 * along)) {
+    const LineSpread spread = SpreadAboutLine(*set);
+    const double off_line = spread.off_line_rms;
+    if (off_line < std::max(1.0, 0.05 * spread.along_line_rms)) {
       char text[200];
       std::snprintf(text, sizeof text,
                     "registration: the %s points are (nearly) collinear, %.2f mm RMS off their "
@@ -78,11 +83,8 @@ Result<RegistrationResult> RegisterPairedPoints(const std::vector<PairedPoint>& 
 double PredictedTreMm(const std::vector<Eigen::Vector3d>& fiducials, double fle_mm,
                       const Eigen::Vector3d& target) {
   const auto n = static_cast<double>(fiducials.size());
-  Eigen::Vector3d c = Eigen::Vector3d::Zero();
-  for (const auto& f : fiducials) c += f;
-  c /= n;
-  Eigen::Matrix3d cov = Eigen::Matrix3d::Zero();
-  for (const auto& f : fiducials) cov += (f - c) * (f - c).transpose();
+  Eigen::Vector3d c;
+  const Eigen::Matrix3d cov = Scatter(fiducials, &c);
   Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig(cov);
   const Eigen::Matrix3d axes = eig.eigenvectors();
   double sum = 0;

@@ -92,7 +92,7 @@ struct StationServer::Impl {
     for (size_t i = 0; i < status.cameras.size(); ++i) {
       const auto& c = registry.cameras()[i];
       const auto& s = status.cameras[i];
-      const bool preview = registry.Preview(i, now_us).has_value();
+      const bool preview = registry.HasPreview(i, now_us);
       out.push_back(
           {{"name", c.name()},
            {"calibration_card", options.calibration_card},

@@ -83,11 +83,7 @@ void AgentSession::Handle(std::string_view text, int64_t receipt_us) {
   if (auto* hello = std::get_if<core::HelloMessage>(&*parsed)) return HandleHello(*hello);
   if (!camera_) return Reject("send hello first");
   if (auto* frame = std::get_if<core::FrameMessage>(&*parsed)) {
-    const std::string& expected = context_.registry->cameras()[*camera_].name();
-    if (frame->camera != expected) {
-      return Reject("frame: camera '" + frame->camera + "' but this connection said hello for '" +
-                    expected + "'");
-    }
+    if (!IsOwnCamera("frame", frame->camera)) return;
     auto status = IngestFrame(context_, *camera_, std::move(*frame), receipt_us);
     if (!status.ok()) Reject(status.error().message);
     return;
@@ -104,12 +100,16 @@ void AgentSession::Handle(std::string_view text, int64_t receipt_us) {
   }
 }
 
-void AgentSession::HandlePreview(const core::PreviewMessage& preview) {
+bool AgentSession::IsOwnCamera(const char* kind, const std::string& camera) {
   const std::string& expected = context_.registry->cameras()[*camera_].name();
-  if (preview.camera != expected) {
-    return Reject("preview: camera '" + preview.camera + "' but this connection said hello for '" +
-                  expected + "'");
-  }
+  if (camera == expected) return true;
+  Reject(std::string(kind) + ": camera '" + camera + "' but this connection said hello for '" +
+         expected + "'");
+  return false;
+}
+
+void AgentSession::HandlePreview(const core::PreviewMessage& preview) {
+  if (!IsOwnCamera("preview", preview.camera)) return;
   std::string jpeg(preview.jpeg_base64.size() / 4 * 3, '\0');
   size_t length = 0;
   if (sodium_base642bin(reinterpret_cast<unsigned char*>(jpeg.data()), jpeg.size(),

@@ -32,6 +32,8 @@ class AgentSession : public AgentLink, public std::enable_shared_from_this<Agent
   void Handle(std::string_view text, int64_t receipt_us);
   void HandleHello(const core::HelloMessage& hello);
   void HandlePreview(const core::PreviewMessage& preview);
+  // True when `camera` is the one this connection said hello for; else rejects.
+  bool IsOwnCamera(const char* kind, const std::string& camera);
   void Reject(const std::string& message);
   void Queue(std::string text);
   void DoWrite();

@@ -3,6 +3,7 @@
 
 #include <charconv>
 
+#include "core/json_doc.h"
 #include "core/registration.h"
 #include "server/sessions/session_routes.h"
 
@@ -16,10 +17,6 @@ using sessions::Instructor;
 using sessions::WithAuth;
 
 namespace {
-
-nlohmann::json Vec(const Eigen::Vector3d& v) {
-  return nlohmann::json::array({v.x(), v.y(), v.z()});
-}
 
 HttpResponse CaptureRoute(RegistrationService& service, const HttpRequest& request,
                           int64_t now_us) {
@@ -38,7 +35,7 @@ HttpResponse CaptureRoute(RegistrationService& service, const HttpRequest& reque
   auto capture = service.CaptureFiducial(id, now_us);
   if (!capture.ok()) return ErrorResponse(409, capture.error().message);
   return JsonResponse({{"id", capture->id},
-                       {"world", Vec(capture->world)},
+                       {"world", core::ToJson(capture->world)},
                        {"spread_mm", capture->spread_mm},
                        {"samples", capture->samples}});
 }

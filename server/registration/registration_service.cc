@@ -6,6 +6,7 @@
 #include <utility>
 
 #include "core/io/file_io.h"
+#include "core/json_doc.h"
 #include "core/registration.h"
 
 namespace station::registration {
@@ -14,10 +15,6 @@ namespace fs = std::filesystem;
 using core::Fail;
 
 namespace {
-
-nlohmann::json Vec(const Eigen::Vector3d& v) {
-  return nlohmann::json::array({v.x(), v.y(), v.z()});
-}
 
 constexpr int64_t kTipHistoryUs = 1'000'000;
 
@@ -41,6 +38,19 @@ const char* RegistrationService::SourceName(RegistrationSource source) {
   }
   return "default";
 }
+
+namespace {
+
+// registration.json content of a state plus "source"; the default placement
+// was not measured, so it has no FRE.
+nlohmann::json StateJson(const RegistrationState& state) {
+  nlohmann::json out = nlohmann::json::parse(core::EncodeRegistration(state.registration));
+  out["source"] = RegistrationService::SourceName(state.source);
+  if (state.source == RegistrationSource::kDefault) out["fre_mm"] = nullptr;
+  return out;
+}
+
+}  // namespace
 
 const Fiducial* RegistrationService::Find(int id) const {
   for (const auto& f : fiducials_) {
@@ -139,18 +149,15 @@ nlohmann::json RegistrationService::StatusJson() const {
   std::lock_guard lock(mutex_);
   nlohmann::json list = nlohmann::json::array();
   for (const auto& f : fiducials_) {
-    nlohmann::json item{{"id", f.id}, {"ct", Vec(f.ct)}, {"world", nullptr}};
+    nlohmann::json item{{"id", f.id}, {"ct", core::ToJson(f.ct)}, {"world", nullptr}};
     if (auto it = captures_.find(f.id); it != captures_.end()) {
-      item["world"] = Vec(it->second.world);
+      item["world"] = core::ToJson(it->second.world);
       item["spread_mm"] = it->second.spread_mm;
     }
     list.push_back(std::move(item));
   }
-  nlohmann::json out = nlohmann::json::parse(core::EncodeRegistration(current_.registration));
+  nlohmann::json out = StateJson(current_);
   out["fiducials"] = std::move(list);
-  out["source"] = SourceName(current_.source);
-  // The default placement was not measured: it has no FRE.
-  if (current_.source == RegistrationSource::kDefault) out["fre_mm"] = nullptr;
   return out;
 }
 
@@ -220,16 +227,7 @@ core::Result<FiducialList> FindFiducials(const std::string& explicit_path,
   return list;
 }
 
-}  // namespace station::registration
-
-namespace station::registration {
-
-std::string RegistrationJson(const RegistrationState& state) {
-  nlohmann::json out = nlohmann::json::parse(core::EncodeRegistration(state.registration));
-  out["source"] = RegistrationService::SourceName(state.source);
-  if (state.source == RegistrationSource::kDefault) out["fre_mm"] = nullptr;
-  return out.dump();
-}
+std::string RegistrationJson(const RegistrationState& state) { return StateJson(state).dump(); }
 
 core::Status SaveSolvedRegistration(const std::string& path, const core::Registration& registration,
                                     const std::string& ct_source) {

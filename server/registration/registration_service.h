@@ -103,10 +103,6 @@ struct FiducialList {
 core::Result<FiducialList> FindFiducials(const std::string& explicit_path,
                                          const std::string& ct_path);
 
-}  // namespace station::registration
-
-namespace station::registration {
-
 // Named anatomical targets of a CT (session metric: the tip's closest
 // approach): `explicit_path`, else targets.json beside the CT as for the
 // fiducials. Format {"targets":[{"name":"...","ct":[x,y,z]}]}, CT patient mm.

@@ -96,12 +96,21 @@ void CameraRegistry::OnPreview(size_t camera, std::string jpeg, int64_t now_us) 
   s.preview_us = now_us;
 }
 
-std::optional<std::string> CameraRegistry::Preview(size_t camera, int64_t now_us) const {
+bool CameraRegistry::State::PreviewFresh(int64_t now_us) const {
   constexpr int64_t kPreviewMaxAgeUs = 10'000'000;  // an old image would mislead
+  return !preview_jpeg.empty() && now_us - preview_us <= kPreviewMaxAgeUs;
+}
+
+std::optional<std::string> CameraRegistry::Preview(size_t camera, int64_t now_us) const {
   std::lock_guard lock(mutex_);
   const State& s = states_.at(camera);
-  if (s.preview_jpeg.empty() || now_us - s.preview_us > kPreviewMaxAgeUs) return std::nullopt;
+  if (!s.PreviewFresh(now_us)) return std::nullopt;
   return s.preview_jpeg;
+}
+
+bool CameraRegistry::HasPreview(size_t camera, int64_t now_us) const {
+  std::lock_guard lock(mutex_);
+  return states_.at(camera).PreviewFresh(now_us);
 }
 
 }  // namespace station::server

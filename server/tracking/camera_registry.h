@@ -37,8 +37,10 @@ class CameraRegistry {
 
   // The camera's latest preview (JPEG bytes) from its agent.
   void OnPreview(size_t camera, std::string jpeg, int64_t now_us);
-  // The latest preview and its age; nullopt if none or older than 10 s.
+  // The latest preview; nullopt if none or older than 10 s.
   std::optional<std::string> Preview(size_t camera, int64_t now_us) const;
+  // Whether Preview would give one (without copying the image).
+  bool HasPreview(size_t camera, int64_t now_us) const;
 
  private:
   struct State {
@@ -57,6 +59,7 @@ class CameraRegistry {
     int64_t round_trip_us = -1;
     std::string preview_jpeg;
     int64_t preview_us = INT64_MIN;
+    bool PreviewFresh(int64_t now_us) const;
   };
   const std::vector<core::Camera> cameras_;
   mutable std::mutex mutex_;

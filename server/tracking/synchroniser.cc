@@ -141,7 +141,7 @@ void Synchroniser::MarkLive(size_t camera_index, int64_t now_us, double fps) {
 int64_t Synchroniser::FramePeriodUs(size_t camera_index) const {
   STATION_CHECK(camera_index < num_cameras_, "synchroniser: camera index out of range");
   const Rate& rate = rates_[camera_index];
-  if (const int64_t measured = rate.MedianUs(); measured > 0) return measured;
+  if (rate.measured_period_us > 0) return rate.measured_period_us;
   if (rate.announced_period_us > 0) return rate.announced_period_us;
   return std::llround(1e6 / options_.fps);
 }
@@ -155,6 +155,7 @@ void Synchroniser::NoteCaptureTime(size_t camera, int64_t t_us) {
   rate.intervals[rate.next] = interval;
   rate.next = (rate.next + 1) % Rate::kIntervals;
   rate.count = std::min(rate.count + 1, Rate::kIntervals);
+  rate.measured_period_us = rate.MedianUs();
 }
 
 void Synchroniser::UpdateWindow(int64_t now_us) {

@@ -110,6 +110,7 @@ class Synchroniser {
     int64_t intervals[kIntervals] = {};
     size_t count = 0;  // intervals recorded (saturates at kIntervals)
     size_t next = 0;
+    int64_t measured_period_us = 0;  // median of `intervals`, kept as they come; 0: unknown
     int64_t MedianUs() const;
   };
 
