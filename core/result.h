@@ -11,13 +11,37 @@
 
 namespace station::core {
 
-// A human-readable reason, written to be shown to a user as one line.
+// What kind of failure an Error is, so that an edge (the REST layer, a CLI)
+// can answer it without parsing the message: one function in server/net maps
+// these to HTTP statuses.
+enum class ErrorCode {
+  kInvalidArgument,  // the input is wrong: a bad file, message or option
+  kNotFound,         // what was asked for does not exist
+  kConflict,         // the request clashes with the current state
+  kUnavailable,      // cannot be done now (not ready, busy); may succeed later
+  kUnauthenticated,  // missing or bad credentials
+  kInternal,         // a fault of ours (a database write failed)
+};
+
+// A human-readable reason, written to be shown to a user as one line, and
+// its kind.
 struct Error {
   std::string message;
+  ErrorCode code = ErrorCode::kInvalidArgument;
 };
 
 // Makes an Error; `Result<T> r = Fail("...")` converts implicitly.
 inline Error Fail(std::string message) { return Error{std::move(message)}; }
+inline Error Fail(ErrorCode code, std::string message) { return Error{std::move(message), code}; }
+inline Error NotFound(std::string message) { return Fail(ErrorCode::kNotFound, std::move(message)); }
+inline Error Conflict(std::string message) { return Fail(ErrorCode::kConflict, std::move(message)); }
+inline Error Unavailable(std::string message) {
+  return Fail(ErrorCode::kUnavailable, std::move(message));
+}
+inline Error Unauthenticated(std::string message) {
+  return Fail(ErrorCode::kUnauthenticated, std::move(message));
+}
+inline Error Internal(std::string message) { return Fail(ErrorCode::kInternal, std::move(message)); }
 
 template <typename T>
 class [[nodiscard]] Result {
