@@ -24,17 +24,17 @@ export const CHROMIUM = process.env.CHROMIUM || '/usr/bin/chromium';
 const CHROMIUM_ARGS = ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run',
   '--disable-background-networking', '--disable-component-update', '--disable-sync'];
 
-/** Folder of station-server and pi-agent: env STATION_BINARY_DIR (ctest sets it), else build/dev/bin. */
+/** Folder of station-server and pi-agent: env STATION_BINARY_DIR (ctest sets it), else build/release/bin. */
 export function binaryDir() {
-  return process.env.STATION_BINARY_DIR || path.join(repoRoot, 'build', 'dev', 'bin');
+  return process.env.STATION_BINARY_DIR || path.join(repoRoot, 'build', 'release', 'bin');
 }
 
 export function binary(name) {
-  // Accept the build folder itself as well as its bin/ (build/ci or build/ci/bin).
+  // Accept the build folder itself as well as its bin/ (build/release or build/release/bin).
   const dir = binaryDir();
   const p = [path.join(dir, name), path.join(dir, 'bin', name)].find((f) => fs.existsSync(f)) || path.join(dir, name);
   if (!fs.existsSync(p)) {
-    throw new Error(`${name} not found in ${binaryDir()}: build it first (cmake --build --preset dev) or set STATION_BINARY_DIR`);
+    throw new Error(`${name} not found in ${binaryDir()}: build it first (cmake --build --preset release) or set STATION_BINARY_DIR`);
   }
   return p;
 }
