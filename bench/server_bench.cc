@@ -117,7 +117,7 @@ void LatencyBench(int cameras, double fps, int clients, double seconds) {
   std::printf(
       "latency: %d cameras x %.0f Hz, %d live clients, %.1f s, %lld frames in, %lld poses out "
       "(%lld visible), %zu pose messages received, %lld dropped for slow clients\n",
-      cameras, fps, clients, seconds, static_cast<long long>(srv.metrics().frames_in.load()),
+      cameras, fps, clients, seconds, static_cast<long long>(stats.frames_in),
       static_cast<long long>(stats.poses_out), static_cast<long long>(stats.poses_visible), poses,
       static_cast<long long>(srv.metrics().live_dropped.load()));
   std::printf(

@@ -3,16 +3,15 @@
 
 # Tracking: pure-ish numerical code and its thread, no networking.
 station_add_library(NAME station_server_tracking
-  SRCS tracking/synchroniser.cc tracking/pose_estimator.cc tracking/camera_registry.cc
-       tracking/tracking_pipeline.cc
-  DEPS station_core spdlog::spdlog Threads::Threads)
+  SRCS tracking/synchroniser.cc tracking/pose_estimator.cc tracking/tracking_pipeline.cc
+  DEPS station_core station_core_io spdlog::spdlog Threads::Threads)
 
 # Network layer. Beast TUs are few and heavy; everything Beast-free (routes,
 # hub, metrics, files) compiles on its own.
 station_add_library(NAME station_server
-  SRCS metrics.cc view_provider.cc replay.cc station_server.cc
-       net/router.cc net/static_files.cc net/hub.cc net/server_context.cc
-       net/http_session.cc net/agent_session.cc net/live_session.cc
+  SRCS metrics.cc view_provider.cc replay.cc station_server_options.cc station_server.cc
+       net/camera_registry.cc net/router.cc net/static_files.cc net/hub.cc net/server_context.cc
+       net/http_session.cc net/websocket_session.cc net/agent_session.cc net/live_session.cc
   DEPS station_server_tracking station_core Boost::headers spdlog::spdlog Threads::Threads
        PkgConfig::SODIUM)
 # Asio without its deprecated parts (Boost headers are system includes).
@@ -42,10 +41,10 @@ station_add_test(NAME server_tracking_test
   DEPS station_server_tracking station_server_test_rig)
 
 station_add_test(NAME server_net_test
-  SRCS net/router_test.cc net/static_files_test.cc net/hub_test.cc metrics_test.cc
-       app/agent_token_test.cc app/agent_token.cc app/calibration_card_test.cc
+  SRCS net/router_test.cc net/static_files_test.cc net/hub_test.cc net/camera_registry_test.cc
+       metrics_test.cc app/agent_token_test.cc app/agent_token.cc app/calibration_card_test.cc
        app/calibration_card.cc ${demo_data_cc}
-  DEPS station_server station_core_io PkgConfig::SODIUM)
+  DEPS station_server station_server_test_rig station_core_io PkgConfig::SODIUM)
 
 station_add_test(NAME server_views_test
   SRCS views/ct_view_provider_test.cc

@@ -23,19 +23,20 @@ std::string Metrics::RenderPrometheus(const Extra& extra) const {
     o << "# HELP " << name << ' ' << help << "\n# TYPE " << name << " gauge\n"
       << name << ' ' << value << '\n';
   };
-  counter("station_frames_in_total", "Agent frames accepted.", frames_in.load());
+  counter("station_frames_in_total", "Agent frames accepted.", extra.pipeline.frames_in);
   counter("station_frames_rejected_total", "Agent messages rejected with an error.",
           frames_rejected.load());
   counter("station_frames_dropped_total", "Frames the agents dropped (sequence gaps).",
           extra.frames_dropped_at_agents);
   counter("station_pipeline_dropped_total", "Frames dropped by the full tracking queue.",
-          extra.pipeline_queue_dropped);
+          extra.pipeline.frames_dropped);
   counter("station_late_frames_total", "Frames that arrived after their instant was posed.",
-          extra.late_frames);
+          extra.pipeline.sync.late_frames);
   counter("station_incomplete_sets_total", "Frame sets posed without every camera.",
-          extra.incomplete_sets);
-  counter("station_poses_out_total", "Poses broadcast to live clients.", poses_out.load());
-  counter("station_poses_visible_total", "Poses with the tool visible.", poses_visible.load());
+          extra.pipeline.sync.incomplete_sets);
+  counter("station_poses_out_total", "Poses broadcast to live clients.", extra.pipeline.poses_out);
+  counter("station_poses_visible_total", "Poses with the tool visible.",
+          extra.pipeline.poses_visible);
   counter("station_live_dropped_total", "Poses dropped for slow live clients.",
           live_dropped.load());
   counter("station_http_requests_total", "HTTP requests served.", http_requests.load());

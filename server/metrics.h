@@ -1,6 +1,6 @@
-// Server counters and the pose latency histogram, rendered in the Prometheus
-// text exposition format for GET /metrics. Lock-free: updated from the I/O
-// and tracking threads.
+// Server counters and the pose latency histogram, rendered with the tracking
+// pipeline's counters in the Prometheus text exposition format for GET
+// /metrics. Lock-free: updated from the I/O and tracking threads.
 #pragma once
 
 #include <array>
@@ -8,6 +8,8 @@
 #include <cstdint>
 #include <string>
 #include <vector>
+
+#include "server/tracking/tracking_pipeline.h"
 
 namespace station::server {
 
@@ -17,11 +19,9 @@ class Metrics {
   static constexpr std::array<int64_t, 10> kLatencyBucketsUs = {100,  250,   500,   1000,  2000,
                                                                 5000, 10000, 20000, 50000, 100000};
 
-  std::atomic<int64_t> frames_in{0};        // accepted agent frames
+  // Frames in and poses out are the pipeline's counters (Extra::pipeline).
   std::atomic<int64_t> frames_rejected{0};  // agent messages answered with an error
-  std::atomic<int64_t> poses_out{0};        // poses broadcast
-  std::atomic<int64_t> poses_visible{0};
-  std::atomic<int64_t> live_dropped{0};  // poses dropped for slow live clients
+  std::atomic<int64_t> live_dropped{0};     // poses dropped for slow live clients
   std::atomic<int64_t> http_requests{0};
   std::atomic<int64_t> live_clients{0};   // gauge
   std::atomic<int64_t> agent_clients{0};  // gauge
@@ -30,10 +30,10 @@ class Metrics {
 
   // Values owned elsewhere, sampled at scrape time.
   struct Extra {
+    // Accepted frames, queue drops, poses (visible ones), late frames and
+    // incomplete sets.
+    TrackingPipelineStats pipeline;
     int64_t frames_dropped_at_agents = 0;  // sequence gaps
-    int64_t pipeline_queue_dropped = 0;
-    int64_t late_frames = 0;
-    int64_t incomplete_sets = 0;
   };
   std::string RenderPrometheus(const Extra& extra) const;
 

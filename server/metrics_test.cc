@@ -8,10 +8,10 @@ namespace {
 
 TEST(Metrics, RendersCountersGaugesAndACumulativeHistogram) {
   Metrics m;
-  m.frames_in = 10;
   m.live_clients = 3;
   for (int64_t us : {50, 300, 300, 900, 250000}) m.ObserveLatencyUs(us);
   Metrics::Extra extra;
+  extra.pipeline.frames_in = 10;
   extra.frames_dropped_at_agents = 4;
   const std::string text = m.RenderPrometheus(extra);
   EXPECT_NE(text.find("# TYPE station_frames_in_total counter\nstation_frames_in_total 10\n"),

@@ -16,6 +16,7 @@
 #include <thread>
 #include <vector>
 
+#include "core/io/clock.h"
 #include "server/net/http_session.h"
 #include "server/net/hub.h"
 #include "server/net/server_context.h"
@@ -24,20 +25,6 @@
 namespace station::server {
 
 namespace asio = boost::asio;
-
-core::Status StationServerOptions::Validate() const {
-  if (agent_token.empty()) return core::Fail("the agent token must not be empty");
-  if (io_threads < 1 || io_threads > 64) return core::Fail("io threads must be 1..64");
-  if (worker_threads < 1 || worker_threads > 64) return core::Fail("worker threads must be 1..64");
-  if (live_queue_capacity == 0) return core::Fail("live queue capacity must be > 0");
-  if (live_send_buffer_bytes < 0) return core::Fail("live send buffer must be >= 0 bytes");
-  if (cameras_period_ms <= 0 || ping_period_ms <= 0) return core::Fail("periods must be > 0 ms");
-  if (shutdown_timeout_ms < 0) return core::Fail("shutdown timeout must be >= 0 ms");
-  if (!calibration_card.is_null() && !calibration_card.is_object()) {
-    return core::Fail("the calibration card must be a JSON object");
-  }
-  return tracking.Validate();
-}
 
 struct StationServer::Impl {
   Impl(core::Calibration calibration, core::ToolDefinition tool, StationServerOptions opts)
@@ -61,19 +48,35 @@ struct StationServer::Impl {
     context.run_blocking = [this](std::function<void()> task) {
       asio::post(workers, std::move(task));
     };
-    context.cameras_message = [this] { return core::Encode(registry.Status(SteadyNowUs())); };
+    context.cameras_message = [this] { return core::Encode(registry.Status(core::SteadyNowUs())); };
     AddBuiltinRoutes();
   }
 
   void OnPose(core::PoseMessage pose, const FrameSet& set) {
-    const int64_t start_us = SteadyNowUs();
+    const int64_t start_us = core::SteadyNowUs();
     pose.latency_us = set.last_receipt_us > 0 ? start_us - set.last_receipt_us : 0;
     auto text = std::make_shared<const std::string>(core::Encode(pose));
     hub.Broadcast(text, /*droppable=*/true);
-    metrics.poses_out.fetch_add(1, std::memory_order_relaxed);
-    if (pose.visible) metrics.poses_visible.fetch_add(1, std::memory_order_relaxed);
-    if (set.last_receipt_us > 0) metrics.ObserveLatencyUs(SteadyNowUs() - set.last_receipt_us);
+    if (set.last_receipt_us > 0)
+      metrics.ObserveLatencyUs(core::SteadyNowUs() - set.last_receipt_us);
     for (const auto& observer : observers) observer(pose);
+  }
+
+  void StartIoThreads() {
+    for (int i = 0; i < options.io_threads; ++i) {
+      threads.emplace_back([this] {
+        // The connection boundary of last resort: handlers report errors by
+        // error_code, so anything thrown here is a bug; log it and keep serving.
+        for (;;) {
+          try {
+            ioc.run();
+            return;
+          } catch (const std::exception& e) {
+            spdlog::error("server: unexpected exception on an I/O thread: {}", e.what());
+          }
+        }
+      });
+    }
   }
 
   void ScheduleCameras() {
@@ -86,7 +89,7 @@ struct StationServer::Impl {
   }
 
   nlohmann::json CamerasJson() const {
-    const int64_t now_us = SteadyNowUs();
+    const int64_t now_us = core::SteadyNowUs();
     const auto status = registry.Status(now_us);
     nlohmann::json out = nlohmann::json::array();
     for (size_t i = 0; i < status.cameras.size(); ++i) {
@@ -115,15 +118,16 @@ struct StationServer::Impl {
 
   void AddBuiltinRoutes() {
     router.Add("GET", "/api/health", [this](const HttpRequest&) {
-      const auto status = registry.Status(SteadyNowUs());
+      const auto status = registry.Status(core::SteadyNowUs());
       int connected = 0;
       for (const auto& c : status.cameras) connected += c.connected ? 1 : 0;
-      return JsonResponse({{"status", "ok"},
-                           {"uptime_s", static_cast<double>(SteadyNowUs() - started_us) * 1e-6},
-                           {"cameras", status.cameras.size()},
-                           {"cameras_connected", connected},
-                           {"live_clients", metrics.live_clients.load()},
-                           {"poses_out", metrics.poses_out.load()}});
+      return JsonResponse(
+          {{"status", "ok"},
+           {"uptime_s", static_cast<double>(core::SteadyNowUs() - started_us) * 1e-6},
+           {"cameras", status.cameras.size()},
+           {"cameras_connected", connected},
+           {"live_clients", metrics.live_clients.load()},
+           {"poses_out", pipeline.stats().poses_out}});
     });
     router.Add("GET", "/api/cameras",
                [this](const HttpRequest&) { return JsonResponse(CamerasJson()); });
@@ -131,7 +135,7 @@ struct StationServer::Impl {
       const std::string& name = r.params.at("name");
       const auto index = registry.IndexOf(name);
       if (!index) return ErrorResponse(404, "unknown camera '" + name + "'");
-      auto jpeg = registry.Preview(*index, SteadyNowUs());
+      auto jpeg = registry.Preview(*index, core::SteadyNowUs());
       if (!jpeg) {
         return ErrorResponse(404, "no recent preview from camera '" + name +
                                       "' (start its agent with --preview-every N)");
@@ -144,12 +148,9 @@ struct StationServer::Impl {
     });
     router.Add("GET", "/metrics", [this](const HttpRequest&) {
       Metrics::Extra extra;
-      for (const auto& c : registry.Status(SteadyNowUs()).cameras)
+      for (const auto& c : registry.Status(core::SteadyNowUs()).cameras)
         extra.frames_dropped_at_agents += c.dropped_frames;
-      const auto stats = pipeline.stats();
-      extra.pipeline_queue_dropped = stats.frames_dropped;
-      extra.late_frames = stats.sync.late_frames;
-      extra.incomplete_sets = stats.sync.incomplete_sets;
+      extra.pipeline = pipeline.stats();
       HttpResponse r;
       r.content_type = "text/plain; version=0.0.4; charset=utf-8";
       r.body = metrics.RenderPrometheus(extra);
@@ -176,7 +177,7 @@ struct StationServer::Impl {
   std::vector<std::thread> threads;
   std::atomic<bool> started{false};
   std::atomic<bool> stopping{false};
-  int64_t started_us = SteadyNowUs();
+  int64_t started_us = core::SteadyNowUs();
   std::vector<size_t> fed_cameras;  // cameras marked live by FeedFrame
   std::mutex feed_mutex;
 };
@@ -214,24 +215,11 @@ core::Status StationServer::Start() {
   impl_->listener = std::make_shared<Listener>(impl_->ioc, impl_->context);
   STATION_RETURN_IF_ERROR(impl_->listener->Open(impl_->options.bind_address, impl_->options.port));
   impl_->started = true;
-  impl_->started_us = SteadyNowUs();
+  impl_->started_us = core::SteadyNowUs();
   impl_->pipeline.Start();
   impl_->listener->Run();
   impl_->ScheduleCameras();
-  for (int i = 0; i < impl_->options.io_threads; ++i) {
-    impl_->threads.emplace_back([this] {
-      // The connection boundary of last resort: handlers report errors by
-      // error_code, so anything thrown here is a bug; log it and keep serving.
-      for (;;) {
-        try {
-          impl_->ioc.run();
-          return;
-        } catch (const std::exception& e) {
-          spdlog::error("server: unexpected exception on an I/O thread: {}", e.what());
-        }
-      }
-    });
-  }
+  impl_->StartIoThreads();
   spdlog::info("station-server listening on http://{}:{}/", impl_->options.bind_address, port());
   return core::OkStatus();
 }
@@ -249,9 +237,8 @@ void StationServer::Stop() {
   s.pipeline.Stop();
   asio::post(s.ioc, [&s] { s.cameras_timer.cancel(); });
   s.work.reset();
-  const auto deadline =
-      std::chrono::steady_clock::now() + std::chrono::milliseconds(s.options.shutdown_timeout_ms);
-  while (s.hub.ConnectionCount() > 0 && std::chrono::steady_clock::now() < deadline) {
+  const int64_t deadline_us = core::SteadyNowUs() + s.options.shutdown_timeout_ms * 1000;
+  while (s.hub.ConnectionCount() > 0 && core::SteadyNowUs() < deadline_us) {
     std::this_thread::sleep_for(std::chrono::milliseconds(5));
   }
   if (s.hub.ConnectionCount() > 0) {
@@ -271,15 +258,6 @@ void StationServer::BroadcastEvent(std::string json_text) {
   impl_->hub.Broadcast(std::make_shared<const std::string>(std::move(json_text)), false);
 }
 
-bool StationServer::PushConfig(const std::string& camera, const core::ConfigMessage& config) {
-  auto index = impl_->registry.IndexOf(camera);
-  if (!index) return false;
-  auto agent = impl_->hub.Agent(*index);
-  if (!agent) return false;
-  agent->Send(core::Encode(config));
-  return true;
-}
-
 core::Status StationServer::FeedFrame(const core::FrameMessage& frame) {
   auto index = impl_->registry.IndexOf(frame.camera);
   if (!index) return core::Fail("frame: unknown camera '" + frame.camera + "'");
@@ -291,7 +269,7 @@ core::Status StationServer::FeedFrame(const core::FrameMessage& frame) {
       impl_->pipeline.CameraConnected(*index);
     }
   }
-  return IngestFrame(impl_->context, *index, frame, SteadyNowUs(), /*wait_for_room=*/true);
+  return IngestFrame(impl_->context, *index, frame, core::SteadyNowUs(), /*wait_for_room=*/true);
 }
 
 void StationServer::EndFeed() {

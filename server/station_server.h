@@ -4,10 +4,8 @@
 #pragma once
 
 #include <cstdint>
-#include <filesystem>
 #include <functional>
 #include <memory>
-#include <nlohmann/json.hpp>
 #include <string>
 
 #include "core/files.h"
@@ -15,37 +13,13 @@
 #include "core/result.h"
 #include "core/rigid_fit.h"
 #include "server/metrics.h"
+#include "server/net/camera_registry.h"
 #include "server/net/router.h"
-#include "server/tracking/camera_registry.h"
+#include "server/station_server_options.h"
 #include "server/tracking/tracking_pipeline.h"
 #include "server/view_provider.h"
 
 namespace station::server {
-
-struct StationServerOptions {
-  std::string bind_address = "127.0.0.1";
-  uint16_t port = 8080;            // 0: any free port (see StationServer::port())
-  int io_threads = 2;              // I/O only; tracking has its own thread
-  int worker_threads = 2;          // blocking routes (RouteOptions::blocking)
-  std::string agent_token;         // required on /ws/agent
-  std::filesystem::path web_root;  // empty: no static files
-  TrackingPipelineOptions tracking;
-  size_t live_queue_capacity = 8;  // messages per /ws/live client
-  // Kernel send buffer of /ws/live sockets. Small, so that a slow client's
-  // backlog sits in the bounded queue (where old poses are dropped) rather
-  // than in seconds of stale poses inside the kernel. 0: system default.
-  int live_send_buffer_bytes = 32 * 1024;
-  int64_t cameras_period_ms = 1000;  // `cameras` status broadcast
-  int64_t ping_period_ms = 1000;     // ping to each agent
-  size_t max_request_body_bytes = size_t{1} << 20;
-  int64_t shutdown_timeout_ms = 2000;  // graceful close, then hard stop
-  // The calibration card (`*.card.json`, docs/calibration.md) of the loaded
-  // calibration, shown in each /api/cameras entry as "calibration_card";
-  // null: none.
-  nlohmann::json calibration_card;
-
-  core::Status Validate() const;
-};
 
 // Called on the tracking thread for every pose after it was broadcast (e.g.
 // the session recorder). Must be quick: it delays the next pose.
@@ -55,7 +29,8 @@ using LiveMessageHandler = std::function<void(const core::BrowserMessage& messag
 
 class StationServer {
  public:
-  // Precondition: options.Validate() ok and the calibration has a camera.
+  // Precondition: options.Validate() ok (the caller validated them where they
+  // entered; a failure here is a bug) and the calibration has a camera.
   StationServer(core::Calibration calibration, core::ToolDefinition tool,
                 StationServerOptions options);
   ~StationServer();  // Stop()s
@@ -81,8 +56,6 @@ class StationServer {
   // Thread-safe, after Start(). A message to every live client that is never
   // dropped for slow clients (e.g. `{"type":"session",...}` events).
   void BroadcastEvent(std::string json_text);
-  // Sends `config` to the agent holding `camera`; false if none is connected.
-  bool PushConfig(const std::string& camera, const core::ConfigMessage& config);
   // Feeds a recorded frame as if an agent had sent it now (replay). Error for
   // an unknown camera or a pixel outside its image.
   core::Status FeedFrame(const core::FrameMessage& frame);
@@ -90,6 +63,8 @@ class StationServer {
   void EndFeed();
 
   const CameraRegistry& cameras() const;
+  // The server's own counters; the pipeline's (frames in, poses out) are in
+  // tracking_stats().
   const Metrics& metrics() const;
   TrackingPipelineStats tracking_stats() const;
 

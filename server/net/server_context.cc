@@ -8,7 +8,6 @@ core::Status IngestFrame(ServerContext& context, size_t camera, core::FrameMessa
   const core::Camera& c = context.registry->cameras().at(camera);
   STATION_RETURN_IF_ERROR(core::ValidateFrameForImage(frame, c.width(), c.height()));
   context.registry->OnFrame(camera, frame, receipt_us);
-  context.metrics->frames_in.fetch_add(1, std::memory_order_relaxed);
   TimedFrame timed{camera, std::move(frame), receipt_us};
   if (wait_for_room) {
     context.pipeline->PushWaiting(std::move(timed));

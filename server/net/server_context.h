@@ -10,10 +10,10 @@
 #include "core/protocol.h"
 #include "core/result.h"
 #include "server/metrics.h"
+#include "server/net/camera_registry.h"
 #include "server/net/hub.h"
 #include "server/net/router.h"
 #include "server/net/static_files.h"
-#include "server/tracking/camera_registry.h"
 #include "server/tracking/tracking_pipeline.h"
 
 namespace station::server {

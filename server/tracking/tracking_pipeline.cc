@@ -8,12 +8,6 @@
 
 namespace station::server {
 
-int64_t SteadyNowUs() {
-  return std::chrono::duration_cast<std::chrono::microseconds>(
-             std::chrono::steady_clock::now().time_since_epoch())
-      .count();
-}
-
 core::Status TrackingPipelineOptions::Validate() const {
   if (queue_capacity == 0) return core::Fail("pipeline queue capacity must be > 0");
   STATION_RETURN_IF_ERROR(sync.Validate());
@@ -135,7 +129,7 @@ void TrackingPipeline::Run() {
       if (deadline == INT64_MAX) {
         cv_.wait(lock, has_work);
       } else {
-        const int64_t wait_us = deadline - SteadyNowUs();
+        const int64_t wait_us = deadline - core::SteadyNowUs();
         if (wait_us > 0) cv_.wait_for(lock, std::chrono::microseconds(wait_us), has_work);
       }
       batch.swap(queue_);
@@ -154,11 +148,11 @@ void TrackingPipeline::Run() {
           break;
         }
         case Item::Kind::kConnected:
-          sync_.MarkLive(item.frame.camera_index, SteadyNowUs(), item.fps);
+          sync_.MarkLive(item.frame.camera_index, core::SteadyNowUs(), item.fps);
           break;
         case Item::Kind::kLost:
           sync_.MarkLost(item.frame.camera_index);
-          Emit(sync_.Poll(SteadyNowUs()));
+          Emit(sync_.Poll(core::SteadyNowUs()));
           break;
         case Item::Kind::kFlush:
           Emit(sync_.Flush());
@@ -166,7 +160,7 @@ void TrackingPipeline::Run() {
       }
     }
     batch.clear();
-    Emit(sync_.Poll(SteadyNowUs()));
+    Emit(sync_.Poll(core::SteadyNowUs()));
     if (stop) {
       Emit(sync_.Flush());
       return;

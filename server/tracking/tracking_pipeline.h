@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "core/camera.h"
+#include "core/io/clock.h"
 #include "core/protocol.h"
 #include "core/rigid_fit.h"
 #include "server/tracking/pose_estimator.h"
@@ -35,14 +36,17 @@ struct TrackingPipelineStats {
   SynchroniserStats sync;
 };
 
-// Steady clock in microseconds, the time base of receipt_us.
-int64_t SteadyNowUs();
+// The time base of receipt_us. Kept in this namespace for
+// registration_routes.h, which names server::SteadyNowUs.
+using core::SteadyNowUs;
 
 class TrackingPipeline {
  public:
   // Called on the pipeline thread for every pose, in capture-time order.
   using PoseSink = std::function<void(core::PoseMessage pose, const FrameSet& set)>;
 
+  // Precondition: options.Validate() ok (checked once where the options
+  // enter, e.g. StationServerOptions::Validate; not again here).
   TrackingPipeline(std::vector<core::Camera> cameras, core::ToolDefinition tool,
                    TrackingPipelineOptions options, PoseSink sink);
   ~TrackingPipeline();

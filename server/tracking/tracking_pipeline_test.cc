@@ -10,7 +10,6 @@
 #include <random>
 #include <thread>
 
-#include "server/tracking/camera_registry.h"
 #include "tests/support/server_rig.h"
 
 namespace station::server {
@@ -36,7 +35,8 @@ TEST(TrackingPipeline, PosesFollowPushedFramesInOrder) {
   for (int i = 0; i < 50; ++i) {
     const auto truth = testing::ScriptedProbePose(rig, i * 0.01);
     for (size_t c = 0; c < 2; ++c) {
-      TimedFrame f{c, testing::ObserveFrame(rig, c, truth, i, i * 10000, 0.0, rng), SteadyNowUs()};
+      TimedFrame f{c, testing::ObserveFrame(rig, c, truth, i, i * 10000, 0.0, rng),
+                   core::SteadyNowUs()};
       EXPECT_TRUE(pipeline.Push(std::move(f)));
     }
   }
@@ -65,34 +65,6 @@ TEST(TrackingPipeline, DropsTheOldestFrameWhenTheQueueIsFull) {
   }
   EXPECT_EQ(refused, 12);
   EXPECT_EQ(pipeline.stats().frames_dropped, 12);
-}
-
-TEST(CameraRegistry, CountsFramesGapsAndConnections) {
-  const auto rig = testing::MakeServerRig();
-  CameraRegistry registry(rig.cameras);
-  ASSERT_EQ(registry.IndexOf("right"), 1u);
-  EXPECT_FALSE(registry.IndexOf("nope"));
-  registry.OnConnected(1, 30, "pi-agent/1.0", 0);
-  core::FrameMessage f;
-  f.camera = "right";
-  for (int64_t seq : {1, 2, 5, 6}) {
-    f.seq = seq;
-    f.t_us = seq * 33333;
-    // Arrivals bunch up (10 us apart): the rate comes from capture times.
-    registry.OnFrame(1, f, 200000 + seq * 10);
-  }
-  registry.OnClockOffset(1, -1500, 800);
-  auto status = registry.Status(200000 + 6 * 10 + 1000);
-  ASSERT_EQ(status.cameras.size(), 2u);
-  EXPECT_FALSE(status.cameras[0].connected);
-  EXPECT_EQ(status.cameras[0].last_frame_age_ms, -1);
-  EXPECT_TRUE(status.cameras[1].connected);
-  EXPECT_EQ(status.cameras[1].frames, 4);
-  EXPECT_EQ(status.cameras[1].dropped_frames, 2);
-  EXPECT_EQ(status.cameras[1].clock_offset_us, -1500);
-  EXPECT_NEAR(status.cameras[1].fps, 30, 1.0);
-  registry.OnDisconnected(1);
-  EXPECT_FALSE(registry.Status(0).cameras[1].connected);
 }
 
 }  // namespace

@@ -1,5 +1,5 @@
 // Per-camera live status.
-#include "server/tracking/camera_registry.h"
+#include "server/net/camera_registry.h"
 
 #include <climits>
 
