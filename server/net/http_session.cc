@@ -8,7 +8,7 @@
 
 #include "server/net/agent_session.h"
 #include "server/net/live_session.h"
-#include "server/station_server.h"
+#include "server/station_server_options.h"
 
 namespace station::server {
 namespace {
@@ -83,6 +83,10 @@ void HttpSession::OnRead(beast::error_code ec, size_t) {
   beast::error_code remote_ec;
   const auto remote = stream_.socket().remote_endpoint(remote_ec);
   if (!remote_ec) req.remote_address = remote.address().to_string();
+  Serve(std::move(req), version, keep_alive);
+}
+
+void HttpSession::Serve(HttpRequest req, unsigned version, bool keep_alive) {
   Router::Match match = context_.router->Find(req.method, req.path);
   if (match.handler) {
     req.params = std::move(match.params);

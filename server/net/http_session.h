@@ -20,6 +20,8 @@ class HttpSession : public Connection, public std::enable_shared_from_this<HttpS
  private:
   void DoRead();
   void OnRead(beast::error_code ec, size_t bytes);
+  // A route, else a static file, else 404.
+  void Serve(HttpRequest request, unsigned version, bool keep_alive);
   void Upgrade(BeastRequest request);
   void Respond(const HttpRequest& request, HttpResponse response, unsigned version,
                bool keep_alive);
