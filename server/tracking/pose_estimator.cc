@@ -12,17 +12,6 @@
 namespace station::server {
 namespace {
 
-std::vector<core::ViewObservation> Observations(const std::vector<core::Camera>& cameras,
-                                                const std::vector<size_t>& camera_of_view,
-                                                const std::vector<Eigen::Vector2d>& px) {
-  std::vector<core::ViewObservation> obs;
-  obs.reserve(px.size());
-  for (size_t i = 0; i < px.size(); ++i) {
-    obs.push_back({cameras[camera_of_view[i]].ideal_projection(), px[i]});
-  }
-  return obs;
-}
-
 // Gauss-Newton on the reprojection error of every marker view, from the
 // Umeyama pose: the maximum-likelihood pose for Gaussian pixel noise, which
 // the 3-D fit is not when triangulation errors are anisotropic (two cameras:
@@ -111,55 +100,93 @@ PoseEstimator::PoseEstimator(std::vector<core::Camera> cameras, core::ToolDefini
       tool_(std::move(tool)),
       options_(options),
       tip_filter_(options.tip_filter),
-      rotation_filter_(options.rotation_filter) {
-  const auto status = options_.Validate();
-  STATION_CHECK(status.ok(), status.ok() ? std::string() : status.error().message);
+      rotation_filter_(options.rotation_filter) {}
+
+PoseEstimator::Tracks PoseEstimator::CollectViews(const FrameSet& set) const {
+  Tracks tracks;
+  for (const auto& f : set.frames) {
+    STATION_CHECK(f.camera_index < cameras_.size(), "pose estimator: camera index out of range");
+    const core::Camera& camera = cameras_[f.camera_index];
+    for (const auto& m : f.frame.markers) {
+      if (!tool_.markers_in_tool.count(m.id)) continue;
+      auto ideal = camera.Undistort(Eigen::Vector2d(m.u, m.v));
+      if (!ideal.ok()) continue;  // a centroid the lens model cannot invert
+      tracks[m.id].views.push_back({f.camera_index, *ideal});
+    }
+  }
+  return tracks;
 }
 
-std::optional<PoseEstimator::Marker> PoseEstimator::TriangulateMarker(std::vector<View> views,
-                                                                      int* rejected_views) const {
-  std::vector<size_t> cams;
-  std::vector<Eigen::Vector2d> px;
-  for (const auto& v : views) {
-    cams.push_back(v.camera_index);
-    px.push_back(v.ideal_px);
-  }
-  auto point = core::Triangulate(Observations(cameras_, cams, px), options_.triangulation);
+std::optional<core::Triangulated> PoseEstimator::TriangulateViews(
+    const std::vector<View>& views) const {
+  std::vector<core::ViewObservation> obs;
+  obs.reserve(views.size());
+  for (const auto& v : views)
+    obs.push_back({cameras_[v.camera_index].ideal_projection(), v.ideal_px});
+  return core::Triangulate(obs, options_.triangulation);
+}
+
+void PoseEstimator::TriangulateTrack(MarkerTrack& track, int* rejected_views) const {
+  std::vector<View> kept = track.views;
+  auto point = TriangulateViews(kept);
   // Outlier views: only when some residual is suspicious (the common case costs
   // one triangulation). The test uses the point triangulated without the
   // suspect, since a bad view drags the joint solution and inflates the
   // residuals of the good ones (a median of those would hide it).
-  while (point && cams.size() >= 3 &&
+  while (point && kept.size() >= 3 &&
          *std::max_element(point->residuals_px.begin(), point->residuals_px.end()) >
              options_.outlier_min_px) {
     std::optional<core::Triangulated> best_rest;
     size_t best_i = 0;
-    for (size_t i = 0; i < cams.size(); ++i) {
-      std::vector<size_t> c = cams;
-      std::vector<Eigen::Vector2d> p = px;
-      c.erase(c.begin() + static_cast<std::ptrdiff_t>(i));
-      p.erase(p.begin() + static_cast<std::ptrdiff_t>(i));
-      auto rest = core::Triangulate(Observations(cameras_, c, p), options_.triangulation);
+    for (size_t i = 0; i < kept.size(); ++i) {
+      std::vector<View> others = kept;
+      others.erase(others.begin() + static_cast<std::ptrdiff_t>(i));
+      auto rest = TriangulateViews(others);
       if (rest && (!best_rest || rest->rms_px < best_rest->rms_px)) {
         best_rest = rest;
         best_i = i;
       }
     }
     if (!best_rest) break;
-    const auto suspect_px = core::ProjectWithMatrix(cameras_[cams[best_i]].ideal_projection(),
-                                                    best_rest->point_in_world);
-    const double suspect_error =
-        suspect_px ? (*suspect_px - px[best_i]).norm() : std::numeric_limits<double>::infinity();
+    const View& suspect = kept[best_i];
+    const auto suspect_px = core::ProjectWithMatrix(
+        cameras_[suspect.camera_index].ideal_projection(), best_rest->point_in_world);
+    const double suspect_error = suspect_px ? (*suspect_px - suspect.ideal_px).norm()
+                                            : std::numeric_limits<double>::infinity();
     const double threshold = std::max(options_.outlier_factor * Median(best_rest->residuals_px),
                                       options_.outlier_min_px);
     if (suspect_error <= threshold) break;
-    cams.erase(cams.begin() + static_cast<std::ptrdiff_t>(best_i));
-    px.erase(px.begin() + static_cast<std::ptrdiff_t>(best_i));
+    kept.erase(kept.begin() + static_cast<std::ptrdiff_t>(best_i));
     point = best_rest;
     if (rejected_views) ++*rejected_views;
   }
-  if (!point || point->rms_px > options_.max_marker_rms_px) return std::nullopt;
-  return Marker{*point, cams};
+  if (!point || point->rms_px > options_.max_marker_rms_px) return;
+  track.point = std::move(point);
+  track.kept = std::move(kept);
+}
+
+core::RigidTransform PoseEstimator::Refine(const Tracks& tracks, const std::vector<int>& markers,
+                                           const core::RigidTransform& world_from_tool) const {
+  // The views kept by triangulation (outlier views stay out) of the markers
+  // the fit kept.
+  std::vector<RefineView> views;
+  for (int id : markers) {
+    for (const View& v : tracks.at(id).kept) {
+      views.push_back(
+          {&cameras_[v.camera_index].ideal_projection(), tool_.markers_in_tool.at(id), v.ideal_px});
+    }
+  }
+  return RefinePose(views, world_from_tool);
+}
+
+void PoseEstimator::Filter(int64_t t_us, Eigen::Vector3d& tip, Eigen::Quaterniond& rotation) {
+  if (last_visible_t_us_ && t_us - *last_visible_t_us_ > options_.filter_reset_us) {
+    tip_filter_.Reset();
+    rotation_filter_.Reset();
+  }
+  const double t_s = static_cast<double>(t_us) * 1e-6;
+  tip = tip_filter_.Filter(tip, t_s);
+  rotation = rotation_filter_.Filter(rotation, t_s);
 }
 
 core::PoseMessage PoseEstimator::Estimate(const FrameSet& set, EstimateDetails* details) {
@@ -170,26 +197,12 @@ core::PoseMessage PoseEstimator::Estimate(const FrameSet& set, EstimateDetails* 
   pose.t_us = set.t_us;
   pose.tool = tool_.name;
 
-  // Views of each tool marker, in ideal pixels.
-  std::map<int, std::vector<View>> views_by_marker;
-  for (const auto& f : set.frames) {
-    STATION_CHECK(f.camera_index < cameras_.size(), "pose estimator: camera index out of range");
-    const core::Camera& camera = cameras_[f.camera_index];
-    for (const auto& m : f.frame.markers) {
-      if (!tool_.markers_in_tool.count(m.id)) continue;
-      auto ideal = camera.Undistort(Eigen::Vector2d(m.u, m.v));
-      if (!ideal.ok()) continue;  // a centroid the lens model cannot invert
-      views_by_marker[m.id].push_back({f.camera_index, *ideal});
-    }
-  }
-  std::map<int, Eigen::Vector3d> markers_in_world;
-  std::map<int, std::vector<size_t>> cameras_of_marker;
-  for (auto& [id, views] : views_by_marker) {
-    if (views.size() < 2) continue;
-    auto marker = TriangulateMarker(views, &d.views_rejected);
-    if (!marker) continue;
-    markers_in_world[id] = marker->point.point_in_world;
-    cameras_of_marker[id] = marker->cameras;
+  Tracks tracks = CollectViews(set);
+  std::map<int, Eigen::Vector3d> markers_in_world;  // the fit's input
+  for (auto& [id, track] : tracks) {
+    if (track.views.size() < 2) continue;
+    TriangulateTrack(track, &d.views_rejected);
+    if (track.point) markers_in_world[id] = track.point->point_in_world;
   }
   d.markers_triangulated = static_cast<int>(markers_in_world.size());
 
@@ -202,38 +215,19 @@ core::PoseMessage PoseEstimator::Estimate(const FrameSet& set, EstimateDetails* 
   pose.rms_mm = fit->rms_mm;
   std::set<size_t> used_cameras;
   for (int id : fit->markers_used) {
+    const MarkerTrack& track = tracks.at(id);
     pose.marker_ids.push_back(id);
-    pose.markers.push_back(markers_in_world.at(id));
-    for (size_t c : cameras_of_marker.at(id)) used_cameras.insert(c);
+    pose.markers.push_back(track.point->point_in_world);
+    for (const View& v : track.kept) used_cameras.insert(v.camera_index);
   }
   for (size_t c : used_cameras) pose.cameras.push_back(cameras_[c].name());
 
-  // The views kept by triangulation (outlier views stay out) of the markers
-  // the fit kept.
-  std::vector<RefineView> refine_views;
-  for (int id : fit->markers_used) {
-    for (size_t c : cameras_of_marker.at(id)) {
-      for (const auto& v : views_by_marker.at(id)) {
-        if (v.camera_index == c) {
-          refine_views.push_back(
-              {&cameras_[c].ideal_projection(), tool_.markers_in_tool.at(id), v.ideal_px});
-        }
-      }
-    }
-  }
-  const core::RigidTransform world_from_tool = RefinePose(refine_views, fit->world_from_tool);
+  const core::RigidTransform world_from_tool =
+      Refine(tracks, fit->markers_used, fit->world_from_tool);
   Eigen::Vector3d tip = world_from_tool * tool_.tip_in_tool;
   Eigen::Quaterniond rotation = world_from_tool.Quaternion();
   d.raw_tip = tip;
-  if (options_.filter) {
-    if (last_visible_t_us_ && set.t_us - *last_visible_t_us_ > options_.filter_reset_us) {
-      tip_filter_.Reset();
-      rotation_filter_.Reset();
-    }
-    const double t_s = static_cast<double>(set.t_us) * 1e-6;
-    tip = tip_filter_.Filter(tip, t_s);
-    rotation = rotation_filter_.Filter(rotation, t_s);
-  }
+  if (options_.filter) Filter(set.t_us, tip, rotation);
   last_visible_t_us_ = set.t_us;
   pose.tip = tip;
   pose.rotation = rotation;

@@ -3,7 +3,9 @@
 // on the reprojection error and the One-Euro jitter filter.
 #pragma once
 
+#include <Eigen/Geometry>
 #include <cstdint>
+#include <map>
 #include <optional>
 #include <vector>
 
@@ -49,7 +51,8 @@ struct EstimateDetails {
 // Not thread-safe (the filter has state): one per tool, on the pipeline thread.
 class PoseEstimator {
  public:
-  // `cameras` indexed as TimedFrame::camera_index. Precondition: options valid.
+  // `cameras` indexed as TimedFrame::camera_index. Precondition:
+  // options.Validate() ok (checked where the options enter).
   PoseEstimator(std::vector<core::Camera> cameras, core::ToolDefinition tool,
                 PoseEstimatorOptions options = {});
 
@@ -66,11 +69,25 @@ class PoseEstimator {
     size_t camera_index;
     Eigen::Vector2d ideal_px;
   };
-  struct Marker {
-    core::Triangulated point;
-    std::vector<size_t> cameras;
+  // One tool marker in a frame set: its views, the point triangulated from
+  // the views kept (outlier views left out); no point: the marker is unusable.
+  struct MarkerTrack {
+    std::vector<View> views;  // every undistorted view, at most one per camera
+    std::optional<core::Triangulated> point;
+    std::vector<View> kept;  // the views behind `point`
   };
-  std::optional<Marker> TriangulateMarker(std::vector<View> views, int* rejected_views) const;
+  using Tracks = std::map<int, MarkerTrack>;  // by marker id
+
+  // The undistorted views of each tool marker in the set.
+  Tracks CollectViews(const FrameSet& set) const;
+  // Triangulates `track` from its views, rejecting outlier views.
+  void TriangulateTrack(MarkerTrack& track, int* rejected_views) const;
+  std::optional<core::Triangulated> TriangulateViews(const std::vector<View>& views) const;
+  // The pose refined on the reprojection error of the kept views of `markers`.
+  core::RigidTransform Refine(const Tracks& tracks, const std::vector<int>& markers,
+                              const core::RigidTransform& world_from_tool) const;
+  // The One-Euro filter over the tip and rotation (options_.filter).
+  void Filter(int64_t t_us, Eigen::Vector3d& tip, Eigen::Quaterniond& rotation);
 
   std::vector<core::Camera> cameras_;
   core::ToolDefinition tool_;

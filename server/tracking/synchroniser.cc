@@ -59,10 +59,7 @@ Synchroniser::Synchroniser(size_t num_cameras, SynchroniserOptions options)
       max_wait_us_(options.EffectiveMaxWaitUs()),
       last_receipt_us_(num_cameras, INT64_MIN),
       latest_t_us_(num_cameras, INT64_MIN),
-      rates_(num_cameras) {
-  const auto status = options.Validate();
-  STATION_CHECK(status.ok(), status.ok() ? std::string() : status.error().message);
-}
+      rates_(num_cameras) {}
 
 std::vector<FrameSet> Synchroniser::Add(TimedFrame frame, int64_t now_us) {
   STATION_CHECK(frame.camera_index < num_cameras_, "synchroniser: camera index out of range");

@@ -61,6 +61,7 @@ struct SynchroniserStats {
 // capture clock; the two are never mixed.
 class Synchroniser {
  public:
+  // Precondition: options.Validate() ok (checked where the options enter).
   Synchroniser(size_t num_cameras, SynchroniserOptions options);
 
   // Adds a frame and returns the sets it completes, oldest first.
