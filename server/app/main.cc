@@ -15,6 +15,7 @@
 #include <thread>
 #include <vector>
 
+#include "core/io/clock.h"
 #include "core/io/file_io.h"
 #include "ct/volume_io.h"
 #include "server/app/agent_token.h"
@@ -79,219 +80,281 @@ int Fail(const std::string& message) {
   return 1;
 }
 
-}  // namespace
+namespace core = station::core;
+namespace reg = station::registration;
+namespace server = station::server;
+namespace sessions = station::sessions;
 
-int main(int argc, char** argv) {
-  CLI::App app{
-      "station-server: synchronises the cameras' marker centroids, triangulates and fits the "
-      "tool, and serves live poses, REST and the web app on one port."};
+// The command line (spec section 5).
+struct CommandLine {
   std::string calibration_path, tool_path, ct_path, registration_path, fiducials_path, targets_path,
       replay_path, bind = "127.0.0.1";
   std::string data_dir = "./station-data", agent_token_flag, web_dir, log_level = "info";
   int port = 8080, io_threads = 2;
   bool replay_fast = false, raw = false;
   double fps = 30.0;
-  app.add_option("--calibration", calibration_path,
+  bool user_add = false;  // `station-server user add NAME`
+  std::string user_name;
+};
+
+// Everything main() builds, stage by stage; members in the order they are
+// made, so that they are destroyed in reverse (the server before what its
+// routes and hooks reference).
+struct ServerState {
+  CommandLine cli;
+  core::Calibration calibration;
+  nlohmann::json calibration_card;  // null: none beside the calibration
+  core::ToolDefinition tool = core::ThesisProbe();
+  reg::RegistrationState registration;  // in force; recorded with each session
+  std::optional<core::RigidTransform> ct_from_world;
+  fs::path saved_registration;
+  std::shared_ptr<server::CtViewProvider> views;  // the C-arm views; null: none
+  std::string ct_source_text;
+  reg::FiducialList fiducials;
+  reg::CtTargetList targets;
+  std::optional<std::vector<core::FrameMessage>> recording;
+  server::StationServerOptions options;
+  sigset_t signals;
+  std::function<void(std::string)> broadcast;  // set before the server starts
+  std::unique_ptr<reg::RegistrationService> registration_service;
+  std::unique_ptr<sessions::SessionsModule> sessions_module;
+  std::optional<server::StationServer> station_server;
+  std::atomic<bool> stop{false};
+  std::thread replay_thread;
+};
+
+void AddServerOptions(CLI::App& app, CommandLine& cli) {
+  app.add_option("--calibration", cli.calibration_path,
                  "calibration.json (default: the bundled demo rig)");
-  app.add_option("--tool", tool_path, "tool.json (default: the thesis probe)");
-  app.add_option("--ct", ct_path, "CT series folder or volume for the virtual fluoroscopy views");
-  app.add_option("--registration", registration_path, "registration.json (CT from world)");
-  app.add_option("--fiducials", fiducials_path,
+  app.add_option("--tool", cli.tool_path, "tool.json (default: the thesis probe)");
+  app.add_option("--ct", cli.ct_path,
+                 "CT series folder or volume for the virtual fluoroscopy views");
+  app.add_option("--registration", cli.registration_path, "registration.json (CT from world)");
+  app.add_option("--fiducials", cli.fiducials_path,
                  "the CT's fiducial beads (frame.json format, CT patient mm) for the "
                  "registration wizard (default: fiducials.json beside the CT)");
-  app.add_option("--targets", targets_path,
+  app.add_option("--targets", cli.targets_path,
                  "the CT's anatomical targets ({\"targets\":[{\"name\",\"ct\":[x,y,z]}]}, CT "
                  "patient mm): each session reports the tip's closest approach (default: "
                  "targets.json beside the CT)");
-  app.add_option("--port", port, "TCP port (0: any free port)")
+  app.add_option("--port", cli.port, "TCP port (0: any free port)")
       ->capture_default_str()
       ->check(CLI::Range(0, 65535));
-  app.add_option("--bind", bind, "address to listen on")->capture_default_str();
-  app.add_option("--data", data_dir, "folder for the database and state")->capture_default_str();
+  app.add_option("--bind", cli.bind, "address to listen on")->capture_default_str();
+  app.add_option("--data", cli.data_dir, "folder for the database and state")
+      ->capture_default_str();
   app.add_option(
-      "--agent-token", agent_token_flag,
+      "--agent-token", cli.agent_token_flag,
       "token agents must present (default: env STATION_AGENT_TOKEN, else generated and kept "
       "in the data folder)");
-  app.add_option("--replay", replay_path,
+  app.add_option("--replay", cli.replay_path,
                  "feed a recording (*.jsonl of frame messages) through the pipeline");
-  app.add_flag("--replay-fast", replay_fast,
+  app.add_flag("--replay-fast", cli.replay_fast,
                "replay as fast as possible instead of at the recorded pace");
-  app.add_option("--web", web_dir, "folder of the web app (default: the bundled web/)");
-  app.add_option("--fps", fps,
+  app.add_option("--web", cli.web_dir, "folder of the web app (default: the bundled web/)");
+  app.add_option("--fps", cli.fps,
                  "nominal camera frame rate, for the synchronisation window until the "
                  "cameras' own rates are known")
       ->capture_default_str()
       ->check(CLI::Range(1.0, 1000.0));
-  app.add_flag("--raw", raw, "no jitter filter: publish the unfiltered poses");
-  app.add_option("--io-threads", io_threads, "I/O threads")
+  app.add_flag("--raw", cli.raw, "no jitter filter: publish the unfiltered poses");
+  app.add_option("--io-threads", cli.io_threads, "I/O threads")
       ->capture_default_str()
       ->check(CLI::Range(1, 64));
-  app.add_option("--log-level", log_level, "trace, debug, info, warn, error")
+  app.add_option("--log-level", cli.log_level, "trace, debug, info, warn, error")
       ->capture_default_str();
+}
+
+// Parses the command line into `cli`; an exit status when main is done
+// (help, a parse error).
+std::optional<int> ParseCommandLine(int argc, char** argv, CommandLine& cli) {
+  CLI::App app{
+      "station-server: synchronises the cameras' marker centroids, triangulates and fits the "
+      "tool, and serves live poses, REST and the web app on one port."};
+  AddServerOptions(app, cli);
   // `station-server user add NAME [--data DIR]`, password on stdin (spec section 5).
-  std::string user_name;
   CLI::App* user = app.add_subcommand("user", "manage instructor accounts");
   user->require_subcommand(1);
   CLI::App* user_add = user->add_subcommand(
       "add", "create an instructor; the password is read from stdin (one line)");
-  user_add->add_option("NAME", user_name, "instructor name")->required();
-  user_add->add_option("--data", data_dir, "folder for the database and state")
+  user_add->add_option("NAME", cli.user_name, "instructor name")->required();
+  user_add->add_option("--data", cli.data_dir, "folder for the database and state")
       ->capture_default_str();
   CLI11_PARSE(app, argc, argv);
-  if (*user_add) {
-    station::sessions::ScopedNoEcho no_echo;
-    if (no_echo.active()) std::cerr << "password for " << user_name << ": " << std::flush;
-    const int rc =
-        station::sessions::RunUserAdd(user_name, data_dir, std::cin, std::cout, std::cerr);
-    if (no_echo.active()) std::cerr << "\n";
-    return rc;
-  }
+  cli.user_add = static_cast<bool>(*user_add);
+  return std::nullopt;
+}
 
-  spdlog::set_level(spdlog::level::from_str(log_level));
-  if (replay_fast && replay_path.empty()) return Fail("--replay-fast needs --replay FILE");
+int RunUserAddCommand(const CommandLine& cli) {
+  sessions::ScopedNoEcho no_echo;
+  if (no_echo.active()) std::cerr << "password for " << cli.user_name << ": " << std::flush;
+  const int rc = sessions::RunUserAdd(cli.user_name, cli.data_dir, std::cin, std::cout, std::cerr);
+  if (no_echo.active()) std::cerr << "\n";
+  return rc;
+}
 
-  // Calibration and tool: files when given, the bundled demo otherwise.
-  station::core::Calibration calibration;
-  nlohmann::json calibration_card;  // null: none beside the calibration
-  if (!calibration_path.empty()) {
-    auto c = station::core::LoadCalibration(calibration_path);
-    if (!c.ok()) return Fail(c.error().message);
-    calibration = std::move(c).value();
-    auto card = station::server::LoadCardBeside(calibration_path);
-    if (!card.ok()) return Fail(card.error().message);
-    calibration_card = std::move(card).value();
-    if (!calibration_card.is_null()) {
-      spdlog::info("calibration card: {} ({})",
-                   station::server::CardPathFor(calibration_path).string(),
-                   calibration_card.value("pass", false) ? "pass" : "FAIL: check the calibration");
+// Calibration and tool: files when given, the bundled demo otherwise.
+core::Status LoadCalibrationAndTool(ServerState& s) {
+  const CommandLine& cli = s.cli;
+  if (!cli.calibration_path.empty()) {
+    auto c = core::LoadCalibration(cli.calibration_path);
+    if (!c.ok()) return c.error();
+    s.calibration = std::move(c).value();
+    auto card = server::LoadCardBeside(cli.calibration_path);
+    if (!card.ok()) return card.error();
+    s.calibration_card = std::move(card).value();
+    if (!s.calibration_card.is_null()) {
+      spdlog::info(
+          "calibration card: {} ({})", server::CardPathFor(cli.calibration_path).string(),
+          s.calibration_card.value("pass", false) ? "pass" : "FAIL: check the calibration");
     }
   } else if (fs::path demo = FindBundled("data/demo/calibration.json"); !demo.empty()) {
-    auto c = station::core::LoadCalibration(demo);
-    if (!c.ok()) return Fail(c.error().message);
-    calibration = std::move(c).value();
+    auto c = core::LoadCalibration(demo);
+    if (!c.ok()) return c.error();
+    s.calibration = std::move(c).value();
     spdlog::info("calibration: bundled demo {}", demo.string());
   } else {
-    auto c = station::core::ParseCalibration(station::server::DemoCalibrationJson(),
-                                             "built-in demo calibration");
-    if (!c.ok()) return Fail(c.error().message);
-    calibration = std::move(c).value();
+    auto c = core::ParseCalibration(server::DemoCalibrationJson(), "built-in demo calibration");
+    if (!c.ok()) return c.error();
+    s.calibration = std::move(c).value();
     spdlog::info("calibration: built-in demo rig (two cameras 'left', 'right')");
   }
-  if (calibration.cameras.empty()) return Fail("the calibration has no cameras");
-  station::core::ToolDefinition tool = station::core::ThesisProbe();
-  if (!tool_path.empty()) {
-    auto t = station::core::LoadTool(tool_path);
-    if (!t.ok()) return Fail(t.error().message);
-    tool = std::move(t).value();
+  if (s.calibration.cameras.empty()) return core::Fail("the calibration has no cameras");
+  if (!cli.tool_path.empty()) {
+    auto t = core::LoadTool(cli.tool_path);
+    if (!t.ok()) return t.error();
+    s.tool = std::move(t).value();
   } else if (fs::path demo = FindBundled("data/demo/tool.json"); !demo.empty()) {
-    auto t = station::core::LoadTool(demo);
-    if (!t.ok()) return Fail(t.error().message);
-    tool = std::move(t).value();
+    auto t = core::LoadTool(demo);
+    if (!t.ok()) return t.error();
+    s.tool = std::move(t).value();
   }
-  namespace reg = station::registration;
-  reg::RegistrationState registration;  // in force; recorded with each session
-  std::optional<station::core::RigidTransform> ct_from_world;
-  if (!registration_path.empty()) {
-    auto r = station::core::LoadRegistration(registration_path);
-    if (!r.ok()) return Fail(r.error().message);
-    spdlog::info("registration: {} (FRE {:.2f} mm)", registration_path, r->fre_mm);
-    registration = {*r, reg::RegistrationSource::kFile};
-    ct_from_world = r->ct_from_world;
+  return core::OkStatus();
+}
+
+core::Status LoadGivenRegistration(ServerState& s) {
+  if (!s.cli.registration_path.empty()) {
+    auto r = core::LoadRegistration(s.cli.registration_path);
+    if (!r.ok()) return r.error();
+    spdlog::info("registration: {} (FRE {:.2f} mm)", s.cli.registration_path, r->fre_mm);
+    s.registration = {*r, reg::RegistrationSource::kFile};
+    s.ct_from_world = r->ct_from_world;
   }
-  const fs::path saved_registration = fs::path(data_dir) / "solved-registration.json";
-  // The C-arm views: the given CT, else the bundled pelvis CT.
-  std::shared_ptr<station::server::CtViewProvider> views;
-  std::string ct_source_text;
-  {
-    fs::path ct_source = ct_path.empty() ? FindBundled(kBundledCt) : fs::path(ct_path);
-    if (ct_source.empty()) {
-      spdlog::warn("no CT given and the bundled CT ({}) is missing: no C-arm views", kBundledCt);
-    } else {
-      spdlog::info("CT: loading {}", ct_source.string());
-      auto volume = station::ct::LoadVolume(ct_source);
-      if (!volume.ok()) return Fail("--ct: " + volume.error().message);
-      std::error_code ec;
-      ct_source_text = fs::weakly_canonical(ct_source, ec).string();
-      const Eigen::Vector3d iso = station::server::DefaultIsocentre(*volume);
-      if (!ct_from_world) {
-        auto saved = reg::LoadSolvedRegistration(saved_registration.string(), ct_source_text);
-        if (!saved.ok()) return Fail(saved.error().message);
-        if (*saved) {
-          spdlog::info("registration: the last one solved for this CT, {} (FRE {:.2f} mm)",
-                       saved_registration.string(), (*saved)->fre_mm);
-          registration = {**saved, reg::RegistrationSource::kSolved};
-          ct_from_world = (*saved)->ct_from_world;
-        } else {
-          ct_from_world = station::server::DefaultCtFromWorld(calibration, iso);
-          registration.registration.ct_from_world = *ct_from_world;
-          spdlog::info(
-              "CT: no registration given; the workspace centre is placed on the isocentre");
-        }
-      }
-      station::server::CtViewOptions view_options;
-      view_options.isocentre_mm = iso;
-      auto provider = station::server::CtViewProvider::Create(std::move(volume).value(),
-                                                              *ct_from_world, view_options);
-      if (!provider.ok()) return Fail(provider.error().message);
-      views = std::move(provider).value();
-    }
+  s.saved_registration = fs::path(s.cli.data_dir) / "solved-registration.json";
+  return core::OkStatus();
+}
+
+// Without a registration file: the last one solved for this CT, else the
+// workspace centre on the isocentre.
+core::Status ChooseCtRegistration(ServerState& s, const Eigen::Vector3d& iso) {
+  if (s.ct_from_world) return core::OkStatus();
+  auto saved = reg::LoadSolvedRegistration(s.saved_registration.string(), s.ct_source_text);
+  if (!saved.ok()) return saved.error();
+  if (*saved) {
+    spdlog::info("registration: the last one solved for this CT, {} (FRE {:.2f} mm)",
+                 s.saved_registration.string(), (*saved)->fre_mm);
+    s.registration = {**saved, reg::RegistrationSource::kSolved};
+    s.ct_from_world = (*saved)->ct_from_world;
+  } else {
+    s.ct_from_world = server::DefaultCtFromWorld(s.calibration, iso);
+    s.registration.registration.ct_from_world = *s.ct_from_world;
+    spdlog::info("CT: no registration given; the workspace centre is placed on the isocentre");
   }
-  if (!fiducials_path.empty() && !views) return Fail("--fiducials needs a CT (--ct)");
-  auto fiducials = reg::FindFiducials(fiducials_path, ct_path);
-  if (!fiducials.ok()) return Fail("--fiducials: " + fiducials.error().message);
-  if (!fiducials->source.empty()) {
-    spdlog::info("registration: {} fiducials from {}", fiducials->fiducials.size(),
-                 fiducials->source);
-  } else if (views) {
+  return core::OkStatus();
+}
+
+// The C-arm views: the given CT, else the bundled pelvis CT.
+core::Status LoadCtViews(ServerState& s) {
+  fs::path ct_source = s.cli.ct_path.empty() ? FindBundled(kBundledCt) : fs::path(s.cli.ct_path);
+  if (ct_source.empty()) {
+    spdlog::warn("no CT given and the bundled CT ({}) is missing: no C-arm views", kBundledCt);
+    return core::OkStatus();
+  }
+  spdlog::info("CT: loading {}", ct_source.string());
+  auto volume = station::ct::LoadVolume(ct_source);
+  if (!volume.ok()) return core::Fail("--ct: " + volume.error().message);
+  std::error_code ec;
+  s.ct_source_text = fs::weakly_canonical(ct_source, ec).string();
+  const Eigen::Vector3d iso = server::DefaultIsocentre(*volume);
+  STATION_RETURN_IF_ERROR(ChooseCtRegistration(s, iso));
+  server::CtViewOptions view_options;
+  view_options.isocentre_mm = iso;
+  auto provider =
+      server::CtViewProvider::Create(std::move(volume).value(), *s.ct_from_world, view_options);
+  if (!provider.ok()) return provider.error();
+  s.views = std::move(provider).value();
+  return core::OkStatus();
+}
+
+// The CT's fiducials and targets, and the recording to replay.
+core::Status LoadCtListsAndRecording(ServerState& s) {
+  const CommandLine& cli = s.cli;
+  if (!cli.fiducials_path.empty() && !s.views) return core::Fail("--fiducials needs a CT (--ct)");
+  auto fiducials = reg::FindFiducials(cli.fiducials_path, cli.ct_path);
+  if (!fiducials.ok()) return core::Fail("--fiducials: " + fiducials.error().message);
+  s.fiducials = std::move(fiducials).value();
+  if (!s.fiducials.source.empty()) {
+    spdlog::info("registration: {} fiducials from {}", s.fiducials.fiducials.size(),
+                 s.fiducials.source);
+  } else if (s.views) {
     spdlog::info("registration: this CT has no fiducial list (--fiducials): no live registration");
   }
-  if (!targets_path.empty() && !views) return Fail("--targets needs a CT (--ct)");
-  auto targets = reg::FindTargets(targets_path, ct_path);
-  if (!targets.ok()) return Fail("--targets: " + targets.error().message);
-  if (!targets->source.empty()) {
-    spdlog::info("sessions: {} CT targets from {}", targets->targets.size(), targets->source);
+  if (!cli.targets_path.empty() && !s.views) return core::Fail("--targets needs a CT (--ct)");
+  auto targets = reg::FindTargets(cli.targets_path, cli.ct_path);
+  if (!targets.ok()) return core::Fail("--targets: " + targets.error().message);
+  s.targets = std::move(targets).value();
+  if (!s.targets.source.empty()) {
+    spdlog::info("sessions: {} CT targets from {}", s.targets.targets.size(), s.targets.source);
   }
-  std::optional<std::vector<station::core::FrameMessage>> recording;
-  if (!replay_path.empty()) {
-    auto r = station::server::LoadRecording(replay_path);
-    if (!r.ok()) return Fail(r.error().message);
-    recording = std::move(r).value();
+  if (!cli.replay_path.empty()) {
+    auto r = server::LoadRecording(cli.replay_path);
+    if (!r.ok()) return r.error();
+    s.recording = std::move(r).value();
   }
+  return core::OkStatus();
+}
 
-  auto token = station::server::ResolveAgentToken(agent_token_flag,
-                                                  std::getenv("STATION_AGENT_TOKEN"), data_dir);
-  if (!token.ok()) return Fail(token.error().message);
+// The agent token (flag, environment, or the data folder) and the server's
+// options, validated here, once.
+core::Status ResolveServerOptions(ServerState& s) {
+  const CommandLine& cli = s.cli;
+  auto token = server::ResolveAgentToken(cli.agent_token_flag, std::getenv("STATION_AGENT_TOKEN"),
+                                         cli.data_dir);
+  if (!token.ok()) return token.error();
   if (token->generated) {
     spdlog::info("agent token: generated and saved in {}", token->source);
   } else {
     spdlog::info("agent token: from {}", token->source);
   }
-
-  station::server::StationServerOptions options;
-  options.bind_address = bind;
-  options.port = static_cast<uint16_t>(port);
-  options.io_threads = io_threads;
+  server::StationServerOptions& options = s.options;
+  options.bind_address = cli.bind;
+  options.port = static_cast<uint16_t>(cli.port);
+  options.io_threads = cli.io_threads;
   options.agent_token = token->token;
-  options.web_root = web_dir.empty() ? FindBundled("web") : fs::path(web_dir);
+  options.web_root = cli.web_dir.empty() ? FindBundled("web") : fs::path(cli.web_dir);
   if (options.web_root.empty()) spdlog::warn("web app folder not found; only the API is served");
-  options.tracking.sync.fps = fps;
-  options.calibration_card = calibration_card;
-  options.tracking.estimator.filter = !raw;
-  if (auto status = options.Validate(); !status.ok()) return Fail(status.error().message);
+  options.tracking.sync.fps = cli.fps;
+  options.calibration_card = s.calibration_card;
+  options.tracking.estimator.filter = !cli.raw;
+  return options.Validate();
+}
 
-  // Signals are taken by this thread only (sigwait), never by a worker.
-  sigset_t signals;
-  sigemptyset(&signals);
-  sigaddset(&signals, SIGINT);
-  sigaddset(&signals, SIGTERM);
-  pthread_sigmask(SIG_BLOCK, &signals, nullptr);
+// Signals are taken by the main thread only (sigwait), never by a worker.
+void BlockSignals(ServerState& s) {
+  sigemptyset(&s.signals);
+  sigaddset(&s.signals, SIGINT);
+  sigaddset(&s.signals, SIGTERM);
+  pthread_sigmask(SIG_BLOCK, &s.signals, nullptr);
+}
 
-  // A solved registration moves the views, is kept for the next start, and
-  // tells the browsers to reload the views' P.
-  std::function<void(std::string)> broadcast;  // set before the server starts
-  reg::RegistrationService registration_service(
-      std::move(fiducials->fiducials), registration,
-      [&views, &broadcast, saved_registration, ct_source_text](const reg::RegistrationState& s) {
+// A solved registration moves the views, is kept for the next start, and
+// tells the browsers to reload the views' P.
+void MakeRegistrationService(ServerState& state) {
+  state.registration_service = std::make_unique<reg::RegistrationService>(
+      std::move(state.fiducials.fiducials), state.registration,
+      [&views = state.views, &broadcast = state.broadcast,
+       saved_registration = state.saved_registration,
+       ct_source_text = state.ct_source_text](const reg::RegistrationState& s) {
         if (views) views->SetCtFromWorld(s.registration.ct_from_world);
         spdlog::info("registration: solved, FRE {:.2f} mm over {} fiducials", s.registration.fre_mm,
                      s.registration.points.size());
@@ -307,52 +370,95 @@ int main(int argc, char** argv) {
                         .dump());
         }
       });
+}
 
-  // Sessions: each records the calibration and registration in force.
-  auto sessions = station::sessions::SessionsModule::Open(
-      data_dir, [calibration_json = SessionCalibrationJson(calibration, calibration_card),
-                 &registration_service, ct_targets = targets->targets] {
+// Sessions: each records the calibration and registration in force.
+core::Status OpenSessions(ServerState& s) {
+  auto opened = sessions::SessionsModule::Open(
+      s.cli.data_dir,
+      [calibration_json = SessionCalibrationJson(s.calibration, s.calibration_card),
+       &registration_service = *s.registration_service, ct_targets = s.targets.targets] {
         // The CT's targets in the world through the registration in force.
         const reg::RegistrationState state = registration_service.current();
-        const station::core::RigidTransform world_from_ct =
-            state.registration.ct_from_world.Inverse();
-        std::vector<station::sessions::Target> world_targets;
+        const core::RigidTransform world_from_ct = state.registration.ct_from_world.Inverse();
+        std::vector<sessions::Target> world_targets;
         for (const auto& t : ct_targets) world_targets.push_back({t.name, world_from_ct * t.ct});
-        return station::sessions::SessionSetup{calibration_json, reg::RegistrationJson(state),
-                                               std::move(world_targets)};
+        return sessions::SessionSetup{calibration_json, reg::RegistrationJson(state),
+                                      std::move(world_targets)};
       });
-  if (!sessions.ok()) return Fail(sessions.error().message);
+  if (!opened.ok()) return opened.error();
+  s.sessions_module = std::move(opened).value();
+  return core::OkStatus();
+}
 
-  station::server::StationServer server(std::move(calibration), std::move(tool), options);
-  (*sessions)->Attach(server);
-  reg::AddRegistrationRoutes(server.router(), (*sessions)->accounts(), registration_service);
-  server.AddPoseObserver([&registration_service](const station::core::PoseMessage& pose) {
-    registration_service.OnPose(pose, station::server::SteadyNowUs());
+// The server with the sessions, registration and views hooked up, started.
+core::Status StartServer(ServerState& s) {
+  server::StationServer& srv =
+      s.station_server.emplace(std::move(s.calibration), std::move(s.tool), s.options);
+  s.sessions_module->Attach(srv);
+  reg::AddRegistrationRoutes(srv.router(), s.sessions_module->accounts(), *s.registration_service);
+  srv.AddPoseObserver(
+      [&registration_service = *s.registration_service](const core::PoseMessage& pose) {
+        registration_service.OnPose(pose, core::SteadyNowUs());
+      });
+  s.broadcast = [&srv](std::string event) { srv.BroadcastEvent(std::move(event)); };
+  if (s.views) {
+    srv.SetViewProvider(s.views);
+    s.views->StartPresetRendering();  // its own thread, off the I/O threads
+  }
+  return srv.Start();
+}
+
+void StartReplay(ServerState& s) {
+  if (!s.recording) return;
+  s.replay_thread = std::thread([&s] {
+    spdlog::info("replay: {} frames from {}{}", s.recording->size(), s.cli.replay_path,
+                 s.cli.replay_fast ? " (fast)" : "");
+    const auto summary = server::Replay(*s.recording, *s.station_server, s.cli.replay_fast, s.stop);
+    spdlog::info("replay: finished, {} frames fed, {} rejected", summary.frames, summary.rejected);
   });
-  broadcast = [&server](std::string event) { server.BroadcastEvent(std::move(event)); };
-  if (views) {
-    server.SetViewProvider(views);
-    views->StartPresetRendering();  // its own thread, off the I/O threads
-  }
-  if (auto status = server.Start(); !status.ok()) return Fail(status.error().message);
+}
 
-  std::atomic<bool> stop{false};
-  std::thread replay_thread;
-  if (recording) {
-    replay_thread = std::thread([&] {
-      spdlog::info("replay: {} frames from {}{}", recording->size(), replay_path,
-                   replay_fast ? " (fast)" : "");
-      const auto summary = station::server::Replay(*recording, server, replay_fast, stop);
-      spdlog::info("replay: finished, {} frames fed, {} rejected", summary.frames,
-                   summary.rejected);
-    });
-  }
+void WaitForSignal(ServerState& s) {
   int signal_number = 0;
-  sigwait(&signals, &signal_number);
+  sigwait(&s.signals, &signal_number);
   spdlog::info("received {}", signal_number == SIGINT ? "SIGINT" : "SIGTERM");
-  stop = true;
-  if (replay_thread.joinable()) replay_thread.join();
-  (*sessions)->Detach();
-  server.Stop();
+}
+
+void Shutdown(ServerState& s) {
+  s.stop = true;
+  if (s.replay_thread.joinable()) s.replay_thread.join();
+  s.sessions_module->Detach();
+  s.station_server->Stop();
+}
+
+// The stages after the command line; an error ends the start-up.
+core::Status Serve(ServerState& s) {
+  spdlog::set_level(spdlog::level::from_str(s.cli.log_level));
+  if (s.cli.replay_fast && s.cli.replay_path.empty()) {
+    return core::Fail("--replay-fast needs --replay FILE");
+  }
+  STATION_RETURN_IF_ERROR(LoadCalibrationAndTool(s));
+  STATION_RETURN_IF_ERROR(LoadGivenRegistration(s));
+  STATION_RETURN_IF_ERROR(LoadCtViews(s));
+  STATION_RETURN_IF_ERROR(LoadCtListsAndRecording(s));
+  STATION_RETURN_IF_ERROR(ResolveServerOptions(s));
+  BlockSignals(s);
+  MakeRegistrationService(s);
+  STATION_RETURN_IF_ERROR(OpenSessions(s));
+  STATION_RETURN_IF_ERROR(StartServer(s));
+  StartReplay(s);
+  WaitForSignal(s);
+  Shutdown(s);
+  return core::OkStatus();
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  ServerState state;
+  if (auto rc = ParseCommandLine(argc, argv, state.cli)) return *rc;
+  if (state.cli.user_add) return RunUserAddCommand(state.cli);
+  if (auto status = Serve(state); !status.ok()) return Fail(status.error().message);
   return 0;
 }
