@@ -7,6 +7,7 @@
 #include <chrono>
 #include <cmath>
 
+#include "core/io/clock.h"
 #include "ct/jpeg.h"
 
 namespace station::server {
@@ -104,9 +105,7 @@ void CtViewProvider::StartPresetRendering() {
       }
       spdlog::info("C-arm views: rendered {} ({}/{})", views_[i].label, i + 1, views_.size());
     }
-    const double ms =
-        std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
-    spdlog::info("C-arm views: {} presets ready in {:.0f} ms", views_.size(), ms);
+    spdlog::info("C-arm views: {} presets ready in {:.0f} ms", views_.size(), core::MsSince(start));
   });
 }
 
