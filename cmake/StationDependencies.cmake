@@ -13,14 +13,15 @@ find_package(fmt REQUIRED)
 # Boost 1.81 (libboost1.81-dev) for Beast; Debian's default 1.74 is too old.
 find_package(Boost 1.81 REQUIRED)
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs videoio calib3d)
+# libsodium: the agent's base64 as well as the server's hashing and tokens.
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(SODIUM REQUIRED IMPORTED_TARGET libsodium)
 
 if(NOT STATION_AGENT_ONLY)
   find_package(Ceres REQUIRED)
   find_package(GDCM REQUIRED)
   find_package(SQLite3 REQUIRED)
-  find_package(PkgConfig REQUIRED)
   pkg_check_modules(TURBOJPEG REQUIRED IMPORTED_TARGET libturbojpeg)
-  pkg_check_modules(SODIUM REQUIRED IMPORTED_TARGET libsodium)
   find_package(ZLIB REQUIRED)
 endif()
 

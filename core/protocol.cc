@@ -272,6 +272,11 @@ std::string Encode(const FrameMessage& m) {
 std::string Encode(const PongMessage& m) {
   return Json{{"type", "pong"}, {"server_us", m.server_us}, {"agent_us", m.agent_us}}.dump();
 }
+std::string Encode(const PreviewMessage& m) {
+  return Json{{"type", "preview"}, {"camera", m.camera}, {"seq", m.seq},
+              {"width", m.width},  {"height", m.height}, {"jpeg_base64", m.jpeg_base64}}
+      .dump();
+}
 std::string Encode(const PingMessage& m) {
   return Json{{"type", "ping"}, {"server_us", m.server_us}}.dump();
 }

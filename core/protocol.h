@@ -129,6 +129,8 @@ Status ValidateFrameForImage(const FrameMessage& frame, int width, int height);
 std::string Encode(const HelloMessage& m);
 std::string Encode(const FrameMessage& m);
 std::string Encode(const PongMessage& m);
+// jpeg_base64 is written as given (the agent encodes the JPEG).
+std::string Encode(const PreviewMessage& m);
 std::string Encode(const PingMessage& m);
 std::string Encode(const ConfigMessage& m);
 std::string Encode(const ErrorMessage& m);

@@ -102,6 +102,20 @@ TEST(ParseAgentMessage, PreviewExtension) {
               HasSubstr("jpeg_base64"));
 }
 
+TEST(EncodePreview, RoundTripsThroughTheDecoder) {
+  const PreviewMessage in{"left", 42, 480, 270, "/9j/4AAQSkZJRgABAQ=="};
+  const std::string text = Encode(in);
+  EXPECT_THAT(text, HasSubstr("\"type\":\"preview\""));
+  auto out = ParseAgentMessage(text);
+  ASSERT_TRUE(out.ok()) << out.error().message;
+  const auto& p = std::get<PreviewMessage>(*out);
+  EXPECT_EQ(p.camera, in.camera);
+  EXPECT_EQ(p.seq, in.seq);
+  EXPECT_EQ(p.width, in.width);
+  EXPECT_EQ(p.height, in.height);
+  EXPECT_EQ(p.jpeg_base64, in.jpeg_base64);
+}
+
 TEST(ValidateFrameForImage, RejectsPixelsOutsideTheImage) {
   FrameMessage f{"left", 1, 1, {{1, 100, 100, 10}, {2, 1919.4, 1079.4, 5}}};
   EXPECT_TRUE(ValidateFrameForImage(f, 1920, 1080).ok());

@@ -6,14 +6,10 @@
 #include <cstdint>
 #include <opencv2/core.hpp>
 #include <string>
-#include <string_view>
 
 #include "pi-agent/segmenter.h"
 
 namespace station::agent {
-
-// RFC 4648 base64 with padding.
-std::string Base64Encode(std::string_view bytes);
 
 struct PreviewOptions {
   int max_width = 480;  // downscaled to at most this width
@@ -23,8 +19,9 @@ struct PreviewOptions {
   size_t max_message_bytes = 60 * 1024;
 };
 
-// `{"type":"preview","camera":..,"seq":..,"width":..,"height":..,"jpeg_base64":..}`;
-// empty if even the lowest quality does not fit.
+// The `preview` message (core::PreviewMessage, encoded by core::Encode) of
+// the frame with its detections drawn; empty if even the lowest quality does
+// not fit.
 std::string EncodePreviewMessage(const std::string& camera, int64_t seq, const cv::Mat& bgr,
                                  const Segmentation& segmentation, const MarkerConfig& config,
                                  const PreviewOptions& options = {});
