@@ -9,6 +9,7 @@
 #include <opencv2/imgproc.hpp>
 #include <vector>
 
+#include "core/io/clock.h"
 #include "pi-agent/segmenter.h"
 #include "pi-agent/synthetic_scene.h"
 
@@ -142,9 +143,7 @@ Result Measure(const Scene& scene, int repeats, F&& method) {
       const auto c = method(frame);
       if (c.size() > 100) std::printf("?");  // keeps the call from being optimised away
     }
-    const auto t1 = std::chrono::steady_clock::now();
-    r.ms = std::min(r.ms, std::chrono::duration<double, std::milli>(t1 - t0).count() /
-                              static_cast<double>(scene.frames.size()));
+    r.ms = std::min(r.ms, station::core::MsSince(t0) / static_cast<double>(scene.frames.size()));
   }
   return r;
 }

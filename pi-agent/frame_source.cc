@@ -9,6 +9,7 @@
 #include <thread>
 #include <vector>
 
+#include "core/io/clock.h"
 #include "pi-agent/synthetic_source.h"
 
 namespace station::agent {
@@ -16,10 +17,10 @@ namespace {
 
 // Sleeps until frame `index` is due at `fps` after `start_us`.
 void Pace(int64_t index, double fps, int64_t* start_us) {
-  if (index == 0) *start_us = MonotonicMicros();
+  if (index == 0) *start_us = core::SteadyNowUs();
   if (fps <= 0) return;
   const int64_t due = *start_us + static_cast<int64_t>(static_cast<double>(index) * 1e6 / fps);
-  const int64_t wait = due - MonotonicMicros();
+  const int64_t wait = due - core::SteadyNowUs();
   if (wait > 0) std::this_thread::sleep_for(std::chrono::microseconds(wait));
 }
 
@@ -44,7 +45,7 @@ class VideoFrameSource : public FrameSource {
     }
     // V4L2 timestamps are not exposed uniformly by OpenCV; the instant
     // read() returns is within one frame of exposure end on every backend.
-    frame.capture_us = MonotonicMicros();
+    frame.capture_us = core::SteadyNowUs();
     if (frame.bgr.type() != CV_8UC3) return core::Fail(name_ + ": frames are not 8-bit BGR");
     frame.index = index_++;
     return std::optional<Frame>(std::move(frame));
@@ -88,7 +89,7 @@ class FolderFrameSource : public FrameSource {
                         std::to_string(frame.bgr.rows) + ", the folder's first image is " +
                         std::to_string(size_.width) + "x" + std::to_string(size_.height));
     }
-    frame.capture_us = MonotonicMicros();
+    frame.capture_us = core::SteadyNowUs();
     frame.index = index_++;
     return std::optional<Frame>(std::move(frame));
   }
@@ -139,12 +140,6 @@ core::Result<std::unique_ptr<FrameSource>> OpenDevice(const std::string& spec,
 }
 
 }  // namespace
-
-int64_t MonotonicMicros() {
-  return std::chrono::duration_cast<std::chrono::microseconds>(
-             std::chrono::steady_clock::now().time_since_epoch())
-      .count();
-}
 
 core::Result<std::unique_ptr<FrameSource>> OpenFrameSource(const std::string& spec,
                                                            const SourceOptions& options) {

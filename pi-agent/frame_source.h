@@ -15,11 +15,8 @@ namespace station::agent {
 struct Frame {
   cv::Mat bgr;             // CV_8UC3
   int64_t index = 0;       // 0, 1, 2, ... in capture order
-  int64_t capture_us = 0;  // capture instant on the agent's monotonic clock (MonotonicMicros)
+  int64_t capture_us = 0;  // capture instant on the agent's monotonic clock (core::SteadyNowUs)
 };
-
-// Microseconds of std::chrono::steady_clock: the agent's local clock.
-int64_t MonotonicMicros();
 
 // Not thread-safe: one thread reads frames.
 class FrameSource {

@@ -16,15 +16,7 @@ std::atomic<bool> g_stop{false};
 
 extern "C" void OnSignal(int) { g_stop.store(true); }
 
-}  // namespace
-
-int main(int argc, char** argv) {
-  // Logs go to stderr: stdout carries only the --stats line.
-  spdlog::set_default_logger(spdlog::stderr_color_mt("pi-agent"));
-  station::agent::AgentOptions o;
-  std::string log_level = "info";
-  CLI::App app{
-      "pi-agent: one-pass colour-marker segmentation and the centroid stream to station-server"};
+void AddOptions(CLI::App& app, station::agent::AgentOptions& o, std::string& log_level) {
   app.add_option("--server", o.server,
                  "server, ws://HOST:PORT (path /ws/agent); without it frames are only recorded");
   app.add_option("--camera", o.camera, "camera name in the calibration (sent in hello and frames)")
@@ -64,17 +56,35 @@ int main(int argc, char** argv) {
       ->check(CLI::Range(1, 100000));
   app.add_option("--log-level", log_level, "trace, debug, info, warn, error, off")
       ->capture_default_str();
+}
+
+// The token from the environment unless given; a warning when streaming
+// without one.
+void ResolveToken(station::agent::AgentOptions& o) {
+  if (o.token.empty()) {
+    if (const char* env = std::getenv("STATION_AGENT_TOKEN")) o.token = env;
+  }
+  if (!o.server.empty() && o.token.empty())
+    spdlog::warn("no agent token (--token or STATION_AGENT_TOKEN); the server will refuse");
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  // Logs go to stderr: stdout carries only the --stats line.
+  spdlog::set_default_logger(spdlog::stderr_color_mt("pi-agent"));
+  station::agent::AgentOptions o;
+  std::string log_level = "info";
+  CLI::App app{
+      "pi-agent: one-pass colour-marker segmentation and the centroid stream to station-server"};
+  AddOptions(app, o, log_level);
   try {
     app.parse(argc, argv);
   } catch (const CLI::ParseError& e) {
     return app.exit(e);
   }
   spdlog::set_level(spdlog::level::from_str(log_level));
-  if (o.token.empty()) {
-    if (const char* env = std::getenv("STATION_AGENT_TOKEN")) o.token = env;
-  }
-  if (!o.server.empty() && o.token.empty())
-    spdlog::warn("no agent token (--token or STATION_AGENT_TOKEN); the server will refuse");
+  ResolveToken(o);
 
   std::signal(SIGINT, OnSignal);
   std::signal(SIGTERM, OnSignal);

@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstring>
+#include <iterator>
 #include <numeric>
 #include <opencv2/core/hal/intrin.hpp>
 #include <opencv2/imgproc.hpp>
@@ -167,27 +168,50 @@ void MergeOverlapping(std::vector<cv::Rect>& rects) {
   }
 }
 
-// Shape and centroid of one full-resolution component.
-Blob Measure(const cv::Mat& bgr, const ColorLut& lut, const Component& c,
-             const std::vector<Run>& runs, const cv::Rect& fine_roi,
-             const SegmentOptions& options) {
-  const MarkerSpec& spec = lut.config().markers[c.label - 1];
-  Blob blob;
-  blob.id = spec.id;
-  blob.bbox = cv::Rect(c.x0, c.y0, c.x1 - c.x0 + 1, c.y1 - c.y0 + 1);
-  blob.pixel_count = c.n;
+// What measuring one full-resolution component works on: the blob's window
+// (the blob plus a margin, clipped to the image), its mask, the moments of
+// its pixels and, for the centroid, per-pixel chroma and edge classes.
+struct MeasureState {
+  MeasureState(const cv::Mat& image, const ColorLut& table, const Component& component)
+      : bgr(image), lut(table), c(component) {}
 
-  // Working window: the blob plus a margin, and its mask from the runs.
-  const int m = options.margin_px;
-  const cv::Rect win =
-      cv::Rect(c.x0 - m, c.y0 - m, blob.bbox.width + 2 * m, blob.bbox.height + 2 * m) &
-      cv::Rect(0, 0, bgr.cols, bgr.rows);
-  cv::Mat mask(win.size(), CV_8U, cv::Scalar(0));
+  const cv::Mat& bgr;
+  const ColorLut& lut;
+  const Component& c;
+  cv::Rect win;
+  cv::Mat mask;                      // 1 on the component's pixels, CV_8U over win
+  double n = 0;                      // pixels
+  double mx = 0, my = 0;             // mean pixel centre
+  double cxx = 0, cyy = 0, cxy = 0;  // covariance of the region
+  double l1 = 0, l2 = 0;             // its eigenvalues, l1 >= l2 > 0
+  double ixx = 0, iyy = 0, ixy = 0;  // its inverse
+  cv::Mat chroma;                    // max - min of BGR, CV_32F over win
+  cv::Mat cls;                       // 0 background, 1 edge band, 2 interior, CV_8U over win
+
+  bool InMask(int x, int y) const {
+    return x >= 0 && y >= 0 && x < win.width && y < win.height && mask.at<uint8_t>(y, x) != 0;
+  }
+  // Squared Mahalanobis distance of pixel (x, y) of the window from the mean.
+  double Mahalanobis2(int x, int y) const {
+    const double dx = win.x + x - mx, dy = win.y + y - my;
+    return dx * dx * ixx + 2.0 * dx * dy * ixy + dy * dy * iyy;
+  }
+};
+
+// Fills the window's mask from the runs and the region's mean and covariance.
+void MaskAndMoments(const std::vector<Run>& runs, const cv::Rect& fine_roi, int margin_px,
+                    MeasureState& s) {
+  const Component& c = s.c;
+  const int m = margin_px;
+  s.win = cv::Rect(c.x0 - m, c.y0 - m, c.x1 - c.x0 + 1 + 2 * m, c.y1 - c.y0 + 1 + 2 * m) &
+          cv::Rect(0, 0, s.bgr.cols, s.bgr.rows);
+  s.mask = cv::Mat(s.win.size(), CV_8U, cv::Scalar(0));
   double sx = 0, sy = 0, sxx = 0, syy = 0, sxy = 0;
   for (int r : c.runs) {
     const Run& run = runs[r];
     const int y = fine_roi.y + run.y, x0 = fine_roi.x + run.x0, x1 = fine_roi.x + run.x1;
-    std::memset(mask.ptr<uint8_t>(y - win.y) + (x0 - win.x), 1, static_cast<size_t>(x1 - x0 + 1));
+    std::memset(s.mask.ptr<uint8_t>(y - s.win.y) + (x0 - s.win.x), 1,
+                static_cast<size_t>(x1 - x0 + 1));
     // Closed-form sums over x0..x1 of 1, x, x^2 (moments from run-lengths).
     const double n = x1 - x0 + 1;
     const double s1 = n * (x0 + x1) / 2.0;
@@ -200,145 +224,172 @@ Blob Measure(const cv::Mat& bgr, const ColorLut& lut, const Component& c,
     sxy += s1 * y;
   }
   const double n = c.n;
-  const double mx = sx / n, my = sy / n;
+  s.n = n;
+  s.mx = sx / n;
+  s.my = sy / n;
   // Covariance of the region: pixel-centre sums plus 1/12 per axis, the
   // variance of a unit pixel square (midpoint rule), so a digital disc of
   // radius r gives r^2/4 as the continuous disc does.
-  const double cxx = sxx / n - mx * mx + 1.0 / 12.0;
-  const double cyy = syy / n - my * my + 1.0 / 12.0;
-  const double cxy = sxy / n - mx * my;
-  const double half_tr = (cxx + cyy) / 2.0;
-  const double disc = std::sqrt(std::max(0.0, (cxx - cyy) * (cxx - cyy) / 4.0 + cxy * cxy));
-  const double l1 = half_tr + disc, l2 = std::max(half_tr - disc, 1e-12);
-  blob.aspect = std::sqrt(l2 / l1);
+  s.cxx = sxx / n - s.mx * s.mx + 1.0 / 12.0;
+  s.cyy = syy / n - s.my * s.my + 1.0 / 12.0;
+  s.cxy = sxy / n - s.mx * s.my;
+  const double half_tr = (s.cxx + s.cyy) / 2.0;
+  const double disc =
+      std::sqrt(std::max(0.0, (s.cxx - s.cyy) * (s.cxx - s.cyy) / 4.0 + s.cxy * s.cxy));
+  s.l1 = half_tr + disc;
+  s.l2 = std::max(half_tr - disc, 1e-12);
+  const double det = s.cxx * s.cyy - s.cxy * s.cxy;
+  s.ixx = s.cyy / det;
+  s.iyy = s.cxx / det;
+  s.ixy = -s.cxy / det;
+}
 
-  // Circularity: a filled ellipse with semi-axes a, b has covariance
-  // eigenvalues a^2/4, b^2/4, so the ellipse with the blob's moments is
-  // d^T C^-1 d <= 4. Counting pixels in exactly one of blob and ellipse
-  // measures how far the blob is from an ellipse (a bite, a notch, a bar's
-  // corners), independently of size.
-  const double det = cxx * cyy - cxy * cxy;
-  const double ixx = cyy / det, iyy = cxx / det, ixy = -cxy / det;
+// Circularity: a filled ellipse with semi-axes a, b has covariance
+// eigenvalues a^2/4, b^2/4, so the ellipse with the blob's moments is
+// d^T C^-1 d <= 4. Counting pixels in exactly one of blob and ellipse
+// measures how far the blob is from an ellipse (a bite, a notch, a bar's
+// corners), independently of size.
+double Circularity(const MeasureState& s) {
   int mismatch = 0;
-  for (int y = 0; y < win.height; ++y) {
-    const uint8_t* mr = mask.ptr<uint8_t>(y);
-    const double dy = win.y + y - my;
-    for (int x = 0; x < win.width; ++x) {
-      const double dx = win.x + x - mx;
-      const bool in_ellipse = dx * dx * ixx + 2.0 * dx * dy * ixy + dy * dy * iyy <= 4.0;
+  for (int y = 0; y < s.win.height; ++y) {
+    const uint8_t* mr = s.mask.ptr<uint8_t>(y);
+    for (int x = 0; x < s.win.width; ++x) {
+      const bool in_ellipse = s.Mahalanobis2(x, y) <= 4.0;
       mismatch += (in_ellipse != (mr[x] != 0)) ? 1 : 0;
     }
   }
-  blob.circularity = std::max(0.0, 1.0 - mismatch / n);
+  return std::max(0.0, 1.0 - mismatch / s.n);
+}
 
-  // Edge deviation: boundary pixels of an ellipse all lie at Mahalanobis
-  // radius ~1 (half-pixel digitisation aside); a bite, notch or corner puts
-  // some well inside or outside. Measured in pixels along the equivalent
-  // radius 2 (l1 l2)^(1/4), because the centroid error a bite causes grows
-  // with its depth in pixels, whatever the marker's size.
+// Edge deviation: boundary pixels of an ellipse all lie at Mahalanobis
+// radius ~1 (half-pixel digitisation aside); a bite, notch or corner puts
+// some well inside or outside. Measured in pixels along the equivalent
+// radius 2 (l1 l2)^(1/4), because the centroid error a bite causes grows
+// with its depth in pixels, whatever the marker's size.
+double EdgeErrorPx(const MeasureState& s) {
+  const cv::Rect& win = s.win;
   double rho_sum = 0;
   std::vector<double> rho;
   for (int y = 0; y < win.height; ++y) {
-    const uint8_t* mr = mask.ptr<uint8_t>(y);
-    const uint8_t* up = y > 0 ? mask.ptr<uint8_t>(y - 1) : nullptr;
-    const uint8_t* down = y + 1 < win.height ? mask.ptr<uint8_t>(y + 1) : nullptr;
-    const double dy = win.y + y - my;
+    const uint8_t* mr = s.mask.ptr<uint8_t>(y);
+    const uint8_t* up = y > 0 ? s.mask.ptr<uint8_t>(y - 1) : nullptr;
+    const uint8_t* down = y + 1 < win.height ? s.mask.ptr<uint8_t>(y + 1) : nullptr;
     for (int x = 0; x < win.width; ++x) {
       if (mr[x] == 0) continue;
       const bool boundary = x == 0 || x + 1 == win.width || mr[x - 1] == 0 || mr[x + 1] == 0 ||
                             up == nullptr || down == nullptr || up[x] == 0 || down[x] == 0;
       if (!boundary) continue;
-      const double dx = win.x + x - mx;
-      rho.push_back(std::sqrt(dx * dx * ixx + 2.0 * dx * dy * ixy + dy * dy * iyy) / 2.0);
+      rho.push_back(std::sqrt(s.Mahalanobis2(x, y)) / 2.0);
       rho_sum += rho.back();
     }
   }
   const double rho_mean = rho.empty() ? 0.0 : rho_sum / static_cast<double>(rho.size());
-  const double radius_eq = 2.0 * std::pow(l1 * l2, 0.25);
+  const double radius_eq = 2.0 * std::pow(s.l1 * s.l2, 0.25);
   double max_dev = 0;
   for (double r : rho) max_dev = std::max(max_dev, std::abs(r - rho_mean));
-  blob.edge_error_px = max_dev * radius_eq;
+  return max_dev * radius_eq;
+}
 
-  // Sub-pixel centroid: the centre of the marker's silhouette is the
-  // coverage-weighted mean of pixel centres. Inside the blob a pixel is
-  // fully covered; at the edge, with a dark background, the pixel is a blend
-  // alpha * marker + (1 - alpha) * background, and chroma (max - min of BGR)
-  // is linear in alpha when the background is grey. Shading (which scales
-  // marker chroma) cancels by comparing with nearby interior pixels.
-  cv::Mat chroma(win.size(), CV_32F);
-  for (int y = 0; y < win.height; ++y) {
-    const uint8_t* p = bgr.ptr<uint8_t>(win.y + y) + 3 * win.x;
-    float* q = chroma.ptr<float>(y);
-    for (int x = 0; x < win.width; ++x, p += 3) {
+// Chroma (max - min of BGR) of every pixel of the window.
+void ComputeChroma(MeasureState& s) {
+  s.chroma = cv::Mat(s.win.size(), CV_32F);
+  for (int y = 0; y < s.win.height; ++y) {
+    const uint8_t* p = s.bgr.ptr<uint8_t>(s.win.y + y) + 3 * s.win.x;
+    float* q = s.chroma.ptr<float>(y);
+    for (int x = 0; x < s.win.width; ++x, p += 3) {
       q[x] = static_cast<float>(std::max({p[0], p[1], p[2]}) - std::min({p[0], p[1], p[2]}));
     }
   }
-  const auto in_mask = [&](int x, int y) {
-    return x >= 0 && y >= 0 && x < win.width && y < win.height && mask.at<uint8_t>(y, x) != 0;
-  };
-  // 0 background, 1 edge band, 2 interior.
-  cv::Mat cls(win.size(), CV_8U, cv::Scalar(0));
+}
+
+// Mean chroma of the blob's interior and of the window's background.
+struct ChromaLevels {
+  double q_bg = 0;       // background pixels (no marker's colour, not near the blob)
+  double q_fg_blob = 0;  // interior pixels, or the blob's largest chroma when it has none
+};
+
+// Classifies the window's pixels (background, edge band, interior) into
+// s.cls and measures the chroma levels the edge weights interpolate between.
+ChromaLevels ClassifyPixels(MeasureState& s) {
+  const cv::Rect& win = s.win;
+  s.cls = cv::Mat(win.size(), CV_8U, cv::Scalar(0));
   double interior_sum = 0, interior_n = 0, max_chroma = 0;
   for (int y = 0; y < win.height; ++y) {
     for (int x = 0; x < win.width; ++x) {
-      const bool inside = in_mask(x, y);
-      if (inside) max_chroma = std::max(max_chroma, static_cast<double>(chroma.at<float>(y, x)));
-      if (inside && in_mask(x - 1, y) && in_mask(x + 1, y) && in_mask(x, y - 1) &&
-          in_mask(x, y + 1)) {
-        cls.at<uint8_t>(y, x) = 2;
-        interior_sum += chroma.at<float>(y, x);
+      const bool inside = s.InMask(x, y);
+      if (inside) max_chroma = std::max(max_chroma, static_cast<double>(s.chroma.at<float>(y, x)));
+      if (inside && s.InMask(x - 1, y) && s.InMask(x + 1, y) && s.InMask(x, y - 1) &&
+          s.InMask(x, y + 1)) {
+        s.cls.at<uint8_t>(y, x) = 2;
+        interior_sum += s.chroma.at<float>(y, x);
         interior_n += 1;
         continue;
       }
       bool near = inside;
       for (int dy = -1; dy <= 1 && !near; ++dy) {
-        for (int dx = -1; dx <= 1 && !near; ++dx) near = in_mask(x + dx, y + dy);
+        for (int dx = -1; dx <= 1 && !near; ++dx) near = s.InMask(x + dx, y + dy);
       }
-      if (near) cls.at<uint8_t>(y, x) = 1;
+      if (near) s.cls.at<uint8_t>(y, x) = 1;
     }
   }
   double bg_sum = 0, bg_n = 0;
   for (int y = 0; y < win.height; ++y) {
-    const uint8_t* p = bgr.ptr<uint8_t>(win.y + y) + 3 * win.x;
+    const uint8_t* p = s.bgr.ptr<uint8_t>(win.y + y) + 3 * win.x;
     for (int x = 0; x < win.width; ++x, p += 3) {
-      if (cls.at<uint8_t>(y, x) == 0 && lut.Label(p[0], p[1], p[2]) == 0) {
-        bg_sum += chroma.at<float>(y, x);
+      if (s.cls.at<uint8_t>(y, x) == 0 && s.lut.Label(p[0], p[1], p[2]) == 0) {
+        bg_sum += s.chroma.at<float>(y, x);
         bg_n += 1;
       }
     }
   }
-  const double q_bg = bg_n > 0 ? bg_sum / bg_n : 0.0;
-  const double q_fg_blob = interior_n > 0 ? interior_sum / interior_n : max_chroma;
+  ChromaLevels levels;
+  levels.q_bg = bg_n > 0 ? bg_sum / bg_n : 0.0;
+  levels.q_fg_blob = interior_n > 0 ? interior_sum / interior_n : max_chroma;
+  return levels;
+}
+
+// Coverage of edge-band pixel (x, y): its chroma between the background's
+// and that of the interior pixels in its 3x3, else 5x5 neighbourhood.
+double EdgeCoverage(const MeasureState& s, const ChromaLevels& levels, int x, int y) {
+  double ref = 0, ref_n = 0;
+  for (int radius = 1; radius <= 2 && ref_n == 0; ++radius) {
+    for (int dy = -radius; dy <= radius; ++dy) {
+      for (int dx = -radius; dx <= radius; ++dx) {
+        const int xx = x + dx, yy = y + dy;
+        if (xx >= 0 && yy >= 0 && xx < s.win.width && yy < s.win.height &&
+            s.cls.at<uint8_t>(yy, xx) == 2) {
+          ref += s.chroma.at<float>(yy, xx);
+          ref_n += 1;
+        }
+      }
+    }
+  }
+  const double q_fg = ref_n > 0 ? ref / ref_n : levels.q_fg_blob;
+  const double q_bg = levels.q_bg;
+  if (q_fg - q_bg < 1.0) return s.InMask(x, y) ? 1.0 : 0.0;
+  return std::clamp((s.chroma.at<float>(y, x) - q_bg) / (q_fg - q_bg), 0.0, 1.0);
+}
+
+// Sub-pixel centroid: the centre of the marker's silhouette is the
+// coverage-weighted mean of pixel centres. Inside the blob a pixel is
+// fully covered; at the edge, with a dark background, the pixel is a blend
+// alpha * marker + (1 - alpha) * background, and chroma (max - min of BGR)
+// is linear in alpha when the background is grey. Shading (which scales
+// marker chroma) cancels by comparing with nearby interior pixels. Sets
+// the blob's area_px, u and v.
+void CoverageCentroid(const MeasureState& s, const ChromaLevels& levels, Blob& blob) {
+  const cv::Rect& win = s.win;
   double w_sum = 0, wx = 0, wy = 0;
   for (int y = 0; y < win.height; ++y) {
-    const uint8_t* p = bgr.ptr<uint8_t>(win.y + y) + 3 * win.x;
+    const uint8_t* p = s.bgr.ptr<uint8_t>(win.y + y) + 3 * win.x;
     for (int x = 0; x < win.width; ++x, p += 3) {
-      const uint8_t k = cls.at<uint8_t>(y, x);
+      const uint8_t k = s.cls.at<uint8_t>(y, x);
       if (k == 0) continue;
       double w = 1.0;
       if (k == 1) {
-        const uint8_t label = lut.Label(p[0], p[1], p[2]);
-        if (label != 0 && label != c.label) continue;  // another marker's pixel
-        // Reference chroma: interior pixels in the 3x3, else 5x5 neighbourhood.
-        double ref = 0, ref_n = 0;
-        for (int radius = 1; radius <= 2 && ref_n == 0; ++radius) {
-          for (int dy = -radius; dy <= radius; ++dy) {
-            for (int dx = -radius; dx <= radius; ++dx) {
-              const int xx = x + dx, yy = y + dy;
-              if (xx >= 0 && yy >= 0 && xx < win.width && yy < win.height &&
-                  cls.at<uint8_t>(yy, xx) == 2) {
-                ref += chroma.at<float>(yy, xx);
-                ref_n += 1;
-              }
-            }
-          }
-        }
-        const double q_fg = ref_n > 0 ? ref / ref_n : q_fg_blob;
-        if (q_fg - q_bg < 1.0) {
-          w = in_mask(x, y) ? 1.0 : 0.0;
-        } else {
-          w = std::clamp((chroma.at<float>(y, x) - q_bg) / (q_fg - q_bg), 0.0, 1.0);
-        }
+        const uint8_t label = s.lut.Label(p[0], p[1], p[2]);
+        if (label != 0 && label != s.c.label) continue;  // another marker's pixel
+        w = EdgeCoverage(s, levels, x, y);
       }
       w_sum += w;
       wx += w * (win.x + x);
@@ -350,23 +401,47 @@ Blob Measure(const cv::Mat& bgr, const ColorLut& lut, const Component& c,
     blob.u = wx / w_sum;
     blob.v = wy / w_sum;
   } else {
-    blob.u = mx;
-    blob.v = my;
+    blob.u = s.mx;
+    blob.v = s.my;
   }
+}
 
-  const bool clipped = c.x0 == 0 || c.y0 == 0 || c.x1 == bgr.cols - 1 || c.y1 == bgr.rows - 1;
-  if (clipped) {
-    blob.verdict = BlobVerdict::kClipped;  // partly outside the image: its centroid would be biased
-  } else if (n < spec.min_area_px) {
-    blob.verdict = BlobVerdict::kTooSmall;
-  } else if (n > spec.max_area_px) {
-    blob.verdict = BlobVerdict::kTooLarge;
-  } else if (blob.aspect < spec.min_aspect) {
-    blob.verdict = BlobVerdict::kElongated;
-  } else if (blob.circularity < spec.min_circularity ||
-             blob.edge_error_px > spec.max_edge_error_px) {
-    blob.verdict = BlobVerdict::kNotRound;
+// The marker's area and shape limits, in order: the first one a blob fails
+// names its verdict.
+BlobVerdict ShapeVerdict(const Blob& blob, const MarkerSpec& spec, const Component& c,
+                         const cv::Size& image) {
+  const bool clipped =
+      c.x0 == 0 || c.y0 == 0 || c.x1 == image.width - 1 || c.y1 == image.height - 1;
+  // Partly outside the image: its centroid would be biased.
+  if (clipped) return BlobVerdict::kClipped;
+  if (c.n < spec.min_area_px) return BlobVerdict::kTooSmall;
+  if (c.n > spec.max_area_px) return BlobVerdict::kTooLarge;
+  if (blob.aspect < spec.min_aspect) return BlobVerdict::kElongated;
+  if (blob.circularity < spec.min_circularity || blob.edge_error_px > spec.max_edge_error_px) {
+    return BlobVerdict::kNotRound;
   }
+  return BlobVerdict::kAccepted;
+}
+
+// Shape and centroid of one full-resolution component.
+Blob Measure(const cv::Mat& bgr, const ColorLut& lut, const Component& c,
+             const std::vector<Run>& runs, const cv::Rect& fine_roi,
+             const SegmentOptions& options) {
+  const MarkerSpec& spec = lut.config().markers[c.label - 1];
+  Blob blob;
+  blob.id = spec.id;
+  blob.bbox = cv::Rect(c.x0, c.y0, c.x1 - c.x0 + 1, c.y1 - c.y0 + 1);
+  blob.pixel_count = c.n;
+
+  MeasureState s(bgr, lut, c);
+  MaskAndMoments(runs, fine_roi, options.margin_px, s);
+  blob.aspect = std::sqrt(s.l2 / s.l1);
+  blob.circularity = Circularity(s);
+  blob.edge_error_px = EdgeErrorPx(s);
+  ComputeChroma(s);
+  const ChromaLevels levels = ClassifyPixels(s);
+  CoverageCentroid(s, levels, blob);
+  blob.verdict = ShapeVerdict(blob, spec, c, bgr.size());
   return blob;
 }
 
@@ -384,25 +459,12 @@ core::Status SegmentOptions::Validate() const {
 }
 
 const char* ToString(BlobVerdict verdict) {
-  switch (verdict) {
-    case BlobVerdict::kAccepted:
-      return "accepted";
-    case BlobVerdict::kTooSmall:
-      return "too small";
-    case BlobVerdict::kTooLarge:
-      return "too large";
-    case BlobVerdict::kNotRound:
-      return "not round";
-    case BlobVerdict::kElongated:
-      return "elongated";
-    case BlobVerdict::kAmbiguous:
-      return "ambiguous";
-    case BlobVerdict::kOutranked:
-      return "outranked";
-    case BlobVerdict::kClipped:
-      return "clipped";
-  }
-  return "?";
+  // In the enum's order.
+  static constexpr const char* kNames[] = {"accepted",  "too small", "too large", "not round",
+                                           "elongated", "ambiguous", "outranked", "clipped"};
+  static_assert(std::size(kNames) == static_cast<size_t>(BlobVerdict::kClipped) + 1);
+  const auto i = static_cast<size_t>(verdict);
+  return i < std::size(kNames) ? kNames[i] : "?";
 }
 
 Segmentation SegmentFrame(const cv::Mat& bgr, const ColorLut& lut, const SegmentOptions& options) {
@@ -472,7 +534,9 @@ Segmentation SegmentFrame(const cv::Mat& bgr, const ColorLut& lut, const Segment
 
 Segmenter::Segmenter(const MarkerConfig& config, SegmentOptions options)
     : options_(options), lut_(std::make_shared<const ColorLut>(config)) {
-  STATION_CHECK(options_.Validate().ok(), "invalid segment options");
+  // Options are validated where they enter (RunAgent); a bad set here is a bug.
+  const core::Status valid = options_.Validate();
+  STATION_CHECK(valid.ok(), "Segmenter: " + valid.error().message);
 }
 
 std::shared_ptr<const ColorLut> Segmenter::Current() const {

@@ -72,6 +72,7 @@ Segmentation SegmentFrame(const cv::Mat& bgr, const ColorLut& lut,
 // capture thread segments. Segment() and UpdateConfig() are thread-safe.
 class Segmenter {
  public:
+  // Precondition: options.Validate() ok (a CheckFailure names the bad field).
   explicit Segmenter(const MarkerConfig& config, SegmentOptions options = {});
 
   Segmentation Segment(const cv::Mat& bgr) const;

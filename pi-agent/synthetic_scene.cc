@@ -29,6 +29,265 @@ double Intersect(const Eigen::Vector3d& d, const Eigen::Vector3d& c, double radi
   return t > 0 ? t : -1;
 }
 
+// Clutter: dim or unsaturated shapes (cables, cloth folds, a hand in shadow).
+void DrawClutter(int count, std::mt19937_64& rng, cv::Mat& background) {
+  const int w = background.cols, h = background.rows;
+  std::uniform_real_distribution<double> uni(0.0, 1.0);
+  const double scale = w / 640.0;
+  for (int i = 0; i < count; ++i) {
+    const cv::Point p(static_cast<int>(uni(rng) * w), static_cast<int>(uni(rng) * h));
+    const bool grey = uni(rng) < 0.5;
+    const double level = grey ? 40 + 80 * uni(rng) : 20 + 20 * uni(rng);
+    cv::Scalar colour = grey ? cv::Scalar(level, level * 0.95, level * 1.05)
+                             : cv::Scalar(level * uni(rng), level * uni(rng), level * uni(rng));
+    const int kind = static_cast<int>(uni(rng) * 3);
+    const int size = static_cast<int>((10 + 60 * uni(rng)) * scale);
+    if (kind == 0) {
+      cv::rectangle(background, p, p + cv::Point(size, size / 2), colour, cv::FILLED, cv::LINE_AA);
+    } else if (kind == 1) {
+      cv::line(background, p, p + cv::Point(size * 2, size / 3), colour, std::max(1, size / 8),
+               cv::LINE_AA);
+    } else {
+      cv::circle(background, p, size / 2, colour, cv::FILLED, cv::LINE_AA);
+    }
+  }
+}
+
+// Decoys: saturated marker hues in shapes no sphere makes (bars, rings,
+// crosses, squares), to test that shape filters reject them.
+void DrawDecoys(int count, std::mt19937_64& rng, cv::Mat& background) {
+  const int w = background.cols, h = background.rows;
+  std::uniform_real_distribution<double> uni(0.0, 1.0);
+  const double scale = w / 640.0;
+  for (int i = 0; i < count; ++i) {
+    const int id = 1 + i % 4;
+    const cv::Vec3b c = MarkerColour(id);
+    const cv::Scalar colour(c[0], c[1], c[2]);
+    const cv::Point p(static_cast<int>((0.1 + 0.8 * uni(rng)) * w),
+                      static_cast<int>((0.1 + 0.8 * uni(rng)) * h));
+    const int size = static_cast<int>((12 + 14 * uni(rng)) * scale);
+    switch ((i / 4) % 4) {
+      case 0: {  // a bar at a random angle
+        const double a = uni(rng) * CV_PI;
+        const cv::Point d(static_cast<int>(2 * size * std::cos(a)),
+                          static_cast<int>(2 * size * std::sin(a)));
+        cv::line(background, p - d, p + d, colour, std::max(3, size / 3), cv::LINE_AA);
+        break;
+      }
+      case 1:  // a ring
+        cv::circle(background, p, size, colour, std::max(2, size / 4), cv::LINE_AA);
+        break;
+      case 2:  // a cross
+        cv::line(background, p - cv::Point(size, 0), p + cv::Point(size, 0), colour,
+                 std::max(3, size / 3), cv::LINE_AA);
+        cv::line(background, p - cv::Point(0, size), p + cv::Point(0, size), colour,
+                 std::max(3, size / 3), cv::LINE_AA);
+        break;
+      default: {  // a rotated square
+        const cv::RotatedRect r(
+            p, cv::Size2f(static_cast<float>(1.6 * size), static_cast<float>(1.6 * size)),
+            static_cast<float>(uni(rng) * 90));
+        cv::Point2f v[4];
+        r.points(v);
+        std::vector<cv::Point> poly(v, v + 4);
+        cv::fillConvexPoly(background, poly, colour, cv::LINE_AA);
+        break;
+      }
+    }
+  }
+}
+
+// The shaft runs along the tool's y axis from the tip, in the marker
+// plane's back (z = 0); drawn first so the markers cover it.
+void DrawShaft(const core::Camera& camera, const core::RigidTransform& world_from_tool,
+               double light_gain, cv::Mat& img) {
+  const double f = camera.intrinsics().K(0, 0);
+  const auto a = camera.Project(world_from_tool * Eigen::Vector3d(0, 0, 0));
+  const auto b = camera.Project(world_from_tool * Eigen::Vector3d(0, 270, 0));
+  const Eigen::Vector3d mid =
+      camera.camera_from_world() * (world_from_tool * Eigen::Vector3d(0, 135, 0));
+  if (a && b && mid.z() > 1) {
+    const int thick = std::max(1, static_cast<int>(std::lround(f * 4.0 / mid.z())));
+    const double g = 60 * light_gain;
+    cv::line(img, cv::Point(cvRound(a->x()), cvRound(a->y())),
+             cv::Point(cvRound(b->x()), cvRound(b->y())), cv::Scalar(g, g, g * 1.05), thick,
+             cv::LINE_AA);
+  }
+}
+
+// The spheres in front of the camera with their pixel boxes (clipped to the
+// image); a truth entry per marker sphere when `truth` is given.
+std::vector<CameraSphere> PlaceSpheres(const core::Camera& camera,
+                                       const std::vector<Sphere>& spheres,
+                                       std::vector<MarkerTruth>* truth) {
+  const double f = camera.intrinsics().K(0, 0);
+  std::vector<CameraSphere> cams;
+  if (truth) truth->clear();
+  const cv::Rect image(0, 0, camera.width(), camera.height());
+  for (const Sphere& s : spheres) {
+    CameraSphere cs{&s, camera.camera_from_world() * s.centre_in_world, {}, -1};
+    const double dist = cs.centre.norm();
+    if (cs.centre.z() <= s.radius_mm || dist <= s.radius_mm * 1.01) continue;
+    const auto c = camera.Project(s.centre_in_world);
+    if (!c) continue;
+    // Angular radius asin(R/|c|), mapped to pixels with margin for the
+    // off-axis stretch and the local distortion scale.
+    const double r_px = f * std::tan(std::asin(s.radius_mm / dist)) * 1.6 + 4;
+    cs.bbox = cv::Rect(cv::Point(static_cast<int>(std::floor(c->x() - r_px)),
+                                 static_cast<int>(std::floor(c->y() - r_px))),
+                       cv::Point(static_cast<int>(std::ceil(c->x() + r_px)) + 1,
+                                 static_cast<int>(std::ceil(c->y() + r_px)) + 1));
+    if (truth && s.id != 0) {
+      cs.truth_index = static_cast<int>(truth->size());
+      MarkerTruth t;
+      t.id = s.id;
+      t.centre_projection = *c;
+      t.in_image = (cs.bbox & image) == cs.bbox;
+      truth->push_back(t);
+    }
+    cs.bbox &= image;
+    cams.push_back(cs);
+  }
+  return cams;
+}
+
+// Per truth marker: area of its whole and of its visible silhouette and the
+// silhouette's coordinate sums, in (sub)pixels.
+struct TruthSums {
+  explicit TruthSums(size_t n) : full_area(n, 0), vis_area(n, 0), sum_u(n, 0), sum_v(n, 0) {}
+  std::vector<double> full_area, vis_area, sum_u, sum_v;
+};
+
+// What shading the spheres' pixels works on.
+struct ShadeState {
+  ShadeState(const core::Intrinsics& intrinsics, const SceneOptions& scene_options,
+             const std::vector<CameraSphere>& spheres, double gain, size_t truth_count)
+      : in(intrinsics),
+        options(scene_options),
+        cams(spheres),
+        f(intrinsics.K(0, 0)),
+        light_gain(gain),
+        ss(std::max(1, scene_options.supersample)),
+        sums(truth_count) {}
+
+  const core::Intrinsics& in;
+  const SceneOptions& options;
+  const std::vector<CameraSphere>& cams;
+  double f;
+  double light_gain;
+  int ss;  // samples per side of an edge pixel
+  // Light from near the camera (a ring light), slightly above and left.
+  Eigen::Vector3d to_light = Eigen::Vector3d(-0.25, -0.35, -1.0).normalized();
+  TruthSums sums;
+
+  // Ray of a (sub)pixel: undistort to normalised coordinates, normalise.
+  bool Ray(double u, double v, Eigen::Vector3d* d) const {
+    auto n = in.UndistortToNormalised(Eigen::Vector2d(u, v));
+    if (!n.ok()) return false;
+    *d = Eigen::Vector3d(n->x(), n->y(), 1.0).normalized();
+    return true;
+  }
+};
+
+// Edge test at the pixel centre: is any sphere's silhouette within ~2
+// pixels (angle 2/f) of ray d? If not, one sample decides the pixel.
+bool NearSilhouette(const ShadeState& s, const Eigen::Vector3d& d, int x, int y) {
+  bool edge = false;
+  for (const auto& cs : s.cams) {
+    if (!cs.bbox.contains(cv::Point(x, y))) continue;
+    const double along = d.dot(cs.centre);
+    const double off = std::sqrt(std::max(0.0, cs.centre.squaredNorm() - along * along));
+    if (std::abs(off - cs.sphere->radius_mm) < 2.5 * along / s.f) edge = true;
+  }
+  return edge;
+}
+
+// One sample ray ds at sub-pixel (su, sv) of a pixel split n_side x n_side:
+// adds to the truth sums and, when a sphere is hit, its shaded colour to
+// colour_sum and 1 to covered.
+void ShadeSample(ShadeState& s, const Eigen::Vector3d& ds, double su, double sv, int n_side,
+                 Eigen::Vector3d& colour_sum, double& covered) {
+  double best_t = -1;
+  const CameraSphere* best = nullptr;
+  for (const auto& cs : s.cams) {
+    const double t = Intersect(ds, cs.centre, cs.sphere->radius_mm);
+    if (t < 0) continue;
+    if (cs.truth_index >= 0) {
+      s.sums.full_area[cs.truth_index] += 1.0 / (n_side * n_side);
+      s.sums.sum_u[cs.truth_index] += su / (n_side * n_side);
+      s.sums.sum_v[cs.truth_index] += sv / (n_side * n_side);
+    }
+    if (best == nullptr || t < best_t) {
+      best_t = t;
+      best = &cs;
+    }
+  }
+  if (best == nullptr) return;
+  if (best->truth_index >= 0) s.sums.vis_area[best->truth_index] += 1.0 / (n_side * n_side);
+  const Eigen::Vector3d normal = (best_t * ds - best->centre) / best->sphere->radius_mm;
+  const double shade =
+      s.options.ambient + s.options.diffuse * std::max(0.0, normal.dot(s.to_light));
+  const cv::Vec3b c = best->sphere->bgr;
+  colour_sum += Eigen::Vector3d(c[0], c[1], c[2]) * shade * s.light_gain;
+  covered += 1;
+}
+
+// Blends the spheres' coverage of pixel (x, y) over px (supersampled near
+// a silhouette).
+void ShadePixel(ShadeState& s, int x, int y, cv::Vec3b& px) {
+  Eigen::Vector3d d;
+  if (!s.Ray(x, y, &d)) return;
+  const int n_side = NearSilhouette(s, d, x, y) ? s.ss : 1;
+  Eigen::Vector3d colour_sum = Eigen::Vector3d::Zero();
+  double covered = 0;
+  for (int sy = 0; sy < n_side; ++sy) {
+    for (int sx = 0; sx < n_side; ++sx) {
+      const double su = x + (sx + 0.5) / n_side - 0.5, sv = y + (sy + 0.5) / n_side - 0.5;
+      Eigen::Vector3d ds = d;
+      if (n_side > 1 && !s.Ray(su, sv, &ds)) continue;
+      ShadeSample(s, ds, su, sv, n_side, colour_sum, covered);
+    }
+  }
+  if (covered == 0) return;
+  const double alpha = covered / (n_side * n_side);
+  const Eigen::Vector3d fg = colour_sum / covered;
+  for (int ch = 0; ch < 3; ++ch) {
+    px[ch] = cv::saturate_cast<uint8_t>(alpha * fg[ch] + (1 - alpha) * px[ch]);
+  }
+}
+
+void ShadeSpheres(ShadeState& s, cv::Mat& img) {
+  const std::vector<CameraSphere>& cams = s.cams;
+  for (size_t k = 0; k < cams.size(); ++k) {
+    const cv::Rect& box = cams[k].bbox;
+    for (int y = box.y; y < box.y + box.height; ++y) {
+      cv::Vec3b* row = img.ptr<cv::Vec3b>(y);
+      for (int x = box.x; x < box.x + box.width; ++x) {
+        // A pixel is shaded once, by the first sphere whose box holds it;
+        // that pass considers every sphere, so overlaps are depth-tested.
+        bool owned_earlier = false;
+        for (size_t j = 0; j < k && !owned_earlier; ++j)
+          owned_earlier = cams[j].bbox.contains(cv::Point(x, y));
+        if (!owned_earlier) ShadePixel(s, x, y, row[x]);
+      }
+    }
+  }
+}
+
+void FillTruth(const TruthSums& sums, std::vector<MarkerTruth>& truth) {
+  for (size_t i = 0; i < truth.size(); ++i) {
+    MarkerTruth& t = truth[i];
+    const double full = sums.full_area[i];
+    t.area_px = full;
+    t.radius_px = std::sqrt(full / CV_PI);
+    t.visible_fraction = full > 0 ? sums.vis_area[i] / full : 0;
+    if (full > 0) {
+      t.u = sums.sum_u[i] / full;
+      t.v = sums.sum_v[i] / full;
+    }
+  }
+}
+
 }  // namespace
 
 cv::Vec3b MarkerColour(int id) {
@@ -62,7 +321,6 @@ SceneRenderer::SceneRenderer(core::Camera camera, SceneOptions options)
                 "the synthetic scene needs a camera with intrinsics (not DLT only)");
   const int w = camera_.width(), h = camera_.height();
   std::mt19937_64 rng(options_.seed);
-  std::uniform_real_distribution<double> uni(0.0, 1.0);
   // Dark background with a vertical gradient, as the thesis' black-painted
   // rig and cloth (section 4.3).
   background_.create(h, w, CV_8UC3);
@@ -70,63 +328,9 @@ SceneRenderer::SceneRenderer(core::Camera camera, SceneOptions options)
     const auto g = static_cast<uint8_t>(14 + 16.0 * y / std::max(1, h - 1));
     background_.row(y).setTo(cv::Scalar(g + 2, g, g));
   }
-  const double scale = w / 640.0;
-  // Clutter: dim or unsaturated shapes (cables, cloth folds, a hand in shadow).
-  for (int i = 0; i < options_.clutter; ++i) {
-    const cv::Point p(static_cast<int>(uni(rng) * w), static_cast<int>(uni(rng) * h));
-    const bool grey = uni(rng) < 0.5;
-    const double level = grey ? 40 + 80 * uni(rng) : 20 + 20 * uni(rng);
-    cv::Scalar colour = grey ? cv::Scalar(level, level * 0.95, level * 1.05)
-                             : cv::Scalar(level * uni(rng), level * uni(rng), level * uni(rng));
-    const int kind = static_cast<int>(uni(rng) * 3);
-    const int size = static_cast<int>((10 + 60 * uni(rng)) * scale);
-    if (kind == 0) {
-      cv::rectangle(background_, p, p + cv::Point(size, size / 2), colour, cv::FILLED, cv::LINE_AA);
-    } else if (kind == 1) {
-      cv::line(background_, p, p + cv::Point(size * 2, size / 3), colour, std::max(1, size / 8),
-               cv::LINE_AA);
-    } else {
-      cv::circle(background_, p, size / 2, colour, cv::FILLED, cv::LINE_AA);
-    }
-  }
-  // Decoys: saturated marker hues in shapes no sphere makes (bars, rings,
-  // crosses, squares), to test that shape filters reject them.
-  for (int i = 0; i < options_.decoys; ++i) {
-    const int id = 1 + i % 4;
-    const cv::Vec3b c = MarkerColour(id);
-    const cv::Scalar colour(c[0], c[1], c[2]);
-    const cv::Point p(static_cast<int>((0.1 + 0.8 * uni(rng)) * w),
-                      static_cast<int>((0.1 + 0.8 * uni(rng)) * h));
-    const int size = static_cast<int>((12 + 14 * uni(rng)) * scale);
-    switch ((i / 4) % 4) {
-      case 0: {  // a bar at a random angle
-        const double a = uni(rng) * CV_PI;
-        const cv::Point d(static_cast<int>(2 * size * std::cos(a)),
-                          static_cast<int>(2 * size * std::sin(a)));
-        cv::line(background_, p - d, p + d, colour, std::max(3, size / 3), cv::LINE_AA);
-        break;
-      }
-      case 1:  // a ring
-        cv::circle(background_, p, size, colour, std::max(2, size / 4), cv::LINE_AA);
-        break;
-      case 2:  // a cross
-        cv::line(background_, p - cv::Point(size, 0), p + cv::Point(size, 0), colour,
-                 std::max(3, size / 3), cv::LINE_AA);
-        cv::line(background_, p - cv::Point(0, size), p + cv::Point(0, size), colour,
-                 std::max(3, size / 3), cv::LINE_AA);
-        break;
-      default: {  // a rotated square
-        const cv::RotatedRect r(
-            p, cv::Size2f(static_cast<float>(1.6 * size), static_cast<float>(1.6 * size)),
-            static_cast<float>(uni(rng) * 90));
-        cv::Point2f v[4];
-        r.points(v);
-        std::vector<cv::Point> poly(v, v + 4);
-        cv::fillConvexPoly(background_, poly, colour, cv::LINE_AA);
-        break;
-      }
-    }
-  }
+  // Clutter first, then decoys, from one random sequence.
+  DrawClutter(options_.clutter, rng, background_);
+  DrawDecoys(options_.decoys, rng, background_);
   cv::Mat noise(h + kNoiseMargin, w + kNoiseMargin, CV_16SC3);
   cv::RNG cv_rng(options_.seed * 7919 + 17);
   cv_rng.fill(noise, cv::RNG::NORMAL, cv::Scalar::all(0), cv::Scalar::all(options_.noise_sigma));
@@ -154,144 +358,13 @@ cv::Mat SceneRenderer::Render(const std::vector<Sphere>& spheres, double light_g
   const int w = camera_.width(), h = camera_.height();
   cv::Mat img;
   background_.convertTo(img, CV_8UC3, light_gain);
-  const core::Intrinsics& in = camera_.intrinsics();
-  const core::RigidTransform& camera_from_world = camera_.camera_from_world();
-  const double f = in.K(0, 0);
-
   if (options_.draw_shaft && world_from_tool != nullptr) {
-    // The shaft runs along the tool's y axis from the tip, in the marker
-    // plane's back (z = 0); drawn first so the markers cover it.
-    const auto a = camera_.Project(*world_from_tool * Eigen::Vector3d(0, 0, 0));
-    const auto b = camera_.Project(*world_from_tool * Eigen::Vector3d(0, 270, 0));
-    const Eigen::Vector3d mid = camera_from_world * (*world_from_tool * Eigen::Vector3d(0, 135, 0));
-    if (a && b && mid.z() > 1) {
-      const int thick = std::max(1, static_cast<int>(std::lround(f * 4.0 / mid.z())));
-      const double g = 60 * light_gain;
-      cv::line(img, cv::Point(cvRound(a->x()), cvRound(a->y())),
-               cv::Point(cvRound(b->x()), cvRound(b->y())), cv::Scalar(g, g, g * 1.05), thick,
-               cv::LINE_AA);
-    }
+    DrawShaft(camera_, *world_from_tool, light_gain, img);
   }
-
-  std::vector<CameraSphere> cams;
-  if (truth) truth->clear();
-  const cv::Rect image(0, 0, w, h);
-  for (const Sphere& s : spheres) {
-    CameraSphere cs{&s, camera_from_world * s.centre_in_world, {}, -1};
-    const double dist = cs.centre.norm();
-    if (cs.centre.z() <= s.radius_mm || dist <= s.radius_mm * 1.01) continue;
-    const auto c = camera_.Project(s.centre_in_world);
-    if (!c) continue;
-    // Angular radius asin(R/|c|), mapped to pixels with margin for the
-    // off-axis stretch and the local distortion scale.
-    const double r_px = f * std::tan(std::asin(s.radius_mm / dist)) * 1.6 + 4;
-    cs.bbox = cv::Rect(cv::Point(static_cast<int>(std::floor(c->x() - r_px)),
-                                 static_cast<int>(std::floor(c->y() - r_px))),
-                       cv::Point(static_cast<int>(std::ceil(c->x() + r_px)) + 1,
-                                 static_cast<int>(std::ceil(c->y() + r_px)) + 1));
-    if (truth && s.id != 0) {
-      cs.truth_index = static_cast<int>(truth->size());
-      MarkerTruth t;
-      t.id = s.id;
-      t.centre_projection = *c;
-      t.in_image = (cs.bbox & image) == cs.bbox;
-      truth->push_back(t);
-    }
-    cs.bbox &= image;
-    cams.push_back(cs);
-  }
-  // Light from near the camera (a ring light), slightly above and left.
-  const Eigen::Vector3d to_light = Eigen::Vector3d(-0.25, -0.35, -1.0).normalized();
-  const int ss = std::max(1, options_.supersample);
-  std::vector<double> full_area(truth ? truth->size() : 0, 0), vis_area(full_area.size(), 0);
-  std::vector<double> sum_u(full_area.size(), 0), sum_v(full_area.size(), 0);
-  std::vector<char> done_pixel;
-
-  // Ray of a (sub)pixel: undistort to normalised coordinates, normalise.
-  const auto ray = [&](double u, double v, Eigen::Vector3d* d) {
-    auto n = in.UndistortToNormalised(Eigen::Vector2d(u, v));
-    if (!n.ok()) return false;
-    *d = Eigen::Vector3d(n->x(), n->y(), 1.0).normalized();
-    return true;
-  };
-
-  for (size_t k = 0; k < cams.size(); ++k) {
-    const cv::Rect& box = cams[k].bbox;
-    for (int y = box.y; y < box.y + box.height; ++y) {
-      cv::Vec3b* row = img.ptr<cv::Vec3b>(y);
-      for (int x = box.x; x < box.x + box.width; ++x) {
-        // A pixel is shaded once, by the first sphere whose box holds it;
-        // that pass considers every sphere, so overlaps are depth-tested.
-        bool owned_earlier = false;
-        for (size_t j = 0; j < k && !owned_earlier; ++j)
-          owned_earlier = cams[j].bbox.contains(cv::Point(x, y));
-        if (owned_earlier) continue;
-        Eigen::Vector3d d;
-        if (!ray(x, y, &d)) continue;
-        // Edge test at the pixel centre: is any sphere's silhouette within
-        // ~2 pixels (angle 2/f)? If not, one sample decides the pixel.
-        bool edge = false;
-        for (const auto& cs : cams) {
-          if (!cs.bbox.contains(cv::Point(x, y))) continue;
-          const double along = d.dot(cs.centre);
-          const double off = std::sqrt(std::max(0.0, cs.centre.squaredNorm() - along * along));
-          if (std::abs(off - cs.sphere->radius_mm) < 2.5 * along / f) edge = true;
-        }
-        const int n_side = edge ? ss : 1;
-        Eigen::Vector3d colour_sum = Eigen::Vector3d::Zero();
-        double covered = 0;
-        for (int sy = 0; sy < n_side; ++sy) {
-          for (int sx = 0; sx < n_side; ++sx) {
-            const double su = x + (sx + 0.5) / n_side - 0.5, sv = y + (sy + 0.5) / n_side - 0.5;
-            Eigen::Vector3d ds = d;
-            if (n_side > 1 && !ray(su, sv, &ds)) continue;
-            double best_t = -1;
-            const CameraSphere* best = nullptr;
-            for (const auto& cs : cams) {
-              const double t = Intersect(ds, cs.centre, cs.sphere->radius_mm);
-              if (t < 0) continue;
-              if (cs.truth_index >= 0) {
-                full_area[cs.truth_index] += 1.0 / (n_side * n_side);
-                sum_u[cs.truth_index] += su / (n_side * n_side);
-                sum_v[cs.truth_index] += sv / (n_side * n_side);
-              }
-              if (best == nullptr || t < best_t) {
-                best_t = t;
-                best = &cs;
-              }
-            }
-            if (best == nullptr) continue;
-            if (best->truth_index >= 0) vis_area[best->truth_index] += 1.0 / (n_side * n_side);
-            const Eigen::Vector3d normal = (best_t * ds - best->centre) / best->sphere->radius_mm;
-            const double shade =
-                options_.ambient + options_.diffuse * std::max(0.0, normal.dot(to_light));
-            const cv::Vec3b c = best->sphere->bgr;
-            colour_sum += Eigen::Vector3d(c[0], c[1], c[2]) * shade * light_gain;
-            covered += 1;
-          }
-        }
-        if (covered == 0) continue;
-        const double alpha = covered / (n_side * n_side);
-        const Eigen::Vector3d fg = colour_sum / covered;
-        cv::Vec3b& px = row[x];
-        for (int ch = 0; ch < 3; ++ch) {
-          px[ch] = cv::saturate_cast<uint8_t>(alpha * fg[ch] + (1 - alpha) * px[ch]);
-        }
-      }
-    }
-  }
-  if (truth) {
-    for (size_t i = 0; i < truth->size(); ++i) {
-      MarkerTruth& t = (*truth)[i];
-      t.area_px = full_area[i];
-      t.radius_px = std::sqrt(full_area[i] / CV_PI);
-      t.visible_fraction = full_area[i] > 0 ? vis_area[i] / full_area[i] : 0;
-      if (full_area[i] > 0) {
-        t.u = sum_u[i] / full_area[i];
-        t.v = sum_v[i] / full_area[i];
-      }
-    }
-  }
+  const std::vector<CameraSphere> cams = PlaceSpheres(camera_, spheres, truth);
+  ShadeState state(camera_.intrinsics(), options_, cams, light_gain, truth ? truth->size() : 0);
+  ShadeSpheres(state, img);
+  if (truth) FillTruth(state.sums, *truth);
   if (options_.noise_sigma > 0) {
     const int ox = ((noise_offset_x % kNoiseMargin) + kNoiseMargin) % kNoiseMargin;
     const int oy = ((noise_offset_y % kNoiseMargin) + kNoiseMargin) % kNoiseMargin;

@@ -8,6 +8,7 @@
 #include <nlohmann/json.hpp>
 #include <thread>
 
+#include "core/io/clock.h"
 #include "core/io/file_io.h"
 
 namespace station::agent {
@@ -33,6 +34,73 @@ core::Result<int64_t> ParseInt(const std::string& key, const std::string& value,
                       std::to_string(max) + "], got '" + value + "'");
   }
   return out;
+}
+
+// Parses `value` as an integer in [min, max] into *field.
+template <typename T>
+core::Status SetInt(const std::string& key, const std::string& value, int64_t min, int64_t max,
+                    T* field) {
+  auto v = ParseInt(key, value, min, max);
+  if (!v.ok()) return v.error();
+  *field = static_cast<T>(*v);
+  return core::OkStatus();
+}
+
+// Parses `value` as a number in [min, max] into *field.
+core::Status SetNumber(const std::string& key, const std::string& value, double min, double max,
+                       double* field) {
+  auto v = ParseNumber(key, value, min, max);
+  if (!v.ok()) return v.error();
+  *field = *v;
+  return core::OkStatus();
+}
+
+core::Status SetPath(const std::string& value, SimSpec& spec) {
+  if (value == "figure8") {
+    spec.path = PathKind::kFigure8;
+  } else if (value == "random") {
+    spec.path = PathKind::kRandom;
+  } else if (value == "static") {
+    spec.path = PathKind::kStatic;
+  } else {
+    return core::Fail("sim: path: expected figure8, random or static, got '" + value + "'");
+  }
+  return core::OkStatus();
+}
+
+// Sets the field of one `key=value` item of a sim: spec.
+core::Status SetSimKey(const std::string& key, const std::string& value, SimSpec& spec) {
+  if (key == "calibration") {
+    spec.calibration = value;
+  } else if (key == "camera") {
+    spec.camera = value;
+  } else if (key == "gt") {
+    spec.gt = value;
+  } else if (key == "path") {
+    return SetPath(value, spec);
+  } else if (key == "seed") {
+    return SetInt(key, value, 0, INT64_MAX, &spec.seed);
+  } else if (key == "frames") {
+    return SetInt(key, value, 0, INT64_MAX, &spec.frames);
+  } else if (key == "width" || key == "height") {
+    return SetInt(key, value, 64, 8192, key == "width" ? &spec.width : &spec.height);
+  } else if (key == "clutter" || key == "decoys") {
+    return SetInt(key, value, 0, 1000, key == "clutter" ? &spec.clutter : &spec.decoys);
+  } else if (key == "fps") {
+    return SetNumber(key, value, 0.1, 1000, &spec.fps);
+  } else if (key == "noise") {
+    return SetNumber(key, value, 0, 64, &spec.noise);
+  } else if (key == "distance") {
+    return SetNumber(key, value, 50, 10000, &spec.distance_mm);
+  } else if (key == "light") {
+    return SetNumber(key, value, 0, 0.9, &spec.light);
+  } else {
+    return core::Fail(
+        "sim: unknown key '" + key +
+        "' (known: calibration, camera, path, seed, fps, frames, noise, distance, width, height, "
+        "clutter, decoys, light, gt)");
+  }
+  return core::OkStatus();
 }
 
 nlohmann::json TruthLine(int64_t index, int64_t capture_us, const std::string& camera,
@@ -75,60 +143,7 @@ core::Result<SimSpec> ParseSimSpec(const std::string& text) {
     const size_t eq = item.find('=');
     if (eq == std::string::npos || eq == 0)
       return core::Fail("sim: expected key=value, got '" + item + "'");
-    const std::string key = item.substr(0, eq), value = item.substr(eq + 1);
-    if (key == "calibration") {
-      spec.calibration = value;
-    } else if (key == "camera") {
-      spec.camera = value;
-    } else if (key == "path") {
-      if (value == "figure8")
-        spec.path = PathKind::kFigure8;
-      else if (value == "random")
-        spec.path = PathKind::kRandom;
-      else if (value == "static")
-        spec.path = PathKind::kStatic;
-      else
-        return core::Fail("sim: path: expected figure8, random or static, got '" + value + "'");
-    } else if (key == "gt") {
-      spec.gt = value;
-    } else if (key == "seed") {
-      auto v = ParseInt(key, value, 0, INT64_MAX);
-      if (!v.ok()) return v.error();
-      spec.seed = static_cast<uint64_t>(*v);
-    } else if (key == "frames") {
-      auto v = ParseInt(key, value, 0, INT64_MAX);
-      if (!v.ok()) return v.error();
-      spec.frames = *v;
-    } else if (key == "width" || key == "height") {
-      auto v = ParseInt(key, value, 64, 8192);
-      if (!v.ok()) return v.error();
-      (key == "width" ? spec.width : spec.height) = static_cast<int>(*v);
-    } else if (key == "clutter" || key == "decoys") {
-      auto v = ParseInt(key, value, 0, 1000);
-      if (!v.ok()) return v.error();
-      (key == "clutter" ? spec.clutter : spec.decoys) = static_cast<int>(*v);
-    } else if (key == "fps") {
-      auto v = ParseNumber(key, value, 0.1, 1000);
-      if (!v.ok()) return v.error();
-      spec.fps = *v;
-    } else if (key == "noise") {
-      auto v = ParseNumber(key, value, 0, 64);
-      if (!v.ok()) return v.error();
-      spec.noise = *v;
-    } else if (key == "distance") {
-      auto v = ParseNumber(key, value, 50, 10000);
-      if (!v.ok()) return v.error();
-      spec.distance_mm = *v;
-    } else if (key == "light") {
-      auto v = ParseNumber(key, value, 0, 0.9);
-      if (!v.ok()) return v.error();
-      spec.light = *v;
-    } else {
-      return core::Fail(
-          "sim: unknown key '" + key +
-          "' (known: calibration, camera, path, seed, fps, frames, noise, distance, width, height, "
-          "clutter, decoys, light, gt)");
-    }
+    STATION_RETURN_IF_ERROR(SetSimKey(item.substr(0, eq), item.substr(eq + 1), spec));
   }
   return spec;
 }
@@ -210,7 +225,7 @@ core::Result<std::optional<Frame>> SyntheticFrameSource::Next() {
     // however far apart they started (a late frame skips to the next slot,
     // as a real camera's would).
     const auto period_us = static_cast<int64_t>(std::llround(1e6 / spec_.fps));
-    const int64_t now_us = MonotonicMicros();
+    const int64_t now_us = core::SteadyNowUs();
     const int64_t slot = std::max(last_slot_ + 1, (now_us + period_us - 1) / period_us);
     last_slot_ = slot;
     exposure_us = slot * period_us;
@@ -230,7 +245,7 @@ core::Result<std::optional<Frame>> SyntheticFrameSource::Next() {
                                &truth, &world_from_tool);
   frame.index = index;
   // The exposure instant, not the end of rendering (which varies per frame).
-  frame.capture_us = options_.paced ? exposure_us : MonotonicMicros();
+  frame.capture_us = options_.paced ? exposure_us : core::SteadyNowUs();
   if (gt_) {
     STATION_RETURN_IF_ERROR(gt_->Write(
         TruthLine(index, frame.capture_us, renderer_.camera().name(), world_from_tool, truth)

@@ -15,7 +15,7 @@
 #include <boost/beast/websocket.hpp>
 #include <charconv>
 
-#include "pi-agent/frame_source.h"
+#include "core/io/clock.h"
 
 namespace station::agent {
 namespace {
@@ -25,13 +25,6 @@ namespace http = beast::http;
 namespace websocket = beast::websocket;
 namespace net = boost::asio;
 using tcp = net::ip::tcp;
-
-int64_t SystemMinusMonotonicUs() {
-  const int64_t sys = std::chrono::duration_cast<std::chrono::microseconds>(
-                          std::chrono::system_clock::now().time_since_epoch())
-                          .count();
-  return sys - MonotonicMicros();
-}
 
 }  // namespace
 
@@ -127,56 +120,64 @@ struct WsClient::Impl {
   std::string last_error;
   std::atomic<bool> busy{false};  // a write is in flight
 
+  // Resolve, TCP connect, then the WebSocket handshake; each stage's handler
+  // drops out when a newer connection has replaced `c`.
   void Connect() {
     auto c = std::make_shared<Connection>(ioc);
     conn = c;
-    resolver.async_resolve(
-        url.host, url.port, [this, c](beast::error_code ec, tcp::resolver::results_type results) {
-          if (c != conn) return;
-          if (ec) return Fail(c, "cannot resolve " + url.host, ec);
-          beast::get_lowest_layer(c->ws).expires_after(options.connect_timeout);
-          beast::get_lowest_layer(c->ws).async_connect(results, [this, c](beast::error_code ec2,
-                                                                          const tcp::endpoint&) {
-            if (c != conn) return;
-            if (ec2) return Fail(c, "cannot connect", ec2);
-            // Frames are small and time-critical, and a Nagle-delayed ping
-            // (40 ms behind a delayed ACK) would bias the clock offset by half.
-            beast::error_code nodelay_ec;
-            beast::get_lowest_layer(c->ws).socket().set_option(tcp::no_delay(true), nodelay_ec);
-            const std::string token = options.token;
-            c->ws.set_option(
-                websocket::stream_base::decorator([token](websocket::request_type& req) {
-                  req.set(http::field::user_agent, "pi-agent/1.0");
-                  if (!token.empty()) req.set(http::field::authorization, "Bearer " + token);
-                }));
-            c->ws.control_callback([this](websocket::frame_type kind, beast::string_view payload) {
-              if (kind != websocket::frame_type::pong) return;
-              int64_t sent = 0;
-              const auto [end, err] =
-                  std::from_chars(payload.data(), payload.data() + payload.size(), sent);
-              if (err != std::errc() || sent != ping_sent_us) return;
-              std::lock_guard<std::mutex> lock(mu);
-              clock.AddRoundTrip(MonotonicMicros() - sent);
-            });
-            c->ws.async_handshake(
-                c->response, url.host + ":" + url.port, url.target,
-                [this, c](beast::error_code ec3) {
-                  if (c != conn) return;
-                  if (ec3) {
-                    if (ec3 == websocket::error::upgrade_declined) {
-                      const unsigned status = c->response.result_int();
-                      return Fail(c,
-                                  "server refused the WebSocket upgrade with HTTP " +
-                                      std::to_string(status) +
-                                      (status == 401 ? " (wrong or missing agent token)" : ""),
-                                  ec3);
-                    }
-                    return Fail(c, "WebSocket handshake failed", ec3);
-                  }
-                  OnConnected(c);
-                });
-          });
-        });
+    resolver.async_resolve(url.host, url.port,
+                           [this, c](beast::error_code ec, tcp::resolver::results_type results) {
+                             if (c != conn) return;
+                             if (ec) return Fail(c, "cannot resolve " + url.host, ec);
+                             beast::get_lowest_layer(c->ws).expires_after(options.connect_timeout);
+                             beast::get_lowest_layer(c->ws).async_connect(
+                                 results, [this, c](beast::error_code ec2, const tcp::endpoint&) {
+                                   if (c != conn) return;
+                                   if (ec2) return Fail(c, "cannot connect", ec2);
+                                   Handshake(c);
+                                 });
+                           });
+  }
+
+  void Handshake(const std::shared_ptr<Connection>& c) {
+    // Frames are small and time-critical, and a Nagle-delayed ping
+    // (40 ms behind a delayed ACK) would bias the clock offset by half.
+    beast::error_code nodelay_ec;
+    beast::get_lowest_layer(c->ws).socket().set_option(tcp::no_delay(true), nodelay_ec);
+    const std::string token = options.token;
+    c->ws.set_option(websocket::stream_base::decorator([token](websocket::request_type& req) {
+      req.set(http::field::user_agent, "pi-agent/1.0");
+      if (!token.empty()) req.set(http::field::authorization, "Bearer " + token);
+    }));
+    c->ws.control_callback([this](websocket::frame_type kind, beast::string_view payload) {
+      if (kind == websocket::frame_type::pong) OnPong(payload);
+    });
+    c->ws.async_handshake(c->response, url.host + ":" + url.port, url.target,
+                          [this, c](beast::error_code ec) {
+                            if (c != conn) return;
+                            if (ec) return FailHandshake(c, ec);
+                            OnConnected(c);
+                          });
+  }
+
+  // A pong carrying our last RTT ping's send time closes a round trip.
+  void OnPong(beast::string_view payload) {
+    int64_t sent = 0;
+    const auto [end, err] = std::from_chars(payload.data(), payload.data() + payload.size(), sent);
+    if (err != std::errc() || sent != ping_sent_us) return;
+    std::lock_guard<std::mutex> lock(mu);
+    clock.AddRoundTrip(core::SteadyNowUs() - sent);
+  }
+
+  void FailHandshake(const std::shared_ptr<Connection>& c, beast::error_code ec) {
+    if (ec == websocket::error::upgrade_declined) {
+      const unsigned status = c->response.result_int();
+      return Fail(c,
+                  "server refused the WebSocket upgrade with HTTP " + std::to_string(status) +
+                      (status == 401 ? " (wrong or missing agent token)" : ""),
+                  ec);
+    }
+    Fail(c, "WebSocket handshake failed", ec);
   }
 
   void OnConnected(const std::shared_ptr<Connection>& c) {
@@ -207,7 +208,7 @@ struct WsClient::Impl {
 
   void DoRead(const std::shared_ptr<Connection>& c) {
     c->ws.async_read(c->buffer, [this, c](beast::error_code ec, std::size_t) {
-      const int64_t received_us = MonotonicMicros();
+      const int64_t received_us = core::SteadyNowUs();
       if (c != conn) return;
       if (ec) return Fail(c, "connection lost", ec);
       const std::string text = beast::buffers_to_string(c->buffer.data());
@@ -274,39 +275,52 @@ struct WsClient::Impl {
       if (close_after_write) DoClose();
       return;
     }
-    if (ping_due) {
-      ping_due = false;
-      ping_sent_us = MonotonicMicros();
-      writing = true;
-      busy = true;
-      c->ws.async_ping(websocket::ping_data(std::to_string(ping_sent_us)),
-                       [this, c](beast::error_code ec) {
-                         if (c != conn) return;
-                         writing = false;
-                         busy = false;
-                         if (ec) return Fail(c, "connection lost", ec);
-                         DoWrite();
-                       });
-      return;
-    }
-    auto message = std::make_shared<std::string>();
+    if (ping_due) return WritePing(c);
     bool is_frame = false;
+    std::shared_ptr<std::string> message = NextMessage(&is_frame);
+    if (message) WriteMessage(c, std::move(message), is_frame);
+  }
+
+  // An RTT ping carrying its send time; the pong's payload returns it.
+  void WritePing(const std::shared_ptr<Connection>& c) {
+    ping_due = false;
+    ping_sent_us = core::SteadyNowUs();
+    writing = true;
+    busy = true;
+    c->ws.async_ping(websocket::ping_data(std::to_string(ping_sent_us)),
+                     [this, c](beast::error_code ec) {
+                       if (c != conn) return;
+                       writing = false;
+                       busy = false;
+                       if (ec) return Fail(c, "connection lost", ec);
+                       DoWrite();
+                     });
+  }
+
+  // The next queued message in priority order, or null when none is queued.
+  std::shared_ptr<std::string> NextMessage(bool* is_frame) {
+    auto message = std::make_shared<std::string>();
     if (!control.empty()) {
       *message = std::move(control.front());
       control.pop_front();
-    } else {
-      std::lock_guard<std::mutex> lock(mu);
-      if (!frames.empty()) {
-        *message = std::move(frames.front());
-        frames.pop_front();
-        is_frame = true;
-      } else if (preview) {
-        *message = std::move(*preview);
-        preview.reset();
-      } else {
-        return;
-      }
+      return message;
     }
+    std::lock_guard<std::mutex> lock(mu);
+    if (!frames.empty()) {
+      *message = std::move(frames.front());
+      frames.pop_front();
+      *is_frame = true;
+    } else if (preview) {
+      *message = std::move(*preview);
+      preview.reset();
+    } else {
+      return nullptr;
+    }
+    return message;
+  }
+
+  void WriteMessage(const std::shared_ptr<Connection>& c, std::shared_ptr<std::string> message,
+                    bool is_frame) {
     writing = true;
     busy = true;
     c->ws.async_write(net::buffer(*message),
@@ -314,17 +328,11 @@ struct WsClient::Impl {
                         if (c != conn) return;
                         writing = false;
                         busy = false;
-                        if (ec) {
-                          if (is_frame) {
-                            std::lock_guard<std::mutex> lock(mu);
-                            ++stats.frames_dropped;
-                          }
-                          return Fail(c, "connection lost", ec);
-                        }
                         if (is_frame) {
                           std::lock_guard<std::mutex> lock(mu);
-                          ++stats.frames_sent;
+                          ++(ec ? stats.frames_dropped : stats.frames_sent);
                         }
+                        if (ec) return Fail(c, "connection lost", ec);
                         if (closing) return DoClose();
                         DoWrite();
                       });
@@ -457,7 +465,7 @@ void WsClient::SendPreview(std::string message) {
 int64_t WsClient::ServerTimeUs(int64_t local_monotonic_us) const {
   std::lock_guard<std::mutex> lock(impl_->mu);
   const auto offset = impl_->clock.OffsetUs();
-  return local_monotonic_us + (offset ? *offset : SystemMinusMonotonicUs());
+  return local_monotonic_us + (offset ? *offset : core::SystemNowUs() - core::SteadyNowUs());
 }
 
 std::optional<int64_t> WsClient::ClockOffsetUs() const {

@@ -15,7 +15,7 @@
 #include <thread>
 #include <vector>
 
-#include "pi-agent/frame_source.h"
+#include "core/io/clock.h"
 
 namespace station::agent {
 namespace {
@@ -27,7 +27,7 @@ namespace net = boost::asio;
 using tcp = net::ip::tcp;
 
 constexpr int64_t kServerClockAheadUs = 5'000'000;
-int64_t ServerNow() { return MonotonicMicros() + kServerClockAheadUs; }
+int64_t ServerNow() { return core::SteadyNowUs() + kServerClockAheadUs; }
 
 // A scripted, synchronous server: the script runs on its own thread. On
 // teardown the sockets are shut down at the OS level so a blocked script
@@ -163,7 +163,7 @@ TEST(WsClient, HelloFramesPingPongAndReconnect) {
         << "server script did not finish: " << server.error_;
     if (!client.ClockOffsetUs()) continue;  // stamp frames only once the clock is synchronised
     core::FrameMessage f{
-        "left", seq++, client.ServerTimeUs(MonotonicMicros()), {{1, 100.5, 200.25, 50}}};
+        "left", seq++, client.ServerTimeUs(core::SteadyNowUs()), {{1, 100.5, 200.25, 50}}};
     client.SendFrame(core::Encode(f));
   }
   const auto logs = logs_future.get();
