@@ -17,7 +17,7 @@ endif()
 
 # CT: DRR timings against plastimatch, preview and JPEG encode.
 if(TARGET station_ct)
-  station_add_executable(NAME drr_bench SRCS drr_bench.cc DEPS station_ct CLI11::CLI11)
+  station_add_executable(NAME drr_bench SRCS drr_bench.cc DEPS station_ct station_core_io CLI11::CLI11)
 endif()
 
 # pi-agent: one-pass segmentation against the thesis' four-pass method.

@@ -13,6 +13,7 @@
 #include <thread>
 #include <vector>
 
+#include "core/io/clock.h"
 #include "ct/carm_geometry.h"
 #include "ct/cpu_drr_renderer.h"
 #include "ct/jpeg.h"
@@ -28,8 +29,7 @@ double MedianMs(int runs, const std::function<void()>& work) {
   for (int n = 0; n < runs; ++n) {
     const auto start = std::chrono::steady_clock::now();
     work();
-    ms.push_back(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start)
-                     .count());
+    ms.push_back(station::core::MsSince(start));
   }
   std::sort(ms.begin(), ms.end());
   return ms[ms.size() / 2];
@@ -81,6 +81,97 @@ struct Row {
   std::string note;
 };
 
+// Ratios of a plastimatch time to ours (auto ray pitch, one ray per pixel).
+std::string Ratios(double theirs, double auto512, double exact512) {
+  return "ratio vs ours auto: " + std::to_string(theirs / auto512).substr(0, 5) +
+         "x, vs one ray per pixel: " + std::to_string(theirs / exact512).substr(0, 5) + "x";
+}
+
+struct Ours {
+  View view512;
+  DrrOptions exact;  // one ray per pixel
+  double auto512 = 0, exact512 = 0;
+};
+
+// Our 512^2 and 256^2 renders of `volume`, auto ray pitch and one ray per
+// pixel; the last auto 512^2 image goes to *jpeg_input.
+Ours TimeOurs(const CpuDrrRenderer& renderer, const std::string& name, const Volume& volume,
+              int threads, int runs, std::vector<Row>& rows, Image8* jpeg_input) {
+  const std::string dims = std::to_string(volume.dims().x()) + "x" +
+                           std::to_string(volume.dims().y()) + "x" +
+                           std::to_string(volume.dims().z());
+  const ViewSpec ap{"ap", "AP", 0, 0};
+  Ours ours{MakeView(CarmGeometry{}, ap, volume, 512, 512), {}, 0, 0};
+  const View view256 = MakeView(CarmGeometry{}, ap, volume, 256, 256);
+  DrrOptions options;
+  options.threads = threads;
+  renderer.Render(volume, ours.view512, options);  // warm-up: builds the mu volume
+  const int pitch512 = RayPitchPx(volume, ours.view512, options);
+  const int pitch256 = RayPitchPx(volume, view256, options);
+  ours.auto512 =
+      MedianMs(runs, [&] { *jpeg_input = renderer.Render(volume, ours.view512, options); });
+  const double auto256 = MedianMs(runs, [&] { renderer.Render(volume, view256, options); });
+  ours.exact = options;
+  ours.exact.ray_pitch_px = 1;
+  ours.exact512 = MedianMs(runs, [&] { renderer.Render(volume, ours.view512, ours.exact); });
+  const double exact256 = MedianMs(runs, [&] { renderer.Render(volume, view256, ours.exact); });
+  rows.push_back({name + " 512x512 DRR (auto ray pitch " + std::to_string(pitch512) + ")",
+                  ours.auto512, dims});
+  rows.push_back({name + " 512x512 DRR (one ray per pixel)", ours.exact512, dims});
+  rows.push_back(
+      {name + " 256x256 DRR (auto ray pitch " + std::to_string(pitch256) + ")", auto256, dims});
+  rows.push_back({name + " 256x256 DRR (one ray per pixel)", exact256, dims});
+  return ours;
+}
+
+// `plastimatch drr` on the same volume and geometry; false (after saying
+// why) when it cannot run.
+bool TimePlastimatch(const CpuDrrRenderer& renderer, const std::string& name, const Volume& volume,
+                     const Ours& ours, const fs::path& tmp, int runs, std::vector<Row>& rows) {
+  const fs::path mha = tmp / (name + ".mha");
+  if (auto s = WriteMetaImage(WithIdentityDirection(volume), mha); !s.ok()) {
+    std::fprintf(stderr, "drr_bench: %s\n", s.error().message.c_str());
+    return false;
+  }
+  // Same geometry: source 700 mm posterior of the isocentre, detector
+  // 1020 mm from the source, 300 mm square, 512^2 pixels, AP.
+  const View& view512 = ours.view512;
+  const Eigen::Vector3d iso = view512.isocentre_mm;
+  char command[2048];
+  std::snprintf(command, sizeof(command),
+                "plastimatch drr -A cpu -i exact -t pfm --sad %g --sid %g -r \"512 512\" "
+                "-z \"300 300\" -o \"%g %g %g\" -n \"0 1 0\" --vup \"0 0 1\" -O %s -I %s "
+                ">%s 2>&1",
+                view512.sid_mm, view512.sdd_mm, iso.x(), iso.y(), iso.z(),
+                (tmp / (name + "_drr")).c_str(), mha.c_str(), (tmp / "log.txt").c_str());
+  int rc = 0;
+  const double plastimatch = MedianMs(runs, [&] { rc = std::system(command); });
+  if (rc != 0) {
+    std::fprintf(stderr, "drr_bench: plastimatch failed (rc %d): %s\n", rc, command);
+    return false;
+  }
+  const ImageF line_integrals = renderer.LineIntegrals(volume, view512, ours.exact);
+  const double ours_max =
+      *std::max_element(line_integrals.pixels.begin(), line_integrals.pixels.end());
+  std::printf("%s: max line integral plastimatch %.3f, ours %.3f\n", name.c_str(),
+              PfmMax(tmp / (name + "_drr0000.pfm")), ours_max);
+  // plastimatch's own "Total time" (rendering without process start-up).
+  std::ifstream log(tmp / "log.txt");
+  std::string line;
+  double internal_ms = -1;
+  while (std::getline(log, line)) {
+    const auto at = line.find("Total time:");
+    if (at != std::string::npos) internal_ms = 1000.0 * std::atof(line.c_str() + at + 11);
+  }
+  if (internal_ms > 0) {
+    rows.push_back({name + " 512x512 plastimatch drr -i exact (its Total time)", internal_ms,
+                    Ratios(internal_ms, ours.auto512, ours.exact512)});
+  }
+  rows.push_back({name + " 512x512 plastimatch drr -i exact (process, incl. load)", plastimatch,
+                  Ratios(plastimatch, ours.auto512, ours.exact512)});
+  return true;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -114,77 +205,10 @@ int main(int argc, char** argv) {
       std::fprintf(stderr, "drr_bench: %s\n", loaded.error().message.c_str());
       return 1;
     }
-    const Volume& volume = *loaded;
-    const std::string dims = std::to_string(volume.dims().x()) + "x" +
-                             std::to_string(volume.dims().y()) + "x" +
-                             std::to_string(volume.dims().z());
-    const ViewSpec ap{"ap", "AP", 0, 0};
-    const View view512 = MakeView(CarmGeometry{}, ap, volume, 512, 512);
-    const View view256 = MakeView(CarmGeometry{}, ap, volume, 256, 256);
-    DrrOptions options;
-    options.threads = threads;
-    renderer.Render(volume, view512, options);  // warm-up: builds the mu volume
-    const int pitch512 = RayPitchPx(volume, view512, options);
-    const int pitch256 = RayPitchPx(volume, view256, options);
-    const double auto512 =
-        MedianMs(runs, [&] { jpeg_input = renderer.Render(volume, view512, options); });
-    const double auto256 = MedianMs(runs, [&] { renderer.Render(volume, view256, options); });
-    DrrOptions exact = options;
-    exact.ray_pitch_px = 1;
-    const double exact512 = MedianMs(runs, [&] { renderer.Render(volume, view512, exact); });
-    const double exact256 = MedianMs(runs, [&] { renderer.Render(volume, view256, exact); });
-    rows.push_back(
-        {name + " 512x512 DRR (auto ray pitch " + std::to_string(pitch512) + ")", auto512, dims});
-    rows.push_back({name + " 512x512 DRR (one ray per pixel)", exact512, dims});
-    rows.push_back(
-        {name + " 256x256 DRR (auto ray pitch " + std::to_string(pitch256) + ")", auto256, dims});
-    rows.push_back({name + " 256x256 DRR (one ray per pixel)", exact256, dims});
-
-    if (!no_plastimatch) {
-      const fs::path mha = tmp / (name + ".mha");
-      if (auto s = WriteMetaImage(WithIdentityDirection(volume), mha); !s.ok()) {
-        std::fprintf(stderr, "drr_bench: %s\n", s.error().message.c_str());
-        return 1;
-      }
-      // Same geometry: source 700 mm posterior of the isocentre, detector
-      // 1020 mm from the source, 300 mm square, 512^2 pixels, AP.
-      const Eigen::Vector3d iso = view512.isocentre_mm;
-      char command[2048];
-      std::snprintf(command, sizeof(command),
-                    "plastimatch drr -A cpu -i exact -t pfm --sad %g --sid %g -r \"512 512\" "
-                    "-z \"300 300\" -o \"%g %g %g\" -n \"0 1 0\" --vup \"0 0 1\" -O %s -I %s "
-                    ">%s 2>&1",
-                    view512.sid_mm, view512.sdd_mm, iso.x(), iso.y(), iso.z(),
-                    (tmp / (name + "_drr")).c_str(), mha.c_str(), (tmp / "log.txt").c_str());
-      int rc = 0;
-      const double plastimatch = MedianMs(plastimatch_runs, [&] { rc = std::system(command); });
-      if (rc != 0) {
-        std::fprintf(stderr, "drr_bench: plastimatch failed (rc %d): %s\n", rc, command);
-        return 1;
-      }
-      const ImageF ours = renderer.LineIntegrals(volume, view512, exact);
-      const double ours_max = *std::max_element(ours.pixels.begin(), ours.pixels.end());
-      std::printf("%s: max line integral plastimatch %.3f, ours %.3f\n", name.c_str(),
-                  PfmMax(tmp / (name + "_drr0000.pfm")), ours_max);
-      // plastimatch's own "Total time" (rendering without process start-up).
-      std::ifstream log(tmp / "log.txt");
-      std::string line;
-      double internal_ms = -1;
-      while (std::getline(log, line)) {
-        const auto at = line.find("Total time:");
-        if (at != std::string::npos) internal_ms = 1000.0 * std::atof(line.c_str() + at + 11);
-      }
-      if (internal_ms > 0) {
-        rows.push_back(
-            {name + " 512x512 plastimatch drr -i exact (its Total time)", internal_ms,
-             "ratio vs ours auto: " + std::to_string(internal_ms / auto512).substr(0, 5) +
-                 "x, vs one ray per pixel: " + std::to_string(internal_ms / exact512).substr(0, 5) +
-                 "x"});
-      }
-      rows.push_back({name + " 512x512 plastimatch drr -i exact (process, incl. load)", plastimatch,
-                      "ratio vs ours auto: " + std::to_string(plastimatch / auto512).substr(0, 5) +
-                          "x, vs one ray per pixel: " +
-                          std::to_string(plastimatch / exact512).substr(0, 5) + "x"});
+    const Ours ours = TimeOurs(renderer, name, *loaded, threads, runs, rows, &jpeg_input);
+    if (!no_plastimatch &&
+        !TimePlastimatch(renderer, name, *loaded, ours, tmp, plastimatch_runs, rows)) {
+      return 1;
     }
   }
   const double jpeg = MedianMs(runs * 4, [&] { (void)EncodeJpeg(jpeg_input, 90); });

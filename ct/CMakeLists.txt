@@ -9,7 +9,7 @@ station_add_library(NAME station_ct
 
 station_add_executable(NAME station_ct_cli OUTPUT_NAME station-ct
   SRCS station_ct_main.cc
-  DEPS station_ct CLI11::CLI11 spdlog::spdlog)
+  DEPS station_ct station_core_io CLI11::CLI11 spdlog::spdlog)
 
 station_add_test(NAME ct_test
   SRCS volume_io_test.cc dicom_io_test.cc carm_geometry_test.cc cpu_drr_renderer_test.cc

@@ -74,7 +74,8 @@ CarmAxes CarmAxesFor(double orbital_deg, double angular_deg) {
 
 View MakeView(const CarmGeometry& geometry, const ViewSpec& spec,
               const Eigen::Vector3d& isocentre_mm, int width, int height) {
-  STATION_CHECK(geometry.Validate().ok(), "MakeView: invalid C-arm geometry");
+  const core::Status valid = geometry.Validate();
+  STATION_CHECK(valid.ok(), "MakeView: " + valid.error().message);
   STATION_CHECK(width >= 1 && height >= 1 && width <= 8192 && height <= 8192,
                 "MakeView: image size out of range");
   View view;

@@ -60,7 +60,8 @@ Image8 DrrRenderer::Render(const Volume& volume, const View& view,
 }
 
 Image8 ToFluoroscopy(const ImageF& line_integrals, const DrrOptions& options) {
-  STATION_CHECK(options.Validate().ok(), "ToFluoroscopy: invalid options");
+  const core::Status valid = options.Validate();
+  STATION_CHECK(valid.ok(), "ToFluoroscopy: " + valid.error().message);
   const int w = line_integrals.width;
   const int h = line_integrals.height;
   ImageF l = line_integrals;
@@ -451,233 +452,297 @@ ImageF CpuDrrRenderer::LineIntegrals(const Volume& volume, const View& view,
   return LineIntegralsAtPitch(volume, view, options, 1);
 }
 
-ImageF CpuDrrRenderer::LineIntegralsAtPitch(const Volume& volume, const View& view,
-                                            const DrrOptions& options, int pitch_px) const {
-  STATION_CHECK(options.Validate().ok(), "CpuDrrRenderer: invalid options");
-  STATION_CHECK(view.width > 0 && view.height > 0, "CpuDrrRenderer: empty view");
-  STATION_CHECK(pitch_px >= 1 && pitch_px <= 16, "CpuDrrRenderer: pitch out of range");
-  const std::shared_ptr<const Prepared> prepared = Prepare(volume, options);
-  const Prepared& p = *prepared;
-  // Rays go through the node pixels: every pitch-th pixel plus the last.
-  auto nodes = [pitch_px](int size) {
-    std::vector<int> at;
-    for (int x = 0; x < size - 1; x += pitch_px) at.push_back(x);
-    at.push_back(size - 1);
-    return at;
-  };
-  const std::vector<int> node_u = nodes(view.width);
-  const std::vector<int> node_v = nodes(view.height);
-  ImageF out(static_cast<int>(node_u.size()), static_cast<int>(node_v.size()), 0.0f);
+namespace {
 
-  // Rays from P alone: source c = -M^-1 p4, direction of pixel (u, v) is
-  // M^-1 (u, v, 1) (Hartley & Zisserman eq. 6.14), oriented towards depth > 0.
-  const Eigen::Matrix3d m_inv = view.P.leftCols<3>().inverse();
-  const Eigen::Vector3d source = SourceOf(view.P);
-  const Eigen::Vector3d principal = view.P.row(2).head<3>().transpose();  // depth direction
-  const Eigen::Matrix3d index_linear = p.padded_index_from_patient.linear();
-  const Eigen::Vector3d source_index = p.padded_index_from_patient * source;
-  const int strides[3] = {1, p.padded.x(), p.padded.x() * p.padded.y()};
-  const int block_strides[3] = {1, p.blocks.x(), p.blocks.x() * p.blocks.y()};
-  const double box_max[3] = {p.padded.x() - 2.0, p.padded.y() - 2.0, p.padded.z() - 2.0};
+// Rays go through the node pixels: every pitch-th pixel plus the last.
+std::vector<int> NodePixels(int size, int pitch_px) {
+  std::vector<int> at;
+  for (int x = 0; x < size - 1; x += pitch_px) at.push_back(x);
+  at.push_back(size - 1);
+  return at;
+}
 
-  // The ray through pixel (u, v), clipped to the padded box [0, n + 1] by
-  // slabs (Kay & Kajiya 1986).
-  auto setup_ray = [&](int u, int v) {
-    RaySetup ray;
-    Eigen::Vector3d dir = m_inv * Eigen::Vector3d(u, v, 1.0);
-    if (dir.dot(principal) < 0) dir = -dir;
-    dir.normalize();
-    const Eigen::Vector3d d = index_linear * dir;  // index units per mm
-    double t0 = 0.0;
-    double t1 = std::numeric_limits<double>::infinity();
-    for (int a = 0; a < 3; ++a) {
-      if (std::abs(d[a]) < 1e-12) {
-        if (source_index[a] < 0 || source_index[a] > box_max[a]) t1 = -1;
-        continue;
-      }
-      double ta = (0.0 - source_index[a]) / d[a];
-      double tb = (box_max[a] - source_index[a]) / d[a];
-      if (ta > tb) std::swap(ta, tb);
-      t0 = std::max(t0, ta);
-      t1 = std::min(t1, tb);
+// What every stage of one render reads: the prepared volume, the view's
+// rays in padded index space, and the node pixels the rays go through.
+struct RenderState {
+  RenderState(const CpuDrrRenderer::Prepared& prepared, const View& view, int pitch_px,
+              bool use_simd)
+      : p(prepared),
+        node_u(NodePixels(view.width, pitch_px)),
+        node_v(NodePixels(view.height, pitch_px)),
+        // Rays from P alone: source c = -M^-1 p4, direction of pixel (u, v) is
+        // M^-1 (u, v, 1) (Hartley & Zisserman eq. 6.14), oriented towards depth > 0.
+        m_inv(view.P.leftCols<3>().inverse()),
+        principal(view.P.row(2).head<3>().transpose()),
+        index_linear(prepared.padded_index_from_patient.linear()),
+        source_index(prepared.padded_index_from_patient * SourceOf(view.P)),
+        strides{1, prepared.padded.x(), prepared.padded.x() * prepared.padded.y()},
+        block_strides{1, prepared.blocks.x(), prepared.blocks.x() * prepared.blocks.y()},
+        box_max{prepared.padded.x() - 2.0, prepared.padded.y() - 2.0, prepared.padded.z() - 2.0},
+        simd(use_simd && HaveAvx2()) {}
+
+  const CpuDrrRenderer::Prepared& p;
+  const std::vector<int> node_u, node_v;
+  const Eigen::Matrix3d m_inv;
+  const Eigen::Vector3d principal;  // depth direction
+  const Eigen::Matrix3d index_linear;
+  const Eigen::Vector3d source_index;
+  const int strides[3];
+  const int block_strides[3];
+  const double box_max[3];
+  const bool simd;
+};
+
+// The ray through pixel (u, v), clipped to the padded box [0, n + 1] by
+// slabs (Kay & Kajiya 1986).
+inline RaySetup SetupRay(const RenderState& s, int u, int v) {
+  RaySetup ray;
+  Eigen::Vector3d dir = s.m_inv * Eigen::Vector3d(u, v, 1.0);
+  if (dir.dot(s.principal) < 0) dir = -dir;
+  dir.normalize();
+  const Eigen::Vector3d d = s.index_linear * dir;  // index units per mm
+  const Eigen::Vector3d& source_index = s.source_index;
+  double t0 = 0.0;
+  double t1 = std::numeric_limits<double>::infinity();
+  for (int a = 0; a < 3; ++a) {
+    if (std::abs(d[a]) < 1e-12) {
+      if (source_index[a] < 0 || source_index[a] > s.box_max[a]) t1 = -1;
+      continue;
     }
-    if (!(t1 > t0)) return ray;
-    int k = 0;
-    d.cwiseAbs().maxCoeff(&k);
-    const int a = (k + 1) % 3;
-    const int b = (k + 2) % 3;
-    const double ck0 = source_index[k] + t0 * d[k];
-    const double ck1 = source_index[k] + t1 * d[k];
-    ray.m_lo = static_cast<int>(std::ceil(std::min(ck0, ck1) - 1e-9));
-    ray.m_hi = std::min(static_cast<int>(std::floor(std::max(ck0, ck1) + 1e-9)), p.padded[k] - 2);
-    if (ray.m_hi < ray.m_lo) return ray;
-    ray.k = k;
-    ray.group = 2 * k + (d[k] > 0 ? 1 : 0);
-    const double a_slope = d[a] / d[k];
-    const double b_slope = d[b] / d[k];
-    ray.a_slope = static_cast<float>(a_slope);
-    ray.b_slope = static_cast<float>(b_slope);
-    ray.a_base = static_cast<float>(source_index[a] - source_index[k] * a_slope);
-    ray.b_base = static_cast<float>(source_index[b] - source_index[k] * b_slope);
-    ray.step_mm = 1.0 / std::abs(d[k]);
-    return ray;
-  };
+    double ta = (0.0 - source_index[a]) / d[a];
+    double tb = (s.box_max[a] - source_index[a]) / d[a];
+    if (ta > tb) std::swap(ta, tb);
+    t0 = std::max(t0, ta);
+    t1 = std::min(t1, tb);
+  }
+  if (!(t1 > t0)) return ray;
+  int k = 0;
+  d.cwiseAbs().maxCoeff(&k);
+  const int a = (k + 1) % 3;
+  const int b = (k + 2) % 3;
+  const double ck0 = source_index[k] + t0 * d[k];
+  const double ck1 = source_index[k] + t1 * d[k];
+  ray.m_lo = static_cast<int>(std::ceil(std::min(ck0, ck1) - 1e-9));
+  ray.m_hi = std::min(static_cast<int>(std::floor(std::max(ck0, ck1) + 1e-9)), s.p.padded[k] - 2);
+  if (ray.m_hi < ray.m_lo) return ray;
+  ray.k = k;
+  ray.group = 2 * k + (d[k] > 0 ? 1 : 0);
+  const double a_slope = d[a] / d[k];
+  const double b_slope = d[b] / d[k];
+  ray.a_slope = static_cast<float>(a_slope);
+  ray.b_slope = static_cast<float>(b_slope);
+  ray.a_base = static_cast<float>(source_index[a] - source_index[k] * a_slope);
+  ray.b_base = static_cast<float>(source_index[b] - source_index[k] * b_slope);
+  ray.step_mm = 1.0 / std::abs(d[k]);
+  return ray;
+}
 
-  // Sums the packet lanes of one group (dominant axis k and direction; the
-  // others are parked outside the box and read as 0) over the runs of planes
-  // where some of those lanes cross an occupied block. The extra planes of
-  // the union of the lanes' clipped ranges lie outside the box for a lane and
-  // add exactly 0 to it, so a ray's sum does not depend on its neighbours.
-  const bool simd = use_simd_ && HaveAvx2();
-  auto march = [&](const RaySetup* rays, int group, float* sums) {
-    const int k = group / 2;
-    const int a = (k + 1) % 3;
-    const int b = (k + 2) % 3;
-    alignas(32) float a_base[kLanes], a_slope[kLanes], b_base[kLanes], b_slope[kLanes];
-    int m0 = std::numeric_limits<int>::max();
-    int m1 = -1;
-    alignas(32) int lane_lo[kLanes], lane_hi[kLanes];  // planes; empty when inactive
-    for (int l = 0; l < kLanes; ++l) {
-      sums[l] = 0.0f;
-      const RaySetup& ray = rays[l];
-      const bool active = ray.group == group;
-      a_base[l] = active ? ray.a_base : -4.0f;
-      a_slope[l] = active ? ray.a_slope : 0.0f;
-      b_base[l] = active ? ray.b_base : -4.0f;
-      b_slope[l] = active ? ray.b_slope : 0.0f;
-      lane_lo[l] = active ? ray.m_lo : std::numeric_limits<int>::max();
-      lane_hi[l] = active ? ray.m_hi : std::numeric_limits<int>::min();
-      if (active) {
-        m0 = std::min(m0, ray.m_lo);
-        m1 = std::max(m1, ray.m_hi);
+// The lanes of one group of a packet as the kernels read them; the others
+// are parked outside the box (they read as 0) with empty plane ranges.
+struct Packet {
+  int k = 0;            // dominant axis
+  int m0 = 0, m1 = -1;  // union of the active lanes' planes
+  alignas(32) float a_base[kLanes], a_slope[kLanes], b_base[kLanes], b_slope[kLanes];
+  alignas(32) int lane_lo[kLanes], lane_hi[kLanes];  // planes; empty when inactive
+};
+
+inline void PackLanes(const RaySetup* rays, int group, Packet& packet) {
+  packet.k = group / 2;
+  packet.m0 = std::numeric_limits<int>::max();
+  packet.m1 = -1;
+  for (int l = 0; l < kLanes; ++l) {
+    const RaySetup& ray = rays[l];
+    const bool active = ray.group == group;
+    packet.a_base[l] = active ? ray.a_base : -4.0f;
+    packet.a_slope[l] = active ? ray.a_slope : 0.0f;
+    packet.b_base[l] = active ? ray.b_base : -4.0f;
+    packet.b_slope[l] = active ? ray.b_slope : 0.0f;
+    packet.lane_lo[l] = active ? ray.m_lo : std::numeric_limits<int>::max();
+    packet.lane_hi[l] = active ? ray.m_hi : std::numeric_limits<int>::min();
+    if (active) {
+      packet.m0 = std::min(packet.m0, ray.m_lo);
+      packet.m1 = std::max(packet.m1, ray.m_hi);
+    }
+  }
+}
+
+// The kernels' view of a packet. In-plane axes: f is x where x is in the
+// plane (pairs of adjacent voxels), else b.
+inline RunArgs KernelArgs(const RenderState& s, const Packet& packet) {
+  const int k = packet.k;
+  const int a = (k + 1) % 3;
+  const int b = (k + 2) % 3;
+  const int s_axis = k == 2 ? b : a;
+  const int f_axis = k == 2 ? a : b;
+  return RunArgs{s.p.q.data(),
+                 s.strides[k],
+                 s.strides[s_axis],
+                 s.strides[f_axis],
+                 static_cast<float>(s.p.padded[s_axis] - 2),
+                 static_cast<float>(s.p.padded[f_axis] - 2),
+                 k == 2 ? packet.b_base : packet.a_base,
+                 k == 2 ? packet.b_slope : packet.a_slope,
+                 k == 2 ? packet.a_base : packet.b_base,
+                 k == 2 ? packet.a_slope : packet.b_slope};
+}
+
+// acc += the samples of planes first..last (see RunArgs) with the kernel
+// the CPU and the dominant axis allow.
+inline void SumRun(const RenderState& s, int k, const RunArgs& args, int first, int last,
+                   float* acc) {
+  const bool pairs = k != 0;
+  if (s.simd && pairs) {
+    SumRunAvx2<true>(args, first, last, acc);
+  } else if (s.simd) {
+    SumRunAvx2<false>(args, first, last, acc);
+  } else {
+    SumRunScalar(args, first, last, acc);
+  }
+}
+
+// Block index along `axis` of coordinate x.
+inline int BlockOf(const RenderState& s, int axis, float x) {
+  const float c = std::clamp(x, 0.0f, static_cast<float>(s.p.padded[axis] - 1));
+  return static_cast<int>(c) / kBlock;
+}
+
+// Whether a lane of the packet may read attenuation in the block layer of
+// planes c..e (a margin of 1e-3 voxel keeps float rounding of the samples
+// inside the blocks tested).
+inline bool LayerOccupied(const RenderState& s, const Packet& packet, int c, int e) {
+  const int k = packet.k;
+  const int a = (k + 1) % 3;
+  const int b = (k + 2) % 3;
+  const Extent x = s.simd ? LaneExtentAvx2(packet.a_base, packet.a_slope, packet.b_base,
+                                           packet.b_slope, packet.lane_lo, packet.lane_hi, c, e)
+                          : LaneExtentScalar(packet.a_base, packet.a_slope, packet.b_base,
+                                             packet.b_slope, packet.lane_lo, packet.lane_hi, c, e);
+  if (!(x.a_lo <= x.a_hi)) return false;
+  const std::uint8_t* plane = s.p.occupied.data() + (c / kBlock) * s.block_strides[k];
+  const int ba1 = BlockOf(s, a, x.a_hi + 1e-3f);
+  const int bb0 = BlockOf(s, b, x.b_lo - 1e-3f);
+  const int bb1 = BlockOf(s, b, x.b_hi + 1e-3f);
+  for (int ba = BlockOf(s, a, x.a_lo - 1e-3f); ba <= ba1; ++ba) {
+    for (int bb = bb0; bb <= bb1; ++bb) {
+      if (plane[ba * s.block_strides[a] + bb * s.block_strides[b]] != 0) return true;
+    }
+  }
+  return false;
+}
+
+// Sums the packet lanes of one group (dominant axis k and direction; the
+// others are parked outside the box and read as 0) over the runs of planes
+// where some of those lanes cross an occupied block. The extra planes of
+// the union of the lanes' clipped ranges lie outside the box for a lane and
+// add exactly 0 to it, so a ray's sum does not depend on its neighbours.
+inline void MarchPacket(const RenderState& s, const RaySetup* rays, int group, float* sums) {
+  Packet packet;
+  PackLanes(rays, group, packet);
+  for (int l = 0; l < kLanes; ++l) sums[l] = 0.0f;
+  const RunArgs args = KernelArgs(s, packet);
+  const int m1 = packet.m1;
+  int run_start = -1;
+  for (int c = packet.m0; c <= m1;) {
+    const int next = std::min((c / kBlock + 1) * kBlock, m1 + 1);
+    const bool occupied = LayerOccupied(s, packet, c, next - 1);
+    if (occupied && run_start < 0) run_start = c;
+    if (!occupied && run_start >= 0) {
+      SumRun(s, packet.k, args, run_start, c - 1, sums);
+      run_start = -1;
+    }
+    c = next;
+  }
+  if (run_start >= 0) SumRun(s, packet.k, args, run_start, m1, sums);
+}
+
+// Packets of kLanes neighbouring node columns of a row; lanes are grouped
+// by dominant axis and direction (nearly always one group).
+void RenderRow(const RenderState& s, int row, ImageF& out) {
+  const int v = s.node_v[static_cast<std::size_t>(row)];
+  for (int c0 = 0; c0 < out.width; c0 += kLanes) {
+    RaySetup rays[kLanes];
+    const int n = std::min(kLanes, out.width - c0);
+    for (int l = 0; l < n; ++l)
+      rays[l] = SetupRay(s, s.node_u[static_cast<std::size_t>(c0 + l)], v);
+    bool done[kLanes] = {};
+    for (int l = 0; l < n; ++l) {
+      if (done[l] || rays[l].k < 0) continue;
+      const int group = rays[l].group;
+      alignas(32) float sums[kLanes];
+      MarchPacket(s, rays, group, sums);
+      for (int q = l; q < n; ++q) {
+        if (rays[q].group != group) continue;
+        out.at(c0 + q, row) =
+            static_cast<float>(static_cast<double>(sums[q]) * s.p.mu_per_unit * rays[q].step_mm);
+        done[q] = true;
       }
     }
-    // In-plane axes: f is x where x is in the plane (pairs of adjacent
-    // voxels), else b.
-    const bool pairs = k != 0;
-    const int s_axis = k == 2 ? b : a;
-    const int f_axis = k == 2 ? a : b;
-    const float* s_base = k == 2 ? b_base : a_base;
-    const float* s_slope = k == 2 ? b_slope : a_slope;
-    const float* f_base = k == 2 ? a_base : b_base;
-    const float* f_slope = k == 2 ? a_slope : b_slope;
-    const RunArgs args{p.q.data(),
-                       strides[k],
-                       strides[s_axis],
-                       strides[f_axis],
-                       static_cast<float>(p.padded[s_axis] - 2),
-                       static_cast<float>(p.padded[f_axis] - 2),
-                       s_base,
-                       s_slope,
-                       f_base,
-                       f_slope};
-    auto sum_run = [&](int first, int last) {
-      if (simd && pairs) {
-        SumRunAvx2<true>(args, first, last, sums);
-      } else if (simd) {
-        SumRunAvx2<false>(args, first, last, sums);
-      } else {
-        SumRunScalar(args, first, last, sums);
-      }
-    };
-    // Block index along `axis` of coordinate x (a margin of 1e-3 voxel keeps
-    // float rounding of the samples inside the blocks tested).
-    auto block_of = [&](int axis, float x) {
-      const float c = std::clamp(x, 0.0f, static_cast<float>(p.padded[axis] - 1));
-      return static_cast<int>(c) / kBlock;
-    };
-    int run_start = -1;
-    for (int c = m0; c <= m1;) {
-      const int next = std::min((c / kBlock + 1) * kBlock, m1 + 1);
-      const Extent x =
-          simd ? LaneExtentAvx2(a_base, a_slope, b_base, b_slope, lane_lo, lane_hi, c, next - 1)
-               : LaneExtentScalar(a_base, a_slope, b_base, b_slope, lane_lo, lane_hi, c, next - 1);
-      bool occupied = false;
-      if (x.a_lo <= x.a_hi) {
-        const std::uint8_t* plane = p.occupied.data() + (c / kBlock) * block_strides[k];
-        const int ba1 = block_of(a, x.a_hi + 1e-3f);
-        const int bb0 = block_of(b, x.b_lo - 1e-3f);
-        const int bb1 = block_of(b, x.b_hi + 1e-3f);
-        for (int ba = block_of(a, x.a_lo - 1e-3f); ba <= ba1 && !occupied; ++ba) {
-          for (int bb = bb0; bb <= bb1 && !occupied; ++bb) {
-            occupied = plane[ba * block_strides[a] + bb * block_strides[b]] != 0;
-          }
-        }
-      }
-      if (occupied && run_start < 0) run_start = c;
-      if (!occupied && run_start >= 0) {
-        sum_run(run_start, c - 1);
-        run_start = -1;
-      }
-      c = next;
-    }
-    if (run_start >= 0) sum_run(run_start, m1);
-  };
+  }
+}
 
-  // Packets of kLanes neighbouring node columns of a row; lanes are grouped
-  // by dominant axis and direction (nearly always one group).
-  auto render_row = [&](int row) {
-    const int v = node_v[static_cast<std::size_t>(row)];
-    for (int c0 = 0; c0 < out.width; c0 += kLanes) {
-      RaySetup rays[kLanes];
-      const int n = std::min(kLanes, out.width - c0);
-      for (int l = 0; l < n; ++l) rays[l] = setup_ray(node_u[static_cast<std::size_t>(c0 + l)], v);
-      bool done[kLanes] = {};
-      for (int l = 0; l < n; ++l) {
-        if (done[l] || rays[l].k < 0) continue;
-        const int group = rays[l].group;
-        alignas(32) float sums[kLanes];
-        march(rays, group, sums);
-        for (int q = l; q < n; ++q) {
-          if (rays[q].group != group) continue;
-          out.at(c0 + q, row) =
-              static_cast<float>(static_cast<double>(sums[q]) * p.mu_per_unit * rays[q].step_mm);
-          done[q] = true;
-        }
-      }
-    }
-  };
-
-  int threads = options.threads > 0
-                    ? options.threads
-                    : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+// Renders the node rays, rows spread over `threads` threads.
+ImageF RenderNodes(const RenderState& s, int threads) {
+  ImageF out(static_cast<int>(s.node_u.size()), static_cast<int>(s.node_v.size()), 0.0f);
   threads = std::min(threads, out.height);
   std::atomic<int> next_row{0};
   auto worker = [&] {
-    for (int v = next_row.fetch_add(1); v < out.height; v = next_row.fetch_add(1)) render_row(v);
+    for (int v = next_row.fetch_add(1); v < out.height; v = next_row.fetch_add(1)) {
+      RenderRow(s, v, out);
+    }
   };
   std::vector<std::thread> pool;
   for (int t = 1; t < threads; ++t) pool.emplace_back(worker);
   worker();
   for (auto& thread : pool) thread.join();
-  if (pitch_px == 1) return out;
+  return out;
+}
 
-  // Bilinear interpolation between the node rays.
-  ImageF full(view.width, view.height, 0.0f);
-  std::vector<int> cell_u(static_cast<std::size_t>(view.width));
-  std::vector<float> weight_u(static_cast<std::size_t>(view.width));
-  for (int u = 0; u < view.width; ++u) {
-    const int c = std::min(u / pitch_px, out.width - 2);
+// Bilinear interpolation between the node rays.
+ImageF InterpolateNodes(const ImageF& nodes, const std::vector<int>& node_u,
+                        const std::vector<int>& node_v, int width, int height, int pitch_px) {
+  ImageF full(width, height, 0.0f);
+  std::vector<int> cell_u(static_cast<std::size_t>(width));
+  std::vector<float> weight_u(static_cast<std::size_t>(width));
+  for (int u = 0; u < width; ++u) {
+    const int c = std::min(u / pitch_px, nodes.width - 2);
     cell_u[static_cast<std::size_t>(u)] = c;
     weight_u[static_cast<std::size_t>(u)] =
         static_cast<float>(u - node_u[static_cast<std::size_t>(c)]) /
         static_cast<float>(node_u[static_cast<std::size_t>(c) + 1] -
                            node_u[static_cast<std::size_t>(c)]);
   }
-  for (int v = 0; v < view.height; ++v) {
-    const int r = std::min(v / pitch_px, out.height - 2);
+  for (int v = 0; v < height; ++v) {
+    const int r = std::min(v / pitch_px, nodes.height - 2);
     const float wv = static_cast<float>(v - node_v[static_cast<std::size_t>(r)]) /
                      static_cast<float>(node_v[static_cast<std::size_t>(r) + 1] -
                                         node_v[static_cast<std::size_t>(r)]);
-    for (int u = 0; u < view.width; ++u) {
+    for (int u = 0; u < width; ++u) {
       const int c = cell_u[static_cast<std::size_t>(u)];
       const float wu = weight_u[static_cast<std::size_t>(u)];
-      const float top = out.at(c, r) + wu * (out.at(c + 1, r) - out.at(c, r));
-      const float bottom = out.at(c, r + 1) + wu * (out.at(c + 1, r + 1) - out.at(c, r + 1));
+      const float top = nodes.at(c, r) + wu * (nodes.at(c + 1, r) - nodes.at(c, r));
+      const float bottom = nodes.at(c, r + 1) + wu * (nodes.at(c + 1, r + 1) - nodes.at(c, r + 1));
       full.at(u, v) = top + wv * (bottom - top);
     }
   }
   return full;
+}
+
+}  // namespace
+
+ImageF CpuDrrRenderer::LineIntegralsAtPitch(const Volume& volume, const View& view,
+                                            const DrrOptions& options, int pitch_px) const {
+  const core::Status valid = options.Validate();
+  STATION_CHECK(valid.ok(), "CpuDrrRenderer: " + valid.error().message);
+  STATION_CHECK(view.width > 0 && view.height > 0, "CpuDrrRenderer: empty view");
+  STATION_CHECK(pitch_px >= 1 && pitch_px <= 16, "CpuDrrRenderer: pitch out of range");
+  const std::shared_ptr<const Prepared> prepared = Prepare(volume, options);
+  const RenderState state(*prepared, view, pitch_px, use_simd_);
+  const int threads = options.threads > 0
+                          ? options.threads
+                          : static_cast<int>(std::max(1u, std::thread::hardware_concurrency()));
+  ImageF nodes = RenderNodes(state, threads);
+  if (pitch_px == 1) return nodes;
+  return InterpolateNodes(nodes, state.node_u, state.node_v, view.width, view.height, pitch_px);
 }
 
 }  // namespace station::ct

@@ -252,7 +252,10 @@ core::Result<DicomSlice> ReadDicomSlice(const fs::path& file, bool read_pixels) 
   return slice;
 }
 
-core::Result<Volume> LoadDicomSeries(const fs::path& folder) {
+namespace {
+
+// The folder's files, sorted, without hidden files and DICOMDIR.
+core::Result<std::vector<fs::path>> ListSeriesFiles(const fs::path& folder) {
   const std::string name = folder.string();
   std::error_code ec;
   if (!fs::is_directory(folder, ec)) return Fail(name + ": not a folder");
@@ -265,7 +268,12 @@ core::Result<Volume> LoadDicomSeries(const fs::path& folder) {
   if (ec) return Fail(name + ": cannot list folder: " + ec.message());
   std::sort(files.begin(), files.end());
   spdlog::debug("ct: reading {} files from {}", files.size(), name);
+  return files;
+}
 
+// Every CT slice of the files with their pixels.
+core::Result<std::vector<DicomSlice>> ReadCtSlices(const std::vector<fs::path>& files,
+                                                   const std::string& name) {
   std::vector<DicomSlice> slices;
   for (const auto& file : files) {
     auto slice = ReadDicomSlice(file, /*read_pixels=*/true);
@@ -286,7 +294,11 @@ core::Result<Volume> LoadDicomSeries(const fs::path& folder) {
     slices.push_back(std::move(slice).value());
   }
   if (slices.empty()) return Fail(name + ": no DICOM CT files in the folder");
+  return slices;
+}
 
+// One series: one UID, image size, orientation and pixel spacing.
+core::Status CheckOneSeries(const std::vector<DicomSlice>& slices, const std::string& name) {
   const DicomSlice& first = slices.front();
   for (const DicomSlice& s : slices) {
     if (s.series_uid != first.series_uid) {
@@ -306,61 +318,64 @@ core::Result<Volume> LoadDicomSeries(const fs::path& folder) {
       return Fail(name + ": mixed PixelSpacing (" + s.file.filename().string() + ")");
     }
   }
-  // Sort along the slice normal n = row x col (PS3.3 C.7.6.2.1.1).
-  const Eigen::Vector3d normal = first.row_dir.cross(first.col_dir).normalized();
-  std::sort(slices.begin(), slices.end(), [&](const DicomSlice& a, const DicomSlice& b) {
-    return a.position_mm.dot(normal) < b.position_mm.dot(normal);
-  });
+  return core::OkStatus();
+}
+
+// The slice-to-slice step (mm, LPS) of slices sorted along `normal`: the
+// slice thickness along the normal for one slice, else the mean step, after
+// checking that the gaps are regular (no duplicates, none missing).
+core::Result<Eigen::Vector3d> SliceStep(const std::vector<DicomSlice>& slices,
+                                        const Eigen::Vector3d& normal, const std::string& name) {
   const std::size_t nz = slices.size();
   double dz = slices.front().slice_thickness_mm > 0 ? slices.front().slice_thickness_mm : 1.0;
-  Eigen::Vector3d step = normal * dz;
-  if (nz > 1) {
-    std::vector<double> gaps;
-    for (std::size_t k = 1; k < nz; ++k) {
-      const double gap = (slices[k].position_mm - slices[k - 1].position_mm).dot(normal);
-      if (gap < 1e-3) {
-        return Fail(name + ": duplicate slice position " + Mm(slices[k].position_mm.dot(normal)) +
-                    " mm along the normal (" + slices[k - 1].file.filename().string() + " and " +
-                    slices[k].file.filename().string() + ")");
-      }
-      gaps.push_back(gap);
+  if (nz == 1) return Eigen::Vector3d(normal * dz);
+  std::vector<double> gaps;
+  for (std::size_t k = 1; k < nz; ++k) {
+    const double gap = (slices[k].position_mm - slices[k - 1].position_mm).dot(normal);
+    if (gap < 1e-3) {
+      return Fail(name + ": duplicate slice position " + Mm(slices[k].position_mm.dot(normal)) +
+                  " mm along the normal (" + slices[k - 1].file.filename().string() + " and " +
+                  slices[k].file.filename().string() + ")");
     }
-    std::vector<double> sorted = gaps;
-    std::nth_element(sorted.begin(), sorted.begin() + static_cast<long>(sorted.size() / 2),
-                     sorted.end());
-    dz = sorted[sorted.size() / 2];
-    for (std::size_t k = 0; k < gaps.size(); ++k) {
-      if (gaps[k] > 1.5 * dz) {
-        return Fail(name + ": missing slice(s) between " + slices[k].file.filename().string() +
-                    " and " + slices[k + 1].file.filename().string() + " (gap " + Mm(gaps[k]) +
-                    " mm, slice spacing " + Mm(dz) + " mm)");
-      }
-      if (std::abs(gaps[k] - dz) > 0.1 * dz) {
-        return Fail(name + ": irregular slice spacing (" + Mm(gaps[k]) + " mm next to " +
-                    slices[k].file.filename().string() + ", median " + Mm(dz) + " mm)");
-      }
-    }
-    step = (slices.back().position_mm - slices.front().position_mm) / static_cast<double>(nz - 1);
+    gaps.push_back(gap);
   }
-  // Tilt: the slice-to-slice step has an in-plane part (gantry tilt, PS3.3
-  // C.8.2.1.1.1). Each slice is shifted in its plane by k * that part.
-  const double shift_i = step.dot(first.row_dir) / first.spacing_i_mm;  // voxels per slice
-  const double shift_j = step.dot(first.col_dir) / first.spacing_j_mm;
-  const bool tilted = std::abs(shift_i) * static_cast<double>(nz - 1) > 0.01 ||
-                      std::abs(shift_j) * static_cast<double>(nz - 1) > 0.01;
-  const double spacing_k = step.dot(normal);
+  std::vector<double> sorted = gaps;
+  std::nth_element(sorted.begin(), sorted.begin() + static_cast<long>(sorted.size() / 2),
+                   sorted.end());
+  dz = sorted[sorted.size() / 2];
+  for (std::size_t k = 0; k < gaps.size(); ++k) {
+    if (gaps[k] > 1.5 * dz) {
+      return Fail(name + ": missing slice(s) between " + slices[k].file.filename().string() +
+                  " and " + slices[k + 1].file.filename().string() + " (gap " + Mm(gaps[k]) +
+                  " mm, slice spacing " + Mm(dz) + " mm)");
+    }
+    if (std::abs(gaps[k] - dz) > 0.1 * dz) {
+      return Fail(name + ": irregular slice spacing (" + Mm(gaps[k]) + " mm next to " +
+                  slices[k].file.filename().string() + ", median " + Mm(dz) + " mm)");
+    }
+  }
+  return Eigen::Vector3d((slices.back().position_mm - slices.front().position_mm) /
+                         static_cast<double>(nz - 1));
+}
 
-  Eigen::Matrix3d direction;
-  direction << first.row_dir, first.col_dir, normal;
-  const Eigen::Vector3d spacing(first.spacing_i_mm, first.spacing_j_mm, spacing_k);
-  const std::string source = name + " (DICOM, " + std::to_string(nz) + " slices)";
-  if (!tilted) {
-    std::vector<float> hu;
-    hu.reserve(static_cast<std::size_t>(first.rows) * first.cols * nz);
-    for (const DicomSlice& s : slices) hu.insert(hu.end(), s.hu.begin(), s.hu.end());
-    return Volume(Eigen::Vector3i(first.cols, first.rows, static_cast<int>(nz)), spacing, direction,
-                  slices.front().position_mm, std::move(hu), source);
-  }
+// Bilinear sample of slice s at input pixel (x0 + fx, y0 + fy), edges clamped.
+double SampleSlice(const DicomSlice& s, int x0, int y0, double fx, double fy) {
+  auto at = [&](int xi, int yi) -> double {
+    xi = std::clamp(xi, 0, s.cols - 1);
+    yi = std::clamp(yi, 0, s.rows - 1);
+    return s.hu[static_cast<std::size_t>(yi) * s.cols + xi];
+  };
+  return (1 - fy) * ((1 - fx) * at(x0, y0) + fx * at(x0 + 1, y0)) +
+         fy * ((1 - fx) * at(x0, y0 + 1) + fx * at(x0 + 1, y0 + 1));
+}
+
+// A gantry-tilted stack (each slice shifted in its plane by k * (shift_i,
+// shift_j) voxels) resampled onto an orthogonal grid that holds every slice.
+Volume ResampleTilted(const std::vector<DicomSlice>& slices, double shift_i, double shift_j,
+                      const Eigen::Vector3d& spacing, const Eigen::Matrix3d& direction,
+                      const std::string& name, const std::string& source) {
+  const DicomSlice& first = slices.front();
+  const std::size_t nz = slices.size();
   const double total_i = shift_i * static_cast<double>(nz - 1);
   const double total_j = shift_j * static_cast<double>(nz - 1);
   spdlog::info(
@@ -392,14 +407,8 @@ core::Result<Volume> LoadDicomSeries(const fs::path& folder) {
         const int x0 = static_cast<int>(std::floor(x));
         const double fx = x - x0;
         if (x0 < -1 || y0 < -1 || x0 >= s.cols || y0 >= s.rows) continue;
-        auto at = [&](int xi, int yi) -> double {
-          xi = std::clamp(xi, 0, s.cols - 1);
-          yi = std::clamp(yi, 0, s.rows - 1);
-          return s.hu[static_cast<std::size_t>(yi) * s.cols + xi];
-        };
-        const double v = (1 - fy) * ((1 - fx) * at(x0, y0) + fx * at(x0 + 1, y0)) +
-                         fy * ((1 - fx) * at(x0, y0 + 1) + fx * at(x0 + 1, y0 + 1));
-        hu[(k * ny + static_cast<std::size_t>(j)) * nx + i] = static_cast<float>(v);
+        hu[(k * ny + static_cast<std::size_t>(j)) * nx + i] =
+            static_cast<float>(SampleSlice(s, x0, y0, fx, fy));
       }
     }
   }
@@ -407,14 +416,60 @@ core::Result<Volume> LoadDicomSeries(const fs::path& folder) {
                 std::move(hu), source + ", tilt resampled");
 }
 
-core::Status WriteDicomSlice(const DicomSlice& slice, const DicomWriteInfo& info,
-                             const fs::path& file) {
+}  // namespace
+
+core::Result<Volume> LoadDicomSeries(const fs::path& folder) {
+  const std::string name = folder.string();
+  auto files = ListSeriesFiles(folder);
+  if (!files.ok()) return files.error();
+  auto read = ReadCtSlices(*files, name);
+  if (!read.ok()) return read.error();
+  std::vector<DicomSlice>& slices = *read;
+  STATION_RETURN_IF_ERROR(CheckOneSeries(slices, name));
+  // Sort along the slice normal n = row x col (PS3.3 C.7.6.2.1.1).
+  const DicomSlice& first_read = slices.front();
+  const Eigen::Vector3d normal = first_read.row_dir.cross(first_read.col_dir).normalized();
+  std::sort(slices.begin(), slices.end(), [&](const DicomSlice& a, const DicomSlice& b) {
+    return a.position_mm.dot(normal) < b.position_mm.dot(normal);
+  });
+  auto step = SliceStep(slices, normal, name);
+  if (!step.ok()) return step.error();
+  const DicomSlice& first = slices.front();
+  const std::size_t nz = slices.size();
+  // Tilt: the slice-to-slice step has an in-plane part (gantry tilt, PS3.3
+  // C.8.2.1.1.1). Each slice is shifted in its plane by k * that part.
+  const double shift_i = step->dot(first.row_dir) / first.spacing_i_mm;  // voxels per slice
+  const double shift_j = step->dot(first.col_dir) / first.spacing_j_mm;
+  const bool tilted = std::abs(shift_i) * static_cast<double>(nz - 1) > 0.01 ||
+                      std::abs(shift_j) * static_cast<double>(nz - 1) > 0.01;
+  const double spacing_k = step->dot(normal);
+
+  Eigen::Matrix3d direction;
+  direction << first.row_dir, first.col_dir, normal;
+  const Eigen::Vector3d spacing(first.spacing_i_mm, first.spacing_j_mm, spacing_k);
+  const std::string source = name + " (DICOM, " + std::to_string(nz) + " slices)";
+  if (tilted) return ResampleTilted(slices, shift_i, shift_j, spacing, direction, name, source);
+  std::vector<float> hu;
+  hu.reserve(static_cast<std::size_t>(first.rows) * first.cols * nz);
+  for (const DicomSlice& s : slices) hu.insert(hu.end(), s.hu.begin(), s.hu.end());
+  return Volume(Eigen::Vector3i(first.cols, first.rows, static_cast<int>(nz)), spacing, direction,
+                slices.front().position_mm, std::move(hu), source);
+}
+
+namespace {
+
+// Replaces (or adds) attribute (G, E) of `ds` with `value`.
+template <std::uint16_t G, std::uint16_t E, typename V>
+void SetAttribute(gdcm::DataSet& ds, const V& value) {
+  gdcm::Attribute<G, E> attribute;
+  attribute.SetValue(value);
+  ds.Replace(attribute.GetAsDataElement());
+}
+
+// The image module of one slice: size, geometry, rescale and the pixels
+// stored as int16 (HU rescaled by the slice's slope and intercept).
+void FillImage(const DicomSlice& slice, gdcm::Image& image) {
   const std::size_t n = static_cast<std::size_t>(slice.rows) * slice.cols;
-  if (slice.rows <= 0 || slice.cols <= 0 || slice.hu.size() != n) {
-    return Fail(file.string() + ": slice pixels do not match rows x cols");
-  }
-  gdcm::ImageWriter writer;
-  gdcm::Image& image = writer.GetImage();
   image.SetNumberOfDimensions(2);
   image.SetDimension(0, static_cast<unsigned>(slice.cols));
   image.SetDimension(1, static_cast<unsigned>(slice.rows));
@@ -439,42 +494,37 @@ core::Status WriteDicomSlice(const DicomSlice& slice, const DicomWriteInfo& info
   pixels.SetByteValue(reinterpret_cast<const char*>(stored.data()),
                       static_cast<std::uint32_t>(n * sizeof(std::int16_t)));
   image.SetDataElement(pixels);
+}
 
-  gdcm::DataSet& ds = writer.GetFile().GetDataSet();
+// SOP, study, series, patient and acquisition attributes of one CT slice.
+void SetSliceAttributes(const DicomSlice& slice, const DicomWriteInfo& info, gdcm::DataSet& ds) {
   gdcm::UIDGenerator uid;
-  auto replace = [&](auto attribute) { ds.Replace(attribute.GetAsDataElement()); };
-  gdcm::Attribute<0x0008, 0x0016> sop_class;
-  sop_class.SetValue(gdcm::MediaStorage::GetMSString(gdcm::MediaStorage::CTImageStorage));
-  replace(sop_class);
-  gdcm::Attribute<0x0008, 0x0018> sop_instance;
-  sop_instance.SetValue(uid.Generate());
-  replace(sop_instance);
-  gdcm::Attribute<0x0008, 0x0060> modality;
-  modality.SetValue(info.modality);
-  replace(modality);
-  gdcm::Attribute<0x0020, 0x000d> study;
-  study.SetValue(info.study_uid.empty() ? std::string(uid.Generate()) : info.study_uid);
-  replace(study);
-  gdcm::Attribute<0x0020, 0x000e> series;
-  series.SetValue(info.series_uid.empty() ? std::string(uid.Generate()) : info.series_uid);
-  replace(series);
-  gdcm::Attribute<0x0020, 0x0013> instance;
-  instance.SetValue(slice.instance_number);
-  replace(instance);
-  gdcm::Attribute<0x0010, 0x0010> patient;
-  patient.SetValue(info.patient_name);
-  replace(patient);
-  gdcm::Attribute<0x0008, 0x103e> description;
-  description.SetValue(info.series_description);
-  replace(description);
-  if (slice.slice_thickness_mm > 0) {
-    gdcm::Attribute<0x0018, 0x0050> thickness;
-    thickness.SetValue(slice.slice_thickness_mm);
-    replace(thickness);
+  SetAttribute<0x0008, 0x0016>(ds,
+                               gdcm::MediaStorage::GetMSString(gdcm::MediaStorage::CTImageStorage));
+  SetAttribute<0x0008, 0x0018>(ds, uid.Generate());
+  SetAttribute<0x0008, 0x0060>(ds, info.modality);
+  SetAttribute<0x0020, 0x000d>(
+      ds, info.study_uid.empty() ? std::string(uid.Generate()) : info.study_uid);
+  SetAttribute<0x0020, 0x000e>(
+      ds, info.series_uid.empty() ? std::string(uid.Generate()) : info.series_uid);
+  SetAttribute<0x0020, 0x0013>(ds, slice.instance_number);
+  SetAttribute<0x0010, 0x0010>(ds, info.patient_name);
+  SetAttribute<0x0008, 0x103e>(ds, info.series_description);
+  if (slice.slice_thickness_mm > 0) SetAttribute<0x0018, 0x0050>(ds, slice.slice_thickness_mm);
+  SetAttribute<0x0018, 0x1120>(ds, slice.gantry_tilt_deg);
+}
+
+}  // namespace
+
+core::Status WriteDicomSlice(const DicomSlice& slice, const DicomWriteInfo& info,
+                             const fs::path& file) {
+  const std::size_t n = static_cast<std::size_t>(slice.rows) * slice.cols;
+  if (slice.rows <= 0 || slice.cols <= 0 || slice.hu.size() != n) {
+    return Fail(file.string() + ": slice pixels do not match rows x cols");
   }
-  gdcm::Attribute<0x0018, 0x1120> tilt;
-  tilt.SetValue(slice.gantry_tilt_deg);
-  replace(tilt);
+  gdcm::ImageWriter writer;
+  FillImage(slice, writer.GetImage());
+  SetSliceAttributes(slice, info, writer.GetFile().GetDataSet());
 
   // Write beside and rename, so a reader never sees a partial file.
   const fs::path tmp = file.parent_path() / (std::string(".") + file.filename().string() + ".tmp");

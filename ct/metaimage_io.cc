@@ -5,9 +5,11 @@
 #include <cmath>
 #include <cstring>
 #include <fstream>
+#include <initializer_list>
 #include <map>
 #include <sstream>
 
+#include "ct/internal/loader_checks.h"
 #include "ct/volume_io.h"
 
 namespace station::ct {
@@ -31,90 +33,124 @@ bool ParseNumbers(const std::string& text, std::size_t count, std::vector<double
   return out->size() == count && in.eof();
 }
 
-}  // namespace
+// The header's `key = value` lines up to ElementDataFile; the stream is left
+// at the first byte after it (LOCAL data starts there).
+using Header = std::map<std::string, std::string>;
 
-core::Result<Volume> LoadMetaImage(const fs::path& path) {
-  const std::string name = path.string();
-  std::ifstream in(path, std::ios::binary);
-  if (!in) return Fail(name + ": cannot open");
-  std::map<std::string, std::string> header;
+core::Result<Header> ReadHeader(std::istream& in, const std::string& name) {
+  Header header;
   std::string line;
-  bool found_data = false;
   for (int count = 0; count < 200 && std::getline(in, line); ++count) {
     const auto eq = line.find('=');
     if (eq == std::string::npos) return Fail(name + ": not a MetaImage header (line without '=')");
     const std::string key = Trim(line.substr(0, eq));
     header[key] = Trim(line.substr(eq + 1));
-    if (key == "ElementDataFile") {
-      found_data = true;
-      break;
-    }
+    if (key == "ElementDataFile") return header;
   }
-  if (!found_data) return Fail(name + ": MetaImage header has no ElementDataFile");
-  auto get = [&](const std::string& key) -> std::string {
-    const auto it = header.find(key);
-    return it == header.end() ? std::string() : it->second;
-  };
-  if (get("NDims") != "3") return Fail(name + ": MetaImage NDims must be 3");
-  std::vector<double> v;
-  if (!ParseNumbers(get("DimSize"), 3, &v)) return Fail(name + ": bad DimSize");
+  return Fail(name + ": MetaImage header has no ElementDataFile");
+}
+
+std::string Get(const Header& header, const std::string& key) {
+  const auto it = header.find(key);
+  return it == header.end() ? std::string() : it->second;
+}
+
+struct Geometry {
   Eigen::Vector3i dims;
+  Eigen::Vector3d spacing = Eigen::Vector3d::Ones();
+  Eigen::Vector3d origin = Eigen::Vector3d::Zero();
+  Eigen::Matrix3d direction = Eigen::Matrix3d::Identity();
+};
+
+// The first of `keys` the header has, parsed as `count` numbers into *v;
+// false when none is there.
+core::Result<bool> FirstOf(const Header& header, std::initializer_list<const char*> keys,
+                           std::size_t count, const std::string& name, std::vector<double>* v) {
+  for (const char* key : keys) {
+    if (Get(header, key).empty()) continue;
+    if (!ParseNumbers(Get(header, key), count, v)) return Fail(name + ": bad " + key);
+    return true;
+  }
+  return false;
+}
+
+core::Result<Geometry> ParseGeometry(const Header& header, const std::string& name) {
+  if (Get(header, "NDims") != "3") return Fail(name + ": MetaImage NDims must be 3");
+  Geometry g;
+  std::vector<double> v;
+  if (!ParseNumbers(Get(header, "DimSize"), 3, &v)) return Fail(name + ": bad DimSize");
   for (int a = 0; a < 3; ++a) {
     if (v[a] < 1 || v[a] > 8192 || v[a] != std::floor(v[a])) return Fail(name + ": bad DimSize");
-    dims[a] = static_cast<int>(v[a]);
+    g.dims[a] = static_cast<int>(v[a]);
   }
-  Eigen::Vector3d spacing(1, 1, 1);
-  std::string spacing_text = get("ElementSpacing");
-  if (spacing_text.empty()) spacing_text = get("ElementSize");
+  std::string spacing_text = Get(header, "ElementSpacing");
+  if (spacing_text.empty()) spacing_text = Get(header, "ElementSize");
   if (!spacing_text.empty()) {
     if (!ParseNumbers(spacing_text, 3, &v) || std::min({v[0], v[1], v[2]}) <= 0) {
       return Fail(name + ": bad ElementSpacing");
     }
-    spacing << v[0], v[1], v[2];
+    g.spacing << v[0], v[1], v[2];
   }
-  Eigen::Vector3d origin = Eigen::Vector3d::Zero();
-  for (const char* key : {"Offset", "Origin", "Position"}) {
-    if (!get(key).empty()) {
-      if (!ParseNumbers(get(key), 3, &v)) return Fail(name + ": bad " + key);
-      origin << v[0], v[1], v[2];
-      break;
-    }
+  auto origin = FirstOf(header, {"Offset", "Origin", "Position"}, 3, name, &v);
+  if (!origin.ok()) return origin.error();
+  if (*origin) g.origin << v[0], v[1], v[2];
+  auto direction = FirstOf(header, {"TransformMatrix", "Rotation", "Orientation"}, 9, name, &v);
+  if (!direction.ok()) return direction.error();
+  if (*direction) {
+    // Each consecutive triple is one axis' direction (ITK MetaImageIO).
+    for (int a = 0; a < 3; ++a) g.direction.col(a) << v[3 * a], v[3 * a + 1], v[3 * a + 2];
   }
-  Eigen::Matrix3d direction = Eigen::Matrix3d::Identity();
-  for (const char* key : {"TransformMatrix", "Rotation", "Orientation"}) {
-    if (!get(key).empty()) {
-      if (!ParseNumbers(get(key), 9, &v)) return Fail(name + ": bad " + key);
-      // Each consecutive triple is one axis' direction (ITK MetaImageIO).
-      for (int a = 0; a < 3; ++a) direction.col(a) << v[3 * a], v[3 * a + 1], v[3 * a + 2];
-      break;
-    }
+  if (std::abs(g.direction.determinant()) < 1e-6) {
+    return Fail(name + ": degenerate TransformMatrix");
   }
-  if (std::abs(direction.determinant()) < 1e-6) return Fail(name + ": degenerate TransformMatrix");
+  return g;
+}
 
-  const std::string type = get("ElementType");
-  int bytes = 0;
-  if (type == "MET_SHORT" || type == "MET_USHORT")
-    bytes = 2;
-  else if (type == "MET_CHAR" || type == "MET_UCHAR")
-    bytes = 1;
-  else if (type == "MET_INT" || type == "MET_UINT" || type == "MET_FLOAT")
-    bytes = 4;
-  else if (type == "MET_DOUBLE")
-    bytes = 8;
-  else
-    return Fail(name + ": unsupported ElementType '" + type + "'");
-  if (!get("ElementNumberOfChannels").empty() && get("ElementNumberOfChannels") != "1") {
-    return Fail(name + ": more than one channel per voxel");
+// Little-endian voxels of type T to float.
+template <typename T>
+void Convert(const char* raw, std::size_t n, float* hu) {
+  for (std::size_t i = 0; i < n; ++i) {
+    T value;
+    std::memcpy(&value, raw + i * sizeof(T), sizeof(T));
+    hu[i] = static_cast<float>(value);
   }
-  std::string msb = get("BinaryDataByteOrderMSB");
-  if (msb.empty()) msb = get("ElementByteOrderMSB");
+}
+
+struct ElementType {
+  const char* name;
+  std::size_t bytes;
+  void (*convert)(const char* raw, std::size_t n, float* hu);
+};
+
+constexpr ElementType kElementTypes[] = {
+    {"MET_SHORT", 2, &Convert<std::int16_t>}, {"MET_USHORT", 2, &Convert<std::uint16_t>},
+    {"MET_CHAR", 1, &Convert<std::int8_t>},   {"MET_UCHAR", 1, &Convert<std::uint8_t>},
+    {"MET_INT", 4, &Convert<std::int32_t>},   {"MET_UINT", 4, &Convert<std::uint32_t>},
+    {"MET_FLOAT", 4, &Convert<float>},        {"MET_DOUBLE", 8, &Convert<double>}};
+
+core::Result<const ElementType*> ParseElementType(const Header& header, const std::string& name) {
+  const std::string type = Get(header, "ElementType");
+  const ElementType* element = nullptr;
+  for (const ElementType& e : kElementTypes) {
+    if (type == e.name) element = &e;
+  }
+  if (element == nullptr) return Fail(name + ": unsupported ElementType '" + type + "'");
+  const std::string channels = Get(header, "ElementNumberOfChannels");
+  if (!channels.empty() && channels != "1") return Fail(name + ": more than one channel per voxel");
+  std::string msb = Get(header, "BinaryDataByteOrderMSB");
+  if (msb.empty()) msb = Get(header, "ElementByteOrderMSB");
   if (msb == "True" || msb == "true")
     return Fail(name + ": big-endian MetaImage data not supported");
+  return element;
+}
 
-  const std::size_t n = std::size_t(dims.x()) * dims.y() * dims.z();
-  const std::size_t raw_size = n * static_cast<std::size_t>(bytes);
+// The raw voxel bytes (at least raw_size of them): LOCAL data from `in`, or
+// the ElementDataFile beside `path`, inflated when CompressedData is set.
+core::Result<std::string> ReadVoxelBytes(const Header& header, std::istream& in,
+                                         const fs::path& path, std::size_t raw_size) {
+  const std::string name = path.string();
   std::string stored;
-  const std::string data_file = get("ElementDataFile");
+  const std::string data_file = Get(header, "ElementDataFile");
   if (data_file == "LOCAL") {
     stored.assign(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
   } else {
@@ -123,53 +159,46 @@ core::Result<Volume> LoadMetaImage(const fs::path& path) {
     if (!data_in) return Fail(name + ": cannot open data file " + data_path.string());
     stored.assign(std::istreambuf_iterator<char>(data_in), std::istreambuf_iterator<char>());
   }
-  std::string raw;
-  const std::string compressed = get("CompressedData");
-  if (compressed == "True" || compressed == "true") {
-    raw.resize(raw_size);
-    uLongf out_len = static_cast<uLongf>(raw_size);
-    const int rc = uncompress(reinterpret_cast<Bytef*>(raw.data()), &out_len,
-                              reinterpret_cast<const Bytef*>(stored.data()),
-                              static_cast<uLong>(stored.size()));
-    if (rc != Z_OK || out_len != raw_size) {
-      return Fail(name + ": compressed voxel data is corrupt or truncated");
-    }
-  } else {
+  const std::string compressed = Get(header, "CompressedData");
+  if (compressed != "True" && compressed != "true") {
     if (stored.size() < raw_size) {
       return Fail(name + ": truncated voxel data (" + std::to_string(stored.size()) + " of " +
                   std::to_string(raw_size) + " bytes)");
     }
-    raw = std::move(stored);
+    return stored;
   }
+  std::string raw(raw_size, '\0');
+  uLongf out_len = static_cast<uLongf>(raw_size);
+  const int rc =
+      uncompress(reinterpret_cast<Bytef*>(raw.data()), &out_len,
+                 reinterpret_cast<const Bytef*>(stored.data()), static_cast<uLong>(stored.size()));
+  if (rc != Z_OK || out_len != raw_size) {
+    return Fail(name + ": compressed voxel data is corrupt or truncated");
+  }
+  return raw;
+}
+
+}  // namespace
+
+core::Result<Volume> LoadMetaImage(const fs::path& path) {
+  const std::string name = path.string();
+  std::ifstream in(path, std::ios::binary);
+  if (!in) return Fail(name + ": cannot open");
+  auto header = ReadHeader(in, name);
+  if (!header.ok()) return header.error();
+  auto geometry = ParseGeometry(*header, name);
+  if (!geometry.ok()) return geometry.error();
+  auto element = ParseElementType(*header, name);
+  if (!element.ok()) return element.error();
+  const Eigen::Vector3i& dims = geometry->dims;
+  const std::size_t n = std::size_t(dims.x()) * dims.y() * dims.z();
+  auto raw = ReadVoxelBytes(*header, in, path, n * (*element)->bytes);
+  if (!raw.ok()) return raw.error();
   std::vector<float> hu(n);
-  auto convert = [&](auto tag) {
-    using T = decltype(tag);
-    for (std::size_t i = 0; i < n; ++i) {
-      T value;
-      std::memcpy(&value, raw.data() + i * sizeof(T), sizeof(T));
-      hu[i] = static_cast<float>(value);
-    }
-  };
-  if (type == "MET_SHORT")
-    convert(std::int16_t{});
-  else if (type == "MET_USHORT")
-    convert(std::uint16_t{});
-  else if (type == "MET_CHAR")
-    convert(std::int8_t{});
-  else if (type == "MET_UCHAR")
-    convert(std::uint8_t{});
-  else if (type == "MET_INT")
-    convert(std::int32_t{});
-  else if (type == "MET_UINT")
-    convert(std::uint32_t{});
-  else if (type == "MET_FLOAT")
-    convert(float{});
-  else
-    convert(double{});
-  for (float x : hu) {
-    if (!std::isfinite(x)) return Fail(name + ": voxel values contain NaN or infinity");
-  }
-  return Volume(dims, spacing, direction, origin, std::move(hu), name + " (MetaImage)");
+  (*element)->convert(raw->data(), n, hu.data());
+  STATION_RETURN_IF_ERROR(internal::RequireFinite(hu, name));
+  return Volume(dims, geometry->spacing, geometry->direction, geometry->origin, std::move(hu),
+                name + " (MetaImage)");
 }
 
 core::Status WriteMetaImage(const Volume& volume, const fs::path& path) {

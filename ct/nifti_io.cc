@@ -4,6 +4,7 @@
 #include <cmath>
 #include <memory>
 
+#include "ct/internal/loader_checks.h"
 #include "ct/volume_io.h"
 
 namespace station::ct {
@@ -11,10 +12,54 @@ namespace station::ct {
 namespace fs = std::filesystem;
 using core::Fail;
 
+namespace {
+
+template <typename T>
+void Rescale(const void* data, std::size_t n, double slope, double inter, float* hu) {
+  const T* src = static_cast<const T*>(data);
+  for (std::size_t i = 0; i < n; ++i) {
+    hu[i] = static_cast<float>(static_cast<double>(src[i]) * slope + inter);
+  }
+}
+
+using Converter = void (*)(const void* data, std::size_t n, double slope, double inter, float* hu);
+
+// The scalar datatypes read, each with its converter.
+struct Datatype {
+  int code;
+  Converter convert;
+};
+
+constexpr Datatype kDatatypes[] = {
+    {NIFTI_TYPE_INT8, &Rescale<std::int8_t>},   {NIFTI_TYPE_UINT8, &Rescale<std::uint8_t>},
+    {NIFTI_TYPE_INT16, &Rescale<std::int16_t>}, {NIFTI_TYPE_UINT16, &Rescale<std::uint16_t>},
+    {NIFTI_TYPE_INT32, &Rescale<std::int32_t>}, {NIFTI_TYPE_UINT32, &Rescale<std::uint32_t>},
+    {NIFTI_TYPE_FLOAT32, &Rescale<float>},      {NIFTI_TYPE_FLOAT64, &Rescale<double>}};
+
+// The voxels as float, rescaled by scl_slope and scl_inter when set.
+core::Result<std::vector<float>> ConvertVoxels(const nifti_image& nim, const std::string& name) {
+  double slope = nim.scl_slope;
+  double inter = nim.scl_inter;
+  if (!std::isfinite(slope) || slope == 0.0) {
+    slope = 1.0;
+    inter = 0.0;
+  }
+  if (!std::isfinite(inter)) inter = 0.0;
+  for (const Datatype& type : kDatatypes) {
+    if (type.code != nim.datatype) continue;
+    std::vector<float> hu(static_cast<std::size_t>(nim.nvox));
+    type.convert(nim.data, hu.size(), slope, inter, hu.data());
+    return hu;
+  }
+  return Fail(name + ": unsupported NIfTI datatype " + std::to_string(nim.datatype) +
+              " (expected a scalar integer or float type)");
+}
+
+}  // namespace
+
 core::Result<Volume> LoadNifti(const fs::path& path) {
   const std::string name = path.string();
-  std::error_code ec;
-  if (!fs::is_regular_file(path, ec)) return Fail(name + ": no such file");
+  STATION_RETURN_IF_ERROR(internal::RequireRegularFile(path));
   nifti_set_debug_level(0);
   std::unique_ptr<nifti_image, void (*)(nifti_image*)> nim(nifti_image_read(name.c_str(), 1),
                                                            nifti_image_free);
@@ -40,62 +85,16 @@ core::Result<Volume> LoadNifti(const fs::path& path) {
   const Eigen::Matrix3d lps_from_ras = Eigen::Vector3d(-1, -1, 1).asDiagonal();
   const Eigen::Matrix3d linear = lps_from_ras * ras_from_index.topLeftCorner<3, 3>();
   const Eigen::Vector3d origin = lps_from_ras * ras_from_index.topRightCorner<3, 1>();
-  Eigen::Vector3d spacing = linear.colwise().norm();
-  if (!linear.allFinite() || !origin.allFinite() || spacing.minCoeff() <= 1e-6) {
-    return Fail(name + ": degenerate voxel-to-world transform (zero or NaN spacing)");
-  }
-  const Eigen::Matrix3d direction = linear * spacing.cwiseInverse().asDiagonal();
-
-  double slope = nim->scl_slope;
-  double inter = nim->scl_inter;
-  if (!std::isfinite(slope) || slope == 0.0) {
-    slope = 1.0;
-    inter = 0.0;
-  }
-  if (!std::isfinite(inter)) inter = 0.0;
-
-  const auto n = static_cast<std::size_t>(nim->nvox);
-  std::vector<float> hu(n);
-  auto convert = [&](const auto* src) {
-    for (std::size_t i = 0; i < n; ++i) {
-      hu[i] = static_cast<float>(static_cast<double>(src[i]) * slope + inter);
-    }
-  };
-  switch (nim->datatype) {
-    case NIFTI_TYPE_INT8:
-      convert(static_cast<const std::int8_t*>(nim->data));
-      break;
-    case NIFTI_TYPE_UINT8:
-      convert(static_cast<const std::uint8_t*>(nim->data));
-      break;
-    case NIFTI_TYPE_INT16:
-      convert(static_cast<const std::int16_t*>(nim->data));
-      break;
-    case NIFTI_TYPE_UINT16:
-      convert(static_cast<const std::uint16_t*>(nim->data));
-      break;
-    case NIFTI_TYPE_INT32:
-      convert(static_cast<const std::int32_t*>(nim->data));
-      break;
-    case NIFTI_TYPE_UINT32:
-      convert(static_cast<const std::uint32_t*>(nim->data));
-      break;
-    case NIFTI_TYPE_FLOAT32:
-      convert(static_cast<const float*>(nim->data));
-      break;
-    case NIFTI_TYPE_FLOAT64:
-      convert(static_cast<const double*>(nim->data));
-      break;
-    default:
-      return Fail(name + ": unsupported NIfTI datatype " + std::to_string(nim->datatype) +
-                  " (expected a scalar integer or float type)");
-  }
-  for (float v : hu) {
-    if (!std::isfinite(v)) return Fail(name + ": voxel values contain NaN or infinity");
-  }
+  const std::string degenerate = "degenerate voxel-to-world transform (zero or NaN spacing)";
+  if (!origin.allFinite()) return Fail(name + ": " + degenerate);
+  auto axes = internal::SplitAxes(linear, name, degenerate);
+  if (!axes.ok()) return axes.error();
+  auto hu = ConvertVoxels(*nim, name);
+  if (!hu.ok()) return hu.error();
+  STATION_RETURN_IF_ERROR(internal::RequireFinite(*hu, name));
   return Volume(Eigen::Vector3i(static_cast<int>(nim->nx), static_cast<int>(nim->ny),
                                 static_cast<int>(nim->nz)),
-                spacing, direction, origin, std::move(hu), name + " (NIfTI)");
+                axes->spacing, axes->direction, origin, std::move(hu).value(), name + " (NIfTI)");
 }
 
 }  // namespace station::ct

@@ -5,6 +5,7 @@
 #include <cstdlib>
 #include <memory>
 
+#include "ct/internal/loader_checks.h"
 #include "ct/volume_io.h"
 
 namespace station::ct {
@@ -14,8 +15,7 @@ using core::Fail;
 
 core::Result<Volume> LoadNrrd(const fs::path& path) {
   const std::string name = path.string();
-  std::error_code ec;
-  if (!fs::is_regular_file(path, ec)) return Fail(name + ": no such file");
+  STATION_RETURN_IF_ERROR(internal::RequireRegularFile(path));
   std::unique_ptr<Nrrd, Nrrd* (*)(Nrrd*)> nrrd(nrrdNew(), nrrdNuke);
   if (nrrdLoad(nrrd.get(), name.c_str(), nullptr) != 0) {
     char* err = biffGetDone(NRRD);
@@ -67,11 +67,9 @@ core::Result<Volume> LoadNrrd(const fs::path& path) {
       linear(a, a) = std::isfinite(s) && s > 0 ? s : 1.0;
     }
   }
-  const Eigen::Vector3d spacing = linear.colwise().norm();
-  if (!linear.allFinite() || spacing.minCoeff() <= 1e-6) {
-    return Fail(name + ": degenerate space directions");
-  }
-  const Eigen::Matrix3d direction = linear * spacing.cwiseInverse().asDiagonal();
+  auto axes = internal::SplitAxes(linear, name, "degenerate space directions");
+  if (!axes.ok()) return axes.error();
+  const auto& [spacing, direction] = *axes;
   if (std::abs(direction.determinant()) < 1e-6)
     return Fail(name + ": space directions are collinear");
   if (nrrd->type <= nrrdTypeUnknown || nrrd->type >= nrrdTypeBlock) {

@@ -120,7 +120,8 @@ core::Status PhantomOptions::Validate() const {
 }
 
 Phantom MakeHipPhantom(const PhantomOptions& options) {
-  STATION_CHECK(options.Validate().ok(), "MakeHipPhantom: invalid options");
+  const core::Status valid = options.Validate();
+  STATION_CHECK(valid.ok(), "MakeHipPhantom: " + valid.error().message);
   const Vector3d lo(-100, -80, -150);
   const Vector3d hi(80, 80, 110);
   Eigen::Vector3i dims;

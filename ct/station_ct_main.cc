@@ -8,6 +8,7 @@
 #include <cstdio>
 #include <iostream>
 
+#include "core/io/clock.h"
 #include "ct/carm_geometry.h"
 #include "ct/cpu_drr_renderer.h"
 #include "ct/jpeg.h"
@@ -22,11 +23,6 @@ using namespace station;
 int Fail(const std::string& message) {
   std::fprintf(stderr, "station-ct: %s\n", message.c_str());
   return 1;
-}
-
-double MsSince(std::chrono::steady_clock::time_point start) {
-  return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start)
-      .count();
 }
 
 int Info(const fs::path& ct_path) {
@@ -83,13 +79,13 @@ int Render(const RenderArgs& args) {
   auto volume = ct::LoadVolume(args.ct);
   if (!volume.ok()) return Fail(volume.error().message);
   spdlog::info("loaded {} x {} x {} voxels in {:.0f} ms", volume->dims().x(), volume->dims().y(),
-               volume->dims().z(), MsSince(start));
+               volume->dims().z(), core::MsSince(start));
   const ct::ViewSpec spec{"render", "Render", args.orbital, args.angular};
   const ct::View view = ct::MakeView(geometry, spec, *volume, args.width, args.height);
   start = std::chrono::steady_clock::now();
   const ct::CpuDrrRenderer renderer;
   const ct::Image8 image = renderer.Render(*volume, view, options);
-  spdlog::info("rendered {} x {} DRR in {:.0f} ms", args.width, args.height, MsSince(start));
+  spdlog::info("rendered {} x {} DRR in {:.0f} ms", args.width, args.height, core::MsSince(start));
   auto jpeg = ct::EncodeJpeg(image, args.quality);
   if (!jpeg.ok()) return Fail(jpeg.error().message);
   nlohmann::json json = ct::ViewJson(view);
@@ -118,7 +114,7 @@ int Phantom(const fs::path& out, const std::vector<double>& spacing) {
   spdlog::info("generating hip phantom at {} x {} x {} mm", spacing[0], spacing[1], spacing[2]);
   const ct::Phantom phantom = ct::MakeHipPhantom(options);
   spdlog::info("{} x {} x {} voxels in {:.0f} ms; writing DICOM", phantom.volume.dims().x(),
-               phantom.volume.dims().y(), phantom.volume.dims().z(), MsSince(start));
+               phantom.volume.dims().y(), phantom.volume.dims().z(), core::MsSince(start));
   if (auto s = ct::WritePhantom(phantom, out); !s.ok()) return Fail(s.error().message);
   spdlog::info("wrote {0}/dicom ({1} slices), {0}/fiducials.json and {0}/targets.json",
                out.string(), phantom.volume.dims().z());
