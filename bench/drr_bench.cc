@@ -184,10 +184,16 @@ int main(int argc, char** argv) {
   bool no_plastimatch = false;
   app.add_option("--head", cranium, "head CT (InVesalius Cranium.inv3)")->capture_default_str();
   app.add_option("--pelvis", pelvis, "pelvis CT")->capture_default_str();
-  app.add_option("--runs", runs, "timed runs per case (median)")->capture_default_str();
-  app.add_option("--plastimatch-runs", plastimatch_runs, "timed plastimatch runs")
-      ->capture_default_str();
-  app.add_option("--threads", threads, "render threads")->capture_default_str();
+  app.add_option("--runs", runs, "timed runs per case (median)")
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
+  app.add_option("--plastimatch-runs", plastimatch_runs,
+                 "timed plastimatch runs (--no-plastimatch for none)")
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
+  app.add_option("--threads", threads, "render threads")
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
   app.add_flag("--no-plastimatch", no_plastimatch, "skip the plastimatch comparison");
   CLI11_PARSE(app, argc, argv);
 
