@@ -304,20 +304,85 @@ std::string Encode(const PoseMessage& m) {
 
 std::string Encode(const CamerasMessage& m) {
   Json cams = Json::array();
-  for (const auto& c : m.cameras) {
-    cams.push_back(Json{{"name", c.name},
-                        {"connected", c.connected},
-                        {"fps", c.fps},
-                        {"frames", c.frames},
-                        {"dropped_frames", c.dropped_frames},
-                        {"clock_offset_us", c.clock_offset_us},
-                        {"markers_seen", c.markers_seen},
-                        {"last_frame_age_ms", c.last_frame_age_ms}});
-  }
+  for (const auto& c : m.cameras) cams.push_back(CameraStatusToJson(c));
   return Json{{"type", "cameras"}, {"cameras", cams}}.dump();
 }
 
 std::string Encode(const ViewMessage& m) { return Json{{"type", "view"}, {"id", m.id}}.dump(); }
 std::string Encode(const ShotMessage& m) { return Json{{"type", "shot"}, {"view", m.view}}.dump(); }
+
+// ---- session and registration events, camera status ----
+
+namespace {
+
+// A server -> browser message of type `type`: as big as the server sends.
+Result<JsonDoc> ParseLiveEvent(std::string_view text, std::string_view type) {
+  ProtocolLimits limits;
+  limits.max_message_bytes = 1 << 20;
+  auto doc = ParseMessage(text, limits);
+  if (!doc.ok()) return doc.error();
+  if (doc->root["type"] != type)
+    return Fail("message: expected type \"" + std::string(type) + "\"");
+  return doc;
+}
+
+}  // namespace
+
+Result<SessionEventMessage> ParseSessionEvent(std::string_view text) {
+  auto doc = ParseLiveEvent(text, "session");
+  if (!doc.ok()) return doc.error();
+  return DecodeTyped<SessionEventMessage>(*doc, "session", [](const FieldReader& r) {
+    const Json& j = r.Root();
+    SessionEventMessage m;
+    m.event = r.String(j, "", "event");
+    if (m.event != "started" && m.event != "stopped") {
+      r.Fail("/event", "must be \"started\" or \"stopped\"");
+    }
+    if (r.Integer(j, "", "id") <= 0) r.Fail("/id", "must be >= 1");
+    m.session = j;
+    m.session.erase("type");
+    m.session.erase("event");
+    return m;
+  });
+}
+
+Result<RegistrationEventMessage> ParseRegistrationEvent(std::string_view text) {
+  auto doc = ParseLiveEvent(text, "registration");
+  if (!doc.ok()) return doc.error();
+  return DecodeTyped<RegistrationEventMessage>(*doc, "registration", [](const FieldReader& r) {
+    const Json& j = r.Root();
+    RegistrationEventMessage m;
+    m.source = r.String(j, "", "source");
+    if (m.source != "default" && m.source != "file" && m.source != "solved") {
+      r.Fail("/source", "must be \"default\", \"file\" or \"solved\"");
+    }
+    m.fre_mm = r.Number(j, "", "fre_mm");
+    if (m.fre_mm < 0) r.Fail("/fre_mm", "must be >= 0");
+    return m;
+  });
+}
+
+std::string Encode(const SessionEventMessage& m) {
+  Json j = m.session.is_object() ? m.session : Json::object();
+  j["type"] = "session";
+  j["event"] = m.event;
+  // Trainee and task are users' text: replace bad UTF-8 rather than throw.
+  return j.dump(-1, ' ', false, Json::error_handler_t::replace);
+}
+
+std::string Encode(const RegistrationEventMessage& m) {
+  return Json{{"type", "registration"}, {"source", m.source}, {"fre_mm", m.fre_mm}}.dump();
+}
+
+Json CameraStatusToJson(const CameraStatus& c) {
+  return Json{{"name", c.name},
+              {"connected", c.connected},
+              {"fps", c.fps},
+              {"frames", c.frames},
+              {"dropped_frames", c.dropped_frames},
+              {"clock_offset_us", c.clock_offset_us},
+              {"markers_seen", c.markers_seen},
+              {"last_frame_age_ms", c.last_frame_age_ms}};
+}
 
 }  // namespace station::core

@@ -137,4 +137,25 @@ std::string Encode(const CamerasMessage& m);
 std::string Encode(const ViewMessage& m);
 std::string Encode(const ShotMessage& m);
 
+// ---- server -> browser: session and registration events, camera status ----
+// `{"type":"session","event":...}` when a session starts or stops (spec
+// section 2): the session as GET /api/sessions/{id} shows it (without its
+// set-up), with "type" and "event" added.
+struct SessionEventMessage {
+  std::string event;                                  // "started" or "stopped"
+  nlohmann::json session = nlohmann::json::object();  // has at least "id"
+};
+// Extension: `{"type":"registration","source":...,"fre_mm":...}` after a
+// solve; browsers reload the views' P.
+struct RegistrationEventMessage {
+  std::string source;  // "default", "file" or "solved"
+  double fre_mm = 0;
+};
+Result<SessionEventMessage> ParseSessionEvent(std::string_view text);
+Result<RegistrationEventMessage> ParseRegistrationEvent(std::string_view text);
+std::string Encode(const SessionEventMessage& m);
+std::string Encode(const RegistrationEventMessage& m);
+// One camera of a `cameras` message; GET /api/cameras adds its calibration.
+nlohmann::json CameraStatusToJson(const CameraStatus& status);
+
 }  // namespace station::core

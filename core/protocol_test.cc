@@ -159,5 +159,62 @@ TEST(ParseServerToAgentMessage, PingConfigError) {
   EXPECT_EQ(std::get<ErrorMessage>(*e).message, "bad");
 }
 
+// ---- session and registration events, camera status ----
+
+TEST(SessionEvent, EncodesTheSessionWithTypeAndEventAndParsesBack) {
+  SessionEventMessage m{
+      "started", {{"id", 7}, {"trainee", "Ann"}, {"state", "recording"}, {"metrics", nullptr}}};
+  const std::string text = Encode(m);
+  const auto j = nlohmann::json::parse(text);
+  EXPECT_EQ(j.at("type"), "session");
+  EXPECT_EQ(j.at("event"), "started");
+  EXPECT_EQ(j.at("id"), 7);
+  EXPECT_EQ(j.at("state"), "recording");
+  auto back = ParseSessionEvent(text);
+  ASSERT_TRUE(back.ok()) << back.error().message;
+  EXPECT_EQ(back->event, "started");
+  EXPECT_EQ(back->session, m.session);
+  // Bad UTF-8 in a user's text is replaced, never thrown on.
+  m.session["trainee"] = "A\xff";
+  EXPECT_TRUE(nlohmann::json::accept(Encode(m)));
+}
+
+TEST(SessionEvent, RejectsBadInput) {
+  EXPECT_FALSE(ParseSessionEvent(R"({"type":"registration","source":"solved","fre_mm":1})").ok());
+  auto event = ParseSessionEvent(R"({"type":"session","event":"paused","id":1})");
+  ASSERT_FALSE(event.ok());
+  EXPECT_THAT(event.error().message, HasSubstr("event"));
+  auto id = ParseSessionEvent(R"({"type":"session","event":"stopped"})");
+  ASSERT_FALSE(id.ok());
+  EXPECT_THAT(id.error().message, HasSubstr("id"));
+  EXPECT_FALSE(ParseSessionEvent(R"({"type":"session","event":"stopped","id":0})").ok());
+  EXPECT_FALSE(ParseSessionEvent("not json").ok());
+}
+
+TEST(RegistrationEvent, RoundTripAndBadInput) {
+  const std::string text = Encode(RegistrationEventMessage{"solved", 0.42});
+  EXPECT_EQ(text, R"({"fre_mm":0.42,"source":"solved","type":"registration"})");
+  auto back = ParseRegistrationEvent(text);
+  ASSERT_TRUE(back.ok()) << back.error().message;
+  EXPECT_EQ(back->source, "solved");
+  EXPECT_DOUBLE_EQ(back->fre_mm, 0.42);
+  EXPECT_FALSE(ParseRegistrationEvent(R"({"type":"registration","source":"x","fre_mm":1})").ok());
+  EXPECT_FALSE(ParseRegistrationEvent(R"({"type":"registration","source":"file"})").ok());
+  EXPECT_FALSE(
+      ParseRegistrationEvent(R"({"type":"registration","source":"file","fre_mm":-1})").ok());
+  EXPECT_FALSE(ParseRegistrationEvent(R"({"type":"session","event":"started","id":1})").ok());
+}
+
+TEST(CameraStatus, OneEncoderForTheCamerasMessage) {
+  CameraStatus c{"left", true, 29.5, 100, 2, -150, 4, 12};
+  const auto entry = CameraStatusToJson(c);
+  EXPECT_EQ(entry, nlohmann::json::parse(R"({"name":"left","connected":true,"fps":29.5,
+      "frames":100,"dropped_frames":2,"clock_offset_us":-150,"markers_seen":4,
+      "last_frame_age_ms":12})"));
+  const auto message = nlohmann::json::parse(Encode(CamerasMessage{{c}}));
+  EXPECT_EQ(message.at("type"), "cameras");
+  EXPECT_EQ(message.at("cameras"), nlohmann::json::array({entry}));
+}
+
 }  // namespace
 }  // namespace station::core

@@ -93,22 +93,16 @@ struct StationServer::Impl {
       const auto& c = registry.cameras()[i];
       const auto& s = status.cameras[i];
       const bool preview = registry.HasPreview(i, now_us);
-      out.push_back(
-          {{"name", c.name()},
-           {"calibration_card", options.calibration_card},
-           {"preview_url", preview ? nlohmann::json("/api/cameras/" + c.name() + "/preview.jpg")
-                                   : nlohmann::json(nullptr)},
-           {"width", c.width()},
-           {"height", c.height()},
-           {"model", c.has_model() ? "pinhole" : "dlt"},
-           {"rms_px", c.rms_px()},
-           {"connected", s.connected},
-           {"fps", s.fps},
-           {"frames", s.frames},
-           {"dropped_frames", s.dropped_frames},
-           {"clock_offset_us", s.clock_offset_us},
-           {"markers_seen", s.markers_seen},
-           {"last_frame_age_ms", s.last_frame_age_ms}});
+      // The `cameras` message's entry plus the calibration.
+      nlohmann::json entry = core::CameraStatusToJson(s);
+      entry["calibration_card"] = options.calibration_card;
+      entry["preview_url"] = preview ? nlohmann::json("/api/cameras/" + c.name() + "/preview.jpg")
+                                     : nlohmann::json(nullptr);
+      entry["width"] = c.width();
+      entry["height"] = c.height();
+      entry["model"] = c.has_model() ? "pinhole" : "dlt";
+      entry["rms_px"] = c.rms_px();
+      out.push_back(std::move(entry));
     }
     return out;
   }

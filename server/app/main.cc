@@ -301,10 +301,8 @@ int main(int argc, char** argv) {
           spdlog::error("registration: not saved: {}", st.error().message);
         }
         if (broadcast) {
-          broadcast(nlohmann::json{{"type", "registration"},
-                                   {"source", reg::RegistrationService::SourceName(s.source)},
-                                   {"fre_mm", s.registration.fre_mm}}
-                        .dump());
+          broadcast(station::core::Encode(station::core::RegistrationEventMessage{
+              reg::RegistrationService::SourceName(s.source), s.registration.fre_mm}));
         }
       });
 
