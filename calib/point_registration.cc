@@ -2,6 +2,7 @@
 #include "calib/point_registration.h"
 
 #include <algorithm>
+#include <utility>
 
 #include "core/registration.h"
 
@@ -31,14 +32,9 @@ core::Result<PointRegistrationResult> RegisterPointSets(const core::PointSet& ct
   if (!reg.ok()) return reg.error();
 
   PointRegistrationResult out;
-  out.registration.ct_from_world = reg->fixed_from_moving;
-  out.registration.fre_mm = reg->fre_mm;
-  for (size_t i = 0; i < pairs.size(); ++i) {
-    out.registration.points.push_back(
-        {pairs[i].id, pairs[i].fixed, pairs[i].moving, reg->errors_mm[i]});
-  }
+  out.registration = std::move(reg).value();
   // FLE from the observed FRE: the same FLE then predicts TRE anywhere.
-  out.fle_estimate_mm = core::EstimateFleFromFre(reg->fre_mm, pairs.size());
+  out.fle_estimate_mm = core::EstimateFleFromFre(out.registration.fre_mm, pairs.size());
   Eigen::Vector3d centroid = Eigen::Vector3d::Zero();
   for (const auto& f : fiducials_ct) centroid += f;
   centroid /= static_cast<double>(fiducials_ct.size());

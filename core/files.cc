@@ -260,17 +260,21 @@ Result<Registration> ParseRegistration(std::string_view text, const std::string&
   });
 }
 
-std::string EncodeRegistration(const Registration& reg) {
+nlohmann::json RegistrationToJson(const Registration& reg) {
   Json pts = Json::array();
   for (const auto& p : reg.points) {
     pts.push_back(Json{
         {"id", p.id}, {"ct", ToJson(p.ct)}, {"world", ToJson(p.world)}, {"error_mm", p.error_mm}});
   }
-  return DumpReadable(Json{{"ct_from_world",
-                            {{"R", ToJson(Eigen::MatrixXd(reg.ct_from_world.rotation))},
-                             {"t", ToJson(reg.ct_from_world.translation)}}},
-                           {"fre_mm", reg.fre_mm},
-                           {"points", pts}});
+  return Json{{"ct_from_world",
+               {{"R", ToJson(Eigen::MatrixXd(reg.ct_from_world.rotation))},
+                {"t", ToJson(reg.ct_from_world.translation)}}},
+              {"fre_mm", reg.fre_mm},
+              {"points", pts}};
+}
+
+std::string EncodeRegistration(const Registration& reg) {
+  return DumpReadable(RegistrationToJson(reg));
 }
 
 }  // namespace station::core

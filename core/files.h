@@ -5,12 +5,14 @@
 
 #include <Eigen/Core>
 #include <map>
+#include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
 #include <string_view>
 #include <vector>
 
 #include "core/camera.h"
+#include "core/registration.h"
 #include "core/result.h"
 #include "core/rigid_fit.h"
 #include "core/rigid_transform.h"
@@ -57,18 +59,10 @@ struct PointObservations {
 Result<PointObservations> ParsePointObservations(std::string_view text, const std::string& source);
 std::string EncodePointObservations(const PointObservations& obs);
 
-struct RegistrationPoint {
-  int id = 0;
-  Eigen::Vector3d ct;
-  Eigen::Vector3d world;
-  double error_mm = 0.0;
-};
-struct Registration {
-  RigidTransform ct_from_world;
-  double fre_mm = 0.0;
-  std::vector<RegistrationPoint> points;
-};
+// registration.json (spec section 4); RegistrationToJson is the same content
+// as a JSON value, for answers that add fields to it.
 Result<Registration> ParseRegistration(std::string_view text, const std::string& source);
 std::string EncodeRegistration(const Registration& registration);
+nlohmann::json RegistrationToJson(const Registration& registration);
 
 }  // namespace station::core

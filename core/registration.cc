@@ -39,7 +39,7 @@ LineSpread SpreadAboutLine(const std::vector<Eigen::Vector3d>& points) {
 
 }  // namespace
 
-Result<RegistrationResult> RegisterPairedPoints(const std::vector<PairedPoint>& points) {
+Result<Registration> RegisterPairedPoints(const std::vector<PairedPoint>& points) {
   if (points.size() < 3) {
     return Fail("registration needs at least 3 paired points, got " +
                 std::to_string(points.size()));
@@ -49,8 +49,8 @@ Result<RegistrationResult> RegisterPairedPoints(const std::vector<PairedPoint>& 
   for (const auto& p : points) {
     if (!ids.insert(p.id).second)
       return Fail("registration: duplicate point id " + std::to_string(p.id));
-    fixed.push_back(p.fixed);
-    moving.push_back(p.moving);
+    fixed.push_back(p.ct);
+    moving.push_back(p.world);
   }
   // Nearly collinear fiducials leave the rotation about their line poorly
   // determined (a tiny tip error swings it): refuse them in either frame.
@@ -68,12 +68,12 @@ Result<RegistrationResult> RegisterPairedPoints(const std::vector<PairedPoint>& 
   }
   auto t = FitRigidTransform(moving, fixed);
   if (!t.ok()) return Fail("registration: " + t.error().message);
-  RegistrationResult out;
-  out.fixed_from_moving = *t;
+  Registration out;
+  out.ct_from_world = *t;
   double sum2 = 0;
   for (size_t i = 0; i < points.size(); ++i) {
     const double e = (*t * moving[i] - fixed[i]).norm();
-    out.errors_mm.push_back(e);
+    out.points.push_back({points[i].id, fixed[i], moving[i], e});
     sum2 += e * e;
   }
   out.fre_mm = std::sqrt(sum2 / static_cast<double>(points.size()));

@@ -1,5 +1,5 @@
-// Paired-point registration (e.g. CT fiducials to tracked world positions)
-// with fiducial and target registration error estimates.
+// Paired-point registration of CT fiducials to their tracked world
+// positions, with fiducial and target registration error estimates.
 #pragma once
 
 #include <Eigen/Core>
@@ -12,19 +12,29 @@ namespace station::core {
 
 struct PairedPoint {
   int id = 0;
-  Eigen::Vector3d fixed;   // e.g. CT patient coordinates (LPS mm)
-  Eigen::Vector3d moving;  // e.g. world coordinates (mm)
+  Eigen::Vector3d ct;     // CT patient coordinates (LPS mm)
+  Eigen::Vector3d world;  // world coordinates (mm)
 };
 
-struct RegistrationResult {
-  RigidTransform fixed_from_moving;  // e.g. ct_from_world
-  double fre_mm = 0;                 // RMS fiducial registration error
-  std::vector<double> errors_mm;     // per point, input order
+// One fiducial of a registration and its residual |ct_from_world * world - ct|.
+struct RegistrationPoint {
+  int id = 0;
+  Eigen::Vector3d ct;
+  Eigen::Vector3d world;
+  double error_mm = 0.0;
 };
 
-// Least-squares rigid registration (Arun/Umeyama). Needs >= 3 non-collinear
-// pairs with unique ids.
-Result<RegistrationResult> RegisterPairedPoints(const std::vector<PairedPoint>& points);
+// A CT-to-world registration: what registration.json holds (its codec is
+// ParseRegistration / EncodeRegistration in core/files.h).
+struct Registration {
+  RigidTransform ct_from_world;
+  double fre_mm = 0.0;  // RMS fiducial registration error
+  std::vector<RegistrationPoint> points;
+};
+
+// Least-squares rigid registration of world onto CT (Arun/Umeyama). Needs
+// >= 3 non-collinear pairs with unique ids; the points keep the input order.
+Result<Registration> RegisterPairedPoints(const std::vector<PairedPoint>& points);
 
 // Fitzpatrick, West & Maurer (1998), eq. (46): expected TRE at `target` (in
 // the fixed frame) for fiducials `fiducials` (fixed frame) and fiducial

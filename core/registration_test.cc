@@ -24,8 +24,14 @@ TEST(RegisterPairedPoints, ExactAndNoisy) {
   }
   auto r = RegisterPairedPoints(pts);
   ASSERT_TRUE(r.ok());
-  EXPECT_THAT(r->fixed_from_moving, PoseNear(truth, 1e-8, 1e-8));
+  EXPECT_THAT(r->ct_from_world, PoseNear(truth, 1e-8, 1e-8));
   EXPECT_LT(r->fre_mm, 1e-9);
+  ASSERT_EQ(r->points.size(), pts.size());
+  for (size_t i = 0; i < pts.size(); ++i) {
+    EXPECT_EQ(r->points[i].id, pts[i].id);
+    EXPECT_EQ(r->points[i].world, pts[i].world);
+    EXPECT_LT(r->points[i].error_mm, 1e-9);
+  }
 }
 
 // Monte-Carlo check of the FRE and TRE formulas of Fitzpatrick, West & Maurer
@@ -47,7 +53,7 @@ TEST(PredictedTreMm, AgreesWithMonteCarlo) {
     auto r = RegisterPairedPoints(pts);
     ASSERT_TRUE(r.ok());
     fre2 += r->fre_mm * r->fre_mm;
-    tre2 += (r->fixed_from_moving * target - target).squaredNorm();
+    tre2 += (r->ct_from_world * target - target).squaredNorm();
   }
   const double n = static_cast<double>(fiducials.size());
   EXPECT_NEAR(std::sqrt(fre2 / trials), 0.5 * std::sqrt(1 - 2 / n), 0.02);

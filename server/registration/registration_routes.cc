@@ -3,6 +3,7 @@
 
 #include <charconv>
 
+#include "core/files.h"
 #include "core/json_doc.h"
 #include "core/registration.h"
 #include "server/sessions/session_routes.h"
@@ -24,16 +25,11 @@ HttpResponse CaptureRoute(RegistrationService& service, const HttpRequest& reque
   int id = 0;
   const auto r = std::from_chars(text.data(), text.data() + text.size(), id);
   if (r.ec != std::errc() || r.ptr != text.data() + text.size()) {
-    return ErrorResponse(400, "bad fiducial id \"" + text + "\": expected an integer");
+    return ErrorResponse(core::Fail("bad fiducial id \"" + text + "\": expected an integer"));
   }
-  if (!service.HasFiducial(id)) {
-    return ErrorResponse(404, service.HasFiducials()
-                                  ? "unknown fiducial " + std::to_string(id)
-                                  : std::string("this CT has no fiducial list (start the server "
-                                                "with --fiducials FILE)"));
-  }
+  // Unknown fiducial: 404; probe unseen or moving: 409.
   auto capture = service.CaptureFiducial(id, now_us);
-  if (!capture.ok()) return ErrorResponse(409, capture.error().message);
+  if (!capture.ok()) return ErrorResponse(capture.error());
   return JsonResponse({{"id", capture->id},
                        {"world", core::ToJson(capture->world)},
                        {"spread_mm", capture->spread_mm},
@@ -42,9 +38,11 @@ HttpResponse CaptureRoute(RegistrationService& service, const HttpRequest& reque
 
 HttpResponse SolveRoute(RegistrationService& service) {
   auto solved = service.Solve();
+  // 422, not 400: the request is fine, the captured points are not (too few,
+  // collinear). No ErrorCode says that, so the status is stated here.
   if (!solved.ok()) return ErrorResponse(422, solved.error().message);
   const core::Registration& reg = solved->registration;
-  nlohmann::json out = nlohmann::json::parse(core::EncodeRegistration(reg));
+  nlohmann::json out = core::RegistrationToJson(reg);
   // Predicted TRE at the fiducials' centroid (extension; CT frame).
   std::vector<Eigen::Vector3d> ct;
   Eigen::Vector3d centroid = Eigen::Vector3d::Zero();

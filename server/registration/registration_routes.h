@@ -8,10 +8,10 @@
 #include <cstdint>
 #include <functional>
 
+#include "core/io/clock.h"
 #include "server/net/router.h"
 #include "server/registration/registration_service.h"
 #include "server/sessions/accounts.h"
-#include "server/tracking/tracking_pipeline.h"
 
 namespace station::registration {
 
@@ -19,6 +19,6 @@ namespace station::registration {
 // clock the service's poses are stamped with.
 void AddRegistrationRoutes(server::Router& router, sessions::Accounts& accounts,
                            RegistrationService& service,
-                           std::function<int64_t()> clock = server::SteadyNowUs);
+                           std::function<int64_t()> clock = core::SteadyNowUs);
 
 }  // namespace station::registration

@@ -44,7 +44,7 @@ namespace {
 // registration.json content of a state plus "source"; the default placement
 // was not measured, so it has no FRE.
 nlohmann::json StateJson(const RegistrationState& state) {
-  nlohmann::json out = nlohmann::json::parse(core::EncodeRegistration(state.registration));
+  nlohmann::json out = core::RegistrationToJson(state.registration);
   out["source"] = RegistrationService::SourceName(state.source);
   if (state.source == RegistrationSource::kDefault) out["fre_mm"] = nullptr;
   return out;
@@ -68,14 +68,15 @@ void RegistrationService::OnPose(const core::PoseMessage& pose, int64_t now_us) 
 core::Result<Capture> RegistrationService::CaptureFiducial(int id, int64_t now_us) {
   if (Find(id) == nullptr) {
     if (fiducials_.empty()) {
-      return Fail("this CT has no fiducial list (start the server with --fiducials FILE)");
+      return core::NotFound(
+          "this CT has no fiducial list (start the server with --fiducials FILE)");
     }
-    return Fail("unknown fiducial " + std::to_string(id) + " (the CT lists " +
-                std::to_string(fiducials_.size()) + ")");
+    return core::NotFound("unknown fiducial " + std::to_string(id) + " (the CT lists " +
+                          std::to_string(fiducials_.size()) + ")");
   }
   std::lock_guard lock(mutex_);
   if (tips_.empty() || now_us - tips_.back().received_us > options_.max_pose_age_us) {
-    return Fail("the probe is not seen by the cameras: bring it into view on the bead");
+    return core::Conflict("the probe is not seen by the cameras: bring it into view on the bead");
   }
   const int64_t from = tips_.back().received_us - options_.capture_window_us;
   Eigen::Vector3d sum = Eigen::Vector3d::Zero();
@@ -86,8 +87,8 @@ core::Result<Capture> RegistrationService::CaptureFiducial(int id, int64_t now_u
     ++n;
   }
   if (n < options_.min_capture_samples) {
-    return Fail("the probe was seen in only " + std::to_string(n) +
-                " poses of the last capture window: hold it in view on the bead");
+    return core::Conflict("the probe was seen in only " + std::to_string(n) +
+                          " poses of the last capture window: hold it in view on the bead");
   }
   Capture c;
   c.id = id;
@@ -104,7 +105,7 @@ core::Result<Capture> RegistrationService::CaptureFiducial(int id, int64_t now_u
                   "the probe moved during the capture (tip spread %.1f mm > %.1f mm): hold it "
                   "still on the bead",
                   c.spread_mm, options_.max_spread_mm);
-    return Fail(text);
+    return core::Conflict(text);
   }
   captures_[id] = c;
   return c;
@@ -125,15 +126,10 @@ core::Result<RegistrationState> RegistrationService::Solve() {
     }
     std::vector<core::PairedPoint> pairs;
     for (const auto& [id, c] : captures_) pairs.push_back({id, Find(id)->ct, c.world});
-    auto result = core::RegisterPairedPoints(pairs);
-    if (!result.ok()) return result.error();
+    auto registration = core::RegisterPairedPoints(pairs);
+    if (!registration.ok()) return registration.error();
     solved.source = RegistrationSource::kSolved;
-    solved.registration.ct_from_world = result->fixed_from_moving;
-    solved.registration.fre_mm = result->fre_mm;
-    for (size_t i = 0; i < pairs.size(); ++i) {
-      solved.registration.points.push_back(
-          {pairs[i].id, pairs[i].fixed, pairs[i].moving, result->errors_mm[i]});
-    }
+    solved.registration = std::move(registration).value();
     current_ = solved;
   }
   if (on_change_) on_change_(solved);
@@ -231,7 +227,7 @@ std::string RegistrationJson(const RegistrationState& state) { return StateJson(
 
 core::Status SaveSolvedRegistration(const std::string& path, const core::Registration& registration,
                                     const std::string& ct_source) {
-  nlohmann::json out = nlohmann::json::parse(core::EncodeRegistration(registration));
+  nlohmann::json out = core::RegistrationToJson(registration);
   out["ct"] = ct_source;
   return core::WriteFileAtomic(path, out.dump(2) + "\n");
 }

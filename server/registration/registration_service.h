@@ -59,7 +59,8 @@ class RegistrationService {
   void OnPose(const core::PoseMessage& pose, int64_t now_us);
 
   // Takes the probe tip, averaged over the last capture window, as fiducial
-  // `id`'s world position. Errors: unknown id, probe not seen, probe moving.
+  // `id`'s world position. Errors: unknown id (kNotFound); probe not seen or
+  // moving (kConflict).
   core::Result<Capture> CaptureFiducial(int id, int64_t now_us);
   void ClearCaptures();
   // Paired-point registration of the captured fiducials (>= 3, not in a
@@ -67,8 +68,6 @@ class RegistrationService {
   core::Result<RegistrationState> Solve();
 
   RegistrationState current() const;
-  bool HasFiducials() const { return !fiducials_.empty(); }
-  bool HasFiducial(int id) const { return Find(id) != nullptr; }
   // {"fiducials":[{"id","ct","world"|null,"spread_mm"}],"source",
   //  "ct_from_world","fre_mm"|null,"points"}
   nlohmann::json StatusJson() const;
