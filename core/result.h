@@ -33,15 +33,21 @@ struct Error {
 // Makes an Error; `Result<T> r = Fail("...")` converts implicitly.
 inline Error Fail(std::string message) { return Error{std::move(message)}; }
 inline Error Fail(ErrorCode code, std::string message) { return Error{std::move(message), code}; }
-inline Error NotFound(std::string message) { return Fail(ErrorCode::kNotFound, std::move(message)); }
-inline Error Conflict(std::string message) { return Fail(ErrorCode::kConflict, std::move(message)); }
+inline Error NotFound(std::string message) {
+  return Fail(ErrorCode::kNotFound, std::move(message));
+}
+inline Error Conflict(std::string message) {
+  return Fail(ErrorCode::kConflict, std::move(message));
+}
 inline Error Unavailable(std::string message) {
   return Fail(ErrorCode::kUnavailable, std::move(message));
 }
 inline Error Unauthenticated(std::string message) {
   return Fail(ErrorCode::kUnauthenticated, std::move(message));
 }
-inline Error Internal(std::string message) { return Fail(ErrorCode::kInternal, std::move(message)); }
+inline Error Internal(std::string message) {
+  return Fail(ErrorCode::kInternal, std::move(message));
+}
 
 template <typename T>
 class [[nodiscard]] Result {

@@ -10,6 +10,8 @@
 #include <utility>
 #include <vector>
 
+#include "core/result.h"
+
 namespace station::server {
 
 struct HttpRequest {
@@ -33,8 +35,17 @@ struct HttpResponse {
   std::vector<std::pair<std::string, std::string>> headers;
 };
 
+// The HTTP status of each kind of error, in one place: invalid argument 400,
+// unauthenticated 401, not found 404, conflict 409, internal 500,
+// unavailable 503.
+int StatusFor(core::ErrorCode code);
+
 // The one place that turns an error into a response: `{"error": message}`
-// with a 4xx/5xx status.
+// with StatusFor(error.code); a 401 also names the scheme
+// (`WWW-Authenticate: Bearer`, RFC 7235).
+HttpResponse ErrorResponse(const core::Error& error);
+// The same body with an explicit status, for answers that are no error kind
+// of ours (405 method not allowed, 413 too large, 422, 429 rate limited).
 HttpResponse ErrorResponse(int status, std::string_view message);
 HttpResponse JsonResponse(const nlohmann::json& body, int status = 200);
 
@@ -43,5 +54,10 @@ HttpResponse JsonResponse(const nlohmann::json& body, int status = 200);
 bool ParseTarget(std::string_view target, std::string* path,
                  std::map<std::string, std::string>* query);
 std::string PercentDecode(std::string_view in, bool* ok, bool plus_is_space);
+
+// The token of `Authorization: Bearer <token>`: the scheme in any case
+// (RFC 7235 section 2.1), the token without surrounding blanks; "" when the
+// header is absent, of another scheme or has no token.
+std::string BearerToken(const HttpRequest& request);
 
 }  // namespace station::server

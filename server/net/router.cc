@@ -36,6 +36,32 @@ std::string HttpRequest::Header(std::string_view name) const {
   return it == headers.end() ? std::string() : it->second;
 }
 
+int StatusFor(core::ErrorCode code) {
+  switch (code) {
+    case core::ErrorCode::kInvalidArgument:
+      return 400;
+    case core::ErrorCode::kUnauthenticated:
+      return 401;
+    case core::ErrorCode::kNotFound:
+      return 404;
+    case core::ErrorCode::kConflict:
+      return 409;
+    case core::ErrorCode::kUnavailable:
+      return 503;
+    case core::ErrorCode::kInternal:
+      break;
+  }
+  return 500;
+}
+
+HttpResponse ErrorResponse(const core::Error& error) {
+  HttpResponse r = ErrorResponse(StatusFor(error.code), error.message);
+  if (error.code == core::ErrorCode::kUnauthenticated) {
+    r.headers.emplace_back("WWW-Authenticate", "Bearer");
+  }
+  return r;
+}
+
 HttpResponse ErrorResponse(int status, std::string_view message) {
   HttpResponse r;
   r.status = status;
@@ -74,6 +100,20 @@ std::string PercentDecode(std::string_view in, bool* ok, bool plus_is_space) {
   }
   if (out.find('\0') != std::string::npos) *ok = false;
   return out;
+}
+
+std::string BearerToken(const HttpRequest& request) {
+  const std::string value = request.Header("authorization");
+  constexpr std::string_view kScheme = "bearer ";
+  if (value.size() < kScheme.size()) return {};
+  for (size_t i = 0; i < kScheme.size(); ++i) {
+    if (std::tolower(static_cast<unsigned char>(value[i])) != kScheme[i]) return {};
+  }
+  constexpr const char* kBlanks = " \t";
+  const size_t start = value.find_first_not_of(kBlanks, kScheme.size());
+  if (start == std::string::npos) return {};
+  const size_t end = value.find_last_not_of(kBlanks);
+  return value.substr(start, end - start + 1);
 }
 
 bool ParseTarget(std::string_view target, std::string* path,
@@ -153,13 +193,14 @@ HttpResponse Router::Run(const RouteHandler& handler, const HttpRequest& request
     return handler(request);
   } catch (const std::exception& e) {
     spdlog::error("http: {} {} failed: {}", request.method, request.path, e.what());
-    return ErrorResponse(500, "internal error");
+    return ErrorResponse(core::Internal("internal error"));
   }
 }
 
 std::optional<HttpResponse> Router::Handle(HttpRequest request) const {
   Match m = Find(request.method, request.path);
   if (!m.path_known) return std::nullopt;
+  // 405 is about HTTP itself, not a kind of service error: stated here.
   if (!m.handler)
     return ErrorResponse(405, "method " + request.method + " not allowed on " + request.path);
   request.params = std::move(m.params);

@@ -72,6 +72,39 @@ TEST(ErrorResponse, EscapesTheMessage) {
   EXPECT_EQ(j.at("error").get<std::string>().substr(0, 11), "bad \"name\"\n");
 }
 
+TEST(ErrorResponse, MapsEachCodeToItsStatus) {
+  EXPECT_EQ(StatusFor(core::ErrorCode::kInvalidArgument), 400);
+  EXPECT_EQ(StatusFor(core::ErrorCode::kUnauthenticated), 401);
+  EXPECT_EQ(StatusFor(core::ErrorCode::kNotFound), 404);
+  EXPECT_EQ(StatusFor(core::ErrorCode::kConflict), 409);
+  EXPECT_EQ(StatusFor(core::ErrorCode::kInternal), 500);
+  EXPECT_EQ(StatusFor(core::ErrorCode::kUnavailable), 503);
+  auto conflict = ErrorResponse(core::Conflict("busy"));
+  EXPECT_EQ(conflict.status, 409);
+  EXPECT_EQ(conflict.body, R"({"error":"busy"})");
+  EXPECT_TRUE(conflict.headers.empty());
+  auto unauthenticated = ErrorResponse(core::Unauthenticated("log in"));
+  EXPECT_EQ(unauthenticated.status, 401);
+  ASSERT_EQ(unauthenticated.headers.size(), 1u);
+  EXPECT_EQ(unauthenticated.headers[0].first, "WWW-Authenticate");
+  EXPECT_EQ(unauthenticated.headers[0].second, "Bearer");
+}
+
+TEST(BearerToken, ParsesTheHeader) {
+  HttpRequest r;
+  EXPECT_EQ(BearerToken(r), "");
+  r.headers["authorization"] = "Bearer abc";
+  EXPECT_EQ(BearerToken(r), "abc");
+  r.headers["authorization"] = "bearer   abc  ";
+  EXPECT_EQ(BearerToken(r), "abc");
+  r.headers["authorization"] = "BEARER\tabc";
+  EXPECT_EQ(BearerToken(r), "");  // the scheme ends with a space
+  r.headers["authorization"] = "Basic abc";
+  EXPECT_EQ(BearerToken(r), "");
+  r.headers["authorization"] = "Bearer ";
+  EXPECT_EQ(BearerToken(r), "");
+}
+
 TEST(Tokens, ComparesAndExtracts) {
   EXPECT_TRUE(TokenMatches("secret-token", "secret-token"));
   EXPECT_FALSE(TokenMatches("secret-token", "secret-tokeN"));
@@ -81,20 +114,27 @@ TEST(Tokens, ComparesAndExtracts) {
   EXPECT_EQ(PresentedToken(r), "abc+1");
   r.headers["authorization"] = "Bearer xyz";
   EXPECT_EQ(PresentedToken(r), "xyz");
+  r.headers["authorization"] = "bearer  xyz ";  // the one Bearer rule
+  EXPECT_EQ(PresentedToken(r), "xyz");
   r.headers["authorization"] = "Basic xyz";
+  EXPECT_EQ(PresentedToken(r), "abc+1");
+  r.headers["authorization"] = "Bearer ";
   EXPECT_EQ(PresentedToken(r), "abc+1");
 }
 
 class FakeViews : public ViewProvider {
  public:
   std::vector<ViewInfo> Views() const override {
-    ViewInfo v;
+    // Filled in place: copying a local out of an initializer list trips
+    // g++ 12's -Wmaybe-uninitialized on the short label string.
+    std::vector<ViewInfo> views(1);
+    ViewInfo& v = views[0];
     v.id = "ap";
     v.label = "AP";
     v.width = 512;
     v.height = 512;
     v.P << 1, 0, 0, 10, 0, 1, 0, 20, 0, 0, 0, 1;
-    return {v};
+    return views;
   }
   core::Result<std::string> ViewImageJpeg(const std::string& id) const override {
     if (id != "ap") return core::Fail("no view '" + id + "'");

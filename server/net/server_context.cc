@@ -29,11 +29,7 @@ bool TokenMatches(std::string_view expected, std::string_view given) {
 }
 
 std::string PresentedToken(const HttpRequest& request) {
-  const std::string auth = request.Header("authorization");
-  constexpr std::string_view kBearer = "Bearer ";
-  if (auth.size() > kBearer.size() && auth.compare(0, kBearer.size(), kBearer) == 0) {
-    return auth.substr(kBearer.size());
-  }
+  if (std::string token = BearerToken(request); !token.empty()) return token;
   auto it = request.query.find("token");
   return it == request.query.end() ? std::string() : it->second;
 }

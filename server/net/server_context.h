@@ -47,7 +47,8 @@ core::Status IngestFrame(ServerContext& context, size_t camera, core::FrameMessa
 // Constant-time comparison of a presented token with the expected one.
 bool TokenMatches(std::string_view expected, std::string_view given);
 
-// The agent token of an upgrade request: `Authorization: Bearer T` or `?token=T`.
+// The agent token of an upgrade request: `Authorization: Bearer T` (as
+// BearerToken reads it) or `?token=T`.
 std::string PresentedToken(const HttpRequest& request);
 
 }  // namespace station::server

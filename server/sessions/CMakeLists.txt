@@ -3,7 +3,7 @@
 station_add_library(NAME station_sessions
   SRCS sqlite_db.cc sqlite_session_store.cc password.cc accounts.cc session_metrics.cc
        path_export.cc sample_recorder.cc session_service.cc user_command.cc
-  DEPS station_core SQLite::SQLite3 PkgConfig::SODIUM nlohmann_json::nlohmann_json
+  DEPS station_core station_core_io SQLite::SQLite3 PkgConfig::SODIUM nlohmann_json::nlohmann_json
        spdlog::spdlog Threads::Threads)
 
 # The REST routes and the hook-up to the station server.

@@ -2,18 +2,11 @@
 #include "server/sessions/accounts.h"
 
 #include <algorithm>
-#include <chrono>
 #include <utility>
 
 #include "core/check.h"
 
 namespace station::sessions {
-
-int64_t SystemNowUs() {
-  return std::chrono::duration_cast<std::chrono::microseconds>(
-             std::chrono::system_clock::now().time_since_epoch())
-      .count();
-}
 
 core::Status RateLimiterOptions::Validate() const {
   if (max_failures < 1) return core::Fail("rate limit: max_failures must be >= 1");

@@ -10,15 +10,16 @@
 #include <optional>
 #include <string>
 
+#include "core/io/clock.h"
 #include "core/result.h"
 #include "server/sessions/password.h"
 #include "server/sessions/session_store.h"
 
 namespace station::sessions {
 
-// Wall-clock microseconds since the Unix epoch (injectable for tests).
+// Wall-clock microseconds since the Unix epoch (core::SystemNowUs; tests
+// inject their own).
 using Clock = std::function<int64_t()>;
-int64_t SystemNowUs();
 
 struct RateLimiterOptions {
   int max_failures = 5;            // failures within the window before refusal
@@ -67,7 +68,7 @@ struct LoginResult {
 // Thread-safe. Login is slow on purpose (Argon2id); call it off I/O threads.
 class Accounts {
  public:
-  Accounts(SessionStore& store, AccountsOptions options = {}, Clock clock = SystemNowUs);
+  Accounts(SessionStore& store, AccountsOptions options = {}, Clock clock = core::SystemNowUs);
 
   // Fails for an invalid name, a weak password or a name already taken.
   core::Result<int64_t> CreateInstructor(const std::string& name, const std::string& password);

@@ -12,6 +12,7 @@
 #include <string>
 #include <thread>
 
+#include "core/io/clock.h"
 #include "server/sessions/accounts.h"
 #include "server/sessions/sample_recorder.h"
 #include "server/sessions/sqlite_session_store.h"
@@ -36,7 +37,7 @@ int main(int argc, char** argv) {
   const auto period_us = static_cast<int64_t>(std::llround(1e6 / rate_hz));
   station::sessions::SampleRecorder recorder(**store, session_id);
 
-  const int64_t t_first_us = station::sessions::SystemNowUs();
+  const int64_t t_first_us = station::core::SystemNowUs();
   const auto steady_first = std::chrono::steady_clock::now();
   for (int64_t k = 0;; ++k) {
     std::this_thread::sleep_until(steady_first + std::chrono::microseconds(k * period_us));

@@ -1,5 +1,5 @@
 // REST handlers of login and sessions: parse and validate the request, call
-// Accounts / SessionService, map their outcome to a status and JSON body.
+// Accounts / SessionService, answer their errors through server::ErrorResponse.
 #include "server/sessions/session_routes.h"
 
 #include <charconv>
@@ -10,6 +10,7 @@
 namespace station::sessions {
 namespace {
 
+using server::BearerToken;
 using server::ErrorResponse;
 using server::HttpRequest;
 using server::HttpResponse;
@@ -17,32 +18,13 @@ using server::JsonResponse;
 
 constexpr size_t kMaxJsonBody = 64 * 1024;
 
-HttpResponse Unauthorized(const std::string& message) {
-  HttpResponse r = ErrorResponse(401, message);
-  r.headers.emplace_back("WWW-Authenticate", "Bearer");
-  return r;
-}
-
-HttpResponse FromError(const ServiceError& error) {
-  switch (error.code) {
-    case ErrorCode::kInvalidArgument:
-      return ErrorResponse(400, error.message);
-    case ErrorCode::kNotFound:
-      return ErrorResponse(404, error.message);
-    case ErrorCode::kConflict:
-      return ErrorResponse(409, error.message);
-    case ErrorCode::kInternal:
-      break;
-  }
-  return ErrorResponse(500, error.message);
-}
-
 // The body as a JSON object, or the 400 to answer.
 std::variant<nlohmann::json, HttpResponse> JsonBody(const HttpRequest& request) {
+  // 413 is about the HTTP message, not a kind of service error: stated here.
   if (request.body.size() > kMaxJsonBody) return ErrorResponse(413, "request body too large");
   auto body = nlohmann::json::parse(request.body, nullptr, /*allow_exceptions=*/false);
-  if (body.is_discarded()) return ErrorResponse(400, "request body is not valid JSON");
-  if (!body.is_object()) return ErrorResponse(400, "request body must be a JSON object");
+  if (body.is_discarded()) return ErrorResponse(core::Fail("request body is not valid JSON"));
+  if (!body.is_object()) return ErrorResponse(core::Fail("request body must be a JSON object"));
   return body;
 }
 
@@ -52,11 +34,11 @@ std::optional<std::string> StringField(const nlohmann::json& body, const char* n
                                        HttpResponse* error) {
   auto it = body.find(name);
   if (it == body.end()) {
-    if (required) *error = ErrorResponse(400, std::string("missing field \"") + name + "\"");
+    if (required) *error = ErrorResponse(core::Fail(std::string("missing field \"") + name + "\""));
     return std::nullopt;
   }
   if (!it->is_string()) {
-    *error = ErrorResponse(400, std::string("field \"") + name + "\" must be a string");
+    *error = ErrorResponse(core::Fail(std::string("field \"") + name + "\" must be a string"));
     return std::nullopt;
   }
   return it->get<std::string>();
@@ -80,10 +62,11 @@ server::RouteHandler WithAuth(Accounts& accounts, AuthedHandler handler) {
   return [&accounts, handler = std::move(handler)](const HttpRequest& request) {
     const std::string token = BearerToken(request);
     if (token.empty()) {
-      return Unauthorized("missing \"Authorization: Bearer <token>\"; log in with POST /api/login");
+      return ErrorResponse(core::Unauthenticated(
+          "missing \"Authorization: Bearer <token>\"; log in with POST /api/login"));
     }
     auto instructor = accounts.Authenticate(token);
-    if (!instructor.ok()) return Unauthorized(instructor.error().message);
+    if (!instructor.ok()) return ErrorResponse(core::Unauthenticated(instructor.error().message));
     return handler(request, *instructor);
   };
 }
@@ -95,9 +78,9 @@ std::variant<int64_t, HttpResponse> IdParam(const HttpRequest& request) {
   auto it = request.params.find("id");
   auto id = it == request.params.end() ? std::nullopt : ParseId(it->second);
   if (!id) {
-    return ErrorResponse(400, "bad session id \"" +
-                                  (it == request.params.end() ? std::string() : it->second) +
-                                  "\": expected a positive integer");
+    return ErrorResponse(core::Fail("bad session id \"" +
+                                    (it == request.params.end() ? std::string() : it->second) +
+                                    "\": expected a positive integer"));
   }
   return *id;
 }
@@ -116,8 +99,10 @@ HttpResponse Login(Accounts& accounts, const HttpRequest& request) {
     case LoginResult::Outcome::kOk:
       return JsonResponse({{"token", result.token.token}, {"expires_us", result.token.expires_us}});
     case LoginResult::Outcome::kBadCredentials:
-      return Unauthorized(result.message);
+      return ErrorResponse(core::Unauthenticated(result.message));
     case LoginResult::Outcome::kRateLimited: {
+      // 429 with Retry-After is no kind of service error (the request was
+      // fine, the address must wait): stated here with its header.
       HttpResponse r = ErrorResponse(429, result.message);
       r.headers.emplace_back("Retry-After", std::to_string(result.retry_after_s));
       return r;
@@ -125,7 +110,7 @@ HttpResponse Login(Accounts& accounts, const HttpRequest& request) {
     case LoginResult::Outcome::kError:
       break;
   }
-  return ErrorResponse(500, result.message);
+  return ErrorResponse(core::Internal(result.message));
 }
 
 HttpResponse Create(SessionService& sessions, const HttpRequest& request,
@@ -143,11 +128,12 @@ HttpResponse Create(SessionService& sessions, const HttpRequest& request,
   SessionMode mode = SessionMode::kLive;
   if (mode_text) {
     auto parsed = ParseSessionMode(*mode_text);
-    if (!parsed) return ErrorResponse(400, "field \"mode\" must be \"live\" or \"realistic\"");
+    if (!parsed)
+      return ErrorResponse(core::Fail("field \"mode\" must be \"live\" or \"realistic\""));
     mode = *parsed;
   }
   auto created = sessions.Create(instructor.id, *trainee, task.value_or(""), mode);
-  if (!created.ok()) return FromError(created.error());
+  if (!created.ok()) return ErrorResponse(created.error());
   return JsonResponse(SessionService::ToJson(created.value()), 201);
 }
 
@@ -155,12 +141,12 @@ HttpResponse PathResponse(SessionService& sessions, const HttpRequest& request, 
   auto format_it = request.query.find("format");
   const std::string format = format_it == request.query.end() ? "json" : format_it->second;
   if (format != "json" && format != "csv") {
-    return ErrorResponse(400, "format must be \"json\" or \"csv\"");
+    return ErrorResponse(core::Fail("format must be \"json\" or \"csv\""));
   }
   auto session = sessions.Get(id);
-  if (!session.ok()) return FromError(session.error());
+  if (!session.ok()) return ErrorResponse(session.error());
   auto samples = sessions.Path(id);
-  if (!samples.ok()) return FromError(samples.error());
+  if (!samples.ok()) return ErrorResponse(samples.error());
   HttpResponse r;
   if (format == "csv") {
     r.content_type = "text/csv; charset=utf-8";
@@ -174,19 +160,6 @@ HttpResponse PathResponse(SessionService& sessions, const HttpRequest& request, 
 }
 
 }  // namespace
-
-std::string BearerToken(const HttpRequest& request) {
-  const std::string value = request.Header("authorization");
-  // The scheme is case-insensitive (RFC 7235 section 2.1).
-  if (value.size() < 7) return {};
-  std::string scheme = value.substr(0, 7);
-  for (char& c : scheme) c = static_cast<char>(std::tolower(static_cast<unsigned char>(c)));
-  if (scheme != "bearer ") return {};
-  const size_t start = value.find_first_not_of(' ', 7);
-  if (start == std::string::npos) return {};
-  const size_t end = value.find_last_not_of(' ');
-  return value.substr(start, end - start + 1);
-}
 
 void AddSessionRoutes(server::Router& router, Accounts& accounts, SessionService& sessions) {
   // Everything here waits on the database (commits are fsynced; stop reads
@@ -205,7 +178,7 @@ void AddSessionRoutes(server::Router& router, Accounts& accounts, SessionService
              WithAuth(accounts,
                       [&sessions](const HttpRequest&, const Instructor&) {
                         auto list = sessions.List();
-                        if (!list.ok()) return FromError(list.error());
+                        if (!list.ok()) return ErrorResponse(list.error());
                         nlohmann::json out = nlohmann::json::array();
                         for (const auto& s : list.value())
                           out.push_back(sessions.ToJsonWithLive(s));
@@ -219,7 +192,7 @@ void AddSessionRoutes(server::Router& router, Accounts& accounts, SessionService
                  auto id = IdParam(r);
                  if (auto* error = std::get_if<HttpResponse>(&id)) return *error;
                  auto s = sessions.Get(std::get<int64_t>(id));
-                 if (!s.ok()) return FromError(s.error());
+                 if (!s.ok()) return ErrorResponse(s.error());
                  return JsonResponse(sessions.ToJsonWithLive(s.value(), /*with_setup=*/true));
                }),
       kDatabase);
@@ -232,7 +205,7 @@ void AddSessionRoutes(server::Router& router, Accounts& accounts, SessionService
                           if (auto* error = std::get_if<HttpResponse>(&id)) return *error;
                           auto s = start ? sessions.Start(std::get<int64_t>(id))
                                          : sessions.Stop(std::get<int64_t>(id));
-                          if (!s.ok()) return FromError(s.error());
+                          if (!s.ok()) return ErrorResponse(s.error());
                           return JsonResponse(SessionService::ToJson(s.value()));
                         }),
                kDatabase);

@@ -17,10 +17,6 @@ namespace station::sessions {
 // the router.
 void AddSessionRoutes(server::Router& router, Accounts& accounts, SessionService& sessions);
 
-// The token of `Authorization: Bearer <token>` ("" when absent or another
-// scheme).
-std::string BearerToken(const server::HttpRequest& request);
-
 // Wraps an instructor-only handler: 401 (with WWW-Authenticate) without a
 // valid, unexpired token. Authentication reads the database: register the
 // route with RouteOptions::blocking.

@@ -247,18 +247,5 @@ TEST_F(SessionRoutesTest, BadIdsStatesAndBodies) {
   EXPECT_EQ(Call("DELETE", "/api/sessions/" + ia, "", token).status, 405);
 }
 
-TEST(BearerToken, ParsesTheHeader) {
-  HttpRequest r;
-  EXPECT_EQ(BearerToken(r), "");
-  r.headers["authorization"] = "Bearer abc";
-  EXPECT_EQ(BearerToken(r), "abc");
-  r.headers["authorization"] = "bearer   abc  ";
-  EXPECT_EQ(BearerToken(r), "abc");
-  r.headers["authorization"] = "Basic abc";
-  EXPECT_EQ(BearerToken(r), "");
-  r.headers["authorization"] = "Bearer ";
-  EXPECT_EQ(BearerToken(r), "");
-}
-
 }  // namespace
 }  // namespace station::sessions

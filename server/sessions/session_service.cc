@@ -10,13 +10,9 @@
 namespace station::sessions {
 namespace {
 
-ServiceError Invalid(std::string message) {
-  return {ErrorCode::kInvalidArgument, std::move(message)};
-}
-ServiceError Internal(const core::Error& error) { return {ErrorCode::kInternal, error.message}; }
-ServiceError NotFound(int64_t id) {
-  return {ErrorCode::kNotFound, "no session " + std::to_string(id)};
-}
+// A failure of the store is ours, whatever it says (500).
+core::Error Internal(const core::Error& error) { return core::Internal(error.message); }
+core::Error NotFound(int64_t id) { return core::NotFound("no session " + std::to_string(id)); }
 
 // Free text from a browser: valid UTF-8, no control characters.
 core::Status ValidateText(std::string_view what, std::string_view text, size_t max_chars,
@@ -88,31 +84,30 @@ void SessionService::SetEventListener(std::function<void(const std::string&)> li
   listener_ = std::move(listener);
 }
 
-Outcome<SessionRecord> SessionService::Create(int64_t instructor_id, const std::string& trainee,
-                                              const std::string& task, SessionMode mode) {
-  if (auto s = ValidateText("trainee", trainee, options_.max_trainee_chars, false); !s.ok())
-    return Invalid(s.error().message);
-  if (auto s = ValidateText("task", task, options_.max_task_chars, true); !s.ok())
-    return Invalid(s.error().message);
+core::Result<SessionRecord> SessionService::Create(int64_t instructor_id,
+                                                   const std::string& trainee,
+                                                   const std::string& task, SessionMode mode) {
+  STATION_RETURN_IF_ERROR(ValidateText("trainee", trainee, options_.max_trainee_chars, false));
+  STATION_RETURN_IF_ERROR(ValidateText("task", task, options_.max_task_chars, true));
   auto id = store_.CreateSession(trainee, task, mode, instructor_id, clock_());
   if (!id.ok()) return Internal(id.error());
   return Get(*id);
 }
 
-Outcome<SessionRecord> SessionService::Get(int64_t id) {
+core::Result<SessionRecord> SessionService::Get(int64_t id) {
   auto session = store_.GetSession(id);
   if (!session.ok()) return Internal(session.error());
   if (!session->has_value()) return NotFound(id);
   return **session;
 }
 
-Outcome<std::vector<SessionRecord>> SessionService::List() {
+core::Result<std::vector<SessionRecord>> SessionService::List() {
   auto list = store_.ListSessions();
   if (!list.ok()) return Internal(list.error());
   return std::move(list).value();
 }
 
-Outcome<std::vector<Sample>> SessionService::Path(int64_t id) {
+core::Result<std::vector<Sample>> SessionService::Path(int64_t id) {
   auto session = Get(id);
   if (!session.ok()) return session.error();
   auto samples = store_.LoadSamples(id);
@@ -125,17 +120,16 @@ std::optional<int64_t> SessionService::Running() const {
   return recorder_ ? std::optional<int64_t>(running_id_) : std::nullopt;
 }
 
-Outcome<SessionRecord> SessionService::Start(int64_t id) {
+core::Result<SessionRecord> SessionService::Start(int64_t id) {
   std::lock_guard control(control_mutex_);
   auto session = Get(id);
   if (!session.ok()) return session;
   if (session->started_us) {
-    return ServiceError{ErrorCode::kConflict, "session " + std::to_string(id) + " was already " +
-                                                  (session->stopped_us ? "recorded" : "started")};
+    return core::Conflict("session " + std::to_string(id) + " was already " +
+                          (session->stopped_us ? "recorded" : "started"));
   }
   if (auto running = Running()) {
-    return ServiceError{ErrorCode::kConflict,
-                        "session " + std::to_string(*running) + " is recording; stop it first"};
+    return core::Conflict("session " + std::to_string(*running) + " is recording; stop it first");
   }
   SessionSetup setup = setup_ ? setup_() : SessionSetup{};
   std::string initial_view;
@@ -163,7 +157,7 @@ Outcome<SessionRecord> SessionService::Start(int64_t id) {
   return started;
 }
 
-Outcome<SessionRecord> SessionService::Stop(int64_t id) {
+core::Result<SessionRecord> SessionService::Stop(int64_t id) {
   std::lock_guard control(control_mutex_);
   auto session = Get(id);
   if (!session.ok()) return session;
@@ -172,8 +166,7 @@ Outcome<SessionRecord> SessionService::Stop(int64_t id) {
   {
     std::lock_guard lock(mutex_);
     if (!recorder_ || running_id_ != id) {
-      return ServiceError{ErrorCode::kConflict,
-                          "session " + std::to_string(id) + " is not recording"};
+      return core::Conflict("session " + std::to_string(id) + " is not recording");
     }
     // Detach first: poses arriving from now on are not recorded.
     recorder = std::move(recorder_);
@@ -191,9 +184,9 @@ Outcome<SessionRecord> SessionService::Stop(int64_t id) {
   return finished;
 }
 
-Outcome<SessionRecord> SessionService::Finish(const SessionRecord& session, int64_t stopped_us,
-                                              bool interrupted,
-                                              const std::vector<Target>& targets) {
+core::Result<SessionRecord> SessionService::Finish(const SessionRecord& session, int64_t stopped_us,
+                                                   bool interrupted,
+                                                   const std::vector<Target>& targets) {
   auto samples = store_.LoadSamples(session.id);
   if (!samples.ok()) return Internal(samples.error());
   auto events = store_.LoadEvents(session.id);
@@ -214,7 +207,7 @@ Outcome<SessionRecord> SessionService::Finish(const SessionRecord& session, int6
   return Get(session.id);
 }
 
-Outcome<int> SessionService::Recover() {
+core::Result<int> SessionService::Recover() {
   std::lock_guard control(control_mutex_);
   auto list = store_.ListSessions();
   if (!list.ok()) return Internal(list.error());
@@ -294,10 +287,7 @@ void SessionService::Notify(const SessionRecord& session, const char* event) {
     listener = listener_;
   }
   if (!listener) return;
-  nlohmann::json j = ToJson(session);
-  j["type"] = "session";
-  j["event"] = event;
-  listener(j.dump(-1, ' ', false, nlohmann::json::error_handler_t::replace));
+  listener(core::Encode(core::SessionEventMessage{event, ToJson(session)}));
 }
 
 std::optional<SessionService::LiveCounts> SessionService::Live(int64_t id) const {

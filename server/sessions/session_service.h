@@ -10,48 +10,16 @@
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
-#include <variant>
 #include <vector>
 
 #include "core/protocol.h"
+#include "core/result.h"
 #include "server/sessions/accounts.h"
 #include "server/sessions/sample_recorder.h"
 #include "server/sessions/session_metrics.h"
 #include "server/sessions/session_store.h"
 
 namespace station::sessions {
-
-// Why a request failed, as the REST layer maps it (400, 404, 409, 500).
-enum class ErrorCode { kInvalidArgument, kNotFound, kConflict, kInternal };
-struct ServiceError {
-  ErrorCode code = ErrorCode::kInternal;
-  std::string message;
-};
-
-// A value or a ServiceError.
-template <typename T>
-class [[nodiscard]] Outcome {
- public:
-  Outcome(T value) : data_(std::move(value)) {}             // NOLINT: implicit by design
-  Outcome(ServiceError error) : data_(std::move(error)) {}  // NOLINT: implicit by design
-  bool ok() const { return std::holds_alternative<T>(data_); }
-  const T& value() const& {
-    STATION_CHECK(ok(), "Outcome::value() on error: " + std::get<ServiceError>(data_).message);
-    return std::get<T>(data_);
-  }
-  T&& value() && {
-    STATION_CHECK(ok(), "Outcome::value() on error: " + std::get<ServiceError>(data_).message);
-    return std::get<T>(std::move(data_));
-  }
-  const T* operator->() const { return &value(); }
-  const ServiceError& error() const {
-    STATION_CHECK(!ok(), "Outcome::error() on a value");
-    return std::get<ServiceError>(data_);
-  }
-
- private:
-  std::variant<T, ServiceError> data_;
-};
 
 // What is in force when a session starts, recorded with it.
 struct SessionSetup {
@@ -75,16 +43,16 @@ class SessionService {
  public:
   // Sessions left recording by a crash are stopped first (see Recover).
   SessionService(SessionStore& store, SetupProvider setup, SessionServiceOptions options = {},
-                 Clock clock = SystemNowUs);
+                 Clock clock = core::SystemNowUs);
   ~SessionService();  // stops a running session
 
-  Outcome<SessionRecord> Create(int64_t instructor_id, const std::string& trainee,
-                                const std::string& task, SessionMode mode);
-  Outcome<SessionRecord> Start(int64_t id);
-  Outcome<SessionRecord> Stop(int64_t id);
-  Outcome<SessionRecord> Get(int64_t id);
-  Outcome<std::vector<SessionRecord>> List();
-  Outcome<std::vector<Sample>> Path(int64_t id);
+  core::Result<SessionRecord> Create(int64_t instructor_id, const std::string& trainee,
+                                     const std::string& task, SessionMode mode);
+  core::Result<SessionRecord> Start(int64_t id);
+  core::Result<SessionRecord> Stop(int64_t id);
+  core::Result<SessionRecord> Get(int64_t id);
+  core::Result<std::vector<SessionRecord>> List();
+  core::Result<std::vector<Sample>> Path(int64_t id);
   // The running session's id, if any.
   std::optional<int64_t> Running() const;
   // Fluoro shots and view changes of the running session so far, counted as
@@ -102,22 +70,22 @@ class SessionService {
   // From an I/O thread: a browser's `view` or `shot`.
   void OnBrowserMessage(const core::BrowserMessage& message);
 
-  // `{"type":"session","event":"started"|"stopped",...}` after each start
-  // and stop, for broadcast to live clients.
+  // The encoded core::SessionEventMessage after each start and stop, for
+  // broadcast to live clients.
   void SetEventListener(std::function<void(const std::string& json_text)> listener);
 
   // Stops sessions that were recording when the process died: stopped at
   // their last sample, metrics computed, `"interrupted": true` in them.
   // Returns how many it closed.
-  Outcome<int> Recover();
+  core::Result<int> Recover();
 
   // The JSON of a session as the REST API shows it (metrics included;
   // `with_setup` adds the calibration card and registration recorded at start).
   static nlohmann::json ToJson(const SessionRecord& session, bool with_setup = false);
 
  private:
-  Outcome<SessionRecord> Finish(const SessionRecord& session, int64_t stopped_us, bool interrupted,
-                                const std::vector<Target>& targets);
+  core::Result<SessionRecord> Finish(const SessionRecord& session, int64_t stopped_us,
+                                     bool interrupted, const std::vector<Target>& targets);
   void Notify(const SessionRecord& session, const char* event);
 
   SessionStore& store_;

@@ -122,34 +122,34 @@ TEST_F(SessionServiceTest, RecordsPosesAndEventsAndComputesMetrics) {
 TEST_F(SessionServiceTest, EnforcesStates) {
   const int64_t a = service_->Create(ann_, "A", "", SessionMode::kLive)->id;
   const int64_t b = service_->Create(ann_, "B", "", SessionMode::kRealistic)->id;
-  EXPECT_EQ(service_->Stop(a).error().code, ErrorCode::kConflict);
+  EXPECT_EQ(service_->Stop(a).error().code, core::ErrorCode::kConflict);
   ASSERT_TRUE(service_->Start(a).ok());
   // One recording at a time.
   auto second = service_->Start(b);
   ASSERT_FALSE(second.ok());
-  EXPECT_EQ(second.error().code, ErrorCode::kConflict);
-  EXPECT_EQ(service_->Start(a).error().code, ErrorCode::kConflict);
-  EXPECT_EQ(service_->Stop(b).error().code, ErrorCode::kConflict);
+  EXPECT_EQ(second.error().code, core::ErrorCode::kConflict);
+  EXPECT_EQ(service_->Start(a).error().code, core::ErrorCode::kConflict);
+  EXPECT_EQ(service_->Stop(b).error().code, core::ErrorCode::kConflict);
   ASSERT_TRUE(service_->Stop(a).ok());
-  EXPECT_EQ(service_->Stop(a).error().code, ErrorCode::kConflict);
-  EXPECT_EQ(service_->Start(a).error().code, ErrorCode::kConflict);  // recorded already
+  EXPECT_EQ(service_->Stop(a).error().code, core::ErrorCode::kConflict);
+  EXPECT_EQ(service_->Start(a).error().code, core::ErrorCode::kConflict);  // recorded already
   ASSERT_TRUE(service_->Start(b).ok());
-  EXPECT_EQ(service_->Start(999).error().code, ErrorCode::kNotFound);
-  EXPECT_EQ(service_->Stop(999).error().code, ErrorCode::kNotFound);
-  EXPECT_EQ(service_->Get(999).error().code, ErrorCode::kNotFound);
-  EXPECT_EQ(service_->Path(999).error().code, ErrorCode::kNotFound);
+  EXPECT_EQ(service_->Start(999).error().code, core::ErrorCode::kNotFound);
+  EXPECT_EQ(service_->Stop(999).error().code, core::ErrorCode::kNotFound);
+  EXPECT_EQ(service_->Get(999).error().code, core::ErrorCode::kNotFound);
+  EXPECT_EQ(service_->Path(999).error().code, core::ErrorCode::kNotFound);
   EXPECT_EQ(service_->List()->size(), 2u);
 }
 
 TEST_F(SessionServiceTest, ValidatesTraineeAndTask) {
   EXPECT_EQ(service_->Create(ann_, "", "x", SessionMode::kLive).error().code,
-            ErrorCode::kInvalidArgument);
+            core::ErrorCode::kInvalidArgument);
   EXPECT_EQ(service_->Create(ann_, std::string(129, 'a'), "x", SessionMode::kLive).error().code,
-            ErrorCode::kInvalidArgument);
+            core::ErrorCode::kInvalidArgument);
   EXPECT_EQ(service_->Create(ann_, "ok", "bad\x01", SessionMode::kLive).error().code,
-            ErrorCode::kInvalidArgument);
+            core::ErrorCode::kInvalidArgument);
   EXPECT_EQ(service_->Create(ann_, "bad\xff", "", SessionMode::kLive).error().code,
-            ErrorCode::kInvalidArgument);
+            core::ErrorCode::kInvalidArgument);
   EXPECT_TRUE(service_->Create(ann_, std::string(128, 'a'), "", SessionMode::kLive).ok());
   EXPECT_TRUE(service_->List()->size() == 1);
 }

@@ -15,6 +15,7 @@
 #include <thread>
 #include <vector>
 
+#include "core/io/clock.h"
 #include "server/sessions/accounts.h"
 #include "server/sessions/test_util.h"
 
@@ -320,7 +321,7 @@ TEST(SqliteSessionStore, KillDashNineLosesAtMost200Ms) {
   }
   // Record for a while, then kill without warning.
   std::this_thread::sleep_for(std::chrono::milliseconds(1500));
-  const int64_t kill_us = SystemNowUs();
+  const int64_t kill_us = core::SystemNowUs();
   ASSERT_EQ(kill(pid, SIGKILL), 0);
   int wstatus = 0;
   waitpid(pid, &wstatus, 0);
