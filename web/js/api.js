@@ -69,8 +69,7 @@ export async function api(path, { method = 'GET', body, raw = false, auth: useAu
 /** GET /api/views; [] when the server has no CT views (404). */
 export async function loadViews() {
   try {
-    const views = await api('/api/views', { auth: false });
-    return Array.isArray(views) ? views : (views?.views || []);
+    return await api('/api/views', { auth: false });
   } catch (e) {
     if (e.status === 404) return [];
     throw e;

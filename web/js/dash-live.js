@@ -53,11 +53,12 @@ function updateCameraCard(card, c, info) {
     set('calib', `${fmtNumber(rms, 2)} px rms`, rms <= 1 ? 'ok' : 'warn');
     card.querySelector('[data-k="calib"]').title = `${info?.model || c.model || ''} calibration, reprojection RMS; no calibration card on this server`;
   }
-  const preview = c.preview || info?.preview || c.preview_jpeg || c.preview_jpeg_base64 || c.jpeg_base64 || info?.preview_jpeg_base64;
-  const url = c.preview_url || info?.preview_url;
+  // GET /api/cameras names the preview (`preview_url`, null without a recent
+  // one); the `cameras` message has no preview field.
+  const url = info?.preview_url;
   const img = card.querySelector('.preview img');
-  const src = url ? `${url}${url.includes('?') ? '&' : '?'}t=${Date.now() >> 10}` : preview ? (String(preview).startsWith('data:') ? preview : `data:image/jpeg;base64,${preview}`) : null;
-  if (src) {
+  if (url) {
+    const src = `${url}${url.includes('?') ? '&' : '?'}t=${Date.now() >> 10}`;
     if (img.getAttribute('src') !== src) img.src = src;
     img.classList.remove('hidden');
     card.querySelector('.preview-none').classList.add('hidden');
@@ -97,9 +98,8 @@ export async function renderLive(app, ctx) {
   const loadCameras = async () => {
     try {
       const list = await api('/api/cameras');
-      const arr = Array.isArray(list) ? list : list?.cameras || [];
-      infos = new Map(arr.map((c) => [c.name, c]));
-      showCameras(arr);
+      infos = new Map(list.map((c) => [c.name, c]));
+      showCameras(list);
     } catch (err) {
       if (err.status !== 401 && !cards.size) camerasGrid.replaceChildren(el('div', { class: 'card error-card' }, err.message));
     }
@@ -113,10 +113,9 @@ export async function renderLive(app, ctx) {
   const onPreview = (e) => {
     const m = e.detail;
     const card = cards.get(m.camera);
-    const b64 = m.jpeg_base64 || m.preview;
-    if (!card || !b64) return;
+    if (!card || !m.jpeg_base64) return;
     const img = card.querySelector('.preview img');
-    img.src = String(b64).startsWith('data:') ? b64 : `data:image/jpeg;base64,${b64}`;
+    img.src = `data:image/jpeg;base64,${m.jpeg_base64}`;
     img.classList.remove('hidden');
     card.querySelector('.preview-none').classList.add('hidden');
   };
@@ -181,7 +180,7 @@ export async function renderLive(app, ctx) {
   const fillTraineeNames = async (list) => {
     try {
       const all = await api('/api/sessions');
-      const names = [...new Set((Array.isArray(all) ? all : all?.sessions || []).map((s) => s.trainee).filter(Boolean))];
+      const names = [...new Set(all.map((s) => s.trainee).filter(Boolean))];
       list.replaceChildren(...names.map((n) => el('option', { value: n })));
     } catch { /* the list is a convenience */ }
   };
@@ -287,8 +286,7 @@ export async function renderLive(app, ctx) {
   // Session events from other dashboards / the server.
   const onSession = async (e) => {
     const m = e.detail;
-    const what = String(m.event || m.state || m.status || '').toLowerCase();
-    if (/stop|end/.test(what) && running && String(m.id ?? running.id) === String(running.id)) {
+    if (m.event === 'stopped' && running && String(m.id) === String(running.id)) {
       running = null; stopPolling(); renderControl();
     }
   };
@@ -296,13 +294,12 @@ export async function renderLive(app, ctx) {
 
   // A session already running (started before this page opened)?
   try {
-    const all = await api('/api/sessions');
-    const list = Array.isArray(all) ? all : all?.sessions || [];
+    const list = await api('/api/sessions');
     running = list.find((s) => stateOf(s) === 'running') || null;
     if (running) {
       try {
         const samples = await api(`/api/sessions/${encodeURIComponent(running.id)}/path`);
-        path.points = (Array.isArray(samples) ? samples : samples?.samples || []).map((r) => r.tip).filter(Array.isArray);
+        path.points = samples.map((r) => r.tip).filter(Array.isArray);
       } catch { /* the live trace starts now */ }
       startPolling();
     }

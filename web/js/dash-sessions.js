@@ -22,8 +22,7 @@ const COLUMNS = [
 ];
 
 async function listSessions() {
-  const all = await api('/api/sessions');
-  return Array.isArray(all) ? all : all?.sessions || [];
+  return api('/api/sessions');
 }
 
 export async function renderSessions(app, ctx) {

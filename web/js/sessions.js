@@ -69,7 +69,7 @@ export function stateOf(s) {
 
 /** Path samples -> {t (s from the first), tip [[x,y,z]], speed (mm/s)}; speed by central differences over ~0.1 s. */
 export function pathSeries(samples) {
-  const rows = (Array.isArray(samples) ? samples : samples?.samples || [])
+  const rows = samples
     .filter((r) => Array.isArray(r.tip) && r.tip.length === 3 && Number.isFinite(Number(r.t_us)));
   rows.sort((a, b) => a.t_us - b.t_us);
   const t0 = rows.length ? Number(rows[0].t_us) : 0;

@@ -154,9 +154,7 @@ live.addEventListener('pose', (e) => {
 
 live.addEventListener('session', (e) => {
   const m = e.detail;
-  const what = String(m.event || m.state || m.status || '').toLowerCase();
-  const running = /start|running|active|recording/.test(what);
-  if (running) {
+  if (m.event === 'started') {
     state.session = m;
     state.shots = 0;
     state.exposureS = 0;
