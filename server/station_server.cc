@@ -128,11 +128,11 @@ struct StationServer::Impl {
     router.Add("GET", "/api/cameras/{name}/preview.jpg", [this](const HttpRequest& r) {
       const std::string& name = r.params.at("name");
       const auto index = registry.IndexOf(name);
-      if (!index) return ErrorResponse(404, "unknown camera '" + name + "'");
+      if (!index) return ErrorResponse(core::NotFound("unknown camera '" + name + "'"));
       auto jpeg = registry.Preview(*index, core::SteadyNowUs());
       if (!jpeg) {
-        return ErrorResponse(404, "no recent preview from camera '" + name +
-                                      "' (start its agent with --preview-every N)");
+        return ErrorResponse(core::NotFound("no recent preview from camera '" + name +
+                                            "' (start its agent with --preview-every N)"));
       }
       HttpResponse response;
       response.content_type = "image/jpeg";

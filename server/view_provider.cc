@@ -51,9 +51,13 @@ void RegisterViewRoutes(Router& router, std::shared_ptr<const ViewProvider> prov
       [provider](const HttpRequest& r) {
         double orbital = 0, angular = 0;
         if (!ParseAngle(r, "orbital", &orbital) || !ParseAngle(r, "angular", &angular)) {
-          return ErrorResponse(400, "orbital and angular must be numbers in [-180, 180] degrees");
+          return ErrorResponse(
+              core::Fail("orbital and angular must be numbers in [-180, 180] degrees"));
         }
         auto jpeg = provider->RenderJpeg(orbital, angular);
+        // 422: numbers the request parsed but the C-arm cannot take (e.g. an
+        // angular angle past 90 degrees): kept apart from 400, which is for
+        // a query that does not parse.
         if (!jpeg.ok()) return ErrorResponse(422, jpeg.error().message);
         return Jpeg(std::move(jpeg).value());
       },
@@ -62,7 +66,7 @@ void RegisterViewRoutes(Router& router, std::shared_ptr<const ViewProvider> prov
       "GET", "/api/views/{id}/image.jpg",
       [provider](const HttpRequest& r) {
         auto jpeg = provider->ViewImageJpeg(r.params.at("id"));
-        if (!jpeg.ok()) return ErrorResponse(404, jpeg.error().message);
+        if (!jpeg.ok()) return ErrorResponse(core::NotFound(jpeg.error().message));
         return Jpeg(std::move(jpeg).value());
       },
       RouteOptions{.blocking = true});

@@ -61,6 +61,7 @@ void HttpSession::OnRead(beast::error_code ec, size_t) {
   if (ec == http::error::end_of_stream) return DoShutdown();
   if (ec == http::error::body_limit || ec == http::error::header_limit) {
     HttpRequest none;
+    // HTTP-level statuses (413, 405) have no ErrorCode: they answer the request, not a service.
     return Respond(none, ErrorResponse(413, "request too large"), 11, false);
   }
   if (ec) {
@@ -78,7 +79,7 @@ void HttpSession::OnRead(beast::error_code ec, size_t) {
   const bool keep_alive = request.keep_alive();
   HttpRequest req;
   if (!ToHttpRequest(request, &req)) {
-    return Respond(req, ErrorResponse(400, "malformed request target"), version, false);
+    return Respond(req, ErrorResponse(core::Fail("malformed request target")), version, false);
   }
   beast::error_code remote_ec;
   const auto remote = stream_.socket().remote_endpoint(remote_ec);
@@ -115,24 +116,25 @@ void HttpSession::Serve(HttpRequest req, unsigned version, bool keep_alive) {
     if (auto file = context_.files->Serve(req.path))
       return Respond(req, std::move(*file), version, keep_alive);
   }
-  Respond(req, ErrorResponse(404, "no such resource: " + req.path), version, keep_alive);
+  Respond(req, ErrorResponse(core::NotFound("no such resource: " + req.path)), version, keep_alive);
 }
 
 void HttpSession::Upgrade(BeastRequest request) {
   HttpRequest req;
   if (!ToHttpRequest(request, &req)) {
-    return Respond(req, ErrorResponse(400, "malformed request target"), request.version(), false);
+    return Respond(req, ErrorResponse(core::Fail("malformed request target")), request.version(),
+                   false);
   }
   if (context_.hub->closing()) {
-    return Respond(req, ErrorResponse(503, "server shutting down"), request.version(), false);
+    return Respond(req, ErrorResponse(core::Unavailable("server shutting down")), request.version(),
+                   false);
   }
   stream_.expires_never();  // the WebSocket sets its own timeouts
   if (req.path == "/ws/agent") {
     if (!TokenMatches(context_.options->agent_token, PresentedToken(req))) {
       spdlog::warn("agent upgrade refused: missing or wrong token");
-      HttpResponse r = ErrorResponse(401, "missing or wrong agent token");
-      r.headers.emplace_back("WWW-Authenticate", "Bearer");
-      return Respond(req, std::move(r), request.version(), false);
+      return Respond(req, ErrorResponse(core::Unauthenticated("missing or wrong agent token")),
+                     request.version(), false);
     }
     std::make_shared<AgentSession>(stream_.release_socket(), context_)->Run(std::move(request));
     return;
@@ -141,7 +143,8 @@ void HttpSession::Upgrade(BeastRequest request) {
     std::make_shared<LiveSession>(stream_.release_socket(), context_)->Run(std::move(request));
     return;
   }
-  Respond(req, ErrorResponse(404, "no WebSocket at " + req.path), request.version(), false);
+  Respond(req, ErrorResponse(core::NotFound("no WebSocket at " + req.path)), request.version(),
+          false);
 }
 
 void HttpSession::Respond(const HttpRequest& request, HttpResponse response, unsigned version,
