@@ -2,6 +2,7 @@
 #include "core/files.h"
 
 #include <Eigen/Geometry>
+#include <algorithm>
 #include <cmath>
 #include <set>
 
@@ -41,6 +42,31 @@ Intrinsics ReadIntrinsics(const FieldReader& r, const Json& cam, const std::stri
     in.distortion = {v(0, 0), v(0, 1), v(0, 2), v(0, 3), d.size() == 5 ? v(0, 4) : 0.0};
   }
   return in;
+}
+
+// Which ids a list of numbered points accepts, and what its errors say.
+struct IdRule {
+  int64_t min_id;
+  int64_t max_id;
+  const char* range_error;
+  const char* noun;  // "duplicate <noun> id N"
+};
+
+// The array `key` of `object`: {"id": N, "xyz": [x, y, z]} entries, ids
+// within the rule's range and each once.
+std::map<int, Eigen::Vector3d> ReadNumberedPoints(const FieldReader& r, const Json& object,
+                                                  const std::string& key, const IdRule& rule) {
+  const Json& items = r.Array(object, "", key);
+  std::map<int, Eigen::Vector3d> points;
+  for (size_t i = 0; i < items.size(); ++i) {
+    const std::string ptr = Ptr("/" + key, i);
+    const int64_t id = r.Integer(items[i], ptr, "id");
+    if (id < rule.min_id || id > rule.max_id) r.Fail(ptr + "/id", rule.range_error);
+    if (points.count(static_cast<int>(id)))
+      r.Fail(ptr + "/id", std::string("duplicate ") + rule.noun + " id " + std::to_string(id));
+    points[static_cast<int>(id)] = r.Vector3(items[i], ptr, "xyz");
+  }
+  return points;
 }
 
 Json IntrinsicsJson(const std::string& name, const Intrinsics& in, double rms_px) {
@@ -151,15 +177,8 @@ Result<ToolDefinition> ParseTool(std::string_view text, const std::string& sourc
     ToolDefinition tool;
     tool.name = r.String(root, "", "name");
     if (tool.name.empty() || tool.name.size() > 64) r.Fail("/name", "must be 1 to 64 characters");
-    const Json& markers = r.Array(root, "", "markers");
-    for (size_t i = 0; i < markers.size(); ++i) {
-      const std::string ptr = Ptr("/markers", i);
-      const int64_t id = r.Integer(markers[i], ptr, "id");
-      if (id < 1 || id > 255) r.Fail(ptr + "/id", "marker id must be 1..255");
-      if (tool.markers_in_tool.count(static_cast<int>(id)))
-        r.Fail(ptr + "/id", "duplicate marker id " + std::to_string(id));
-      tool.markers_in_tool[static_cast<int>(id)] = r.Vector3(markers[i], ptr, "xyz");
-    }
+    tool.markers_in_tool =
+        ReadNumberedPoints(r, root, "markers", {1, 255, "marker id must be 1..255", "marker"});
     if (tool.markers_in_tool.size() < 3) r.Fail("/markers", "a tool needs at least 3 markers");
     std::vector<Eigen::Vector3d> pts;
     for (const auto& [id, p] : tool.markers_in_tool) pts.push_back(p);
@@ -180,16 +199,9 @@ std::string EncodeTool(const ToolDefinition& tool) {
 
 Result<PointSet> ParsePointSet(std::string_view text, const std::string& source) {
   return ParseAndDecode<PointSet>(text, source, [](const FieldReader& r) {
-    const Json& pts = r.Array(r.Root(), "", "points");
     PointSet set;
-    for (size_t i = 0; i < pts.size(); ++i) {
-      const std::string ptr = Ptr("/points", i);
-      const int64_t id = r.Integer(pts[i], ptr, "id");
-      if (id < 0 || id > 1000000) r.Fail(ptr + "/id", "id out of range");
-      if (set.points.count(static_cast<int>(id)))
-        r.Fail(ptr + "/id", "duplicate point id " + std::to_string(id));
-      set.points[static_cast<int>(id)] = r.Vector3(pts[i], ptr, "xyz");
-    }
+    set.points =
+        ReadNumberedPoints(r, r.Root(), "points", {0, 1000000, "id out of range", "point"});
     return set;
   });
 }
@@ -271,6 +283,23 @@ std::string EncodeRegistration(const Registration& reg) {
                              {"t", ToJson(reg.ct_from_world.translation)}}},
                            {"fre_mm", reg.fre_mm},
                            {"points", pts}});
+}
+
+Result<std::vector<FrameMessage>> ParseFrameRecording(std::string_view text,
+                                                      const std::string& source) {
+  std::vector<FrameMessage> frames;
+  int line_no = 0;
+  for (size_t start = 0; start < text.size();) {
+    const size_t end = std::min(text.find('\n', start), text.size());
+    const std::string_view line = text.substr(start, end - start);
+    start = end + 1;
+    ++line_no;
+    if (line.find_first_not_of(" \t\r") == std::string_view::npos) continue;
+    auto msg = ParseAgentMessage(line);
+    if (!msg.ok()) return Fail(source + ":" + std::to_string(line_no) + ": " + msg.error().message);
+    if (auto* frame = std::get_if<FrameMessage>(&*msg)) frames.push_back(std::move(*frame));
+  }
+  return frames;
 }
 
 }  // namespace station::core

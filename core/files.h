@@ -1,6 +1,7 @@
 // Codecs for the station's files (spec section 4): calibration, camera
 // intrinsics (.cam.json), tool, point sets (frame.json), point observations
-// (.obs.json) and registration. Pure: text in, values out, and back.
+// (.obs.json), registration and frame recordings (*.jsonl). Pure: text in,
+// values out, and back.
 #pragma once
 
 #include <Eigen/Core>
@@ -11,6 +12,7 @@
 #include <vector>
 
 #include "core/camera.h"
+#include "core/protocol.h"
 #include "core/result.h"
 #include "core/rigid_fit.h"
 #include "core/rigid_transform.h"
@@ -70,5 +72,13 @@ struct Registration {
 };
 Result<Registration> ParseRegistration(std::string_view text, const std::string& source);
 std::string EncodeRegistration(const Registration& registration);
+
+// *.jsonl recordings: one agent message per line, cameras mixed, in arrival
+// order. Returns the frame messages in order. Blank lines and the other
+// agent messages (hello, pong, preview: an agent's own recording may hold
+// them) are skipped; a line that is no valid agent message is an error
+// naming it ("rec.jsonl:12: frame: ...").
+Result<std::vector<FrameMessage>> ParseFrameRecording(std::string_view text,
+                                                      const std::string& source);
 
 }  // namespace station::core

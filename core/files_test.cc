@@ -114,5 +114,49 @@ TEST(Registration, RoundTrip) {
   EXPECT_DOUBLE_EQ(back->points[0].error_mm, 0.3);
 }
 
+// Recordings: frames kept in order; blank lines and the other agent
+// messages an agent's recording may hold skipped; a bad line named.
+TEST(FrameRecording, KeepsFramesSkipsOtherMessagesAndNamesBadLines) {
+  FrameMessage a;
+  a.camera = "left";
+  a.seq = 1;
+  a.t_us = 1000;
+  a.markers = {{1, 10.5, 20.25, 30.0}};
+  FrameMessage b = a;
+  b.camera = "right";
+  b.seq = 2;
+  b.markers.clear();
+  HelloMessage hello;
+  hello.camera = "left";
+  hello.width = 1920;
+  hello.height = 1080;
+  const std::string text = Encode(hello) + "\n" + Encode(a) + "\n\n  \r\n" + Encode(b) + "\r\n" +
+                           Encode(PongMessage{5, 6});
+  auto frames = ParseFrameRecording(text, "rec.jsonl");
+  ASSERT_TRUE(frames.ok()) << frames.error().message;
+  ASSERT_EQ(frames->size(), 2u);
+  EXPECT_EQ((*frames)[0].camera, "left");
+  EXPECT_EQ((*frames)[0].t_us, 1000);
+  ASSERT_EQ((*frames)[0].markers.size(), 1u);
+  EXPECT_DOUBLE_EQ((*frames)[0].markers[0].v, 20.25);
+  EXPECT_EQ((*frames)[1].camera, "right");
+  EXPECT_TRUE((*frames)[1].markers.empty());
+
+  auto empty = ParseFrameRecording("", "rec.jsonl");
+  ASSERT_TRUE(empty.ok());
+  EXPECT_TRUE(empty->empty());
+
+  auto truncated =
+      ParseFrameRecording(Encode(a) + "\n" + R"({"type":"frame","camera":"left"})", "rec.jsonl");
+  ASSERT_FALSE(truncated.ok());
+  EXPECT_THAT(truncated.error().message, HasSubstr("rec.jsonl:2: "));
+  auto garbage = ParseFrameRecording("\n\nnot json\n", "rec.jsonl");
+  ASSERT_FALSE(garbage.ok());
+  EXPECT_THAT(garbage.error().message, HasSubstr("rec.jsonl:3: "));
+  auto unknown = ParseFrameRecording(R"({"type":"pose"})", "rec.jsonl");
+  ASSERT_FALSE(unknown.ok());
+  EXPECT_THAT(unknown.error().message, HasSubstr("rec.jsonl:1: "));
+}
+
 }  // namespace
 }  // namespace station::core

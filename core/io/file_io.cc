@@ -7,6 +7,7 @@
 #include <cerrno>
 #include <cstring>
 #include <fstream>
+#include <limits>
 #include <random>
 #include <sstream>
 
@@ -94,6 +95,13 @@ Result<CameraIntrinsicsFile> LoadCameraIntrinsics(const std::filesystem::path& p
 }
 Result<Registration> LoadRegistration(const std::filesystem::path& p) {
   return Load<Registration>(p, ParseRegistration);
+}
+Result<std::vector<FrameMessage>> LoadFrameRecording(const std::filesystem::path& p) {
+  // A recording is as long as its capture: no size limit (its frames take
+  // more memory than its text anyway).
+  auto text = ReadTextFile(p, std::numeric_limits<size_t>::max());
+  if (!text.ok()) return text.error();
+  return ParseFrameRecording(*text, p.string());
 }
 
 }  // namespace station::core

@@ -27,5 +27,7 @@ Result<PointSet> LoadPointSet(const std::filesystem::path& path);
 Result<PointObservations> LoadPointObservations(const std::filesystem::path& path);
 Result<CameraIntrinsicsFile> LoadCameraIntrinsics(const std::filesystem::path& path);
 Result<Registration> LoadRegistration(const std::filesystem::path& path);
+// A *.jsonl recording's frame messages (ParseFrameRecording), of any size.
+Result<std::vector<FrameMessage>> LoadFrameRecording(const std::filesystem::path& path);
 
 }  // namespace station::core
