@@ -8,7 +8,6 @@
 #include <filesystem>
 #include <functional>
 #include <optional>
-#include <sstream>
 #include <string>
 #include <vector>
 
@@ -65,6 +64,19 @@ void Emit(CalibrationCard& card, const std::string& line) {
   card.summary.push_back(line);
 }
 
+// Loads each of `paths` with `load` (core::LoadPointObservations, ...).
+template <typename T>
+Result<std::vector<T>> LoadEach(const std::vector<std::string>& paths,
+                                Result<T> (*load)(const std::filesystem::path&)) {
+  std::vector<T> out;
+  for (const auto& path : paths) {
+    auto one = load(path);
+    if (!one.ok()) return one.error();
+    out.push_back(std::move(*one));
+  }
+  return out;
+}
+
 // ---- calib frame ----
 struct FrameArgs {
   std::string frame;
@@ -78,26 +90,18 @@ Status RunFrame(const FrameArgs& args) {
   STATION_RETURN_IF_ERROR(CheckOutputFolder(args.output));
   auto frame = core::LoadPointSet(args.frame);
   if (!frame.ok()) return frame.error();
-  std::vector<core::PointObservations> observations;
-  for (const auto& path : args.obs) {
-    auto obs = core::LoadPointObservations(path);
-    if (!obs.ok()) return obs.error();
-    observations.push_back(std::move(*obs));
-  }
-  std::vector<core::CameraIntrinsicsFile> intrinsics;
-  for (const auto& path : args.intrinsics) {
-    auto in = core::LoadCameraIntrinsics(path);
-    if (!in.ok()) return in.error();
-    intrinsics.push_back(std::move(*in));
-  }
-  if (!intrinsics.empty() && intrinsics.size() != observations.size()) {
-    return core::Fail(std::to_string(observations.size()) + " --obs files but " +
-                      std::to_string(intrinsics.size()) +
+  auto observations = LoadEach(args.obs, core::LoadPointObservations);
+  if (!observations.ok()) return observations.error();
+  auto intrinsics = LoadEach(args.intrinsics, core::LoadCameraIntrinsics);
+  if (!intrinsics.ok()) return intrinsics.error();
+  if (!intrinsics->empty() && intrinsics->size() != observations->size()) {
+    return core::Fail(std::to_string(observations->size()) + " --obs files but " +
+                      std::to_string(intrinsics->size()) +
                       " --intrinsics files: give one per camera or none");
   }
   FrameCalibrationOptions options = args.options;
   options.progress = Progress;
-  auto result = CalibrateFromFrame(*frame, observations, intrinsics, options);
+  auto result = CalibrateFromFrame(*frame, *observations, *intrinsics, options);
   if (!result.ok()) return result.error();
 
   CalibrationCard card;
@@ -274,72 +278,37 @@ struct WandArgs {
   WandOptions options;
 };
 
-// Reads a `.jsonl` recording: one agent frame message per line; other
-// message types are skipped, a malformed line is an error naming it.
-Result<std::vector<core::FrameMessage>> LoadRecording(const std::string& path) {
-  auto text = core::ReadTextFile(path);
-  if (!text.ok()) return text.error();
-  std::vector<core::FrameMessage> frames;
-  std::istringstream in(*text);
-  int line_no = 0;
-  for (std::string line; std::getline(in, line);) {
-    ++line_no;
-    if (line.find_first_not_of(" \t\r") == std::string::npos) continue;
-    auto msg = core::ParseAgentMessage(line);
-    if (!msg.ok())
-      return core::Fail(path + ":" + std::to_string(line_no) + ": " + msg.error().message);
-    if (auto* f = std::get_if<core::FrameMessage>(&*msg)) frames.push_back(std::move(*f));
-  }
-  return frames;
-}
-
-Status RunWand(const WandArgs& args) {
-  STATION_RETURN_IF_ERROR(CheckOutputFolder(args.output));
+// The wand options of the command line: --wand-length, --wand-ids.
+Result<WandOptions> WandOptionsFrom(const WandArgs& args) {
   WandOptions options = args.options;
   options.wand_length_mm = args.wand_length_mm;
   options.progress = Progress;
-  {
-    const auto comma = args.wand_ids.find(',');
-    try {
-      if (comma == std::string::npos) throw std::invalid_argument("no comma");
-      options.id_a = std::stoi(args.wand_ids.substr(0, comma));
-      options.id_b = std::stoi(args.wand_ids.substr(comma + 1));
-    } catch (const std::exception&) {
-      return core::Fail("--wand-ids '" + args.wand_ids + "': expected two marker ids, e.g. 1,2");
-    }
+  const auto comma = args.wand_ids.find(',');
+  try {
+    if (comma == std::string::npos) throw std::invalid_argument("no comma");
+    options.id_a = std::stoi(args.wand_ids.substr(0, comma));
+    options.id_b = std::stoi(args.wand_ids.substr(comma + 1));
+  } catch (const std::exception&) {
+    return core::Fail("--wand-ids '" + args.wand_ids + "': expected two marker ids, e.g. 1,2");
   }
   STATION_RETURN_IF_ERROR(options.Validate());
-  std::vector<core::CameraIntrinsicsFile> intrinsics;
-  std::vector<std::string> names;
-  for (const auto& path : args.intrinsics) {
-    auto in = core::LoadCameraIntrinsics(path);
-    if (!in.ok()) return in.error();
-    names.push_back(in->name);
-    intrinsics.push_back(std::move(*in));
-  }
-  if (intrinsics.size() < 2)
-    return core::Fail("wand calibration needs --intrinsics for at least 2 cameras");
-  std::optional<WorldFrameInput> world;
-  if (!args.frame.empty() || !args.obs.empty()) {
-    if (args.frame.empty() || args.obs.empty()) return core::Fail("--frame and --obs go together");
-    auto frame = core::LoadPointSet(args.frame);
-    if (!frame.ok()) return frame.error();
-    world = WorldFrameInput{*frame, {}};
-    for (const auto& path : args.obs) {
-      auto obs = core::LoadPointObservations(path);
-      if (!obs.ok()) return obs.error();
-      world->observations.push_back(std::move(*obs));
-    }
-  }
-  auto frames = LoadRecording(args.recording);
-  if (!frames.ok()) return frames.error();
-  Progress(args.recording + ": " + std::to_string(frames->size()) + " frame messages");
-  auto samples = PairWandSamples(*frames, names, options);
-  if (!samples.ok()) return samples.error();
-  Progress(std::to_string(samples->size()) + " capture instants with the wand in >= 2 cameras");
-  auto result = CalibrateWand(*samples, intrinsics, options, world);
-  if (!result.ok()) return result.error();
+  return options;
+}
 
+// The calibration frame and its observations when --frame and --obs are given.
+Result<std::optional<WorldFrameInput>> LoadWorldFrame(const WandArgs& args) {
+  if (args.frame.empty() && args.obs.empty()) return std::optional<WorldFrameInput>();
+  if (args.frame.empty() || args.obs.empty()) return core::Fail("--frame and --obs go together");
+  auto frame = core::LoadPointSet(args.frame);
+  if (!frame.ok()) return frame.error();
+  auto observations = LoadEach(args.obs, core::LoadPointObservations);
+  if (!observations.ok()) return observations.error();
+  return std::optional<WorldFrameInput>(WorldFrameInput{*frame, std::move(*observations)});
+}
+
+// The report of `calib wand` on stdout and its card.
+CalibrationCard WandCard(const WandArgs& args, const WandOptions& options, bool world,
+                         const std::string& reference, const WandCalibrationResult& result) {
   CalibrationCard card;
   card.command = "wand";
   AddInput(card, "recording", args.recording);
@@ -352,43 +321,44 @@ Status RunWand(const WandArgs& args) {
        fmt::format(
            "calib wand: {} cameras, {} samples, wand {} mm (ids {},{}), {} outlier observations "
            "rejected, bundle adjustment {} ({} iterations, RMS {:.3f} -> {:.3f} px)",
-           intrinsics.size(), result->samples, options.wand_length_mm, options.id_a, options.id_b,
-           result->rejected_observations, result->bundle.converged ? "converged" : "stopped",
-           result->bundle.iterations, result->bundle.initial_rms_px, result->bundle.final_rms_px));
+           args.intrinsics.size(), result.samples, options.wand_length_mm, options.id_a,
+           options.id_b, result.rejected_observations,
+           result.bundle.converged ? "converged" : "stopped", result.bundle.iterations,
+           result.bundle.initial_rms_px, result.bundle.final_rms_px));
   bool pass = true;
-  for (const auto& cam : result->cameras) {
+  for (const auto& cam : result.cameras) {
     const bool ok = cam.rms_px <= options.max_rms_px;
     pass = pass && ok;
     card.cameras.push_back({cam.name, cam.rms_px, cam.observations, options.max_rms_px, ok});
     Emit(card, fmt::format("camera {}: reprojection RMS {:.3f} px ({} observations)", cam.name,
                            cam.rms_px, cam.observations));
   }
-  const bool length_ok = result->length_sd_mm <= options.max_length_sd_mm;
-  const bool coverage_ok = result->coverage >= options.min_coverage;
+  const bool length_ok = result.length_sd_mm <= options.max_length_sd_mm;
+  const bool coverage_ok = result.coverage >= options.min_coverage;
   pass = pass && length_ok && coverage_ok;
   Emit(card, fmt::format("wand length error: mean {:+.3f} mm, SD {:.3f} mm",
-                         result->length_mean_error_mm, result->length_sd_mm));
+                         result.length_mean_error_mm, result.length_sd_mm));
   Emit(card,
        fmt::format(
            "volume coverage: {:.0f} x {:.0f} x {:.0f} mm bounding box, {:.0f}% of a {} mm cube",
-           result->extent_mm.x(), result->extent_mm.y(), result->extent_mm.z(),
-           100.0 * result->coverage, options.workspace_mm));
-  if (result->world_from_frame) {
+           result.extent_mm.x(), result.extent_mm.y(), result.extent_mm.z(),
+           100.0 * result.coverage, options.workspace_mm));
+  if (result.world_from_frame) {
     Emit(card,
          fmt::format(
              "world frame from the calibration frame: alignment RMS {:.3f} mm, frame/wand scale "
              "{:.5f}",
-             result->frame_alignment_rms_mm, result->frame_scale));
-    card.metrics["frame_alignment_rms_mm"] = result->frame_alignment_rms_mm;
-    card.metrics["frame_scale"] = result->frame_scale;
+             result.frame_alignment_rms_mm, result.frame_scale));
+    card.metrics["frame_alignment_rms_mm"] = result.frame_alignment_rms_mm;
+    card.metrics["frame_scale"] = result.frame_scale;
   } else {
-    Emit(card, "world frame: camera " + intrinsics.front().name);
+    Emit(card, "world frame: camera " + reference);
   }
-  card.metrics["samples"] = result->samples;
-  card.metrics["length_mean_error_mm"] = result->length_mean_error_mm;
-  card.metrics["length_sd_mm"] = result->length_sd_mm;
-  card.metrics["coverage"] = result->coverage;
-  card.metrics["bundle_final_rms_px"] = result->bundle.final_rms_px;
+  card.metrics["samples"] = result.samples;
+  card.metrics["length_mean_error_mm"] = result.length_mean_error_mm;
+  card.metrics["length_sd_mm"] = result.length_sd_mm;
+  card.metrics["coverage"] = result.coverage;
+  card.metrics["bundle_final_rms_px"] = result.bundle.final_rms_px;
   card.thresholds["max_rms_px"] = options.max_rms_px;
   card.thresholds["max_length_sd_mm"] = options.max_length_sd_mm;
   card.thresholds["min_coverage"] = options.min_coverage;
@@ -397,6 +367,30 @@ Status RunWand(const WandArgs& args) {
                  "quality: {} (thresholds: RMS <= {} px, length SD <= {} mm, coverage >= {:.0f}%)",
                  pass ? "PASS" : "FAIL", options.max_rms_px, options.max_length_sd_mm,
                  100.0 * options.min_coverage));
+  return card;
+}
+
+Status RunWand(const WandArgs& args) {
+  STATION_RETURN_IF_ERROR(CheckOutputFolder(args.output));
+  auto options = WandOptionsFrom(args);
+  if (!options.ok()) return options.error();
+  auto intrinsics = LoadEach(args.intrinsics, core::LoadCameraIntrinsics);
+  if (!intrinsics.ok()) return intrinsics.error();
+  if (intrinsics->size() < 2)
+    return core::Fail("wand calibration needs --intrinsics for at least 2 cameras");
+  std::vector<std::string> names;
+  for (const auto& in : *intrinsics) names.push_back(in.name);
+  auto world = LoadWorldFrame(args);
+  if (!world.ok()) return world.error();
+  auto frames = core::LoadFrameRecording(args.recording);
+  if (!frames.ok()) return frames.error();
+  Progress(args.recording + ": " + std::to_string(frames->size()) + " frame messages");
+  auto samples = PairWandSamples(*frames, names, *options);
+  if (!samples.ok()) return samples.error();
+  Progress(std::to_string(samples->size()) + " capture instants with the wand in >= 2 cameras");
+  auto result = CalibrateWand(*samples, *intrinsics, *options, *world);
+  if (!result.ok()) return result.error();
+  const CalibrationCard card = WandCard(args, *options, world->has_value(), names.front(), *result);
   return WriteOutputs(args.output, core::EncodeCalibration(result->calibration), card);
 }
 
@@ -418,7 +412,7 @@ Status RunPivot(const PivotArgs& args) {
   if (!calibration.ok()) return calibration.error();
   auto tool = core::LoadTool(args.tool);
   if (!tool.ok()) return tool.error();
-  auto frames = LoadRecording(args.recording);
+  auto frames = core::LoadFrameRecording(args.recording);
   if (!frames.ok()) return frames.error();
   Progress(args.recording + ": " + std::to_string(frames->size()) + " frame messages");
   auto poses = ToolPosesFromRecording(*frames, *calibration, *tool, options);
@@ -458,126 +452,127 @@ Status RunPivot(const PivotArgs& args) {
   return WriteOutputs(args.output, core::EncodeTool(calibrated), card);
 }
 
+// ---- the command line ----
+CLI::App* AddFrameCommand(CLI::App& app, FrameArgs& args) {
+  CLI::App* cmd = app.add_subcommand("frame",
+                                     "calibrate each camera from the calibration frame (DLT, "
+                                     "or pose + refinement with intrinsics)");
+  cmd->add_option("--frame", args.frame, "frame.json: the frame points (world mm)")->required();
+  cmd->add_option("--obs", args.obs,
+                  "CAMERA.obs.json: one camera's pixels of the frame points (repeat)")
+      ->required();
+  cmd->add_option("--intrinsics", args.intrinsics,
+                  "CAMERA.cam.json: intrinsics, one per --obs camera");
+  cmd->add_option("-o,--output", args.output, "calibration.json to write")->required();
+  cmd->add_option("--max-rms-px", args.options.max_rms_px, "card threshold on each camera's RMS")
+      ->capture_default_str();
+  cmd->add_option("--max-reconstruction-mm", args.options.max_reconstruction_rms_mm,
+                  "card threshold on the frame points' reconstruction RMS")
+      ->capture_default_str();
+  return cmd;
+}
+
+CLI::App* AddRegisterCommand(CLI::App& app, RegisterArgs& args) {
+  CLI::App* cmd = app.add_subcommand(
+      "register", "paired-point registration of CT fiducials to their world positions");
+  cmd->add_option("--ct-points", args.ct_points, "points file in CT coordinates (LPS mm)")
+      ->required();
+  cmd->add_option("--world-points", args.world_points, "the same points in world coordinates (mm)")
+      ->required();
+  cmd->add_option("-o,--output", args.output, "registration.json to write")->required();
+  cmd->add_option("--max-fre-mm", args.max_fre_mm, "card threshold on the FRE")
+      ->capture_default_str();
+  return cmd;
+}
+
+CLI::App* AddIntrinsicsCommand(CLI::App& app, IntrinsicsArgs& args) {
+  CLI::App* cmd = app.add_subcommand("intrinsics", "camera intrinsics from chessboard images");
+  cmd->add_option("--images", args.images, "glob of the images, quoted: 'DIR/*.png'")->required();
+  cmd->add_option("--board", args.board, "inner corners COLSxROWS, e.g. 9x6")->required();
+  cmd->add_option("--square", args.square_mm, "square size in mm")->required();
+  cmd->add_option("--camera", args.camera, "camera name (as in calibration.json)")->required();
+  cmd->add_option("-o,--output", args.output, "NAME.cam.json to write")->required();
+  cmd->add_option("--max-rms-px", args.max_rms_px, "card threshold on the RMS")
+      ->capture_default_str();
+  cmd->add_option("--max-edge-width-px", args.options.max_edge_width_px,
+                  "reject boards blurrier than this (cv::estimateChessboardSharpness)")
+      ->capture_default_str();
+  cmd->add_flag("--fix-aspect-ratio", args.options.fix_aspect_ratio,
+                "keep fx/fy fixed (square pixels)");
+  cmd->add_option("--min-images", args.options.min_images, "fewest usable images")
+      ->capture_default_str();
+  return cmd;
+}
+
+CLI::App* AddWandCommand(CLI::App& app, WandArgs& args) {
+  CLI::App* cmd =
+      app.add_subcommand("wand", "camera poses from a two-marker wand waved through the volume");
+  cmd->add_option("--recording", args.recording, "wand.jsonl: agent frame messages")->required();
+  cmd->add_option("--wand-length", args.wand_length_mm, "distance between the wand's markers, mm")
+      ->required();
+  cmd->add_option("--wand-ids", args.wand_ids, "the wand's two marker ids")->capture_default_str();
+  cmd->add_option("--intrinsics", args.intrinsics,
+                  "CAMERA.cam.json per camera; the first is the reference")
+      ->required();
+  cmd->add_option("--frame", args.frame, "frame.json: sets the world frame (with --obs)");
+  cmd->add_option("--obs", args.obs, "CAMERA.obs.json of the frame points (repeat)");
+  cmd->add_option("-o,--output", args.output, "calibration.json to write")->required();
+  cmd->add_flag("--refine-intrinsics", args.options.refine_intrinsics,
+                "also refine K and distortion");
+  cmd->add_option("--min-samples", args.options.min_samples, "fewest usable samples")
+      ->capture_default_str();
+  cmd->add_option("--pair-tolerance-us", args.options.pair_tolerance_us,
+                  "capture-time pairing tolerance (0: half the frame period)")
+      ->capture_default_str();
+  cmd->add_option("--max-rms-px", args.options.max_rms_px, "card threshold")->capture_default_str();
+  cmd->add_option("--max-length-sd-mm", args.options.max_length_sd_mm, "card threshold")
+      ->capture_default_str();
+  cmd->add_option("--min-coverage", args.options.min_coverage,
+                  "card threshold (fraction of the cube)")
+      ->capture_default_str();
+  cmd->add_option("--workspace-mm", args.options.workspace_mm, "edge of the workspace cube")
+      ->capture_default_str();
+  return cmd;
+}
+
+CLI::App* AddPivotCommand(CLI::App& app, PivotArgs& args) {
+  CLI::App* cmd = app.add_subcommand("pivot", "tool tip offset from poses pivoting about the tip");
+  cmd->add_option("--recording", args.recording, "pivot.jsonl: agent frame messages")->required();
+  cmd->add_option("--calibration", args.calibration, "calibration.json of the cameras")->required();
+  cmd->add_option("--tool", args.tool, "tool.json: the tool's markers (tip is replaced)")
+      ->required();
+  cmd->add_option("-o,--output", args.output, "tool.json to write")->required();
+  cmd->add_option("--min-poses", args.options.min_poses, "fewest usable poses (>= 10)")
+      ->capture_default_str();
+  cmd->add_option("--min-rotation-deg", args.options.min_rotation_deg,
+                  "smallest rotation spread of the poses")
+      ->capture_default_str();
+  cmd->add_option("--outlier-factor", args.options.outlier_factor,
+                  "drop poses whose residual exceeds this x the median")
+      ->capture_default_str();
+  cmd->add_option("--pair-tolerance-us", args.options.pair_tolerance_us,
+                  "capture-time pairing tolerance (0: half the frame period)")
+      ->capture_default_str();
+  cmd->add_option("--max-rmse-mm", args.options.max_rmse_mm, "card threshold")
+      ->capture_default_str();
+  return cmd;
+}
+
 }  // namespace
 
 int RunCalibCli(int argc, char** argv) {
   CLI::App app{"calib: camera, tool and registration calibration for the training station"};
   app.require_subcommand(1);
-
   FrameArgs frame;
-  CLI::App* frame_cmd = app.add_subcommand("frame",
-                                           "calibrate each camera from the calibration frame (DLT, "
-                                           "or pose + refinement with intrinsics)");
-  frame_cmd->add_option("--frame", frame.frame, "frame.json: the frame points (world mm)")
-      ->required();
-  frame_cmd
-      ->add_option("--obs", frame.obs,
-                   "CAMERA.obs.json: one camera's pixels of the frame points (repeat)")
-      ->required();
-  frame_cmd->add_option("--intrinsics", frame.intrinsics,
-                        "CAMERA.cam.json: intrinsics, one per --obs camera");
-  frame_cmd->add_option("-o,--output", frame.output, "calibration.json to write")->required();
-  frame_cmd
-      ->add_option("--max-rms-px", frame.options.max_rms_px, "card threshold on each camera's RMS")
-      ->capture_default_str();
-  frame_cmd
-      ->add_option("--max-reconstruction-mm", frame.options.max_reconstruction_rms_mm,
-                   "card threshold on the frame points' reconstruction RMS")
-      ->capture_default_str();
-
   RegisterArgs reg;
-  CLI::App* reg_cmd = app.add_subcommand(
-      "register", "paired-point registration of CT fiducials to their world positions");
-  reg_cmd->add_option("--ct-points", reg.ct_points, "points file in CT coordinates (LPS mm)")
-      ->required();
-  reg_cmd
-      ->add_option("--world-points", reg.world_points, "the same points in world coordinates (mm)")
-      ->required();
-  reg_cmd->add_option("-o,--output", reg.output, "registration.json to write")->required();
-  reg_cmd->add_option("--max-fre-mm", reg.max_fre_mm, "card threshold on the FRE")
-      ->capture_default_str();
-
   IntrinsicsArgs intr;
-  CLI::App* intr_cmd = app.add_subcommand("intrinsics", "camera intrinsics from chessboard images");
-  intr_cmd->add_option("--images", intr.images, "glob of the images, quoted: 'DIR/*.png'")
-      ->required();
-  intr_cmd->add_option("--board", intr.board, "inner corners COLSxROWS, e.g. 9x6")->required();
-  intr_cmd->add_option("--square", intr.square_mm, "square size in mm")->required();
-  intr_cmd->add_option("--camera", intr.camera, "camera name (as in calibration.json)")->required();
-  intr_cmd->add_option("-o,--output", intr.output, "NAME.cam.json to write")->required();
-  intr_cmd->add_option("--max-rms-px", intr.max_rms_px, "card threshold on the RMS")
-      ->capture_default_str();
-  intr_cmd
-      ->add_option("--max-edge-width-px", intr.options.max_edge_width_px,
-                   "reject boards blurrier than this (cv::estimateChessboardSharpness)")
-      ->capture_default_str();
-  intr_cmd->add_flag("--fix-aspect-ratio", intr.options.fix_aspect_ratio,
-                     "keep fx/fy fixed (square pixels)");
-  intr_cmd->add_option("--min-images", intr.options.min_images, "fewest usable images")
-      ->capture_default_str();
-
   WandArgs wand;
-  CLI::App* wand_cmd =
-      app.add_subcommand("wand", "camera poses from a two-marker wand waved through the volume");
-  wand_cmd->add_option("--recording", wand.recording, "wand.jsonl: agent frame messages")
-      ->required();
-  wand_cmd
-      ->add_option("--wand-length", wand.wand_length_mm, "distance between the wand's markers, mm")
-      ->required();
-  wand_cmd->add_option("--wand-ids", wand.wand_ids, "the wand's two marker ids")
-      ->capture_default_str();
-  wand_cmd
-      ->add_option("--intrinsics", wand.intrinsics,
-                   "CAMERA.cam.json per camera; the first is the reference")
-      ->required();
-  wand_cmd->add_option("--frame", wand.frame, "frame.json: sets the world frame (with --obs)");
-  wand_cmd->add_option("--obs", wand.obs, "CAMERA.obs.json of the frame points (repeat)");
-  wand_cmd->add_option("-o,--output", wand.output, "calibration.json to write")->required();
-  wand_cmd->add_flag("--refine-intrinsics", wand.options.refine_intrinsics,
-                     "also refine K and distortion");
-  wand_cmd->add_option("--min-samples", wand.options.min_samples, "fewest usable samples")
-      ->capture_default_str();
-  wand_cmd
-      ->add_option("--pair-tolerance-us", wand.options.pair_tolerance_us,
-                   "capture-time pairing tolerance (0: half the frame period)")
-      ->capture_default_str();
-  wand_cmd->add_option("--max-rms-px", wand.options.max_rms_px, "card threshold")
-      ->capture_default_str();
-  wand_cmd->add_option("--max-length-sd-mm", wand.options.max_length_sd_mm, "card threshold")
-      ->capture_default_str();
-  wand_cmd
-      ->add_option("--min-coverage", wand.options.min_coverage,
-                   "card threshold (fraction of the cube)")
-      ->capture_default_str();
-  wand_cmd->add_option("--workspace-mm", wand.options.workspace_mm, "edge of the workspace cube")
-      ->capture_default_str();
-
   PivotArgs pivot;
-  CLI::App* pivot_cmd =
-      app.add_subcommand("pivot", "tool tip offset from poses pivoting about the tip");
-  pivot_cmd->add_option("--recording", pivot.recording, "pivot.jsonl: agent frame messages")
-      ->required();
-  pivot_cmd->add_option("--calibration", pivot.calibration, "calibration.json of the cameras")
-      ->required();
-  pivot_cmd->add_option("--tool", pivot.tool, "tool.json: the tool's markers (tip is replaced)")
-      ->required();
-  pivot_cmd->add_option("-o,--output", pivot.output, "tool.json to write")->required();
-  pivot_cmd->add_option("--min-poses", pivot.options.min_poses, "fewest usable poses (>= 10)")
-      ->capture_default_str();
-  pivot_cmd
-      ->add_option("--min-rotation-deg", pivot.options.min_rotation_deg,
-                   "smallest rotation spread of the poses")
-      ->capture_default_str();
-  pivot_cmd
-      ->add_option("--outlier-factor", pivot.options.outlier_factor,
-                   "drop poses whose residual exceeds this x the median")
-      ->capture_default_str();
-  pivot_cmd
-      ->add_option("--pair-tolerance-us", pivot.options.pair_tolerance_us,
-                   "capture-time pairing tolerance (0: half the frame period)")
-      ->capture_default_str();
-  pivot_cmd->add_option("--max-rmse-mm", pivot.options.max_rmse_mm, "card threshold")
-      ->capture_default_str();
+  CLI::App* frame_cmd = AddFrameCommand(app, frame);
+  CLI::App* reg_cmd = AddRegisterCommand(app, reg);
+  CLI::App* intr_cmd = AddIntrinsicsCommand(app, intr);
+  CLI::App* wand_cmd = AddWandCommand(app, wand);
+  CLI::App* pivot_cmd = AddPivotCommand(app, pivot);
 
   try {
     app.parse(argc, argv);

@@ -127,96 +127,107 @@ Result<core::RigidTransform> EstimateCameraPose(const core::Intrinsics& intrinsi
   return camera_from_world;
 }
 
-Result<FrameCalibrationResult> CalibrateFromFrame(
+namespace {
+
+using IntrinsicsByName = std::map<std::string, const core::CameraIntrinsicsFile*>;
+
+// Checks the frame (>= 6 non-coplanar points) and the cameras (each
+// observed once; with intrinsics, one per observed camera, image sizes
+// agreeing); returns the intrinsics by camera name (empty without).
+Result<IntrinsicsByName> CheckFrameInputs(
     const core::PointSet& frame, const std::vector<core::PointObservations>& observations,
-    const std::vector<core::CameraIntrinsicsFile>& intrinsics,
-    const FrameCalibrationOptions& options) {
-  STATION_RETURN_IF_ERROR(options.Validate());
+    const std::vector<core::CameraIntrinsicsFile>& intrinsics) {
   if (observations.empty()) return Fail("no camera observations given");
   if (frame.points.size() < 6) {
     return Fail("the calibration frame has " + std::to_string(frame.points.size()) +
                 " points, at least 6 are needed");
   }
-  {
-    std::vector<Eigen::Vector3d> all;
-    for (const auto& [id, p] : frame.points) all.push_back(p);
-    auto planar = core::CheckNonCoplanar(all);
-    if (!planar.ok()) return Fail("calibration frame: " + planar.error().message);
-  }
+  std::vector<Eigen::Vector3d> all;
+  for (const auto& [id, p] : frame.points) all.push_back(p);
+  auto planar = core::CheckNonCoplanar(all);
+  if (!planar.ok()) return Fail("calibration frame: " + planar.error().message);
   std::set<std::string> names;
   for (const auto& obs : observations) {
     if (!names.insert(obs.camera).second)
       return Fail("camera '" + obs.camera + "' is observed twice");
   }
-  const bool use_intrinsics = !intrinsics.empty();
-  std::map<std::string, const core::CameraIntrinsicsFile*> by_name;
-  if (use_intrinsics) {
-    for (const auto& in : intrinsics) {
-      if (!by_name.emplace(in.name, &in).second)
-        return Fail("intrinsics for camera '" + in.name + "' given twice");
-      if (!names.count(in.name))
-        return Fail("intrinsics for camera '" + in.name + "' match no observation file");
-    }
-    for (const auto& obs : observations) {
-      auto it = by_name.find(obs.camera);
-      if (it == by_name.end())
-        return Fail("camera '" + obs.camera + "' has observations but no intrinsics");
-      const core::Intrinsics& in = it->second->intrinsics;
-      if (in.width != obs.width || in.height != obs.height) {
-        return Fail("camera '" + obs.camera + "': observations are " + std::to_string(obs.width) +
-                    "x" + std::to_string(obs.height) + " but its intrinsics are " +
-                    std::to_string(in.width) + "x" + std::to_string(in.height));
-      }
-    }
+  IntrinsicsByName by_name;
+  if (intrinsics.empty()) return by_name;
+  for (const auto& in : intrinsics) {
+    if (!by_name.emplace(in.name, &in).second)
+      return Fail("intrinsics for camera '" + in.name + "' given twice");
+    if (!names.count(in.name))
+      return Fail("intrinsics for camera '" + in.name + "' match no observation file");
   }
-
-  FrameCalibrationResult result;
-  result.used_intrinsics = use_intrinsics;
   for (const auto& obs : observations) {
-    auto ids = MatchedIds(frame, obs);
-    if (!ids.ok()) return ids.error();
-    std::vector<Eigen::Vector3d> points;
-    std::vector<Eigen::Vector2d> pixels;
-    for (int id : *ids) {
-      points.push_back(frame.points.at(id));
-      pixels.push_back(obs.points.at(id));
+    auto it = by_name.find(obs.camera);
+    if (it == by_name.end())
+      return Fail("camera '" + obs.camera + "' has observations but no intrinsics");
+    const core::Intrinsics& in = it->second->intrinsics;
+    if (in.width != obs.width || in.height != obs.height) {
+      return Fail("camera '" + obs.camera + "': observations are " + std::to_string(obs.width) +
+                  "x" + std::to_string(obs.height) + " but its intrinsics are " +
+                  std::to_string(in.width) + "x" + std::to_string(in.height));
     }
-    auto planar = core::CheckNonCoplanar(points);
-    if (!planar.ok()) return Fail("camera '" + obs.camera + "': " + planar.error().message);
-
-    FrameCameraReport report;
-    report.name = obs.camera;
-    report.points = static_cast<int>(ids->size());
-    std::vector<double> residuals;
-    if (!use_intrinsics) {
-      // The thesis' method (4.5): linear DLT, no lens model.
-      auto dlt = core::CalibrateDlt(points, pixels);
-      if (!dlt.ok()) return Fail("camera '" + obs.camera + "': " + dlt.error().message);
-      result.calibration.cameras.push_back(
-          core::Camera::FromProjection(obs.camera, obs.width, obs.height, dlt->P, dlt->rms_px));
-      residuals = dlt->residuals_px;
-    } else {
-      const core::Intrinsics& in = by_name.at(obs.camera)->intrinsics;
-      auto pose = EstimateCameraPose(in, points, pixels, options, &report.refinement);
-      if (!pose.ok()) return Fail("camera '" + obs.camera + "': " + pose.error().message);
-      core::Camera cam = core::Camera::FromModel(obs.camera, in, *pose);
-      for (size_t i = 0; i < points.size(); ++i) {
-        auto px = cam.Project(points[i]);
-        residuals.push_back(px ? (*px - pixels[i]).norm() : 1e9);
-      }
-      cam.set_rms_px(Rms(residuals));
-      result.calibration.cameras.push_back(cam);
-    }
-    for (size_t i = 0; i < ids->size(); ++i) report.residuals_px[(*ids)[i]] = residuals[i];
-    report.rms_px = Rms(residuals);
-    report.refinement.final_rms_px = report.rms_px;
-    Report(options, "camera " + obs.camera + ": " + std::to_string(report.points) +
-                        " points, RMS " + std::to_string(report.rms_px) + " px");
-    result.cameras.push_back(std::move(report));
   }
+  return by_name;
+}
 
-  // Reconstruction check (thesis 4.6): triangulate each frame point from
-  // every camera that saw it and compare with its measured position.
+// One camera from its observations of the frame: the thesis' DLT without
+// `intrinsics`, else PnP + refinement. Appends the camera to
+// `result.calibration` and its report to `result.cameras`.
+core::Status CalibrateCamera(const core::PointSet& frame, const core::PointObservations& obs,
+                             const core::CameraIntrinsicsFile* intrinsics,
+                             const FrameCalibrationOptions& options,
+                             FrameCalibrationResult& result) {
+  auto ids = MatchedIds(frame, obs);
+  if (!ids.ok()) return ids.error();
+  std::vector<Eigen::Vector3d> points;
+  std::vector<Eigen::Vector2d> pixels;
+  for (int id : *ids) {
+    points.push_back(frame.points.at(id));
+    pixels.push_back(obs.points.at(id));
+  }
+  auto planar = core::CheckNonCoplanar(points);
+  if (!planar.ok()) return Fail("camera '" + obs.camera + "': " + planar.error().message);
+
+  FrameCameraReport report;
+  report.name = obs.camera;
+  report.points = static_cast<int>(ids->size());
+  std::vector<double> residuals;
+  if (!intrinsics) {
+    // The thesis' method (4.5): linear DLT, no lens model.
+    auto dlt = core::CalibrateDlt(points, pixels);
+    if (!dlt.ok()) return Fail("camera '" + obs.camera + "': " + dlt.error().message);
+    result.calibration.cameras.push_back(
+        core::Camera::FromProjection(obs.camera, obs.width, obs.height, dlt->P, dlt->rms_px));
+    residuals = dlt->residuals_px;
+  } else {
+    const core::Intrinsics& in = intrinsics->intrinsics;
+    auto pose = EstimateCameraPose(in, points, pixels, options, &report.refinement);
+    if (!pose.ok()) return Fail("camera '" + obs.camera + "': " + pose.error().message);
+    core::Camera cam = core::Camera::FromModel(obs.camera, in, *pose);
+    for (size_t i = 0; i < points.size(); ++i) {
+      auto px = cam.Project(points[i]);
+      residuals.push_back(px ? (*px - pixels[i]).norm() : 1e9);
+    }
+    cam.set_rms_px(Rms(residuals));
+    result.calibration.cameras.push_back(cam);
+  }
+  for (size_t i = 0; i < ids->size(); ++i) report.residuals_px[(*ids)[i]] = residuals[i];
+  report.rms_px = Rms(residuals);
+  report.refinement.final_rms_px = report.rms_px;
+  Report(options, "camera " + obs.camera + ": " + std::to_string(report.points) + " points, RMS " +
+                      std::to_string(report.rms_px) + " px");
+  result.cameras.push_back(std::move(report));
+  return core::OkStatus();
+}
+
+// Reconstruction check (thesis 4.6): triangulate each frame point from
+// every camera that saw it and compare with its measured position.
+void CheckReconstruction(const core::PointSet& frame,
+                         const std::vector<core::PointObservations>& observations,
+                         FrameCalibrationResult& result) {
   std::vector<double> errors;
   for (const auto& [id, xyz] : frame.points) {
     std::vector<core::ViewObservation> views;
@@ -240,6 +251,25 @@ Result<FrameCalibrationResult> CalibrateFromFrame(
     result.point_errors.push_back(e);
   }
   result.reconstruction_rms_mm = Rms(errors);
+}
+
+}  // namespace
+
+Result<FrameCalibrationResult> CalibrateFromFrame(
+    const core::PointSet& frame, const std::vector<core::PointObservations>& observations,
+    const std::vector<core::CameraIntrinsicsFile>& intrinsics,
+    const FrameCalibrationOptions& options) {
+  STATION_RETURN_IF_ERROR(options.Validate());
+  auto by_name = CheckFrameInputs(frame, observations, intrinsics);
+  if (!by_name.ok()) return by_name.error();
+  FrameCalibrationResult result;
+  result.used_intrinsics = !intrinsics.empty();
+  for (const auto& obs : observations) {
+    const core::CameraIntrinsicsFile* in =
+        result.used_intrinsics ? by_name->at(obs.camera) : nullptr;
+    STATION_RETURN_IF_ERROR(CalibrateCamera(frame, obs, in, options, result));
+  }
+  CheckReconstruction(frame, observations, result);
   return result;
 }
 

@@ -9,6 +9,7 @@
 #include <optional>
 #include <set>
 
+#include "calib/capture_pairing.h"
 #include "core/triangulation.h"
 
 namespace station::calib {
@@ -55,12 +56,15 @@ double RotationSpreadDeg(const std::vector<const core::RigidTransform*>& poses) 
   return std::acos(c) * 180.0 / M_PI;
 }
 
-Result<std::vector<PivotPose>> ToolPosesFromRecording(const std::vector<core::FrameMessage>& frames,
-                                                      const core::Calibration& calibration,
-                                                      const core::ToolDefinition& tool,
-                                                      const PivotOptions& options) {
-  STATION_RETURN_IF_ERROR(options.Validate());
-  std::map<std::string, std::vector<const core::FrameMessage*>> by_camera;
+namespace {
+
+using FramesByCamera = std::map<std::string, std::vector<const core::FrameMessage*>>;
+
+// The recording's frames by camera, each camera's in capture order; every
+// camera must be in the calibration and at least 2 must be there.
+Result<FramesByCamera> GroupByCamera(const std::vector<core::FrameMessage>& frames,
+                                     const core::Calibration& calibration) {
+  FramesByCamera by_camera;
   for (const auto& f : frames) {
     if (!calibration.Find(f.camera)) {
       return Fail("the recording has frames of camera '" + f.camera +
@@ -72,60 +76,72 @@ Result<std::vector<PivotPose>> ToolPosesFromRecording(const std::vector<core::Fr
     return Fail("the recording has frames of " + std::to_string(by_camera.size()) +
                 " camera(s); triangulation needs at least 2");
   }
-  std::string ref;
   for (auto& [name, v] : by_camera) {
     std::sort(v.begin(), v.end(), [](const core::FrameMessage* x, const core::FrameMessage* y) {
       return x->t_us < y->t_us;
     });
-    if (ref.empty() || v.size() > by_camera[ref].size()) ref = name;
+  }
+  return by_camera;
+}
+
+int64_t TimeOf(const core::FrameMessage* f) { return f->t_us; }
+
+// The tool's markers triangulated from the frames of one capture instant
+// (those seen by >= 2 cameras), world mm by marker id.
+std::map<int, Eigen::Vector3d> TriangulateInstant(
+    const std::vector<const core::FrameMessage*>& instant, const core::Calibration& calibration,
+    const core::ToolDefinition& tool) {
+  std::map<int, std::vector<core::ViewObservation>> views;
+  for (const core::FrameMessage* f : instant) {
+    const core::Camera* cam = calibration.Find(f->camera);
+    for (const auto& m : f->markers) {
+      if (!tool.markers_in_tool.count(m.id)) continue;
+      auto ideal = cam->Undistort(Eigen::Vector2d(m.u, m.v));
+      if (!ideal.ok()) continue;  // far outside the lens model: not a usable centroid
+      views[m.id].push_back({cam->ideal_projection(), *ideal});
+    }
+  }
+  std::map<int, Eigen::Vector3d> markers;
+  for (const auto& [id, v] : views) {
+    if (v.size() < 2) continue;
+    if (auto p = core::Triangulate(v)) markers[id] = p->point_in_world;
+  }
+  return markers;
+}
+
+}  // namespace
+
+Result<std::vector<PivotPose>> ToolPosesFromRecording(const std::vector<core::FrameMessage>& frames,
+                                                      const core::Calibration& calibration,
+                                                      const core::ToolDefinition& tool,
+                                                      const PivotOptions& options) {
+  STATION_RETURN_IF_ERROR(options.Validate());
+  auto grouped = GroupByCamera(frames, calibration);
+  if (!grouped.ok()) return grouped.error();
+  const FramesByCamera& by_camera = *grouped;
+  // The camera with the most frames is the reference the others pair with.
+  std::string ref;
+  for (const auto& [name, v] : by_camera) {
+    if (ref.empty() || v.size() > by_camera.at(ref).size()) ref = name;
   }
   int64_t tolerance = options.pair_tolerance_us;
   if (tolerance == 0) {
-    // Half a frame period: a frame of another camera closer than that is the
-    // same instant (agents capture free-running, clocks corrected by ping).
-    std::vector<double> periods;
-    const auto& v = by_camera[ref];
-    for (size_t i = 1; i < v.size(); ++i) {
-      if (v[i]->t_us > v[i - 1]->t_us)
-        periods.push_back(static_cast<double>(v[i]->t_us - v[i - 1]->t_us));
-    }
-    tolerance =
-        periods.empty() ? 1 : std::max<int64_t>(1, static_cast<int64_t>(Median(periods) / 2));
+    std::vector<int64_t> t;
+    for (const core::FrameMessage* f : by_camera.at(ref)) t.push_back(f->t_us);
+    tolerance = HalfMedianPeriodUs(t);
   }
 
   std::vector<PivotPose> poses;
   int unfitted = 0;
-  for (const core::FrameMessage* rf : by_camera[ref]) {
+  for (const core::FrameMessage* rf : by_camera.at(ref)) {
     // The frame of each camera nearest to the reference instant.
     std::vector<const core::FrameMessage*> instant{rf};
     for (const auto& [name, v] : by_camera) {
       if (name == ref) continue;
-      auto it =
-          std::lower_bound(v.begin(), v.end(), rf->t_us,
-                           [](const core::FrameMessage* x, int64_t t) { return x->t_us < t; });
-      const core::FrameMessage* best = it != v.end() ? *it : nullptr;
-      if (it != v.begin() && (!best || std::llabs((*std::prev(it))->t_us - rf->t_us) <
-                                           std::llabs(best->t_us - rf->t_us)))
-        best = *std::prev(it);
-      if (best && std::llabs(best->t_us - rf->t_us) <= tolerance) instant.push_back(best);
+      if (auto* best = NearestInTime(v, rf->t_us, tolerance, TimeOf)) instant.push_back(*best);
     }
     if (instant.size() < 2) continue;
-    std::map<int, std::vector<core::ViewObservation>> views;
-    for (const core::FrameMessage* f : instant) {
-      const core::Camera* cam = calibration.Find(f->camera);
-      for (const auto& m : f->markers) {
-        if (!tool.markers_in_tool.count(m.id)) continue;
-        auto ideal = cam->Undistort(Eigen::Vector2d(m.u, m.v));
-        if (!ideal.ok()) continue;  // far outside the lens model: not a usable centroid
-        views[m.id].push_back({cam->ideal_projection(), *ideal});
-      }
-    }
-    std::map<int, Eigen::Vector3d> markers;
-    for (const auto& [id, v] : views) {
-      if (v.size() < 2) continue;
-      if (auto p = core::Triangulate(v)) markers[id] = p->point_in_world;
-    }
-    auto fit = core::FitTool(tool, markers, options.fit);
+    auto fit = core::FitTool(tool, TriangulateInstant(instant, calibration, tool), options.fit);
     if (!fit) {
       ++unfitted;
       continue;

@@ -14,6 +14,7 @@
 #include <opencv2/calib3d.hpp>
 #include <opencv2/core/eigen.hpp>
 
+#include "calib/capture_pairing.h"
 #include "core/rigid_fit.h"
 #include "core/triangulation.h"
 
@@ -191,14 +192,7 @@ Result<std::vector<WandSample>> PairWandSamples(const std::vector<core::FrameMes
   if (tolerance == 0) {
     std::vector<int64_t>& t = times[ref];
     std::sort(t.begin(), t.end());
-    std::vector<double> periods;
-    for (size_t i = 1; i < t.size(); ++i) {
-      if (t[i] > t[i - 1]) periods.push_back(static_cast<double>(t[i] - t[i - 1]));
-    }
-    // Half a frame period: a frame of another camera closer than that is the
-    // same instant (agents capture free-running, clocks corrected by ping).
-    tolerance =
-        periods.empty() ? 1 : std::max<int64_t>(1, static_cast<int64_t>(Median(periods) / 2));
+    tolerance = HalfMedianPeriodUs(t);
   }
   std::vector<WandSample> samples;
   for (const auto& e : wand[ref]) {
@@ -207,371 +201,457 @@ Result<std::vector<WandSample>> PairWandSamples(const std::vector<core::FrameMes
     s.pixels[ref] = e.px;
     for (const auto& name : camera_names) {
       if (name == ref) continue;
-      const auto& v = wand[name];
-      auto it = std::lower_bound(v.begin(), v.end(), e.t_us,
-                                 [](const Entry& x, int64_t t) { return x.t_us < t; });
-      const Entry* best = nullptr;
-      if (it != v.end()) best = &*it;
-      if (it != v.begin() &&
-          (!best || std::llabs(std::prev(it)->t_us - e.t_us) < std::llabs(best->t_us - e.t_us))) {
-        best = &*std::prev(it);
-      }
-      if (best && std::llabs(best->t_us - e.t_us) <= tolerance) s.pixels[name] = best->px;
+      const Entry* best =
+          NearestInTime(wand[name], e.t_us, tolerance, [](const Entry& x) { return x.t_us; });
+      if (best) s.pixels[name] = best->px;
     }
     if (s.pixels.size() >= 2) samples.push_back(std::move(s));
   }
   return samples;
 }
 
-Result<WandCalibrationResult> CalibrateWand(
-    const std::vector<WandSample>& samples_in,
-    const std::vector<core::CameraIntrinsicsFile>& intrinsics, const WandOptions& options,
-    const std::optional<WorldFrameInput>& world) {
-  STATION_RETURN_IF_ERROR(options.Validate());
-  const size_t n_cams = intrinsics.size();
-  if (n_cams < 2) return Fail("wand calibration needs at least 2 cameras with intrinsics");
-  std::map<std::string, size_t> index;
-  for (size_t c = 0; c < n_cams; ++c) {
-    if (!index.emplace(intrinsics[c].name, c).second) {
-      return Fail("intrinsics for camera '" + intrinsics[c].name + "' given twice");
+namespace {
+
+// What the stages of CalibrateWand share: the inputs, the observations, the
+// estimate as it is refined, and the result as it is filled in. Camera
+// indices are those of `intrinsics`; camera 0 is the reference.
+struct WandProblem {
+  WandProblem(const std::vector<WandSample>& samples_in,
+              const std::vector<core::CameraIntrinsicsFile>& intrinsics_in,
+              const WandOptions& options_in)
+      : samples(samples_in), intrinsics(intrinsics_in), options(options_in) {}
+  size_t cameras() const { return intrinsics.size(); }
+
+  const std::vector<WandSample>& samples;
+  const std::vector<core::CameraIntrinsicsFile>& intrinsics;
+  const WandOptions& options;
+  std::map<std::string, size_t> index;  // camera name -> camera index
+  // Per sample: undistorted normalised coordinates of both ends, by camera.
+  std::vector<std::map<size_t, std::array<Eigen::Vector2d, 2>>> normalised;
+  std::vector<Observation> observations;
+  std::vector<std::optional<core::RigidTransform>> cam_from_ref;  // initial poses
+  std::vector<WandEnds> points;  // per sample, in the reference camera's frame
+  std::vector<bool> sample_ok;   // triangulated and still seen by >= 2 cameras
+  std::vector<PoseBlock> poses;  // bundle adjustment's parameters
+  std::vector<IntrinsicsBlock> intr;
+  std::vector<core::Camera> final_cams;  // after the bundle adjustment, reference frame
+  core::RigidTransform ref_from_world = core::RigidTransform::Identity();
+  WandCalibrationResult result;
+};
+
+// Stage 1: options, at least 2 distinct cameras, enough samples.
+core::Status CheckInputs(WandProblem& p) {
+  STATION_RETURN_IF_ERROR(p.options.Validate());
+  if (p.cameras() < 2) return Fail("wand calibration needs at least 2 cameras with intrinsics");
+  for (size_t c = 0; c < p.cameras(); ++c) {
+    if (!p.index.emplace(p.intrinsics[c].name, c).second) {
+      return Fail("intrinsics for camera '" + p.intrinsics[c].name + "' given twice");
     }
   }
-  if (static_cast<int>(samples_in.size()) < options.min_samples) {
-    return Fail("too few wand samples: " + std::to_string(samples_in.size()) +
-                " instants seen by >= 2 cameras, " + std::to_string(options.min_samples) +
+  if (static_cast<int>(p.samples.size()) < p.options.min_samples) {
+    return Fail("too few wand samples: " + std::to_string(p.samples.size()) +
+                " instants seen by >= 2 cameras, " + std::to_string(p.options.min_samples) +
                 " needed");
   }
+  return core::OkStatus();
+}
 
-  // Normalised (undistorted) coordinates of every observation.
-  std::vector<std::map<size_t, std::array<Eigen::Vector2d, 2>>> normalised(samples_in.size());
-  std::vector<Observation> obs;
-  for (size_t s = 0; s < samples_in.size(); ++s) {
-    for (const auto& [name, px] : samples_in[s].pixels) {
-      auto it = index.find(name);
-      if (it == index.end()) continue;
-      const core::Intrinsics& in = intrinsics[it->second].intrinsics;
+// Stage 2: normalised (undistorted) coordinates of every observation.
+void NormaliseObservations(WandProblem& p) {
+  p.normalised.assign(p.samples.size(), {});
+  for (size_t s = 0; s < p.samples.size(); ++s) {
+    for (const auto& [name, px] : p.samples[s].pixels) {
+      auto it = p.index.find(name);
+      if (it == p.index.end()) continue;
+      const core::Intrinsics& in = p.intrinsics[it->second].intrinsics;
       auto a = in.UndistortToNormalised(px[0]);
       auto b = in.UndistortToNormalised(px[1]);
       if (!a.ok() || !b.ok()) continue;
-      normalised[s][it->second] = {*a, *b};
-      obs.push_back({s, it->second, 0, px[0], true});
-      obs.push_back({s, it->second, 1, px[1], true});
+      p.normalised[s][it->second] = {*a, *b};
+      p.observations.push_back({s, it->second, 0, px[0], true});
+      p.observations.push_back({s, it->second, 1, px[1], true});
     }
   }
+}
 
-  // Initial poses: camera 0 is the reference; each other camera from the
-  // initialised camera it shares most samples with (chaining for N cameras).
-  std::vector<std::optional<core::RigidTransform>> cam_from_ref(n_cams);
-  cam_from_ref[0] = core::RigidTransform::Identity();
-  for (size_t done = 1; done < n_cams; ++done) {
-    size_t best_c = 0, best_k = 0, best_shared = 0;
-    for (size_t c = 0; c < n_cams; ++c) {
-      if (cam_from_ref[c]) continue;
-      for (size_t k = 0; k < n_cams; ++k) {
-        if (!cam_from_ref[k]) continue;
-        size_t shared = 0;
-        for (const auto& m : normalised) shared += m.count(c) && m.count(k);
-        if (shared > best_shared) {
-          best_shared = shared;
-          best_c = c;
-          best_k = k;
-        }
-      }
+// An uninitialised camera `c` and the initialised camera `k` it shares the
+// most samples with.
+struct CameraPair {
+  size_t c = 0;
+  size_t k = 0;
+  size_t shared = 0;
+};
+
+CameraPair BestPairToInitialise(const WandProblem& p) {
+  CameraPair best;
+  for (size_t c = 0; c < p.cameras(); ++c) {
+    if (p.cam_from_ref[c]) continue;
+    for (size_t k = 0; k < p.cameras(); ++k) {
+      if (!p.cam_from_ref[k]) continue;
+      size_t shared = 0;
+      for (const auto& m : p.normalised) shared += m.count(c) && m.count(k);
+      if (shared > best.shared) best = {c, k, shared};
     }
-    if (best_shared < static_cast<size_t>(options.min_samples)) {
-      for (size_t c = 0; c < n_cams; ++c) {
-        if (!cam_from_ref[c]) {
-          return Fail("camera '" + intrinsics[c].name +
+  }
+  return best;
+}
+
+// cam_from_ref of `pair.c` from its essential matrix with `pair.k`.
+core::Status InitialiseCamera(WandProblem& p, const CameraPair& pair) {
+  std::vector<std::array<Eigen::Vector2d, 2>> in_k, in_c;
+  for (const auto& m : p.normalised) {
+    if (m.count(pair.c) && m.count(pair.k)) {
+      in_k.push_back(m.at(pair.k));
+      in_c.push_back(m.at(pair.c));
+    }
+  }
+  const std::string& name_c = p.intrinsics[pair.c].name;
+  const std::string& name_k = p.intrinsics[pair.k].name;
+  const double f =
+      0.5 * (p.intrinsics[pair.c].intrinsics.K(0, 0) + p.intrinsics[pair.k].intrinsics.K(0, 0));
+  int inliers = 0;
+  auto c_from_k = RelativePose(in_k, in_c, 1.0 / f, p.options.wand_length_mm, &inliers);
+  if (!c_from_k.ok()) {
+    return Fail("camera '" + name_c + "' vs '" + name_k + "': " + c_from_k.error().message);
+  }
+  p.cam_from_ref[pair.c] = *c_from_k * *p.cam_from_ref[pair.k];
+  Progress(p.options, "initialised camera " + name_c + " from " + name_k + " (" +
+                          std::to_string(pair.shared) + " shared samples, " +
+                          std::to_string(inliers) + " essential-matrix inliers)");
+  return core::OkStatus();
+}
+
+// Stage 3: initial poses. Camera 0 is the reference; each other camera from
+// the initialised camera it shares most samples with (chaining for N cameras).
+core::Status InitialPoses(WandProblem& p) {
+  p.cam_from_ref.assign(p.cameras(), std::nullopt);
+  p.cam_from_ref[0] = core::RigidTransform::Identity();
+  for (size_t done = 1; done < p.cameras(); ++done) {
+    const CameraPair pair = BestPairToInitialise(p);
+    if (pair.shared < static_cast<size_t>(p.options.min_samples)) {
+      for (size_t c = 0; c < p.cameras(); ++c) {
+        if (!p.cam_from_ref[c]) {
+          return Fail("camera '" + p.intrinsics[c].name +
                       "' sees the wand together with another camera in only " +
-                      std::to_string(best_shared) + " samples, " +
-                      std::to_string(options.min_samples) +
+                      std::to_string(pair.shared) + " samples, " +
+                      std::to_string(p.options.min_samples) +
                       " needed (is the wand seen by one camera only?)");
         }
       }
     }
-    std::vector<std::array<Eigen::Vector2d, 2>> in_k, in_c;
-    for (const auto& m : normalised) {
-      if (m.count(best_c) && m.count(best_k)) {
-        in_k.push_back(m.at(best_k));
-        in_c.push_back(m.at(best_c));
-      }
-    }
-    const double f =
-        0.5 * (intrinsics[best_c].intrinsics.K(0, 0) + intrinsics[best_k].intrinsics.K(0, 0));
-    int inliers = 0;
-    auto c_from_k = RelativePose(in_k, in_c, 1.0 / f, options.wand_length_mm, &inliers);
-    if (!c_from_k.ok()) {
-      return Fail("camera '" + intrinsics[best_c].name + "' vs '" + intrinsics[best_k].name +
-                  "': " + c_from_k.error().message);
-    }
-    cam_from_ref[best_c] = *c_from_k * *cam_from_ref[best_k];
-    Progress(options, "initialised camera " + intrinsics[best_c].name + " from " +
-                          intrinsics[best_k].name + " (" + std::to_string(best_shared) +
-                          " shared samples, " + std::to_string(inliers) +
-                          " essential-matrix inliers)");
+    STATION_RETURN_IF_ERROR(InitialiseCamera(p, pair));
   }
+  return core::OkStatus();
+}
 
-  // Initial points: N-view triangulation with the initial poses.
+// Stage 4: initial points, N-view triangulation with the initial poses; a
+// sample that cannot be triangulated takes no further part.
+void TriangulateInitialPoints(WandProblem& p) {
   std::vector<core::Camera> cams;
-  for (size_t c = 0; c < n_cams; ++c) {
-    cams.push_back(
-        core::Camera::FromModel(intrinsics[c].name, intrinsics[c].intrinsics, *cam_from_ref[c]));
+  for (size_t c = 0; c < p.cameras(); ++c) {
+    cams.push_back(core::Camera::FromModel(p.intrinsics[c].name, p.intrinsics[c].intrinsics,
+                                           *p.cam_from_ref[c]));
   }
-  std::vector<WandEnds> points(samples_in.size());
-  std::vector<bool> sample_ok(samples_in.size(), true);
-  for (size_t s = 0; s < samples_in.size(); ++s) {
+  p.points.assign(p.samples.size(), {});
+  p.sample_ok.assign(p.samples.size(), true);
+  for (size_t s = 0; s < p.samples.size(); ++s) {
     for (int m = 0; m < 2; ++m) {
       std::vector<core::ViewObservation> views;
-      for (const auto& [c, n] : normalised[s]) {
+      for (const auto& [c, n] : p.normalised[s]) {
         views.push_back({cams[c].ideal_projection(),
                          (cams[c].intrinsics().K * n[m].homogeneous()).hnormalized()});
       }
       auto tri = core::Triangulate(views);
       if (!tri) {
-        sample_ok[s] = false;
+        p.sample_ok[s] = false;
         break;
       }
-      points[s][m] = tri->point_in_world;
+      p.points[s][m] = tri->point_in_world;
     }
   }
-  for (auto& o : obs) o.active = sample_ok[o.sample];
+  for (auto& o : p.observations) o.active = p.sample_ok[o.sample];
+}
 
-  // Degenerate motion: a planar or tiny cloud leaves the poses ill-posed.
-  {
-    std::vector<Eigen::Vector3d> cloud;
-    for (size_t s = 0; s < points.size(); ++s) {
-      if (sample_ok[s]) cloud.insert(cloud.end(), points[s].begin(), points[s].end());
-    }
-    if (static_cast<int>(cloud.size()) < 2 * options.min_samples) {
-      return Fail("too few wand samples could be triangulated: " +
-                  std::to_string(cloud.size() / 2));
-    }
-    Eigen::MatrixXd A(cloud.size(), 3);
-    const Eigen::Vector3d mean =
-        std::accumulate(cloud.begin(), cloud.end(), Eigen::Vector3d(Eigen::Vector3d::Zero())) /
-        static_cast<double>(cloud.size());
-    for (size_t i = 0; i < cloud.size(); ++i)
-      A.row(static_cast<Eigen::Index>(i)) = (cloud[i] - mean).transpose();
-    const Eigen::Vector3d sv = Eigen::JacobiSVD<Eigen::MatrixXd>(A).singularValues();
-    const double thickness = sv(2) / std::sqrt(static_cast<double>(cloud.size()));
-    if (thickness < options.min_thickness_mm) {
-      return Fail("degenerate motion: the wand samples are nearly planar (" +
-                  std::to_string(thickness) + " mm RMS off their plane, " +
-                  std::to_string(options.min_thickness_mm) +
-                  " mm needed); wave the wand through the whole volume");
-    }
+// Stage 5: degenerate motion. A planar or tiny cloud leaves the poses
+// ill-posed: its thinnest direction (RMS distance from the best-fit plane)
+// must be thick enough.
+core::Status CheckMotionThickness(const WandProblem& p) {
+  std::vector<Eigen::Vector3d> cloud;
+  for (size_t s = 0; s < p.points.size(); ++s) {
+    if (p.sample_ok[s]) cloud.insert(cloud.end(), p.points[s].begin(), p.points[s].end());
   }
+  if (static_cast<int>(cloud.size()) < 2 * p.options.min_samples) {
+    return Fail("too few wand samples could be triangulated: " + std::to_string(cloud.size() / 2));
+  }
+  Eigen::MatrixXd A(cloud.size(), 3);
+  const Eigen::Vector3d mean =
+      std::accumulate(cloud.begin(), cloud.end(), Eigen::Vector3d(Eigen::Vector3d::Zero())) /
+      static_cast<double>(cloud.size());
+  for (size_t i = 0; i < cloud.size(); ++i)
+    A.row(static_cast<Eigen::Index>(i)) = (cloud[i] - mean).transpose();
+  const Eigen::Vector3d sv = Eigen::JacobiSVD<Eigen::MatrixXd>(A).singularValues();
+  const double thickness = sv(2) / std::sqrt(static_cast<double>(cloud.size()));
+  if (thickness < p.options.min_thickness_mm) {
+    return Fail("degenerate motion: the wand samples are nearly planar (" +
+                std::to_string(thickness) + " mm RMS off their plane, " +
+                std::to_string(p.options.min_thickness_mm) +
+                " mm needed); wave the wand through the whole volume");
+  }
+  return core::OkStatus();
+}
 
-  // Bundle adjustment (camera 0 fixed: it is the gauge; the length fixes scale).
-  std::vector<PoseBlock> poses(n_cams);
-  std::vector<IntrinsicsBlock> intr(n_cams);
-  for (size_t c = 0; c < n_cams; ++c) {
-    poses[c] = ToBlock(*cam_from_ref[c]);
-    intr[c] = ToBlock(intrinsics[c].intrinsics);
+// Reprojection error (px) of one observation with the current parameters.
+double ReprojectionErrorPx(const WandProblem& p, const Observation& o) {
+  const core::Intrinsics& given = p.intrinsics[o.camera].intrinsics;
+  const core::Camera cam = core::Camera::FromModel(
+      "", FromBlock(p.intr[o.camera], given.width, given.height), FromBlock(p.poses[o.camera]));
+  auto px = cam.Project(p.points[o.sample][static_cast<size_t>(o.marker)]);
+  return px ? (*px - o.raw_px).norm() : 1e9;
+}
+
+// Stage 6: the bundle adjustment's parameters from the initial poses, and
+// the RMS error it starts from.
+void StartBundleAdjustment(WandProblem& p) {
+  p.poses.resize(p.cameras());
+  p.intr.resize(p.cameras());
+  for (size_t c = 0; c < p.cameras(); ++c) {
+    p.poses[c] = ToBlock(*p.cam_from_ref[c]);
+    p.intr[c] = ToBlock(p.intrinsics[c].intrinsics);
   }
-  WandCalibrationResult result;
-  auto solve = [&](int pass) {
-    ceres::Problem problem;
-    for (const auto& o : obs) {
-      if (!o.active) continue;
-      auto* cost = new ceres::AutoDiffCostFunction<WandEndResidual, 2, 10, 6, 6>(
-          new WandEndResidual(o.raw_px, o.marker));
-      problem.AddResidualBlock(cost, new ceres::HuberLoss(options.huber_px), intr[o.camera].data(),
-                               poses[o.camera].data(), points[o.sample][0].data());
-    }
-    for (size_t s = 0; s < points.size(); ++s) {
-      if (!sample_ok[s]) continue;
-      problem.AddResidualBlock(
-          new ceres::AutoDiffCostFunction<WandLengthResidual, 1, 6>(
-              new WandLengthResidual(options.wand_length_mm, options.length_sigma_mm)),
-          nullptr, points[s][0].data());
-    }
-    for (size_t c = 0; c < n_cams; ++c) {
-      if (!problem.HasParameterBlock(intr[c].data())) continue;
-      if (options.refine_intrinsics) {
-        // Skew stays as given (zero for every real camera).
-        problem.SetManifold(intr[c].data(), new ceres::SubsetManifold(10, {4}));
-      } else {
-        problem.SetParameterBlockConstant(intr[c].data());
-      }
-    }
-    problem.SetParameterBlockConstant(poses[0].data());
-    const ceres::Solver::Options so =
-        CalibrationSolverOptions(ceres::DENSE_SCHUR, options.max_iterations, 1e-10);
-    ceres::Solver::Summary summary;
-    ceres::Solve(so, &problem, &summary);
-    result.bundle.converged = summary.termination_type == ceres::CONVERGENCE;
-    result.bundle.iterations += static_cast<int>(summary.iterations.size());
-    result.bundle.message = summary.BriefReport();
-    Progress(options,
-             "bundle adjustment pass " + std::to_string(pass) + ": " + summary.BriefReport());
-    return summary.IsSolutionUsable();
-  };
-  auto residual_of = [&](const Observation& o) {
-    const core::Camera cam =
-        core::Camera::FromModel("",
-                                FromBlock(intr[o.camera], intrinsics[o.camera].intrinsics.width,
-                                          intrinsics[o.camera].intrinsics.height),
-                                FromBlock(poses[o.camera]));
-    auto px = cam.Project(points[o.sample][static_cast<size_t>(o.marker)]);
-    return px ? (*px - o.raw_px).norm() : 1e9;
-  };
-  {
-    double sum2 = 0;
-    int n = 0;
-    for (const auto& o : obs) {
-      if (!o.active) continue;
-      const double r = residual_of(o);
-      sum2 += r * r;
-      ++n;
-    }
-    result.bundle.initial_rms_px = std::sqrt(sum2 / std::max(n, 1));
+  double sum2 = 0;
+  int n = 0;
+  for (const auto& o : p.observations) {
+    if (!o.active) continue;
+    const double r = ReprojectionErrorPx(p, o);
+    sum2 += r * r;
+    ++n;
   }
-  if (!solve(1)) return Fail("bundle adjustment failed: " + result.bundle.message);
-  // Outliers (mislabelled or merged blobs): drop observations beyond
-  // 4 Huber scales and solve again.
-  const double outlier_px = 4.0 * options.huber_px;
-  for (auto& o : obs) {
-    if (o.active && residual_of(o) > outlier_px) {
+  p.result.bundle.initial_rms_px = std::sqrt(sum2 / std::max(n, 1));
+}
+
+// One bundle adjustment over the active observations (Triggs et al. 2000):
+// Huber reprojection residuals plus the wand-length constraint. Camera 0 is
+// fixed (it is the gauge; the length fixes the scale).
+core::Status BundleAdjust(WandProblem& p, int pass) {
+  ceres::Problem problem;
+  for (const auto& o : p.observations) {
+    if (!o.active) continue;
+    auto* cost = new ceres::AutoDiffCostFunction<WandEndResidual, 2, 10, 6, 6>(
+        new WandEndResidual(o.raw_px, o.marker));
+    problem.AddResidualBlock(cost, new ceres::HuberLoss(p.options.huber_px),
+                             p.intr[o.camera].data(), p.poses[o.camera].data(),
+                             p.points[o.sample][0].data());
+  }
+  for (size_t s = 0; s < p.points.size(); ++s) {
+    if (!p.sample_ok[s]) continue;
+    problem.AddResidualBlock(
+        new ceres::AutoDiffCostFunction<WandLengthResidual, 1, 6>(
+            new WandLengthResidual(p.options.wand_length_mm, p.options.length_sigma_mm)),
+        nullptr, p.points[s][0].data());
+  }
+  for (size_t c = 0; c < p.cameras(); ++c) {
+    if (!problem.HasParameterBlock(p.intr[c].data())) continue;
+    if (p.options.refine_intrinsics) {
+      // Skew stays as given (zero for every real camera).
+      problem.SetManifold(p.intr[c].data(), new ceres::SubsetManifold(10, {4}));
+    } else {
+      problem.SetParameterBlockConstant(p.intr[c].data());
+    }
+  }
+  problem.SetParameterBlockConstant(p.poses[0].data());
+  const ceres::Solver::Options so =
+      CalibrationSolverOptions(ceres::DENSE_SCHUR, p.options.max_iterations, 1e-10);
+  ceres::Solver::Summary summary;
+  ceres::Solve(so, &problem, &summary);
+  SolverSummary& bundle = p.result.bundle;
+  bundle.converged = summary.termination_type == ceres::CONVERGENCE;
+  bundle.iterations += static_cast<int>(summary.iterations.size());
+  bundle.message = summary.BriefReport();
+  Progress(p.options,
+           "bundle adjustment pass " + std::to_string(pass) + ": " + summary.BriefReport());
+  if (!summary.IsSolutionUsable()) return Fail("bundle adjustment failed: " + bundle.message);
+  return core::OkStatus();
+}
+
+// Stage 7: outliers (mislabelled or merged blobs). Observations beyond 4
+// Huber scales are dropped, then samples that lost their 2 views, and the
+// bundle adjustment runs again.
+core::Status RejectOutliersAndResolve(WandProblem& p) {
+  const double outlier_px = 4.0 * p.options.huber_px;
+  for (auto& o : p.observations) {
+    if (o.active && ReprojectionErrorPx(p, o) > outlier_px) {
       o.active = false;
-      ++result.rejected_observations;
+      ++p.result.rejected_observations;
     }
   }
-  if (result.rejected_observations > 0) {
-    // A point needs 2 views; drop samples that lost them.
-    std::vector<std::array<int, 2>> views(points.size(), {0, 0});
-    for (const auto& o : obs) views[o.sample][static_cast<size_t>(o.marker)] += o.active;
-    for (size_t s = 0; s < points.size(); ++s) {
-      if (views[s][0] < 2 || views[s][1] < 2) sample_ok[s] = false;
-    }
-    for (auto& o : obs) o.active = o.active && sample_ok[o.sample];
-    Progress(options, "rejected " + std::to_string(result.rejected_observations) +
+  if (p.result.rejected_observations == 0) return core::OkStatus();
+  std::vector<std::array<int, 2>> views(p.points.size(), {0, 0});
+  for (const auto& o : p.observations) views[o.sample][static_cast<size_t>(o.marker)] += o.active;
+  for (size_t s = 0; s < p.points.size(); ++s) {
+    if (views[s][0] < 2 || views[s][1] < 2) p.sample_ok[s] = false;
+  }
+  for (auto& o : p.observations) o.active = o.active && p.sample_ok[o.sample];
+  Progress(p.options, "rejected " + std::to_string(p.result.rejected_observations) +
                           " outlier observations (> " + std::to_string(outlier_px) + " px)");
-    if (!solve(2)) return Fail("bundle adjustment failed: " + result.bundle.message);
-  }
+  return BundleAdjust(p, 2);
+}
 
-  // The calibration in the reference camera's frame.
-  std::vector<core::Camera> final_cams;
-  for (size_t c = 0; c < n_cams; ++c) {
-    final_cams.push_back(core::Camera::FromModel(
-        intrinsics[c].name,
-        FromBlock(intr[c], intrinsics[c].intrinsics.width, intrinsics[c].intrinsics.height),
-        FromBlock(poses[c])));
+// The cameras of the adjusted calibration, in the reference camera's frame.
+void FinalCameras(WandProblem& p) {
+  for (size_t c = 0; c < p.cameras(); ++c) {
+    const core::Intrinsics& given = p.intrinsics[c].intrinsics;
+    p.final_cams.push_back(core::Camera::FromModel(p.intrinsics[c].name,
+                                                   FromBlock(p.intr[c], given.width, given.height),
+                                                   FromBlock(p.poses[c])));
   }
+}
 
-  // World frame from the calibration frame: triangulate its points with the
-  // wand calibration and align. The alignment is rigid: the wand's length
-  // (thousands of samples) sets the scale better than 12 hand-measured
-  // points; the similarity's scale is reported as a cross-check. The rigid
-  // fit then starts a maximum-likelihood refinement on the frame points'
-  // pixels: the fit weighs every triangulated point alike although their
-  // errors are anisotropic (worst along the cameras' lines of sight), and
-  // with a 12-point frame this alignment is the calibration's largest error.
-  core::RigidTransform ref_from_world = core::RigidTransform::Identity();
-  if (world) {
-    std::vector<Eigen::Vector3d> in_ref, in_world;
-    for (const auto& [id, xyz] : world->frame.points) {
-      std::vector<core::ViewObservation> views;
-      for (const auto& ob : world->observations) {
-        auto it = index.find(ob.camera);
-        if (it == index.end())
-          return Fail("frame observations of unknown camera '" + ob.camera + "'");
-        auto px = ob.points.find(id);
-        if (px == ob.points.end()) continue;
-        auto ideal = final_cams[it->second].Undistort(px->second);
-        if (ideal.ok()) views.push_back({final_cams[it->second].ideal_projection(), *ideal});
-      }
-      auto tri = core::Triangulate(views);
-      if (!tri) continue;
-      in_ref.push_back(tri->point_in_world);
-      in_world.push_back(xyz);
+// The calibration frame's points triangulated with the adjusted cameras
+// (`in_ref`) beside their measured positions (`in_world`).
+core::Status TriangulateFramePoints(const WandProblem& p, const WorldFrameInput& world,
+                                    std::vector<Eigen::Vector3d>* in_ref,
+                                    std::vector<Eigen::Vector3d>* in_world) {
+  for (const auto& [id, xyz] : world.frame.points) {
+    std::vector<core::ViewObservation> views;
+    for (const auto& ob : world.observations) {
+      auto it = p.index.find(ob.camera);
+      if (it == p.index.end())
+        return Fail("frame observations of unknown camera '" + ob.camera + "'");
+      auto px = ob.points.find(id);
+      if (px == ob.points.end()) continue;
+      const core::Camera& cam = p.final_cams[it->second];
+      auto ideal = cam.Undistort(px->second);
+      if (ideal.ok()) views.push_back({cam.ideal_projection(), *ideal});
     }
-    if (in_ref.size() < 3) {
-      return Fail("only " + std::to_string(in_ref.size()) +
-                  " frame points are seen by 2 cameras; 3 are needed to set the world frame");
-    }
-    auto world_from_ref = core::FitRigidTransform(in_ref, in_world);
-    if (!world_from_ref.ok()) return Fail("world frame: " + world_from_ref.error().message);
-    {
-      PoseBlock ref_from_world_block = ToBlock(world_from_ref->Inverse());
-      std::vector<IntrinsicsBlock> fixed_intr = intr;
-      std::vector<PoseBlock> fixed_poses = poses;
-      ceres::Problem problem;
-      for (const auto& ob : world->observations) {
-        const size_t c = index.at(ob.camera);
-        for (const auto& [id, px] : ob.points) {
-          auto xyz = world->frame.points.find(id);
-          if (xyz == world->frame.points.end()) continue;
-          problem.AddResidualBlock(new ceres::AutoDiffCostFunction<FramePointResidual, 2, 10, 6, 6>(
-                                       new FramePointResidual(px, xyz->second)),
-                                   new ceres::HuberLoss(options.huber_px), fixed_intr[c].data(),
-                                   fixed_poses[c].data(), ref_from_world_block.data());
-          problem.SetParameterBlockConstant(fixed_intr[c].data());
-          problem.SetParameterBlockConstant(fixed_poses[c].data());
-        }
-      }
-      const ceres::Solver::Options so =
-          CalibrationSolverOptions(ceres::DENSE_QR, options.max_iterations, 1e-12);
-      ceres::Solver::Summary summary;
-      ceres::Solve(so, &problem, &summary);
-      Progress(options, "world frame refinement: " + summary.BriefReport());
-      if (summary.IsSolutionUsable()) world_from_ref = FromBlock(ref_from_world_block).Inverse();
-    }
-    double sum2 = 0;
-    for (size_t i = 0; i < in_ref.size(); ++i)
-      sum2 += (*world_from_ref * in_ref[i] - in_world[i]).squaredNorm();
-    result.frame_alignment_rms_mm = std::sqrt(sum2 / static_cast<double>(in_ref.size()));
-    Eigen::Matrix3Xd src(3, in_ref.size()), dst(3, in_ref.size());
-    for (size_t i = 0; i < in_ref.size(); ++i) {
-      src.col(static_cast<Eigen::Index>(i)) = in_ref[i];
-      dst.col(static_cast<Eigen::Index>(i)) = in_world[i];
-    }
-    // Umeyama (1991) eq. (42)-(43): scale of the similarity.
-    const Eigen::Matrix4d sim = Eigen::umeyama(src, dst, true);
-    result.frame_scale = sim.topLeftCorner<3, 3>().col(0).norm();
-    ref_from_world = world_from_ref->Inverse();
-    result.world_from_frame = true;
+    auto tri = core::Triangulate(views);
+    if (!tri) continue;
+    in_ref->push_back(tri->point_in_world);
+    in_world->push_back(xyz);
   }
+  if (in_ref->size() < 3) {
+    return Fail("only " + std::to_string(in_ref->size()) +
+                " frame points are seen by 2 cameras; 3 are needed to set the world frame");
+  }
+  return core::OkStatus();
+}
 
-  std::vector<std::vector<double>> cam_res(n_cams);
-  for (const auto& o : obs) {
-    if (o.active) cam_res[o.camera].push_back(residual_of(o));
+// Maximum-likelihood refinement of world_from_ref on the frame points'
+// pixels, the cameras held fixed; `world_from_ref` is kept when the solve
+// is unusable.
+void RefineWorldFromRef(const WandProblem& p, const WorldFrameInput& world,
+                        core::RigidTransform* world_from_ref) {
+  PoseBlock ref_from_world_block = ToBlock(world_from_ref->Inverse());
+  std::vector<IntrinsicsBlock> fixed_intr = p.intr;
+  std::vector<PoseBlock> fixed_poses = p.poses;
+  ceres::Problem problem;
+  for (const auto& ob : world.observations) {
+    const size_t c = p.index.at(ob.camera);
+    for (const auto& [id, px] : ob.points) {
+      auto xyz = world.frame.points.find(id);
+      if (xyz == world.frame.points.end()) continue;
+      problem.AddResidualBlock(new ceres::AutoDiffCostFunction<FramePointResidual, 2, 10, 6, 6>(
+                                   new FramePointResidual(px, xyz->second)),
+                               new ceres::HuberLoss(p.options.huber_px), fixed_intr[c].data(),
+                               fixed_poses[c].data(), ref_from_world_block.data());
+      problem.SetParameterBlockConstant(fixed_intr[c].data());
+      problem.SetParameterBlockConstant(fixed_poses[c].data());
+    }
   }
-  for (size_t c = 0; c < n_cams; ++c) {
+  const ceres::Solver::Options so =
+      CalibrationSolverOptions(ceres::DENSE_QR, p.options.max_iterations, 1e-12);
+  ceres::Solver::Summary summary;
+  ceres::Solve(so, &problem, &summary);
+  Progress(p.options, "world frame refinement: " + summary.BriefReport());
+  if (summary.IsSolutionUsable()) *world_from_ref = FromBlock(ref_from_world_block).Inverse();
+}
+
+// Stage 8: the world frame from the calibration frame: triangulate its
+// points with the wand calibration and align. The alignment is rigid: the
+// wand's length (thousands of samples) sets the scale better than 12
+// hand-measured points; the similarity's scale is reported as a
+// cross-check. The rigid fit then starts a maximum-likelihood refinement on
+// the frame points' pixels: the fit weighs every triangulated point alike
+// although their errors are anisotropic (worst along the cameras' lines of
+// sight), and with a 12-point frame this alignment is the calibration's
+// largest error.
+core::Status AlignWorldFrame(WandProblem& p, const WorldFrameInput& world) {
+  std::vector<Eigen::Vector3d> in_ref, in_world;
+  STATION_RETURN_IF_ERROR(TriangulateFramePoints(p, world, &in_ref, &in_world));
+  auto world_from_ref = core::FitRigidTransform(in_ref, in_world);
+  if (!world_from_ref.ok()) return Fail("world frame: " + world_from_ref.error().message);
+  RefineWorldFromRef(p, world, &*world_from_ref);
+  double sum2 = 0;
+  for (size_t i = 0; i < in_ref.size(); ++i)
+    sum2 += (*world_from_ref * in_ref[i] - in_world[i]).squaredNorm();
+  p.result.frame_alignment_rms_mm = std::sqrt(sum2 / static_cast<double>(in_ref.size()));
+  Eigen::Matrix3Xd src(3, in_ref.size()), dst(3, in_ref.size());
+  for (size_t i = 0; i < in_ref.size(); ++i) {
+    src.col(static_cast<Eigen::Index>(i)) = in_ref[i];
+    dst.col(static_cast<Eigen::Index>(i)) = in_world[i];
+  }
+  // Umeyama (1991) eq. (42)-(43): scale of the similarity.
+  const Eigen::Matrix4d sim = Eigen::umeyama(src, dst, true);
+  p.result.frame_scale = sim.topLeftCorner<3, 3>().col(0).norm();
+  p.ref_from_world = world_from_ref->Inverse();
+  p.result.world_from_frame = true;
+  return core::OkStatus();
+}
+
+// Stage 9: each camera's RMS over its active observations, and the
+// calibration in the world frame.
+void ReportCameras(WandProblem& p) {
+  std::vector<std::vector<double>> cam_res(p.cameras());
+  for (const auto& o : p.observations) {
+    if (o.active) cam_res[o.camera].push_back(ReprojectionErrorPx(p, o));
+  }
+  for (size_t c = 0; c < p.cameras(); ++c) {
     double sum2 = 0;
     for (double r : cam_res[c]) sum2 += r * r;
     const double rms =
         std::sqrt(sum2 / static_cast<double>(std::max<size_t>(cam_res[c].size(), 1)));
-    result.cameras.push_back({intrinsics[c].name, static_cast<int>(cam_res[c].size()), rms});
-    result.calibration.cameras.push_back(
-        core::Camera::FromModel(intrinsics[c].name, final_cams[c].intrinsics(),
-                                final_cams[c].camera_from_world() * ref_from_world, rms));
+    const std::string& name = p.intrinsics[c].name;
+    p.result.cameras.push_back({name, static_cast<int>(cam_res[c].size()), rms});
+    p.result.calibration.cameras.push_back(
+        core::Camera::FromModel(name, p.final_cams[c].intrinsics(),
+                                p.final_cams[c].camera_from_world() * p.ref_from_world, rms));
   }
+  double sum2 = 0;
+  int n = 0;
+  for (const auto& c : cam_res) {
+    for (double r : c) {
+      sum2 += r * r;
+      ++n;
+    }
+  }
+  p.result.bundle.final_rms_px = std::sqrt(sum2 / std::max(n, 1));
+}
 
-  // Wand length from free (unconstrained) triangulation: the honest check.
+// Stage 10: the wand length from free (unconstrained) triangulation, the
+// honest check, and the volume the samples cover.
+void ReportWandLengthAndCoverage(WandProblem& p) {
   std::vector<double> length_errors;
   Eigen::Vector3d lo = Eigen::Vector3d::Constant(1e18), hi = Eigen::Vector3d::Constant(-1e18);
-  const core::RigidTransform world_from_ref = ref_from_world.Inverse();
+  const core::RigidTransform world_from_ref = p.ref_from_world.Inverse();
   std::vector<std::vector<core::ViewObservation>> views(2);
-  for (size_t s = 0; s < points.size(); ++s) {
-    if (!sample_ok[s]) continue;
-    ++result.samples;
+  for (size_t s = 0; s < p.points.size(); ++s) {
+    if (!p.sample_ok[s]) continue;
+    ++p.result.samples;
     views[0].clear();
     views[1].clear();
-    for (const auto& o : obs) {
+    for (const auto& o : p.observations) {
       if (o.sample != s || !o.active) continue;
-      auto ideal = final_cams[o.camera].Undistort(o.raw_px);
+      const core::Camera& cam = p.final_cams[o.camera];
+      auto ideal = cam.Undistort(o.raw_px);
       if (ideal.ok())
-        views[static_cast<size_t>(o.marker)].push_back(
-            {final_cams[o.camera].ideal_projection(), *ideal});
+        views[static_cast<size_t>(o.marker)].push_back({cam.ideal_projection(), *ideal});
     }
     auto a = core::Triangulate(views[0]);
     auto b = core::Triangulate(views[1]);
     if (a && b)
       length_errors.push_back((a->point_in_world - b->point_in_world).norm() -
-                              options.wand_length_mm);
-    for (const auto& p : points[s]) {
-      const Eigen::Vector3d w = world_from_ref * p;
+                              p.options.wand_length_mm);
+    for (const auto& point : p.points[s]) {
+      const Eigen::Vector3d w = world_from_ref * point;
       lo = lo.cwiseMin(w);
       hi = hi.cwiseMax(w);
     }
@@ -581,21 +661,34 @@ Result<WandCalibrationResult> CalibrateWand(
     const double mean = std::accumulate(length_errors.begin(), length_errors.end(), 0.0) / n;
     double var = 0;
     for (double e : length_errors) var += (e - mean) * (e - mean);
-    result.length_mean_error_mm = mean;
-    result.length_sd_mm = std::sqrt(var / std::max(n - 1.0, 1.0));
+    p.result.length_mean_error_mm = mean;
+    p.result.length_sd_mm = std::sqrt(var / std::max(n - 1.0, 1.0));
   }
-  result.extent_mm = (hi - lo).cwiseMax(0.0);
-  result.coverage = std::min(1.0, result.extent_mm.prod() / std::pow(options.workspace_mm, 3));
-  double sum2 = 0;
-  int n = 0;
-  for (const auto& c : cam_res) {
-    for (double r : c) {
-      sum2 += r * r;
-      ++n;
-    }
-  }
-  result.bundle.final_rms_px = std::sqrt(sum2 / std::max(n, 1));
-  return result;
+  p.result.extent_mm = (hi - lo).cwiseMax(0.0);
+  p.result.coverage =
+      std::min(1.0, p.result.extent_mm.prod() / std::pow(p.options.workspace_mm, 3));
+}
+
+}  // namespace
+
+Result<WandCalibrationResult> CalibrateWand(
+    const std::vector<WandSample>& samples,
+    const std::vector<core::CameraIntrinsicsFile>& intrinsics, const WandOptions& options,
+    const std::optional<WorldFrameInput>& world) {
+  WandProblem p(samples, intrinsics, options);
+  STATION_RETURN_IF_ERROR(CheckInputs(p));
+  NormaliseObservations(p);
+  STATION_RETURN_IF_ERROR(InitialPoses(p));
+  TriangulateInitialPoints(p);
+  STATION_RETURN_IF_ERROR(CheckMotionThickness(p));
+  StartBundleAdjustment(p);
+  STATION_RETURN_IF_ERROR(BundleAdjust(p, 1));
+  STATION_RETURN_IF_ERROR(RejectOutliersAndResolve(p));
+  FinalCameras(p);
+  if (world) STATION_RETURN_IF_ERROR(AlignWorldFrame(p, *world));
+  ReportCameras(p);
+  ReportWandLengthAndCoverage(p);
+  return std::move(p.result);
 }
 
 }  // namespace station::calib
