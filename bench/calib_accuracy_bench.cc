@@ -167,10 +167,8 @@ std::optional<CalibrationReport> CalibrateStation(const testing::Rig& rig, const
   }
   calib::WorldFrameInput world{testing::ThesisFrame(), {}};
   for (const auto& cam : rig.cameras) {
-    core::PointObservations obs{
-        cam.name(), cam.width(), cam.height(),
-        testing::ObservePoints(cam, world.frame.points, args.FrameNoisePx(), rng.frame)};
-    world.observations.push_back(std::move(obs));
+    world.observations.push_back(
+        testing::ObservationsOf(cam, world.frame, args.FrameNoisePx(), rng.frame));
   }
   auto result = calib::CalibrateWand(*samples, intrinsics, options, world);
   if (!result.ok()) {

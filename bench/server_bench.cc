@@ -17,7 +17,7 @@
 #include "server/station_server.h"
 #include "server/tracking/pose_estimator.h"
 #include "server/tracking/synchroniser.h"
-#include "tests/support/server_rig.h"
+#include "tests/support/synthetic_rig.h"
 #include "tests/support/ws_client.h"
 
 namespace {
@@ -49,15 +49,14 @@ double Quantile(std::vector<double> v, double q) {
 
 // 1. Latency on loopback.
 void LatencyBench(int cameras, double fps, int clients, double seconds) {
-  testing::ServerRigOptions o;
-  o.num_cameras = cameras;
+  testing::RigOptions o = testing::ServerRigOptions(cameras);
   o.spread_deg = 40;
-  const auto rig = testing::MakeServerRig(o);
+  const auto rig = testing::MakeRig(o);
   server::StationServerOptions options;
   options.port = 0;
   options.agent_token = "bench-token-123456";
   options.tracking.sync.fps = fps;
-  server::StationServer srv(testing::ServerRigCalibration(rig), rig.tool, options);
+  server::StationServer srv(testing::RigCalibration(rig), rig.tool, options);
   if (auto s = srv.Start(); !s.ok()) {
     std::fprintf(stderr, "bench: %s\n", s.error().message.c_str());
     return;
@@ -136,10 +135,9 @@ void LatencyBench(int cameras, double fps, int clients, double seconds) {
 
 // 2. Ingestion on one core: decode + validate + synchronise + pose + encode.
 void IngestionBench(int cameras, int sets) {
-  testing::ServerRigOptions o;
-  o.num_cameras = cameras;
+  testing::RigOptions o = testing::ServerRigOptions(cameras);
   o.spread_deg = 40;
-  const auto rig = testing::MakeServerRig(o);
+  const auto rig = testing::MakeRig(o);
   std::mt19937 rng(5);
   std::vector<std::string> texts;
   const int64_t period_us = 8333;
@@ -184,10 +182,9 @@ void IngestionBench(int cameras, int sets) {
 
 // 3. Tip RMS against the noise floor.
 void AccuracyBench(int cameras, double noise_px, int poses, int trials) {
-  testing::ServerRigOptions o;
-  o.num_cameras = cameras;
+  testing::RigOptions o = testing::ServerRigOptions(cameras);
   o.spread_deg = cameras > 2 ? 40 : 60;
-  const auto rig = testing::MakeServerRig(o);
+  const auto rig = testing::MakeRig(o);
   server::PoseEstimatorOptions eo;
   eo.filter = false;  // the floor is for a single measurement
   server::PoseEstimator estimator(rig.cameras, rig.tool, eo);

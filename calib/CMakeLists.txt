@@ -12,7 +12,7 @@ station_add_executable(NAME calib OUTPUT_NAME calib
 station_add_test(NAME calib_test
   SRCS frame_calibration_test.cc intrinsics_calibration_test.cc wand_calibration_test.cc
        point_registration_test.cc card_test.cc cli_test.cc pivot_calibration_test.cc
-       capture_pairing_test.cc test_rig.cc
+       capture_pairing_test.cc
   DEPS station_calib station_test_support
   LABELS calib
   TIMEOUT 120)

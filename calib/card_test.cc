@@ -5,7 +5,7 @@
 
 #include <fstream>
 
-#include "calib/test_rig.h"
+#include "tests/support/temp_dir.h"
 
 namespace station::calib {
 namespace {

@@ -8,9 +8,9 @@
 #include <sstream>
 
 #include "calib/card.h"
-#include "calib/test_rig.h"
 #include "core/io/file_io.h"
 #include "tests/support/synthetic_rig.h"
+#include "tests/support/temp_dir.h"
 
 namespace station::calib {
 namespace {
@@ -40,15 +40,15 @@ class CalibCli : public ::testing::Test {
     exe_ = build / "bin" / "calib";
     ASSERT_TRUE(std::filesystem::exists(exe_)) << exe_;
     dir_ = testing::MakeTempDir("calib-cli");
-    const auto rig = testing::MakeRig(2);
+    const auto rig = testing::CalibRigCameras(2);
     std::mt19937 rng(3);
     Write("frame.json", core::EncodePointSet(testing::ThesisFrame()));
     for (size_t c = 0; c < rig.size(); ++c) {
       const std::string name = c == 0 ? "left" : "right";
       core::Camera cam =
           core::Camera::FromModel(name, rig[c].intrinsics(), rig[c].camera_from_world());
-      Write(name + ".obs.json",
-            core::EncodePointObservations(testing::Observe(cam, testing::ThesisFrame(), 0.2, rng)));
+      Write(name + ".obs.json", core::EncodePointObservations(testing::ObservationsOf(
+                                    cam, testing::ThesisFrame(), 0.2, rng)));
       Write(name + ".cam.json", core::EncodeCameraIntrinsics({name, cam.intrinsics(), 0.2}));
     }
   }
@@ -272,7 +272,7 @@ void WriteRecording(const std::filesystem::path& path,
 }
 
 TEST_F(CalibCli, WandWritesCalibrationInFrameWorld) {
-  auto rig = testing::MakeRig(2);
+  auto rig = testing::CalibRigCameras(2);
   // The fixture's obs files name the cameras left and right.
   rig[0] = core::Camera::FromModel("left", rig[0].intrinsics(), rig[0].camera_from_world());
   rig[1] = core::Camera::FromModel("right", rig[1].intrinsics(), rig[1].camera_from_world());
@@ -296,7 +296,7 @@ TEST_F(CalibCli, WandWritesCalibrationInFrameWorld) {
 }
 
 TEST_F(CalibCli, WandRejectsBadRecordings) {
-  auto rig = testing::MakeRig(2);
+  auto rig = testing::CalibRigCameras(2);
   rig[0] = core::Camera::FromModel("left", rig[0].intrinsics(), rig[0].camera_from_world());
   rig[1] = core::Camera::FromModel("right", rig[1].intrinsics(), rig[1].camera_from_world());
   const std::string cams = " --wand-length 250 --intrinsics " + P("left.cam.json") +

@@ -6,14 +6,14 @@
 
 #include <random>
 
-#include "calib/test_rig.h"
 #include "core/triangulation.h"
+#include "tests/support/synthetic_rig.h"
 
 namespace station::calib {
 namespace {
 
-using testing::MakeRig;
-using testing::Observe;
+using testing::CalibRigCameras;
+using testing::ObservationsOf;
 using testing::ThesisFrame;
 
 core::CameraIntrinsicsFile IntrinsicsOf(const core::Camera& cam) {
@@ -21,12 +21,14 @@ core::CameraIntrinsicsFile IntrinsicsOf(const core::Camera& cam) {
 }
 
 TEST(CalibrateFromFrame, DltWithoutNoiseOrDistortionIsExact) {
-  core::Intrinsics pinhole = testing::PiCameraV2Intrinsics();
+  core::Intrinsics pinhole = testing::CalibRigIntrinsics();
   pinhole.distortion = {};
-  const auto rig = MakeRig(2, 1000.0, pinhole);
+  testing::RigOptions options = testing::CalibRigOptions(2);
+  options.intrinsics = pinhole;
+  const auto rig = testing::MakeRig(options).cameras;
   std::mt19937 rng(1);
   std::vector<core::PointObservations> obs;
-  for (const auto& cam : rig) obs.push_back(Observe(cam, ThesisFrame(), 0.0, rng));
+  for (const auto& cam : rig) obs.push_back(ObservationsOf(cam, ThesisFrame(), 0.0, rng));
   auto result = CalibrateFromFrame(ThesisFrame(), obs, {});
   ASSERT_TRUE(result.ok()) << result.error().message;
   EXPECT_FALSE(result->used_intrinsics);
@@ -75,7 +77,7 @@ double WorkspaceErrorMm(const core::Calibration& calibration,
 // is at the noise level, and over the workspace the result is far better than
 // the DLT's (no lens model) from the same observations.
 TEST(CalibrateFromFrame, IntrinsicsRecoverPosesAndBeatDlt) {
-  const auto rig = MakeRig(2);
+  const auto rig = CalibRigCameras(2);
   double dlt_sum = 0, model_sum = 0;
   constexpr int kTrials = 10;
   for (int trial = 0; trial < kTrials; ++trial) {
@@ -84,7 +86,7 @@ TEST(CalibrateFromFrame, IntrinsicsRecoverPosesAndBeatDlt) {
     std::vector<core::PointObservations> obs;
     std::vector<core::CameraIntrinsicsFile> intr;
     for (const auto& cam : rig) {
-      obs.push_back(Observe(cam, ThesisFrame(), 0.3, rng));
+      obs.push_back(ObservationsOf(cam, ThesisFrame(), 0.3, rng));
       ASSERT_EQ(obs.back().points.size(), 12u);
       intr.push_back(IntrinsicsOf(cam));
     }
@@ -113,10 +115,10 @@ TEST(CalibrateFromFrame, IntrinsicsRecoverPosesAndBeatDlt) {
 class FrameBadInput : public ::testing::Test {
  protected:
   void SetUp() override {
-    rig_ = MakeRig(2);
+    rig_ = CalibRigCameras(2);
     std::mt19937 rng(7);
     for (const auto& cam : rig_) {
-      obs_.push_back(Observe(cam, ThesisFrame(), 0.1, rng));
+      obs_.push_back(ObservationsOf(cam, ThesisFrame(), 0.1, rng));
       intr_.push_back(IntrinsicsOf(cam));
     }
   }

@@ -9,7 +9,8 @@
 #include <opencv2/imgproc.hpp>
 #include <random>
 
-#include "calib/test_rig.h"
+#include "tests/support/synthetic_rig.h"
+#include "tests/support/temp_dir.h"
 
 namespace station::calib {
 namespace {
@@ -107,7 +108,7 @@ TEST(CalibrateStereoFixedIntrinsics, MrptBumblebeeBaseline) {
 // Corners projected through a known Pi-camera-like model with 0.1 px noise:
 // calibrateCamera gets K within a few pixels and k1 within a few per cent.
 TEST(CalibrateIntrinsics, RecoversSimulatedCamera) {
-  const core::Intrinsics truth = testing::PiCameraV2Intrinsics();
+  const core::Intrinsics truth = testing::CalibRigIntrinsics();
   ChessboardOptions options;
   options.square_mm = 30.0;
   std::mt19937 rng(5);

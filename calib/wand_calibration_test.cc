@@ -5,7 +5,7 @@
 
 #include <random>
 
-#include "calib/test_rig.h"
+#include "tests/support/synthetic_rig.h"
 
 namespace station::calib {
 namespace {
@@ -37,7 +37,7 @@ WandOptions Options() {
 }
 
 TEST(PairWandSamples, PairsByCaptureTime) {
-  const auto rig = testing::MakeRig(2);
+  const auto rig = testing::CalibRigCameras(2);
   auto frames = Record(rig, 50, 0.0, 1);
   auto samples = PairWandSamples(frames, Names(rig), Options());
   ASSERT_TRUE(samples.ok()) << samples.error().message;
@@ -57,7 +57,7 @@ TEST(CalibrateWand, RecoversRigFromSimulatedWand) {
   for (int n_cams : {2, 3}) {
     for (unsigned seed : {11u, 12u}) {
       SCOPED_TRACE("cameras " + std::to_string(n_cams) + " seed " + std::to_string(seed));
-      const auto rig = testing::MakeRig(n_cams);
+      const auto rig = testing::CalibRigCameras(n_cams);
       auto samples = PairWandSamples(Record(rig, 400, 0.3, seed), Names(rig), Options());
       ASSERT_TRUE(samples.ok()) << samples.error().message;
       auto result = CalibrateWand(*samples, Intrinsics(rig), Options());
@@ -81,14 +81,14 @@ TEST(CalibrateWand, RecoversRigFromSimulatedWand) {
 }
 
 TEST(CalibrateWand, WorldFrameFromCalibrationFrame) {
-  const auto rig = testing::MakeRig(2);
+  const auto rig = testing::CalibRigCameras(2);
   auto samples = PairWandSamples(Record(rig, 300, 0.3, 21), Names(rig), Options());
   ASSERT_TRUE(samples.ok());
   std::mt19937 rng(4);
   WorldFrameInput world;
   world.frame = testing::ThesisFrame();
   for (const auto& c : rig)
-    world.observations.push_back(testing::Observe(c, world.frame, 0.3, rng));
+    world.observations.push_back(testing::ObservationsOf(c, world.frame, 0.3, rng));
   auto result = CalibrateWand(*samples, Intrinsics(rig), Options(), world);
   ASSERT_TRUE(result.ok()) << result.error().message;
   EXPECT_TRUE(result->world_from_frame);
@@ -101,7 +101,7 @@ TEST(CalibrateWand, WorldFrameFromCalibrationFrame) {
 }
 
 TEST(CalibrateWand, RejectsOutlierObservations) {
-  const auto rig = testing::MakeRig(2);
+  const auto rig = testing::CalibRigCameras(2);
   auto frames = Record(rig, 200, 0.3, 31);
   // Every 25th frame of camera 1 has its markers swapped (a mislabel).
   for (size_t i = 1; i < frames.size(); i += 50) {
@@ -116,7 +116,7 @@ TEST(CalibrateWand, RejectsOutlierObservations) {
 }
 
 TEST(CalibrateWand, RejectsTooFewSamples) {
-  const auto rig = testing::MakeRig(2);
+  const auto rig = testing::CalibRigCameras(2);
   auto samples = PairWandSamples(Record(rig, 10, 0.3, 41), Names(rig), Options());
   ASSERT_TRUE(samples.ok());
   auto result = CalibrateWand(*samples, Intrinsics(rig), Options());
@@ -126,7 +126,7 @@ TEST(CalibrateWand, RejectsTooFewSamples) {
 }
 
 TEST(CalibrateWand, RejectsWandSeenByOneCameraOnly) {
-  const auto rig = testing::MakeRig(2);
+  const auto rig = testing::CalibRigCameras(2);
   auto samples = PairWandSamples(Record(rig, 100, 0.3, 51, false, 1), Names(rig), Options());
   ASSERT_FALSE(samples.ok());
   EXPECT_NE(samples.error().message.find("camera 'cam1' never sees both wand markers"),
@@ -135,7 +135,7 @@ TEST(CalibrateWand, RejectsWandSeenByOneCameraOnly) {
 }
 
 TEST(CalibrateWand, RejectsDegenerateMotion) {
-  const auto rig = testing::MakeRig(2);
+  const auto rig = testing::CalibRigCameras(2);
   auto samples = PairWandSamples(Record(rig, 200, 0.3, 61, true), Names(rig), Options());
   ASSERT_TRUE(samples.ok());
   auto result = CalibrateWand(*samples, Intrinsics(rig), Options());

@@ -39,7 +39,7 @@ target_compile_definitions(station-server PRIVATE STATION_SOURCE_DIR="${PROJECT_
 station_add_test(NAME server_tracking_test
   SRCS tracking/synchroniser_test.cc tracking/pose_estimator_test.cc
        tracking/tracking_pipeline_test.cc
-  DEPS station_server_tracking station_server_test_rig)
+  DEPS station_server_tracking station_test_support)
 
 station_add_test(NAME server_net_test
   SRCS net/router_test.cc net/static_files_test.cc net/hub_test.cc metrics_test.cc

@@ -3,19 +3,13 @@ station_add_test(NAME tracking_accuracy_test
   SRCS tracking_accuracy_test.cc demo_data_test.cc
   DEPS station_core station_core_io station_test_support)
 
-# Server test rig: synthetic cameras, probe path, observations, noise floor.
-if(TARGET station_core AND NOT TARGET station_server_test_rig)
-  station_add_library(NAME station_server_test_rig SRCS support/server_rig.cc
-    DEPS station_core station_test_support)
-endif()
-
 # Loopback WebSocket/HTTP client for the server's end-to-end tests and bench.
 if(TARGET station_server AND NOT TARGET station_ws_test_client)
   station_add_library(NAME station_ws_test_client SRCS support/ws_client.cc
     DEPS Boost::headers Threads::Threads)
   target_compile_definitions(station_ws_test_client PUBLIC BOOST_ASIO_NO_DEPRECATED)
   station_add_test(NAME e2e_tracking_test SRCS e2e_tracking_test.cc
-    DEPS station_server station_server_test_rig station_ws_test_client nlohmann_json::nlohmann_json
+    DEPS station_server station_test_support station_ws_test_client nlohmann_json::nlohmann_json
     TIMEOUT 60)
 endif()
 

@@ -12,7 +12,7 @@
 
 #include "core/protocol.h"
 #include "server/station_server.h"
-#include "tests/support/server_rig.h"
+#include "tests/support/synthetic_rig.h"
 #include "tests/support/ws_client.h"
 
 namespace station {
@@ -35,9 +35,7 @@ int64_t SystemNowUs() {
 
 struct Station {
   explicit Station(int num_cameras, bool filter = false, size_t live_queue = 8) {
-    testing::ServerRigOptions o;
-    o.num_cameras = num_cameras;
-    rig = testing::MakeServerRig(o);
+    rig = testing::MakeRig(testing::ServerRigOptions(num_cameras));
     StationServerOptions options;
     options.port = 0;
     options.agent_token = kToken;
@@ -45,7 +43,7 @@ struct Station {
     options.tracking.estimator.filter = filter;
     options.live_queue_capacity = live_queue;
     options.cameras_period_ms = 200;
-    server = std::make_unique<StationServer>(testing::ServerRigCalibration(rig), rig.tool, options);
+    server = std::make_unique<StationServer>(testing::RigCalibration(rig), rig.tool, options);
     auto status = server->Start();
     EXPECT_TRUE(status.ok()) << status.error().message;
   }
@@ -84,7 +82,7 @@ struct Station {
     return live;
   }
 
-  testing::ServerRig rig;
+  testing::Rig rig;
   std::unique_ptr<StationServer> server;
 };
 

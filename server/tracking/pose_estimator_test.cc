@@ -6,16 +6,15 @@
 
 #include <random>
 
-#include "tests/support/server_rig.h"
+#include "tests/support/synthetic_rig.h"
 
 namespace station::server {
 namespace {
 
-using testing::MakeServerRig;
 using testing::ObserveFrame;
 using testing::ScriptedProbePose;
 
-FrameSet Observe(const testing::ServerRig& rig, const core::RigidTransform& pose, int64_t t_us,
+FrameSet Observe(const testing::Rig& rig, const core::RigidTransform& pose, int64_t t_us,
                  double noise_px, std::mt19937& rng) {
   FrameSet set;
   set.t_us = t_us;
@@ -35,7 +34,7 @@ PoseEstimatorOptions Raw() {
 }
 
 TEST(PoseEstimator, ExactObservationsGiveTheExactPose) {
-  const auto rig = MakeServerRig();
+  const auto rig = testing::MakeRig(testing::ServerRigOptions());
   PoseEstimator estimator(rig.cameras, rig.tool, Raw());
   std::mt19937 rng(1);
   for (int i = 0; i < 20; ++i) {
@@ -55,7 +54,7 @@ TEST(PoseEstimator, ExactObservationsGiveTheExactPose) {
 TEST(PoseEstimator, NoisyObservationsStayWithinAMillimetre) {
   const unsigned seed = 99;
   std::mt19937 rng(seed);
-  const auto rig = MakeServerRig();
+  const auto rig = testing::MakeRig(testing::ServerRigOptions());
   PoseEstimator estimator(rig.cameras, rig.tool, Raw());
   double sum2 = 0;
   const int n = 200;
@@ -69,9 +68,7 @@ TEST(PoseEstimator, NoisyObservationsStayWithinAMillimetre) {
 }
 
 TEST(PoseEstimator, RejectsAnOutlierViewWithThreeCameras) {
-  testing::ServerRigOptions options;
-  options.num_cameras = 3;
-  const auto rig = MakeServerRig(options);
+  const auto rig = testing::MakeRig(testing::ServerRigOptions(3));
   std::mt19937 rng(5);
   const auto truth = ScriptedProbePose(rig, 1.0);
   FrameSet set = Observe(rig, truth, 0, 0.2, rng);
@@ -86,7 +83,7 @@ TEST(PoseEstimator, RejectsAnOutlierViewWithThreeCameras) {
 }
 
 TEST(PoseEstimator, InvisibleWithOneCameraOrTooFewMarkers) {
-  const auto rig = MakeServerRig();
+  const auto rig = testing::MakeRig(testing::ServerRigOptions());
   std::mt19937 rng(3);
   PoseEstimator estimator(rig.cameras, rig.tool, Raw());
   const auto truth = ScriptedProbePose(rig, 0.0);
@@ -103,12 +100,12 @@ TEST(PoseEstimator, InvisibleWithOneCameraOrTooFewMarkers) {
 TEST(PoseEstimator, GatesOnFitRms) {
   // A marker moved consistently in both views triangulates fine but does not
   // fit the tool; with only 3 markers seen there is nothing to drop.
-  const auto rig = MakeServerRig();
+  const auto rig = testing::MakeRig(testing::ServerRigOptions());
   std::mt19937 rng(3);
   const auto truth = ScriptedProbePose(rig, 0.0);
   core::ToolDefinition bent = rig.tool;
   bent.markers_in_tool[2] += Eigen::Vector3d(0, 0, 12.0);
-  testing::ServerRig bent_rig = rig;
+  testing::Rig bent_rig = rig;
   bent_rig.tool = bent;
   FrameSet set = Observe(bent_rig, truth, 0, 0.0, rng);
   for (auto& f : set.frames) f.frame.markers.erase(f.frame.markers.begin() + 3);
@@ -121,7 +118,7 @@ TEST(PoseEstimator, GatesOnFitRms) {
 TEST(PoseEstimator, FilterReducesJitterOfAStillTool) {
   const unsigned seed = 17;
   std::mt19937 rng(seed);
-  const auto rig = MakeServerRig();
+  const auto rig = testing::MakeRig(testing::ServerRigOptions());
   PoseEstimator raw(rig.cameras, rig.tool, Raw());
   PoseEstimator filtered(rig.cameras, rig.tool, PoseEstimatorOptions{});
   const auto truth = ScriptedProbePose(rig, 2.0);

@@ -11,13 +11,13 @@
 #include <thread>
 
 #include "server/tracking/camera_registry.h"
-#include "tests/support/server_rig.h"
+#include "tests/support/synthetic_rig.h"
 
 namespace station::server {
 namespace {
 
 TEST(TrackingPipeline, PosesFollowPushedFramesInOrder) {
-  const auto rig = testing::MakeServerRig();
+  const auto rig = testing::MakeRig(testing::ServerRigOptions());
   std::mutex m;
   std::vector<core::PoseMessage> poses;
   TrackingPipelineOptions options;
@@ -51,7 +51,7 @@ TEST(TrackingPipeline, PosesFollowPushedFramesInOrder) {
 }
 
 TEST(TrackingPipeline, DropsTheOldestFrameWhenTheQueueIsFull) {
-  const auto rig = testing::MakeServerRig();
+  const auto rig = testing::MakeRig(testing::ServerRigOptions());
   TrackingPipelineOptions options;
   options.queue_capacity = 8;
   TrackingPipeline pipeline(rig.cameras, rig.tool, options,
@@ -68,7 +68,7 @@ TEST(TrackingPipeline, DropsTheOldestFrameWhenTheQueueIsFull) {
 }
 
 TEST(CameraRegistry, CountsFramesGapsAndConnections) {
-  const auto rig = testing::MakeServerRig();
+  const auto rig = testing::MakeRig(testing::ServerRigOptions());
   CameraRegistry registry(rig.cameras);
   ASSERT_EQ(registry.IndexOf("right"), 1u);
   EXPECT_FALSE(registry.IndexOf("nope"));

@@ -1,6 +1,7 @@
-# Shared test support: synthetic rig and matchers (used by every module's tests).
+# Shared test support: the synthetic rig, matchers and temp folders (used by
+# every module's tests and the benchmarks).
 station_add_library(NAME station_test_support
-  SRCS synthetic_rig.cc
+  SRCS synthetic_rig.cc temp_dir.cc
   DEPS station_core GTest::gmock)
 
 add_executable(write_demo_rig write_demo_rig.cc)

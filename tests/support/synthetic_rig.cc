@@ -1,4 +1,5 @@
-// Synthetic rig geometry, observations and the Cramér-Rao tip-error floor.
+// Synthetic rig geometry and presets, observations, recordings and the
+// Cramér-Rao tip-error floor.
 #include "tests/support/synthetic_rig.h"
 
 #include <Eigen/Dense>
@@ -10,45 +11,119 @@ namespace {
 
 constexpr double kDegToRad = M_PI / 180.0;
 
-Eigen::Matrix3d LookAt(const Eigen::Vector3d& eye, const Eigen::Vector3d& target) {
-  // Camera axes: z forward, x right, y down (OpenCV), world z up.
-  const Eigen::Vector3d z = (target - eye).normalized();
-  Eigen::Vector3d x = z.cross(Eigen::Vector3d::UnitZ());
-  if (x.norm() < 1e-6) x = Eigen::Vector3d::UnitX();
-  x.normalize();
-  const Eigen::Vector3d y = z.cross(x);
-  Eigen::Matrix3d camera_from_world;
-  camera_from_world.row(0) = x.transpose();
-  camera_from_world.row(1) = y.transpose();
-  camera_from_world.row(2) = z.transpose();
-  return camera_from_world;
+std::vector<std::string> NumberedNames(int n) {
+  std::vector<std::string> names;
+  for (int i = 0; i < n; ++i) names.push_back("cam" + std::to_string(i));
+  return names;
+}
+
+std::string DefaultName(int i) {
+  const char* names[] = {"left", "right", "top", "back", "cam5", "cam6", "cam7", "cam8"};
+  return i < 8 ? names[i] : "cam" + std::to_string(i + 1);
+}
+
+core::Intrinsics DefaultIntrinsics(const RigOptions& o) {
+  core::Intrinsics in;
+  in.width = o.width;
+  in.height = o.height;
+  in.K << o.focal_px, 0, (o.width - 1) / 2.0 + 3.5, 0, o.focal_px * 1.002,
+      (o.height - 1) / 2.0 - 2.5, 0, 0, 1;
+  if (o.distortion) in.distortion = PiCameraV2Distortion();
+  return in;
+}
+
+// A frame message of `camera` with the markers' pixels and blob area.
+core::FrameMessage FrameOf(const std::string& camera, int64_t seq, int64_t t_us,
+                           const std::map<int, Eigen::Vector2d>& pixels, double area) {
+  core::FrameMessage f;
+  f.camera = camera;
+  f.seq = seq;
+  f.t_us = t_us;
+  for (const auto& [id, px] : pixels) f.markers.push_back({id, px.x(), px.y(), area});
+  return f;
 }
 
 }  // namespace
 
 core::Distortion PiCameraV2Distortion() { return {0.12, -0.25, 5e-4, -3e-4, 0.10}; }
+core::Distortion CalibRigDistortion() { return {0.14, -0.32, 0.0009, -0.0006, 0.15}; }
+core::Distortion ServerRigDistortion() { return {-0.12, 0.05, 0.0005, -0.0003, 0.0}; }
+
+core::Intrinsics CalibRigIntrinsics() {
+  core::Intrinsics in;
+  in.width = 1920;
+  in.height = 1080;
+  in.K << 1400.0, 0.0, 963.5, 0.0, 1401.5, 538.2, 0.0, 0.0, 1.0;
+  in.distortion = CalibRigDistortion();
+  return in;
+}
+
+Eigen::Vector3d WorkspaceCentre() { return {270.0, -20.0, 30.0}; }
+
+core::RigidTransform LookAt(const Eigen::Vector3d& eye, const Eigen::Vector3d& target,
+                            const Eigen::Vector3d& up) {
+  const Eigen::Vector3d z = (target - eye).normalized();
+  Eigen::Vector3d x = z.cross(up);
+  if (x.norm() < 1e-6) x = Eigen::Vector3d::UnitX();  // looking along `up`
+  x.normalize();
+  const Eigen::Vector3d y = z.cross(x);
+  core::RigidTransform camera_from_world;
+  camera_from_world.rotation.row(0) = x.transpose();
+  camera_from_world.rotation.row(1) = y.transpose();
+  camera_from_world.rotation.row(2) = z.transpose();
+  camera_from_world.translation = -camera_from_world.rotation * eye;
+  return camera_from_world;
+}
+
+RigOptions CalibRigOptions(int num_cameras) {
+  RigOptions o;
+  o.num_cameras = num_cameras;
+  o.distance_mm = 1000.0;
+  o.centre_azimuth_deg = 90.0;
+  // cam0 first on the left as seen from the frame, then clockwise.
+  const double span_deg = num_cameras <= 2 ? 60.0 : 200.0;
+  o.spread_deg = num_cameras > 1 ? -span_deg / (num_cameras - 1) : 0.0;
+  o.intrinsics = CalibRigIntrinsics();
+  o.names = NumberedNames(num_cameras);
+  return o;
+}
+
+std::vector<core::Camera> CalibRigCameras(int num_cameras) {
+  return MakeRig(CalibRigOptions(num_cameras)).cameras;
+}
+
+RigOptions ServerRigOptions(int num_cameras) {
+  RigOptions o;
+  o.num_cameras = num_cameras;
+  o.distance_mm = 900.0;
+  o.spread_deg = 60.0;
+  core::Intrinsics in;
+  in.width = o.width;
+  in.height = o.height;
+  const double f = 1450.0;
+  in.K << f, 0, (o.width - 1) / 2.0, 0, f, (o.height - 1) / 2.0, 0, 0, 1;
+  in.distortion = ServerRigDistortion();
+  o.intrinsics = in;
+  if (num_cameras != 2) o.names = NumberedNames(num_cameras);
+  o.rms_px = 0.25;
+  return o;
+}
 
 Rig MakeRig(const RigOptions& o) {
   Rig rig;
+  const core::Intrinsics in = o.intrinsics.value_or(DefaultIntrinsics(o));
   for (int i = 0; i < o.num_cameras; ++i) {
-    const double azimuth = (-90.0 + (i - (o.num_cameras - 1) / 2.0) * o.spread_deg) * kDegToRad;
+    const double azimuth =
+        (o.centre_azimuth_deg + (i - (o.num_cameras - 1) / 2.0) * o.spread_deg) * kDegToRad;
     const double elev = o.elevation_deg * kDegToRad;
     const Eigen::Vector3d eye =
         rig.workspace_centre + o.distance_mm * Eigen::Vector3d(std::cos(elev) * std::cos(azimuth),
                                                                std::cos(elev) * std::sin(azimuth),
                                                                std::sin(elev));
-    core::Intrinsics in;
-    in.width = o.width;
-    in.height = o.height;
-    in.K << o.focal_px, 0, (o.width - 1) / 2.0 + 3.5, 0, o.focal_px * 1.002,
-        (o.height - 1) / 2.0 - 2.5, 0, 0, 1;
-    if (o.distortion) in.distortion = PiCameraV2Distortion();
-    core::RigidTransform camera_from_world;
-    camera_from_world.rotation = LookAt(eye, rig.workspace_centre);
-    camera_from_world.translation = -camera_from_world.rotation * eye;
-    const char* names[] = {"left", "right", "top", "back", "cam5", "cam6", "cam7", "cam8"};
-    rig.cameras.push_back(core::Camera::FromModel(i < 8 ? names[i] : "cam" + std::to_string(i + 1),
-                                                  in, camera_from_world));
+    const std::string name =
+        i < static_cast<int>(o.names.size()) ? o.names[static_cast<size_t>(i)] : DefaultName(i);
+    rig.cameras.push_back(
+        core::Camera::FromModel(name, in, LookAt(eye, rig.workspace_centre), o.rms_px));
   }
   return rig;
 }
@@ -84,17 +159,17 @@ core::RigidTransform RandomToolPose(const Rig& rig, std::mt19937& rng, double fr
   return {R, markers_centre - R * centroid_in_tool};
 }
 
-core::RigidTransform ScriptedToolPose(const Rig& rig, double t) {
-  const double a = 0.3 * rig.workspace_mm;
+core::RigidTransform ScriptedProbePose(const Rig& rig, double t_s) {
+  const double w = 2.0 * M_PI / 8.0;  // one figure-eight every 8 s
   const Eigen::Vector3d tip =
-      rig.workspace_centre + Eigen::Vector3d(a * std::sin(0.5 * t), 0.5 * a * std::sin(1.0 * t),
-                                             0.3 * a * std::sin(0.3 * t));
-  const Eigen::Matrix3d up =
-      Eigen::AngleAxisd(M_PI / 2, Eigen::Vector3d::UnitX()).toRotationMatrix();
-  const Eigen::Matrix3d R =
-      Eigen::AngleAxisd(0.3 * std::sin(0.7 * t), Eigen::Vector3d::UnitX()).toRotationMatrix() *
-      Eigen::AngleAxisd(0.4 * std::sin(0.4 * t), Eigen::Vector3d::UnitZ()).toRotationMatrix() * up;
-  return {R, tip};
+      rig.workspace_centre + Eigen::Vector3d(80.0 * std::sin(w * t_s), 50.0 * std::sin(2 * w * t_s),
+                                             30.0 * std::sin(0.5 * w * t_s));
+  // Tool y axis (the shaft, tip to markers) mostly up; marker plane towards the cameras.
+  const Eigen::Matrix3d r =
+      (Eigen::AngleAxisd(0.3 * std::sin(0.7 * t_s), Eigen::Vector3d::UnitZ()) *
+       Eigen::AngleAxisd(M_PI / 2 + 0.2 * std::sin(0.5 * t_s), Eigen::Vector3d::UnitX()))
+          .toRotationMatrix();
+  return core::RigidTransform{r, tip - r * rig.tool.tip_in_tool};
 }
 
 std::vector<core::RigidTransform> PivotToolPoses(const core::ToolDefinition& tool,
@@ -133,6 +208,16 @@ std::map<int, Eigen::Vector2d> ObservePoints(const core::Camera& camera,
   return out;
 }
 
+core::PointObservations ObservationsOf(const core::Camera& camera, const core::PointSet& points,
+                                       double noise_px, std::mt19937& rng) {
+  core::PointObservations obs;
+  obs.camera = camera.name();
+  obs.width = camera.width();
+  obs.height = camera.height();
+  obs.points = ObservePoints(camera, points.points, noise_px, rng);
+  return obs;
+}
+
 std::map<int, Eigen::Vector2d> ObserveMarkers(const core::Camera& camera,
                                               const core::ToolDefinition& tool,
                                               const core::RigidTransform& world_from_tool,
@@ -142,19 +227,61 @@ std::map<int, Eigen::Vector2d> ObserveMarkers(const core::Camera& camera,
   return ObservePoints(camera, world, noise_px, rng);
 }
 
+core::FrameMessage ObserveFrame(const Rig& rig, size_t camera,
+                                const core::RigidTransform& world_from_tool, int64_t seq,
+                                int64_t t_us, double noise_px, std::mt19937& rng) {
+  const core::Camera& c = rig.cameras.at(camera);
+  return FrameOf(c.name(), seq, t_us, ObserveMarkers(c, rig.tool, world_from_tool, noise_px, rng),
+                 300.0);
+}
+
 std::vector<core::FrameMessage> RecordTool(const Rig& rig, const core::ToolDefinition& tool,
                                            const std::vector<core::RigidTransform>& poses,
                                            double noise_px, std::mt19937& rng, int64_t period_us) {
   std::vector<core::FrameMessage> frames;
   for (size_t i = 0; i < poses.size(); ++i) {
     for (size_t c = 0; c < rig.cameras.size(); ++c) {
+      const int64_t t_us =
+          1'000'000 + static_cast<int64_t>(i) * period_us + static_cast<int64_t>(c) * 3'000;
+      frames.push_back(FrameOf(rig.cameras[c].name(), static_cast<int64_t>(i), t_us,
+                               ObserveMarkers(rig.cameras[c], tool, poses[i], noise_px, rng),
+                               40.0));
+    }
+  }
+  return frames;
+}
+
+std::vector<core::FrameMessage> WandRecording(const std::vector<core::Camera>& cameras,
+                                              double wand_mm, int instants, double noise_px,
+                                              unsigned seed, bool planar, int visible_cameras) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  std::normal_distribution<double> noise(0.0, noise_px);
+  std::vector<core::FrameMessage> frames;
+  for (int i = 0; i < instants; ++i) {
+    const Eigen::Vector3d mid = WorkspaceCentre() + Eigen::Vector3d(u(rng) * 200, u(rng) * 200,
+                                                                    planar ? 0.0 : u(rng) * 200);
+    Eigen::Vector3d dir(u(rng), u(rng), planar ? 0.0 : u(rng));
+    dir.normalize();
+    const Eigen::Vector3d a = mid + dir * (wand_mm / 2), b = mid - dir * (wand_mm / 2);
+    for (size_t c = 0; c < cameras.size(); ++c) {
       core::FrameMessage f;
-      f.camera = rig.cameras[c].name();
-      f.seq = static_cast<int64_t>(i);
-      f.t_us = 1'000'000 + static_cast<int64_t>(i) * period_us + static_cast<int64_t>(c) * 3'000;
-      for (const auto& [id, px] : ObserveMarkers(rig.cameras[c], tool, poses[i], noise_px, rng))
-        f.markers.push_back({id, px.x(), px.y(), 40.0});
-      frames.push_back(std::move(f));
+      f.camera = cameras[c].name();
+      f.seq = i;
+      f.t_us = 1'000'000 + i * 33'333 + static_cast<int64_t>(c) * 4'000;
+      if (visible_cameras < 0 || static_cast<int>(c) < visible_cameras) {
+        int id = 1;
+        for (const auto& p : {a, b}) {
+          // Unlike ObservePoints, the image test is on the exact pixel
+          // (the calib tests' seeded recordings depend on it).
+          auto px = cameras[c].Project(p);
+          if (px && cameras[c].Contains(*px)) {
+            f.markers.push_back({id, px->x() + noise(rng), px->y() + noise(rng), 40.0});
+          }
+          ++id;
+        }
+      }
+      frames.push_back(f);
     }
   }
   return frames;
