@@ -21,6 +21,7 @@
 #include "calib/intrinsics_calibration.h"
 #include "calib/wand_calibration.h"
 #include "core/dlt.h"
+#include "core/io/clock.h"
 #include "core/rigid_fit.h"
 #include "core/triangulation.h"
 #include "tests/support/synthetic_rig.h"
@@ -179,7 +180,7 @@ std::optional<CalibrationReport> CalibrateStation(const testing::Rig& rig, const
   for (const auto& c : result->cameras) report.wand_rms_px = std::max(report.wand_rms_px, c.rms_px);
   report.length_sd_mm = result->length_sd_mm;
   report.frame_alignment_mm = result->frame_alignment_rms_mm;
-  report.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  report.seconds = core::MsSince(start) / 1000.0;
   return report;
 }
 

@@ -10,6 +10,7 @@
 #include <random>
 #include <thread>
 
+#include "core/io/clock.h"
 #include "core/protocol.h"
 #include "server/station_server.h"
 #include "tests/support/synthetic_rig.h"
@@ -27,11 +28,7 @@ using testing::WsConnectOptions;
 constexpr char kToken[] = "e2e-test-token-0123";
 constexpr double kFps = 100.0;
 
-int64_t SystemNowUs() {
-  return std::chrono::duration_cast<std::chrono::microseconds>(
-             std::chrono::system_clock::now().time_since_epoch())
-      .count();
-}
+using core::SystemNowUs;
 
 struct Station {
   explicit Station(int num_cameras, bool filter = false, size_t live_queue = 8) {
