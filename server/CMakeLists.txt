@@ -38,13 +38,13 @@ target_compile_definitions(station-server PRIVATE STATION_SOURCE_DIR="${PROJECT_
 station_add_test(NAME server_tracking_test
   SRCS tracking/synchroniser_test.cc tracking/pose_estimator_test.cc
        tracking/tracking_pipeline_test.cc
-  DEPS station_server_tracking station_server_test_rig)
+  DEPS station_server_tracking station_test_support)
 
 station_add_test(NAME server_net_test
   SRCS net/router_test.cc net/static_files_test.cc net/hub_test.cc net/camera_registry_test.cc
        metrics_test.cc app/agent_token_test.cc app/agent_token.cc app/calibration_card_test.cc
        app/calibration_card.cc ${demo_data_cc}
-  DEPS station_server station_server_test_rig station_core_io PkgConfig::SODIUM)
+  DEPS station_server station_test_support station_core_io PkgConfig::SODIUM)
 
 station_add_test(NAME server_views_test
   SRCS views/ct_view_provider_test.cc

@@ -4,13 +4,13 @@
 
 #include <gtest/gtest.h>
 
-#include "tests/support/server_rig.h"
+#include "tests/support/synthetic_rig.h"
 
 namespace station::server {
 namespace {
 
 TEST(CameraRegistry, CountsFramesGapsAndConnections) {
-  const auto rig = testing::MakeServerRig();
+  const auto rig = testing::MakeRig(testing::ServerRigOptions());
   CameraRegistry registry(rig.cameras);
   ASSERT_EQ(registry.IndexOf("right"), 1u);
   EXPECT_FALSE(registry.IndexOf("nope"));

@@ -10,13 +10,13 @@
 #include <random>
 #include <thread>
 
-#include "tests/support/server_rig.h"
+#include "tests/support/synthetic_rig.h"
 
 namespace station::server {
 namespace {
 
 TEST(TrackingPipeline, PosesFollowPushedFramesInOrder) {
-  const auto rig = testing::MakeServerRig();
+  const auto rig = testing::MakeRig(testing::ServerRigOptions());
   std::mutex m;
   std::vector<core::PoseMessage> poses;
   TrackingPipelineOptions options;
@@ -51,7 +51,7 @@ TEST(TrackingPipeline, PosesFollowPushedFramesInOrder) {
 }
 
 TEST(TrackingPipeline, DropsTheOldestFrameWhenTheQueueIsFull) {
-  const auto rig = testing::MakeServerRig();
+  const auto rig = testing::MakeRig(testing::ServerRigOptions());
   TrackingPipelineOptions options;
   options.queue_capacity = 8;
   TrackingPipeline pipeline(rig.cameras, rig.tool, options,
