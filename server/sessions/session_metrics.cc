@@ -125,90 +125,122 @@ core::Status MetricsOptions::Validate() const {
   return core::OkStatus();
 }
 
-SessionMetrics ComputeMetrics(const MetricsInput& in, const MetricsOptions& options) {
-  STATION_CHECK(options.Validate().ok(), "invalid MetricsOptions");
-  SessionMetrics m;
-  const auto max_gap_us = static_cast<int64_t>(options.max_gap_s * 1e6);
-  int64_t start_us = in.started_us;
-  int64_t stop_us = in.stopped_us;
-  if (stop_us <= start_us && !in.samples.empty()) {
-    start_us = in.samples.front().t_us;
-    stop_us = in.samples.back().t_us;
-  }
-  m.duration_s = static_cast<double>(std::max<int64_t>(0, stop_us - start_us)) * 1e-6;
-  m.samples = static_cast<int64_t>(in.samples.size());
+namespace {
 
-  // Visible time: each visible sample stands for the interval to the next
-  // sample, unless that is a gap (tracking lost without invisible poses).
-  for (size_t i = 0; i < in.samples.size(); ++i) {
-    if (!in.samples[i].visible) continue;
+// The interval the metrics cover: the session's start and stop, or its
+// samples' span when no stop time was recorded.
+struct Span {
+  int64_t start_us = 0;
+  int64_t stop_us = 0;
+};
+
+Span SessionSpan(const MetricsInput& in) {
+  Span span{in.started_us, in.stopped_us};
+  if (span.stop_us <= span.start_us && !in.samples.empty()) {
+    span.start_us = in.samples.front().t_us;
+    span.stop_us = in.samples.back().t_us;
+  }
+  return span;
+}
+
+// Visible time: each visible sample stands for the interval to the next
+// sample, unless that is a gap (tracking lost without invisible poses).
+void AddVisibleTime(std::span<const Sample> samples, int64_t max_gap_us, SessionMetrics& m) {
+  for (size_t i = 0; i < samples.size(); ++i) {
+    if (!samples[i].visible) continue;
     ++m.visible_samples;
-    if (i + 1 < in.samples.size()) {
-      const int64_t dt = in.samples[i + 1].t_us - in.samples[i].t_us;
+    if (i + 1 < samples.size()) {
+      const int64_t dt = samples[i + 1].t_us - samples[i].t_us;
       if (dt > 0 && dt <= max_gap_us) m.visible_time_s += static_cast<double>(dt) * 1e-6;
     }
   }
   m.visible_fraction = m.duration_s > 0 ? std::min(1.0, m.visible_time_s / m.duration_s) : 0.0;
+}
 
-  // Kinematics on the smoothed, uniformly resampled visible segments.
-  const double dt = 1.0 / options.resample_hz;
-  double moving_time_s = 0, jerk_sq_integral = 0;
+// Sums over the visible segments from which speed and jerk follow.
+struct KinematicSums {
+  double moving_time_s = 0;
+  double jerk_sq_integral = 0;
   int64_t jerk_count = 0;
-  for (auto segment : VisibleSegments(in.samples, max_gap_us)) {
-    std::vector<Vector3d> p = Resample(segment, dt);
-    const size_t n = p.size();
-    if (n < 2) continue;
-    if (options.cutoff_hz > 0) {
-      std::vector<double> axis(n);
-      for (int a = 0; a < 3; ++a) {
-        for (size_t i = 0; i < n; ++i) axis[i] = p[i][a];
-        const auto smooth =
-            internal::LowPassZeroPhase(axis, options.cutoff_hz, options.resample_hz);
-        for (size_t i = 0; i < n; ++i) p[i][a] = smooth[i];
-      }
-    }
-    moving_time_s += static_cast<double>(n - 1) * dt;
-    for (size_t i = 0; i + 1 < n; ++i) m.path_length_mm += (p[i + 1] - p[i]).norm();
-    // Central differences: speed O(dt^2); jerk with the 5-point stencil
-    // (x[i+2] - 2x[i+1] + 2x[i-1] - x[i-2]) / (2 dt^3).
-    for (size_t i = 1; i + 1 < n; ++i) {
-      m.peak_speed_mm_s = std::max(m.peak_speed_mm_s, ((p[i + 1] - p[i - 1]) / (2 * dt)).norm());
-    }
-    if (n == 2) m.peak_speed_mm_s = std::max(m.peak_speed_mm_s, (p[1] - p[0]).norm() / dt);
-    for (size_t i = 2; i + 2 < n; ++i) {
-      const Vector3d jerk =
-          (p[i + 2] - 2.0 * p[i + 1] + 2.0 * p[i - 1] - p[i - 2]) / (2.0 * dt * dt * dt);
-      jerk_sq_integral += jerk.squaredNorm() * dt;
-      ++jerk_count;
-    }
+};
+
+// Zero-phase low-pass of each axis (no smoothing for cutoff 0).
+void Smooth(std::vector<Vector3d>& p, const MetricsOptions& options) {
+  if (options.cutoff_hz <= 0) return;
+  const size_t n = p.size();
+  std::vector<double> axis(n);
+  for (int a = 0; a < 3; ++a) {
+    for (size_t i = 0; i < n; ++i) axis[i] = p[i][a];
+    const auto smooth = internal::LowPassZeroPhase(axis, options.cutoff_hz, options.resample_hz);
+    for (size_t i = 0; i < n; ++i) p[i][a] = smooth[i];
   }
-  if (moving_time_s > 0) m.mean_speed_mm_s = m.path_length_mm / moving_time_s;
-  if (jerk_count > 0) {
-    m.rms_jerk_mm_s3 = std::sqrt(jerk_sq_integral / moving_time_s);
-    if (m.path_length_mm > 1e-9 && jerk_sq_integral > 0) {
-      const double dimensionless =
-          std::pow(moving_time_s, 5) / (m.path_length_mm * m.path_length_mm) * jerk_sq_integral;
+}
+
+// Path length, peak speed and the jerk integral of one uniformly sampled,
+// smoothed segment.
+void AddSegmentKinematics(const std::vector<Vector3d>& p, double dt, KinematicSums& sums,
+                          SessionMetrics& m) {
+  const size_t n = p.size();
+  sums.moving_time_s += static_cast<double>(n - 1) * dt;
+  for (size_t i = 0; i + 1 < n; ++i) m.path_length_mm += (p[i + 1] - p[i]).norm();
+  // Central differences: speed O(dt^2); jerk with the 5-point stencil
+  // (x[i+2] - 2x[i+1] + 2x[i-1] - x[i-2]) / (2 dt^3).
+  for (size_t i = 1; i + 1 < n; ++i) {
+    m.peak_speed_mm_s = std::max(m.peak_speed_mm_s, ((p[i + 1] - p[i - 1]) / (2 * dt)).norm());
+  }
+  if (n == 2) m.peak_speed_mm_s = std::max(m.peak_speed_mm_s, (p[1] - p[0]).norm() / dt);
+  for (size_t i = 2; i + 2 < n; ++i) {
+    const Vector3d jerk =
+        (p[i + 2] - 2.0 * p[i + 1] + 2.0 * p[i - 1] - p[i - 2]) / (2.0 * dt * dt * dt);
+    sums.jerk_sq_integral += jerk.squaredNorm() * dt;
+    ++sums.jerk_count;
+  }
+}
+
+// Kinematics on the smoothed, uniformly resampled visible segments; the log
+// dimensionless jerk after Hogan & Sternad (2009).
+void AddKinematics(std::span<const Sample> samples, int64_t max_gap_us,
+                   const MetricsOptions& options, SessionMetrics& m) {
+  const double dt = 1.0 / options.resample_hz;
+  KinematicSums sums;
+  for (auto segment : VisibleSegments(samples, max_gap_us)) {
+    std::vector<Vector3d> p = Resample(segment, dt);
+    if (p.size() < 2) continue;
+    Smooth(p, options);
+    AddSegmentKinematics(p, dt, sums, m);
+  }
+  if (sums.moving_time_s > 0) m.mean_speed_mm_s = m.path_length_mm / sums.moving_time_s;
+  if (sums.jerk_count > 0) {
+    m.rms_jerk_mm_s3 = std::sqrt(sums.jerk_sq_integral / sums.moving_time_s);
+    if (m.path_length_mm > 1e-9 && sums.jerk_sq_integral > 0) {
+      const double dimensionless = std::pow(sums.moving_time_s, 5) /
+                                   (m.path_length_mm * m.path_length_mm) * sums.jerk_sq_integral;
       m.log_dimensionless_jerk = -std::log(dimensionless);
     }
   }
+}
 
-  // Views: a `view` message that names the view already shown is no change.
+// View changes, time per view, shots and exposure. A `view` message that
+// names the view already shown is no change; in live mode every change is a
+// shot and the whole session is exposure.
+void AddViewsAndExposure(const MetricsInput& in, Span span, const MetricsOptions& options,
+                         SessionMetrics& m) {
   std::string current = in.initial_view;
-  int64_t since_us = start_us;
+  int64_t since_us = span.start_us;
   for (const Event& e : in.events) {
     if (e.kind == EventKind::kShot) {
       if (in.mode == SessionMode::kRealistic) ++m.shots;
       continue;
     }
     if (e.view == current) continue;
-    const int64_t at = std::clamp(e.t_us, start_us, std::max(start_us, stop_us));
+    const int64_t at = std::clamp(e.t_us, span.start_us, std::max(span.start_us, span.stop_us));
     if (!current.empty()) m.time_per_view_s[current] += static_cast<double>(at - since_us) * 1e-6;
     current = e.view;
     since_us = at;
     ++m.view_changes;
   }
-  if (!current.empty() && stop_us > since_us) {
-    m.time_per_view_s[current] += static_cast<double>(stop_us - since_us) * 1e-6;
+  if (!current.empty() && span.stop_us > since_us) {
+    m.time_per_view_s[current] += static_cast<double>(span.stop_us - since_us) * 1e-6;
   }
   if (in.mode == SessionMode::kLive) {
     m.shots = m.view_changes;
@@ -216,7 +248,11 @@ SessionMetrics ComputeMetrics(const MetricsInput& in, const MetricsOptions& opti
   } else {
     m.exposure_s = static_cast<double>(m.shots) * options.pulse_s;
   }
+}
 
+// The closest visible tip approach to each CT target (targets never
+// approached are left out).
+void AddTargetApproaches(const MetricsInput& in, SessionMetrics& m) {
   for (const Target& target : in.targets) {
     TargetApproach approach{target.name, std::numeric_limits<double>::infinity(), 0};
     for (const Sample& s : in.samples) {
@@ -229,6 +265,21 @@ SessionMetrics ComputeMetrics(const MetricsInput& in, const MetricsOptions& opti
     }
     if (std::isfinite(approach.closest_mm)) m.targets.push_back(approach);
   }
+}
+
+}  // namespace
+
+SessionMetrics ComputeMetrics(const MetricsInput& in, const MetricsOptions& options) {
+  STATION_CHECK(options.Validate().ok(), "invalid MetricsOptions");
+  SessionMetrics m;
+  const auto max_gap_us = static_cast<int64_t>(options.max_gap_s * 1e6);
+  const Span span = SessionSpan(in);
+  m.duration_s = static_cast<double>(std::max<int64_t>(0, span.stop_us - span.start_us)) * 1e-6;
+  m.samples = static_cast<int64_t>(in.samples.size());
+  AddVisibleTime(in.samples, max_gap_us, m);
+  AddKinematics(in.samples, max_gap_us, options, m);
+  AddViewsAndExposure(in, span, options, m);
+  AddTargetApproaches(in, m);
   return m;
 }
 
