@@ -6,7 +6,7 @@ endif()
 # Tip accuracy of the thesis' pipeline beside ours on the synthetic rig.
 if(TARGET station_test_support)
   station_add_executable(NAME thesis_pipeline_bench SRCS thesis_pipeline_bench.cc
-    DEPS station_core station_test_support)
+    DEPS station_core station_test_support CLI11::CLI11)
 endif()
 
 # station-server: latency, ingestion and accuracy against the noise floor.
