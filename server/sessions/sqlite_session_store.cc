@@ -60,6 +60,20 @@ SessionRecord ReadSession(const Statement& st) {
   return r;
 }
 
+Sample ReadSample(const Statement& q) {
+  Sample s;
+  s.t_us = q.Int(0);
+  s.visible = q.Int(1) != 0;
+  if (s.visible) {
+    for (int k = 0; k < 3; ++k) s.tip[k] = q.Double(2 + k);
+    for (int k = 0; k < 4; ++k) s.rotation[k] = q.Double(5 + k);
+    s.rms_mm = q.Double(9);
+  }
+  s.cameras = q.Text(10);
+  s.view = q.Text(11);
+  return s;
+}
+
 Instructor ReadInstructor(const Statement& st) {
   return Instructor{st.Int(0), st.Text(1), st.Text(2), st.Int(3)};
 }
@@ -236,6 +250,40 @@ void SqliteSessionStore::ReleaseReader(std::unique_ptr<Database> db) {
   if (idle_readers_.size() < options_.max_idle_readers) idle_readers_.push_back(std::move(db));
 }
 
+template <typename T>
+core::Result<std::vector<T>> SqliteSessionStore::ReadRows(
+    const std::string& sql, const Binder& bind, const std::function<T(const Statement&)>& read) {
+  auto reader = AcquireReader();
+  if (!reader.ok()) return reader.error();
+  auto st = (*reader)->Prepare(sql);
+  if (!st.ok()) return st.error();
+  ResetOnExit reset(*st);
+  bind(**st);
+  std::vector<T> out;
+  for (;;) {
+    auto row = (*st)->Step();
+    if (!row.ok()) return row.error();
+    if (!*row) break;
+    out.push_back(read(**st));
+  }
+  return out;
+}
+
+template <typename T>
+core::Result<std::optional<T>> SqliteSessionStore::ReadRow(
+    const std::string& sql, const Binder& bind, const std::function<T(const Statement&)>& read) {
+  auto reader = AcquireReader();
+  if (!reader.ok()) return reader.error();
+  auto st = (*reader)->Prepare(sql);
+  if (!st.ok()) return st.error();
+  ResetOnExit reset(*st);
+  bind(**st);
+  auto row = (*st)->Step();
+  if (!row.ok()) return row.error();
+  if (!*row) return std::optional<T>();
+  return std::optional<T>(read(**st));
+}
+
 core::Result<int64_t> SqliteSessionStore::AddInstructor(const std::string& name,
                                                         const std::string& password_hash,
                                                         int64_t created_us) {
@@ -258,29 +306,15 @@ core::Result<int64_t> SqliteSessionStore::AddInstructor(const std::string& name,
 
 core::Result<std::optional<Instructor>> SqliteSessionStore::FindInstructor(
     const std::string& name) {
-  auto reader = AcquireReader();
-  if (!reader.ok()) return reader.error();
-  auto st = (*reader)->Prepare(
-      "SELECT id, name, password_hash, created_us FROM instructors WHERE name = ?1");
-  if (!st.ok()) return st.error();
-  ResetOnExit reset(*st);
-  auto row = (*st)->Bind(1, name).Step();
-  if (!row.ok()) return row.error();
-  if (!*row) return std::optional<Instructor>();
-  return std::optional<Instructor>(ReadInstructor(**st));
+  return ReadRow<Instructor>(
+      "SELECT id, name, password_hash, created_us FROM instructors WHERE name = ?1",
+      [&](Statement& st) { st.Bind(1, name); }, ReadInstructor);
 }
 
 core::Result<std::optional<Instructor>> SqliteSessionStore::FindInstructorById(int64_t id) {
-  auto reader = AcquireReader();
-  if (!reader.ok()) return reader.error();
-  auto st = (*reader)->Prepare(
-      "SELECT id, name, password_hash, created_us FROM instructors WHERE id = ?1");
-  if (!st.ok()) return st.error();
-  ResetOnExit reset(*st);
-  auto row = (*st)->Bind(1, id).Step();
-  if (!row.ok()) return row.error();
-  if (!*row) return std::optional<Instructor>();
-  return std::optional<Instructor>(ReadInstructor(**st));
+  return ReadRow<Instructor>(
+      "SELECT id, name, password_hash, created_us FROM instructors WHERE id = ?1",
+      [&](Statement& st) { st.Bind(1, id); }, ReadInstructor);
 }
 
 core::Status SqliteSessionStore::UpdatePasswordHash(int64_t instructor_id,
@@ -311,18 +345,13 @@ core::Status SqliteSessionStore::AddToken(const TokenRecord& token) {
 
 core::Result<std::optional<TokenRecord>> SqliteSessionStore::FindToken(
     const std::string& token_hash) {
-  auto reader = AcquireReader();
-  if (!reader.ok()) return reader.error();
-  auto st = (*reader)->Prepare(
+  return ReadRow<TokenRecord>(
       "SELECT token_hash, instructor_id, created_us, expires_us FROM tokens "
-      "WHERE token_hash = ?1");
-  if (!st.ok()) return st.error();
-  ResetOnExit reset(*st);
-  auto row = (*st)->Bind(1, token_hash).Step();
-  if (!row.ok()) return row.error();
-  if (!*row) return std::optional<TokenRecord>();
-  return std::optional<TokenRecord>(
-      TokenRecord{(*st)->Text(0), (*st)->Int(1), (*st)->Int(2), (*st)->Int(3)});
+      "WHERE token_hash = ?1",
+      [&](Statement& st) { st.Bind(1, token_hash); },
+      [](const Statement& st) {
+        return TokenRecord{st.Text(0), st.Int(1), st.Int(2), st.Int(3)};
+      });
 }
 
 core::Status SqliteSessionStore::DeleteExpiredTokens(int64_t now_us) {
@@ -367,31 +396,14 @@ core::Result<int64_t> SqliteSessionStore::CreateSession(const std::string& train
 }
 
 core::Result<std::optional<SessionRecord>> SqliteSessionStore::GetSession(int64_t id) {
-  auto reader = AcquireReader();
-  if (!reader.ok()) return reader.error();
-  auto st = (*reader)->Prepare(std::string(kSessionColumns) + "WHERE s.id = ?1");
-  if (!st.ok()) return st.error();
-  ResetOnExit reset(*st);
-  auto row = (*st)->Bind(1, id).Step();
-  if (!row.ok()) return row.error();
-  if (!*row) return std::optional<SessionRecord>();
-  return std::optional<SessionRecord>(ReadSession(**st));
+  return ReadRow<SessionRecord>(
+      std::string(kSessionColumns) + "WHERE s.id = ?1", [&](Statement& st) { st.Bind(1, id); },
+      ReadSession);
 }
 
 core::Result<std::vector<SessionRecord>> SqliteSessionStore::ListSessions() {
-  auto reader = AcquireReader();
-  if (!reader.ok()) return reader.error();
-  auto st = (*reader)->Prepare(std::string(kSessionColumns) + "ORDER BY s.id DESC");
-  if (!st.ok()) return st.error();
-  ResetOnExit reset(*st);
-  std::vector<SessionRecord> out;
-  for (;;) {
-    auto row = (*st)->Step();
-    if (!row.ok()) return row.error();
-    if (!*row) break;
-    out.push_back(ReadSession(**st));
-  }
-  return out;
+  return ReadRows<SessionRecord>(
+      std::string(kSessionColumns) + "ORDER BY s.id DESC", [](Statement&) {}, ReadSession);
 }
 
 core::Status SqliteSessionStore::MarkStarted(int64_t id, int64_t started_us,
@@ -492,68 +504,31 @@ core::Status SqliteSessionStore::Append(int64_t session_id, std::span<const Samp
 }
 
 core::Result<std::vector<Sample>> SqliteSessionStore::LoadSamples(int64_t session_id) {
-  auto reader = AcquireReader();
-  if (!reader.ok()) return reader.error();
-  auto st = (*reader)->Prepare(
+  return ReadRows<Sample>(
       "SELECT t_us, visible, x, y, z, qw, qx, qy, qz, rms_mm, cameras, view FROM samples "
-      "WHERE session_id = ?1 ORDER BY t_us, rowid");
-  if (!st.ok()) return st.error();
-  ResetOnExit reset(*st);
-  (*st)->Bind(1, session_id);
-  std::vector<Sample> out;
-  for (;;) {
-    auto row = (*st)->Step();
-    if (!row.ok()) return row.error();
-    if (!*row) break;
-    const Statement& q = **st;
-    Sample s;
-    s.t_us = q.Int(0);
-    s.visible = q.Int(1) != 0;
-    if (s.visible) {
-      for (int k = 0; k < 3; ++k) s.tip[k] = q.Double(2 + k);
-      for (int k = 0; k < 4; ++k) s.rotation[k] = q.Double(5 + k);
-      s.rms_mm = q.Double(9);
-    }
-    s.cameras = q.Text(10);
-    s.view = q.Text(11);
-    out.push_back(std::move(s));
-  }
-  return out;
+      "WHERE session_id = ?1 ORDER BY t_us, rowid",
+      [&](Statement& st) { st.Bind(1, session_id); }, ReadSample);
 }
 
 core::Result<std::vector<Event>> SqliteSessionStore::LoadEvents(int64_t session_id) {
-  auto reader = AcquireReader();
-  if (!reader.ok()) return reader.error();
-  auto st = (*reader)->Prepare(
-      "SELECT t_us, kind, view FROM events WHERE session_id = ?1 ORDER BY t_us, id");
-  if (!st.ok()) return st.error();
-  ResetOnExit reset(*st);
-  (*st)->Bind(1, session_id);
-  std::vector<Event> out;
-  for (;;) {
-    auto row = (*st)->Step();
-    if (!row.ok()) return row.error();
-    if (!*row) break;
-    out.push_back(Event{(*st)->Int(0),
-                        (*st)->Text(1) == "shot" ? EventKind::kShot : EventKind::kView,
-                        (*st)->Text(2)});
-  }
-  return out;
+  return ReadRows<Event>(
+      "SELECT t_us, kind, view FROM events WHERE session_id = ?1 ORDER BY t_us, id",
+      [&](Statement& st) { st.Bind(1, session_id); },
+      [](const Statement& st) {
+        return Event{st.Int(0), st.Text(1) == "shot" ? EventKind::kShot : EventKind::kView,
+                     st.Text(2)};
+      });
 }
 
 core::Result<std::string> SqliteSessionStore::IntegrityCheck() {
-  auto reader = AcquireReader();
-  if (!reader.ok()) return reader.error();
-  auto st = (*reader)->Prepare("PRAGMA integrity_check");
-  if (!st.ok()) return st.error();
-  ResetOnExit reset(*st);
+  auto rows = ReadRows<std::string>(
+      "PRAGMA integrity_check", [](Statement&) {},
+      [](const Statement& st) { return std::string(st.Text(0)); });
+  if (!rows.ok()) return rows.error();
   std::string result;
-  for (;;) {
-    auto row = (*st)->Step();
-    if (!row.ok()) return row.error();
-    if (!*row) break;
+  for (const std::string& row : *rows) {
     if (!result.empty()) result += "; ";
-    result += (*st)->Text(0);
+    result += row;
   }
   return result;
 }

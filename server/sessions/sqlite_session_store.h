@@ -4,6 +4,7 @@
 #pragma once
 
 #include <filesystem>
+#include <functional>
 #include <memory>
 #include <mutex>
 #include <string>
@@ -77,6 +78,15 @@ class SqliteSessionStore final : public SessionStore {
   class Reader;
   core::Result<Reader> AcquireReader();
   void ReleaseReader(std::unique_ptr<Database> db);
+  // A query on a pooled reader: `bind` binds its parameters, `read` turns a
+  // row into a T. ReadRows: every row, in order; ReadRow: the first, if any.
+  using Binder = std::function<void(Statement&)>;
+  template <typename T>
+  core::Result<std::vector<T>> ReadRows(const std::string& sql, const Binder& bind,
+                                        const std::function<T(const Statement&)>& read);
+  template <typename T>
+  core::Result<std::optional<T>> ReadRow(const std::string& sql, const Binder& bind,
+                                         const std::function<T(const Statement&)>& read);
 
   const std::filesystem::path path_;
   const SqliteSessionStoreOptions options_;
