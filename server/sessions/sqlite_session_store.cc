@@ -250,38 +250,41 @@ void SqliteSessionStore::ReleaseReader(std::unique_ptr<Database> db) {
   if (idle_readers_.size() < options_.max_idle_readers) idle_readers_.push_back(std::move(db));
 }
 
-template <typename T>
-core::Result<std::vector<T>> SqliteSessionStore::ReadRows(
-    const std::string& sql, const Binder& bind, const std::function<T(const Statement&)>& read) {
+core::Status SqliteSessionStore::ForEachRow(const std::string& sql, const Binder& bind,
+                                            const std::function<bool(const Statement&)>& on_row) {
   auto reader = AcquireReader();
   if (!reader.ok()) return reader.error();
   auto st = (*reader)->Prepare(sql);
   if (!st.ok()) return st.error();
   ResetOnExit reset(*st);
   bind(**st);
-  std::vector<T> out;
   for (;;) {
     auto row = (*st)->Step();
     if (!row.ok()) return row.error();
-    if (!*row) break;
-    out.push_back(read(**st));
+    if (!*row || !on_row(**st)) return core::OkStatus();
   }
+}
+
+template <typename T>
+core::Result<std::vector<T>> SqliteSessionStore::ReadRows(
+    const std::string& sql, const Binder& bind, const std::function<T(const Statement&)>& read) {
+  std::vector<T> out;
+  STATION_RETURN_IF_ERROR(ForEachRow(sql, bind, [&](const Statement& st) {
+    out.push_back(read(st));
+    return true;
+  }));
   return out;
 }
 
 template <typename T>
 core::Result<std::optional<T>> SqliteSessionStore::ReadRow(
     const std::string& sql, const Binder& bind, const std::function<T(const Statement&)>& read) {
-  auto reader = AcquireReader();
-  if (!reader.ok()) return reader.error();
-  auto st = (*reader)->Prepare(sql);
-  if (!st.ok()) return st.error();
-  ResetOnExit reset(*st);
-  bind(**st);
-  auto row = (*st)->Step();
-  if (!row.ok()) return row.error();
-  if (!*row) return std::optional<T>();
-  return std::optional<T>(read(**st));
+  std::optional<T> out;
+  STATION_RETURN_IF_ERROR(ForEachRow(sql, bind, [&](const Statement& st) {
+    out = read(st);
+    return false;  // the first row only
+  }));
+  return out;
 }
 
 core::Result<int64_t> SqliteSessionStore::AddInstructor(const std::string& name,

@@ -81,6 +81,9 @@ class SqliteSessionStore final : public SessionStore {
   // A query on a pooled reader: `bind` binds its parameters, `read` turns a
   // row into a T. ReadRows: every row, in order; ReadRow: the first, if any.
   using Binder = std::function<void(Statement&)>;
+  // Calls `on_row` for each row until it returns false.
+  core::Status ForEachRow(const std::string& sql, const Binder& bind,
+                          const std::function<bool(const Statement&)>& on_row);
   template <typename T>
   core::Result<std::vector<T>> ReadRows(const std::string& sql, const Binder& bind,
                                         const std::function<T(const Statement&)>& read);
