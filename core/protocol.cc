@@ -39,6 +39,13 @@ std::string Name(const FieldReader& r, const Json& obj, const std::string& key,
 }
 
 // "width" and "height" of an image, 1..16384 px each.
+// A top-level integer field that must be >= 0 (seq, t_us).
+int64_t NonNegative(const FieldReader& r, const Json& j, const char* key) {
+  const int64_t value = r.Integer(j, "", key);
+  if (value < 0) r.Fail(std::string("/") + key, "must be >= 0");
+  return value;
+}
+
 void ReadImageSize(const FieldReader& r, const Json& j, int* width, int* height) {
   const int64_t w = r.Integer(j, "", "width"), h = r.Integer(j, "", "height");
   if (w <= 0 || w > 16384) r.Fail("/width", "must be 1..16384");
@@ -65,8 +72,7 @@ PreviewMessage DecodePreview(const FieldReader& r, const ProtocolLimits& limits)
   const Json& j = r.Root();
   PreviewMessage m;
   m.camera = Name(r, j, "camera", limits);
-  m.seq = r.Integer(j, "", "seq");
-  if (m.seq < 0) r.Fail("/seq", "must be >= 0");
+  m.seq = NonNegative(r, j, "seq");
   ReadImageSize(r, j, &m.width, &m.height);
   m.jpeg_base64 = r.String(j, "", "jpeg_base64");
   // "/9j/" is the base64 of a JPEG's FF D8 FF start.
@@ -82,10 +88,8 @@ FrameMessage DecodeFrame(const FieldReader& r, const ProtocolLimits& limits) {
   const Json& j = r.Root();
   FrameMessage m;
   m.camera = Name(r, j, "camera", limits);
-  m.seq = r.Integer(j, "", "seq");
-  if (m.seq < 0) r.Fail("/seq", "must be >= 0");
-  m.t_us = r.Integer(j, "", "t_us");
-  if (m.t_us < 0) r.Fail("/t_us", "must be >= 0");
+  m.seq = NonNegative(r, j, "seq");
+  m.t_us = NonNegative(r, j, "t_us");
   const Json& markers = r.Array(j, "", "markers");
   if (markers.size() > limits.max_markers) {
     r.Fail("/markers", "at most " + std::to_string(limits.max_markers) + " markers per frame");
