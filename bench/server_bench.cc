@@ -47,6 +47,110 @@ double Quantile(std::vector<double> v, double q) {
   return v[static_cast<size_t>(q * static_cast<double>(v.size() - 1) + 0.5)];
 }
 
+// The latency bench's loopback clients: browsers and agents (each agent has
+// said hello for its camera).
+struct LatencyClients {
+  std::vector<std::unique_ptr<testing::WsClient>> live;
+  std::vector<std::unique_ptr<testing::WsClient>> agents;
+};
+
+LatencyClients ConnectClients(const server::StationServer& srv, const testing::Rig& rig,
+                              int clients, double fps, const std::string& agent_token) {
+  LatencyClients out;
+  for (int i = 0; i < clients; ++i) out.live.push_back(testing::WsClient::Connect(srv.port(), {}));
+  for (size_t c = 0; c < rig.cameras.size(); ++c) {
+    testing::WsConnectOptions a;
+    a.target = "/ws/agent";
+    a.bearer_token = agent_token;
+    out.agents.push_back(testing::WsClient::Connect(srv.port(), a));
+    const auto& cam = rig.cameras[c];
+    out.agents.back()->Send(
+        core::Encode(core::HelloMessage{cam.name(), cam.width(), cam.height(), fps, "bench"}));
+  }
+  return out;
+}
+
+// The frames of `n` sets, pre-encoded so that the agents' own work does not
+// perturb timing: frames[set][camera].
+std::vector<std::vector<std::string>> EncodeFrames(const testing::Rig& rig, double fps, int n,
+                                                   int64_t t0, int64_t period_us) {
+  std::mt19937 rng(11);
+  std::vector<std::vector<std::string>> frames(static_cast<size_t>(n));
+  for (int i = 0; i < n; ++i) {
+    const auto truth = testing::ScriptedProbePose(rig, i / fps);
+    for (size_t c = 0; c < rig.cameras.size(); ++c) {
+      frames[static_cast<size_t>(i)].push_back(
+          core::Encode(testing::ObserveFrame(rig, c, truth, i, t0 + i * period_us, 0.5, rng)));
+    }
+  }
+  return frames;
+}
+
+// Sends one set per period from the agents; returns when each set was sent
+// (steady clock, us).
+std::vector<int64_t> SendFrames(const std::vector<std::vector<std::string>>& frames,
+                                LatencyClients& clients, int64_t period_us) {
+  std::vector<int64_t> sent_us(frames.size());
+  const auto start = std::chrono::steady_clock::now();
+  for (size_t i = 0; i < frames.size(); ++i) {
+    for (size_t c = 0; c < clients.agents.size(); ++c) clients.agents[c]->Send(frames[i][c]);
+    sent_us[i] = SteadyUs();
+    std::this_thread::sleep_until(
+        start + std::chrono::microseconds(static_cast<int64_t>(i + 1) * period_us));
+  }
+  return sent_us;
+}
+
+// The poses the live clients received, as server-side and end-to-end latency.
+struct LatencySamples {
+  std::vector<double> server_us;
+  std::vector<double> end_to_end_us;
+  size_t poses = 0;
+};
+
+LatencySamples CollectLatencies(LatencyClients& clients, const std::vector<int64_t>& sent_us,
+                                int64_t t0, int64_t period_us) {
+  LatencySamples out;
+  const auto n = static_cast<int64_t>(sent_us.size());
+  for (auto& client : clients.live) {
+    while (auto m = client->NextTimed(0ms)) {
+      if (m->first.find("\"type\":\"pose\"") == std::string::npos) continue;
+      auto p = core::ParsePoseMessage(m->first);
+      if (!p.ok()) continue;
+      ++out.poses;
+      out.server_us.push_back(static_cast<double>(p->latency_us));
+      const int64_t i = (p->t_us - t0 + period_us / 2) / period_us;
+      if (i >= 0 && i < n)
+        out.end_to_end_us.push_back(
+            static_cast<double>(m->second - sent_us[static_cast<size_t>(i)]));
+    }
+  }
+  return out;
+}
+
+void PrintLatency(const server::StationServer& srv, const LatencySamples& samples, int cameras,
+                  double fps, int clients, double seconds, int n, double cpu) {
+  const auto stats = srv.tracking_stats();
+  std::printf(
+      "latency: %d cameras x %.0f Hz, %d live clients, %.1f s, %lld frames in, %lld poses out "
+      "(%lld visible), %zu pose messages received, %lld dropped for slow clients\n",
+      cameras, fps, clients, seconds, static_cast<long long>(stats.frames_in),
+      static_cast<long long>(stats.poses_out), static_cast<long long>(stats.poses_visible),
+      samples.poses, static_cast<long long>(srv.metrics().live_dropped.load()));
+  std::printf(
+      "  server-side (last frame of a set read -> pose handed to the clients' queues), from "
+      "latency_us: p50 %.0f us, p99 %.0f us, max %.0f us\n",
+      Quantile(samples.server_us, 0.5), Quantile(samples.server_us, 0.99),
+      Quantile(samples.server_us, 1.0));
+  std::printf(
+      "  end to end (agents' send of the set -> each client's read, two loopback hops, "
+      "client threads included): p50 %.0f us, p99 %.0f us\n",
+      Quantile(samples.end_to_end_us, 0.5), Quantile(samples.end_to_end_us, 0.99));
+  std::printf(
+      "  process CPU (server + %d agents + %d clients in this process): %.1f us per camera-frame\n",
+      cameras, clients, 1e6 * cpu / (static_cast<double>(n) * cameras));
+}
+
 // 1. Latency on loopback.
 void LatencyBench(int cameras, double fps, int clients, double seconds) {
   testing::RigOptions o = testing::ServerRigOptions(cameras);
@@ -61,75 +165,18 @@ void LatencyBench(int cameras, double fps, int clients, double seconds) {
     std::fprintf(stderr, "bench: %s\n", s.error().message.c_str());
     return;
   }
-  std::vector<std::unique_ptr<testing::WsClient>> live;
-  for (int i = 0; i < clients; ++i) live.push_back(testing::WsClient::Connect(srv.port(), {}));
-  std::vector<std::unique_ptr<testing::WsClient>> agents;
-  for (int c = 0; c < cameras; ++c) {
-    testing::WsConnectOptions a;
-    a.target = "/ws/agent";
-    a.bearer_token = options.agent_token;
-    agents.push_back(testing::WsClient::Connect(srv.port(), a));
-    const auto& cam = rig.cameras[static_cast<size_t>(c)];
-    agents.back()->Send(
-        core::Encode(core::HelloMessage{cam.name(), cam.width(), cam.height(), fps, "bench"}));
-  }
+  LatencyClients connected = ConnectClients(srv, rig, clients, fps, options.agent_token);
   std::this_thread::sleep_for(200ms);
-  // Pre-encode the frames so the agents' own work does not perturb timing.
-  std::mt19937 rng(11);
   const int n = static_cast<int>(seconds * fps);
   const int64_t period_us = static_cast<int64_t>(1e6 / fps);
   const int64_t t0 = SystemUs();
-  std::vector<std::vector<std::string>> frames(static_cast<size_t>(n));
-  for (int i = 0; i < n; ++i) {
-    const auto truth = testing::ScriptedProbePose(rig, i / fps);
-    for (int c = 0; c < cameras; ++c) {
-      frames[static_cast<size_t>(i)].push_back(core::Encode(testing::ObserveFrame(
-          rig, static_cast<size_t>(c), truth, i, t0 + i * period_us, 0.5, rng)));
-    }
-  }
-  std::vector<int64_t> sent_us(static_cast<size_t>(n));
+  const auto frames = EncodeFrames(rig, fps, n, t0, period_us);
   const double cpu0 = CpuSeconds(RUSAGE_SELF);
-  const auto start = std::chrono::steady_clock::now();
-  for (int i = 0; i < n; ++i) {
-    for (int c = 0; c < cameras; ++c)
-      agents[static_cast<size_t>(c)]->Send(frames[static_cast<size_t>(i)][static_cast<size_t>(c)]);
-    sent_us[static_cast<size_t>(i)] = SteadyUs();
-    std::this_thread::sleep_until(start + std::chrono::microseconds((i + 1) * period_us));
-  }
+  const auto sent_us = SendFrames(frames, connected, period_us);
   std::this_thread::sleep_for(300ms);
   const double cpu = CpuSeconds(RUSAGE_SELF) - cpu0;
-  std::vector<double> server_us, end_to_end_us;
-  size_t poses = 0;
-  for (size_t k = 0; k < live.size(); ++k) {
-    while (auto m = live[k]->NextTimed(0ms)) {
-      if (m->first.find("\"type\":\"pose\"") == std::string::npos) continue;
-      auto p = core::ParsePoseMessage(m->first);
-      if (!p.ok()) continue;
-      ++poses;
-      server_us.push_back(static_cast<double>(p->latency_us));
-      const int64_t i = (p->t_us - t0 + period_us / 2) / period_us;
-      if (i >= 0 && i < n)
-        end_to_end_us.push_back(static_cast<double>(m->second - sent_us[static_cast<size_t>(i)]));
-    }
-  }
-  const auto stats = srv.tracking_stats();
-  std::printf(
-      "latency: %d cameras x %.0f Hz, %d live clients, %.1f s, %lld frames in, %lld poses out "
-      "(%lld visible), %zu pose messages received, %lld dropped for slow clients\n",
-      cameras, fps, clients, seconds, static_cast<long long>(stats.frames_in),
-      static_cast<long long>(stats.poses_out), static_cast<long long>(stats.poses_visible), poses,
-      static_cast<long long>(srv.metrics().live_dropped.load()));
-  std::printf(
-      "  server-side (last frame of a set read -> pose handed to the clients' queues), from "
-      "latency_us: p50 %.0f us, p99 %.0f us, max %.0f us\n",
-      Quantile(server_us, 0.5), Quantile(server_us, 0.99), Quantile(server_us, 1.0));
-  std::printf(
-      "  end to end (agents' send of the set -> each client's read, two loopback hops, "
-      "client threads included): p50 %.0f us, p99 %.0f us\n",
-      Quantile(end_to_end_us, 0.5), Quantile(end_to_end_us, 0.99));
-  std::printf(
-      "  process CPU (server + %d agents + %d clients in this process): %.1f us per camera-frame\n",
-      cameras, clients, 1e6 * cpu / (static_cast<double>(n) * cameras));
+  PrintLatency(srv, CollectLatencies(connected, sent_us, t0, period_us), cameras, fps, clients,
+               seconds, n, cpu);
   srv.Stop();
 }
 
@@ -148,10 +195,10 @@ void IngestionBench(int cameras, int sets) {
           testing::ObserveFrame(rig, static_cast<size_t>(c), truth, i, i * period_us, 0.5, rng)));
     }
   }
-  server::SynchroniserOptions so;
+  server::tracking::SynchroniserOptions so;
   so.fps = 120;
-  server::Synchroniser sync(static_cast<size_t>(cameras), so);
-  server::PoseEstimator estimator(rig.cameras, rig.tool);
+  server::tracking::Synchroniser sync(static_cast<size_t>(cameras), so);
+  server::tracking::PoseEstimator estimator(rig.cameras, rig.tool);
   size_t bytes = 0, visible = 0;
   const double cpu0 = CpuSeconds(RUSAGE_THREAD);
   const auto start = std::chrono::steady_clock::now();
@@ -161,7 +208,7 @@ void IngestionBench(int cameras, int sets) {
     const size_t cam = k % static_cast<size_t>(cameras);
     if (!core::ValidateFrameForImage(frame, 1920, 1080).ok()) continue;
     for (const auto& set :
-         sync.Add(server::TimedFrame{cam, std::move(frame), SteadyUs()}, SteadyUs())) {
+         sync.Add(server::tracking::TimedFrame{cam, std::move(frame), SteadyUs()}, SteadyUs())) {
       const auto pose = estimator.Estimate(set);
       visible += pose.visible ? 1 : 0;
       bytes += core::Encode(pose).size();
@@ -185,9 +232,9 @@ void AccuracyBench(int cameras, double noise_px, int poses, int trials) {
   testing::RigOptions o = testing::ServerRigOptions(cameras);
   o.spread_deg = cameras > 2 ? 40 : 60;
   const auto rig = testing::MakeRig(o);
-  server::PoseEstimatorOptions eo;
+  server::tracking::PoseEstimatorOptions eo;
   eo.filter = false;  // the floor is for a single measurement
-  server::PoseEstimator estimator(rig.cameras, rig.tool, eo);
+  server::tracking::PoseEstimator estimator(rig.cameras, rig.tool, eo);
   std::mt19937 rng(2025);
   double err2 = 0, floor2 = 0;
   int count = 0, invisible = 0;
@@ -196,7 +243,7 @@ void AccuracyBench(int cameras, double noise_px, int poses, int trials) {
     const Eigen::Vector3d tip = truth * rig.tool.tip_in_tool;
     const double floor = testing::TipErrorFloorMm(rig.cameras, rig.tool, truth, noise_px);
     for (int t = 0; t < trials; ++t) {
-      server::FrameSet set;
+      server::tracking::FrameSet set;
       for (size_t c = 0; c < rig.cameras.size(); ++c) {
         set.frames.push_back({c, testing::ObserveFrame(rig, c, truth, 0, 0, noise_px, rng), 0});
       }

@@ -1,21 +1,30 @@
-# station_server: tracking pipeline, network layer and REST routes;
-# station-server: the executable.
+# One library per folder: station_server_tracking, station_server_net,
+# station_server (the root files), station_server_views,
+# station_server_sessions, station_server_registration; station-server (app/)
+# is the executable.
 
 # Tracking: pure-ish numerical code and its thread, no networking.
 station_add_library(NAME station_server_tracking
   SRCS tracking/synchroniser.cc tracking/pose_estimator.cc tracking/tracking_pipeline.cc
   DEPS station_core station_core_io spdlog::spdlog Threads::Threads)
 
-# Network layer. Beast TUs are few and heavy; everything Beast-free (routes,
-# hub, metrics, files) compiles on its own.
-station_add_library(NAME station_server
-  SRCS metrics.cc view_provider.cc replay.cc station_server_options.cc station_server.cc
-       net/camera_registry.cc net/router.cc net/static_files.cc net/hub.cc net/server_context.cc
-       net/http_session.cc net/websocket_session.cc net/agent_session.cc net/live_session.cc
+# Network layer (station::server::net): connections, routing, hub, counters
+# and the /metrics text. Beast TUs are few and heavy; everything Beast-free
+# (routes, hub, metrics, files) compiles on its own.
+station_add_library(NAME station_server_net
+  SRCS net/metrics.cc net/camera_registry.cc net/router.cc net/static_files.cc net/hub.cc
+       net/server_context.cc net/http_session.cc net/websocket_session.cc net/agent_session.cc
+       net/live_session.cc
   DEPS station_server_tracking station_core Boost::headers spdlog::spdlog Threads::Threads
        PkgConfig::SODIUM)
 # Asio without its deprecated parts (Boost headers are system includes).
-target_compile_definitions(station_server PUBLIC BOOST_ASIO_NO_DEPRECATED)
+target_compile_definitions(station_server_net PUBLIC BOOST_ASIO_NO_DEPRECATED)
+
+# The server itself (station::server): options, wiring, view seam, replay.
+station_add_library(NAME station_server
+  SRCS view_provider.cc replay.cc station_server_options.cc station_server.cc
+  DEPS station_server_net station_server_tracking station_core Boost::headers spdlog::spdlog
+       Threads::Threads)
 
 # C-arm views of a CT (/api/views) on top of the ct module.
 station_add_library(NAME station_server_views
@@ -31,7 +40,7 @@ set(demo_data_cc ${CMAKE_CURRENT_BINARY_DIR}/demo_data.cc)
 
 station_add_executable(NAME station-server OUTPUT_NAME station-server
   SRCS app/main.cc app/agent_token.cc app/calibration_card.cc ${demo_data_cc}
-  DEPS station_server station_server_views station_session_routes station_server_registration
+  DEPS station_server station_server_views station_server_sessions station_server_registration
        station_core_io CLI11::CLI11 PkgConfig::SODIUM)
 target_compile_definitions(station-server PRIVATE STATION_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 
@@ -42,9 +51,10 @@ station_add_test(NAME server_tracking_test
 
 station_add_test(NAME server_net_test
   SRCS net/router_test.cc net/static_files_test.cc net/hub_test.cc net/camera_registry_test.cc
-       metrics_test.cc app/agent_token_test.cc app/agent_token.cc app/calibration_card_test.cc
+       net/metrics_test.cc app/agent_token_test.cc app/agent_token.cc app/calibration_card_test.cc
        app/calibration_card.cc ${demo_data_cc}
-  DEPS station_server station_test_support station_core_io PkgConfig::SODIUM)
+  # station_server: router_test also covers the view routes (view_provider.h).
+  DEPS station_server_net station_server station_test_support station_core_io PkgConfig::SODIUM)
 
 station_add_test(NAME server_views_test
   SRCS views/ct_view_provider_test.cc
@@ -56,9 +66,9 @@ add_subdirectory(sessions)
 # Live CT-to-world registration: fiducial capture, solve, REST routes.
 station_add_library(NAME station_server_registration
   SRCS registration/registration_service.cc registration/registration_routes.cc
-  DEPS station_session_routes station_server_tracking station_core_io
+  DEPS station_server_sessions station_server_tracking station_core_io
        nlohmann_json::nlohmann_json)
 
 station_add_test(NAME server_registration_test
   SRCS registration/registration_service_test.cc
-  DEPS station_server_registration station_sessions)
+  DEPS station_server_registration station_server_sessions)

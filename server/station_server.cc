@@ -24,6 +24,21 @@
 
 namespace station::server {
 
+using net::CameraRegistry;
+using net::ErrorResponse;
+using net::HttpRequest;
+using net::HttpResponse;
+using net::Hub;
+using net::JsonResponse;
+using net::Listener;
+using net::Metrics;
+using net::Router;
+using net::ServerContext;
+using net::StaticFiles;
+using tracking::FrameSet;
+using tracking::TrackingPipeline;
+using tracking::TrackingPipelineStats;
+
 namespace asio = boost::asio;
 
 struct StationServer::Impl {
@@ -38,7 +53,11 @@ struct StationServer::Impl {
         workers(static_cast<size_t>(options.worker_threads)),
         work(asio::make_work_guard(ioc)),
         cameras_timer(ioc) {
-    context.options = &options;
+    context.options = {.agent_token = options.agent_token,
+                       .max_request_body_bytes = options.max_request_body_bytes,
+                       .live_queue_capacity = options.live_queue_capacity,
+                       .live_send_buffer_bytes = options.live_send_buffer_bytes,
+                       .ping_period_ms = options.ping_period_ms};
     context.registry = &registry;
     context.pipeline = &pipeline;
     context.hub = &hub;
@@ -263,7 +282,8 @@ core::Status StationServer::FeedFrame(const core::FrameMessage& frame) {
       impl_->pipeline.CameraConnected(*index);
     }
   }
-  return IngestFrame(impl_->context, *index, frame, core::SteadyNowUs(), /*wait_for_room=*/true);
+  return net::IngestFrame(impl_->context, *index, frame, core::SteadyNowUs(),
+                          /*wait_for_room=*/true);
 }
 
 void StationServer::EndFeed() {

@@ -12,8 +12,8 @@
 #include "core/protocol.h"
 #include "core/result.h"
 #include "core/rigid_fit.h"
-#include "server/metrics.h"
 #include "server/net/camera_registry.h"
+#include "server/net/metrics.h"
 #include "server/net/router.h"
 #include "server/station_server_options.h"
 #include "server/tracking/tracking_pipeline.h"
@@ -38,7 +38,7 @@ class StationServer {
   StationServer& operator=(const StationServer&) = delete;
 
   // Before Start(): routes, hooks and views (they are read-only afterwards).
-  Router& router();
+  net::Router& router();
   void AddPoseObserver(PoseObserver observer);
   void SetLiveMessageHandler(LiveMessageHandler handler);
   // Registers /api/views* for the provider (the ct module supplies one).
@@ -62,11 +62,11 @@ class StationServer {
   // Replay ended: poses for what is pending, cameras no longer wait.
   void EndFeed();
 
-  const CameraRegistry& cameras() const;
+  const net::CameraRegistry& cameras() const;
   // The server's own counters; the pipeline's (frames in, poses out) are in
   // tracking_stats().
-  const Metrics& metrics() const;
-  TrackingPipelineStats tracking_stats() const;
+  const net::Metrics& metrics() const;
+  tracking::TrackingPipelineStats tracking_stats() const;
 
  private:
   struct Impl;

@@ -20,7 +20,7 @@ struct StationServerOptions {
   int worker_threads = 2;          // blocking routes (RouteOptions::blocking)
   std::string agent_token;         // required on /ws/agent
   std::filesystem::path web_root;  // empty: no static files
-  TrackingPipelineOptions tracking;
+  tracking::TrackingPipelineOptions tracking;
   size_t live_queue_capacity = 8;  // messages per /ws/live client
   // Kernel send buffer of /ws/live sockets. Small, so that a slow client's
   // backlog sits in the bounded queue (where old poses are dropped) rather

@@ -5,6 +5,12 @@
 #include <cstdlib>
 
 namespace station::server {
+
+using net::ErrorResponse;
+using net::HttpRequest;
+using net::HttpResponse;
+using net::JsonResponse;
+using net::Router;
 namespace {
 
 bool ParseAngle(const HttpRequest& r, const std::string& key, double* out) {
@@ -61,7 +67,7 @@ void RegisterViewRoutes(Router& router, std::shared_ptr<const ViewProvider> prov
         if (!jpeg.ok()) return ErrorResponse(422, jpeg.error().message);
         return Jpeg(std::move(jpeg).value());
       },
-      RouteOptions{.blocking = true});
+      net::RouteOptions{.blocking = true});
   router.Add(
       "GET", "/api/views/{id}/image.jpg",
       [provider](const HttpRequest& r) {
@@ -69,7 +75,7 @@ void RegisterViewRoutes(Router& router, std::shared_ptr<const ViewProvider> prov
         if (!jpeg.ok()) return ErrorResponse(core::NotFound(jpeg.error().message));
         return Jpeg(std::move(jpeg).value());
       },
-      RouteOptions{.blocking = true});
+      net::RouteOptions{.blocking = true});
 }
 
 }  // namespace station::server

@@ -35,6 +35,6 @@ class ViewProvider {
 };
 
 // GET /api/views, GET /api/views/{id}/image.jpg, GET /api/views/render.jpg.
-void RegisterViewRoutes(Router& router, std::shared_ptr<const ViewProvider> provider);
+void RegisterViewRoutes(net::Router& router, std::shared_ptr<const ViewProvider> provider);
 
 }  // namespace station::server

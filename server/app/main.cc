@@ -81,9 +81,9 @@ int Fail(const std::string& message) {
 }
 
 namespace core = station::core;
-namespace reg = station::registration;
+namespace reg = station::server::registration;
 namespace server = station::server;
-namespace sessions = station::sessions;
+namespace sessions = station::server::sessions;
 
 // The command line (spec section 5).
 struct CommandLine {
@@ -108,7 +108,7 @@ struct ServerState {
   reg::RegistrationState registration;  // in force; recorded with each session
   std::optional<core::RigidTransform> ct_from_world;
   fs::path saved_registration;
-  std::shared_ptr<server::CtViewProvider> views;  // the C-arm views; null: none
+  std::shared_ptr<server::views::CtViewProvider> views;  // the C-arm views; null: none
   std::string ct_source_text;
   reg::FiducialList fiducials;
   reg::CtTargetList targets;
@@ -256,7 +256,7 @@ core::Status ChooseCtRegistration(ServerState& s, const Eigen::Vector3d& iso) {
     s.registration = {**saved, reg::RegistrationSource::kSolved};
     s.ct_from_world = (*saved)->ct_from_world;
   } else {
-    s.ct_from_world = server::DefaultCtFromWorld(s.calibration, iso);
+    s.ct_from_world = server::views::DefaultCtFromWorld(s.calibration, iso);
     s.registration.registration.ct_from_world = *s.ct_from_world;
     spdlog::info("CT: no registration given; the workspace centre is placed on the isocentre");
   }
@@ -275,12 +275,12 @@ core::Status LoadCtViews(ServerState& s) {
   if (!volume.ok()) return core::Fail("--ct: " + volume.error().message);
   std::error_code ec;
   s.ct_source_text = fs::weakly_canonical(ct_source, ec).string();
-  const Eigen::Vector3d iso = server::DefaultIsocentre(*volume);
+  const Eigen::Vector3d iso = server::views::DefaultIsocentre(*volume);
   STATION_RETURN_IF_ERROR(ChooseCtRegistration(s, iso));
-  server::CtViewOptions view_options;
+  server::views::CtViewOptions view_options;
   view_options.isocentre_mm = iso;
-  auto provider =
-      server::CtViewProvider::Create(std::move(volume).value(), *s.ct_from_world, view_options);
+  auto provider = server::views::CtViewProvider::Create(std::move(volume).value(), *s.ct_from_world,
+                                                        view_options);
   if (!provider.ok()) return provider.error();
   s.views = std::move(provider).value();
   return core::OkStatus();

@@ -7,9 +7,8 @@
 #include <chrono>
 
 #include "core/io/clock.h"
-#include "server/station_server_options.h"
 
-namespace station::server {
+namespace station::server::net {
 namespace {
 
 // Agents get few messages; a full queue means the agent stopped reading, and
@@ -42,8 +41,8 @@ void AgentSession::OnMessage(std::string_view text, bool is_text) {
 }
 
 void AgentSession::OnEnded(beast::error_code ec) {
-  if (ec != websocket::error::closed && ec != net::error::operation_aborted &&
-      ec != net::error::eof) {
+  if (ec != websocket::error::closed && ec != asio::error::operation_aborted &&
+      ec != asio::error::eof) {
     spdlog::info("agent {}: connection ended: {}", remote(), ec.message());
   }
   ping_timer_.cancel();
@@ -144,7 +143,7 @@ void AgentSession::QueueText(std::string text) {
 void AgentSession::SendPing() { QueueText(core::Encode(core::PingMessage{core::SystemNowUs()})); }
 
 void AgentSession::SchedulePing() {
-  ping_timer_.expires_after(std::chrono::milliseconds(context().options->ping_period_ms));
+  ping_timer_.expires_after(std::chrono::milliseconds(context().options.ping_period_ms));
   ping_timer_.async_wait([self = SharedSelf()](beast::error_code ec) {
     if (ec || self->closing()) return;
     self->SendPing();
@@ -169,4 +168,4 @@ void AgentSession::Replace() {
 
 void AgentSession::OnClosing() { ping_timer_.cancel(); }
 
-}  // namespace station::server
+}  // namespace station::server::net

@@ -12,7 +12,7 @@
 #include "server/net/server_context.h"
 #include "server/net/websocket_session.h"
 
-namespace station::server {
+namespace station::server::net {
 
 class AgentSession : public WebSocketSession, public AgentLink {
  public:
@@ -42,9 +42,9 @@ class AgentSession : public WebSocketSession, public AgentLink {
   void SendPing();
   void SchedulePing();
 
-  net::steady_timer ping_timer_;
+  asio::steady_timer ping_timer_;
   std::optional<size_t> camera_;
   int64_t rejected_ = 0;
 };
 
-}  // namespace station::server
+}  // namespace station::server::net

@@ -13,12 +13,12 @@
 
 #include "server/net/http_types.h"
 
-namespace station::server {
+namespace station::server::net {
 
 namespace beast = boost::beast;
 namespace http = boost::beast::http;
 namespace websocket = boost::beast::websocket;
-namespace net = boost::asio;
+namespace asio = boost::asio;
 using tcp = boost::asio::ip::tcp;
 
 using BeastRequest = http::request<http::string_body>;
@@ -27,4 +27,4 @@ using BeastRequest = http::request<http::string_body>;
 // target is malformed.
 bool ToHttpRequest(const BeastRequest& in, HttpRequest* out);
 
-}  // namespace station::server
+}  // namespace station::server::net

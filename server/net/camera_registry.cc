@@ -3,7 +3,7 @@
 
 #include <climits>
 
-namespace station::server {
+namespace station::server::net {
 
 CameraRegistry::CameraRegistry(std::vector<core::Camera> cameras)
     : cameras_(std::move(cameras)), states_(cameras_.size()) {}
@@ -85,9 +85,9 @@ core::CamerasMessage CameraRegistry::Status(int64_t now_us) const {
   return m;
 }
 
-}  // namespace station::server
+}  // namespace station::server::net
 
-namespace station::server {
+namespace station::server::net {
 
 void CameraRegistry::OnPreview(size_t camera, std::string jpeg, int64_t now_us) {
   std::lock_guard lock(mutex_);
@@ -113,4 +113,4 @@ bool CameraRegistry::HasPreview(size_t camera, int64_t now_us) const {
   return states_.at(camera).PreviewFresh(now_us);
 }
 
-}  // namespace station::server
+}  // namespace station::server::net

@@ -14,7 +14,7 @@
 #include "core/files.h"
 #include "core/protocol.h"
 
-namespace station::server {
+namespace station::server::net {
 
 // Thread-safe. Times are steady-clock microseconds supplied by the caller.
 class CameraRegistry {
@@ -66,4 +66,4 @@ class CameraRegistry {
   std::vector<State> states_;
 };
 
-}  // namespace station::server
+}  // namespace station::server::net

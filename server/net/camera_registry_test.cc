@@ -6,7 +6,7 @@
 
 #include "tests/support/synthetic_rig.h"
 
-namespace station::server {
+namespace station::server::net {
 namespace {
 
 TEST(CameraRegistry, CountsFramesGapsAndConnections) {
@@ -38,4 +38,4 @@ TEST(CameraRegistry, CountsFramesGapsAndConnections) {
 }
 
 }  // namespace
-}  // namespace station::server
+}  // namespace station::server::net

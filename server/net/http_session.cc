@@ -8,9 +8,8 @@
 
 #include "server/net/agent_session.h"
 #include "server/net/live_session.h"
-#include "server/station_server_options.h"
 
-namespace station::server {
+namespace station::server::net {
 namespace {
 constexpr auto kReadTimeout = std::chrono::seconds(30);
 constexpr uint32_t kHeaderLimit = 16 * 1024;
@@ -34,12 +33,12 @@ HttpSession::HttpSession(tcp::socket&& socket, ServerContext& context)
     : stream_(std::move(socket)), context_(context) {}
 
 void HttpSession::Run() {
-  net::dispatch(stream_.get_executor(),
-                beast::bind_front_handler(&HttpSession::DoRead, shared_from_this()));
+  asio::dispatch(stream_.get_executor(),
+                 beast::bind_front_handler(&HttpSession::DoRead, shared_from_this()));
 }
 
 void HttpSession::Close() {
-  net::post(stream_.get_executor(), [self = shared_from_this()] {
+  asio::post(stream_.get_executor(), [self = shared_from_this()] {
     self->closing_ = true;
     beast::error_code ec;
     self->stream_.socket().shutdown(tcp::socket::shutdown_both, ec);
@@ -50,7 +49,7 @@ void HttpSession::Close() {
 void HttpSession::DoRead() {
   if (closing_) return;
   parser_.emplace();
-  parser_->body_limit(context_.options->max_request_body_bytes);
+  parser_->body_limit(context_.options.max_request_body_bytes);
   parser_->header_limit(kHeaderLimit);
   stream_.expires_after(kReadTimeout);
   http::async_read(stream_, buffer_, *parser_,
@@ -65,8 +64,8 @@ void HttpSession::OnRead(beast::error_code ec, size_t) {
     return Respond(none, ErrorResponse(413, "request too large"), 11, false);
   }
   if (ec) {
-    if (ec != beast::error::timeout && ec != net::error::operation_aborted &&
-        ec != net::error::connection_reset && ec != net::error::bad_descriptor) {
+    if (ec != beast::error::timeout && ec != asio::error::operation_aborted &&
+        ec != asio::error::connection_reset && ec != asio::error::bad_descriptor) {
       spdlog::debug("http: read failed: {}", ec.message());
     }
     return;
@@ -97,11 +96,11 @@ void HttpSession::Serve(HttpRequest req, unsigned version, bool keep_alive) {
       context_.run_blocking([self = shared_from_this(), handler = match.handler,
                              req = std::move(req), version, keep_alive]() mutable {
         HttpResponse response = Router::Run(*handler, req);
-        net::post(self->stream_.get_executor(),
-                  [self, req = std::move(req), response = std::move(response), version,
-                   keep_alive]() mutable {
-                    self->Respond(req, std::move(response), version, keep_alive);
-                  });
+        asio::post(self->stream_.get_executor(),
+                   [self, req = std::move(req), response = std::move(response), version,
+                    keep_alive]() mutable {
+                     self->Respond(req, std::move(response), version, keep_alive);
+                   });
       });
       return;
     }
@@ -131,7 +130,7 @@ void HttpSession::Upgrade(BeastRequest request) {
   }
   stream_.expires_never();  // the WebSocket sets its own timeouts
   if (req.path == "/ws/agent") {
-    if (!TokenMatches(context_.options->agent_token, PresentedToken(req))) {
+    if (!TokenMatches(context_.options.agent_token, PresentedToken(req))) {
       spdlog::warn("agent upgrade refused: missing or wrong token");
       return Respond(req, ErrorResponse(core::Unauthenticated("missing or wrong agent token")),
                      request.version(), false);
@@ -179,18 +178,18 @@ void HttpSession::DoShutdown() {
   stream_.socket().shutdown(tcp::socket::shutdown_send, ec);
 }
 
-Listener::Listener(net::io_context& ioc, ServerContext& context)
-    : ioc_(ioc), acceptor_(net::make_strand(ioc)), context_(context) {}
+Listener::Listener(asio::io_context& ioc, ServerContext& context)
+    : ioc_(ioc), acceptor_(asio::make_strand(ioc)), context_(context) {}
 
 core::Status Listener::Open(const std::string& address, uint16_t port) {
   beast::error_code ec;
-  const auto addr = net::ip::make_address(address, ec);
+  const auto addr = asio::ip::make_address(address, ec);
   if (ec) return core::Fail("--bind: '" + address + "' is not an IP address");
   const tcp::endpoint endpoint(addr, port);
   acceptor_.open(endpoint.protocol(), ec);
-  if (!ec) acceptor_.set_option(net::socket_base::reuse_address(true), ec);
+  if (!ec) acceptor_.set_option(asio::socket_base::reuse_address(true), ec);
   if (!ec) acceptor_.bind(endpoint, ec);
-  if (!ec) acceptor_.listen(net::socket_base::max_listen_connections, ec);
+  if (!ec) acceptor_.listen(asio::socket_base::max_listen_connections, ec);
   if (ec) {
     return core::Fail("cannot listen on " + address + ":" + std::to_string(port) + ": " +
                       ec.message());
@@ -200,24 +199,24 @@ core::Status Listener::Open(const std::string& address, uint16_t port) {
 }
 
 void Listener::Run() {
-  net::dispatch(acceptor_.get_executor(),
-                beast::bind_front_handler(&Listener::DoAccept, shared_from_this()));
+  asio::dispatch(acceptor_.get_executor(),
+                 beast::bind_front_handler(&Listener::DoAccept, shared_from_this()));
 }
 
 void Listener::Stop() {
-  net::post(acceptor_.get_executor(), [self = shared_from_this()] {
+  asio::post(acceptor_.get_executor(), [self = shared_from_this()] {
     beast::error_code ec;
     self->acceptor_.close(ec);
   });
 }
 
 void Listener::DoAccept() {
-  acceptor_.async_accept(net::make_strand(ioc_),
+  acceptor_.async_accept(asio::make_strand(ioc_),
                          beast::bind_front_handler(&Listener::OnAccept, shared_from_this()));
 }
 
 void Listener::OnAccept(beast::error_code ec, tcp::socket socket) {
-  if (ec == net::error::operation_aborted || !acceptor_.is_open()) return;
+  if (ec == asio::error::operation_aborted || !acceptor_.is_open()) return;
   if (ec) {
     spdlog::warn("http: accept failed: {}", ec.message());
   } else {
@@ -231,4 +230,4 @@ void Listener::OnAccept(beast::error_code ec, tcp::socket socket) {
   DoAccept();
 }
 
-}  // namespace station::server
+}  // namespace station::server::net

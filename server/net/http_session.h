@@ -9,7 +9,7 @@
 #include "server/net/hub.h"
 #include "server/net/server_context.h"
 
-namespace station::server {
+namespace station::server::net {
 
 class HttpSession : public Connection, public std::enable_shared_from_this<HttpSession> {
  public:
@@ -38,7 +38,7 @@ class HttpSession : public Connection, public std::enable_shared_from_this<HttpS
 // Accepts connections and starts an HttpSession for each.
 class Listener : public std::enable_shared_from_this<Listener> {
  public:
-  Listener(net::io_context& ioc, ServerContext& context);
+  Listener(asio::io_context& ioc, ServerContext& context);
   core::Status Open(const std::string& address, uint16_t port);
   void Run();
   void Stop();  // stops accepting (thread-safe)
@@ -48,10 +48,10 @@ class Listener : public std::enable_shared_from_this<Listener> {
   void DoAccept();
   void OnAccept(beast::error_code ec, tcp::socket socket);
 
-  net::io_context& ioc_;
+  asio::io_context& ioc_;
   tcp::acceptor acceptor_;
   ServerContext& context_;
   uint16_t port_ = 0;
 };
 
-}  // namespace station::server
+}  // namespace station::server::net

@@ -12,7 +12,7 @@
 
 #include "core/result.h"
 
-namespace station::server {
+namespace station::server::net {
 
 struct HttpRequest {
   std::string method;                          // "GET", "POST", ...
@@ -60,4 +60,4 @@ std::string PercentDecode(std::string_view in, bool* ok, bool plus_is_space);
 // header is absent, of another scheme or has no token.
 std::string BearerToken(const HttpRequest& request);
 
-}  // namespace station::server
+}  // namespace station::server::net

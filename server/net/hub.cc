@@ -3,7 +3,7 @@
 
 #include <algorithm>
 
-namespace station::server {
+namespace station::server::net {
 
 void Hub::AddConnection(std::weak_ptr<Connection> connection) {
   std::shared_ptr<Connection> refused;
@@ -98,4 +98,4 @@ size_t Hub::ConnectionCount() const {
                                            [](const auto& w) { return !w.expired(); }));
 }
 
-}  // namespace station::server
+}  // namespace station::server::net

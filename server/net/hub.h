@@ -9,7 +9,7 @@
 #include <string>
 #include <vector>
 
-namespace station::server {
+namespace station::server::net {
 
 // Every connection can be asked to close (gracefully: a close frame for
 // websockets). Thread-safe: implementations post to their own strand.
@@ -65,4 +65,4 @@ class Hub {
   std::vector<std::weak_ptr<AgentLink>> agents_;  // by camera index
 };
 
-}  // namespace station::server
+}  // namespace station::server::net

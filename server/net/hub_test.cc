@@ -3,7 +3,7 @@
 
 #include <gtest/gtest.h>
 
-namespace station::server {
+namespace station::server::net {
 namespace {
 
 struct FakeLive : LiveClient {
@@ -71,4 +71,4 @@ TEST(Hub, CloseAllClosesEveryConnectionAndRefusesNewOnes) {
 }
 
 }  // namespace
-}  // namespace station::server
+}  // namespace station::server::net

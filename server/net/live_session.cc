@@ -3,9 +3,7 @@
 
 #include <spdlog/spdlog.h>
 
-#include "server/station_server_options.h"
-
-namespace station::server {
+namespace station::server::net {
 namespace {
 // Status and event messages are never dropped, but a client that stopped
 // reading cannot make the server hold them without bound either.
@@ -14,10 +12,10 @@ constexpr size_t kMaxOutbox = 256;
 
 LiveSession::LiveSession(tcp::socket&& socket, ServerContext& context)
     : WebSocketSession(std::move(socket), context, "live") {
-  if (context.options->live_send_buffer_bytes > 0) {
+  if (context.options.live_send_buffer_bytes > 0) {
     beast::error_code ec;
     this->socket().set_option(
-        net::socket_base::send_buffer_size(context.options->live_send_buffer_bytes), ec);
+        asio::socket_base::send_buffer_size(context.options.live_send_buffer_bytes), ec);
   }
 }
 
@@ -56,7 +54,7 @@ void LiveSession::OnMessage(std::string_view text, bool) {
 void LiveSession::OnEnded(beast::error_code) { context().hub->RemoveLive(this); }
 
 bool LiveSession::Admit(const Outgoing& message) {
-  if (waiting() < context().options->live_queue_capacity) return true;
+  if (waiting() < context().options.live_queue_capacity) return true;
   // Drop the oldest waiting pose; if only status messages wait, a new pose is
   // the one to go.
   if (DropOldestDroppable()) {
@@ -80,4 +78,4 @@ void LiveSession::Close() {
 
 void LiveSession::OnClosing() { context().hub->RemoveLive(this); }
 
-}  // namespace station::server
+}  // namespace station::server::net

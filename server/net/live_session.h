@@ -11,7 +11,7 @@
 #include "server/net/server_context.h"
 #include "server/net/websocket_session.h"
 
-namespace station::server {
+namespace station::server::net {
 
 class LiveSession : public WebSocketSession, public LiveClient {
  public:
@@ -32,4 +32,4 @@ class LiveSession : public WebSocketSession, public LiveClient {
   bool counted_ = false;  // in the live_clients gauge
 };
 
-}  // namespace station::server
+}  // namespace station::server::net

@@ -7,7 +7,7 @@
 
 #include "core/check.h"
 
-namespace station::server {
+namespace station::server::net {
 namespace {
 
 std::vector<std::string> Split(const std::string& path) {
@@ -207,4 +207,4 @@ std::optional<HttpResponse> Router::Handle(HttpRequest request) const {
   return Run(*m.handler, request);
 }
 
-}  // namespace station::server
+}  // namespace station::server::net

@@ -11,7 +11,7 @@
 
 #include "server/net/http_types.h"
 
-namespace station::server {
+namespace station::server::net {
 
 using RouteHandler = std::function<HttpResponse(const HttpRequest&)>;
 
@@ -53,4 +53,4 @@ class Router {
   std::vector<Route> routes_;
 };
 
-}  // namespace station::server
+}  // namespace station::server::net

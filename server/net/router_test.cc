@@ -6,7 +6,7 @@
 #include "server/net/server_context.h"
 #include "server/view_provider.h"
 
-namespace station::server {
+namespace station::server::net {
 namespace {
 
 HttpRequest Get(const std::string& target, const std::string& method = "GET") {
@@ -168,4 +168,4 @@ TEST(RegisterViewRoutes, ServesViewsImagesAndRenders) {
 }
 
 }  // namespace
-}  // namespace station::server
+}  // namespace station::server::net

@@ -1,14 +1,14 @@
 // Frame ingestion and token checks shared by the connections.
 #include "server/net/server_context.h"
 
-namespace station::server {
+namespace station::server::net {
 
 core::Status IngestFrame(ServerContext& context, size_t camera, core::FrameMessage frame,
                          int64_t receipt_us, bool wait_for_room) {
   const core::Camera& c = context.registry->cameras().at(camera);
   STATION_RETURN_IF_ERROR(core::ValidateFrameForImage(frame, c.width(), c.height()));
   context.registry->OnFrame(camera, frame, receipt_us);
-  TimedFrame timed{camera, std::move(frame), receipt_us};
+  tracking::TimedFrame timed{camera, std::move(frame), receipt_us};
   if (wait_for_room) {
     context.pipeline->PushWaiting(std::move(timed));
   } else {
@@ -33,4 +33,4 @@ std::string PresentedToken(const HttpRequest& request) {
   return it == request.query.end() ? std::string() : it->second;
 }
 
-}  // namespace station::server
+}  // namespace station::server::net

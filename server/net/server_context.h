@@ -3,27 +3,37 @@
 // them all and outlives its I/O threads.
 #pragma once
 
+#include <cstddef>
+#include <cstdint>
 #include <functional>
 #include <string>
 #include <string_view>
 
 #include "core/protocol.h"
 #include "core/result.h"
-#include "server/metrics.h"
 #include "server/net/camera_registry.h"
 #include "server/net/hub.h"
+#include "server/net/metrics.h"
 #include "server/net/router.h"
 #include "server/net/static_files.h"
 #include "server/tracking/tracking_pipeline.h"
 
-namespace station::server {
+namespace station::server::net {
 
-struct StationServerOptions;
+// The connection settings of StationServerOptions (same meaning and units),
+// copied in by the StationServer so that net/ does not depend on it.
+struct ConnectionOptions {
+  std::string agent_token;  // required on /ws/agent
+  size_t max_request_body_bytes = 0;
+  size_t live_queue_capacity = 0;  // messages per /ws/live client
+  int live_send_buffer_bytes = 0;  // 0: system default
+  int64_t ping_period_ms = 0;      // ping to each agent
+};
 
 struct ServerContext {
-  const StationServerOptions* options = nullptr;
+  ConnectionOptions options;
   CameraRegistry* registry = nullptr;
-  TrackingPipeline* pipeline = nullptr;
+  tracking::TrackingPipeline* pipeline = nullptr;
   Hub* hub = nullptr;
   Metrics* metrics = nullptr;
   const Router* router = nullptr;
@@ -51,4 +61,4 @@ bool TokenMatches(std::string_view expected, std::string_view given);
 // BearerToken reads it) or `?token=T`.
 std::string PresentedToken(const HttpRequest& request);
 
-}  // namespace station::server
+}  // namespace station::server::net

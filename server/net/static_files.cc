@@ -5,7 +5,7 @@
 #include <map>
 #include <sstream>
 
-namespace station::server {
+namespace station::server::net {
 
 StaticFiles::StaticFiles(std::filesystem::path root) {
   std::error_code ec;
@@ -72,4 +72,4 @@ std::optional<HttpResponse> StaticFiles::Serve(const std::string& path) const {
   return r;
 }
 
-}  // namespace station::server
+}  // namespace station::server::net

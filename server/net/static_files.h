@@ -8,7 +8,7 @@
 
 #include "server/net/http_types.h"
 
-namespace station::server {
+namespace station::server::net {
 
 class StaticFiles {
  public:
@@ -26,4 +26,4 @@ class StaticFiles {
   std::filesystem::path root_;
 };
 
-}  // namespace station::server
+}  // namespace station::server::net

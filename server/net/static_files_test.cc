@@ -7,7 +7,7 @@
 
 #include <fstream>
 
-namespace station::server {
+namespace station::server::net {
 namespace {
 
 class StaticFilesTest : public ::testing::Test {
@@ -55,4 +55,4 @@ TEST_F(StaticFilesTest, RefusesTraversalHiddenFilesAndLinksOut) {
 }
 
 }  // namespace
-}  // namespace station::server
+}  // namespace station::server::net

@@ -5,7 +5,7 @@
 
 #include <algorithm>
 
-namespace station::server {
+namespace station::server::net {
 namespace {
 // Beast refuses frames above this outright (and closes); below it, messages
 // over the spec's 64 KiB are answered with an error and the connection stays.
@@ -53,10 +53,10 @@ void WebSocketSession::OnRead(beast::error_code ec, size_t) {
 }
 
 void WebSocketSession::Post(Outgoing message) {
-  net::post(ws_.get_executor(),
-            [self = shared_from_this(), message = std::move(message)]() mutable {
-              self->Queue(std::move(message));
-            });
+  asio::post(ws_.get_executor(),
+             [self = shared_from_this(), message = std::move(message)]() mutable {
+               self->Queue(std::move(message));
+             });
 }
 
 void WebSocketSession::Queue(Outgoing message) {
@@ -77,7 +77,7 @@ bool WebSocketSession::DropOldestDroppable() {
 void WebSocketSession::DoWrite() {
   writing_ = true;
   ws_.text(true);
-  ws_.async_write(net::buffer(*outbox_.front().text),
+  ws_.async_write(asio::buffer(*outbox_.front().text),
                   beast::bind_front_handler(&WebSocketSession::OnWrite, shared_from_this()));
 }
 
@@ -93,7 +93,7 @@ void WebSocketSession::OnWrite(beast::error_code ec, size_t) {
 }
 
 void WebSocketSession::PostClose(websocket::close_reason reason) {
-  net::post(ws_.get_executor(), [self = shared_from_this(), reason] { self->StartClose(reason); });
+  asio::post(ws_.get_executor(), [self = shared_from_this(), reason] { self->StartClose(reason); });
 }
 
 void WebSocketSession::StartClose(websocket::close_reason reason) {
@@ -111,4 +111,4 @@ void WebSocketSession::DoClose() {
   });
 }
 
-}  // namespace station::server
+}  // namespace station::server::net

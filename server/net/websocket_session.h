@@ -12,7 +12,7 @@
 #include "server/net/beast.h"
 #include "server/net/server_context.h"
 
-namespace station::server {
+namespace station::server::net {
 
 // All members run on the session's strand except Post and PostClose.
 class WebSocketSession : public std::enable_shared_from_this<WebSocketSession> {
@@ -65,7 +65,7 @@ class WebSocketSession : public std::enable_shared_from_this<WebSocketSession> {
   bool closing() const { return closing_; }
   ServerContext& context() { return context_; }
   const std::string& remote() const { return remote_; }
-  net::any_io_executor executor() { return ws_.get_executor(); }
+  asio::any_io_executor executor() { return ws_.get_executor(); }
   tcp::socket& socket() { return beast::get_lowest_layer(ws_).socket(); }
 
  private:
@@ -88,4 +88,4 @@ class WebSocketSession : public std::enable_shared_from_this<WebSocketSession> {
   websocket::close_reason close_reason_;
 };
 
-}  // namespace station::server
+}  // namespace station::server::net

@@ -8,12 +8,12 @@
 #include "core/registration.h"
 #include "server/sessions/session_routes.h"
 
-namespace station::registration {
+namespace station::server::registration {
 
-using server::ErrorResponse;
-using server::HttpRequest;
-using server::HttpResponse;
-using server::JsonResponse;
+using server::net::ErrorResponse;
+using server::net::HttpRequest;
+using server::net::HttpResponse;
+using server::net::JsonResponse;
 using sessions::Instructor;
 using sessions::WithAuth;
 
@@ -58,9 +58,9 @@ HttpResponse SolveRoute(RegistrationService& service) {
 
 }  // namespace
 
-void AddRegistrationRoutes(server::Router& router, sessions::Accounts& accounts,
+void AddRegistrationRoutes(server::net::Router& router, sessions::Accounts& accounts,
                            RegistrationService& service, std::function<int64_t()> clock) {
-  const server::RouteOptions kAuth{.blocking = true};  // authentication reads the database
+  const server::net::RouteOptions kAuth{.blocking = true};  // authentication reads the database
   router.Add("GET", "/api/registration",
              WithAuth(accounts,
                       [&service](const HttpRequest&, const Instructor&) {
@@ -86,4 +86,4 @@ void AddRegistrationRoutes(server::Router& router, sessions::Accounts& accounts,
              kAuth);
 }
 
-}  // namespace station::registration
+}  // namespace station::server::registration

@@ -13,12 +13,12 @@
 #include "server/registration/registration_service.h"
 #include "server/sessions/accounts.h"
 
-namespace station::registration {
+namespace station::server::registration {
 
 // `accounts` and `service` must outlive the router. `clock`: the steady
 // clock the service's poses are stamped with.
-void AddRegistrationRoutes(server::Router& router, sessions::Accounts& accounts,
+void AddRegistrationRoutes(server::net::Router& router, sessions::Accounts& accounts,
                            RegistrationService& service,
                            std::function<int64_t()> clock = core::SteadyNowUs);
 
-}  // namespace station::registration
+}  // namespace station::server::registration

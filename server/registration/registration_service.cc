@@ -9,7 +9,7 @@
 #include "core/json_doc.h"
 #include "core/registration.h"
 
-namespace station::registration {
+namespace station::server::registration {
 
 namespace fs = std::filesystem;
 using core::Fail;
@@ -248,4 +248,4 @@ core::Result<std::optional<core::Registration>> LoadSolvedRegistration(
   return std::optional<core::Registration>(std::move(registration).value());
 }
 
-}  // namespace station::registration
+}  // namespace station::server::registration

@@ -17,7 +17,7 @@
 #include "core/protocol.h"
 #include "core/result.h"
 
-namespace station::registration {
+namespace station::server::registration {
 
 struct Fiducial {
   int id = 0;
@@ -130,4 +130,4 @@ core::Status SaveSolvedRegistration(const std::string& path, const core::Registr
 core::Result<std::optional<core::Registration>> LoadSolvedRegistration(
     const std::string& path, const std::string& ct_source);
 
-}  // namespace station::registration
+}  // namespace station::server::registration

@@ -15,7 +15,7 @@
 #include "server/sessions/sqlite_session_store.h"
 #include "server/sessions/test_util.h"
 
-namespace station::registration {
+namespace station::server::registration {
 namespace {
 
 using nlohmann::json;
@@ -226,12 +226,12 @@ class RegistrationRoutesTest : public ::testing::Test {
     token_ = login.token.token;
     AddRegistrationRoutes(router_, *accounts_, service_, [this] { return now_us_; });
   }
-  server::HttpResponse Call(const std::string& method, const std::string& path,
-                            bool authed = true) {
-    server::HttpRequest r;
+  server::net::HttpResponse Call(const std::string& method, const std::string& path,
+                                 bool authed = true) {
+    server::net::HttpRequest r;
     r.method = method;
     r.target = path;
-    STATION_CHECK(server::ParseTarget(path, &r.path, &r.query), "target");
+    STATION_CHECK(server::net::ParseTarget(path, &r.path, &r.query), "target");
     if (authed) r.headers["authorization"] = "Bearer " + token_;
     return *router_.Handle(r);
   }
@@ -240,7 +240,7 @@ class RegistrationRoutesTest : public ::testing::Test {
   std::unique_ptr<sessions::SqliteSessionStore> store_;
   std::unique_ptr<sessions::Accounts> accounts_;
   RegistrationService service_{Beads(), {}, nullptr};
-  server::Router router_;
+  server::net::Router router_;
   std::string token_;
   int64_t now_us_ = 0;
 };
@@ -287,4 +287,4 @@ TEST_F(RegistrationRoutesTest, CaptureAndSolveAnswerWithClearCodes) {
 }
 
 }  // namespace
-}  // namespace station::registration
+}  // namespace station::server::registration

@@ -6,7 +6,7 @@
 
 #include "core/check.h"
 
-namespace station::sessions {
+namespace station::server::sessions {
 
 core::Status RateLimiterOptions::Validate() const {
   if (max_failures < 1) return core::Fail("rate limit: max_failures must be >= 1");
@@ -154,4 +154,4 @@ core::Result<Instructor> Accounts::Authenticate(const std::string& token) {
   return **instructor;
 }
 
-}  // namespace station::sessions
+}  // namespace station::server::sessions

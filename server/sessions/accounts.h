@@ -15,7 +15,7 @@
 #include "server/sessions/password.h"
 #include "server/sessions/session_store.h"
 
-namespace station::sessions {
+namespace station::server::sessions {
 
 // Wall-clock microseconds since the Unix epoch (core::SystemNowUs; tests
 // inject their own).
@@ -86,4 +86,4 @@ class Accounts {
   std::string dummy_hash_;  // verified for unknown names, so timing does not reveal them
 };
 
-}  // namespace station::sessions
+}  // namespace station::server::sessions

@@ -6,7 +6,7 @@
 #include "server/sessions/sqlite_session_store.h"
 #include "server/sessions/test_util.h"
 
-namespace station::sessions {
+namespace station::server::sessions {
 namespace {
 
 constexpr int64_t kSecond = 1'000'000;
@@ -142,4 +142,4 @@ TEST(RateLimiterOptions, Validates) {
 }
 
 }  // namespace
-}  // namespace station::sessions
+}  // namespace station::server::sessions

@@ -8,7 +8,7 @@
 #include <cctype>
 #include <string>
 
-namespace station::sessions {
+namespace station::server::sessions {
 namespace {
 
 std::string Hex(const unsigned char* bytes, size_t n) {
@@ -171,4 +171,4 @@ std::string TokenHash(std::string_view token) {
   return Hex(digest, sizeof digest);
 }
 
-}  // namespace station::sessions
+}  // namespace station::server::sessions

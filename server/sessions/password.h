@@ -9,7 +9,7 @@
 
 #include "core/result.h"
 
-namespace station::sessions {
+namespace station::server::sessions {
 
 // Argon2id cost. The defaults are libsodium's "interactive" limits (2 passes,
 // 64 MiB: about 0.1 s per login on a desktop CPU); tests use Minimum().
@@ -49,4 +49,4 @@ std::string NewToken();
 // Hex SHA-256 of a token: what the store keeps.
 std::string TokenHash(std::string_view token);
 
-}  // namespace station::sessions
+}  // namespace station::server::sessions

@@ -5,7 +5,7 @@
 
 #include <set>
 
-namespace station::sessions {
+namespace station::server::sessions {
 namespace {
 
 TEST(HashPassword, VerifiesOnlyTheRightPassword) {
@@ -97,4 +97,4 @@ TEST(TokenHash, IsSha256Hex) {
 }
 
 }  // namespace
-}  // namespace station::sessions
+}  // namespace station::server::sessions

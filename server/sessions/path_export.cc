@@ -4,7 +4,7 @@
 #include <charconv>
 #include <nlohmann/json.hpp>
 
-namespace station::sessions {
+namespace station::server::sessions {
 namespace {
 
 // Shortest text that reads back to the same double.
@@ -101,4 +101,4 @@ std::string PathToCsv(const SessionRecord& session, std::span<const Sample> samp
   return out;
 }
 
-}  // namespace station::sessions
+}  // namespace station::server::sessions

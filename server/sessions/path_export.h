@@ -8,7 +8,7 @@
 
 #include "server/sessions/session_store.h"
 
-namespace station::sessions {
+namespace station::server::sessions {
 
 // The visible samples in time order (an invisible one has no tip). Extra
 // fields beyond the spec: "cameras" (array) and "view".
@@ -26,4 +26,4 @@ std::string PathToCsv(const SessionRecord& session, std::span<const Sample> samp
 // formula (OWASP "CSV Injection").
 std::string CsvField(std::string_view text);
 
-}  // namespace station::sessions
+}  // namespace station::server::sessions

@@ -5,7 +5,7 @@
 
 #include <nlohmann/json.hpp>
 
-namespace station::sessions {
+namespace station::server::sessions {
 namespace {
 
 Sample Visible(int64_t t_us) {
@@ -134,4 +134,4 @@ TEST(PathToCsv, HeaderOnlyForNoSamples) {
 }
 
 }  // namespace
-}  // namespace station::sessions
+}  // namespace station::server::sessions

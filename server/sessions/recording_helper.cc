@@ -18,12 +18,12 @@
 #include "server/sessions/sqlite_session_store.h"
 
 int main(int argc, char** argv) {
-  using station::sessions::Sample;
+  using station::server::sessions::Sample;
   if (argc != 4) {
     std::fprintf(stderr, "usage: %s DB SESSION_ID RATE_HZ\n", argv[0]);
     return 2;
   }
-  auto store = station::sessions::SqliteSessionStore::Open(argv[1]);
+  auto store = station::server::sessions::SqliteSessionStore::Open(argv[1]);
   if (!store.ok()) {
     std::fprintf(stderr, "%s\n", store.error().message.c_str());
     return 1;
@@ -35,7 +35,7 @@ int main(int argc, char** argv) {
     return 2;
   }
   const auto period_us = static_cast<int64_t>(std::llround(1e6 / rate_hz));
-  station::sessions::SampleRecorder recorder(**store, session_id);
+  station::server::sessions::SampleRecorder recorder(**store, session_id);
 
   const int64_t t_first_us = station::core::SystemNowUs();
   const auto steady_first = std::chrono::steady_clock::now();

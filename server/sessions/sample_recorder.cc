@@ -8,7 +8,7 @@
 
 #include "core/check.h"
 
-namespace station::sessions {
+namespace station::server::sessions {
 
 core::Status SampleRecorderOptions::Validate() const {
   if (flush_period_ms < 1 || flush_period_ms > 100) {
@@ -141,4 +141,4 @@ SampleRecorderStats SampleRecorder::stats() const {
   return stats_;
 }
 
-}  // namespace station::sessions
+}  // namespace station::server::sessions

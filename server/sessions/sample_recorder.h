@@ -13,7 +13,7 @@
 #include "core/result.h"
 #include "server/sessions/session_store.h"
 
-namespace station::sessions {
+namespace station::server::sessions {
 
 struct SampleRecorderOptions {
   // At most this long between a sample arriving and its commit (plus the
@@ -77,4 +77,4 @@ class SampleRecorder {
   std::thread thread_;
 };
 
-}  // namespace station::sessions
+}  // namespace station::server::sessions

@@ -10,7 +10,7 @@
 #include "server/sessions/sqlite_session_store.h"
 #include "server/sessions/test_util.h"
 
-namespace station::sessions {
+namespace station::server::sessions {
 namespace {
 
 using std::chrono::steady_clock;
@@ -153,4 +153,4 @@ TEST(SampleRecorderOptions, Validates) {
 }
 
 }  // namespace
-}  // namespace station::sessions
+}  // namespace station::server::sessions

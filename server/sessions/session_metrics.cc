@@ -9,7 +9,7 @@
 
 #include "core/check.h"
 
-namespace station::sessions {
+namespace station::server::sessions {
 namespace {
 
 using Eigen::Vector3d;
@@ -258,4 +258,4 @@ nlohmann::json MetricsToJson(const SessionMetrics& m) {
   return j;
 }
 
-}  // namespace station::sessions
+}  // namespace station::server::sessions

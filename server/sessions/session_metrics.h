@@ -14,7 +14,7 @@
 #include "core/result.h"
 #include "server/sessions/session_store.h"
 
-namespace station::sessions {
+namespace station::server::sessions {
 
 struct MetricsOptions {
   // Samples further apart than this (or an invisible one between them) split
@@ -98,4 +98,4 @@ namespace internal {
 std::vector<double> LowPassZeroPhase(std::span<const double> x, double cutoff_hz, double sample_hz);
 }  // namespace internal
 
-}  // namespace station::sessions
+}  // namespace station::server::sessions

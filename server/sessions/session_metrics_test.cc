@@ -9,7 +9,7 @@
 #include <numbers>
 #include <random>
 
-namespace station::sessions {
+namespace station::server::sessions {
 namespace {
 
 using Eigen::Vector3d;
@@ -257,4 +257,4 @@ TEST(LowPassZeroPhase, KeepsLinesAndHalvesAmplitudeAtCutoff) {
 }
 
 }  // namespace
-}  // namespace station::sessions
+}  // namespace station::server::sessions

@@ -1,5 +1,5 @@
 // REST handlers of login and sessions: parse and validate the request, call
-// Accounts / SessionService, answer their errors through server::ErrorResponse.
+// Accounts / SessionService, answer their errors through server::net::ErrorResponse.
 #include "server/sessions/session_routes.h"
 
 #include <charconv>
@@ -7,14 +7,14 @@
 
 #include "server/sessions/path_export.h"
 
-namespace station::sessions {
+namespace station::server::sessions {
 namespace {
 
-using server::BearerToken;
-using server::ErrorResponse;
-using server::HttpRequest;
-using server::HttpResponse;
-using server::JsonResponse;
+using server::net::BearerToken;
+using server::net::ErrorResponse;
+using server::net::HttpRequest;
+using server::net::HttpResponse;
+using server::net::JsonResponse;
 
 constexpr size_t kMaxJsonBody = 64 * 1024;
 
@@ -58,7 +58,7 @@ std::string RemoteOf(const HttpRequest& request) { return request.remote_address
 
 }  // namespace
 
-server::RouteHandler WithAuth(Accounts& accounts, AuthedHandler handler) {
+server::net::RouteHandler WithAuth(Accounts& accounts, AuthedHandler handler) {
   return [&accounts, handler = std::move(handler)](const HttpRequest& request) {
     const std::string token = BearerToken(request);
     if (token.empty()) {
@@ -161,11 +161,11 @@ HttpResponse PathResponse(SessionService& sessions, const HttpRequest& request, 
 
 }  // namespace
 
-void AddSessionRoutes(server::Router& router, Accounts& accounts, SessionService& sessions) {
+void AddSessionRoutes(server::net::Router& router, Accounts& accounts, SessionService& sessions) {
   // Everything here waits on the database (commits are fsynced; stop reads
   // every sample for the metrics) or on Argon2id (~0.1 s, 64 MiB per login):
   // all of it runs on the worker pool, never on an I/O thread.
-  const server::RouteOptions kDatabase{.blocking = true};
+  const server::net::RouteOptions kDatabase{.blocking = true};
   router.Add(
       "POST", "/api/login", [&accounts](const HttpRequest& r) { return Login(accounts, r); },
       kDatabase);
@@ -220,4 +220,4 @@ void AddSessionRoutes(server::Router& router, Accounts& accounts, SessionService
              kDatabase);
 }
 
-}  // namespace station::sessions
+}  // namespace station::server::sessions

@@ -9,19 +9,19 @@
 #include "server/sessions/accounts.h"
 #include "server/sessions/session_service.h"
 
-namespace station::sessions {
+namespace station::server::sessions {
 
 // Adds the routes to `router`. Every /api/sessions route needs
 // `Authorization: Bearer <token>` from POST /api/login and answers 401
 // without a valid, unexpired one. `accounts` and `sessions` must outlive
 // the router.
-void AddSessionRoutes(server::Router& router, Accounts& accounts, SessionService& sessions);
+void AddSessionRoutes(server::net::Router& router, Accounts& accounts, SessionService& sessions);
 
 // Wraps an instructor-only handler: 401 (with WWW-Authenticate) without a
 // valid, unexpired token. Authentication reads the database: register the
 // route with RouteOptions::blocking.
 using AuthedHandler =
-    std::function<server::HttpResponse(const server::HttpRequest&, const Instructor&)>;
-server::RouteHandler WithAuth(Accounts& accounts, AuthedHandler handler);
+    std::function<server::net::HttpResponse(const server::net::HttpRequest&, const Instructor&)>;
+server::net::RouteHandler WithAuth(Accounts& accounts, AuthedHandler handler);
 
-}  // namespace station::sessions
+}  // namespace station::server::sessions

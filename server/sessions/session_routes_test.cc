@@ -10,12 +10,12 @@
 #include "server/sessions/sqlite_session_store.h"
 #include "server/sessions/test_util.h"
 
-namespace station::sessions {
+namespace station::server::sessions {
 namespace {
 
 using nlohmann::json;
-using server::HttpRequest;
-using server::HttpResponse;
+using server::net::HttpRequest;
+using server::net::HttpResponse;
 
 constexpr int64_t kSecond = 1'000'000;
 const std::string kTrainee = "Zoë \"Z\" O'Neil, 李";
@@ -46,7 +46,7 @@ class SessionRoutesTest : public ::testing::Test {
     HttpRequest r;
     r.method = method;
     r.target = target;
-    STATION_CHECK(server::ParseTarget(target, &r.path, &r.query), "target");
+    STATION_CHECK(server::net::ParseTarget(target, &r.path, &r.query), "target");
     r.body = body;
     r.remote_address = "192.0.2.1";
     if (!token.empty()) r.headers["authorization"] = "Bearer " + token;
@@ -66,7 +66,7 @@ class SessionRoutesTest : public ::testing::Test {
   std::unique_ptr<SqliteSessionStore> store_;
   std::unique_ptr<Accounts> accounts_;
   std::unique_ptr<SessionService> service_;
-  server::Router router_;
+  server::net::Router router_;
 };
 
 TEST_F(SessionRoutesTest, LoginGivesTokenAndExpiry) {
@@ -124,7 +124,7 @@ TEST_F(SessionRoutesTest, EveryInstructorEndpointNeedsAValidToken) {
     HttpRequest basic;
     basic.method = method;
     basic.target = target;
-    ASSERT_TRUE(server::ParseTarget(target, &basic.path, &basic.query));
+    ASSERT_TRUE(server::net::ParseTarget(target, &basic.path, &basic.query));
     basic.headers["authorization"] = "Basic YW5uOng=";
     EXPECT_EQ(router_.Handle(basic)->status, 401);
   }
@@ -248,4 +248,4 @@ TEST_F(SessionRoutesTest, BadIdsStatesAndBodies) {
 }
 
 }  // namespace
-}  // namespace station::sessions
+}  // namespace station::server::sessions

@@ -7,7 +7,7 @@
 
 #include "server/sessions/password.h"
 
-namespace station::sessions {
+namespace station::server::sessions {
 namespace {
 
 // A failure of the store is ours, whatever it says (500).
@@ -330,4 +330,4 @@ nlohmann::json SessionService::ToJson(const SessionRecord& s, bool with_setup) {
   return j;
 }
 
-}  // namespace station::sessions
+}  // namespace station::server::sessions

@@ -19,7 +19,7 @@
 #include "server/sessions/session_metrics.h"
 #include "server/sessions/session_store.h"
 
-namespace station::sessions {
+namespace station::server::sessions {
 
 // What is in force when a session starts, recorded with it.
 struct SessionSetup {
@@ -105,4 +105,4 @@ class SessionService {
   std::function<void(const std::string&)> listener_;
 };
 
-}  // namespace station::sessions
+}  // namespace station::server::sessions

@@ -9,7 +9,7 @@
 #include "server/sessions/sqlite_session_store.h"
 #include "server/sessions/test_util.h"
 
-namespace station::sessions {
+namespace station::server::sessions {
 namespace {
 
 constexpr int64_t kSecond = 1'000'000;
@@ -203,4 +203,4 @@ TEST_F(SessionServiceTest, RecoversSessionsInterruptedByACrash) {
 }
 
 }  // namespace
-}  // namespace station::sessions
+}  // namespace station::server::sessions

@@ -11,7 +11,7 @@
 
 #include "core/result.h"
 
-namespace station::sessions {
+namespace station::server::sessions {
 
 // How the trainee's fluoroscopy monitor behaves (docs/ui.md): `kLive` draws
 // the tool continuously, `kRealistic` holds the last shot like a real C-arm.
@@ -123,4 +123,4 @@ class SessionStore {
   virtual core::Result<std::vector<Event>> LoadEvents(int64_t session_id) = 0;
 };
 
-}  // namespace station::sessions
+}  // namespace station::server::sessions

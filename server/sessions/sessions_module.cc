@@ -5,7 +5,7 @@
 
 #include "server/sessions/session_routes.h"
 
-namespace station::sessions {
+namespace station::server::sessions {
 
 core::Result<std::unique_ptr<SessionsModule>> SessionsModule::Open(
     const std::filesystem::path& data_dir, SetupProvider setup, SessionsModuleOptions options) {
@@ -43,4 +43,4 @@ void SessionsModule::Detach() {
   service_->SetEventListener(nullptr);
 }
 
-}  // namespace station::sessions
+}  // namespace station::server::sessions

@@ -12,7 +12,7 @@
 #include "server/sessions/sqlite_session_store.h"
 #include "server/station_server.h"
 
-namespace station::sessions {
+namespace station::server::sessions {
 
 struct SessionsModuleOptions {
   AccountsOptions accounts;
@@ -46,4 +46,4 @@ class SessionsModule {
   std::unique_ptr<SessionService> service_;
 };
 
-}  // namespace station::sessions
+}  // namespace station::server::sessions

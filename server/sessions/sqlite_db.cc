@@ -7,7 +7,7 @@
 
 #include "core/check.h"
 
-namespace station::sessions {
+namespace station::server::sessions {
 
 Statement::~Statement() { sqlite3_finalize(stmt_); }
 
@@ -173,4 +173,4 @@ core::Status Transaction::Commit() {
   return core::OkStatus();
 }
 
-}  // namespace station::sessions
+}  // namespace station::server::sessions

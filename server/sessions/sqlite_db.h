@@ -16,7 +16,7 @@
 struct sqlite3;
 struct sqlite3_stmt;
 
-namespace station::sessions {
+namespace station::server::sessions {
 
 // A prepared statement, reset and cleared each time the connection hands it
 // out. Not thread-safe (it belongs to one connection).
@@ -104,4 +104,4 @@ class Transaction {
   bool open_ = false;
 };
 
-}  // namespace station::sessions
+}  // namespace station::server::sessions

@@ -5,7 +5,7 @@
 
 #include "server/sessions/test_util.h"
 
-namespace station::sessions {
+namespace station::server::sessions {
 namespace {
 
 TEST(Database, BindsParametersAndReadsRows) {
@@ -87,4 +87,4 @@ TEST(Transaction, RollsBackUnlessCommitted) {
 }
 
 }  // namespace
-}  // namespace station::sessions
+}  // namespace station::server::sessions

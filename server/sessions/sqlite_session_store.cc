@@ -6,7 +6,7 @@
 #include <system_error>
 #include <utility>
 
-namespace station::sessions {
+namespace station::server::sessions {
 namespace {
 
 // Statements handed out by Database::Prepare keep a read snapshot open until
@@ -563,4 +563,4 @@ core::Result<int64_t> SqliteSessionStore::SchemaVersion() {
   return writer_->QueryInt("PRAGMA user_version");
 }
 
-}  // namespace station::sessions
+}  // namespace station::server::sessions

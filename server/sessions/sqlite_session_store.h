@@ -12,7 +12,7 @@
 #include "server/sessions/session_store.h"
 #include "server/sessions/sqlite_db.h"
 
-namespace station::sessions {
+namespace station::server::sessions {
 
 // The schema migrations in order: entry i takes user_version i to i + 1.
 // Exposed so tests can build a database of an older version.
@@ -86,4 +86,4 @@ class SqliteSessionStore final : public SessionStore {
   std::vector<std::unique_ptr<Database>> idle_readers_;
 };
 
-}  // namespace station::sessions
+}  // namespace station::server::sessions

@@ -19,7 +19,7 @@
 #include "server/sessions/accounts.h"
 #include "server/sessions/test_util.h"
 
-namespace station::sessions {
+namespace station::server::sessions {
 namespace {
 
 std::unique_ptr<SqliteSessionStore> OpenStore(const std::filesystem::path& path) {
@@ -345,4 +345,4 @@ TEST(SqliteSessionStore, KillDashNineLosesAtMost200Ms) {
 }
 
 }  // namespace
-}  // namespace station::sessions
+}  // namespace station::server::sessions

@@ -9,7 +9,7 @@
 #include <filesystem>
 #include <string>
 
-namespace station::sessions::testing {
+namespace station::server::sessions::testing {
 
 // A fresh folder under the system temp dir, removed when the test ends.
 class TempDir {
@@ -34,4 +34,4 @@ class TempDir {
   std::filesystem::path path_;
 };
 
-}  // namespace station::sessions::testing
+}  // namespace station::server::sessions::testing

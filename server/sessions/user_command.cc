@@ -10,7 +10,7 @@
 #include "server/sessions/accounts.h"
 #include "server/sessions/sqlite_session_store.h"
 
-namespace station::sessions {
+namespace station::server::sessions {
 
 int RunUserAdd(const std::string& name, const std::filesystem::path& data_dir, std::istream& in,
                std::ostream& out, std::ostream& err, const PasswordHashOptions& hash) {
@@ -64,4 +64,4 @@ ScopedNoEcho::~ScopedNoEcho() {
   }
 }
 
-}  // namespace station::sessions
+}  // namespace station::server::sessions

@@ -8,7 +8,7 @@
 
 #include "server/sessions/password.h"
 
-namespace station::sessions {
+namespace station::server::sessions {
 
 // Reads one line from `in` (a trailing CR is dropped, so CRLF input works),
 // creates the instructor in `data_dir`/station.db and reports on `out` /
@@ -33,4 +33,4 @@ class ScopedNoEcho {
   unsigned int saved_lflag_ = 0;
 };
 
-}  // namespace station::sessions
+}  // namespace station::server::sessions

@@ -10,7 +10,7 @@
 #include "server/sessions/sqlite_session_store.h"
 #include "server/sessions/test_util.h"
 
-namespace station::sessions {
+namespace station::server::sessions {
 namespace {
 
 TEST(RunUserAdd, CreatesTheInstructorFromOneStdinLine) {
@@ -67,4 +67,4 @@ TEST(ScopedNoEcho, DoesNothingWithoutATerminal) {
 }
 
 }  // namespace
-}  // namespace station::sessions
+}  // namespace station::server::sessions

@@ -9,7 +9,7 @@
 #include <map>
 #include <set>
 
-namespace station::server {
+namespace station::server::tracking {
 namespace {
 
 // Gauss-Newton on the reprojection error of every marker view, from the
@@ -234,4 +234,4 @@ core::PoseMessage PoseEstimator::Estimate(const FrameSet& set, EstimateDetails* 
   return pose;
 }
 
-}  // namespace station::server
+}  // namespace station::server::tracking

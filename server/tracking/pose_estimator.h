@@ -17,7 +17,7 @@
 #include "core/triangulation.h"
 #include "server/tracking/synchroniser.h"
 
-namespace station::server {
+namespace station::server::tracking {
 
 struct PoseEstimatorOptions {
   core::TriangulationOptions triangulation;
@@ -97,4 +97,4 @@ class PoseEstimator {
   std::optional<int64_t> last_visible_t_us_;
 };
 
-}  // namespace station::server
+}  // namespace station::server::tracking

@@ -8,7 +8,7 @@
 
 #include "tests/support/synthetic_rig.h"
 
-namespace station::server {
+namespace station::server::tracking {
 namespace {
 
 using testing::ObserveFrame;
@@ -152,4 +152,4 @@ TEST(PoseEstimatorOptions, RejectsBadValues) {
 }
 
 }  // namespace
-}  // namespace station::server
+}  // namespace station::server::tracking

@@ -7,7 +7,7 @@
 #include <cstdlib>
 #include <string>
 
-namespace station::server {
+namespace station::server::tracking {
 
 core::Status SynchroniserOptions::Validate() const {
   if (window_us < 0) return core::Fail("sync window must be >= 0 us");
@@ -226,4 +226,4 @@ FrameSet Synchroniser::Close(Pending p) {
   return set;
 }
 
-}  // namespace station::server
+}  // namespace station::server::tracking

@@ -11,7 +11,7 @@
 #include "core/protocol.h"
 #include "core/result.h"
 
-namespace station::server {
+namespace station::server::tracking {
 
 // One camera frame as the server received it.
 struct TimedFrame {
@@ -128,4 +128,4 @@ class Synchroniser {
   SynchroniserStats stats_;
 };
 
-}  // namespace station::server
+}  // namespace station::server::tracking

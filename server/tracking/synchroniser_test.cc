@@ -7,7 +7,7 @@
 #include <algorithm>
 #include <random>
 
-namespace station::server {
+namespace station::server::tracking {
 namespace {
 
 TimedFrame Frame(size_t camera, int64_t t_us, int64_t receipt_us, int64_t seq = 0) {
@@ -264,4 +264,4 @@ TEST(Synchroniser, BoundsPendingSets) {
 }
 
 }  // namespace
-}  // namespace station::server
+}  // namespace station::server::tracking

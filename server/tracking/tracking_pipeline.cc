@@ -6,7 +6,7 @@
 #include <chrono>
 #include <climits>
 
-namespace station::server {
+namespace station::server::tracking {
 
 core::Status TrackingPipelineOptions::Validate() const {
   if (queue_capacity == 0) return core::Fail("pipeline queue capacity must be > 0");
@@ -168,4 +168,4 @@ void TrackingPipeline::Run() {
   }
 }
 
-}  // namespace station::server
+}  // namespace station::server::tracking

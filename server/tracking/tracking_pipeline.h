@@ -18,7 +18,7 @@
 #include "server/tracking/pose_estimator.h"
 #include "server/tracking/synchroniser.h"
 
-namespace station::server {
+namespace station::server::tracking {
 
 struct TrackingPipelineOptions {
   size_t queue_capacity = 4096;  // frames; the oldest is dropped when full
@@ -97,4 +97,4 @@ class TrackingPipeline {
   std::thread thread_;
 };
 
-}  // namespace station::server
+}  // namespace station::server::tracking

@@ -12,7 +12,7 @@
 
 #include "tests/support/synthetic_rig.h"
 
-namespace station::server {
+namespace station::server::tracking {
 namespace {
 
 TEST(TrackingPipeline, PosesFollowPushedFramesInOrder) {
@@ -68,4 +68,4 @@ TEST(TrackingPipeline, DropsTheOldestFrameWhenTheQueueIsFull) {
 }
 
 }  // namespace
-}  // namespace station::server
+}  // namespace station::server::tracking

@@ -10,7 +10,7 @@
 #include "core/io/clock.h"
 #include "ct/jpeg.h"
 
-namespace station::server {
+namespace station::server::views {
 
 core::Status CtViewOptions::Validate() const {
   if (width < 16 || width > 4096 || height < 16 || height > 4096) {
@@ -167,4 +167,4 @@ core::RigidTransform CtViewProvider::ct_from_world() const {
   return ct_from_world_;
 }
 
-}  // namespace station::server
+}  // namespace station::server::views

@@ -21,7 +21,7 @@
 #include "ct/volume.h"
 #include "server/view_provider.h"
 
-namespace station::server {
+namespace station::server::views {
 
 struct CtViewOptions {
   int width = 512;
@@ -88,4 +88,4 @@ class CtViewProvider : public ViewProvider {
   std::thread preset_thread_;
 };
 
-}  // namespace station::server
+}  // namespace station::server::views

@@ -8,7 +8,7 @@
 #include "tests/support/matchers.h"
 #include "tests/support/synthetic_rig.h"
 
-namespace station::server {
+namespace station::server::views {
 namespace {
 
 using station::testing::EigenNear;
@@ -101,4 +101,4 @@ TEST(CtViewProvider, RejectsBadOptions) {
 }
 
 }  // namespace
-}  // namespace station::server
+}  // namespace station::server::views

@@ -1,9 +1,9 @@
 // Tests of the Prometheus rendering of the server metrics.
-#include "server/metrics.h"
+#include "server/net/metrics.h"
 
 #include <gtest/gtest.h>
 
-namespace station::server {
+namespace station::server::net {
 namespace {
 
 TEST(Metrics, RendersCountersGaugesAndACumulativeHistogram) {
@@ -28,4 +28,4 @@ TEST(Metrics, RendersCountersGaugesAndACumulativeHistogram) {
 }
 
 }  // namespace
-}  // namespace station::server
+}  // namespace station::server::net

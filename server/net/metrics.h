@@ -11,7 +11,7 @@
 
 #include "server/tracking/tracking_pipeline.h"
 
-namespace station::server {
+namespace station::server::net {
 
 class Metrics {
  public:
@@ -32,7 +32,7 @@ class Metrics {
   struct Extra {
     // Accepted frames, queue drops, poses (visible ones), late frames and
     // incomplete sets.
-    TrackingPipelineStats pipeline;
+    tracking::TrackingPipelineStats pipeline;
     int64_t frames_dropped_at_agents = 0;  // sequence gaps
   };
   std::string RenderPrometheus(const Extra& extra) const;
@@ -46,4 +46,4 @@ class Metrics {
   std::atomic<int64_t> latency_sum_us_{0};
 };
 
-}  // namespace station::server
+}  // namespace station::server::net

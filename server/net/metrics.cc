@@ -1,9 +1,9 @@
 // Prometheus text rendering of the server's metrics.
-#include "server/metrics.h"
+#include "server/net/metrics.h"
 
 #include <sstream>
 
-namespace station::server {
+namespace station::server::net {
 
 void Metrics::ObserveLatencyUs(int64_t latency_us) {
   size_t i = 0;
@@ -57,4 +57,4 @@ std::string Metrics::RenderPrometheus(const Extra& extra) const {
   return o.str();
 }
 
-}  // namespace station::server
+}  // namespace station::server::net
