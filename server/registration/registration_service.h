@@ -55,7 +55,7 @@ class RegistrationService {
   RegistrationService(std::vector<Fiducial> fiducials, RegistrationState initial,
                       OnChange on_change, RegistrationServiceOptions options = {});
 
-  // A live pose; `now_us` on the steady clock (SteadyNowUs).
+  // A live pose; `now_us` on the steady clock (core::SteadyNowUs).
   void OnPose(const core::PoseMessage& pose, int64_t now_us);
 
   // Takes the probe tip, averaged over the last capture window, as fiducial

@@ -12,6 +12,7 @@
 #include <string>
 #include <vector>
 
+#include "core/io/clock.h"
 #include "core/protocol.h"
 #include "core/result.h"
 #include "server/sessions/accounts.h"

@@ -6,6 +6,8 @@
 #include <chrono>
 #include <climits>
 
+#include "core/io/clock.h"
+
 namespace station::server::tracking {
 
 core::Status TrackingPipelineOptions::Validate() const {

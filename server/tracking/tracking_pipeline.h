@@ -12,7 +12,6 @@
 #include <vector>
 
 #include "core/camera.h"
-#include "core/io/clock.h"
 #include "core/protocol.h"
 #include "core/rigid_fit.h"
 #include "server/tracking/pose_estimator.h"
@@ -35,10 +34,6 @@ struct TrackingPipelineStats {
   int64_t poses_visible = 0;
   SynchroniserStats sync;
 };
-
-// The time base of receipt_us. Kept in this namespace for
-// registration_routes.h, which names server::SteadyNowUs.
-using core::SteadyNowUs;
 
 class TrackingPipeline {
  public:

@@ -10,6 +10,7 @@
 #include <random>
 #include <thread>
 
+#include "core/io/clock.h"
 #include "tests/support/synthetic_rig.h"
 
 namespace station::server::tracking {
