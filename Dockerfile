@@ -4,7 +4,7 @@ FROM debian:12
 WORKDIR /opt/station
 COPY . .
 RUN scripts/install-deps --runtime \
- && cmake --preset release -DSTATION_BUILD_TESTS=OFF -DSTATION_BUILD_BENCH=OFF \
+ && cmake --preset release -DSTATION_BUILD_TESTS=OFF -DSTATION_BUILD_BENCH=OFF -DSTATION_WERROR=OFF \
  && cmake --build --preset release -j"$(nproc)" \
  && cmake --install build/release --prefix /usr/local \
  && rm -rf build /var/lib/apt/lists/*

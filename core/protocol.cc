@@ -38,7 +38,6 @@ std::string Name(const FieldReader& r, const Json& obj, const std::string& key,
   return s;
 }
 
-// "width" and "height" of an image, 1..16384 px each.
 // A top-level integer field that must be >= 0 (seq, t_us).
 int64_t NonNegative(const FieldReader& r, const Json& j, const char* key) {
   const int64_t value = r.Integer(j, "", key);
@@ -46,6 +45,7 @@ int64_t NonNegative(const FieldReader& r, const Json& j, const char* key) {
   return value;
 }
 
+// "width" and "height" of an image, 1..16384 px each.
 void ReadImageSize(const FieldReader& r, const Json& j, int* width, int* height) {
   const int64_t w = r.Integer(j, "", "width"), h = r.Integer(j, "", "height");
   if (w <= 0 || w > 16384) r.Fail("/width", "must be 1..16384");

@@ -27,6 +27,9 @@ enum class ErrorCode {
 // its kind.
 struct Error {
   std::string message;
+  // Fail(message) is the common case, a bad input. A failure of our own
+  // (database, disk) must say so with Internal(), or the REST layer answers
+  // 400 where it means 500.
   ErrorCode code = ErrorCode::kInvalidArgument;
 };
 

@@ -459,12 +459,26 @@ core::Status SegmentOptions::Validate() const {
 }
 
 const char* ToString(BlobVerdict verdict) {
-  // In the enum's order.
-  static constexpr const char* kNames[] = {"accepted",  "too small", "too large", "not round",
-                                           "elongated", "ambiguous", "outranked", "clipped"};
-  static_assert(std::size(kNames) == static_cast<size_t>(BlobVerdict::kClipped) + 1);
-  const auto i = static_cast<size_t>(verdict);
-  return i < std::size(kNames) ? kNames[i] : "?";
+  // A switch, not a table: -Wswitch names a verdict added without a name.
+  switch (verdict) {
+    case BlobVerdict::kAccepted:
+      return "accepted";
+    case BlobVerdict::kTooSmall:
+      return "too small";
+    case BlobVerdict::kTooLarge:
+      return "too large";
+    case BlobVerdict::kNotRound:
+      return "not round";
+    case BlobVerdict::kElongated:
+      return "elongated";
+    case BlobVerdict::kAmbiguous:
+      return "ambiguous";
+    case BlobVerdict::kOutranked:
+      return "outranked";
+    case BlobVerdict::kClipped:
+      return "clipped";
+  }
+  return "?";
 }
 
 Segmentation SegmentFrame(const cv::Mat& bgr, const ColorLut& lut, const SegmentOptions& options) {

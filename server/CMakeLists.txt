@@ -1,7 +1,7 @@
 # One library per folder: station_server_tracking, station_server_net,
 # station_server (the root files), station_server_views,
-# station_server_sessions, station_server_registration; station-server (app/)
-# is the executable.
+# station_server_sessions, station_server_registration, station_server_app;
+# station-server (app/main.cc) is the executable.
 
 # Tracking: pure-ish numerical code and its thread, no networking.
 station_add_library(NAME station_server_tracking
@@ -38,10 +38,16 @@ file(READ ${demo_calibration} STATION_DEMO_CALIBRATION_JSON)
 configure_file(app/demo_data.cc.in ${CMAKE_CURRENT_BINARY_DIR}/demo_data.cc @ONLY)
 set(demo_data_cc ${CMAKE_CURRENT_BINARY_DIR}/demo_data.cc)
 
+# app/: what the executable's start-up needs (agent token, calibration card,
+# the compiled-in demo calibration), then the executable itself.
+station_add_library(NAME station_server_app
+  SRCS app/agent_token.cc app/calibration_card.cc ${demo_data_cc}
+  DEPS station_core station_core_io nlohmann_json::nlohmann_json PkgConfig::SODIUM)
+
 station_add_executable(NAME station-server OUTPUT_NAME station-server
-  SRCS app/main.cc app/agent_token.cc app/calibration_card.cc ${demo_data_cc}
-  DEPS station_server station_server_views station_server_sessions station_server_registration
-       station_core_io CLI11::CLI11 PkgConfig::SODIUM)
+  SRCS app/main.cc
+  DEPS station_server_app station_server station_server_views station_server_sessions
+       station_server_registration station_core_io CLI11::CLI11)
 target_compile_definitions(station-server PRIVATE STATION_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 
 station_add_test(NAME server_tracking_test
@@ -51,10 +57,13 @@ station_add_test(NAME server_tracking_test
 
 station_add_test(NAME server_net_test
   SRCS net/router_test.cc net/static_files_test.cc net/hub_test.cc net/camera_registry_test.cc
-       net/metrics_test.cc app/agent_token_test.cc app/agent_token.cc app/calibration_card_test.cc
-       app/calibration_card.cc ${demo_data_cc}
+       net/metrics_test.cc
   # station_server: router_test also covers the view routes (view_provider.h).
-  DEPS station_server_net station_server station_test_support station_core_io PkgConfig::SODIUM)
+  DEPS station_server_net station_server station_test_support)
+
+station_add_test(NAME server_app_test
+  SRCS app/agent_token_test.cc app/calibration_card_test.cc
+  DEPS station_server_app)
 
 station_add_test(NAME server_views_test
   SRCS views/ct_view_provider_test.cc

@@ -7,7 +7,6 @@
 #include <cerrno>
 #include <cstring>
 #include <fstream>
-#include <limits>
 #include <random>
 #include <sstream>
 
@@ -97,9 +96,9 @@ Result<Registration> LoadRegistration(const std::filesystem::path& p) {
   return Load<Registration>(p, ParseRegistration);
 }
 Result<std::vector<FrameMessage>> LoadFrameRecording(const std::filesystem::path& p) {
-  // A recording is as long as its capture: no size limit (its frames take
-  // more memory than its text anyway).
-  auto text = ReadTextFile(p, std::numeric_limits<size_t>::max());
+  // The reader's 256 MiB limit, as `calib` always had: about 1.7 million
+  // frames, hours of four cameras; a larger file is refused, not swallowed.
+  auto text = ReadTextFile(p);
   if (!text.ok()) return text.error();
   return ParseFrameRecording(*text, p.string());
 }

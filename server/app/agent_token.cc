@@ -6,7 +6,7 @@
 
 #include "core/io/file_io.h"
 
-namespace station::server {
+namespace station::server::app {
 namespace {
 
 core::Status CheckToken(const std::string& token, const std::string& source) {
@@ -64,4 +64,4 @@ core::Result<AgentToken> ResolveAgentToken(const std::string& flag, const char* 
   return AgentToken{token, file.string(), true};
 }
 
-}  // namespace station::server
+}  // namespace station::server::app

@@ -7,7 +7,7 @@
 
 #include "core/result.h"
 
-namespace station::server {
+namespace station::server::app {
 
 struct AgentToken {
   std::string token;
@@ -23,4 +23,4 @@ std::string GenerateToken();
 core::Result<AgentToken> ResolveAgentToken(const std::string& flag, const char* env,
                                            const std::filesystem::path& data_dir);
 
-}  // namespace station::server
+}  // namespace station::server::app

@@ -11,7 +11,7 @@
 #include "core/files.h"
 #include "server/app/demo_data.h"
 
-namespace station::server {
+namespace station::server::app {
 namespace {
 
 std::filesystem::path TempDir(const std::string& name) {
@@ -61,4 +61,4 @@ TEST(DemoCalibration, ParsesToTwoCameras) {
 }
 
 }  // namespace
-}  // namespace station::server
+}  // namespace station::server::app

@@ -3,7 +3,7 @@
 
 #include "core/io/file_io.h"
 
-namespace station::server {
+namespace station::server::app {
 
 namespace fs = std::filesystem;
 
@@ -30,4 +30,4 @@ core::Result<nlohmann::json> LoadCardBeside(const fs::path& calibration_path) {
   return card;
 }
 
-}  // namespace station::server
+}  // namespace station::server::app

@@ -8,7 +8,7 @@
 
 #include "core/result.h"
 
-namespace station::server {
+namespace station::server::app {
 
 // calibration.json -> calibration.card.json (same folder).
 std::filesystem::path CardPathFor(const std::filesystem::path& calibration_path);
@@ -17,4 +17,4 @@ std::filesystem::path CardPathFor(const std::filesystem::path& calibration_path)
 // the file when it exists but is not a card (not JSON, no "card_version": 1).
 core::Result<nlohmann::json> LoadCardBeside(const std::filesystem::path& calibration_path);
 
-}  // namespace station::server
+}  // namespace station::server::app

@@ -6,7 +6,7 @@
 
 #include <fstream>
 
-namespace station::server {
+namespace station::server::app {
 namespace {
 
 namespace fs = std::filesystem;
@@ -53,4 +53,4 @@ TEST_F(CardTest, ABadCardIsAnErrorNamingTheFile) {
 }
 
 }  // namespace
-}  // namespace station::server
+}  // namespace station::server::app

@@ -3,9 +3,9 @@
 
 #include <string_view>
 
-namespace station::server {
+namespace station::server::app {
 
 // The demo calibration.json text (the tool falls back to core::ThesisProbe()).
 std::string_view DemoCalibrationJson();
 
-}  // namespace station::server
+}  // namespace station::server::app

@@ -200,12 +200,12 @@ core::Status LoadCalibrationAndTool(ServerState& s) {
     auto c = core::LoadCalibration(cli.calibration_path);
     if (!c.ok()) return c.error();
     s.calibration = std::move(c).value();
-    auto card = server::LoadCardBeside(cli.calibration_path);
+    auto card = server::app::LoadCardBeside(cli.calibration_path);
     if (!card.ok()) return card.error();
     s.calibration_card = std::move(card).value();
     if (!s.calibration_card.is_null()) {
       spdlog::info(
-          "calibration card: {} ({})", server::CardPathFor(cli.calibration_path).string(),
+          "calibration card: {} ({})", server::app::CardPathFor(cli.calibration_path).string(),
           s.calibration_card.value("pass", false) ? "pass" : "FAIL: check the calibration");
     }
   } else if (fs::path demo = FindBundled("data/demo/calibration.json"); !demo.empty()) {
@@ -214,7 +214,8 @@ core::Status LoadCalibrationAndTool(ServerState& s) {
     s.calibration = std::move(c).value();
     spdlog::info("calibration: bundled demo {}", demo.string());
   } else {
-    auto c = core::ParseCalibration(server::DemoCalibrationJson(), "built-in demo calibration");
+    auto c =
+        core::ParseCalibration(server::app::DemoCalibrationJson(), "built-in demo calibration");
     if (!c.ok()) return c.error();
     s.calibration = std::move(c).value();
     spdlog::info("calibration: built-in demo rig (two cameras 'left', 'right')");
@@ -315,11 +316,12 @@ core::Status LoadCtListsAndRecording(ServerState& s) {
 }
 
 // The agent token (flag, environment, or the data folder) and the server's
-// options, validated here, once.
+// options, validated here, where they enter (the StationServer constructor
+// only asserts what this checked).
 core::Status ResolveServerOptions(ServerState& s) {
   const CommandLine& cli = s.cli;
-  auto token = server::ResolveAgentToken(cli.agent_token_flag, std::getenv("STATION_AGENT_TOKEN"),
-                                         cli.data_dir);
+  auto token = server::app::ResolveAgentToken(cli.agent_token_flag,
+                                              std::getenv("STATION_AGENT_TOKEN"), cli.data_dir);
   if (!token.ok()) return token.error();
   if (token->generated) {
     spdlog::info("agent token: generated and saved in {}", token->source);

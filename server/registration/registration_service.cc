@@ -71,8 +71,7 @@ core::Result<Capture> RegistrationService::CaptureFiducial(int id, int64_t now_u
       return core::NotFound(
           "this CT has no fiducial list (start the server with --fiducials FILE)");
     }
-    return core::NotFound("unknown fiducial " + std::to_string(id) + " (the CT lists " +
-                          std::to_string(fiducials_.size()) + ")");
+    return core::NotFound("unknown fiducial " + std::to_string(id));
   }
   std::lock_guard lock(mutex_);
   if (tips_.empty() || now_us - tips_.back().received_us > options_.max_pose_age_us) {

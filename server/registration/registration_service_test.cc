@@ -222,7 +222,7 @@ class RegistrationRoutesTest : public ::testing::Test {
     accounts_ = std::make_unique<sessions::Accounts>(*store_, options);
     STATION_CHECK(accounts_->CreateInstructor("ann", "tibia-fibula-42").ok(), "instructor");
     auto login = accounts_->Login("ann", "tibia-fibula-42", "192.0.2.1");
-    STATION_CHECK(login.outcome == sessions::LoginResult::Outcome::kOk, login.message);
+    STATION_CHECK(login.kind == sessions::LoginResult::Kind::kOk, login.message);
     token_ = login.token.token;
     AddRegistrationRoutes(router_, *accounts_, service_, [this] { return now_us_; });
   }

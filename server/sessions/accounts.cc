@@ -98,7 +98,7 @@ LoginResult Accounts::Login(const std::string& name, const std::string& password
   const int64_t wait_s =
       std::max(limiter_.RetryAfterS(user_key, now), limiter_.RetryAfterS(addr_key, now));
   if (wait_s > 0) {
-    result.outcome = LoginResult::Outcome::kRateLimited;
+    result.kind = LoginResult::Kind::kRateLimited;
     result.retry_after_s = wait_s;
     result.message = "too many failed logins; try again in " + std::to_string(wait_s) + " s";
     return result;
@@ -113,7 +113,7 @@ LoginResult Accounts::Login(const std::string& name, const std::string& password
   if (!known || !verified) {
     limiter_.RecordFailure(user_key, now);
     limiter_.RecordFailure(addr_key, now);
-    result.outcome = LoginResult::Outcome::kBadCredentials;
+    result.kind = LoginResult::Kind::kBadCredentials;
     result.message = "wrong user name or password";
     return result;
   }
@@ -138,7 +138,7 @@ LoginResult Accounts::Login(const std::string& name, const std::string& password
     result.message = s.error().message;
     return result;
   }
-  result.outcome = LoginResult::Outcome::kOk;
+  result.kind = LoginResult::Kind::kOk;
   return result;
 }
 

@@ -58,8 +58,8 @@ struct LoginToken {
 };
 
 struct LoginResult {
-  enum class Outcome { kOk, kBadCredentials, kRateLimited, kError };
-  Outcome outcome = Outcome::kError;
+  enum class Kind { kOk, kBadCredentials, kRateLimited, kError };
+  Kind kind = Kind::kError;
   LoginToken token;           // kOk
   int64_t retry_after_s = 0;  // kRateLimited
   std::string message;        // why, for everything but kOk

@@ -49,7 +49,7 @@ TEST_F(AccountsTest, RejectsBadNamesWeakPasswordsAndDuplicates) {
 TEST_F(AccountsTest, LoginGivesTokenThatAuthenticatesUntilExpiry) {
   ASSERT_TRUE(accounts_->CreateInstructor("ann", "tibia-fibula-42").ok());
   auto login = accounts_->Login("ann", "tibia-fibula-42", "127.0.0.1");
-  ASSERT_EQ(login.outcome, LoginResult::Outcome::kOk) << login.message;
+  ASSERT_EQ(login.kind, LoginResult::Kind::kOk) << login.message;
   EXPECT_EQ(login.token.token.size(), 64u);
   EXPECT_EQ(login.token.expires_us, now_us_ + 3600 * kSecond);
   // Only the hash is stored.
@@ -69,10 +69,10 @@ TEST_F(AccountsTest, LoginGivesTokenThatAuthenticatesUntilExpiry) {
 
 TEST_F(AccountsTest, RejectsWrongPasswordsUnknownUsersAndForgedTokens) {
   ASSERT_TRUE(accounts_->CreateInstructor("ann", "tibia-fibula-42").ok());
-  EXPECT_EQ(accounts_->Login("ann", "tibia-fibula-43", "a").outcome,
-            LoginResult::Outcome::kBadCredentials);
+  EXPECT_EQ(accounts_->Login("ann", "tibia-fibula-43", "a").kind,
+            LoginResult::Kind::kBadCredentials);
   const auto unknown = accounts_->Login("bob", "tibia-fibula-42", "a");
-  EXPECT_EQ(unknown.outcome, LoginResult::Outcome::kBadCredentials);
+  EXPECT_EQ(unknown.kind, LoginResult::Kind::kBadCredentials);
   EXPECT_EQ(unknown.message, "wrong user name or password");  // no hint which one
   EXPECT_FALSE(accounts_->Authenticate("").ok());
   EXPECT_FALSE(accounts_->Authenticate(std::string(64, 'a')).ok());
@@ -82,20 +82,19 @@ TEST_F(AccountsTest, RejectsWrongPasswordsUnknownUsersAndForgedTokens) {
 TEST_F(AccountsTest, RateLimitsPerUserAndPerAddress) {
   ASSERT_TRUE(accounts_->CreateInstructor("ann", "tibia-fibula-42").ok());
   for (int i = 0; i < 5; ++i) {
-    EXPECT_EQ(accounts_->Login("ann", "wrong-password", "10.0.0.1").outcome,
-              LoginResult::Outcome::kBadCredentials);
+    EXPECT_EQ(accounts_->Login("ann", "wrong-password", "10.0.0.1").kind,
+              LoginResult::Kind::kBadCredentials);
     now_us_ += kSecond;
   }
   // Locked now, even with the right password and from another address.
   auto locked = accounts_->Login("ann", "tibia-fibula-42", "10.0.0.2");
-  ASSERT_EQ(locked.outcome, LoginResult::Outcome::kRateLimited);
+  ASSERT_EQ(locked.kind, LoginResult::Kind::kRateLimited);
   EXPECT_EQ(locked.retry_after_s, 55);  // first failure + 60 s
   // The address that failed is locked for other names too.
-  EXPECT_EQ(accounts_->Login("bob", "x", "10.0.0.1").outcome, LoginResult::Outcome::kRateLimited);
+  EXPECT_EQ(accounts_->Login("bob", "x", "10.0.0.1").kind, LoginResult::Kind::kRateLimited);
   // After the window the right password works again.
   now_us_ += 56 * kSecond;
-  EXPECT_EQ(accounts_->Login("ann", "tibia-fibula-42", "10.0.0.2").outcome,
-            LoginResult::Outcome::kOk);
+  EXPECT_EQ(accounts_->Login("ann", "tibia-fibula-42", "10.0.0.2").kind, LoginResult::Kind::kOk);
 }
 
 TEST_F(AccountsTest, RehashesOnLoginWhenCostChanged) {
@@ -105,11 +104,11 @@ TEST_F(AccountsTest, RehashesOnLoginWhenCostChanged) {
   stronger.hash = PasswordHashOptions::Minimum();
   stronger.hash.ops_limit += 1;
   Accounts upgraded(*store_, stronger, [this] { return now_us_; });
-  ASSERT_EQ(upgraded.Login("ann", "tibia-fibula-42", "a").outcome, LoginResult::Outcome::kOk);
+  ASSERT_EQ(upgraded.Login("ann", "tibia-fibula-42", "a").kind, LoginResult::Kind::kOk);
   const std::string after = store_->FindInstructor("ann").value()->password_hash;
   EXPECT_NE(before, after);
   EXPECT_FALSE(NeedsRehash(after, stronger.hash));
-  EXPECT_EQ(upgraded.Login("ann", "tibia-fibula-42", "a").outcome, LoginResult::Outcome::kOk);
+  EXPECT_EQ(upgraded.Login("ann", "tibia-fibula-42", "a").kind, LoginResult::Kind::kOk);
 }
 
 TEST(LoginRateLimiter, SlidingWindow) {

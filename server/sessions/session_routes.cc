@@ -95,19 +95,19 @@ HttpResponse Login(Accounts& accounts, const HttpRequest& request) {
   auto password = StringField(json, "password", true, &error);
   if (!password) return error;
   const LoginResult result = accounts.Login(*user, *password, RemoteOf(request));
-  switch (result.outcome) {
-    case LoginResult::Outcome::kOk:
+  switch (result.kind) {
+    case LoginResult::Kind::kOk:
       return JsonResponse({{"token", result.token.token}, {"expires_us", result.token.expires_us}});
-    case LoginResult::Outcome::kBadCredentials:
+    case LoginResult::Kind::kBadCredentials:
       return ErrorResponse(core::Unauthenticated(result.message));
-    case LoginResult::Outcome::kRateLimited: {
+    case LoginResult::Kind::kRateLimited: {
       // 429 with Retry-After is no kind of service error (the request was
       // fine, the address must wait): stated here with its header.
       HttpResponse r = ErrorResponse(429, result.message);
       r.headers.emplace_back("Retry-After", std::to_string(result.retry_after_s));
       return r;
     }
-    case LoginResult::Outcome::kError:
+    case LoginResult::Kind::kError:
       break;
   }
   return ErrorResponse(core::Internal(result.message));

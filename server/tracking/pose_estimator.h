@@ -72,7 +72,9 @@ class PoseEstimator {
   // One tool marker in a frame set: its views, the point triangulated from
   // the views kept (outlier views left out); no point: the marker is unusable.
   struct MarkerTrack {
-    std::vector<View> views;  // every undistorted view, at most one per camera
+    // Every undistorted view: at most one per camera, because a frame
+    // message holds each marker id once (core/protocol rejects duplicates).
+    std::vector<View> views;
     std::optional<core::Triangulated> point;
     std::vector<View> kept;  // the views behind `point`
   };

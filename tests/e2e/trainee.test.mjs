@@ -126,6 +126,10 @@ test('realistic mode: the pedal takes a shot and the image holds', async (t) => 
   await page.goto(`${station.base}/?mode=realistic`);
   await page.waitForSelector('body[data-ready="true"][data-mode="realistic"]');
   assert.equal(await page.getAttribute('#fluoro', 'data-tip-px'), null, 'no tool before the first shot');
+  // A shot holds the tool as the last pose saw it: press only once the new
+  // page's live socket has delivered a visible pose (else the held image
+  // rightly has no tool, and the test raced the socket).
+  await page.waitForSelector('body[data-tool-visible="true"]');
   await page.keyboard.down('Space');
   await sleep(300);
   await page.keyboard.up('Space');
