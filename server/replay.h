@@ -4,24 +4,13 @@
 
 #include <atomic>
 #include <cstdint>
-#include <filesystem>
 #include <vector>
 
-#include "core/io/file_io.h"
 #include "core/protocol.h"
 #include "core/result.h"
 #include "server/station_server.h"
 
 namespace station::server {
-
-// Reads and validates the whole recording first, so a bad file is refused
-// before anything runs: core::LoadFrameRecording, whose errors name the line
-// ("rec.jsonl:12: frame: ..."), and which skips blank lines and non-frame
-// agent messages.
-inline core::Result<std::vector<core::FrameMessage>> LoadRecording(
-    const std::filesystem::path& path) {
-  return core::LoadFrameRecording(path);
-}
 
 struct ReplaySummary {
   int64_t frames = 0;

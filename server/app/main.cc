@@ -308,7 +308,9 @@ core::Status LoadCtListsAndRecording(ServerState& s) {
     spdlog::info("sessions: {} CT targets from {}", s.targets.targets.size(), s.targets.source);
   }
   if (!cli.replay_path.empty()) {
-    auto r = server::LoadRecording(cli.replay_path);
+    // Read and validated whole before start: a bad file is refused (its
+    // errors name the line) before anything runs.
+    auto r = core::LoadFrameRecording(cli.replay_path);
     if (!r.ok()) return r.error();
     s.recording = std::move(r).value();
   }
