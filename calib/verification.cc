@@ -185,6 +185,12 @@ VerificationTest JitterVerdict(const JitterResult& j, const VerificationThreshol
               Fixed(j.duration_s, 1) + " s, " + std::to_string(j.samples) +
               " poses; threshold RMS <= " + Fixed(th.max_jitter_rms_mm) +
               " mm over >= " + Fixed(th.min_jitter_duration_s, 1) + " s";
+  if (!long_enough) {
+    // Say exactly what is missing: the tracked span, not the capture's length.
+    t.summary += "; too short: the tool was tracked at rest for " + Fixed(j.duration_s, 1) +
+                 " s, " + Fixed(th.min_jitter_duration_s - j.duration_s, 1) +
+                 " s short: record the jitter test again, for longer";
+  }
   return t;
 }
 

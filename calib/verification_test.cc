@@ -143,7 +143,12 @@ TEST(VerificationReport, VerdictsAndJson) {
   EXPECT_DOUBLE_EQ(j["thresholds"]["max_latency_p95_ms"].get<double>(), 30.0);
   // Too short a rest recording fails even with little jitter.
   const core::Result<JitterResult> short_rest = JitterResult{30, 1.0, 0.02, 0.05};
-  EXPECT_FALSE(BuildVerificationReport({}, &short_rest, nullptr, nullptr, nullptr).tests[0].pass);
+  const VerificationTest short_verdict =
+      BuildVerificationReport({}, &short_rest, nullptr, nullptr, nullptr).tests[0];
+  EXPECT_FALSE(short_verdict.pass);
+  // ... and says by how much (1.0 s tracked, 10 s needed).
+  EXPECT_NE(short_verdict.summary.find("tracked at rest for 1.0 s, 9.0 s short"), std::string::npos)
+      << short_verdict.summary;
   const core::Result<LatencyResult> fast = LatencyResult{100, 12.0, 20.0, 25.0};
   const core::Result<RepeatabilityResult> good = MeasureRepeatability(TouchPath(12, 0.1, 10));
   EXPECT_TRUE(BuildVerificationReport({}, &jitter, &length, &good, &fast).pass);

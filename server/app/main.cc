@@ -499,6 +499,9 @@ core::Status OpenCaptures(ServerState& s) {
   srv.AddFrameObserver([&captures = *s.captures](
                            const std::string& camera, const core::FrameMessage& frame,
                            int64_t receipt_us) { captures.OnFrame(camera, frame, receipt_us); });
+  srv.AddPoseObserver([&captures = *s.captures](const core::PoseMessage& pose) {
+    captures.OnPose(pose, core::SystemNowUs());
+  });
   setup::AddCaptureRoutes(srv.router(), s.sessions_module->accounts(), *s.captures);
   // A still is one full-resolution PNG: larger than any other request.
   srv.AllowLargeBodies("/api/captures/{id}/stills/{camera}", options.max_still_bytes + 4096);

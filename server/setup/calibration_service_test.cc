@@ -402,5 +402,41 @@ TEST_F(CalibrationServiceTest, PutIntrinsicsValidates) {
   EXPECT_EQ(FilesUnder(data_ / "intrinsics"), std::vector<std::string>{"cam0.cam.json"});
 }
 
+// The verification's latency test reads the capture-to-pose latencies the
+// capture service kept beside each recording (<id>.latency.json); without
+// them it is "not run", saying why. The card names the calibration checked.
+TEST_F(CalibrationServiceTest, VerificationTimesThePosesKeptBesideItsCaptures) {
+  WriteCapture(data_, "verify-wand", station::testing::WandRecording(rig_, kWandMm, 60, 0.2, 3));
+  const json request = {
+      {"kind", "verify"}, {"captures", {{"wand", "verify-wand"}}}, {"wand_length_mm", kWandMm}};
+  json job = RunJob(request);
+  ASSERT_EQ(job["state"], "done") << job.dump();
+  const json& untimed = job["result"]["tests"][3];
+  EXPECT_EQ(untimed["name"], "latency");
+  EXPECT_EQ(untimed["run"], false);
+  EXPECT_THAT(untimed["summary"].get<std::string>(),
+              HasSubstr("no tool pose was produced while the verification captures recorded"));
+  EXPECT_EQ(job["result"]["tests"][1]["run"], true);  // the wand length, from the same capture
+
+  json latencies = json::array();
+  for (int ms = 10; ms <= 29; ++ms) latencies.push_back(ms * 1000);  // 10..29 ms
+  ASSERT_TRUE(core::WriteFileAtomic(data_ / "captures" / "verify-wand.latency.json",
+                                    json{{"latencies_us", latencies}}.dump())
+                  .ok());
+  job = RunJob(request);
+  ASSERT_EQ(job["state"], "done") << job.dump();
+  const json& timed = job["result"]["tests"][3];
+  EXPECT_EQ(timed["run"], true);
+  EXPECT_EQ(timed["samples"], 20);
+  EXPECT_NEAR(timed["mean_ms"].get<double>(), 19.5, 1e-9);
+  EXPECT_GT(timed["p95_ms"].get<double>(), 27.0);
+  EXPECT_LE(timed["p95_ms"].get<double>(), 29.0);
+  EXPECT_EQ(timed["pass"], true);  // p95 under 30 ms
+  bool names_calibration = false;
+  for (const auto& input : job["card"]["inputs"])
+    names_calibration = names_calibration || input["role"] == "calibration";
+  EXPECT_TRUE(names_calibration) << job["card"].dump();
+}
+
 }  // namespace
 }  // namespace station::server::setup

@@ -505,6 +505,8 @@ Result<PlannedJob> PlanVerify(const json& request, const SolveContext& context) 
   VerifySolveRequest job;
   job.calibration = context.calibration;
   job.tool = context.tool;
+  job.calibration_source = context.calibration_source;
+  job.tool_source = context.tool_source;
   auto captures = request.find("captures");
   if (captures == request.end() || !captures->is_object() || captures->empty()) {
     return Fail(
@@ -594,10 +596,45 @@ std::optional<core::Result<T>> Measure(JobContext& context, const VerifySolveReq
   return core::Result<T>(measure(*frames));
 }
 
+// The capture-to-pose latencies the capture service kept beside each
+// recording (<id>.latency.json, CaptureService::OnPose), pooled; an error
+// saying why when there are none.
+core::Result<calib::LatencyResult> PoseLatencies(JobContext& context,
+                                                 const VerifySolveRequest& request) {
+  constexpr size_t kMaxLatencyFileBytes = size_t{8} << 20;
+  std::vector<int64_t> all;
+  std::vector<std::string> missing;
+  for (const auto& [test, recording] : request.recordings) {
+    fs::path path = recording;
+    path.replace_extension(".latency.json");
+    auto text = core::ReadTextFile(path, kMaxLatencyFileBytes);
+    const json doc = text.ok() ? json::parse(*text, nullptr, false) : json();
+    if (!doc.is_object() || !doc.contains("latencies_us") || !doc["latencies_us"].is_array()) {
+      missing.push_back(test);
+      continue;
+    }
+    for (const auto& v : doc["latencies_us"])
+      if (v.is_number_integer()) all.push_back(v.get<int64_t>());
+  }
+  context.Progress("latency: " + std::to_string(all.size()) +
+                   " visible poses timed while the captures recorded");
+  if (all.empty()) {
+    return Fail(
+        "capture-to-pose latency: not run: no tool pose was produced while the verification "
+        "captures recorded" +
+        (missing.empty() ? std::string()
+                         : " (no latency file beside the " + core::Json(missing).dump() +
+                               " recording; captures made before this server version have "
+                               "none)"));
+  }
+  return calib::SummariseLatency(all);
+}
+
 }  // namespace
 
 // The on-site tests of thesis chapter 5 on their recordings: jitter at
-// rest, the wand length over the volume, repeated touches of one point.
+// rest, the wand length over the volume, repeated touches of one point,
+// and the capture-to-pose latency of the poses tracked while they recorded.
 Result<JobOutput> SolveVerification(JobContext& context, const VerifySolveRequest& request) {
   const auto tip_path = [&](const std::vector<core::FrameMessage>& frames) {
     return calib::TipPathFromRecording(frames, request.calibration, request.tool);
@@ -619,12 +656,15 @@ Result<JobOutput> SolveVerification(JobContext& context, const VerifySolveReques
         return tip.ok() ? calib::MeasureRepeatability(*tip)
                         : core::Result<calib::RepeatabilityResult>(tip.error());
       });
+  const auto latency = PoseLatencies(context, request);
   context.CheckCancelled();
   const calib::VerificationReport report =
       calib::BuildVerificationReport(calib::VerificationThresholds{}, jitter ? &*jitter : nullptr,
-                                     wand ? &*wand : nullptr, touch ? &*touch : nullptr, nullptr);
+                                     wand ? &*wand : nullptr, touch ? &*touch : nullptr, &latency);
   JobOutput out;
   out.card.command = "verify";
+  out.card.inputs.push_back(InForceInput("calibration", request.calibration_source));
+  out.card.inputs.push_back(InForceInput("tool", request.tool_source));
   for (const auto& [test, path] : request.recordings)
     out.card.inputs.push_back(calib::CardInputFile(test, path));
   for (const auto& t : report.tests) out.card.summary.push_back(t.summary);

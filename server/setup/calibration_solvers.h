@@ -70,6 +70,9 @@ struct VerifySolveRequest {
   double wand_length_mm = 0.0;
   core::Calibration calibration;
   core::ToolDefinition tool;
+  // The files of the calibration and tool verified ("" when not a file):
+  // the report's card names them, so it stays with what it checked.
+  std::string calibration_source, tool_source;
 };
 core::Result<JobOutput> SolveVerification(JobContext& context, const VerifySolveRequest& request);
 

@@ -49,9 +49,10 @@ HttpResponse UploadRoute(CaptureService& captures, const HttpRequest& request) {
     return ErrorResponse(core::Unauthenticated("missing or wrong agent token"));
   }
   if (request.body.size() > captures.options().max_still_bytes) {
-    return ErrorResponse(413, "the still is larger than " +
+    return ErrorResponse(413, "the still is " + std::to_string(request.body.size()) +
+                                  " bytes, over the " +
                                   std::to_string(captures.options().max_still_bytes >> 20) +
-                                  " MiB");
+                                  " MiB limit for one still");
   }
   auto saved = captures.SaveStill(request.params.at("id"), request.params.at("camera"),
                                   request.Header("content-type"), request.body);

@@ -24,6 +24,8 @@ constexpr size_t kMaxLabelChars = 64;
 constexpr size_t kMaxIds = 64;
 constexpr size_t kMaxNameChars = 64;
 constexpr size_t kMaxIndexBytes = size_t{64} << 20;
+// Pose latencies kept per capture: 10 minutes at 100 poses/s.
+constexpr size_t kMaxPoseLatencies = 60'000;
 
 // Ids, camera names and file names: [A-Za-z0-9_-], 1..64 characters.
 bool SafeName(const std::string& s) {
@@ -151,6 +153,8 @@ struct CaptureService::Record {
   int64_t dropped_frames = 0;  // the writer's queue was full
   json progress = json::object();
   std::map<std::string, std::vector<std::string>> stills;
+  int64_t poses = 0;                       // visible poses produced while recording
+  std::vector<int64_t> pose_latencies_us;  // theirs, until Finish writes them
 };
 
 // The recording in progress; its file and progress belong to the writer thread.
@@ -181,9 +185,10 @@ CaptureService::~CaptureService() {
 }
 
 CaptureProgressOptions CaptureService::ProgressOptions(CaptureKind kind,
-                                                       const std::vector<int>& ids) const {
+                                                       const std::vector<int>& ids,
+                                                       const std::string& label) const {
   CaptureProgressOptions o;
-  o.kind = kind;
+  o.kind = kind == CaptureKind::kVerify && label == "wand" ? CaptureKind::kWand : kind;
   o.ids = ids;
   o.grid_cols = options_.grid_cols;
   o.grid_rows = options_.grid_rows;
@@ -242,7 +247,8 @@ json CaptureService::RecordJsonLocked(const Record& r) const {
               {"path", "captures/" + r.id + ".jsonl"},
               {"cameras", r.progress.value("cameras", json::object())},
               {"samples_multi", r.progress.value("samples_multi", 0)},
-              {"volume_coverage", r.progress.value("volume_coverage", json(nullptr))}};
+              {"volume_coverage", r.progress.value("volume_coverage", json(nullptr))},
+              {"poses", r.poses}};
   if (!r.error.empty()) out["error"] = r.error;
   if (r.kind == CaptureKind::kBoard) {
     // A board capture's samples are its stills.
@@ -308,6 +314,7 @@ std::optional<Record> RecordFromJson(const json& j) {
     r.frames = j.value("frames", int64_t{0});
     r.bytes = j.value("bytes", int64_t{0});
     r.dropped_frames = j.value("dropped_frames", int64_t{0});
+    r.poses = j.value("poses", int64_t{0});
     r.progress = {{"cameras", j.value("cameras", json::object())},
                   {"samples_multi", j.value("samples_multi", 0)},
                   {"volume_coverage", j.value("volume_coverage", json(nullptr))}};
@@ -370,7 +377,7 @@ void CaptureService::RecoverInterrupted(Record& record) const {
     record.error = frames.error().message;
     return;
   }
-  CaptureProgress progress(ProgressOptions(record.kind, record.ids), std::nullopt);
+  CaptureProgress progress(ProgressOptions(record.kind, record.ids, record.label), std::nullopt);
   for (const auto& f : *frames)
     progress.AddFrame(f, hooks_.image_size ? hooks_.image_size(f.camera) : std::nullopt);
   progress.Settle(true);
@@ -410,7 +417,8 @@ core::Result<json> CaptureService::Start(const CaptureRequest& request) {
     record->started_system_us = SystemNow();
     record->max_duration_s = max_s;
     auto active = std::make_unique<Active>(
-        record.get(), CaptureProgress(ProgressOptions(request.kind, request.ids), calibration));
+        record.get(),
+        CaptureProgress(ProgressOptions(request.kind, request.ids, request.label), calibration));
     record->progress = active->progress.ToJson();
     active->part_path = captures_dir() / (record->id + ".jsonl.part");
     active->final_path = captures_dir() / (record->id + ".jsonl");
@@ -491,6 +499,16 @@ void CaptureService::OnFrame(const std::string& camera, const core::FrameMessage
     if (queue_.back().frame.camera.empty()) queue_.back().frame.camera = camera;
   }
   wake_.notify_one();
+}
+
+void CaptureService::OnPose(const core::PoseMessage& pose, int64_t produced_system_us) {
+  if (!pose.visible || !accepting_.load(std::memory_order_relaxed)) return;
+  std::lock_guard<std::mutex> lock(mu_);
+  if (!active_ || stop_requested_) return;
+  Record& r = *active_->record;
+  ++r.poses;
+  if (r.pose_latencies_us.size() < kMaxPoseLatencies)
+    r.pose_latencies_us.push_back(produced_system_us - pose.t_us);
 }
 
 void CaptureService::Run() {
@@ -580,6 +598,7 @@ void CaptureService::Finish(Active& a, const std::string& reason, const std::str
   if (ec && why.empty()) why = "cannot rename '" + a.part_path.string() + "': " + ec.message();
   const int64_t now = SteadyNow();
   json out;
+  std::vector<int64_t> latencies;
   {
     std::lock_guard<std::mutex> lock(mu_);
     Record& r = *a.record;
@@ -591,12 +610,14 @@ void CaptureService::Finish(Active& a, const std::string& reason, const std::str
     r.duration_s = static_cast<double>(std::min(now, a.deadline_us) - a.started_us) / 1e6;
     r.progress = a.progress.ToJson();
     out = RecordJsonLocked(r);
+    latencies.swap(r.pose_latencies_us);
     accepting_ = false;
     stop_requested_ = false;
     queue_.clear();
     active_.reset();  // `a` is gone from here on
     finishing_ = true;
   }
+  if (out["kind"] != "board") SaveLatencies(out["id"].get<std::string>(), latencies);
   (void)SaveIndex();
   Broadcast(out);
   {
@@ -608,6 +629,18 @@ void CaptureService::Finish(Active& a, const std::string& reason, const std::str
   spdlog::info("captures: '{}' stopped ({}): {} frames, {} bytes", out["id"].get<std::string>(),
                out["stop_reason"].get<std::string>(), out["frames"].get<int64_t>(),
                out["bytes"].get<int64_t>());
+}
+
+// What the latency test reads (calibration_solvers.cc, LoadPoseLatencies).
+void CaptureService::SaveLatencies(const std::string& id,
+                                   const std::vector<int64_t>& latencies_us) const {
+  const json doc = {
+      {"measured",
+       "per visible pose: the server's wall-clock time when the tracking pipeline produced it "
+       "minus its capture instant (the agents' frame timestamps, on the server clock)"},
+      {"latencies_us", latencies_us}};
+  auto st = core::WriteFileAtomic(captures_dir() / (id + ".latency.json"), doc.dump());
+  if (!st.ok()) spdlog::error("captures: {}", st.error().message);
 }
 
 // ---- board stills ----
@@ -635,7 +668,10 @@ core::Result<std::string> CaptureService::SaveStill(const std::string& id,
                                                     const std::string& camera,
                                                     const std::string& content_type,
                                                     const std::string& body) {
-  if (body.size() > options_.max_still_bytes) return core::Fail("the still is too large");
+  if (body.size() > options_.max_still_bytes) {
+    return core::Fail("the still is " + std::to_string(body.size()) + " bytes, over the " +
+                      std::to_string(options_.max_still_bytes >> 20) + " MiB limit for one still");
+  }
   {
     std::lock_guard<std::mutex> lock(mu_);
     const Record* record = FindLocked(id);

@@ -106,6 +106,12 @@ class CaptureService {
 
   // A valid frame of a live agent (`receipt_us` on the steady clock).
   void OnFrame(const std::string& camera, const core::FrameMessage& frame, int64_t receipt_us);
+  // A pose the tracking pipeline produced, at `produced_system_us` (the
+  // server's wall clock, the clock frames' t_us are on). While a capture
+  // records, each visible pose's capture-to-pose latency (produced - t_us)
+  // is kept and written beside the recording as <id>.latency.json (the
+  // verification's latency test).
+  void OnPose(const core::PoseMessage& pose, int64_t produced_system_us);
 
   // Asks `camera`'s agent for a full-resolution still of board capture `id`:
   // the upload path it was told.
@@ -133,6 +139,7 @@ class CaptureService {
   bool WriteBatch(Active& active, std::deque<QueuedFrame>& batch);
   Record* FindLocked(const std::string& id) const;
   void Finish(Active& active, const std::string& reason, const std::string& error = "");
+  void SaveLatencies(const std::string& id, const std::vector<int64_t>& latencies_us) const;
   void Publish(Active& active);
   void Broadcast(const nlohmann::json& capture) const;
   // Writes the index (takes mu_ for the snapshot; never call it holding mu_).
@@ -141,7 +148,10 @@ class CaptureService {
   void RecoverInterrupted(Record& record) const;
   std::string NewIdLocked(CaptureKind kind) const;
   nlohmann::json RecordJsonLocked(const Record& record) const;
-  CaptureProgressOptions ProgressOptions(CaptureKind kind, const std::vector<int>& ids) const;
+  // A verification capture labelled "wand" counts wand samples (both end
+  // ids in a frame), as a wand capture does.
+  CaptureProgressOptions ProgressOptions(CaptureKind kind, const std::vector<int>& ids,
+                                         const std::string& label) const;
   int64_t SteadyNow() const;
   int64_t SystemNow() const;
 

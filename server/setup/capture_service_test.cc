@@ -157,6 +157,53 @@ TEST_F(CaptureServiceTest, RecordsFramesExactlyAsEncodedAndCountsThem) {
   EXPECT_FALSE(service_->Stop("nope").ok());
 }
 
+// The verification's wand test is waved like the wand step: its progress
+// counts wand samples, not tool poses (>= 3 markers, which a wand never has).
+TEST_F(CaptureServiceTest, AVerificationWandCaptureCountsWandSamples) {
+  Open();
+  auto started = service_->Start(Request(CaptureKind::kVerify, std::nullopt, "wand"));
+  ASSERT_TRUE(started.ok()) << started.error().message;
+  const std::string id = (*started)["id"].get<std::string>();
+  const auto frames = WandRecording(rig_.cameras, 250.0, 100, 0.3, 4);
+  Feed(frames);
+  auto c = service_->Stop(id);
+  ASSERT_TRUE(c.ok()) << c.error().message;
+  int64_t left_samples = 0;
+  for (const auto& f : frames) left_samples += f.camera == "left" && f.markers.size() == 2;
+  EXPECT_GT(left_samples, 50);
+  EXPECT_EQ((*c)["cameras"]["left"]["samples"], left_samples);
+  EXPECT_GT((*c)["samples_multi"].get<int64_t>(), 50);
+}
+
+// Each visible pose produced while recording is timed against its capture
+// instant; the latencies are written beside the recording at the stop.
+TEST_F(CaptureServiceTest, KeepsTheCaptureToPoseLatencyOfPosesWhileRecording) {
+  Open();
+  core::PoseMessage before_start;
+  before_start.visible = true;
+  service_->OnPose(before_start, 1'000);  // nothing records yet: not kept
+  const std::string id = StartWand();
+  for (int i = 0; i < 5; ++i) {
+    core::PoseMessage pose;
+    pose.visible = true;
+    pose.t_us = 1'000'000 + i * 33'333;
+    service_->OnPose(pose, pose.t_us + 10'000 + i * 1'000);
+  }
+  core::PoseMessage hidden;  // a refused pose has no latency to speak of
+  hidden.t_us = 2'000'000;
+  service_->OnPose(hidden, 2'050'000);
+  auto c = service_->Stop(id);
+  ASSERT_TRUE(c.ok()) << c.error().message;
+  EXPECT_EQ((*c)["poses"], 5);
+  auto text = core::ReadTextFile(dir_ / "captures" / (id + ".latency.json"), 1 << 20);
+  ASSERT_TRUE(text.ok()) << text.error().message;
+  const json doc = json::parse(*text);
+  EXPECT_EQ(doc["latencies_us"], json({10'000, 11'000, 12'000, 13'000, 14'000}));
+  EXPECT_NE(doc["measured"].get<std::string>().find("capture instant"), std::string::npos);
+  service_->OnPose(before_start, 5'000'000);  // after the stop: not kept
+  EXPECT_EQ(service_->Get(id)->at("poses"), 5);
+}
+
 TEST_F(CaptureServiceTest, OneRecordingAtATime) {
   Open();
   const std::string id = StartWand();
