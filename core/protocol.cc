@@ -428,6 +428,7 @@ Json CameraStatusToJson(const CameraStatus& c) {
          {"calibrated", c.calibrated}};
   // "sensor" or "arrival"; null when the agent did not say.
   j["timestamps"] = c.timestamp_source.empty() ? Json(nullptr) : Json(c.timestamp_source);
+  j["timestamp_source"] = j["timestamps"];  // the name GET /api/cameras documents (issue 14)
   return j;
 }
 

@@ -226,7 +226,8 @@ TEST(CameraStatus, OneEncoderForTheCamerasMessage) {
   const auto entry = CameraStatusToJson(c);
   EXPECT_EQ(entry, nlohmann::json::parse(R"({"name":"left","connected":true,"fps":29.5,
       "frames":100,"dropped_frames":2,"clock_offset_us":-150,"markers_seen":4,
-      "last_frame_age_ms":12,"calibrated":false,"timestamps":"arrival"})"));
+      "last_frame_age_ms":12,"calibrated":false,"timestamps":"arrival",
+      "timestamp_source":"arrival"})"));
   const auto message = nlohmann::json::parse(Encode(CamerasMessage{{c}}));
   EXPECT_EQ(message.at("type"), "cameras");
   EXPECT_EQ(message.at("cameras"), nlohmann::json::array({entry}));

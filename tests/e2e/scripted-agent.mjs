@@ -192,8 +192,9 @@ export function observe(cam, world, noisePx = 0) {
  * while running. `noisePx` adds Gaussian centroid noise (SD, pixels). A
  * `still` request from the server is answered with a chessboard still
  * (`board`: {cols, rows, square} inner corners and mm; 9 x 6, 25 mm).
+ * `timestamps` maps a camera to the hello's `timestamps` ("sensor" | "arrival").
  */
-export function startScriptedAgents({ port, token, calibrationPath, fps = 30, poseAt = probePose, scene = null, noisePx = 0, board = undefined }) {
+export function startScriptedAgents({ port, token, calibrationPath, fps = 30, poseAt = probePose, scene = null, noisePx = 0, board = undefined, timestamps = {} }) {
   const calibration = JSON.parse(fs.readFileSync(calibrationPath, 'utf8'));
   const sockets = [];
   const timers = [];
@@ -204,7 +205,9 @@ export function startScriptedAgents({ port, token, calibrationPath, fps = 30, po
     const ws = new WebSocket(`ws://127.0.0.1:${port}/ws/agent?token=${encodeURIComponent(token)}`);
     let offsetUs = 0, seq = 0;
     ws.onopen = () => {
-      ws.send(JSON.stringify({ type: 'hello', camera: cam.name, width: cam.width, height: cam.height, fps, agent: 'e2e-scripted-agent/1.0' }));
+      // `timestamps[camera]`: what the hello says of the capture times ("sensor" | "arrival"; unsaid by default).
+      ws.send(JSON.stringify({ type: 'hello', camera: cam.name, width: cam.width, height: cam.height, fps, agent: 'e2e-scripted-agent/1.0',
+        ...(timestamps[cam.name] ? { timestamps: timestamps[cam.name] } : {}) }));
       timers.push(setInterval(() => {
         const nowUs = Date.now() * 1000;
         const markers = observe(cam, current((Date.now() - t0) / 1000, centre, cam.name), noisePx);

@@ -23,8 +23,23 @@ function cameraCard(name) {
       el('div', { class: 'preview' }, el('img', { alt: `${name} preview`, class: 'hidden' }), el('span', { class: 'muted small preview-none' }, 'no preview')),
       el('div', { class: 'kvs' },
         f('fps', 'fps'), f('dropped', 'dropped frames'), f('markers', 'markers seen'),
-        f('offset', 'clock offset'), f('age', 'last frame'), f('calib', 'calibration'))));
+        f('offset', 'clock offset'), f('age', 'last frame'), f('timestamps', 'timestamps'), f('calib', 'calibration'))),
+    el('div', { class: 'small warn hidden', 'data-k': 'timestamps-note' }));
   return card;
+}
+
+// Where the agent's capture times come from (hello `timestamps`, issue 14):
+// the sensor's exposure time, or the moment the frame reached the agent.
+function showTimestampSource(card, source) {
+  const v = card.querySelector('[data-k="timestamps"]');
+  const note = card.querySelector('[data-k="timestamps-note"]');
+  v.textContent = source === 'sensor' ? 'sensor' : source === 'arrival' ? 'arrival' : 'not said';
+  v.className = `v ${source === 'sensor' ? 'ok' : source === 'arrival' ? 'warn' : ''}`;
+  card.dataset.timestampSource = source || '';
+  note.textContent = source === 'arrival'
+    ? 'This camera gives no sensor timestamp: capture times are when frames arrived at the agent, less precise (a few ms of jitter), so moving poses pair less well.'
+    : '';
+  note.classList.toggle('hidden', source !== 'arrival');
 }
 
 function updateCameraCard(card, c, info) {
@@ -41,6 +56,7 @@ function updateCameraCard(card, c, info) {
   const seen = c.markers_seen;
   set('markers', seen === undefined ? '–' : `${seen} / 4`, seen >= 3 ? 'ok' : seen > 0 ? 'warn' : 'bad');
   set('offset', Number.isFinite(c.clock_offset_us) ? `${(c.clock_offset_us / 1000).toFixed(2)} ms` : '–');
+  showTimestampSource(card, c.timestamp_source ?? c.timestamps ?? info?.timestamp_source);
   const age = c.last_frame_age_ms;
   set('age', age === undefined || age < 0 ? 'never' : age < 1000 ? `${Math.round(age)} ms ago` : `${(age / 1000).toFixed(1)} s ago`);
   const cardInfo = info?.calibration_card || info?.card || c.calibration_card || c.card;
