@@ -18,7 +18,7 @@ export const artifactsDir = path.join(here, 'artifacts');
 fs.mkdirSync(artifactsDir, { recursive: true });
 
 export const INSTRUCTOR = { user: 'e2e-instructor', password: 'correct horse battery staple' };
-const AGENT_TOKEN = 'e2e-agent-token-0123456789abcdef';
+export const AGENT_TOKEN = 'e2e-agent-token-0123456789abcdef';
 
 export const CHROMIUM = process.env.CHROMIUM || '/usr/bin/chromium';
 const CHROMIUM_ARGS = ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run',
@@ -179,11 +179,11 @@ export class Station {
   /**
    * Two pi-agent sim processes rendering the rig's cameras with `sim` (extra
    * sim: keys, e.g. 'scene=wand,path=random'); `gt` maps a camera to a
-   * ground-truth JSONL path.
+   * ground-truth JSONL path; `cameras` which of the rig's cameras run.
    */
-  startSimAgents(sim, { gt = {}, config = null } = {}) {
+  startSimAgents(sim, { gt = {}, config = null, cameras = ['left', 'right'] } = {}) {
     const agent = binary('pi-agent');
-    for (const camera of ['left', 'right']) {
+    for (const camera of cameras) {
       const source = `sim:calibration=${this.calibration},camera=${camera},seed=1,${sim}${gt[camera] ? `,gt=${gt[camera]}` : ''}`;
       const args = ['--server', `ws://127.0.0.1:${this.port}`, '--camera', camera, '--source', source, '--token', AGENT_TOKEN,
         ...(config ? ['--config', config] : [])];

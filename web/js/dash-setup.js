@@ -328,7 +328,8 @@ function captureBox(S, { kind, label, title, hint, maxDurationS = 120, sampleTar
     status.replaceChildren(
       el('div', {}, `${c.id} · ${fmtDuration(Number(c.duration_s))} · ${c.frames ?? 0} frames · ${bytes(Number(c.bytes))}`,
         c.dropped_frames > 0 ? el('span', { class: 'warn' }, ` · ${c.dropped_frames} frames dropped (disk too slow?)`) : null),
-      el('div', { 'data-k': 'samples-multi' }, `seen by 2 or more cameras: ${Number.isFinite(multi) ? multi : '–'}`,
+      // data-value: the count itself (the text has a "2" of its own).
+      el('div', { 'data-k': 'samples-multi', 'data-value': Number.isFinite(multi) ? String(multi) : '' }, `seen by 2 or more cameras: ${Number.isFinite(multi) ? multi : '–'}`,
         sampleTarget ? ` of ${sampleTarget} wanted` : ''),
       el('div', { 'data-k': 'volume-coverage' }, `workspace volume covered: ${c.volume_coverage === null || c.volume_coverage === undefined ? '– (no calibration in force yet)' : pct(c.volume_coverage)}`));
     for (const [name, cam] of Object.entries(c.cameras || {})) {
@@ -586,7 +587,9 @@ function toolStep(S, ctx) {
 function verifyStep(S, ctx) {
   const length = numberField('wand length (mm)', { id: 'verify-wand-length', value: 250, min: 20, max: 2000, step: 0.1 });
   const tests = [
-    { label: 'jitter', title: 'Jitter: 10 s at rest', maxDurationS: 10, hint: 'Lay the tool down where the trainee works and do not touch it: the capture stops itself after 10 s.' },
+    // 12 s: the check needs >= 10 s between the first and the last tracked
+    // pose, and the first frames after Start are not all tracked yet.
+    { label: 'jitter', title: 'Jitter: 10 s at rest', maxDurationS: 12, hint: 'Lay the tool down where the trainee works and do not touch it: the capture stops itself after 12 s (10 s of rest are measured, with a margin).' },
     { label: 'wand', title: 'Wand over the volume', maxDurationS: 120, hint: 'Wave the wand through the whole working volume once more.' },
     { label: 'touch', title: 'Touch one point 10 times', maxDurationS: 120, hint: 'Touch the same divot with the tool tip 10 times, lifting it away in between.' },
   ];
@@ -595,7 +598,8 @@ function verifyStep(S, ctx) {
     before: async () => { for (const b of boxes) await stopIfRecording(S, b.capture); },
     body: () => {
       const captures = Object.fromEntries(tests.map((t) => [t.label, stoppedCapture(S, 'verify', t.label, `${t.label} test`).id]));
-      return { capture: captures.wand, captures, wand_length_mm: Number(length.input.value) };
+      // Only the fields the verify solve takes (the server refuses any other).
+      return { captures, wand_length_mm: Number(length.input.value) };
     } });
   return el('div', {}, stepIntro('5 · Verification', ['Record the three tests below, one after the other.', 'Solve: the pass/fail report is saved with the calibration.']),
     el('div', { class: 'verify-grid' }, boxes.map((b) => b.root)), job.root);
@@ -629,7 +633,9 @@ function historyStep(S) {
       return el('tr', { 'data-entry': e.id, class: current ? 'current' : '' },
         el('td', { class: 'mono' }, e.id), el('td', {}, (e.created_utc || '').replace('T', ' ').replace('Z', ' UTC')),
         el('td', {}, e.kind || ''), el('td', { class: card.pass ? 'ok' : 'bad' }, card.pass === undefined ? '–' : card.pass ? 'pass' : 'fail'),
-        el('td', { class: 'small' }, (card.summary || [])[0] || ''), el('td', {}, current ? el('span', { class: 'badge ok' }, 'in force') : back));
+        el('td', { class: 'small' }, (card.summary || [])[0] || ''),
+        // A verification report is kept beside the calibration it checked: nothing to put in force.
+        el('td', {}, current ? el('span', { class: 'badge ok' }, 'in force') : e.kind === 'verify' ? el('span', { class: 'muted small' }, 'report') : back));
     }) : [el('tr', {}, el('td', { class: 'empty', colspan: 6 }, 'No calibrations yet: the station runs on the one it was started with.'))]));
   };
   S.onHistory = render;
