@@ -49,7 +49,10 @@ void HttpSession::Close() {
 void HttpSession::DoRead() {
   if (closing_) return;
   parser_.emplace();
-  parser_->body_limit(context_.options.max_request_body_bytes);
+  // The body limit is set once the target is known (OnHeader): Beast checks
+  // a Content-Length against it while it parses the header, so a limit set
+  // here would refuse an upload path's larger body before OnHeader.
+  parser_->body_limit(boost::none);
   parser_->header_limit(kHeaderLimit);
   stream_.expires_after(kReadTimeout);
   // The header first: an upload path may allow a larger body than the rest.
@@ -59,10 +62,15 @@ void HttpSession::DoRead() {
 
 void HttpSession::OnHeader(beast::error_code ec, size_t bytes) {
   if (ec) return OnRead(ec, bytes);
+  size_t limit = context_.options.max_request_body_bytes;
   if (context_.body_limit_for) {
     const auto& target = parser_->get().target();
-    parser_->body_limit(context_.body_limit_for(std::string_view(target.data(), target.size())));
+    limit = context_.body_limit_for(std::string_view(target.data(), target.size()));
   }
+  // A declared length over the limit is answered now, without reading the body.
+  if (const auto length = parser_->content_length(); length && *length > limit)
+    return OnRead(http::error::body_limit, bytes);
+  parser_->body_limit(limit);  // chunked bodies: counted as they come
   http::async_read(stream_, buffer_, *parser_,
                    beast::bind_front_handler(&HttpSession::OnRead, shared_from_this()));
 }

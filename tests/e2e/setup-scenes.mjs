@@ -15,13 +15,15 @@ const rotX = (a) => [[1, 0, 0], [0, Math.cos(a), -Math.sin(a)], [0, Math.sin(a),
 const rotY = (a) => [[Math.cos(a), 0, Math.sin(a)], [0, 1, 0], [-Math.sin(a), 0, Math.cos(a)]];
 const mul = (A, B) => [0, 1, 2].map((i) => [0, 1, 2].map((j) => A[i][0] * B[0][j] + A[i][1] * B[1][j] + A[i][2] * B[2][j]));
 
-/** A two-marker wand (ids 1 and 2, WAND_MM apart) swept through a 300 x 200 x 140 mm box. */
-export function wand(t, c) {
+/** A two-marker wand (ids 1 and 2, `length` mm apart) swept through a 300 x 200 x 140 mm box. */
+export const wandOf = (length) => (t, c) => {
   const m = [c[0] + 150 * Math.sin(0.9 * t), c[1] + 100 * Math.sin(1.3 * t + 0.5), c[2] + 70 * Math.sin(0.7 * t + 1)];
   const az = 0.8 * t, el = 0.6 * Math.sin(0.5 * t);
   const d = [Math.cos(az) * Math.cos(el), Math.sin(az) * Math.cos(el), Math.sin(el)];
-  return [{ id: 1, xyz: m.map((v, i) => v - (WAND_MM / 2) * d[i]) }, { id: 2, xyz: m.map((v, i) => v + (WAND_MM / 2) * d[i]) }];
-}
+  return [{ id: 1, xyz: m.map((v, i) => v - (length / 2) * d[i]) }, { id: 2, xyz: m.map((v, i) => v + (length / 2) * d[i]) }];
+};
+/** The WAND_MM wand. */
+export const wand = wandOf(WAND_MM);
 
 export const FRAME = JSON.parse(fs.readFileSync(path.join(repoRoot, 'data', 'demo', 'frame.json'), 'utf8')).points;
 /**

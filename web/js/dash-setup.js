@@ -169,7 +169,8 @@ function lensTable(values, sd) {
 function objectTable(key, rows) {
   const cols = [...new Set(rows.flatMap((r) => Object.keys(r)))].filter((c) => rows.some((r) => typeof r[c] !== 'object' || r[c] === null));
   return el('div', {}, el('strong', {}, labelOf(key)), el('table', { class: 'table compact', 'data-result': key },
-    el('thead', {}, el('tr', {}, cols.map((c) => el('th', {}, labelOf(c))))),
+    // Plain column names: METRIC_LABELS name card metrics ("samples" there are wand samples).
+    el('thead', {}, el('tr', {}, cols.map((c) => el('th', {}, c.replace(/_/g, ' '))))),
     el('tbody', {}, rows.map((r) => el('tr', {}, cols.map((c) => el('td', {}, fmtValue(r[c]))))))));
 }
 
