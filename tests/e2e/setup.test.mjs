@@ -285,6 +285,7 @@ test('step 2: wand capture with live coverage, solve, card, reload resumes, acce
     assert.ok(Number.isFinite(rms) && rms < 0.5, `${cam} RMS ${rms} px`);
   }
   const sd = Number(await page.textContent(`${card} [data-metric="length_sd_mm"]`).then((s) => s.split(' ')[0]));
+  console.log(`wand card: ${(await page.$$eval(`${card} .card-summary li`, (li) => li.map((x) => x.textContent))).slice(0, 4).join(' | ')}`);
   assert.ok(sd < 1.0, `wand length SD ${sd} mm`);
   await page.locator(jobSel('wand')).scrollIntoViewIfNeeded();
   await shot('2-wand-card');
@@ -385,6 +386,7 @@ test('step 5: verification tests, the pass/fail report, accepted with the calibr
   const jobId = JSON.parse(await page.evaluate(() => localStorage.getItem('station.setup.jobs'))).verify.job;
   const job = (await api(`/api/calibration/jobs/${jobId}`)).body;
   assert.deepEqual(job.result.tests.map((x) => [x.name, x.run]), [['jitter', true], ['wand_length', true], ['repeatability', true], ['latency', true]], JSON.stringify(job.result));
+  console.log(`verification report (${job.card.pass ? 'PASS' : 'FAIL'}): ${job.card.summary.join(' | ')}`);
   const latency = job.result.tests.find((x) => x.name === 'latency');
   // Loopback agents, 15 fps: tens of ms at most (pairing waits for the second camera's frame).
   assert.ok(latency.p95_ms > 0 && latency.p95_ms < 200, JSON.stringify(latency));
