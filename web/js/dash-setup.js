@@ -449,7 +449,7 @@ function jobBox(S, ctx, { key, kind, title, body, before, options = [], onAccept
   accept.addEventListener('click', () => act(accept, errors, 'Could not accept', async () => {
     const answer = await api(`/api/calibration/jobs/${enc(job.job)}/accept`, { method: 'POST' });
     jobMemory.set(key, { ...memo(), accepted: answer?.entry?.id || true });
-    toast(`${title}: accepted, in force now`, 'ok');
+    toast(kind === 'verify' ? `${title}: kept with the calibration in force` : `${title}: accepted, in force now`, 'ok');
     render();
     await S.loadHistory().catch(() => {});
     onAccepted?.(answer);
@@ -634,7 +634,7 @@ function historyStep(S) {
       return el('tr', { 'data-entry': e.id, class: current ? 'current' : '' },
         el('td', { class: 'mono' }, e.id), el('td', {}, (e.created_utc || '').replace('T', ' ').replace('Z', ' UTC')),
         el('td', {}, e.kind || ''), el('td', { class: card.pass ? 'ok' : 'bad' }, card.pass === undefined ? '–' : card.pass ? 'pass' : 'fail'),
-        el('td', { class: 'small' }, (card.summary || [])[0] || ''),
+        el('td', { class: 'small summary' }, (card.summary || [])[0] || ''),
         // A verification report is kept beside the calibration it checked: nothing to put in force.
         el('td', {}, current ? el('span', { class: 'badge ok' }, 'in force') : e.kind === 'verify' ? el('span', { class: 'muted small' }, 'report') : back));
     }) : [el('tr', {}, el('td', { class: 'empty', colspan: 6 }, 'No calibrations yet: the station runs on the one it was started with.'))]));
