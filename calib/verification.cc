@@ -222,7 +222,8 @@ VerificationTest LatencyVerdict(const LatencyResult& l, const VerificationThresh
   t.summary = "capture-to-pose latency: mean " + Fixed(l.mean_ms, 1) + " ms, p95 " +
               Fixed(l.p95_ms, 1) + " ms (max " + Fixed(l.max_ms, 1) + ") over " +
               std::to_string(l.samples) +
-              " poses; threshold p95 <= " + Fixed(th.max_latency_p95_ms, 1) + " ms";
+              " poses; threshold p95 <= " + Fixed(th.max_latency_p95_ms, 1) +
+              " ms; from the agents' frame capture times to the pose made on the server";
   return t;
 }
 
