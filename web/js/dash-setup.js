@@ -568,11 +568,20 @@ function wandStep(S, ctx) {
 function frameStep(S, ctx) {
   const mode = el('select', { id: 'frame-mode' }, el('option', { value: 'frame' }, 'calibration frame (frame.json)'),
     el('option', { value: 'ground' }, 'L-shaped ground plane (3 markers)'));
+  // The L-square's arms as measured: the server labels its 3 markers by them.
+  const xArm = numberField('x arm (mm)', { id: 'ground-x-arm', value: 250, min: 20, max: 2000, step: 0.1 });
+  const yArm = numberField('y arm (mm)', { id: 'ground-y-arm', value: 200, min: 20, max: 2000, step: 0.1 });
+  const height = numberField('marker centre height (mm)', { id: 'ground-height', value: 0, min: 0, max: 200, step: 0.1 });
+  const groundFields = el('div', { class: 'ground-plane-fields', hidden: true }, xArm.root, yArm.root, height.root);
+  mode.addEventListener('change', () => { groundFields.hidden = mode.value !== 'ground'; });
+  const groundPlane = () => (mode.value !== 'ground' ? false : {
+    origin_id: 1, x_id: 2, y_id: 3, x_arm_mm: Number(xArm.input.value), y_arm_mm: Number(yArm.input.value),
+    marker_height_mm: Number(height.input.value) });
   const cap = captureBox(S, { kind: 'frame', title: 'Frame capture', maxDurationS: 60, sampleTarget: 30,
     hint: 'Put the frame (or the L-square) where the world origin should be, keep it still and let at least 30 stills be taken (about 2 s).' });
-  const job = jobBox(S, ctx, { key: 'frame', kind: 'frame', title: 'Solve the world frame', options: [el('label', {}, 'reference', mode)],
+  const job = jobBox(S, ctx, { key: 'frame', kind: 'frame', title: 'Solve the world frame', options: [el('label', {}, 'reference', mode), groundFields],
     before: () => stopIfRecording(S, cap.capture),
-    body: () => ({ capture: stoppedCapture(S, 'frame', undefined, 'frame capture').id, frame: 'default', ground_plane: mode.value === 'ground' }) });
+    body: () => ({ capture: stoppedCapture(S, 'frame', undefined, 'frame capture').id, frame: 'default', ground_plane: groundPlane() }) });
   return el('div', {}, stepIntro('3 · World frame', ['Place the frame, Start, wait for 30 or more stills, Stop.', 'Solve, read the card, Accept.']), cap.root, job.root);
 }
 
