@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 #include <sys/wait.h>
 
+#include <cmath>
 #include <cstdlib>
 #include <fstream>
 #include <iterator>
@@ -68,11 +69,14 @@ TEST(PiAgentCameraSources, AnRpicamAgentRecordsFramesStampedWithSensorTime) {
   const auto lines = testing::ReadJsonLines(rec);
   ASSERT_EQ(lines.size(), 5u);
   for (size_t i = 1; i < lines.size(); ++i) {
-    // Sensor stamps of a 30 fps camera: at least a frame period apart
-    // (more when the stand-in waited on a slow reader), never the agent's
-    // own reading times.
+    // Sensor stamps of a 30 fps camera: whole frame periods apart (the
+    // stand-in's exposure slots, converted to the agent's clock to ~1 us),
+    // never the agent's own, irregular reading times.
+    constexpr double kPeriodUs = 1e6 / 30.0;
     const double dt = lines[i]["t_us"].get<double>() - lines[i - 1]["t_us"].get<double>();
-    EXPECT_GE(dt, 30000) << i;
+    const double periods = std::round(dt / kPeriodUs);
+    EXPECT_GE(periods, 1.0) << i;
+    EXPECT_NEAR(dt, periods * kPeriodUs, 20.0) << i;
   }
 }
 

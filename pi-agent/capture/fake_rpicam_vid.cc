@@ -179,8 +179,10 @@ int main(int argc, char** argv) {
   const int64_t start = MonotonicNs();
   for (int64_t k = 0; !g_stop; ++k) {
     if (exit_after && k >= std::atoll(exit_after)) return 3;
-    SleepUntilNs(start + static_cast<int64_t>(static_cast<double>(k) * 1e9 / fps));
-    const int64_t sensor_ns = MonotonicNs();
+    // A sensor exposes on its own schedule: the stamp is the frame's slot,
+    // not the moment this process (perhaps late on a loaded host) woke up.
+    const int64_t sensor_ns = start + static_cast<int64_t>(static_cast<double>(k) * 1e9 / fps);
+    SleepUntilNs(sensor_ns);
     auto frame = (*scene)->Next();
     if (!frame.ok() || !frame->has_value()) Die("scene ended");
     const Exposure e = ExposureAt(k, args);
