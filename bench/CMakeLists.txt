@@ -34,3 +34,9 @@ if(TARGET station_calib AND TARGET station_test_support)
   station_add_executable(NAME calib_accuracy_bench SRCS calib_accuracy_bench.cc
     DEPS station_calib station_test_support)
 endif()
+
+# Set-up workflow: the tip error of the e2e's kept files split into stages.
+if(TARGET station_calib)
+  station_add_executable(NAME setup_error_budget SRCS setup_error_budget.cc
+    DEPS station_calib station_core_io CLI11::CLI11)
+endif()

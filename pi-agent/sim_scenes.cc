@@ -2,6 +2,7 @@
 #include "pi-agent/sim_scenes.h"
 
 #include <Eigen/Geometry>
+#include <algorithm>
 #include <cmath>
 
 namespace station::agent {
@@ -70,7 +71,14 @@ core::RigidTransform SetupScene::Pivot(double t_s) const {
   const Eigen::Vector3d lean_axis =
       stage_axes_ * Eigen::Vector3d(std::cos(0.4 * t_s), std::sin(0.4 * t_s), 0.0);
   const double tilt = options_.pivot_tilt_deg * M_PI / 180.0;
-  const Eigen::Vector3d shaft = (rest_.rotation * (-tool_.tip_in_tool)).normalized();
+  // The twist is about the shaft: from the tip towards the markers. (Not
+  // from the tool origin to the tip: for a tool whose origin is its tip that
+  // is the zero vector, and AngleAxis about it scales instead of rotating.)
+  Eigen::Vector3d markers_centroid = Eigen::Vector3d::Zero();
+  for (const auto& [id, p] : tool_.markers_in_tool) markers_centroid += p;
+  markers_centroid /= static_cast<double>(std::max<size_t>(1, tool_.markers_in_tool.size()));
+  const Eigen::Vector3d shaft =
+      (rest_.rotation * (markers_centroid - tool_.tip_in_tool)).normalized();
   const Eigen::Matrix3d R =
       Eigen::AngleAxisd(tilt, lean_axis).toRotationMatrix() *
       Eigen::AngleAxisd(0.15 * std::sin(0.3 * t_s), shaft).toRotationMatrix() * rest_.rotation;

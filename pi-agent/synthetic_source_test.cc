@@ -272,5 +272,31 @@ TEST(SimScenes, WandEndsKeepTheirDistanceAndPivotKeepsTheTip) {
   EXPECT_NE(source.error().message.find("frame=PATH"), std::string::npos);
 }
 
+// The probe scenes render the tool rigidly: every sphere at its pose's
+// marker, the pose a rotation (a scaled "rotation" would shrink the tool
+// while its reported pose stays the same).
+TEST(SimScenes, ProbeScenesRenderTheToolRigidlyAtItsPose) {
+  const core::ToolDefinition tool = core::ThesisProbe();
+  const core::Camera camera = DefaultSimCamera();
+  const ProbePath motion(camera, PathKind::kRandom, 600.0, 3, tool);
+  const core::RigidTransform rest =
+      ProbePath(camera, PathKind::kStatic, 600.0, 3, tool).WorldFromTool(0);
+  const Eigen::Matrix3d axes = camera.camera_from_world().rotation.transpose();
+  for (SimScene kind : {SimScene::kProbe, SimScene::kPivot, SimScene::kTouch}) {
+    SetupScene scene(kind, {}, tool, rest, motion, axes);
+    for (double t = 0; t < 20; t += 0.7) {
+      core::RigidTransform pose;
+      const auto spheres = scene.Spheres(t, &pose);
+      ASSERT_EQ(spheres.size(), tool.markers_in_tool.size());
+      EXPECT_LT((pose.rotation.transpose() * pose.rotation - Eigen::Matrix3d::Identity()).norm(),
+                1e-12)
+          << "scene " << static_cast<int>(kind) << ", t = " << t;
+      for (const Sphere& s : spheres) {
+        EXPECT_LT((s.centre_in_world - pose * tool.markers_in_tool.at(s.id)).norm(), 1e-9);
+      }
+    }
+  }
+}
+
 }  // namespace
 }  // namespace station::agent

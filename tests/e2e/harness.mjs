@@ -215,7 +215,9 @@ export class Station {
   async stop() {
     await this.stopAgents();
     await stopProcess(this.server);
-    fs.rmSync(this.dataDir, { recursive: true, force: true });
+    // STATION_E2E_KEEP_DATA=1 keeps --data (captures, calibrations) for a look afterwards.
+    if (process.env.STATION_E2E_KEEP_DATA) console.log(`kept the server's data in ${this.dataDir}`);
+    else fs.rmSync(this.dataDir, { recursive: true, force: true });
   }
 
   /** GET /api/views, waiting while the server still renders them (5xx); [] when it has none (404). */

@@ -1,0 +1,242 @@
+// Where the set-up workflow's tip error comes from: takes what
+// tests/e2e/setup-workflow.test.mjs leaves behind (STATION_E2E_KEEP_DATA=1:
+// the captures, the solved calibration and tool, the sim agents' rendered
+// truth) and splits the tip error of a probe recording into its stages by
+// swapping each solved part for the truth: centroids against the true
+// centre projections, the tip with the true cameras and/or the true tip
+// offset, and the solved cameras with their world moved onto the truth.
+#include <CLI/CLI.hpp>
+#include <Eigen/Geometry>
+#include <cmath>
+#include <cstdio>
+#include <fstream>
+#include <map>
+#include <nlohmann/json.hpp>
+#include <string>
+#include <vector>
+
+#include "calib/pivot_calibration.h"
+#include "core/files.h"
+#include "core/io/file_io.h"
+#include "core/rigid_fit.h"
+
+namespace {
+
+using namespace station;
+
+struct Truth {
+  core::RigidTransform world_from_tool;
+  std::vector<std::pair<int, Eigen::Vector2d>> centres;  // id, true centre projection (px)
+};
+
+// gt JSONL of one camera: seq -> truth.
+std::map<int64_t, Truth> LoadTruth(const std::string& path) {
+  std::map<int64_t, Truth> out;
+  std::ifstream in(path);
+  std::string line;
+  while (std::getline(in, line)) {
+    if (line.empty()) continue;
+    const auto j = nlohmann::json::parse(line);
+    Truth t;
+    const auto& q = j["world_from_tool"]["rotation"];
+    t.world_from_tool.rotation =
+        Eigen::Quaterniond(q[0].get<double>(), q[1].get<double>(), q[2].get<double>(),
+                           q[3].get<double>())
+            .toRotationMatrix();
+    const auto& p = j["world_from_tool"]["t"];
+    t.world_from_tool.translation = {p[0].get<double>(), p[1].get<double>(), p[2].get<double>()};
+    for (const auto& m : j["markers"]) {
+      t.centres.emplace_back(m["id"].get<int>(), Eigen::Vector2d(m["centre_projection"][0].get<double>(),
+                                                                 m["centre_projection"][1].get<double>()));
+    }
+    out[j["seq"].get<int64_t>()] = t;
+  }
+  return out;
+}
+
+// Centroid minus true centre projection, per camera: mean vector and RMS.
+void CentroidErrors(const std::vector<core::FrameMessage>& frames,
+                    const std::map<std::string, std::map<int64_t, Truth>>& truth) {
+  std::map<std::string, std::vector<Eigen::Vector2d>> d;
+  for (const auto& f : frames) {
+    auto cam = truth.find(f.camera);
+    if (cam == truth.end()) continue;
+    auto t = cam->second.find(f.seq);
+    if (t == cam->second.end()) continue;
+    for (const auto& m : f.markers) {
+      double best = 3.0;
+      Eigen::Vector2d e = Eigen::Vector2d::Zero();
+      for (const auto& [id, c] : t->second.centres) {
+        const Eigen::Vector2d diff = Eigen::Vector2d(m.u, m.v) - c;
+        if (id == m.id && diff.norm() < best) {
+          best = diff.norm();
+          e = diff;
+        }
+      }
+      if (best < 3.0) d[f.camera].push_back(e);
+    }
+  }
+  for (const auto& [cam, v] : d) {
+    Eigen::Vector2d mean = Eigen::Vector2d::Zero();
+    double ss = 0;
+    for (const auto& e : v) {
+      mean += e;
+      ss += e.squaredNorm();
+    }
+    mean /= static_cast<double>(v.size());
+    std::printf("  centroid - true centre projection, %s: %zu markers, mean (%.3f, %.3f) px, "
+                "RMS %.3f px\n",
+                cam.c_str(), v.size(), mean.x(), mean.y(), std::sqrt(ss / static_cast<double>(v.size())));
+  }
+}
+
+struct TipStats {
+  int n = 0;
+  double ss = 0;
+  Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+  void Add(const Eigen::Vector3d& e) {
+    ++n;
+    ss += e.squaredNorm();
+    sum += e;
+  }
+  void Print(const char* what) const {
+    const Eigen::Vector3d mean = sum / std::max(1, n);
+    std::printf("  %-58s %5d poses  RMS %.3f mm  mean (%.3f, %.3f, %.3f)\n", what, n,
+                std::sqrt(ss / std::max(1, n)), mean.x(), mean.y(), mean.z());
+  }
+};
+
+// Poses of `tool` in `frames` with `calibration`, by the truth of the
+// reference camera's frame at each pose's instant.
+std::map<int64_t, core::RigidTransform> Poses(
+    const std::vector<core::FrameMessage>& frames, const core::Calibration& calibration,
+    const core::ToolDefinition& tool,
+    const std::map<std::string, std::map<int64_t, Truth>>& truth,
+    std::map<int64_t, const Truth*>* truth_at) {
+  std::map<int64_t, const Truth*> at;
+  for (const auto& f : frames) {
+    auto cam = truth.find(f.camera);
+    if (cam == truth.end()) continue;
+    if (auto t = cam->second.find(f.seq); t != cam->second.end()) at[f.t_us] = &t->second;
+  }
+  std::map<int64_t, core::RigidTransform> out;
+  auto poses = calib::ToolPosesFromRecording(frames, calibration, tool, calib::PivotOptions{});
+  if (!poses.ok()) {
+    std::fprintf(stderr, "poses: %s\n", poses.error().message.c_str());
+    return out;
+  }
+  for (const auto& p : *poses) {
+    if (auto it = at.find(p.t_us); it != at.end()) {
+      out[p.t_us] = p.world_from_tool;
+      (*truth_at)[p.t_us] = it->second;
+    }
+  }
+  return out;
+}
+
+// The rigid transform taking the solved reconstruction of the markers onto
+// the true ones (the solved cameras without their world frame's error).
+core::RigidTransform WorldCorrection(const std::map<int64_t, core::RigidTransform>& solved,
+                                     const std::map<int64_t, const Truth*>& truth,
+                                     const core::ToolDefinition& tool) {
+  std::vector<Eigen::Vector3d> from, to;
+  for (const auto& [seq, pose] : solved) {
+    auto t = truth.find(seq);
+    if (t == truth.end()) continue;
+    for (const auto& [id, p] : tool.markers_in_tool) {
+      from.push_back(pose * p);
+      to.push_back(t->second->world_from_tool * p);
+    }
+  }
+  auto fit = core::FitRigidTransform(from, to);
+  return fit.ok() ? *fit : core::RigidTransform::Identity();
+}
+
+template <typename T>
+T OrDie(core::Result<T> r, const std::string& what) {
+  if (!r.ok()) {
+    std::fprintf(stderr, "%s: %s\n", what.c_str(), r.error().message.c_str());
+    std::exit(1);
+  }
+  return std::move(*r);
+}
+
+// The truth's marker centres projected by `calibration` against the
+// centre projections the agents rendered with (0 when they used the same cameras).
+void ProjectionCheck(const core::Calibration& calibration, const core::ToolDefinition& tool,
+                     const std::map<std::string, std::map<int64_t, Truth>>& truth) {
+  for (const auto& [name, lines] : truth) {
+    const core::Camera* cam = calibration.Find(name);
+    if (cam == nullptr) continue;
+    double worst = 0;
+    for (const auto& [seq, t] : lines) {
+      for (const auto& [id, c] : t.centres) {
+        auto it = tool.markers_in_tool.find(id);
+        if (it == tool.markers_in_tool.end()) continue;
+        if (auto p = cam->Project(t.world_from_tool * it->second)) worst = std::max(worst, (*p - c).norm());
+      }
+    }
+    std::printf("  truth re-projected through the truth calibration, %s: worst %.4f px\n",
+                name.c_str(), worst);
+  }
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"error budget of the set-up workflow's tip, from the e2e's kept files"};
+  std::string truth_cal, solved_cal, truth_tool_path, solved_tool_path, recording;
+  std::vector<std::string> gt_paths, centroid_recordings;
+  app.add_option("--truth-calibration", truth_cal, "the rendered rig")->required();
+  app.add_option("--calibration", solved_cal, "the solved calibration (wand + frame)")->required();
+  app.add_option("--truth-tool", truth_tool_path, "the rendered tool")->required();
+  app.add_option("--tool", solved_tool_path, "the pivot-solved tool")->required();
+  app.add_option("--recording", recording, "a probe recording (.jsonl)")->required();
+  app.add_option("--gt", gt_paths, "the recording's truth, CAMERA=gt.jsonl (repeat)")->required();
+  CLI11_PARSE(app, argc, argv);
+
+  const auto truth_calibration = OrDie(core::LoadCalibration(truth_cal), truth_cal);
+  const auto solved_calibration = OrDie(core::LoadCalibration(solved_cal), solved_cal);
+  const auto truth_tool = OrDie(core::LoadTool(truth_tool_path), truth_tool_path);
+  const auto solved_tool = OrDie(core::LoadTool(solved_tool_path), solved_tool_path);
+  const auto frames = OrDie(core::LoadFrameRecording(recording), recording);
+  std::map<std::string, std::map<int64_t, Truth>> truth;
+  for (const auto& g : gt_paths) {
+    const auto eq = g.find('=');
+    truth[g.substr(0, eq)] = LoadTruth(g.substr(eq + 1));
+  }
+  std::printf("%s: %zu frames\n", recording.c_str(), frames.size());
+  CentroidErrors(frames, truth);
+  ProjectionCheck(truth_calibration, truth_tool, truth);
+
+  std::map<int64_t, const Truth*> truth_at;
+  const auto true_poses = Poses(frames, truth_calibration, truth_tool, truth, &truth_at);
+  const auto solved_poses = Poses(frames, solved_calibration, truth_tool, truth, &truth_at);
+  const core::RigidTransform correction = WorldCorrection(solved_poses, truth_at, truth_tool);
+  std::printf("  world correction (solved -> true): %.3f deg, (%.3f, %.3f, %.3f) mm\n",
+              core::RotationAngleDeg(correction.rotation, Eigen::Matrix3d::Identity()),
+              correction.translation.x(), correction.translation.y(), correction.translation.z());
+  std::printf("  solved tip - true tip (tool frame): (%.3f, %.3f, %.3f) mm\n",
+              solved_tool.tip_in_tool.x() - truth_tool.tip_in_tool.x(),
+              solved_tool.tip_in_tool.y() - truth_tool.tip_in_tool.y(),
+              solved_tool.tip_in_tool.z() - truth_tool.tip_in_tool.z());
+  TipStats exact, exact_solved_tip, cams, cams_aligned, all;
+  for (const auto& [t_us, t] : truth_at) {
+    const Eigen::Vector3d tip = t->world_from_tool * truth_tool.tip_in_tool;
+    if (auto p = true_poses.find(t_us); p != true_poses.end()) {
+      exact.Add(p->second * truth_tool.tip_in_tool - tip);
+      exact_solved_tip.Add(p->second * solved_tool.tip_in_tool - tip);
+    }
+    if (auto p = solved_poses.find(t_us); p != solved_poses.end()) {
+      cams.Add(p->second * truth_tool.tip_in_tool - tip);
+      cams_aligned.Add(correction * (p->second * truth_tool.tip_in_tool) - tip);
+      all.Add(p->second * solved_tool.tip_in_tool - tip);
+    }
+  }
+  exact.Print("true cameras, true tip (centroids + estimator)");
+  exact_solved_tip.Print("true cameras, solved tip (+ pivot)");
+  cams_aligned.Print("solved cameras moved onto the true world, true tip (+ wand)");
+  cams.Print("solved cameras, true tip (+ wand + frame)");
+  all.Print("solved cameras, solved tip (the workflow)");
+  return 0;
+}
