@@ -4,8 +4,11 @@
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
+#include <functional>
 #include <opencv2/imgproc.hpp>
+#include <optional>
 #include <random>
+#include <string>
 
 namespace station::agent {
 namespace {
@@ -160,21 +163,40 @@ void DrawShaft(const core::Camera& camera, const core::RigidTransform& world_fro
   }
 }
 
+// Moves a sphere's centre (camera frame) at its depth so that its
+// projection moves by `shift_px`; unchanged if that pixel cannot be undistorted.
+Eigen::Vector3d ShiftImage(const core::Camera& camera, const Eigen::Vector3d& centre,
+                           const Eigen::Vector2d& projection, const Eigen::Vector2d& shift_px) {
+  auto n = camera.intrinsics().UndistortToNormalised(projection + shift_px);
+  if (!n.ok()) return centre;
+  return Eigen::Vector3d(n->x(), n->y(), 1.0) * centre.z();
+}
+
 // The spheres in front of the camera with their pixel boxes (clipped to the
-// image); a truth entry per marker sphere when `truth` is given.
+// image); a truth entry per marker sphere when `truth` is given. `shifts_px`
+// (empty, or one per sphere) moves each marker sphere's image (the truth
+// keeps the unmoved projection).
 std::vector<CameraSphere> PlaceSpheres(const core::Camera& camera,
                                        const std::vector<Sphere>& spheres,
+                                       const std::vector<Eigen::Vector2d>& shifts_px,
                                        std::vector<MarkerTruth>* truth) {
   const double f = camera.intrinsics().K(0, 0);
   std::vector<CameraSphere> cams;
   if (truth) truth->clear();
   const cv::Rect image(0, 0, camera.width(), camera.height());
-  for (const Sphere& s : spheres) {
+  for (size_t i = 0; i < spheres.size(); ++i) {
+    const Sphere& s = spheres[i];
     CameraSphere cs{&s, camera.camera_from_world() * s.centre_in_world, {}, -1};
     const double dist = cs.centre.norm();
     if (cs.centre.z() <= s.radius_mm || dist <= s.radius_mm * 1.01) continue;
-    const auto c = camera.Project(s.centre_in_world);
-    if (!c) continue;
+    const auto true_c = camera.Project(s.centre_in_world);
+    if (!true_c) continue;
+    std::optional<Eigen::Vector2d> c = true_c;
+    if (!shifts_px.empty() && s.id != 0) {
+      cs.centre = ShiftImage(camera, cs.centre, *true_c, shifts_px[i]);
+      c = camera.intrinsics().ProjectFromCamera(cs.centre);
+      if (!c) continue;
+    }
     // Angular radius asin(R/|c|), mapped to pixels with margin for the
     // off-axis stretch and the local distortion scale.
     const double r_px = f * std::tan(std::asin(s.radius_mm / dist)) * 1.6 + 4;
@@ -186,7 +208,7 @@ std::vector<CameraSphere> PlaceSpheres(const core::Camera& camera,
       cs.truth_index = static_cast<int>(truth->size());
       MarkerTruth t;
       t.id = s.id;
-      t.centre_projection = *c;
+      t.centre_projection = *true_c;
       t.in_image = (cs.bbox & image) == cs.bbox;
       truth->push_back(t);
     }
@@ -404,6 +426,24 @@ std::vector<Sphere> SceneRenderer::ToolSpheres(const core::ToolDefinition& tool,
   return spheres;
 }
 
+std::vector<Eigen::Vector2d> SceneRenderer::CentroidShifts(size_t count, int noise_offset_x,
+                                                           int noise_offset_y) const {
+  std::vector<Eigen::Vector2d> shifts;
+  if (options_.centroid_noise_px <= 0) return shifts;
+  // Fresh per frame (the noise window's offsets) and per camera (its name),
+  // so that two agents of one rig do not draw the same shifts.
+  std::seed_seq seq{static_cast<uint32_t>(options_.seed), static_cast<uint32_t>(noise_offset_x),
+                    static_cast<uint32_t>(noise_offset_y),
+                    static_cast<uint32_t>(std::hash<std::string>{}(camera_.name()))};
+  std::mt19937_64 rng(seq);
+  std::normal_distribution<double> normal(0.0, options_.centroid_noise_px);
+  for (size_t i = 0; i < count; ++i) {
+    const double du = normal(rng);
+    shifts.emplace_back(du, normal(rng));
+  }
+  return shifts;
+}
+
 cv::Mat SceneRenderer::Render(const std::vector<Sphere>& spheres, double light_gain,
                               int noise_offset_x, int noise_offset_y,
                               std::vector<MarkerTruth>* truth,
@@ -414,7 +454,8 @@ cv::Mat SceneRenderer::Render(const std::vector<Sphere>& spheres, double light_g
   if (options_.draw_shaft && world_from_tool != nullptr) {
     DrawShaft(camera_, *world_from_tool, light_gain, img);
   }
-  const std::vector<CameraSphere> cams = PlaceSpheres(camera_, spheres, truth);
+  const std::vector<CameraSphere> cams = PlaceSpheres(
+      camera_, spheres, CentroidShifts(spheres.size(), noise_offset_x, noise_offset_y), truth);
   ShadeState state(camera_.intrinsics(), options_, cams, light_gain, truth ? truth->size() : 0);
   ShadeSpheres(state, img);
   if (truth) FillTruth(state.sums, *truth);

@@ -52,6 +52,11 @@ struct SceneOptions {
   // Background photograph (CV_8UC3, any size; scaled and centre-cropped to
   // fill the image) in place of the dark gradient; clutter is drawn over it.
   cv::Mat photo;
+  // Centroid noise: each marker sphere is drawn with its image moved by a
+  // Gaussian shift of this SD per axis (pixels), drawn afresh per frame and
+  // camera, as a segmenter's centroid noise is usually quoted (issue 13's
+  // 0.5 px). The truth keeps the unmoved centre and its projection.
+  double centroid_noise_px = 0.0;
 };
 
 // Marker colours of the thesis probe (BGR), inside DefaultMarkerConfig().
@@ -77,6 +82,10 @@ class SceneRenderer {
                                          double diameter_mm = 12.7);
 
  private:
+  // One image shift per sphere (pixels) for options_.centroid_noise_px; empty without.
+  std::vector<Eigen::Vector2d> CentroidShifts(size_t count, int noise_offset_x,
+                                              int noise_offset_y) const;
+
   core::Camera camera_;
   SceneOptions options_;
   cv::Mat background_;  // CV_8UC3

@@ -95,6 +95,8 @@ core::Status SetSimKey(const std::string& key, const std::string& value, SimSpec
     return SetNumber(key, value, 0.1, 1000, &spec.fps);
   } else if (key == "noise") {
     return SetNumber(key, value, 0, 64, &spec.noise);
+  } else if (key == "centroid_noise") {
+    return SetNumber(key, value, 0, 10, &spec.centroid_noise_px);
   } else if (key == "distance") {
     return SetNumber(key, value, 50, 10000, &spec.distance_mm);
   } else if (key == "light") {
@@ -112,8 +114,9 @@ core::Status SetSimKey(const std::string& key, const std::string& value, SimSpec
   } else {
     return core::Fail(
         "sim: unknown key '" + key +
-        "' (known: calibration, camera, path, seed, fps, frames, noise, distance, width, height, "
-        "clutter, decoys, clutter_rects, photo, light, gt, scene, wand, frame, frame_id)");
+        "' (known: calibration, camera, path, seed, fps, frames, noise, centroid_noise, distance, "
+        "width, height, clutter, decoys, clutter_rects, photo, light, gt, scene, wand, frame, "
+        "frame_id)");
   }
   return core::OkStatus();
 }
@@ -243,7 +246,8 @@ SyntheticFrameSource::SyntheticFrameSource(SimSpec spec, const SourceOptions& op
     : spec_(std::move(spec)),
       options_(options),
       renderer_(camera, SceneOptions{spec_.noise, 4, spec_.clutter, spec_.decoys, 0.45, 0.55, true,
-                                     spec_.seed, spec_.clutter_rects, spec_.photo_bgr}),
+                                     spec_.seed, spec_.clutter_rects, spec_.photo_bgr,
+                                     spec_.centroid_noise_px}),
       path_(MakePath(spec_, camera, spec_.path)),
       tool_(core::ThesisProbe()),
       scene_(spec_.scene,

@@ -23,6 +23,7 @@ struct SimSpec {
   double fps = 30;
   int64_t frames = 0;              // 0 = endless
   double noise = 2.0;              // noise sigma, 8-bit levels
+  double centroid_noise_px = 0.0;  // SD per axis of each marker image's shift per frame
   double distance_mm = 0;          // 0 = 600 mm, or the calibration's working distance guess
   int width = 1280, height = 720;  // of the default camera only
   int clutter = 24;

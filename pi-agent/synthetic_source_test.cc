@@ -272,6 +272,39 @@ TEST(SimScenes, WandEndsKeepTheirDistanceAndPivotKeepsTheTip) {
   EXPECT_NE(source.error().message.find("frame=PATH"), std::string::npos);
 }
 
+// Centroid noise moves each marker's image by the SD asked for, afresh per
+// frame, while the truth keeps the projection of the unmoved centre.
+TEST(SceneRenderer, CentroidNoiseMovesEachMarkersImage) {
+  SceneOptions options;
+  options.noise_sigma = 0;
+  options.centroid_noise_px = 0.5;
+  const SceneRenderer renderer(DefaultSimCamera(), options);
+  const core::ToolDefinition tool = core::ThesisProbe();
+  const core::RigidTransform pose =
+      ProbePath(renderer.camera(), PathKind::kStatic, 600.0, 3, tool).WorldFromTool(0);
+  std::vector<double> du, dv;
+  for (int frame = 0; frame < 60; ++frame) {
+    std::vector<MarkerTruth> truth;
+    renderer.Render(SceneRenderer::ToolSpheres(tool, pose), 1.0, (frame * 37 + 11) % 61,
+                    (frame * 53 + 5) % 59, &truth);
+    ASSERT_EQ(truth.size(), 4u);
+    for (const auto& t : truth) {
+      const auto p = renderer.camera().Project(pose * tool.markers_in_tool.at(t.id));
+      ASSERT_TRUE(p.has_value());
+      EXPECT_NEAR((t.centre_projection - *p).norm(), 0.0, 1e-9);
+      du.push_back(t.u - p->x());
+      dv.push_back(t.v - p->y());
+    }
+  }
+  // 240 draws per axis: the SD estimate is within ~10% (3 sigma).
+  for (const auto* d : {&du, &dv}) {
+    double mean = 0, ss = 0;
+    for (double x : *d) mean += x / static_cast<double>(d->size());
+    for (double x : *d) ss += (x - mean) * (x - mean);
+    EXPECT_NEAR(std::sqrt(ss / static_cast<double>(d->size() - 1)), 0.5, 0.06);
+  }
+}
+
 // The probe scenes render the tool rigidly: every sphere at its pose's
 // marker, the pose a rotation (a scaled "rotation" would shrink the tool
 // while its reported pose stays the same).
