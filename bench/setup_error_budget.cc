@@ -39,15 +39,15 @@ std::map<int64_t, Truth> LoadTruth(const std::string& path) {
     const auto j = nlohmann::json::parse(line);
     Truth t;
     const auto& q = j["world_from_tool"]["rotation"];
-    t.world_from_tool.rotation =
-        Eigen::Quaterniond(q[0].get<double>(), q[1].get<double>(), q[2].get<double>(),
-                           q[3].get<double>())
-            .toRotationMatrix();
+    t.world_from_tool.rotation = Eigen::Quaterniond(q[0].get<double>(), q[1].get<double>(),
+                                                    q[2].get<double>(), q[3].get<double>())
+                                     .toRotationMatrix();
     const auto& p = j["world_from_tool"]["t"];
     t.world_from_tool.translation = {p[0].get<double>(), p[1].get<double>(), p[2].get<double>()};
     for (const auto& m : j["markers"]) {
-      t.centres.emplace_back(m["id"].get<int>(), Eigen::Vector2d(m["centre_projection"][0].get<double>(),
-                                                                 m["centre_projection"][1].get<double>()));
+      t.centres.emplace_back(m["id"].get<int>(),
+                             Eigen::Vector2d(m["centre_projection"][0].get<double>(),
+                                             m["centre_projection"][1].get<double>()));
     }
     out[j["seq"].get<int64_t>()] = t;
   }
@@ -84,9 +84,10 @@ void CentroidErrors(const std::vector<core::FrameMessage>& frames,
       ss += e.squaredNorm();
     }
     mean /= static_cast<double>(v.size());
-    std::printf("  centroid - true centre projection, %s: %zu markers, mean (%.3f, %.3f) px, "
-                "RMS %.3f px\n",
-                cam.c_str(), v.size(), mean.x(), mean.y(), std::sqrt(ss / static_cast<double>(v.size())));
+    std::printf(
+        "  centroid - true centre projection, %s: %zu markers, mean (%.3f, %.3f) px, "
+        "RMS %.3f px\n",
+        cam.c_str(), v.size(), mean.x(), mean.y(), std::sqrt(ss / static_cast<double>(v.size())));
   }
 }
 
@@ -110,8 +111,7 @@ struct TipStats {
 // reference camera's frame at each pose's instant.
 std::map<int64_t, core::RigidTransform> Poses(
     const std::vector<core::FrameMessage>& frames, const core::Calibration& calibration,
-    const core::ToolDefinition& tool,
-    const std::map<std::string, std::map<int64_t, Truth>>& truth,
+    const core::ToolDefinition& tool, const std::map<std::string, std::map<int64_t, Truth>>& truth,
     std::map<int64_t, const Truth*>* truth_at) {
   std::map<int64_t, const Truth*> at;
   for (const auto& f : frames) {
@@ -173,7 +173,8 @@ void ProjectionCheck(const core::Calibration& calibration, const core::ToolDefin
       for (const auto& [id, c] : t.centres) {
         auto it = tool.markers_in_tool.find(id);
         if (it == tool.markers_in_tool.end()) continue;
-        if (auto p = cam->Project(t.world_from_tool * it->second)) worst = std::max(worst, (*p - c).norm());
+        if (auto p = cam->Project(t.world_from_tool * it->second))
+          worst = std::max(worst, (*p - c).norm());
       }
     }
     std::printf("  truth re-projected through the truth calibration, %s: worst %.4f px\n",
