@@ -12,6 +12,7 @@
 #include <fstream>
 #include <map>
 #include <nlohmann/json.hpp>
+#include <random>
 #include <string>
 #include <vector>
 
@@ -149,6 +150,17 @@ core::RigidTransform WorldCorrection(const std::map<int64_t, core::RigidTransfor
     }
   }
   auto fit = core::FitRigidTransform(from, to);
+  if (!from.empty()) {
+    // The similarity's scale too: a wand solve's scale error moves a pivot-
+    // solved tip along the shaft by (scale - 1) x the tip-to-markers distance.
+    Eigen::Matrix3Xd a(3, static_cast<Eigen::Index>(from.size())), b(3, a.cols());
+    for (Eigen::Index i = 0; i < a.cols(); ++i) {
+      a.col(i) = from[static_cast<size_t>(i)];
+      b.col(i) = to[static_cast<size_t>(i)];
+    }
+    const Eigen::Matrix4d sim = Eigen::umeyama(a, b, true);
+    std::printf("  similarity scale true/solved: %.5f\n", sim.block<3, 1>(0, 0).norm());
+  }
   return fit.ok() ? *fit : core::RigidTransform::Identity();
 }
 
@@ -182,6 +194,72 @@ void ProjectionCheck(const core::Calibration& calibration, const core::ToolDefin
   }
 }
 
+// Pivot solves of the recording's poses (with the true cameras) with each
+// pose's rotation or translation replaced by the truth: which of the two
+// noisy parts biases the tip.
+void PivotSplit(const std::vector<core::FrameMessage>& frames,
+                const core::Calibration& truth_calibration, const core::ToolDefinition& tool,
+                const std::map<std::string, std::map<int64_t, Truth>>& truth) {
+  std::map<int64_t, const Truth*> at;
+  const auto poses = Poses(frames, truth_calibration, tool, truth, &at);
+  const auto solve = [&](const char* what, int keep) {
+    std::vector<calib::PivotPose> in;
+    for (const auto& [t_us, pose] : poses) {
+      calib::PivotPose p;
+      p.t_us = t_us;
+      p.world_from_tool = pose;
+      if (keep == 1) p.world_from_tool.rotation = at.at(t_us)->world_from_tool.rotation;
+      if (keep == 2) p.world_from_tool.translation = at.at(t_us)->world_from_tool.translation;
+      in.push_back(p);
+    }
+    auto r = calib::SolvePivot(in, calib::PivotOptions{});
+    if (!r.ok()) return;
+    const Eigen::Vector3d e = r->tip_in_tool - tool.tip_in_tool;
+    std::printf("  pivot, true cameras, %-28s tip error (%.3f, %.3f, %.3f) mm\n", what, e.x(),
+                e.y(), e.z());
+  };
+  solve("measured poses:", 0);
+  solve("true rotations:", 1);
+  solve("true translations:", 2);
+  // The same instants with the true markers plus isotropic noise, fitted:
+  // what the pivot estimator itself does at this pose noise.
+  std::mt19937 rng(3);
+  for (double sigma_mm : {0.1, 0.3, 0.5}) {
+    Eigen::Vector3d mean_error = Eigen::Vector3d::Zero(), origin_error = Eigen::Vector3d::Zero();
+    int origins = 0;
+    const int trials = 20;
+    for (int trial = 0; trial < trials; ++trial) {
+      std::normal_distribution<double> normal(0.0, sigma_mm);
+      std::vector<calib::PivotPose> in;
+      for (const auto& [t_us, t] : at) {
+        std::map<int, Eigen::Vector3d> markers;
+        for (const auto& [id, p] : tool.markers_in_tool) {
+          markers[id] =
+              t->world_from_tool * p + Eigen::Vector3d(normal(rng), normal(rng), normal(rng));
+        }
+        if (auto fit = core::FitTool(tool, markers)) {
+          calib::PivotPose pose;
+          pose.t_us = t_us;
+          pose.world_from_tool = fit->world_from_tool;
+          in.push_back(pose);
+          origin_error += t->world_from_tool.rotation.transpose() *
+                          (fit->world_from_tool.translation - t->world_from_tool.translation);
+          ++origins;
+        }
+      }
+      if (auto r = calib::SolvePivot(in, calib::PivotOptions{}); r.ok())
+        mean_error += (r->tip_in_tool - tool.tip_in_tool) / trials;
+    }
+    std::printf(
+        "  pivot, true markers + %.1f mm isotropic noise: mean tip error over %d trials "
+        "(%.3f, %.3f, %.3f) mm\n",
+        sigma_mm, trials, mean_error.x(), mean_error.y(), mean_error.z());
+    origin_error /= std::max(1, origins);
+    std::printf("    mean error of the fitted tool origin (tool frame): (%.4f, %.4f, %.4f) mm\n",
+                origin_error.x(), origin_error.y(), origin_error.z());
+  }
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -209,6 +287,7 @@ int main(int argc, char** argv) {
   std::printf("%s: %zu frames\n", recording.c_str(), frames.size());
   CentroidErrors(frames, truth);
   ProjectionCheck(truth_calibration, truth_tool, truth);
+  PivotSplit(frames, truth_calibration, truth_tool, truth);
 
   std::map<int64_t, const Truth*> truth_at;
   const auto true_poses = Poses(frames, truth_calibration, truth_tool, truth, &truth_at);

@@ -117,9 +117,10 @@ export class Station {
    * for --ct instead of the bundled pelvis), poseAt, scene (scripted agents:
    * world markers per instant instead of the probe; `station.scripted.setScene`
    * changes it while running), noisePx (scripted: centroid noise SD), setup
-   * (start with --setup: no calibration).
+   * (start with --setup: no calibration), raw (--raw: poses without the
+   * jitter filter, whose lag on a moving tool is not calibration error).
    */
-  async start({ agents = true, ct = null, poseAt = undefined, scene = null, noisePx = 0, setup = false } = {}) {
+  async start({ agents = true, ct = null, poseAt = undefined, scene = null, noisePx = 0, setup = false, raw = false } = {}) {
     this.poseAt = poseAt;
     this.scene = scene;
     this.noisePx = noisePx;
@@ -140,6 +141,7 @@ export class Station {
       ...(setup ? ['--setup'] : ['--calibration', this.calibration]),
       '--web', path.join(repoRoot, 'web'), '--agent-token', AGENT_TOKEN,
       ...(ct ? ['--ct', ct] : []),
+      ...(raw ? ['--raw'] : []),
     ], { STATION_SOURCE_DIR: repoRoot });
     await waitFor(async () => {
       if (this.server.exitCode !== null) throw new Error(`station-server exited:\n${tail(this.server.logPath)}`);

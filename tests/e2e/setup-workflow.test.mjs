@@ -4,9 +4,10 @@
 // test knows (data/demo/calibration.json, the frame data/demo/frame.json):
 // intrinsics loaded per camera, a wand wave, the world frame from 30+ stills
 // of the frame (given to the solver measured to +-0.5 mm), the probe pivoted
-// in a divot, then the probe moved through the workspace: its tip must match
-// the rendered truth (2 cameras: <= 0.6 mm RMS). Then the on-site
-// verification and a rollback.
+// in a divot, all at 0.5 px centroid noise, then the probe moved through the
+// workspace: its tip against the rendered truth (issue 13's 2-camera target
+// is 0.6 mm RMS; docs/calibration.md "Set-up workflow accuracy" says what is
+// reached and why). Then the on-site verification and a rollback.
 
 import { test, before, after } from 'node:test';
 import assert from 'node:assert/strict';
@@ -19,9 +20,20 @@ const truthCalibration = JSON.parse(fs.readFileSync(path.join(repoRoot, 'data', 
 const truthFrame = JSON.parse(fs.readFileSync(path.join(repoRoot, 'data', 'demo', 'frame.json'), 'utf8'));
 const truthTool = JSON.parse(fs.readFileSync(path.join(repoRoot, 'data', 'demo', 'tool.json'), 'utf8'));
 const WAND_MM = 250;
-// What the rendered rig reaches through this workflow today: 1.1-1.6 mm
-// over runs, short of issue 13's 0.6 mm (its note says why; docs/setup.md).
-const TIP_RMS_MM = 2.5;
+// Issue 13's target for 2 cameras (what this reaches: docs/calibration.md).
+const TIP_RMS_MM = 0.6;
+// Issue 13 quotes its targets at 0.5 px centroid noise (the sim agents'
+// centroid_noise; without it the rendering alone gives ~0.04 px).
+// STATION_E2E_CENTROID_NOISE_PX changes it.
+const CENTROID_NOISE_PX = Number(process.env.STATION_E2E_CENTROID_NOISE_PX ?? 0.5);
+// What the workflow reaches at that noise (1.03-1.35 mm in three runs):
+// the per-pose noise floor alone, true cameras and tip, is 0.82-0.88 mm on
+// this 2-camera rig, above the target.
+const TIP_RMS_NOISY_MM = 1.5;
+// The same calibration measured without added noise: its own error,
+// 0.66-0.72 mm (the pivot's tip 0.3-0.4 mm and the +-0.5 mm frame ~0.4 mm).
+// Without added noise throughout, the workflow meets the target (0.53 mm).
+const TIP_RMS_CALIBRATION_MM = 0.9;
 let station, auth, workDir;
 
 // A reproducible +-0.5 mm "calliper" error on each frame point.
@@ -37,19 +49,43 @@ async function api(method, pathname, body) {
   return station.json(pathname, { method, headers, body: body === undefined ? undefined : JSON.stringify(body) });
 }
 
-async function agents(scene, extra = '', { config = null } = {}) {
+async function agents(scene, extra = '', { config = null, noisePx = CENTROID_NOISE_PX } = {}) {
   await station.stopAgents();
-  station.startSimAgents(`scene=${scene},fps=15,clutter=0,decoys=0,noise=2${extra}`, { config });
+  // Each scene's rendered truth per camera, beside the test's files (kept with STATION_E2E_KEEP_DATA).
+  const gt = Object.fromEntries(['left', 'right'].map((c) => [c, path.join(workDir, `gt-${scene}-${c}-${Date.now()}.jsonl`)]));
+  station.startSimAgents(`scene=${scene},fps=15,clutter=0,decoys=0,noise=2,centroid_noise=${noisePx}${extra}`, { config, gt });
   await waitFor(async () => {
     const r = await station.json('/api/cameras');
     return r.status === 200 && r.body.filter((c) => c.connected && c.fps > 3).length === 2;
   }, { timeoutMs: 30000, what: `both ${scene} agents streaming` });
+  return gt;
 }
 
-async function capture(kind, seconds, label) {
+// The tool tip of each rendered frame of a gt file, by capture time plus `offsetUs`.
+function truthTips(gtPath, offsetUs) {
+  const tips = new Map();
+  for (const line of fs.readFileSync(gtPath, 'utf8').split('\n').filter(Boolean)) {
+    const g = JSON.parse(line);
+    const [w, x, y, z] = g.world_from_tool.rotation;
+    const R = [[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+      [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+      [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]];
+    tips.set(g.capture_us + offsetUs, [0, 1, 2].map((i) => R[i][0] * truthTool.tip[0] + R[i][1] * truthTool.tip[1] + R[i][2] * truthTool.tip[2] + g.world_from_tool.t[i]));
+  }
+  return tips;
+}
+
+// Records for `seconds`, and on past them (up to `maxSeconds`) until
+// `minMulti` instants were seen by both cameras: on a busy 2-core machine
+// the sim agents render fewer than their 15 fps.
+async function capture(kind, seconds, label, { minMulti = 0, maxSeconds = 90 } = {}) {
   const started = await api('POST', '/api/captures', { kind, ...(label ? { label } : {}) });
   assert.equal(started.status, 201, JSON.stringify(started.body));
   await sleep(seconds * 1000);
+  if (minMulti > 0) {
+    await waitFor(async () => (await api('GET', `/api/captures/${started.body.id}`)).body?.samples_multi >= minMulti,
+      { timeoutMs: (maxSeconds - seconds) * 1000, intervalMs: 500, what: `${minMulti} ${kind} instants seen by both cameras` });
+  }
   const stopped = await api('POST', `/api/captures/${started.body.id}/stop`);
   assert.equal(stopped.status, 200, JSON.stringify(stopped.body));
   return stopped.body;
@@ -73,9 +109,46 @@ async function accept(job) {
   return r.body.entry;
 }
 
+// The probe moved through the workspace along a random path with
+// `noisePx` centroid noise: each live pose's tip against the rendered truth
+// of its frame (the sim agents are genlocked: both render one pose per frame
+// slot). Recorded as a capture too, for bench/setup_error_budget.
+async function probeAccuracy(noisePx) {
+  const gt = await agents('probe', ',path=random', { noisePx });
+  const live = station.liveClient();
+  await capture('verify', 12, `probe-${noisePx}px`, { minMulti: 120 });
+  live.close();
+  // The agents stamp frames on the host's monotonic clock and send them on
+  // the server's (wall) clock: on one host the two differ by this.
+  const wallMinusMonotonicUs = Date.now() * 1000 - Number(process.hrtime.bigint() / 1000n);
+  await station.stopAgents();
+  const truthByT = truthTips(gt.left, wallMinusMonotonicUs);
+  const errors = [], tips = [];
+  const visible = live.poses.filter((q) => q.visible);
+  for (const p of visible) {
+    // The nearest rendered instant (67 ms apart; the clocks agree to a few ms).
+    let truth = null, best = 20000;
+    for (const [t, tip] of truthByT) if (Math.abs(t - p.t_us) < best) { best = Math.abs(t - p.t_us); truth = tip; }
+    if (!truth) continue;
+    errors.push(Math.hypot(...p.tip.map((v, i) => v - truth[i])));
+    tips.push(truth);
+  }
+  assert.ok(errors.length >= 100, `matched ${errors.length} of ${visible.length} visible poses (${live.poses.length} in all) to the truth`);
+  // Spread through the workspace, not one still pose: the truth tips' extent.
+  const extent = [0, 1, 2].map((i) => Math.max(...tips.map((t) => t[i])) - Math.min(...tips.map((t) => t[i])));
+  assert.ok(Math.max(...extent) >= 150 && extent.filter((e) => e >= 50).length >= 2, `tip extent ${extent.map((e) => e.toFixed(0))} mm`);
+  errors.sort((a, b) => a - b);
+  const rms = Math.sqrt(errors.reduce((a, e) => a + e * e, 0) / errors.length);
+  const p95 = errors[Math.floor(0.95 * (errors.length - 1))];
+  console.log(`setup workflow, ${noisePx} px centroid noise: tip RMS ${rms.toFixed(3)} mm, p95 ${p95.toFixed(3)} mm over ${errors.length} poses ` +
+    `(${visible.length} of ${live.poses.length} visible), tip extent ${extent.map((e) => e.toFixed(0)).join(' x ')} mm`);
+  return { rms, p95, n: errors.length };
+}
+
 before(async () => {
   workDir = fs.mkdtempSync(path.join(os.tmpdir(), 'station-setup-e2e-'));
-  station = await new Station('setup-workflow').start({ agents: false, setup: true });
+  // --raw: the tip accuracy of the poses, not the jitter filter's lag (docs/calibration.md).
+  station = await new Station('setup-workflow').start({ agents: false, setup: true, raw: true });
   const login = await station.json('/api/login', { method: 'POST', headers: { 'Content-Type': 'application/json' }, body: JSON.stringify(INSTRUCTOR) });
   assert.equal(login.status, 200, JSON.stringify(login.body));
   auth = login.body.token;
@@ -83,7 +156,8 @@ before(async () => {
 
 after(async () => {
   if (station) await station.stop();
-  if (workDir) fs.rmSync(workDir, { recursive: true, force: true });
+  if (workDir && process.env.STATION_E2E_KEEP_DATA) console.log(`kept the test's files in ${workDir}`);
+  else if (workDir) fs.rmSync(workDir, { recursive: true, force: true });
 });
 
 test('set-up from no calibration to a verified station, over REST', { timeout: 600000 }, async () => {
@@ -114,7 +188,7 @@ test('set-up from no calibration to a verified station, over REST', { timeout: 6
   const frameConfig = path.join(workDir, 'frame-markers.json');
   fs.writeFileSync(frameConfig, JSON.stringify({ ...markers, max_per_id: 16 }));
   await agents('frame', `,frame=${path.join(repoRoot, 'data', 'demo', 'frame.json')}`, { config: frameConfig });
-  const frame = await capture('frame', 3);
+  const frame = await capture('frame', 3, undefined, { minMulti: 40 });
   const frameJob = await solve({ kind: 'frame', capture: frame.id, frame: measuredFrame() });
   await accept(frameJob);
 
@@ -123,48 +197,24 @@ test('set-up from no calibration to a verified station, over REST', { timeout: 6
   const pivot = await capture('pivot', 16);
   const pivotJob = await solve({ kind: 'pivot', capture: pivot.id });
   // The per-pose residual (the card's RMSE) is the tip's jitter at this
-  // centroid noise, ~0.7 mm with markers 130-260 mm from the tip; the tip
+  // centroid noise (~2 mm per px, 0.04 mm without added noise); the tip
   // itself is the mean of hundreds of poses.
-  assert.ok(pivotJob.result.rmse_mm < 1.5, JSON.stringify(pivotJob.card));
+  assert.ok(pivotJob.result.rmse_mm < 0.1 + 2.5 * CENTROID_NOISE_PX, JSON.stringify(pivotJob.card));
   await accept(pivotJob);
   const tools = (await station.json('/api/tools')).body.tools;
   const tipError = Math.hypot(...tools[0].tip.map((v, i) => v - truthTool.tip[i]));
-  assert.ok(tipError < 2.5, `pivot tip ${tools[0].tip} vs truth ${truthTool.tip}: ${tipError.toFixed(3)} mm`);
+  assert.ok(tipError < 0.2 + CENTROID_NOISE_PX, `pivot tip ${tools[0].tip} vs truth ${truthTool.tip}: ${tipError.toFixed(3)} mm`);
 
-  // 5. The probe held still in the workspace: its tip against the rendered
-  // truth (a still probe, so that the comparison does not depend on matching
-  // the two clocks; moving-pose accuracy is tracking_accuracy_test's).
-  const gt = { left: path.join(workDir, 'gt-left.jsonl') };
-  await station.stopAgents();
-  station.startSimAgents('scene=probe,path=static,fps=15,clutter=0,decoys=0,noise=2', { gt });
-  const live = station.liveClient();
-  await sleep(8000);
-  live.close();
-  // The agents stamp frames on the host's monotonic clock and send them on
-  // the server's (wall) clock: on one host the two differ by this.
-  const wallMinusMonotonicUs = Date.now() * 1000 - Number(process.hrtime.bigint() / 1000n);
-  await station.stopAgents();
-  const truthByT = new Map();
-  for (const line of fs.readFileSync(gt.left, 'utf8').split('\n').filter(Boolean)) {
-    const g = JSON.parse(line);
-    const [w, x, y, z] = g.world_from_tool.rotation;
-    const R = [[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-      [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-      [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]];
-    const tip = [0, 1, 2].map((i) => R[i][0] * truthTool.tip[0] + R[i][1] * truthTool.tip[1] + R[i][2] * truthTool.tip[2] + g.world_from_tool.t[i]);
-    truthByT.set(g.capture_us + wallMinusMonotonicUs, tip);
+  // 5. The probe moved through the workspace: at the issue's centroid noise,
+  // then without added noise (the calibration's own error, which the first
+  // adds to the per-pose noise floor).
+  if (CENTROID_NOISE_PX > 0) {
+    const noisy = await probeAccuracy(CENTROID_NOISE_PX);
+    assert.ok(noisy.rms <= TIP_RMS_NOISY_MM, `tip RMS ${noisy.rms.toFixed(3)} mm at ${CENTROID_NOISE_PX} px (bound ${TIP_RMS_NOISY_MM} mm; issue 13's target ${TIP_RMS_MM} mm)`);
   }
-  const errors = [];
-  for (const p of live.poses.filter((q) => q.visible)) {
-    // The nearest rendered instant (frames are 67 ms apart; clocks agree to a few ms).
-    let truth = null, best = 20000;
-    for (const [t, tip] of truthByT) if (Math.abs(t - p.t_us) < best) { best = Math.abs(t - p.t_us); truth = tip; }
-    if (truth) errors.push(Math.hypot(...p.tip.map((v, i) => v - truth[i])));
-  }
-  assert.ok(errors.length >= 50, `matched ${errors.length} of ${live.poses.length} poses to the truth`);
-  const rms = Math.sqrt(errors.reduce((a, e) => a + e * e, 0) / errors.length);
-  console.log(`setup workflow: tip RMS ${rms.toFixed(3)} mm over ${errors.length} poses`);
-  assert.ok(rms <= TIP_RMS_MM, `tip RMS ${rms.toFixed(3)} mm over ${errors.length} poses (bound ${TIP_RMS_MM} mm; issue 13's target is 0.6 mm)`);
+  const clean = await probeAccuracy(0);
+  const cleanBound = CENTROID_NOISE_PX > 0 ? TIP_RMS_CALIBRATION_MM : TIP_RMS_MM;
+  assert.ok(clean.rms <= cleanBound, `tip RMS ${clean.rms.toFixed(3)} mm without added centroid noise (bound ${cleanBound} mm; issue 13's target ${TIP_RMS_MM} mm)`);
 
   // 6. Verification on site.
   await agents('probe', ',path=static');
