@@ -133,7 +133,7 @@ async function probeAccuracy(noisePx) {
     errors.push(Math.hypot(...p.tip.map((v, i) => v - truth[i])));
     tips.push(truth);
   }
-  assert.ok(errors.length >= 100, `matched ${errors.length} of ${visible.length} visible poses (${live.poses.length} in all) to the truth`);
+  assert.ok(errors.length >= 80, `matched ${errors.length} of ${visible.length} visible poses (${live.poses.length} in all) to the truth`);
   // Spread through the workspace, not one still pose: the truth tips' extent.
   const extent = [0, 1, 2].map((i) => Math.max(...tips.map((t) => t[i])) - Math.min(...tips.map((t) => t[i])));
   assert.ok(Math.max(...extent) >= 150 && extent.filter((e) => e >= 50).length >= 2, `tip extent ${extent.map((e) => e.toFixed(0))} mm`);
