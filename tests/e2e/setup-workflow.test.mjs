@@ -26,12 +26,12 @@ const TIP_RMS_MM = 0.6;
 // centroid_noise; without it the rendering alone gives ~0.04 px).
 // STATION_E2E_CENTROID_NOISE_PX changes it.
 const CENTROID_NOISE_PX = Number(process.env.STATION_E2E_CENTROID_NOISE_PX ?? 0.5);
-// What the workflow reaches at that noise (1.03-1.35 mm in four runs):
+// What the workflow reaches at that noise (0.89-1.35 mm in five runs):
 // the per-pose noise floor alone, true cameras and tip, is 0.82-0.88 mm on
 // this 2-camera rig, above the target.
 const TIP_RMS_NOISY_MM = 1.5;
 // The same calibration measured without added noise: its own error,
-// 0.66-0.90 mm in three runs (the pivot's tip 0.3-0.56 mm and the +-0.5 mm
+// 0.28-0.90 mm in four runs (the pivot's tip 0.24-0.56 mm and the +-0.5 mm
 // frame ~0.4 mm).
 // Without added noise throughout, the workflow meets the target (0.53 mm).
 const TIP_RMS_CALIBRATION_MM = 1.2;
