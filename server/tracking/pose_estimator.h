@@ -31,9 +31,11 @@ struct PoseEstimatorOptions {
   // Markers whose final reprojection RMS exceeds this are not used: with two
   // views it is the only evidence of a wrong match.
   double max_marker_rms_px = 3.0;
-  core::ToolFitOptions fit;                             // fit.max_rms_mm gates the pose
-  bool filter = true;                                   // false: raw poses
-  core::OneEuroOptions tip_filter{1.0, 0.05, 1.0};      // beta per mm/s
+  core::ToolFitOptions fit;  // fit.max_rms_mm gates the pose
+  bool filter = true;        // false: raw poses
+  // Beta per mm/s: 0.3 keeps the lag of a 150 mm/s motion at ~0.5 mm (0.05
+  // lagged ~3 mm) while a still tip's jitter stays well under the raw one's.
+  core::OneEuroOptions tip_filter{1.0, 0.3, 1.0};
   core::OneEuroOptions rotation_filter{1.0, 0.5, 1.0};  // beta per rad/s
   // After the tool was lost this long the filter restarts instead of blending.
   int64_t filter_reset_us = 300'000;

@@ -300,6 +300,27 @@ TEST(PoseEstimator, FilterReducesJitterOfAStillTool) {
   EXPECT_LT(filtered2, 0.5 * raw2) << "seed " << seed;
 }
 
+// The default tip filter follows a tool moving at 150 mm/s (a quick hand
+// motion, at 120 Hz) within 0.6 mm, the 2-camera tip target: the One-Euro lag settles at
+// v / (2 pi (f_min + beta v)), 2.8 mm with beta 0.05 per mm/s, 0.5 mm with 0.3.
+TEST(PoseEstimator, DefaultFilterFollowsAMovingToolWithinTheTipTarget) {
+  std::mt19937 rng(5);
+  const auto rig = testing::MakeRig(testing::ServerRigOptions());
+  PoseEstimator filtered(rig.cameras, rig.tool, PoseEstimatorOptions{});
+  const auto start = ScriptedProbePose(rig, 2.0);
+  const Eigen::Vector3d velocity_mm_s(150.0, 0.0, 0.0);
+  double worst_mm = 0;
+  for (int i = 0; i < 120; ++i) {
+    core::RigidTransform pose = start;
+    pose.translation += velocity_mm_s * (i / 120.0 - 0.5);  // 150 mm through the start
+    const auto set = Observe(rig, pose, 1'765'000'000'000'000 + i * 8333, 0.0, rng);
+    const auto p = filtered.Estimate(set);
+    ASSERT_TRUE(p.visible) << i;
+    if (i >= 60) worst_mm = std::max(worst_mm, (p.tip - pose * rig.tool.tip_in_tool).norm());
+  }
+  EXPECT_LT(worst_mm, 0.6);
+}
+
 TEST(PoseEstimatorOptions, RejectsBadValues) {
   EXPECT_TRUE(PoseEstimatorOptions{}.Validate().ok());
   PoseEstimatorOptions o;
