@@ -1,11 +1,15 @@
 # station_agent: frame sources, one-pass segmentation, the WebSocket client;
 # pi-agent: the executable that runs beside each camera.
+# The marker config's codec on its own: the server checks pushed configs with it.
+station_add_library(NAME station_marker_config SRCS marker_config.cc
+  DEPS station_core nlohmann_json::nlohmann_json)
+
 station_add_library(NAME station_agent
-  SRCS marker_config.cc color_lut.cc segmenter.cc synthetic_scene.cc synthetic_source.cc sim_scenes.cc
+  SRCS config_store.cc color_lut.cc segmenter.cc synthetic_scene.cc synthetic_source.cc sim_scenes.cc
        frame_source.cc jsonl_writer.cc clock_offset.cc ws_client.cc preview.cc agent_runner.cc
        capture/sensor_clock.cc capture/child_process.cc capture/source_spec.cc
        capture/rpicam_source.cc capture/v4l2_device.cc capture/v4l2_source.cc
-  DEPS station_core station_core_io opencv_core opencv_imgproc opencv_imgcodecs opencv_videoio
+  DEPS station_marker_config station_core station_core_io opencv_core opencv_imgproc opencv_imgcodecs opencv_videoio
        Boost::headers Threads::Threads spdlog::spdlog
   PRIVATE_DEPS PkgConfig::SODIUM)
 
@@ -13,7 +17,7 @@ station_add_executable(NAME pi_agent OUTPUT_NAME pi-agent SRCS main.cc DEPS stat
 
 station_add_test(NAME station_agent_test
   SRCS segmenter_test.cc segmenter_clutter_test.cc clock_offset_test.cc ws_client_test.cc synthetic_source_test.cc agent_runner_test.cc
-       preview_test.cc
+       preview_test.cc config_store_test.cc
   DEPS station_agent PkgConfig::SODIUM
   TIMEOUT 60)
 if(TARGET station_agent_test)

@@ -17,20 +17,12 @@
 
 #include "core/io/clock.h"
 #include "core/io/file_io.h"
+#include "pi-agent/config_store.h"
 #include "pi-agent/jsonl_writer.h"
 #include "pi-agent/preview.h"
 
 namespace station::agent {
-namespace {
-
-core::Result<MarkerConfig> LoadMarkerConfig(const std::string& path) {
-  if (path.empty()) return DefaultMarkerConfig();
-  auto text = core::ReadTextFile(path);
-  if (!text.ok()) return text.error();
-  return ParseMarkerConfig(*text, path);
-}
-
-}  // namespace
+namespace {}  // namespace
 
 std::string AgentStats::ToJson() const {
   const auto round3 = [](double x) { return std::round(x * 1000.0) / 1000.0; };
@@ -63,19 +55,30 @@ core::Result<std::unique_ptr<FrameSource>> OpenSource(const AgentOptions& option
   return source;
 }
 
-// The server's `config` message is a partial update: only the markers and
-// fields it names change; a bad one is ignored.
-void ApplyServerConfig(const core::ConfigMessage& m, Segmenter& segmenter) {
-  auto updated = MarkerConfigFromJson(m.body, "server config", segmenter.config());
-  if (!updated.ok()) {
-    spdlog::warn("ignoring server config: {}", updated.error().message);
-    return;
+// What the segmenter uses for a config: compressed frames loosen the shape
+// limits (docs/pi-agent.md), on top of what the file and the server say.
+MarkerConfig Effective(const MarkerConfig& config, bool compressed) {
+  return compressed ? ForCompressedFrames(config) : config;
+}
+
+// The server's `config` message (a partial update): validated in full, saved,
+// then used. Answers the config in force, or an `error` naming the field
+// (the segmenter keeps the old config).
+std::string ApplyServerConfig(const core::ConfigMessage& m, MarkerConfigStore& store,
+                              Segmenter& segmenter, bool compressed, const std::string& camera) {
+  std::string request;
+  if (auto it = m.body.find("request"); it != m.body.end() && it->is_string()) request = *it;
+  auto applied = store.Apply(m.body);
+  core::Status st = applied.ok() ? segmenter.UpdateConfig(Effective(*applied, compressed))
+                                 : core::Status(applied.error());
+  if (!st.ok()) {
+    spdlog::warn("rejected the server's config: {}", st.error().message);
+    return core::Encode(core::ErrorMessage{st.error().message, request});
   }
-  if (auto st = segmenter.UpdateConfig(*updated); !st.ok()) {
-    spdlog::warn("ignoring server config: {}", st.error().message);
-    return;
-  }
-  spdlog::info("marker thresholds updated by the server");
+  spdlog::info("marker thresholds updated by the server{}",
+               store.persisted() ? " and saved to " + store.path() : " (not saved: no --config)");
+  return core::Encode(
+      core::AgentConfigMessage{camera, request, store.persisted(), ToJson(*applied)});
 }
 
 // Still requests (board captures): the network thread files them, the
@@ -180,6 +183,7 @@ class StillUploader {
 // Connects to options.server (null without one).
 core::Result<std::unique_ptr<WsClient>> StartClient(const AgentOptions& options,
                                                     const FrameSource& source, Segmenter& segmenter,
+                                                    MarkerConfigStore& store,
                                                     StillUploader* stills) {
   if (options.server.empty()) return std::unique_ptr<WsClient>();
   WsClientOptions wo;
@@ -191,8 +195,17 @@ core::Result<std::unique_ptr<WsClient>> StartClient(const AgentOptions& options,
       std::chrono::milliseconds(static_cast<int64_t>(options.connect_timeout_s * 1000));
   wo.max_retries = options.max_retries;
   wo.max_queued_frames = options.queue_frames;
+  // The server learns the config in force on every connection.
+  wo.after_hello = [&store, camera = options.camera] {
+    return core::Encode(
+        core::AgentConfigMessage{camera, "", store.persisted(), ToJson(store.config())});
+  };
+  const bool compressed = source.compressed();
   auto client = std::make_unique<WsClient>(
-      wo, [&segmenter](const core::ConfigMessage& m) { ApplyServerConfig(m, segmenter); },
+      wo,
+      [&store, &segmenter, compressed, camera = options.camera](const core::ConfigMessage& m) {
+        return ApplyServerConfig(m, store, segmenter, compressed, camera);
+      },
       [stills](const core::StillRequestMessage& m) { stills->Request(m); });
   STATION_RETURN_IF_ERROR(client->Start());
   return client;
@@ -286,14 +299,14 @@ AgentStats Summarise(const std::vector<double>& segment_ms, double elapsed_s) {
 
 core::Result<AgentStats> RunAgent(const AgentOptions& options, const std::atomic<bool>& stop) {
   STATION_RETURN_IF_ERROR(CheckOptions(options));
-  auto config = LoadMarkerConfig(options.config);
-  if (!config.ok()) return config.error();
-  Segmenter segmenter(*config, options.segment_options);
+  auto store = MarkerConfigStore::Open(options.config);
+  if (!store.ok()) return store.error();
   auto source = OpenSource(options);
   if (!source.ok()) return source.error();
-  if ((*source)->compressed()) {
-    // JPEG's half-resolution chroma makes rims ragged (docs/pi-agent.md).
-    STATION_RETURN_IF_ERROR(segmenter.UpdateConfig(ForCompressedFrames(segmenter.config())));
+  // JPEG's half-resolution chroma makes rims ragged (docs/pi-agent.md).
+  const bool compressed = (*source)->compressed();
+  Segmenter segmenter(Effective(store->config(), compressed), options.segment_options);
+  if (compressed) {
     spdlog::info(
         "compressed frames: shape limits loosened (max_edge_error >= 2, "
         "min_circularity <= 0.88)");
@@ -311,7 +324,7 @@ core::Result<AgentStats> RunAgent(const AgentOptions& options, const std::atomic
     if (!url.ok()) return url.error();
     stills = std::make_unique<StillUploader>(*url, options.token);
   }
-  auto client = StartClient(options, **source, segmenter, stills.get());
+  auto client = StartClient(options, **source, segmenter, *store, stills.get());
   if (!client.ok()) return client.error();
 
   AgentLoop loop(options, **source, segmenter, client->get(), out.get(), stills.get());

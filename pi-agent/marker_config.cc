@@ -11,9 +11,10 @@ namespace {
 using core::FieldReader;
 using core::Json;
 
-// Reads a two-element integer range [lo, hi] within [0, limit].
+// Reads a two-element integer range [lo, hi] within [0, limit]; `ordered`:
+// lo <= hi (S and V; a hue range may wrap).
 void ReadRange(const FieldReader& r, const Json& obj, const std::string& ptr,
-               const std::string& key, int limit, int* lo, int* hi) {
+               const std::string& key, int limit, bool ordered, int* lo, int* hi) {
   if (!r.Has(obj, key)) return;
   const Json& a = r.Array(obj, ptr, key);
   if (a.size() != 2 || !a[0].is_number_integer() || !a[1].is_number_integer()) {
@@ -23,6 +24,8 @@ void ReadRange(const FieldReader& r, const Json& obj, const std::string& ptr,
   if (a0 < 0 || a0 > limit || a1 < 0 || a1 > limit) {
     r.Fail(ptr + "/" + key, "values must be 0.." + std::to_string(limit));
   }
+  // Here rather than in Validate, so the error names the marker as given.
+  if (ordered && a0 > a1) r.Fail(ptr + "/" + key, "need min <= max");
   *lo = static_cast<int>(a0);
   *hi = static_cast<int>(a1);
 }
@@ -37,9 +40,9 @@ MarkerSpec ReadMarker(const FieldReader& r, const Json& m, const std::string& pt
   spec.id = static_cast<int>(id);
   if (r.Has(m, "name")) spec.name = r.String(m, ptr, "name");
   if (spec.name.empty()) spec.name = "marker" + std::to_string(id);
-  ReadRange(r, m, ptr, "h", 179, &spec.h_min, &spec.h_max);
-  ReadRange(r, m, ptr, "s", 255, &spec.s_min, &spec.s_max);
-  ReadRange(r, m, ptr, "v", 255, &spec.v_min, &spec.v_max);
+  ReadRange(r, m, ptr, "h", 179, false, &spec.h_min, &spec.h_max);
+  ReadRange(r, m, ptr, "s", 255, true, &spec.s_min, &spec.s_max);
+  ReadRange(r, m, ptr, "v", 255, true, &spec.v_min, &spec.v_max);
   spec.min_area_px = r.NumberOr(m, ptr, "min_area", spec.min_area_px);
   spec.max_area_px = r.NumberOr(m, ptr, "max_area", spec.max_area_px);
   spec.min_circularity = r.NumberOr(m, ptr, "min_circularity", spec.min_circularity);
@@ -142,7 +145,12 @@ core::Result<MarkerConfig> ParseMarkerConfig(std::string_view text, const std::s
 core::Result<MarkerConfig> MarkerConfigFromJson(const nlohmann::json& body,
                                                 const std::string& source,
                                                 const MarkerConfig& base) {
-  return ParseMarkerConfig(body.dump(), source, base);
+  auto config = ParseMarkerConfig(body.dump(), source, base);
+  if (config.ok()) return config;
+  // One line of JSON: "config:1: markers[0].h: ..." -> "config: markers[0].h: ...".
+  std::string message = config.error().message;
+  if (message.rfind(source + ":1: ", 0) == 0) message.erase(source.size(), 2);
+  return core::Fail(message);
 }
 
 nlohmann::json ToJson(const MarkerConfig& config) {

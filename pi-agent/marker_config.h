@@ -67,7 +67,8 @@ MarkerConfig DefaultMarkerConfig();
 // `source` names the input in errors ("agent.json:7: markers[1].h: ...").
 core::Result<MarkerConfig> ParseMarkerConfig(std::string_view text, const std::string& source,
                                              const MarkerConfig& base = DefaultMarkerConfig());
-// The same from an already parsed object (the server's `config` message).
+// The same from an already parsed object (the server's `config` message);
+// errors without a line ("config: markers[0].h: values must be 0..179").
 core::Result<MarkerConfig> MarkerConfigFromJson(const nlohmann::json& body,
                                                 const std::string& source,
                                                 const MarkerConfig& base = DefaultMarkerConfig());

@@ -249,6 +249,9 @@ struct WsClient::Impl {
                  options.hello.camera);
     control.clear();
     control.push_back(core::Encode(options.hello));
+    if (options.after_hello) {
+      if (std::string next = options.after_hello(); !next.empty()) control.push_back(next);
+    }
     DoRead(c);
     SchedulePing(c);
     DoWrite();
@@ -293,7 +296,10 @@ struct WsClient::Impl {
       }
       if (on_config) {
         try {
-          on_config(*config);
+          if (std::string answer = on_config(*config); !answer.empty()) {
+            control.push_back(std::move(answer));
+            DoWrite();
+          }
         } catch (const std::exception& e) {
           spdlog::error("config message handler failed: {}", e.what());
         }

@@ -41,6 +41,9 @@ struct WsClientOptions {
   std::chrono::milliseconds rtt_ping_interval{
       1000};                                      // WebSocket ping frames to measure the round trip
   std::chrono::milliseconds idle_timeout{10000};  // no data from the server this long = a dead link
+  // Called on the network thread after each hello: a message to send next
+  // (the agent's config in force); empty: none.
+  std::function<std::string()> after_hello;
 
   core::Status Validate() const;
 };
@@ -68,7 +71,9 @@ core::Result<HttpPostResult> HttpPost(const WsUrl& server, const std::string& to
 // Thread-safe: Send*() from the capture thread, callbacks on the network thread.
 class WsClient {
  public:
-  using ConfigHandler = std::function<void(const core::ConfigMessage&)>;
+  // A `config` message; returns the answer to send (the config now in force,
+  // or an `error`), empty for none.
+  using ConfigHandler = std::function<std::string(const core::ConfigMessage&)>;
   // A `still` request (upload a full-resolution frame); must return quickly.
   using StillHandler = std::function<void(const core::StillRequestMessage&)>;
 

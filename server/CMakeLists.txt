@@ -23,7 +23,7 @@ endif()
 station_add_library(NAME station_server_net
   SRCS net/metrics.cc net/camera_registry.cc net/router.cc net/static_files.cc net/hub.cc
        net/server_context.cc net/http_session.cc net/websocket_session.cc net/agent_session.cc
-       net/live_session.cc
+       net/live_session.cc net/agent_configs.cc
   DEPS station_server_tracking station_core Boost::headers spdlog::spdlog Threads::Threads
        PkgConfig::SODIUM)
 # Asio without its deprecated parts (Boost headers are system includes).

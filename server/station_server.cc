@@ -68,6 +68,7 @@ struct StationServer::Impl {
     context.registry = &registry;
     context.pipeline = &pipeline;
     context.hub = &hub;
+    context.agent_configs = &agent_configs;
     context.metrics = &metrics;
     context.router = &router;
     context.files = &files;
@@ -192,6 +193,7 @@ struct StationServer::Impl {
   core::ToolDefinition tool_in_force;
   CameraRegistry registry;
   Hub hub;
+  net::AgentConfigs agent_configs{CameraRegistry::kMaxCameras};
   Metrics metrics;
   Router router;
   StaticFiles files;
@@ -399,6 +401,31 @@ core::Status StationServer::SendToAgent(const std::string& camera, std::string j
   if (!agent) return core::NotFound("no agent is connected for camera '" + camera + "'");
   agent->Send(std::move(json_text));
   return core::OkStatus();
+}
+
+core::Result<net::ReportedConfig> StationServer::PushConfig(const std::string& camera,
+                                                            nlohmann::json body,
+                                                            std::chrono::milliseconds timeout) {
+  const auto index = impl_->registry.IndexOf(camera);
+  if (!index) return core::NotFound("unknown camera '" + camera + "'");
+  auto agent = impl_->hub.Agent(*index);
+  if (!agent) return core::Unavailable("no agent is connected for camera '" + camera + "'");
+  const std::string request = impl_->agent_configs.Begin(*index);
+  body["request"] = request;
+  agent->Send(core::Encode(core::ConfigMessage{std::move(body)}));
+  return impl_->agent_configs.Wait(request, timeout);
+}
+
+core::Result<std::optional<net::ReportedConfig>> StationServer::ReportedConfig(
+    const std::string& camera) const {
+  const auto index = impl_->registry.IndexOf(camera);
+  if (!index) return core::NotFound("unknown camera '" + camera + "'");
+  return impl_->agent_configs.Reported(*index);
+}
+
+bool StationServer::AgentConnected(const std::string& camera) const {
+  const auto index = impl_->registry.IndexOf(camera);
+  return index && impl_->hub.Agent(*index) != nullptr;
 }
 
 const CameraRegistry& StationServer::cameras() const { return impl_->registry; }

@@ -3,6 +3,7 @@
 // behind this header so that its users compile fast.
 #pragma once
 
+#include <chrono>
 #include <cstdint>
 #include <functional>
 #include <memory>
@@ -12,6 +13,7 @@
 #include "core/protocol.h"
 #include "core/result.h"
 #include "core/rigid_fit.h"
+#include "server/net/agent_configs.h"
 #include "server/net/camera_registry.h"
 #include "server/net/metrics.h"
 #include "server/net/router.h"
@@ -90,6 +92,17 @@ class StationServer {
   // Thread-safe: a message to the agent of `camera`. NotFound when no agent
   // holds it now.
   core::Status SendToAgent(const std::string& camera, std::string json_text);
+  // Thread-safe, blocking (call it on the worker pool): pushes a marker
+  // config (`config` message, partial update) to the agent of `camera` and
+  // waits for its answer, the config now in force. NotFound: unknown
+  // camera; Unavailable: no agent now, or no answer within `timeout`;
+  // InvalidArgument: the agent rejected it (its message names the field).
+  core::Result<net::ReportedConfig> PushConfig(const std::string& camera, nlohmann::json body,
+                                               std::chrono::milliseconds timeout);
+  // What the camera's agent last reported (nullopt: none since it
+  // connected, or no agent). NotFound: unknown camera.
+  core::Result<std::optional<net::ReportedConfig>> ReportedConfig(const std::string& camera) const;
+  bool AgentConnected(const std::string& camera) const;
 
   const net::CameraRegistry& cameras() const;
   // The server's own counters; the pipeline's (frames in, poses out) are in

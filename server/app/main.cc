@@ -28,6 +28,7 @@
 #include "server/sessions/user_command.h"
 #include "server/setup/calibration_routes.h"
 #include "server/setup/calibration_service.h"
+#include "server/setup/camera_config_routes.h"
 #include "server/setup/capture_routes.h"
 #include "server/setup/capture_service.h"
 #include "server/setup/tool_routes.h"
@@ -505,6 +506,18 @@ core::Status OpenCaptures(ServerState& s) {
   return core::OkStatus();
 }
 
+// Colour tuning: the agents' marker configs through the server (issue 14).
+void AddCameraConfig(server::StationServer& srv, sessions::Accounts& accounts) {
+  setup::CameraConfigHooks hooks;
+  hooks.reported = [&srv](const std::string& camera) { return srv.ReportedConfig(camera); };
+  hooks.connected = [&srv](const std::string& camera) { return srv.AgentConnected(camera); };
+  hooks.push = [&srv](const std::string& camera, nlohmann::json body) {
+    return srv.PushConfig(camera, std::move(body), std::chrono::milliseconds(5000));
+  };
+  hooks.steady_now_us = [] { return core::SteadyNowUs(); };
+  setup::AddCameraConfigRoutes(srv.router(), accounts, std::move(hooks));
+}
+
 // The server with the sessions, registration and views hooked up, started.
 core::Status StartServer(ServerState& s) {
   server::StationServer& srv =
@@ -519,6 +532,7 @@ core::Status StartServer(ServerState& s) {
   STATION_RETURN_IF_ERROR(OpenCaptures(s));
   setup::AddCalibrationRoutes(srv.router(), s.sessions_module->accounts(), *s.calibration_service);
   setup::AddToolRoutes(srv.router(), [&srv] { return srv.tool(); });
+  AddCameraConfig(srv, s.sessions_module->accounts());
   if (s.views) {
     srv.SetViewProvider(s.views);
     s.views->StartPresetRendering();  // its own thread, off the I/O threads

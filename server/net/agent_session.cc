@@ -48,7 +48,10 @@ void AgentSession::OnEnded(beast::error_code ec) {
   ping_timer_.cancel();
   if (camera_) {
     context().registry->OnDisconnected(*camera_);
-    if (context().hub->ClearAgent(*camera_, this)) context().pipeline->CameraLost(*camera_);
+    if (context().hub->ClearAgent(*camera_, this)) {
+      context().pipeline->CameraLost(*camera_);
+      context().agent_configs->OnDisconnected(*camera_);
+    }
     spdlog::info("agent {}: camera '{}' disconnected", remote(),
                  context().registry->Name(*camera_));
   }
@@ -66,7 +69,20 @@ void AgentSession::Handle(std::string_view text, int64_t receipt_us) {
     return;
   }
   if (auto* preview = std::get_if<core::PreviewMessage>(&*parsed)) return HandlePreview(*preview);
-  if (auto* pong = std::get_if<core::PongMessage>(&*parsed)) HandlePong(*pong);
+  if (auto* pong = std::get_if<core::PongMessage>(&*parsed)) return HandlePong(*pong);
+  if (auto* config = std::get_if<core::AgentConfigMessage>(&*parsed)) {
+    if (!IsOwnCamera("config", config->camera)) return;
+    context().agent_configs->OnConfig(*camera_, *config, receipt_us);
+    return;
+  }
+  if (auto* error = std::get_if<core::ErrorMessage>(&*parsed)) HandleAgentError(*error);
+}
+
+void AgentSession::HandleAgentError(const core::ErrorMessage& error) {
+  // Not answered: an error about an error would bounce between the two.
+  spdlog::warn("agent {}: camera '{}' reports: {}", remote(), context().registry->Name(*camera_),
+               error.message);
+  context().agent_configs->OnError(*camera_, error);
 }
 
 void AgentSession::HandlePong(const core::PongMessage& pong) {

@@ -35,6 +35,7 @@ class AgentSession : public WebSocketSession, public AgentLink {
   void HandleHello(const core::HelloMessage& hello);
   void HandlePreview(const core::PreviewMessage& preview);
   void HandlePong(const core::PongMessage& pong);
+  void HandleAgentError(const core::ErrorMessage& error);
   // True when `camera` is the one this connection said hello for; else rejects.
   bool IsOwnCamera(const char* kind, const std::string& camera);
   void Reject(const std::string& message);

@@ -12,6 +12,7 @@
 
 #include "core/protocol.h"
 #include "core/result.h"
+#include "server/net/agent_configs.h"
 #include "server/net/camera_registry.h"
 #include "server/net/hub.h"
 #include "server/net/metrics.h"
@@ -36,6 +37,7 @@ struct ServerContext {
   CameraRegistry* registry = nullptr;
   tracking::TrackingPipeline* pipeline = nullptr;
   Hub* hub = nullptr;
+  AgentConfigs* agent_configs = nullptr;  // the agents' marker configs and pushes
   Metrics* metrics = nullptr;
   const Router* router = nullptr;
   const StaticFiles* files = nullptr;

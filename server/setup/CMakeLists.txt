@@ -5,12 +5,13 @@
 station_add_library(NAME station_server_setup
   SRCS capture_progress.cc capture_service.cc capture_routes.cc route_helpers.cc
        calibration_store.cc calibration_jobs.cc calibration_solvers.cc calibration_service.cc
-       calibration_routes.cc tool_routes.cc
-  DEPS station_calib station_server_sessions station_server_net station_core station_core_io
+       calibration_routes.cc tool_routes.cc camera_config_routes.cc
+  DEPS station_marker_config station_calib station_server_sessions station_server_net station_core station_core_io
        opencv_imgcodecs nlohmann_json::nlohmann_json spdlog::spdlog Threads::Threads)
 
 station_add_test(NAME server_setup_capture_test
   SRCS capture_progress_test.cc capture_service_test.cc capture_routes_test.cc
+       camera_config_routes_test.cc
   DEPS station_server_setup station_test_support)
 
 station_add_test(NAME server_setup_jobs_test

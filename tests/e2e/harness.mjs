@@ -18,7 +18,7 @@ export const artifactsDir = path.join(here, 'artifacts');
 fs.mkdirSync(artifactsDir, { recursive: true });
 
 export const INSTRUCTOR = { user: 'e2e-instructor', password: 'correct horse battery staple' };
-const AGENT_TOKEN = 'e2e-agent-token-0123456789abcdef';
+export const AGENT_TOKEN = 'e2e-agent-token-0123456789abcdef';
 
 export const CHROMIUM = process.env.CHROMIUM || '/usr/bin/chromium';
 const CHROMIUM_ARGS = ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run',
@@ -72,7 +72,7 @@ function logStream(name) {
   return fs.createWriteStream(path.join(artifactsDir, `${name}.log`), { flags: 'w' });
 }
 
-function startProcess(name, cmd, args, env = {}) {
+export function startProcess(name, cmd, args, env = {}) {
   const log = logStream(name);
   log.write(`$ ${cmd} ${args.join(' ')}\n`);
   const child = spawn(cmd, args, { env: { ...process.env, ...env }, stdio: ['ignore', 'pipe', 'pipe'] });
@@ -83,7 +83,7 @@ function startProcess(name, cmd, args, env = {}) {
   return child;
 }
 
-async function stopProcess(child, timeoutMs = 5000) {
+export async function stopProcess(child, timeoutMs = 5000) {
   if (!child || child.exitCode !== null || child.signalCode !== null) return;
   child.kill('SIGTERM');
   const done = await Promise.race([child.exited.then(() => true), sleep(timeoutMs).then(() => false)]);

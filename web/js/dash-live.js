@@ -6,6 +6,7 @@ import { cameraIsStale, describeNotVisible } from './live.js';
 import { toolFor } from './geometry.js';
 import { el, toast, fmtDuration, fmtNumber } from './ui.js';
 import { fluoroPanel } from './dash-common.js';
+import { openColourTuner } from './dash-colour.js';
 import { metricsOf, stateOf } from './sessions.js';
 
 const TASKS = [
@@ -24,6 +25,16 @@ function cameraCard(name) {
       el('div', { class: 'kvs' },
         f('fps', 'fps'), f('dropped', 'dropped frames'), f('markers', 'markers seen'),
         f('offset', 'clock offset'), f('age', 'last frame'), f('calib', 'calibration'))));
+  // Colour tuning (issue 14): opens under the card's status.
+  const tune = el('button', { type: 'button', class: 'btn btn-small tune-toggle', 'aria-expanded': 'false' }, 'Tune colours');
+  let tuner = null;
+  tune.addEventListener('click', () => {
+    if (tuner) { tuner.close(); tuner = null; } else tuner = openColourTuner(card, name);
+    tune.setAttribute('aria-expanded', String(!!tuner));
+    card.classList.toggle('tuning', !!tuner);
+  });
+  card.querySelector('.card-head').append(tune);
+  card.closeTuner = () => { tuner?.close(); tuner = null; };
   return card;
 }
 
@@ -325,6 +336,7 @@ export async function renderLive(app, ctx) {
 
   ctx.cleanup.push(() => {
     clearInterval(camTimer);
+    for (const card of cards.values()) card.closeTuner();
     stopPolling();
     ctx.live.removeEventListener('cameras', onCameras);
     ctx.live.removeEventListener('preview', onPreview);
