@@ -1,7 +1,7 @@
 # station_core: pure geometry and protocol code (no I/O, threads or clocks).
 station_add_library(NAME station_core
   SRCS check.cc rigid_transform.cc camera.cc dlt.cc triangulation.cc rigid_fit.cc
-       registration.cc json_doc.cc files.cc protocol.cc one_euro_filter.cc
+       registration.cc json_doc.cc files.cc protocol.cc agent_reply.cc one_euro_filter.cc
   DEPS Eigen3::Eigen nlohmann_json::nlohmann_json)
 
 # station_core_io: file reading and atomic writing, at the edge of the core.
@@ -9,5 +9,5 @@ station_add_library(NAME station_core_io SRCS io/file_io.cc DEPS station_core)
 
 station_add_test(NAME core_test
   SRCS camera_test.cc dlt_test.cc triangulation_test.cc rigid_fit_test.cc registration_test.cc
-       files_test.cc protocol_test.cc one_euro_filter_test.cc
+       files_test.cc protocol_test.cc agent_reply_test.cc one_euro_filter_test.cc
   DEPS station_core station_test_support)

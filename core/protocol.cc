@@ -118,35 +118,6 @@ FrameMessage DecodeFrame(const FieldReader& r, const ProtocolLimits& limits) {
   return m;
 }
 
-// A request id echoed in answers: short, printable.
-std::string RequestId(const FieldReader& r, const Json& j) {
-  if (!r.Has(j, "request")) return {};
-  std::string s = r.String(j, "", "request");
-  if (s.size() > 64) r.Fail("/request", "must be at most 64 characters");
-  for (unsigned char c : s) {
-    if (c < 0x20) r.Fail("/request", "must not contain control characters");
-  }
-  return s;
-}
-
-AgentConfigMessage DecodeAgentConfig(const FieldReader& r, const ProtocolLimits& limits) {
-  const Json& j = r.Root();
-  AgentConfigMessage m;
-  m.camera = Name(r, j, "camera", limits);
-  m.request = RequestId(r, j);
-  if (r.Has(j, "persisted")) {
-    if (!j["persisted"].is_boolean()) r.Fail("/persisted", "expected true or false");
-    m.persisted = j["persisted"].get<bool>();
-  }
-  m.config = r.Object(j, "", "config");
-  r.Array(m.config, "/config", "markers");
-  return m;
-}
-
-ErrorMessage DecodeError(const FieldReader& r) {
-  return ErrorMessage{r.String(r.Root(), "", "message"), RequestId(r, r.Root())};
-}
-
 template <typename T, typename F>
 Result<T> DecodeTyped(const JsonDoc& doc, std::string_view type, F&& f) {
   auto r = DecodeJson<T>(doc, std::forward<F>(f));
@@ -195,17 +166,6 @@ Result<AgentMessage> ParseAgentMessage(std::string_view text, const ProtocolLimi
     if (!m.ok()) return m.error();
     return AgentMessage(*m);
   }
-  if (type == "config") {
-    auto m = DecodeTyped<AgentConfigMessage>(
-        *doc, type, [&](const FieldReader& r) { return DecodeAgentConfig(r, limits); });
-    if (!m.ok()) return m.error();
-    return AgentMessage(*m);
-  }
-  if (type == "error") {
-    auto m = DecodeTyped<ErrorMessage>(*doc, type, DecodeError);
-    if (!m.ok()) return m.error();
-    return AgentMessage(*m);
-  }
   return Fail("message: unknown type \"" + type.substr(0, 32) + "\"");
 }
 
@@ -236,7 +196,9 @@ Result<ServerToAgentMessage> ParseServerToAgentMessage(std::string_view text,
     return ServerToAgentMessage(*m);
   }
   if (type == "error") {
-    auto m = DecodeTyped<ErrorMessage>(*doc, type, DecodeError);
+    auto m = DecodeTyped<ErrorMessage>(*doc, type, [](const FieldReader& r) {
+      return ErrorMessage{r.String(r.Root(), "", "message")};
+    });
     if (!m.ok()) return m.error();
     return ServerToAgentMessage(*m);
   }
@@ -354,15 +316,7 @@ std::string Encode(const ConfigMessage& m) {
   return j.dump();
 }
 std::string Encode(const ErrorMessage& m) {
-  Json j{{"type", "error"}, {"message", m.message}};
-  if (!m.request.empty()) j["request"] = m.request;
-  return j.dump(-1, ' ', false, Json::error_handler_t::replace);
-}
-std::string Encode(const AgentConfigMessage& m) {
-  Json j{
-      {"type", "config"}, {"camera", m.camera}, {"persisted", m.persisted}, {"config", m.config}};
-  if (!m.request.empty()) j["request"] = m.request;
-  return j.dump();
+  return Json{{"type", "error"}, {"message", m.message}}.dump();
 }
 std::string Encode(const StillRequestMessage& m) {
   return Json{{"type", "still"}, {"capture", m.capture}, {"upload", m.upload}}.dump();

@@ -69,38 +69,18 @@ struct PreviewMessage {
   std::string jpeg_base64;  // standard base64 of a JPEG file
 };
 
-// Extension: the marker config the agent is using (the schema of its config
-// file: `config` holds "markers" and "max_per_id"), sent after hello and
-// after every pushed config it applied. `request` echoes the pushed
-// config's "request" (empty after hello); `persisted`: whether it was saved
-// to the agent's config file (an agent without --config keeps it in memory).
-struct AgentConfigMessage {
-  std::string camera;
-  std::string request;
-  bool persisted = false;
-  nlohmann::json config = nlohmann::json::object();
-};
-
-// Server -> agent, and (extension) agent -> server: an agent that rejects a
-// pushed config answers `{"type":"error","message":...,"request":...}`, the
-// message naming the field, `request` echoing the config's "request".
-struct ErrorMessage {
-  std::string message;
-  std::string request;  // empty: not an answer to a request
-};
-
-using AgentMessage = std::variant<HelloMessage, FrameMessage, PongMessage, PreviewMessage,
-                                  AgentConfigMessage, ErrorMessage>;
+using AgentMessage = std::variant<HelloMessage, FrameMessage, PongMessage, PreviewMessage>;
 
 // ---- server -> agent ----
 struct PingMessage {
   int64_t server_us = 0;
 };
 // Free-form settings (e.g. HSV thresholds); `body` holds the whole message.
-// Extension: a string "request" in it is echoed by the agent's answer
-// (AgentConfigMessage or ErrorMessage).
 struct ConfigMessage {
   nlohmann::json body = nlohmann::json::object();
+};
+struct ErrorMessage {
+  std::string message;
 };
 
 // Extension: asks the agent for one full-resolution still (chessboard
@@ -179,7 +159,6 @@ std::string Encode(const FrameMessage& m);
 std::string Encode(const PongMessage& m);
 // jpeg_base64 is written as given (the agent encodes the JPEG).
 std::string Encode(const PreviewMessage& m);
-std::string Encode(const AgentConfigMessage& m);
 std::string Encode(const PingMessage& m);
 std::string Encode(const ConfigMessage& m);
 std::string Encode(const ErrorMessage& m);

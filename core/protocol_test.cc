@@ -175,35 +175,6 @@ TEST(ParseServerToAgentMessage, PingConfigError) {
   EXPECT_EQ(std::get<ErrorMessage>(*e).message, "bad");
 }
 
-// Colour tuning: the agent's config report and its answers echo the
-// push's request id; a report without "config.markers" is refused.
-TEST(ParseAgentMessage, ConfigReportAndErrorAnswer) {
-  const nlohmann::json config = {{"markers", {{{"id", 4}, {"h", {172, 6}}}}}, {"max_per_id", 1}};
-  auto c = ParseAgentMessage(Encode(AgentConfigMessage{"left", "config-7", true, config}));
-  ASSERT_TRUE(c.ok()) << c.error().message;
-  const auto& report = std::get<AgentConfigMessage>(*c);
-  EXPECT_EQ(report.camera, "left");
-  EXPECT_EQ(report.request, "config-7");
-  EXPECT_TRUE(report.persisted);
-  EXPECT_EQ(report.config, config);
-  auto after_hello = ParseAgentMessage(Encode(AgentConfigMessage{"left", "", false, config}));
-  ASSERT_TRUE(after_hello.ok());
-  EXPECT_EQ(std::get<AgentConfigMessage>(*after_hello).request, "");
-  auto no_markers = ParseAgentMessage(R"({"type":"config","camera":"left","config":{}})");
-  ASSERT_FALSE(no_markers.ok());
-  EXPECT_NE(no_markers.error().message.find("config.markers"), std::string::npos)
-      << no_markers.error().message;
-  EXPECT_FALSE(ParseAgentMessage(
-                   R"({"type":"config","camera":"left","config":{"markers":[]},"persisted":1})")
-                   .ok());
-
-  auto e = ParseAgentMessage(Encode(ErrorMessage{"pushed config: markers[0].h: bad", "config-7"}));
-  ASSERT_TRUE(e.ok()) << e.error().message;
-  EXPECT_EQ(std::get<ErrorMessage>(*e).message, "pushed config: markers[0].h: bad");
-  EXPECT_EQ(std::get<ErrorMessage>(*e).request, "config-7");
-  EXPECT_FALSE(ParseAgentMessage(R"({"type":"error","message":"x","request":7})").ok());
-}
-
 // ---- session and registration events, camera status ----
 
 TEST(SessionEvent, EncodesTheSessionWithTypeAndEventAndParsesBack) {

@@ -15,6 +15,7 @@
 #include <thread>
 #include <vector>
 
+#include "core/agent_reply.h"
 #include "core/io/clock.h"
 #include "core/io/file_io.h"
 #include "pi-agent/config_store.h"
@@ -73,7 +74,7 @@ std::string ApplyServerConfig(const core::ConfigMessage& m, MarkerConfigStore& s
                                  : core::Status(applied.error());
   if (!st.ok()) {
     spdlog::warn("rejected the server's config: {}", st.error().message);
-    return core::Encode(core::ErrorMessage{st.error().message, request});
+    return core::Encode(core::AgentErrorMessage{st.error().message, request});
   }
   spdlog::info("marker thresholds updated by the server{}",
                store.persisted() ? " and saved to " + store.path() : " (not saved: no --config)");

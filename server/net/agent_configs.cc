@@ -15,7 +15,7 @@ void AgentConfigs::OnConfig(size_t camera, const core::AgentConfigMessage& messa
   answered_.notify_all();
 }
 
-void AgentConfigs::OnError(size_t camera, const core::ErrorMessage& message) {
+void AgentConfigs::OnError(size_t camera, const core::AgentErrorMessage& message) {
   std::lock_guard lock(mutex_);
   auto it = pending_.find(message.request);
   if (message.request.empty() || it == pending_.end() || it->second.camera != camera) return;

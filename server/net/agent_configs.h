@@ -13,7 +13,7 @@
 #include <string>
 #include <vector>
 
-#include "core/protocol.h"
+#include "core/agent_reply.h"
 #include "core/result.h"
 
 namespace station::server::net {
@@ -32,7 +32,7 @@ class AgentConfigs {
   // From the agent session (I/O thread). An answer to a waiting push
   // completes it.
   void OnConfig(size_t camera, const core::AgentConfigMessage& message, int64_t now_us);
-  void OnError(size_t camera, const core::ErrorMessage& message);
+  void OnError(size_t camera, const core::AgentErrorMessage& message);
   // The agent disconnected: what it reported no longer holds for a new one.
   void OnDisconnected(size_t camera);
   std::optional<ReportedConfig> Reported(size_t camera) const;

@@ -59,7 +59,12 @@ void AgentSession::OnEnded(beast::error_code ec) {
 
 void AgentSession::Handle(std::string_view text, int64_t receipt_us) {
   auto parsed = core::ParseAgentMessage(text, context().limits);
-  if (!parsed.ok()) return Reject(parsed.error().message);
+  if (!parsed.ok()) {
+    // Not a core message: perhaps an extension beside them (colour tuning);
+    // looked for only here, so frames are parsed once.
+    if (auto reply = core::ParseAgentReply(text, context().limits)) return HandleReply(*reply);
+    return Reject(parsed.error().message);
+  }
   if (auto* hello = std::get_if<core::HelloMessage>(&*parsed)) return HandleHello(*hello);
   if (!camera_) return Reject("send hello first");
   if (auto* frame = std::get_if<core::FrameMessage>(&*parsed)) {
@@ -69,16 +74,18 @@ void AgentSession::Handle(std::string_view text, int64_t receipt_us) {
     return;
   }
   if (auto* preview = std::get_if<core::PreviewMessage>(&*parsed)) return HandlePreview(*preview);
-  if (auto* pong = std::get_if<core::PongMessage>(&*parsed)) return HandlePong(*pong);
-  if (auto* config = std::get_if<core::AgentConfigMessage>(&*parsed)) {
-    if (!IsOwnCamera("config", config->camera)) return;
-    context().agent_configs->OnConfig(*camera_, *config, receipt_us);
-    return;
-  }
-  if (auto* error = std::get_if<core::ErrorMessage>(&*parsed)) HandleAgentError(*error);
+  if (auto* pong = std::get_if<core::PongMessage>(&*parsed)) HandlePong(*pong);
 }
 
-void AgentSession::HandleAgentError(const core::ErrorMessage& error) {
+void AgentSession::HandleReply(const core::Result<core::AgentReply>& reply) {
+  if (!reply.ok()) return Reject(reply.error().message);
+  if (!camera_) return Reject("send hello first");
+  if (const auto* config = std::get_if<core::AgentConfigMessage>(&*reply)) {
+    if (!IsOwnCamera("config", config->camera)) return;
+    context().agent_configs->OnConfig(*camera_, *config, core::SteadyNowUs());
+    return;
+  }
+  const auto& error = std::get<core::AgentErrorMessage>(*reply);
   // Not answered: an error about an error would bounce between the two.
   spdlog::warn("agent {}: camera '{}' reports: {}", remote(), context().registry->Name(*camera_),
                error.message);

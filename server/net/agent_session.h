@@ -7,6 +7,7 @@
 #include <string>
 #include <string_view>
 
+#include "core/agent_reply.h"
 #include "server/net/beast.h"
 #include "server/net/hub.h"
 #include "server/net/server_context.h"
@@ -35,7 +36,8 @@ class AgentSession : public WebSocketSession, public AgentLink {
   void HandleHello(const core::HelloMessage& hello);
   void HandlePreview(const core::PreviewMessage& preview);
   void HandlePong(const core::PongMessage& pong);
-  void HandleAgentError(const core::ErrorMessage& error);
+  // Colour tuning: the agent's config report, or its refusal of a push.
+  void HandleReply(const core::Result<core::AgentReply>& reply);
   // True when `camera` is the one this connection said hello for; else rejects.
   bool IsOwnCamera(const char* kind, const std::string& camera);
   void Reject(const std::string& message);

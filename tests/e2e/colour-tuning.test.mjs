@@ -1,5 +1,5 @@
 // Colour tuning from the dashboard (issue 14) against the real station-server
-// and a pi-agent on a still sim: scene, started with a config whose red
+// (--setup) and a pi-agent on a still sim: scene, started with a config whose red
 // range (H 140-150) matches nothing, so marker 4 is not found. The
 // instructor opens the camera card's tuner, learns red by clicking the red
 // marker in the preview (its position from the scene's ground truth), and
@@ -31,9 +31,12 @@ before(async () => {
   dir = fs.mkdtempSync(path.join(os.tmpdir(), 'station-colour-'));
   configPath = path.join(dir, 'markers.json');
   fs.writeFileSync(configPath, JSON.stringify(WRONG));
-  station = await new Station('colour').start({ agents: false });
-  // A still probe, no clutter or noise: the markers stay where the ground truth says.
-  scene = `sim:calibration=${station.calibration},camera=left,path=static,fps=15,clutter=0,decoys=0,noise=0,light=0,seed=1`;
+  // --setup (no calibration): the agent's own 640x480 camera is admitted.
+  station = await new Station('colour').start({ agents: false, setup: true });
+  // A still probe near the camera (spheres ~16 px across, 12 in the 480 px
+  // preview), no clutter or light change: the markers stay where the ground
+  // truth says. noise=1, not 0: noise-free spheres get no quality score.
+  scene = 'sim:camera=left,width=640,height=480,distance=400,path=static,fps=15,clutter=0,decoys=0,noise=1,light=0,seed=1';
   const gt = path.join(dir, 'gt.jsonl');
   const once = spawnSync(binary('pi-agent'), ['--source', `${scene},frames=1,gt=${gt}`, '--camera', 'left', '--config', configPath],
     { encoding: 'utf8', timeout: 30000 });
@@ -75,7 +78,7 @@ test('the dashboard learns red from the preview, applies it, and the agent finds
   const field = (id, f) => `${card} input[data-id="${id}"][data-field="${f}"]`;
   assert.equal(await page.inputValue(field(4, 'h_min')), '140', 'the tuner does not show the range in force');
   const masks = async () => JSON.parse(await page.getAttribute(`${card} .tune-canvas`, 'data-masks'));
-  assert.ok((await masks())['4'] < 3, `red mask with the wrong range: ${(await masks())['4']} px`);
+  assert.ok((await masks())['4'] < 10, `red mask with the wrong range: ${(await masks())['4']} px`);
   assert.ok((await masks())['1'] > 10, 'no green mask over the green marker');
 
   // Learn: arm it for #4, click the red marker where the ground truth puts it.
