@@ -54,7 +54,7 @@ export function openColourTuner(card, camera) {
   const result = el('div', { class: 'tune-result', role: 'status', 'aria-live': 'polite' });
   const root = el('div', { class: 'colour-tuner', 'data-camera': camera },
     el('div', { class: 'tune-view' }, canvas,
-      el('div', { class: 'tune-tools' }, el('label', {}, showMasks, ' show masks'), hint)),
+      el('div', { class: 'tune-tools' }, el('label', {}, showMasks, 'show masks'), hint)),
     form, result);
   card.append(root);
 
