@@ -23,7 +23,6 @@
 #include "pi-agent/preview.h"
 
 namespace station::agent {
-namespace {}  // namespace
 
 std::string AgentStats::ToJson() const {
   const auto round3 = [](double x) { return std::round(x * 1000.0) / 1000.0; };

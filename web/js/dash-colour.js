@@ -180,6 +180,23 @@ export function openColourTuner(card, camera) {
   return { root, close: () => { clearInterval(timer); root.remove(); } };
 }
 
+/**
+ * A "Tune colours" button in the card's head that opens and closes the
+ * tuner under the card's status; returns a function closing it (page cleanup).
+ */
+export function addColourTuning(card, camera) {
+  const button = el('button', { type: 'button', class: 'btn btn-small tune-toggle', 'aria-expanded': 'false' }, 'Tune colours');
+  let tuner = null;
+  const set = (next) => {
+    tuner?.close();
+    tuner = next;
+    button.setAttribute('aria-expanded', String(!!tuner));
+  };
+  button.addEventListener('click', () => set(tuner ? null : openColourTuner(card, camera)));
+  card.querySelector('.card-head').append(button);
+  return () => set(null);
+}
+
 // CSS hsl() -> [r, g, b] 0..255.
 function hslToRgb(h, s, l) {
   const a = s * Math.min(l, 1 - l);

@@ -6,7 +6,7 @@ import { cameraIsStale, describeNotVisible } from './live.js';
 import { toolFor } from './geometry.js';
 import { el, toast, fmtDuration, fmtNumber } from './ui.js';
 import { fluoroPanel } from './dash-common.js';
-import { openColourTuner } from './dash-colour.js';
+import { addColourTuning } from './dash-colour.js';
 import { metricsOf, stateOf } from './sessions.js';
 
 const TASKS = [
@@ -25,16 +25,6 @@ function cameraCard(name) {
       el('div', { class: 'kvs' },
         f('fps', 'fps'), f('dropped', 'dropped frames'), f('markers', 'markers seen'),
         f('offset', 'clock offset'), f('age', 'last frame'), f('calib', 'calibration'))));
-  // Colour tuning (issue 14): opens under the card's status.
-  const tune = el('button', { type: 'button', class: 'btn btn-small tune-toggle', 'aria-expanded': 'false' }, 'Tune colours');
-  let tuner = null;
-  tune.addEventListener('click', () => {
-    if (tuner) { tuner.close(); tuner = null; } else tuner = openColourTuner(card, name);
-    tune.setAttribute('aria-expanded', String(!!tuner));
-    card.classList.toggle('tuning', !!tuner);
-  });
-  card.querySelector('.card-head').append(tune);
-  card.closeTuner = () => { tuner?.close(); tuner = null; };
   return card;
 }
 
@@ -100,6 +90,7 @@ export async function renderLive(app, ctx) {
     for (const c of list) {
       if (!cards.has(c.name)) {
         const card = cameraCard(c.name);
+        card.closeTuner = addColourTuning(card, c.name);
         cards.set(c.name, card);
         if (cards.size === 1) camerasGrid.replaceChildren();
         camerasGrid.append(card);
