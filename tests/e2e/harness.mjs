@@ -72,7 +72,7 @@ function logStream(name) {
   return fs.createWriteStream(path.join(artifactsDir, `${name}.log`), { flags: 'w' });
 }
 
-function startProcess(name, cmd, args, env = {}) {
+export function startProcess(name, cmd, args, env = {}) {
   const log = logStream(name);
   log.write(`$ ${cmd} ${args.join(' ')}\n`);
   const child = spawn(cmd, args, { env: { ...process.env, ...env }, stdio: ['ignore', 'pipe', 'pipe'] });
@@ -83,7 +83,7 @@ function startProcess(name, cmd, args, env = {}) {
   return child;
 }
 
-async function stopProcess(child, timeoutMs = 5000) {
+export async function stopProcess(child, timeoutMs = 5000) {
   if (!child || child.exitCode !== null || child.signalCode !== null) return;
   child.kill('SIGTERM');
   const done = await Promise.race([child.exited.then(() => true), sleep(timeoutMs).then(() => false)]);

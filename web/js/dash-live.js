@@ -6,6 +6,7 @@ import { cameraIsStale, describeNotVisible } from './live.js';
 import { toolFor } from './geometry.js';
 import { el, toast, fmtDuration, fmtNumber } from './ui.js';
 import { fluoroPanel } from './dash-common.js';
+import { addColourTuning } from './dash-colour.js';
 import { metricsOf, stateOf } from './sessions.js';
 
 const TASKS = [
@@ -105,6 +106,7 @@ export async function renderLive(app, ctx) {
     for (const c of list) {
       if (!cards.has(c.name)) {
         const card = cameraCard(c.name);
+        card.closeTuner = addColourTuning(card, c.name);
         cards.set(c.name, card);
         if (cards.size === 1) camerasGrid.replaceChildren();
         camerasGrid.append(card);
@@ -341,6 +343,7 @@ export async function renderLive(app, ctx) {
 
   ctx.cleanup.push(() => {
     clearInterval(camTimer);
+    for (const card of cards.values()) card.closeTuner();
     stopPolling();
     ctx.live.removeEventListener('cameras', onCameras);
     ctx.live.removeEventListener('preview', onPreview);
