@@ -10,10 +10,13 @@ station_add_library(NAME station_server_tracking
   DEPS station_core station_core_io spdlog::spdlog Threads::Threads)
 # Pose gates from the calibration in force (issue 13), with the tracking library.
 target_sources(station_server_tracking PRIVATE tracking/pose_gates.cc)
-# Drift watch and the one-camera re-solve: needs calib (EstimateCameraPose),
-# which the sanitizer build skips, so it is a library of its own.
+# The drift watch the pipeline feeds, and the tap that hands its frame sets
+# to a re-solve job.
+target_sources(station_server_tracking PRIVATE tracking/drift_watch.cc tracking/frame_set_tap.cc)
+# The one-camera re-solve: needs calib (EstimateCameraPose), which the
+# sanitizer build skips, so it is a library of its own.
 if(TARGET station_calib)
-  station_add_library(NAME station_server_drift SRCS tracking/drift_watch.cc
+  station_add_library(NAME station_server_drift SRCS tracking/camera_resolve.cc
     DEPS station_server_tracking station_calib)
 endif()
 
@@ -61,7 +64,7 @@ target_compile_definitions(station-server PRIVATE STATION_SOURCE_DIR="${PROJECT_
 
 station_add_test(NAME server_tracking_test
   SRCS tracking/synchroniser_test.cc tracking/pose_estimator_test.cc
-       tracking/tracking_pipeline_test.cc
+       tracking/tracking_pipeline_test.cc tracking/frame_set_tap_test.cc
   DEPS station_server_tracking station_test_support)
 target_sources(server_tracking_test PRIVATE tracking/pose_gates_test.cc)
 if(TARGET station_server_drift)

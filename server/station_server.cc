@@ -45,6 +45,20 @@ using tracking::TrackingPipelineStats;
 
 namespace asio = boost::asio;
 
+namespace {
+
+// A camera as the drift watch sees it (GET /api/cameras "drift", and the
+// {"type":"drift"} live event; docs/interfaces.md).
+nlohmann::json DriftJson(const tracking::CameraDrift& d) {
+  return {{"live_rms_px", d.live_rms_px},
+          {"threshold_px", d.threshold_px},
+          {"calibration_rms_px", d.calibration_rms_px},
+          {"samples", d.samples},
+          {"drifting", d.drifting}};
+}
+
+}  // namespace
+
 struct StationServer::Impl {
   Impl(core::Calibration calibration, core::ToolDefinition tool, StationServerOptions opts)
       : options(std::move(opts)),
@@ -75,7 +89,24 @@ struct StationServer::Impl {
       asio::post(workers, std::move(task));
     };
     context.cameras_message = [this] { return core::Encode(registry.Status(core::SteadyNowUs())); };
+    pipeline.SetDriftSink([this](const auto& state, const auto& changed) {
+      for (size_t i : changed) OnDriftChanged(state[i]);
+    });
     AddBuiltinRoutes();
+  }
+
+  // A camera started or stopped drifting: every live client hears it.
+  void OnDriftChanged(const tracking::CameraDrift& d) {
+    if (d.drifting) {
+      spdlog::warn("tracking: camera '{}' drifts: live residual {:.1f} px over {:.1f} px", d.name,
+                   d.live_rms_px, d.threshold_px);
+    } else {
+      spdlog::info("tracking: camera '{}' no longer drifts", d.name);
+    }
+    nlohmann::json event = DriftJson(d);
+    event["type"] = "drift";
+    event["camera"] = d.name;
+    hub.Broadcast(std::make_shared<const std::string>(event.dump()), /*droppable=*/false);
   }
 
   void OnPose(core::PoseMessage pose, const FrameSet& set) {
@@ -119,6 +150,7 @@ struct StationServer::Impl {
     const auto status = registry.Status(now_us);
     nlohmann::json out = nlohmann::json::array();
     const nlohmann::json card = calibration_card();
+    const auto drift = pipeline.drift();
     for (size_t i = 0; i < status.cameras.size(); ++i) {
       const auto& s = status.cameras[i];
       const bool preview = registry.HasPreview(i, now_us);
@@ -133,6 +165,9 @@ struct StationServer::Impl {
       entry["height"] = height;
       entry["model"] = !calibrated ? "none" : calibrated->has_model() ? "pinhole" : "dlt";
       entry["rms_px"] = calibrated ? nlohmann::json(calibrated->rms_px()) : nlohmann::json(nullptr);
+      auto d =
+          std::find_if(drift.begin(), drift.end(), [&](const auto& x) { return x.name == s.name; });
+      entry["drift"] = d != drift.end() ? DriftJson(*d) : nlohmann::json(nullptr);
       out.push_back(std::move(entry));
     }
     return out;
@@ -404,5 +439,15 @@ core::Status StationServer::SendToAgent(const std::string& camera, std::string j
 const CameraRegistry& StationServer::cameras() const { return impl_->registry; }
 const Metrics& StationServer::metrics() const { return impl_->metrics; }
 TrackingPipelineStats StationServer::tracking_stats() const { return impl_->pipeline.stats(); }
+
+std::vector<tracking::CameraDrift> StationServer::drift() const { return impl_->pipeline.drift(); }
+
+void StationServer::AddFrameSetTap(std::shared_ptr<tracking::FrameSetTap> tap) {
+  impl_->pipeline.AddTap(std::move(tap));
+}
+
+void StationServer::RemoveFrameSetTap(const tracking::FrameSetTap* tap) {
+  impl_->pipeline.RemoveTap(tap);
+}
 
 }  // namespace station::server

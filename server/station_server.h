@@ -7,6 +7,7 @@
 #include <functional>
 #include <memory>
 #include <string>
+#include <vector>
 
 #include "core/files.h"
 #include "core/protocol.h"
@@ -96,6 +97,13 @@ class StationServer {
   // tracking_stats().
   const net::Metrics& metrics() const;
   tracking::TrackingPipelineStats tracking_stats() const;
+  // Thread-safe: each camera of the calibration in force as the drift watch
+  // sees it (also in GET /api/cameras; changes go out as {"type":"drift"}).
+  std::vector<tracking::CameraDrift> drift() const;
+  // Thread-safe, any time: the tracking thread offers every frame set to
+  // `tap` until it is removed (the re-solve of one camera's pose).
+  void AddFrameSetTap(std::shared_ptr<tracking::FrameSetTap> tap);
+  void RemoveFrameSetTap(const tracking::FrameSetTap* tap);
 
  private:
   struct Impl;

@@ -438,6 +438,26 @@ core::Status OpenSessions(ServerState& s) {
   return core::OkStatus();
 }
 
+// A camera's pose re-solved from live sightings (drift watch): a tap on the
+// pipeline's frame sets, read on the calibration job's thread.
+setup::LiveTracking LiveTrackingOf(ServerState& s) {
+  auto& srv = s.station_server;  // made later; the hooks run once it serves
+  return setup::LiveTracking{
+      .open_tap =
+          [&srv] {
+            auto tap = std::make_shared<server::tracking::FrameSetTap>();
+            srv->AddFrameSetTap(tap);
+            return tap;
+          },
+      .close_tap =
+          [&srv](const server::tracking::FrameSetTap* tap) { srv->RemoveFrameSetTap(tap); },
+      .gates =
+          [&base = s.base_estimator](const core::Calibration& c) {
+            return server::tracking::GatesForCalibration(c.cameras, base);
+          },
+      .calibration_in_force = [&srv] { return srv->calibration(); }};
+}
+
 // The set-up's calibration jobs and their history (DATA/calibration):
 // accepted results go in force through the server without a restart.
 core::Status OpenCalibrationService(ServerState& s) {
@@ -460,6 +480,7 @@ core::Status OpenCalibrationService(ServerState& s) {
         captures ? captures->Find(id) : core::Result<setup::CaptureInfo>(core::NotFound(id));
     return info.ok() && info->recording;
   };
+  options.live = LiveTrackingOf(s);
   if (fs::path frame = FindBundled("data/demo/frame.json"); !frame.empty()) {
     auto points = core::LoadPointSet(frame);
     if (points.ok()) options.default_frame = std::move(points).value();

@@ -63,6 +63,7 @@ core::Result<std::string> CalibrationService::Solve(const json& request) {
   }
   context.default_frame = options_.default_frame;
   context.capture_recording = options_.capture_recording;
+  context.live = options_.live;
   auto planned = PlanSolve(request, context);
   if (!planned.ok()) return planned.error();
   return runner_->Submit(planned->kind, std::move(planned->details), std::move(planned->work));

@@ -17,6 +17,7 @@
 #include "core/rigid_fit.h"
 #include "server/setup/calibration_jobs.h"
 #include "server/setup/calibration_store.h"
+#include "server/setup/camera_resolve_job.h"
 
 namespace station::server::setup {
 
@@ -41,6 +42,8 @@ struct CalibrationServiceOptions {
   std::function<bool(const std::string& id)> capture_recording;
   // Optional: the calibration frame a frame solve with "frame":"default" uses.
   std::optional<core::PointSet> default_frame;
+  // Optional: the running pipeline, for kind "camera" (a live re-solve).
+  std::optional<LiveTracking> live;
   size_t max_jobs_kept = 32;
 
   // Every hook but the optional ones is set.

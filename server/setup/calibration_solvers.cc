@@ -527,12 +527,24 @@ Result<PlannedJob> PlanVerify(const json& request, const SolveContext& context) 
   return PlannedJob{"verify", details, [job](JobContext& c) { return SolveVerification(c, job); }};
 }
 
+// Kind "camera": the live re-solve of one camera's pose (camera_resolve_job.h).
+Result<PlannedJob> PlanCamera(const json& request, const SolveContext& context) {
+  if (!context.live) return core::Unavailable("this server has no live tracking to re-solve from");
+  auto parsed = ParseCameraResolve(request, context.calibration, context.tool);
+  if (!parsed.ok()) return parsed.error();
+  parsed->calibration_source = context.calibration_source;
+  json details = {{"camera", parsed->camera}, {"seconds", parsed->seconds}};
+  return PlannedJob{"camera", details, [job = *parsed, live = *context.live](JobContext& c) {
+                      return RunCameraResolve(c, job, live);
+                    }};
+}
+
 }  // namespace
 
 Result<PlannedJob> PlanSolve(const json& request, const SolveContext& context) {
   auto kind = request.find("kind");
   if (kind == request.end() || !kind->is_string()) {
-    return Fail("option \"kind\" must be one of wand, frame, pivot, verify, intrinsics");
+    return Fail("option \"kind\" must be one of wand, frame, pivot, verify, intrinsics, camera");
   }
   const std::string k = kind->get<std::string>();
   if (k == "wand") return PlanWand(request, context);
@@ -540,8 +552,9 @@ Result<PlannedJob> PlanSolve(const json& request, const SolveContext& context) {
   if (k == "intrinsics") return PlanIntrinsics(request, context);
   if (k == "frame") return PlanFrame(request, context);
   if (k == "verify") return PlanVerify(request, context);
+  if (k == "camera") return PlanCamera(request, context);
   return Fail("option \"kind\": unknown kind \"" + k +
-              "\" (one of wand, frame, pivot, verify, intrinsics)");
+              "\" (one of wand, frame, pivot, verify, intrinsics, camera)");
 }
 
 // The world frame from a frame (or L-shaped ground plane) capture, re-

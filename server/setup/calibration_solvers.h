@@ -16,6 +16,7 @@
 #include "core/result.h"
 #include "core/rigid_fit.h"
 #include "server/setup/calibration_jobs.h"
+#include "server/setup/camera_resolve_job.h"
 
 namespace station::server::setup {
 
@@ -33,6 +34,8 @@ struct SolveContext {
   std::optional<core::PointSet> default_frame;  // frame: "default"
   // True while capture `id` is still recording (409); unset: never.
   std::function<bool(const std::string& id)> capture_recording;
+  // The running pipeline (kind "camera": a live re-solve); unset: none.
+  std::optional<LiveTracking> live;
 };
 
 struct PlannedJob {
@@ -49,8 +52,8 @@ struct PlannedJob {
 constexpr double kMinWandFractionOfWorkspace = 0.1;
 
 // Checks `request` (a JSON object). Errors: kInvalidArgument for a bad kind
-// or option, naming the field (HTTP 422); kNotFound for an unknown capture;
-// kConflict for a capture still recording. Nothing is read beyond the
+// or option, naming the field (HTTP 422); kNotFound for an unknown capture
+// (or camera, kind "camera"); kConflict for a capture still recording. Nothing is read beyond the
 // capture's listing (the recording is loaded by the job).
 core::Result<PlannedJob> PlanSolve(const nlohmann::json& request, const SolveContext& context);
 

@@ -67,7 +67,8 @@ core::Result<CalibrationEntry> ReadEntry(const fs::path& dir) {
 std::string UtcIso8601(int64_t utc_us) { return UtcStamp(utc_us, "%Y-%m-%dT%H:%M:%SZ"); }
 
 std::optional<Slot> SlotOfKind(const std::string& kind) {
-  if (kind == "wand" || kind == "frame") return Slot::kCalibration;
+  // "camera": one camera's pose re-solved from live sightings (drift watch).
+  if (kind == "wand" || kind == "frame" || kind == "camera") return Slot::kCalibration;
   if (kind == "pivot") return Slot::kTool;
   if (kind == "intrinsics") return Slot::kIntrinsics;
   if (kind == "verify") return Slot::kNone;

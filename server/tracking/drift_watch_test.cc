@@ -8,26 +8,13 @@
 #include <cmath>
 #include <random>
 
+#include "server/tracking/camera_resolve.h"
 #include "tests/support/synthetic_rig.h"
 
 namespace station::server::tracking {
 namespace {
 
 constexpr double kDeg = M_PI / 180.0;
-
-// The rig with camera `c` turned by `deg` about an oblique axis through its centre.
-testing::Rig Bumped(const testing::Rig& rig, size_t c, double deg) {
-  testing::Rig out = rig;
-  const core::Camera& cam = rig.cameras[c];
-  core::RigidTransform pose = cam.camera_from_world();
-  const Eigen::Vector3d centre = cam.CentreInWorld();
-  pose.rotation = Eigen::AngleAxisd(deg * kDeg, Eigen::Vector3d(0.3, 1.0, 0.2).normalized())
-                      .toRotationMatrix() *
-                  pose.rotation;
-  pose.translation = -pose.rotation * centre;
-  out.cameras[c] = core::Camera::FromModel(cam.name(), cam.intrinsics(), pose, cam.rms_px());
-  return out;
-}
 
 FrameSet Observe(const testing::Rig& truth, const core::RigidTransform& pose, int64_t t_us,
                  std::mt19937& rng) {
@@ -46,7 +33,7 @@ TEST(DriftWatch, FlagsABumpedCameraAndTheResolveBringsItBack) {
   const unsigned seed = 77;
   std::mt19937 rng(seed);
   const auto rig = testing::MakeRig(testing::ServerRigOptions(3));  // the calibration
-  const auto bumped = Bumped(rig, 2, 1.0);                          // the world after the bump
+  const auto bumped = testing::BumpedCamera(rig, 2, 1.0);           // the world after the bump
   PoseEstimatorOptions raw;
   raw.filter = false;
   PoseEstimator estimator(rig.cameras, rig.tool, raw);

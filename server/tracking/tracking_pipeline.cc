@@ -3,6 +3,7 @@
 
 #include <spdlog/spdlog.h>
 
+#include <algorithm>
 #include <chrono>
 #include <climits>
 
@@ -14,6 +15,7 @@ core::Status TrackingPipelineOptions::Validate() const {
   if (queue_capacity == 0) return core::Fail("pipeline queue capacity must be > 0");
   STATION_RETURN_IF_ERROR(sync.Validate());
   STATION_RETURN_IF_ERROR(estimator.Validate());
+  STATION_RETURN_IF_ERROR(drift.Validate());
   return core::OkStatus();
 }
 
@@ -133,12 +135,92 @@ void TrackingPipeline::Apply(const Change& change) {
   }
   sync_.emplace(change.cameras->size(), options_.sync);
   estimator_.emplace(*change.cameras, std::move(tool), change.estimator);
+  // Residuals are measured against the new calibration's from now on.
+  drift_watch_.emplace(*change.cameras, options_.drift);
+  PublishDrift();
   // Cameras already connected are waited for at once.
   for (const auto& [slot, fps] : live_slots_) {
     if (auto dense = DenseIndex(slot)) sync_->MarkLive(*dense, core::SteadyNowUs(), fps);
   }
   std::lock_guard lock(mutex_);
   ++stats_.calibrations;
+}
+
+void TrackingPipeline::SetDriftSink(DriftSink sink) { drift_sink_ = std::move(sink); }
+
+std::vector<CameraDrift> TrackingPipeline::drift() const {
+  std::lock_guard lock(mutex_);
+  return drift_;
+}
+
+void TrackingPipeline::AddTap(std::shared_ptr<FrameSetTap> tap) {
+  std::lock_guard lock(taps_mutex_);
+  taps_.push_back(std::move(tap));
+}
+
+void TrackingPipeline::RemoveTap(const FrameSetTap* tap) {
+  std::lock_guard lock(taps_mutex_);
+  std::erase_if(taps_, [tap](const auto& t) { return t.get() == tap; });
+}
+
+// Publishes the watch's state; tells the sink which cameras' flags changed
+// (by name: a new calibration may order its cameras differently).
+void TrackingPipeline::PublishDrift() {
+  std::vector<CameraDrift> state = drift_watch_->State();
+  std::vector<CameraDrift> before;
+  {
+    std::lock_guard lock(mutex_);
+    before.swap(drift_);
+    drift_ = state;
+  }
+  std::vector<size_t> changed;
+  for (size_t i = 0; i < state.size(); ++i) {
+    auto old = std::find_if(before.begin(), before.end(),
+                            [&](const CameraDrift& d) { return d.name == state[i].name; });
+    const bool was = old != before.end() && old->drifting;
+    if (was != state[i].drifting) changed.push_back(i);
+  }
+  // A camera that left the calibration while drifting stops drifting too.
+  for (const auto& old : before) {
+    const bool kept = std::any_of(state.begin(), state.end(),
+                                  [&](const CameraDrift& d) { return d.name == old.name; });
+    if (!kept && old.drifting) {
+      CameraDrift gone = old;
+      gone.drifting = false;
+      state.push_back(gone);
+      changed.push_back(state.size() - 1);
+    }
+  }
+  if (changed.empty() || !drift_sink_) return;
+  try {
+    drift_sink_(state, changed);
+  } catch (const std::exception& e) {
+    spdlog::error("tracking: drift sink failed: {}", e.what());
+  }
+}
+
+void TrackingPipeline::WatchDrift(const FrameSet& set, const core::PoseMessage& pose,
+                                  const EstimateDetails& details) {
+  if (!pose.visible) return;
+  const auto before = drift_watch_->Drifting();
+  drift_watch_->Add(set.t_us, details.camera_residuals);
+  // The live residuals are read by REST at any time; publish them a few
+  // times a second, and at once when a flag changes.
+  if (drift_watch_->Drifting() != before || set.t_us - drift_published_us_ >= 250'000) {
+    drift_published_us_ = set.t_us;
+    PublishDrift();
+  }
+}
+
+void TrackingPipeline::OfferToTaps(const FrameSet& set) {
+  std::lock_guard lock(taps_mutex_);
+  if (taps_.empty()) return;
+  FrameSet named = set;
+  const auto& cameras = estimator_->cameras();
+  for (auto& f : named.frames) {
+    if (f.camera_index < cameras.size()) f.frame.camera = cameras[f.camera_index].name();
+  }
+  for (const auto& tap : taps_) tap->Offer(named);
 }
 
 TrackingPipelineStats TrackingPipeline::stats() const {
@@ -148,7 +230,10 @@ TrackingPipelineStats TrackingPipeline::stats() const {
 
 void TrackingPipeline::Emit(std::vector<FrameSet> sets) {
   for (const auto& set : sets) {
-    core::PoseMessage pose = estimator_->Estimate(set);
+    EstimateDetails details;
+    core::PoseMessage pose = estimator_->Estimate(set, &details);
+    WatchDrift(set, pose, details);
+    OfferToTaps(set);
     {
       std::lock_guard lock(mutex_);
       ++stats_.poses_out;

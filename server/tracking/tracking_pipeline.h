@@ -17,6 +17,8 @@
 #include "core/camera.h"
 #include "core/protocol.h"
 #include "core/rigid_fit.h"
+#include "server/tracking/drift_watch.h"
+#include "server/tracking/frame_set_tap.h"
 #include "server/tracking/pose_estimator.h"
 #include "server/tracking/synchroniser.h"
 
@@ -26,6 +28,7 @@ struct TrackingPipelineOptions {
   size_t queue_capacity = 4096;  // frames; the oldest is dropped when full
   SynchroniserOptions sync;
   PoseEstimatorOptions estimator;
+  DriftWatchOptions drift;
 
   core::Status Validate() const;
 };
@@ -44,6 +47,11 @@ class TrackingPipeline {
  public:
   // Called on the pipeline thread for every pose, in capture-time order.
   using PoseSink = std::function<void(core::PoseMessage pose, const FrameSet& set)>;
+  // Called on the pipeline thread when cameras start or stop drifting (a
+  // calibration put in force clears every flag): every camera's state, and
+  // the indices in it of the cameras whose flag changed.
+  using DriftSink = std::function<void(const std::vector<CameraDrift>& state,
+                                       const std::vector<size_t>& changed)>;
 
   // Frames name their camera by slot (TimedFrame::camera_index); camera i is
   // slot i until SetCalibration says otherwise. `cameras` may be empty (no
@@ -82,6 +90,17 @@ class TrackingPipeline {
   // Thread-safe: tracks this tool from the next frame set on.
   void SetTool(core::ToolDefinition tool);
 
+  // Before Start(): where drift changes go.
+  void SetDriftSink(DriftSink sink);
+  // Thread-safe: each camera of the calibration in force as the drift watch
+  // sees it (fed with every visible pose's per-camera residuals; started
+  // afresh by each calibration put in force).
+  std::vector<CameraDrift> drift() const;
+  // Thread-safe: every frame set from the next on is offered to `tap`
+  // (frames named by their camera), until RemoveTap.
+  void AddTap(std::shared_ptr<FrameSetTap> tap);
+  void RemoveTap(const FrameSetTap* tap);
+
   TrackingPipelineStats stats() const;
 
  private:
@@ -105,6 +124,12 @@ class TrackingPipeline {
   // On the pipeline thread: the calibrated index of a slot's camera.
   std::optional<size_t> DenseIndex(size_t slot) const;
   void Apply(const Change& change);
+  // On the pipeline thread: one pose's residuals to the watch, and the sets
+  // to the taps.
+  void WatchDrift(const FrameSet& set, const core::PoseMessage& pose,
+                  const EstimateDetails& details);
+  void PublishDrift();
+  void OfferToTaps(const FrameSet& set);
 
   TrackingPipelineOptions options_;
   PoseSink sink_;
@@ -114,6 +139,9 @@ class TrackingPipeline {
   std::optional<PoseEstimator> estimator_;
   std::vector<std::optional<size_t>> dense_of_slot_;
   std::map<size_t, double> live_slots_;  // connected cameras by slot, with the fps they announced
+  std::optional<DriftWatch> drift_watch_;
+  int64_t drift_published_us_ = 0;  // capture time of the last publication
+  DriftSink drift_sink_;
 
   mutable std::mutex mutex_;
   std::condition_variable cv_;
@@ -121,6 +149,9 @@ class TrackingPipeline {
   std::deque<Item> queue_;
   bool stopping_ = false;
   TrackingPipelineStats stats_;
+  std::vector<CameraDrift> drift_;  // the watch's last published state
+  std::mutex taps_mutex_;
+  std::vector<std::shared_ptr<FrameSetTap>> taps_;
   std::thread thread_;
 };
 

@@ -159,6 +159,19 @@ core::RigidTransform RandomToolPose(const Rig& rig, std::mt19937& rng, double fr
   return {R, markers_centre - R * centroid_in_tool};
 }
 
+Rig BumpedCamera(const Rig& rig, size_t camera, double deg) {
+  Rig out = rig;
+  const core::Camera& cam = rig.cameras.at(camera);
+  core::RigidTransform pose = cam.camera_from_world();
+  const Eigen::Vector3d centre = cam.CentreInWorld();
+  pose.rotation = Eigen::AngleAxisd(deg * M_PI / 180.0, Eigen::Vector3d(0.3, 1.0, 0.2).normalized())
+                      .toRotationMatrix() *
+                  pose.rotation;
+  pose.translation = -pose.rotation * centre;
+  out.cameras[camera] = core::Camera::FromModel(cam.name(), cam.intrinsics(), pose, cam.rms_px());
+  return out;
+}
+
 core::RigidTransform ScriptedProbePose(const Rig& rig, double t_s) {
   const double w = 2.0 * M_PI / 8.0;  // one figure-eight every 8 s
   const Eigen::Vector3d tip =

@@ -102,6 +102,10 @@ core::PointSet ThesisFrame();
 
 // ---- tool poses ----
 
+// The rig with camera `camera` turned by `deg` about an oblique axis through
+// its centre, as when it is bumped after calibration (the drift watch).
+Rig BumpedCamera(const Rig& rig, size_t camera, double deg);
+
 // A random probe pose whose marker centroid lies in the central `fraction`
 // of the workspace cube, shaft pointing up (towards +z) within 35 deg.
 core::RigidTransform RandomToolPose(const Rig& rig, std::mt19937& rng, double fraction = 0.8);

@@ -7,6 +7,7 @@ import { toolFor } from './geometry.js';
 import { el, toast, fmtDuration, fmtNumber } from './ui.js';
 import { fluoroPanel } from './dash-common.js';
 import { metricsOf, stateOf } from './sessions.js';
+import { watchDrift } from './dash-drift.js';
 
 const TASKS = [
   'Free navigation',
@@ -81,6 +82,7 @@ export async function renderLive(app, ctx) {
   // Cameras: the list (calibration) from REST, the status from `cameras` messages.
   const cards = new Map();
   let infos = new Map();
+  const drift = watchDrift(ctx, (name) => cards.get(name));  // bumped-camera warnings
   const showCameras = (list) => {
     if (!list.length && !cards.size) {
       camerasGrid.replaceChildren(el('div', { class: 'muted' }, 'No cameras in the calibration.'));
@@ -101,6 +103,7 @@ export async function renderLive(app, ctx) {
       const list = await api('/api/cameras');
       infos = new Map(list.map((c) => [c.name, c]));
       showCameras(list);
+      drift.update(list);
     } catch (err) {
       if (err.status !== 401 && !cards.size) camerasGrid.replaceChildren(el('div', { class: 'card error-card' }, err.message));
     }
@@ -325,6 +328,7 @@ export async function renderLive(app, ctx) {
 
   ctx.cleanup.push(() => {
     clearInterval(camTimer);
+    drift.stop();
     stopPolling();
     ctx.live.removeEventListener('cameras', onCameras);
     ctx.live.removeEventListener('preview', onPreview);
