@@ -18,7 +18,7 @@ export const artifactsDir = path.join(here, 'artifacts');
 fs.mkdirSync(artifactsDir, { recursive: true });
 
 export const INSTRUCTOR = { user: 'e2e-instructor', password: 'correct horse battery staple' };
-const AGENT_TOKEN = 'e2e-agent-token-0123456789abcdef';
+export const AGENT_TOKEN = 'e2e-agent-token-0123456789abcdef';
 
 export const CHROMIUM = process.env.CHROMIUM || '/usr/bin/chromium';
 const CHROMIUM_ARGS = ['--headless', '--no-sandbox', '--disable-gpu', '--disable-quic', '--no-first-run',
@@ -117,9 +117,10 @@ export class Station {
    * for --ct instead of the bundled pelvis), poseAt, scene (scripted agents:
    * world markers per instant instead of the probe; `station.scripted.setScene`
    * changes it while running), noisePx (scripted: centroid noise SD), setup
-   * (start with --setup: no calibration).
+   * (start with --setup: no calibration), calibration (a calibration.json
+   * for the server and the scripted agents instead of the bundled demo rig).
    */
-  async start({ agents = true, ct = null, poseAt = undefined, scene = null, noisePx = 0, setup = false } = {}) {
+  async start({ agents = true, ct = null, poseAt = undefined, scene = null, noisePx = 0, setup = false, calibration = null } = {}) {
     this.poseAt = poseAt;
     this.scene = scene;
     this.noisePx = noisePx;
@@ -127,7 +128,7 @@ export class Station {
     this.base = `http://127.0.0.1:${this.port}`;
     this.dataDir = fs.mkdtempSync(path.join(os.tmpdir(), 'station-e2e-'));
     // The bundled demo rig, as scripts/run-station uses it: server and agents share it.
-    this.calibration = path.join(repoRoot, 'data', 'demo', 'calibration.json');
+    this.calibration = calibration || path.join(repoRoot, 'data', 'demo', 'calibration.json');
     const server = binary('station-server');
 
     // A test instructor: `station-server user add NAME --data DIR`, password on stdin.
