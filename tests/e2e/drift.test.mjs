@@ -179,6 +179,7 @@ test('the dashboard warns on the bumped camera\'s card and runs the re-solve fro
   const box = '.camera-card[data-camera="right"] .drift-box';
   await page.waitForSelector(`${box}[data-drifting="true"]:not(.hidden)`, { timeout: 15000 });
   const text = await page.textContent(box);
+  assert.doesNotMatch(text, /null|undefined|NaN/);
   assert.match(text, /Camera moved\?/);
   assert.match(text, /live reprojection residual of the tool is [0-9.]+ px, over the [0-9.]+ px its calibration allows/);
   for (const n of ['left', 'back-left', 'back-right']) assert.equal(await page.$(`.camera-card[data-camera="${n}"] .drift-box:not(.hidden)`), null, `${n} shows a drift warning`);
@@ -189,6 +190,7 @@ test('the dashboard warns on the bumped camera\'s card and runs the re-solve fro
   await page.waitForSelector(`${box}[data-job="running"]`, { timeout: 5000 });
   await page.waitForSelector(`${box}[data-job="done"]`, { timeout: 40000 });
   assert.match(await page.textContent(`${box} [data-k="resolve-result"]`), /reprojection [0-9.]+ → [0-9.]+ px/);
+  assert.doesNotMatch(await page.textContent(box), /null|undefined|NaN/);
   assert.ok(await page.$(`${box} .calib-card[data-pass="true"]`), 'no passing result card');
   await shot('drift-resolved');
   // Discarded here: the REST test below accepts its own re-solve.

@@ -112,7 +112,8 @@ export function watchDrift(ctx, cardOf) {
     if (!show) { box.replaceChildren(); return; }
     const focused = box.contains(document.activeElement) ? document.activeElement.dataset.action : null;
     const lines = Array.isArray(job?.progress) ? job.progress.slice(-2) : [];
-    box.replaceChildren(
+    // (replaceChildren would write a null as the text "null".)
+    box.replaceChildren(...[
       el('div', { class: 'card-head' }, el('strong', { class: d?.drifting ? 'warn' : 'ok' }, d?.drifting ? 'Camera moved?' : 'Camera pose'),
         el('span', { class: `badge ${d?.drifting ? 'warn' : 'ok'}`, 'data-k': 'drift' },
           d ? `${fmtNumber(d.live_rms_px, 1)} / ${fmtNumber(d.threshold_px, 1)} px` : '–')),
@@ -124,7 +125,8 @@ export function watchDrift(ctx, cardOf) {
       job?.state === 'done' ? resultLine(job.result) : null,
       job?.state === 'done' && job.card ? renderCard(job.card) : null,
       errors.get(name) ? el('p', { class: 'small bad' }, errors.get(name)) : null,
-      el('div', { class: 'row' }, buttons(name, job)));
+      el('div', { class: 'row' }, buttons(name, job)),
+    ].filter(Boolean));
     // Re-rendering must not lose the keyboard focus.
     if (focused) (box.querySelector(`[data-action="${focused}"]`) || box.querySelector('button'))?.focus();
   }
