@@ -118,9 +118,11 @@ export class Station {
    * world markers per instant instead of the probe; `station.scripted.setScene`
    * changes it while running), noisePx (scripted: centroid noise SD), setup
    * (start with --setup: no calibration), raw (--raw: poses without the
-   * jitter filter, whose lag on a moving tool is not calibration error).
+   * jitter filter, whose lag on a moving tool is not calibration error),
+   * calibration (a calibration.json for the server and the scripted agents
+   * instead of the bundled demo rig).
    */
-  async start({ agents = true, ct = null, poseAt = undefined, scene = null, noisePx = 0, setup = false, raw = false } = {}) {
+  async start({ agents = true, ct = null, poseAt = undefined, scene = null, noisePx = 0, setup = false, raw = false, calibration = null } = {}) {
     this.poseAt = poseAt;
     this.scene = scene;
     this.noisePx = noisePx;
@@ -128,7 +130,7 @@ export class Station {
     this.base = `http://127.0.0.1:${this.port}`;
     this.dataDir = fs.mkdtempSync(path.join(os.tmpdir(), 'station-e2e-'));
     // The bundled demo rig, as scripts/run-station uses it: server and agents share it.
-    this.calibration = path.join(repoRoot, 'data', 'demo', 'calibration.json');
+    this.calibration = calibration || path.join(repoRoot, 'data', 'demo', 'calibration.json');
     const server = binary('station-server');
 
     // A test instructor: `station-server user add NAME --data DIR`, password on stdin.
