@@ -648,6 +648,9 @@ struct RegionLevels {
   int threshold = 256;
   double bright_samples = 0;
   cv::Vec3d region_bgr;
+  // Painted and evenly lit (V between its 15th and 45th percentiles within
+  // 6%), as the outline fit assumes; a photograph's texture is not.
+  bool flat = false;
 };
 
 RegionLevels LevelsOf(const cv::Mat& bgr, const Component& c, const std::vector<Run>& runs,
@@ -666,7 +669,13 @@ RegionLevels LevelsOf(const cv::Mat& bgr, const Component& c, const std::vector<
   }
   RegionLevels out;
   double seen = 0;
+  int v10 = 0;
+  while (v10 < 255 && (seen += hist[v10]) < 0.15 * c.n) ++v10;
+  seen = 0;
   while (out.v_region < 255 && (seen += hist[out.v_region]) < 0.25 * c.n) ++out.v_region;
+  int v40 = out.v_region;
+  while (v40 < 255 && (seen += hist[v40 + 1]) < 0.45 * c.n) ++v40;
+  out.flat = v40 - v10 <= std::max(4.0, 0.06 * out.v_region);
   // A marker at least 1.5x as bright as the region has most of its pixels
   // above 1.25x (its shading darkens only a crescent at the limb).
   out.threshold = std::max(static_cast<int>(std::ceil(1.25 * out.v_region)), out.v_region + 12);
@@ -841,6 +850,214 @@ bool SplitIsGenuine(const MeasureState& s, const Blob& blob, const Component& c,
   return outside >= std::max(spec.min_area_px, 0.2 * blob.pixel_count);
 }
 
+// ---- the silhouette of a split marker ----
+
+// Bilinear colour at image point (x, y); false outside the image.
+bool Bilinear(const cv::Mat& bgr, double x, double y, cv::Vec3d* out) {
+  const int x0 = static_cast<int>(std::floor(x)), y0 = static_cast<int>(std::floor(y));
+  if (x0 < 0 || y0 < 0 || x0 + 1 >= bgr.cols || y0 + 1 >= bgr.rows) return false;
+  const double fx = x - x0, fy = y - y0;
+  const uint8_t* a = bgr.ptr<uint8_t>(y0) + 3 * x0;
+  const uint8_t* b = bgr.ptr<uint8_t>(y0 + 1) + 3 * x0;
+  for (int k = 0; k < 3; ++k) {
+    (*out)[k] =
+        (1 - fy) * ((1 - fx) * a[k] + fx * a[k + 3]) + fy * ((1 - fx) * b[k] + fx * b[k + 3]);
+  }
+  return true;
+}
+
+// Label of the pixel nearest to image point (x, y); 0 outside the image.
+uint8_t LabelAt(const MeasureState& s, double x, double y) {
+  const int xi = cvRound(x), yi = cvRound(y);
+  if (xi < 0 || yi < 0 || xi >= s.bgr.cols || yi >= s.bgr.rows) return 0;
+  const uint8_t* p = s.bgr.ptr<uint8_t>(yi) + 3 * xi;
+  return s.lut.Label(p[0], p[1], p[2]);
+}
+
+constexpr double kRayStep = 0.125;  // px between samples along a ray
+
+// Where the ray from (cx, cy) along unit (dx, dy) leaves the marker into a
+// background not of its colour (the dark room, not the region it was cut
+// from), to sub-pixel accuracy: the edge distance is the integral of the
+// coverage along the ray, alpha = projection of (p - B) on (F - B) with F
+// the colour 1.25 px inside and B the colour 1.5-2 px outside, which is
+// unbiased for a box-filtered edge whatever the ray's angle to it. False
+// when the ray first meets the marker's own hue, leaves the image, runs
+// past r_max, or the contrast is too low to place the edge.
+bool EdgeOnRay(const MeasureState& s, double cx, double cy, double dx, double dy, double r_max,
+               cv::Point2d* edge) {
+  double exit = -1;
+  for (double r = 0; r <= r_max; r += kRayStep) {
+    if (LabelAt(s, cx + r * dx, cy + r * dy) != s.label) {
+      exit = r;
+      break;
+    }
+  }
+  if (exit < 2.0) return false;
+  const auto at = [&](double r, cv::Vec3d* c) {
+    return Bilinear(s.bgr, cx + r * dx, cy + r * dy, c);
+  };
+  // Outside: 1-3 px beyond the exit, none of the marker's colour (a ray
+  // that leaves into the region and comes out of it later is long gone).
+  for (double r = exit + 1.0; r <= exit + 3.0; r += 0.5) {
+    if (LabelAt(s, cx + r * dx, cy + r * dy) == s.label) return false;
+  }
+  cv::Vec3d f, b1, b2;
+  const double r_in = exit - 1.5, r_out = exit + 1.5;
+  if (!at(exit - 1.25, &f) || !at(r_out, &b1) || !at(r_out + 0.5, &b2)) return false;
+  const cv::Vec3d b = 0.5 * (b1 + b2), d = f - b;
+  const double d2 = d.dot(d);
+  if (d2 < 30.0 * 30.0) return false;
+  double covered = 0;
+  for (double r = r_in; r < r_out; r += kRayStep) {
+    cv::Vec3d c0, c1;
+    if (!at(r, &c0) || !at(r + kRayStep, &c1)) return false;
+    const double a0 = std::clamp((c0 - b).dot(d) / d2, 0.0, 1.0);
+    const double a1 = std::clamp((c1 - b).dot(d) / d2, 0.0, 1.0);
+    covered += 0.5 * (a0 + a1) * kRayStep;
+  }
+  const double radius = r_in + covered;
+  *edge = cv::Point2d(cx + radius * dx, cy + radius * dy);
+  return true;
+}
+
+// Approximate distance of point p from ellipse e (along the ray from its
+// centre, which for a near-circle is the normal).
+double EllipseResidual(const cv::RotatedRect& e, const cv::Point2d& p) {
+  const double a = e.size.width / 2.0, b = e.size.height / 2.0;
+  const double t = e.angle * CV_PI / 180.0, c = std::cos(t), sn = std::sin(t);
+  const double x = (p.x - e.center.x) * c + (p.y - e.center.y) * sn;
+  const double y = -(p.x - e.center.x) * sn + (p.y - e.center.y) * c;
+  const double rho = std::sqrt(x * x / (a * a) + y * y / (b * b));
+  return rho > 0 ? (rho - 1.0) * std::hypot(x, y) / rho : -std::min(a, b);
+}
+
+// Least-squares circle through points (Kasa: x^2 + y^2 + D x + E y + F = 0,
+// linear in D, E, F), as a rotated rectangle.
+cv::RotatedRect FitCircle(const std::vector<cv::Point2d>& pts) {
+  cv::Mat a(static_cast<int>(pts.size()), 3, CV_64F), b(static_cast<int>(pts.size()), 1, CV_64F);
+  for (int i = 0; i < a.rows; ++i) {
+    const auto& p = pts[static_cast<size_t>(i)];
+    a.at<double>(i, 0) = p.x;
+    a.at<double>(i, 1) = p.y;
+    a.at<double>(i, 2) = 1.0;
+    b.at<double>(i, 0) = -(p.x * p.x + p.y * p.y);
+  }
+  cv::Mat x;
+  if (!cv::solve(a, b, x, cv::DECOMP_SVD)) return {};
+  const double cx = -x.at<double>(0) / 2, cy = -x.at<double>(1) / 2;
+  const double r2 = cx * cx + cy * cy - x.at<double>(2);
+  if (!(r2 > 0)) return {};
+  const float d = static_cast<float>(2 * std::sqrt(r2));
+  return cv::RotatedRect(cv::Point2f(static_cast<float>(cx), static_cast<float>(cy)),
+                         cv::Size2f(d, d), 0.f);
+}
+
+// Largest angular gap (radians) between edge points seen from `centre`.
+double LargestGap(const std::vector<cv::Point2d>& pts, const cv::Point2d& centre) {
+  std::vector<double> angles;
+  for (const auto& p : pts) angles.push_back(std::atan2(p.y - centre.y, p.x - centre.x));
+  std::sort(angles.begin(), angles.end());
+  double gap = angles.empty() ? 2 * CV_PI : angles.front() + 2 * CV_PI - angles.back();
+  for (size_t i = 1; i < angles.size(); ++i) gap = std::max(gap, angles[i] - angles[i - 1]);
+  return gap;
+}
+
+// The silhouette of a marker cut from a region of its hue: an ellipse fitted
+// to the sub-pixel edge where the marker meets the dark room. Where it
+// meets the region the edge is not used: its shaded limb passes through the
+// region's brightness, so no colour test can place that edge. A sphere's
+// image is an ellipse, so half its outline fixes it. Sets the blob's
+// centroid (the ellipse's centre), area and shape from the fit.
+bool FitSplitSilhouette(const MeasureState& s, Blob& blob, double* mean_residual) {
+  const double r_eq = 2.0 * std::pow(s.e.l1 * s.e.l2, 0.25);
+  const int n_rays = std::clamp(static_cast<int>(std::ceil(4.0 * CV_PI * r_eq)), 32, 512);
+  std::vector<cv::Point2d> pts;
+  for (int k = 0; k < n_rays; ++k) {
+    const double a = 2.0 * CV_PI * k / n_rays;
+    cv::Point2d p;
+    if (EdgeOnRay(s, s.e.mx, s.e.my, std::cos(a), std::sin(a), 1.5 * r_eq + 2.0, &p))
+      pts.push_back(p);
+  }
+  // A ray that crossed the region and left it into the room meets an edge
+  // farther out than the marker's: keep those near the median distance.
+  std::vector<double> dist;
+  for (const auto& p : pts) dist.push_back(std::hypot(p.x - s.e.mx, p.y - s.e.my));
+  if (dist.empty()) return false;
+  std::vector<double> sorted = dist;
+  std::nth_element(sorted.begin(), sorted.begin() + static_cast<long>(sorted.size() / 2),
+                   sorted.end());
+  const double median = sorted[sorted.size() / 2];
+  std::vector<cv::Point2d> near;
+  for (size_t i = 0; i < pts.size(); ++i) {
+    if (std::abs(dist[i] - median) < std::max(1.5, 0.15 * median)) near.push_back(pts[i]);
+  }
+  pts.swap(near);
+  cv::RotatedRect e;
+  for (int pass = 0; pass < 2; ++pass) {
+    // The outline must show at least ~150 degrees of arc to fix an ellipse.
+    if (pts.size() < 12) return false;
+    e = FitCircle(pts);
+    if (!(e.size.width > 1 && e.size.height > 1)) return false;
+    if (LargestGap(pts, e.center) > 240.0 * CV_PI / 180.0) return false;
+    // Drop points far off the first fit (a ray grazing another object).
+    std::vector<cv::Point2d> kept;
+    for (const auto& p : pts) {
+      if (pass == 1 || std::abs(EllipseResidual(e, p)) < 0.5) kept.push_back(p);
+    }
+    if (pass == 0) pts.swap(kept);
+  }
+  double sum_abs = 0, max_abs = 0;
+  for (const auto& p : pts) {
+    const double r = std::abs(EllipseResidual(e, p));
+    sum_abs += r;
+    max_abs = std::max(max_abs, r);
+  }
+  const double a = e.size.width / 2.0, b = e.size.height / 2.0;
+  blob.u = e.center.x;
+  blob.v = e.center.y;
+  blob.area_px = CV_PI * a * b;
+  blob.aspect = std::min(a, b) / std::max(a, b);
+  // The xor area of outline and ellipse is ~ perimeter x mean residual.
+  blob.circularity =
+      std::max(0.0, 1.0 - 2.0 * sum_abs / static_cast<double>(pts.size()) / std::sqrt(a * b));
+  blob.edge_error_px = max_abs;
+  *mean_residual = sum_abs / static_cast<double>(pts.size());
+  return true;
+}
+
+// A fitted outline whose edge points lie further than this from the circle
+// on average is not a sphere's (a photograph's texture, a ragged patch);
+// a marker's edge points lie ~0.1 px off (noise, shading at the limb).
+constexpr double kMaxFitResidualPx = 0.15;
+// A grown mask whose centroid is within this of the fitted outline's
+// centre is right: its coverage centroid is the more accurate one.
+constexpr double kMaskAgreesPx = 0.3;
+
+// Shape, quality and centroid of a marker cut from a region (its window
+// and mask grown back over its limb). The grown mask is measured as any
+// blob; where the limb is as dark as the region the mask misses it, and
+// its centroid moves towards the light: then the outline fitted to the
+// edge against the room (FitSplitSilhouette) gives the centre.
+Blob MeasureSplit(MeasureState& s, bool flat_region) {
+  const MarkerSpec& spec = s.lut.config().markers[s.label - 1];
+  Blob mask_blob = MeasureMask(s);
+  mask_blob.split = true;
+  if (mask_blob.pixel_count == 0 || !flat_region) return mask_blob;
+  Blob fit = mask_blob;
+  double residual = 0;
+  if (!FitSplitSilhouette(s, fit, &residual) || residual > kMaxFitResidualPx) return mask_blob;
+  fit.verdict = ShapeVerdict(fit, spec, s.bgr.size());
+  if (fit.verdict != BlobVerdict::kAccepted) return mask_blob;
+  if (mask_blob.verdict == BlobVerdict::kAccepted &&
+      std::hypot(mask_blob.u - fit.u, mask_blob.v - fit.v) < kMaskAgreesPx)
+    return mask_blob;
+  ClassifyPixels(s);
+  fit.quality = Quality(s, fit, spec);
+  if (fit.quality < spec.min_quality) fit.verdict = BlobVerdict::kLowQuality;
+  return fit;
+}
+
 // The seed of one core: the largest full-resolution component of the
 // core's label and brightness in `win`, drawn into s's mask.
 bool SeedMask(const cv::Mat& bgr, const ColorLut& lut, const cv::Rect& win, uint8_t label,
@@ -885,8 +1102,7 @@ bool SplitByBrightness(const cv::Mat& bgr, const ColorLut& lut, const Component&
     MeasureState s(bgr, lut, c.label);
     if (!SeedMask(bgr, lut, win, c.label, levels.threshold, s)) continue;
     GrowIntoRegion(s, levels.region_bgr, MaskMean(s));
-    Blob blob = MeasureMask(s);
-    blob.split = true;
+    Blob blob = MeasureSplit(s, levels.flat);
     if (blob.verdict == BlobVerdict::kAccepted && !SplitIsGenuine(s, blob, c, runs, pass, levels))
       continue;
     accepted |= blob.verdict == BlobVerdict::kAccepted;

@@ -2,7 +2,8 @@
 // colours with a lookup table, find connected components on run-lengths,
 // filter them by area and shape (a blob that cannot be a marker is dropped
 // from its coarse samples, before it is measured), split a marker from a
-// darker region of its own hue by brightness, score each blob's shading and
+// darker region of its own hue by brightness (its centre from a circle fitted
+// to its edge against the room where the region is flat), score each blob's shading and
 // shape, and measure a sub-pixel centroid per marker.
 #pragma once
 
