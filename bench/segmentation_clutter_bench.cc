@@ -5,6 +5,7 @@
 // spheres composited in, and (d) the photographs alone, for the false-marker
 // rate. The thesis' four-pass method (Appendix B) runs on the same frames.
 //   segmentation_clutter_bench [--frames N] [--photos DIR] [--repeats N]
+//                              [--scene NAME] [--no-thesis] [--min-quality Q]
 #include <CLI/CLI.hpp>
 #include <algorithm>
 #include <chrono>
@@ -119,7 +120,9 @@ Score Evaluate(const Scene& scene, int repeats, F&& method) {
 
 std::vector<bench::Centroid> OnePass(const cv::Mat& image, const agent::ColorLut& lut) {
   std::vector<bench::Centroid> out;
-  for (const auto& m : agent::SegmentFrame(image, lut).markers) out.push_back({m.id, m.u, m.v});
+  for (const auto& m : agent::SegmentFrame(image, lut).markers) {
+    out.push_back({m.id, m.u, m.v});
+  }
   return out;
 }
 
@@ -135,15 +138,25 @@ const char* const kPhotos[] = {"fruits.jpg", "baboon.jpg",       "building.jpg",
 int main(int argc, char** argv) {
   CLI::App app{"segmentation in cluttered 1080p scenes: ours against the thesis' four-pass"};
   int frames = 12, repeats = 5;
-  std::string photos = "/usr/share/doc/opencv-doc/examples/data";
+  std::string photos = "/usr/share/doc/opencv-doc/examples/data", only;
+  bool no_thesis = false;
+  double min_quality = 0.0;
   app.add_option("--frames", frames, "frames per synthetic scene")->check(CLI::Range(1, 1000));
   app.add_option("--repeats", repeats, "timed tries per frame (the fastest counts)")
       ->check(CLI::Range(1, 100));
   app.add_option("--photos", photos, "folder of opencv-doc's sample images");
+  app.add_option("--scene", only, "only the scenes whose name contains this (dark, rects, photos)");
+  app.add_flag("--no-thesis", no_thesis, "skip the thesis' method (for profiling ours)");
+  app.add_option("--min-quality", min_quality,
+                 "every marker's min_quality (0, the default, accepts any quality)")
+      ->check(CLI::Range(0.0, 1.0));
   CLI11_PARSE(app, argc, argv);
   cv::setNumThreads(1);
 
-  const agent::MarkerConfig config = agent::DefaultMarkerConfig();
+  agent::MarkerConfig config = agent::DefaultMarkerConfig();
+  // A textured room sets min_quality (docs/pi-agent.md); the default 0 suits
+  // JPEG sources, whose blocky shading scores low.
+  for (auto& m : config.markers) m.min_quality = min_quality;
   const agent::ColorLut lut(config);
   std::vector<Scene> scenes(4);
   scenes[0].name = "dark";
@@ -180,9 +193,12 @@ int main(int argc, char** argv) {
               "ms/frame", "p99 ms", "vs thesis", "found", "rms px", "max px", "false");
   double ours_dark = 0;
   for (const Scene& scene : scenes) {
-    const Score thesis = Evaluate(scene, std::max(1, repeats / 2), [&](const cv::Mat& f) {
-      return bench::ThesisFourPass(f, config);
-    });
+    if (scene.name.find(only) == std::string::npos) continue;
+    Score thesis;
+    if (!no_thesis) {
+      thesis = Evaluate(scene, std::max(1, repeats / 2),
+                        [&](const cv::Mat& f) { return bench::ThesisFourPass(f, config); });
+    }
     const Score ours = Evaluate(scene, repeats, [&](const cv::Mat& f) { return OnePass(f, lut); });
     if (scene.name == "dark") ours_dark = ours.ms;
     const auto row = [&](const char* method, const Score& s, double speedup) {
@@ -190,8 +206,8 @@ int main(int argc, char** argv) {
                   scene.name.c_str(), method, scene.frames.size(), s.ms, s.p99_ms, speedup, s.found,
                   s.expected, s.rms_px, s.max_px, s.false_markers);
     };
-    row("thesis", thesis, 1.0);
-    row("ours", ours, thesis.ms / ours.ms);
+    if (!no_thesis) row("thesis", thesis, 1.0);
+    row("ours", ours, no_thesis ? 0.0 : thesis.ms / ours.ms);
     if (scene.name != "dark")
       std::printf("%-14s ours / ours on the dark scene: %.2fx\n", scene.name.c_str(),
                   ours.ms / ours_dark);

@@ -154,7 +154,12 @@ TEST(RunAgent, ReadsAnImageFolderInNameOrder) {
 TEST(RunAgent, ReadsAVideoFileAndFindsTheMarkers) {
   // Six synthetic frames with ground truth, written as an MJPEG AVI by
   // OpenCV's built-in writer (no codec package needed), read back as a
-  // video-file source: lossy, so centroids within 0.5 px of the truth.
+  // video-file source: lossy, so centroids within 0.75 px of the truth
+  // and 0.3 px rms. The tolerance is the codec's: quality-90 JPEG with
+  // half-resolution chroma moves a marker's rim by up to a pixel, and
+  // decoders differ in their IDCT's rounding (worst seen: 0.26 px on amd64,
+  // 0.50 px on arm64 under qemu). A segmentation bias (a lost limb, a
+  // wrong edge weight) moves a centroid by a pixel or more and still fails.
   const auto dir = TempDir("agent_video");
   const std::string video = (dir / "probe.avi").string();
   const std::string truth_path = (dir / "gt.jsonl").string();
@@ -190,6 +195,7 @@ TEST(RunAgent, ReadsAVideoFileAndFindsTheMarkers) {
   std::ifstream rec(o.out), gt(truth_path);
   std::string line, truth_line;
   int matched = 0;
+  double sum_sq = 0;
   while (std::getline(rec, line) && std::getline(gt, truth_line)) {
     auto msg = core::ParseAgentMessage(line);
     ASSERT_TRUE(msg.ok()) << msg.error().message;
@@ -197,13 +203,16 @@ TEST(RunAgent, ReadsAVideoFileAndFindsTheMarkers) {
     for (const auto& m : std::get<core::FrameMessage>(*msg).markers) {
       for (const auto& t : truth["markers"]) {
         if (t["id"] != m.id) continue;
-        EXPECT_NEAR(m.u, t["u"].get<double>(), 0.5) << "marker " << m.id;
-        EXPECT_NEAR(m.v, t["v"].get<double>(), 0.5) << "marker " << m.id;
+        const double du = m.u - t["u"].get<double>(), dv = m.v - t["v"].get<double>();
+        EXPECT_LE(std::abs(du), 0.75) << "marker " << m.id;
+        EXPECT_LE(std::abs(dv), 0.75) << "marker " << m.id;
+        sum_sq += du * du + dv * dv;
         ++matched;
       }
     }
   }
-  EXPECT_GE(matched, 20);  // of 24 markers in 6 frames
+  EXPECT_GE(matched, 20);                                    // of 24 markers in 6 frames
+  EXPECT_LE(std::sqrt(sum_sq / std::max(matched, 1)), 0.3);  // amd64: 0.16 px
   std::filesystem::remove_all(dir);
 }
 

@@ -179,21 +179,46 @@ std::vector<Component> FindComponents(const cv::Mat& bgr, const ColorLut& lut, c
   return CollectComponents(runs, pass);
 }
 
-// Merges overlapping rectangles until none overlap.
+// Merges overlapping rectangles until none overlap: a sweep over the
+// rectangles sorted by left edge joins each to those starting before its
+// right edge (union-find), the groups become their bounding boxes, and the
+// sweep repeats while a bounding box grew into another. A photograph gives
+// thousands of windows; comparing all pairs after every merge did not scale.
 void MergeOverlapping(std::vector<cv::Rect>& rects) {
   bool merged = true;
-  while (merged) {
+  while (merged && rects.size() > 1) {
     merged = false;
-    for (size_t i = 0; i < rects.size() && !merged; ++i) {
-      for (size_t k = i + 1; k < rects.size(); ++k) {
-        if ((rects[i] & rects[k]).area() > 0) {
-          rects[i] |= rects[k];
-          rects.erase(rects.begin() + static_cast<std::ptrdiff_t>(k));
-          merged = true;
-          break;
-        }
+    std::sort(rects.begin(), rects.end(),
+              [](const cv::Rect& a, const cv::Rect& b) { return a.x < b.x; });
+    std::vector<int> parent(rects.size());
+    std::iota(parent.begin(), parent.end(), 0);
+    const auto root = [&](int i) {
+      while (parent[i] != i) i = parent[i] = parent[parent[i]];
+      return i;
+    };
+    for (size_t i = 0; i < rects.size(); ++i) {
+      const cv::Rect& a = rects[i];
+      for (size_t k = i + 1; k < rects.size() && rects[k].x < a.x + a.width; ++k) {
+        const cv::Rect& b = rects[k];
+        if (b.y >= a.y + a.height || a.y >= b.y + b.height) continue;
+        const int ra = root(static_cast<int>(i)), rb = root(static_cast<int>(k));
+        if (ra != rb) parent[std::max(ra, rb)] = std::min(ra, rb);
+        merged = true;
       }
     }
+    if (!merged) break;
+    std::vector<cv::Rect> out;
+    std::vector<int> index(rects.size(), -1);
+    for (size_t i = 0; i < rects.size(); ++i) {
+      const int r = root(static_cast<int>(i));
+      if (index[r] < 0) {
+        index[r] = static_cast<int>(out.size());
+        out.push_back(rects[i]);
+      } else {
+        out[index[r]] |= rects[i];
+      }
+    }
+    rects.swap(out);
   }
 }
 
@@ -553,7 +578,7 @@ double HueSpread(const MeasureState& s) {
       if (s.cls.at<uint8_t>(y, x) != 2) continue;
       const uint8_t* p = s.Pixel(x, y);
       const double a = p[2] - 0.5 * (p[1] + p[0]), b = 0.8660254 * (p[1] - p[0]);
-      const double r = std::hypot(a, b);
+      const double r = std::sqrt(a * a + b * b);
       if (r < 1e-9) continue;
       sc += a / r;
       ss += b / r;
@@ -651,6 +676,7 @@ struct RegionLevels {
   // Painted and evenly lit (V between its 15th and 45th percentiles within
   // 6%), as the outline fit assumes; a photograph's texture is not.
   bool flat = false;
+  double v_region_mean = 0;  // V of region_bgr
 };
 
 RegionLevels LevelsOf(const cv::Mat& bgr, const Component& c, const std::vector<Run>& runs,
@@ -689,6 +715,7 @@ RegionLevels LevelsOf(const cv::Mat& bgr, const Component& c, const std::vector<
     }
   }
   out.region_bgr = region_n > 0 ? cv::Vec3d(region / region_n) : cv::Vec3d(0, 0, 0);
+  out.v_region_mean = std::max({out.region_bgr[0], out.region_bgr[1], out.region_bgr[2]});
   return out;
 }
 
@@ -727,7 +754,9 @@ cv::Mat RegionMask(const MeasureState& s, const cv::Vec3d& region, double tol2) 
   std::vector<cv::Point> queue;
   for (int y = 0; y < s.win.height; ++y) {
     for (int x = 0; x < s.win.width; ++x) {
-      if (std::hypot(x - cx, y - cy) > r_out && candidate(x, y)) {
+      // Squared distances: std::hypot's overflow care costs here, per pixel.
+      const double dx = x - cx, dy = y - cy;
+      if (dx * dx + dy * dy > r_out * r_out && candidate(x, y)) {
         out.at<uint8_t>(y, x) = 1;
         queue.emplace_back(x, y);
       }
@@ -1073,6 +1102,18 @@ bool SeedMask(const cv::Mat& bgr, const ColorLut& lut, const cv::Rect& win, uint
   return true;
 }
 
+// Mean V of component c's samples (found by `pass`).
+double MeanValue(const cv::Mat& bgr, const Component& c, const std::vector<Run>& runs,
+                 const Pass& pass) {
+  double sum = 0;
+  for (int r : c.runs) {
+    const Run& run = runs[r];
+    const uint8_t* row = bgr.ptr<uint8_t>(pass.roi.y + run.y * pass.step) + 3 * pass.roi.x;
+    for (int i = run.x0; i <= run.x1; ++i) sum += ValueOf(row + 3 * i * pass.step);
+  }
+  return c.n > 0 ? sum / c.n : 0.0;
+}
+
 // Markers inside component c (found by `pass`) that cannot be one marker
 // itself: the bright parts (V >= 1.25x the region's), each grown back over
 // its shaded limb, measured and kept when the cut is genuine. Time goes
@@ -1093,6 +1134,11 @@ bool SplitByBrightness(const cv::Mat& bgr, const ColorLut& lut, const Component&
   for (const Component& core : cores) {
     const double area = core.n * cell;
     if (area * 8.0 < spec.min_area_px || area > spec.max_area_px * 1.3) continue;
+    // SplitIsGenuine's brightness test on the core's samples, before any
+    // pixel is labelled: the grown marker is darker than its core, so a core
+    // failing it cannot give a genuine split (texture in a photograph).
+    if (MeanValue(bgr, core, core_runs, {box, pass.step, c.label, 0}) < 1.4 * levels.v_region_mean)
+      continue;
     if (++measured > kMaxCoresPerComponent) break;
     // The limb below the threshold is at most ~0.4 of the core's radius.
     const int grow = pass.step + options.margin_px + static_cast<int>(0.6 * std::sqrt(area));

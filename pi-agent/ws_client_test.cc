@@ -6,12 +6,14 @@
 #include <gtest/gtest.h>
 #include <sys/socket.h>
 
+#include <algorithm>
 #include <atomic>
 #include <boost/asio/ip/tcp.hpp>
 #include <boost/beast/core.hpp>
 #include <boost/beast/http.hpp>
 #include <boost/beast/websocket.hpp>
 #include <future>
+#include <limits>
 #include <thread>
 #include <vector>
 
@@ -169,6 +171,15 @@ TEST(WsClient, HelloFramesPingPongAndReconnect) {
   const auto logs = logs_future.get();
   ASSERT_TRUE(server.error_.empty()) << server.error_;
   ASSERT_EQ(logs.size(), 2u);
+  // The agent's server clock is off by at most the delay of its best ping,
+  // which is at most any ping's round trip: the slack below grows with the
+  // round trips seen (~0.2 ms here, tens of ms under qemu's emulation), so a
+  // wrong or missing offset (5 s) still fails anywhere.
+  int64_t rtt_floor = std::numeric_limits<int64_t>::max();
+  for (const auto& log : logs) {
+    rtt_floor = std::min(rtt_floor, log.pong_received_server_us - log.ping_sent_server_us);
+  }
+  const int64_t slack = 2'000 + rtt_floor;
   for (const auto& log : logs) {
     EXPECT_EQ(log.authorization, "Bearer secret-token");
     EXPECT_EQ(log.target, "/ws/agent");
@@ -177,15 +188,15 @@ TEST(WsClient, HelloFramesPingPongAndReconnect) {
     EXPECT_EQ(log.hello.width, 640);
     ASSERT_TRUE(log.pong.has_value());
     // agent_us is the ping's arrival on the agent's estimate of server time:
-    // between the ping's departure and the pong's arrival (2 ms slack).
+    // between the ping's departure and the pong's arrival (with the slack).
     EXPECT_EQ(log.pong->server_us, log.ping_sent_server_us);
-    EXPECT_GE(log.pong->agent_us, log.ping_sent_server_us - 2'000);
-    EXPECT_LE(log.pong->agent_us, log.pong_received_server_us + 2'000);
+    EXPECT_GE(log.pong->agent_us, log.ping_sent_server_us - slack);
+    EXPECT_LE(log.pong->agent_us, log.pong_received_server_us + slack);
     ASSERT_FALSE(log.frames.empty());
     for (size_t i = 0; i < log.frames.size(); ++i) {
       // Capture stamps on the server clock: at or just before arrival.
       const double lag = static_cast<double>(log.frame_received_server_us[i] - log.frames[i].t_us);
-      EXPECT_GT(lag, -2'000.0);
+      EXPECT_GT(lag, -static_cast<double>(slack));
       EXPECT_LT(lag, 1'000'000.0);  // generous: CI machines stall
       EXPECT_EQ(log.frames[i].markers.size(), 1u);
     }
@@ -193,7 +204,8 @@ TEST(WsClient, HelloFramesPingPongAndReconnect) {
   EXPECT_LT(logs[0].frames.back().seq, logs[1].frames.front().seq);
   const auto offset = client.ClockOffsetUs();
   ASSERT_TRUE(offset.has_value());
-  EXPECT_NEAR(static_cast<double>(*offset), static_cast<double>(kServerClockAheadUs), 5'000.0);
+  EXPECT_NEAR(static_cast<double>(*offset), static_cast<double>(kServerClockAheadUs),
+              static_cast<double>(3'000 + slack));
   client.Stop(std::chrono::milliseconds(200));
   const auto stats = client.stats();
   EXPECT_GE(stats.connections, 2);
