@@ -681,16 +681,24 @@ struct RegionLevels {
 
 RegionLevels LevelsOf(const cv::Mat& bgr, const Component& c, const std::vector<Run>& runs,
                       const Pass& pass) {
-  std::array<double, 256> hist{};
+  // The histogram of V counts every sample; the region's mean colour, a
+  // statistic, sums every row_stride-th sample row only (a few thousand
+  // samples), as the colour sums cost most on a large component.
+  const int row_stride = std::max(1, static_cast<int>(c.n / 4096.0));
+  std::array<int, 256> hist{};
   std::vector<cv::Vec3d> sums(256, cv::Vec3d(0, 0, 0));
+  std::array<int, 256> summed{};
   for (int r : c.runs) {
     const Run& run = runs[r];
     const uint8_t* row = bgr.ptr<uint8_t>(pass.roi.y + run.y * pass.step) + 3 * pass.roi.x;
+    const bool sum_row = run.y % row_stride == 0;
     for (int i = run.x0; i <= run.x1; ++i) {
       const uint8_t* p = row + 3 * i * pass.step;
       const int v = ValueOf(p);
-      hist[v] += 1;
+      ++hist[v];
+      if (!sum_row) continue;
       sums[v] += cv::Vec3d(p[0], p[1], p[2]);
+      ++summed[v];
     }
   }
   RegionLevels out;
@@ -711,7 +719,7 @@ RegionLevels LevelsOf(const cv::Mat& bgr, const Component& c, const std::vector<
     if (v >= out.threshold) out.bright_samples += hist[v];
     if (v <= 1.1 * out.v_region + 2) {
       region += sums[v];
-      region_n += hist[v];
+      region_n += summed[v];
     }
   }
   out.region_bgr = region_n > 0 ? cv::Vec3d(region / region_n) : cv::Vec3d(0, 0, 0);
