@@ -1132,7 +1132,12 @@ bool SplitByBrightness(const cv::Mat& bgr, const ColorLut& lut, const Component&
   const MarkerSpec& spec = lut.config().markers[c.label - 1];
   const double cell = pass.step * pass.step;
   const RegionLevels levels = LevelsOf(bgr, c, runs, pass);
-  if (levels.threshold > 255 || levels.bright_samples * cell * 4.0 < spec.min_area_px) return false;
+  // Only a flat region (painted, evenly lit) is split: in a photograph's
+  // texture a bright patch of the hue is as likely a highlight on fruit as
+  // a marker, and the split's cores cost most of a textured frame's time.
+  if (!levels.flat || levels.threshold > 255 ||
+      levels.bright_samples * cell * 4.0 < spec.min_area_px)
+    return false;
   const cv::Rect image(0, 0, bgr.cols, bgr.rows);
   const cv::Rect box = cv::Rect(cv::Point(c.x0, c.y0), cv::Point(c.x1 + 1, c.y1 + 1)) & image;
   std::vector<Run> core_runs;

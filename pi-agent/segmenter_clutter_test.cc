@@ -306,9 +306,18 @@ TEST(SegmentClutter, QualityPrefersShadedSpheresOverTexturedDiscs) {
   for (auto& m : strict.markers) m.min_quality = 0.25;
   seg = SegmentFrame(discs, ColorLut(strict));
   EXPECT_TRUE(seg.markers.empty());
-  int low = 0;
-  for (const Blob& b : seg.blobs) low += b.verdict == BlobVerdict::kLowQuality ? 1 : 0;
-  EXPECT_EQ(low, 2);
+  // The brightness-textured disc is round and scores low; the mottled one
+  // is low quality, or not round where its yellow-green pixels leave holes
+  // in its green mask (the brightness split, which used to measure its
+  // green core, runs only on flat regions).
+  std::vector<BlobVerdict> verdict_at(2, BlobVerdict::kAccepted);
+  for (const Blob& b : seg.blobs) {
+    if (b.pixel_count < 100) continue;
+    verdict_at[b.bbox.x < 320 ? 0 : 1] = b.verdict;
+  }
+  EXPECT_EQ(verdict_at[0], BlobVerdict::kLowQuality) << ToString(verdict_at[0]);
+  EXPECT_TRUE(verdict_at[1] == BlobVerdict::kLowQuality || verdict_at[1] == BlobVerdict::kNotRound)
+      << ToString(verdict_at[1]);
 }
 
 TEST(SegmentClutter, MaxPerIdAndMinQualityInTheConfig) {
