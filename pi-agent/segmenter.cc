@@ -587,7 +587,8 @@ double HueSpread(const MeasureState& s) {
   }
   if (n == 0) return CV_PI;
   const double length = std::hypot(sc, ss) / n;
-  return std::sqrt(-2.0 * std::log(std::max(length, 1e-9)));
+  // A noise-free blob of one exact hue rounds `length` a hair above 1.
+  return std::sqrt(-2.0 * std::log(std::clamp(length, 1e-9, 1.0)));
 }
 
 // Texture of the interior: mean |4-neighbour Laplacian of V| over the mean

@@ -10,6 +10,7 @@
 #include <nlohmann/json.hpp>
 
 #include "core/io/file_io.h"
+#include "pi-agent/segmenter.h"
 
 namespace station::agent {
 namespace {
@@ -328,6 +329,34 @@ TEST(SimScenes, ProbeScenesRenderTheToolRigidlyAtItsPose) {
         EXPECT_LT((s.centre_in_world - pose * tool.markers_in_tool.at(s.id)).norm(), 1e-9);
       }
     }
+  }
+}
+
+}  // namespace
+}  // namespace station::agent
+
+namespace station::agent {
+namespace {
+
+// A noise-free render (one exact hue per sphere) gives finite qualities: the
+// hue spread's resultant length rounded a hair above 1, whose log made a NaN
+// that went out as "quality":null, which the server refuses.
+TEST(SyntheticFrameSource, NoiseFreeMarkersHaveAFiniteQuality) {
+  auto spec = ParseSimSpec(
+      "sim:camera=left,width=640,height=480,distance=400,path=static,noise=0,clutter=0,"
+      "decoys=0,light=0,frames=1");
+  ASSERT_TRUE(spec.ok()) << spec.error().message;
+  auto source = SyntheticFrameSource::Create(*spec, SourceOptions{});
+  ASSERT_TRUE(source.ok()) << source.error().message;
+  auto frame = (*source)->Next();
+  ASSERT_TRUE(frame.ok() && frame->has_value());
+  const Segmentation seg = SegmentFrame((*frame)->bgr, ColorLut(DefaultMarkerConfig()));
+  ASSERT_EQ(seg.markers.size(), 4u);
+  for (const auto& m : seg.markers) {
+    ASSERT_TRUE(m.quality.has_value()) << m.id;
+    EXPECT_TRUE(std::isfinite(*m.quality)) << m.id;
+    EXPECT_GE(*m.quality, 0.0) << m.id;
+    EXPECT_LE(*m.quality, 1.0) << m.id;
   }
 }
 
