@@ -148,8 +148,9 @@ async function probeAccuracy(noisePx) {
 
 before(async () => {
   workDir = fs.mkdtempSync(path.join(os.tmpdir(), 'station-setup-e2e-'));
-  // --raw: the tip accuracy of the poses, not the jitter filter's lag (docs/calibration.md).
-  station = await new Station('setup-workflow').start({ agents: false, setup: true, raw: true });
+  // --raw: the tip accuracy of the poses, not the jitter filter's lag (docs/calibration.md);
+  // STATION_E2E_FILTERED=1 checks the filtered poses instead.
+  station = await new Station('setup-workflow').start({ agents: false, setup: true, raw: !process.env.STATION_E2E_FILTERED });
   const login = await station.json('/api/login', { method: 'POST', headers: { 'Content-Type': 'application/json' }, body: JSON.stringify(INSTRUCTOR) });
   assert.equal(login.status, 200, JSON.stringify(login.body));
   auth = login.body.token;
