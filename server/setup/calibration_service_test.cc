@@ -9,6 +9,7 @@
 
 #include <cstdlib>
 #include <future>
+#include <memory>
 #include <random>
 
 #include "calib/card.h"
@@ -173,16 +174,18 @@ TEST_F(CalibrationServiceTest, SecondSolveWhileOneRunsIsAConflict) {
   KeepTrueIntrinsics();
   WriteWand("wand-1", 11);
   std::promise<void> release;
+  // Captured by value: the service's worker may still send events while the
+  // fixture tears down, after this test's locals are gone.
   std::shared_future<void> released = release.get_future().share();
-  std::atomic<bool> held{false};
-  on_event_ = [&](const json& event) {
-    if (event["event"] == "job" && !event["progress"].empty() && !held.exchange(true)) {
+  auto held = std::make_shared<std::atomic<bool>>(false);
+  on_event_ = [released, held](const json& event) {
+    if (event["event"] == "job" && !event["progress"].empty() && !held->exchange(true)) {
       released.wait();  // hold the worker inside the first job
     }
   };
   auto first = Service().Solve(WandRequest("wand-1"));
   ASSERT_TRUE(first.ok());
-  while (!held) std::this_thread::sleep_for(std::chrono::milliseconds(1));
+  while (!*held) std::this_thread::sleep_for(std::chrono::milliseconds(1));
   auto second = Service().Solve(WandRequest("wand-1"));
   ASSERT_FALSE(second.ok());
   EXPECT_EQ(second.error().code, core::ErrorCode::kConflict);
