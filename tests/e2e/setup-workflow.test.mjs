@@ -26,15 +26,16 @@ const TIP_RMS_MM = 0.6;
 // centroid_noise; without it the rendering alone gives ~0.04 px).
 // STATION_E2E_CENTROID_NOISE_PX changes it.
 const CENTROID_NOISE_PX = Number(process.env.STATION_E2E_CENTROID_NOISE_PX ?? 0.5);
-// What the workflow reaches at that noise (0.89-1.35 mm in five runs):
-// the per-pose noise floor alone, true cameras and tip, is 0.82-0.88 mm on
-// this 2-camera rig, above the target.
-const TIP_RMS_NOISY_MM = 1.5;
+// What the workflow reaches at that noise (0.89-1.35 mm in six runs, the
+// last a clean-clone CI run): the per-pose noise floor alone, true cameras
+// and tip, is 0.82-0.88 mm on this 2-camera rig, above the target. The
+// bound leaves room over the runs' spread (each solve draws its own noise).
+const TIP_RMS_NOISY_MM = 2.0;
 // The same calibration measured without added noise: its own error,
-// 0.28-0.90 mm in four runs (the pivot's tip 0.24-0.56 mm and the +-0.5 mm
+// 0.28-1.07 mm in five runs (the pivot's tip 0.24-0.56 mm and the +-0.5 mm
 // frame ~0.4 mm).
 // Without added noise throughout, the workflow meets the target (0.53 mm).
-const TIP_RMS_CALIBRATION_MM = 1.2;
+const TIP_RMS_CALIBRATION_MM = 1.5;
 let station, auth, workDir;
 
 // A reproducible +-0.5 mm "calliper" error on each frame point.
