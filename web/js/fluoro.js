@@ -174,7 +174,7 @@ export class FluoroView {
     const scalePx = this.canvas.width / 512;
     if (tool.end) {
       // The shaft at the tool's length (GET /api/tools; PROBE beyond marker 1):
-      // a real instrument leaves the field. Near the source, fall back to a short stub.
+      // a real instrument leaves the field. Near the source, fall back to a short segment of the shaft.
       const end = project(P, tool.end) || project(P, add(tool.tip, scale(sub(tool.end, tool.tip), 0.4)));
       if (end) {
         const width = Math.max(2, shaftWidthPx(P, tool.tip, tool.axis, tool.tool.shaftDiameterMm));
