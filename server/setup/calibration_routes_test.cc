@@ -6,8 +6,8 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
-#include "server/sessions/sqlite_session_store.h"
 #include "server/setup/calibration_test_util.h"
+#include "server/setup/route_test_support.h"
 
 namespace station::server::setup {
 namespace {
@@ -20,14 +20,8 @@ using ::testing::HasSubstr;
 class CalibrationRoutesTest : public testing::ServiceFixture {
  protected:
   void SetUp() override {
-    db_ = std::move(sessions::SqliteSessionStore::Open(data_ / "station.db")).value();
-    sessions::AccountsOptions options;
-    options.hash = sessions::PasswordHashOptions::Minimum();
-    accounts_ = std::make_unique<sessions::Accounts>(*db_, options);
-    ASSERT_TRUE(accounts_->CreateInstructor("ann", "tibia-fibula-42").ok());
-    AddCalibrationRoutes(router_, *accounts_, Service());
-    token_ = accounts_->Login("ann", "tibia-fibula-42", "192.0.2.1").token.token;
-    ASSERT_FALSE(token_.empty());
+    routes_ = std::make_unique<testing::InstructorRoutes>(data_ / "station.db");
+    AddCalibrationRoutes(routes_->router(), routes_->accounts(), Service());
   }
   void TearDown() override {
     service_.reset();  // before the accounts the routes hold
@@ -35,23 +29,11 @@ class CalibrationRoutesTest : public testing::ServiceFixture {
 
   HttpResponse Call(const std::string& method, const std::string& target,
                     const std::string& body = "", std::optional<std::string> token = {}) {
-    HttpRequest r;
-    r.method = method;
-    r.target = target;
-    STATION_CHECK(server::net::ParseTarget(target, &r.path, &r.query), "target");
-    r.body = body;
-    const std::string t = token.value_or(token_);
-    if (!t.empty()) r.headers["authorization"] = "Bearer " + t;
-    auto response = router_.Handle(r);
-    STATION_CHECK(response.has_value(), "no route for " + target);
-    return *response;
+    return routes_->Call(method, target, body, std::move(token));
   }
-  static std::string Error(const HttpResponse& r) { return json::parse(r.body).value("error", ""); }
+  static std::string Error(const HttpResponse& r) { return testing::InstructorRoutes::Error(r); }
 
-  std::unique_ptr<sessions::SqliteSessionStore> db_;
-  std::unique_ptr<sessions::Accounts> accounts_;
-  server::net::Router router_;
-  std::string token_;
+  std::unique_ptr<testing::InstructorRoutes> routes_;
 };
 
 TEST_F(CalibrationRoutesTest, InstructorOnly) {

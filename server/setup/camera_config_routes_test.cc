@@ -5,8 +5,8 @@
 
 #include <gtest/gtest.h>
 
-#include "server/sessions/sqlite_session_store.h"
 #include "server/sessions/test_util.h"
+#include "server/setup/route_test_support.h"
 
 namespace station::server::setup {
 namespace {
@@ -22,11 +22,6 @@ const json kReported = json::parse(
 class CameraConfigRoutesTest : public ::testing::Test {
  protected:
   CameraConfigRoutesTest() {
-    store_ = std::move(sessions::SqliteSessionStore::Open(dir_ / "station.db")).value();
-    sessions::AccountsOptions account_options;
-    account_options.hash = sessions::PasswordHashOptions::Minimum();
-    accounts_ = std::make_unique<sessions::Accounts>(*store_, account_options);
-    STATION_CHECK(accounts_->CreateInstructor("ann", "tibia-fibula-42").ok(), "instructor");
     CameraConfigHooks hooks;
     hooks.reported =
         [this](const std::string& camera) -> core::Result<std::optional<net::ReportedConfig>> {
@@ -45,31 +40,17 @@ class CameraConfigRoutesTest : public ::testing::Test {
       return net::ReportedConfig{config, true, 2'000'000};
     };
     hooks.steady_now_us = [] { return int64_t{2'500'000}; };
-    AddCameraConfigRoutes(router_, *accounts_, std::move(hooks));
-    token_ = accounts_->Login("ann", "tibia-fibula-42", "192.0.2.1").token.token;
+    AddCameraConfigRoutes(routes_.router(), routes_.accounts(), std::move(hooks));
   }
 
   HttpResponse Call(const std::string& method, const std::string& target,
                     const std::string& body = "", std::optional<std::string> token = {}) {
-    HttpRequest r;
-    r.method = method;
-    r.target = target;
-    STATION_CHECK(server::net::ParseTarget(target, &r.path, &r.query), "target");
-    r.body = body;
-    r.headers["content-type"] = "application/json";
-    const std::string t = token.value_or(token_);
-    if (!t.empty()) r.headers["authorization"] = "Bearer " + t;
-    auto response = router_.Handle(r);
-    STATION_CHECK(response.has_value(), "no route for " + target);
-    return *response;
+    return routes_.Call(method, target, body, std::move(token));
   }
-  static std::string Error(const HttpResponse& r) { return json::parse(r.body).value("error", ""); }
+  static std::string Error(const HttpResponse& r) { return testing::InstructorRoutes::Error(r); }
 
   sessions::testing::TempDir dir_;
-  std::unique_ptr<sessions::SqliteSessionStore> store_;
-  std::unique_ptr<sessions::Accounts> accounts_;
-  server::net::Router router_;
-  std::string token_;
+  testing::InstructorRoutes routes_{dir_ / "station.db"};
   bool connected_ = true;
   std::string agent_error_;
   std::vector<json> pushed_;

@@ -7,8 +7,8 @@
 
 #include <opencv2/imgcodecs.hpp>
 
-#include "server/sessions/sqlite_session_store.h"
 #include "server/sessions/test_util.h"
+#include "server/setup/route_test_support.h"
 #include "tests/support/synthetic_rig.h"
 
 namespace station::server::setup {
@@ -22,11 +22,6 @@ using server::net::HttpResponse;
 class CaptureRoutesTest : public ::testing::Test {
  protected:
   CaptureRoutesTest() {
-    store_ = std::move(sessions::SqliteSessionStore::Open(dir_ / "station.db")).value();
-    sessions::AccountsOptions account_options;
-    account_options.hash = sessions::PasswordHashOptions::Minimum();
-    accounts_ = std::make_unique<sessions::Accounts>(*store_, account_options);
-    STATION_CHECK(accounts_->CreateInstructor("ann", "tibia-fibula-42").ok(), "instructor");
     CaptureServiceOptions options;
     options.data_dir = dir_.path();
     options.agent_token = "agent-secret";
@@ -43,26 +38,15 @@ class CaptureRoutesTest : public ::testing::Test {
     };
     captures_ = std::make_unique<CaptureService>(options, hooks);
     STATION_CHECK(captures_->Open().ok(), "open");
-    AddCaptureRoutes(router_, *accounts_, *captures_);
-    token_ = accounts_->Login("ann", "tibia-fibula-42", "192.0.2.1").token.token;
+    AddCaptureRoutes(routes_.router(), routes_.accounts(), *captures_);
   }
 
   HttpResponse Call(const std::string& method, const std::string& target,
                     const std::string& body = "", std::optional<std::string> token = {},
                     const std::string& content_type = "application/json") {
-    HttpRequest r;
-    r.method = method;
-    r.target = target;
-    STATION_CHECK(server::net::ParseTarget(target, &r.path, &r.query), "target");
-    r.body = body;
-    r.headers["content-type"] = content_type;
-    const std::string t = token.value_or(token_);
-    if (!t.empty()) r.headers["authorization"] = "Bearer " + t;
-    auto response = router_.Handle(r);
-    STATION_CHECK(response.has_value(), "no route for " + target);
-    return *response;
+    return routes_.Call(method, target, body, std::move(token), content_type);
   }
-  static std::string Error(const HttpResponse& r) { return json::parse(r.body).value("error", ""); }
+  static std::string Error(const HttpResponse& r) { return testing::InstructorRoutes::Error(r); }
   std::string StartBoard() {
     auto r = Call("POST", "/api/captures", R"({"kind":"board"})");
     STATION_CHECK(r.status == 201, r.body);
@@ -70,11 +54,8 @@ class CaptureRoutesTest : public ::testing::Test {
   }
 
   sessions::testing::TempDir dir_;
-  std::unique_ptr<sessions::SqliteSessionStore> store_;
-  std::unique_ptr<sessions::Accounts> accounts_;
+  testing::InstructorRoutes routes_{dir_ / "station.db"};
   std::unique_ptr<CaptureService> captures_;
-  server::net::Router router_;
-  std::string token_;
   std::vector<std::string> sent_;
 };
 
@@ -146,7 +127,7 @@ TEST_F(CaptureRoutesTest, StillUploadsUseTheAgentToken) {
 
   EXPECT_EQ(Call("POST", path, png, "", "image/png").status, 401);
   EXPECT_EQ(Call("POST", path, png, "wrong-secret", "image/png").status, 401);
-  EXPECT_EQ(Call("POST", path, png, token_, "image/png").status, 401);  // instructor's
+  EXPECT_EQ(Call("POST", path, png, routes_.token(), "image/png").status, 401);  // instructor's
 
   auto saved = Call("POST", path, png, "agent-secret", "image/png");
   ASSERT_EQ(saved.status, 201) << saved.body;
