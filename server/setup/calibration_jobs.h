@@ -38,6 +38,10 @@ struct JobOutput {
   std::optional<core::Calibration> calibration;
   std::optional<core::ToolDefinition> tool;
   std::optional<core::CameraIntrinsicsFile> intrinsics;
+  // The calibration in force the result was made from (a world frame or a
+  // camera re-solve changes it): accepting it once another is in force
+  // would undo that one, so accept refuses.
+  std::optional<core::Calibration> derived_from;
 };
 
 // What a job's work sees: progress lines and the cancel. Progress() and

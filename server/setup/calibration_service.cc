@@ -132,6 +132,15 @@ core::Result<CalibrationEntry> CalibrationService::Accept(const std::string& job
   auto finished = runner_->Output(job_id);
   if (!finished.ok()) return finished.error();
   if (finished->accepted_entry) return store_->Find(*finished->accepted_entry);
+  const auto& derived_from = finished->output->derived_from;
+  if (derived_from && core::EncodeCalibration(*derived_from) !=
+                          core::EncodeCalibration(options_.calibration_in_force())) {
+    return core::Conflict("job " + job_id + " (" + finished->kind +
+                          ") was solved on a calibration that is no longer in force (another "
+                          "was accepted or rolled back to since): accepting it would undo that "
+                          "one; run the " +
+                          finished->kind + " solve again");
+  }
   auto entry = SaveEntry(finished->kind, job_id, *finished->output);
   if (!entry.ok()) return entry.error();
   auto applied = PutInForce(*entry, *finished->output);

@@ -593,6 +593,7 @@ Result<JobOutput> SolveWorldFrame(JobContext& context, const FrameSolveRequest& 
   out.output_name = "calibration.json";
   out.output_contents = core::EncodeCalibration(result->calibration);
   out.calibration = result->calibration;
+  out.derived_from = request.calibration;
   return out;
 }
 

@@ -197,6 +197,7 @@ Result<JobOutput> RunCameraResolve(JobContext& context, const CameraResolveReque
   out.output_name = "calibration.json";
   out.output_contents = core::EncodeCalibration(calibration);
   out.calibration = std::move(calibration);
+  out.derived_from = request.calibration;
   return out;
 }
 

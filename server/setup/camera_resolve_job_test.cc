@@ -167,6 +167,30 @@ TEST_F(CameraResolveJobTest, ReSolvesTheBumpedCameraAndAcceptPutsItInForce) {
   EXPECT_EQ(LiveService().History()["current"], entry->id);
 }
 
+// Two re-solves done, the second accepted: the first was made from the
+// calibration the second replaced, so accepting it is a conflict that keeps
+// the second in force.
+TEST_F(CameraResolveJobTest, AResultSolvedOnAReplacedCalibrationIsRefused) {
+  const json first = Run({{"kind", "camera"}, {"camera", Bumped()}, {"seconds", 1}});
+  ASSERT_EQ(first["state"], "done") << first.dump();
+  const json second = Run({{"kind", "camera"}, {"camera", Bumped()}, {"seconds", 1}});
+  ASSERT_EQ(second["state"], "done") << second.dump();
+  auto accepted = LiveService().Accept(second["job"]);
+  ASSERT_TRUE(accepted.ok()) << accepted.error().message;
+  const std::string in_force = core::EncodeCalibration(InForce());
+
+  auto stale = LiveService().Accept(first["job"]);
+  ASSERT_FALSE(stale.ok());
+  EXPECT_EQ(stale.error().code, core::ErrorCode::kConflict);
+  EXPECT_NE(stale.error().message.find("no longer in force"), std::string::npos)
+      << stale.error().message;
+  EXPECT_EQ(core::EncodeCalibration(InForce()), in_force);
+  EXPECT_EQ(LiveService().History()["current"], accepted->id);
+  EXPECT_EQ(LiveService().History()["entries"].size(), 1u);
+  // Accepting the one in force again still answers its entry.
+  EXPECT_EQ(LiveService().Accept(second["job"])->id, accepted->id);
+}
+
 TEST_F(CameraResolveJobTest, RefusesWhatCannotBeReSolved) {
   auto code = [&](const json& request) -> std::optional<core::ErrorCode> {
     auto job = LiveService().Solve(request);
