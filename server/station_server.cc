@@ -89,11 +89,27 @@ struct StationServer::Impl {
     context.run_blocking = [this](std::function<void()> task) {
       asio::post(workers, std::move(task));
     };
-    context.cameras_message = [this] { return core::Encode(registry.Status(core::SteadyNowUs())); };
+    context.cameras_message = [this] { return CamerasMessage(); };
     pipeline.SetDriftSink([this](const auto& state, const auto& changed) {
       for (size_t i : changed) OnDriftChanged(state[i]);
     });
     AddBuiltinRoutes();
+  }
+
+  // The periodic {"type":"cameras"} message, each camera with its drift
+  // state (null until the watch has seen it), so a client that joins after
+  // the {"type":"drift"} event still knows.
+  std::string CamerasMessage() const {
+    nlohmann::json message =
+        nlohmann::json::parse(core::Encode(registry.Status(core::SteadyNowUs())));
+    const auto drift = pipeline.drift();
+    for (auto& camera : message["cameras"]) {
+      const std::string name = camera.value("name", "");
+      auto d =
+          std::find_if(drift.begin(), drift.end(), [&](const auto& x) { return x.name == name; });
+      camera["drift"] = d != drift.end() ? DriftJson(*d) : nlohmann::json(nullptr);
+    }
+    return message.dump();
   }
 
   // A camera started or stopped drifting: every live client hears it.

@@ -78,11 +78,12 @@ let station, dir, token, live, toolTip, browser;
 // Our /ws/live client: drift and calibration events kept, poses into a window while one is open.
 function liveClient(port) {
   const ws = new WebSocket(`ws://127.0.0.1:${port}/ws/live`);
-  const c = { drift: [], window: null, ws };
+  const c = { drift: [], cameras: null, window: null, ws };
   ws.onmessage = (e) => {
     const m = JSON.parse(e.data);
     if (m.type === 'pose' && c.window) c.window.push(m);
     else if (m.type === 'drift') c.drift.push(m);
+    else if (m.type === 'cameras') c.cameras = m;
   };
   return c;
 }
@@ -164,6 +165,9 @@ test('the bumped camera, and only it, is flagged: in GET /api/cameras and as a d
   assert.ok(d.live_rms_px > 10 && d.threshold_px < 2, JSON.stringify(d));
   for (const n of ['left', 'back-left', 'back-right']) assert.ok(cams[n].drift.live_rms_px < cams[n].drift.threshold_px, `${n}: ${JSON.stringify(cams[n].drift)}`);
   assert.deepEqual(live.drift.filter((m) => m.drifting).map((m) => m.camera), ['right']);
+  // The periodic cameras message says it too (a client joining late hears no drift event).
+  await waitFor(() => live.cameras?.cameras.find((c) => c.name === 'right')?.drift?.drifting, { timeoutMs: 5000, what: 'right drifting in the cameras message' });
+  for (const n of ['left', 'back-left', 'back-right']) assert.equal(live.cameras.cameras.find((c) => c.name === n).drift.drifting, false, n);
   before1 = await tipError();
   console.log(`# tip error with right bumped: rms ${before1.rms.toFixed(3)} mm, max ${before1.max.toFixed(3)} mm`);
 });
