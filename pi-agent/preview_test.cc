@@ -10,6 +10,8 @@
 #include <vector>
 
 #include "core/protocol.h"
+#include "pi-agent/color_lut.h"
+#include "pi-agent/synthetic_scene.h"
 
 namespace station::agent {
 namespace {
@@ -37,6 +39,47 @@ TEST(EncodePreviewMessage, DecodesToAJpegOfTheDownscaledFrame) {
   const cv::Mat decoded = cv::imdecode(jpeg, cv::IMREAD_COLOR);
   EXPECT_EQ(decoded.cols, 480);
   EXPECT_EQ(decoded.rows, 270);
+}
+
+// The dashboard's colour tuner thresholds the preview: the drawn
+// detections (accepted markers and refused decoys) must add no pixel to any
+// marker's colour class, while the drawing is there to see.
+TEST(DrawSegmentation, AnnotationsFallInNoMarkerClass) {
+  core::Intrinsics in;
+  in.width = 640;
+  in.height = 480;
+  in.K << 600, 0, 320, 0, 600, 240, 0, 0, 1;
+  SceneOptions options;
+  options.decoys = 12;
+  options.seed = 3;
+  const SceneRenderer renderer(
+      core::Camera::FromModel("left", in, core::RigidTransform::Identity()), options);
+  const ProbePath path(renderer.camera(), PathKind::kRandom, 380.0, 5, core::ThesisProbe());
+  const auto pose = path.WorldFromTool(0.5);
+  std::vector<MarkerTruth> truth;
+  const cv::Mat bgr =
+      renderer.Render(SceneRenderer::ToolSpheres(core::ThesisProbe(), pose), 1.0, 0, 0, &truth);
+  const ColorLut lut(DefaultMarkerConfig());
+  const Segmentation seg = SegmentFrame(bgr, lut);
+  ASSERT_GE(seg.markers.size(), 3u);
+  int refused = 0;
+  for (const Blob& b : seg.blobs) refused += b.verdict != BlobVerdict::kAccepted ? 1 : 0;
+  ASSERT_GT(refused, 0);
+
+  const cv::Mat drawn = DrawSegmentation(bgr, seg, DefaultMarkerConfig());
+  int changed = 0, newly_labelled = 0;
+  for (int y = 0; y < bgr.rows; ++y) {
+    for (int x = 0; x < bgr.cols; ++x) {
+      const cv::Vec3b a = bgr.at<cv::Vec3b>(y, x), d = drawn.at<cv::Vec3b>(y, x);
+      if (a == d) continue;
+      ++changed;
+      if (lut.Label(d[0], d[1], d[2]) != 0 &&
+          lut.Label(d[0], d[1], d[2]) != lut.Label(a[0], a[1], a[2]))
+        ++newly_labelled;
+    }
+  }
+  EXPECT_GT(changed, 500);  // circles, crosses, boxes and labels
+  EXPECT_EQ(newly_labelled, 0);
 }
 
 TEST(EncodePreviewMessage, EmptyWhenEvenTheLowestQualityDoesNotFit) {

@@ -8,6 +8,7 @@
 #include <array>
 #include <cmath>
 #include <cstring>
+#include <functional>
 #include <iterator>
 #include <numeric>
 #include <opencv2/core/hal/intrin.hpp>
@@ -1367,25 +1368,47 @@ core::Status Segmenter::UpdateConfig(const MarkerConfig& config) {
 
 MarkerConfig Segmenter::config() const { return Current()->config(); }
 
+// Annotations are white (accepted) or grey (refused) on a black outline:
+// no saturation, so they fall in no marker's colour class and the
+// dashboard's colour tuner, which thresholds the preview, masks only the
+// scene (green and red strokes showed in the green and red masks).
+static void DrawOutlined(cv::Mat& out, const std::function<void(cv::Mat&, cv::Scalar, int)>& draw,
+                         cv::Scalar colour) {
+  draw(out, cv::Scalar(0, 0, 0), 3);
+  draw(out, colour, 1);
+}
+
 cv::Mat DrawSegmentation(const cv::Mat& bgr, const Segmentation& segmentation,
                          const MarkerConfig& config) {
+  const cv::Scalar accepted(255, 255, 255), refused(150, 150, 150);
   cv::Mat out = bgr.clone();
   for (const Blob& b : segmentation.blobs) {
     const MarkerSpec* spec = config.Find(b.id);
     const std::string name = spec ? spec->name : std::to_string(b.id);
+    const cv::Point label_at = b.bbox.br() + cv::Point(3, 0);
     if (b.verdict == BlobVerdict::kAccepted) {
-      const double r = std::sqrt(b.area_px / CV_PI);
-      cv::circle(out, cv::Point(cvRound(b.u), cvRound(b.v)), cvRound(r) + 3, cv::Scalar(0, 255, 0),
-                 1, cv::LINE_AA);
-      cv::drawMarker(out, cv::Point(cvRound(b.u), cvRound(b.v)), cv::Scalar(0, 255, 0),
-                     cv::MARKER_CROSS, 6);
-      cv::putText(out, "#" + std::to_string(b.id) + " " + name, b.bbox.br() + cv::Point(2, 0),
-                  cv::FONT_HERSHEY_SIMPLEX, 0.4, cv::Scalar(0, 255, 0), 1, cv::LINE_AA);
+      const cv::Point c(cvRound(b.u), cvRound(b.v));
+      const int r = cvRound(std::sqrt(b.area_px / CV_PI)) + 4;
+      const std::string label = "#" + std::to_string(b.id) + " " + name;
+      DrawOutlined(
+          out,
+          [&](cv::Mat& m, cv::Scalar colour, int width) {
+            cv::circle(m, c, r, colour, width, cv::LINE_AA);
+            cv::drawMarker(m, c, colour, cv::MARKER_CROSS, 6, width);
+            cv::putText(m, label, label_at, cv::FONT_HERSHEY_SIMPLEX, 0.4, colour, width,
+                        cv::LINE_AA);
+          },
+          accepted);
     } else if (b.pixel_count >= (spec ? spec->min_area_px : 0)) {
-      cv::rectangle(out, b.bbox, cv::Scalar(0, 0, 255), 1);
-      cv::putText(out, "#" + std::to_string(b.id) + " " + ToString(b.verdict),
-                  b.bbox.br() + cv::Point(2, 0), cv::FONT_HERSHEY_SIMPLEX, 0.35,
-                  cv::Scalar(0, 0, 255), 1, cv::LINE_AA);
+      const std::string label = "#" + std::to_string(b.id) + " " + ToString(b.verdict);
+      DrawOutlined(
+          out,
+          [&](cv::Mat& m, cv::Scalar colour, int width) {
+            cv::rectangle(m, b.bbox, colour, width);
+            cv::putText(m, label, label_at, cv::FONT_HERSHEY_SIMPLEX, 0.35, colour, width,
+                        cv::LINE_AA);
+          },
+          refused);
     }
   }
   return out;

@@ -100,8 +100,9 @@ class Segmenter {
   std::shared_ptr<const ColorLut> lut_;
 };
 
-// Draws blobs (green circle: accepted, red box: rejected, with ids) onto a
-// copy of `bgr` for the preview.
+// Draws blobs (white circle and cross: accepted; grey box and reason:
+// refused; ids; all on a black outline, in no marker's colour) onto a copy
+// of `bgr` for the preview.
 cv::Mat DrawSegmentation(const cv::Mat& bgr, const Segmentation& segmentation,
                          const MarkerConfig& config);
 
