@@ -5,7 +5,9 @@ station_add_library(NAME station_core
   DEPS Eigen3::Eigen nlohmann_json::nlohmann_json)
 
 # station_core_io: file reading and atomic writing, at the edge of the core.
-station_add_library(NAME station_core_io SRCS io/file_io.cc DEPS station_core)
+station_add_library(NAME station_core_io SRCS io/file_io.cc io/data_folder.cc DEPS station_core)
+station_add_test(NAME core_io_test SRCS io/data_folder_test.cc
+  DEPS station_core_io station_test_support)
 
 station_add_test(NAME core_test
   SRCS camera_test.cc dlt_test.cc triangulation_test.cc rigid_fit_test.cc registration_test.cc

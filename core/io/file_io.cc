@@ -10,6 +10,8 @@
 #include <random>
 #include <sstream>
 
+#include "core/io/data_folder.h"
+
 namespace station::core {
 
 Result<std::string> ReadTextFile(const std::filesystem::path& path, size_t max_bytes) {
@@ -65,7 +67,8 @@ Status WriteFileAtomic(const std::filesystem::path& path, std::string_view conte
     std::filesystem::remove(tmp, ec);
     return Fail("cannot write '" + path.string() + "': " + ec.message());
   }
-  return OkStatus();
+  // The rename is durable only once the folder's entry is on disk.
+  return SyncFolder(dir);
 }
 
 namespace {

@@ -17,7 +17,8 @@ Result<std::string> ReadTextFile(const std::filesystem::path& path,
                                  size_t max_bytes = size_t{256} << 20);
 
 // Writes `contents` to `path` atomically: a temp file in the same folder is
-// written, flushed and renamed over `path`. On failure nothing is left.
+// written, flushed and renamed over `path`, and the folder synced (the
+// rename survives a power cut). On failure nothing is left.
 Status WriteFileAtomic(const std::filesystem::path& path, std::string_view contents);
 
 // Read + parse helpers: errors name the file (and line, for JSON).
