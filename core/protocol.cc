@@ -4,6 +4,8 @@
 #include <algorithm>
 #include <cctype>
 #include <cmath>
+#include <cstdio>
+#include <cstdlib>
 #include <set>
 
 #include "core/json_doc.h"
@@ -38,10 +40,11 @@ std::string Name(const FieldReader& r, const Json& obj, const std::string& key,
   return s;
 }
 
-// A top-level integer field that must be >= 0 (seq, t_us).
+// A top-level counter or clock reading (seq, t_us, server_us, agent_us):
+// 0..kMaxProtocolInteger, so the server's arithmetic on them cannot overflow.
 int64_t NonNegative(const FieldReader& r, const Json& j, const char* key) {
   const int64_t value = r.Integer(j, "", key);
-  if (value < 0) r.Fail(std::string("/") + key, "must be >= 0");
+  if (value < 0 || value > kMaxProtocolInteger) r.Fail(std::string("/") + key, "must be 0..2^53-1");
   return value;
 }
 
@@ -155,7 +158,8 @@ Result<AgentMessage> ParseAgentMessage(std::string_view text, const ProtocolLimi
   }
   if (type == "pong") {
     auto m = DecodeTyped<PongMessage>(*doc, type, [](const FieldReader& r) {
-      return PongMessage{r.Integer(r.Root(), "", "server_us"), r.Integer(r.Root(), "", "agent_us")};
+      return PongMessage{NonNegative(r, r.Root(), "server_us"),
+                         NonNegative(r, r.Root(), "agent_us")};
     });
     if (!m.ok()) return m.error();
     return AgentMessage(*m);
@@ -178,7 +182,7 @@ Result<ServerToAgentMessage> ParseServerToAgentMessage(std::string_view text,
   const std::string type = doc->root["type"].get<std::string>();
   if (type == "ping") {
     auto m = DecodeTyped<PingMessage>(*doc, type, [](const FieldReader& r) {
-      return PingMessage{r.Integer(r.Root(), "", "server_us")};
+      return PingMessage{NonNegative(r, r.Root(), "server_us")};
     });
     if (!m.ok()) return m.error();
     return ServerToAgentMessage(*m);
@@ -226,6 +230,20 @@ Result<BrowserMessage> ParseBrowserMessage(std::string_view text, const Protocol
   return Fail("message: unknown type \"" + type.substr(0, 32) + "\"");
 }
 
+Result<LiveAuthMessage> ParseLiveAuthMessage(std::string_view text, const ProtocolLimits& limits) {
+  auto doc = ParseMessage(text, limits);
+  if (!doc.ok()) return doc.error();
+  if (doc->root["type"] != "auth") return Fail("message: expected type \"auth\"");
+  return DecodeTyped<LiveAuthMessage>(*doc, "auth", [](const FieldReader& r) {
+    LiveAuthMessage m{r.String(r.Root(), "", "token")};
+    const bool printable =
+        std::all_of(m.token.begin(), m.token.end(), [](char c) { return c > 0x20 && c < 0x7F; });
+    if (m.token.empty() || m.token.size() > 256 || !printable)
+      r.Fail("/token", "must be 1 to 256 printable characters");
+    return m;
+  });
+}
+
 Result<PoseMessage> ParsePoseMessage(std::string_view text) {
   ProtocolLimits limits;
   limits.max_message_bytes = 1 << 20;
@@ -271,6 +289,19 @@ Status ValidateFrameForImage(const FrameMessage& frame, int width, int height) {
     }
   }
   return OkStatus();
+}
+
+Status CheckCaptureTime(const FrameMessage& frame, int64_t server_now_us,
+                        const CaptureTimeBounds& bounds) {
+  // Both sides are within 0..2^53, so the difference cannot overflow.
+  const int64_t ahead_us = frame.t_us - server_now_us;
+  if (ahead_us <= bounds.max_ahead_us && -ahead_us <= bounds.max_behind_us) return OkStatus();
+  char text[160];
+  std::snprintf(text, sizeof text, "frame: t_us lies %.3f s %s the server's clock",
+                static_cast<double>(std::abs(ahead_us)) * 1e-6,
+                ahead_us > 0 ? "ahead of" : "behind");
+  return Fail(std::string(text) + " (camera '" + frame.camera +
+              "'): is the agent's clock synchronised (ping/pong)?");
 }
 
 std::string Encode(const HelloMessage& m) {
@@ -410,6 +441,14 @@ std::string Encode(const SessionEventMessage& m) {
   j["event"] = m.event;
   // Trainee and task are users' text: replace bad UTF-8 rather than throw.
   return j.dump(-1, ' ', false, Json::error_handler_t::replace);
+}
+
+std::string EncodeRedacted(const SessionEventMessage& m) {
+  Json j{{"type", "session"}, {"event", m.event}};
+  for (const char* key : {"id", "state", "mode"}) {
+    if (m.session.is_object() && m.session.contains(key)) j[key] = m.session[key];
+  }
+  return j.dump();
 }
 
 std::string Encode(const RegistrationEventMessage& m) {

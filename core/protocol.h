@@ -140,6 +140,11 @@ struct ShotMessage {
   std::string view;
 };
 using BrowserMessage = std::variant<ViewMessage, ShotMessage>;
+// Extension: `{"type":"auth","token":"..."}` from an instructor's page on
+// /ws/live; with a valid token its session events come in full.
+struct LiveAuthMessage {
+  std::string token;
+};
 
 // Decoders: errors are one line naming the field and what is wrong
 // ("frame: markers[2].area: must be >= 0"). Pixel-range checks need the
@@ -150,9 +155,29 @@ Result<ServerToAgentMessage> ParseServerToAgentMessage(std::string_view text,
 Result<BrowserMessage> ParseBrowserMessage(std::string_view text,
                                            const ProtocolLimits& limits = {});
 Result<PoseMessage> ParsePoseMessage(std::string_view text);
+// An `auth` message (1 to 256 printable characters of token).
+Result<LiveAuthMessage> ParseLiveAuthMessage(std::string_view text,
+                                             const ProtocolLimits& limits = {});
 
 // Every marker centroid must lie inside the width x height image.
 Status ValidateFrameForImage(const FrameMessage& frame, int width, int height);
+
+// The largest `seq`, `t_us`, `server_us` and `agent_us` the decoders take:
+// 2^53 - 1, the integers a JSON number holds exactly (about 285 years of
+// microseconds), so differences and sums of two of them never overflow.
+inline constexpr int64_t kMaxProtocolInteger = (int64_t{1} << 53) - 1;
+
+// How far a frame's capture time may lie from the server's clock when it
+// arrives. Ahead: only a wrong clock stamps the future (agents correct theirs
+// to a few ms); behind: older frames are of no use to live tracking.
+struct CaptureTimeBounds {
+  int64_t max_ahead_us = 1'000'000;
+  int64_t max_behind_us = 10'000'000;
+};
+// Error (naming the camera and by how far) when `frame.t_us` is outside the
+// bounds around `server_now_us` (the server's clock, SystemNowUs).
+Status CheckCaptureTime(const FrameMessage& frame, int64_t server_now_us,
+                        const CaptureTimeBounds& bounds = {});
 
 std::string Encode(const HelloMessage& m);
 std::string Encode(const FrameMessage& m);
@@ -185,6 +210,9 @@ struct RegistrationEventMessage {
 Result<SessionEventMessage> ParseSessionEvent(std::string_view text);
 Result<RegistrationEventMessage> ParseRegistrationEvent(std::string_view text);
 std::string Encode(const SessionEventMessage& m);
+// What a client without the instructor token is told: `{"type":"session",
+// "event","id","state","mode"}`, no trainee, task, instructor or metrics.
+std::string EncodeRedacted(const SessionEventMessage& m);
 std::string Encode(const RegistrationEventMessage& m);
 // One camera of a `cameras` message; GET /api/cameras adds its calibration.
 nlohmann::json CameraStatusToJson(const CameraStatus& status);

@@ -118,6 +118,52 @@ TEST(EncodePreview, RoundTripsThroughTheDecoder) {
   EXPECT_EQ(p.jpeg_base64, in.jpeg_base64);
 }
 
+// seq and clock readings near INT64_MAX would overflow the server's
+// arithmetic (gaps in seq, the ping/pong offset): bounded to 2^53 - 1.
+TEST(ParseAgentMessage, BoundsCountersAndClockReadings) {
+  const std::string max = std::to_string(kMaxProtocolInteger);
+  const std::string over = std::to_string(kMaxProtocolInteger + 1);
+  auto frame = [](const std::string& seq, const std::string& t) {
+    return R"({"type":"frame","camera":"left","seq":)" + seq + R"(,"t_us":)" + t +
+           R"(,"markers":[]})";
+  };
+  EXPECT_TRUE(ParseAgentMessage(frame(max, max)).ok());
+  for (const auto& text :
+       {frame(over, "1"), frame("9223372036854775807", "1"), frame("1", over),
+        std::string(R"({"type":"pong","server_us":1,"agent_us":9223372036854775807})"),
+        std::string(R"({"type":"pong","server_us":1,"agent_us":-9223372036854775807})"),
+        std::string(R"({"type":"pong","server_us":)") + over + R"(,"agent_us":1})"}) {
+    auto parsed = ParseAgentMessage(text);
+    ASSERT_FALSE(parsed.ok()) << text;
+    EXPECT_NE(parsed.error().message.find("2^53-1"), std::string::npos) << parsed.error().message;
+  }
+  EXPECT_FALSE(ParseServerToAgentMessage(R"({"type":"ping","server_us":)" + over + "}").ok());
+}
+
+TEST(CheckCaptureTime, RefusesTimesFarFromTheServersClock) {
+  FrameMessage f;
+  f.camera = "left";
+  const int64_t now = 1'765'000'000'000'000;
+  for (int64_t dt : {int64_t{0}, int64_t{999'000}, int64_t{-9'000'000}}) {
+    f.t_us = now + dt;
+    EXPECT_TRUE(CheckCaptureTime(f, now).ok()) << dt;
+  }
+  f.t_us = now + 1'500'000;
+  auto ahead = CheckCaptureTime(f, now);
+  ASSERT_FALSE(ahead.ok());
+  EXPECT_NE(ahead.error().message.find("1.500 s ahead of the server's clock"), std::string::npos)
+      << ahead.error().message;
+  EXPECT_NE(ahead.error().message.find("'left'"), std::string::npos);
+  f.t_us = now - 11'000'000;
+  auto behind = CheckCaptureTime(f, now);
+  ASSERT_FALSE(behind.ok());
+  EXPECT_NE(behind.error().message.find("11.000 s behind"), std::string::npos);
+  f.t_us = 0;  // an agent clock that never synchronised
+  EXPECT_FALSE(CheckCaptureTime(f, now).ok());
+  f.t_us = now + 300'000;
+  EXPECT_FALSE(CheckCaptureTime(f, now, {.max_ahead_us = 200'000}).ok());
+}
+
 TEST(ValidateFrameForImage, RejectsPixelsOutsideTheImage) {
   FrameMessage f{"left", 1, 1, {{1, 100, 100, 10}, {2, 1919.4, 1079.4, 5}}};
   EXPECT_TRUE(ValidateFrameForImage(f, 1920, 1080).ok());
