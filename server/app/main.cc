@@ -2,6 +2,7 @@
 #include <pthread.h>
 #include <signal.h>
 #include <spdlog/spdlog.h>
+#include <sys/stat.h>
 #include <unistd.h>
 
 #include <CLI/CLI.hpp>
@@ -16,6 +17,7 @@
 #include <vector>
 
 #include "core/io/clock.h"
+#include "core/io/data_folder.h"
 #include "core/io/file_io.h"
 #include "ct/volume_io.h"
 #include "server/app/agent_token.h"
@@ -110,6 +112,7 @@ struct CommandLine {
 // routes and hooks reference).
 struct ServerState {
   CommandLine cli;
+  std::optional<core::DataFolderLock> data_lock;  // held while the server runs
   core::Calibration calibration;
   nlohmann::json calibration_card;  // null: none beside the calibration
   core::ToolDefinition tool = core::ThesisProbe();
@@ -587,12 +590,25 @@ void Shutdown(ServerState& s) {
   s.station_server->Stop();
 }
 
+// One server per data folder, taken before anything in it is read or
+// written (crash recovery would close the other server's running session).
+// What the server writes there is private (password hashes, trainee names).
+core::Status LockDataFolder(ServerState& s) {
+  ::umask(0077);
+  auto lock = core::DataFolderLock::Acquire(s.cli.data_dir);
+  if (!lock.ok()) return lock.error();
+  s.data_lock.emplace(std::move(lock).value());
+  return core::MakeFilesPrivate(s.cli.data_dir,
+                                {"station.db", "station.db-wal", "station.db-shm", "agent-token"});
+}
+
 // The stages after the command line; an error ends the start-up.
 core::Status Serve(ServerState& s) {
   spdlog::set_level(spdlog::level::from_str(s.cli.log_level));
   if (s.cli.replay_fast && s.cli.replay_path.empty()) {
     return core::Fail("--replay-fast needs --replay FILE");
   }
+  STATION_RETURN_IF_ERROR(LockDataFolder(s));
   STATION_RETURN_IF_ERROR(OpenCalibrationService(s));
   STATION_RETURN_IF_ERROR(LoadCalibrationAndTool(s));
   STATION_RETURN_IF_ERROR(LoadGivenRegistration(s));

@@ -9,6 +9,7 @@
 #include <ctime>
 #include <set>
 
+#include "core/io/data_folder.h"
 #include "core/io/file_io.h"
 
 namespace station::server::setup {
@@ -164,6 +165,9 @@ core::Result<CalibrationEntry> CalibrationStore::Add(CalibrationEntry entry,
   if (fs::exists(final_dir, ec)) return fail("the folder exists already");
   fs::rename(temp, final_dir, ec);
   if (ec) return fail(ec.message());
+  // The rename is durable once the parent folder's entry is on disk.
+  if (auto synced = core::SyncFolder(final_dir.parent_path()); !synced.ok())
+    spdlog::warn("calibration history: {}", synced.error().message);
   entries_[entry.id] = entry;
   return entry;
 }

@@ -12,6 +12,7 @@
 #include <opencv2/imgcodecs.hpp>
 
 #include "core/io/clock.h"
+#include "core/io/data_folder.h"
 #include "core/io/file_io.h"
 
 namespace station::server::setup {
@@ -596,6 +597,8 @@ void CaptureService::Finish(Active& a, const std::string& reason, const std::str
   std::error_code ec;
   fs::rename(a.part_path, a.final_path, ec);
   if (ec && why.empty()) why = "cannot rename '" + a.part_path.string() + "': " + ec.message();
+  if (auto synced = core::SyncFolder(a.final_path.parent_path()); !synced.ok() && why.empty())
+    why = synced.error().message;  // the rename may not survive a power cut
   const int64_t now = SteadyNow();
   json out;
   std::vector<int64_t> latencies;
