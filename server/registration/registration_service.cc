@@ -116,6 +116,9 @@ void RegistrationService::ClearCaptures() {
 }
 
 core::Result<RegistrationState> RegistrationService::Solve() {
+  // OnChange runs outside mutex_ (it renders views, writes a file) but
+  // inside this one: a second solve cannot overtake it.
+  std::lock_guard solving(solve_mutex_);
   RegistrationState solved;
   {
     std::lock_guard lock(mutex_);

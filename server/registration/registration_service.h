@@ -64,7 +64,9 @@ class RegistrationService {
   core::Result<Capture> CaptureFiducial(int id, int64_t now_us);
   void ClearCaptures();
   // Paired-point registration of the captured fiducials (>= 3, not in a
-  // line); on success it is in force and OnChange has been called.
+  // line); on success it is in force and OnChange has been called. Solves
+  // run one at a time, OnChange included, so the views and the state in
+  // force always end on the same solve.
   core::Result<RegistrationState> Solve();
 
   RegistrationState current() const;
@@ -84,6 +86,7 @@ class RegistrationService {
   const std::vector<Fiducial> fiducials_;
   const OnChange on_change_;
   const RegistrationServiceOptions options_;
+  std::mutex solve_mutex_;  // held over a whole Solve, OnChange included
   mutable std::mutex mutex_;
   std::deque<TipSample> tips_;  // visible poses of the last second
   std::map<int, Capture> captures_;

@@ -6,8 +6,11 @@
 #include <gtest/gtest.h>
 
 #include <Eigen/Geometry>
+#include <condition_variable>
 #include <fstream>
+#include <mutex>
 #include <random>
+#include <thread>
 
 #include "core/io/file_io.h"
 #include "server/registration/registration_routes.h"
@@ -87,6 +90,57 @@ TEST(RegistrationService, SolvesAKnownPlacementFromNoisyCaptures) {
     EXPECT_LT((mapped - bead.ct).norm(), 0.4) << "bead " << bead.id << " seed " << seed;
   }
   EXPECT_EQ(service.current().source, RegistrationSource::kSolved);
+}
+
+// Two solves at once: the views (told by OnChange) and the state in force
+// must end on the same one. The first solve's OnChange is held until the
+// second solve returned or 300 ms passed; unserialised, the second solve
+// would overtake it and the first's late OnChange would win the views.
+TEST(RegistrationService, SerialisesConcurrentSolves) {
+  std::mt19937 rng(11);
+  const core::RigidTransform a = KnownCtFromWorld();
+  core::RigidTransform b = a;
+  b.translation += Eigen::Vector3d(40, -25, 10);
+  std::mutex m;
+  std::condition_variable cv;
+  bool first_in_change = false, second_done = false;
+  int calls = 0;
+  core::RigidTransform applied;  // what the views show
+  RegistrationService service(Beads(), {}, [&](const RegistrationState& s) {
+    std::unique_lock lock(m);
+    if (calls++ == 0) {
+      first_in_change = true;
+      cv.notify_all();
+      cv.wait_for(lock, std::chrono::milliseconds(300), [&] { return second_done; });
+    }
+    applied = s.registration.ct_from_world;
+  });
+  int64_t t = 10'000 * kMs;
+  for (const auto& bead : Beads()) {
+    t = Rest(service, a.Inverse() * bead.ct, t, 0.0, rng);
+    ASSERT_TRUE(service.CaptureFiducial(bead.id, t).ok());
+  }
+  std::thread first([&] { EXPECT_TRUE(service.Solve().ok()); });
+  {
+    std::unique_lock lock(m);
+    ASSERT_TRUE(cv.wait_for(lock, std::chrono::seconds(5), [&] { return first_in_change; }));
+  }
+  for (const auto& bead : Beads()) {
+    t = Rest(service, b.Inverse() * bead.ct, t, 0.0, rng);
+    ASSERT_TRUE(service.CaptureFiducial(bead.id, t).ok());
+  }
+  EXPECT_TRUE(service.Solve().ok());
+  {
+    std::lock_guard lock(m);
+    second_done = true;
+    cv.notify_all();
+  }
+  first.join();
+  std::lock_guard lock(m);
+  EXPECT_EQ(calls, 2);
+  EXPECT_LT((applied.translation - service.current().registration.ct_from_world.translation).norm(),
+            1e-9);
+  EXPECT_LT((applied.translation - b.translation).norm(), 1e-6);
 }
 
 TEST(RegistrationService, RefusesUnknownIdsUnseenAndMovingProbes) {

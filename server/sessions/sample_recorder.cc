@@ -4,11 +4,23 @@
 #include <spdlog/spdlog.h>
 
 #include <chrono>
+#include <cmath>
 #include <utility>
 
 #include "core/check.h"
 
 namespace station::server::sessions {
+
+namespace {
+
+bool AllFinite(const Sample& s) {
+  bool finite = std::isfinite(s.rms_mm);
+  for (double v : s.tip) finite = finite && std::isfinite(v);
+  for (double v : s.rotation) finite = finite && std::isfinite(v);
+  return finite;
+}
+
+}  // namespace
 
 core::Status SampleRecorderOptions::Validate() const {
   if (flush_period_ms < 1 || flush_period_ms > 100) {
@@ -31,6 +43,11 @@ SampleRecorder::~SampleRecorder() { (void)Stop(); }
 bool SampleRecorder::Add(Sample sample) {
   std::lock_guard lock(mutex_);
   if (stopping_) return false;  // late poses after Stop() are not losses
+  if (!AllFinite(sample)) {
+    if (stats_.samples_invalid++ == 0)
+      spdlog::warn("session {}: a sample with non-finite values was dropped", session_id_);
+    return false;
+  }
   if (samples_.size() >= options_.queue_capacity) {
     ++stats_.samples_dropped;
     return false;

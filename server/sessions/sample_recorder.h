@@ -30,6 +30,7 @@ struct SampleRecorderStats {
   int64_t samples_written = 0;
   int64_t events_written = 0;
   int64_t samples_dropped = 0;  // queue full or a batch that could not be written
+  int64_t samples_invalid = 0;  // non-finite values: refused by Add, never queued
   int64_t batches = 0;
   int64_t write_errors = 0;
   int64_t max_commit_us = 0;  // slowest transaction
@@ -45,7 +46,9 @@ class SampleRecorder {
   SampleRecorder& operator=(const SampleRecorder&) = delete;
 
   // Never blocks on the database. False (and counted) when the queue is
-  // full or the recorder has stopped.
+  // full or the recorder has stopped. A sample with a non-finite value is
+  // refused and counted as invalid: the store would refuse its whole batch
+  // on every retry.
   bool Add(Sample sample);
   // Events are rare and never dropped for a full queue.
   void AddEvent(Event event);

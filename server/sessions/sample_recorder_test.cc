@@ -69,6 +69,29 @@ TEST(SampleRecorder, CommitsWithinTheFlushPeriod) {
   ASSERT_TRUE(recorder.Stop().ok());
 }
 
+// One non-finite sample must not take its batch (and every retry) with it.
+TEST(SampleRecorder, DropsAndCountsANonFiniteSample) {
+  testing::TempDir dir;
+  auto store = std::move(SqliteSessionStore::Open(dir / "s.db")).value();
+  const int64_t id = Started(*store);
+  SampleRecorder recorder(*store, id);
+  for (int i = 0; i < 10; ++i) ASSERT_TRUE(recorder.Add(At(i)));
+  Sample bad = At(10);
+  bad.tip[1] = std::nan("");
+  EXPECT_FALSE(recorder.Add(bad));
+  Sample infinite = At(11);
+  infinite.rotation[2] = INFINITY;
+  EXPECT_FALSE(recorder.Add(infinite));
+  for (int i = 12; i < 22; ++i) ASSERT_TRUE(recorder.Add(At(i)));
+  const auto stopped = recorder.Stop();
+  EXPECT_TRUE(stopped.ok()) << stopped.error().message;
+  EXPECT_EQ(store->LoadSamples(id).value().size(), 20u);
+  const auto stats = recorder.stats();
+  EXPECT_EQ(stats.samples_invalid, 2);
+  EXPECT_EQ(stats.samples_dropped, 0);
+  EXPECT_EQ(stats.write_errors, 0);
+}
+
 TEST(SampleRecorder, DropsAndCountsWhenTheQueueIsFull) {
   testing::TempDir dir;
   auto store = std::move(SqliteSessionStore::Open(dir / "s.db")).value();

@@ -53,6 +53,7 @@ core::Status SessionServiceOptions::Validate() const {
   STATION_RETURN_IF_ERROR(recorder.Validate());
   STATION_RETURN_IF_ERROR(metrics.Validate());
   if (max_trainee_chars < 1 || max_task_chars < 1) return core::Fail("text limits must be >= 1");
+  if (max_events_per_session < 1) return core::Fail("max_events_per_session must be >= 1");
   return core::OkStatus();
 }
 
@@ -168,19 +169,33 @@ core::Result<SessionRecord> SessionService::Stop(int64_t id) {
     if (!recorder_ || running_id_ != id) {
       return core::Conflict("session " + std::to_string(id) + " is not recording");
     }
-    // Detach first: poses arriving from now on are not recorded.
-    recorder = std::move(recorder_);
-    recorder_.reset();
-    running_id_ = 0;
-    targets = std::move(running_targets_);
+    recorder = recorder_;
+    targets = running_targets_;
+    // The first attempt's time stays the session's end when a retry stores it.
+    if (!stopping_us_) stopping_us_ = clock_();
   }
-  const int64_t stopped_us = clock_();
+  // Poses arriving from now on are not recorded: the recorder refuses them
+  // once stopped (Stop is idempotent, so a retry only stores the end).
   if (auto flushed = recorder->Stop(); !flushed.ok()) {
     // Some samples were lost (disk full, ...): the rest is still a record.
     spdlog::error("session {}: {}", id, flushed.error().message);
   }
-  auto finished = Finish(session.value(), stopped_us, false, targets);
-  if (finished.ok()) Notify(finished.value(), "stopped");
+  auto finished = Finish(session.value(), *stopping_us_, false, targets);
+  if (!finished.ok()) {
+    // Still "recording" in the store: keep it running here too, so that a
+    // later Stop (or the shutdown's) retries rather than leaving it so
+    // until the next start's recovery.
+    spdlog::error("session {}: the stop is not stored yet: {}", id, finished.error().message);
+    return finished;
+  }
+  {
+    std::lock_guard lock(mutex_);
+    recorder_.reset();
+    running_id_ = 0;
+    running_targets_.clear();
+    stopping_us_.reset();
+  }
+  Notify(finished.value(), "stopped");
   return finished;
 }
 
@@ -259,13 +274,23 @@ void SessionService::OnBrowserMessage(const core::BrowserMessage& message) {
   std::shared_ptr<SampleRecorder> recorder;
   {
     std::lock_guard lock(mutex_);
-    if (const auto* view = std::get_if<core::ViewMessage>(&message)) {
+    const auto* view = std::get_if<core::ViewMessage>(&message);
+    if (view) current_view_ = view->id;
+    if (!recorder_) return;
+    if (running_counts_.events >= static_cast<int64_t>(options_.max_events_per_session)) {
+      // Bounded memory and metrics whatever a page sends.
+      if (running_counts_.events_dropped++ == 0)
+        spdlog::warn("session {}: over {} browser events; dropping the rest", running_id_,
+                     options_.max_events_per_session);
+      return;
+    }
+    ++running_counts_.events;
+    if (view) {
       event.kind = EventKind::kView;
       event.view = view->id;
-      current_view_ = view->id;
       // As ComputeMetrics counts: naming the view shown is no change; in live
       // mode each change is a shot.
-      if (recorder_ && view->id != running_view_) {
+      if (view->id != running_view_) {
         running_view_ = view->id;
         ++running_counts_.view_changes;
         if (running_mode_ == SessionMode::kLive) ++running_counts_.shots;
@@ -273,11 +298,11 @@ void SessionService::OnBrowserMessage(const core::BrowserMessage& message) {
     } else {
       event.kind = EventKind::kShot;
       event.view = std::get<core::ShotMessage>(message).view;
-      if (recorder_ && running_mode_ == SessionMode::kRealistic) ++running_counts_.shots;
+      if (running_mode_ == SessionMode::kRealistic) ++running_counts_.shots;
     }
     recorder = recorder_;
   }
-  if (recorder) recorder->AddEvent(std::move(event));
+  recorder->AddEvent(std::move(event));
 }
 
 void SessionService::Notify(const SessionRecord& session, const char* event) {

@@ -35,6 +35,9 @@ struct SessionServiceOptions {
   MetricsOptions metrics;
   size_t max_trainee_chars = 128;
   size_t max_task_chars = 256;
+  // Browser events (view changes, shots) one session records at most; the
+  // rest are dropped and counted (a shot a second for 5 h fits).
+  size_t max_events_per_session = 18'000;
   core::Status Validate() const;
 };
 
@@ -50,6 +53,9 @@ class SessionService {
   core::Result<SessionRecord> Create(int64_t instructor_id, const std::string& trainee,
                                      const std::string& task, SessionMode mode);
   core::Result<SessionRecord> Start(int64_t id);
+  // Flushes the samples, computes the metrics and stores the end. If storing
+  // it fails (busy, disk full) the session stays running here, as it is in
+  // the store, and a later Stop retries with the first attempt's end time.
   core::Result<SessionRecord> Stop(int64_t id);
   core::Result<SessionRecord> Get(int64_t id);
   core::Result<std::vector<SessionRecord>> List();
@@ -61,6 +67,8 @@ class SessionService {
   struct LiveCounts {
     int shots = 0;
     int view_changes = 0;
+    int64_t events = 0;          // recorded so far
+    int64_t events_dropped = 0;  // past max_events_per_session
   };
   std::optional<LiveCounts> Live(int64_t id) const;
   // ToJson, plus the live counts as partial metrics while it records.
@@ -99,6 +107,7 @@ class SessionService {
   std::shared_ptr<SampleRecorder> recorder_;
   int64_t running_id_ = 0;
   std::vector<Target> running_targets_;
+  std::optional<int64_t> stopping_us_;  // a Stop whose end is not stored yet
   SessionMode running_mode_ = SessionMode::kLive;
   std::string running_view_;  // the view shown, for counting changes
   LiveCounts running_counts_;

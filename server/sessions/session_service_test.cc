@@ -6,6 +6,7 @@
 
 #include <atomic>
 
+#include "server/sessions/sqlite_db.h"
 #include "server/sessions/sqlite_session_store.h"
 #include "server/sessions/test_util.h"
 
@@ -200,6 +201,66 @@ TEST_F(SessionServiceTest, RecoversSessionsInterruptedByACrash) {
   EXPECT_EQ(metrics["interrupted"], true);
   EXPECT_EQ(metrics["samples"], 50);
   EXPECT_FALSE(restarted->Running().has_value());
+}
+
+// A stop that cannot be stored (here another writer holds the database)
+// keeps the session running; the next Stop stores it, with the first
+// attempt's end time.
+TEST(SessionService, KeepsASessionRunningUntilItsStopIsStored) {
+  testing::TempDir dir;
+  SqliteSessionStoreOptions store_options;
+  store_options.busy_timeout_ms = 20;
+  auto store = std::move(SqliteSessionStore::Open(dir / "station.db", store_options)).value();
+  const int64_t ann = store->AddInstructor("ann", "h", 1).value();
+  std::atomic<int64_t> now_us{1000 * kSecond};
+  SessionServiceOptions options;
+  options.recorder.flush_period_ms = 10;
+  SessionService service(*store, nullptr, options, [&] { return now_us.load(); });
+  std::vector<std::string> notices;
+  service.SetEventListener([&](const std::string& text) { notices.push_back(text); });
+  const int64_t id = service.Create(ann, "Bob", "", SessionMode::kLive).value().id;
+  const int64_t next = service.Create(ann, "Cy", "", SessionMode::kLive).value().id;
+  ASSERT_TRUE(service.Start(id).ok());
+  now_us += 10 * kSecond;
+  auto writer = std::move(Database::Open(dir / "station.db", {})).value();
+  ASSERT_TRUE(writer->Begin().ok());  // holds the write lock
+  EXPECT_FALSE(service.Stop(id).ok());
+  EXPECT_EQ(service.Running(), std::optional<int64_t>(id));
+  EXPECT_EQ(SessionService::ToJson(service.Get(id).value())["state"], "recording");
+  auto second = service.Start(next);  // refused before it touches the store
+  ASSERT_FALSE(second.ok());
+  EXPECT_EQ(second.error().code, core::ErrorCode::kConflict);
+  ASSERT_TRUE(writer->Commit().ok());
+  now_us += 5 * kSecond;
+  auto stopped = service.Stop(id);
+  ASSERT_TRUE(stopped.ok()) << stopped.error().message;
+  EXPECT_EQ(stopped->stopped_us, std::optional<int64_t>(1010 * kSecond));
+  EXPECT_FALSE(service.Running().has_value());
+  ASSERT_EQ(notices.size(), 2u);  // started, then stopped once
+  EXPECT_NE(notices[1].find("\"stopped\""), std::string::npos);
+}
+
+// A page that floods view/shot messages cannot grow a session without
+// bound: past the cap events are dropped and counted.
+TEST(SessionService, CapsTheEventsOfASession) {
+  testing::TempDir dir;
+  auto store = std::move(SqliteSessionStore::Open(dir / "station.db")).value();
+  const int64_t ann = store->AddInstructor("ann", "h", 1).value();
+  SessionServiceOptions options;
+  options.recorder.flush_period_ms = 10;
+  options.max_events_per_session = 5;
+  SessionService service(*store, nullptr, options);
+  const int64_t id = service.Create(ann, "Bob", "", SessionMode::kLive).value().id;
+  ASSERT_TRUE(service.Start(id).ok());
+  for (int i = 0; i < 20; ++i) service.OnBrowserMessage(core::ViewMessage{i % 2 ? "ap" : "lat"});
+  ASSERT_TRUE(service.Live(id).has_value());
+  EXPECT_EQ(service.Live(id)->events, 5);
+  EXPECT_EQ(service.Live(id)->events_dropped, 15);
+  EXPECT_EQ(service.Live(id)->view_changes, 5);
+  ASSERT_TRUE(service.Stop(id).ok());
+  EXPECT_EQ(store->LoadEvents(id).value().size(), 5u);
+  options.max_events_per_session = 0;
+  EXPECT_FALSE(options.Validate().ok());
 }
 
 }  // namespace
