@@ -291,6 +291,29 @@ TEST(EndToEnd, BadInputGetsErrorsAndNothingElseBreaks) {
   EXPECT_TRUE(got_error);
 }
 
+// One frame stamped a minute ahead (an agent clock not yet corrected) is
+// refused with a reason; the frames after it are tracked as before.
+TEST(EndToEnd, RefusesAFrameStampedFarAheadAndTracksOn) {
+  Station s(2);
+  std::mt19937 rng(5);
+  auto live = s.Live();
+  auto agent = s.Agent(0);
+  auto other = s.Agent(1);
+  ASSERT_TRUE(live && agent && other);
+  core::FrameMessage ahead;
+  ahead.camera = "left";
+  ahead.seq = 1;
+  ahead.t_us = SystemNowUs() + 60'000'000;
+  agent->Send(core::Encode(ahead));
+  auto reply = NextNonPing(*agent, 2s);
+  ASSERT_TRUE(IsError(reply)) << (reply ? *reply : "nothing");
+  EXPECT_NE(reply->find("ahead of the server's clock"), std::string::npos) << *reply;
+  EXPECT_EQ(s.server->metrics().frames_clock_refused.load(), 1);
+  Stream(s, {agent.get(), other.get()}, {0, 1}, 20, SystemNowUs(), 0.0, rng);
+  auto poses = CollectPoses(*live, 20, 2s);
+  EXPECT_GE(std::count_if(poses.begin(), poses.end(), [](const auto& p) { return p.visible; }), 18);
+}
+
 TEST(EndToEnd, ANewConnectionForACameraReplacesTheOld) {
   Station s(2);
   auto first = s.Agent(0);
@@ -310,7 +333,9 @@ TEST(EndToEnd, AnAgentPreviewIsServedForTheDashboard) {
     return nlohmann::json::parse(testing::HttpRequest(s.port(), "GET", "/api/cameras").body);
   };
   EXPECT_TRUE(cameras()[0]["preview_url"].is_null());
-  EXPECT_EQ(testing::HttpRequest(s.port(), "GET", "/api/cameras/left/preview.jpg").status, 404);
+  // Previews are for instructors (this server has no accounts: nobody is
+  // one); served with a token in live_limits_test.
+  EXPECT_EQ(testing::HttpRequest(s.port(), "GET", "/api/cameras/left/preview.jpg").status, 401);
   EXPECT_EQ(testing::HttpRequest(s.port(), "GET", "/api/cameras/nope/preview.jpg").status, 404);
   // Bad previews: another camera's, not base64, not a JPEG.
   for (
@@ -327,16 +352,10 @@ TEST(EndToEnd, AnAgentPreviewIsServedForTheDashboard) {
   // "/9j/4AAQSkZJRgAB" is the base64 of a JPEG/JFIF file's first 12 bytes.
   agent->Send(
       R"({"type":"preview","camera":"left","seq":7,"width":4,"height":3,"jpeg_base64":"/9j/4AAQSkZJRgAB"})");
-  const std::string jfif("\xFF\xD8\xFF\xE0\x00\x10JFIF\x00\x01", 12);
-  testing::HttpResult image;
-  for (int i = 0; i < 50 && image.status != 200; ++i) {
+  for (int i = 0; i < 50 && cameras()[0]["preview_url"].is_null(); ++i)
     std::this_thread::sleep_for(20ms);
-    image = testing::HttpRequest(s.port(), "GET", "/api/cameras/left/preview.jpg");
-  }
-  ASSERT_EQ(image.status, 200) << image.body;
-  EXPECT_EQ(image.content_type, "image/jpeg");
-  EXPECT_EQ(image.body, jfif);
   EXPECT_EQ(cameras()[0]["preview_url"], "/api/cameras/left/preview.jpg");
+  EXPECT_EQ(testing::HttpRequest(s.port(), "GET", "/api/cameras/left/preview.jpg").status, 401);
   EXPECT_TRUE(cameras()[0]["calibration_card"].is_null());  // this rig has no card
   EXPECT_TRUE(cameras()[1]["preview_url"].is_null());
 }

@@ -69,6 +69,12 @@ void AgentSession::Handle(std::string_view text, int64_t receipt_us) {
   if (!camera_) return Reject("send hello first");
   if (auto* frame = std::get_if<core::FrameMessage>(&*parsed)) {
     if (!IsOwnCamera("frame", frame->camera)) return;
+    // Before the synchroniser: one frame stamped far ahead would make every
+    // later frame of every camera late until the clock caught up.
+    if (auto in_time = core::CheckCaptureTime(*frame, core::SystemNowUs()); !in_time.ok()) {
+      context().metrics->frames_clock_refused.fetch_add(1, std::memory_order_relaxed);
+      return Reject(in_time.error().message);
+    }
     auto status = IngestFrame(context(), *camera_, std::move(*frame), receipt_us);
     if (!status.ok()) Reject(status.error().message);
     return;

@@ -17,6 +17,7 @@ core::Status SynchroniserOptions::Validate() const {
   if (max_wait_us < 0) return core::Fail("sync max wait must be >= 0 us");
   if (live_timeout_us <= 0) return core::Fail("sync live timeout must be > 0 us");
   if (max_pending_sets == 0) return core::Fail("sync max pending sets must be > 0");
+  if (max_clock_jump_us <= 0) return core::Fail("sync max clock jump must be > 0 us");
   return core::OkStatus();
 }
 
@@ -67,6 +68,7 @@ std::vector<FrameSet> Synchroniser::Add(TimedFrame frame, int64_t now_us) {
   const size_t cam = frame.camera_index;
   const int64_t t = frame.frame.t_us;
   last_receipt_us_[cam] = frame.receipt_us;
+  RecoverFromJump(cam, t);
   NoteCaptureTime(cam, t);
   latest_t_us_[cam] = std::max(latest_t_us_[cam], t);
   UpdateWindow(now_us);
@@ -153,6 +155,22 @@ void Synchroniser::NoteCaptureTime(size_t camera, int64_t t_us) {
   rate.next = (rate.next + 1) % Rate::kIntervals;
   rate.count = std::min(rate.count + 1, Rate::kIntervals);
   rate.measured_period_us = rate.MedianUs();
+}
+
+void Synchroniser::RecoverFromJump(size_t camera, int64_t t_us) {
+  const int64_t jump = options_.max_clock_jump_us;
+  // Compared without overflow: capture times are bounded by the protocol.
+  if (latest_t_us_[camera] != INT64_MIN && t_us < latest_t_us_[camera] - jump) {
+    // This camera's clock went back: its newest time says nothing any more.
+    latest_t_us_[camera] = INT64_MIN;
+    rates_[camera] = Rate{rates_[camera].announced_period_us};
+  }
+  if (!emitted_any_ || t_us >= last_emitted_t_us_ - jump) return;
+  ++stats_.clock_jumps;
+  emitted_any_ = false;
+  last_emitted_t_us_ = 0;
+  // Sets still waiting beyond the jump belong to the wrong clock.
+  while (!pending_.empty() && pending_.back().anchor_t_us > t_us + jump) pending_.pop_back();
 }
 
 void Synchroniser::UpdateWindow(int64_t now_us) {

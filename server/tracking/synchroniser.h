@@ -42,6 +42,12 @@ struct SynchroniserOptions {
   // A camera that sent nothing for this long no longer holds sets back.
   int64_t live_timeout_us = 1'000'000;
   size_t max_pending_sets = 64;
+  // A frame this far behind the newest instant emitted (or behind its own
+  // camera's newest frame) means a clock jumped, e.g. one frame stamped in
+  // the future by an agent whose clock was wrong: the timeline restarts at
+  // it instead of refusing every later frame as late until the clock
+  // catches up. Must exceed any real arrival delay.
+  int64_t max_clock_jump_us = 1'000'000;
 
   core::Status Validate() const;
   // For the nominal `fps` (or the fixed window), before any camera is known.
@@ -54,6 +60,7 @@ struct SynchroniserStats {
   int64_t incomplete_sets = 0;   // emitted with fewer frames than cameras
   int64_t late_frames = 0;       // arrived after their instant was emitted
   int64_t duplicate_frames = 0;  // a second frame of one camera for one instant
+  int64_t clock_jumps = 0;       // timeline restarts (max_clock_jump_us)
 };
 
 // Not thread-safe: the tracking pipeline owns one and drives it from one
@@ -102,6 +109,7 @@ class Synchroniser {
   bool Live(size_t camera, int64_t now_us) const;
   void NoteCaptureTime(size_t camera, int64_t t_us);
   void UpdateWindow(int64_t now_us);
+  void RecoverFromJump(size_t camera, int64_t t_us);
 
   // Recent capture-time intervals of one camera; their median is its period
   // (robust to a dropped frame, which doubles one interval).

@@ -263,5 +263,30 @@ TEST(Synchroniser, BoundsPendingSets) {
   EXPECT_GE(emitted, 6u);
 }
 
+// One frame stamped 5 s ahead (a bad agent clock) is emitted; the frames
+// after it, on the right clock, must be tracked again at once rather than
+// refused as late until the clock reaches the bad stamp.
+TEST(Synchroniser, RecoversFromAFrameStampedInTheFuture) {
+  Synchroniser sync(2, Options());
+  AllLive(sync, 2);
+  int64_t now = 0, emitted = 0;
+  auto both = [&](int64_t t) {
+    now += 10'000;
+    emitted += static_cast<int64_t>(sync.Add(Frame(0, t, now), now).size());
+    emitted += static_cast<int64_t>(sync.Add(Frame(1, t + 100, now), now).size());
+  };
+  for (int k = 0; k < 10; ++k) both(k * 10'000);
+  EXPECT_EQ(emitted, 10);
+  now += 10'000;
+  sync.Add(Frame(0, 5'000'000, now), now);  // the bad stamp
+  now += 50'000;
+  EXPECT_EQ(sync.Poll(now).size(), 1u);  // its wait ran out: emitted alone
+  emitted = 0;
+  for (int k = 11; k < 21; ++k) both(k * 10'000);
+  EXPECT_EQ(emitted, 10);
+  EXPECT_EQ(sync.stats().clock_jumps, 1);
+  EXPECT_LE(sync.stats().late_frames, 0);
+}
+
 }  // namespace
 }  // namespace station::server::tracking
