@@ -26,7 +26,8 @@ endif()
 station_add_library(NAME station_server_net
   SRCS net/metrics.cc net/camera_registry.cc net/router.cc net/static_files.cc net/hub.cc
        net/server_context.cc net/http_session.cc net/websocket_session.cc net/agent_session.cc
-       net/live_session.cc net/agent_configs.cc
+       net/live_session.cc net/agent_configs.cc net/token_bucket.cc net/url_signer.cc
+       net/bounded_queue.cc
   DEPS station_server_tracking station_core Boost::headers spdlog::spdlog Threads::Threads
        PkgConfig::SODIUM)
 # Asio without its deprecated parts (Boost headers are system includes).
@@ -74,7 +75,8 @@ endif()
 
 station_add_test(NAME server_net_test
   SRCS net/router_test.cc net/static_files_test.cc net/hub_test.cc net/camera_registry_test.cc
-       net/metrics_test.cc
+       net/metrics_test.cc net/token_bucket_test.cc net/url_signer_test.cc
+       net/bounded_queue_test.cc
   # station_server: router_test also covers the view routes (view_provider.h).
   DEPS station_server_net station_server station_test_support)
 

@@ -21,10 +21,12 @@
 #include <vector>
 
 #include "core/io/clock.h"
+#include "server/net/bounded_queue.h"
 #include "server/net/http_session.h"
 #include "server/net/hub.h"
 #include "server/net/server_context.h"
 #include "server/net/static_files.h"
+#include "server/net/url_signer.h"
 
 namespace station::server {
 
@@ -39,6 +41,7 @@ using net::Metrics;
 using net::Router;
 using net::ServerContext;
 using net::StaticFiles;
+using net::UrlSigner;
 using tracking::FrameSet;
 using tracking::TrackingPipeline;
 using tracking::TrackingPipelineStats;
@@ -146,7 +149,53 @@ struct StationServer::Impl {
     });
   }
 
-  nlohmann::json CamerasJson() const {
+  // Whether the request carries a valid instructor token.
+  bool Instructor(const HttpRequest& r) const {
+    if (!context.check_instructor_token) return false;
+    const std::string token = net::PresentedToken(r);
+    return !token.empty() && context.check_instructor_token(token);
+  }
+
+  // A camera's preview: images of the room, for instructors only (a token,
+  // or the short-lived signed URL GET /api/cameras gave one, for <img>).
+  HttpResponse PreviewResponse(const HttpRequest& r) {
+    const std::string& name = r.params.at("name");
+    const auto index = registry.IndexOf(name);
+    if (!index) return ErrorResponse(core::NotFound("unknown camera '" + name + "'"));
+    auto exp = r.query.find("exp"), sig = r.query.find("sig");
+    const bool signed_ok =
+        exp != r.query.end() && sig != r.query.end() &&
+        signer.Verify(PreviewPath(name), exp->second, sig->second, core::SystemNowUs() / 1'000'000);
+    if (!signed_ok && !Instructor(r)) {
+      return ErrorResponse(core::Unauthenticated(
+          "camera previews need an instructor token (or the signed preview_url of "
+          "GET /api/cameras)"));
+    }
+    auto jpeg = registry.Preview(*index, core::SteadyNowUs());
+    if (!jpeg) {
+      return ErrorResponse(core::NotFound("no recent preview from camera '" + name +
+                                          "' (start its agent with --preview-every N)"));
+    }
+    HttpResponse response;
+    response.content_type = "image/jpeg";
+    response.body = std::move(*jpeg);
+    response.headers.emplace_back("Cache-Control", "no-store");
+    return response;
+  }
+
+  static std::string PreviewPath(const std::string& camera) {
+    return "/api/cameras/" + camera + "/preview.jpg";
+  }
+
+  // The preview's URL: signed for 5 minutes for an instructor (the
+  // dashboard re-reads /api/cameras far more often), bare otherwise.
+  std::string PreviewUrl(const std::string& camera, bool instructor) const {
+    const std::string path = PreviewPath(camera);
+    if (!instructor) return path;
+    return path + "?" + signer.Sign(path, core::SystemNowUs() / 1'000'000 + 300);
+  }
+
+  nlohmann::json CamerasJson(bool instructor) const {
     const int64_t now_us = core::SteadyNowUs();
     const auto status = registry.Status(now_us);
     nlohmann::json out = nlohmann::json::array();
@@ -160,8 +209,8 @@ struct StationServer::Impl {
       // The `cameras` message's entry plus the calibration.
       nlohmann::json entry = core::CameraStatusToJson(s);
       entry["calibration_card"] = calibrated ? card : nlohmann::json(nullptr);
-      entry["preview_url"] = preview ? nlohmann::json("/api/cameras/" + s.name + "/preview.jpg")
-                                     : nlohmann::json(nullptr);
+      entry["preview_url"] =
+          preview ? nlohmann::json(PreviewUrl(s.name, instructor)) : nlohmann::json(nullptr);
       entry["width"] = width;
       entry["height"] = height;
       entry["model"] = !calibrated ? "none" : calibrated->has_model() ? "pinhole" : "dlt";
@@ -187,23 +236,16 @@ struct StationServer::Impl {
            {"live_clients", metrics.live_clients.load()},
            {"poses_out", pipeline.stats().poses_out}});
     });
-    router.Add("GET", "/api/cameras",
-               [this](const HttpRequest&) { return JsonResponse(CamerasJson()); });
-    router.Add("GET", "/api/cameras/{name}/preview.jpg", [this](const HttpRequest& r) {
-      const std::string& name = r.params.at("name");
-      const auto index = registry.IndexOf(name);
-      if (!index) return ErrorResponse(core::NotFound("unknown camera '" + name + "'"));
-      auto jpeg = registry.Preview(*index, core::SteadyNowUs());
-      if (!jpeg) {
-        return ErrorResponse(core::NotFound("no recent preview from camera '" + name +
-                                            "' (start its agent with --preview-every N)"));
-      }
-      HttpResponse response;
-      response.content_type = "image/jpeg";
-      response.body = std::move(*jpeg);
-      response.headers.emplace_back("Cache-Control", "no-store");
-      return response;
-    });
+    // Blocking: an instructor's token (for signed preview URLs) is checked
+    // against the database.
+    router.Add(
+        "GET", "/api/cameras",
+        [this](const HttpRequest& r) { return JsonResponse(CamerasJson(Instructor(r))); },
+        net::RouteOptions{.blocking = true});
+    router.Add(
+        "GET", "/api/cameras/{name}/preview.jpg",
+        [this](const HttpRequest& r) { return PreviewResponse(r); },
+        net::RouteOptions{.blocking = true});
     router.Add("GET", "/metrics", [this](const HttpRequest&) {
       Metrics::Extra extra;
       for (const auto& c : registry.Status(core::SteadyNowUs()).cameras)
@@ -232,6 +274,7 @@ struct StationServer::Impl {
   Metrics metrics;
   Router router;
   StaticFiles files;
+  UrlSigner signer;  // preview URLs
   std::vector<PoseObserver> observers;
   ServerContext context;
   TrackingPipeline pipeline;
@@ -241,6 +284,9 @@ struct StationServer::Impl {
   asio::io_context ioc;
   asio::executor_work_guard<asio::io_context::executor_type> work;
   asio::steady_timer cameras_timer;
+  // render.jpg's own thread and queue (SetViewProvider): renders never hold
+  // the worker pool that serves logins. After ioc: stopped before it goes.
+  std::unique_ptr<net::BoundedQueue> render_queue;
   std::shared_ptr<Listener> listener;
   std::vector<std::thread> threads;
   std::atomic<bool> started{false};
@@ -309,10 +355,28 @@ void StationServer::SetLiveMessageHandler(LiveMessageHandler handler) {
   impl_->context.on_live_message = std::move(handler);
 }
 
+void StationServer::SetInstructorCheck(std::function<bool(const std::string& token)> check) {
+  STATION_CHECK(!impl_->started.load(), "the instructor check is set before Start()");
+  impl_->context.check_instructor_token = std::move(check);
+}
+
 void StationServer::SetViewProvider(std::shared_ptr<const ViewProvider> provider) {
   STATION_CHECK(!impl_->started.load(), "the view provider is set before Start()");
   STATION_CHECK(provider != nullptr, "view provider must not be null");
-  RegisterViewRoutes(impl_->router, std::move(provider));
+  // The preset ids are fixed (a registration moves their P, not their ids):
+  // browsers' view/shot messages must name one of them.
+  std::set<std::string> ids;
+  for (const auto& view : provider->Views()) ids.insert(view.id);
+  impl_->context.known_view = [ids = std::move(ids)](const std::string& id) {
+    return ids.count(id) > 0;
+  };
+  // One render at a time (each takes a core or more) and four waiting: a
+  // burst of angle changes gets 429 rather than a growing backlog.
+  impl_->render_queue = std::make_unique<net::BoundedQueue>(/*threads=*/1, /*capacity=*/4);
+  RegisterViewRoutes(impl_->router, std::move(provider),
+                     [queue = impl_->render_queue.get()](std::function<void(bool)> task) {
+                       queue->Submit(std::move(task));
+                     });
 }
 
 core::Status StationServer::Start() {
@@ -351,6 +415,7 @@ void StationServer::Stop() {
                  s.hub.ConnectionCount());
   }
   s.ioc.stop();
+  if (s.render_queue) s.render_queue->Stop();
   for (auto& t : s.threads) t.join();
   s.threads.clear();
   s.workers.join();
@@ -361,6 +426,11 @@ uint16_t StationServer::port() const { return impl_->listener ? impl_->listener-
 
 void StationServer::BroadcastEvent(std::string json_text) {
   impl_->hub.Broadcast(std::make_shared<const std::string>(std::move(json_text)), false);
+}
+
+void StationServer::BroadcastEvent(std::string full, std::string redacted) {
+  impl_->hub.BroadcastEvent(std::make_shared<const std::string>(std::move(full)),
+                            std::make_shared<const std::string>(std::move(redacted)));
 }
 
 core::Status StationServer::FeedFrame(const core::FrameMessage& frame) {

@@ -56,6 +56,11 @@ class StationServer {
   // (uploads); every other request max_request_body_bytes.
   void AllowLargeBodies(std::string pattern, size_t bytes);
   void SetLiveMessageHandler(LiveMessageHandler handler);
+  // Whether a token is a valid instructor's (the sessions module's
+  // accounts; may read a database, it runs on the worker pool). Without
+  // one, nobody is an instructor: camera previews are refused and live
+  // clients get redacted session events.
+  void SetInstructorCheck(std::function<bool(const std::string& token)> check);
   // Registers /api/views* for the provider (the ct module supplies one).
   void SetViewProvider(std::shared_ptr<const ViewProvider> provider);
 
@@ -71,6 +76,9 @@ class StationServer {
   // Thread-safe, after Start(). A message to every live client that is never
   // dropped for slow clients (e.g. `{"type":"session",...}` events).
   void BroadcastEvent(std::string json_text);
+  // The same for an event with private fields: `full` to live clients that
+  // showed an instructor token, `redacted` to the others.
+  void BroadcastEvent(std::string full, std::string redacted);
   // Feeds a recorded frame as if an agent had sent it now (replay). Error for
   // an unknown camera or a pixel outside its image.
   core::Status FeedFrame(const core::FrameMessage& frame);

@@ -35,7 +35,8 @@ HttpResponse Jpeg(std::string bytes) {
 
 }  // namespace
 
-void RegisterViewRoutes(Router& router, std::shared_ptr<const ViewProvider> provider) {
+void RegisterViewRoutes(Router& router, std::shared_ptr<const ViewProvider> provider,
+                        std::function<void(std::function<void(bool)>)> render_queue) {
   router.Add("GET", "/api/views", [provider](const HttpRequest&) {
     nlohmann::json views = nlohmann::json::array();
     for (const auto& v : provider->Views()) {
@@ -67,7 +68,7 @@ void RegisterViewRoutes(Router& router, std::shared_ptr<const ViewProvider> prov
         if (!jpeg.ok()) return ErrorResponse(422, jpeg.error().message);
         return Jpeg(std::move(jpeg).value());
       },
-      net::RouteOptions{.blocking = true});
+      net::RouteOptions{.blocking = true, .queue = std::move(render_queue)});
   router.Add(
       "GET", "/api/views/{id}/image.jpg",
       [provider](const HttpRequest& r) {

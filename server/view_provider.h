@@ -3,6 +3,7 @@
 // A server without a provider simply has no /api/views routes.
 #pragma once
 
+#include <functional>
 #include <memory>
 #include <string>
 #include <vector>
@@ -35,6 +36,9 @@ class ViewProvider {
 };
 
 // GET /api/views, GET /api/views/{id}/image.jpg, GET /api/views/render.jpg.
-void RegisterViewRoutes(net::Router& router, std::shared_ptr<const ViewProvider> provider);
+// `render_queue` (RouteOptions::queue): where render.jpg runs, answering 429
+// when full; empty: on the worker pool.
+void RegisterViewRoutes(net::Router& router, std::shared_ptr<const ViewProvider> provider,
+                        std::function<void(std::function<void(bool)>)> render_queue = {});
 
 }  // namespace station::server

@@ -11,6 +11,11 @@ if(TARGET station_server AND NOT TARGET station_ws_test_client)
   station_add_test(NAME e2e_tracking_test SRCS e2e_tracking_test.cc
     DEPS station_server station_test_support station_ws_test_client nlohmann_json::nlohmann_json
     TIMEOUT 60)
+  # What browsers may do to a running station: view ids, rates, redaction,
+  # previews, the render queue (issue 15).
+  station_add_test(NAME live_limits_test SRCS live_limits_test.cc
+    DEPS station_server station_test_support station_ws_test_client nlohmann_json::nlohmann_json
+    TIMEOUT 60)
   # Colour tuning across the real agent and server (issue 14).
   if(TARGET station_agent)
     station_add_test(NAME agent_config_test SRCS agent_config_test.cc

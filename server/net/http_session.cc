@@ -109,18 +109,21 @@ void HttpSession::Serve(HttpRequest req, unsigned version, bool keep_alive) {
   Router::Match match = context_.router->Find(req.method, req.path);
   if (match.handler) {
     req.params = std::move(match.params);
-    if (match.options.blocking) {
-      // Heavy work goes to the worker pool; the answer comes back to this
-      // connection's strand.
-      context_.run_blocking([self = shared_from_this(), handler = match.handler,
-                             req = std::move(req), version, keep_alive]() mutable {
-        HttpResponse response = Router::Run(*handler, req);
+    if (match.options.blocking || match.options.queue) {
+      // Heavy work goes to the worker pool (or the route's own bounded
+      // queue); the answer comes back to this connection's strand.
+      auto task = [self = shared_from_this(), handler = match.handler, req = std::move(req),
+                   version, keep_alive](bool accepted) mutable {
+        HttpResponse response =
+            accepted ? Router::Run(*handler, req) : BusyResponse("the server is busy rendering");
         asio::post(self->stream_.get_executor(),
                    [self, req = std::move(req), response = std::move(response), version,
                     keep_alive]() mutable {
                      self->Respond(req, std::move(response), version, keep_alive);
                    });
-      });
+      };
+      if (match.options.queue) return match.options.queue(std::move(task));
+      context_.run_blocking([task = std::move(task)]() mutable { task(true); });
       return;
     }
     HttpResponse response = Router::Run(*match.handler, req);

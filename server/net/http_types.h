@@ -48,6 +48,8 @@ HttpResponse ErrorResponse(const core::Error& error);
 // of ours (405 method not allowed, 413 too large, 422, 429 rate limited).
 HttpResponse ErrorResponse(int status, std::string_view message);
 HttpResponse JsonResponse(const nlohmann::json& body, int status = 200);
+// 429 with `Retry-After: 1`: a bounded queue was full; try again shortly.
+HttpResponse BusyResponse(std::string_view message);
 
 // Splits "a/b?x=1&y=%20" into path and decoded query parameters. False if the
 // target is malformed (bad percent escape, NUL, not starting with '/').

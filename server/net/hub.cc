@@ -46,6 +46,18 @@ void Hub::Broadcast(const std::shared_ptr<const std::string>& text, bool droppab
   }
 }
 
+void Hub::BroadcastEvent(const std::shared_ptr<const std::string>& full,
+                         const std::shared_ptr<const std::string>& redacted) {
+  std::vector<std::weak_ptr<LiveClient>> copy;
+  {
+    std::lock_guard lock(mutex_);
+    copy = live_;
+  }
+  for (const auto& w : copy) {
+    if (auto client = w.lock()) client->Send(client->instructor() ? full : redacted, false);
+  }
+}
+
 size_t Hub::LiveCount() const {
   std::lock_guard lock(mutex_);
   return static_cast<size_t>(

@@ -24,6 +24,9 @@ class Connection {
 class LiveClient : public Connection {
  public:
   virtual void Send(std::shared_ptr<const std::string> text, bool droppable) = 0;
+  // Whether the client showed an instructor token (`auth` message); it then
+  // receives events in full. Thread-safe.
+  virtual bool instructor() const { return false; }
 };
 
 // A /ws/agent client that said hello for a camera.
@@ -44,6 +47,10 @@ class Hub {
   void AddLive(std::weak_ptr<LiveClient> client);
   void RemoveLive(const LiveClient* client);
   void Broadcast(const std::shared_ptr<const std::string>& text, bool droppable);
+  // An event never dropped: `full` to instructors' clients, `redacted` to
+  // the others (session events without trainee, task and metrics).
+  void BroadcastEvent(const std::shared_ptr<const std::string>& full,
+                      const std::shared_ptr<const std::string>& redacted);
   size_t LiveCount() const;
 
   // Makes `agent` the holder of `camera`; returns the previous live holder.

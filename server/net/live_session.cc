@@ -3,6 +3,10 @@
 
 #include <spdlog/spdlog.h>
 
+#include <utility>
+
+#include "core/io/clock.h"
+
 namespace station::server::net {
 namespace {
 // Status and event messages are never dropped, but a client that stopped
@@ -11,7 +15,8 @@ constexpr size_t kMaxOutbox = 256;
 }  // namespace
 
 LiveSession::LiveSession(tcp::socket&& socket, ServerContext& context)
-    : WebSocketSession(std::move(socket), context, "live") {
+    : WebSocketSession(std::move(socket), context, "live"),
+      bucket_(context.options.live_messages_per_s, context.options.live_message_burst) {
   if (context.options.live_send_buffer_bytes > 0) {
     beast::error_code ec;
     this->socket().set_option(
@@ -39,16 +44,64 @@ void LiveSession::OnOpen() {
   DoRead();
 }
 
+void LiveSession::Reply(std::string text) {
+  Queue({std::make_shared<const std::string>(std::move(text)), false});
+}
+
 void LiveSession::OnMessage(std::string_view text, bool) {
+  if (!WithinRate()) return;
   auto parsed = core::ParseBrowserMessage(text, context().limits);
   if (!parsed.ok()) {
+    // Not view/shot: perhaps the auth extension, looked for only here.
+    if (auto auth = core::ParseLiveAuthMessage(text, context().limits); auth.ok())
+      return Authenticate(std::move(auth->token));
     spdlog::debug("live {}: rejected a message: {}", remote(), parsed.error().message);
-    Queue({std::make_shared<const std::string>(
-               core::Encode(core::ErrorMessage{parsed.error().message})),
-           false});
-  } else if (context().on_live_message) {
-    context().on_live_message(*parsed);
+    return Reply(core::Encode(core::ErrorMessage{parsed.error().message}));
   }
+  if (!KnownView(*parsed)) return;
+  if (context().on_live_message) context().on_live_message(*parsed);
+}
+
+bool LiveSession::WithinRate() {
+  const int64_t now_us = core::SteadyNowUs();
+  if (bucket_.Take(now_us)) return true;
+  context().metrics->live_rate_limited.fetch_add(1, std::memory_order_relaxed);
+  // One error a second at most: answering each dropped message would let
+  // the flood grow the outbox instead.
+  if (last_rate_error_us_ == INT64_MIN || now_us - last_rate_error_us_ >= 1'000'000) {
+    last_rate_error_us_ = now_us;
+    spdlog::warn("live {}: over {} messages per second; dropping", remote(),
+                 context().options.live_messages_per_s);
+    Reply(core::Encode(core::ErrorMessage{"too many messages: some were dropped"}));
+  }
+  return false;
+}
+
+// Only the server's own views become session events (and so metric keys).
+bool LiveSession::KnownView(const core::BrowserMessage& message) {
+  const auto* view = std::get_if<core::ViewMessage>(&message);
+  const std::string& id = view ? view->id : std::get<core::ShotMessage>(message).view;
+  if (context().known_view && context().known_view(id)) return true;
+  context().metrics->live_unknown_views.fetch_add(1, std::memory_order_relaxed);
+  Reply(core::Encode(core::ErrorMessage{"unknown view '" + id + "' (see GET /api/views)"}));
+  return false;
+}
+
+// The token is checked on the worker pool (a database read); the answer
+// comes back through Post, which is thread-safe.
+void LiveSession::Authenticate(std::string token) {
+  auto check = context().check_instructor_token;
+  if (!check || !context().run_blocking) {
+    return Reply(core::Encode(core::ErrorMessage{"auth: this server has no instructor accounts"}));
+  }
+  context().run_blocking([self = SharedSelf(), check = std::move(check), token = std::move(token)] {
+    const bool ok = check(token);
+    self->instructor_.store(ok);
+    self->Post({std::make_shared<const std::string>(
+                    ok ? std::string(R"({"type":"auth","ok":true})")
+                       : core::Encode(core::ErrorMessage{"auth: unknown or expired token"})),
+                false});
+  });
 }
 
 void LiveSession::OnEnded(beast::error_code) { context().hub->RemoveLive(this); }

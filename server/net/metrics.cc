@@ -26,12 +26,21 @@ std::string Metrics::RenderPrometheus(const Extra& extra) const {
   counter("station_frames_in_total", "Agent frames accepted.", extra.pipeline.frames_in);
   counter("station_frames_rejected_total", "Agent messages rejected with an error.",
           frames_rejected.load());
+  counter("station_frames_clock_refused_total",
+          "Frames refused for a capture time far from the server's clock.",
+          frames_clock_refused.load());
+  counter("station_live_rate_limited_total",
+          "Browser messages dropped over their connection's rate limit.", live_rate_limited.load());
+  counter("station_live_unknown_views_total", "Browser view/shot messages naming no known view.",
+          live_unknown_views.load());
   counter("station_frames_dropped_total", "Frames the agents dropped (sequence gaps).",
           extra.frames_dropped_at_agents);
   counter("station_pipeline_dropped_total", "Frames dropped by the full tracking queue.",
           extra.pipeline.frames_dropped);
   counter("station_late_frames_total", "Frames that arrived after their instant was posed.",
           extra.pipeline.sync.late_frames);
+  counter("station_clock_jumps_total", "Capture-time jumps the synchroniser restarted at.",
+          extra.pipeline.sync.clock_jumps);
   counter("station_incomplete_sets_total", "Frame sets posed without every camera.",
           extra.pipeline.sync.incomplete_sets);
   counter("station_poses_out_total", "Poses broadcast to live clients.", extra.pipeline.poses_out);

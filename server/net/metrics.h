@@ -21,7 +21,13 @@ class Metrics {
 
   // Frames in and poses out are the pipeline's counters (Extra::pipeline).
   std::atomic<int64_t> frames_rejected{0};  // agent messages answered with an error
-  std::atomic<int64_t> live_dropped{0};     // poses dropped for slow live clients
+  // Frames refused for a capture time far from the server's clock (also in
+  // frames_rejected).
+  std::atomic<int64_t> frames_clock_refused{0};
+  std::atomic<int64_t> live_dropped{0};  // poses dropped for slow live clients
+  // Browser messages refused: over a connection's rate, or naming no view.
+  std::atomic<int64_t> live_rate_limited{0};
+  std::atomic<int64_t> live_unknown_views{0};
   std::atomic<int64_t> http_requests{0};
   std::atomic<int64_t> live_clients{0};   // gauge
   std::atomic<int64_t> agent_clients{0};  // gauge

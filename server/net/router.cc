@@ -70,6 +70,12 @@ HttpResponse ErrorResponse(int status, std::string_view message) {
   return r;
 }
 
+HttpResponse BusyResponse(std::string_view message) {
+  HttpResponse response = ErrorResponse(429, message);
+  response.headers.emplace_back("Retry-After", "1");
+  return response;
+}
+
 HttpResponse JsonResponse(const nlohmann::json& body, int status) {
   HttpResponse r;
   r.status = status;

@@ -19,6 +19,10 @@ struct RouteOptions {
   // The handler does heavy work (e.g. a DRR render): the HTTP session runs it
   // on the worker pool instead of an I/O thread.
   bool blocking = false;
+  // Heavier still (renders): the handler runs through this bounded queue
+  // instead of the worker pool. It calls the task with true on its own
+  // thread, or at once with false when full: the answer is then 429.
+  std::function<void(std::function<void(bool accepted)>)> queue;
 };
 
 // Add routes before the server starts; lookups are then read-only and

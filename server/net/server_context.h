@@ -30,6 +30,10 @@ struct ConnectionOptions {
   size_t live_queue_capacity = 0;  // messages per /ws/live client
   int live_send_buffer_bytes = 0;  // 0: system default
   int64_t ping_period_ms = 0;      // ping to each agent
+  // Browser messages per /ws/live connection: a sustained rate and a burst;
+  // beyond them messages are dropped (a page sends one per click or key).
+  double live_messages_per_s = 20;
+  double live_message_burst = 40;
 };
 
 struct ServerContext {
@@ -44,8 +48,14 @@ struct ServerContext {
   core::ProtocolLimits limits;
   // Runs a task on the worker pool (blocking routes).
   std::function<void(std::function<void()>)> run_blocking;
-  // Browser `view`/`shot` messages; may be empty.
+  // Browser `view`/`shot` messages, of known views only; may be empty.
   std::function<void(const core::BrowserMessage&)> on_live_message;
+  // Whether a view id names one of the server's C-arm views (GET
+  // /api/views); empty: no views, every `view`/`shot` is refused.
+  std::function<bool(const std::string& view_id)> known_view;
+  // Whether a token is an instructor's, valid now (reads the database: call
+  // it on the worker pool); empty: no accounts, nobody is an instructor.
+  std::function<bool(const std::string& token)> check_instructor_token;
   // The body limit of a request to `target` (path and query); empty: always
   // options.max_request_body_bytes.
   std::function<size_t(std::string_view target)> body_limit_for;

@@ -28,8 +28,15 @@ void SessionsModule::Attach(server::StationServer& server) {
   server.AddPoseObserver([service](const core::PoseMessage& pose) { service->OnPose(pose); });
   server.SetLiveMessageHandler(
       [service](const core::BrowserMessage& message) { service->OnBrowserMessage(message); });
-  service_->SetEventListener(
-      [&server](const std::string& json_text) { server.BroadcastEvent(json_text); });
+  Accounts* accounts = accounts_.get();
+  server.SetInstructorCheck(
+      [accounts](const std::string& token) { return accounts->Authenticate(token).ok(); });
+  // Trainee, task, instructor and metrics go to instructors' clients only.
+  service_->SetEventListener([&server](const std::string& json_text) {
+    auto event = core::ParseSessionEvent(json_text);
+    server.BroadcastEvent(json_text, event.ok() ? core::EncodeRedacted(*event)
+                                                : std::string(R"({"type":"session"})"));
+  });
 }
 
 void SessionsModule::Detach() {

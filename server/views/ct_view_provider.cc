@@ -19,6 +19,8 @@ core::Status CtViewOptions::Validate() const {
   }
   if (jpeg_quality < 1 || jpeg_quality > 100) return core::Fail("JPEG quality must be 1..100");
   if (presets.empty()) return core::Fail("at least one C-arm preset is needed");
+  if (!(render_step_deg > 0 && render_step_deg <= 5))
+    return core::Fail("render_step_deg must be in (0, 5] degrees");
   STATION_RETURN_IF_ERROR(geometry.Validate());
   return drr.Validate();
 }
@@ -145,6 +147,10 @@ core::Result<std::string> CtViewProvider::ViewImageJpeg(const std::string& id) c
   return core::Fail("no C-arm view '" + id + "'");
 }
 
+double CtViewProvider::RoundRenderAngle(double angle_deg) const {
+  return std::round(angle_deg / options_.render_step_deg) * options_.render_step_deg;
+}
+
 core::Result<std::string> CtViewProvider::RenderJpeg(double orbital_deg, double angular_deg) const {
   if (!std::isfinite(orbital_deg) || std::abs(orbital_deg) > 180.0) {
     return core::Fail("orbital angle must be within [-180, 180] degrees");
@@ -152,9 +158,24 @@ core::Result<std::string> CtViewProvider::RenderJpeg(double orbital_deg, double 
   if (!std::isfinite(angular_deg) || std::abs(angular_deg) > 90.0) {
     return core::Fail("angular angle must be within [-90, 90] degrees");
   }
-  ct::ViewSpec spec{"custom", "custom", orbital_deg, angular_deg};
-  return RenderView(
+  const double orbital = RoundRenderAngle(orbital_deg), angular = RoundRenderAngle(angular_deg);
+  {
+    std::lock_guard lock(mutex_);
+    for (auto it = render_cache_.begin(); it != render_cache_.end(); ++it) {
+      if (it->orbital_deg != orbital || it->angular_deg != angular) continue;
+      render_cache_.splice(render_cache_.begin(), render_cache_, it);  // most recent
+      return render_cache_.front().jpeg;
+    }
+  }
+  ct::ViewSpec spec{"custom", "custom", orbital, angular};
+  auto jpeg = RenderView(
       ct::MakeView(options_.geometry, spec, isocentre_mm_, options_.width, options_.height));
+  if (!jpeg.ok()) return jpeg;
+  renders_.fetch_add(1, std::memory_order_relaxed);
+  std::lock_guard lock(mutex_);
+  render_cache_.push_front({orbital, angular, *jpeg});
+  if (render_cache_.size() > options_.render_cache_entries) render_cache_.pop_back();
+  return jpeg;
 }
 
 void CtViewProvider::SetCtFromWorld(const core::RigidTransform& ct_from_world) {

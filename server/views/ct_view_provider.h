@@ -5,6 +5,7 @@
 
 #include <Eigen/Core>
 #include <atomic>
+#include <list>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -33,6 +34,10 @@ struct CtViewOptions {
   // C-arm isocentre in CT LPS mm; default: the centroid of bone (see
   // DefaultIsocentre), which for a pelvis CT is the hip region.
   std::optional<Eigen::Vector3d> isocentre_mm;
+  // RenderJpeg renders at angles rounded to this step and keeps the last
+  // `render_cache_entries` images: a repeated angle costs no render.
+  double render_step_deg = 0.1;
+  size_t render_cache_entries = 64;
 
   core::Status Validate() const;
 };
@@ -66,6 +71,11 @@ class CtViewProvider : public ViewProvider {
   core::Result<std::string> ViewImageJpeg(const std::string& id) const override;
   core::Result<std::string> RenderJpeg(double orbital_deg, double angular_deg) const override;
 
+  // The angle RenderJpeg renders for a requested one (render_step_deg).
+  double RoundRenderAngle(double angle_deg) const;
+  // Renders done by RenderJpeg (cache misses), for tests and metrics.
+  int64_t renders() const { return renders_.load(); }
+
   // A new CT registration (e.g. solved live): the views' P follow it.
   void SetCtFromWorld(const core::RigidTransform& ct_from_world);
   core::RigidTransform ct_from_world() const;
@@ -85,6 +95,14 @@ class CtViewProvider : public ViewProvider {
   mutable std::mutex mutex_;
   core::RigidTransform ct_from_world_;
   mutable std::map<std::string, std::string> jpeg_cache_;
+  // RenderJpeg's images by rounded angles, newest at the front. The DRR is
+  // in CT coordinates, so a new registration leaves them valid.
+  struct Rendered {
+    double orbital_deg, angular_deg;
+    std::string jpeg;
+  };
+  mutable std::list<Rendered> render_cache_;
+  mutable std::atomic<int64_t> renders_{0};
   std::thread preset_thread_;
 };
 

@@ -91,12 +91,42 @@ TEST(CtViewProvider, RendersPresetsAndAnyAngleAsJpeg) {
   EXPECT_FALSE((*provider)->RenderJpeg(std::nan(""), 0).ok());
 }
 
+// A repeated (rounded) angle is served from the cache: the same bytes, no
+// second render; a new registration keeps it (the DRR is in CT space).
+TEST(CtViewProvider, CachesRendersByRoundedAngles) {
+  CtViewOptions options = SmallOptions();
+  options.render_cache_entries = 2;
+  auto provider = CtViewProvider::Create(SmallVolume(), core::RigidTransform::Identity(), options);
+  ASSERT_TRUE(provider.ok());
+  CtViewProvider& p = **provider;
+  EXPECT_DOUBLE_EQ(p.RoundRenderAngle(30.04), 30.0);
+  EXPECT_DOUBLE_EQ(p.RoundRenderAngle(-10.06), -10.1);
+  const auto first = p.RenderJpeg(30, -10);
+  ASSERT_TRUE(first.ok());
+  EXPECT_EQ(p.renders(), 1);
+  EXPECT_EQ(p.RenderJpeg(30.04, -9.98).value(), *first);  // same rounded angles
+  core::RigidTransform moved = core::RigidTransform::Identity();
+  moved.translation = Eigen::Vector3d(5, 0, 0);
+  p.SetCtFromWorld(moved);
+  EXPECT_EQ(p.RenderJpeg(30, -10).value(), *first);
+  EXPECT_EQ(p.renders(), 1);
+  // Two other angles push the oldest out of a cache of two.
+  ASSERT_TRUE(p.RenderJpeg(0, 0).ok());
+  ASSERT_TRUE(p.RenderJpeg(10, 0).ok());
+  EXPECT_EQ(p.renders(), 3);
+  EXPECT_EQ(p.RenderJpeg(30, -10).value(), *first);  // rendered again, identical
+  EXPECT_EQ(p.renders(), 4);
+}
+
 TEST(CtViewProvider, RejectsBadOptions) {
   CtViewOptions o = SmallOptions();
   o.width = 4;
   EXPECT_FALSE(CtViewProvider::Create(SmallVolume(), core::RigidTransform::Identity(), o).ok());
   o = SmallOptions();
   o.presets.clear();
+  EXPECT_FALSE(CtViewProvider::Create(SmallVolume(), core::RigidTransform::Identity(), o).ok());
+  o = SmallOptions();
+  o.render_step_deg = 0;
   EXPECT_FALSE(CtViewProvider::Create(SmallVolume(), core::RigidTransform::Identity(), o).ok());
 }
 

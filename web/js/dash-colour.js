@@ -89,7 +89,19 @@ export function openColourTuner(card, camera) {
     canvas.dataset.masks = JSON.stringify(Object.fromEntries(markers.map((m, k) => [m.id, counts[k]])));
   };
 
-  const loadPreview = () => new Promise((resolve) => {
+  // Previews are for instructors: GET /api/cameras (with the token) hands out
+  // a short-lived signed URL an <img> can load.
+  const previewUrl = async () => {
+    try {
+      const list = await api('/api/cameras');
+      return list.find((c) => c.name === camera)?.preview_url || null;
+    } catch { return null; }
+  };
+  const loadPreview = async () => {
+    const url = await previewUrl();
+    return url ? loadImage(url) : false;
+  };
+  const loadImage = (url) => new Promise((resolve) => {
     const img = new Image();
     img.onload = () => {
       canvas.width = img.naturalWidth;
@@ -103,7 +115,7 @@ export function openColourTuner(card, camera) {
       resolve(true);
     };
     img.onerror = () => resolve(false);
-    img.src = `/api/cameras/${encodeURIComponent(camera)}/preview.jpg?t=${Date.now()}`;
+    img.src = url;
   });
 
   const onLearn = (id, button) => {

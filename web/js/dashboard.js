@@ -21,6 +21,7 @@ export const ctx = {
   cleanup: [],          // functions the current page registered to run when leaving it
   user: null,
 };
+ctx.live.authToken = () => auth.token;  // full session events for instructors
 window.station = ctx;   // for tests and the console
 
 // ---- login ----
@@ -64,6 +65,7 @@ $('#login-form').addEventListener('submit', async (e) => {
     const answer = await api('/api/login', { method: 'POST', body: { user, password }, auth: false });
     if (!answer?.token) throw new Error('The server answered without a token. Check the server version.');
     auth.set(answer.token, user);
+    ctx.live.authenticate();
     $('#login-password').value = '';
     msg.textContent = '';
     showApp();

@@ -17,6 +17,9 @@ export class LiveSocket extends EventTarget {
     this._poseTimes = [];          // arrival times over the last second
     this._closedByUs = false;
     this._pending = [];            // messages to send once connected
+    // Returns the instructor token (or null): sent as {"type":"auth"} on each
+    // (re)connect, so that session events come in full (docs/interfaces.md).
+    this.authToken = null;
   }
 
   static defaultUrl() {
@@ -45,6 +48,12 @@ export class LiveSocket extends EventTarget {
     }
   }
 
+  /** Sends the instructor token (authToken) now, e.g. right after a login. */
+  authenticate() {
+    const token = this.authToken ? this.authToken() : null;
+    if (token && this.ws && this.ws.readyState === WebSocket.OPEN) this.ws.send(JSON.stringify({ type: 'auth', token }));
+  }
+
   /** Poses per second over the last second. */
   poseRate(now = performance.now()) {
     while (this._poseTimes.length && now - this._poseTimes[0] > 1000) this._poseTimes.shift();
@@ -63,6 +72,7 @@ export class LiveSocket extends EventTarget {
     ws.onopen = () => {
       this.connected = true;
       this.retryMs = 500;
+      this.authenticate();
       for (const text of this._pending.splice(0)) ws.send(text);
       this.dispatchEvent(new CustomEvent('open'));
     };
