@@ -12,6 +12,8 @@ core::Status RateLimiterOptions::Validate() const {
   if (max_failures < 1) return core::Fail("rate limit: max_failures must be >= 1");
   if (window_us <= 0) return core::Fail("rate limit: window must be positive");
   if (max_keys < 1) return core::Fail("rate limit: max_keys must be >= 1");
+  if (global_max_failures < 1 || global_interval_us <= 0)
+    return core::Fail("rate limit: global_max_failures and global_interval_us must be positive");
   return core::OkStatus();
 }
 
@@ -30,6 +32,29 @@ int64_t LoginRateLimiter::RetryAfterS(const std::string& key, int64_t now_us) {
       it->second[it->second.size() - static_cast<size_t>(options_.max_failures)] +
       options_.window_us;
   return std::max<int64_t>(1, (free_at - now_us + 999'999) / 1'000'000);
+}
+
+int64_t LoginRateLimiter::GlobalRetryAfterS(int64_t now_us) {
+  std::lock_guard lock(mutex_);
+  Prune(global_failures_, now_us);
+  if (static_cast<int>(global_failures_.size()) < options_.global_max_failures) return 0;
+  const int64_t next_us = last_slowed_attempt_us_ == INT64_MIN
+                              ? now_us
+                              : last_slowed_attempt_us_ + options_.global_interval_us;
+  if (now_us >= next_us) {
+    last_slowed_attempt_us_ = now_us;
+    return 0;
+  }
+  return std::max<int64_t>(1, (next_us - now_us + 999'999) / 1'000'000);
+}
+
+void LoginRateLimiter::RecordGlobalFailure(int64_t now_us) {
+  std::lock_guard lock(mutex_);
+  // Bounded: pruned to the window and to the count that decides.
+  Prune(global_failures_, now_us);
+  global_failures_.push_back(now_us);
+  while (static_cast<int>(global_failures_.size()) > options_.global_max_failures)
+    global_failures_.pop_front();
 }
 
 void LoginRateLimiter::RecordFailure(const std::string& key, int64_t now_us) {
@@ -92,17 +117,30 @@ LoginResult Accounts::Login(const std::string& name, const std::string& password
                             const std::string& remote) {
   LoginResult result;
   const int64_t now = clock_();
-  const std::string user_key = "user:" + name;
   const std::string addr_key = "addr:" + remote;
-  // Refuse before hashing: a blocked client cannot make us spend Argon2 time.
-  const int64_t wait_s =
-      std::max(limiter_.RetryAfterS(user_key, now), limiter_.RetryAfterS(addr_key, now));
-  if (wait_s > 0) {
+  auto refuse = [&](int64_t wait_s) {
     result.kind = LoginResult::Kind::kRateLimited;
     result.retry_after_s = wait_s;
     result.message = "too many failed logins; try again in " + std::to_string(wait_s) + " s";
     return result;
+  };
+  // Refuse before hashing: a blocked client cannot make us spend Argon2 time.
+  if (const int64_t wait_s =
+          std::max(limiter_.RetryAfterS(addr_key, now), limiter_.GlobalRetryAfterS(now));
+      wait_s > 0) {
+    return refuse(wait_s);
   }
+  // No account has an invalid name: fail it without hashing, and without
+  // making a limiter key of whatever it holds.
+  if (!ValidateUserName(name).ok()) {
+    limiter_.RecordFailure(addr_key, now);
+    limiter_.RecordGlobalFailure(now);
+    result.kind = LoginResult::Kind::kBadCredentials;
+    result.message = "wrong user name or password";
+    return result;
+  }
+  const std::string user_key = "user:" + name + "@" + remote;
+  if (const int64_t wait_s = limiter_.RetryAfterS(user_key, now); wait_s > 0) return refuse(wait_s);
   auto found = store_.FindInstructor(name);
   if (!found.ok()) {
     result.message = found.error().message;
@@ -113,6 +151,7 @@ LoginResult Accounts::Login(const std::string& name, const std::string& password
   if (!known || !verified) {
     limiter_.RecordFailure(user_key, now);
     limiter_.RecordFailure(addr_key, now);
+    limiter_.RecordGlobalFailure(now);
     result.kind = LoginResult::Kind::kBadCredentials;
     result.message = "wrong user name or password";
     return result;

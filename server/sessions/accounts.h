@@ -25,11 +25,16 @@ struct RateLimiterOptions {
   int max_failures = 5;            // failures within the window before refusal
   int64_t window_us = 60'000'000;  // one minute
   size_t max_keys = 10'000;        // memory bound: oldest keys are forgotten first
+  // Failures from everyone within the window beyond which the server slows
+  // every login down to one attempt per `global_interval_us` (a guess from
+  // many addresses): slower for all, locked for none.
+  int global_max_failures = 50;
+  int64_t global_interval_us = 1'000'000;
   core::Status Validate() const;
 };
 
-// Sliding-window failure counter per key ("user:NAME", "addr:IP").
-// Thread-safe.
+// Sliding-window failure counter per key ("user:NAME@IP", "addr:IP"), and
+// the server-wide slow-down. Thread-safe.
 class LoginRateLimiter {
  public:
   explicit LoginRateLimiter(RateLimiterOptions options = {}) : options_(options) {}
@@ -37,12 +42,19 @@ class LoginRateLimiter {
   int64_t RetryAfterS(const std::string& key, int64_t now_us);
   void RecordFailure(const std::string& key, int64_t now_us);
   void Reset(const std::string& key);
+  // One failed login, for the server-wide count.
+  void RecordGlobalFailure(int64_t now_us);
+  // The server-wide gate, asked once per login attempt: 0 lets it through
+  // (and, while slowed down, starts the next interval), else seconds to wait.
+  int64_t GlobalRetryAfterS(int64_t now_us);
 
  private:
   void Prune(std::deque<int64_t>& failures, int64_t now_us) const;
   RateLimiterOptions options_;
   std::mutex mutex_;
   std::map<std::string, std::deque<int64_t>> failures_;
+  std::deque<int64_t> global_failures_;  // every failure within the window
+  int64_t last_slowed_attempt_us_ = INT64_MIN;
 };
 
 struct AccountsOptions {
@@ -72,7 +84,10 @@ class Accounts {
 
   // Fails for an invalid name, a weak password or a name already taken.
   core::Result<int64_t> CreateInstructor(const std::string& name, const std::string& password);
-  // `remote` identifies the client (its address) for the rate limiter.
+  // `remote` identifies the client (its address) for the rate limiter:
+  // failures count per (name, address) and per address, so a guesser
+  // cannot lock an instructor out from other addresses; a name that is not
+  // a valid user name fails without becoming a limiter key.
   LoginResult Login(const std::string& name, const std::string& password,
                     const std::string& remote);
   // The instructor a token belongs to; error when unknown or expired.

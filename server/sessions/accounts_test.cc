@@ -79,22 +79,63 @@ TEST_F(AccountsTest, RejectsWrongPasswordsUnknownUsersAndForgedTokens) {
   EXPECT_FALSE(accounts_->Authenticate("not-hex").ok());
 }
 
-TEST_F(AccountsTest, RateLimitsPerUserAndPerAddress) {
+// Failures lock the (name, address) pair and the address, never the name
+// everywhere: a guesser cannot lock an instructor out from the station.
+TEST_F(AccountsTest, RateLimitsPerUserAndAddressAndPerAddress) {
   ASSERT_TRUE(accounts_->CreateInstructor("ann", "tibia-fibula-42").ok());
   for (int i = 0; i < 5; ++i) {
     EXPECT_EQ(accounts_->Login("ann", "wrong-password", "10.0.0.1").kind,
               LoginResult::Kind::kBadCredentials);
     now_us_ += kSecond;
   }
-  // Locked now, even with the right password and from another address.
-  auto locked = accounts_->Login("ann", "tibia-fibula-42", "10.0.0.2");
+  // Locked now from that address, even with the right password.
+  auto locked = accounts_->Login("ann", "tibia-fibula-42", "10.0.0.1");
   ASSERT_EQ(locked.kind, LoginResult::Kind::kRateLimited);
   EXPECT_EQ(locked.retry_after_s, 55);  // first failure + 60 s
   // The address that failed is locked for other names too.
   EXPECT_EQ(accounts_->Login("bob", "x", "10.0.0.1").kind, LoginResult::Kind::kRateLimited);
-  // After the window the right password works again.
-  now_us_ += 56 * kSecond;
+  // From another address the instructor logs in.
   EXPECT_EQ(accounts_->Login("ann", "tibia-fibula-42", "10.0.0.2").kind, LoginResult::Kind::kOk);
+  // After the window the right password works from the first address again.
+  now_us_ += 56 * kSecond;
+  EXPECT_EQ(accounts_->Login("ann", "tibia-fibula-42", "10.0.0.1").kind, LoginResult::Kind::kOk);
+}
+
+// A name that cannot be an account's fails at once and is no limiter key:
+// a flood of megabyte names takes no memory.
+TEST_F(AccountsTest, FailsInvalidNamesWithoutKeyingTheLimiterOnThem) {
+  ASSERT_TRUE(accounts_->CreateInstructor("ann", "tibia-fibula-42").ok());
+  const auto bad = accounts_->Login(std::string(1 << 20, 'x'), "whatever-password", "10.0.0.3");
+  EXPECT_EQ(bad.kind, LoginResult::Kind::kBadCredentials);
+  EXPECT_EQ(accounts_->Login("an\nn", "tibia-fibula-42", "10.0.0.3").kind,
+            LoginResult::Kind::kBadCredentials);
+  // They still count against the address.
+  for (int i = 0; i < 3; ++i) (void)accounts_->Login(" ann", "p", "10.0.0.3");
+  EXPECT_EQ(accounts_->Login("ann", "tibia-fibula-42", "10.0.0.3").kind,
+            LoginResult::Kind::kRateLimited);
+}
+
+// Many addresses guessing: past the global count every login waits its
+// turn (one a second), and the right password still gets in.
+TEST_F(AccountsTest, SlowsEveryoneDownUnderAGlobalFlood) {
+  AccountsOptions options;
+  options.hash = PasswordHashOptions::Minimum();
+  options.rate_limit.global_max_failures = 3;
+  Accounts accounts(*store_, options, [this] { return now_us_; });
+  ASSERT_TRUE(accounts.CreateInstructor("ann", "tibia-fibula-42").ok());
+  for (int i = 0; i < 3; ++i)
+    (void)accounts.Login("ann", "wrong-password", "10.1.0." + std::to_string(i));
+  EXPECT_EQ(accounts.Login("ann", "wrong-password", "10.2.0.1").kind,
+            LoginResult::Kind::kBadCredentials);  // the interval's one attempt
+  const auto slowed = accounts.Login("ann", "tibia-fibula-42", "10.3.0.1");
+  EXPECT_EQ(slowed.kind, LoginResult::Kind::kRateLimited);
+  EXPECT_EQ(slowed.retry_after_s, 1);
+  now_us_ += kSecond;
+  EXPECT_EQ(accounts.Login("ann", "tibia-fibula-42", "10.3.0.1").kind, LoginResult::Kind::kOk);
+  // Once the failures age out of the window, no slow-down.
+  now_us_ += 61 * kSecond;
+  EXPECT_EQ(accounts.Login("ann", "tibia-fibula-42", "10.3.0.1").kind, LoginResult::Kind::kOk);
+  EXPECT_EQ(accounts.Login("ann", "tibia-fibula-42", "10.3.0.1").kind, LoginResult::Kind::kOk);
 }
 
 TEST_F(AccountsTest, RehashesOnLoginWhenCostChanged) {
@@ -138,6 +179,8 @@ TEST(RateLimiterOptions, Validates) {
   EXPECT_FALSE((RateLimiterOptions{0, 1, 1}).Validate().ok());
   EXPECT_FALSE((RateLimiterOptions{1, 0, 1}).Validate().ok());
   EXPECT_FALSE((RateLimiterOptions{1, 1, 0}).Validate().ok());
+  EXPECT_FALSE((RateLimiterOptions{1, 1, 1, 0}).Validate().ok());
+  EXPECT_FALSE((RateLimiterOptions{1, 1, 1, 1, 0}).Validate().ok());
 }
 
 }  // namespace
