@@ -241,6 +241,37 @@ TEST(SessionEvent, EncodesTheSessionWithTypeAndEventAndParsesBack) {
   EXPECT_TRUE(nlohmann::json::accept(Encode(m)));
 }
 
+TEST(LiveAuthMessage, ParsesATokenAndRejectsBadOnes) {
+  auto ok = ParseLiveAuthMessage(R"({"type":"auth","token":"abc123"})");
+  ASSERT_TRUE(ok.ok()) << ok.error().message;
+  EXPECT_EQ(ok->token, "abc123");
+  for (const char* bad : {R"({"type":"auth","token":""})", R"({"type":"auth","token":"a b"})",
+                          R"({"type":"auth"})", R"({"type":"view","id":"ap"})"}) {
+    EXPECT_FALSE(ParseLiveAuthMessage(bad).ok()) << bad;
+  }
+  EXPECT_FALSE(
+      ParseLiveAuthMessage(R"({"type":"auth","token":")" + std::string(257, 'a') + "\"}").ok());
+}
+
+TEST(SessionEvent, RedactedKeepsOnlyIdStateAndMode) {
+  const SessionEventMessage m{"stopped",
+                              {{"id", 3},
+                               {"state", "stopped"},
+                               {"mode", "realistic"},
+                               {"trainee", "Bob"},
+                               {"task", "t"},
+                               {"instructor", "ann"},
+                               {"metrics", {{"shots", 2}}}}};
+  EXPECT_EQ(nlohmann::json::parse(EncodeRedacted(m)), (nlohmann::json{{"type", "session"},
+                                                                      {"event", "stopped"},
+                                                                      {"id", 3},
+                                                                      {"state", "stopped"},
+                                                                      {"mode", "realistic"}}));
+  auto parsed = ParseSessionEvent(EncodeRedacted(m));  // still a valid session event
+  ASSERT_TRUE(parsed.ok()) << parsed.error().message;
+  EXPECT_FALSE(parsed->session.contains("trainee"));
+}
+
 TEST(SessionEvent, RejectsBadInput) {
   EXPECT_FALSE(ParseSessionEvent(R"({"type":"registration","source":"solved","fre_mm":1})").ok());
   auto event = ParseSessionEvent(R"({"type":"session","event":"paused","id":1})");
