@@ -117,7 +117,7 @@ TEST(RegistrationService, SerialisesConcurrentSolves) {
   });
   int64_t t = 10'000 * kMs;
   for (const auto& bead : Beads()) {
-    t = Rest(service, a.Inverse() * bead.ct, t, 0.0, rng);
+    t = Rest(service, a.Inverse() * bead.ct, t, 0.01, rng);
     ASSERT_TRUE(service.CaptureFiducial(bead.id, t).ok());
   }
   std::thread first([&] { EXPECT_TRUE(service.Solve().ok()); });
@@ -126,7 +126,7 @@ TEST(RegistrationService, SerialisesConcurrentSolves) {
     ASSERT_TRUE(cv.wait_for(lock, std::chrono::seconds(5), [&] { return first_in_change; }));
   }
   for (const auto& bead : Beads()) {
-    t = Rest(service, b.Inverse() * bead.ct, t, 0.0, rng);
+    t = Rest(service, b.Inverse() * bead.ct, t, 0.01, rng);
     ASSERT_TRUE(service.CaptureFiducial(bead.id, t).ok());
   }
   EXPECT_TRUE(service.Solve().ok());
@@ -140,7 +140,7 @@ TEST(RegistrationService, SerialisesConcurrentSolves) {
   EXPECT_EQ(calls, 2);
   EXPECT_LT((applied.translation - service.current().registration.ct_from_world.translation).norm(),
             1e-9);
-  EXPECT_LT((applied.translation - b.translation).norm(), 1e-6);
+  EXPECT_LT((applied.translation - b.translation).norm(), 0.1);  // 0.01 mm tip noise
 }
 
 TEST(RegistrationService, RefusesUnknownIdsUnseenAndMovingProbes) {
