@@ -13,6 +13,7 @@ option(STATION_TSAN "Build with ThreadSanitizer" OFF)
 option(STATION_BUILD_TESTS "Build unit and integration tests" ON)
 option(STATION_BUILD_BENCH "Build benchmarks" ON)
 option(STATION_AGENT_ONLY "Build only core and pi-agent (e.g. for a Raspberry Pi)" OFF)
+option(STATION_FUZZ "Build the libFuzzer targets in fuzz/ (clang only; scripts/fuzz)" OFF)
 
 list(APPEND CMAKE_MODULE_PATH ${CMAKE_CURRENT_SOURCE_DIR}/cmake)
 include(StationHelpers)
@@ -42,6 +43,9 @@ foreach(module IN LISTS STATION_MODULES)
     add_subdirectory(${module})
   endif()
 endforeach()
+if(STATION_FUZZ)
+  add_subdirectory(fuzz)
+endif()
 
 # Install layout and the Debian packages (cpack): cmake/Packaging.cmake.
 include(Packaging)

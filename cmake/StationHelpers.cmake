@@ -32,6 +32,13 @@ function(station_apply_options target)
     target_compile_options(${target} PRIVATE -fsanitize=thread -fno-omit-frame-pointer)
     target_link_options(${target} PRIVATE -fsanitize=thread)
   endif()
+  # The libFuzzer build (fuzz/): coverage hooks and ASan+UBSan on our code;
+  # the fuzz targets themselves link -fsanitize=fuzzer (fuzz/CMakeLists.txt).
+  if(STATION_FUZZ)
+    target_compile_options(${target} PRIVATE -fsanitize=fuzzer-no-link,address,undefined
+                                             -fno-omit-frame-pointer -fno-sanitize-recover=undefined)
+    target_link_options(${target} PRIVATE -fsanitize=address,undefined)
+  endif()
 endfunction()
 
 # station_add_library(NAME station_core SRCS a.cc b.cc DEPS Eigen3::Eigen)
