@@ -100,7 +100,9 @@ core::Result<Geometry> ParseGeometry(const Header& header, const std::string& na
     // Each consecutive triple is one axis' direction (ITK MetaImageIO).
     for (int a = 0; a < 3; ++a) g.direction.col(a) << v[3 * a], v[3 * a + 1], v[3 * a + 2];
   }
-  if (std::abs(g.direction.determinant()) < 1e-6) {
+  // Written so that NaN fails too: finite entries near 1e200 overflow the
+  // determinant to inf - inf (found by fuzz/volume_mha).
+  if (!(std::abs(g.direction.determinant()) >= 1e-6)) {
     return Fail(name + ": degenerate TransformMatrix");
   }
   return g;
@@ -155,6 +157,10 @@ core::Result<std::string> ReadVoxelBytes(const Header& header, std::istream& in,
     stored.assign(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
   } else {
     const fs::path data_path = path.parent_path() / data_file;
+    // An empty name resolves to the folder, which ifstream opens and then
+    // throws on reading (found by fuzz/volume_mha).
+    if (auto regular = internal::RequireRegularFile(data_path); !regular.ok())
+      return Fail(name + ": ElementDataFile: " + regular.error().message);
     std::ifstream data_in(data_path, std::ios::binary);
     if (!data_in) return Fail(name + ": cannot open data file " + data_path.string());
     stored.assign(std::istreambuf_iterator<char>(data_in), std::istreambuf_iterator<char>());
@@ -166,6 +172,14 @@ core::Result<std::string> ReadVoxelBytes(const Header& header, std::istream& in,
                   std::to_string(raw_size) + " bytes)");
     }
     return stored;
+  }
+  // Deflate cannot exceed 1032:1 (zlib's technical details), so a DimSize
+  // beyond that is refused before allocating it: a 100-byte file could
+  // otherwise ask for terabytes (found by fuzz/volume_mha).
+  constexpr std::size_t kMaxDeflateRatio = 1032;
+  if (raw_size / kMaxDeflateRatio > stored.size()) {
+    return Fail(name + ": compressed voxel data is too short for DimSize (" +
+                std::to_string(stored.size()) + " bytes for " + std::to_string(raw_size) + ")");
   }
   std::string raw(raw_size, '\0');
   uLongf out_len = static_cast<uLongf>(raw_size);

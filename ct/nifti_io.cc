@@ -55,13 +55,34 @@ core::Result<std::vector<float>> ConvertVoxels(const nifti_image& nim, const std
               " (expected a scalar integer or float type)");
 }
 
+// Whether the data file can hold what the header claims: niftilib
+// allocates the claimed size before reading, so without this a 352-byte
+// file could make it allocate gigabytes (found by fuzz/volume_nii). Deflate
+// cannot exceed 1032:1, which bounds a .gz.
+core::Status CheckDataSize(const nifti_image& nim, const std::string& name) {
+  std::error_code ec;
+  const std::string data_file = nim.iname != nullptr ? nim.iname : name;
+  const std::uintmax_t size = fs::file_size(data_file, ec);
+  if (ec) return Fail(name + ": cannot read its voxel data file " + data_file);
+  const bool gz = data_file.size() > 3 && data_file.compare(data_file.size() - 3, 3, ".gz") == 0;
+  const std::uintmax_t offset = nim.iname_offset > 0 ? std::uintmax_t(nim.iname_offset) : 0;
+  const std::uintmax_t available = gz ? size * 1032 : (size > offset ? size - offset : 0);
+  const std::uintmax_t needed = std::uintmax_t(nim.nvox) * std::uintmax_t(nim.nbyper);
+  if (nim.nvox < 0 || nim.nbyper <= 0 || needed > available) {
+    return Fail(name + ": truncated voxel data (the header claims " + std::to_string(needed) +
+                " bytes)");
+  }
+  return core::OkStatus();
+}
+
 }  // namespace
 
 core::Result<Volume> LoadNifti(const fs::path& path) {
   const std::string name = path.string();
   STATION_RETURN_IF_ERROR(internal::RequireRegularFile(path));
   nifti_set_debug_level(0);
-  std::unique_ptr<nifti_image, void (*)(nifti_image*)> nim(nifti_image_read(name.c_str(), 1),
+  // The header first; the voxels once it has been checked.
+  std::unique_ptr<nifti_image, void (*)(nifti_image*)> nim(nifti_image_read(name.c_str(), 0),
                                                            nifti_image_free);
   if (!nim) return Fail(name + ": not a readable NIfTI file (bad header or truncated data)");
   if (nim->nx <= 0 || nim->ny <= 0 || nim->nz <= 0) return Fail(name + ": empty image");
@@ -69,7 +90,9 @@ core::Result<Volume> LoadNifti(const fs::path& path) {
     return Fail(name + ": a 4D or higher image; expected one 3D CT volume");
   }
   if (nim->nx > 4096 || nim->ny > 4096 || nim->nz > 8192) return Fail(name + ": absurd dimensions");
-  if (nim->data == nullptr) return Fail(name + ": no voxel data");
+  STATION_RETURN_IF_ERROR(CheckDataSize(*nim, name));
+  if (nifti_image_load(nim.get()) != 0 || nim->data == nullptr)
+    return Fail(name + ": not a readable NIfTI file (bad header or truncated data)");
 
   // Voxel index -> RAS mm (NIfTI-1 standard, nifti1.h "METHOD 3"/"METHOD 2").
   Eigen::Matrix4d ras_from_index = Eigen::Matrix4d::Identity();

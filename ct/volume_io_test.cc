@@ -8,6 +8,7 @@
 
 #include <cstring>
 #include <fstream>
+#include <iterator>
 
 #include "ct/test_util.h"
 
@@ -77,6 +78,28 @@ TEST(LoadNifti, TruncatedOrGarbageFilesAreClearErrors) {
   EXPECT_THAT(junk.error().message, HasSubstr("junk.nii"));
 }
 
+// Found by volume_nii_fuzzer (fuzz/corpus/volume_nii/oom-header-claims-
+// gigabytes.nii): niftilib allocated what a short file's header claimed.
+// The fuzzer's 4x3x2 seed loads; the same header claiming 4000x4000x100
+// voxels is refused as truncated, before any allocation.
+TEST(LoadNifti, HeaderClaimingMoreThanTheFileHoldsIsAnError) {
+  std::ifstream in("fuzz/corpus/volume_nii/small.nii", std::ios::binary);
+  std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  ASSERT_EQ(bytes.size(), 400u);
+  TempDir dir;
+  const fs::path seed = dir.path() / "small.nii", big = dir.path() / "big.nii";
+  std::ofstream(seed, std::ios::binary) << bytes;
+  auto small = LoadVolume(seed);
+  ASSERT_TRUE(small.ok()) << small.error().message;
+  EXPECT_EQ(small->dims(), Eigen::Vector3i(4, 3, 2));
+  const std::int16_t dims[3] = {4000, 4000, 100};
+  std::memcpy(bytes.data() + 42, dims, sizeof dims);  // dim[1..3] (nifti1.h)
+  std::ofstream(big, std::ios::binary) << bytes;
+  auto claimed = LoadVolume(big);
+  ASSERT_FALSE(claimed.ok());
+  EXPECT_THAT(claimed.error().message, HasSubstr("truncated voxel data"));
+}
+
 TEST(MetaImage, RoundTripKeepsGeometryAndValues) {
   TempDir dir;
   const Volume original = SmallVolume();
@@ -118,6 +141,55 @@ TEST(MetaImage, TruncatedDataIsAnError) {
   auto volume = LoadVolume(path);
   ASSERT_FALSE(volume.ok());
   EXPECT_THAT(volume.error().message, HasSubstr("truncated"));
+}
+
+// Found by volume_mha_fuzzer (fuzz/corpus/volume_mha/crash-empty-data-file):
+// an empty ElementDataFile named the folder, and reading it threw.
+TEST(MetaImage, ElementDataFileThatIsNoFileIsAnError) {
+  TempDir dir;
+  const fs::path path = dir.path() / "v.mhd";
+  std::ofstream(path) << "NDims = 3\nDimSize = 2 2 2\nElementType = MET_SHORT\nElementDataFile =\n";
+  auto volume = LoadVolume(path);
+  ASSERT_FALSE(volume.ok());
+  EXPECT_THAT(volume.error().message, HasSubstr("ElementDataFile"));
+}
+
+// Found by review of volume_mha_fuzzer's first finding, confirmed with the
+// fuzz binary (fuzz/corpus/volume_mha/crash-nan-direction.mha): finite entries whose
+// determinant overflows to NaN passed the degeneracy check, and Volume's
+// precondition then threw instead of the loader returning an error.
+TEST(MetaImage, TransformMatrixWithNonFiniteDeterminantIsAnError) {
+  TempDir dir;
+  const fs::path path = dir.path() / "nan.mha";
+  std::ofstream(path, std::ios::binary)
+      << "NDims = 3\nDimSize = 2 2 2\nTransformMatrix = 1e200 1e200 0 1e200 1e200 0 0 0 1\n"
+         "ElementType = MET_SHORT\nElementDataFile = LOCAL\n"
+      << std::string(16, '\0');
+  auto volume = LoadVolume(path);
+  ASSERT_FALSE(volume.ok());
+  EXPECT_THAT(volume.error().message, HasSubstr("degenerate TransformMatrix"));
+}
+
+// Found the same way (fuzz/corpus/volume_mha/oom-compressed-bomb.mha): a 100-byte file claiming
+// 8192^3 compressed doubles made the loader allocate 4 TiB before inflating. Deflate cannot exceed
+// 1032:1, so such a claim is refused before any allocation.
+TEST(MetaImage, CompressedDataTooShortForDimSizeIsAnError) {
+  TempDir dir;
+  const fs::path path = dir.path() / "bomb.mha";
+  std::string packed(compressBound(16), '\0');
+  uLongf packed_size = static_cast<uLongf>(packed.size());
+  const std::string raw(16, '\0');
+  ASSERT_EQ(compress(reinterpret_cast<Bytef*>(packed.data()), &packed_size,
+                     reinterpret_cast<const Bytef*>(raw.data()), 16),
+            Z_OK);
+  packed.resize(packed_size);
+  std::ofstream(path, std::ios::binary)
+      << "NDims = 3\nDimSize = 8192 8192 8192\nElementType = MET_DOUBLE\n"
+         "CompressedData = True\nElementDataFile = LOCAL\n"
+      << packed;
+  auto volume = LoadVolume(path);
+  ASSERT_FALSE(volume.ok());
+  EXPECT_THAT(volume.error().message, HasSubstr("too short"));
 }
 
 TEST(LoadNrrd, RasSpaceIsConvertedToLps) {

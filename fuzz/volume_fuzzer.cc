@@ -38,8 +38,8 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
     std::ofstream out(file, std::ios::binary | std::ios::trunc);
     out.write(reinterpret_cast<const char*>(data), static_cast<std::streamsize>(size));
   }
-  const auto volume =
-      kFormat == "dcm" ? station::ct::LoadDicomSeries(Folder()) : station::ct::LoadVolume(file);
+  // A folder is read as a DICOM series.
+  const auto volume = station::ct::LoadVolume(kFormat == "dcm" ? Folder() : file);
   if (!volume.ok()) {
     FUZZ_CHECK(!volume.error().message.empty(), "empty error");
     return 0;
