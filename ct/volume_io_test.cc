@@ -100,6 +100,23 @@ TEST(LoadNifti, HeaderClaimingMoreThanTheFileHoldsIsAnError) {
   EXPECT_THAT(claimed.error().message, HasSubstr("truncated voxel data"));
 }
 
+// Found by volume_nii_fuzzer (fuzz/corpus/volume_nii/crash-parallel-axes.nii):
+// an sform with two parallel axes gave Volume a singular direction,
+// and its precondition threw instead of the loader returning an error.
+TEST(LoadNifti, ParallelSformAxesAreAnError) {
+  std::ifstream in("fuzz/corpus/volume_nii/small.nii", std::ios::binary);
+  std::string bytes((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  ASSERT_EQ(bytes.size(), 400u);
+  const float srow[12] = {1, 1, 0, 0, 1, 1, 0, 0, 0, 0, 2, 0};  // srow_x, _y, _z
+  std::memcpy(bytes.data() + 280, srow, sizeof srow);
+  TempDir dir;
+  const fs::path path = dir.path() / "parallel.nii";
+  std::ofstream(path, std::ios::binary) << bytes;
+  auto volume = LoadVolume(path);
+  ASSERT_FALSE(volume.ok());
+  EXPECT_THAT(volume.error().message, HasSubstr("degenerate"));
+}
+
 TEST(MetaImage, RoundTripKeepsGeometryAndValues) {
   TempDir dir;
   const Volume original = SmallVolume();

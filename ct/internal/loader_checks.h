@@ -34,14 +34,18 @@ struct Axes {
   Eigen::Matrix3d direction;
 };
 
-// Fails with "NAME: <degenerate>" when `linear` has a non-finite entry or a
-// spacing of at most 1e-6 mm.
+// Fails with "NAME: <degenerate>" when `linear` has a non-finite entry, a
+// spacing of at most 1e-6 mm or (nearly) parallel axes: Volume requires an
+// invertible direction, and a NIfTI sform with two parallel axes reached it
+// (found by fuzz/volume_nii).
 inline core::Result<Axes> SplitAxes(const Eigen::Matrix3d& linear, const std::string& name,
                                     const std::string& degenerate) {
   const Eigen::Vector3d spacing = linear.colwise().norm();
   if (!linear.allFinite() || spacing.minCoeff() <= 1e-6)
     return core::Fail(name + ": " + degenerate);
-  return Axes{spacing, linear * spacing.cwiseInverse().asDiagonal()};
+  const Eigen::Matrix3d direction = linear * spacing.cwiseInverse().asDiagonal();
+  if (!(std::abs(direction.determinant()) >= 1e-6)) return core::Fail(name + ": " + degenerate);
+  return Axes{spacing, direction};
 }
 
 }  // namespace station::ct::internal
