@@ -23,6 +23,15 @@ if(NOT STATION_AGENT_ONLY)
   find_package(SQLite3 REQUIRED)
   pkg_check_modules(TURBOJPEG REQUIRED IMPORTED_TARGET libturbojpeg)
   find_package(ZLIB REQUIRED)
+  # OpenIGTLink (libopenigtlink-dev) for the Slicer link: Debian's config
+  # names /usr/lib, so the library is found there; its headers are SYSTEM.
+  find_package(OpenIGTLink REQUIRED NO_MODULE)
+  find_library(OPENIGTLINK_LIBRARY OpenIGTLink HINTS ${OpenIGTLink_LIBRARY_DIRS} REQUIRED)
+  if(NOT TARGET station::openigtlink)
+    add_library(station::openigtlink INTERFACE IMPORTED)
+    target_include_directories(station::openigtlink SYSTEM INTERFACE ${OpenIGTLink_INCLUDE_DIRS})
+    target_link_libraries(station::openigtlink INTERFACE ${OPENIGTLINK_LIBRARY} Threads::Threads)
+  endif()
 endif()
 
 # Third-party headers are SYSTEM so our warning flags do not apply to them.

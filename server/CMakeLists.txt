@@ -59,7 +59,8 @@ station_add_library(NAME station_server_app
 station_add_executable(NAME station-server OUTPUT_NAME station-server
   SRCS app/main.cc
   DEPS station_server_app station_server station_server_views station_server_sessions
-       station_server_registration station_server_setup station_core_io CLI11::CLI11)
+       station_server_registration station_server_setup station_server_igtl station_core_io
+       CLI11::CLI11)
 target_compile_definitions(station-server PRIVATE STATION_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 
 station_add_test(NAME server_tracking_test
@@ -101,3 +102,6 @@ station_add_test(NAME server_registration_test
 
 # The set-up workflow: captures, calibration jobs and history, the tool resource.
 add_subdirectory(setup)
+
+# OpenIGTLink server for 3D Slicer (issue 16).
+add_subdirectory(igtl)

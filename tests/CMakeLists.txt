@@ -11,6 +11,11 @@ if(TARGET station_server AND NOT TARGET station_ws_test_client)
   station_add_test(NAME e2e_tracking_test SRCS e2e_tracking_test.cc
     DEPS station_server station_test_support station_ws_test_client nlohmann_json::nlohmann_json
     TIMEOUT 60)
+  # The OpenIGTLink stream against /ws/live (issue 16).
+  if(TARGET station_server_igtl)
+    station_add_test(NAME igtl_e2e_test SRCS igtl_e2e_test.cc
+      DEPS station_server_igtl station_test_support station_ws_test_client TIMEOUT 60)
+  endif()
   # Colour tuning across the real agent and server (issue 14).
   if(TARGET station_agent)
     station_add_test(NAME agent_config_test SRCS agent_config_test.cc

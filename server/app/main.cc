@@ -21,6 +21,8 @@
 #include "server/app/agent_token.h"
 #include "server/app/calibration_card.h"
 #include "server/app/demo_data.h"
+#include "server/igtl/igtl_server.h"
+#include "server/igtl/station_link.h"
 #include "server/registration/registration_routes.h"
 #include "server/registration/registration_service.h"
 #include "server/replay.h"
@@ -103,6 +105,11 @@ struct CommandLine {
   double fps = 30.0;
   bool user_add = false;  // `station-server user add NAME`
   std::string user_name;
+  // OpenIGTLink (spec section 6): 0 turns it off. A busy default port is
+  // logged and skipped; a busy port given on the command line is an error.
+  int igtl_port = 18944;
+  bool igtl_port_given = false;
+  double igtl_max_hz = 60.0;
 };
 
 // Everything main() builds, stage by stage; members in the order they are
@@ -127,6 +134,8 @@ struct ServerState {
   std::function<void(std::string)> broadcast;  // set before the server starts
   std::unique_ptr<reg::RegistrationService> registration_service;
   std::unique_ptr<sessions::SessionsModule> sessions_module;
+  // Before the server: its pose observer feeds this until the server stops.
+  std::unique_ptr<server::igtl::IgtlServer> igtl;
   std::optional<server::StationServer> station_server;
   // After the server: destroyed (stopping a recording, telling the browsers)
   // while the server still exists, after Shutdown stopped its threads.
@@ -176,6 +185,15 @@ void AddServerOptions(CLI::App& app, CommandLine& cli) {
       ->capture_default_str()
       ->check(CLI::Range(1.0, 1000.0));
   app.add_flag("--raw", cli.raw, "no jitter filter: publish the unfiltered poses");
+  app.add_option("--igtl-port", cli.igtl_port,
+                 "OpenIGTLink port for 3D Slicer (docs/slicer.md), on the --bind address; 0: off")
+      ->capture_default_str()
+      ->check(CLI::Range(0, 65535))
+      ->each([&cli](const std::string&) { cli.igtl_port_given = true; });
+  app.add_option("--igtl-max-hz", cli.igtl_max_hz,
+                 "most poses a second sent to each OpenIGTLink client (0: every pose)")
+      ->capture_default_str()
+      ->check(CLI::Range(0.0, 1000.0));
   app.add_option("--io-threads", cli.io_threads, "I/O threads")
       ->capture_default_str()
       ->check(CLI::Range(1, 64));
@@ -400,9 +418,10 @@ void MakeRegistrationService(ServerState& state) {
   state.registration_service = std::make_unique<reg::RegistrationService>(
       std::move(state.fiducials.fiducials), state.registration,
       [&views = state.views, &broadcast = state.broadcast,
-       saved_registration = state.saved_registration,
-       ct_source_text = state.ct_source_text](const reg::RegistrationState& s) {
+       saved_registration = state.saved_registration, ct_source_text = state.ct_source_text,
+       &igtl = state.igtl](const reg::RegistrationState& s) {
         if (views) views->SetCtFromWorld(s.registration.ct_from_world);
+        if (igtl) igtl->SetRegistration(s.registration.ct_from_world);
         spdlog::info("registration: solved, FRE {:.2f} mm over {} fiducials", s.registration.fre_mm,
                      s.registration.points.size());
         if (auto st = reg::SaveSolvedRegistration(saved_registration.string(), s.registration,
@@ -542,6 +561,34 @@ void AddCameraConfig(server::StationServer& srv, sessions::Accounts& accounts) {
   setup::AddCameraConfigRoutes(srv.router(), accounts, std::move(hooks));
 }
 
+// The OpenIGTLink server (docs/slicer.md), fed by the station's poses.
+core::Status StartIgtl(ServerState& s, server::StationServer& srv) {
+  if (s.cli.igtl_port == 0) {
+    spdlog::info("igtl: OpenIGTLink off (--igtl-port 0)");
+    return core::OkStatus();
+  }
+  server::igtl::IgtlServerOptions options;
+  options.bind_address = s.cli.bind;
+  options.port = static_cast<uint16_t>(s.cli.igtl_port);
+  options.max_hz = s.cli.igtl_max_hz;
+  STATION_RETURN_IF_ERROR(options.Validate());
+  auto started = server::igtl::IgtlServer::Start(options);
+  if (!started.ok()) {
+    if (s.cli.igtl_port_given) return started.error();
+    spdlog::error("{}: OpenIGTLink off (--igtl-port N picks another port)",
+                  started.error().message);
+    return core::OkStatus();
+  }
+  s.igtl = std::move(started).value();
+  server::igtl::StreamPoses(srv, *s.igtl);
+  if (s.ct_from_world) {
+    s.igtl->SetRegistration(s.registration_service->current().registration.ct_from_world);
+  }
+  spdlog::info("igtl: OpenIGTLink on {}:{} (at most {} poses/s per client)", s.cli.bind,
+               s.igtl->port(), s.cli.igtl_max_hz);
+  return core::OkStatus();
+}
+
 // The server with the sessions, registration and views hooked up, started.
 core::Status StartServer(ServerState& s) {
   server::StationServer& srv =
@@ -557,6 +604,7 @@ core::Status StartServer(ServerState& s) {
   setup::AddCalibrationRoutes(srv.router(), s.sessions_module->accounts(), *s.calibration_service);
   setup::AddToolRoutes(srv.router(), [&srv] { return srv.tool(); });
   AddCameraConfig(srv, s.sessions_module->accounts());
+  STATION_RETURN_IF_ERROR(StartIgtl(s, srv));
   if (s.views) {
     srv.SetViewProvider(s.views);
     s.views->StartPresetRendering();  // its own thread, off the I/O threads
