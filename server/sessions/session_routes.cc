@@ -137,18 +137,28 @@ HttpResponse Create(SessionService& sessions, const HttpRequest& request,
   return JsonResponse(SessionService::ToJson(created.value()), 201);
 }
 
-HttpResponse PathResponse(SessionService& sessions, const HttpRequest& request, int64_t id) {
+HttpResponse PathResponse(SessionService& sessions, const HttpRequest& request, int64_t id,
+                          const ToolInForce& tool_in_force) {
   auto format_it = request.query.find("format");
   const std::string format = format_it == request.query.end() ? "json" : format_it->second;
-  if (format != "json" && format != "csv") {
-    return ErrorResponse(core::Fail("format must be \"json\" or \"csv\""));
+  if (format != "json" && format != "csv" && format != "mha") {
+    return ErrorResponse(core::Fail("format must be \"json\", \"csv\" or \"mha\""));
   }
   auto session = sessions.Get(id);
   if (!session.ok()) return ErrorResponse(session.error());
   auto samples = sessions.Path(id);
   if (!samples.ok()) return ErrorResponse(samples.error());
   HttpResponse r;
-  if (format == "csv") {
+  if (format == "mha") {
+    // A PLUS sequence metafile; Slicer opens it as a sequence by the
+    // .seq.mha name.
+    const core::ToolDefinition tool = tool_in_force ? tool_in_force() : core::ThesisProbe();
+    r.content_type = "application/octet-stream";
+    r.body =
+        PathToSequenceMetafile(session.value(), samples.value(), {tool.name, tool.tip_in_tool});
+    r.headers.emplace_back("Content-Disposition",
+                           "attachment; filename=\"session-" + std::to_string(id) + ".seq.mha\"");
+  } else if (format == "csv") {
     r.content_type = "text/csv; charset=utf-8";
     r.body = PathToCsv(session.value(), samples.value());
     r.headers.emplace_back("Content-Disposition",
@@ -161,7 +171,8 @@ HttpResponse PathResponse(SessionService& sessions, const HttpRequest& request, 
 
 }  // namespace
 
-void AddSessionRoutes(server::net::Router& router, Accounts& accounts, SessionService& sessions) {
+void AddSessionRoutes(server::net::Router& router, Accounts& accounts, SessionService& sessions,
+                      ToolInForce tool_in_force) {
   // Everything here waits on the database (commits are fsynced; stop reads
   // every sample for the metrics) or on Argon2id (~0.1 s, 64 MiB per login):
   // all of it runs on the worker pool, never on an I/O thread.
@@ -212,10 +223,10 @@ void AddSessionRoutes(server::net::Router& router, Accounts& accounts, SessionSe
   }
   router.Add("GET", "/api/sessions/{id}/path",
              WithAuth(accounts,
-                      [&sessions](const HttpRequest& r, const Instructor&) {
+                      [&sessions, tool_in_force](const HttpRequest& r, const Instructor&) {
                         auto id = IdParam(r);
                         if (auto* error = std::get_if<HttpResponse>(&id)) return *error;
-                        return PathResponse(sessions, r, std::get<int64_t>(id));
+                        return PathResponse(sessions, r, std::get<int64_t>(id), tool_in_force);
                       }),
              kDatabase);
 }

@@ -5,6 +5,7 @@
 #include <functional>
 #include <string>
 
+#include "core/rigid_fit.h"
 #include "server/net/router.h"
 #include "server/sessions/accounts.h"
 #include "server/sessions/session_service.h"
@@ -15,7 +16,11 @@ namespace station::server::sessions {
 // `Authorization: Bearer <token>` from POST /api/login and answers 401
 // without a valid, unexpired one. `accounts` and `sessions` must outlive
 // the router.
-void AddSessionRoutes(server::net::Router& router, Accounts& accounts, SessionService& sessions);
+// `tool_in_force` (may be empty: the thesis probe) names the tool and its
+// tip offset for `?format=mha` (docs/slicer.md).
+using ToolInForce = std::function<core::ToolDefinition()>;
+void AddSessionRoutes(server::net::Router& router, Accounts& accounts, SessionService& sessions,
+                      ToolInForce tool_in_force = {});
 
 // Wraps an instructor-only handler: 401 (with WWW-Authenticate) without a
 // valid, unexpired token. Authentication reads the database: register the

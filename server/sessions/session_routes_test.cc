@@ -115,7 +115,8 @@ TEST_F(SessionRoutesTest, EveryInstructorEndpointNeedsAValidToken) {
       {"POST", "/api/sessions/1/start"},
       {"POST", "/api/sessions/1/stop"},
       {"GET", "/api/sessions/1/path"},
-      {"GET", "/api/sessions/1/path?format=csv"}};
+      {"GET", "/api/sessions/1/path?format=csv"},
+      {"GET", "/api/sessions/1/path?format=mha"}};
   for (const auto& [method, target] : endpoints) {
     SCOPED_TRACE(method + " " + target);
     // No header, a wrong token, another scheme.
@@ -205,6 +206,17 @@ TEST_F(SessionRoutesTest, FullSessionWithUnicodeTrainee) {
     attachment |= name == "Content-Disposition" && value.find(".csv") != std::string::npos;
   }
   EXPECT_TRUE(attachment);
+  // The PLUS sequence metafile, named for Slicer's Sequences (.seq.mha).
+  auto mha = Call("GET", base + "/path?format=mha", "", token);
+  ASSERT_EQ(mha.status, 200);
+  EXPECT_EQ(mha.body.rfind("ObjectType = Image\n", 0), 0u);
+  EXPECT_NE(mha.body.find("DimSize = 1 1 50\n"), std::string::npos);
+  EXPECT_NE(mha.body.find("Seq_Frame0049_ProbeToTrackerTransformStatus = OK\n"), std::string::npos);
+  bool seq_mha = false;
+  for (const auto& [name, value] : mha.headers) {
+    seq_mha |= name == "Content-Disposition" && value.find(".seq.mha") != std::string::npos;
+  }
+  EXPECT_TRUE(seq_mha);
   EXPECT_EQ(Call("GET", base + "/path?format=xml", "", token).status, 400);
 }
 

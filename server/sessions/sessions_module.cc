@@ -23,7 +23,7 @@ core::Result<std::unique_ptr<SessionsModule>> SessionsModule::Open(
 }
 
 void SessionsModule::Attach(server::StationServer& server) {
-  AddSessionRoutes(server.router(), *accounts_, *service_);
+  AddSessionRoutes(server.router(), *accounts_, *service_, [&server] { return server.tool(); });
   SessionService* service = service_.get();
   server.AddPoseObserver([service](const core::PoseMessage& pose) { service->OnPose(pose); });
   server.SetLiveMessageHandler(
