@@ -25,6 +25,7 @@
 #include "server/igtl/station_link.h"
 #include "server/registration/registration_routes.h"
 #include "server/registration/registration_service.h"
+#include "server/registration/slicer_routes.h"
 #include "server/replay.h"
 #include "server/sessions/sessions_module.h"
 #include "server/sessions/user_command.h"
@@ -595,6 +596,8 @@ core::Status StartServer(ServerState& s) {
       s.station_server.emplace(std::move(s.calibration), std::move(s.tool), s.options);
   s.sessions_module->Attach(srv);
   reg::AddRegistrationRoutes(srv.router(), s.sessions_module->accounts(), *s.registration_service);
+  reg::AddSlicerRoutes(srv.router(), s.sessions_module->accounts(), *s.registration_service,
+                       s.targets.targets);
   srv.AddPoseObserver(
       [&registration_service = *s.registration_service](const core::PoseMessage& pose) {
         registration_service.OnPose(pose, core::SteadyNowUs());

@@ -8,6 +8,7 @@
 #include "core/io/file_io.h"
 #include "core/json_doc.h"
 #include "core/registration.h"
+#include "server/registration/slicer_files.h"
 
 namespace station::server::registration {
 
@@ -180,6 +181,16 @@ core::Result<CtTargetList> FindTargets(const std::string& explicit_path,
   if (path.empty()) return list;
   auto text = core::ReadTextFile(path, size_t{1} << 20);
   if (!text.ok()) return text.error();
+  if (IsMarkupsFileName(path.string())) {
+    // Slicer markups: each control point is a target named by its label.
+    auto points = ParseMarkupsFile(*text, path.string());
+    if (!points.ok()) return points.error();
+    for (const auto& p : *points) {
+      list.targets.push_back({p.label.empty() ? "target" : p.label.substr(0, 128), p.lps});
+    }
+    list.source = path.string();
+    return list;
+  }
   const auto json = nlohmann::json::parse(*text, nullptr, /*allow_exceptions=*/false);
   const std::string where = path.string() + ": ";
   if (!json.is_object() || !json.contains("targets") || !json["targets"].is_array()) {
@@ -214,6 +225,19 @@ core::Result<FiducialList> FindFiducials(const std::string& explicit_path,
   const fs::path path = FindBesideCt(explicit_path, ct_path, "fiducials.json");
   FiducialList list;
   if (path.empty()) return list;
+  if (IsMarkupsFileName(path.string())) {
+    // Slicer markups: ids from the labels (FiducialIds).
+    auto text = core::ReadTextFile(path, size_t{1} << 20);
+    if (!text.ok()) return text.error();
+    auto points = ParseMarkupsFile(*text, path.string());
+    if (!points.ok()) return points.error();
+    auto ids = FiducialIds(*points, path.string());
+    if (!ids.ok()) return ids.error();
+    for (size_t i = 0; i < points->size(); ++i)
+      list.fiducials.push_back({(*ids)[i], (*points)[i].lps});
+    list.source = path.string();
+    return list;
+  }
   auto points = core::LoadPointSet(path);
   if (!points.ok()) return points.error();
   if (points->points.empty()) return Fail(path.string() + ": no fiducials in \"points\"");

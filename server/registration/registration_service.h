@@ -68,6 +68,8 @@ class RegistrationService {
   core::Result<RegistrationState> Solve();
 
   RegistrationState current() const;
+  // The CT's fiducial list (fixed at construction, so no lock).
+  const std::vector<Fiducial>& fiducials() const { return fiducials_; }
   // {"fiducials":[{"id","ct","world"|null,"spread_mm"}],"source",
   //  "ct_from_world","fre_mm"|null,"points"}
   nlohmann::json StatusJson() const;
@@ -92,7 +94,9 @@ class RegistrationService {
 
 // The fiducial list of a CT: `explicit_path` when given, else a
 // fiducials.json in the CT's folder or the folder above (what `station-ct
-// phantom` writes beside its dicom/ folder). Frame format:
+// phantom` writes beside its dicom/ folder). A .mrk.json or .fcsv path is
+// read as Slicer markups (slicer_files.h: LPS or RAS, ids from the labels).
+// Frame format:
 // {"points":[{"id":1,"xyz":[x,y,z]}]} in CT patient coordinates. nullopt
 // Finding none is not an error (an empty list).
 struct FiducialList {
@@ -104,7 +108,9 @@ core::Result<FiducialList> FindFiducials(const std::string& explicit_path,
 
 // Named anatomical targets of a CT (session metric: the tip's closest
 // approach): `explicit_path`, else targets.json beside the CT as for the
-// fiducials. Format {"targets":[{"name":"...","ct":[x,y,z]}]}, CT patient mm.
+// fiducials. Format {"targets":[{"name":"...","ct":[x,y,z]}]}, CT patient mm,
+// or Slicer markups (.mrk.json, .fcsv: one target per control point, named
+// by its label).
 struct CtTarget {
   std::string name;
   Eigen::Vector3d ct;
