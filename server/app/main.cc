@@ -159,11 +159,13 @@ void AddServerOptions(CLI::App& app, CommandLine& cli) {
                  "CT series folder or volume for the virtual fluoroscopy views");
   app.add_option("--registration", cli.registration_path, "registration.json (CT from world)");
   app.add_option("--fiducials", cli.fiducials_path,
-                 "the CT's fiducial beads (frame.json format, CT patient mm) for the "
-                 "registration wizard (default: fiducials.json beside the CT)");
+                 "the CT's fiducial beads (frame.json format, CT patient mm, or Slicer "
+                 ".mrk.json/.fcsv markups) for the registration wizard (default: "
+                 "fiducials.json beside the CT)");
   app.add_option("--targets", cli.targets_path,
                  "the CT's anatomical targets ({\"targets\":[{\"name\",\"ct\":[x,y,z]}]}, CT "
-                 "patient mm): each session reports the tip's closest approach (default: "
+                 "patient mm, or Slicer .mrk.json/.fcsv markups): each session reports the tip's "
+                 "closest approach (default: "
                  "targets.json beside the CT)");
   app.add_option("--port", cli.port, "TCP port (0: any free port)")
       ->capture_default_str()
