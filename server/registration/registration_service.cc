@@ -67,6 +67,7 @@ void RegistrationService::OnPose(const core::PoseMessage& pose, int64_t now_us) 
 }
 
 core::Result<Capture> RegistrationService::CaptureFiducial(int id, int64_t now_us) {
+  std::lock_guard lock(mutex_);
   if (Find(id) == nullptr) {
     if (fiducials_.empty()) {
       return core::NotFound(
@@ -74,7 +75,6 @@ core::Result<Capture> RegistrationService::CaptureFiducial(int id, int64_t now_u
     }
     return core::NotFound("unknown fiducial " + std::to_string(id));
   }
-  std::lock_guard lock(mutex_);
   if (tips_.empty() || now_us - tips_.back().received_us > options_.max_pose_age_us) {
     return core::Conflict("the probe is not seen by the cameras: bring it into view on the bead");
   }
@@ -109,6 +109,17 @@ core::Result<Capture> RegistrationService::CaptureFiducial(int id, int64_t now_u
   }
   captures_[id] = c;
   return c;
+}
+
+std::vector<Fiducial> RegistrationService::fiducials() const {
+  std::lock_guard lock(mutex_);
+  return fiducials_;
+}
+
+void RegistrationService::ReplaceFiducials(std::vector<Fiducial> fiducials) {
+  std::lock_guard lock(mutex_);
+  fiducials_ = std::move(fiducials);
+  captures_.clear();
 }
 
 void RegistrationService::ClearCaptures() {

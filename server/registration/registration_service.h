@@ -68,8 +68,12 @@ class RegistrationService {
   core::Result<RegistrationState> Solve();
 
   RegistrationState current() const;
-  // The CT's fiducial list (fixed at construction, so no lock).
-  const std::vector<Fiducial>& fiducials() const { return fiducials_; }
+  // The CT's fiducial list.
+  std::vector<Fiducial> fiducials() const;
+  // Puts another fiducial list in force (an upload from Slicer) and forgets
+  // the captures, which belonged to the old list. The registration in force
+  // stays until the next solve.
+  void ReplaceFiducials(std::vector<Fiducial> fiducials);
   // {"fiducials":[{"id","ct","world"|null,"spread_mm"}],"source",
   //  "ct_from_world","fre_mm"|null,"points"}
   nlohmann::json StatusJson() const;
@@ -81,9 +85,9 @@ class RegistrationService {
     int64_t received_us;
     Eigen::Vector3d tip;
   };
-  const Fiducial* Find(int id) const;
+  const Fiducial* Find(int id) const;  // with mutex_ held
 
-  const std::vector<Fiducial> fiducials_;
+  std::vector<Fiducial> fiducials_;  // under mutex_
   const OnChange on_change_;
   const RegistrationServiceOptions options_;
   mutable std::mutex mutex_;

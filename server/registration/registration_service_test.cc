@@ -11,6 +11,8 @@
 
 #include "core/io/file_io.h"
 #include "server/registration/registration_routes.h"
+#include "server/registration/slicer_files.h"
+#include "server/registration/slicer_routes.h"
 #include "server/sessions/accounts.h"
 #include "server/sessions/sqlite_session_store.h"
 #include "server/sessions/test_util.h"
@@ -225,12 +227,14 @@ class RegistrationRoutesTest : public ::testing::Test {
     STATION_CHECK(login.kind == sessions::LoginResult::Kind::kOk, login.message);
     token_ = login.token.token;
     AddRegistrationRoutes(router_, *accounts_, service_, [this] { return now_us_; });
+    AddSlicerRoutes(router_, *accounts_, service_, {{"femoral head", {1.5, -2, 30}}});
   }
   server::net::HttpResponse Call(const std::string& method, const std::string& path,
-                                 bool authed = true) {
+                                 bool authed = true, const std::string& body = "") {
     server::net::HttpRequest r;
     r.method = method;
     r.target = path;
+    r.body = body;
     STATION_CHECK(server::net::ParseTarget(path, &r.path, &r.query), "target");
     if (authed) r.headers["authorization"] = "Bearer " + token_;
     return *router_.Handle(r);
@@ -284,6 +288,40 @@ TEST_F(RegistrationRoutesTest, CaptureAndSolveAnswerWithClearCodes) {
   EXPECT_TRUE(parsed->ct_from_world.translation.isApprox(truth.translation, 1e-6));
   EXPECT_EQ(json::parse(Call("GET", "/api/registration").body)["source"], "solved");
   EXPECT_EQ(Call("DELETE", "/api/registration/fiducials").status, 200);
+}
+
+TEST_F(RegistrationRoutesTest, SlicerFilesGoOutAndFiducialsComeIn) {
+  for (const char* path : {"/api/registration/fiducials.mrk.json",
+                           "/api/registration/fiducials.fcsv", "/api/registration/targets.mrk.json",
+                           "/api/registration/targets.fcsv", "/api/registration/transform.tfm"}) {
+    EXPECT_EQ(Call("GET", path, false).status, 401) << path;
+    EXPECT_EQ(Call("GET", path).status, 200) << path;
+  }
+  EXPECT_EQ(Call("PUT", "/api/registration/fiducials?format=fcsv", false).status, 401);
+  // The exported list reads back as the CT's beads.
+  auto exported = ParseMarkupsJson(Call("GET", "/api/registration/fiducials.mrk.json").body, "x");
+  ASSERT_TRUE(exported.ok()) << exported.error().message;
+  ASSERT_EQ(exported->size(), Beads().size());
+  EXPECT_EQ((*exported)[0].label, "F-" + std::to_string(Beads()[0].id));
+  EXPECT_EQ((*exported)[0].lps, Beads()[0].ct);
+  auto targets = ParseFcsv(Call("GET", "/api/registration/targets.fcsv").body, "t");
+  ASSERT_TRUE(targets.ok());
+  EXPECT_EQ((*targets)[0].label, "femoral head");
+  // An upload (RAS, as Slicer may save it) replaces the list in LPS.
+  const std::string fcsv =
+      "# CoordinateSystem = RAS\n1,-10,-20,30,0,0,0,1,1,1,0,F-7,,\n2,1,2,3,0,0,0,1,1,1,0,F-8,,\n"
+      "3,0,5,9,0,0,0,1,1,1,0,F-9,,\n";
+  const auto uploaded = Call("PUT", "/api/registration/fiducials?format=fcsv", true, fcsv);
+  ASSERT_EQ(uploaded.status, 200) << uploaded.body;
+  const auto list = json::parse(uploaded.body)["fiducials"];
+  ASSERT_EQ(list.size(), 3u);
+  EXPECT_EQ(list[0]["id"], 7);
+  EXPECT_EQ(list[0]["ct"], json({10.0, 20.0, 30.0}));
+  EXPECT_EQ(Call("POST", "/api/registration/fiducials/1").status, 404);  // the old ids are gone
+  EXPECT_EQ(Call("PUT", "/api/registration/fiducials?format=xml", true, fcsv).status, 400);
+  const auto bad = Call("PUT", "/api/registration/fiducials?format=mrk.json", true, "{}");
+  EXPECT_EQ(bad.status, 400);
+  EXPECT_NE(json::parse(bad.body)["error"].get<std::string>().find("markups"), std::string::npos);
 }
 
 }  // namespace

@@ -42,10 +42,34 @@ void AddMarkupsRoutes(server::net::Router& router, sessions::Accounts& accounts,
              kAuth);
 }
 
+// A markups upload replaces the fiducial list: 400 naming what is wrong.
+HttpResponse UploadFiducials(RegistrationService& service, const HttpRequest& request) {
+  const auto format = request.query.find("format");
+  if (format == request.query.end() || (format->second != "mrk.json" && format->second != "fcsv")) {
+    return server::net::ErrorResponse(
+        core::Fail("format must be \"mrk.json\" or \"fcsv\" (the markups file's kind)"));
+  }
+  const std::string name = "uploaded." + format->second;
+  auto points = ParseMarkupsFile(request.body, name);
+  if (!points.ok()) return server::net::ErrorResponse(points.error());
+  auto ids = FiducialIds(*points, name);
+  if (!ids.ok()) return server::net::ErrorResponse(ids.error());
+  std::vector<Fiducial> fiducials;
+  for (size_t i = 0; i < points->size(); ++i) fiducials.push_back({(*ids)[i], (*points)[i].lps});
+  service.ReplaceFiducials(std::move(fiducials));
+  return server::net::JsonResponse(service.StatusJson());
+}
+
 }  // namespace
 
 void AddSlicerRoutes(server::net::Router& router, sessions::Accounts& accounts,
-                     const RegistrationService& service, std::vector<CtTarget> targets) {
+                     RegistrationService& service, std::vector<CtTarget> targets) {
+  router.Add("PUT", "/api/registration/fiducials",
+             sessions::WithAuth(accounts,
+                                [&service](const HttpRequest& r, const Instructor&) {
+                                  return UploadFiducials(service, r);
+                                }),
+             server::net::RouteOptions{.blocking = true});
   AddMarkupsRoutes(router, accounts, "fiducials", [&service] {
     std::vector<MarkupPoint> out;
     for (const auto& f : service.fiducials()) out.push_back({"F-" + std::to_string(f.id), f.ct});
