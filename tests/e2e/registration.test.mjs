@@ -155,3 +155,20 @@ test('a session records the solved registration and the closest approach to the 
   assert.ok(approach, `no closest approach in ${JSON.stringify(session.body.metrics.targets)}`);
   assert.ok(Math.abs(approach.closest_mm - 3) < 0.5, `closest approach ${approach.closest_mm} mm, expected 3`);
 });
+
+test('fiducials placed in 3D Slicer load into the wizard (an .fcsv in RAS)', async () => {
+  await page.goto(`${station.base}/dashboard#/registration`);
+  await page.waitForSelector('#reg-markups');
+  // Three of the beads as Slicer saves them in RAS: x and y of LPS negated.
+  const chosen = fiducials.slice(0, 3);
+  const fcsv = ['# Markups fiducial file version = 4.11', '# CoordinateSystem = RAS',
+    ...chosen.map((f, i) => `${i + 1},${-f.ct[0]},${-f.ct[1]},${f.ct[2]},0,0,0,1,1,1,0,F-${f.id},,`)].join('\n') + '\n';
+  await page.setInputFiles('#reg-markups-file', { name: 'beads.fcsv', mimeType: 'text/plain', buffer: Buffer.from(fcsv) });
+  await waitFor(async () => (await page.$$eval('#fiducials .fiducial', (n) => n.length)) === 3,
+    { timeoutMs: 10000, what: 'the wizard listing the 3 uploaded fiducials' });
+  await screenshot(page, 'registration-slicer-upload');
+  const reg = await station.json('/api/registration', { headers: { Authorization: `Bearer ${token}` } });
+  assert.deepEqual(reg.body.fiducials.map((f) => f.id), chosen.map((f) => f.id));
+  reg.body.fiducials.forEach((f, i) => f.ct.forEach((v, k) => assert.ok(Math.abs(v - chosen[i].ct[k]) < 1e-9, `fiducial ${f.id} axis ${k}: ${v} vs ${chosen[i].ct[k]}`)));
+  assert.ok(reg.body.fiducials.every((f) => f.world === null), 'the old captures were forgotten');
+});

@@ -40,14 +40,19 @@ function explain(status, path, serverMessage) {
   return `Request refused (${status})${what}.`;
 }
 
-/** fetch() with JSON and the bearer token; throws ApiError with a message a person can act on. */
-export async function api(path, { method = 'GET', body, raw = false, auth: useAuth = true } = {}) {
+/**
+ * fetch() with JSON and the bearer token; throws ApiError with a message a person can act on.
+ * `textBody`: a body sent as it is (e.g. a file's content) instead of JSON.
+ */
+export async function api(path, { method = 'GET', body, textBody, raw = false, auth: useAuth = true } = {}) {
   const headers = {};
   if (body !== undefined) headers['Content-Type'] = 'application/json';
+  if (textBody !== undefined) headers['Content-Type'] = 'text/plain; charset=utf-8';
   if (useAuth && auth.token) headers.Authorization = `Bearer ${auth.token}`;
+  const payload = textBody !== undefined ? textBody : body === undefined ? undefined : JSON.stringify(body);
   let res;
   try {
-    res = await fetch(path, { method, headers, body: body === undefined ? undefined : JSON.stringify(body) });
+    res = await fetch(path, { method, headers, body: payload });
   } catch (e) {
     throw new ApiError(0, explain(0, path));
   }

@@ -67,6 +67,34 @@ export function predictedTre(points, fre, target) {
   return Math.sqrt((fle2 / N) * (1 + sum / 3));
 }
 
+// "Load markups from Slicer": a .mrk.json or .fcsv file becomes the CT's
+// fiducial list (PUT /api/registration/fiducials, docs/slicer.md), then the
+// wizard starts again with it.
+function markupsUpload(app, ctx) {
+  const input = el('input', { type: 'file', accept: '.json,.fcsv', id: 'reg-markups-file', class: 'hidden' });
+  const button = el('button', { class: 'btn', id: 'reg-markups' }, 'Load fiducials from Slicer…');
+  button.addEventListener('click', () => input.click());
+  input.addEventListener('change', async () => {
+    const file = input.files?.[0];
+    if (!file) return;
+    const name = file.name.toLowerCase();
+    const format = name.endsWith('.fcsv') ? 'fcsv' : name.endsWith('.mrk.json') ? 'mrk.json' : null;
+    if (!format) {
+      toast('Choose a Slicer markups file (.mrk.json or .fcsv).', 'error');
+      return;
+    }
+    try {
+      const r = await api(`/api/registration/fiducials?format=${format}`, { method: 'PUT', textBody: await file.text() });
+      toast(`Loaded ${r?.fiducials?.length ?? 0} fiducials from ${file.name}; capture them again.`, 'ok');
+      app.replaceChildren();
+      await renderRegistration(app, ctx);
+    } catch (e) {
+      toast(e.message, 'error');
+    }
+  });
+  return el('span', {}, button, input);
+}
+
 export async function renderRegistration(app, ctx) {
   const { fiducials, current } = await loadFiducials();
   if (!fiducials.length) {
@@ -76,7 +104,8 @@ export async function renderRegistration(app, ctx) {
         el('h3', {}, 'This CT has no fiducial list'),
         el('p', {}, 'Live registration needs the CT positions of the phantom\'s fiducial beads. Start the server with the phantom\'s CT and its list, e.g. ',
           el('code', {}, 'station-ct phantom -o phantom && station-server --ct phantom/dicom'), ' (the list ', el('code', {}, 'phantom/fiducials.json'), ' is found beside the CT), or give ', el('code', {}, '--fiducials FILE'), '.'),
-        el('p', { class: 'muted' }, 'Without it the station places the CT at the cameras\' workspace centre.'))));
+        el('p', { class: 'muted' }, 'Without it the station places the CT at the cameras\' workspace centre.'),
+        el('p', {}, 'Or place the beads on the CT in 3D Slicer and load the markups here: ', markupsUpload(app, ctx)))));
     return;
   }
   const captured = new Map();   // id -> world xyz
@@ -98,7 +127,7 @@ export async function renderRegistration(app, ctx) {
       el('li', {}, 'Press ', el('b', {}, 'Capture'), ' (key C). Repeat for every bead (3 at least, all for the best result).'),
       el('li', {}, el('b', {}, 'Solve'), ', check FRE and each point\'s error, then ', el('b', {}, 'Accept'), '.')),
     el('div', { class: 'reg-grid' },
-      el('div', { class: 'card' }, el('h3', {}, 'Probe tip'), tipBox, list, el('div', { class: 'row' }, solveBtn, resetBtn)),
+      el('div', { class: 'card' }, el('h3', {}, 'Probe tip'), tipBox, list, el('div', { class: 'row' }, solveBtn, resetBtn, markupsUpload(app, ctx))),
       resultBox)));
 
   const drawList = () => {
