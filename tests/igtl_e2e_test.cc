@@ -175,6 +175,12 @@ TEST(IgtlEndToEnd, EachLivePoseArrivesAsTransformsWithItsCaptureTime) {
         (tool->second.matrix * s.rig.tool.tip_in_tool.homogeneous()).hnormalized();
     EXPECT_LT((tip_by_tool - p.tip).norm(), 1e-3);
   }
+  // Figures for the report (--gtest_output=json lists them).
+  RecordProperty("live_poses", static_cast<int>(poses.size()));
+  RecordProperty("visible", visible);
+  RecordProperty("matched", matched);
+  RecordProperty("stalled_client_drops", static_cast<int>(s.igtl->stats().poses_dropped));
+  RecordProperty("worst_live_latency_us", static_cast<int>(worst_latency_us));
   EXPECT_GE(visible, (kFrames - (kHideTo - kHideFrom)) * 9 / 10) << "seed " << seed;
   // The reading client keeps up: every visible pose, bar a few an overloaded
   // host lets its 8-message queue drop.
