@@ -51,7 +51,7 @@ struct ToolState {
 struct IgtlServer::Impl {
   class Client;
 
-  explicit Impl(IgtlServerOptions o) : options(std::move(o)), acceptor(io) {}
+  explicit Impl(IgtlServerOptions o) : options(std::move(o)), acceptor(io), accept_retry(io) {}
 
   void Accept();
   void HandlePose(const core::PoseMessage& pose, const Eigen::Vector3d& tip_in_tool);
@@ -62,6 +62,7 @@ struct IgtlServer::Impl {
   const IgtlServerOptions options;
   asio::io_context io;
   tcp::acceptor acceptor;
+  asio::steady_timer accept_retry;
   std::thread thread;
   std::set<std::shared_ptr<Client>> clients;  // I/O thread only
   std::map<std::string, ToolState> tools;     // by tool name; I/O thread only
@@ -266,10 +267,15 @@ void IgtlServer::Impl::Accept() {
       Count(&IgtlServerStats::clients_connected);
       spdlog::info("igtl: {} connected", peer);
       client->Start(peer);
-    } else {
-      spdlog::warn("igtl: accept failed: {}", ec.message());
+      Accept();
+      return;
     }
-    Accept();
+    // E.g. out of file descriptors: retry after a pause rather than spin.
+    spdlog::warn("igtl: accept failed: {} (retrying in 100 ms)", ec.message());
+    accept_retry.expires_after(std::chrono::milliseconds(100));
+    accept_retry.async_wait([this](boost::system::error_code wait_ec) {
+      if (!wait_ec) Accept();
+    });
   });
 }
 
@@ -362,6 +368,7 @@ IgtlServer::~IgtlServer() {
   asio::post(impl_->io, [impl = impl_.get()] {
     boost::system::error_code ec;
     impl->acceptor.close(ec);
+    impl->accept_retry.cancel();
     const std::vector<std::shared_ptr<Impl::Client>> snapshot(impl->clients.begin(),
                                                               impl->clients.end());
     for (const auto& client : snapshot) client->Close();
