@@ -60,7 +60,8 @@ station_add_library(NAME station_server_app
 station_add_executable(NAME station-server OUTPUT_NAME station-server
   SRCS app/main.cc
   DEPS station_server_app station_server station_server_views station_server_sessions
-       station_server_registration station_server_setup station_core_io CLI11::CLI11)
+       station_server_registration station_server_setup station_server_igtl station_core_io
+       CLI11::CLI11)
 target_compile_definitions(station-server PRIVATE STATION_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 
 station_add_test(NAME server_tracking_test
@@ -94,12 +95,16 @@ add_subdirectory(sessions)
 # Live CT-to-world registration: fiducial capture, solve, REST routes.
 station_add_library(NAME station_server_registration
   SRCS registration/registration_service.cc registration/registration_routes.cc
+       registration/slicer_files.cc registration/slicer_routes.cc
   DEPS station_server_sessions station_server_tracking station_core_io
        nlohmann_json::nlohmann_json)
 
 station_add_test(NAME server_registration_test
-  SRCS registration/registration_service_test.cc
+  SRCS registration/registration_service_test.cc registration/slicer_files_test.cc
   DEPS station_server_registration station_server_sessions)
 
 # The set-up workflow: captures, calibration jobs and history, the tool resource.
 add_subdirectory(setup)
+
+# OpenIGTLink server for 3D Slicer (issue 16).
+add_subdirectory(igtl)

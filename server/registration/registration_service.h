@@ -70,6 +70,12 @@ class RegistrationService {
   core::Result<RegistrationState> Solve();
 
   RegistrationState current() const;
+  // The CT's fiducial list.
+  std::vector<Fiducial> fiducials() const;
+  // Puts another fiducial list in force (an upload from Slicer) and forgets
+  // the captures, which belonged to the old list. The registration in force
+  // stays until the next solve.
+  void ReplaceFiducials(std::vector<Fiducial> fiducials);
   // {"fiducials":[{"id","ct","world"|null,"spread_mm"}],"source",
   //  "ct_from_world","fre_mm"|null,"points"}
   nlohmann::json StatusJson() const;
@@ -81,9 +87,9 @@ class RegistrationService {
     int64_t received_us;
     Eigen::Vector3d tip;
   };
-  const Fiducial* Find(int id) const;
+  const Fiducial* Find(int id) const;  // with mutex_ held
 
-  const std::vector<Fiducial> fiducials_;
+  std::vector<Fiducial> fiducials_;  // under mutex_
   const OnChange on_change_;
   const RegistrationServiceOptions options_;
   std::mutex solve_mutex_;  // held over a whole Solve, OnChange included
@@ -95,7 +101,9 @@ class RegistrationService {
 
 // The fiducial list of a CT: `explicit_path` when given, else a
 // fiducials.json in the CT's folder or the folder above (what `station-ct
-// phantom` writes beside its dicom/ folder). Frame format:
+// phantom` writes beside its dicom/ folder). A .mrk.json or .fcsv path is
+// read as Slicer markups (slicer_files.h: LPS or RAS, ids from the labels).
+// Frame format:
 // {"points":[{"id":1,"xyz":[x,y,z]}]} in CT patient coordinates. nullopt
 // Finding none is not an error (an empty list).
 struct FiducialList {
@@ -107,7 +115,9 @@ core::Result<FiducialList> FindFiducials(const std::string& explicit_path,
 
 // Named anatomical targets of a CT (session metric: the tip's closest
 // approach): `explicit_path`, else targets.json beside the CT as for the
-// fiducials. Format {"targets":[{"name":"...","ct":[x,y,z]}]}, CT patient mm.
+// fiducials. Format {"targets":[{"name":"...","ct":[x,y,z]}]}, CT patient mm,
+// or Slicer markups (.mrk.json, .fcsv: one target per control point, named
+// by its label).
 struct CtTarget {
   std::string name;
   Eigen::Vector3d ct;
