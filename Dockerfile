@@ -28,5 +28,7 @@ USER station
 WORKDIR /var/lib/station
 VOLUME /var/lib/station
 EXPOSE 8080
-# --bind 0.0.0.0 so the published port reaches the server inside the container.
-CMD ["/usr/bin/station-server", "--data", "/var/lib/station", "--bind", "0.0.0.0", "--port", "8080"]
+# --bind 0.0.0.0 so the published port reaches the server inside the
+# container; off loopback the server serves only TLS (docs/server.md, "Trust
+# model"): --tls auto keeps a self-signed certificate in the volume.
+CMD ["/usr/bin/station-server", "--data", "/var/lib/station", "--bind", "0.0.0.0", "--port", "8080", "--tls", "auto"]

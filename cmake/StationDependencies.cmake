@@ -12,6 +12,7 @@ find_package(spdlog REQUIRED)
 find_package(fmt REQUIRED)
 # Boost 1.81 (libboost1.81-dev) for Beast; Debian's default 1.74 is too old.
 find_package(Boost 1.81 REQUIRED)
+find_package(OpenSSL 3 REQUIRED)  # TLS: https/wss (issue 15)
 find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs videoio calib3d)
 # libsodium: the agent's base64 as well as the server's hashing and tokens.
 find_package(PkgConfig REQUIRED)

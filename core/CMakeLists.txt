@@ -6,6 +6,9 @@ station_add_library(NAME station_core
 
 # station_core_io: file reading and atomic writing, at the edge of the core.
 station_add_library(NAME station_core_io SRCS io/file_io.cc DEPS station_core)
+# TLS certificate fingerprints (server and agent share the format).
+station_add_library(NAME station_core_tls SRCS io/tls_fingerprint.cc
+  DEPS station_core OpenSSL::Crypto)
 
 station_add_test(NAME core_test
   SRCS camera_test.cc dlt_test.cc triangulation_test.cc rigid_fit_test.cc registration_test.cc

@@ -6,11 +6,12 @@ station_add_library(NAME station_marker_config SRCS marker_config.cc
 
 station_add_library(NAME station_agent
   SRCS config_store.cc color_lut.cc segmenter.cc synthetic_scene.cc synthetic_source.cc sim_scenes.cc
-       frame_source.cc jsonl_writer.cc clock_offset.cc ws_client.cc preview.cc agent_runner.cc
+       frame_source.cc jsonl_writer.cc clock_offset.cc ws_client.cc tls_client.cc preview.cc
+       agent_runner.cc
        capture/sensor_clock.cc capture/child_process.cc capture/source_spec.cc
        capture/rpicam_source.cc capture/v4l2_device.cc capture/v4l2_source.cc
   DEPS station_marker_config station_core station_core_io opencv_core opencv_imgproc opencv_imgcodecs opencv_videoio
-       Boost::headers Threads::Threads spdlog::spdlog
+       Boost::headers Threads::Threads spdlog::spdlog station_core_tls OpenSSL::SSL OpenSSL::Crypto
   PRIVATE_DEPS PkgConfig::SODIUM)
 
 station_add_executable(NAME pi_agent OUTPUT_NAME pi-agent SRCS main.cc DEPS station_agent CLI11::CLI11)

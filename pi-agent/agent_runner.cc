@@ -87,8 +87,11 @@ std::string ApplyServerConfig(const core::ConfigMessage& m, MarkerConfigStore& s
 // named, so neither the link nor the capture waits. Failures are logged.
 class StillUploader {
  public:
-  StillUploader(WsUrl server, std::string token)
-      : server_(std::move(server)), token_(std::move(token)), thread_([this] { Run(); }) {}
+  StillUploader(WsUrl server, std::string token, TlsVerify tls)
+      : server_(std::move(server)),
+        token_(std::move(token)),
+        tls_(std::move(tls)),
+        thread_([this] { Run(); }) {}
   ~StillUploader() {
     {
       std::lock_guard<std::mutex> lock(mu_);
@@ -158,7 +161,8 @@ class StillUploader {
       return;
     }
     auto sent =
-        HttpPost(server_, token_, path, "image/png", std::string(png.begin(), png.end()), kTimeout);
+        HttpPost(server_, token_, path, "image/png", std::string(png.begin(), png.end()), kTimeout,
+                 tls_);
     if (!sent.ok()) {
       spdlog::error("still upload failed: {}", sent.error().message);
     } else if (sent->status != 201) {
@@ -171,6 +175,7 @@ class StillUploader {
 
   WsUrl server_;
   std::string token_;
+  TlsVerify tls_;
   std::mutex mu_;
   std::condition_variable wake_;
   std::deque<std::string> requested_;                  // upload paths waiting for a frame
@@ -189,6 +194,7 @@ core::Result<std::unique_ptr<WsClient>> StartClient(const AgentOptions& options,
   WsClientOptions wo;
   wo.url = options.server;
   wo.token = options.token;
+  wo.tls = options.tls;
   wo.hello = core::HelloMessage{options.camera, source.width(), source.height(),
                                 source.fps(),   "pi-agent/1.0", source.timestamp_source()};
   wo.connect_timeout =
@@ -322,7 +328,7 @@ core::Result<AgentStats> RunAgent(const AgentOptions& options, const std::atomic
   if (!options.server.empty()) {
     auto url = ParseWsUrl(options.server);
     if (!url.ok()) return url.error();
-    stills = std::make_unique<StillUploader>(*url, options.token);
+    stills = std::make_unique<StillUploader>(*url, options.token, options.tls);
   }
   auto client = StartClient(options, **source, segmenter, *store, stills.get());
   if (!client.ok()) return client.error();

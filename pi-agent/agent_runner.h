@@ -15,8 +15,9 @@
 namespace station::agent {
 
 struct AgentOptions {
-  std::string server;  // ws://HOST:PORT; empty = no streaming
+  std::string server;  // ws://HOST:PORT or wss://HOST:PORT; empty = no streaming
   std::string token;
+  TlsVerify tls;  // wss://: --ca FILE or --pin SHA256 (else the system's CAs)
   std::string camera = "left";
   std::string source;
   std::string out;     // recording (JSONL of frame messages); empty = none

@@ -30,7 +30,14 @@ extern "C" void OnSignal(int) { g_stop.store(true); }
 
 void AddOptions(CLI::App& app, station::agent::AgentOptions& o, std::string& log_level) {
   app.add_option("--server", o.server,
-                 "server, ws://HOST:PORT (path /ws/agent); without it frames are only recorded");
+                 "server, ws://HOST:PORT or wss://HOST:PORT (path /ws/agent); without it frames "
+                 "are only recorded");
+  app.add_option("--ca", o.tls.ca_file,
+                 "wss://: trust the server certificate issued by this PEM CA (or the server's "
+                 "own certificate file)");
+  app.add_option("--pin", o.tls.pin_sha256,
+                 "wss://: trust only the server certificate with this SHA-256 fingerprint (as "
+                 "station-server prints it)");
   app.add_option("--camera", o.camera, "camera name in the calibration (sent in hello and frames)")
       ->capture_default_str();
   app.add_option("--source", o.source, kSourceHelp)->required();

@@ -14,8 +14,10 @@
 #include <boost/beast/http.hpp>
 #include <boost/beast/websocket.hpp>
 #include <charconv>
+#include <variant>
 
 #include "core/io/clock.h"
+#include "pi-agent/tls_client.h"
 
 namespace station::agent {
 namespace {
@@ -25,22 +27,26 @@ namespace http = beast::http;
 namespace websocket = beast::websocket;
 namespace net = boost::asio;
 using tcp = net::ip::tcp;
+using TlsStream = beast::ssl_stream<beast::tcp_stream>;
 
 }  // namespace
 
+std::string WsUrl::Text() const {
+  return std::string(tls ? "wss://" : "ws://") + host + ":" + port + target;
+}
+
 core::Result<WsUrl> ParseWsUrl(const std::string& url) {
-  const std::string scheme = "ws://";
-  if (url.rfind("wss://", 0) == 0)
-    return core::Fail("server '" + url + "': wss:// is not supported, use ws://");
-  if (url.rfind(scheme, 0) != 0)
-    return core::Fail("server '" + url + "': expected ws://HOST:PORT[/PATH]");
-  const std::string rest = url.substr(scheme.size());
+  const bool tls = url.rfind("wss://", 0) == 0;
+  if (!tls && url.rfind("ws://", 0) != 0)
+    return core::Fail("server '" + url + "': expected ws://HOST:PORT[/PATH] or wss://...");
+  const std::string rest = url.substr(tls ? 6 : 5);
   const size_t slash = rest.find_first_of("/?");
   const std::string authority = rest.substr(0, slash);
   std::string target = slash == std::string::npos ? "" : rest.substr(slash);
   if (target.empty() || target[0] == '?') target = "/ws/agent" + target;
   WsUrl out;
   out.target = target;
+  out.tls = tls;
   if (!authority.empty() && authority[0] == '[') {  // [IPv6]:port
     const size_t close = authority.find(']');
     if (close == std::string::npos)
@@ -54,7 +60,7 @@ core::Result<WsUrl> ParseWsUrl(const std::string& url) {
     if (colon != std::string::npos) out.port = authority.substr(colon + 1);
   }
   if (out.host.empty()) return core::Fail("server '" + url + "': missing host");
-  if (out.port.empty()) out.port = "80";
+  if (out.port.empty()) out.port = tls ? "443" : "80";
   int port = 0;
   const auto [end, ec] = std::from_chars(out.port.data(), out.port.data() + out.port.size(), port);
   if (ec != std::errc() || end != out.port.data() + out.port.size() || port < 1 || port > 65535) {
@@ -64,7 +70,11 @@ core::Result<WsUrl> ParseWsUrl(const std::string& url) {
 }
 
 core::Status WsClientOptions::Validate() const {
-  STATION_RETURN_IF_ERROR(ParseWsUrl(url));
+  auto parsed = ParseWsUrl(url);
+  if (!parsed.ok()) return parsed.error();
+  STATION_RETURN_IF_ERROR(tls.Validate());
+  if (!parsed->tls && (!tls.ca_file.empty() || !tls.pin_sha256.empty()))
+    return core::Fail("--ca/--pin check a TLS server: use --server wss://...");
   if (max_queued_frames == 0) return core::Fail("ws client: max_queued_frames must be >= 1");
   if (connect_timeout.count() <= 0) return core::Fail("ws client: connect timeout must be > 0");
   if (initial_backoff.count() <= 0 || max_backoff < initial_backoff) {
@@ -74,14 +84,51 @@ core::Status WsClientOptions::Validate() const {
   return core::OkStatus();
 }
 
+namespace {
+
+// One request and its answer on a connected (and, for TLS, shaken) stream.
+template <class Stream>
+void WriteAndRead(Stream& stream, http::request<http::string_body>& req, beast::flat_buffer& buffer,
+                  http::response<http::string_body>& res, std::chrono::milliseconds timeout,
+                  std::string& stage, beast::error_code& failure) {
+  stage = "cannot send the request";
+  beast::get_lowest_layer(stream).expires_after(timeout);
+  http::async_write(stream, req, [&, timeout](beast::error_code ec, std::size_t) {
+    if (ec) return void(failure = ec);
+    stage = "no answer";
+    beast::get_lowest_layer(stream).expires_after(timeout);
+    http::async_read(stream, buffer, res, [&](beast::error_code ec2, std::size_t) {
+      if (ec2) failure = ec2;
+    });
+  });
+}
+
+}  // namespace
+
 core::Result<HttpPostResult> HttpPost(const WsUrl& server, const std::string& token,
                                       const std::string& target, const std::string& content_type,
-                                      const std::string& body, std::chrono::milliseconds timeout) {
+                                      const std::string& body, std::chrono::milliseconds timeout,
+                                      const TlsVerify& tls) {
   // Asynchronous operations on a private io_context: the stream's timeout
   // applies to each (Beast's synchronous calls have none).
   net::io_context ioc;
   tcp::resolver resolver(ioc);
-  beast::tcp_stream stream(ioc);
+  std::shared_ptr<net::ssl::context> tls_context;
+  if (server.tls) {
+    auto made = MakeClientTlsContext(tls);
+    if (!made.ok()) return made.error();
+    tls_context = std::move(made).value();
+  }
+  std::variant<beast::tcp_stream, TlsStream> stream =
+      tls_context ? std::variant<beast::tcp_stream, TlsStream>(std::in_place_type<TlsStream>, ioc,
+                                                               *tls_context)
+                  : std::variant<beast::tcp_stream, TlsStream>(
+                        std::in_place_type<beast::tcp_stream>, ioc);
+  beast::tcp_stream& tcp_stream = std::visit(
+      [](auto& s) -> beast::tcp_stream& { return beast::get_lowest_layer(s); }, stream);
+  auto check = std::make_shared<TlsCheck>();
+  if (auto* secure = std::get_if<TlsStream>(&stream))
+    STATION_RETURN_IF_ERROR(PrepareTlsStream(*secure, server.host, tls, check));
   http::request<http::string_body> req{http::verb::post, target, 11};
   req.set(http::field::host, server.host + ":" + server.port);
   req.set(http::field::user_agent, "pi-agent/1.0");
@@ -94,37 +141,55 @@ core::Result<HttpPostResult> HttpPost(const WsUrl& server, const std::string& to
   http::response<http::string_body> res;
   beast::error_code failure;
   std::string stage = "cannot resolve " + server.host;
+  auto exchange = [&] {
+    std::visit([&](auto& s) { WriteAndRead(s, req, buffer, res, timeout, stage, failure); },
+               stream);
+  };
   resolver.async_resolve(server.host, server.port, [&](beast::error_code ec, auto results) {
     if (ec) return void(failure = ec);
     stage = "cannot connect";
-    stream.expires_after(timeout);
-    stream.async_connect(results, [&](beast::error_code ec2, const tcp::endpoint&) {
+    tcp_stream.expires_after(timeout);
+    tcp_stream.async_connect(results, [&](beast::error_code ec2, const tcp::endpoint&) {
       if (ec2) return void(failure = ec2);
-      stage = "cannot send the request";
-      stream.expires_after(timeout);
-      http::async_write(stream, req, [&](beast::error_code ec3, std::size_t) {
+      auto* secure = std::get_if<TlsStream>(&stream);
+      if (!secure) return exchange();
+      stage = "TLS";
+      secure->async_handshake(net::ssl::stream_base::client, [&](beast::error_code ec3) {
         if (ec3) return void(failure = ec3);
-        stage = "no answer";
-        stream.expires_after(timeout);
-        http::async_read(stream, buffer, res, [&](beast::error_code ec4, std::size_t) {
-          if (ec4) failure = ec4;
-        });
+        exchange();
       });
     });
   });
   ioc.run();
   beast::error_code ignored;
-  stream.socket().shutdown(tcp::socket::shutdown_both, ignored);
-  const std::string where = "http://" + server.host + ":" + server.port + target;
+  tcp_stream.socket().shutdown(tcp::socket::shutdown_both, ignored);
+  const std::string where = std::string(server.tls ? "https://" : "http://") + server.host + ":" +
+                            server.port + target;
+  if (failure && stage == "TLS") return core::Fail(where + ": " + DescribeTlsFailure(failure, tls, *check));
   if (failure) return core::Fail(where + ": " + stage + ": " + failure.message());
   return HttpPostResult{static_cast<int>(res.result_int()), res.body()};
 }
 
+using PlainWs = websocket::stream<beast::tcp_stream>;
+using TlsWs = websocket::stream<TlsStream>;
+
+// One connection attempt: the WebSocket over TCP or TLS.
 struct Connection {
-  explicit Connection(net::io_context& ioc) : ws(ioc) {}
-  websocket::stream<beast::tcp_stream> ws;
+  Connection(net::io_context& ioc, net::ssl::context* tls)
+      : ws(tls ? std::variant<PlainWs, TlsWs>(std::in_place_type<TlsWs>, ioc, *tls)
+               : std::variant<PlainWs, TlsWs>(std::in_place_type<PlainWs>, ioc)) {}
+  template <class F>
+  decltype(auto) Visit(F&& f) {
+    return std::visit(std::forward<F>(f), ws);
+  }
+  beast::tcp_stream& tcp() {
+    return Visit([](auto& w) -> beast::tcp_stream& { return beast::get_lowest_layer(w); });
+  }
+
+  std::variant<PlainWs, TlsWs> ws;
   beast::flat_buffer buffer;
   websocket::response_type response;
+  std::shared_ptr<TlsCheck> check = std::make_shared<TlsCheck>();
 };
 
 struct WsClient::Impl {
@@ -144,6 +209,7 @@ struct WsClient::Impl {
   StillHandler on_still;
   std::atomic<bool>* gave_up;
   WsUrl url;
+  std::shared_ptr<net::ssl::context> tls_context;  // wss:// only
   net::io_context ioc;
   net::executor_work_guard<net::io_context::executor_type> work;
   tcp::resolver resolver;
@@ -171,41 +237,61 @@ struct WsClient::Impl {
   // Resolve, TCP connect, then the WebSocket handshake; each stage's handler
   // drops out when a newer connection has replaced `c`.
   void Connect() {
-    auto c = std::make_shared<Connection>(ioc);
+    auto c = std::make_shared<Connection>(ioc, tls_context.get());
     conn = c;
     resolver.async_resolve(url.host, url.port,
                            [this, c](beast::error_code ec, tcp::resolver::results_type results) {
                              if (c != conn) return;
                              if (ec) return Fail(c, "cannot resolve " + url.host, ec);
-                             beast::get_lowest_layer(c->ws).expires_after(options.connect_timeout);
-                             beast::get_lowest_layer(c->ws).async_connect(
+                             c->tcp().expires_after(options.connect_timeout);
+                             c->tcp().async_connect(
                                  results, [this, c](beast::error_code ec2, const tcp::endpoint&) {
                                    if (c != conn) return;
                                    if (ec2) return Fail(c, "cannot connect", ec2);
-                                   Handshake(c);
+                                   SecureThenHandshake(c);
                                  });
                            });
+  }
+
+  // wss://: the TLS handshake (within the same connect timeout), verified
+  // as options.tls says, before the WebSocket's.
+  void SecureThenHandshake(const std::shared_ptr<Connection>& c) {
+    auto* tls = std::get_if<TlsWs>(&c->ws);
+    if (!tls) return Handshake(c);
+    auto prepared = PrepareTlsStream(tls->next_layer(), url.host, options.tls, c->check);
+    if (!prepared.ok()) return FailWith(c, prepared.error().message);
+    tls->next_layer().async_handshake(net::ssl::stream_base::client,
+                                      [this, c](beast::error_code ec) {
+                                        if (c != conn) return;
+                                        if (ec) {
+                                          return FailWith(
+                                              c, DescribeTlsFailure(ec, options.tls, *c->check));
+                                        }
+                                        Handshake(c);
+                                      });
   }
 
   void Handshake(const std::shared_ptr<Connection>& c) {
     // Frames are small and time-critical, and a Nagle-delayed ping
     // (40 ms behind a delayed ACK) would bias the clock offset by half.
     beast::error_code nodelay_ec;
-    beast::get_lowest_layer(c->ws).socket().set_option(tcp::no_delay(true), nodelay_ec);
+    c->tcp().socket().set_option(tcp::no_delay(true), nodelay_ec);
     const std::string token = options.token;
-    c->ws.set_option(websocket::stream_base::decorator([token](websocket::request_type& req) {
-      req.set(http::field::user_agent, "pi-agent/1.0");
-      if (!token.empty()) req.set(http::field::authorization, "Bearer " + token);
-    }));
-    c->ws.control_callback([this](websocket::frame_type kind, beast::string_view payload) {
-      if (kind == websocket::frame_type::pong) OnPong(payload);
+    c->Visit([&](auto& ws) {
+      ws.set_option(websocket::stream_base::decorator([token](websocket::request_type& req) {
+        req.set(http::field::user_agent, "pi-agent/1.0");
+        if (!token.empty()) req.set(http::field::authorization, "Bearer " + token);
+      }));
+      ws.control_callback([this](websocket::frame_type kind, beast::string_view payload) {
+        if (kind == websocket::frame_type::pong) OnPong(payload);
+      });
+      ws.async_handshake(c->response, url.host + ":" + url.port, url.target,
+                         [this, c](beast::error_code ec) {
+                           if (c != conn) return;
+                           if (ec) return FailHandshake(c, ec);
+                           OnConnected(c);
+                         });
     });
-    c->ws.async_handshake(c->response, url.host + ":" + url.port, url.target,
-                          [this, c](beast::error_code ec) {
-                            if (c != conn) return;
-                            if (ec) return FailHandshake(c, ec);
-                            OnConnected(c);
-                          });
   }
 
   // A pong carrying our last RTT ping's send time closes a round trip.
@@ -222,21 +308,26 @@ struct WsClient::Impl {
       const unsigned status = c->response.result_int();
       return Fail(c,
                   "server refused the WebSocket upgrade with HTTP " + std::to_string(status) +
-                      (status == 401 ? " (wrong or missing agent token)" : ""),
+                      (status == 401   ? " (wrong or missing agent token)"
+                       : status == 403 ? " (the server does not take this host name: its "
+                                         "--allow-host)"
+                                       : ""),
                   ec);
     }
     Fail(c, "WebSocket handshake failed", ec);
   }
 
   void OnConnected(const std::shared_ptr<Connection>& c) {
-    beast::get_lowest_layer(c->ws).expires_never();
+    c->tcp().expires_never();
     websocket::stream_base::timeout timeouts{};
     timeouts.handshake_timeout = options.connect_timeout;
     timeouts.idle_timeout = options.idle_timeout;
     timeouts.keep_alive_pings = true;
-    c->ws.set_option(timeouts);
-    c->ws.text(true);
-    c->ws.read_message_max(1 << 20);
+    c->Visit([&](auto& ws) {
+      ws.set_option(timeouts);
+      ws.text(true);
+      ws.read_message_max(1 << 20);
+    });
     failures = 0;
     backoff = options.initial_backoff;
     offset_stale = true;  // the server may have restarted with another clock
@@ -245,8 +336,7 @@ struct WsClient::Impl {
       ++stats.connections;
       stats.connected = true;
     }
-    spdlog::info("connected to ws://{}:{}{} as camera '{}'", url.host, url.port, url.target,
-                 options.hello.camera);
+    spdlog::info("connected to {} as camera '{}'", url.Text(), options.hello.camera);
     control.clear();
     control.push_back(core::Encode(options.hello));
     if (options.after_hello) {
@@ -258,14 +348,16 @@ struct WsClient::Impl {
   }
 
   void DoRead(const std::shared_ptr<Connection>& c) {
-    c->ws.async_read(c->buffer, [this, c](beast::error_code ec, std::size_t) {
-      const int64_t received_us = core::SteadyNowUs();
-      if (c != conn) return;
-      if (ec) return Fail(c, "connection lost", ec);
-      const std::string text = beast::buffers_to_string(c->buffer.data());
-      c->buffer.consume(c->buffer.size());
-      Handle(text, received_us);
-      DoRead(c);
+    c->Visit([&](auto& ws) {
+      ws.async_read(c->buffer, [this, c](beast::error_code ec, std::size_t) {
+        const int64_t received_us = core::SteadyNowUs();
+        if (c != conn) return;
+        if (ec) return Fail(c, "connection lost", ec);
+        const std::string text = beast::buffers_to_string(c->buffer.data());
+        c->buffer.consume(c->buffer.size());
+        Handle(text, received_us);
+        DoRead(c);
+      });
     });
   }
 
@@ -351,14 +443,16 @@ struct WsClient::Impl {
     ping_sent_us = core::SteadyNowUs();
     writing = true;
     busy = true;
-    c->ws.async_ping(websocket::ping_data(std::to_string(ping_sent_us)),
-                     [this, c](beast::error_code ec) {
-                       if (c != conn) return;
-                       writing = false;
-                       busy = false;
-                       if (ec) return Fail(c, "connection lost", ec);
-                       DoWrite();
-                     });
+    c->Visit([&](auto& ws) {
+      ws.async_ping(websocket::ping_data(std::to_string(ping_sent_us)),
+                    [this, c](beast::error_code ec) {
+                      if (c != conn) return;
+                      writing = false;
+                      busy = false;
+                      if (ec) return Fail(c, "connection lost", ec);
+                      DoWrite();
+                    });
+    });
   }
 
   // The next queued message in priority order, or null when none is queued.
@@ -387,19 +481,21 @@ struct WsClient::Impl {
                     bool is_frame) {
     writing = true;
     busy = true;
-    c->ws.async_write(net::buffer(*message),
-                      [this, c, message, is_frame](beast::error_code ec, std::size_t) {
-                        if (c != conn) return;
-                        writing = false;
-                        busy = false;
-                        if (is_frame) {
-                          std::lock_guard<std::mutex> lock(mu);
-                          ++(ec ? stats.frames_dropped : stats.frames_sent);
-                        }
-                        if (ec) return Fail(c, "connection lost", ec);
-                        if (closing) return DoClose();
-                        DoWrite();
-                      });
+    c->Visit([&](auto& ws) {
+      ws.async_write(net::buffer(*message),
+                     [this, c, message, is_frame](beast::error_code ec, std::size_t) {
+                       if (c != conn) return;
+                       writing = false;
+                       busy = false;
+                       if (is_frame) {
+                         std::lock_guard<std::mutex> lock(mu);
+                         ++(ec ? stats.frames_dropped : stats.frames_sent);
+                       }
+                       if (ec) return Fail(c, "connection lost", ec);
+                       if (closing) return DoClose();
+                       DoWrite();
+                     });
+    });
   }
 
   bool IsConnected() const {
@@ -408,6 +504,11 @@ struct WsClient::Impl {
   }
 
   void Fail(const std::shared_ptr<Connection>& c, const std::string& what, beast::error_code ec) {
+    FailWith(c, what + ": " + ec.message());
+  }
+
+  // The attempt or link `c` ended for `reason`: retry with backoff, or give up.
+  void FailWith(const std::shared_ptr<Connection>& c, const std::string& reason) {
     if (c != conn) return;
     const bool was_connected = IsConnected();
     conn.reset();
@@ -415,9 +516,8 @@ struct WsClient::Impl {
     busy = false;
     ping_timer.cancel();
     beast::error_code ignored;
-    beast::get_lowest_layer(c->ws).socket().close(ignored);
-    const std::string where = "ws://" + url.host + ":" + url.port + url.target;
-    const std::string reason = what + ": " + ec.message();
+    c->tcp().socket().close(ignored);
+    const std::string where = url.Text();
     {
       std::lock_guard<std::mutex> lock(mu);
       stats.connected = false;
@@ -462,16 +562,18 @@ struct WsClient::Impl {
     const std::shared_ptr<Connection> c = conn;
     if (!c) return Finish();
     writing = true;
-    c->ws.async_close(websocket::close_code::normal, [this, c](beast::error_code) {
-      if (c != conn) return;
-      Finish();
+    c->Visit([&](auto& ws) {
+      ws.async_close(websocket::close_code::normal, [this, c](beast::error_code) {
+        if (c != conn) return;
+        Finish();
+      });
     });
   }
 
   void Finish() {
     if (conn) {
       beast::error_code ignored;
-      beast::get_lowest_layer(conn->ws).socket().close(ignored);
+      conn->tcp().socket().close(ignored);
       conn.reset();
     }
     {
@@ -495,6 +597,11 @@ core::Status WsClient::Start() {
   STATION_RETURN_IF_ERROR(impl_->options.Validate());
   auto url = ParseWsUrl(impl_->options.url);
   impl_->url = *url;
+  if (url->tls && !impl_->tls_context) {
+    auto context = MakeClientTlsContext(impl_->options.tls);
+    if (!context.ok()) return context.error();
+    impl_->tls_context = std::move(context).value();
+  }
   if (impl_->thread.joinable()) return core::Fail("ws client: already started");
   net::post(impl_->ioc, [impl = impl_.get()] { impl->Connect(); });
   impl_->thread = std::thread([impl = impl_.get()] {

@@ -18,20 +18,26 @@
 #include "core/protocol.h"
 #include "core/result.h"
 #include "pi-agent/clock_offset.h"
+#include "pi-agent/tls_verify.h"
 
 namespace station::agent {
 
-// ws://HOST:PORT[/PATH][?QUERY]; the path defaults to /ws/agent.
+// ws://HOST:PORT[/PATH][?QUERY] or wss://...; the path defaults to
+// /ws/agent, the port to 80 (ws) or 443 (wss).
 struct WsUrl {
   std::string host;
   std::string port;
   std::string target;  // path and query
+  bool tls = false;    // wss://: TLS, verified as TlsVerify says
+
+  std::string Text() const;  // the URL again, for messages
 };
 core::Result<WsUrl> ParseWsUrl(const std::string& url);
 
 struct WsClientOptions {
   std::string url;
   std::string token;              // sent as "Authorization: Bearer TOKEN" when not empty
+  TlsVerify tls;                  // wss:// only: how the server's certificate is checked
   core::HelloMessage hello;       // sent first on every connection
   size_t max_queued_frames = 64;  // about 2 s at 30 fps; older frames are dropped
   std::chrono::milliseconds connect_timeout{3000};  // TCP connect + WebSocket handshake
@@ -64,9 +70,11 @@ struct HttpPostResult {
   int status = 0;
   std::string body;
 };
+// With server.tls: HTTPS, the certificate checked as `tls` says.
 core::Result<HttpPostResult> HttpPost(const WsUrl& server, const std::string& token,
                                       const std::string& target, const std::string& content_type,
-                                      const std::string& body, std::chrono::milliseconds timeout);
+                                      const std::string& body, std::chrono::milliseconds timeout,
+                                      const TlsVerify& tls = {});
 
 // Thread-safe: Send*() from the capture thread, callbacks on the network thread.
 class WsClient {

@@ -356,7 +356,11 @@ TEST(ParseWsUrl, AcceptsAndRejects) {
   EXPECT_EQ(c->host, "::1");
   EXPECT_EQ(ParseWsUrl("ws://host").value().port, "80");
   EXPECT_FALSE(ParseWsUrl("http://host:80").ok());
-  EXPECT_FALSE(ParseWsUrl("wss://host:443").ok());
+  auto secure = ParseWsUrl("wss://host");
+  ASSERT_TRUE(secure.ok());
+  EXPECT_TRUE(secure->tls);
+  EXPECT_EQ(secure->port, "443");
+  EXPECT_FALSE(ParseWsUrl("ws://host:80")->tls);
   EXPECT_FALSE(ParseWsUrl("ws://:80").ok());
   EXPECT_FALSE(ParseWsUrl("ws://host:99999").ok());
   EXPECT_FALSE(ParseWsUrl("ws://host:12ab").ok());

@@ -29,14 +29,18 @@ station_add_library(NAME station_server_net
        net/live_session.cc net/agent_configs.cc
   DEPS station_server_tracking station_core Boost::headers spdlog::spdlog Threads::Threads
        PkgConfig::SODIUM)
+# Transport hardening (issue 15): TLS, the listener's caps, the header checks.
+target_sources(station_server_net PRIVATE net/listener.cc net/connection_limiter.cc
+  net/request_checks.cc net/tls_context.cc)
+target_link_libraries(station_server_net PUBLIC OpenSSL::SSL OpenSSL::Crypto)
 # Asio without its deprecated parts (Boost headers are system includes).
 target_compile_definitions(station_server_net PUBLIC BOOST_ASIO_NO_DEPRECATED)
 
 # The server itself (station::server): options, wiring, view seam, replay.
 station_add_library(NAME station_server
   SRCS view_provider.cc replay.cc station_server_options.cc station_server.cc
-  DEPS station_server_net station_server_tracking station_core Boost::headers spdlog::spdlog
-       Threads::Threads)
+  DEPS station_server_net station_server_tracking station_core station_core_tls Boost::headers
+       spdlog::spdlog Threads::Threads)
 
 # C-arm views of a CT (/api/views) on top of the ct module.
 station_add_library(NAME station_server_views
@@ -55,6 +59,10 @@ set(demo_data_cc ${CMAKE_CURRENT_BINARY_DIR}/demo_data.cc)
 station_add_library(NAME station_server_app
   SRCS app/agent_token.cc app/calibration_card.cc ${demo_data_cc}
   DEPS station_core station_core_io nlohmann_json::nlohmann_json PkgConfig::SODIUM)
+# --tls auto: the self-signed certificate in the data folder.
+target_sources(station_server_app PRIVATE app/self_signed_cert.cc)
+target_link_libraries(station_server_app PUBLIC station_core_tls Boost::headers OpenSSL::SSL
+  OpenSSL::Crypto)
 
 station_add_executable(NAME station-server OUTPUT_NAME station-server
   SRCS app/main.cc
@@ -74,12 +82,12 @@ endif()
 
 station_add_test(NAME server_net_test
   SRCS net/router_test.cc net/static_files_test.cc net/hub_test.cc net/camera_registry_test.cc
-       net/metrics_test.cc
+       net/metrics_test.cc net/request_checks_test.cc
   # station_server: router_test also covers the view routes (view_provider.h).
   DEPS station_server_net station_server station_test_support)
 
 station_add_test(NAME server_app_test
-  SRCS app/agent_token_test.cc app/calibration_card_test.cc
+  SRCS app/agent_token_test.cc app/calibration_card_test.cc app/self_signed_cert_test.cc
   DEPS station_server_app)
 
 station_add_test(NAME server_views_test

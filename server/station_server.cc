@@ -3,6 +3,7 @@
 #include "server/station_server.h"
 
 #include <spdlog/spdlog.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <atomic>
@@ -21,10 +22,13 @@
 #include <vector>
 
 #include "core/io/clock.h"
-#include "server/net/http_session.h"
+#include "core/io/tls_fingerprint.h"
 #include "server/net/hub.h"
+#include "server/net/listener.h"
+#include "server/net/request_checks.h"
 #include "server/net/server_context.h"
 #include "server/net/static_files.h"
+#include "server/net/tls_context.h"
 
 namespace station::server {
 
@@ -57,6 +61,19 @@ nlohmann::json DriftJson(const tracking::CameraDrift& d) {
           {"drifting", d.drifting}};
 }
 
+// The names a Host header may carry (besides IP literals): localhost, this
+// machine's host name as given and with ".local" (mDNS), and `extra`.
+std::vector<std::string> AllowedHosts(const std::vector<std::string>& extra) {
+  std::vector<std::string> names = {"localhost"};
+  char host[256] = {};
+  if (::gethostname(host, sizeof host - 1) == 0 && host[0] != '\0') {
+    names.push_back(net::HostName(host));
+    names.push_back(net::HostName(host) + ".local");
+  }
+  for (const auto& name : extra) names.push_back(net::HostName(name));
+  return names;
+}
+
 }  // namespace
 
 struct StationServer::Impl {
@@ -78,7 +95,11 @@ struct StationServer::Impl {
                        .max_request_body_bytes = options.max_request_body_bytes,
                        .live_queue_capacity = options.live_queue_capacity,
                        .live_send_buffer_bytes = options.live_send_buffer_bytes,
-                       .ping_period_ms = options.ping_period_ms};
+                       .ping_period_ms = options.ping_period_ms,
+                       .read_timeout_ms = options.read_timeout_ms,
+                       .write_timeout_ms = options.write_timeout_ms,
+                       .failed_upgrade_delay_ms = options.failed_upgrade_delay_ms,
+                       .allowed_hosts = AllowedHosts(options.allowed_hosts)};
     context.registry = &registry;
     context.pipeline = &pipeline;
     context.hub = &hub;
@@ -185,7 +206,11 @@ struct StationServer::Impl {
            {"cameras", status.cameras.size()},
            {"cameras_connected", connected},
            {"live_clients", metrics.live_clients.load()},
-           {"poses_out", pipeline.stats().poses_out}});
+           {"poses_out", pipeline.stats().poses_out},
+           // What agents pin (pi-agent --pin); null: plain HTTP (loopback).
+           {"tls", tls_fingerprint.empty()
+                       ? nlohmann::json(nullptr)
+                       : nlohmann::json{{"fingerprint_sha256", tls_fingerprint}}}});
     });
     router.Add("GET", "/api/cameras",
                [this](const HttpRequest&) { return JsonResponse(CamerasJson()); });
@@ -216,6 +241,18 @@ struct StationServer::Impl {
     });
   }
 
+  // The TLS context and fingerprint of options.tls_cert/tls_key, if given.
+  core::Status LoadTls() {
+    if (options.tls_cert.empty()) return core::OkStatus();
+    auto tls = net::MakeServerTlsContext(options.tls_cert, options.tls_key);
+    if (!tls.ok()) return tls.error();
+    auto fingerprint = core::CertificateFingerprintOfFile(options.tls_cert);
+    if (!fingerprint.ok()) return fingerprint.error();
+    context.tls = std::move(tls).value();
+    tls_fingerprint = std::move(fingerprint).value();
+    return core::OkStatus();
+  }
+
   nlohmann::json calibration_card() const {
     std::lock_guard lock(in_force_mutex);
     return card_in_force;
@@ -242,6 +279,7 @@ struct StationServer::Impl {
   asio::executor_work_guard<asio::io_context::executor_type> work;
   asio::steady_timer cameras_timer;
   std::shared_ptr<Listener> listener;
+  std::string tls_fingerprint;  // of the certificate in force; "" without TLS
   std::vector<std::thread> threads;
   std::atomic<bool> started{false};
   std::atomic<bool> stopping{false};
@@ -317,7 +355,12 @@ void StationServer::SetViewProvider(std::shared_ptr<const ViewProvider> provider
 
 core::Status StationServer::Start() {
   STATION_CHECK(!impl_->started.load(), "station server started twice");
-  impl_->listener = std::make_shared<Listener>(impl_->ioc, impl_->context);
+  STATION_RETURN_IF_ERROR(impl_->LoadTls());
+  impl_->listener = std::make_shared<Listener>(
+      impl_->ioc, impl_->context,
+      net::ListenerOptions{.max_connections = impl_->options.max_connections,
+                           .max_connections_per_address =
+                               impl_->options.max_connections_per_address});
   STATION_RETURN_IF_ERROR(impl_->listener->Open(impl_->options.bind_address, impl_->options.port));
   impl_->started = true;
   impl_->started_us = core::SteadyNowUs();
@@ -325,7 +368,10 @@ core::Status StationServer::Start() {
   impl_->listener->Run();
   impl_->ScheduleCameras();
   impl_->StartIoThreads();
-  spdlog::info("station-server listening on http://{}:{}/", impl_->options.bind_address, port());
+  const bool tls = impl_->context.tls != nullptr;
+  spdlog::info("station-server listening on {}://{}:{}/", tls ? "https" : "http",
+               impl_->options.bind_address, port());
+  if (tls) spdlog::info("TLS certificate SHA-256 fingerprint: {}", impl_->tls_fingerprint);
   return core::OkStatus();
 }
 

@@ -11,6 +11,15 @@ if(TARGET station_server AND NOT TARGET station_ws_test_client)
   station_add_test(NAME e2e_tracking_test SRCS e2e_tracking_test.cc
     DEPS station_server station_test_support station_ws_test_client nlohmann_json::nlohmann_json
     TIMEOUT 60)
+  # The transport on raw sockets: limits, floods, Origin/Host, deadlines (issue 15).
+  station_add_test(NAME transport_test SRCS transport_test.cc
+    DEPS station_server Boost::headers TIMEOUT 60)
+  # HTTPS and WSS with the real agent: pinned, CA file, wrong pin (issue 15).
+  if(TARGET station_agent)
+    station_add_test(NAME tls_test SRCS tls_test.cc
+      DEPS station_server station_server_app station_agent nlohmann_json::nlohmann_json
+      TIMEOUT 60)
+  endif()
   # Colour tuning across the real agent and server (issue 14).
   if(TARGET station_agent)
     station_add_test(NAME agent_config_test SRCS agent_config_test.cc

@@ -10,8 +10,11 @@ namespace station::server::app {
 namespace {
 
 core::Status CheckToken(const std::string& token, const std::string& source) {
-  if (token.size() < 8 || token.size() > 256) {
-    return core::Fail(source + ": the agent token must be 8 to 256 characters");
+  // 16 characters at least: a shorter one is within reach of guessing over
+  // the LAN (failed upgrades are slowed, not counted per address).
+  if (token.size() < kMinTokenLength || token.size() > 256) {
+    return core::Fail(source + ": the agent token must be " + std::to_string(kMinTokenLength) +
+                      " to 256 characters (it has " + std::to_string(token.size()) + ")");
   }
   for (unsigned char c : token) {
     if (c <= 0x20 || c >= 0x7f)

@@ -2,6 +2,7 @@
 // a CSPRNG and kept in the data folder so agents keep working across restarts.
 #pragma once
 
+#include <cstddef>
 #include <filesystem>
 #include <string>
 
@@ -14,6 +15,8 @@ struct AgentToken {
   std::string source;  // "--agent-token", "STATION_AGENT_TOKEN" or the file's path
   bool generated = false;
 };
+
+inline constexpr size_t kMinTokenLength = 16;
 
 // 32 random bytes (libsodium randombytes_buf) as 64 hex digits.
 std::string GenerateToken();

@@ -23,14 +23,18 @@ std::filesystem::path TempDir(const std::string& name) {
 
 TEST(ResolveAgentToken, FlagThenEnvironmentThenFile) {
   const auto dir = TempDir("order");
-  auto flag = ResolveAgentToken("flag-token-1", "env-token-1", dir);
+  auto flag = ResolveAgentToken("flag-token-0123456", "env-token-01234567", dir);
   ASSERT_TRUE(flag.ok());
-  EXPECT_EQ(flag->token, "flag-token-1");
-  auto env = ResolveAgentToken("", "env-token-1", dir);
+  EXPECT_EQ(flag->token, "flag-token-0123456");
+  auto env = ResolveAgentToken("", "env-token-01234567", dir);
   ASSERT_TRUE(env.ok());
-  EXPECT_EQ(env->token, "env-token-1");
+  EXPECT_EQ(env->token, "env-token-01234567");
   EXPECT_FALSE(std::filesystem::exists(dir));
   EXPECT_FALSE(ResolveAgentToken("short", nullptr, dir).ok());
+  // 15 characters: refused at start (issue 15), 16 taken.
+  EXPECT_FALSE(ResolveAgentToken("fifteen-chars-x", nullptr, dir).ok());
+  EXPECT_FALSE(ResolveAgentToken("", "fifteen-chars-x", dir).ok());
+  EXPECT_TRUE(ResolveAgentToken("sixteen-chars-xy", nullptr, dir).ok());
   EXPECT_FALSE(ResolveAgentToken("has space in it", nullptr, dir).ok());
 }
 

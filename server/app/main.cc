@@ -21,6 +21,7 @@
 #include "server/app/agent_token.h"
 #include "server/app/calibration_card.h"
 #include "server/app/demo_data.h"
+#include "server/app/self_signed_cert.h"
 #include "server/registration/registration_routes.h"
 #include "server/registration/registration_service.h"
 #include "server/replay.h"
@@ -103,6 +104,9 @@ struct CommandLine {
   double fps = 30.0;
   bool user_add = false;  // `station-server user add NAME`
   std::string user_name;
+  // Transport (issue 15): --tls auto | --tls-cert/--tls-key, --allow-host.
+  std::string tls, tls_cert, tls_key;
+  std::vector<std::string> allow_hosts;
 };
 
 // Everything main() builds, stage by stage; members in the order they are
@@ -158,7 +162,17 @@ void AddServerOptions(CLI::App& app, CommandLine& cli) {
   app.add_option("--port", cli.port, "TCP port (0: any free port)")
       ->capture_default_str()
       ->check(CLI::Range(0, 65535));
-  app.add_option("--bind", cli.bind, "address to listen on")->capture_default_str();
+  app.add_option("--bind", cli.bind,
+                 "address to listen on (other than loopback only with TLS)")
+      ->capture_default_str();
+  app.add_option("--tls", cli.tls,
+                 "'auto': HTTPS/WSS with a self-signed certificate made on first start in the "
+                 "data folder (its SHA-256 is printed: agents --pin it)");
+  app.add_option("--tls-cert", cli.tls_cert, "HTTPS/WSS with this PEM certificate (chain)");
+  app.add_option("--tls-key", cli.tls_key, "the PEM private key of --tls-cert");
+  app.add_option("--allow-host", cli.allow_hosts,
+                 "a DNS name browsers and agents use for this station, besides IP addresses, "
+                 "localhost and the host name (repeatable; '*': any)");
   app.add_option("--data", cli.data_dir, "folder for the database and state")
       ->capture_default_str();
   app.add_option(
@@ -371,6 +385,12 @@ core::Status ResolveServerOptions(ServerState& s) {
   server::StationServerOptions& options = s.options;
   options.bind_address = cli.bind;
   options.port = static_cast<uint16_t>(cli.port);
+  auto tls = server::app::ResolveTls(cli.tls, cli.tls_cert, cli.tls_key, cli.data_dir);
+  if (!tls.ok()) return tls.error();
+  if (tls->generated) spdlog::info("TLS: self-signed certificate made in {}", tls->cert.string());
+  options.tls_cert = tls->cert;
+  options.tls_key = tls->key;
+  options.allowed_hosts = cli.allow_hosts;
   options.io_threads = cli.io_threads;
   options.agent_token = token->token;
   options.web_root = cli.web_dir.empty() ? FindBundled("web") : fs::path(cli.web_dir);

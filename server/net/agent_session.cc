@@ -17,8 +17,8 @@ constexpr size_t kMaxOutbox = 64;
 
 }  // namespace
 
-AgentSession::AgentSession(tcp::socket&& socket, ServerContext& context)
-    : WebSocketSession(std::move(socket), context, "agent"), ping_timer_(executor()) {
+AgentSession::AgentSession(AcceptedStream&& accepted, ServerContext& context)
+    : WebSocketSession(std::move(accepted), context, "agent"), ping_timer_(executor()) {
   context.metrics->agent_clients.fetch_add(1);
 }
 

@@ -17,7 +17,7 @@ namespace station::server::net {
 
 class AgentSession : public WebSocketSession, public AgentLink {
  public:
-  AgentSession(tcp::socket&& socket, ServerContext& context);
+  AgentSession(AcceptedStream&& accepted, ServerContext& context);
   ~AgentSession() override;
 
   void Send(std::string text) override;

@@ -1,18 +1,21 @@
-// HTTP sessions and the listener.
+// HTTP sessions over plain TCP or TLS.
 #include "server/net/http_session.h"
 
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
 #include <cctype>
+#include <chrono>
 
 #include "server/net/agent_session.h"
 #include "server/net/live_session.h"
+#include "server/net/request_checks.h"
 
 namespace station::server::net {
 namespace {
-constexpr auto kReadTimeout = std::chrono::seconds(30);
 constexpr uint32_t kHeaderLimit = 16 * 1024;
+
+std::chrono::milliseconds Ms(int64_t ms) { return std::chrono::milliseconds(ms); }
 }  // namespace
 
 bool ToHttpRequest(const BeastRequest& in, HttpRequest* out) {
@@ -29,20 +32,38 @@ bool ToHttpRequest(const BeastRequest& in, HttpRequest* out) {
   return true;
 }
 
-HttpSession::HttpSession(tcp::socket&& socket, ServerContext& context)
-    : stream_(std::move(socket)), context_(context) {}
+HttpSession::HttpSession(AcceptedStream&& accepted, ServerContext& context)
+    : accepted_(std::move(accepted)),
+      executor_(TcpOf(accepted_.stream).get_executor()),
+      context_(context) {}
 
 void HttpSession::Run() {
-  asio::dispatch(stream_.get_executor(),
-                 beast::bind_front_handler(&HttpSession::DoRead, shared_from_this()));
+  asio::dispatch(executor_, [self = shared_from_this()] {
+    auto* tls = std::get_if<TlsStream>(&self->accepted_.stream);
+    if (!tls) return self->DoRead();
+    // The handshake is part of the first request: same deadline.
+    self->tcp().expires_after(Ms(self->context_.options.read_timeout_ms));
+    tls->async_handshake(ssl::stream_base::server,
+                         beast::bind_front_handler(&HttpSession::OnHandshake, self));
+  });
+}
+
+void HttpSession::OnHandshake(beast::error_code ec) {
+  if (ec) {
+    spdlog::debug("https: TLS handshake failed: {}", ec.message());
+    return;
+  }
+  DoRead();
 }
 
 void HttpSession::Close() {
-  asio::post(stream_.get_executor(), [self = shared_from_this()] {
+  asio::post(executor_, [self = shared_from_this()] {
     self->closing_ = true;
+    if (self->upgraded_) return;  // the WebSocket session closes itself
+    if (self->refusal_timer_) self->refusal_timer_->cancel();
     beast::error_code ec;
-    self->stream_.socket().shutdown(tcp::socket::shutdown_both, ec);
-    self->stream_.close();
+    self->tcp().socket().shutdown(tcp::socket::shutdown_both, ec);
+    self->tcp().close();
   });
 }
 
@@ -54,10 +75,17 @@ void HttpSession::DoRead() {
   // here would refuse an upload path's larger body before OnHeader.
   parser_->body_limit(boost::none);
   parser_->header_limit(kHeaderLimit);
-  stream_.expires_after(kReadTimeout);
+  // One deadline for header and body together: a client trickling bytes
+  // (slow-loris) cannot extend it.
+  tcp().expires_after(Ms(context_.options.read_timeout_ms));
   // The header first: an upload path may allow a larger body than the rest.
-  http::async_read_header(stream_, buffer_, *parser_,
-                          beast::bind_front_handler(&HttpSession::OnHeader, shared_from_this()));
+  std::visit(
+      [&](auto& stream) {
+        http::async_read_header(
+            stream, buffer_, *parser_,
+            beast::bind_front_handler(&HttpSession::OnHeader, shared_from_this()));
+      },
+      accepted_.stream);
 }
 
 void HttpSession::OnHeader(beast::error_code ec, size_t bytes) {
@@ -71,8 +99,12 @@ void HttpSession::OnHeader(beast::error_code ec, size_t bytes) {
   if (const auto length = parser_->content_length(); length && *length > limit)
     return OnRead(http::error::body_limit, bytes);
   parser_->body_limit(limit);  // chunked bodies: counted as they come
-  http::async_read(stream_, buffer_, *parser_,
-                   beast::bind_front_handler(&HttpSession::OnRead, shared_from_this()));
+  std::visit(
+      [&](auto& stream) {
+        http::async_read(stream, buffer_, *parser_,
+                         beast::bind_front_handler(&HttpSession::OnRead, shared_from_this()));
+      },
+      accepted_.stream);
 }
 
 void HttpSession::OnRead(beast::error_code ec, size_t) {
@@ -89,7 +121,24 @@ void HttpSession::OnRead(beast::error_code ec, size_t) {
     }
     return;
   }
-  BeastRequest request = parser_->release();
+  // The handler's own time is no read and no write (its answer gets the
+  // write deadline in Respond).
+  tcp().expires_never();
+  Dispatch(parser_->release());
+}
+
+void HttpSession::Dispatch(BeastRequest request) {
+  host_ = std::string(request[http::field::host]);
+  if (!HostAllowed(host_, context_.options.allowed_hosts)) {
+    context_.metrics->requests_refused.fetch_add(1, std::memory_order_relaxed);
+    spdlog::warn("http: refused a request for Host '{}' (not one of this station's names)", host_);
+    HttpRequest none;
+    return Respond(none,
+                   ErrorResponse(403, "Host '" + host_ +
+                                          "' is not a name of this station (start the server "
+                                          "with --allow-host NAME to add it)"),
+                   request.version(), false);
+  }
   if (websocket::is_upgrade(request)) return Upgrade(std::move(request));
 
   context_.metrics->http_requests.fetch_add(1, std::memory_order_relaxed);
@@ -100,7 +149,7 @@ void HttpSession::OnRead(beast::error_code ec, size_t) {
     return Respond(req, ErrorResponse(core::Fail("malformed request target")), version, false);
   }
   beast::error_code remote_ec;
-  const auto remote = stream_.socket().remote_endpoint(remote_ec);
+  const auto remote = tcp().socket().remote_endpoint(remote_ec);
   if (!remote_ec) req.remote_address = remote.address().to_string();
   Serve(std::move(req), version, keep_alive);
 }
@@ -115,7 +164,7 @@ void HttpSession::Serve(HttpRequest req, unsigned version, bool keep_alive) {
       context_.run_blocking([self = shared_from_this(), handler = match.handler,
                              req = std::move(req), version, keep_alive]() mutable {
         HttpResponse response = Router::Run(*handler, req);
-        asio::post(self->stream_.get_executor(),
+        asio::post(self->executor_,
                    [self, req = std::move(req), response = std::move(response), version,
                     keep_alive]() mutable {
                      self->Respond(req, std::move(response), version, keep_alive);
@@ -139,30 +188,51 @@ void HttpSession::Serve(HttpRequest req, unsigned version, bool keep_alive) {
 
 void HttpSession::Upgrade(BeastRequest request) {
   HttpRequest req;
+  const unsigned version = request.version();
   if (!ToHttpRequest(request, &req)) {
-    return Respond(req, ErrorResponse(core::Fail("malformed request target")), request.version(),
-                   false);
+    return Respond(req, ErrorResponse(core::Fail("malformed request target")), version, false);
+  }
+  // Spec section 6: a page of another site may open WebSockets to any host
+  // the browser reaches; its Origin gives it away.
+  if (!OriginAllowed(req.Header("origin"), host_)) {
+    context_.metrics->requests_refused.fetch_add(1, std::memory_order_relaxed);
+    spdlog::warn("{}: refused an upgrade from Origin '{}' (not this server, Host '{}')", req.path,
+                 req.Header("origin"), host_);
+    return Respond(req, ErrorResponse(403, "Origin '" + req.Header("origin") +
+                                               "' does not match this server's host"),
+                   version, false);
   }
   if (context_.hub->closing()) {
-    return Respond(req, ErrorResponse(core::Unavailable("server shutting down")), request.version(),
-                   false);
+    return Respond(req, ErrorResponse(core::Unavailable("server shutting down")), version, false);
   }
-  stream_.expires_never();  // the WebSocket sets its own timeouts
   if (req.path == "/ws/agent") {
     if (!TokenMatches(context_.options.agent_token, PresentedToken(req))) {
       spdlog::warn("agent upgrade refused: missing or wrong token");
-      return Respond(req, ErrorResponse(core::Unauthenticated("missing or wrong agent token")),
-                     request.version(), false);
+      return RefuseLater(std::move(req),
+                         ErrorResponse(core::Unauthenticated("missing or wrong agent token")),
+                         version);
     }
-    std::make_shared<AgentSession>(stream_.release_socket(), context_)->Run(std::move(request));
+    tcp().expires_never();  // the WebSocket sets its own timeouts
+    upgraded_ = true;
+    std::make_shared<AgentSession>(std::move(accepted_), context_)->Run(std::move(request));
     return;
   }
   if (req.path == "/ws/live") {
-    std::make_shared<LiveSession>(stream_.release_socket(), context_)->Run(std::move(request));
+    tcp().expires_never();
+    upgraded_ = true;
+    std::make_shared<LiveSession>(std::move(accepted_), context_)->Run(std::move(request));
     return;
   }
-  Respond(req, ErrorResponse(core::NotFound("no WebSocket at " + req.path)), request.version(),
-          false);
+  Respond(req, ErrorResponse(core::NotFound("no WebSocket at " + req.path)), version, false);
+}
+
+void HttpSession::RefuseLater(HttpRequest request, HttpResponse response, unsigned version) {
+  refusal_timer_.emplace(executor_);
+  refusal_timer_->expires_after(Ms(context_.options.failed_upgrade_delay_ms));
+  refusal_timer_->async_wait([self = shared_from_this(), request = std::move(request),
+                              response = std::move(response), version](beast::error_code) mutable {
+    self->Respond(request, std::move(response), version, false);
+  });
 }
 
 void HttpSession::Respond(const HttpRequest& request, HttpResponse response, unsigned version,
@@ -171,6 +241,7 @@ void HttpSession::Respond(const HttpRequest& request, HttpResponse response, uns
       static_cast<http::status>(response.status), version);
   res->set(http::field::server, "station-server");
   res->set(http::field::content_type, response.content_type);
+  for (const auto& [name, value] : SecurityHeaders(host_)) res->set(name, value);
   for (const auto& [name, value] : response.headers) res->set(name, value);
   res->keep_alive(keep_alive);
   if (request.method == "HEAD") {
@@ -180,10 +251,17 @@ void HttpSession::Respond(const HttpRequest& request, HttpResponse response, uns
     res->prepare_payload();
   }
   const bool close = !keep_alive || closing_;
-  http::async_write(stream_, *res,
-                    [self = shared_from_this(), res, close](beast::error_code ec, size_t bytes) {
-                      self->OnWrite(close, ec, bytes);
-                    });
+  // Its own deadline: a slow handler before it took none of it.
+  tcp().expires_after(Ms(context_.options.write_timeout_ms));
+  std::visit(
+      [&](auto& stream) {
+        http::async_write(stream, *res,
+                          [self = shared_from_this(), res, close](beast::error_code ec,
+                                                                  size_t bytes) {
+                            self->OnWrite(close, ec, bytes);
+                          });
+      },
+      accepted_.stream);
 }
 
 void HttpSession::OnWrite(bool close, beast::error_code ec, size_t) {
@@ -193,60 +271,14 @@ void HttpSession::OnWrite(bool close, beast::error_code ec, size_t) {
 }
 
 void HttpSession::DoShutdown() {
-  beast::error_code ec;
-  stream_.socket().shutdown(tcp::socket::shutdown_send, ec);
-}
-
-Listener::Listener(asio::io_context& ioc, ServerContext& context)
-    : ioc_(ioc), acceptor_(asio::make_strand(ioc)), context_(context) {}
-
-core::Status Listener::Open(const std::string& address, uint16_t port) {
-  beast::error_code ec;
-  const auto addr = asio::ip::make_address(address, ec);
-  if (ec) return core::Fail("--bind: '" + address + "' is not an IP address");
-  const tcp::endpoint endpoint(addr, port);
-  acceptor_.open(endpoint.protocol(), ec);
-  if (!ec) acceptor_.set_option(asio::socket_base::reuse_address(true), ec);
-  if (!ec) acceptor_.bind(endpoint, ec);
-  if (!ec) acceptor_.listen(asio::socket_base::max_listen_connections, ec);
-  if (ec) {
-    return core::Fail("cannot listen on " + address + ":" + std::to_string(port) + ": " +
-                      ec.message());
+  if (auto* tls = std::get_if<TlsStream>(&accepted_.stream)) {
+    // close_notify, bounded by the write deadline; the socket closes with the session.
+    tcp().expires_after(Ms(context_.options.write_timeout_ms));
+    tls->async_shutdown([self = shared_from_this()](beast::error_code) {});
+    return;
   }
-  port_ = acceptor_.local_endpoint(ec).port();
-  return core::OkStatus();
-}
-
-void Listener::Run() {
-  asio::dispatch(acceptor_.get_executor(),
-                 beast::bind_front_handler(&Listener::DoAccept, shared_from_this()));
-}
-
-void Listener::Stop() {
-  asio::post(acceptor_.get_executor(), [self = shared_from_this()] {
-    beast::error_code ec;
-    self->acceptor_.close(ec);
-  });
-}
-
-void Listener::DoAccept() {
-  acceptor_.async_accept(asio::make_strand(ioc_),
-                         beast::bind_front_handler(&Listener::OnAccept, shared_from_this()));
-}
-
-void Listener::OnAccept(beast::error_code ec, tcp::socket socket) {
-  if (ec == asio::error::operation_aborted || !acceptor_.is_open()) return;
-  if (ec) {
-    spdlog::warn("http: accept failed: {}", ec.message());
-  } else {
-    beast::error_code nodelay_ec;
-    // Poses are small and latency-critical: no Nagle delay.
-    socket.set_option(tcp::no_delay(true), nodelay_ec);
-    auto session = std::make_shared<HttpSession>(std::move(socket), context_);
-    context_.hub->AddConnection(session);
-    session->Run();
-  }
-  DoAccept();
+  beast::error_code ec;
+  tcp().socket().shutdown(tcp::socket::shutdown_send, ec);
 }
 
 }  // namespace station::server::net

@@ -10,8 +10,8 @@ namespace {
 constexpr size_t kMaxOutbox = 256;
 }  // namespace
 
-LiveSession::LiveSession(tcp::socket&& socket, ServerContext& context)
-    : WebSocketSession(std::move(socket), context, "live") {
+LiveSession::LiveSession(AcceptedStream&& accepted, ServerContext& context)
+    : WebSocketSession(std::move(accepted), context, "live") {
   if (context.options.live_send_buffer_bytes > 0) {
     beast::error_code ec;
     this->socket().set_option(

@@ -15,7 +15,7 @@ namespace station::server::net {
 
 class LiveSession : public WebSocketSession, public LiveClient {
  public:
-  LiveSession(tcp::socket&& socket, ServerContext& context);
+  LiveSession(AcceptedStream&& accepted, ServerContext& context);
   ~LiveSession() override;
 
   void Send(std::shared_ptr<const std::string> text, bool droppable) override;

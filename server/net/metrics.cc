@@ -40,6 +40,12 @@ std::string Metrics::RenderPrometheus(const Extra& extra) const {
   counter("station_live_dropped_total", "Poses dropped for slow live clients.",
           live_dropped.load());
   counter("station_http_requests_total", "HTTP requests served.", http_requests.load());
+  counter("station_accept_errors_total", "Failed accepts (the listener backs off).",
+          accept_errors.load());
+  counter("station_connections_refused_total", "Connections closed at once: over a cap.",
+          connections_refused.load());
+  counter("station_requests_refused_total", "Requests refused: Host not allowed, foreign Origin.",
+          requests_refused.load());
   gauge("station_live_clients", "Connected /ws/live clients.", live_clients.load());
   gauge("station_agent_clients", "Connected /ws/agent clients.", agent_clients.load());
   const char* h = "station_pose_latency_us";

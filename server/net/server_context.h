@@ -6,6 +6,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <functional>
+#include <memory>
 #include <string>
 #include <string_view>
 #include <vector>
@@ -20,6 +21,10 @@
 #include "server/net/static_files.h"
 #include "server/tracking/tracking_pipeline.h"
 
+namespace boost::asio::ssl {
+class context;
+}
+
 namespace station::server::net {
 
 // The connection settings of StationServerOptions (same meaning and units),
@@ -30,6 +35,17 @@ struct ConnectionOptions {
   size_t live_queue_capacity = 0;  // messages per /ws/live client
   int live_send_buffer_bytes = 0;  // 0: system default
   int64_t ping_period_ms = 0;      // ping to each agent
+  // An HTTP request's header and body must arrive within read_timeout_ms
+  // (slow-loris), its response leave within write_timeout_ms; a handler's
+  // own time counts against neither.
+  int64_t read_timeout_ms = 30000;
+  int64_t write_timeout_ms = 60000;
+  // A refused agent upgrade (wrong token) is answered this late: guessing
+  // tokens over the LAN gets slow.
+  int64_t failed_upgrade_delay_ms = 1000;
+  // Host names (lower case) a request's Host header may carry besides IP
+  // literals ("*": any); see HostAllowed.
+  std::vector<std::string> allowed_hosts;
 };
 
 struct ServerContext {
@@ -41,6 +57,8 @@ struct ServerContext {
   Metrics* metrics = nullptr;
   const Router* router = nullptr;
   const StaticFiles* files = nullptr;
+  // TLS in force: every connection is TLS; null: plain TCP (loopback only).
+  std::shared_ptr<boost::asio::ssl::context> tls;
   core::ProtocolLimits limits;
   // Runs a task on the worker pool (blocking routes).
   std::function<void(std::function<void()>)> run_blocking;

@@ -10,22 +10,48 @@ namespace {
 // Beast refuses frames above this outright (and closes); below it, messages
 // over the spec's 64 KiB are answered with an error and the connection stays.
 constexpr size_t kHardMessageLimit = size_t{1} << 20;
+
+using PlainWs = websocket::stream<beast::tcp_stream>;
+using TlsWs = websocket::stream<TlsStream>;
+
+// The WebSocket over whichever stream the HTTP session had.
+std::variant<PlainWs, TlsWs> MakeWebSocket(AnyStream&& stream) {
+  if (auto* tls = std::get_if<TlsStream>(&stream))
+    return std::variant<PlainWs, TlsWs>(std::in_place_type<TlsWs>, std::move(*tls));
+  return std::variant<PlainWs, TlsWs>(std::in_place_type<PlainWs>,
+                                      std::move(std::get<beast::tcp_stream>(stream)));
+}
+
 }  // namespace
 
-WebSocketSession::WebSocketSession(tcp::socket&& socket, ServerContext& context, const char* kind)
-    : ws_(std::move(socket)), context_(context), kind_(kind) {
+WebSocketSession::WebSocketSession(AcceptedStream&& accepted, ServerContext& context,
+                                   const char* kind)
+    : ws_(MakeWebSocket(std::move(accepted.stream))),
+      slot_(std::move(accepted.slot)),
+      context_(context),
+      kind_(kind) {
   beast::error_code ec;
-  const auto endpoint = beast::get_lowest_layer(ws_).socket().remote_endpoint(ec);
+  const auto endpoint = socket().remote_endpoint(ec);
   remote_ = ec ? "?" : endpoint.address().to_string() + ":" + std::to_string(endpoint.port());
 }
 
+asio::any_io_executor WebSocketSession::executor() {
+  return Visit([](auto& ws) -> asio::any_io_executor { return ws.get_executor(); });
+}
+
+tcp::socket& WebSocketSession::socket() {
+  return Visit([](auto& ws) -> tcp::socket& { return beast::get_lowest_layer(ws).socket(); });
+}
+
 void WebSocketSession::Run(BeastRequest request) {
-  ws_.set_option(websocket::stream_base::timeout::suggested(beast::role_type::server));
-  ws_.set_option(websocket::stream_base::decorator(
-      [](websocket::response_type& res) { res.set(http::field::server, "station-server"); }));
-  ws_.read_message_max(kHardMessageLimit);
-  ws_.async_accept(request,
-                   beast::bind_front_handler(&WebSocketSession::OnAccept, shared_from_this()));
+  Visit([&](auto& ws) {
+    ws.set_option(websocket::stream_base::timeout::suggested(beast::role_type::server));
+    ws.set_option(websocket::stream_base::decorator(
+        [](websocket::response_type& res) { res.set(http::field::server, "station-server"); }));
+    ws.read_message_max(kHardMessageLimit);
+    ws.async_accept(request,
+                    beast::bind_front_handler(&WebSocketSession::OnAccept, shared_from_this()));
+  });
 }
 
 void WebSocketSession::OnAccept(beast::error_code ec) {
@@ -37,7 +63,10 @@ void WebSocketSession::OnAccept(beast::error_code ec) {
 }
 
 void WebSocketSession::DoRead() {
-  ws_.async_read(buffer_, beast::bind_front_handler(&WebSocketSession::OnRead, shared_from_this()));
+  Visit([&](auto& ws) {
+    ws.async_read(buffer_,
+                  beast::bind_front_handler(&WebSocketSession::OnRead, shared_from_this()));
+  });
 }
 
 void WebSocketSession::OnRead(beast::error_code ec, size_t) {
@@ -47,13 +76,13 @@ void WebSocketSession::OnRead(beast::error_code ec, size_t) {
     return;
   }
   const auto data = buffer_.cdata();
-  OnMessage(std::string_view(static_cast<const char*>(data.data()), data.size()), ws_.got_text());
+  OnMessage(std::string_view(static_cast<const char*>(data.data()), data.size()), Visit([](auto& ws) { return ws.got_text(); }));
   buffer_.consume(buffer_.size());
   DoRead();  // also while closing: the read sees the close handshake finish
 }
 
 void WebSocketSession::Post(Outgoing message) {
-  asio::post(ws_.get_executor(),
+  asio::post(executor(),
              [self = shared_from_this(), message = std::move(message)]() mutable {
                self->Queue(std::move(message));
              });
@@ -76,9 +105,11 @@ bool WebSocketSession::DropOldestDroppable() {
 
 void WebSocketSession::DoWrite() {
   writing_ = true;
-  ws_.text(true);
-  ws_.async_write(asio::buffer(*outbox_.front().text),
-                  beast::bind_front_handler(&WebSocketSession::OnWrite, shared_from_this()));
+  Visit([&](auto& ws) {
+    ws.text(true);
+    ws.async_write(asio::buffer(*outbox_.front().text),
+                   beast::bind_front_handler(&WebSocketSession::OnWrite, shared_from_this()));
+  });
 }
 
 void WebSocketSession::OnWrite(beast::error_code ec, size_t) {
@@ -93,7 +124,7 @@ void WebSocketSession::OnWrite(beast::error_code ec, size_t) {
 }
 
 void WebSocketSession::PostClose(websocket::close_reason reason) {
-  asio::post(ws_.get_executor(), [self = shared_from_this(), reason] { self->StartClose(reason); });
+  asio::post(executor(), [self = shared_from_this(), reason] { self->StartClose(reason); });
 }
 
 void WebSocketSession::StartClose(websocket::close_reason reason) {
@@ -106,8 +137,10 @@ void WebSocketSession::StartClose(websocket::close_reason reason) {
 
 void WebSocketSession::DoClose() {
   outbox_.clear();
-  ws_.async_close(close_reason_, [self = shared_from_this()](beast::error_code) {
-    // The pending read completes with `closed` and ends the session.
+  Visit([&](auto& ws) {
+    ws.async_close(close_reason_, [self = shared_from_this()](beast::error_code) {
+      // The pending read completes with `closed` and ends the session.
+    });
   });
 }
 

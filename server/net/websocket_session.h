@@ -7,10 +7,13 @@
 #include <deque>
 #include <memory>
 #include <string>
+#include <utility>
 #include <string_view>
+#include <variant>
 
 #include "server/net/beast.h"
 #include "server/net/server_context.h"
+#include "server/net/stream.h"
 
 namespace station::server::net {
 
@@ -32,7 +35,7 @@ class WebSocketSession : public std::enable_shared_from_this<WebSocketSession> {
   };
 
   // `kind` names the session in logs ("agent", "live").
-  WebSocketSession(tcp::socket&& socket, ServerContext& context, const char* kind);
+  WebSocketSession(AcceptedStream&& accepted, ServerContext& context, const char* kind);
 
   // The handshake succeeded: register with the hub, greet, start reading.
   virtual void OnOpen() = 0;
@@ -65,8 +68,8 @@ class WebSocketSession : public std::enable_shared_from_this<WebSocketSession> {
   bool closing() const { return closing_; }
   ServerContext& context() { return context_; }
   const std::string& remote() const { return remote_; }
-  asio::any_io_executor executor() { return ws_.get_executor(); }
-  tcp::socket& socket() { return beast::get_lowest_layer(ws_).socket(); }
+  asio::any_io_executor executor();
+  tcp::socket& socket();
 
  private:
   void OnAccept(beast::error_code ec);
@@ -76,7 +79,14 @@ class WebSocketSession : public std::enable_shared_from_this<WebSocketSession> {
   void StartClose(websocket::close_reason reason);
   void DoClose();
 
-  websocket::stream<beast::tcp_stream> ws_;
+  // Runs `f` on the WebSocket stream, plain or TLS.
+  template <class F>
+  decltype(auto) Visit(F&& f) {
+    return std::visit(std::forward<F>(f), ws_);
+  }
+
+  std::variant<websocket::stream<beast::tcp_stream>, websocket::stream<TlsStream>> ws_;
+  std::shared_ptr<const void> slot_;  // under the connection caps while open
   beast::flat_buffer buffer_;
   ServerContext& context_;
   const char* kind_;

@@ -142,6 +142,12 @@ LoginResult Accounts::Login(const std::string& name, const std::string& password
   return result;
 }
 
+core::Status Accounts::Logout(const std::string& token) {
+  auto instructor = Authenticate(token);
+  if (!instructor.ok()) return instructor.error();
+  return store_.DeleteToken(TokenHash(token));
+}
+
 core::Result<Instructor> Accounts::Authenticate(const std::string& token) {
   if (token.size() != 64) return core::Fail("invalid token");
   auto record = store_.FindToken(TokenHash(token));

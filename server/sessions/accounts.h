@@ -77,6 +77,9 @@ class Accounts {
                     const std::string& remote);
   // The instructor a token belongs to; error when unknown or expired.
   core::Result<Instructor> Authenticate(const std::string& token);
+  // Revokes `token` (POST /api/logout): Authenticate refuses it from now on.
+  // Error when it is no valid token (unknown, expired) or the store fails.
+  core::Status Logout(const std::string& token);
 
  private:
   SessionStore& store_;

@@ -170,6 +170,14 @@ void AddSessionRoutes(server::net::Router& router, Accounts& accounts, SessionSe
       "POST", "/api/login", [&accounts](const HttpRequest& r) { return Login(accounts, r); },
       kDatabase);
   router.Add(
+      "POST", "/api/logout",
+      [&accounts](const HttpRequest& r) {
+        auto revoked = accounts.Logout(BearerToken(r));
+        if (!revoked.ok()) return ErrorResponse(core::Unauthenticated(revoked.error().message));
+        return HttpResponse{.status = 204, .content_type = "application/json", .body = ""};
+      },
+      kDatabase);
+  router.Add(
       "POST", "/api/sessions",
       WithAuth(accounts, [&sessions](const HttpRequest& r,
                                      const Instructor& who) { return Create(sessions, r, who); }),

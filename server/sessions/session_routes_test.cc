@@ -77,6 +77,18 @@ TEST_F(SessionRoutesTest, LoginGivesTokenAndExpiry) {
   EXPECT_EQ(j["expires_us"], now_us_ + 3600 * kSecond);
 }
 
+// Issue 15: a token can be revoked before it expires (a shared lab PC).
+TEST_F(SessionRoutesTest, LogoutRevokesTheTokenOnly) {
+  const std::string token = Login();
+  const std::string other = Login();
+  ASSERT_EQ(Call("GET", "/api/sessions", "", token).status, 200);
+  EXPECT_EQ(Call("POST", "/api/logout", "", token).status, 204);
+  EXPECT_EQ(Call("GET", "/api/sessions", "", token).status, 401);
+  EXPECT_EQ(Call("GET", "/api/sessions", "", other).status, 200);  // another login stays
+  EXPECT_EQ(Call("POST", "/api/logout", "", token).status, 401);   // already revoked
+  EXPECT_EQ(Call("POST", "/api/logout").status, 401);
+}
+
 TEST_F(SessionRoutesTest, LoginRejectsBadInput) {
   EXPECT_EQ(Call("POST", "/api/login", R"({"user":"ann","password":"nope-nope-1"})").status, 401);
   EXPECT_EQ(Call("POST", "/api/login", "{bad json").status, 400);

@@ -98,6 +98,8 @@ class SessionStore {
   virtual core::Status AddToken(const TokenRecord& token) = 0;
   virtual core::Result<std::optional<TokenRecord>> FindToken(const std::string& token_hash) = 0;
   virtual core::Status DeleteExpiredTokens(int64_t now_us) = 0;
+  // Revokes one token (POST /api/logout); ok when it was not there.
+  virtual core::Status DeleteToken(const std::string& token_hash) = 0;
 
   // Sessions. The trainee is created on first use of the name.
   virtual core::Result<int64_t> CreateSession(const std::string& trainee, const std::string& task,

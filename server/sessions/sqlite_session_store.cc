@@ -365,6 +365,14 @@ core::Status SqliteSessionStore::DeleteExpiredTokens(int64_t now_us) {
   return (*st)->Bind(1, now_us).Run();
 }
 
+core::Status SqliteSessionStore::DeleteToken(const std::string& token_hash) {
+  std::lock_guard lock(write_mutex_);
+  auto st = writer_->Prepare("DELETE FROM tokens WHERE token_hash = ?1");
+  if (!st.ok()) return st.error();
+  ResetOnExit reset(*st);
+  return (*st)->Bind(1, token_hash).Run();
+}
+
 core::Result<int64_t> SqliteSessionStore::CreateSession(const std::string& trainee,
                                                         const std::string& task, SessionMode mode,
                                                         int64_t instructor_id, int64_t created_us) {

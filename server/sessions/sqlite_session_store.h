@@ -49,6 +49,7 @@ class SqliteSessionStore final : public SessionStore {
   core::Status AddToken(const TokenRecord& token) override;
   core::Result<std::optional<TokenRecord>> FindToken(const std::string& token_hash) override;
   core::Status DeleteExpiredTokens(int64_t now_us) override;
+  core::Status DeleteToken(const std::string& token_hash) override;
 
   core::Result<int64_t> CreateSession(const std::string& trainee, const std::string& task,
                                       SessionMode mode, int64_t instructor_id,
