@@ -81,6 +81,8 @@ $('#login-form').addEventListener('submit', async (e) => {
 });
 
 $('#logout').addEventListener('click', () => {
+  // The server revokes the token (a shared lab PC); forgotten here either way.
+  api('/api/logout', { method: 'POST' }).catch(() => {});
   auth.clear();
   leavePage();
   showLogin('Logged out.');
