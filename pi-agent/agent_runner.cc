@@ -160,9 +160,8 @@ class StillUploader {
       spdlog::error("still for {}: PNG encoding failed", path);
       return;
     }
-    auto sent =
-        HttpPost(server_, token_, path, "image/png", std::string(png.begin(), png.end()), kTimeout,
-                 tls_);
+    auto sent = HttpPost(server_, token_, path, "image/png", std::string(png.begin(), png.end()),
+                         kTimeout, tls_);
     if (!sent.ok()) {
       spdlog::error("still upload failed: {}", sent.error().message);
     } else if (sent->status != 201) {

@@ -58,7 +58,8 @@ core::Status PrepareTlsStream(boost::beast::ssl_stream<boost::beast::tcp_stream>
     stream.set_verify_callback([pin, check](bool, ssl::verify_context& ctx) {
       X509_STORE_CTX* store = ctx.native_handle();
       if (X509_STORE_CTX_get_error_depth(store) > 0) return true;
-      check->presented_sha256 = core::CertificateFingerprint(X509_STORE_CTX_get_current_cert(store));
+      check->presented_sha256 =
+          core::CertificateFingerprint(X509_STORE_CTX_get_current_cert(store));
       check->pin_mismatch = check->presented_sha256 != pin;
       return !check->pin_mismatch;
     });
@@ -68,7 +69,8 @@ core::Status PrepareTlsStream(boost::beast::ssl_stream<boost::beast::tcp_stream>
   stream.set_verify_callback([by_name, check](bool preverified, ssl::verify_context& ctx) mutable {
     X509_STORE_CTX* store = ctx.native_handle();
     if (X509_STORE_CTX_get_error_depth(store) == 0)
-      check->presented_sha256 = core::CertificateFingerprint(X509_STORE_CTX_get_current_cert(store));
+      check->presented_sha256 =
+          core::CertificateFingerprint(X509_STORE_CTX_get_current_cert(store));
     return by_name(preverified, ctx);
   });
   return core::OkStatus();

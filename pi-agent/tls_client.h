@@ -2,11 +2,10 @@
 // verification as TlsVerify says, and handshake failures in words.
 #pragma once
 
-#include <memory>
-#include <string>
-
 #include <boost/beast/core/tcp_stream.hpp>
 #include <boost/beast/ssl.hpp>
+#include <memory>
+#include <string>
 
 #include "core/result.h"
 #include "pi-agent/tls_verify.h"

@@ -120,12 +120,12 @@ core::Result<HttpPostResult> HttpPost(const WsUrl& server, const std::string& to
     tls_context = std::move(made).value();
   }
   std::variant<beast::tcp_stream, TlsStream> stream =
-      tls_context ? std::variant<beast::tcp_stream, TlsStream>(std::in_place_type<TlsStream>, ioc,
-                                                               *tls_context)
-                  : std::variant<beast::tcp_stream, TlsStream>(
-                        std::in_place_type<beast::tcp_stream>, ioc);
-  beast::tcp_stream& tcp_stream = std::visit(
-      [](auto& s) -> beast::tcp_stream& { return beast::get_lowest_layer(s); }, stream);
+      tls_context
+          ? std::variant<beast::tcp_stream, TlsStream>(std::in_place_type<TlsStream>, ioc,
+                                                       *tls_context)
+          : std::variant<beast::tcp_stream, TlsStream>(std::in_place_type<beast::tcp_stream>, ioc);
+  beast::tcp_stream& tcp_stream =
+      std::visit([](auto& s) -> beast::tcp_stream& { return beast::get_lowest_layer(s); }, stream);
   auto check = std::make_shared<TlsCheck>();
   if (auto* secure = std::get_if<TlsStream>(&stream))
     STATION_RETURN_IF_ERROR(PrepareTlsStream(*secure, server.host, tls, check));
@@ -163,9 +163,10 @@ core::Result<HttpPostResult> HttpPost(const WsUrl& server, const std::string& to
   ioc.run();
   beast::error_code ignored;
   tcp_stream.socket().shutdown(tcp::socket::shutdown_both, ignored);
-  const std::string where = std::string(server.tls ? "https://" : "http://") + server.host + ":" +
-                            server.port + target;
-  if (failure && stage == "TLS") return core::Fail(where + ": " + DescribeTlsFailure(failure, tls, *check));
+  const std::string where =
+      std::string(server.tls ? "https://" : "http://") + server.host + ":" + server.port + target;
+  if (failure && stage == "TLS")
+    return core::Fail(where + ": " + DescribeTlsFailure(failure, tls, *check));
   if (failure) return core::Fail(where + ": " + stage + ": " + failure.message());
   return HttpPostResult{static_cast<int>(res.result_int()), res.body()};
 }
@@ -239,18 +240,17 @@ struct WsClient::Impl {
   void Connect() {
     auto c = std::make_shared<Connection>(ioc, tls_context.get());
     conn = c;
-    resolver.async_resolve(url.host, url.port,
-                           [this, c](beast::error_code ec, tcp::resolver::results_type results) {
-                             if (c != conn) return;
-                             if (ec) return Fail(c, "cannot resolve " + url.host, ec);
-                             c->tcp().expires_after(options.connect_timeout);
-                             c->tcp().async_connect(
-                                 results, [this, c](beast::error_code ec2, const tcp::endpoint&) {
-                                   if (c != conn) return;
-                                   if (ec2) return Fail(c, "cannot connect", ec2);
-                                   SecureThenHandshake(c);
-                                 });
-                           });
+    resolver.async_resolve(
+        url.host, url.port, [this, c](beast::error_code ec, tcp::resolver::results_type results) {
+          if (c != conn) return;
+          if (ec) return Fail(c, "cannot resolve " + url.host, ec);
+          c->tcp().expires_after(options.connect_timeout);
+          c->tcp().async_connect(results, [this, c](beast::error_code ec2, const tcp::endpoint&) {
+            if (c != conn) return;
+            if (ec2) return Fail(c, "cannot connect", ec2);
+            SecureThenHandshake(c);
+          });
+        });
   }
 
   // wss://: the TLS handshake (within the same connect timeout), verified
@@ -260,15 +260,14 @@ struct WsClient::Impl {
     if (!tls) return Handshake(c);
     auto prepared = PrepareTlsStream(tls->next_layer(), url.host, options.tls, c->check);
     if (!prepared.ok()) return FailWith(c, prepared.error().message);
-    tls->next_layer().async_handshake(net::ssl::stream_base::client,
-                                      [this, c](beast::error_code ec) {
-                                        if (c != conn) return;
-                                        if (ec) {
-                                          return FailWith(
-                                              c, DescribeTlsFailure(ec, options.tls, *c->check));
-                                        }
-                                        Handshake(c);
-                                      });
+    tls->next_layer().async_handshake(
+        net::ssl::stream_base::client, [this, c](beast::error_code ec) {
+          if (c != conn) return;
+          if (ec) {
+            return FailWith(c, DescribeTlsFailure(ec, options.tls, *c->check));
+          }
+          Handshake(c);
+        });
   }
 
   void Handshake(const std::shared_ptr<Connection>& c) {

@@ -358,9 +358,9 @@ core::Status StationServer::Start() {
   STATION_RETURN_IF_ERROR(impl_->LoadTls());
   impl_->listener = std::make_shared<Listener>(
       impl_->ioc, impl_->context,
-      net::ListenerOptions{.max_connections = impl_->options.max_connections,
-                           .max_connections_per_address =
-                               impl_->options.max_connections_per_address});
+      net::ListenerOptions{
+          .max_connections = impl_->options.max_connections,
+          .max_connections_per_address = impl_->options.max_connections_per_address});
   STATION_RETURN_IF_ERROR(impl_->listener->Open(impl_->options.bind_address, impl_->options.port));
   impl_->started = true;
   impl_->started_us = core::SteadyNowUs();

@@ -45,7 +45,7 @@ struct StationServerOptions {
   int64_t read_timeout_ms = 30000;           // a request's header and body
   int64_t write_timeout_ms = 60000;          // a response, from its first byte
   int64_t failed_upgrade_delay_ms = 1000;    // before answering a wrong agent token
-  int64_t shutdown_timeout_ms = 2000;  // graceful close, then hard stop
+  int64_t shutdown_timeout_ms = 2000;        // graceful close, then hard stop
   // The calibration card (`*.card.json`, docs/calibration.md) of the loaded
   // calibration, shown in each /api/cameras entry as "calibration_card";
   // null: none.

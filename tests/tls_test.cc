@@ -35,7 +35,8 @@ constexpr char kToken[] = "tls-test-agent-token-0123";
 
 struct TlsStation {
   TlsStation() {
-    dir = std::filesystem::temp_directory_path() / ("station_tls_e2e_" + std::to_string(::getpid()));
+    dir =
+        std::filesystem::temp_directory_path() / ("station_tls_e2e_" + std::to_string(::getpid()));
     std::filesystem::remove_all(dir);
     auto files = server::app::ResolveTls("auto", "", "", dir);
     EXPECT_TRUE(files.ok()) << files.error().message;

@@ -44,8 +44,8 @@ server::StationServerOptions FastOptions() {
 // A station with no cameras (set-up mode) and three test routes.
 struct Station {
   explicit Station(server::StationServerOptions options = FastOptions()) {
-    srv = std::make_unique<server::StationServer>(core::Calibration{}, core::ThesisProbe(),
-                                                  options);
+    srv =
+        std::make_unique<server::StationServer>(core::Calibration{}, core::ThesisProbe(), options);
     srv->router().Add("POST", "/echo", [](const server::net::HttpRequest& r) {
       return server::net::JsonResponse({{"bytes", r.body.size()}});
     });
@@ -54,13 +54,12 @@ struct Station {
     });
     srv->AllowLargeBodies("/upload", 256 * 1024);
     // Slower than the read deadline: the answer must still go out.
-    srv->router().Add(
-        "GET", "/slow",
-        [](const server::net::HttpRequest&) {
-          std::this_thread::sleep_for(700ms);
-          return server::net::JsonResponse({{"slow", true}});
-        },
-        {.blocking = true});
+    srv->router().Add("GET", "/slow",
+                      [](const server::net::HttpRequest&) {
+                        std::this_thread::sleep_for(700ms);
+                        return server::net::JsonResponse({{"slow", true}});
+                      },
+                      {.blocking = true});
     auto status = srv->Start();
     EXPECT_TRUE(status.ok()) << status.error().message;
   }
@@ -201,17 +200,17 @@ TEST(Transport, AConnectionFloodIsCappedPerAddress) {
 TEST(Transport, WebSocketsRefuseAForeignOriginBeforeTheUpgrade) {
   Station st;
   const std::string bearer = std::string("Authorization: Bearer ") + kToken + "\r\n";
-  EXPECT_EQ(UpgradeStatus(st.port(), Upgrade("/ws/live", st.host(),
-                                             "Origin: http://evil.example\r\n")),
-            403);
+  EXPECT_EQ(
+      UpgradeStatus(st.port(), Upgrade("/ws/live", st.host(), "Origin: http://evil.example\r\n")),
+      403);
   EXPECT_EQ(UpgradeStatus(st.port(), Upgrade("/ws/agent", st.host(),
                                              bearer + "Origin: http://evil.example\r\n")),
             403);
-  EXPECT_EQ(UpgradeStatus(st.port(), Upgrade("/ws/live", st.host(),
-                                             "Origin: http://127.0.0.1:1\r\n")),
-            403);  // same address, another port: another origin
-  EXPECT_EQ(UpgradeStatus(st.port(), Upgrade("/ws/live", st.host(),
-                                             "Origin: http://" + st.host() + "\r\n")),
+  EXPECT_EQ(
+      UpgradeStatus(st.port(), Upgrade("/ws/live", st.host(), "Origin: http://127.0.0.1:1\r\n")),
+      403);  // same address, another port: another origin
+  EXPECT_EQ(UpgradeStatus(st.port(),
+                          Upgrade("/ws/live", st.host(), "Origin: http://" + st.host() + "\r\n")),
             101);
   EXPECT_EQ(UpgradeStatus(st.port(), Upgrade("/ws/live", st.host(), "")), 101);
   EXPECT_EQ(UpgradeStatus(st.port(), Upgrade("/ws/agent", st.host(), bearer)), 101);
@@ -220,7 +219,8 @@ TEST(Transport, WebSocketsRefuseAForeignOriginBeforeTheUpgrade) {
 TEST(Transport, OnlyTheStationsOwnHostNamesAreServed) {
   Station st;
   const std::string port = std::to_string(st.port());
-  const std::string rebound = Exchange(st.port(), Request("GET", "/api/health", "evil.example:" + port));
+  const std::string rebound =
+      Exchange(st.port(), Request("GET", "/api/health", "evil.example:" + port));
   EXPECT_EQ(StatusOf(rebound), 403);
   EXPECT_NE(rebound.find("--allow-host"), std::string::npos) << rebound;
   EXPECT_EQ(UpgradeStatus(st.port(), Upgrade("/ws/live", "evil.example:" + port, "")), 403);

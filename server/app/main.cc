@@ -162,8 +162,7 @@ void AddServerOptions(CLI::App& app, CommandLine& cli) {
   app.add_option("--port", cli.port, "TCP port (0: any free port)")
       ->capture_default_str()
       ->check(CLI::Range(0, 65535));
-  app.add_option("--bind", cli.bind,
-                 "address to listen on (other than loopback only with TLS)")
+  app.add_option("--bind", cli.bind, "address to listen on (other than loopback only with TLS)")
       ->capture_default_str();
   app.add_option("--tls", cli.tls,
                  "'auto': HTTPS/WSS with a self-signed certificate made on first start in the "

@@ -93,7 +93,8 @@ std::vector<std::string> DefaultCertificateNames() {
   char host[256] = {};
   if (::gethostname(host, sizeof host - 1) == 0 && host[0] != '\0') {
     names.emplace_back(host);
-    if (std::string(host).find('.') == std::string::npos) names.push_back(std::string(host) + ".local");
+    if (std::string(host).find('.') == std::string::npos)
+      names.push_back(std::string(host) + ".local");
   }
   names.insert(names.end(), {"localhost", "127.0.0.1", "::1"});
   return names;

@@ -12,8 +12,8 @@ namespace station::server::app {
 namespace {
 
 std::filesystem::path TempDir(const std::string& name) {
-  auto dir = std::filesystem::temp_directory_path() /
-             ("station_tls_" + std::to_string(::getpid()) + name);
+  auto dir =
+      std::filesystem::temp_directory_path() / ("station_tls_" + std::to_string(::getpid()) + name);
   std::filesystem::remove_all(dir);
   return dir;
 }

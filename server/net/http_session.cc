@@ -164,11 +164,10 @@ void HttpSession::Serve(HttpRequest req, unsigned version, bool keep_alive) {
       context_.run_blocking([self = shared_from_this(), handler = match.handler,
                              req = std::move(req), version, keep_alive]() mutable {
         HttpResponse response = Router::Run(*handler, req);
-        asio::post(self->executor_,
-                   [self, req = std::move(req), response = std::move(response), version,
-                    keep_alive]() mutable {
-                     self->Respond(req, std::move(response), version, keep_alive);
-                   });
+        asio::post(self->executor_, [self, req = std::move(req), response = std::move(response),
+                                     version, keep_alive]() mutable {
+          self->Respond(req, std::move(response), version, keep_alive);
+        });
       });
       return;
     }
@@ -198,8 +197,9 @@ void HttpSession::Upgrade(BeastRequest request) {
     context_.metrics->requests_refused.fetch_add(1, std::memory_order_relaxed);
     spdlog::warn("{}: refused an upgrade from Origin '{}' (not this server, Host '{}')", req.path,
                  req.Header("origin"), host_);
-    return Respond(req, ErrorResponse(403, "Origin '" + req.Header("origin") +
-                                               "' does not match this server's host"),
+    return Respond(req,
+                   ErrorResponse(403, "Origin '" + req.Header("origin") +
+                                          "' does not match this server's host"),
                    version, false);
   }
   if (context_.hub->closing()) {
@@ -255,11 +255,11 @@ void HttpSession::Respond(const HttpRequest& request, HttpResponse response, uns
   tcp().expires_after(Ms(context_.options.write_timeout_ms));
   std::visit(
       [&](auto& stream) {
-        http::async_write(stream, *res,
-                          [self = shared_from_this(), res, close](beast::error_code ec,
-                                                                  size_t bytes) {
-                            self->OnWrite(close, ec, bytes);
-                          });
+        http::async_write(
+            stream, *res,
+            [self = shared_from_this(), res, close](beast::error_code ec, size_t bytes) {
+              self->OnWrite(close, ec, bytes);
+            });
       },
       accepted_.stream);
 }

@@ -64,8 +64,7 @@ void Listener::OnAccept(beast::error_code ec, tcp::socket socket) {
   // fails again at once. Wait, longer each time, for connections to close.
   context_.metrics->accept_errors.fetch_add(1, std::memory_order_relaxed);
   backoff_ = std::clamp(backoff_ * 2, options_.accept_backoff, options_.max_accept_backoff);
-  spdlog::warn("http: accept failed: {}; accepting again in {} ms", ec.message(),
-               backoff_.count());
+  spdlog::warn("http: accept failed: {}; accepting again in {} ms", ec.message(), backoff_.count());
   backoff_timer_.expires_after(backoff_);
   backoff_timer_.async_wait([self = shared_from_this()](beast::error_code timer_ec) {
     if (!timer_ec && self->acceptor_.is_open()) self->DoAccept();

@@ -23,11 +23,11 @@ class Metrics {
   std::atomic<int64_t> frames_rejected{0};  // agent messages answered with an error
   std::atomic<int64_t> live_dropped{0};     // poses dropped for slow live clients
   std::atomic<int64_t> http_requests{0};
-  std::atomic<int64_t> accept_errors{0};         // failed accepts (e.g. out of descriptors)
-  std::atomic<int64_t> connections_refused{0};   // over a connection cap
-  std::atomic<int64_t> requests_refused{0};      // Host not allowed, or a foreign Origin
-  std::atomic<int64_t> live_clients{0};   // gauge
-  std::atomic<int64_t> agent_clients{0};  // gauge
+  std::atomic<int64_t> accept_errors{0};        // failed accepts (e.g. out of descriptors)
+  std::atomic<int64_t> connections_refused{0};  // over a connection cap
+  std::atomic<int64_t> requests_refused{0};     // Host not allowed, or a foreign Origin
+  std::atomic<int64_t> live_clients{0};         // gauge
+  std::atomic<int64_t> agent_clients{0};        // gauge
 
   void ObserveLatencyUs(int64_t latency_us);
 

@@ -76,16 +76,16 @@ void WebSocketSession::OnRead(beast::error_code ec, size_t) {
     return;
   }
   const auto data = buffer_.cdata();
-  OnMessage(std::string_view(static_cast<const char*>(data.data()), data.size()), Visit([](auto& ws) { return ws.got_text(); }));
+  OnMessage(std::string_view(static_cast<const char*>(data.data()), data.size()),
+            Visit([](auto& ws) { return ws.got_text(); }));
   buffer_.consume(buffer_.size());
   DoRead();  // also while closing: the read sees the close handshake finish
 }
 
 void WebSocketSession::Post(Outgoing message) {
-  asio::post(executor(),
-             [self = shared_from_this(), message = std::move(message)]() mutable {
-               self->Queue(std::move(message));
-             });
+  asio::post(executor(), [self = shared_from_this(), message = std::move(message)]() mutable {
+    self->Queue(std::move(message));
+  });
 }
 
 void WebSocketSession::Queue(Outgoing message) {

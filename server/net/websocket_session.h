@@ -7,8 +7,8 @@
 #include <deque>
 #include <memory>
 #include <string>
-#include <utility>
 #include <string_view>
+#include <utility>
 #include <variant>
 
 #include "server/net/beast.h"
