@@ -8,6 +8,9 @@ station_add_library(NAME station_core
 station_add_library(NAME station_core_io SRCS io/file_io.cc io/data_folder.cc DEPS station_core)
 station_add_test(NAME core_io_test SRCS io/data_folder_test.cc
   DEPS station_core_io station_test_support)
+# TLS certificate fingerprints (server and agent share the format).
+station_add_library(NAME station_core_tls SRCS io/tls_fingerprint.cc
+  DEPS station_core OpenSSL::Crypto)
 
 station_add_test(NAME core_test
   SRCS camera_test.cc dlt_test.cc triangulation_test.cc rigid_fit_test.cc registration_test.cc

@@ -14,8 +14,8 @@ namespace {
 constexpr size_t kMaxOutbox = 256;
 }  // namespace
 
-LiveSession::LiveSession(tcp::socket&& socket, ServerContext& context)
-    : WebSocketSession(std::move(socket), context, "live"),
+LiveSession::LiveSession(AcceptedStream&& accepted, ServerContext& context)
+    : WebSocketSession(std::move(accepted), context, "live"),
       bucket_(context.options.live_messages_per_s, context.options.live_message_burst) {
   if (context.options.live_send_buffer_bytes > 0) {
     beast::error_code ec;

@@ -6,6 +6,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <functional>
+#include <memory>
 #include <string>
 #include <string_view>
 #include <vector>
@@ -19,6 +20,10 @@
 #include "server/net/router.h"
 #include "server/net/static_files.h"
 #include "server/tracking/tracking_pipeline.h"
+
+namespace boost::asio::ssl {
+class context;
+}
 
 namespace station::server::net {
 
@@ -34,6 +39,17 @@ struct ConnectionOptions {
   // beyond them messages are dropped (a page sends one per click or key).
   double live_messages_per_s = 20;
   double live_message_burst = 40;
+  // An HTTP request's header and body must arrive within read_timeout_ms
+  // (slow-loris), its response leave within write_timeout_ms; a handler's
+  // own time counts against neither.
+  int64_t read_timeout_ms = 30000;
+  int64_t write_timeout_ms = 60000;
+  // A refused agent upgrade (wrong token) is answered this late: guessing
+  // tokens over the LAN gets slow.
+  int64_t failed_upgrade_delay_ms = 1000;
+  // Host names (lower case) a request's Host header may carry besides IP
+  // literals ("*": any); see HostAllowed.
+  std::vector<std::string> allowed_hosts;
 };
 
 struct ServerContext {
@@ -45,6 +61,8 @@ struct ServerContext {
   Metrics* metrics = nullptr;
   const Router* router = nullptr;
   const StaticFiles* files = nullptr;
+  // TLS in force: every connection is TLS; null: plain TCP (loopback only).
+  std::shared_ptr<boost::asio::ssl::context> tls;
   core::ProtocolLimits limits;
   // Runs a task on the worker pool (blocking routes).
   std::function<void(std::function<void()>)> run_blocking;
