@@ -21,6 +21,8 @@ if(NOT STATION_AGENT_ONLY)
   find_package(Ceres REQUIRED)
   find_package(GDCM REQUIRED)
   find_package(SQLite3 REQUIRED)
+  # libpq: the shared PostgreSQL session store of a training centre.
+  pkg_check_modules(PQ REQUIRED IMPORTED_TARGET libpq)
   pkg_check_modules(TURBOJPEG REQUIRED IMPORTED_TARGET libturbojpeg)
   find_package(ZLIB REQUIRED)
 endif()

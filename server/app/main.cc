@@ -103,6 +103,11 @@ struct CommandLine {
   double fps = 30.0;
   bool user_add = false;  // `station-server user add NAME`
   std::string user_name;
+  // The session store (spec section 6): "" = SQLite in --data.
+  std::string database_url, station_name;
+  int retention_days = 0;
+  std::string command;  // "user list", "user remove", "user passwd", "backup"
+  std::string backup_file;
 };
 
 // Everything main() builds, stage by stage; members in the order they are
@@ -181,6 +186,43 @@ void AddServerOptions(CLI::App& app, CommandLine& cli) {
       ->check(CLI::Range(1, 64));
   app.add_option("--log-level", cli.log_level, "trace, debug, info, warn, error")
       ->capture_default_str();
+  app.add_option("--station-name", cli.station_name,
+                 "this station's name, recorded with each session (default: the host name)");
+  app.add_option("--retention-days", cli.retention_days,
+                 "delete the samples of sessions stopped more than N days ago, keeping their "
+                 "metrics (0: keep everything)")
+      ->capture_default_str()
+      ->check(CLI::Range(0, 36500));
+}
+
+// --database and --data, as the server and each store subcommand take them.
+void AddStoreOptions(CLI::App& app, CommandLine& cli, bool with_data = true) {
+  app.add_option("--database", cli.database_url,
+                 "postgresql://user@host:port/db for a centre's shared database (default: env "
+                 "STATION_DATABASE, else SQLite in --data)");
+  if (with_data) {
+    app.add_option("--data", cli.data_dir, "folder for the database and state")
+        ->capture_default_str();
+  }
+}
+
+// `user list|remove NAME|passwd NAME` and `backup FILE` (spec section 6).
+void AddStoreCommands(CLI::App& app, CLI::App& user, CommandLine& cli) {
+  CLI::App* list = user.add_subcommand("list", "list the instructors");
+  CLI::App* remove = user.add_subcommand("remove", "remove an instructor (sessions are kept)");
+  CLI::App* passwd =
+      user.add_subcommand("passwd", "set an instructor's password, read from stdin (one line)");
+  for (CLI::App* sub : {remove, passwd})
+    sub->add_option("NAME", cli.user_name, "instructor name")->required();
+  for (CLI::App* sub : {list, remove, passwd}) {
+    AddStoreOptions(*sub, cli);
+    sub->callback([&cli, sub] { cli.command = "user " + sub->get_name(); });
+  }
+  CLI::App* backup = app.add_subcommand(
+      "backup", "copy the station's SQLite database to FILE while it runs (PostgreSQL: pg_dump)");
+  backup->add_option("FILE", cli.backup_file, "the copy to write")->required();
+  AddStoreOptions(*backup, cli);
+  backup->callback([&cli] { cli.command = "backup"; });
 }
 
 // Parses the command line into `cli`; an exit status when main is done
@@ -190,6 +232,7 @@ std::optional<int> ParseCommandLine(int argc, char** argv, CommandLine& cli) {
       "station-server: synchronises the cameras' marker centroids, triangulates and fits the "
       "tool, and serves live poses, REST and the web app on one port."};
   AddServerOptions(app, cli);
+  AddStoreOptions(app, cli, /*with_data=*/false);
   // `station-server user add NAME [--data DIR]`, password on stdin (spec section 5).
   CLI::App* user = app.add_subcommand("user", "manage instructor accounts");
   user->require_subcommand(1);
@@ -198,17 +241,43 @@ std::optional<int> ParseCommandLine(int argc, char** argv, CommandLine& cli) {
   user_add->add_option("NAME", cli.user_name, "instructor name")->required();
   user_add->add_option("--data", cli.data_dir, "folder for the database and state")
       ->capture_default_str();
+  AddStoreOptions(*user_add, cli, /*with_data=*/false);
+  AddStoreCommands(app, *user, cli);
   CLI11_PARSE(app, argc, argv);
   cli.user_add = static_cast<bool>(*user_add);
   return std::nullopt;
 }
 
+sessions::StoreLocation StoreOf(const CommandLine& cli) {
+  return {sessions::ResolveDatabaseUrl(cli.database_url), cli.data_dir, cli.station_name};
+}
+
 int RunUserAddCommand(const CommandLine& cli) {
   sessions::ScopedNoEcho no_echo;
   if (no_echo.active()) std::cerr << "password for " << cli.user_name << ": " << std::flush;
-  const int rc = sessions::RunUserAdd(cli.user_name, cli.data_dir, std::cin, std::cout, std::cerr);
+  const int rc = sessions::RunUserAdd(cli.user_name, StoreOf(cli), std::cin, std::cout, std::cerr);
   if (no_echo.active()) std::cerr << "\n";
   return rc;
+}
+
+// The other store subcommands; nullopt when none was given.
+std::optional<int> RunStoreCommand(const CommandLine& cli) {
+  const sessions::StoreLocation where = StoreOf(cli);
+  if (cli.command == "user list") return sessions::RunUserList(where, std::cout, std::cerr);
+  if (cli.command == "user remove") {
+    return sessions::RunUserRemove(cli.user_name, where, std::cout, std::cerr);
+  }
+  if (cli.command == "user passwd") {
+    sessions::ScopedNoEcho no_echo;
+    if (no_echo.active()) std::cerr << "new password for " << cli.user_name << ": " << std::flush;
+    const int rc = sessions::RunUserPasswd(cli.user_name, where, std::cin, std::cout, std::cerr);
+    if (no_echo.active()) std::cerr << "\n";
+    return rc;
+  }
+  if (cli.command == "backup") {
+    return sessions::RunBackup(cli.backup_file, where, std::cout, std::cerr);
+  }
+  return std::nullopt;
 }
 
 // Calibration and tool: files when given, the bundled demo otherwise.
@@ -417,6 +486,14 @@ void MakeRegistrationService(ServerState& state) {
       });
 }
 
+sessions::SessionsModuleOptions SessionsOptions(const CommandLine& cli) {
+  sessions::SessionsModuleOptions options;
+  options.database_url = sessions::ResolveDatabaseUrl(cli.database_url);
+  options.station_name = cli.station_name;
+  options.retention.retention_days = cli.retention_days;
+  return options;
+}
+
 // Sessions: each records the calibration and registration in force.
 core::Status OpenSessions(ServerState& s) {
   auto opened = sessions::SessionsModule::Open(
@@ -433,7 +510,8 @@ core::Status OpenSessions(ServerState& s) {
         for (const auto& t : ct_targets) world_targets.push_back({t.name, world_from_ct * t.ct});
         return sessions::SessionSetup{calibration_json, reg::RegistrationJson(state),
                                       std::move(world_targets)};
-      });
+      },
+      SessionsOptions(s.cli));
   if (!opened.ok()) return opened.error();
   s.sessions_module = std::move(opened).value();
   return core::OkStatus();
@@ -615,6 +693,7 @@ int main(int argc, char** argv) {
   ServerState state;
   if (auto rc = ParseCommandLine(argc, argv, state.cli)) return *rc;
   if (state.cli.user_add) return RunUserAddCommand(state.cli);
+  if (auto rc = RunStoreCommand(state.cli)) return *rc;
   if (auto status = Serve(state); !status.ok()) return Fail(status.error().message);
   return 0;
 }

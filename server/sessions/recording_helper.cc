@@ -2,6 +2,7 @@
 // a running session until it is killed.
 //
 // Usage: sessions_recording_helper DB SESSION_ID RATE_HZ
+// DB: an SQLite file, or a postgresql:// URL.
 // Sample k has t_us = t_first + k * period, produced at that wall-clock
 // instant, so the parent can tell from the database exactly what was lost.
 // Prints "ready T_FIRST_US PERIOD_US" once the first sample is queued.
@@ -15,7 +16,26 @@
 #include "core/io/clock.h"
 #include "server/sessions/accounts.h"
 #include "server/sessions/sample_recorder.h"
+#include "server/sessions/pg_connection.h"
+#include "server/sessions/pg_session_store.h"
 #include "server/sessions/sqlite_session_store.h"
+
+namespace {
+
+station::core::Result<std::unique_ptr<station::server::sessions::SessionStore>> OpenStore(
+    const std::string& where) {
+  namespace s = station::server::sessions;
+  if (s::IsPgUrl(where)) {
+    auto pg = s::PgSessionStore::Open(where);
+    if (!pg.ok()) return pg.error();
+    return std::unique_ptr<s::SessionStore>(std::move(pg).value());
+  }
+  auto lite = s::SqliteSessionStore::Open(where);
+  if (!lite.ok()) return lite.error();
+  return std::unique_ptr<s::SessionStore>(std::move(lite).value());
+}
+
+}  // namespace
 
 int main(int argc, char** argv) {
   using station::server::sessions::Sample;
@@ -23,7 +43,7 @@ int main(int argc, char** argv) {
     std::fprintf(stderr, "usage: %s DB SESSION_ID RATE_HZ\n", argv[0]);
     return 2;
   }
-  auto store = station::server::sessions::SqliteSessionStore::Open(argv[1]);
+  auto store = OpenStore(argv[1]);
   if (!store.ok()) {
     std::fprintf(stderr, "%s\n", store.error().message.c_str());
     return 1;

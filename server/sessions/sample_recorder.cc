@@ -59,6 +59,7 @@ bool SampleRecorder::WriteBatch(std::vector<Sample>& samples, std::vector<Event>
     stats_.events_written += static_cast<int64_t>(events.size());
     samples.clear();
     events.clear();
+    in_flight_ = 0;
     return true;
   }
   ++stats_.write_errors;
@@ -68,6 +69,20 @@ bool SampleRecorder::WriteBatch(std::vector<Sample>& samples, std::vector<Event>
     last_error_ = status.error().message;
   }
   return false;
+}
+
+void SampleRecorder::RecordLost() {
+  int64_t unrecorded = 0;
+  {
+    std::lock_guard lock(mutex_);
+    unrecorded = stats_.samples_dropped - stats_.lost_recorded;
+  }
+  if (unrecorded <= 0) return;
+  // Best effort: when the database is still away, the next batch retries.
+  if (store_.AddSamplesLost(session_id_, unrecorded).ok()) {
+    std::lock_guard lock(mutex_);
+    stats_.lost_recorded += unrecorded;
+  }
 }
 
 void SampleRecorder::Run() {
@@ -94,6 +109,7 @@ void SampleRecorder::Run() {
         stats_.samples_dropped += static_cast<int64_t>(excess);
         samples.erase(samples.begin(), samples.begin() + static_cast<std::ptrdiff_t>(excess));
       }
+      in_flight_ = samples.size();
     }
     next = std::chrono::steady_clock::now() + period;
     if (!samples.empty() || !events.empty()) {
@@ -106,9 +122,12 @@ void SampleRecorder::Run() {
           stats_.samples_dropped += static_cast<int64_t>(samples.size());
           samples.clear();
           events.clear();
+          in_flight_ = 0;
         }
       }
     }
+    // After a write (the database is likely there) and at the end.
+    if (samples.empty()) RecordLost();
     if (stopping) return;
   }
 }
@@ -138,7 +157,9 @@ core::Status SampleRecorder::Stop() {
 
 SampleRecorderStats SampleRecorder::stats() const {
   std::lock_guard lock(mutex_);
-  return stats_;
+  SampleRecorderStats out = stats_;
+  out.buffered = static_cast<int64_t>(samples_.size() + in_flight_);
+  return out;
 }
 
 }  // namespace station::server::sessions

@@ -33,6 +33,11 @@ struct SampleRecorderStats {
   int64_t batches = 0;
   int64_t write_errors = 0;
   int64_t max_commit_us = 0;  // slowest transaction
+  // Samples waiting for the database now (the outage buffer in use).
+  int64_t buffered = 0;
+  // Of samples_dropped, how many are recorded on the session as
+  // `samples_lost` (the rest wait for the database to come back).
+  int64_t lost_recorded = 0;
 };
 
 // Thread-safe. One recorder per running session.
@@ -61,6 +66,8 @@ class SampleRecorder {
   // Writes a batch, retrying a failed one on the next period; returns false
   // when it gave up on it.
   bool WriteBatch(std::vector<Sample>& samples, std::vector<Event>& events);
+  // Adds the dropped samples not yet on the session to its samples_lost.
+  void RecordLost();
 
   SessionStore& store_;
   const int64_t session_id_;
@@ -73,6 +80,7 @@ class SampleRecorder {
   bool stopping_ = false;
   bool stopped_ = false;
   SampleRecorderStats stats_;
+  size_t in_flight_ = 0;  // samples taken by the writer thread, not yet written
   std::string last_error_;
   std::thread thread_;
 };

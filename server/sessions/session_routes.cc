@@ -176,8 +176,12 @@ void AddSessionRoutes(server::net::Router& router, Accounts& accounts, SessionSe
       kDatabase);
   router.Add("GET", "/api/sessions",
              WithAuth(accounts,
-                      [&sessions](const HttpRequest&, const Instructor&) {
-                        auto list = sessions.List();
+                      [&sessions](const HttpRequest& r, const Instructor&) {
+                        // ?station=NAME: one station's sessions of a centre.
+                        SessionFilter filter;
+                        if (auto it = r.query.find("station"); it != r.query.end())
+                          filter.station = it->second;
+                        auto list = sessions.List(filter);
                         if (!list.ok()) return ErrorResponse(list.error());
                         nlohmann::json out = nlohmann::json::array();
                         for (const auto& s : list.value())

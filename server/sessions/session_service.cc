@@ -101,8 +101,8 @@ core::Result<SessionRecord> SessionService::Get(int64_t id) {
   return **session;
 }
 
-core::Result<std::vector<SessionRecord>> SessionService::List() {
-  auto list = store_.ListSessions();
+core::Result<std::vector<SessionRecord>> SessionService::List(const SessionFilter& filter) {
+  auto list = store_.ListSessions(filter);
   if (!list.ok()) return Internal(list.error());
   return std::move(list).value();
 }
@@ -293,7 +293,9 @@ void SessionService::Notify(const SessionRecord& session, const char* event) {
 std::optional<SessionService::LiveCounts> SessionService::Live(int64_t id) const {
   std::lock_guard lock(mutex_);
   if (!recorder_ || running_id_ != id) return std::nullopt;
-  return running_counts_;
+  LiveCounts counts = running_counts_;
+  counts.recorder = recorder_->stats();
+  return counts;
 }
 
 nlohmann::json SessionService::ToJsonWithLive(const SessionRecord& session, bool with_setup) const {
@@ -302,6 +304,10 @@ nlohmann::json SessionService::ToJsonWithLive(const SessionRecord& session, bool
     if (auto live = Live(session.id)) {
       j["metrics"] = {
           {"shots", live->shots}, {"view_changes", live->view_changes}, {"partial", true}};
+      // A database outage shows while it lasts: samples held, samples lost.
+      j["recorder"] = {{"buffered", live->recorder.buffered},
+                       {"lost", live->recorder.samples_dropped},
+                       {"write_errors", live->recorder.write_errors}};
     }
   }
   return j;
@@ -320,7 +326,11 @@ nlohmann::json SessionService::ToJson(const SessionRecord& s, bool with_setup) {
                       {"stopped_us", nullptr},
                       {"initial_view", s.initial_view},
                       {"samples", s.sample_count},
+                      {"station", s.station},
+                      {"samples_lost", s.samples_lost},
+                      {"samples_purged_us", nullptr},
                       {"metrics", ParseStoredJson(s.metrics_json)}};
+  if (s.samples_purged_us) j["samples_purged_us"] = *s.samples_purged_us;
   if (s.started_us) j["started_us"] = *s.started_us;
   if (s.stopped_us) j["stopped_us"] = *s.stopped_us;
   if (with_setup) {

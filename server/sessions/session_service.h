@@ -52,7 +52,7 @@ class SessionService {
   core::Result<SessionRecord> Start(int64_t id);
   core::Result<SessionRecord> Stop(int64_t id);
   core::Result<SessionRecord> Get(int64_t id);
-  core::Result<std::vector<SessionRecord>> List();
+  core::Result<std::vector<SessionRecord>> List(const SessionFilter& filter = {});
   core::Result<std::vector<Sample>> Path(int64_t id);
   // The running session's id, if any.
   std::optional<int64_t> Running() const;
@@ -61,6 +61,7 @@ class SessionService {
   struct LiveCounts {
     int shots = 0;
     int view_changes = 0;
+    SampleRecorderStats recorder;  // the outage buffer and losses
   };
   std::optional<LiveCounts> Live(int64_t id) const;
   // ToJson, plus the live counts as partial metrics while it records.

@@ -53,6 +53,19 @@ struct SessionRecord {
   std::string initial_view;  // C-arm view shown at start ("" if unknown)
   std::string metrics_json;  // SessionMetrics as JSON, set on stop ("" before)
   int64_t sample_count = 0;
+  // The station that recorded it (`--station-name`); several stations may
+  // share one database.
+  std::string station;
+  // Samples the station could not store (a database outage longer than its
+  // buffer, a full disk): a session is never half-stored silently.
+  int64_t samples_lost = 0;
+  // When retention deleted the samples and events (metrics are kept).
+  std::optional<int64_t> samples_purged_us;
+};
+
+// Which sessions ListSessions returns; an empty field matches all.
+struct SessionFilter {
+  std::optional<std::string> station;
 };
 
 // One recorded pose (spec section 2 `pose`, world frame, mm). World-frame
@@ -78,7 +91,7 @@ struct Event {
 };
 
 // Thread-safe: every method may be called from any thread; reads run
-// concurrently with writes (SQLite WAL). Expected failures (busy, full disk,
+// concurrently with writes (SQLite WAL, PostgreSQL MVCC). Expected failures (busy, full disk,
 // constraint) come back as errors; nothing is partly written.
 class SessionStore {
  public:
@@ -92,6 +105,11 @@ class SessionStore {
   virtual core::Result<std::optional<Instructor>> FindInstructorById(int64_t id) = 0;
   virtual core::Status UpdatePasswordHash(int64_t instructor_id,
                                           const std::string& password_hash) = 0;
+  // Accounts in name order. Removed accounts are not listed or found.
+  virtual core::Result<std::vector<Instructor>> ListInstructors() = 0;
+  // Removes the account and its tokens; its sessions keep its name. Adding
+  // the name again brings the account back with the new password.
+  virtual core::Status RemoveInstructor(int64_t instructor_id, int64_t removed_us) = 0;
 
   // Tokens. `FindToken` returns the record whatever its expiry (the caller
   // decides); `DeleteExpiredTokens` prunes those that ended before `now_us`.
@@ -99,13 +117,15 @@ class SessionStore {
   virtual core::Result<std::optional<TokenRecord>> FindToken(const std::string& token_hash) = 0;
   virtual core::Status DeleteExpiredTokens(int64_t now_us) = 0;
 
-  // Sessions. The trainee is created on first use of the name.
+  // Sessions. The trainee is created on first use of the name; the session
+  // is recorded as this store's station's.
   virtual core::Result<int64_t> CreateSession(const std::string& trainee, const std::string& task,
                                               SessionMode mode, int64_t instructor_id,
                                               int64_t created_us) = 0;
   virtual core::Result<std::optional<SessionRecord>> GetSession(int64_t id) = 0;
   // Newest first.
-  virtual core::Result<std::vector<SessionRecord>> ListSessions() = 0;
+  virtual core::Result<std::vector<SessionRecord>> ListSessions(const SessionFilter& filter) = 0;
+  core::Result<std::vector<SessionRecord>> ListSessions() { return ListSessions(SessionFilter{}); }
   // Fails unless the session exists and has not started.
   virtual core::Status MarkStarted(int64_t id, int64_t started_us,
                                    const std::string& calibration_json,
@@ -121,6 +141,18 @@ class SessionStore {
   // In time order.
   virtual core::Result<std::vector<Sample>> LoadSamples(int64_t session_id) = 0;
   virtual core::Result<std::vector<Event>> LoadEvents(int64_t session_id) = 0;
+  // Adds to the session's `samples_lost` (any state).
+  virtual core::Status AddSamplesLost(int64_t session_id, int64_t count) = 0;
+
+  // Retention: deletes the samples and events of every session (of any
+  // station) stopped before `stopped_before_us`, keeping the session, its
+  // metrics and sample count; returns how many sessions were purged.
+  virtual core::Result<int64_t> PurgeSamples(int64_t stopped_before_us, int64_t now_us) = 0;
+
+  // The name recorded with the sessions this store creates.
+  virtual const std::string& station_name() const = 0;
+  // Where the data is, for messages ("SQLite /x/station.db", a redacted URL).
+  virtual std::string Describe() const = 0;
 };
 
 }  // namespace station::server::sessions

@@ -3,6 +3,7 @@
 
 #include <spdlog/spdlog.h>
 
+#include "core/io/clock.h"
 #include "server/sessions/session_routes.h"
 
 namespace station::server::sessions {
@@ -11,14 +12,26 @@ core::Result<std::unique_ptr<SessionsModule>> SessionsModule::Open(
     const std::filesystem::path& data_dir, SetupProvider setup, SessionsModuleOptions options) {
   STATION_RETURN_IF_ERROR(options.accounts.Validate());
   STATION_RETURN_IF_ERROR(options.service.Validate());
-  auto store = SqliteSessionStore::Open(SqliteSessionStore::DefaultPath(data_dir), options.store);
-  if (!store.ok()) return store.error();
+  STATION_RETURN_IF_ERROR(options.retention.Validate());
   std::unique_ptr<SessionsModule> module(new SessionsModule());
-  module->store_ = std::move(store).value();
+  if (options.database_url.empty()) {
+    options.store.station_name =
+        options.station_name.empty() ? DefaultStationName() : options.station_name;
+    auto store = SqliteSessionStore::Open(SqliteSessionStore::DefaultPath(data_dir), options.store);
+    if (!store.ok()) return store.error();
+    module->store_ = std::move(store).value();
+  } else {
+    auto store = OpenSessionStore({options.database_url, data_dir, options.station_name});
+    if (!store.ok()) return store.error();
+    module->store_ = std::move(store).value();
+  }
   module->accounts_ = std::make_unique<Accounts>(*module->store_, options.accounts);
   module->service_ =
       std::make_unique<SessionService>(*module->store_, std::move(setup), options.service);
-  spdlog::info("sessions: database {}", SqliteSessionStore::DefaultPath(data_dir).string());
+  spdlog::info("sessions: database {}, station '{}'", module->store_->Describe(),
+               module->store_->station_name());
+  module->retention_ = std::make_unique<RetentionJob>(*module->store_, options.retention,
+                                                      [] { return core::SystemNowUs(); });
   return module;
 }
 

@@ -138,6 +138,31 @@ core::Result<int64_t> Database::QueryInt(const std::string& sql) {
   return value;
 }
 
+core::Status Database::BackupTo(const std::filesystem::path& target) {
+  std::error_code ec;
+  std::filesystem::remove(target, ec);  // a fresh file, not pages over an old one
+  sqlite3* raw = nullptr;
+  const int rc = sqlite3_open_v2(target.c_str(), &raw, SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE,
+                                 nullptr);
+  std::unique_ptr<Database> copy(new Database(raw));
+  if (rc != SQLITE_OK) {
+    return core::Fail("cannot create backup '" + target.string() +
+                      "': " + (raw ? sqlite3_errmsg(raw) : sqlite3_errstr(rc)));
+  }
+  sqlite3_backup* backup = sqlite3_backup_init(raw, "main", db_, "main");
+  if (backup == nullptr) {
+    return core::Fail("cannot back up to '" + target.string() + "': " + sqlite3_errmsg(raw));
+  }
+  // All pages in one step: the caller holds the writer, so nothing changes
+  // underneath, and readers are not blocked by a read of the WAL snapshot.
+  const int step = sqlite3_backup_step(backup, -1);
+  const int finish = sqlite3_backup_finish(backup);
+  if (step != SQLITE_DONE || finish != SQLITE_OK) {
+    return core::Fail("backup to '" + target.string() + "' failed: " + sqlite3_errmsg(raw));
+  }
+  return core::OkStatus();
+}
+
 int64_t Database::LastInsertRowId() const { return sqlite3_last_insert_rowid(db_); }
 
 int Database::Changes() const { return sqlite3_changes(db_); }

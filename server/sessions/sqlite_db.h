@@ -75,6 +75,9 @@ class Database {
   core::Result<Statement*> Prepare(const std::string& sql);
   // Runs a single-value query such as "PRAGMA user_version".
   core::Result<int64_t> QueryInt(const std::string& sql);
+  // Copies the whole database into a new file at `target` (SQLite's online
+  // backup API; `target` is replaced).
+  core::Status BackupTo(const std::filesystem::path& target);
   int64_t LastInsertRowId() const;
   int Changes() const;
   std::string LastError() const;

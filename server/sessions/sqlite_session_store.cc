@@ -36,7 +36,8 @@ bool AllFinite(const Sample& s) {
 constexpr const char* kSessionColumns =
     "SELECT s.id, s.trainee_id, t.name, s.task, s.mode, s.instructor_id, i.name, s.created_us, "
     "s.started_us, s.stopped_us, s.calibration_json, s.registration_json, s.initial_view, "
-    "COALESCE(s.metrics_json, ''), s.sample_count "
+    "COALESCE(s.metrics_json, ''), s.sample_count, s.station, s.samples_lost, "
+    "s.samples_purged_us "
     "FROM sessions s JOIN trainees t ON t.id = s.trainee_id "
     "JOIN instructors i ON i.id = s.instructor_id ";
 
@@ -57,6 +58,9 @@ SessionRecord ReadSession(const Statement& st) {
   r.initial_view = st.Text(12);
   r.metrics_json = st.Text(13);
   r.sample_count = st.Int(14);
+  r.station = st.Text(15);
+  r.samples_lost = st.Int(16);
+  if (!st.IsNull(17)) r.samples_purged_us = st.Int(17);
   return r;
 }
 
@@ -151,6 +155,16 @@ CREATE TABLE tokens (
   created_us INTEGER NOT NULL,
   expires_us INTEGER NOT NULL) WITHOUT ROWID;
 CREATE INDEX tokens_by_expiry ON tokens(expires_us);
+)sql",
+      // 3 -> 4: a centre's stations and running it: the station of each
+      // session, samples lost to an outage, retention, removed accounts.
+      R"sql(
+ALTER TABLE sessions ADD COLUMN station TEXT NOT NULL DEFAULT '';
+ALTER TABLE sessions ADD COLUMN samples_lost INTEGER NOT NULL DEFAULT 0;
+ALTER TABLE sessions ADD COLUMN samples_purged_us INTEGER;
+ALTER TABLE instructors ADD COLUMN removed_us INTEGER;
+CREATE INDEX sessions_by_station ON sessions(station, id);
+CREATE INDEX sessions_by_stop ON sessions(stopped_us);
 )sql",
   };
   return kMigrations;
@@ -291,44 +305,73 @@ core::Result<int64_t> SqliteSessionStore::AddInstructor(const std::string& name,
                                                         const std::string& password_hash,
                                                         int64_t created_us) {
   std::lock_guard lock(write_mutex_);
-  auto exists = writer_->Prepare("SELECT 1 FROM instructors WHERE name = ?1");
-  if (!exists.ok()) return exists.error();
-  {
-    ResetOnExit reset(*exists);
-    auto row = (*exists)->Bind(1, name).Step();
-    if (!row.ok()) return row.error();
-    if (*row) return core::Fail("instructor '" + name + "' already exists");
-  }
+  // A removed account of that name comes back; a live one is a conflict.
   auto st = writer_->Prepare(
-      "INSERT INTO instructors (name, password_hash, created_us) VALUES (?1, ?2, ?3)");
+      "INSERT INTO instructors (name, password_hash, created_us) VALUES (?1, ?2, ?3) "
+      "ON CONFLICT (name) DO UPDATE SET password_hash = excluded.password_hash, "
+      "removed_us = NULL WHERE instructors.removed_us IS NOT NULL RETURNING id");
   if (!st.ok()) return st.error();
   ResetOnExit reset(*st);
-  STATION_RETURN_IF_ERROR((*st)->Bind(1, name).Bind(2, password_hash).Bind(3, created_us).Run());
-  return writer_->LastInsertRowId();
+  auto row = (*st)->Bind(1, name).Bind(2, password_hash).Bind(3, created_us).Step();
+  if (!row.ok()) return row.error();
+  if (!*row) return core::Fail("instructor '" + name + "' already exists");
+  return (*st)->Int(0);
 }
 
 core::Result<std::optional<Instructor>> SqliteSessionStore::FindInstructor(
     const std::string& name) {
   return ReadRow<Instructor>(
-      "SELECT id, name, password_hash, created_us FROM instructors WHERE name = ?1",
+      "SELECT id, name, password_hash, created_us FROM instructors "
+      "WHERE name = ?1 AND removed_us IS NULL",
       [&](Statement& st) { st.Bind(1, name); }, ReadInstructor);
 }
 
 core::Result<std::optional<Instructor>> SqliteSessionStore::FindInstructorById(int64_t id) {
   return ReadRow<Instructor>(
-      "SELECT id, name, password_hash, created_us FROM instructors WHERE id = ?1",
+      "SELECT id, name, password_hash, created_us FROM instructors "
+      "WHERE id = ?1 AND removed_us IS NULL",
       [&](Statement& st) { st.Bind(1, id); }, ReadInstructor);
 }
 
 core::Status SqliteSessionStore::UpdatePasswordHash(int64_t instructor_id,
                                                     const std::string& password_hash) {
   std::lock_guard lock(write_mutex_);
-  auto st = writer_->Prepare("UPDATE instructors SET password_hash = ?2 WHERE id = ?1");
+  auto st = writer_->Prepare("UPDATE instructors SET password_hash = ?2 WHERE id = ?1 AND removed_us IS NULL");
   if (!st.ok()) return st.error();
   ResetOnExit reset(*st);
   STATION_RETURN_IF_ERROR((*st)->Bind(1, instructor_id).Bind(2, password_hash).Run());
   if (writer_->Changes() == 0) return core::Fail("no instructor " + std::to_string(instructor_id));
   return core::OkStatus();
+}
+
+core::Result<std::vector<Instructor>> SqliteSessionStore::ListInstructors() {
+  return ReadRows<Instructor>(
+      "SELECT id, name, password_hash, created_us FROM instructors WHERE removed_us IS NULL "
+      "ORDER BY name",
+      [](Statement&) {}, ReadInstructor);
+}
+
+core::Status SqliteSessionStore::RemoveInstructor(int64_t instructor_id, int64_t removed_us) {
+  std::lock_guard lock(write_mutex_);
+  Transaction tx(*writer_);
+  STATION_RETURN_IF_ERROR(tx.Begin());
+  auto st = writer_->Prepare(
+      "UPDATE instructors SET removed_us = ?2 WHERE id = ?1 AND removed_us IS NULL");
+  if (!st.ok()) return st.error();
+  {
+    ResetOnExit reset(*st);
+    STATION_RETURN_IF_ERROR((*st)->Bind(1, instructor_id).Bind(2, removed_us).Run());
+    if (writer_->Changes() == 0) {
+      return core::Fail("no instructor " + std::to_string(instructor_id));
+    }
+  }
+  auto tokens = writer_->Prepare("DELETE FROM tokens WHERE instructor_id = ?1");
+  if (!tokens.ok()) return tokens.error();
+  {
+    ResetOnExit reset(*tokens);
+    STATION_RETURN_IF_ERROR((*tokens)->Bind(1, instructor_id).Run());
+  }
+  return tx.Commit();
 }
 
 core::Status SqliteSessionStore::AddToken(const TokenRecord& token) {
@@ -379,8 +422,8 @@ core::Result<int64_t> SqliteSessionStore::CreateSession(const std::string& train
     STATION_RETURN_IF_ERROR((*add_trainee)->Bind(1, trainee).Bind(2, created_us).Run());
   }
   auto st = writer_->Prepare(
-      "INSERT INTO sessions (trainee_id, instructor_id, task, mode, created_us) "
-      "SELECT id, ?2, ?3, ?4, ?5 FROM trainees WHERE name = ?1");
+      "INSERT INTO sessions (trainee_id, instructor_id, task, mode, created_us, station) "
+      "SELECT id, ?2, ?3, ?4, ?5, ?6 FROM trainees WHERE name = ?1");
   if (!st.ok()) return st.error();
   {
     ResetOnExit reset(*st);
@@ -390,6 +433,7 @@ core::Result<int64_t> SqliteSessionStore::CreateSession(const std::string& train
                    .Bind(3, task)
                    .Bind(4, std::string_view(ToString(mode)))
                    .Bind(5, created_us)
+                   .Bind(6, options_.station_name)
                    .Run();
     if (!run.ok()) return core::Fail("cannot create session: " + run.error().message);
   }
@@ -404,9 +448,18 @@ core::Result<std::optional<SessionRecord>> SqliteSessionStore::GetSession(int64_
       ReadSession);
 }
 
-core::Result<std::vector<SessionRecord>> SqliteSessionStore::ListSessions() {
+core::Result<std::vector<SessionRecord>> SqliteSessionStore::ListSessions(
+    const SessionFilter& filter) {
   return ReadRows<SessionRecord>(
-      std::string(kSessionColumns) + "ORDER BY s.id DESC", [](Statement&) {}, ReadSession);
+      std::string(kSessionColumns) + "WHERE (?1 IS NULL OR s.station = ?1) ORDER BY s.id DESC",
+      [&](Statement& st) {
+        if (filter.station) {
+          st.Bind(1, *filter.station);
+        } else {
+          st.BindNull(1);
+        }
+      },
+      ReadSession);
 }
 
 core::Status SqliteSessionStore::MarkStarted(int64_t id, int64_t started_us,
@@ -521,6 +574,52 @@ core::Result<std::vector<Event>> SqliteSessionStore::LoadEvents(int64_t session_
         return Event{st.Int(0), st.Text(1) == "shot" ? EventKind::kShot : EventKind::kView,
                      st.Text(2)};
       });
+}
+
+core::Status SqliteSessionStore::AddSamplesLost(int64_t session_id, int64_t count) {
+  std::lock_guard lock(write_mutex_);
+  auto st = writer_->Prepare("UPDATE sessions SET samples_lost = samples_lost + ?2 WHERE id = ?1");
+  if (!st.ok()) return st.error();
+  ResetOnExit reset(*st);
+  STATION_RETURN_IF_ERROR((*st)->Bind(1, session_id).Bind(2, count).Run());
+  if (writer_->Changes() == 0) return core::Fail("no session " + std::to_string(session_id));
+  return core::OkStatus();
+}
+
+core::Result<int64_t> SqliteSessionStore::PurgeSamples(int64_t stopped_before_us, int64_t now_us) {
+  std::lock_guard lock(write_mutex_);
+  Transaction tx(*writer_);
+  STATION_RETURN_IF_ERROR(tx.Begin());
+  // The old sessions' samples and events first, then the marks.
+  static constexpr const char* kOld =
+      "(SELECT id FROM sessions WHERE stopped_us < ?1 AND samples_purged_us IS NULL)";
+  for (const std::string& sql : {std::string("DELETE FROM samples WHERE session_id IN ") + kOld,
+                                std::string("DELETE FROM events WHERE session_id IN ") + kOld}) {
+    auto st = writer_->Prepare(sql);
+    if (!st.ok()) return st.error();
+    ResetOnExit reset(*st);
+    STATION_RETURN_IF_ERROR((*st)->Bind(1, stopped_before_us).Run());
+  }
+  auto mark = writer_->Prepare(
+      "UPDATE sessions SET samples_purged_us = ?2 "
+      "WHERE stopped_us < ?1 AND samples_purged_us IS NULL");
+  if (!mark.ok()) return mark.error();
+  int64_t purged = 0;
+  {
+    ResetOnExit reset(*mark);
+    STATION_RETURN_IF_ERROR((*mark)->Bind(1, stopped_before_us).Bind(2, now_us).Run());
+    purged = writer_->Changes();
+  }
+  STATION_RETURN_IF_ERROR(tx.Commit());
+  return purged;
+}
+
+std::string SqliteSessionStore::Describe() const { return "SQLite " + path_.string(); }
+
+core::Status SqliteSessionStore::Backup(const std::filesystem::path& target) {
+  // Under the write mutex so the copy is one consistent moment of the file.
+  std::lock_guard lock(write_mutex_);
+  return writer_->BackupTo(target);
 }
 
 core::Result<std::string> SqliteSessionStore::IntegrityCheck() {

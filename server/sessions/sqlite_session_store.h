@@ -26,6 +26,8 @@ struct SqliteSessionStoreOptions {
   bool synchronous_full = true;
   // Reader connections kept open for reuse; more are opened when needed.
   size_t max_idle_readers = 4;
+  // Recorded with each session created (`--station-name`).
+  std::string station_name = "station";
 };
 
 // Thread-safe. Writes share one connection under a mutex (SQLite has a single
@@ -45,6 +47,8 @@ class SqliteSessionStore final : public SessionStore {
   core::Result<std::optional<Instructor>> FindInstructor(const std::string& name) override;
   core::Result<std::optional<Instructor>> FindInstructorById(int64_t id) override;
   core::Status UpdatePasswordHash(int64_t instructor_id, const std::string& password_hash) override;
+  core::Result<std::vector<Instructor>> ListInstructors() override;
+  core::Status RemoveInstructor(int64_t instructor_id, int64_t removed_us) override;
 
   core::Status AddToken(const TokenRecord& token) override;
   core::Result<std::optional<TokenRecord>> FindToken(const std::string& token_hash) override;
@@ -54,7 +58,8 @@ class SqliteSessionStore final : public SessionStore {
                                       SessionMode mode, int64_t instructor_id,
                                       int64_t created_us) override;
   core::Result<std::optional<SessionRecord>> GetSession(int64_t id) override;
-  core::Result<std::vector<SessionRecord>> ListSessions() override;
+  using SessionStore::ListSessions;
+  core::Result<std::vector<SessionRecord>> ListSessions(const SessionFilter& filter) override;
   core::Status MarkStarted(int64_t id, int64_t started_us, const std::string& calibration_json,
                            const std::string& registration_json,
                            const std::string& initial_view) override;
@@ -65,6 +70,14 @@ class SqliteSessionStore final : public SessionStore {
                       std::span<const Event> events) override;
   core::Result<std::vector<Sample>> LoadSamples(int64_t session_id) override;
   core::Result<std::vector<Event>> LoadEvents(int64_t session_id) override;
+  core::Status AddSamplesLost(int64_t session_id, int64_t count) override;
+  core::Result<int64_t> PurgeSamples(int64_t stopped_before_us, int64_t now_us) override;
+  const std::string& station_name() const override { return options_.station_name; }
+  std::string Describe() const override;
+
+  // A consistent copy of the whole database in `target` (SQLite's online
+  // backup API), while the station runs. `target` is replaced.
+  core::Status Backup(const std::filesystem::path& target);
 
   // `PRAGMA integrity_check` on a reader: "ok" when the file is sound.
   core::Result<std::string> IntegrityCheck();
