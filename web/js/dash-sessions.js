@@ -18,8 +18,17 @@ const COLUMNS = [
   { key: 'shots', label: 'Shots', get: (s, m) => m.shots, fmt: (v) => fmtNumber(v, 0), num: true },
   { key: 'exposure', label: 'Exposure (s)', get: (s, m) => m.exposure, fmt: (v) => fmtNumber(v, 1), num: true },
   { key: 'smoothness', label: 'Smoothness', get: (s, m) => m.smoothness, fmt: (v) => fmtNumber(v, 2), num: true },
-  { key: 'state', label: 'State', get: (s) => stateOf(s), fmt: (v) => v },
+  { key: 'station', label: 'Station', get: (s) => s.station || '', fmt: (v) => v },
+  { key: 'state', label: 'State', get: (s) => stateText(s), fmt: (v) => v },
 ];
+
+// The state, with what a database outage cost or holds (docs/scaling.md).
+function stateText(s) {
+  let text = stateOf(s);
+  if (s.samples_lost > 0) text += ` · ${s.samples_lost} samples lost`;
+  if (s.recorder && s.recorder.buffered > 0) text += ` · ${s.recorder.buffered} buffered`;
+  return text;
+}
 
 async function listSessions() {
   return api('/api/sessions');
@@ -30,18 +39,27 @@ export async function renderSessions(app, ctx) {
   const sortState = JSON.parse(sessionStorage.getItem('station.sort') || '{"key":"when","dir":-1}');
   const selected = new Set();
   const filter = el('input', { type: 'search', id: 'session-filter', placeholder: 'Filter by trainee or task', value: sessionStorage.getItem('station.filter') || '' });
+  // A centre's stations share one database: pick one, or all of them.
+  const stations = [...new Set(sessions.map((s) => s.station || ''))].sort();
+  const stationPick = el('select', { id: 'session-station', 'aria-label': 'Station' },
+    el('option', { value: '' }, 'All stations'),
+    ...stations.map((name) => el('option', { value: name }, name || '(unnamed)')));
+  stationPick.value = stations.includes(sessionStorage.getItem('station.station')) ? sessionStorage.getItem('station.station') : '';
+  if (stations.length < 2) stationPick.hidden = true;
   const compareBtn = el('button', { class: 'btn', id: 'compare', disabled: true }, 'Compare selected (0/2)');
   const table = el('table', { class: 'table sessions-table', id: 'sessions' });
   app.append(el('section', { class: 'section' },
-    el('div', { class: 'section-head' }, el('h2', {}, 'Sessions'), el('div', { class: 'row' }, filter, compareBtn)),
+    el('div', { class: 'section-head' }, el('h2', {}, 'Sessions'), el('div', { class: 'row' }, filter, stationPick, compareBtn)),
     el('div', { class: 'card table-card' }, table)));
 
   const rows = sessions.map((s) => ({ s, m: metricsOf(s) }));
   const draw = () => {
     const q = filter.value.trim().toLowerCase();
     sessionStorage.setItem('station.filter', filter.value);
-    const col = COLUMNS.find((c) => c.key === sortState.key) || COLUMNS[2];
-    const shown = rows.filter(({ s }) => !q || `${s.trainee} ${s.task}`.toLowerCase().includes(q));
+    sessionStorage.setItem('station.station', stationPick.value);
+    const col = COLUMNS.find((c) => c.key === sortState.key) || COLUMNS.find((c) => c.key === 'when');
+    const shown = rows.filter(({ s }) => (!q || `${s.trainee} ${s.task} ${s.station || ''}`.toLowerCase().includes(q))
+      && (stationPick.hidden || !stationPick.value || (s.station || '') === stationPick.value));
     shown.sort((a, b) => {
       const va = col.get(a.s, a.m), vb = col.get(b.s, b.m);
       if (va === null || va === undefined) return 1;
@@ -88,6 +106,7 @@ export async function renderSessions(app, ctx) {
       rows.length ? 'No session matches the filter.' : 'No sessions yet. Start one on the Live page (key L).'))));
   };
   filter.addEventListener('input', draw);
+  stationPick.addEventListener('change', draw);
   compareBtn.addEventListener('click', () => {
     const [a, b] = [...selected];
     location.hash = `#/compare/${encodeURIComponent(a)}/${encodeURIComponent(b)}`;
