@@ -40,3 +40,9 @@ if(TARGET station_calib)
   station_add_executable(NAME setup_error_budget SRCS setup_error_budget.cc
     DEPS station_calib station_core_io CLI11::CLI11)
 endif()
+
+# Session stores: N stations at 120 Hz into one PostgreSQL against SQLite.
+if(TARGET station_pg_test_cluster)
+  station_add_executable(NAME session_store_bench SRCS session_store_bench.cc
+    DEPS station_pg_test_cluster CLI11::CLI11)
+endif()

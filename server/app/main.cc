@@ -497,8 +497,9 @@ sessions::SessionsModuleOptions SessionsOptions(const CommandLine& cli) {
 // Sessions: each records the calibration and registration in force.
 core::Status OpenSessions(ServerState& s) {
   auto opened = sessions::SessionsModule::Open(
-      s.cli.data_dir, [&server = s.station_server, &registration_service = *s.registration_service,
-                       ct_targets = s.targets.targets] {
+      s.cli.data_dir,
+      [&server = s.station_server, &registration_service = *s.registration_service,
+       ct_targets = s.targets.targets] {
         // Read when a session starts: the calibration may have changed since.
         const std::string calibration_json =
             server ? SessionCalibrationJson(server->calibration(), server->calibration_card())

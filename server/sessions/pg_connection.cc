@@ -51,7 +51,9 @@ int64_t PgResult::Int(int row, int column) const {
 double PgResult::Double(int row, int column) const {
   return std::strtod(PQgetvalue(result_, row, column), nullptr);
 }
-bool PgResult::Bool(int row, int column) const { return PQgetvalue(result_, row, column)[0] == 't'; }
+bool PgResult::Bool(int row, int column) const {
+  return PQgetvalue(result_, row, column)[0] == 't';
+}
 int64_t PgResult::Affected() const { return std::strtoll(PQcmdTuples(result_), nullptr, 10); }
 
 core::Result<std::unique_ptr<PgConnection>> PgConnection::Connect(const std::string& url,
@@ -69,7 +71,8 @@ core::Result<std::unique_ptr<PgConnection>> PgConnection::Connect(const std::str
     return core::Unavailable("cannot connect to database " + RedactPgUrl(url) + ": " + message);
   }
   // Keep server notices (e.g. "relation already exists, skipping") out of stderr.
-  PQsetNoticeProcessor(conn, [](void*, const char*) {}, nullptr);
+  PQsetNoticeProcessor(
+      conn, [](void*, const char*) {}, nullptr);
   return std::unique_ptr<PgConnection>(new PgConnection(conn));
 }
 

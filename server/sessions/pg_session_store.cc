@@ -287,9 +287,9 @@ core::Result<std::unique_ptr<PgSessionStore>> PgSessionStore::Open(
   const std::string where = "database " + RedactPgUrl(url);
   // Migrate in one transaction under a lock: a failure leaves the old schema,
   // and a second station starting at once waits, then sees the new version.
-  STATION_RETURN_IF_ERROR(db.Exec(
-      "BEGIN; SELECT pg_advisory_xact_lock(7243117); "
-      "CREATE TABLE IF NOT EXISTS station_schema (version INTEGER NOT NULL);"));
+  STATION_RETURN_IF_ERROR(
+      db.Exec("BEGIN; SELECT pg_advisory_xact_lock(7243117); "
+              "CREATE TABLE IF NOT EXISTS station_schema (version INTEGER NOT NULL);"));
   auto row = db.Query("SELECT version FROM station_schema");
   if (!row.ok()) return row.error();
   const int64_t version = row->rows() == 0 ? 0 : row->Int(0, 0);
@@ -395,11 +395,11 @@ core::Status PgSessionStore::RemoveInstructor(int64_t instructor_id, int64_t rem
 }
 
 core::Status PgSessionStore::AddToken(const TokenRecord& token) {
-  auto r = Run("add_token",
-               "INSERT INTO tokens (token_hash, instructor_id, created_us, expires_us) "
-               "VALUES ($1, $2, $3, $4)",
-               {token.token_hash, Str(token.instructor_id), Str(token.created_us),
-                Str(token.expires_us)});
+  auto r = Run(
+      "add_token",
+      "INSERT INTO tokens (token_hash, instructor_id, created_us, expires_us) "
+      "VALUES ($1, $2, $3, $4)",
+      {token.token_hash, Str(token.instructor_id), Str(token.created_us), Str(token.expires_us)});
   if (!r.ok()) return r.error();
   return core::OkStatus();
 }

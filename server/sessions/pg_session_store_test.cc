@@ -50,12 +50,12 @@ core::Result<std::unique_ptr<SessionStore>> OpenPg(const std::string& url,
   return std::unique_ptr<SessionStore>(std::move(store).value());
 }
 
-INSTANTIATE_TEST_SUITE_P(Pg, SessionStoreContract,
-                         ::testing::Values(testing::StoreBackend{
-                             "postgresql",
-                             [](const std::filesystem::path&) { return Cluster().CreateDatabase(); },
-                             OpenPg, Unavailable}),
-                         testing::BackendName);
+INSTANTIATE_TEST_SUITE_P(
+    Pg, SessionStoreContract,
+    ::testing::Values(testing::StoreBackend{
+        "postgresql", [](const std::filesystem::path&) { return Cluster().CreateDatabase(); },
+        OpenPg, Unavailable}),
+    testing::BackendName);
 
 class PgSessionStoreTest : public ::testing::Test {
  protected:
@@ -115,8 +115,7 @@ TEST_F(PgSessionStoreTest, ConnectionErrorsNameTheUrlWithoutThePassword) {
   auto refused = PgSessionStore::Open("postgresql://ann:hunter2@127.0.0.1:1/station");
   ASSERT_FALSE(refused.ok());
   const std::string& message = refused.error().message;
-  EXPECT_NE(message.find("postgresql://ann:***@127.0.0.1:1/station"), std::string::npos)
-      << message;
+  EXPECT_NE(message.find("postgresql://ann:***@127.0.0.1:1/station"), std::string::npos) << message;
   EXPECT_EQ(message.find("hunter2"), std::string::npos) << message;
   auto wrong_db = PgSessionStore::Open(Cluster().Url("no_such_database"));
   ASSERT_FALSE(wrong_db.ok());

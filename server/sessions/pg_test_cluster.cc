@@ -80,8 +80,9 @@ PgTestCluster::PgTestCluster(std::filesystem::path bin, std::filesystem::path di
 core::Result<std::unique_ptr<PgTestCluster>> PgTestCluster::Start(PgTestClusterOptions options) {
   const auto bin = FindBinDir();
   if (bin.empty()) {
-    return core::Fail("no PostgreSQL server binaries under /usr/lib/postgresql/*/bin "
-                      "(Debian package 'postgresql'; scripts/install-deps installs it)");
+    return core::Fail(
+        "no PostgreSQL server binaries under /usr/lib/postgresql/*/bin "
+        "(Debian package 'postgresql'; scripts/install-deps installs it)");
   }
   std::string pattern = (std::filesystem::temp_directory_path() / "station_pg_XXXXXX").string();
   if (::mkdtemp(pattern.data()) == nullptr) return core::Fail("cannot create a temporary folder");
@@ -96,9 +97,9 @@ core::Result<std::unique_ptr<PgTestCluster>> PgTestCluster::Start(PgTestClusterO
   const int port = FreeLoopbackPort();
   if (port == 0) return core::Fail("no free loopback port");
   std::unique_ptr<PgTestCluster> cluster(new PgTestCluster(bin, dir, port, options));
-  STATION_RETURN_IF_ERROR((cluster->RunTool(
-      "initdb", {"-D", (dir / "data").string(), "-U", "station", "--auth=trust", "-E", "UTF8",
-                 "--no-sync", "--no-instructions"})));
+  STATION_RETURN_IF_ERROR(
+      (cluster->RunTool("initdb", {"-D", (dir / "data").string(), "-U", "station", "--auth=trust",
+                                   "-E", "UTF8", "--no-sync", "--no-instructions"})));
   STATION_RETURN_IF_ERROR(cluster->StartServer());
   return cluster;
 }
@@ -127,9 +128,9 @@ core::Status PgTestCluster::StartServer() {
   std::string server_options = "-p " + std::to_string(port_) + " -k " + dir_.string() +
                                " -c listen_addresses=127.0.0.1 -c max_connections=200";
   if (!options_.durable) server_options += " -c fsync=off -c synchronous_commit=off";
-  STATION_RETURN_IF_ERROR((RunTool("pg_ctl", {"-D", (dir_ / "data").string(), "-l",
-                                              (dir_ / "server.log").string(), "-w", "-t", "60",
-                                              "-o", server_options, "start"})));
+  STATION_RETURN_IF_ERROR(
+      (RunTool("pg_ctl", {"-D", (dir_ / "data").string(), "-l", (dir_ / "server.log").string(),
+                          "-w", "-t", "60", "-o", server_options, "start"})));
   running_ = true;
   return core::OkStatus();
 }

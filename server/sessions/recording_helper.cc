@@ -15,9 +15,9 @@
 
 #include "core/io/clock.h"
 #include "server/sessions/accounts.h"
-#include "server/sessions/sample_recorder.h"
 #include "server/sessions/pg_connection.h"
 #include "server/sessions/pg_session_store.h"
+#include "server/sessions/sample_recorder.h"
 #include "server/sessions/sqlite_session_store.h"
 
 namespace {

@@ -27,8 +27,7 @@ core::Result<int64_t> PurgeOldSamples(SessionStore& store, int retention_days, i
 // nothing when retention_days is 0.
 class RetentionJob {
  public:
-  RetentionJob(SessionStore& store, RetentionOptions options,
-               std::function<int64_t()> clock_us);
+  RetentionJob(SessionStore& store, RetentionOptions options, std::function<int64_t()> clock_us);
   ~RetentionJob();
   RetentionJob(const RetentionJob&) = delete;
   RetentionJob& operator=(const RetentionJob&) = delete;

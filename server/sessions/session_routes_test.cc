@@ -139,6 +139,27 @@ TEST_F(SessionRoutesTest, EveryInstructorEndpointNeedsAValidToken) {
   EXPECT_EQ(Call("GET", "/api/sessions", "", Login()).status, 200);
 }
 
+// Sessions of two stations in one database: each carries its station, and
+// ?station= lists one station's.
+TEST_F(SessionRoutesTest, ListsAndFiltersByStation) {
+  const std::string token = Login();
+  ASSERT_EQ(Call("POST", "/api/sessions", R"({"trainee":"A"})", token).status, 201);
+  SqliteSessionStoreOptions other;
+  other.station_name = "bay-2";
+  auto bay2 = std::move(SqliteSessionStore::Open(dir_ / "station.db", other)).value();
+  const int64_t ann = bay2->FindInstructor("ann").value()->id;
+  ASSERT_TRUE(bay2->CreateSession("B", "", SessionMode::kLive, ann, 5).ok());
+  auto all = json::parse(Call("GET", "/api/sessions", "", token).body);
+  ASSERT_EQ(all.size(), 2u);
+  EXPECT_EQ(all[0]["station"], "bay-2");
+  EXPECT_EQ(all[1]["station"], "station");  // this store's default name
+  EXPECT_EQ(all[1]["samples_lost"], 0);
+  auto only = json::parse(Call("GET", "/api/sessions?station=bay-2", "", token).body);
+  ASSERT_EQ(only.size(), 1u);
+  EXPECT_EQ(only[0]["trainee"], "B");
+  EXPECT_TRUE(json::parse(Call("GET", "/api/sessions?station=nowhere", "", token).body).empty());
+}
+
 TEST_F(SessionRoutesTest, FullSessionWithUnicodeTrainee) {
   const std::string token = Login();
   auto created =

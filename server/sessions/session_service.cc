@@ -214,6 +214,9 @@ core::Result<int> SessionService::Recover() {
   int closed = 0;
   for (const SessionRecord& session : *list) {
     if (!session.started_us || session.stopped_us) continue;
+    // In a centre's shared database, another station's running session is
+    // that station's to close ("" : recorded before stations had names).
+    if (!session.station.empty() && session.station != store_.station_name()) continue;
     {
       std::lock_guard lock(mutex_);
       if (recorder_ && running_id_ == session.id) continue;

@@ -202,5 +202,20 @@ TEST_F(SessionServiceTest, RecoversSessionsInterruptedByACrash) {
   EXPECT_FALSE(restarted->Running().has_value());
 }
 
+// In a shared database, a station's start-up leaves the sessions another
+// station is recording alone.
+TEST_F(SessionServiceTest, RecoverLeavesOtherStationsRecordings) {
+  SqliteSessionStoreOptions other;
+  other.station_name = "bay-2";
+  auto bay2 = std::move(SqliteSessionStore::Open(dir_ / "station.db", other)).value();
+  const int64_t id = bay2->CreateSession("B", "", SessionMode::kLive, ann_, now_us_).value();
+  ASSERT_TRUE(bay2->MarkStarted(id, now_us_, "", "", "ap").ok());
+  auto restarted = MakeService();  // this station ("station") starts up
+  auto s = restarted->Get(id);
+  ASSERT_TRUE(s.ok());
+  EXPECT_FALSE(s->stopped_us.has_value());
+  EXPECT_EQ(s->station, "bay-2");
+}
+
 }  // namespace
 }  // namespace station::server::sessions

@@ -374,9 +374,10 @@ TEST_P(SessionStoreContract, KillDashNineLosesAtMost200Ms) {
   ASSERT_FALSE(samples.empty());
   const int64_t last_us = samples.back().t_us;
   const double lost_ms = static_cast<double>(kill_us - last_us) * 1e-3;
-  std::printf("%s: kill -9 after %.0f ms of recording: %zu samples kept, last %.1f ms before kill\n",
-              GetParam().name.c_str(), static_cast<double>(kill_us - t_first_us) * 1e-3,
-              samples.size(), lost_ms);
+  std::printf(
+      "%s: kill -9 after %.0f ms of recording: %zu samples kept, last %.1f ms before kill\n",
+      GetParam().name.c_str(), static_cast<double>(kill_us - t_first_us) * 1e-3, samples.size(),
+      lost_ms);
   EXPECT_LE(lost_ms, 200.0);
   // No holes: every sample up to the last one committed is there.
   EXPECT_EQ(static_cast<int64_t>(samples.size()), (last_us - t_first_us) / period_us + 1);

@@ -142,8 +142,8 @@ core::Status Database::BackupTo(const std::filesystem::path& target) {
   std::error_code ec;
   std::filesystem::remove(target, ec);  // a fresh file, not pages over an old one
   sqlite3* raw = nullptr;
-  const int rc = sqlite3_open_v2(target.c_str(), &raw, SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE,
-                                 nullptr);
+  const int rc =
+      sqlite3_open_v2(target.c_str(), &raw, SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE, nullptr);
   std::unique_ptr<Database> copy(new Database(raw));
   if (rc != SQLITE_OK) {
     return core::Fail("cannot create backup '" + target.string() +

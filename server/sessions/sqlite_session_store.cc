@@ -336,7 +336,8 @@ core::Result<std::optional<Instructor>> SqliteSessionStore::FindInstructorById(i
 core::Status SqliteSessionStore::UpdatePasswordHash(int64_t instructor_id,
                                                     const std::string& password_hash) {
   std::lock_guard lock(write_mutex_);
-  auto st = writer_->Prepare("UPDATE instructors SET password_hash = ?2 WHERE id = ?1 AND removed_us IS NULL");
+  auto st = writer_->Prepare(
+      "UPDATE instructors SET password_hash = ?2 WHERE id = ?1 AND removed_us IS NULL");
   if (!st.ok()) return st.error();
   ResetOnExit reset(*st);
   STATION_RETURN_IF_ERROR((*st)->Bind(1, instructor_id).Bind(2, password_hash).Run());
@@ -594,7 +595,7 @@ core::Result<int64_t> SqliteSessionStore::PurgeSamples(int64_t stopped_before_us
   static constexpr const char* kOld =
       "(SELECT id FROM sessions WHERE stopped_us < ?1 AND samples_purged_us IS NULL)";
   for (const std::string& sql : {std::string("DELETE FROM samples WHERE session_id IN ") + kOld,
-                                std::string("DELETE FROM events WHERE session_id IN ") + kOld}) {
+                                 std::string("DELETE FROM events WHERE session_id IN ") + kOld}) {
     auto st = writer_->Prepare(sql);
     if (!st.ok()) return st.error();
     ResetOnExit reset(*st);

@@ -35,22 +35,21 @@ using testing::SessionStoreContract;
 using testing::StartedSession;
 
 // The contract tests (session_store_contract.cc) on SQLite.
-INSTANTIATE_TEST_SUITE_P(
-    Sqlite, SessionStoreContract,
-    ::testing::Values(testing::StoreBackend{
-        "sqlite",
-        [](const std::filesystem::path& dir) -> core::Result<std::string> {
-          return (dir / "station.db").string();
-        },
-        [](const std::string& where,
-           const std::string& station) -> core::Result<std::unique_ptr<SessionStore>> {
-          SqliteSessionStoreOptions options;
-          options.station_name = station;
-          auto store = SqliteSessionStore::Open(where, options);
-          if (!store.ok()) return store.error();
-          return std::unique_ptr<SessionStore>(std::move(store).value());
-        }}),
-    testing::BackendName);
+INSTANTIATE_TEST_SUITE_P(Sqlite, SessionStoreContract,
+                         ::testing::Values(testing::StoreBackend{
+                             "sqlite",
+                             [](const std::filesystem::path& dir) -> core::Result<std::string> {
+                               return (dir / "station.db").string();
+                             },
+                             [](const std::string& where, const std::string& station)
+                                 -> core::Result<std::unique_ptr<SessionStore>> {
+                               SqliteSessionStoreOptions options;
+                               options.station_name = station;
+                               auto store = SqliteSessionStore::Open(where, options);
+                               if (!store.ok()) return store.error();
+                               return std::unique_ptr<SessionStore>(std::move(store).value());
+                             }}),
+                         testing::BackendName);
 
 TEST(SqliteSessionStore, CreatesLatestSchema) {
   testing::TempDir dir;
@@ -142,7 +141,8 @@ TEST(SqliteSessionStore, BackupCopiesTheOpenDatabase) {
   options.station_name = "bay-3";
   auto store = std::move(SqliteSessionStore::Open(dir / "station.db", options)).value();
   const int64_t id = StartedSession(*store);
-  ASSERT_TRUE(store->Append(id, std::vector<Sample>{MakeSample(30, 1), MakeSample(31, 2)}, {}).ok());
+  ASSERT_TRUE(
+      store->Append(id, std::vector<Sample>{MakeSample(30, 1), MakeSample(31, 2)}, {}).ok());
   std::filesystem::create_directories(dir / "copies");
   {
     std::ofstream stale(dir / "copies" / "b.db");
