@@ -26,7 +26,8 @@ struct PgSessionStoreOptions {
   // the maximum: a database outage costs the recorder a fast error per batch
   // (it keeps the samples) rather than a connect timeout per batch.
   int64_t min_backoff_ms = 100;
-  int64_t max_backoff_ms = 5000;
+  // At most this long between the database's return and the first write.
+  int64_t max_backoff_ms = 1000;
   size_t max_idle_connections = 4;
   core::Status Validate() const;
 };

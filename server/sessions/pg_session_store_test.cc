@@ -8,6 +8,7 @@
 
 #include <atomic>
 #include <chrono>
+#include <sstream>
 #include <thread>
 
 #include "core/check.h"
@@ -15,6 +16,7 @@
 #include "server/sessions/sample_recorder.h"
 #include "server/sessions/session_store_contract.h"
 #include "server/sessions/store_factory.h"
+#include "server/sessions/user_command.h"
 
 namespace station::server::sessions {
 namespace {
@@ -141,6 +143,11 @@ std::vector<Sample> RecordAt120Hz(SampleRecorder& recorder, int count, int fault
     recorder.Add(std::move(s));
   }
   if (faulting.joinable()) faulting.join();
+  // The database is back: the buffer drains within the back-off (<= 1 s)
+  // plus a batch period; stopping earlier would test the stop, not this.
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(10);
+  while (recorder.stats().buffered > 0 && std::chrono::steady_clock::now() < deadline)
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
   return fed;
 }
 
@@ -194,6 +201,26 @@ TEST_F(PgSessionStoreTest, LongerOutageRecordsWhatWasLost) {
   EXPECT_EQ(session->samples_lost, stats.samples_dropped);
   EXPECT_EQ(stored + session->samples_lost, static_cast<int64_t>(fed.size()));
   EXPECT_EQ(session->sample_count, stored);
+}
+
+// `station-server user ... --database URL`: one centre's accounts from any
+// station.
+TEST_F(PgSessionStoreTest, UserCommandsWorkOnTheSharedDatabase) {
+  const StoreLocation where{.database_url = url_, .data_dir = "/nonexistent", .station_name = "b"};
+  const auto hash = PasswordHashOptions::Minimum();
+  std::ostringstream out, err;
+  std::istringstream password("tibia-fibula-42\n"), fresh("femur-patella-7\n");
+  ASSERT_EQ(RunUserAdd("ann", where, password, out, err, hash), 0) << err.str();
+  EXPECT_NE(out.str().find("PostgreSQL postgresql://"), std::string::npos) << out.str();
+  ASSERT_EQ(RunUserPasswd("ann", where, fresh, out, err, hash), 0) << err.str();
+  std::ostringstream listed;
+  ASSERT_EQ(RunUserList(where, listed, err), 0) << err.str();
+  EXPECT_EQ(listed.str().substr(0, 4), "ann\t");
+  ASSERT_EQ(RunUserRemove("ann", where, out, err), 0) << err.str();
+  std::ostringstream after;
+  ASSERT_EQ(RunUserList(where, after, err), 0);
+  EXPECT_EQ(after.str(), "");
+  EXPECT_FALSE(std::filesystem::exists("/nonexistent"));  // --data was not touched
 }
 
 }  // namespace
