@@ -6,6 +6,7 @@
 #include <gtest/gtest.h>
 
 #include <functional>
+#include <ostream>
 #include <memory>
 #include <string>
 
@@ -41,6 +42,8 @@ class SessionStoreContract : public ::testing::TestWithParam<StoreBackend> {
 };
 
 std::string BackendName(const ::testing::TestParamInfo<StoreBackend>& info);
+// gtest (and so ctest's test list) shows the backend by its name.
+inline void PrintTo(const StoreBackend& backend, std::ostream* os) { *os << backend.name; }
 
 // A visible sample with a recognisable pose.
 Sample MakeSample(int64_t t_us, double x);
