@@ -58,7 +58,7 @@ class SessionService {
   // the store, and a later Stop retries with the first attempt's end time.
   core::Result<SessionRecord> Stop(int64_t id);
   core::Result<SessionRecord> Get(int64_t id);
-  core::Result<std::vector<SessionRecord>> List();
+  core::Result<std::vector<SessionRecord>> List(const SessionFilter& filter = {});
   core::Result<std::vector<Sample>> Path(int64_t id);
   // The running session's id, if any.
   std::optional<int64_t> Running() const;
@@ -69,6 +69,7 @@ class SessionService {
     int view_changes = 0;
     int64_t events = 0;          // recorded so far
     int64_t events_dropped = 0;  // past max_events_per_session
+    SampleRecorderStats recorder;  // the outage buffer and losses
   };
   std::optional<LiveCounts> Live(int64_t id) const;
   // ToJson, plus the live counts as partial metrics while it records.
