@@ -9,6 +9,12 @@ if(TARGET station_test_support)
     DEPS station_core station_test_support CLI11::CLI11)
 endif()
 
+# Several tools sharing colour classes: per-instant cost with 1, 2, 4 tools.
+if(TARGET station_server_tracking AND TARGET station_test_support)
+  station_add_executable(NAME multi_tool_bench SRCS multi_tool_bench.cc
+    DEPS station_server_tracking station_test_support CLI11::CLI11)
+endif()
+
 # station-server: latency, ingestion and accuracy against the noise floor.
 if(TARGET station_server AND TARGET station_ws_test_client)
   station_add_executable(NAME server_bench SRCS server_bench.cc

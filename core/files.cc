@@ -55,11 +55,12 @@ struct IdRule {
 // The array `key` of `object`: {"id": N, "xyz": [x, y, z]} entries, ids
 // within the rule's range and each once.
 std::map<int, Eigen::Vector3d> ReadNumberedPoints(const FieldReader& r, const Json& object,
-                                                  const std::string& key, const IdRule& rule) {
-  const Json& items = r.Array(object, "", key);
+                                                  const std::string& key, const IdRule& rule,
+                                                  const std::string& object_ptr = "") {
+  const Json& items = r.Array(object, object_ptr, key);
   std::map<int, Eigen::Vector3d> points;
   for (size_t i = 0; i < items.size(); ++i) {
-    const std::string ptr = Ptr("/" + key, i);
+    const std::string ptr = Ptr(object_ptr + "/" + key, i);
     const int64_t id = r.Integer(items[i], ptr, "id");
     if (id < rule.min_id || id > rule.max_id) r.Fail(ptr + "/id", rule.range_error);
     if (points.count(static_cast<int>(id)))
@@ -174,47 +175,45 @@ std::string EncodeCameraIntrinsics(const CameraIntrinsicsFile& file) {
 namespace {
 
 // The optional "shaft" of a tool: {"axis":[x,y,z],"length_mm","diameter_mm"},
-// the axis normalised.
-ToolShaft ReadShaft(const FieldReader& r, const Json& shaft) {
+// the axis normalised. `ptr`: the shaft's JSON pointer, for errors.
+ToolShaft ReadShaft(const FieldReader& r, const Json& shaft, const std::string& ptr) {
   ToolShaft out;
-  const Eigen::Vector3d axis = r.Vector3(shaft, "/shaft", "axis");
-  if (!(axis.norm() > 1e-9)) r.Fail("/shaft/axis", "must be a non-zero direction");
+  const Eigen::Vector3d axis = r.Vector3(shaft, ptr, "axis");
+  if (!(axis.norm() > 1e-9)) r.Fail(ptr + "/axis", "must be a non-zero direction");
   out.axis = axis.normalized();
-  out.length_mm = r.Number(shaft, "/shaft", "length_mm");
-  out.diameter_mm = r.Number(shaft, "/shaft", "diameter_mm");
+  out.length_mm = r.Number(shaft, ptr, "length_mm");
+  out.diameter_mm = r.Number(shaft, ptr, "diameter_mm");
   if (!(out.length_mm > 0) || out.length_mm > 10000)
-    r.Fail("/shaft/length_mm", "must be in (0, 10000] mm");
+    r.Fail(ptr + "/length_mm", "must be in (0, 10000] mm");
   if (!(out.diameter_mm > 0) || out.diameter_mm > 1000)
-    r.Fail("/shaft/diameter_mm", "must be in (0, 1000] mm");
+    r.Fail(ptr + "/diameter_mm", "must be in (0, 1000] mm");
   return out;
 }
 
-}  // namespace
-
-Result<ToolDefinition> ParseTool(std::string_view text, const std::string& source) {
-  return ParseAndDecode<ToolDefinition>(text, source, [](const FieldReader& r) {
-    const Json& root = r.Root();
-    ToolDefinition tool;
-    tool.name = r.String(root, "", "name");
-    if (tool.name.empty() || tool.name.size() > 64) r.Fail("/name", "must be 1 to 64 characters");
-    tool.markers_in_tool =
-        ReadNumberedPoints(r, root, "markers", {1, 255, "marker id must be 1..255", "marker"});
-    if (tool.markers_in_tool.size() < 3) r.Fail("/markers", "a tool needs at least 3 markers");
-    std::vector<Eigen::Vector3d> pts;
-    for (const auto& [id, p] : tool.markers_in_tool) pts.push_back(p);
-    if (!FitRigidTransform(pts, pts).ok())
-      r.Fail("/markers", "markers are collinear: the pose would be ambiguous");
-    tool.tip_in_tool = r.Vector3(root, "", "tip");
-    if (r.Has(root, "shaft")) tool.shaft = ReadShaft(r, r.Object(root, "", "shaft"));
-    if (r.Has(root, "material")) {
-      tool.material = r.String(root, "", "material");
-      if (tool.material.size() > 64) r.Fail("/material", "must be at most 64 characters");
-    }
-    return tool;
-  });
+// One tool object (section 4, with the section 6 options) at pointer `ptr`.
+ToolDefinition ReadTool(const FieldReader& r, const Json& object, const std::string& ptr) {
+  ToolDefinition tool;
+  tool.name = r.String(object, ptr, "name");
+  if (tool.name.empty() || tool.name.size() > 64)
+    r.Fail(ptr + "/name", "must be 1 to 64 characters");
+  tool.markers_in_tool =
+      ReadNumberedPoints(r, object, "markers", {1, 255, "marker id must be 1..255", "marker"}, ptr);
+  if (tool.markers_in_tool.size() < 3) r.Fail(ptr + "/markers", "a tool needs at least 3 markers");
+  std::vector<Eigen::Vector3d> pts;
+  for (const auto& [id, p] : tool.markers_in_tool) pts.push_back(p);
+  if (!FitRigidTransform(pts, pts).ok())
+    r.Fail(ptr + "/markers", "markers are collinear: the pose would be ambiguous");
+  tool.tip_in_tool = r.Vector3(object, ptr, "tip");
+  if (r.Has(object, "shaft"))
+    tool.shaft = ReadShaft(r, r.Object(object, ptr, "shaft"), ptr + "/shaft");
+  if (r.Has(object, "material")) {
+    tool.material = r.String(object, ptr, "material");
+    if (tool.material.size() > 64) r.Fail(ptr + "/material", "must be at most 64 characters");
+  }
+  return tool;
 }
 
-std::string EncodeTool(const ToolDefinition& tool) {
+Json ToolObject(const ToolDefinition& tool) {
   Json markers = Json::array();
   for (const auto& [id, p] : tool.markers_in_tool)
     markers.push_back(Json{{"id", id}, {"xyz", ToJson(p)}});
@@ -225,8 +224,46 @@ std::string EncodeTool(const ToolDefinition& tool) {
                     {"diameter_mm", tool.shaft->diameter_mm}};
   }
   if (!tool.material.empty()) out["material"] = tool.material;
-  return DumpReadable(out);
+  return out;
 }
+
+}  // namespace
+
+Result<ToolDefinition> ParseTool(std::string_view text, const std::string& source) {
+  return ParseAndDecode<ToolDefinition>(
+      text, source, [](const FieldReader& r) { return ReadTool(r, r.Root(), ""); });
+}
+
+Result<std::vector<ToolDefinition>> ParseToolSet(std::string_view text, const std::string& source) {
+  return ParseAndDecode<std::vector<ToolDefinition>>(text, source, [](const FieldReader& r) {
+    const Json& root = r.Root();
+    if (!r.Has(root, "tools")) return std::vector<ToolDefinition>{ReadTool(r, root, "")};
+    const Json& items = r.Array(root, "", "tools");
+    if (items.empty() || items.size() > kMaxTools)
+      r.Fail("/tools", "must hold 1 to " + std::to_string(kMaxTools) + " tools");
+    std::vector<ToolDefinition> tools;
+    std::set<std::string> names;
+    for (size_t i = 0; i < items.size(); ++i) {
+      const std::string ptr = Ptr("/tools", i);
+      if (!items[i].is_object()) r.Fail(ptr, "expected a tool object");
+      tools.push_back(ReadTool(r, items[i], ptr));
+      // Poses name their tool (spec section 6): two tools of one name could not be told apart.
+      if (!names.insert(tools.back().name).second)
+        r.Fail(ptr + "/name", "duplicate tool name '" + tools.back().name + "'");
+    }
+    return tools;
+  });
+}
+
+std::string EncodeToolSet(const std::vector<ToolDefinition>& tools) {
+  // One tool keeps the single-tool form that every reader of tool.json takes.
+  if (tools.size() == 1) return EncodeTool(tools.front());
+  Json items = Json::array();
+  for (const auto& t : tools) items.push_back(ToolObject(t));
+  return DumpReadable(Json{{"tools", items}});
+}
+
+std::string EncodeTool(const ToolDefinition& tool) { return DumpReadable(ToolObject(tool)); }
 
 Result<PointSet> ParsePointSet(std::string_view text, const std::string& source) {
   return ParseAndDecode<PointSet>(text, source, [](const FieldReader& r) {

@@ -44,6 +44,14 @@ std::string EncodeCameraIntrinsics(const CameraIntrinsicsFile& file);
 Result<ToolDefinition> ParseTool(std::string_view text, const std::string& source);
 std::string EncodeTool(const ToolDefinition& tool);
 
+// A tool file holding a set (spec section 6): {"tools":[TOOL, ...]}, each as
+// ParseTool takes it, names unique; a single-tool file is a set of one.
+// Tools may share marker ids (an id is a colour class).
+constexpr size_t kMaxTools = 16;
+Result<std::vector<ToolDefinition>> ParseToolSet(std::string_view text, const std::string& source);
+// One tool: the single-tool form (EncodeTool); several: {"tools":[...]}.
+std::string EncodeToolSet(const std::vector<ToolDefinition>& tools);
+
 // frame.json and the point files of `calib register`: ids are unique.
 struct PointSet {
   std::map<int, Eigen::Vector3d> points;

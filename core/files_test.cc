@@ -112,6 +112,56 @@ TEST(Tool, OptionalShaftAndMaterial) {
   EXPECT_THAT(negative.error().message, HasSubstr("shaft.length_mm"));
 }
 
+// A set of tools (spec section 6) round-trips with each tool's options; a
+// single-tool file is a set of one and one tool is written in that form;
+// tools may share marker ids but not names; a bad field names its tool.
+TEST(ToolSet, RoundTripSingleFormAndValidation) {
+  ToolDefinition probe = ThesisProbe();
+  ToolDefinition scope = ThesisProbe();
+  scope.name = "scope";
+  scope.tip_in_tool = Eigen::Vector3d(1, -150, 2);
+  scope.shaft = ToolShaft{Eigen::Vector3d(0, 0, 3), 180.0, 4.0};
+  scope.material = "titanium";
+  auto back = ParseToolSet(EncodeToolSet({probe, scope}), "tools.json");
+  ASSERT_TRUE(back.ok()) << back.error().message;
+  ASSERT_EQ(back->size(), 2u);
+  EXPECT_EQ((*back)[0].name, "probe");
+  EXPECT_FALSE((*back)[0].shaft.has_value());
+  EXPECT_EQ((*back)[1].name, "scope");
+  EXPECT_EQ((*back)[1].markers_in_tool.size(), 4u);  // the same ids as the probe's
+  EXPECT_THAT((*back)[1].tip_in_tool, EigenNear(Eigen::Vector3d(1, -150, 2), 1e-12));
+  ASSERT_TRUE((*back)[1].shaft.has_value());
+  EXPECT_THAT((*back)[1].shaft->axis, EigenNear(Eigen::Vector3d(0, 0, 1), 1e-12));
+  EXPECT_EQ((*back)[1].material, "titanium");
+
+  const std::string single = EncodeToolSet({probe});
+  EXPECT_EQ(single, EncodeTool(probe));
+  auto one = ParseToolSet(single, "tool.json");
+  ASSERT_TRUE(one.ok()) << one.error().message;
+  ASSERT_EQ(one->size(), 1u);
+  EXPECT_THAT(one->front().markers_in_tool.at(3),
+              EigenNear(Eigen::Vector3d(-29.88, 226.424, 16.553), 1e-12));
+
+  const std::string tool =
+      R"({"name":"p","markers":[{"id":1,"xyz":[0,0,0]},{"id":2,"xyz":[1,0,0]},{"id":3,"xyz":[0,1,0]}],"tip":[0,0,0]})";
+  auto dup = ParseToolSet(R"({"tools":[)" + tool + "," + tool + "]}", "t.json");
+  ASSERT_FALSE(dup.ok());
+  EXPECT_THAT(dup.error().message, HasSubstr("tools[1].name"));
+  EXPECT_THAT(dup.error().message, HasSubstr("duplicate tool name"));
+  std::string bad_shaft = tool;
+  bad_shaft.insert(bad_shaft.size() - 1,
+                   R"(,"shaft":{"axis":[0,0,0],"length_mm":1,"diameter_mm":1})");
+  auto shaft = ParseToolSet(R"({"tools":[)" + bad_shaft + "]}", "t.json");
+  ASSERT_FALSE(shaft.ok());
+  EXPECT_THAT(shaft.error().message, HasSubstr("tools[0].shaft.axis"));
+  auto empty = ParseToolSet(R"({"tools":[]})", "t.json");
+  ASSERT_FALSE(empty.ok());
+  EXPECT_THAT(empty.error().message, HasSubstr("1 to 16 tools"));
+  auto not_object = ParseToolSet(R"({"tools":[3]})", "t.json");
+  ASSERT_FALSE(not_object.ok());
+  EXPECT_THAT(not_object.error().message, HasSubstr("tools[0]"));
+}
+
 TEST(PointFiles, RoundTripsAndRangeChecks) {
   auto frame = ParsePointSet(EncodePointSet(station::testing::ThesisFrame()), "frame.json");
   ASSERT_TRUE(frame.ok());

@@ -19,6 +19,19 @@ ToolDefinition ThesisProbe() {
   return t;
 }
 
+ToolDefinition DemoScope() {
+  ToolDefinition t;
+  t.name = "scope";
+  t.markers_in_tool = {{1, {0.0, 95.0, 12.0}},
+                       {2, {38.0, 118.0, 12.0}},
+                       {3, {-34.0, 150.0, 12.0}},
+                       {4, {22.0, 192.0, 42.0}}};
+  t.tip_in_tool = Eigen::Vector3d::Zero();
+  t.shaft = ToolShaft{Eigen::Vector3d::UnitY(), 95.0, 4.0};
+  t.material = "steel";
+  return t;
+}
+
 Result<RigidTransform> FitRigidTransform(const std::vector<Eigen::Vector3d>& from,
                                          const std::vector<Eigen::Vector3d>& to) {
   if (from.size() != to.size()) return Fail("rigid fit: point counts differ");

@@ -32,6 +32,12 @@ struct ToolDefinition {
 // The thesis probe (Table 2, calliper values, section 4.9.2).
 ToolDefinition ThesisProbe();
 
+// A second demo tool, "scope" (a 4 mm arthroscope): the probe's four colour
+// classes (ids 1..4) on another geometry, every same-id distance at least
+// 6 mm from the probe's, marker 4 out of the others' plane; the simulated
+// rig's second tool (spec section 6: tools share colour classes).
+ToolDefinition DemoScope();
+
 // Least-squares rotation + translation (no scale) taking `from` onto `to`
 // (Umeyama 1991, via Eigen::umeyama). Error for < 3 points, degenerate
 // (collinear) sets or size mismatch.

@@ -111,12 +111,14 @@ core::Status SetSimKey(const std::string& key, const std::string& value, SimSpec
     spec.frame = value;
   } else if (key == "frame_id") {
     return SetInt(key, value, 1, 255, &spec.frame_id);
+  } else if (key == "tools") {
+    return SetInt(key, value, 1, 2, &spec.tools);
   } else {
     return core::Fail(
         "sim: unknown key '" + key +
         "' (known: calibration, camera, path, seed, fps, frames, noise, centroid_noise, distance, "
         "width, height, clutter, decoys, clutter_rects, photo, light, gt, scene, wand, frame, "
-        "frame_id)");
+        "frame_id, tools)");
   }
   return core::OkStatus();
 }
@@ -233,10 +235,33 @@ Eigen::Matrix3d StageAxes(const SimSpec& spec, const core::Camera& camera) {
   return spec.stage ? spec.stage->rotation : camera.camera_from_world().rotation.transpose();
 }
 
-ProbePath MakePath(const SimSpec& spec, const core::Camera& camera, PathKind kind) {
+ProbePath MakePath(const SimSpec& spec, const core::Camera& camera, PathKind kind,
+                   const core::ToolDefinition& tool = core::ThesisProbe(),
+                   uint64_t seed_offset = 0) {
+  const uint64_t seed = spec.seed + seed_offset;
   return spec.stage ? ProbePath(spec.stage_camera ? *spec.stage_camera : camera, *spec.stage, kind,
-                                spec.distance_mm, spec.seed, core::ThesisProbe())
-                    : ProbePath(camera, kind, spec.distance_mm, spec.seed, core::ThesisProbe());
+                                spec.distance_mm, seed, tool)
+                    : ProbePath(camera, kind, spec.distance_mm, seed, tool);
+}
+
+// tools=2: the scope's path, another seed's, beside the probe's.
+std::optional<ProbePath> MakeSecondPath(const SimSpec& spec, const core::Camera& camera) {
+  if (spec.tools < 2 || spec.scene != SimScene::kProbe) return std::nullopt;
+  return MakePath(spec, camera, spec.path, core::DemoScope(), 1000);
+}
+
+// The scope's pose: its path's, 90 mm to the side along the stage's x (the
+// paths swing further, so the tools cross) and turned 25 degrees about the
+// viewing direction so that its shaft leans away from the probe's.
+core::RigidTransform ScopePose(const ProbePath& path, const Eigen::Matrix3d& stage_axes,
+                               double t_s) {
+  const core::RigidTransform on_path = path.WorldFromTool(t_s);
+  const Eigen::Vector3d centre = on_path * Eigen::Vector3d(0, 140, 20);
+  const Eigen::Matrix3d turn = Eigen::AngleAxisd(0.44, stage_axes.col(2)).toRotationMatrix();
+  core::RigidTransform pose{turn * on_path.rotation, Eigen::Vector3d::Zero()};
+  pose.translation =
+      centre + stage_axes.col(0) * 90.0 - pose.rotation * Eigen::Vector3d(0, 140, 20);
+  return pose;
 }
 
 }  // namespace
@@ -253,7 +278,8 @@ SyntheticFrameSource::SyntheticFrameSource(SimSpec spec, const SourceOptions& op
       scene_(spec_.scene,
              SetupSceneOptions{spec_.wand_mm, {1, 2}, std::move(frame), spec_.frame_id}, tool_,
              MakePath(spec_, camera, PathKind::kStatic).WorldFromTool(0), path_,
-             StageAxes(spec_, camera)) {}
+             StageAxes(spec_, camera)),
+      second_path_(MakeSecondPath(spec_, camera)) {}
 
 SyntheticFrameSource::~SyntheticFrameSource() {
   if (gt_) {
@@ -282,7 +308,12 @@ core::Result<std::optional<Frame>> SyntheticFrameSource::Next() {
     t_s = static_cast<double>(exposure_us) * 1e-6;
   }
   core::RigidTransform world_from_tool;
-  const std::vector<Sphere> spheres = scene_.Spheres(t_s, &world_from_tool);
+  std::vector<Sphere> spheres = scene_.Spheres(t_s, &world_from_tool);
+  if (second_path_) {
+    const auto scope = SceneRenderer::ToolSpheres(
+        core::DemoScope(), ScopePose(*second_path_, StageAxes(spec_, renderer_.camera()), t_s));
+    spheres.insert(spheres.end(), scope.begin(), scope.end());
+  }
   // Lighting drifts slowly (a 7 s period), as daylight or a flickering lamp.
   const double gain = 1.0 - spec_.light * 0.5 + spec_.light * 0.5 * std::sin(2 * CV_PI * t_s / 7.0);
   std::vector<MarkerTruth> truth;

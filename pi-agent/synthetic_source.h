@@ -37,6 +37,10 @@ struct SimSpec {
   double wand_mm = 250.0;             // scene=wand: the wand's length
   std::string frame;                  // scene=frame: frame.json (world mm) to show
   int frame_id = 1;                   // scene=frame: the markers' colour class
+  // 2: the probe scene also shows core::DemoScope() (the probe's colour
+  // classes on another geometry) on its own path beside the probe's,
+  // crossing it now and then: two tools sharing colours (spec section 6).
+  int tools = 1;
   // Set by Create() from a calibration with >= 2 cameras (RigStage); not a key.
   std::optional<core::RigidTransform> stage;
   // The rig's first camera: scales the motion identically for every agent.
@@ -69,6 +73,7 @@ class SyntheticFrameSource : public FrameSource {
   ProbePath path_;
   core::ToolDefinition tool_;
   SetupScene scene_;
+  std::optional<ProbePath> second_path_;  // tools=2: the scope's path
   std::unique_ptr<JsonlWriter> gt_;
   int64_t next_index_ = 0;
   int64_t last_slot_ = -1;  // paced: the previous exposure's slot on the frame grid

@@ -13,6 +13,8 @@ target_sources(station_server_tracking PRIVATE tracking/pose_gates.cc)
 # The drift watch the pipeline feeds, and the tap that hands its frame sets
 # to a re-solve job.
 target_sources(station_server_tracking PRIVATE tracking/drift_watch.cc tracking/frame_set_tap.cc)
+# Several tools sharing colour classes (issue 18).
+target_sources(station_server_tracking PRIVATE tracking/multi_tool_estimator.cc)
 # The one-camera re-solve: needs calib (EstimateCameraPose), which the
 # sanitizer build skips, so it is a library of its own.
 if(TARGET station_calib)
@@ -67,6 +69,7 @@ station_add_test(NAME server_tracking_test
        tracking/tracking_pipeline_test.cc tracking/frame_set_tap_test.cc
   DEPS station_server_tracking station_test_support)
 target_sources(server_tracking_test PRIVATE tracking/pose_gates_test.cc)
+target_sources(server_tracking_test PRIVATE tracking/multi_tool_estimator_test.cc)
 if(TARGET station_server_drift)
   station_add_test(NAME server_drift_test SRCS tracking/drift_watch_test.cc
     DEPS station_server_drift station_test_support)

@@ -64,7 +64,7 @@ struct StationServer::Impl {
       : options(std::move(opts)),
         calibration_in_force(calibration),
         card_in_force(options.calibration_card),
-        tool_in_force(tool),
+        tools_in_force({tool}),
         registry(calibration.cameras),
         hub(CameraRegistry::kMaxCameras),
         files(options.web_root),
@@ -225,7 +225,7 @@ struct StationServer::Impl {
   mutable std::mutex in_force_mutex;  // guards the three below
   core::Calibration calibration_in_force;
   nlohmann::json card_in_force;
-  core::ToolDefinition tool_in_force;
+  std::vector<core::ToolDefinition> tools_in_force;  // never empty
   CameraRegistry registry;
   Hub hub;
   net::AgentConfigs agent_configs{CameraRegistry::kMaxCameras};
@@ -414,8 +414,19 @@ core::Status StationServer::SetCalibration(core::Calibration calibration, nlohma
 
 void StationServer::SetTool(core::ToolDefinition tool) {
   std::lock_guard lock(impl_->in_force_mutex);
-  impl_->pipeline.SetTool(tool);
-  impl_->tool_in_force = std::move(tool);
+  auto& tools = impl_->tools_in_force;
+  auto same = std::find_if(tools.begin(), tools.end(),
+                           [&](const core::ToolDefinition& t) { return t.name == tool.name; });
+  // A tool of another name takes the first's place (the single-tool station).
+  *(same != tools.end() ? same : tools.begin()) = std::move(tool);
+  impl_->pipeline.SetTools(tools);
+}
+
+void StationServer::SetTools(std::vector<core::ToolDefinition> tools) {
+  STATION_CHECK(!tools.empty(), "station server: at least one tool");
+  std::lock_guard lock(impl_->in_force_mutex);
+  impl_->pipeline.SetTools(tools);
+  impl_->tools_in_force = std::move(tools);
 }
 
 core::Calibration StationServer::calibration() const {
@@ -427,7 +438,12 @@ nlohmann::json StationServer::calibration_card() const { return impl_->calibrati
 
 core::ToolDefinition StationServer::tool() const {
   std::lock_guard lock(impl_->in_force_mutex);
-  return impl_->tool_in_force;
+  return impl_->tools_in_force.front();
+}
+
+std::vector<core::ToolDefinition> StationServer::tools() const {
+  std::lock_guard lock(impl_->in_force_mutex);
+  return impl_->tools_in_force;
 }
 
 core::Status StationServer::SendToAgent(const std::string& camera, std::string json_text) {

@@ -84,12 +84,17 @@ class StationServer {
   // the server takes, a camera without a name.
   core::Status SetCalibration(core::Calibration calibration, nlohmann::json card,
                               tracking::PoseEstimatorOptions estimator);
-  // Thread-safe: tracks `tool` from the next frame set on.
+  // Thread-safe: tracks `tool` from the next frame set on, in place of the
+  // tool of its name (else of the first tool).
   void SetTool(core::ToolDefinition tool);
+  // Thread-safe: tracks these tools, one pose each per instant (spec section
+  // 6). Precondition: at least one, names unique (ParseToolSet checks).
+  void SetTools(std::vector<core::ToolDefinition> tools);
   // Thread-safe snapshots of what is in force.
   core::Calibration calibration() const;
   nlohmann::json calibration_card() const;
-  core::ToolDefinition tool() const;
+  core::ToolDefinition tool() const;  // the first tool in force
+  std::vector<core::ToolDefinition> tools() const;
   // Thread-safe: a message to the agent of `camera`. NotFound when no agent
   // holds it now.
   core::Status SendToAgent(const std::string& camera, std::string json_text);

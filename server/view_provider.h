@@ -23,6 +23,15 @@ struct ViewInfo {
   core::Matrix34d P = core::Matrix34d::Zero();  // world homogeneous -> view pixels
 };
 
+// A C-arm position and image size for GET /api/views/render.{jpg,json};
+// width / height 0: the provider's default size.
+struct RenderRequest {
+  double orbital_deg = 0;
+  double angular_deg = 0;
+  int width = 0;
+  int height = 0;
+};
+
 // Thread-safe: called from the HTTP worker pool concurrently.
 class ViewProvider {
  public:
@@ -32,9 +41,18 @@ class ViewProvider {
   virtual core::Result<std::string> ViewImageJpeg(const std::string& id) const = 0;
   // JPEG of a view at any angle (may take tens of ms; runs on the worker pool).
   virtual core::Result<std::string> RenderJpeg(double orbital_deg, double angular_deg) const = 0;
+  // The view of a request without its image (fast, no rendering): id
+  // "custom", its size, and P in the tracking world for pixels of the image
+  // RenderSizedJpeg gives for the same request. Error: angles or size the
+  // C-arm cannot take. The default: the provider has no projection to give.
+  virtual core::Result<ViewInfo> RenderInfo(const RenderRequest& request) const;
+  // JPEG of a request. The default takes only the default size (RenderJpeg).
+  virtual core::Result<std::string> RenderSizedJpeg(const RenderRequest& request) const;
 };
 
-// GET /api/views, GET /api/views/{id}/image.jpg, GET /api/views/render.jpg.
+// GET /api/views, GET /api/views/{id}/image.jpg, GET /api/views/render.jpg
+// and GET /api/views/render.json (spec section 6: P of the render.jpg its
+// "image" names; both take orbital, angular, width and height).
 void RegisterViewRoutes(net::Router& router, std::shared_ptr<const ViewProvider> provider);
 
 }  // namespace station::server

@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <map>
 #include <nlohmann/json.hpp>
 #include <random>
 #include <thread>
@@ -173,6 +174,51 @@ TEST(EndToEnd, LivePosesMatchGroundTruth) {
   auto missing = testing::HttpRequest(s.port(), "GET", "/api/nope");
   EXPECT_EQ(missing.status, 404);
   EXPECT_TRUE(nlohmann::json::parse(missing.body).contains("error"));
+}
+
+// Two tools sharing the four colour classes (spec section 6): one pose per
+// tool per instant, `tool` naming it, each on its own ground truth.
+TEST(EndToEnd, TwoToolsSharingColoursArePosedEach) {
+  const unsigned seed = 77;
+  std::mt19937 rng(seed);
+  Station s(2, false, 64);
+  const std::vector<core::ToolDefinition> tools{s.rig.tool, core::DemoScope()};
+  s.server->SetTools(tools);
+  auto live = s.Live();
+  auto left = s.Agent(0), right = s.Agent(1);
+  ASSERT_TRUE(live && left && right);
+  const int64_t t0 = SystemNowUs();
+  const int kFrames = 100;
+  const int64_t period_us = static_cast<int64_t>(1e6 / kFps);
+  auto truth_at = [&](int64_t t_us) {
+    const double t_s = static_cast<double>(t_us - t0) * 1e-6;
+    const Eigen::Matrix3d up =
+        Eigen::AngleAxisd(M_PI / 2, Eigen::Vector3d::UnitX()).toRotationMatrix();
+    return std::vector<core::RigidTransform>{
+        testing::ScriptedProbePose(s.rig, t_s),
+        core::RigidTransform{up, s.rig.workspace_centre + Eigen::Vector3d(-160 + 100 * t_s, 0, 0)}};
+  };
+  const auto start = std::chrono::steady_clock::now();
+  for (int i = 0; i < kFrames; ++i) {
+    const int64_t t_us = t0 + i * period_us;
+    const auto truth = truth_at(t_us);
+    left->Send(core::Encode(testing::ObserveTools(s.rig, 0, tools, truth, i, t_us, 0.5, rng)));
+    right->Send(core::Encode(testing::ObserveTools(s.rig, 1, tools, truth, i, t_us, 0.5, rng)));
+    std::this_thread::sleep_until(start + std::chrono::microseconds((i + 1) * period_us));
+  }
+  const auto poses = CollectPoses(*live, 2 * kFrames, 3s);
+  ASSERT_GE(poses.size(), static_cast<size_t>(2 * kFrames * 0.95)) << "seed " << seed;
+  std::map<std::string, int> visible;
+  for (const auto& p : poses) {
+    ASSERT_TRUE(p.tool == "probe" || p.tool == "scope") << p.tool;
+    if (!p.visible) continue;
+    const size_t t = p.tool == "probe" ? 0 : 1;
+    ++visible[p.tool];
+    EXPECT_LT((p.tip - truth_at(p.t_us)[t] * tools[t].tip_in_tool).norm(), 3.0) << p.tool;
+  }
+  EXPECT_GE(visible["probe"], kFrames * 0.9) << "seed " << seed;
+  EXPECT_GE(visible["scope"], kFrames * 0.9) << "seed " << seed;
+  EXPECT_EQ(s.server->tools().size(), 2u);
 }
 
 TEST(EndToEnd, TrackingContinuesWhenACameraDisconnects) {

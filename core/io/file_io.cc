@@ -83,6 +83,10 @@ Result<Calibration> LoadCalibration(const std::filesystem::path& p) {
 Result<ToolDefinition> LoadTool(const std::filesystem::path& p) {
   return Load<ToolDefinition>(p, ParseTool);
 }
+
+Result<std::vector<ToolDefinition>> LoadToolSet(const std::filesystem::path& p) {
+  return Load<std::vector<ToolDefinition>>(p, ParseToolSet);
+}
 Result<PointSet> LoadPointSet(const std::filesystem::path& p) {
   return Load<PointSet>(p, ParsePointSet);
 }

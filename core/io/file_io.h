@@ -23,6 +23,7 @@ Status WriteFileAtomic(const std::filesystem::path& path, std::string_view conte
 // Read + parse helpers: errors name the file (and line, for JSON).
 Result<Calibration> LoadCalibration(const std::filesystem::path& path);
 Result<ToolDefinition> LoadTool(const std::filesystem::path& path);
+Result<std::vector<ToolDefinition>> LoadToolSet(const std::filesystem::path& path);
 Result<PointSet> LoadPointSet(const std::filesystem::path& path);
 Result<PointObservations> LoadPointObservations(const std::filesystem::path& path);
 Result<CameraIntrinsicsFile> LoadCameraIntrinsics(const std::filesystem::path& path);

@@ -112,7 +112,8 @@ struct ServerState {
   CommandLine cli;
   core::Calibration calibration;
   nlohmann::json calibration_card;  // null: none beside the calibration
-  core::ToolDefinition tool = core::ThesisProbe();
+  // The tools tracked (a --tool file may hold a set, spec section 6); never empty.
+  std::vector<core::ToolDefinition> tools = {core::ThesisProbe()};
   reg::RegistrationState registration;  // in force; recorded with each session
   std::optional<core::RigidTransform> ct_from_world;
   fs::path saved_registration;
@@ -255,18 +256,19 @@ core::Status LoadCalibrationAndTool(ServerState& s) {
   }
   const auto accepted_tool = s.calibration_service->store().CurrentFile(setup::Slot::kTool);
   if (!cli.tool_path.empty()) {
-    auto t = core::LoadTool(cli.tool_path);
+    auto t = core::LoadToolSet(cli.tool_path);
     if (!t.ok()) return t.error();
-    s.tool = std::move(t).value();
+    s.tools = std::move(t).value();
+    if (s.tools.size() > 1) spdlog::info("tools: {} from {}", s.tools.size(), cli.tool_path);
   } else if (accepted_tool) {
     auto t = core::LoadTool(*accepted_tool);
     if (!t.ok()) return t.error();
-    s.tool = std::move(t).value();
+    s.tools = {std::move(t).value()};
     spdlog::info("tool: the one accepted in set-up, {}", accepted_tool->string());
   } else if (fs::path demo = FindBundled("data/demo/tool.json"); !demo.empty()) {
     auto t = core::LoadTool(demo);
     if (!t.ok()) return t.error();
-    s.tool = std::move(t).value();
+    s.tools = {std::move(t).value()};
   }
   return core::OkStatus();
 }
@@ -545,17 +547,19 @@ void AddCameraConfig(server::StationServer& srv, sessions::Accounts& accounts) {
 // The server with the sessions, registration and views hooked up, started.
 core::Status StartServer(ServerState& s) {
   server::StationServer& srv =
-      s.station_server.emplace(std::move(s.calibration), std::move(s.tool), s.options);
+      s.station_server.emplace(std::move(s.calibration), s.tools.front(), s.options);
+  if (s.tools.size() > 1) srv.SetTools(s.tools);
   s.sessions_module->Attach(srv);
   reg::AddRegistrationRoutes(srv.router(), s.sessions_module->accounts(), *s.registration_service);
   srv.AddPoseObserver(
-      [&registration_service = *s.registration_service](const core::PoseMessage& pose) {
-        registration_service.OnPose(pose, core::SteadyNowUs());
+      [&registration_service = *s.registration_service, &srv](const core::PoseMessage& pose) {
+        // Fiducials are digitised with the first tool (the pointer) only.
+        if (pose.tool == srv.tool().name) registration_service.OnPose(pose, core::SteadyNowUs());
       });
   s.broadcast = [&srv](std::string event) { srv.BroadcastEvent(std::move(event)); };
   STATION_RETURN_IF_ERROR(OpenCaptures(s));
   setup::AddCalibrationRoutes(srv.router(), s.sessions_module->accounts(), *s.calibration_service);
-  setup::AddToolRoutes(srv.router(), [&srv] { return srv.tool(); });
+  setup::AddToolRoutes(srv.router(), [&srv] { return srv.tools(); });
   AddCameraConfig(srv, s.sessions_module->accounts());
   if (s.views) {
     srv.SetViewProvider(s.views);

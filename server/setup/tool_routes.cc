@@ -44,12 +44,13 @@ json ToolJson(const core::ToolDefinition& tool) {
 }
 
 void AddToolRoutes(server::net::Router& router,
-                   std::function<core::ToolDefinition()> tool_in_force) {
-  router.Add(
-      "GET", "/api/tools",
-      [tool_in_force = std::move(tool_in_force)](const server::net::HttpRequest&) {
-        return server::net::JsonResponse({{"tools", json::array({ToolJson(tool_in_force())})}});
-      });
+                   std::function<std::vector<core::ToolDefinition>()> tools_in_force) {
+  router.Add("GET", "/api/tools",
+             [tools_in_force = std::move(tools_in_force)](const server::net::HttpRequest&) {
+               json tools = json::array();
+               for (const auto& tool : tools_in_force()) tools.push_back(ToolJson(tool));
+               return server::net::JsonResponse({{"tools", tools}});
+             });
 }
 
 }  // namespace station::server::setup

@@ -1,9 +1,10 @@
-// GET /api/tools (public, spec section 6): the tool in force with its
-// markers, tip and shaft, so that the web app draws the tool it tracks.
+// GET /api/tools (public, spec section 6): the tools in force with their
+// markers, tip and shaft, so that the web app draws each tool it tracks.
 #pragma once
 
 #include <functional>
 #include <nlohmann/json.hpp>
+#include <vector>
 
 #include "core/rigid_fit.h"
 #include "server/net/router.h"
@@ -25,9 +26,10 @@ core::ToolShaft ShaftOf(const core::ToolDefinition& tool);
 //  "shaft":{"axis":[x,y,z],"length_mm","diameter_mm"},"material"}, tool frame, mm.
 nlohmann::json ToolJson(const core::ToolDefinition& tool);
 
-// Adds GET /api/tools -> {"tools":[ToolJson(tool_in_force())]}. The hook is
-// called on I/O threads: it must be quick and thread-safe.
+// Adds GET /api/tools -> {"tools":[ToolJson(tool), ...]} for every tool in
+// force, in tracking order. The hook is called on I/O threads: it must be
+// quick and thread-safe.
 void AddToolRoutes(server::net::Router& router,
-                   std::function<core::ToolDefinition()> tool_in_force);
+                   std::function<std::vector<core::ToolDefinition>()> tools_in_force);
 
 }  // namespace station::server::setup

@@ -12,9 +12,9 @@ namespace {
 
 using nlohmann::json;
 
-json GetTools(const core::ToolDefinition& tool) {
+json GetTools(const std::vector<core::ToolDefinition>& tools) {
   server::net::Router router;
-  AddToolRoutes(router, [tool] { return tool; });
+  AddToolRoutes(router, [tools] { return tools; });
   server::net::HttpRequest request;
   request.method = "GET";
   request.path = request.target = "/api/tools";
@@ -24,7 +24,7 @@ json GetTools(const core::ToolDefinition& tool) {
 }
 
 TEST(ToolRoutes, ThesisProbeWithTheDefaultShaft) {
-  const json tools = GetTools(core::ThesisProbe());
+  const json tools = GetTools({core::ThesisProbe()});
   ASSERT_EQ(tools["tools"].size(), 1u);
   const json& t = tools["tools"][0];
   EXPECT_EQ(t["name"], "probe");
@@ -48,7 +48,7 @@ TEST(ToolRoutes, ShaftAndMaterialFromTheToolFile) {
   tool.tip_in_tool = Eigen::Vector3d(1, 2, 3);
   tool.shaft = core::ToolShaft{Eigen::Vector3d(0, 0, 1), 150.0, 3.5};
   tool.material = "titanium";
-  const json tools = GetTools(tool);
+  const json tools = GetTools({tool});
   const json& t = tools["tools"][0];
   EXPECT_EQ(t["name"], "hook");
   EXPECT_EQ(t["tip"], json({1, 2, 3}));
@@ -56,6 +56,26 @@ TEST(ToolRoutes, ShaftAndMaterialFromTheToolFile) {
   EXPECT_EQ(t["shaft"]["length_mm"], 150.0);
   EXPECT_EQ(t["shaft"]["diameter_mm"], 3.5);
   EXPECT_EQ(t["material"], "titanium");
+}
+
+}  // namespace
+}  // namespace station::server::setup
+
+namespace station::server::setup {
+namespace {
+
+// A set: every tool in force, in order, each with its own shaft; tools may
+// share marker ids (colour classes).
+TEST(ToolRoutes, EveryToolOfASet) {
+  core::ToolDefinition scope = core::DemoScope();
+  const json tools = GetTools({core::ThesisProbe(), scope});
+  ASSERT_EQ(tools["tools"].size(), 2u);
+  EXPECT_EQ(tools["tools"][0]["name"], "probe");
+  EXPECT_EQ(tools["tools"][1]["name"], "scope");
+  EXPECT_EQ(tools["tools"][1]["markers"][0]["id"], 1);
+  ASSERT_TRUE(scope.shaft.has_value());
+  EXPECT_EQ(tools["tools"][1]["shaft"]["diameter_mm"], scope.shaft->diameter_mm);
+  EXPECT_EQ(tools["tools"][1]["shaft"]["length_mm"], scope.shaft->length_mm);
 }
 
 }  // namespace

@@ -459,6 +459,18 @@ std::vector<CameraResidual> PoseEstimator::Residuals(
 }
 
 core::PoseMessage PoseEstimator::Estimate(const FrameSet& set, EstimateDetails* details) {
+  core::PoseMessage pose = EstimateRaw(set, details);
+  Commit(pose);
+  return pose;
+}
+
+void PoseEstimator::Commit(core::PoseMessage& pose) {
+  if (!pose.visible) return;
+  if (options_.filter) Filter(pose.t_us, pose.tip, pose.rotation);
+  last_visible_t_us_ = pose.t_us;
+}
+
+core::PoseMessage PoseEstimator::EstimateRaw(const FrameSet& set, EstimateDetails* details) const {
   EstimateDetails local;
   EstimateDetails& d = details ? *details : local;
   d = EstimateDetails{};
@@ -490,7 +502,10 @@ core::PoseMessage PoseEstimator::Estimate(const FrameSet& set, EstimateDetails* 
     const MarkerTrack& track = tracks.at(id);
     pose.marker_ids.push_back(id);
     pose.markers.push_back(track.point->point_in_world);
-    for (const View& v : track.kept) used_cameras.insert(v.camera_index);
+    for (const View& v : track.kept) {
+      used_cameras.insert(v.camera_index);
+      d.used_blobs.emplace_back(v.camera_index, v.blob);
+    }
   }
   for (size_t c : used_cameras) pose.cameras.push_back(cameras_[c].name());
 
@@ -498,13 +513,9 @@ core::PoseMessage PoseEstimator::Estimate(const FrameSet& set, EstimateDetails* 
       Refine(tracks, fit.markers_used, fit.world_from_tool);
   d.world_from_tool = world_from_tool;
   d.camera_residuals = Residuals(tracks, fit.markers_used, world_from_tool);
-  Eigen::Vector3d tip = world_from_tool * tool_.tip_in_tool;
-  Eigen::Quaterniond rotation = world_from_tool.Quaternion();
-  d.raw_tip = tip;
-  if (options_.filter) Filter(set.t_us, tip, rotation);
-  last_visible_t_us_ = set.t_us;
-  pose.tip = tip;
-  pose.rotation = rotation;
+  pose.tip = world_from_tool * tool_.tip_in_tool;
+  pose.rotation = world_from_tool.Quaternion();
+  d.raw_tip = pose.tip;
   return pose;
 }
 

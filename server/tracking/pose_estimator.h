@@ -9,6 +9,7 @@
 #include <map>
 #include <optional>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "core/camera.h"
@@ -64,6 +65,9 @@ struct EstimateDetails {
   std::vector<CameraResidual> camera_residuals;
   // Marker ids that some camera reported more than once (several blobs).
   int ambiguous_ids = 0;
+  // The blobs behind a visible pose: (camera index, index in that camera's
+  // frame markers), the kept views of the markers the fit used.
+  std::vector<std::pair<size_t, size_t>> used_blobs;
 };
 
 // Not thread-safe (the filter has state): one per tool, on the pipeline thread.
@@ -82,6 +86,11 @@ class PoseEstimator {
   // spec section 6): its best 4 by quality are candidates and the views
   // consistent across cameras and with the tool's marker distances win.
   core::PoseMessage Estimate(const FrameSet& set, EstimateDetails* details = nullptr);
+  // Estimate in two steps, for several tools that try a set before one
+  // claims its blobs: the unfiltered pose (no state changes), then Commit,
+  // which filters a visible pose's tip and rotation and updates the state.
+  core::PoseMessage EstimateRaw(const FrameSet& set, EstimateDetails* details = nullptr) const;
+  void Commit(core::PoseMessage& pose);
 
   const std::vector<core::Camera>& cameras() const { return cameras_; }
   const core::ToolDefinition& tool() const { return tool_; }

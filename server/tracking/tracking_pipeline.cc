@@ -24,7 +24,8 @@ TrackingPipeline::TrackingPipeline(std::vector<core::Camera> cameras, core::Tool
     : options_(options), sink_(std::move(sink)) {
   std::vector<size_t> slots(cameras.size());
   for (size_t i = 0; i < slots.size(); ++i) slots[i] = i;
-  Change first{std::move(cameras), std::move(slots), options.estimator, std::move(tool)};
+  Change first{std::move(cameras), std::move(slots), options.estimator,
+               std::vector<core::ToolDefinition>{std::move(tool)}};
   Apply(first);
 }
 
@@ -110,9 +111,12 @@ void TrackingPipeline::SetCalibration(std::vector<core::Camera> cameras, std::ve
   Enqueue(Item{Item::Kind::kChange, {}, 0, std::move(change)}, nullptr);
 }
 
-void TrackingPipeline::SetTool(core::ToolDefinition tool) {
+void TrackingPipeline::SetTool(core::ToolDefinition tool) { SetTools({std::move(tool)}); }
+
+void TrackingPipeline::SetTools(std::vector<core::ToolDefinition> tools) {
+  STATION_CHECK(!tools.empty(), "pipeline: at least one tool");
   auto change = std::make_shared<Change>();
-  change->tool = std::move(tool);
+  change->tools = std::move(tools);
   Enqueue(Item{Item::Kind::kChange, {}, 0, std::move(change)}, nullptr);
 }
 
@@ -123,9 +127,12 @@ std::optional<size_t> TrackingPipeline::DenseIndex(size_t slot) const {
 void TrackingPipeline::Apply(const Change& change) {
   // Sets pending under the old calibration are posed with it.
   if (sync_) Emit(sync_->Flush());
-  core::ToolDefinition tool = change.tool ? *change.tool : estimator_->tool();
+  std::vector<core::ToolDefinition> tools = change.tools ? *change.tools : estimator_->tools();
   if (!change.cameras) {
-    estimator_.emplace(estimator_->cameras(), std::move(tool), estimator_->options());
+    // Copies: emplace destroys the old estimator before building the new one.
+    std::vector<core::Camera> cameras = estimator_->cameras();
+    const PoseEstimatorOptions options = estimator_->options();
+    estimator_.emplace(std::move(cameras), std::move(tools), options);
     return;
   }
   dense_of_slot_.clear();
@@ -134,7 +141,7 @@ void TrackingPipeline::Apply(const Change& change) {
     dense_of_slot_[change.slots[i]] = i;
   }
   sync_.emplace(change.cameras->size(), options_.sync);
-  estimator_.emplace(*change.cameras, std::move(tool), change.estimator);
+  estimator_.emplace(*change.cameras, std::move(tools), change.estimator);
   // Residuals are measured against the new calibration's from now on.
   drift_watch_.emplace(*change.cameras, options_.drift);
   PublishDrift();
@@ -230,22 +237,26 @@ TrackingPipelineStats TrackingPipeline::stats() const {
 
 void TrackingPipeline::Emit(std::vector<FrameSet> sets) {
   for (const auto& set : sets) {
-    EstimateDetails details;
-    core::PoseMessage pose = estimator_->Estimate(set, &details);
-    WatchDrift(set, pose, details);
+    std::vector<EstimateDetails> details;
+    std::vector<core::PoseMessage> poses = estimator_->Estimate(set, &details);
+    for (size_t i = 0; i < poses.size(); ++i) WatchDrift(set, poses[i], details[i]);
     OfferToTaps(set);
     {
       std::lock_guard lock(mutex_);
-      ++stats_.poses_out;
-      if (pose.visible) ++stats_.poses_visible;
+      for (const auto& pose : poses) {
+        ++stats_.poses_out;
+        if (pose.visible) ++stats_.poses_visible;
+      }
       stats_.sync = sync_->stats();
     }
-    // A sink that throws is a bug in the sink; contain it to this pose so
-    // tracking goes on (the thread boundary is the last place to catch).
-    try {
-      sink_(std::move(pose), set);
-    } catch (const std::exception& e) {
-      spdlog::error("tracking: pose sink failed: {}", e.what());
+    for (auto& pose : poses) {
+      // A sink that throws is a bug in the sink; contain it to this pose so
+      // tracking goes on (the thread boundary is the last place to catch).
+      try {
+        sink_(std::move(pose), set);
+      } catch (const std::exception& e) {
+        spdlog::error("tracking: pose sink failed: {}", e.what());
+      }
     }
   }
 }

@@ -19,6 +19,7 @@
 #include "core/rigid_fit.h"
 #include "server/tracking/drift_watch.h"
 #include "server/tracking/frame_set_tap.h"
+#include "server/tracking/multi_tool_estimator.h"
 #include "server/tracking/pose_estimator.h"
 #include "server/tracking/synchroniser.h"
 
@@ -89,6 +90,9 @@ class TrackingPipeline {
                       PoseEstimatorOptions estimator);
   // Thread-safe: tracks this tool from the next frame set on.
   void SetTool(core::ToolDefinition tool);
+  // Thread-safe: tracks these tools (one pose each per instant, spec section
+  // 6) from the next frame set on. Precondition: at least one, names unique.
+  void SetTools(std::vector<core::ToolDefinition> tools);
 
   // Before Start(): where drift changes go.
   void SetDriftSink(DriftSink sink);
@@ -109,7 +113,7 @@ class TrackingPipeline {
     std::optional<std::vector<core::Camera>> cameras;  // with slots and estimator
     std::vector<size_t> slots;
     PoseEstimatorOptions estimator;
-    std::optional<core::ToolDefinition> tool;
+    std::optional<std::vector<core::ToolDefinition>> tools;
   };
   struct Item {
     enum class Kind { kFrame, kConnected, kLost, kFlush, kChange } kind;
@@ -136,7 +140,7 @@ class TrackingPipeline {
   // Pipeline thread only: the calibration in force. The synchroniser and
   // estimator index cameras densely (0..n-1); dense_of_slot_ maps to them.
   std::optional<Synchroniser> sync_;
-  std::optional<PoseEstimator> estimator_;
+  std::optional<MultiToolEstimator> estimator_;
   std::vector<std::optional<size_t>> dense_of_slot_;
   std::map<size_t, double> live_slots_;  // connected cameras by slot, with the fps they announced
   std::optional<DriftWatch> drift_watch_;

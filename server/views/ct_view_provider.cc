@@ -145,16 +145,44 @@ core::Result<std::string> CtViewProvider::ViewImageJpeg(const std::string& id) c
   return core::Fail("no C-arm view '" + id + "'");
 }
 
-core::Result<std::string> CtViewProvider::RenderJpeg(double orbital_deg, double angular_deg) const {
-  if (!std::isfinite(orbital_deg) || std::abs(orbital_deg) > 180.0) {
+core::Result<ct::View> CtViewProvider::RequestedView(const RenderRequest& request) const {
+  if (!std::isfinite(request.orbital_deg) || std::abs(request.orbital_deg) > 180.0) {
     return core::Fail("orbital angle must be within [-180, 180] degrees");
   }
-  if (!std::isfinite(angular_deg) || std::abs(angular_deg) > 90.0) {
+  if (!std::isfinite(request.angular_deg) || std::abs(request.angular_deg) > 90.0) {
     return core::Fail("angular angle must be within [-90, 90] degrees");
   }
-  ct::ViewSpec spec{"custom", "custom", orbital_deg, angular_deg};
-  return RenderView(
-      ct::MakeView(options_.geometry, spec, isocentre_mm_, options_.width, options_.height));
+  const int width = request.width ? request.width : options_.width;
+  const int height = request.height ? request.height : options_.height;
+  if (width < 16 || width > 4096 || height < 16 || height > 4096) {
+    return core::Fail("view size must be 16..4096 pixels, got " + std::to_string(width) + "x" +
+                      std::to_string(height));
+  }
+  ct::ViewSpec spec{"custom", "custom", request.orbital_deg, request.angular_deg};
+  return ct::MakeView(options_.geometry, spec, isocentre_mm_, width, height);
+}
+
+core::Result<std::string> CtViewProvider::RenderJpeg(double orbital_deg, double angular_deg) const {
+  return RenderSizedJpeg({orbital_deg, angular_deg, 0, 0});
+}
+
+core::Result<std::string> CtViewProvider::RenderSizedJpeg(const RenderRequest& request) const {
+  auto view = RequestedView(request);
+  if (!view.ok()) return view.error();
+  return RenderView(*view);
+}
+
+core::Result<ViewInfo> CtViewProvider::RenderInfo(const RenderRequest& request) const {
+  auto view = RequestedView(request);
+  if (!view.ok()) return view.error();
+  // The same View the JPEG is rendered from, so P and pixels agree exactly.
+  return ViewInfo{view->id,
+                  view->label,
+                  view->orbital_deg,
+                  view->angular_deg,
+                  view->width,
+                  view->height,
+                  ct::PWorld(*view, ct_from_world())};
 }
 
 void CtViewProvider::SetCtFromWorld(const core::RigidTransform& ct_from_world) {

@@ -65,6 +65,8 @@ class CtViewProvider : public ViewProvider {
   std::vector<ViewInfo> Views() const override;
   core::Result<std::string> ViewImageJpeg(const std::string& id) const override;
   core::Result<std::string> RenderJpeg(double orbital_deg, double angular_deg) const override;
+  core::Result<ViewInfo> RenderInfo(const RenderRequest& request) const override;
+  core::Result<std::string> RenderSizedJpeg(const RenderRequest& request) const override;
 
   // A new CT registration (e.g. solved live): the views' P follow it.
   void SetCtFromWorld(const core::RigidTransform& ct_from_world);
@@ -75,6 +77,8 @@ class CtViewProvider : public ViewProvider {
   CtViewProvider(ct::Volume volume, core::RigidTransform ct_from_world, CtViewOptions options,
                  Eigen::Vector3d isocentre_mm);
   core::Result<std::string> RenderView(const ct::View& view) const;
+  // The C-arm view of a request (P in CT coordinates); error: out of range.
+  core::Result<ct::View> RequestedView(const RenderRequest& request) const;
 
   const ct::Volume volume_;
   const CtViewOptions options_;

@@ -4,7 +4,12 @@
 
 #include <gtest/gtest.h>
 
+#include <nlohmann/json.hpp>
+
 #include "ct/carm_geometry.h"
+#include "ct/jpeg.h"
+#include "server/net/http_types.h"
+#include "server/net/router.h"
 #include "tests/support/matchers.h"
 #include "tests/support/synthetic_rig.h"
 
@@ -89,6 +94,112 @@ TEST(CtViewProvider, RendersPresetsAndAnyAngleAsJpeg) {
   EXPECT_FALSE((*provider)->RenderJpeg(200, 0).ok());
   EXPECT_FALSE((*provider)->RenderJpeg(0, 95).ok());
   EXPECT_FALSE((*provider)->RenderJpeg(std::nan(""), 0).ok());
+}
+
+// The water cube with a 5 mm steel-dense bead (3000 HU) at index (12, 26, 18)
+// -> (-16, 12, -4) mm: the darkest spot of any DRR of it.
+ct::Volume BeadVolume() {
+  std::vector<float> hu(40 * 40 * 40, -1000.0f);
+  for (int k = 0; k < 40; ++k) {
+    for (int j = 0; j < 40; ++j) {
+      for (int i = 0; i < 40; ++i) {
+        const double r2 = (i - 12) * (i - 12) + (j - 26) * (j - 26) + (k - 18) * (k - 18);
+        float v = (i > 4 && i < 36 && j > 4 && j < 36 && k > 4 && k < 36) ? 0.0f : -1000.0f;
+        if (r2 <= 2.0) v = 3000.0f;
+        hu[static_cast<size_t>(i + 40 * (j + 40 * k))] = v;
+      }
+    }
+  }
+  return ct::Volume({40, 40, 40}, {2, 2, 2}, Eigen::Matrix3d::Identity(), {-40, -40, -40}, hu,
+                    "bead");
+}
+
+// Intensity-weighted centroid of the pixels darker than the bead's darkest
+// plus a quarter of its contrast to the median (the bead's shadow).
+Eigen::Vector2d DarkestSpot(const ct::Image8& image) {
+  std::vector<uint8_t> sorted(image.pixels.begin(), image.pixels.end());
+  std::nth_element(sorted.begin(), sorted.begin() + sorted.size() / 2, sorted.end());
+  const double median = sorted[sorted.size() / 2];
+  const double darkest = *std::min_element(image.pixels.begin(), image.pixels.end());
+  const double threshold = darkest + 0.25 * (median - darkest);
+  Eigen::Vector2d sum = Eigen::Vector2d::Zero();
+  double weight = 0;
+  for (int y = 0; y < image.height; ++y) {
+    for (int x = 0; x < image.width; ++x) {
+      const double v = image.pixels[static_cast<size_t>(y * image.width + x)];
+      if (v > threshold) continue;
+      // Pixel centres at integer coordinates, as ct::View's P.
+      sum += (threshold - v) * Eigen::Vector2d(x, y);
+      weight += threshold - v;
+    }
+  }
+  return sum / weight;
+}
+
+nlohmann::json GetJson(const net::Router& router, const std::string& target, int* status) {
+  net::HttpRequest r;
+  r.method = "GET";
+  r.target = target;
+  EXPECT_TRUE(net::ParseTarget(target, &r.path, &r.query));
+  auto response = router.Handle(r);
+  *status = response ? response->status : 0;
+  return response && response->status == 200 ? nlohmann::json::parse(response->body)
+                                             : nlohmann::json();
+}
+
+// GET /api/views/render.json at a non-preset angle and size: its P (world,
+// through the registration) projects the bead's world position onto the
+// bead's shadow in the render.jpg its "image" names, within a pixel.
+TEST(RenderJson, PProjectsACtPointToWhereTheDrrShowsIt) {
+  const core::RigidTransform ct_from_world =
+      core::RigidTransform::FromQuaternion(Eigen::Quaterniond(0.9, 0.1, 0.2, -0.1), {5, -7, 3});
+  CtViewOptions options;
+  options.drr.collimator = false;
+  auto provider = CtViewProvider::Create(BeadVolume(), ct_from_world, options);
+  ASSERT_TRUE(provider.ok()) << provider.error().message;
+  net::Router router;
+  RegisterViewRoutes(router, *provider);
+  const Eigen::Vector3d bead_world = ct_from_world.Inverse() * Eigen::Vector3d(-16, 12, -4);
+  for (const auto& [orbital, angular] : {std::pair{25.0, -15.0}, std::pair{-70.5, 20.0}}) {
+    SCOPED_TRACE("orbital " + std::to_string(orbital) + " angular " + std::to_string(angular));
+    int status = 0;
+    const auto j = GetJson(router,
+                           "/api/views/render.json?orbital=" + std::to_string(orbital) +
+                               "&angular=" + std::to_string(angular) + "&width=200&height=160",
+                           &status);
+    ASSERT_EQ(status, 200);
+    EXPECT_EQ(j["width"], 200);
+    EXPECT_EQ(j["height"], 160);
+    EXPECT_DOUBLE_EQ(j["angles"]["orbital"].get<double>(), orbital);
+    core::Matrix34d P;
+    for (int r = 0; r < 3; ++r)
+      for (int c = 0; c < 4; ++c) P(r, c) = j["P"][r][c].get<double>();
+    const Eigen::Vector2d expected = (P * bead_world.homogeneous()).hnormalized();
+
+    net::HttpRequest image;
+    image.method = "GET";
+    image.target = j["image"].get<std::string>();
+    ASSERT_TRUE(net::ParseTarget(image.target, &image.path, &image.query));
+    const auto jpeg = router.Handle(image);
+    ASSERT_TRUE(jpeg && jpeg->status == 200) << image.target;
+    auto decoded = ct::DecodeJpeg(jpeg->body);
+    ASSERT_TRUE(decoded.ok()) << decoded.error().message;
+    ASSERT_EQ(decoded->width, 200);
+    ASSERT_EQ(decoded->height, 160);
+    EXPECT_THAT(DarkestSpot(*decoded), EigenNear(expected, 1.0));
+  }
+  int status = 0;
+  GetJson(router, "/api/views/render.json?orbital=10&angular=95", &status);
+  EXPECT_EQ(status, 422);  // parses, but the C-arm cannot take it
+  GetJson(router, "/api/views/render.json?width=8", &status);
+  EXPECT_EQ(status, 400);
+  GetJson(router, "/api/views/render.json?height=12x", &status);
+  EXPECT_EQ(status, 400);
+  // Defaults: AP at the provider's size.
+  const auto ap = GetJson(router, "/api/views/render.json", &status);
+  ASSERT_EQ(status, 200);
+  EXPECT_EQ(ap["width"], 512);
+  EXPECT_EQ(ap["image"], "/api/views/render.jpg?orbital=0&angular=0&width=512&height=512");
 }
 
 TEST(CtViewProvider, RejectsBadOptions) {

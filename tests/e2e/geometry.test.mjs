@@ -4,7 +4,7 @@
 
 import { test } from 'node:test';
 import assert from 'node:assert/strict';
-import { project, rotate, sourceOf, toolInWorld, shaftWidthPx, angleReadout, orientationLetters, PROBE, setTools, toolFor, toolFromResource, loadTools } from '../../web/js/geometry.js';
+import { project, rotate, sourceOf, toolInWorld, shaftWidthPx, angleReadout, orientationLetters, PROBE, setTools, toolFor, toolFromResource, loadTools, toolNames } from '../../web/js/geometry.js';
 import { pathSeries, indexAt, metricsOf, stateOf } from '../../web/js/sessions.js';
 
 const near = (a, b, tol = 1e-9, what = '') => assert.ok(Math.abs(a - b) <= tol, `${what} ${a} != ${b}`);
@@ -78,6 +78,29 @@ test('toolFromResource / setTools: the shape of GET /api/tools is what the drawi
   near(p.shaftLengthMm, PROBE.shaftLengthMm, 1e-9);
   near(p.shaftDiameterMm, 4, 1e-12);
   setTools({ tools: [] });
+});
+
+test('several tools: each pose is drawn with the definition its `tool` names, in the server order', () => {
+  // Two tools on the same colour ids (spec section 6) with different shafts.
+  const probe = { name: 'probe', tip: [0, 0, 0], markers: PROBE.markers.map((m) => ({ id: m.id, xyz: m.xyz })),
+    shaft: { axis: [0, 1, 0], length_mm: 200, diameter_mm: 2 } };
+  const scope = { name: 'scope', tip: [0, 0, 0], markers: [{ id: 1, xyz: [0, 95, 12] }, { id: 2, xyz: [38, 118, 12] }, { id: 3, xyz: [-34, 150, 12] }],
+    shaft: { axis: [1, 0, 0], length_mm: 95, diameter_mm: 6 } };
+  assert.equal(setTools({ tools: [probe, scope] }), 2);
+  assert.deepEqual(toolNames(), ['probe', 'scope']);
+  const pose = (tool) => ({ visible: true, tool, tip: [0, 0, 500], rotation: [1, 0, 0, 0] });
+  const p = toolInWorld(pose('probe'));
+  const c = toolInWorld(pose('scope'));
+  assert.equal(p.tool.name, 'probe');
+  assert.equal(c.tool.name, 'scope');
+  near(p.end[1], 200, 1e-9); near(p.end[0], 0, 1e-9);
+  near(c.end[0], 95, 1e-9); near(c.end[1], 0, 1e-9);
+  // A camera 1000 mm away along -z (f = 1000 px): the shaft widths are the diameters at 1500 mm.
+  const P = [[1000, 0, 0, 0], [0, 1000, 0, 0], [0, 0, 1, 1000]];
+  near(shaftWidthPx(P, p.tip, p.axis, p.tool.shaftDiameterMm), 2 * 1000 / 1500, 1e-6);
+  near(shaftWidthPx(P, c.tip, c.axis, c.tool.shaftDiameterMm), 6 * 1000 / 1500, 1e-6);
+  setTools({ tools: [] });
+  assert.deepEqual(toolNames(), []);
 });
 
 test('loadTools: a failing route keeps PROBE', async () => {

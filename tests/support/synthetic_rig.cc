@@ -4,7 +4,10 @@
 
 #include <Eigen/Dense>
 #include <Eigen/Geometry>
+#include <algorithm>
 #include <cmath>
+
+#include "core/check.h"
 
 namespace station::testing {
 namespace {
@@ -246,6 +249,36 @@ core::FrameMessage ObserveFrame(const Rig& rig, size_t camera,
   const core::Camera& c = rig.cameras.at(camera);
   return FrameOf(c.name(), seq, t_us, ObserveMarkers(c, rig.tool, world_from_tool, noise_px, rng),
                  300.0);
+}
+
+core::FrameMessage ObserveTools(const Rig& rig, size_t camera,
+                                const std::vector<core::ToolDefinition>& tools,
+                                const std::vector<core::RigidTransform>& world_from_tools,
+                                int64_t seq, int64_t t_us, double noise_px, std::mt19937& rng,
+                                double occlusion_px) {
+  STATION_CHECK(tools.size() == world_from_tools.size(), "ObserveTools: one pose per tool");
+  const core::Camera& c = rig.cameras.at(camera);
+  struct Blob {
+    int id;
+    Eigen::Vector2d px;
+    double depth_mm;
+  };
+  std::vector<Blob> blobs;
+  for (size_t t = 0; t < tools.size(); ++t) {
+    for (const auto& [id, px] : ObserveMarkers(c, tools[t], world_from_tools[t], noise_px, rng)) {
+      const Eigen::Vector3d x = world_from_tools[t] * tools[t].markers_in_tool.at(id);
+      blobs.push_back({id, px, (x - c.CentreInWorld()).norm()});
+    }
+  }
+  core::FrameMessage f = FrameOf(c.name(), seq, t_us, {}, 300.0);
+  for (size_t i = 0; i < blobs.size(); ++i) {
+    const bool hidden = std::any_of(blobs.begin(), blobs.end(), [&](const Blob& other) {
+      return &other != &blobs[i] && other.depth_mm < blobs[i].depth_mm &&
+             (other.px - blobs[i].px).norm() < occlusion_px;
+    });
+    if (!hidden) f.markers.push_back({blobs[i].id, blobs[i].px.x(), blobs[i].px.y(), 300.0});
+  }
+  return f;
 }
 
 std::vector<core::FrameMessage> RecordTool(const Rig& rig, const core::ToolDefinition& tool,

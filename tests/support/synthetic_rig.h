@@ -147,6 +147,17 @@ core::FrameMessage ObserveFrame(const Rig& rig, size_t camera,
                                 const core::RigidTransform& world_from_tool, int64_t seq,
                                 int64_t t_us, double noise_px, std::mt19937& rng);
 
+// A frame message of camera `camera` seeing several tools, tools[i] at
+// world_from_tools[i] (blob area 300 px; tools may share marker ids). A
+// marker behind another one is hidden: of two markers whose images lie
+// within `occlusion_px` of each other, only the one nearer the camera is
+// seen (0: none hidden), as when tools cross or touch.
+core::FrameMessage ObserveTools(const Rig& rig, size_t camera,
+                                const std::vector<core::ToolDefinition>& tools,
+                                const std::vector<core::RigidTransform>& world_from_tools,
+                                int64_t seq, int64_t t_us, double noise_px, std::mt19937& rng,
+                                double occlusion_px = 0.0);
+
 // Agent frame messages of `tool` at each of `poses` (one capture instant
 // each, `period_us` apart; camera c captures c x 3 ms after the first, as
 // free-running agents do), with the pixels of ObserveMarkers.

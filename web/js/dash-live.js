@@ -149,7 +149,7 @@ export async function renderLive(app, ctx) {
   panel.fluoro.paths = [path];
   const onPose = (e) => {
     const p = e.detail;
-    panel.fluoro.setPose(p.visible ? p : null);
+    panel.fluoro.updatePose(p);  // one pose per tool (spec section 6)
     if (p.visible) $tip.textContent = `tip ${p.tip.map((x) => x.toFixed(1)).join(', ')} mm · rms ${fmtNumber(p.rms_mm, 2)} mm`;
     else {
       // Why not: the server's reason and each camera's marker count (spec section 6).

@@ -1,14 +1,17 @@
-// A virtual fluoroscopy monitor on a canvas: the view's image, the tool drawn
-// with the view's P (shaft as a dark line of the instrument's projected
-// width, tip marked) and optional traced paths. Used by the trainee view,
+// A virtual fluoroscopy monitor on a canvas: the view's image, each tool
+// drawn from its definition (GET /api/tools) with the view's P (shaft as a
+// dark line of the instrument's projected width, tip marked) and optional
+// traced paths. Used by the trainee view,
 // the dashboard's live panel and the session review.
 //
 // The canvas has the image's resolution, so a pixel (u, v) of P (OpenCV:
 // origin at the centre of the top-left pixel) is canvas point (u + 0.5, v + 0.5).
 // After each draw the canvas carries data-tip-px="u,v" (pixels of P, not
-// canvas points) and data-tip-t-us (the pose drawn) for tests and tools.
+// canvas points) and data-tip-t-us (the pose drawn) of the primary tool (the
+// server's first, else the only one drawn), and data-tools-drawn (the names
+// of the tools drawn, comma separated) for tests and tools.
 
-import { project, toolInWorld, shaftWidthPx, add, scale, sub } from './geometry.js';
+import { project, toolInWorld, shaftWidthPx, add, scale, sub, toolNames } from './geometry.js';
 
 // A circular collimator: black corners around a bright disc. Returns the
 // disc in canvas points {cx, cy, r}, or null for a full-field image.
@@ -37,7 +40,8 @@ export class FluoroView {
     this.view = null;
     this.image = null;        // HTMLImageElement once loaded
     this.imageOk = false;
-    this.pose = null;         // pose to draw (null: none)
+    this.pose = null;         // the primary tool's pose (null: none)
+    this.poses = new Map();   // tool name -> {pose, at}: one pose per tool to draw
     this.showImage = true;    // false: dark screen (realistic mode before a shot)
     this.paths = [];          // [{points: [[x,y,z],...], color, width}]
     this.extraMarks = [];     // [{x:[x,y,z], color, label}]
@@ -94,9 +98,44 @@ export class FluoroView {
     });
   }
 
+  /** Draws only `pose` (null: no tool): a held shot, a review, a single-tool panel. */
   setPose(pose) {
+    this.poses = new Map();
+    if (pose) this.poses.set(pose.tool ?? '', { pose, at: performance.now() });
     this.pose = pose;
     this.requestDraw();
+  }
+
+  /** A live pose of one tool (spec section 6): replaces that tool's; a visible:false one removes it. */
+  updatePose(pose) {
+    if (!pose) return;
+    const name = pose.tool ?? '';
+    if (pose.visible) this.poses.set(name, { pose, at: performance.now() });
+    else this.poses.delete(name);
+    this._pickPrimary();
+    this.requestDraw();
+  }
+
+  /** Drops tools whose last pose is older than `maxAgeMs` (no news = not seen). */
+  dropStalePoses(maxAgeMs, now = performance.now()) {
+    let dropped = false;
+    for (const [name, entry] of this.poses) {
+      if (now - entry.at > maxAgeMs) { this.poses.delete(name); dropped = true; }
+    }
+    if (!dropped) return;
+    this._pickPrimary();
+    this.requestDraw();
+  }
+
+  /** Every pose drawn now (visible, one per tool). */
+  drawnPoses() {
+    return [...this.poses.values()].map((e) => e.pose);
+  }
+
+  _pickPrimary() {
+    const first = toolNames()[0];
+    const entry = (first !== undefined && this.poses.get(first)) || this.poses.values().next().value;
+    this.pose = entry ? entry.pose : null;
   }
 
   requestDraw() {
@@ -143,7 +182,8 @@ export class FluoroView {
     }
     if (P && this.showImage) for (const m of this.extraMarks) this._drawMark(P, m);
     let tipPx = null;
-    if (P && this.showImage && this.pose) {
+    const drawn = [];
+    if (P && this.showImage && this.poses.size) {
       // Like the real image, the tool shows only inside the collimated field.
       ctx.save();
       if (this.collimator && this.imageOk) {
@@ -152,10 +192,15 @@ export class FluoroView {
         ctx.arc(c.cx - 0.5, c.cy - 0.5, c.r, 0, 2 * Math.PI);
         ctx.clip();
       }
-      tipPx = this._drawTool(P, this.pose);
+      for (const { pose } of this.poses.values()) {
+        const px = this._drawTool(P, pose);
+        if (px) drawn.push(pose.tool ?? '');
+        if (pose === this.pose) tipPx = px;
+      }
       ctx.restore();
     }
     ctx.restore();
+    canvas.dataset.toolsDrawn = drawn.join(',');
     if (tipPx) {
       canvas.dataset.tipPx = `${tipPx[0].toFixed(2)},${tipPx[1].toFixed(2)}`;
       canvas.dataset.tipTUs = String(this.pose.t_us ?? '');

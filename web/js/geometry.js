@@ -126,6 +126,11 @@ export function setTools(answer) {
   return tools.size;
 }
 
+/** The names of the tools the server has in force, in its order (empty until loaded). */
+export function toolNames() {
+  return [...tools.keys()];
+}
+
 /** The tool named `name` (a pose's `tool`), else the only / first tool the server has, else PROBE. */
 export function toolFor(name) {
   if (name && tools.has(name)) return tools.get(name);

@@ -9,6 +9,7 @@ export class LiveSocket extends EventTarget {
     this.ws = null;
     this.connected = false;
     this.lastPose = null;          // last pose message (any visibility)
+    this.lastPoseByTool = new Map(); // tool name -> {pose, at}: each tool's last pose
     this.lastPoseAt = 0;           // performance.now() of its arrival
     this.lastVisiblePose = null;
     this.lastCameras = null;
@@ -85,6 +86,7 @@ export class LiveSocket extends EventTarget {
       if (m.type === 'pose') {
         this.lastPose = m;
         this.lastPoseAt = now;
+        this.lastPoseByTool.set(m.tool ?? '', { pose: m, at: now });
         if (m.visible) this.lastVisiblePose = m;
         this._poseTimes.push(now);
         if (this._poseTimes.length > 2000) this._poseTimes.shift();

@@ -5,7 +5,7 @@
 import { LiveSocket, cameraIsStale, describeNotVisible } from './live.js';
 import { FluoroView } from './fluoro.js';
 import { loadViews } from './api.js';
-import { angleReadout, orientationLetters, loadTools, toolFor } from './geometry.js';
+import { angleReadout, orientationLetters, loadTools, toolFor, toolNames } from './geometry.js';
 import { $, el, installShortcutHelp, isTyping, fmtNumber } from './ui.js';
 
 const NOT_SEEN_AFTER_MS = 500;   // no pose this long = tool not seen
@@ -21,6 +21,7 @@ const state = {
   exposureS: 0,
   exposingSince: 0,      // performance.now() while the pedal is down, else 0
   heldPose: null,        // realistic mode: the tool as the last shot saw it
+  heldPoses: [],         // ... and every tool the shot saw (spec section 6: one pose per tool)
   heldView: null,        // realistic mode: view id of the held image (null: none yet)
   session: null,
   lastTick: performance.now(),
@@ -92,6 +93,7 @@ function setMode(mode, fromSession = false) {
   state.mode = mode === 'realistic' ? 'realistic' : 'live';
   state.modeFromSession = fromSession;
   state.heldPose = null;
+  state.heldPoses = [];
   state.heldView = null;
   applyMode();
 }
@@ -106,11 +108,13 @@ function applyMode() {
   const view = state.views[state.index];
   if (!realistic) {
     fluoro.showImage = true;
-    fluoro.setPose(live.lastPose?.visible ? live.lastPose : null);
+    fluoro.setPose(null);
+    for (const pose of freshPoses()) fluoro.updatePose(pose);
     setHint('');
   } else if (view && state.heldView === view.id) {
     fluoro.showImage = true;
-    fluoro.setPose(state.heldPose);
+    fluoro.setPose(null);
+    for (const pose of state.heldPoses) fluoro.updatePose(pose);
     setHint('');
   } else {
     fluoro.showImage = false;
@@ -128,7 +132,9 @@ function pedalDown() {
   state.exposureS += PULSE_S;
   const view = state.views[state.index];
   live.send({ type: 'shot', view: view.id });
-  state.heldPose = live.lastPose?.visible && performance.now() - live.lastPoseAt < NOT_SEEN_AFTER_MS ? live.lastPose : null;
+  state.heldPoses = freshPoses();
+  const primary = primaryPose();
+  state.heldPose = primary.pose?.visible && performance.now() - primary.at < NOT_SEEN_AFTER_MS ? primary.pose : null;
   state.heldView = view.id;
   $('#xray-on').classList.remove('hidden');
   $('#shot-button').classList.add('pressed');
@@ -147,9 +153,22 @@ function pedalUp() {
 
 // ---- live messages ----
 
+// Each tool's visible pose of the last NOT_SEEN_AFTER_MS (one pose per tool per instant).
+function freshPoses(now = performance.now()) {
+  return [...live.lastPoseByTool.values()]
+    .filter((e) => e.pose.visible && now - e.at <= NOT_SEEN_AFTER_MS)
+    .map((e) => e.pose);
+}
+
+// The pose the banners speak of: the primary tool's (the server's first), else the last of any.
+function primaryPose() {
+  const first = toolNames()[0];
+  const entry = first !== undefined ? live.lastPoseByTool.get(first) : null;
+  return entry ? { pose: entry.pose, at: entry.at } : { pose: live.lastPose, at: live.lastPoseAt };
+}
+
 live.addEventListener('pose', (e) => {
-  const pose = e.detail;
-  if (state.mode === 'live') fluoro.setPose(pose.visible ? pose : null);
+  if (state.mode === 'live') fluoro.updatePose(e.detail);
 });
 
 live.addEventListener('session', (e) => {
@@ -214,12 +233,13 @@ function setHint(text) {
 
 function tick() {
   const now = performance.now();
-  const poseAge = live.lastPoseAt ? now - live.lastPoseAt : Infinity;
-  const notSeen = !live.lastPose || !live.lastPose.visible || poseAge > NOT_SEEN_AFTER_MS;
+  const primary = primaryPose();
+  const poseAge = primary.at ? now - primary.at : Infinity;
+  const notSeen = !primary.pose || !primary.pose.visible || poseAge > NOT_SEEN_AFTER_MS;
   $('#not-visible').classList.toggle('hidden', !notSeen);
-  renderNotVisibleDetail(notSeen && poseAge <= NOT_SEEN_AFTER_MS ? live.lastPose : null);
+  renderNotVisibleDetail(notSeen && poseAge <= NOT_SEEN_AFTER_MS ? primary.pose : null);
   document.body.dataset.toolVisible = notSeen ? 'false' : 'true';
-  if (notSeen && state.mode === 'live' && fluoro.pose) fluoro.setPose(null);
+  if (state.mode === 'live') fluoro.dropStalePoses(NOT_SEEN_AFTER_MS, now);
 
   // Live mode is continuous fluoroscopy: all of its time counts as exposure.
   const dt = (now - state.lastTick) / 1000;
