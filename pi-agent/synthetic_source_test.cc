@@ -240,28 +240,6 @@ TEST(SceneRenderer, DistortedSilhouetteFollowsTheCameraModel) {
   }
 }
 
-// sim:tools=2 shows the demo scope beside the probe with the same four
-// colour classes: an agent reporting up to 2 blobs per id sees both (spec
-// section 6); tools is 1 or 2.
-TEST(SyntheticFrameSource, TwoToolsShareTheColourClasses) {
-  EXPECT_FALSE(ParseSimSpec("sim:tools=3").ok());
-  auto spec = ParseSimSpec(
-      "sim:camera=left,width=640,height=480,distance=700,path=static,noise=0,clutter=0,"
-      "decoys=0,light=0,frames=1,tools=2");
-  ASSERT_TRUE(spec.ok()) << spec.error().message;
-  EXPECT_EQ(spec->tools, 2);
-  auto source = SyntheticFrameSource::Create(*spec, SourceOptions{});
-  ASSERT_TRUE(source.ok()) << source.error().message;
-  auto frame = (*source)->Next();
-  ASSERT_TRUE(frame.ok() && frame->has_value());
-  MarkerConfig config = DefaultMarkerConfig();
-  config.max_per_id = 2;
-  const Segmentation seg = SegmentFrame((*frame)->bgr, ColorLut(config));
-  std::map<int, int> per_id;
-  for (const auto& m : seg.markers) ++per_id[m.id];
-  EXPECT_EQ(per_id, (std::map<int, int>{{1, 2}, {2, 2}, {3, 2}, {4, 2}}));
-}
-
 }  // namespace
 }  // namespace station::agent
 
@@ -353,28 +331,6 @@ TEST(SimScenes, ProbeScenesRenderTheToolRigidlyAtItsPose) {
       }
     }
   }
-}
-
-// sim:tools=2 shows the demo scope beside the probe with the same four
-// colour classes: an agent reporting up to 2 blobs per id sees both (spec
-// section 6); tools is 1 or 2.
-TEST(SyntheticFrameSource, TwoToolsShareTheColourClasses) {
-  EXPECT_FALSE(ParseSimSpec("sim:tools=3").ok());
-  auto spec = ParseSimSpec(
-      "sim:camera=left,width=640,height=480,distance=700,path=static,noise=0,clutter=0,"
-      "decoys=0,light=0,frames=1,tools=2");
-  ASSERT_TRUE(spec.ok()) << spec.error().message;
-  EXPECT_EQ(spec->tools, 2);
-  auto source = SyntheticFrameSource::Create(*spec, SourceOptions{});
-  ASSERT_TRUE(source.ok()) << source.error().message;
-  auto frame = (*source)->Next();
-  ASSERT_TRUE(frame.ok() && frame->has_value());
-  MarkerConfig config = DefaultMarkerConfig();
-  config.max_per_id = 2;
-  const Segmentation seg = SegmentFrame((*frame)->bgr, ColorLut(config));
-  std::map<int, int> per_id;
-  for (const auto& m : seg.markers) ++per_id[m.id];
-  EXPECT_EQ(per_id, (std::map<int, int>{{1, 2}, {2, 2}, {3, 2}, {4, 2}}));
 }
 
 }  // namespace

@@ -29,6 +29,22 @@ TEST(DemoData, CalibrationMatchesTheSyntheticRig) {
   }
 }
 
+// data/demo/tools.json (the demo's two tools, for --tool) is
+// core::ThesisProbe() and core::DemoScope().
+TEST(DemoData, ToolSetIsTheProbeAndTheScope) {
+  auto set = core::LoadToolSet(DemoDir() / "tools.json");
+  ASSERT_TRUE(set.ok()) << set.error().message;
+  ASSERT_EQ(set->size(), 2u);
+  const core::ToolDefinition scope = core::DemoScope();
+  EXPECT_EQ((*set)[0].markers_in_tool, core::ThesisProbe().markers_in_tool);
+  EXPECT_EQ((*set)[1].name, scope.name);
+  EXPECT_EQ((*set)[1].markers_in_tool, scope.markers_in_tool);
+  EXPECT_EQ((*set)[1].tip_in_tool, scope.tip_in_tool);
+  ASSERT_TRUE((*set)[1].shaft.has_value());
+  EXPECT_EQ((*set)[1].shaft->diameter_mm, scope.shaft->diameter_mm);
+  EXPECT_EQ((*set)[1].shaft->length_mm, scope.shaft->length_mm);
+}
+
 TEST(DemoData, ToolAndFrameAreTheThesisValues) {
   auto tool = core::LoadTool(DemoDir() / "tool.json");
   ASSERT_TRUE(tool.ok()) << tool.error().message;
