@@ -96,15 +96,15 @@ TEST(CtViewProvider, RendersPresetsAndAnyAngleAsJpeg) {
   EXPECT_FALSE((*provider)->RenderJpeg(std::nan(""), 0).ok());
 }
 
-// The water cube with a 5 mm steel-dense bead (3000 HU) at index (12, 26, 18)
-// -> (-16, 12, -4) mm: the darkest spot of any DRR of it.
+// Air with a 5 mm steel-dense bead (3000 HU) at index (12, 26, 18) ->
+// (-16, 12, -4) mm: the only shadow in any DRR of it.
 ct::Volume BeadVolume() {
   std::vector<float> hu(40 * 40 * 40, -1000.0f);
   for (int k = 0; k < 40; ++k) {
     for (int j = 0; j < 40; ++j) {
       for (int i = 0; i < 40; ++i) {
         const double r2 = (i - 12) * (i - 12) + (j - 26) * (j - 26) + (k - 18) * (k - 18);
-        float v = (i > 4 && i < 36 && j > 4 && j < 36 && k > 4 && k < 36) ? 0.0f : -1000.0f;
+        float v = -1000.0f;
         if (r2 <= 2.0) v = 3000.0f;
         hu[static_cast<size_t>(i + 40 * (j + 40 * k))] = v;
       }
@@ -155,6 +155,11 @@ TEST(RenderJson, PProjectsACtPointToWhereTheDrrShowsIt) {
       core::RigidTransform::FromQuaternion(Eigen::Quaterniond(0.9, 0.1, 0.2, -0.1), {5, -7, 3});
   CtViewOptions options;
   options.drr.collimator = false;
+  // A fixed window: auto-windowing on a field that is nearly all air would
+  // stretch noise. The bead's line integral is up to ~0.4.
+  options.drr.auto_window = false;
+  options.drr.window_low = 0.0;
+  options.drr.window_high = 0.4;
   auto provider = CtViewProvider::Create(BeadVolume(), ct_from_world, options);
   ASSERT_TRUE(provider.ok()) << provider.error().message;
   net::Router router;
