@@ -151,31 +151,65 @@ double CtViewProvider::RoundRenderAngle(double angle_deg) const {
   return std::round(angle_deg / options_.render_step_deg) * options_.render_step_deg;
 }
 
-core::Result<std::string> CtViewProvider::RenderJpeg(double orbital_deg, double angular_deg) const {
-  if (!std::isfinite(orbital_deg) || std::abs(orbital_deg) > 180.0) {
+core::Result<ct::View> CtViewProvider::RequestedView(const RenderRequest& request) const {
+  if (!std::isfinite(request.orbital_deg) || std::abs(request.orbital_deg) > 180.0) {
     return core::Fail("orbital angle must be within [-180, 180] degrees");
   }
-  if (!std::isfinite(angular_deg) || std::abs(angular_deg) > 90.0) {
+  if (!std::isfinite(request.angular_deg) || std::abs(request.angular_deg) > 90.0) {
     return core::Fail("angular angle must be within [-90, 90] degrees");
   }
-  const double orbital = RoundRenderAngle(orbital_deg), angular = RoundRenderAngle(angular_deg);
+  const int width = request.width ? request.width : options_.width;
+  const int height = request.height ? request.height : options_.height;
+  if (width < 16 || width > 4096 || height < 16 || height > 4096) {
+    return core::Fail("view size must be 16..4096 pixels, got " + std::to_string(width) + "x" +
+                      std::to_string(height));
+  }
+  // Rounded as the render cache keys them, so render.json's P and the
+  // (possibly cached) render.jpg always describe the same view.
+  ct::ViewSpec spec{"custom", "custom", RoundRenderAngle(request.orbital_deg),
+                    RoundRenderAngle(request.angular_deg)};
+  return ct::MakeView(options_.geometry, spec, isocentre_mm_, width, height);
+}
+
+core::Result<std::string> CtViewProvider::RenderJpeg(double orbital_deg, double angular_deg) const {
+  return RenderSizedJpeg({orbital_deg, angular_deg, 0, 0});
+}
+
+core::Result<std::string> CtViewProvider::RenderSizedJpeg(const RenderRequest& request) const {
+  auto view = RequestedView(request);
+  if (!view.ok()) return view.error();
+  const auto same = [&](const Rendered& r) {
+    return r.orbital_deg == view->orbital_deg && r.angular_deg == view->angular_deg &&
+           r.width == view->width && r.height == view->height;
+  };
   {
     std::lock_guard lock(mutex_);
     for (auto it = render_cache_.begin(); it != render_cache_.end(); ++it) {
-      if (it->orbital_deg != orbital || it->angular_deg != angular) continue;
+      if (!same(*it)) continue;
       render_cache_.splice(render_cache_.begin(), render_cache_, it);  // most recent
       return render_cache_.front().jpeg;
     }
   }
-  ct::ViewSpec spec{"custom", "custom", orbital, angular};
-  auto jpeg = RenderView(
-      ct::MakeView(options_.geometry, spec, isocentre_mm_, options_.width, options_.height));
+  auto jpeg = RenderView(*view);
   if (!jpeg.ok()) return jpeg;
   renders_.fetch_add(1, std::memory_order_relaxed);
   std::lock_guard lock(mutex_);
-  render_cache_.push_front({orbital, angular, *jpeg});
+  render_cache_.push_front({view->orbital_deg, view->angular_deg, view->width, view->height, *jpeg});
   if (render_cache_.size() > options_.render_cache_entries) render_cache_.pop_back();
   return jpeg;
+}
+
+core::Result<ViewInfo> CtViewProvider::RenderInfo(const RenderRequest& request) const {
+  auto view = RequestedView(request);
+  if (!view.ok()) return view.error();
+  // The same View the JPEG is rendered from, so P and pixels agree exactly.
+  return ViewInfo{view->id,
+                  view->label,
+                  view->orbital_deg,
+                  view->angular_deg,
+                  view->width,
+                  view->height,
+                  ct::PWorld(*view, ct_from_world())};
 }
 
 void CtViewProvider::SetCtFromWorld(const core::RigidTransform& ct_from_world) {

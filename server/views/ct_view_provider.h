@@ -70,6 +70,8 @@ class CtViewProvider : public ViewProvider {
   std::vector<ViewInfo> Views() const override;
   core::Result<std::string> ViewImageJpeg(const std::string& id) const override;
   core::Result<std::string> RenderJpeg(double orbital_deg, double angular_deg) const override;
+  core::Result<ViewInfo> RenderInfo(const RenderRequest& request) const override;
+  core::Result<std::string> RenderSizedJpeg(const RenderRequest& request) const override;
 
   // The angle RenderJpeg renders for a requested one (render_step_deg).
   double RoundRenderAngle(double angle_deg) const;
@@ -85,6 +87,8 @@ class CtViewProvider : public ViewProvider {
   CtViewProvider(ct::Volume volume, core::RigidTransform ct_from_world, CtViewOptions options,
                  Eigen::Vector3d isocentre_mm);
   core::Result<std::string> RenderView(const ct::View& view) const;
+  // The C-arm view of a request (P in CT coordinates); error: out of range.
+  core::Result<ct::View> RequestedView(const RenderRequest& request) const;
 
   const ct::Volume volume_;
   const CtViewOptions options_;
@@ -99,6 +103,7 @@ class CtViewProvider : public ViewProvider {
   // in CT coordinates, so a new registration leaves them valid.
   struct Rendered {
     double orbital_deg, angular_deg;
+    int width, height;
     std::string jpeg;
   };
   mutable std::list<Rendered> render_cache_;
