@@ -646,8 +646,9 @@ core::Status OpenCaptures(ServerState& s) {
   srv.AddFrameObserver([&captures = *s.captures](
                            const std::string& camera, const core::FrameMessage& frame,
                            int64_t receipt_us) { captures.OnFrame(camera, frame, receipt_us); });
-  srv.AddPoseObserver([&captures = *s.captures](const core::PoseMessage& pose) {
-    captures.OnPose(pose, core::SystemNowUs());
+  srv.AddPoseObserver([&captures = *s.captures, &srv](const core::PoseMessage& pose) {
+    // Verification checks the tool the pivot step calibrated: the first one.
+    if (pose.tool == srv.tool().name) captures.OnPose(pose, core::SystemNowUs());
   });
   setup::AddCaptureRoutes(srv.router(), s.sessions_module->accounts(), *s.captures);
   // A still is one full-resolution PNG: larger than any other request.

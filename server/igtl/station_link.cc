@@ -5,7 +5,10 @@ namespace station::server::igtl {
 
 void StreamPoses(StationServer& station, IgtlServer& igtl) {
   station.AddPoseObserver([&station, &igtl](const core::PoseMessage& pose) {
-    // The tool in force gives the tip offset (SetTool may change it live).
+    // The pose's own tool gives the tip offset (SetTool may change it live).
+    for (const auto& tool : station.tools()) {
+      if (tool.name == pose.tool) return igtl.OnPose(pose, tool.tip_in_tool);
+    }
     igtl.OnPose(pose, station.tool().tip_in_tool);
   });
 }

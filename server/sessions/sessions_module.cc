@@ -38,7 +38,11 @@ core::Result<std::unique_ptr<SessionsModule>> SessionsModule::Open(
 void SessionsModule::Attach(server::StationServer& server) {
   AddSessionRoutes(server.router(), *accounts_, *service_, [&server] { return server.tool(); });
   SessionService* service = service_.get();
-  server.AddPoseObserver([service](const core::PoseMessage& pose) { service->OnPose(pose); });
+  // A session records the first tool of the set (the one the trainee is
+  // scored on); other tools' poses are not its path.
+  server.AddPoseObserver([service, &server](const core::PoseMessage& pose) {
+    if (pose.tool == server.tool().name) service->OnPose(pose);
+  });
   server.SetLiveMessageHandler(
       [service](const core::BrowserMessage& message) { service->OnBrowserMessage(message); });
   Accounts* accounts = accounts_.get();
