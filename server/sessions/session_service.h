@@ -67,8 +67,8 @@ class SessionService {
   struct LiveCounts {
     int shots = 0;
     int view_changes = 0;
-    int64_t events = 0;          // recorded so far
-    int64_t events_dropped = 0;  // past max_events_per_session
+    int64_t events = 0;            // recorded so far
+    int64_t events_dropped = 0;    // past max_events_per_session
     SampleRecorderStats recorder;  // the outage buffer and losses
   };
   std::optional<LiveCounts> Live(int64_t id) const;

@@ -194,7 +194,8 @@ core::Result<std::string> CtViewProvider::RenderSizedJpeg(const RenderRequest& r
   if (!jpeg.ok()) return jpeg;
   renders_.fetch_add(1, std::memory_order_relaxed);
   std::lock_guard lock(mutex_);
-  render_cache_.push_front({view->orbital_deg, view->angular_deg, view->width, view->height, *jpeg});
+  render_cache_.push_front(
+      {view->orbital_deg, view->angular_deg, view->width, view->height, *jpeg});
   if (render_cache_.size() > options_.render_cache_entries) render_cache_.pop_back();
   return jpeg;
 }
