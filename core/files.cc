@@ -3,6 +3,7 @@
 
 #include <Eigen/Geometry>
 #include <algorithm>
+#include <cctype>
 #include <cmath>
 #include <set>
 
@@ -372,6 +373,20 @@ Result<std::vector<FrameMessage>> ParseFrameRecording(std::string_view text,
     if (auto* frame = std::get_if<FrameMessage>(&*msg)) frames.push_back(std::move(*frame));
   }
   return frames;
+}
+
+std::string PlusFrameName(const std::string& tool_name) {
+  std::string out;
+  bool word_start = true;
+  for (unsigned char c : tool_name) {
+    if (!std::isalnum(c)) {
+      word_start = true;
+      continue;
+    }
+    out.push_back(static_cast<char>(word_start ? std::toupper(c) : c));
+    word_start = false;
+  }
+  return out.empty() ? "Tool" : out;
 }
 
 }  // namespace station::core

@@ -49,6 +49,10 @@ std::string EncodeTool(const ToolDefinition& tool);
 // Tools may share marker ids (an id is a colour class).
 constexpr size_t kMaxTools = 16;
 Result<std::vector<ToolDefinition>> ParseToolSet(std::string_view text, const std::string& source);
+// A tool's frame name as PLUS and OpenIGTLink spell it: "probe" -> "Probe",
+// "hook probe" -> "HookProbe" ("Tool" when nothing alphanumeric is left);
+// ProbeToTracker and the .seq.mha columns are built from it.
+std::string PlusFrameName(const std::string& tool_name);
 // One tool: the single-tool form (EncodeTool); several: {"tools":[...]}.
 std::string EncodeToolSet(const std::vector<ToolDefinition>& tools);
 

@@ -8,6 +8,8 @@
 
 #include <cctype>
 
+#include "core/files.h"
+
 namespace station::server::igtl {
 namespace {
 
@@ -34,22 +36,8 @@ std::string PackedBytes(::igtl::MessageBase& message) {
 
 }  // namespace
 
-std::string FrameName(const std::string& tool_name) {
-  std::string out;
-  bool word_start = true;
-  for (unsigned char c : tool_name) {
-    if (!std::isalnum(c)) {
-      word_start = true;
-      continue;
-    }
-    out.push_back(word_start ? static_cast<char>(std::toupper(c)) : static_cast<char>(c));
-    word_start = false;
-  }
-  return out.empty() ? "Tool" : out;
-}
-
 ToolDeviceNames DeviceNamesFor(const std::string& tool_name) {
-  const std::string frame = FrameName(tool_name);
+  const std::string frame = core::PlusFrameName(tool_name);
   return {Cut(frame + "ToTracker", kMaxDeviceName), Cut(frame + "TipToTracker", kMaxDeviceName)};
 }
 

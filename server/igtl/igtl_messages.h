@@ -16,11 +16,6 @@ namespace station::server::igtl {
 // OpenIGTLink device names hold at most 20 bytes.
 inline constexpr size_t kMaxDeviceName = 20;
 
-// PLUS-style frame name of a tool: its name with the first letter of each
-// word upper-cased and anything but letters and digits dropped ("probe" ->
-// "Probe", "hook probe" -> "HookProbe"); "Tool" when nothing is left.
-std::string FrameName(const std::string& tool_name);
-
 // The device names a tool's poses go out under: "<Frame>ToTracker" and
 // "<Frame>TipToTracker", cut to kMaxDeviceName bytes.
 struct ToolDeviceNames {

@@ -8,6 +8,8 @@
 
 #include <random>
 
+#include "core/files.h"
+
 namespace station::server::igtl {
 namespace {
 
@@ -27,10 +29,10 @@ namespace {
 }
 
 TEST(FrameName, FollowsPlusNaming) {
-  EXPECT_EQ(FrameName("probe"), "Probe");
-  EXPECT_EQ(FrameName("hook probe"), "HookProbe");
-  EXPECT_EQ(FrameName("shaver-2"), "Shaver2");
-  EXPECT_EQ(FrameName("!!"), "Tool");
+  EXPECT_EQ(core::PlusFrameName("probe"), "Probe");
+  EXPECT_EQ(core::PlusFrameName("hook probe"), "HookProbe");
+  EXPECT_EQ(core::PlusFrameName("shaver-2"), "Shaver2");
+  EXPECT_EQ(core::PlusFrameName("!!"), "Tool");
   EXPECT_EQ(DeviceNamesFor("probe").tool, "ProbeToTracker");
   EXPECT_EQ(DeviceNamesFor("probe").tip, "ProbeTipToTracker");
   // Device names hold 20 bytes at most.

@@ -7,6 +7,8 @@
 #include <cstdio>
 #include <nlohmann/json.hpp>
 
+#include "core/files.h"
+
 namespace station::server::sessions {
 namespace {
 
@@ -135,22 +137,6 @@ std::string Seconds(int64_t t_us) {
   return buf;
 }
 
-// "probe" -> "Probe", "hook probe" -> "HookProbe" (PLUS frame names; the
-// same rule as the OpenIGTLink device names, igtl::FrameName).
-std::string PlusFrameName(const std::string& tool_name) {
-  std::string out;
-  bool word_start = true;
-  for (unsigned char c : tool_name) {
-    if (!std::isalnum(c)) {
-      word_start = true;
-      continue;
-    }
-    out.push_back(static_cast<char>(word_start ? std::toupper(c) : c));
-    word_start = false;
-  }
-  return out.empty() ? "Tool" : out;
-}
-
 // The registration recorded with the session, for the header (nothing when
 // the session has none or it cannot be read).
 void AppendRegistration(std::string& out, const std::string& registration_json) {
@@ -218,7 +204,7 @@ void AppendFrame(std::string& out, size_t index, const Sample& s, const std::str
 
 std::string PathToSequenceMetafile(const SessionRecord& session, std::span<const Sample> samples,
                                    const SequenceExportOptions& options) {
-  const std::string tool = PlusFrameName(options.tool_name);
+  const std::string tool = core::PlusFrameName(options.tool_name);
   std::string out =
       "ObjectType = Image\nNDims = 3\nBinaryData = True\nBinaryDataByteOrderMSB = False\n"
       "CompressedData = False\nTransformMatrix = 1 0 0 0 1 0 0 0 1\nOffset = 0 0 0\n"
