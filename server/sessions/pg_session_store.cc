@@ -11,15 +11,6 @@ namespace {
 
 std::string Str(int64_t v) { return std::to_string(v); }
 
-bool AllFinite(const Sample& s) {
-  if (!std::isfinite(s.rms_mm)) return false;
-  for (double v : s.tip)
-    if (!std::isfinite(v)) return false;
-  for (double v : s.rotation)
-    if (!std::isfinite(v)) return false;
-  return true;
-}
-
 constexpr const char* kSessionColumns =
     "SELECT s.id, s.trainee_id, t.name, s.task, s.mode, s.instructor_id, i.name, s.created_us, "
     "s.started_us, s.stopped_us, s.calibration_json, s.registration_json, s.initial_view, "
@@ -490,7 +481,7 @@ core::Status PgSessionStore::MarkStopped(int64_t id, int64_t stopped_us,
 core::Status PgSessionStore::Append(int64_t session_id, std::span<const Sample> samples,
                                     std::span<const Event> events) {
   for (const Sample& s : samples) {
-    if (!AllFinite(s)) return core::Fail("sample at t_us " + Str(s.t_us) + ": not finite");
+    if (!s.AllFinite()) return core::Fail("sample at t_us " + Str(s.t_us) + ": not finite");
   }
   PgParams params = {Str(session_id), Str(static_cast<int64_t>(samples.size()))};
   for (auto& p : SampleArrays(samples)) params.push_back(std::move(p));

@@ -11,17 +11,6 @@
 
 namespace station::server::sessions {
 
-namespace {
-
-bool AllFinite(const Sample& s) {
-  bool finite = std::isfinite(s.rms_mm);
-  for (double v : s.tip) finite = finite && std::isfinite(v);
-  for (double v : s.rotation) finite = finite && std::isfinite(v);
-  return finite;
-}
-
-}  // namespace
-
 core::Status SampleRecorderOptions::Validate() const {
   if (flush_period_ms < 1 || flush_period_ms > 100) {
     return core::Fail("recorder: flush_period_ms must be in [1, 100]");
@@ -43,7 +32,7 @@ SampleRecorder::~SampleRecorder() { (void)Stop(); }
 bool SampleRecorder::Add(Sample sample) {
   std::lock_guard lock(mutex_);
   if (stopping_) return false;  // late poses after Stop() are not losses
-  if (!AllFinite(sample)) {
+  if (!sample.AllFinite()) {
     if (stats_.samples_invalid++ == 0)
       spdlog::warn("session {}: a sample with non-finite values was dropped", session_id_);
     return false;

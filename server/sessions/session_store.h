@@ -3,6 +3,7 @@
 // station's SQLite file could be swapped for a shared database (docs/scaling.md).
 #pragma once
 
+#include <cmath>
 #include <cstdint>
 #include <optional>
 #include <span>
@@ -79,6 +80,14 @@ struct Sample {
   double rms_mm = 0;
   std::string cameras;  // camera names joined by ','
   std::string view;     // C-arm view the trainee was shown ("" if unknown)
+
+  // What the recorder keeps and the stores write: no NaN or infinity.
+  bool AllFinite() const {
+    bool finite = std::isfinite(rms_mm);
+    for (double v : tip) finite = finite && std::isfinite(v);
+    for (double v : rotation) finite = finite && std::isfinite(v);
+    return finite;
+  }
 };
 
 // A browser event of a running session (spec section 2): a C-arm view change

@@ -24,15 +24,6 @@ class ResetOnExit {
 
 const char* EventKindName(EventKind kind) { return kind == EventKind::kShot ? "shot" : "view"; }
 
-bool AllFinite(const Sample& s) {
-  if (!std::isfinite(s.rms_mm)) return false;
-  for (double v : s.tip)
-    if (!std::isfinite(v)) return false;
-  for (double v : s.rotation)
-    if (!std::isfinite(v)) return false;
-  return true;
-}
-
 constexpr const char* kSessionColumns =
     "SELECT s.id, s.trainee_id, t.name, s.task, s.mode, s.instructor_id, i.name, s.created_us, "
     "s.started_us, s.stopped_us, s.calibration_json, s.registration_json, s.initial_view, "
@@ -512,7 +503,7 @@ core::Status SqliteSessionStore::MarkStopped(int64_t id, int64_t stopped_us,
 core::Status SqliteSessionStore::Append(int64_t session_id, std::span<const Sample> samples,
                                         std::span<const Event> events) {
   for (const Sample& s : samples) {
-    if (!AllFinite(s))
+    if (!s.AllFinite())
       return core::Fail("sample at t_us " + std::to_string(s.t_us) + ": not finite");
   }
   std::lock_guard lock(write_mutex_);
