@@ -51,7 +51,10 @@ Result<JitterResult> MeasureJitter(const std::vector<TimedPoint>& tip) {
   const Eigen::Vector3d mean = Mean(p);
   JitterResult r;
   r.samples = static_cast<int>(p.size());
-  r.duration_s = static_cast<double>(t1 - t0) * 1e-6;
+  // N samples at a steady rate cover N intervals, not N - 1: a 10 s
+  // recording at 15 fps spans 9.93 s from its first sample to its last.
+  const double span_s = static_cast<double>(t1 - t0) * 1e-6;
+  r.duration_s = span_s * static_cast<double>(p.size()) / static_cast<double>(p.size() - 1);
   double sum2 = 0;
   for (const auto& x : p) {
     sum2 += (x - mean).squaredNorm();

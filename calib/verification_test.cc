@@ -33,7 +33,7 @@ TEST(MeasureJitter, RestRecordingOfTheRig) {
   ASSERT_TRUE(quiet.ok()) << quiet.error().message;
   std::printf("jitter at 0.02 px: %.4f mm RMS over %.2f s\n", quiet->rms_mm, quiet->duration_s);
   EXPECT_EQ(quiet->samples, 300);
-  EXPECT_NEAR(quiet->duration_s, 299 * 0.033333, 0.01);
+  EXPECT_NEAR(quiet->duration_s, 300 * 0.033333, 0.01);  // 300 frame intervals
   EXPECT_LT(quiet->rms_mm, 0.05);
   EXPECT_GT(quiet->rms_mm, 0.01);  // noise is there, and seen
   auto noisy = MeasureJitter(RestTip(0.5, 2));

@@ -177,8 +177,10 @@ test('set-up from no calibration to a verified station, over REST', { timeout: 6
   }
 
   // 2. Wand: wave, watch the coverage, solve, accept.
-  const wand = await capture('wand', 16);
-  assert.ok(wand.samples_multi >= 60, `wand samples seen by both cameras: ${wand.samples_multi}`);
+  // The random path leaves one camera's view often: 16 s gave 62-119
+  // instants seen by both, so it records on until 150 are.
+  const wand = await capture('wand', 16, undefined, { minMulti: 150, maxSeconds: 75 });
+  assert.ok(wand.samples_multi >= 150, `wand samples seen by both cameras: ${wand.samples_multi}`);
   for (const cam of ['left', 'right']) assert.ok(wand.cameras[cam].coverage > 0.1, JSON.stringify(wand.cameras[cam]));
   const wandJob = await solve({ kind: 'wand', capture: wand.id, wand_length_mm: WAND_MM });
   assert.ok(wandJob.card.pass, JSON.stringify(wandJob.card));
