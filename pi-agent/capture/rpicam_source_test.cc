@@ -184,10 +184,16 @@ TEST(RpicamFrameSource, WithoutSensorTimestampsFramesAreStampedOnArrivalAndSaySo
   ASSERT_TRUE(source.ok()) << source.error().message;
   EXPECT_FALSE((*source)->lock().has_value());
   EXPECT_EQ((*source)->timestamp_source(), "arrival");
+  ASSERT_TRUE((*source)->Next().ok());  // may have been read while opening
+  // The next frame is read inside Next(), so its arrival stamp falls within
+  // the call (a bound on how long ago it was flakes on a busy machine).
+  const int64_t before_us = core::SteadyNowUs();
   auto frame = (*source)->Next();
+  const int64_t after_us = core::SteadyNowUs();
   ASSERT_TRUE(frame.ok()) << frame.error().message;
   EXPECT_EQ((*source)->last_latency_us(), 0);
-  EXPECT_LE(core::SteadyNowUs() - (*frame)->capture_us, 50000);
+  EXPECT_GE((*frame)->capture_us, before_us);
+  EXPECT_LE((*frame)->capture_us, after_us);
 }
 
 TEST(RpicamFrameSource, ACameraThatStopsIsAnErrorWithItsExitStatus) {

@@ -21,10 +21,13 @@ TEST(SensorClock, MonotonicAndBoottimeReadingsMapToSteadyNow) {
 }
 
 TEST(SensorClock, AnInstantTenMillisecondsAgoStaysTenMillisecondsAgo) {
+  // Bracketed by steady reads, so a preemption between them can't fail it.
+  const int64_t before = core::SteadyNowUs();
   const int64_t ns = KernelClockNowNs(KernelClock::kMonotonic) - 10'000'000;
-  EXPECT_NEAR(
-      static_cast<double>(core::SteadyNowUs() - KernelClockToSteadyUs(ns, KernelClock::kMonotonic)),
-      10000.0, 500.0);
+  const int64_t after = core::SteadyNowUs();
+  const int64_t mapped = KernelClockToSteadyUs(ns, KernelClock::kMonotonic);
+  EXPECT_GE(mapped, before - 10000 - 1);
+  EXPECT_LE(mapped, after - 10000 + 1);
 }
 
 TEST(SensorClock, GuessesTheClockOfARecentStampAndRejectsFutureOrStaleOnes) {

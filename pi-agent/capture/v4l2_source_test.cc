@@ -138,9 +138,14 @@ TEST(V4l2FrameSource, WithoutMonotonicBufferStampsFramesAreStampedOnArrival) {
   Opened o = Open("v4l2:0,width=320,height=240,format=mjpeg,lock=off", m);
   ASSERT_TRUE(o.source);
   EXPECT_EQ(o.source->timestamp_source(), "arrival");
+  // Stamped inside Next(), when the buffer is dequeued (a bound on how long
+  // ago flakes on a busy machine).
+  const int64_t before_us = core::SteadyNowUs();
   auto frame = o.source->Next();
+  const int64_t after_us = core::SteadyNowUs();
   ASSERT_TRUE(frame.ok()) << frame.error().message;
-  EXPECT_LT(core::SteadyNowUs() - (*frame)->capture_us, 20000);
+  EXPECT_GE((*frame)->capture_us, before_us);
+  EXPECT_LE((*frame)->capture_us, after_us);
   // lock=off leaves the automatic loops alone.
   EXPECT_EQ(o.state->controls.at(V4L2_CID_EXPOSURE_AUTO), V4L2_EXPOSURE_APERTURE_PRIORITY);
 }
