@@ -20,7 +20,10 @@ before(async () => {
   live = station.liveClient();
   // The server poses every capture instant; none can be visible here.
   await waitFor(() => live.poses.length > 20, { timeoutMs: 30000, what: 'poses on /ws/live from the scripted agents' });
-  sample = live.poses.find((p) => !p.visible && typeof p.reason === 'string' && p.reason);
+  // On a loaded host a set is sometimes posed before the right camera's
+  // frame arrives (markers_seen then has right: 0): judge the usual pose.
+  const reasoned = live.poses.filter((p) => !p.visible && typeof p.reason === 'string' && p.reason);
+  sample = reasoned.find((p) => p.markers_seen?.right > 0) ?? reasoned[0];
   if (!sample) reasonProblem = `the server's visible:false poses carry no "reason" (${live.poses.length} poses seen; pose reasons not merged in station-server yet)`;
   browser = await launchBrowser({ width: 1280, height: 800 });
   page = browser.page;
@@ -45,11 +48,18 @@ test('the trainee banner gives the reason and each camera\'s marker count', asyn
   await page.goto(`${station.base}/`);
   await page.waitForSelector('body[data-ready="true"]', { timeout: 15000 });
   await page.waitForSelector('#not-visible-detail:not(.hidden)', { timeout: 10000 });
-  const text = await page.textContent('#not-visible-detail');
+  // Text and reason read together: each pose redraws the banner, and a late
+  // right-camera frame can make one pose's reason differ from the next.
+  const banner = () => page.evaluate(() => {
+    const el = document.querySelector('#not-visible-detail');
+    return { text: el.textContent, reason: el.getAttribute('data-reason') };
+  });
+  let shown = null;
+  await waitFor(async () => { shown = await banner(); return /right camera sees 2 of 4 markers/.test(shown.text); },
+    { what: 'the right camera\'s marker count on the banner' });
+  const { text, reason } = shown;
   assert.match(text, /left camera sees 4 of 4 markers/);
-  assert.match(text, /right camera sees 2 of 4 markers/);
   assert.match(text, /Turn the markers towards the right camera/);
-  const reason = await page.getAttribute('#not-visible-detail', 'data-reason');
   assert.ok(reason && text.includes(reason), `banner "${text}" lacks the server's reason "${reason}"`);
   await screenshot(page, 'trainee-not-visible-reason');
 });
@@ -62,10 +72,16 @@ test('the dashboard\'s live card gives the reason', async (t) => {
   await page.fill('#login-password', INSTRUCTOR.password);
   await page.click('#login-submit');
   await page.waitForSelector('#live-tip.bad', { timeout: 10000 });
-  await waitFor(async () => /right camera sees 2 of 4 markers/.test(await page.textContent('#live-tip')), { what: 'marker counts on the live card' });
-  const reason = await page.getAttribute('#live-tip', 'data-reason');
-  assert.ok(reason, 'no reason on the live card');
-  assert.ok((await page.textContent('#live-tip')).includes(reason));
+  let card = null;
+  await waitFor(async () => {
+    card = await page.evaluate(() => {
+      const el = document.querySelector('#live-tip');
+      return { text: el.textContent, reason: el.getAttribute('data-reason') };
+    });
+    return /right camera sees 2 of 4 markers/.test(card.text);
+  }, { what: 'marker counts on the live card' });
+  assert.ok(card.reason, 'no reason on the live card');
+  assert.ok(card.text.includes(card.reason), `live card "${card.text}" lacks the server's reason "${card.reason}"`);
 });
 
 test('the pages draw the tool GET /api/tools gives', async (t) => {
