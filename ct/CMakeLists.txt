@@ -2,7 +2,7 @@
 # DRR rendering and JPEG; the station-ct CLI.
 station_add_library(NAME station_ct
   SRCS volume.cc volume_io.cc nifti_io.cc nrrd_io.cc metaimage_io.cc inv3_io.cc dicom_io.cc
-       carm_geometry.cc image.cc jpeg.cc cpu_drr_renderer.cc phantom.cc
+       dicom_meta_check.cc carm_geometry.cc image.cc jpeg.cc cpu_drr_renderer.cc phantom.cc
   DEPS station_core Eigen3::Eigen nlohmann_json::nlohmann_json
   PRIVATE_DEPS gdcmMSFF station::nifti2 station::teem ZLIB::ZLIB PkgConfig::TURBOJPEG spdlog::spdlog
                Threads::Threads)

@@ -17,6 +17,8 @@
 #include <fstream>
 #include <sstream>
 
+#include "ct/dicom_meta_check.h"
+
 namespace station::ct {
 
 namespace fs = std::filesystem;
@@ -61,6 +63,22 @@ bool HasDicmSignature(const fs::path& file) {
   char buffer[132] = {};
   in.read(buffer, sizeof(buffer));
   return in.gcount() == 132 && std::memcmp(buffer + 128, "DICM", 4) == 0;
+}
+
+// CheckFileMetaGroup on the file's first bytes: GDCM aborts on some
+// malformed meta groups instead of failing, so it never sees one.
+core::Status CheckMetaGroupOf(const fs::path& file) {
+  std::error_code ec;
+  const std::uint64_t size = fs::file_size(file, ec);
+  if (ec) return Fail(file.string() + ": cannot read: " + ec.message());
+  std::ifstream in(file, std::ios::binary);
+  std::string head(static_cast<std::size_t>(std::min<std::uint64_t>(size, kFileMetaHeadBytes)),
+                   '\0');
+  in.read(head.data(), static_cast<std::streamsize>(head.size()));
+  if (!in) return Fail(file.string() + ": cannot read its first bytes");
+  const core::Status meta = CheckFileMetaGroup(head, size);
+  if (!meta.ok()) return Fail(file.string() + ": " + meta.error().message);
+  return core::OkStatus();
 }
 
 // True when the native (uncompressed) PixelData element of `file` declares
@@ -214,6 +232,7 @@ core::Result<DicomSlice> ReadDicomSlice(const fs::path& file, bool read_pixels) 
     return true;
   }();
   (void)quiet;
+  STATION_RETURN_IF_ERROR(CheckMetaGroupOf(file));
   DicomSlice slice;
   slice.file = file;
   if (read_pixels) {
@@ -280,7 +299,8 @@ core::Result<std::vector<DicomSlice>> ReadCtSlices(const std::vector<fs::path>& 
     if (!slice.ok()) {
       // A file that is not DICOM at all (a README, a JSON) is not our
       // business; a DICOM file that fails to read is an error.
-      if (!HasDicmSignature(file)) {
+      // (The probe only runs on files whose meta group passed the check.)
+      if (!HasDicmSignature(file) && CheckMetaGroupOf(file).ok()) {
         gdcm::Reader probe;
         probe.SetFileName(file.string().c_str());
         if (!probe.Read()) continue;

@@ -10,6 +10,7 @@
 #include <fstream>
 #include <random>
 
+#include "ct/dicom_meta_check.h"
 #include "ct/test_util.h"
 
 namespace station::ct {
@@ -280,6 +281,71 @@ TEST(ReadDicomSlice, RealNonCtAndTruncatedFilesAreRejected) {
   auto slice = ReadDicomSlice(truncated, /*read_pixels=*/true);
   ASSERT_FALSE(slice.ok());
   EXPECT_THAT(slice.error().message, HasSubstr("MR_truncated.dcm"));
+}
+
+// Found by volume_dcm_fuzzer (fuzz/corpus/volume_dcm/crash-gdcm-assert-file-
+// meta.dcm): a byte inserted into the first meta element makes GDCM read the
+// group as implicit VR, take a 72 MB length and, when the value is not there,
+// abort in assert(0 && "Should not happen") (gdcmFileMetaInformation.cxx).
+TEST(LoadDicomSeries, MalformedFileMetaGroupIsAnErrorNotAnAbort) {
+  const fs::path found = "fuzz/corpus/volume_dcm/crash-gdcm-assert-file-meta.dcm";
+  ASSERT_TRUE(fs::exists(found)) << "run from the source folder";
+  TempDir dir;
+  fs::copy_file(found, dir.path() / "slice.dcm");
+  for (bool pixels : {false, true}) {
+    auto slice = ReadDicomSlice(dir.path() / "slice.dcm", pixels);
+    ASSERT_FALSE(slice.ok());
+    EXPECT_THAT(slice.error().message, HasSubstr("slice.dcm: malformed file meta information"));
+    EXPECT_THAT(slice.error().message, HasSubstr("runs past the end of the 1174-byte file"));
+  }
+  auto volume = LoadDicomSeries(dir.path());
+  ASSERT_FALSE(volume.ok());
+  EXPECT_THAT(volume.error().message, HasSubstr("malformed file meta information"));
+}
+
+// The bytes of one slice as WriteDicomSlice writes it (explicit VR meta group).
+std::string SliceBytes(const TempDir& dir) {
+  const fs::path file = dir.path() / "one.dcm";
+  EXPECT_TRUE(WriteDicomSlice(MakeSlice(0), SeriesInfo(), file).ok());
+  std::ifstream in(file, std::ios::binary);
+  return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+}
+
+TEST(CheckFileMetaGroup, AcceptsWrittenSlicesAndFilesWithoutMetaGroup) {
+  TempDir dir;
+  const std::string bytes = SliceBytes(dir);
+  EXPECT_TRUE(CheckFileMetaGroup(bytes, bytes.size()).ok());
+  // The head alone is enough when the group fits in it.
+  EXPECT_TRUE(CheckFileMetaGroup(std::string_view(bytes).substr(0, 600), bytes.size()).ok());
+  EXPECT_TRUE(CheckFileMetaGroup("not a DICOM file\n", 17).ok());
+}
+
+TEST(CheckFileMetaGroup, RefusesLengthsPastTheEndAndFilesEndingInTheGroup) {
+  TempDir dir;
+  const std::string bytes = SliceBytes(dir);
+  // (0002,0001) OB: tag, "OB", 2 reserved bytes, then its 32-bit length.
+  const std::size_t ob = bytes.find(std::string("\x02\x00\x01\x00OB", 6));
+  ASSERT_NE(ob, std::string::npos);
+  std::string longer = bytes;
+  longer.replace(ob + 8, 4, std::string("\x00\x00\x00\x10", 4));  // 256 MiB
+  const auto past = CheckFileMetaGroup(longer, longer.size());
+  ASSERT_FALSE(past.ok());
+  EXPECT_THAT(past.error().message, HasSubstr("element length 268435456 at byte"));
+  std::string undefined = bytes;
+  undefined.replace(ob + 8, 4, std::string("\xff\xff\xff\xff", 4));
+  EXPECT_THAT(CheckFileMetaGroup(undefined, undefined.size()).error().message,
+              HasSubstr("undefined length"));
+  // Cut right after the first meta element: GDCM would assert reading the next tag.
+  const std::size_t after_length = 132 + 12;
+  const auto cut = CheckFileMetaGroup(bytes.substr(0, after_length), after_length);
+  ASSERT_FALSE(cut.ok());
+  EXPECT_THAT(cut.error().message, HasSubstr("ends inside the group"));
+  // Each of these reaches GDCM's reader only after the check: an error, never an abort.
+  const fs::path file = dir.path() / "bad.dcm";
+  std::ofstream(file, std::ios::binary) << longer;
+  auto slice = ReadDicomSlice(file, /*read_pixels=*/true);
+  ASSERT_FALSE(slice.ok());
+  EXPECT_THAT(slice.error().message, HasSubstr("bad.dcm: malformed file meta information"));
 }
 
 }  // namespace
