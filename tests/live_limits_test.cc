@@ -71,14 +71,19 @@ class HeldViews : public server::ViewProvider {
 };
 
 struct Station {
-  Station() {
+  // `token_valid`: whether kInstructorToken is valid now (a test flips it:
+  // expiry or logout).
+  explicit Station(
+      std::shared_ptr<std::atomic<bool>> token_valid = std::make_shared<std::atomic<bool>>(true)) {
     rig = testing::MakeRig(testing::ServerRigOptions(2));
     server::StationServerOptions options;
     options.port = 0;
     options.agent_token = kAgentToken;
     server = std::make_unique<StationServer>(testing::RigCalibration(rig), rig.tool, options);
     server->SetLiveMessageHandler([this](const core::BrowserMessage&) { ++forwarded; });
-    server->SetInstructorCheck([](const std::string& token) { return token == kInstructorToken; });
+    server->SetInstructorCheck([token_valid](const std::string& token) {
+      return token == kInstructorToken && token_valid->load();
+    });
     server->SetViewProvider(views);
     EXPECT_TRUE(server->Start().ok());
   }
@@ -189,6 +194,43 @@ TEST(LiveLimits, RedactsSessionEventsForClientsWithoutTheInstructorToken) {
                                          {"state", "recording"},
                                          {"mode", "live"}}));
   }
+}
+
+// Issue 15: a live connection kept its instructor rights after its token
+// expired or was logged out.
+TEST(LiveLimits, ExpiredOrRevokedTokenLosesInstructorRights) {
+  auto token_valid = std::make_shared<std::atomic<bool>>(true);
+  Station s(token_valid);
+  auto instructor = s.Live();
+  instructor->Send(R"({"type":"auth","token":")" + kInstructorToken + R"("})");
+  auto ok = NextOfType(*instructor, "auth");
+  ASSERT_TRUE(ok);
+  const core::SessionEventMessage event{
+      "started", {{"id", 7}, {"state", "recording"}, {"mode", "live"}, {"trainee", "Zoë"}}};
+  // Rechecks (one a second) pass: the rights stay.
+  std::this_thread::sleep_for(2500ms);
+  s.server->BroadcastEvent(core::Encode(event), core::EncodeRedacted(event));
+  auto full = NextOfType(*instructor, "session");
+  ASSERT_TRUE(full);
+  EXPECT_EQ((*full)["trainee"], "Zoë");
+
+  token_valid->store(false);  // the token expires, or POST /api/logout revoked it
+  auto withdrawn = NextOfType(*instructor, "error", 3s);
+  ASSERT_TRUE(withdrawn) << "no message when the token stopped being valid";
+  EXPECT_NE(withdrawn->dump().find("expired or was revoked"), std::string::npos) << *withdrawn;
+  s.server->BroadcastEvent(core::Encode(event), core::EncodeRedacted(event));
+  auto redacted = NextOfType(*instructor, "session");
+  ASSERT_TRUE(redacted);
+  EXPECT_FALSE(redacted->contains("trainee")) << *redacted;
+
+  // A new valid token restores them.
+  token_valid->store(true);
+  instructor->Send(R"({"type":"auth","token":")" + kInstructorToken + R"("})");
+  ASSERT_TRUE(NextOfType(*instructor, "auth"));
+  s.server->BroadcastEvent(core::Encode(event), core::EncodeRedacted(event));
+  auto again = NextOfType(*instructor, "session");
+  ASSERT_TRUE(again);
+  EXPECT_EQ((*again)["trainee"], "Zoë");
 }
 
 TEST(LiveLimits, PreviewsNeedTheInstructorTokenOrASignedUrl) {

@@ -12,11 +12,18 @@ namespace {
 // Status and event messages are never dropped, but a client that stopped
 // reading cannot make the server hold them without bound either.
 constexpr size_t kMaxOutbox = 256;
+// An authenticated connection's token is checked again this often (one
+// database read a second per instructor dashboard), so expiry and logout end
+// its rights within about a second; a passed check vouches for kAuthLease,
+// so rights also lapse when checks cannot run (a busy pool fails closed).
+constexpr std::chrono::milliseconds kAuthRecheck{1000};
+constexpr int64_t kAuthLeaseUs = 5'000'000;
 }  // namespace
 
 LiveSession::LiveSession(AcceptedStream&& accepted, ServerContext& context)
     : WebSocketSession(std::move(accepted), context, "live"),
-      bucket_(context.options.live_messages_per_s, context.options.live_message_burst) {
+      bucket_(context.options.live_messages_per_s, context.options.live_message_burst),
+      recheck_timer_(executor()) {
   if (context.options.live_send_buffer_bytes > 0) {
     beast::error_code ec;
     this->socket().set_option(
@@ -41,6 +48,7 @@ void LiveSession::OnOpen() {
   if (context().cameras_message) {
     Queue({std::make_shared<const std::string>(context().cameras_message()), false});
   }
+  ScheduleRecheck();
   DoRead();
 }
 
@@ -87,6 +95,10 @@ bool LiveSession::KnownView(const core::BrowserMessage& message) {
   return false;
 }
 
+bool LiveSession::instructor() const {
+  return instructor_.load() && core::SteadyNowUs() < vouched_until_us_.load();
+}
+
 // The token is checked on the worker pool (a database read); the answer
 // comes back through Post, which is thread-safe.
 void LiveSession::Authenticate(std::string token) {
@@ -94,17 +106,54 @@ void LiveSession::Authenticate(std::string token) {
   if (!check || !context().run_blocking) {
     return Reply(core::Encode(core::ErrorMessage{"auth: this server has no instructor accounts"}));
   }
-  context().run_blocking([self = SharedSelf(), check = std::move(check), token = std::move(token)] {
-    const bool ok = check(token);
-    self->instructor_.store(ok);
-    self->Post({std::make_shared<const std::string>(
-                    ok ? std::string(R"({"type":"auth","ok":true})")
-                       : core::Encode(core::ErrorMessage{"auth: unknown or expired token"})),
-                false});
+  const uint64_t generation = auth_generation_.fetch_add(1) + 1;
+  token_ = token;
+  context().run_blocking([self = SharedSelf(), check = std::move(check), token = std::move(token),
+                          generation] { self->OnChecked(generation, check(token), true); });
+}
+
+void LiveSession::ScheduleRecheck() {
+  recheck_timer_.expires_after(kAuthRecheck);
+  recheck_timer_.async_wait([self = SharedSelf()](beast::error_code ec) {
+    if (ec || self->closing()) return;
+    self->Recheck();
+    self->ScheduleRecheck();
   });
 }
 
-void LiveSession::OnEnded(beast::error_code) { context().hub->RemoveLive(this); }
+void LiveSession::Recheck() {
+  auto check = context().check_instructor_token;
+  if (!instructor_.load() || !check || !context().run_blocking) return;
+  const uint64_t generation = auth_generation_.load();
+  context().run_blocking([self = SharedSelf(), check = std::move(check), token = token_,
+                          generation] { self->OnChecked(generation, check(token), false); });
+}
+
+// On a worker thread. A failed first check answers the auth; a failed
+// recheck ends the rights and says why, once.
+void LiveSession::OnChecked(uint64_t generation, bool ok, bool first) {
+  if (generation != auth_generation_.load()) return;  // a newer auth decides
+  if (ok) {
+    vouched_until_us_.store(core::SteadyNowUs() + kAuthLeaseUs);
+  }
+  const bool was = instructor_.exchange(ok);
+  std::string reply;
+  if (first) {
+    reply = ok ? std::string(R"({"type":"auth","ok":true})")
+               : core::Encode(core::ErrorMessage{"auth: unknown or expired token"});
+  } else if (was && !ok) {
+    spdlog::info("live {}: instructor token expired or revoked; rights withdrawn", remote());
+    reply = core::Encode(core::ErrorMessage{
+        "auth: the instructor token expired or was revoked (logged out); session events are "
+        "redacted from now on: log in again and send a new auth"});
+  }
+  if (!reply.empty()) Post({std::make_shared<const std::string>(std::move(reply)), false});
+}
+
+void LiveSession::OnEnded(beast::error_code) {
+  recheck_timer_.cancel();
+  context().hub->RemoveLive(this);
+}
 
 bool LiveSession::Admit(const Outgoing& message) {
   if (waiting() < context().options.live_queue_capacity) return true;
@@ -129,6 +178,9 @@ void LiveSession::Close() {
   PostClose(websocket::close_reason(websocket::close_code::going_away, "server shutting down"));
 }
 
-void LiveSession::OnClosing() { context().hub->RemoveLive(this); }
+void LiveSession::OnClosing() {
+  recheck_timer_.cancel();
+  context().hub->RemoveLive(this);
+}
 
 }  // namespace station::server::net
