@@ -5,6 +5,7 @@ station_add_library(NAME station_server_sessions
   SRCS sqlite_db.cc sqlite_session_store.cc password.cc accounts.cc session_metrics.cc
        path_export.cc sample_recorder.cc session_service.cc user_command.cc session_routes.cc
        sessions_module.cc pg_connection.cc pg_session_store.cc store_factory.cc retention.cc
+       request_body.cc account_routes.cc
   DEPS station_server station_server_net station_core station_core_io SQLite::SQLite3 PkgConfig::PQ
        PkgConfig::SODIUM nlohmann_json::nlohmann_json spdlog::spdlog Threads::Threads)
 

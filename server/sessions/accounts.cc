@@ -105,12 +105,34 @@ Accounts::Accounts(SessionStore& store, AccountsOptions options, Clock clock)
 }
 
 core::Result<int64_t> Accounts::CreateInstructor(const std::string& name,
-                                                 const std::string& password) {
+                                                 const std::string& password, bool admin) {
   STATION_RETURN_IF_ERROR(ValidateUserName(name));
   STATION_RETURN_IF_ERROR(ValidatePassword(password, name));
   auto hash = HashPassword(password, options_.hash);
   if (!hash.ok()) return hash.error();
-  return store_.AddInstructor(name, *hash, clock_());
+  auto id = store_.AddInstructor(name, *hash, clock_(), admin);
+  if (!id.ok() && id.error().message.find("already exists") != std::string::npos) {
+    return core::Conflict(id.error().message);
+  }
+  return id;
+}
+
+core::Status Accounts::SetPassword(int64_t instructor_id, const std::string& password) {
+  auto who = store_.FindInstructorById(instructor_id);
+  if (!who.ok()) return who.error();
+  if (!*who) return core::NotFound("no instructor " + std::to_string(instructor_id));
+  STATION_RETURN_IF_ERROR(ValidatePassword(password, (*who)->name));
+  auto hash = HashPassword(password, options_.hash);
+  if (!hash.ok()) return hash.error();
+  STATION_RETURN_IF_ERROR(store_.UpdatePasswordHash(instructor_id, *hash));
+  // A reset is for a password somebody else may know: their logins end.
+  return store_.DeleteTokensOf(instructor_id);
+}
+
+core::Result<std::vector<Instructor>> Accounts::List() { return store_.ListInstructors(); }
+
+core::Status Accounts::Remove(int64_t instructor_id) {
+  return store_.RemoveInstructor(instructor_id, clock_());
 }
 
 LoginResult Accounts::Login(const std::string& name, const std::string& password,

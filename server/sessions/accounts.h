@@ -9,6 +9,7 @@
 #include <mutex>
 #include <optional>
 #include <string>
+#include <vector>
 
 #include "core/io/clock.h"
 #include "core/result.h"
@@ -83,7 +84,16 @@ class Accounts {
   Accounts(SessionStore& store, AccountsOptions options = {}, Clock clock = core::SystemNowUs);
 
   // Fails for an invalid name, a weak password or a name already taken.
-  core::Result<int64_t> CreateInstructor(const std::string& name, const std::string& password);
+  // The first account is an admin whatever `admin` says.
+  core::Result<int64_t> CreateInstructor(const std::string& name, const std::string& password,
+                                         bool admin = false);
+  // A new password (same policy) for a live account; its existing logins
+  // end, so a reset locks out whoever knew the old one.
+  core::Status SetPassword(int64_t instructor_id, const std::string& password);
+  // Live accounts in name order.
+  core::Result<std::vector<Instructor>> List();
+  // Removes the account and its logins (Conflict for the last admin).
+  core::Status Remove(int64_t instructor_id);
   // `remote` identifies the client (its address) for the rate limiter:
   // failures count per (name, address) and per address, so a guesser
   // cannot lock an instructor out from other addresses; a name that is not

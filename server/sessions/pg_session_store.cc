@@ -42,8 +42,12 @@ SessionRecord ReadSession(const PgResult& r, int row) {
   return s;
 }
 
+constexpr const char* kInstructorColumns =
+    "SELECT id, name, password_hash, created_us, admin FROM instructors ";
+
 Instructor ReadInstructor(const PgResult& r, int row) {
-  return Instructor{r.Int(row, 0), r.Text(row, 1), r.Text(row, 2), r.Int(row, 3)};
+  return Instructor{r.Int(row, 0), r.Text(row, 1), r.Text(row, 2), r.Int(row, 3),
+                    r.Bool(row, 4)};
 }
 
 std::optional<Instructor> FirstInstructor(const PgResult& r) {
@@ -173,6 +177,12 @@ CREATE TABLE tokens (
   created_us BIGINT NOT NULL,
   expires_us BIGINT NOT NULL);
 CREATE INDEX tokens_by_expiry ON tokens(expires_us);
+)sql",
+      // 1 -> 2: the admin role (as SQLite 4 -> 5).
+      R"sql(
+ALTER TABLE instructors ADD COLUMN admin BOOLEAN NOT NULL DEFAULT FALSE;
+UPDATE instructors SET admin = TRUE
+  WHERE id = (SELECT MIN(id) FROM instructors WHERE removed_us IS NULL);
 )sql",
   };
   return kMigrations;
@@ -322,13 +332,15 @@ core::Result<int64_t> PgSessionStore::SamplesDiskBytes() {
 
 core::Result<int64_t> PgSessionStore::AddInstructor(const std::string& name,
                                                     const std::string& password_hash,
-                                                    int64_t created_us) {
+                                                    int64_t created_us, bool admin) {
   // A removed account of that name comes back; a live one is a conflict.
   auto r = Run("add_instructor",
-               "INSERT INTO instructors (name, password_hash, created_us) VALUES ($1, $2, $3) "
+               "INSERT INTO instructors (name, password_hash, created_us, admin) VALUES ($1, $2, "
+               "$3, $4::boolean OR NOT EXISTS (SELECT 1 FROM instructors WHERE removed_us IS NULL)) "
                "ON CONFLICT (name) DO UPDATE SET password_hash = EXCLUDED.password_hash, "
-               "removed_us = NULL WHERE instructors.removed_us IS NOT NULL RETURNING id",
-               {name, password_hash, Str(created_us)});
+               "removed_us = NULL, admin = EXCLUDED.admin WHERE instructors.removed_us IS NOT NULL "
+               "RETURNING id",
+               {name, password_hash, Str(created_us), std::string(admin ? "true" : "false")});
   if (!r.ok()) return r.error();
   if (r->rows() == 0) return core::Fail("instructor '" + name + "' already exists");
   return r->Int(0, 0);
@@ -336,8 +348,7 @@ core::Result<int64_t> PgSessionStore::AddInstructor(const std::string& name,
 
 core::Result<std::optional<Instructor>> PgSessionStore::FindInstructor(const std::string& name) {
   auto r = Run("find_instructor",
-               "SELECT id, name, password_hash, created_us FROM instructors "
-               "WHERE name = $1 AND removed_us IS NULL",
+               std::string(kInstructorColumns) + "WHERE name = $1 AND removed_us IS NULL",
                {name});
   if (!r.ok()) return r.error();
   return FirstInstructor(*r);
@@ -345,8 +356,7 @@ core::Result<std::optional<Instructor>> PgSessionStore::FindInstructor(const std
 
 core::Result<std::optional<Instructor>> PgSessionStore::FindInstructorById(int64_t id) {
   auto r = Run("find_instructor_id",
-               "SELECT id, name, password_hash, created_us FROM instructors "
-               "WHERE id = $1 AND removed_us IS NULL",
+               std::string(kInstructorColumns) + "WHERE id = $1 AND removed_us IS NULL",
                {Str(id)});
   if (!r.ok()) return r.error();
   return FirstInstructor(*r);
@@ -364,8 +374,7 @@ core::Status PgSessionStore::UpdatePasswordHash(int64_t instructor_id,
 
 core::Result<std::vector<Instructor>> PgSessionStore::ListInstructors() {
   auto r = Run("list_instructors",
-               "SELECT id, name, password_hash, created_us FROM instructors "
-               "WHERE removed_us IS NULL ORDER BY name",
+               std::string(kInstructorColumns) + "WHERE removed_us IS NULL ORDER BY name",
                {});
   if (!r.ok()) return r.error();
   std::vector<Instructor> out;
@@ -374,15 +383,78 @@ core::Result<std::vector<Instructor>> PgSessionStore::ListInstructors() {
 }
 
 core::Status PgSessionStore::RemoveInstructor(int64_t instructor_id, int64_t removed_us) {
+  // The live admins are locked (FOR UPDATE) and counted after any removal
+  // in flight commits, so two admins removing each other at once cannot
+  // both succeed.
   auto r = Run("remove_instructor",
-               "WITH gone AS (UPDATE instructors SET removed_us = $2 "
-               "  WHERE id = $1 AND removed_us IS NULL RETURNING id), "
+               "WITH admins AS (SELECT id FROM instructors WHERE admin AND removed_us IS NULL "
+               "  FOR UPDATE), "
+               "target AS (SELECT id, admin FROM instructors WHERE id = $1 AND removed_us IS NULL), "
+               "gone AS (UPDATE instructors SET removed_us = $2 WHERE id IN (SELECT id FROM target "
+               "  WHERE NOT admin OR (SELECT count(*) FROM admins) > 1) RETURNING id), "
                "tok AS (DELETE FROM tokens WHERE instructor_id IN (SELECT id FROM gone)) "
-               "SELECT count(*) FROM gone",
+               "SELECT (SELECT count(*) FROM target), (SELECT count(*) FROM gone)",
                {Str(instructor_id), Str(removed_us)});
   if (!r.ok()) return r.error();
-  if (r->Int(0, 0) == 0) return core::Fail("no instructor " + Str(instructor_id));
+  if (r->Int(0, 0) == 0) return core::NotFound("no instructor " + Str(instructor_id));
+  if (r->Int(0, 1) == 0) {
+    return core::Conflict("the last admin cannot be removed; make another account admin first");
+  }
   return core::OkStatus();
+}
+
+core::Result<std::vector<Trainee>> PgSessionStore::ListTrainees() {
+  auto r = Run("list_trainees",
+               "SELECT t.id, t.name, t.created_us, "
+               "(SELECT count(*) FROM sessions s WHERE s.trainee_id = t.id) "
+               "FROM trainees t ORDER BY t.name",
+               {});
+  if (!r.ok()) return r.error();
+  std::vector<Trainee> out;
+  for (int i = 0; i < r->rows(); ++i) {
+    out.push_back(Trainee{r->Int(i, 0), r->Text(i, 1), r->Int(i, 2), r->Int(i, 3)});
+  }
+  return out;
+}
+
+core::Status PgSessionStore::RenameTrainee(int64_t trainee_id, const std::string& name) {
+  if (name.empty()) return core::Fail("a trainee's name must not be empty");
+  // A rename racing another to the same name fails on the UNIQUE constraint.
+  auto r = Run("rename_trainee",
+               "WITH taken AS (SELECT 1 FROM trainees WHERE name = $2 AND id <> $1), "
+               "upd AS (UPDATE trainees SET name = $2 WHERE id = $1 "
+               "  AND NOT EXISTS (SELECT 1 FROM taken) RETURNING id) "
+               "SELECT (SELECT count(*) FROM trainees WHERE id = $1), "
+               "(SELECT count(*) FROM taken), (SELECT count(*) FROM upd)",
+               {Str(trainee_id), name});
+  if (!r.ok()) return r.error();
+  if (r->Int(0, 0) == 0) return core::NotFound("no trainee " + Str(trainee_id));
+  if (r->Int(0, 1) > 0) {
+    return core::Conflict("a trainee named '" + name + "' exists already; merge the two instead");
+  }
+  return core::OkStatus();
+}
+
+core::Result<int64_t> PgSessionStore::MergeTrainees(int64_t from_id, int64_t into_id) {
+  if (from_id == into_id) return core::Fail("cannot merge a trainee into themselves");
+  // One statement, so one transaction; both rows locked so that a rename or
+  // another merge of them waits. The foreign key is checked at its end,
+  // after the sessions moved.
+  auto r = Run("merge_trainees",
+               "WITH both_ AS (SELECT id FROM trainees WHERE id IN ($1, $2) FOR UPDATE), "
+               "ok AS (SELECT 1 WHERE (SELECT count(*) FROM both_) = 2), "
+               "mv AS (UPDATE sessions SET trainee_id = $2 WHERE trainee_id = $1 "
+               "  AND EXISTS (SELECT 1 FROM ok) RETURNING 1), "
+               "del AS (DELETE FROM trainees WHERE id = $1 AND EXISTS (SELECT 1 FROM ok) "
+               "  RETURNING 1) "
+               "SELECT (SELECT count(*) FROM both_), (SELECT count(*) FROM mv), "
+               "(SELECT count(*) FROM del)",
+               {Str(from_id), Str(into_id)});
+  if (!r.ok()) return r.error();
+  if (r->Int(0, 0) < 2) {
+    return core::NotFound("no trainee " + Str(from_id) + " or no trainee " + Str(into_id));
+  }
+  return r->Int(0, 1);
 }
 
 core::Status PgSessionStore::AddToken(const TokenRecord& token) {
@@ -414,6 +486,13 @@ core::Status PgSessionStore::DeleteExpiredTokens(int64_t now_us) {
 
 core::Status PgSessionStore::DeleteToken(const std::string& token_hash) {
   auto r = Run("delete_token", "DELETE FROM tokens WHERE token_hash = $1", {token_hash});
+  if (!r.ok()) return r.error();
+  return core::OkStatus();
+}
+
+core::Status PgSessionStore::DeleteTokensOf(int64_t instructor_id) {
+  auto r = Run("delete_tokens_of", "DELETE FROM tokens WHERE instructor_id = $1",
+               {Str(instructor_id)});
   if (!r.ok()) return r.error();
   return core::OkStatus();
 }

@@ -44,18 +44,24 @@ class PgSessionStore final : public SessionStore {
       const std::string& url, const PgSessionStoreOptions& options = {});
   ~PgSessionStore() override;
 
+  using SessionStore::AddInstructor;
   core::Result<int64_t> AddInstructor(const std::string& name, const std::string& password_hash,
-                                      int64_t created_us) override;
+                                      int64_t created_us, bool admin) override;
   core::Result<std::optional<Instructor>> FindInstructor(const std::string& name) override;
   core::Result<std::optional<Instructor>> FindInstructorById(int64_t id) override;
   core::Status UpdatePasswordHash(int64_t instructor_id, const std::string& password_hash) override;
   core::Result<std::vector<Instructor>> ListInstructors() override;
   core::Status RemoveInstructor(int64_t instructor_id, int64_t removed_us) override;
 
+  core::Result<std::vector<Trainee>> ListTrainees() override;
+  core::Status RenameTrainee(int64_t trainee_id, const std::string& name) override;
+  core::Result<int64_t> MergeTrainees(int64_t from_id, int64_t into_id) override;
+
   core::Status AddToken(const TokenRecord& token) override;
   core::Result<std::optional<TokenRecord>> FindToken(const std::string& token_hash) override;
   core::Status DeleteExpiredTokens(int64_t now_us) override;
   core::Status DeleteToken(const std::string& token_hash) override;
+  core::Status DeleteTokensOf(int64_t instructor_id) override;
 
   core::Result<int64_t> CreateSession(const std::string& trainee, const std::string& task,
                                       SessionMode mode, int64_t instructor_id,

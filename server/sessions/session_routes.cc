@@ -2,10 +2,11 @@
 // Accounts / SessionService, answer their errors through server::net::ErrorResponse.
 #include "server/sessions/session_routes.h"
 
-#include <charconv>
 #include <optional>
 
+#include "server/sessions/account_routes.h"
 #include "server/sessions/path_export.h"
+#include "server/sessions/request_body.h"
 
 namespace station::server::sessions {
 namespace {
@@ -15,43 +16,6 @@ using server::net::ErrorResponse;
 using server::net::HttpRequest;
 using server::net::HttpResponse;
 using server::net::JsonResponse;
-
-constexpr size_t kMaxJsonBody = 64 * 1024;
-
-// The body as a JSON object, or the 400 to answer.
-std::variant<nlohmann::json, HttpResponse> JsonBody(const HttpRequest& request) {
-  // 413 is about the HTTP message, not a kind of service error: stated here.
-  if (request.body.size() > kMaxJsonBody) return ErrorResponse(413, "request body too large");
-  auto body = nlohmann::json::parse(request.body, nullptr, /*allow_exceptions=*/false);
-  if (body.is_discarded()) return ErrorResponse(core::Fail("request body is not valid JSON"));
-  if (!body.is_object()) return ErrorResponse(core::Fail("request body must be a JSON object"));
-  return body;
-}
-
-// A string field: nullopt with `error` set when missing (if required) or of
-// another type.
-std::optional<std::string> StringField(const nlohmann::json& body, const char* name, bool required,
-                                       HttpResponse* error) {
-  auto it = body.find(name);
-  if (it == body.end()) {
-    if (required) *error = ErrorResponse(core::Fail(std::string("missing field \"") + name + "\""));
-    return std::nullopt;
-  }
-  if (!it->is_string()) {
-    *error = ErrorResponse(core::Fail(std::string("field \"") + name + "\" must be a string"));
-    return std::nullopt;
-  }
-  return it->get<std::string>();
-}
-
-// Session ids are positive decimal integers.
-std::optional<int64_t> ParseId(const std::string& text) {
-  if (text.empty() || text.size() > 18 || text.front() == '0') return std::nullopt;
-  int64_t id = 0;
-  const auto r = std::from_chars(text.data(), text.data() + text.size(), id);
-  if (r.ec != std::errc() || r.ptr != text.data() + text.size() || id <= 0) return std::nullopt;
-  return id;
-}
 
 // Where a login attempt comes from, for the per-address rate limit.
 std::string RemoteOf(const HttpRequest& request) { return request.remote_address; }
@@ -72,18 +36,6 @@ server::net::RouteHandler WithAuth(Accounts& accounts, AuthedHandler handler) {
 }
 
 namespace {
-
-// The {id} of the route, or the 400 to answer.
-std::variant<int64_t, HttpResponse> IdParam(const HttpRequest& request) {
-  auto it = request.params.find("id");
-  auto id = it == request.params.end() ? std::nullopt : ParseId(it->second);
-  if (!id) {
-    return ErrorResponse(core::Fail("bad session id \"" +
-                                    (it == request.params.end() ? std::string() : it->second) +
-                                    "\": expected a positive integer"));
-  }
-  return *id;
-}
 
 HttpResponse Login(Accounts& accounts, const HttpRequest& request) {
   auto body = JsonBody(request);
@@ -241,6 +193,7 @@ void AddSessionRoutes(server::net::Router& router, Accounts& accounts, SessionSe
                         return PathResponse(sessions, r, std::get<int64_t>(id), tool_in_force);
                       }),
              kDatabase);
+  AddAccountRoutes(router, accounts, sessions);
 }
 
 }  // namespace station::server::sessions

@@ -12,6 +12,14 @@ namespace {
 
 // A failure of the store is ours, whatever it says (500).
 core::Error Internal(const core::Error& error) { return core::Internal(error.message); }
+// The store's NotFound and Conflict are the caller's (404, 409); any other
+// failure is ours.
+core::Error PassOrInternal(const core::Error& error) {
+  if (error.code == core::ErrorCode::kNotFound || error.code == core::ErrorCode::kConflict) {
+    return error;
+  }
+  return Internal(error);
+}
 core::Error NotFound(int64_t id) { return core::NotFound("no session " + std::to_string(id)); }
 
 // Free text from a browser: valid UTF-8, no control characters.
@@ -114,6 +122,25 @@ core::Result<std::vector<Sample>> SessionService::Path(int64_t id) {
   auto samples = store_.LoadSamples(id);
   if (!samples.ok()) return Internal(samples.error());
   return std::move(samples).value();
+}
+
+core::Result<std::vector<Trainee>> SessionService::Trainees() {
+  auto list = store_.ListTrainees();
+  if (!list.ok()) return Internal(list.error());
+  return std::move(list).value();
+}
+
+core::Status SessionService::RenameTrainee(int64_t trainee_id, const std::string& name) {
+  STATION_RETURN_IF_ERROR(ValidateText("trainee", name, options_.max_trainee_chars, false));
+  if (auto s = store_.RenameTrainee(trainee_id, name); !s.ok()) return PassOrInternal(s.error());
+  return core::OkStatus();
+}
+
+core::Result<int64_t> SessionService::MergeTrainees(int64_t from_id, int64_t into_id) {
+  if (from_id == into_id) return core::Fail("cannot merge a trainee into themselves");
+  auto moved = store_.MergeTrainees(from_id, into_id);
+  if (!moved.ok()) return PassOrInternal(moved.error());
+  return moved;
 }
 
 std::optional<int64_t> SessionService::Running() const {

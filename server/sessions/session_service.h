@@ -60,6 +60,12 @@ class SessionService {
   core::Result<SessionRecord> Get(int64_t id);
   core::Result<std::vector<SessionRecord>> List(const SessionFilter& filter = {});
   core::Result<std::vector<Sample>> Path(int64_t id);
+  // Trainees (shared by a centre's stations): list, rename (the name is
+  // checked as at create), merge `from_id` into `into_id` (returns how many
+  // sessions moved).
+  core::Result<std::vector<Trainee>> Trainees();
+  core::Status RenameTrainee(int64_t trainee_id, const std::string& name);
+  core::Result<int64_t> MergeTrainees(int64_t from_id, int64_t into_id);
   // The running session's id, if any.
   std::optional<int64_t> Running() const;
   // Fluoro shots and view changes of the running session so far, counted as

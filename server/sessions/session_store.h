@@ -25,6 +25,17 @@ struct Instructor {
   std::string name;
   std::string password_hash;  // libsodium crypto_pwhash_str (Argon2id) string
   int64_t created_us = 0;
+  // May manage the accounts (GET/POST/DELETE /api/users). The first account
+  // of a store is always one, and the last one cannot be removed.
+  bool admin = false;
+};
+
+// A trainee, shared by every station of a centre.
+struct Trainee {
+  int64_t id = 0;
+  std::string name;
+  int64_t created_us = 0;
+  int64_t sessions = 0;  // how many sessions are theirs
 };
 
 // A login token, stored only as its hash so a copy of the database does not
@@ -106,10 +117,16 @@ class SessionStore {
  public:
   virtual ~SessionStore() = default;
 
-  // Instructors. `AddInstructor` fails if the name is taken.
+  // Instructors. `AddInstructor` fails if the name is taken. The account is
+  // an admin when `admin` is set or when no other live account exists, so a
+  // store always has one.
   virtual core::Result<int64_t> AddInstructor(const std::string& name,
-                                              const std::string& password_hash,
-                                              int64_t created_us) = 0;
+                                              const std::string& password_hash, int64_t created_us,
+                                              bool admin) = 0;
+  core::Result<int64_t> AddInstructor(const std::string& name, const std::string& password_hash,
+                                      int64_t created_us) {
+    return AddInstructor(name, password_hash, created_us, false);
+  }
   virtual core::Result<std::optional<Instructor>> FindInstructor(const std::string& name) = 0;
   virtual core::Result<std::optional<Instructor>> FindInstructorById(int64_t id) = 0;
   virtual core::Status UpdatePasswordHash(int64_t instructor_id,
@@ -117,8 +134,19 @@ class SessionStore {
   // Accounts in name order. Removed accounts are not listed or found.
   virtual core::Result<std::vector<Instructor>> ListInstructors() = 0;
   // Removes the account and its tokens; its sessions keep its name. Adding
-  // the name again brings the account back with the new password.
+  // the name again brings the account back with the new password. A
+  // Conflict error for the last admin (nobody could manage accounts then).
   virtual core::Status RemoveInstructor(int64_t instructor_id, int64_t removed_us) = 0;
+
+  // Trainees in name order, with their session counts.
+  virtual core::Result<std::vector<Trainee>> ListTrainees() = 0;
+  // NotFound for an unknown id; Conflict when another trainee has the name
+  // (merge them instead).
+  virtual core::Status RenameTrainee(int64_t trainee_id, const std::string& name) = 0;
+  // Moves every session of `from_id` to `into_id` and deletes `from_id`, in
+  // one transaction; returns how many sessions moved. NotFound for an unknown
+  // id, InvalidArgument when both are the same.
+  virtual core::Result<int64_t> MergeTrainees(int64_t from_id, int64_t into_id) = 0;
 
   // Tokens. `FindToken` returns the record whatever its expiry (the caller
   // decides); `DeleteExpiredTokens` prunes those that ended before `now_us`.
@@ -127,6 +155,8 @@ class SessionStore {
   virtual core::Status DeleteExpiredTokens(int64_t now_us) = 0;
   // Revokes one token (POST /api/logout); ok when it was not there.
   virtual core::Status DeleteToken(const std::string& token_hash) = 0;
+  // Revokes every token of an account (a password reset).
+  virtual core::Status DeleteTokensOf(int64_t instructor_id) = 0;
 
   // Sessions. The trainee is created on first use of the name; the session
   // is recorded as this store's station's.

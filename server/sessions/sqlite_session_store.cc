@@ -69,8 +69,11 @@ Sample ReadSample(const Statement& q) {
   return s;
 }
 
+constexpr const char* kInstructorColumns =
+    "SELECT id, name, password_hash, created_us, admin FROM instructors ";
+
 Instructor ReadInstructor(const Statement& st) {
-  return Instructor{st.Int(0), st.Text(1), st.Text(2), st.Int(3)};
+  return Instructor{st.Int(0), st.Text(1), st.Text(2), st.Int(3), st.Int(4) != 0};
 }
 
 }  // namespace
@@ -156,6 +159,13 @@ ALTER TABLE sessions ADD COLUMN samples_purged_us INTEGER;
 ALTER TABLE instructors ADD COLUMN removed_us INTEGER;
 CREATE INDEX sessions_by_station ON sessions(station, id);
 CREATE INDEX sessions_by_stop ON sessions(stopped_us);
+)sql",
+      // 4 -> 5: the admin role; an existing record's oldest account is its
+      // admin, so somebody can manage the accounts after the upgrade.
+      R"sql(
+ALTER TABLE instructors ADD COLUMN admin INTEGER NOT NULL DEFAULT 0 CHECK (admin IN (0, 1));
+UPDATE instructors SET admin = 1
+  WHERE id = (SELECT MIN(id) FROM instructors WHERE removed_us IS NULL);
 )sql",
   };
   return kMigrations;
@@ -294,16 +304,23 @@ core::Result<std::optional<T>> SqliteSessionStore::ReadRow(
 
 core::Result<int64_t> SqliteSessionStore::AddInstructor(const std::string& name,
                                                         const std::string& password_hash,
-                                                        int64_t created_us) {
+                                                        int64_t created_us, bool admin) {
   std::lock_guard lock(write_mutex_);
   // A removed account of that name comes back; a live one is a conflict.
   auto st = writer_->Prepare(
-      "INSERT INTO instructors (name, password_hash, created_us) VALUES (?1, ?2, ?3) "
+      "INSERT INTO instructors (name, password_hash, created_us, admin) VALUES (?1, ?2, ?3, "
+      "?4 OR NOT EXISTS (SELECT 1 FROM instructors WHERE removed_us IS NULL)) "
       "ON CONFLICT (name) DO UPDATE SET password_hash = excluded.password_hash, "
-      "removed_us = NULL WHERE instructors.removed_us IS NOT NULL RETURNING id");
+      "removed_us = NULL, admin = excluded.admin WHERE instructors.removed_us IS NOT NULL "
+      "RETURNING id");
   if (!st.ok()) return st.error();
   ResetOnExit reset(*st);
-  auto row = (*st)->Bind(1, name).Bind(2, password_hash).Bind(3, created_us).Step();
+  auto row = (*st)
+                 ->Bind(1, name)
+                 .Bind(2, password_hash)
+                 .Bind(3, created_us)
+                 .Bind(4, int64_t{admin ? 1 : 0})
+                 .Step();
   if (!row.ok()) return row.error();
   if (!*row) return core::Fail("instructor '" + name + "' already exists");
   return (*st)->Int(0);
@@ -312,15 +329,13 @@ core::Result<int64_t> SqliteSessionStore::AddInstructor(const std::string& name,
 core::Result<std::optional<Instructor>> SqliteSessionStore::FindInstructor(
     const std::string& name) {
   return ReadRow<Instructor>(
-      "SELECT id, name, password_hash, created_us FROM instructors "
-      "WHERE name = ?1 AND removed_us IS NULL",
+      std::string(kInstructorColumns) + "WHERE name = ?1 AND removed_us IS NULL",
       [&](Statement& st) { st.Bind(1, name); }, ReadInstructor);
 }
 
 core::Result<std::optional<Instructor>> SqliteSessionStore::FindInstructorById(int64_t id) {
   return ReadRow<Instructor>(
-      "SELECT id, name, password_hash, created_us FROM instructors "
-      "WHERE id = ?1 AND removed_us IS NULL",
+      std::string(kInstructorColumns) + "WHERE id = ?1 AND removed_us IS NULL",
       [&](Statement& st) { st.Bind(1, id); }, ReadInstructor);
 }
 
@@ -338,8 +353,7 @@ core::Status SqliteSessionStore::UpdatePasswordHash(int64_t instructor_id,
 
 core::Result<std::vector<Instructor>> SqliteSessionStore::ListInstructors() {
   return ReadRows<Instructor>(
-      "SELECT id, name, password_hash, created_us FROM instructors WHERE removed_us IS NULL "
-      "ORDER BY name",
+      std::string(kInstructorColumns) + "WHERE removed_us IS NULL ORDER BY name",
       [](Statement&) {}, ReadInstructor);
 }
 
@@ -347,6 +361,20 @@ core::Status SqliteSessionStore::RemoveInstructor(int64_t instructor_id, int64_t
   std::lock_guard lock(write_mutex_);
   Transaction tx(*writer_);
   STATION_RETURN_IF_ERROR(tx.Begin());
+  // Checked in the transaction, under the write lock: no removal can race it.
+  auto last = writer_->Prepare(
+      "SELECT admin AND (SELECT COUNT(*) FROM instructors WHERE admin AND removed_us IS NULL) <= 1 "
+      "FROM instructors WHERE id = ?1 AND removed_us IS NULL");
+  if (!last.ok()) return last.error();
+  {
+    ResetOnExit reset(*last);
+    auto row = (*last)->Bind(1, instructor_id).Step();
+    if (!row.ok()) return row.error();
+    if (!*row) return core::NotFound("no instructor " + std::to_string(instructor_id));
+    if ((*last)->Int(0) != 0) {
+      return core::Conflict("the last admin cannot be removed; make another account admin first");
+    }
+  }
   auto st = writer_->Prepare(
       "UPDATE instructors SET removed_us = ?2 WHERE id = ?1 AND removed_us IS NULL");
   if (!st.ok()) return st.error();
@@ -364,6 +392,78 @@ core::Status SqliteSessionStore::RemoveInstructor(int64_t instructor_id, int64_t
     STATION_RETURN_IF_ERROR((*tokens)->Bind(1, instructor_id).Run());
   }
   return tx.Commit();
+}
+
+core::Result<std::vector<Trainee>> SqliteSessionStore::ListTrainees() {
+  return ReadRows<Trainee>(
+      "SELECT t.id, t.name, t.created_us, "
+      "(SELECT COUNT(*) FROM sessions s WHERE s.trainee_id = t.id) FROM trainees t ORDER BY t.name",
+      [](Statement&) {},
+      [](const Statement& st) { return Trainee{st.Int(0), st.Text(1), st.Int(2), st.Int(3)}; });
+}
+
+core::Result<int64_t> SqliteSessionStore::QueryCount(const std::string& sql,
+                                                     const std::vector<int64_t>& ints,
+                                                     const std::string& text) {
+  auto st = writer_->Prepare(sql);
+  if (!st.ok()) return st.error();
+  ResetOnExit reset(*st);
+  for (size_t i = 0; i < ints.size(); ++i) (*st)->Bind(static_cast<int>(i + 1), ints[i]);
+  if (!text.empty()) (*st)->Bind(static_cast<int>(ints.size() + 1), text);
+  auto row = (*st)->Step();
+  if (!row.ok()) return row.error();
+  return *row ? (*st)->Int(0) : 0;
+}
+
+core::Status SqliteSessionStore::RenameTrainee(int64_t trainee_id, const std::string& name) {
+  if (name.empty()) return core::Fail("a trainee's name must not be empty");
+  std::lock_guard lock(write_mutex_);
+  Transaction tx(*writer_);
+  STATION_RETURN_IF_ERROR(tx.Begin());
+  auto exists = QueryCount("SELECT COUNT(*) FROM trainees WHERE id = ?1", {trainee_id});
+  if (!exists.ok()) return exists.error();
+  if (*exists == 0) return core::NotFound("no trainee " + std::to_string(trainee_id));
+  auto taken = QueryCount("SELECT COUNT(*) FROM trainees WHERE id <> ?1 AND name = ?2",
+                          {trainee_id}, name);
+  if (!taken.ok()) return taken.error();
+  if (*taken > 0) {
+    return core::Conflict("a trainee named '" + name + "' exists already; merge the two instead");
+  }
+  auto st = writer_->Prepare("UPDATE trainees SET name = ?2 WHERE id = ?1");
+  if (!st.ok()) return st.error();
+  {
+    ResetOnExit reset(*st);
+    STATION_RETURN_IF_ERROR((*st)->Bind(1, trainee_id).Bind(2, name).Run());
+  }
+  return tx.Commit();
+}
+
+core::Result<int64_t> SqliteSessionStore::MergeTrainees(int64_t from_id, int64_t into_id) {
+  if (from_id == into_id) return core::Fail("cannot merge a trainee into themselves");
+  std::lock_guard lock(write_mutex_);
+  Transaction tx(*writer_);
+  STATION_RETURN_IF_ERROR(tx.Begin());
+  for (int64_t id : {from_id, into_id}) {
+    auto exists = QueryCount("SELECT COUNT(*) FROM trainees WHERE id = ?1", {id});
+    if (!exists.ok()) return exists.error();
+    if (*exists == 0) return core::NotFound("no trainee " + std::to_string(id));
+  }
+  auto move = writer_->Prepare("UPDATE sessions SET trainee_id = ?2 WHERE trainee_id = ?1");
+  if (!move.ok()) return move.error();
+  int64_t moved = 0;
+  {
+    ResetOnExit reset(*move);
+    STATION_RETURN_IF_ERROR((*move)->Bind(1, from_id).Bind(2, into_id).Run());
+    moved = writer_->Changes();
+  }
+  auto drop = writer_->Prepare("DELETE FROM trainees WHERE id = ?1");
+  if (!drop.ok()) return drop.error();
+  {
+    ResetOnExit reset(*drop);
+    STATION_RETURN_IF_ERROR((*drop)->Bind(1, from_id).Run());
+  }
+  STATION_RETURN_IF_ERROR(tx.Commit());
+  return moved;
 }
 
 core::Status SqliteSessionStore::AddToken(const TokenRecord& token) {
@@ -406,6 +506,14 @@ core::Status SqliteSessionStore::DeleteToken(const std::string& token_hash) {
   if (!st.ok()) return st.error();
   ResetOnExit reset(*st);
   return (*st)->Bind(1, token_hash).Run();
+}
+
+core::Status SqliteSessionStore::DeleteTokensOf(int64_t instructor_id) {
+  std::lock_guard lock(write_mutex_);
+  auto st = writer_->Prepare("DELETE FROM tokens WHERE instructor_id = ?1");
+  if (!st.ok()) return st.error();
+  ResetOnExit reset(*st);
+  return (*st)->Bind(1, instructor_id).Run();
 }
 
 core::Result<int64_t> SqliteSessionStore::CreateSession(const std::string& trainee,

@@ -42,18 +42,24 @@ class SqliteSessionStore final : public SessionStore {
   // `data_dir`/station.db, creating the folder if needed.
   static std::filesystem::path DefaultPath(const std::filesystem::path& data_dir);
 
+  using SessionStore::AddInstructor;
   core::Result<int64_t> AddInstructor(const std::string& name, const std::string& password_hash,
-                                      int64_t created_us) override;
+                                      int64_t created_us, bool admin) override;
   core::Result<std::optional<Instructor>> FindInstructor(const std::string& name) override;
   core::Result<std::optional<Instructor>> FindInstructorById(int64_t id) override;
   core::Status UpdatePasswordHash(int64_t instructor_id, const std::string& password_hash) override;
   core::Result<std::vector<Instructor>> ListInstructors() override;
   core::Status RemoveInstructor(int64_t instructor_id, int64_t removed_us) override;
 
+  core::Result<std::vector<Trainee>> ListTrainees() override;
+  core::Status RenameTrainee(int64_t trainee_id, const std::string& name) override;
+  core::Result<int64_t> MergeTrainees(int64_t from_id, int64_t into_id) override;
+
   core::Status AddToken(const TokenRecord& token) override;
   core::Result<std::optional<TokenRecord>> FindToken(const std::string& token_hash) override;
   core::Status DeleteExpiredTokens(int64_t now_us) override;
   core::Status DeleteToken(const std::string& token_hash) override;
+  core::Status DeleteTokensOf(int64_t instructor_id) override;
 
   core::Result<int64_t> CreateSession(const std::string& trainee, const std::string& task,
                                       SessionMode mode, int64_t instructor_id,
@@ -92,6 +98,11 @@ class SqliteSessionStore final : public SessionStore {
   class Reader;
   core::Result<Reader> AcquireReader();
   void ReleaseReader(std::unique_ptr<Database> db);
+  // The first column of the first row of `sql` on the writer (0 without a
+  // row), with `ints` bound to ?1.. and `text`, if not empty, after them.
+  // Caller holds write_mutex_.
+  core::Result<int64_t> QueryCount(const std::string& sql, const std::vector<int64_t>& ints,
+                                   const std::string& text = "");
   // A query on a pooled reader: `bind` binds its parameters, `read` turns a
   // row into a T. ReadRows: every row, in order; ReadRow: the first, if any.
   using Binder = std::function<void(Statement&)>;
