@@ -107,7 +107,8 @@ struct CommandLine {
   int port = 8080, io_threads = 2;
   bool replay_fast = false, raw = false, setup = false;
   double fps = 30.0;
-  bool user_add = false;  // `station-server user add NAME`
+  bool user_add = false;    // `station-server user add NAME`
+  bool user_admin = false;  // `user add --admin`
   std::string user_name;
   // OpenIGTLink (spec section 6): 0 turns it off. A busy default port is
   // logged and skipped; a busy port given on the command line is an error.
@@ -279,6 +280,8 @@ std::optional<int> ParseCommandLine(int argc, char** argv, CommandLine& cli) {
   user_add->add_option("NAME", cli.user_name, "instructor name")->required();
   user_add->add_option("--data", cli.data_dir, "folder for the database and state")
       ->capture_default_str();
+  user_add->add_flag("--admin", cli.user_admin,
+                     "the account may manage accounts (the first account always does)");
   AddStoreOptions(*user_add, cli, /*with_data=*/false);
   AddStoreCommands(app, *user, cli);
   CLI11_PARSE(app, argc, argv);
@@ -293,7 +296,8 @@ sessions::StoreLocation StoreOf(const CommandLine& cli) {
 int RunUserAddCommand(const CommandLine& cli) {
   sessions::ScopedNoEcho no_echo;
   if (no_echo.active()) std::cerr << "password for " << cli.user_name << ": " << std::flush;
-  const int rc = sessions::RunUserAdd(cli.user_name, StoreOf(cli), std::cin, std::cout, std::cerr);
+  const int rc = sessions::RunUserAdd(cli.user_name, StoreOf(cli), std::cin, std::cout, std::cerr,
+                                      {}, cli.user_admin);
   if (no_echo.active()) std::cerr << "\n";
   return rc;
 }

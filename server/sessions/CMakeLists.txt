@@ -10,7 +10,7 @@ station_add_library(NAME station_server_sessions
        PkgConfig::SODIUM nlohmann_json::nlohmann_json spdlog::spdlog Threads::Threads)
 
 station_add_test(NAME session_routes_test
-  SRCS session_routes_test.cc
+  SRCS session_routes_test.cc account_routes_test.cc
   DEPS station_server_sessions)
 
 # The crash-safety test runs this as a child process and kill -9s it.

@@ -127,53 +127,53 @@ HttpResponse MergeTrainee(SessionService& sessions, const HttpRequest& request) 
 }  // namespace
 
 server::net::RouteHandler WithAdmin(Accounts& accounts, AuthedHandler handler) {
-  return WithAuth(accounts, [handler = std::move(handler)](const HttpRequest& request,
-                                                           const Instructor& who) {
-    if (!who.admin) return ErrorResponse(403, "only an admin may manage accounts");
-    return handler(request, who);
-  });
+  return WithAuth(
+      accounts, [handler = std::move(handler)](const HttpRequest& request, const Instructor& who) {
+        if (!who.admin) return ErrorResponse(403, "only an admin may manage accounts");
+        return handler(request, who);
+      });
 }
 
 void AddAccountRoutes(server::net::Router& router, Accounts& accounts, SessionService& sessions) {
   // Each reads the database, account changes also hash with Argon2id.
   const server::net::RouteOptions kDatabase{.blocking = true};
-  router.Add("GET", "/api/me", WithAuth(accounts, [](const HttpRequest&, const Instructor& who) {
-               return JsonResponse(UserJson(who));
-             }),
+  router.Add("GET", "/api/me",
+             WithAuth(accounts, [](const HttpRequest&,
+                                   const Instructor& who) { return JsonResponse(UserJson(who)); }),
              kDatabase);
   router.Add("GET", "/api/users",
              WithAdmin(accounts, [&accounts](const HttpRequest&,
                                              const Instructor&) { return ListUsers(accounts); }),
              kDatabase);
-  router.Add("POST", "/api/users",
-             WithAdmin(accounts, [&accounts](const HttpRequest& r, const Instructor&) {
-               return CreateUser(accounts, r);
-             }),
-             kDatabase);
-  router.Add("DELETE", "/api/users/{id}",
-             WithAdmin(accounts, [&accounts](const HttpRequest& r, const Instructor&) {
-               return RemoveUser(accounts, r);
-             }),
-             kDatabase);
-  router.Add("POST", "/api/users/{id}/password",
-             WithAdmin(accounts, [&accounts](const HttpRequest& r, const Instructor&) {
-               return SetUserPassword(accounts, r);
-             }),
-             kDatabase);
+  router.Add(
+      "POST", "/api/users",
+      WithAdmin(accounts, [&accounts](const HttpRequest& r,
+                                      const Instructor&) { return CreateUser(accounts, r); }),
+      kDatabase);
+  router.Add(
+      "DELETE", "/api/users/{id}",
+      WithAdmin(accounts, [&accounts](const HttpRequest& r,
+                                      const Instructor&) { return RemoveUser(accounts, r); }),
+      kDatabase);
+  router.Add(
+      "POST", "/api/users/{id}/password",
+      WithAdmin(accounts, [&accounts](const HttpRequest& r,
+                                      const Instructor&) { return SetUserPassword(accounts, r); }),
+      kDatabase);
   router.Add("GET", "/api/trainees",
              WithAuth(accounts, [&sessions](const HttpRequest&,
                                             const Instructor&) { return ListTrainees(sessions); }),
              kDatabase);
-  router.Add("POST", "/api/trainees/{id}/rename",
-             WithAuth(accounts, [&sessions](const HttpRequest& r, const Instructor&) {
-               return RenameTrainee(sessions, r);
-             }),
-             kDatabase);
-  router.Add("POST", "/api/trainees/{id}/merge",
-             WithAuth(accounts, [&sessions](const HttpRequest& r, const Instructor&) {
-               return MergeTrainee(sessions, r);
-             }),
-             kDatabase);
+  router.Add(
+      "POST", "/api/trainees/{id}/rename",
+      WithAuth(accounts, [&sessions](const HttpRequest& r,
+                                     const Instructor&) { return RenameTrainee(sessions, r); }),
+      kDatabase);
+  router.Add(
+      "POST", "/api/trainees/{id}/merge",
+      WithAuth(accounts, [&sessions](const HttpRequest& r,
+                                     const Instructor&) { return MergeTrainee(sessions, r); }),
+      kDatabase);
 }
 
 }  // namespace station::server::sessions

@@ -46,8 +46,7 @@ constexpr const char* kInstructorColumns =
     "SELECT id, name, password_hash, created_us, admin FROM instructors ";
 
 Instructor ReadInstructor(const PgResult& r, int row) {
-  return Instructor{r.Int(row, 0), r.Text(row, 1), r.Text(row, 2), r.Int(row, 3),
-                    r.Bool(row, 4)};
+  return Instructor{r.Int(row, 0), r.Text(row, 1), r.Text(row, 2), r.Int(row, 3), r.Bool(row, 4)};
 }
 
 std::optional<Instructor> FirstInstructor(const PgResult& r) {
@@ -334,13 +333,14 @@ core::Result<int64_t> PgSessionStore::AddInstructor(const std::string& name,
                                                     const std::string& password_hash,
                                                     int64_t created_us, bool admin) {
   // A removed account of that name comes back; a live one is a conflict.
-  auto r = Run("add_instructor",
-               "INSERT INTO instructors (name, password_hash, created_us, admin) VALUES ($1, $2, "
-               "$3, $4::boolean OR NOT EXISTS (SELECT 1 FROM instructors WHERE removed_us IS NULL)) "
-               "ON CONFLICT (name) DO UPDATE SET password_hash = EXCLUDED.password_hash, "
-               "removed_us = NULL, admin = EXCLUDED.admin WHERE instructors.removed_us IS NOT NULL "
-               "RETURNING id",
-               {name, password_hash, Str(created_us), std::string(admin ? "true" : "false")});
+  auto r =
+      Run("add_instructor",
+          "INSERT INTO instructors (name, password_hash, created_us, admin) VALUES ($1, $2, "
+          "$3, $4::boolean OR NOT EXISTS (SELECT 1 FROM instructors WHERE removed_us IS NULL)) "
+          "ON CONFLICT (name) DO UPDATE SET password_hash = EXCLUDED.password_hash, "
+          "removed_us = NULL, admin = EXCLUDED.admin WHERE instructors.removed_us IS NOT NULL "
+          "RETURNING id",
+          {name, password_hash, Str(created_us), std::string(admin ? "true" : "false")});
   if (!r.ok()) return r.error();
   if (r->rows() == 0) return core::Fail("instructor '" + name + "' already exists");
   return r->Int(0, 0);
@@ -348,16 +348,14 @@ core::Result<int64_t> PgSessionStore::AddInstructor(const std::string& name,
 
 core::Result<std::optional<Instructor>> PgSessionStore::FindInstructor(const std::string& name) {
   auto r = Run("find_instructor",
-               std::string(kInstructorColumns) + "WHERE name = $1 AND removed_us IS NULL",
-               {name});
+               std::string(kInstructorColumns) + "WHERE name = $1 AND removed_us IS NULL", {name});
   if (!r.ok()) return r.error();
   return FirstInstructor(*r);
 }
 
 core::Result<std::optional<Instructor>> PgSessionStore::FindInstructorById(int64_t id) {
   auto r = Run("find_instructor_id",
-               std::string(kInstructorColumns) + "WHERE id = $1 AND removed_us IS NULL",
-               {Str(id)});
+               std::string(kInstructorColumns) + "WHERE id = $1 AND removed_us IS NULL", {Str(id)});
   if (!r.ok()) return r.error();
   return FirstInstructor(*r);
 }
@@ -374,8 +372,7 @@ core::Status PgSessionStore::UpdatePasswordHash(int64_t instructor_id,
 
 core::Result<std::vector<Instructor>> PgSessionStore::ListInstructors() {
   auto r = Run("list_instructors",
-               std::string(kInstructorColumns) + "WHERE removed_us IS NULL ORDER BY name",
-               {});
+               std::string(kInstructorColumns) + "WHERE removed_us IS NULL ORDER BY name", {});
   if (!r.ok()) return r.error();
   std::vector<Instructor> out;
   for (int i = 0; i < r->rows(); ++i) out.push_back(ReadInstructor(*r, i));
@@ -386,15 +383,16 @@ core::Status PgSessionStore::RemoveInstructor(int64_t instructor_id, int64_t rem
   // The live admins are locked (FOR UPDATE) and counted after any removal
   // in flight commits, so two admins removing each other at once cannot
   // both succeed.
-  auto r = Run("remove_instructor",
-               "WITH admins AS (SELECT id FROM instructors WHERE admin AND removed_us IS NULL "
-               "  FOR UPDATE), "
-               "target AS (SELECT id, admin FROM instructors WHERE id = $1 AND removed_us IS NULL), "
-               "gone AS (UPDATE instructors SET removed_us = $2 WHERE id IN (SELECT id FROM target "
-               "  WHERE NOT admin OR (SELECT count(*) FROM admins) > 1) RETURNING id), "
-               "tok AS (DELETE FROM tokens WHERE instructor_id IN (SELECT id FROM gone)) "
-               "SELECT (SELECT count(*) FROM target), (SELECT count(*) FROM gone)",
-               {Str(instructor_id), Str(removed_us)});
+  auto r =
+      Run("remove_instructor",
+          "WITH admins AS (SELECT id FROM instructors WHERE admin AND removed_us IS NULL "
+          "  FOR UPDATE), "
+          "target AS (SELECT id, admin FROM instructors WHERE id = $1 AND removed_us IS NULL), "
+          "gone AS (UPDATE instructors SET removed_us = $2 WHERE id IN (SELECT id FROM target "
+          "  WHERE NOT admin OR (SELECT count(*) FROM admins) > 1) RETURNING id), "
+          "tok AS (DELETE FROM tokens WHERE instructor_id IN (SELECT id FROM gone)) "
+          "SELECT (SELECT count(*) FROM target), (SELECT count(*) FROM gone)",
+          {Str(instructor_id), Str(removed_us)});
   if (!r.ok()) return r.error();
   if (r->Int(0, 0) == 0) return core::NotFound("no instructor " + Str(instructor_id));
   if (r->Int(0, 1) == 0) {
@@ -491,8 +489,8 @@ core::Status PgSessionStore::DeleteToken(const std::string& token_hash) {
 }
 
 core::Status PgSessionStore::DeleteTokensOf(int64_t instructor_id) {
-  auto r = Run("delete_tokens_of", "DELETE FROM tokens WHERE instructor_id = $1",
-               {Str(instructor_id)});
+  auto r =
+      Run("delete_tokens_of", "DELETE FROM tokens WHERE instructor_id = $1", {Str(instructor_id)});
   if (!r.ok()) return r.error();
   return core::OkStatus();
 }

@@ -6,6 +6,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <atomic>
 #include <chrono>
 #include <sstream>
@@ -209,8 +210,11 @@ TEST_F(PgSessionStoreTest, UserCommandsWorkOnTheSharedDatabase) {
   const StoreLocation where{.database_url = url_, .data_dir = "/nonexistent", .station_name = "b"};
   const auto hash = PasswordHashOptions::Minimum();
   std::ostringstream out, err;
-  std::istringstream password("tibia-fibula-42\n"), fresh("femur-patella-7\n");
+  std::istringstream password("tibia-fibula-42\n"), fresh("femur-patella-7\n"),
+      second("tibia-fibula-43\n");
   ASSERT_EQ(RunUserAdd("ann", where, password, out, err, hash), 0) << err.str();
+  EXPECT_NE(out.str().find("(admin)"), std::string::npos) << out.str();  // the first
+  ASSERT_EQ(RunUserAdd("bea", where, second, out, err, hash, /*admin=*/true), 0) << err.str();
   EXPECT_NE(out.str().find("PostgreSQL postgresql://"), std::string::npos) << out.str();
   ASSERT_EQ(RunUserPasswd("ann", where, fresh, out, err, hash), 0) << err.str();
   std::ostringstream listed;
@@ -219,7 +223,9 @@ TEST_F(PgSessionStoreTest, UserCommandsWorkOnTheSharedDatabase) {
   ASSERT_EQ(RunUserRemove("ann", where, out, err), 0) << err.str();
   std::ostringstream after;
   ASSERT_EQ(RunUserList(where, after, err), 0);
-  EXPECT_EQ(after.str(), "");
+  const std::string left = after.str();
+  EXPECT_EQ(left.substr(0, 4), "bea\t");
+  EXPECT_EQ(std::count(left.begin(), left.end(), '\n'), 1);
   EXPECT_FALSE(std::filesystem::exists("/nonexistent"));  // --data was not touched
 }
 

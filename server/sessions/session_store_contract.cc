@@ -83,8 +83,8 @@ TEST_P(SessionStoreContract, StoresInstructorsAndRefusesDuplicates) {
 
 TEST_P(SessionStoreContract, ListsAndRemovesInstructorsKeepingTheirSessions) {
   auto store = Open();
+  const int64_t ann = store->AddInstructor("ann", "ha", 1).value();  // the admin
   const int64_t zed = store->AddInstructor("zed", "hz", 2).value();
-  const int64_t ann = store->AddInstructor("ann", "ha", 1).value();
   ASSERT_TRUE(store->AddToken({"tok", zed, 1, 1000}).ok());
   const int64_t session = store->CreateSession("Bob", "drill", SessionMode::kLive, zed, 10).value();
   auto list = store->ListInstructors().value();
@@ -396,6 +396,121 @@ TEST_P(SessionStoreContract, KillDashNineLosesAtMost200Ms) {
   EXPECT_GE(static_cast<double>(samples.size()),
             (static_cast<double>(kill_us - t_first_us) * 1e-3 - 200.0) * 0.120);
   EXPECT_EQ(store->GetSession(id).value()->sample_count, static_cast<int64_t>(samples.size()));
+}
+
+TEST_P(SessionStoreContract, FirstAccountIsAdminAndTheLastAdminStays) {
+  auto store = Open();
+  const int64_t ann = store->AddInstructor("ann", "h", 1).value();
+  const int64_t bea = store->AddInstructor("bea", "h", 2).value();
+  const int64_t cal = store->AddInstructor("cal", "h", 3, /*admin=*/true).value();
+  EXPECT_TRUE(store->FindInstructorById(ann).value()->admin);  // the first
+  EXPECT_FALSE(store->FindInstructor("bea").value()->admin);
+  EXPECT_TRUE(store->FindInstructorById(cal).value()->admin);
+  auto list = store->ListInstructors().value();
+  ASSERT_EQ(list.size(), 3u);
+  EXPECT_TRUE(list[0].admin);
+  EXPECT_FALSE(list[1].admin);
+  // Two admins: one may go; the other is then the last and stays.
+  ASSERT_TRUE(store->RemoveInstructor(ann, 10).ok());
+  auto last = store->RemoveInstructor(cal, 11);
+  ASSERT_FALSE(last.ok());
+  EXPECT_EQ(last.error().code, core::ErrorCode::kConflict);
+  EXPECT_NE(last.error().message.find("last admin"), std::string::npos);
+  EXPECT_TRUE(store->FindInstructorById(cal).value().has_value());
+  EXPECT_TRUE(store->RemoveInstructor(bea, 12).ok());  // not an admin
+  auto gone = store->RemoveInstructor(bea, 13);
+  ASSERT_FALSE(gone.ok());
+  EXPECT_EQ(gone.error().code, core::ErrorCode::kNotFound);
+  // A removed admin's name comes back as asked, not as it was.
+  EXPECT_FALSE(
+      store->FindInstructorById(store->AddInstructor("ann", "h2", 20).value()).value()->admin);
+}
+
+TEST_P(SessionStoreContract, ConcurrentRemovalsKeepOneAdmin) {
+  auto store = Open();
+  std::vector<int64_t> admins;
+  for (const char* name : {"a1", "a2", "a3", "a4"}) {
+    admins.push_back(store->AddInstructor(name, "h", 1, /*admin=*/true).value());
+  }
+  std::atomic<int> removed{0};
+  std::vector<std::thread> threads;
+  for (int64_t id : admins) {
+    threads.emplace_back([&, id] {
+      auto own = Open("bay-" + std::to_string(id));  // one connection each
+      if (own->RemoveInstructor(id, 5).ok()) ++removed;
+    });
+  }
+  for (auto& t : threads) t.join();
+  EXPECT_EQ(removed.load(), 3);
+  int live_admins = 0;
+  const auto list = store->ListInstructors().value();
+  for (const Instructor& who : list) live_admins += who.admin ? 1 : 0;
+  EXPECT_EQ(live_admins, 1);
+}
+
+TEST_P(SessionStoreContract, DeletesTheTokensOfOneAccount) {
+  auto store = Open();
+  const int64_t ann = store->AddInstructor("ann", "h", 1).value();
+  const int64_t bea = store->AddInstructor("bea", "h", 1).value();
+  ASSERT_TRUE(store->AddToken({"a1", ann, 1, 1000}).ok());
+  ASSERT_TRUE(store->AddToken({"a2", ann, 1, 1000}).ok());
+  ASSERT_TRUE(store->AddToken({"b1", bea, 1, 1000}).ok());
+  ASSERT_TRUE(store->DeleteTokensOf(ann).ok());
+  EXPECT_FALSE(store->FindToken("a1").value().has_value());
+  EXPECT_FALSE(store->FindToken("a2").value().has_value());
+  EXPECT_TRUE(store->FindToken("b1").value().has_value());
+}
+
+TEST_P(SessionStoreContract, RenamesTrainees) {
+  auto store = Open();
+  const int64_t s1 = StartedSession(*store, "Bob");
+  StartedSession(*store, "Alice");
+  auto trainees = store->ListTrainees().value();
+  ASSERT_EQ(trainees.size(), 2u);
+  EXPECT_EQ(trainees[0].name, "Alice");  // name order
+  const int64_t bob = store->GetSession(s1).value()->trainee_id;
+  ASSERT_TRUE(store->RenameTrainee(bob, "Robert").ok());
+  EXPECT_EQ(store->GetSession(s1).value()->trainee, "Robert");
+  auto taken = store->RenameTrainee(bob, "Alice");
+  ASSERT_FALSE(taken.ok());
+  EXPECT_EQ(taken.error().code, core::ErrorCode::kConflict);
+  EXPECT_NE(taken.error().message.find("merge"), std::string::npos);
+  EXPECT_TRUE(store->RenameTrainee(bob, "Robert").ok());  // its own name: no change
+  EXPECT_EQ(store->RenameTrainee(9999, "X").error().code, core::ErrorCode::kNotFound);
+  EXPECT_FALSE(store->RenameTrainee(bob, "").ok());
+  // A new session under the old name is a new trainee again.
+  StartedSession(*store, "Bob");
+  EXPECT_EQ(store->ListTrainees().value().size(), 3u);
+}
+
+TEST_P(SessionStoreContract, MergesTraineesMovingEverySession) {
+  auto store = Open();
+  const int64_t a1 = StartedSession(*store, "Bob S");
+  const int64_t a2 = StartedSession(*store, "Bob S");
+  ASSERT_TRUE(store->Append(a1, std::vector<Sample>{MakeSample(30, 1)}, {}).ok());
+  const int64_t b1 = StartedSession(*store, "Bob Smith");
+  auto other = Open("bay-2");  // sessions of another station move too
+  const int64_t a3 = StartedSession(*other, "Bob S");
+  const int64_t from = store->GetSession(a1).value()->trainee_id;
+  const int64_t into = store->GetSession(b1).value()->trainee_id;
+  auto moved = store->MergeTrainees(from, into);
+  ASSERT_TRUE(moved.ok()) << moved.error().message;
+  EXPECT_EQ(*moved, 3);
+  for (int64_t id : {a1, a2, a3, b1}) {
+    auto s = store->GetSession(id).value();
+    EXPECT_EQ(s->trainee_id, into);
+    EXPECT_EQ(s->trainee, "Bob Smith");
+  }
+  EXPECT_EQ(store->LoadSamples(a1).value().size(), 1u);  // the record is intact
+  auto trainees = store->ListTrainees().value();
+  ASSERT_EQ(trainees.size(), 1u);
+  EXPECT_EQ(trainees[0].id, into);
+  EXPECT_EQ(trainees[0].sessions, 4);
+  // The merged-away trainee is gone; unknown ids and self-merges change nothing.
+  EXPECT_EQ(store->MergeTrainees(from, into).error().code, core::ErrorCode::kNotFound);
+  EXPECT_EQ(store->MergeTrainees(into, 9999).error().code, core::ErrorCode::kNotFound);
+  EXPECT_FALSE(store->MergeTrainees(into, into).ok());
+  EXPECT_EQ(store->ListTrainees().value()[0].sessions, 4);
 }
 
 }  // namespace

@@ -353,8 +353,8 @@ core::Status SqliteSessionStore::UpdatePasswordHash(int64_t instructor_id,
 
 core::Result<std::vector<Instructor>> SqliteSessionStore::ListInstructors() {
   return ReadRows<Instructor>(
-      std::string(kInstructorColumns) + "WHERE removed_us IS NULL ORDER BY name",
-      [](Statement&) {}, ReadInstructor);
+      std::string(kInstructorColumns) + "WHERE removed_us IS NULL ORDER BY name", [](Statement&) {},
+      ReadInstructor);
 }
 
 core::Status SqliteSessionStore::RemoveInstructor(int64_t instructor_id, int64_t removed_us) {
@@ -399,7 +399,9 @@ core::Result<std::vector<Trainee>> SqliteSessionStore::ListTrainees() {
       "SELECT t.id, t.name, t.created_us, "
       "(SELECT COUNT(*) FROM sessions s WHERE s.trainee_id = t.id) FROM trainees t ORDER BY t.name",
       [](Statement&) {},
-      [](const Statement& st) { return Trainee{st.Int(0), st.Text(1), st.Int(2), st.Int(3)}; });
+      [](const Statement& st) {
+        return Trainee{st.Int(0), st.Text(1), st.Int(2), st.Int(3)};
+      });
 }
 
 core::Result<int64_t> SqliteSessionStore::QueryCount(const std::string& sql,
@@ -423,8 +425,8 @@ core::Status SqliteSessionStore::RenameTrainee(int64_t trainee_id, const std::st
   auto exists = QueryCount("SELECT COUNT(*) FROM trainees WHERE id = ?1", {trainee_id});
   if (!exists.ok()) return exists.error();
   if (*exists == 0) return core::NotFound("no trainee " + std::to_string(trainee_id));
-  auto taken = QueryCount("SELECT COUNT(*) FROM trainees WHERE id <> ?1 AND name = ?2",
-                          {trainee_id}, name);
+  auto taken =
+      QueryCount("SELECT COUNT(*) FROM trainees WHERE id <> ?1 AND name = ?2", {trainee_id}, name);
   if (!taken.ok()) return taken.error();
   if (*taken > 0) {
     return core::Conflict("a trainee named '" + name + "' exists already; merge the two instead");

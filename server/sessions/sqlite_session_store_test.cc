@@ -85,8 +85,9 @@ TEST(SqliteSessionStore, MigratesFromVersionOne) {
   auto s = store->GetSession(7).value();
   ASSERT_TRUE(s.has_value());
   EXPECT_EQ(s->task, "old task");
-  EXPECT_EQ(s->mode, SessionMode::kLive);  // the default of version 2
-  EXPECT_EQ(s->sample_count, 2);           // back-filled by the migration
+  EXPECT_EQ(s->mode, SessionMode::kLive);                    // the default of version 2
+  EXPECT_EQ(s->sample_count, 2);                             // back-filled by the migration
+  EXPECT_TRUE(store->FindInstructor("ann").value()->admin);  // the oldest account (version 5)
   auto samples = store->LoadSamples(7).value();
   ASSERT_EQ(samples.size(), 2u);
   EXPECT_EQ(samples[0].tip[2], 3.0);

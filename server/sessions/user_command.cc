@@ -51,7 +51,7 @@ core::Result<Instructor> FindByName(SessionStore& store, const std::string& name
 }  // namespace
 
 int RunUserAdd(const std::string& name, const StoreLocation& where, std::istream& in,
-               std::ostream& out, std::ostream& err, const PasswordHashOptions& hash) {
+               std::ostream& out, std::ostream& err, const PasswordHashOptions& hash, bool admin) {
   // Check the name before asking for a password, so a typo fails at once.
   if (auto valid = ValidateUserName(name); !valid.ok()) return Error(err, valid.error().message);
   auto password = ReadPassword(name, in);
@@ -61,9 +61,12 @@ int RunUserAdd(const std::string& name, const StoreLocation& where, std::istream
   AccountsOptions options;
   options.hash = hash;
   Accounts accounts(**store, options);
-  auto id = accounts.CreateInstructor(name, *password);
+  auto id = accounts.CreateInstructor(name, *password, admin);
   if (!id.ok()) return Error(err, id.error().message);
-  out << "instructor '" << name << "' created in " << (*store)->Describe() << "\n";
+  auto made = (*store)->FindInstructorById(*id);
+  const bool is_admin = made.ok() && *made && (**made).admin;
+  out << "instructor '" << name << "' created in " << (*store)->Describe()
+      << (is_admin ? " (admin)" : "") << "\n";
   return 0;
 }
 
@@ -77,7 +80,9 @@ int RunUserList(const StoreLocation& where, std::ostream& out, std::ostream& err
   if (!store.ok()) return Error(err, store.error().message);
   auto list = (*store)->ListInstructors();
   if (!list.ok()) return Error(err, list.error().message);
-  for (const Instructor& i : *list) out << i.name << "\t" << IsoTime(i.created_us) << "\n";
+  for (const Instructor& i : *list) {
+    out << i.name << "\t" << IsoTime(i.created_us) << (i.admin ? "\tadmin" : "") << "\n";
+  }
   return 0;
 }
 

@@ -16,18 +16,21 @@ namespace station::server::sessions {
 // Reads one line from `in` (a trailing CR is dropped, so CRLF input works),
 // creates the instructor in the store and reports on `out` / `err`. Returns
 // the process exit code: 0 on success, 1 on any error (one line on `err`,
-// nothing created).
+// nothing created). `admin` (`--admin`) makes the account an admin; the
+// first account of a store is one anyway.
 int RunUserAdd(const std::string& name, const StoreLocation& where, std::istream& in,
                std::ostream& out, std::ostream& err,
-               const PasswordHashOptions& hash = PasswordHashOptions{});
+               const PasswordHashOptions& hash = PasswordHashOptions{}, bool admin = false);
 // The same in `data_dir`/station.db.
 int RunUserAdd(const std::string& name, const std::filesystem::path& data_dir, std::istream& in,
                std::ostream& out, std::ostream& err,
                const PasswordHashOptions& hash = PasswordHashOptions{});
 
-// One line per instructor: name and creation time (UTC, ISO 8601).
+// One line per instructor: name, creation time (UTC, ISO 8601) and, for an
+// admin, a third column "admin".
 int RunUserList(const StoreLocation& where, std::ostream& out, std::ostream& err);
 // Removes the account and its logins; its sessions stay, with its name.
+// Refused for the last admin.
 int RunUserRemove(const std::string& name, const StoreLocation& where, std::ostream& out,
                   std::ostream& err);
 // A new password, one line from `in`, with the same policy as `user add`;

@@ -68,7 +68,7 @@ TEST(UserCommands, ListPasswdAndRemove) {
   {
     std::istringstream a("tibia-fibula-42\n"), b("femur-patella-7\n");
     ASSERT_EQ(RunUserAdd("zed", where, a, out, err, hash), 0) << err.str();
-    ASSERT_EQ(RunUserAdd("ann", where, b, out, err, hash), 0) << err.str();
+    ASSERT_EQ(RunUserAdd("ann", where, b, out, err, hash, /*admin=*/true), 0) << err.str();
   }
   std::ostringstream listed;
   ASSERT_EQ(RunUserList(where, listed, err), 0) << err.str();
@@ -76,6 +76,9 @@ TEST(UserCommands, ListPasswdAndRemove) {
   EXPECT_EQ(std::count(text.begin(), text.end(), '\n'), 2);
   EXPECT_LT(text.find("ann\t"), text.find("zed\t"));  // name order
   EXPECT_NE(text.find("T"), std::string::npos);       // ISO 8601 time
+  // zed, the first account, and ann (--admin) are admins.
+  EXPECT_EQ(text.find("\tadmin\n"), text.find("\n") - 6);
+  EXPECT_NE(text.rfind("\tadmin\n"), text.find("\tadmin\n"));
   {
     std::istringstream weak("zed\n");
     EXPECT_EQ(RunUserPasswd("zed", where, weak, out, err, hash), 1);  // the policy applies
@@ -98,6 +101,10 @@ TEST(UserCommands, ListPasswdAndRemove) {
   std::ostringstream after;
   ASSERT_EQ(RunUserList(where, after, err), 0);
   EXPECT_EQ(after.str().find("zed"), std::string::npos);
+  // ann is now the last admin.
+  std::ostringstream last;
+  EXPECT_EQ(RunUserRemove("ann", where, out, last), 1);
+  EXPECT_NE(last.str().find("last admin"), std::string::npos) << last.str();
 }
 
 TEST(RunBackup, CopiesTheSqliteFileAndPointsPostgresAtPgDump) {
