@@ -27,7 +27,7 @@ station_add_test(NAME sessions_test
   SRCS sqlite_db_test.cc sqlite_session_store_test.cc session_store_contract.cc
        pg_connection_test.cc password_test.cc accounts_test.cc
        session_metrics_test.cc path_export_test.cc path_export_mha_test.cc sample_recorder_test.cc
-       session_service_test.cc user_command_test.cc retention_test.cc
+       session_service_test.cc user_command_test.cc retention_test.cc lost_answer_store_test.cc
   DEPS station_server_sessions)
 if(TARGET sessions_test AND TARGET sessions_recording_helper)
   add_dependencies(sessions_test sessions_recording_helper)

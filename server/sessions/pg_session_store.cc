@@ -56,7 +56,7 @@ std::optional<Instructor> FirstInstructor(const PgResult& r) {
 
 // The samples of a batch as one array per column, for unnest().
 PgParams SampleArrays(std::span<const Sample> samples) {
-  PgArrayBuilder t, visible, cameras, view;
+  PgArrayBuilder t, visible, cameras, view, seq;
   PgArrayBuilder pose[8];  // x y z qw qx qy qz rms_mm
   for (const Sample& s : samples) {
     t.Add(s.t_us);
@@ -72,47 +72,64 @@ PgParams SampleArrays(std::span<const Sample> samples) {
     }
     cameras.Add(std::string_view(s.cameras));
     view.Add(std::string_view(s.view));
+    if (s.seq > 0) {
+      seq.Add(s.seq);
+    } else {
+      seq.AddNull();
+    }
   }
   PgParams out = {t.Finish(), visible.Finish()};
   for (const auto& p : pose) out.push_back(p.Finish());
   out.push_back(cameras.Finish());
   out.push_back(view.Finish());
+  out.push_back(seq.Finish());
   return out;
 }
 
 PgParams EventArrays(std::span<const Event> events) {
-  PgArrayBuilder t, kind, view;
+  PgArrayBuilder t, kind, view, seq;
   for (const Event& e : events) {
     t.Add(e.t_us);
     kind.Add(std::string_view(e.kind == EventKind::kShot ? "shot" : "view"));
     view.Add(std::string_view(e.view));
+    if (e.seq > 0) {
+      seq.Add(e.seq);
+    } else {
+      seq.AddNull();
+    }
   }
-  return {t.Finish(), kind.Finish(), view.Finish()};
+  return {t.Finish(), kind.Finish(), view.Finish(), seq.Finish()};
 }
 
-// $1 session, $2 sample count, $3..$14 sample columns, $15..$17 events. The
-// UPDATE proves the session is recording; the INSERTs read its row, so
-// nothing goes in otherwise. `n` numbers the session's samples in arrival
-// order (ties of t_us keep it).
+// $1 session, $2..$13 sample columns, $14 their seq, $15..$17 events, $18
+// their seq. `s` proves the session is recording and locks its row; the
+// INSERTs read it, so nothing goes in otherwise. A sample's `n` is its seq,
+// or (without one) numbers the session's samples in arrival order (ties of
+// t_us keep it). Rows the session holds already are skipped (a retry after
+// a commit whose answer was lost) and the counter adds what went in.
 constexpr const char* kAppendSql = R"sql(
 WITH s AS (
-  UPDATE sessions SET sample_count = sample_count + $2::bigint
-  WHERE id = $1 AND started_us IS NOT NULL AND stopped_us IS NULL
-  RETURNING id, sample_count - $2::bigint AS base),
+  SELECT id, sample_count AS base FROM sessions
+  WHERE id = $1 AND started_us IS NOT NULL AND stopped_us IS NULL FOR UPDATE),
 ins AS (
   INSERT INTO samples (session_id, n, t_us, visible, x, y, z, qw, qx, qy, qz, rms_mm, cameras, view)
-  SELECT s.id, s.base + u.ord, u.t_us, u.visible, u.x, u.y, u.z, u.qw, u.qx, u.qy, u.qz,
-         u.rms_mm, u.cameras, u.view
-  FROM s, unnest($3::bigint[], $4::boolean[], $5::float8[], $6::float8[], $7::float8[],
-                 $8::float8[], $9::float8[], $10::float8[], $11::float8[], $12::float8[],
-                 $13::text[], $14::text[])
-       WITH ORDINALITY AS u(t_us, visible, x, y, z, qw, qx, qy, qz, rms_mm, cameras, view, ord)
+  SELECT s.id, COALESCE(u.seq, s.base + u.ord), u.t_us, u.visible, u.x, u.y, u.z, u.qw, u.qx,
+         u.qy, u.qz, u.rms_mm, u.cameras, u.view
+  FROM s, unnest($2::bigint[], $3::boolean[], $4::float8[], $5::float8[], $6::float8[],
+                 $7::float8[], $8::float8[], $9::float8[], $10::float8[], $11::float8[],
+                 $12::text[], $13::text[], $14::bigint[])
+       WITH ORDINALITY AS u(t_us, visible, x, y, z, qw, qx, qy, qz, rms_mm, cameras, view, seq, ord)
+  ON CONFLICT (session_id, n) DO NOTHING
   RETURNING 1),
 ev AS (
-  INSERT INTO events (session_id, t_us, kind, view)
-  SELECT s.id, e.t_us, e.kind, e.view
-  FROM s, unnest($15::bigint[], $16::text[], $17::text[]) AS e(t_us, kind, view)
-  RETURNING 1)
+  INSERT INTO events (session_id, t_us, kind, view, seq)
+  SELECT s.id, e.t_us, e.kind, e.view, e.seq
+  FROM s, unnest($15::bigint[], $16::text[], $17::text[], $18::bigint[]) AS e(t_us, kind, view, seq)
+  ON CONFLICT (session_id, seq) DO NOTHING
+  RETURNING 1),
+c AS (
+  UPDATE sessions SET sample_count = sample_count + (SELECT count(*) FROM ins)
+  WHERE id IN (SELECT id FROM s))
 SELECT (SELECT count(*) FROM s), (SELECT count(*) FROM ins), (SELECT count(*) FROM ev)
 )sql";
 
@@ -182,6 +199,12 @@ CREATE INDEX tokens_by_expiry ON tokens(expires_us);
 ALTER TABLE instructors ADD COLUMN admin BOOLEAN NOT NULL DEFAULT FALSE;
 UPDATE instructors SET admin = TRUE
   WHERE id = (SELECT MIN(id) FROM instructors WHERE removed_us IS NULL);
+)sql",
+      // 2 -> 3: a retried batch is not stored twice (as SQLite 5 -> 6). A
+      // sample's recorder number is its `n`, already the key; events get one.
+      R"sql(
+ALTER TABLE events ADD COLUMN seq BIGINT;
+CREATE UNIQUE INDEX events_by_seq ON events(session_id, seq);
 )sql",
   };
   return kMigrations;
@@ -560,7 +583,7 @@ core::Status PgSessionStore::Append(int64_t session_id, std::span<const Sample> 
   for (const Sample& s : samples) {
     if (!s.AllFinite()) return core::Fail("sample at t_us " + Str(s.t_us) + ": not finite");
   }
-  PgParams params = {Str(session_id), Str(static_cast<int64_t>(samples.size()))};
+  PgParams params = {Str(session_id)};
   for (auto& p : SampleArrays(samples)) params.push_back(std::move(p));
   for (auto& p : EventArrays(events)) params.push_back(std::move(p));
   auto r = Run("append", kAppendSql, params);

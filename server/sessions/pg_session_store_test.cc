@@ -13,8 +13,10 @@
 #include <thread>
 
 #include "core/check.h"
+#include "core/io/clock.h"
 #include "server/sessions/pg_test_cluster.h"
 #include "server/sessions/sample_recorder.h"
+#include "server/sessions/session_service.h"
 #include "server/sessions/session_store_contract.h"
 #include "server/sessions/store_factory.h"
 #include "server/sessions/user_command.h"
@@ -227,6 +229,91 @@ TEST_F(PgSessionStoreTest, UserCommandsWorkOnTheSharedDatabase) {
   EXPECT_EQ(left.substr(0, 4), "bea\t");
   EXPECT_EQ(std::count(left.begin(), left.end(), '\n'), 1);
   EXPECT_FALSE(std::filesystem::exists("/nonexistent"));  // --data was not touched
+}
+
+core::PoseMessage PoseAt(int64_t t_us, double x) {
+  core::PoseMessage p;
+  p.t_us = t_us;
+  p.visible = true;
+  p.tip = Eigen::Vector3d(x, 0, 0);
+  p.rms_mm = 0.2;
+  p.cameras = {"left", "right"};
+  return p;
+}
+
+// A session with `before` poses stored, then the database stopped, `during`
+// more poses (buffered) and the stop asked for during the outage.
+struct StoppedInOutage {
+  int64_t id = 0;
+  int64_t fed = 0;
+};
+StoppedInOutage StopDuringOutage(SessionService& service, int64_t instructor, int before,
+                                 int during) {
+  StoppedInOutage out;
+  out.id = service.Create(instructor, "Bob", "drill", SessionMode::kLive).value().id;
+  STATION_CHECK(service.Start(out.id).ok(), "start");
+  int64_t t = core::SystemNowUs();
+  for (int i = 0; i < before; ++i)
+    service.OnPose(PoseAt(t += 8333, 0.1 * static_cast<double>(++out.fed)));
+  std::this_thread::sleep_for(std::chrono::milliseconds(300));  // written
+  STATION_CHECK(Cluster().Stop().ok(), "stop the database");
+  for (int i = 0; i < during; ++i)
+    service.OnPose(PoseAt(t += 8333, 0.1 * static_cast<double>(++out.fed)));
+  return out;
+}
+
+bool WaitUntilStopped(SessionService& service, int64_t id, int seconds) {
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(seconds);
+  while (service.Stopping(id) && std::chrono::steady_clock::now() < deadline)
+    std::this_thread::sleep_for(std::chrono::milliseconds(20));
+  return !service.Stopping(id);
+}
+
+// Stopped while the database is away: the session is "stopping", keeps its
+// buffer, and when the database returns writes it all and stores the end.
+TEST_F(PgSessionStoreTest, StopDuringAnOutageFlushesTheBufferWhenTheDatabaseReturns) {
+  auto store = Open();
+  const int64_t ann = store->AddInstructor("ann", "h", 1).value();
+  SessionService service(*store, SetupProvider{});
+  const auto run = StopDuringOutage(service, ann, 120, 240);
+  auto stopping = service.Stop(run.id);
+  ASSERT_TRUE(stopping.ok()) << stopping.error().message;
+  EXPECT_TRUE(service.Stopping(run.id));
+  EXPECT_EQ(service.ToJsonWithLive(*stopping)["state"], "stopping");
+  EXPECT_TRUE(service.Running().has_value());      // no new session meanwhile
+  service.OnPose(PoseAt(core::SystemNowUs(), 9));  // after the stop: not recorded
+  std::this_thread::sleep_for(std::chrono::milliseconds(1000));
+  EXPECT_TRUE(service.Stopping(run.id));  // still waiting for the database
+  ASSERT_TRUE(Cluster().Restart().ok());
+  ASSERT_TRUE(WaitUntilStopped(service, run.id, 20));
+  EXPECT_FALSE(service.Running().has_value());
+  const auto session = store->GetSession(run.id).value();
+  ASSERT_TRUE(session->stopped_us.has_value());
+  EXPECT_FALSE(session->metrics_json.empty());
+  EXPECT_EQ(session->samples_lost, 0);
+  EXPECT_EQ(session->sample_count, run.fed);
+  EXPECT_EQ(static_cast<int64_t>(store->LoadSamples(run.id).value().size()), run.fed);
+}
+
+// An outage longer than the stopping session waits: what is left is given
+// up and recorded as lost when the database returns; stored + lost = fed.
+TEST_F(PgSessionStoreTest, StopDuringALongOutageRecordsWhatWasFinallyLost) {
+  auto store = Open();
+  const int64_t ann = store->AddInstructor("ann", "h", 1).value();
+  SessionServiceOptions options;
+  options.recorder.drain_timeout_ms = 300;
+  SessionService service(*store, SetupProvider{}, options);
+  const auto run = StopDuringOutage(service, ann, 120, 240);
+  ASSERT_TRUE(service.Stop(run.id).ok());
+  std::this_thread::sleep_for(std::chrono::milliseconds(1200));  // past the drain timeout
+  EXPECT_TRUE(service.Stopping(run.id));                         // the end is not stored yet
+  ASSERT_TRUE(Cluster().Restart().ok());
+  ASSERT_TRUE(WaitUntilStopped(service, run.id, 20));
+  const auto session = store->GetSession(run.id).value();
+  ASSERT_TRUE(session->stopped_us.has_value());
+  EXPECT_EQ(session->samples_lost, 240);
+  EXPECT_EQ(session->sample_count, 120);
+  EXPECT_EQ(session->sample_count + session->samples_lost, run.fed);
 }
 
 }  // namespace

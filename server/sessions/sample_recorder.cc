@@ -5,6 +5,7 @@
 
 #include <chrono>
 #include <cmath>
+#include <optional>
 #include <utility>
 
 #include "core/check.h"
@@ -16,6 +17,7 @@ core::Status SampleRecorderOptions::Validate() const {
     return core::Fail("recorder: flush_period_ms must be in [1, 100]");
   }
   if (queue_capacity < 1) return core::Fail("recorder: queue_capacity must be >= 1");
+  if (drain_timeout_ms < 0) return core::Fail("recorder: drain_timeout_ms must be >= 0");
   return core::OkStatus();
 }
 
@@ -41,6 +43,9 @@ bool SampleRecorder::Add(Sample sample) {
     ++stats_.samples_dropped;
     return false;
   }
+  // Numbered as accepted: a batch sent again after a commit whose answer
+  // was lost is then recognised by the store and not stored twice.
+  sample.seq = ++next_seq_;
   samples_.push_back(std::move(sample));
   return true;
 }
@@ -48,6 +53,7 @@ bool SampleRecorder::Add(Sample sample) {
 void SampleRecorder::AddEvent(Event event) {
   std::lock_guard lock(mutex_);
   if (stopping_) return;
+  event.seq = ++next_event_seq_;
   events_.push_back(std::move(event));
 }
 
@@ -77,18 +83,28 @@ bool SampleRecorder::WriteBatch(std::vector<Sample>& samples, std::vector<Event>
   return false;
 }
 
-void SampleRecorder::RecordLost() {
+bool SampleRecorder::RecordLost() {
   int64_t unrecorded = 0;
   {
     std::lock_guard lock(mutex_);
     unrecorded = stats_.samples_dropped - stats_.lost_recorded;
   }
-  if (unrecorded <= 0) return;
+  if (unrecorded <= 0) return true;
   // Best effort: when the database is still away, the next batch retries.
-  if (store_.AddSamplesLost(session_id_, unrecorded).ok()) {
-    std::lock_guard lock(mutex_);
-    stats_.lost_recorded += unrecorded;
-  }
+  if (!store_.AddSamplesLost(session_id_, unrecorded).ok()) return false;
+  std::lock_guard lock(mutex_);
+  stats_.lost_recorded += unrecorded;
+  return stats_.samples_dropped == stats_.lost_recorded;
+}
+
+bool SampleRecorder::FlushLostCount() { return RecordLost(); }
+
+void SampleRecorder::GiveUp(std::vector<Sample>& samples, std::vector<Event>& events) {
+  std::lock_guard lock(mutex_);
+  stats_.samples_dropped += static_cast<int64_t>(samples.size());
+  samples.clear();
+  events.clear();
+  in_flight_ = 0;
 }
 
 void SampleRecorder::Run() {
@@ -96,12 +112,19 @@ void SampleRecorder::Run() {
   std::vector<Sample> samples;
   std::vector<Event> events;
   auto next = std::chrono::steady_clock::now() + period;
+  std::optional<std::chrono::steady_clock::time_point> drain_until;
   for (;;) {
-    bool stopping = false;
+    bool stopping = false, hurry = false;
     {
       std::unique_lock lock(mutex_);
-      wake_.wait_until(lock, next, [&] { return stopping_; });
+      // Once draining, it still waits a period between tries.
+      wake_.wait_until(lock, next, [&] { return hurry_ || (stopping_ && !drain_until); });
       stopping = stopping_;
+      hurry = hurry_;
+      if (stopping && !drain_until) {
+        drain_until =
+            std::chrono::steady_clock::now() + std::chrono::milliseconds(options_.drain_timeout_ms);
+      }
       // Keep what a failed batch left, in order, ahead of the new arrivals;
       // past the capacity the oldest pending samples are given up.
       samples.insert(samples.end(), std::make_move_iterator(samples_.begin()),
@@ -121,21 +144,33 @@ void SampleRecorder::Run() {
     if (!samples.empty() || !events.empty()) {
       const bool written = WriteBatch(samples, events);
       if (!written && stopping) {
+        // Draining (RequestStop): the database may come back; retry.
+        if (!hurry && std::chrono::steady_clock::now() < *drain_until) continue;
         // One last try after a short pause (e.g. a reader's brief lock).
         std::this_thread::sleep_for(period);
-        if (!WriteBatch(samples, events)) {
-          std::lock_guard lock(mutex_);
-          stats_.samples_dropped += static_cast<int64_t>(samples.size());
-          samples.clear();
-          events.clear();
-          in_flight_ = 0;
-        }
+        if (!WriteBatch(samples, events)) GiveUp(samples, events);
       }
     }
     // After a write (the database is likely there) and at the end.
     if (samples.empty()) RecordLost();
-    if (stopping) return;
+    if (stopping) break;
   }
+  std::lock_guard lock(mutex_);
+  finished_ = true;
+  finished_cv_.notify_all();
+}
+
+void SampleRecorder::RequestStop() {
+  {
+    std::lock_guard lock(mutex_);
+    stopping_ = true;
+  }
+  wake_.notify_all();
+}
+
+bool SampleRecorder::WaitStopped(std::chrono::milliseconds timeout) {
+  std::unique_lock lock(mutex_);
+  return finished_cv_.wait_for(lock, timeout, [&] { return finished_; });
 }
 
 core::Status SampleRecorder::Stop() {
@@ -149,6 +184,7 @@ core::Status SampleRecorder::Stop() {
                  : core::OkStatus();
     }
     stopping_ = true;
+    hurry_ = true;
   }
   wake_.notify_all();
   if (thread_.joinable()) thread_.join();

@@ -4,6 +4,7 @@
 // loses at most the last flush period.
 #pragma once
 
+#include <chrono>
 #include <condition_variable>
 #include <cstdint>
 #include <mutex>
@@ -23,6 +24,9 @@ struct SampleRecorderOptions {
   // are dropped and counted rather than blocking the tracking thread. 8192
   // is over a minute at 120 Hz.
   size_t queue_capacity = 8192;
+  // After RequestStop, how long the buffer waits for the database (an
+  // outage) before what is left is given up and counted as lost.
+  int64_t drain_timeout_ms = 10 * 60 * 1000;
   core::Status Validate() const;
 };
 
@@ -58,8 +62,19 @@ class SampleRecorder {
   // Events are rare and never dropped for a full queue.
   void AddEvent(Event event);
   // Writes everything queued, then ends the thread. Error if some samples
-  // could not be written (the rest were). Idempotent.
+  // could not be written (the rest were). Idempotent. After RequestStop it
+  // cuts the drain short (one more try, as without it).
   core::Status Stop();
+  // The graceful stop of a session: takes no more samples, and keeps
+  // writing the buffer (retrying through a database outage) until it is
+  // stored or `drain_timeout_ms` has passed; then the thread ends. Returns
+  // at once; WaitStopped tells when it is over.
+  void RequestStop();
+  // True once the writer thread has ended (within `timeout`).
+  bool WaitStopped(std::chrono::milliseconds timeout);
+  // Records the losses not yet on the session (samples_lost); true when
+  // none is left to record. For after the thread ended.
+  bool FlushLostCount();
 
   SampleRecorderStats stats() const;
   int64_t session_id() const { return session_id_; }
@@ -69,8 +84,11 @@ class SampleRecorder {
   // Writes a batch, retrying a failed one on the next period; returns false
   // when it gave up on it.
   bool WriteBatch(std::vector<Sample>& samples, std::vector<Event>& events);
-  // Adds the dropped samples not yet on the session to its samples_lost.
-  void RecordLost();
+  // Adds the dropped samples not yet on the session to its samples_lost;
+  // true when none is left to record.
+  bool RecordLost();
+  // Gives up what a failed final batch holds (counted as dropped).
+  void GiveUp(std::vector<Sample>& samples, std::vector<Event>& events);
 
   SessionStore& store_;
   const int64_t session_id_;
@@ -81,9 +99,14 @@ class SampleRecorder {
   std::vector<Sample> samples_;
   std::vector<Event> events_;
   bool stopping_ = false;
+  bool hurry_ = false;     // Stop(): no drain, one more try
+  bool finished_ = false;  // the writer thread ended
+  std::condition_variable finished_cv_;
   bool stopped_ = false;
   SampleRecorderStats stats_;
-  size_t in_flight_ = 0;  // samples taken by the writer thread, not yet written
+  int64_t next_seq_ = 0;        // the last sample's Sample::seq
+  int64_t next_event_seq_ = 0;  // the last event's Event::seq
+  size_t in_flight_ = 0;        // samples taken by the writer thread, not yet written
   std::string last_error_;
   std::thread thread_;
 };

@@ -181,6 +181,10 @@ void AddSessionRoutes(server::net::Router& router, Accounts& accounts, SessionSe
                           auto s = start ? sessions.Start(std::get<int64_t>(id))
                                          : sessions.Stop(std::get<int64_t>(id));
                           if (!s.ok()) return ErrorResponse(s.error());
+                          // 202: stopping, its samples wait for the database.
+                          if (!start && sessions.Stopping(s.value().id)) {
+                            return JsonResponse(sessions.ToJsonWithLive(s.value()), 202);
+                          }
                           return JsonResponse(SessionService::ToJson(s.value()));
                         }),
                kDatabase);

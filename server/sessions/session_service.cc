@@ -81,6 +81,12 @@ SessionService::SessionService(SessionStore& store, SetupProvider setup,
 }
 
 SessionService::~SessionService() {
+  {
+    std::lock_guard lock(mutex_);
+    shutdown_ = true;
+  }
+  shutdown_cv_.notify_all();
+  if (finisher_.joinable()) finisher_.join();
   if (auto id = Running()) {
     if (auto stopped = Stop(*id); !stopped.ok()) {
       spdlog::error("sessions: stopping session {} at shutdown: {}", *id, stopped.error().message);
@@ -175,55 +181,128 @@ core::Result<SessionRecord> SessionService::Start(int64_t id) {
     std::lock_guard lock(mutex_);
     recorder_ = std::make_shared<SampleRecorder>(store_, id, options_.recorder);
     running_id_ = id;
+    // As stored by MarkStarted; replaced by the store's own copy below.
+    running_session_ = *session;
+    running_session_->started_us = started_us;
+    running_session_->initial_view = initial_view;
+    draining_ = false;
     running_targets_ = std::move(setup.targets);
     running_mode_ = session->mode;
     running_view_ = initial_view;
     running_counts_ = {};
   }
   auto started = Get(id);
+  if (started.ok()) {
+    std::lock_guard lock(mutex_);
+    running_session_ = started.value();
+  }
   if (started.ok()) Notify(started.value(), "started");
   return started;
 }
 
 core::Result<SessionRecord> SessionService::Stop(int64_t id) {
   std::lock_guard control(control_mutex_);
-  auto session = Get(id);
-  if (!session.ok()) return session;
   std::shared_ptr<SampleRecorder> recorder;
   std::vector<Target> targets;
+  SessionRecord session;
+  bool running = false;
   {
     std::lock_guard lock(mutex_);
-    if (!recorder_ || running_id_ != id) {
-      return core::Conflict("session " + std::to_string(id) + " is not recording");
-    }
+    running = recorder_ && running_id_ == id;
+  }
+  if (!running) {
+    // 404 for an unknown session, 409 for one not recording.
+    auto known = Get(id);
+    if (!known.ok()) return known.error();
+    return core::Conflict("session " + std::to_string(id) + " is not recording");
+  }
+  {
+    std::lock_guard lock(mutex_);
+    // The record as started: a database outage must not keep Stop from
+    // taking the session out of recording.
+    if (draining_) return *running_session_;  // stopping already
     recorder = recorder_;
     targets = running_targets_;
+    session = *running_session_;
     // The first attempt's time stays the session's end when a retry stores it.
     if (!stopping_us_) stopping_us_ = clock_();
   }
-  // Poses arriving from now on are not recorded: the recorder refuses them
-  // once stopped (Stop is idempotent, so a retry only stores the end).
-  if (auto flushed = recorder->Stop(); !flushed.ok()) {
-    // Some samples were lost (disk full, ...): the rest is still a record.
-    spdlog::error("session {}: {}", id, flushed.error().message);
-  }
-  auto finished = Finish(session.value(), *stopping_us_, false, targets);
-  if (!finished.ok()) {
-    // Still "recording" in the store: keep it running here too, so that a
-    // later Stop (or the shutdown's) retries rather than leaving it so
-    // until the next start's recovery.
+  // Poses arriving from now on are not recorded: the recorder refuses them.
+  recorder->RequestStop();
+  // A healthy store flushes in one commit; a slow disk gets a few seconds
+  // before the stop answers "stopping".
+  const auto quick = std::chrono::milliseconds(3000);
+  if (recorder->WaitStopped(quick) && recorder->FlushLostCount()) {
+    auto finished = Finish(session, *stopping_us_, false, targets);
+    if (finished.ok()) {
+      ClearRunning();
+      Notify(finished.value(), "stopped");
+      return finished;
+    }
     spdlog::error("session {}: the stop is not stored yet: {}", id, finished.error().message);
-    return finished;
   }
-  {
-    std::lock_guard lock(mutex_);
-    recorder_.reset();
-    running_id_ = 0;
-    running_targets_.clear();
-    stopping_us_.reset();
+  // The database is away: the session is "stopping" until it is back.
+  spdlog::warn("session {}: stopping; {} samples wait for the database", id,
+               recorder->stats().buffered);
+  // A previous session's finisher ended when it released control_mutex_.
+  if (finisher_.joinable()) finisher_.join();
+  std::lock_guard lock(mutex_);
+  draining_ = true;
+  finisher_ = std::thread(&SessionService::FinishInBackground, this, recorder, session,
+                          *stopping_us_, targets);
+  return session;
+}
+
+bool SessionService::Stopping(int64_t id) const {
+  std::lock_guard lock(mutex_);
+  return draining_ && recorder_ && running_id_ == id;
+}
+
+void SessionService::ClearRunning() {
+  std::lock_guard lock(mutex_);
+  recorder_.reset();
+  running_id_ = 0;
+  running_session_.reset();
+  running_targets_.clear();
+  stopping_us_.reset();
+  draining_ = false;
+}
+
+bool SessionService::PauseUnlessShutdown(int64_t ms) {
+  std::unique_lock lock(mutex_);
+  return !shutdown_cv_.wait_for(lock, std::chrono::milliseconds(ms), [&] { return shutdown_; });
+}
+
+void SessionService::FinishInBackground(std::shared_ptr<SampleRecorder> recorder,
+                                        SessionRecord session, int64_t stopped_us,
+                                        std::vector<Target> targets) {
+  int64_t backoff_ms = 100;
+  for (;;) {
+    // Bounded by the recorder's drain_timeout_ms; shutdown cuts it short.
+    while (!recorder->WaitStopped(std::chrono::milliseconds(backoff_ms))) {
+      if (!PauseUnlessShutdown(0)) (void)recorder->Stop();
+    }
+    if (recorder->FlushLostCount()) {
+      std::lock_guard control(control_mutex_);
+      auto finished = Finish(session, stopped_us, false, targets);
+      if (finished.ok()) {
+        const auto stats = recorder->stats();
+        spdlog::info("session {}: stopped; {} samples written, {} lost", session.id,
+                     stats.samples_written, stats.samples_dropped);
+        // Announced before Stopping() turns false, so whoever waits on it
+        // has seen the event.
+        Notify(finished.value(), "stopped");
+        ClearRunning();
+        return;
+      }
+    }
+    if (!PauseUnlessShutdown(backoff_ms)) {
+      // Left recording in the store: the next start's Recover closes it.
+      spdlog::error("session {}: shut down before its end could be stored", session.id);
+      return;
+    }
+    backoff_ms = std::min<int64_t>(2 * backoff_ms, 2000);
   }
-  Notify(finished.value(), "stopped");
-  return finished;
 }
 
 core::Result<SessionRecord> SessionService::Finish(const SessionRecord& session, int64_t stopped_us,
@@ -355,6 +434,7 @@ std::optional<SessionService::LiveCounts> SessionService::Live(int64_t id) const
 
 nlohmann::json SessionService::ToJsonWithLive(const SessionRecord& session, bool with_setup) const {
   nlohmann::json j = ToJson(session, with_setup);
+  if (Stopping(session.id)) j["state"] = "stopping";
   if (session.started_us && !session.stopped_us) {
     if (auto live = Live(session.id)) {
       j["metrics"] = {

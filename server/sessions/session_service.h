@@ -3,6 +3,7 @@
 // events, stop (flush, metrics), list, and recovery after a crash.
 #pragma once
 
+#include <condition_variable>
 #include <cstdint>
 #include <functional>
 #include <memory>
@@ -10,6 +11,7 @@
 #include <nlohmann/json.hpp>
 #include <optional>
 #include <string>
+#include <thread>
 #include <vector>
 
 #include "core/io/clock.h"
@@ -56,7 +58,14 @@ class SessionService {
   // Flushes the samples, computes the metrics and stores the end. If storing
   // it fails (busy, disk full) the session stays running here, as it is in
   // the store, and a later Stop retries with the first attempt's end time.
+  // When the samples cannot be written now (a database outage) the session
+  // is "stopping": it takes no more poses, a background writer keeps the
+  // buffer until the database returns (at most the recorder's
+  // drain_timeout_ms, the rest is then recorded as samples_lost) and stores
+  // the end; Stop answers at once with the session as it was started, and
+  // Stopping(id) is true until then.
   core::Result<SessionRecord> Stop(int64_t id);
+  bool Stopping(int64_t id) const;
   core::Result<SessionRecord> Get(int64_t id);
   core::Result<std::vector<SessionRecord>> List(const SessionFilter& filter = {});
   core::Result<std::vector<Sample>> Path(int64_t id);
@@ -103,6 +112,15 @@ class SessionService {
   core::Result<SessionRecord> Finish(const SessionRecord& session, int64_t stopped_us,
                                      bool interrupted, const std::vector<Target>& targets);
   void Notify(const SessionRecord& session, const char* event);
+  // The stopping state's thread: waits for the recorder's drain, records
+  // the losses, stores the end (retrying with back-off until it is stored
+  // or the service shuts down).
+  void FinishInBackground(std::shared_ptr<SampleRecorder> recorder, SessionRecord session,
+                          int64_t stopped_us, std::vector<Target> targets);
+  // Once the end is stored: no session runs any more.
+  void ClearRunning();
+  // Sleeps `ms` unless the service shuts down; false when it does.
+  bool PauseUnlessShutdown(int64_t ms);
 
   SessionStore& store_;
   SetupProvider setup_;
@@ -113,6 +131,11 @@ class SessionService {
   mutable std::mutex mutex_;  // guards what the hot paths read
   std::shared_ptr<SampleRecorder> recorder_;
   int64_t running_id_ = 0;
+  std::optional<SessionRecord> running_session_;  // as it was started
+  bool draining_ = false;                         // the "stopping" state
+  bool shutdown_ = false;
+  std::condition_variable shutdown_cv_;
+  std::thread finisher_;
   std::vector<Target> running_targets_;
   std::optional<int64_t> stopping_us_;  // a Stop whose end is not stored yet
   SessionMode running_mode_ = SessionMode::kLive;

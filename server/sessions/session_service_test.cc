@@ -5,6 +5,8 @@
 #include <gtest/gtest.h>
 
 #include <atomic>
+#include <chrono>
+#include <thread>
 
 #include "server/sessions/sqlite_db.h"
 #include "server/sessions/sqlite_session_store.h"
@@ -204,8 +206,9 @@ TEST_F(SessionServiceTest, RecoversSessionsInterruptedByACrash) {
 }
 
 // A stop that cannot be stored (here another writer holds the database)
-// keeps the session running; the next Stop stores it, with the first
-// attempt's end time.
+// leaves the session "stopping": still recording in the store, no new
+// session meanwhile; once the database is free the end is stored, with the
+// first attempt's end time, and announced once.
 TEST(SessionService, KeepsASessionRunningUntilItsStopIsStored) {
   testing::TempDir dir;
   SqliteSessionStoreOptions store_options;
@@ -224,17 +227,22 @@ TEST(SessionService, KeepsASessionRunningUntilItsStopIsStored) {
   now_us += 10 * kSecond;
   auto writer = std::move(Database::Open(dir / "station.db", {})).value();
   ASSERT_TRUE(writer->Begin().ok());  // holds the write lock
-  EXPECT_FALSE(service.Stop(id).ok());
+  ASSERT_TRUE(service.Stop(id).ok());
+  EXPECT_TRUE(service.Stopping(id));
   EXPECT_EQ(service.Running(), std::optional<int64_t>(id));
   EXPECT_EQ(SessionService::ToJson(service.Get(id).value())["state"], "recording");
+  EXPECT_EQ(service.ToJsonWithLive(service.Get(id).value())["state"], "stopping");
   auto second = service.Start(next);  // refused before it touches the store
   ASSERT_FALSE(second.ok());
   EXPECT_EQ(second.error().code, core::ErrorCode::kConflict);
-  ASSERT_TRUE(writer->Commit().ok());
   now_us += 5 * kSecond;
-  auto stopped = service.Stop(id);
-  ASSERT_TRUE(stopped.ok()) << stopped.error().message;
-  EXPECT_EQ(stopped->stopped_us, std::optional<int64_t>(1010 * kSecond));
+  ASSERT_TRUE(service.Stop(id).ok());  // asked again: still stopping
+  ASSERT_TRUE(writer->Commit().ok());
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::seconds(10);
+  while (service.Stopping(id) && std::chrono::steady_clock::now() < deadline)
+    std::this_thread::sleep_for(std::chrono::milliseconds(10));
+  ASSERT_FALSE(service.Stopping(id));
+  EXPECT_EQ(service.Get(id).value().stopped_us, std::optional<int64_t>(1010 * kSecond));
   EXPECT_FALSE(service.Running().has_value());
   ASSERT_EQ(notices.size(), 2u);  // started, then stopped once
   EXPECT_NE(notices[1].find("\"stopped\""), std::string::npos);

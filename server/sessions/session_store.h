@@ -91,6 +91,10 @@ struct Sample {
   double rms_mm = 0;
   std::string cameras;  // camera names joined by ','
   std::string view;     // C-arm view the trainee was shown ("" if unknown)
+  // The recorder's number for it (1, 2, ... per session; 0: none). A sample
+  // whose number the session has already is not stored again, so a batch
+  // retried after a commit whose answer was lost is stored once.
+  int64_t seq = 0;
 
   // What the recorder keeps and the stores write: no NaN or infinity.
   bool AllFinite() const {
@@ -108,6 +112,7 @@ struct Event {
   int64_t t_us = 0;
   EventKind kind = EventKind::kView;
   std::string view;
+  int64_t seq = 0;  // as Sample::seq
 };
 
 // Thread-safe: every method may be called from any thread; reads run
@@ -177,6 +182,8 @@ class SessionStore {
                                    const std::string& metrics_json) = 0;
 
   // Appends samples and events of a session in one transaction: all or none.
+  // Those with a `seq` the session already holds are skipped (idempotent
+  // retries); `sample_count` counts what was stored.
   virtual core::Status Append(int64_t session_id, std::span<const Sample> samples,
                               std::span<const Event> events) = 0;
   // In time order.

@@ -513,5 +513,36 @@ TEST_P(SessionStoreContract, MergesTraineesMovingEverySession) {
   EXPECT_EQ(store->ListTrainees().value()[0].sessions, 4);
 }
 
+// A commit that went through but whose answer was lost: the recorder sends
+// the same batch again (and, meanwhile, more samples with it).
+TEST_P(SessionStoreContract, RetriedBatchIsStoredOnce) {
+  auto store = Open();
+  const int64_t id = StartedSession(*store);
+  std::vector<Sample> batch;
+  for (int i = 1; i <= 3; ++i) {
+    batch.push_back(MakeSample(100 + i, i));
+    batch.back().seq = i;
+  }
+  std::vector<Event> events = {{101, EventKind::kShot, "ap", 1}};
+  ASSERT_TRUE(store->Append(id, batch, events).ok());
+  ASSERT_TRUE(store->Append(id, batch, events).ok());  // the retry
+  for (int i = 4; i <= 5; ++i) {
+    batch.push_back(MakeSample(100 + i, i));
+    batch.back().seq = i;
+  }
+  events.push_back({104, EventKind::kView, "lat", 2});
+  ASSERT_TRUE(store->Append(id, batch, events).ok());  // the retry grew
+  const auto samples = store->LoadSamples(id).value();
+  ASSERT_EQ(samples.size(), 5u);
+  for (int i = 0; i < 5; ++i) EXPECT_EQ(samples[i].t_us, 101 + i);
+  EXPECT_EQ(store->GetSession(id).value()->sample_count, 5);
+  EXPECT_EQ(store->LoadEvents(id).value().size(), 2u);
+  // Samples without a number (other writers) are all stored, ties included.
+  const std::vector<Sample> plain = {MakeSample(200, 1), MakeSample(200, 1)};
+  ASSERT_TRUE(store->Append(id, plain, {}).ok());
+  EXPECT_EQ(store->LoadSamples(id).value().size(), 7u);
+  EXPECT_EQ(store->GetSession(id).value()->sample_count, 7);
+}
+
 }  // namespace
 }  // namespace station::server::sessions::testing

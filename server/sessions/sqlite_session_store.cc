@@ -76,6 +76,23 @@ Instructor ReadInstructor(const Statement& st) {
   return Instructor{st.Int(0), st.Text(1), st.Text(2), st.Int(3), st.Int(4) != 0};
 }
 
+// 4 -> 5: the admin role; an existing record's oldest account is its admin,
+// so somebody can manage the accounts after the upgrade.
+constexpr const char* kAdminRole = R"sql(
+ALTER TABLE instructors ADD COLUMN admin INTEGER NOT NULL DEFAULT 0 CHECK (admin IN (0, 1));
+UPDATE instructors SET admin = 1
+  WHERE id = (SELECT MIN(id) FROM instructors WHERE removed_us IS NULL);
+)sql";
+
+// 5 -> 6: the recorder's sample and event numbers, unique per session, so a
+// retried batch is not stored twice.
+constexpr const char* kRecorderNumbers = R"sql(
+ALTER TABLE samples ADD COLUMN seq INTEGER;
+CREATE UNIQUE INDEX samples_by_seq ON samples(session_id, seq) WHERE seq IS NOT NULL;
+ALTER TABLE events ADD COLUMN seq INTEGER;
+CREATE UNIQUE INDEX events_by_seq ON events(session_id, seq) WHERE seq IS NOT NULL;
+)sql";
+
 }  // namespace
 
 const char* ToString(SessionMode mode) {
@@ -160,13 +177,8 @@ ALTER TABLE instructors ADD COLUMN removed_us INTEGER;
 CREATE INDEX sessions_by_station ON sessions(station, id);
 CREATE INDEX sessions_by_stop ON sessions(stopped_us);
 )sql",
-      // 4 -> 5: the admin role; an existing record's oldest account is its
-      // admin, so somebody can manage the accounts after the upgrade.
-      R"sql(
-ALTER TABLE instructors ADD COLUMN admin INTEGER NOT NULL DEFAULT 0 CHECK (admin IN (0, 1));
-UPDATE instructors SET admin = 1
-  WHERE id = (SELECT MIN(id) FROM instructors WHERE removed_us IS NULL);
-)sql",
+      kAdminRole,
+      kRecorderNumbers,
   };
   return kMigrations;
 }
@@ -620,53 +632,82 @@ core::Status SqliteSessionStore::Append(int64_t session_id, std::span<const Samp
   Transaction tx(*writer_);
   STATION_RETURN_IF_ERROR(tx.Begin());
   // Only a running session takes samples; this also proves it exists.
-  auto count = writer_->Prepare(
-      "UPDATE sessions SET sample_count = sample_count + ?2 "
-      "WHERE id = ?1 AND started_us IS NOT NULL AND stopped_us IS NULL");
+  auto recording = QueryCount(
+      "SELECT COUNT(*) FROM sessions WHERE id = ?1 AND started_us IS NOT NULL "
+      "AND stopped_us IS NULL",
+      {session_id});
+  if (!recording.ok()) return recording.error();
+  if (*recording == 0) {
+    return core::Fail("session " + std::to_string(session_id) + " is not recording");
+  }
+  auto stored = InsertSamples(session_id, samples);
+  if (!stored.ok()) return stored.error();
+  STATION_RETURN_IF_ERROR(InsertEvents(session_id, events));
+  auto count =
+      writer_->Prepare("UPDATE sessions SET sample_count = sample_count + ?2 WHERE id = ?1");
   if (!count.ok()) return count.error();
   {
     ResetOnExit reset(*count);
-    STATION_RETURN_IF_ERROR(
-        (*count)->Bind(1, session_id).Bind(2, static_cast<int64_t>(samples.size())).Run());
-    if (writer_->Changes() == 0) {
-      return core::Fail("session " + std::to_string(session_id) + " is not recording");
-    }
-  }
-  if (!samples.empty()) {
-    auto st = writer_->Prepare(
-        "INSERT INTO samples (session_id, t_us, visible, x, y, z, qw, qx, qy, qz, rms_mm, "
-        "cameras, view) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13)");
-    if (!st.ok()) return st.error();
-    for (const Sample& s : samples) {
-      ResetOnExit reset(*st);
-      Statement& q = **st;
-      q.Bind(1, session_id).Bind(2, s.t_us).Bind(3, int64_t{s.visible ? 1 : 0});
-      if (s.visible) {
-        for (int k = 0; k < 3; ++k) q.Bind(4 + k, s.tip[k]);
-        for (int k = 0; k < 4; ++k) q.Bind(7 + k, s.rotation[k]);
-        q.Bind(11, s.rms_mm);
-      } else {
-        for (int k = 4; k <= 11; ++k) q.BindNull(k);
-      }
-      q.Bind(12, s.cameras).Bind(13, s.view);
-      STATION_RETURN_IF_ERROR(q.Run());
-    }
-  }
-  if (!events.empty()) {
-    auto st = writer_->Prepare(
-        "INSERT INTO events (session_id, t_us, kind, view) VALUES (?1, ?2, ?3, ?4)");
-    if (!st.ok()) return st.error();
-    for (const Event& e : events) {
-      ResetOnExit reset(*st);
-      STATION_RETURN_IF_ERROR((*st)
-                                  ->Bind(1, session_id)
-                                  .Bind(2, e.t_us)
-                                  .Bind(3, std::string_view(EventKindName(e.kind)))
-                                  .Bind(4, e.view)
-                                  .Run());
-    }
+    STATION_RETURN_IF_ERROR((*count)->Bind(1, session_id).Bind(2, *stored).Run());
   }
   return tx.Commit();
+}
+
+core::Result<int64_t> SqliteSessionStore::InsertSamples(int64_t session_id,
+                                                        std::span<const Sample> samples) {
+  if (samples.empty()) return int64_t{0};
+  // DO NOTHING applies to the (session_id, seq) index only: a sample the
+  // session holds already; any other constraint still fails the batch.
+  auto st = writer_->Prepare(
+      "INSERT INTO samples (session_id, t_us, visible, x, y, z, qw, qx, qy, qz, rms_mm, "
+      "cameras, view, seq) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14) "
+      "ON CONFLICT DO NOTHING");
+  if (!st.ok()) return st.error();
+  int64_t stored = 0;
+  for (const Sample& s : samples) {
+    ResetOnExit reset(*st);
+    Statement& q = **st;
+    q.Bind(1, session_id).Bind(2, s.t_us).Bind(3, int64_t{s.visible ? 1 : 0});
+    if (s.visible) {
+      for (int k = 0; k < 3; ++k) q.Bind(4 + k, s.tip[k]);
+      for (int k = 0; k < 4; ++k) q.Bind(7 + k, s.rotation[k]);
+      q.Bind(11, s.rms_mm);
+    } else {
+      for (int k = 4; k <= 11; ++k) q.BindNull(k);
+    }
+    q.Bind(12, s.cameras).Bind(13, s.view);
+    if (s.seq > 0) {
+      q.Bind(14, s.seq);
+    } else {
+      q.BindNull(14);
+    }
+    STATION_RETURN_IF_ERROR(q.Run());
+    stored += writer_->Changes();
+  }
+  return stored;
+}
+
+core::Status SqliteSessionStore::InsertEvents(int64_t session_id, std::span<const Event> events) {
+  if (events.empty()) return core::OkStatus();
+  auto st = writer_->Prepare(
+      "INSERT INTO events (session_id, t_us, kind, view, seq) VALUES (?1, ?2, ?3, ?4, ?5) "
+      "ON CONFLICT DO NOTHING");
+  if (!st.ok()) return st.error();
+  for (const Event& e : events) {
+    ResetOnExit reset(*st);
+    (*st)
+        ->Bind(1, session_id)
+        .Bind(2, e.t_us)
+        .Bind(3, std::string_view(EventKindName(e.kind)))
+        .Bind(4, e.view);
+    if (e.seq > 0) {
+      (*st)->Bind(5, e.seq);
+    } else {
+      (*st)->BindNull(5);
+    }
+    STATION_RETURN_IF_ERROR((*st)->Run());
+  }
+  return core::OkStatus();
 }
 
 core::Result<std::vector<Sample>> SqliteSessionStore::LoadSamples(int64_t session_id) {

@@ -101,6 +101,10 @@ class SqliteSessionStore final : public SessionStore {
   // The first column of the first row of `sql` on the writer (0 without a
   // row), with `ints` bound to ?1.. and `text`, if not empty, after them.
   // Caller holds write_mutex_.
+  // Append's stages, in its transaction: the samples not stored yet (how
+  // many went in), then the events.
+  core::Result<int64_t> InsertSamples(int64_t session_id, std::span<const Sample> samples);
+  core::Status InsertEvents(int64_t session_id, std::span<const Event> events);
   core::Result<int64_t> QueryCount(const std::string& sql, const std::vector<int64_t>& ints,
                                    const std::string& text = "");
   // A query on a pooled reader: `bind` binds its parameters, `read` turns a

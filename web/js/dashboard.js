@@ -5,6 +5,7 @@
 //   #/compare/A/B     two sessions of one trainee side by side
 //   #/registration    fiducial registration wizard
 //   #/setup/STEP      set-up: lenses, wand, world frame, tool, verification, history
+//   #/people          trainees (rename, merge) and, for admins, instructor accounts
 
 import { api, auth, setUnauthorizedHandler, loadViews } from './api.js';
 import { LiveSocket } from './live.js';
@@ -14,6 +15,7 @@ import { renderLive } from './dash-live.js';
 import { renderSessions, renderReview, renderCompare } from './dash-sessions.js';
 import { renderRegistration } from './dash-registration.js';
 import { renderSetup } from './dash-setup.js';
+import { renderPeople } from './dash-people.js';
 
 export const ctx = {
   views: [],
@@ -109,7 +111,7 @@ async function route() {
   const parts = hash.replace(/^#\/?/, '').split('/').map(decodeURIComponent);
   const app = $('#app');
   app.replaceChildren();
-  const tab = { live: 'live', sessions: 'sessions', session: 'sessions', compare: 'sessions', registration: 'registration', setup: 'setup' }[parts[0]] || 'live';
+  const tab = { live: 'live', sessions: 'sessions', session: 'sessions', compare: 'sessions', registration: 'registration', setup: 'setup', people: 'people' }[parts[0]] || 'live';
   for (const a of document.querySelectorAll('#tabs a')) a.classList.toggle('active', a.dataset.tab === tab);
   document.body.dataset.page = parts[0] || 'live';
   try {
@@ -118,6 +120,7 @@ async function route() {
     else if (parts[0] === 'compare' && parts[1] && parts[2]) await renderCompare(app, ctx, parts[1], parts[2]);
     else if (parts[0] === 'registration') await renderRegistration(app, ctx);
     else if (parts[0] === 'setup') await renderSetup(app, ctx, parts[1]);
+    else if (parts[0] === 'people') await renderPeople(app, ctx);
     else await renderLive(app, ctx);
   } catch (err) {
     if (err.status === 401) return;
@@ -141,6 +144,7 @@ const toggleHelp = installShortcutHelp([
   ['S', 'sessions list'],
   ['R', 'registration wizard'],
   ['U', 'set-up: calibrate the cameras and the tool (← → between steps)'],
+  ['P', 'people: trainees (rename, merge) and, for admins, instructor accounts'],
   ['N', 'live page: type a trainee name for a new session'],
   ['space', 'review: play / pause the replay'],
   ['← →', 'review: step 1 s back / forward'],
@@ -156,6 +160,7 @@ document.addEventListener('keydown', (e) => {
   else if (k === 's') location.hash = '#/sessions';
   else if (k === 'r') location.hash = '#/registration';
   else if (k === 'u') location.hash = '#/setup';
+  else if (k === 'p') location.hash = '#/people';
 });
 
 // The server may still be rendering its views at start-up: retry, then redraw the page.
