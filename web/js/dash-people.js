@@ -88,6 +88,8 @@ function addUserForm(redraw) {
     try {
       await api('/api/users', { method: 'POST', body: { name: name.value.trim(), password: password.value, admin: admin.checked } });
       toast(`Instructor ${name.value.trim()} added`, 'ok');
+      // No password left in a field on a shared lab PC.
+      form.reset();
       await redraw();
     } catch (err) {
       message.textContent = err.message;
