@@ -42,8 +42,11 @@ SessionRecord ReadSession(const PgResult& r, int row) {
   return s;
 }
 
+constexpr const char* kInstructorColumns =
+    "SELECT id, name, password_hash, created_us, admin FROM instructors ";
+
 Instructor ReadInstructor(const PgResult& r, int row) {
-  return Instructor{r.Int(row, 0), r.Text(row, 1), r.Text(row, 2), r.Int(row, 3)};
+  return Instructor{r.Int(row, 0), r.Text(row, 1), r.Text(row, 2), r.Int(row, 3), r.Bool(row, 4)};
 }
 
 std::optional<Instructor> FirstInstructor(const PgResult& r) {
@@ -53,7 +56,7 @@ std::optional<Instructor> FirstInstructor(const PgResult& r) {
 
 // The samples of a batch as one array per column, for unnest().
 PgParams SampleArrays(std::span<const Sample> samples) {
-  PgArrayBuilder t, visible, cameras, view;
+  PgArrayBuilder t, visible, cameras, view, seq;
   PgArrayBuilder pose[8];  // x y z qw qx qy qz rms_mm
   for (const Sample& s : samples) {
     t.Add(s.t_us);
@@ -69,47 +72,64 @@ PgParams SampleArrays(std::span<const Sample> samples) {
     }
     cameras.Add(std::string_view(s.cameras));
     view.Add(std::string_view(s.view));
+    if (s.seq > 0) {
+      seq.Add(s.seq);
+    } else {
+      seq.AddNull();
+    }
   }
   PgParams out = {t.Finish(), visible.Finish()};
   for (const auto& p : pose) out.push_back(p.Finish());
   out.push_back(cameras.Finish());
   out.push_back(view.Finish());
+  out.push_back(seq.Finish());
   return out;
 }
 
 PgParams EventArrays(std::span<const Event> events) {
-  PgArrayBuilder t, kind, view;
+  PgArrayBuilder t, kind, view, seq;
   for (const Event& e : events) {
     t.Add(e.t_us);
     kind.Add(std::string_view(e.kind == EventKind::kShot ? "shot" : "view"));
     view.Add(std::string_view(e.view));
+    if (e.seq > 0) {
+      seq.Add(e.seq);
+    } else {
+      seq.AddNull();
+    }
   }
-  return {t.Finish(), kind.Finish(), view.Finish()};
+  return {t.Finish(), kind.Finish(), view.Finish(), seq.Finish()};
 }
 
-// $1 session, $2 sample count, $3..$14 sample columns, $15..$17 events. The
-// UPDATE proves the session is recording; the INSERTs read its row, so
-// nothing goes in otherwise. `n` numbers the session's samples in arrival
-// order (ties of t_us keep it).
+// $1 session, $2..$13 sample columns, $14 their seq, $15..$17 events, $18
+// their seq. `s` proves the session is recording and locks its row; the
+// INSERTs read it, so nothing goes in otherwise. A sample's `n` is its seq,
+// or (without one) numbers the session's samples in arrival order (ties of
+// t_us keep it). Rows the session holds already are skipped (a retry after
+// a commit whose answer was lost) and the counter adds what went in.
 constexpr const char* kAppendSql = R"sql(
 WITH s AS (
-  UPDATE sessions SET sample_count = sample_count + $2::bigint
-  WHERE id = $1 AND started_us IS NOT NULL AND stopped_us IS NULL
-  RETURNING id, sample_count - $2::bigint AS base),
+  SELECT id, sample_count AS base FROM sessions
+  WHERE id = $1 AND started_us IS NOT NULL AND stopped_us IS NULL FOR UPDATE),
 ins AS (
   INSERT INTO samples (session_id, n, t_us, visible, x, y, z, qw, qx, qy, qz, rms_mm, cameras, view)
-  SELECT s.id, s.base + u.ord, u.t_us, u.visible, u.x, u.y, u.z, u.qw, u.qx, u.qy, u.qz,
-         u.rms_mm, u.cameras, u.view
-  FROM s, unnest($3::bigint[], $4::boolean[], $5::float8[], $6::float8[], $7::float8[],
-                 $8::float8[], $9::float8[], $10::float8[], $11::float8[], $12::float8[],
-                 $13::text[], $14::text[])
-       WITH ORDINALITY AS u(t_us, visible, x, y, z, qw, qx, qy, qz, rms_mm, cameras, view, ord)
+  SELECT s.id, COALESCE(u.seq, s.base + u.ord), u.t_us, u.visible, u.x, u.y, u.z, u.qw, u.qx,
+         u.qy, u.qz, u.rms_mm, u.cameras, u.view
+  FROM s, unnest($2::bigint[], $3::boolean[], $4::float8[], $5::float8[], $6::float8[],
+                 $7::float8[], $8::float8[], $9::float8[], $10::float8[], $11::float8[],
+                 $12::text[], $13::text[], $14::bigint[])
+       WITH ORDINALITY AS u(t_us, visible, x, y, z, qw, qx, qy, qz, rms_mm, cameras, view, seq, ord)
+  ON CONFLICT (session_id, n) DO NOTHING
   RETURNING 1),
 ev AS (
-  INSERT INTO events (session_id, t_us, kind, view)
-  SELECT s.id, e.t_us, e.kind, e.view
-  FROM s, unnest($15::bigint[], $16::text[], $17::text[]) AS e(t_us, kind, view)
-  RETURNING 1)
+  INSERT INTO events (session_id, t_us, kind, view, seq)
+  SELECT s.id, e.t_us, e.kind, e.view, e.seq
+  FROM s, unnest($15::bigint[], $16::text[], $17::text[], $18::bigint[]) AS e(t_us, kind, view, seq)
+  ON CONFLICT (session_id, seq) DO NOTHING
+  RETURNING 1),
+c AS (
+  UPDATE sessions SET sample_count = sample_count + (SELECT count(*) FROM ins)
+  WHERE id IN (SELECT id FROM s))
 SELECT (SELECT count(*) FROM s), (SELECT count(*) FROM ins), (SELECT count(*) FROM ev)
 )sql";
 
@@ -173,6 +193,18 @@ CREATE TABLE tokens (
   created_us BIGINT NOT NULL,
   expires_us BIGINT NOT NULL);
 CREATE INDEX tokens_by_expiry ON tokens(expires_us);
+)sql",
+      // 1 -> 2: the admin role (as SQLite 4 -> 5).
+      R"sql(
+ALTER TABLE instructors ADD COLUMN admin BOOLEAN NOT NULL DEFAULT FALSE;
+UPDATE instructors SET admin = TRUE
+  WHERE id = (SELECT MIN(id) FROM instructors WHERE removed_us IS NULL);
+)sql",
+      // 2 -> 3: a retried batch is not stored twice (as SQLite 5 -> 6). A
+      // sample's recorder number is its `n`, already the key; events get one.
+      R"sql(
+ALTER TABLE events ADD COLUMN seq BIGINT;
+CREATE UNIQUE INDEX events_by_seq ON events(session_id, seq);
 )sql",
   };
   return kMigrations;
@@ -322,13 +354,16 @@ core::Result<int64_t> PgSessionStore::SamplesDiskBytes() {
 
 core::Result<int64_t> PgSessionStore::AddInstructor(const std::string& name,
                                                     const std::string& password_hash,
-                                                    int64_t created_us) {
+                                                    int64_t created_us, bool admin) {
   // A removed account of that name comes back; a live one is a conflict.
-  auto r = Run("add_instructor",
-               "INSERT INTO instructors (name, password_hash, created_us) VALUES ($1, $2, $3) "
-               "ON CONFLICT (name) DO UPDATE SET password_hash = EXCLUDED.password_hash, "
-               "removed_us = NULL WHERE instructors.removed_us IS NOT NULL RETURNING id",
-               {name, password_hash, Str(created_us)});
+  auto r =
+      Run("add_instructor",
+          "INSERT INTO instructors (name, password_hash, created_us, admin) VALUES ($1, $2, "
+          "$3, $4::boolean OR NOT EXISTS (SELECT 1 FROM instructors WHERE removed_us IS NULL)) "
+          "ON CONFLICT (name) DO UPDATE SET password_hash = EXCLUDED.password_hash, "
+          "removed_us = NULL, admin = EXCLUDED.admin WHERE instructors.removed_us IS NOT NULL "
+          "RETURNING id",
+          {name, password_hash, Str(created_us), std::string(admin ? "true" : "false")});
   if (!r.ok()) return r.error();
   if (r->rows() == 0) return core::Fail("instructor '" + name + "' already exists");
   return r->Int(0, 0);
@@ -336,18 +371,14 @@ core::Result<int64_t> PgSessionStore::AddInstructor(const std::string& name,
 
 core::Result<std::optional<Instructor>> PgSessionStore::FindInstructor(const std::string& name) {
   auto r = Run("find_instructor",
-               "SELECT id, name, password_hash, created_us FROM instructors "
-               "WHERE name = $1 AND removed_us IS NULL",
-               {name});
+               std::string(kInstructorColumns) + "WHERE name = $1 AND removed_us IS NULL", {name});
   if (!r.ok()) return r.error();
   return FirstInstructor(*r);
 }
 
 core::Result<std::optional<Instructor>> PgSessionStore::FindInstructorById(int64_t id) {
   auto r = Run("find_instructor_id",
-               "SELECT id, name, password_hash, created_us FROM instructors "
-               "WHERE id = $1 AND removed_us IS NULL",
-               {Str(id)});
+               std::string(kInstructorColumns) + "WHERE id = $1 AND removed_us IS NULL", {Str(id)});
   if (!r.ok()) return r.error();
   return FirstInstructor(*r);
 }
@@ -364,9 +395,7 @@ core::Status PgSessionStore::UpdatePasswordHash(int64_t instructor_id,
 
 core::Result<std::vector<Instructor>> PgSessionStore::ListInstructors() {
   auto r = Run("list_instructors",
-               "SELECT id, name, password_hash, created_us FROM instructors "
-               "WHERE removed_us IS NULL ORDER BY name",
-               {});
+               std::string(kInstructorColumns) + "WHERE removed_us IS NULL ORDER BY name", {});
   if (!r.ok()) return r.error();
   std::vector<Instructor> out;
   for (int i = 0; i < r->rows(); ++i) out.push_back(ReadInstructor(*r, i));
@@ -374,15 +403,79 @@ core::Result<std::vector<Instructor>> PgSessionStore::ListInstructors() {
 }
 
 core::Status PgSessionStore::RemoveInstructor(int64_t instructor_id, int64_t removed_us) {
-  auto r = Run("remove_instructor",
-               "WITH gone AS (UPDATE instructors SET removed_us = $2 "
-               "  WHERE id = $1 AND removed_us IS NULL RETURNING id), "
-               "tok AS (DELETE FROM tokens WHERE instructor_id IN (SELECT id FROM gone)) "
-               "SELECT count(*) FROM gone",
-               {Str(instructor_id), Str(removed_us)});
+  // The live admins are locked (FOR UPDATE) and counted after any removal
+  // in flight commits, so two admins removing each other at once cannot
+  // both succeed.
+  auto r =
+      Run("remove_instructor",
+          "WITH admins AS (SELECT id FROM instructors WHERE admin AND removed_us IS NULL "
+          "  FOR UPDATE), "
+          "target AS (SELECT id, admin FROM instructors WHERE id = $1 AND removed_us IS NULL), "
+          "gone AS (UPDATE instructors SET removed_us = $2 WHERE id IN (SELECT id FROM target "
+          "  WHERE NOT admin OR (SELECT count(*) FROM admins) > 1) RETURNING id), "
+          "tok AS (DELETE FROM tokens WHERE instructor_id IN (SELECT id FROM gone)) "
+          "SELECT (SELECT count(*) FROM target), (SELECT count(*) FROM gone)",
+          {Str(instructor_id), Str(removed_us)});
   if (!r.ok()) return r.error();
-  if (r->Int(0, 0) == 0) return core::Fail("no instructor " + Str(instructor_id));
+  if (r->Int(0, 0) == 0) return core::NotFound("no instructor " + Str(instructor_id));
+  if (r->Int(0, 1) == 0) {
+    return core::Conflict("the last admin cannot be removed; make another account admin first");
+  }
   return core::OkStatus();
+}
+
+core::Result<std::vector<Trainee>> PgSessionStore::ListTrainees() {
+  auto r = Run("list_trainees",
+               "SELECT t.id, t.name, t.created_us, "
+               "(SELECT count(*) FROM sessions s WHERE s.trainee_id = t.id) "
+               "FROM trainees t ORDER BY t.name",
+               {});
+  if (!r.ok()) return r.error();
+  std::vector<Trainee> out;
+  for (int i = 0; i < r->rows(); ++i) {
+    out.push_back(Trainee{r->Int(i, 0), r->Text(i, 1), r->Int(i, 2), r->Int(i, 3)});
+  }
+  return out;
+}
+
+core::Status PgSessionStore::RenameTrainee(int64_t trainee_id, const std::string& name) {
+  if (name.empty()) return core::Fail("a trainee's name must not be empty");
+  // A rename racing another to the same name fails on the UNIQUE constraint.
+  auto r = Run("rename_trainee",
+               "WITH taken AS (SELECT 1 FROM trainees WHERE name = $2 AND id <> $1), "
+               "upd AS (UPDATE trainees SET name = $2 WHERE id = $1 "
+               "  AND NOT EXISTS (SELECT 1 FROM taken) RETURNING id) "
+               "SELECT (SELECT count(*) FROM trainees WHERE id = $1), "
+               "(SELECT count(*) FROM taken), (SELECT count(*) FROM upd)",
+               {Str(trainee_id), name});
+  if (!r.ok()) return r.error();
+  if (r->Int(0, 0) == 0) return core::NotFound("no trainee " + Str(trainee_id));
+  if (r->Int(0, 1) > 0) {
+    return core::Conflict("a trainee named '" + name + "' exists already; merge the two instead");
+  }
+  return core::OkStatus();
+}
+
+core::Result<int64_t> PgSessionStore::MergeTrainees(int64_t from_id, int64_t into_id) {
+  if (from_id == into_id) return core::Fail("cannot merge a trainee into themselves");
+  // One statement, so one transaction; both rows locked so that a rename or
+  // another merge of them waits. The foreign key is checked at its end,
+  // after the sessions moved.
+  auto r = Run("merge_trainees",
+               "WITH both_ AS (SELECT id FROM trainees WHERE id IN ($1, $2) FOR UPDATE), "
+               "ok AS (SELECT 1 WHERE (SELECT count(*) FROM both_) = 2), "
+               "mv AS (UPDATE sessions SET trainee_id = $2 WHERE trainee_id = $1 "
+               "  AND EXISTS (SELECT 1 FROM ok) RETURNING 1), "
+               "del AS (DELETE FROM trainees WHERE id = $1 AND EXISTS (SELECT 1 FROM ok) "
+               "  RETURNING 1) "
+               "SELECT (SELECT count(*) FROM both_), (SELECT count(*) FROM mv), "
+               "(SELECT count(*) FROM del)",
+               {Str(from_id), Str(into_id)});
+  if (!r.ok()) return r.error();
+  if (r->Int(0, 0) < 2) {
+    return core::NotFound("no trainee " + Str(from_id) + " or no trainee " + Str(into_id));
+  }
+  return r->Int(0, 1);
 }
 
 core::Status PgSessionStore::AddToken(const TokenRecord& token) {
@@ -414,6 +507,13 @@ core::Status PgSessionStore::DeleteExpiredTokens(int64_t now_us) {
 
 core::Status PgSessionStore::DeleteToken(const std::string& token_hash) {
   auto r = Run("delete_token", "DELETE FROM tokens WHERE token_hash = $1", {token_hash});
+  if (!r.ok()) return r.error();
+  return core::OkStatus();
+}
+
+core::Status PgSessionStore::DeleteTokensOf(int64_t instructor_id) {
+  auto r =
+      Run("delete_tokens_of", "DELETE FROM tokens WHERE instructor_id = $1", {Str(instructor_id)});
   if (!r.ok()) return r.error();
   return core::OkStatus();
 }
@@ -483,7 +583,7 @@ core::Status PgSessionStore::Append(int64_t session_id, std::span<const Sample> 
   for (const Sample& s : samples) {
     if (!s.AllFinite()) return core::Fail("sample at t_us " + Str(s.t_us) + ": not finite");
   }
-  PgParams params = {Str(session_id), Str(static_cast<int64_t>(samples.size()))};
+  PgParams params = {Str(session_id)};
   for (auto& p : SampleArrays(samples)) params.push_back(std::move(p));
   for (auto& p : EventArrays(events)) params.push_back(std::move(p));
   auto r = Run("append", kAppendSql, params);

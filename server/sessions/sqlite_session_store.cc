@@ -69,9 +69,29 @@ Sample ReadSample(const Statement& q) {
   return s;
 }
 
+constexpr const char* kInstructorColumns =
+    "SELECT id, name, password_hash, created_us, admin FROM instructors ";
+
 Instructor ReadInstructor(const Statement& st) {
-  return Instructor{st.Int(0), st.Text(1), st.Text(2), st.Int(3)};
+  return Instructor{st.Int(0), st.Text(1), st.Text(2), st.Int(3), st.Int(4) != 0};
 }
+
+// 4 -> 5: the admin role; an existing record's oldest account is its admin,
+// so somebody can manage the accounts after the upgrade.
+constexpr const char* kAdminRole = R"sql(
+ALTER TABLE instructors ADD COLUMN admin INTEGER NOT NULL DEFAULT 0 CHECK (admin IN (0, 1));
+UPDATE instructors SET admin = 1
+  WHERE id = (SELECT MIN(id) FROM instructors WHERE removed_us IS NULL);
+)sql";
+
+// 5 -> 6: the recorder's sample and event numbers, unique per session, so a
+// retried batch is not stored twice.
+constexpr const char* kRecorderNumbers = R"sql(
+ALTER TABLE samples ADD COLUMN seq INTEGER;
+CREATE UNIQUE INDEX samples_by_seq ON samples(session_id, seq) WHERE seq IS NOT NULL;
+ALTER TABLE events ADD COLUMN seq INTEGER;
+CREATE UNIQUE INDEX events_by_seq ON events(session_id, seq) WHERE seq IS NOT NULL;
+)sql";
 
 }  // namespace
 
@@ -157,6 +177,8 @@ ALTER TABLE instructors ADD COLUMN removed_us INTEGER;
 CREATE INDEX sessions_by_station ON sessions(station, id);
 CREATE INDEX sessions_by_stop ON sessions(stopped_us);
 )sql",
+      kAdminRole,
+      kRecorderNumbers,
   };
   return kMigrations;
 }
@@ -294,16 +316,23 @@ core::Result<std::optional<T>> SqliteSessionStore::ReadRow(
 
 core::Result<int64_t> SqliteSessionStore::AddInstructor(const std::string& name,
                                                         const std::string& password_hash,
-                                                        int64_t created_us) {
+                                                        int64_t created_us, bool admin) {
   std::lock_guard lock(write_mutex_);
   // A removed account of that name comes back; a live one is a conflict.
   auto st = writer_->Prepare(
-      "INSERT INTO instructors (name, password_hash, created_us) VALUES (?1, ?2, ?3) "
+      "INSERT INTO instructors (name, password_hash, created_us, admin) VALUES (?1, ?2, ?3, "
+      "?4 OR NOT EXISTS (SELECT 1 FROM instructors WHERE removed_us IS NULL)) "
       "ON CONFLICT (name) DO UPDATE SET password_hash = excluded.password_hash, "
-      "removed_us = NULL WHERE instructors.removed_us IS NOT NULL RETURNING id");
+      "removed_us = NULL, admin = excluded.admin WHERE instructors.removed_us IS NOT NULL "
+      "RETURNING id");
   if (!st.ok()) return st.error();
   ResetOnExit reset(*st);
-  auto row = (*st)->Bind(1, name).Bind(2, password_hash).Bind(3, created_us).Step();
+  auto row = (*st)
+                 ->Bind(1, name)
+                 .Bind(2, password_hash)
+                 .Bind(3, created_us)
+                 .Bind(4, int64_t{admin ? 1 : 0})
+                 .Step();
   if (!row.ok()) return row.error();
   if (!*row) return core::Fail("instructor '" + name + "' already exists");
   return (*st)->Int(0);
@@ -312,15 +341,13 @@ core::Result<int64_t> SqliteSessionStore::AddInstructor(const std::string& name,
 core::Result<std::optional<Instructor>> SqliteSessionStore::FindInstructor(
     const std::string& name) {
   return ReadRow<Instructor>(
-      "SELECT id, name, password_hash, created_us FROM instructors "
-      "WHERE name = ?1 AND removed_us IS NULL",
+      std::string(kInstructorColumns) + "WHERE name = ?1 AND removed_us IS NULL",
       [&](Statement& st) { st.Bind(1, name); }, ReadInstructor);
 }
 
 core::Result<std::optional<Instructor>> SqliteSessionStore::FindInstructorById(int64_t id) {
   return ReadRow<Instructor>(
-      "SELECT id, name, password_hash, created_us FROM instructors "
-      "WHERE id = ?1 AND removed_us IS NULL",
+      std::string(kInstructorColumns) + "WHERE id = ?1 AND removed_us IS NULL",
       [&](Statement& st) { st.Bind(1, id); }, ReadInstructor);
 }
 
@@ -338,15 +365,28 @@ core::Status SqliteSessionStore::UpdatePasswordHash(int64_t instructor_id,
 
 core::Result<std::vector<Instructor>> SqliteSessionStore::ListInstructors() {
   return ReadRows<Instructor>(
-      "SELECT id, name, password_hash, created_us FROM instructors WHERE removed_us IS NULL "
-      "ORDER BY name",
-      [](Statement&) {}, ReadInstructor);
+      std::string(kInstructorColumns) + "WHERE removed_us IS NULL ORDER BY name", [](Statement&) {},
+      ReadInstructor);
 }
 
 core::Status SqliteSessionStore::RemoveInstructor(int64_t instructor_id, int64_t removed_us) {
   std::lock_guard lock(write_mutex_);
   Transaction tx(*writer_);
   STATION_RETURN_IF_ERROR(tx.Begin());
+  // Checked in the transaction, under the write lock: no removal can race it.
+  auto last = writer_->Prepare(
+      "SELECT admin AND (SELECT COUNT(*) FROM instructors WHERE admin AND removed_us IS NULL) <= 1 "
+      "FROM instructors WHERE id = ?1 AND removed_us IS NULL");
+  if (!last.ok()) return last.error();
+  {
+    ResetOnExit reset(*last);
+    auto row = (*last)->Bind(1, instructor_id).Step();
+    if (!row.ok()) return row.error();
+    if (!*row) return core::NotFound("no instructor " + std::to_string(instructor_id));
+    if ((*last)->Int(0) != 0) {
+      return core::Conflict("the last admin cannot be removed; make another account admin first");
+    }
+  }
   auto st = writer_->Prepare(
       "UPDATE instructors SET removed_us = ?2 WHERE id = ?1 AND removed_us IS NULL");
   if (!st.ok()) return st.error();
@@ -364,6 +404,80 @@ core::Status SqliteSessionStore::RemoveInstructor(int64_t instructor_id, int64_t
     STATION_RETURN_IF_ERROR((*tokens)->Bind(1, instructor_id).Run());
   }
   return tx.Commit();
+}
+
+core::Result<std::vector<Trainee>> SqliteSessionStore::ListTrainees() {
+  return ReadRows<Trainee>(
+      "SELECT t.id, t.name, t.created_us, "
+      "(SELECT COUNT(*) FROM sessions s WHERE s.trainee_id = t.id) FROM trainees t ORDER BY t.name",
+      [](Statement&) {},
+      [](const Statement& st) {
+        return Trainee{st.Int(0), st.Text(1), st.Int(2), st.Int(3)};
+      });
+}
+
+core::Result<int64_t> SqliteSessionStore::QueryCount(const std::string& sql,
+                                                     const std::vector<int64_t>& ints,
+                                                     const std::string& text) {
+  auto st = writer_->Prepare(sql);
+  if (!st.ok()) return st.error();
+  ResetOnExit reset(*st);
+  for (size_t i = 0; i < ints.size(); ++i) (*st)->Bind(static_cast<int>(i + 1), ints[i]);
+  if (!text.empty()) (*st)->Bind(static_cast<int>(ints.size() + 1), text);
+  auto row = (*st)->Step();
+  if (!row.ok()) return row.error();
+  return *row ? (*st)->Int(0) : 0;
+}
+
+core::Status SqliteSessionStore::RenameTrainee(int64_t trainee_id, const std::string& name) {
+  if (name.empty()) return core::Fail("a trainee's name must not be empty");
+  std::lock_guard lock(write_mutex_);
+  Transaction tx(*writer_);
+  STATION_RETURN_IF_ERROR(tx.Begin());
+  auto exists = QueryCount("SELECT COUNT(*) FROM trainees WHERE id = ?1", {trainee_id});
+  if (!exists.ok()) return exists.error();
+  if (*exists == 0) return core::NotFound("no trainee " + std::to_string(trainee_id));
+  auto taken =
+      QueryCount("SELECT COUNT(*) FROM trainees WHERE id <> ?1 AND name = ?2", {trainee_id}, name);
+  if (!taken.ok()) return taken.error();
+  if (*taken > 0) {
+    return core::Conflict("a trainee named '" + name + "' exists already; merge the two instead");
+  }
+  auto st = writer_->Prepare("UPDATE trainees SET name = ?2 WHERE id = ?1");
+  if (!st.ok()) return st.error();
+  {
+    ResetOnExit reset(*st);
+    STATION_RETURN_IF_ERROR((*st)->Bind(1, trainee_id).Bind(2, name).Run());
+  }
+  return tx.Commit();
+}
+
+core::Result<int64_t> SqliteSessionStore::MergeTrainees(int64_t from_id, int64_t into_id) {
+  if (from_id == into_id) return core::Fail("cannot merge a trainee into themselves");
+  std::lock_guard lock(write_mutex_);
+  Transaction tx(*writer_);
+  STATION_RETURN_IF_ERROR(tx.Begin());
+  for (int64_t id : {from_id, into_id}) {
+    auto exists = QueryCount("SELECT COUNT(*) FROM trainees WHERE id = ?1", {id});
+    if (!exists.ok()) return exists.error();
+    if (*exists == 0) return core::NotFound("no trainee " + std::to_string(id));
+  }
+  auto move = writer_->Prepare("UPDATE sessions SET trainee_id = ?2 WHERE trainee_id = ?1");
+  if (!move.ok()) return move.error();
+  int64_t moved = 0;
+  {
+    ResetOnExit reset(*move);
+    STATION_RETURN_IF_ERROR((*move)->Bind(1, from_id).Bind(2, into_id).Run());
+    moved = writer_->Changes();
+  }
+  auto drop = writer_->Prepare("DELETE FROM trainees WHERE id = ?1");
+  if (!drop.ok()) return drop.error();
+  {
+    ResetOnExit reset(*drop);
+    STATION_RETURN_IF_ERROR((*drop)->Bind(1, from_id).Run());
+  }
+  STATION_RETURN_IF_ERROR(tx.Commit());
+  return moved;
 }
 
 core::Status SqliteSessionStore::AddToken(const TokenRecord& token) {
@@ -406,6 +520,14 @@ core::Status SqliteSessionStore::DeleteToken(const std::string& token_hash) {
   if (!st.ok()) return st.error();
   ResetOnExit reset(*st);
   return (*st)->Bind(1, token_hash).Run();
+}
+
+core::Status SqliteSessionStore::DeleteTokensOf(int64_t instructor_id) {
+  std::lock_guard lock(write_mutex_);
+  auto st = writer_->Prepare("DELETE FROM tokens WHERE instructor_id = ?1");
+  if (!st.ok()) return st.error();
+  ResetOnExit reset(*st);
+  return (*st)->Bind(1, instructor_id).Run();
 }
 
 core::Result<int64_t> SqliteSessionStore::CreateSession(const std::string& trainee,
@@ -510,53 +632,82 @@ core::Status SqliteSessionStore::Append(int64_t session_id, std::span<const Samp
   Transaction tx(*writer_);
   STATION_RETURN_IF_ERROR(tx.Begin());
   // Only a running session takes samples; this also proves it exists.
-  auto count = writer_->Prepare(
-      "UPDATE sessions SET sample_count = sample_count + ?2 "
-      "WHERE id = ?1 AND started_us IS NOT NULL AND stopped_us IS NULL");
+  auto recording = QueryCount(
+      "SELECT COUNT(*) FROM sessions WHERE id = ?1 AND started_us IS NOT NULL "
+      "AND stopped_us IS NULL",
+      {session_id});
+  if (!recording.ok()) return recording.error();
+  if (*recording == 0) {
+    return core::Fail("session " + std::to_string(session_id) + " is not recording");
+  }
+  auto stored = InsertSamples(session_id, samples);
+  if (!stored.ok()) return stored.error();
+  STATION_RETURN_IF_ERROR(InsertEvents(session_id, events));
+  auto count =
+      writer_->Prepare("UPDATE sessions SET sample_count = sample_count + ?2 WHERE id = ?1");
   if (!count.ok()) return count.error();
   {
     ResetOnExit reset(*count);
-    STATION_RETURN_IF_ERROR(
-        (*count)->Bind(1, session_id).Bind(2, static_cast<int64_t>(samples.size())).Run());
-    if (writer_->Changes() == 0) {
-      return core::Fail("session " + std::to_string(session_id) + " is not recording");
-    }
-  }
-  if (!samples.empty()) {
-    auto st = writer_->Prepare(
-        "INSERT INTO samples (session_id, t_us, visible, x, y, z, qw, qx, qy, qz, rms_mm, "
-        "cameras, view) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13)");
-    if (!st.ok()) return st.error();
-    for (const Sample& s : samples) {
-      ResetOnExit reset(*st);
-      Statement& q = **st;
-      q.Bind(1, session_id).Bind(2, s.t_us).Bind(3, int64_t{s.visible ? 1 : 0});
-      if (s.visible) {
-        for (int k = 0; k < 3; ++k) q.Bind(4 + k, s.tip[k]);
-        for (int k = 0; k < 4; ++k) q.Bind(7 + k, s.rotation[k]);
-        q.Bind(11, s.rms_mm);
-      } else {
-        for (int k = 4; k <= 11; ++k) q.BindNull(k);
-      }
-      q.Bind(12, s.cameras).Bind(13, s.view);
-      STATION_RETURN_IF_ERROR(q.Run());
-    }
-  }
-  if (!events.empty()) {
-    auto st = writer_->Prepare(
-        "INSERT INTO events (session_id, t_us, kind, view) VALUES (?1, ?2, ?3, ?4)");
-    if (!st.ok()) return st.error();
-    for (const Event& e : events) {
-      ResetOnExit reset(*st);
-      STATION_RETURN_IF_ERROR((*st)
-                                  ->Bind(1, session_id)
-                                  .Bind(2, e.t_us)
-                                  .Bind(3, std::string_view(EventKindName(e.kind)))
-                                  .Bind(4, e.view)
-                                  .Run());
-    }
+    STATION_RETURN_IF_ERROR((*count)->Bind(1, session_id).Bind(2, *stored).Run());
   }
   return tx.Commit();
+}
+
+core::Result<int64_t> SqliteSessionStore::InsertSamples(int64_t session_id,
+                                                        std::span<const Sample> samples) {
+  if (samples.empty()) return int64_t{0};
+  // DO NOTHING applies to the (session_id, seq) index only: a sample the
+  // session holds already; any other constraint still fails the batch.
+  auto st = writer_->Prepare(
+      "INSERT INTO samples (session_id, t_us, visible, x, y, z, qw, qx, qy, qz, rms_mm, "
+      "cameras, view, seq) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14) "
+      "ON CONFLICT DO NOTHING");
+  if (!st.ok()) return st.error();
+  int64_t stored = 0;
+  for (const Sample& s : samples) {
+    ResetOnExit reset(*st);
+    Statement& q = **st;
+    q.Bind(1, session_id).Bind(2, s.t_us).Bind(3, int64_t{s.visible ? 1 : 0});
+    if (s.visible) {
+      for (int k = 0; k < 3; ++k) q.Bind(4 + k, s.tip[k]);
+      for (int k = 0; k < 4; ++k) q.Bind(7 + k, s.rotation[k]);
+      q.Bind(11, s.rms_mm);
+    } else {
+      for (int k = 4; k <= 11; ++k) q.BindNull(k);
+    }
+    q.Bind(12, s.cameras).Bind(13, s.view);
+    if (s.seq > 0) {
+      q.Bind(14, s.seq);
+    } else {
+      q.BindNull(14);
+    }
+    STATION_RETURN_IF_ERROR(q.Run());
+    stored += writer_->Changes();
+  }
+  return stored;
+}
+
+core::Status SqliteSessionStore::InsertEvents(int64_t session_id, std::span<const Event> events) {
+  if (events.empty()) return core::OkStatus();
+  auto st = writer_->Prepare(
+      "INSERT INTO events (session_id, t_us, kind, view, seq) VALUES (?1, ?2, ?3, ?4, ?5) "
+      "ON CONFLICT DO NOTHING");
+  if (!st.ok()) return st.error();
+  for (const Event& e : events) {
+    ResetOnExit reset(*st);
+    (*st)
+        ->Bind(1, session_id)
+        .Bind(2, e.t_us)
+        .Bind(3, std::string_view(EventKindName(e.kind)))
+        .Bind(4, e.view);
+    if (e.seq > 0) {
+      (*st)->Bind(5, e.seq);
+    } else {
+      (*st)->BindNull(5);
+    }
+    STATION_RETURN_IF_ERROR((*st)->Run());
+  }
+  return core::OkStatus();
 }
 
 core::Result<std::vector<Sample>> SqliteSessionStore::LoadSamples(int64_t session_id) {
