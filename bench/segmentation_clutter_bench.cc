@@ -8,9 +8,9 @@
 //                              [--scene NAME] [--no-thesis] [--min-quality Q]
 #include <CLI/CLI.hpp>
 #include <algorithm>
-#include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <ctime>
 #include <filesystem>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
@@ -18,7 +18,6 @@
 #include <vector>
 
 #include "bench/thesis_segmentation.h"
-#include "core/io/clock.h"
 #include "pi-agent/segmenter.h"
 #include "pi-agent/synthetic_scene.h"
 
@@ -62,6 +61,14 @@ void AddFrames(const agent::SceneOptions& options, int n, int first, bool with_p
   }
 }
 
+// This thread's CPU time in ms: on a shared machine the wall clock also
+// counts the time other processes held the core.
+double ThreadCpuMs() {
+  timespec t{};
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
+  return static_cast<double>(t.tv_sec) * 1e3 + static_cast<double>(t.tv_nsec) * 1e-6;
+}
+
 struct Score {
   double ms = 0, p99_ms = 0;
   int found = 0, expected = 0, false_markers = 0;
@@ -97,15 +104,15 @@ Score Evaluate(const Scene& scene, int repeats, F&& method) {
     }
   }
   s.rms_px = s.found > 0 ? std::sqrt(sum_sq / s.found) : 0;
-  // Per frame, the fastest of `repeats` tries (a shared machine only ever
-  // adds time); the mean and the 99th percentile of those.
+  // Per frame, the fastest of `repeats` tries in thread CPU time (a shared
+  // machine only ever adds time); the mean and the 99th percentile of those.
   std::vector<double> per_frame;
   for (const auto& frame : scene.frames) {
     double best = 1e300;
     for (int k = 0; k < repeats; ++k) {
-      const auto t0 = std::chrono::steady_clock::now();
+      const double t0 = ThreadCpuMs();
       const auto c = method(frame);
-      best = std::min(best, core::MsSince(t0));
+      best = std::min(best, ThreadCpuMs() - t0);
       if (c.size() > 1000) std::printf("?");  // keeps the call
     }
     per_frame.push_back(best);
@@ -118,9 +125,10 @@ Score Evaluate(const Scene& scene, int repeats, F&& method) {
   return s;
 }
 
-std::vector<bench::Centroid> OnePass(const cv::Mat& image, const agent::ColorLut& lut) {
+std::vector<bench::Centroid> OnePass(const cv::Mat& image, const agent::ColorLut& lut,
+                                     const agent::SegmentOptions& options) {
   std::vector<bench::Centroid> out;
-  for (const auto& m : agent::SegmentFrame(image, lut).markers) {
+  for (const auto& m : agent::SegmentFrame(image, lut, options).markers) {
     out.push_back({m.id, m.u, m.v});
   }
   return out;
@@ -141,6 +149,7 @@ int main(int argc, char** argv) {
   std::string photos = "/usr/share/doc/opencv-doc/examples/data", only;
   bool no_thesis = false;
   double min_quality = 0.0;
+  agent::SegmentOptions segment_options;
   app.add_option("--frames", frames, "frames per synthetic scene")->check(CLI::Range(1, 1000));
   app.add_option("--repeats", repeats, "timed tries per frame (the fastest counts)")
       ->check(CLI::Range(1, 100));
@@ -150,6 +159,8 @@ int main(int argc, char** argv) {
   app.add_option("--min-quality", min_quality,
                  "every marker's min_quality (0, the default, accepts any quality)")
       ->check(CLI::Range(0.0, 1.0));
+  app.add_option("--coarse-step", segment_options.coarse_step, "the segmenter's first-pass step")
+      ->check(CLI::Range(1, 8));
   CLI11_PARSE(app, argc, argv);
   cv::setNumThreads(1);
 
@@ -186,7 +197,8 @@ int main(int argc, char** argv) {
     scenes.resize(2);
   }
   std::printf(
-      "segmentation_clutter_bench: 1920x1080, one thread, per frame the best of %d tries; "
+      "segmentation_clutter_bench: 1920x1080, one thread, per frame the best of %d tries (thread "
+      "CPU time); "
       "%d photographs\n",
       repeats, n_photos);
   std::printf("%-14s %-10s %7s %9s %8s %9s %8s %8s %7s %7s\n", "scene", "method", "frames",
@@ -199,7 +211,8 @@ int main(int argc, char** argv) {
       thesis = Evaluate(scene, std::max(1, repeats / 2),
                         [&](const cv::Mat& f) { return bench::ThesisFourPass(f, config); });
     }
-    const Score ours = Evaluate(scene, repeats, [&](const cv::Mat& f) { return OnePass(f, lut); });
+    const Score ours = Evaluate(scene, repeats,
+                                [&](const cv::Mat& f) { return OnePass(f, lut, segment_options); });
     if (scene.name == "dark") ours_dark = ours.ms;
     const auto row = [&](const char* method, const Score& s, double speedup) {
       std::printf("%-14s %-10s %7zu %9.3f %8.3f %8.1fx %4d/%-3d %8.3f %7.3f %7d\n",

@@ -1183,6 +1183,14 @@ void MeasureComponent(const cv::Mat& bgr, const ColorLut& lut, const Component& 
   const Pass pass{roi, 1, c.label, 0};
   Blob coarse;
   const BlobVerdict verdict = CoarseVerdict(c, runs, 1, spec, &coarse);
+  if (c.n < spec.min_area_px) {
+    // Counted exactly at full resolution: too small to be a marker or to
+    // hold one, so neither measured nor split (a speckled surface near a
+    // threshold gives hundreds of these a frame).
+    coarse.verdict = BlobVerdict::kTooSmall;
+    out.push_back(coarse);
+    return;
+  }
   if (verdict != BlobVerdict::kAccepted) {
     // Larger or longer than any marker, or far from an ellipse: decided
     // from its runs, never measured.
@@ -1210,6 +1218,7 @@ core::Status SegmentOptions::Validate() const {
   }
   if (margin_px < 2 || margin_px > 16)
     return core::Fail("segment options: margin_px must be 2..16");
+  if (!(refine_area_px >= 0)) return core::Fail("segment options: refine_area_px must be >= 0");
   return core::OkStatus();
 }
 
@@ -1261,7 +1270,10 @@ std::vector<std::vector<Blob>> FindBlobs(const cv::Mat& bgr, const ColorLut& lut
       if (c.n * step * step * 8.0 < spec.min_area_px) continue;  // a speck
       Blob coarse;
       coarse.verdict = CoarseVerdict(c, runs, step, spec, &coarse);
-      if (coarse.verdict != BlobVerdict::kAccepted) {
+      const bool shape_only = coarse.verdict == BlobVerdict::kNotRound ||
+                              (coarse.verdict == BlobVerdict::kElongated && coarse.aspect > 0);
+      const bool refine = shape_only && coarse.pixel_count <= options.refine_area_px;
+      if (coarse.verdict != BlobVerdict::kAccepted && !refine) {
         if (!SplitByBrightness(bgr, lut, c, runs, {image, step, 0, 0}, options, by_label[c.label]))
           by_label[c.label].push_back(coarse);
         continue;

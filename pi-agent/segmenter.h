@@ -23,9 +23,15 @@ namespace station::agent {
 struct SegmentOptions {
   // Label only every coarse_step-th pixel of every coarse_step-th row first,
   // then label fully only around what was found. 1 labels every pixel. A
-  // blob narrower than coarse_step pixels may be missed, far below any
-  // marker's min_area.
-  int coarse_step = 2;
+  // blob narrower than coarse_step pixels may be missed (a 4 px disc is 13
+  // px, below the default min_area). 4 reads a sixteenth of a frame that is
+  // all marker colour: the first pass costs what the room's size does not.
+  int coarse_step = 4;
+  // A coarse component that fails the shape gate (not the area or length
+  // limits) and is at most this large (px) is still labelled at full
+  // resolution: coarse samples bridge gaps narrower than the step, so a
+  // marker beside a patch of its hue can look joined to it there.
+  double refine_area_px = 8000;
   // Two plausible blobs of one colour make that marker ambiguous (nothing is
   // reported) unless the second is smaller than this fraction of the first.
   double ambiguity_ratio = 0.4;
