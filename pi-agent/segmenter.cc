@@ -681,27 +681,16 @@ struct RegionLevels {
   double v_region_mean = 0;  // V of region_bgr
 };
 
-RegionLevels LevelsOf(const cv::Mat& bgr, const Component& c, const std::vector<Run>& runs,
-                      const Pass& pass) {
-  // The histogram of V counts every sample; the region's mean colour, a
-  // statistic, sums every row_stride-th sample row only (a few thousand
-  // samples), as the colour sums cost most on a large component.
-  const int row_stride = std::max(1, static_cast<int>(c.n / 4096.0));
+// The V histogram of a component's samples, the levels read from it, and
+// whether the component can hold a split marker at all (flat, with enough
+// samples above the threshold).
+RegionLevels HistogramLevels(const cv::Mat& bgr, const Component& c, const std::vector<Run>& runs,
+                             const Pass& pass) {
   std::array<int, 256> hist{};
-  std::vector<cv::Vec3d> sums(256, cv::Vec3d(0, 0, 0));
-  std::array<int, 256> summed{};
   for (int r : c.runs) {
     const Run& run = runs[r];
     const uint8_t* row = bgr.ptr<uint8_t>(pass.roi.y + run.y * pass.step) + 3 * pass.roi.x;
-    const bool sum_row = run.y % row_stride == 0;
-    for (int i = run.x0; i <= run.x1; ++i) {
-      const uint8_t* p = row + 3 * i * pass.step;
-      const int v = ValueOf(p);
-      ++hist[v];
-      if (!sum_row) continue;
-      sums[v] += cv::Vec3d(p[0], p[1], p[2]);
-      ++summed[v];
-    }
+    for (int i = run.x0; i <= run.x1; ++i) ++hist[ValueOf(row + 3 * i * pass.step)];
   }
   RegionLevels out;
   double seen = 0;
@@ -715,18 +704,33 @@ RegionLevels LevelsOf(const cv::Mat& bgr, const Component& c, const std::vector<
   // A marker at least 1.5x as bright as the region has most of its pixels
   // above 1.25x (its shading darkens only a crescent at the limb).
   out.threshold = std::max(static_cast<int>(std::ceil(1.25 * out.v_region)), out.v_region + 12);
+  for (int v = out.threshold; v < 256; ++v) out.bright_samples += hist[v];
+  return out;
+}
+
+// The region's mean colour: samples of V <= 1.1 V_r + 2, from every
+// row_stride-th sample row only (a few thousand samples: a statistic; the
+// colour sums cost most on a large component).
+void RegionColour(const cv::Mat& bgr, const Component& c, const std::vector<Run>& runs,
+                  const Pass& pass, RegionLevels& levels) {
+  const int row_stride = std::max(1, static_cast<int>(c.n / 4096.0));
+  const double v_max = 1.1 * levels.v_region + 2;
   cv::Vec3d region(0, 0, 0);
   double region_n = 0;
-  for (int v = 0; v < 256; ++v) {
-    if (v >= out.threshold) out.bright_samples += hist[v];
-    if (v <= 1.1 * out.v_region + 2) {
-      region += sums[v];
-      region_n += summed[v];
+  for (int r : c.runs) {
+    const Run& run = runs[r];
+    if (run.y % row_stride != 0) continue;
+    const uint8_t* row = bgr.ptr<uint8_t>(pass.roi.y + run.y * pass.step) + 3 * pass.roi.x;
+    for (int i = run.x0; i <= run.x1; ++i) {
+      const uint8_t* p = row + 3 * i * pass.step;
+      if (ValueOf(p) > v_max) continue;
+      region += cv::Vec3d(p[0], p[1], p[2]);
+      region_n += 1;
     }
   }
-  out.region_bgr = region_n > 0 ? cv::Vec3d(region / region_n) : cv::Vec3d(0, 0, 0);
-  out.v_region_mean = std::max({out.region_bgr[0], out.region_bgr[1], out.region_bgr[2]});
-  return out;
+  levels.region_bgr = region_n > 0 ? cv::Vec3d(region / region_n) : cv::Vec3d(0, 0, 0);
+  levels.v_region_mean =
+      std::max({levels.region_bgr[0], levels.region_bgr[1], levels.region_bgr[2]});
 }
 
 // Whether pixel p looks like the region: within max(12, 0.3 |F - B|) of B.
@@ -1133,13 +1137,15 @@ bool SplitByBrightness(const cv::Mat& bgr, const ColorLut& lut, const Component&
                        const SegmentOptions& options, std::vector<Blob>& out) {
   const MarkerSpec& spec = lut.config().markers[c.label - 1];
   const double cell = pass.step * pass.step;
-  const RegionLevels levels = LevelsOf(bgr, c, runs, pass);
+  RegionLevels levels = HistogramLevels(bgr, c, runs, pass);
   // Only a flat region (painted, evenly lit) is split: in a photograph's
   // texture a bright patch of the hue is as likely a highlight on fruit as
   // a marker, and the split's cores cost most of a textured frame's time.
+  // Decided from the histogram alone: most components end here.
   if (!levels.flat || levels.threshold > 255 ||
       levels.bright_samples * cell * 4.0 < spec.min_area_px)
     return false;
+  RegionColour(bgr, c, runs, pass, levels);
   const cv::Rect image(0, 0, bgr.cols, bgr.rows);
   const cv::Rect box = cv::Rect(cv::Point(c.x0, c.y0), cv::Point(c.x1 + 1, c.y1 + 1)) & image;
   std::vector<Run> core_runs;
