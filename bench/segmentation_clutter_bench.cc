@@ -143,32 +143,9 @@ const char* const kPhotos[] = {"fruits.jpg", "baboon.jpg",       "building.jpg",
 
 }  // namespace
 
-int main(int argc, char** argv) {
-  CLI::App app{"segmentation in cluttered 1080p scenes: ours against the thesis' four-pass"};
-  int frames = 12, repeats = 5;
-  std::string photos = "/usr/share/doc/opencv-doc/examples/data", only;
-  bool no_thesis = false;
-  double min_quality = 0.0;
-  agent::SegmentOptions segment_options;
-  app.add_option("--frames", frames, "frames per synthetic scene")->check(CLI::Range(1, 1000));
-  app.add_option("--repeats", repeats, "timed tries per frame (the fastest counts)")
-      ->check(CLI::Range(1, 100));
-  app.add_option("--photos", photos, "folder of opencv-doc's sample images");
-  app.add_option("--scene", only, "only the scenes whose name contains this (dark, rects, photos)");
-  app.add_flag("--no-thesis", no_thesis, "skip the thesis' method (for profiling ours)");
-  app.add_option("--min-quality", min_quality,
-                 "every marker's min_quality (0, the default, accepts any quality)")
-      ->check(CLI::Range(0.0, 1.0));
-  app.add_option("--coarse-step", segment_options.coarse_step, "the segmenter's first-pass step")
-      ->check(CLI::Range(1, 8));
-  CLI11_PARSE(app, argc, argv);
-  cv::setNumThreads(1);
-
-  agent::MarkerConfig config = agent::DefaultMarkerConfig();
-  // A textured room sets min_quality (docs/pi-agent.md); the default 0 suits
-  // JPEG sources, whose blocky shading scores low.
-  for (auto& m : config.markers) m.min_quality = min_quality;
-  const agent::ColorLut lut(config);
+// The four scenes: dark, dark with a dozen rectangles, photographs with the
+// probe, photographs alone (the last two only where opencv-doc is installed).
+std::vector<Scene> BuildScenes(int frames, const std::string& photos) {
   std::vector<Scene> scenes(4);
   scenes[0].name = "dark";
   scenes[1].name = "dark+12 rects";
@@ -196,13 +173,46 @@ int main(int argc, char** argv) {
                  photos.c_str());
     scenes.resize(2);
   }
+  return scenes;
+}
+
+int main(int argc, char** argv) {
+  CLI::App app{"segmentation in cluttered 1080p scenes: ours against the thesis' four-pass"};
+  int frames = 12, repeats = 5;
+  std::string photos = "/usr/share/doc/opencv-doc/examples/data", only;
+  bool no_thesis = false;
+  double min_quality = 0.0;
+  agent::SegmentOptions segment_options;
+  app.add_option("--frames", frames, "frames per synthetic scene")->check(CLI::Range(1, 1000));
+  app.add_option("--repeats", repeats, "timed tries per frame (the fastest counts)")
+      ->check(CLI::Range(1, 100));
+  app.add_option("--photos", photos, "folder of opencv-doc's sample images");
+  app.add_option("--scene", only, "only the scenes whose name contains this (dark, rects, photos)");
+  app.add_flag("--no-thesis", no_thesis, "skip the thesis' method (for profiling ours)");
+  app.add_option("--min-quality", min_quality,
+                 "every marker's min_quality (0, the default, accepts any quality)")
+      ->check(CLI::Range(0.0, 1.0));
+  app.add_option("--coarse-step", segment_options.coarse_step, "the segmenter's first-pass step")
+      ->check(CLI::Range(1, 8));
+  CLI11_PARSE(app, argc, argv);
+  cv::setNumThreads(1);
+
+  agent::MarkerConfig config = agent::DefaultMarkerConfig();
+  // A textured room sets min_quality (docs/pi-agent.md); the default 0 suits
+  // JPEG sources, whose blocky shading scores low.
+  for (auto& m : config.markers) m.min_quality = min_quality;
+  const agent::ColorLut lut(config);
+  const std::vector<Scene> scenes = BuildScenes(frames, photos);
+  const int n_photos = scenes.size() > 2 ? static_cast<int>(scenes[3].frames.size()) / 4 : 0;
   std::printf(
       "segmentation_clutter_bench: 1920x1080, one thread, per frame the best of %d tries (thread "
       "CPU time); "
       "%d photographs\n",
       repeats, n_photos);
-  std::printf("%-14s %-10s %7s %9s %8s %9s %8s %8s %7s %7s\n", "scene", "method", "frames",
-              "ms/frame", "p99 ms", "vs thesis", "found", "rms px", "max px", "false");
+  // "vs thesis": the thesis' time over this method's on the same frames;
+  // "vs dark": this method's time over its own on the dark scene.
+  std::printf("%-14s %-7s %6s %9s %8s %9s %7s %8s %8s %7s %6s\n", "scene", "method", "frames",
+              "ms/frame", "p99 ms", "vs thesis", "vs dark", "found", "rms px", "max px", "false");
   double ours_dark = 0;
   for (const Scene& scene : scenes) {
     if (scene.name.find(only) == std::string::npos) continue;
@@ -214,16 +224,14 @@ int main(int argc, char** argv) {
     const Score ours = Evaluate(scene, repeats,
                                 [&](const cv::Mat& f) { return OnePass(f, lut, segment_options); });
     if (scene.name == "dark") ours_dark = ours.ms;
-    const auto row = [&](const char* method, const Score& s, double speedup) {
-      std::printf("%-14s %-10s %7zu %9.3f %8.3f %8.1fx %4d/%-3d %8.3f %7.3f %7d\n",
-                  scene.name.c_str(), method, scene.frames.size(), s.ms, s.p99_ms, speedup, s.found,
-                  s.expected, s.rms_px, s.max_px, s.false_markers);
+    const auto row = [&](const char* method, const Score& s, double speedup, double vs_dark) {
+      std::printf("%-14s %-7s %6zu %9.3f %8.3f %8.1fx %6.2fx %4d/%-3d %8.3f %7.3f %6d\n",
+                  scene.name.c_str(), method, scene.frames.size(), s.ms, s.p99_ms, speedup, vs_dark,
+                  s.found, s.expected, s.rms_px, s.max_px, s.false_markers);
     };
-    if (!no_thesis) row("thesis", thesis, 1.0);
-    row("ours", ours, no_thesis ? 0.0 : thesis.ms / ours.ms);
-    if (scene.name != "dark")
-      std::printf("%-14s ours / ours on the dark scene: %.2fx\n", scene.name.c_str(),
-                  ours.ms / ours_dark);
+    if (!no_thesis) row("thesis", thesis, 1.0, 0.0);
+    row("ours", ours, no_thesis ? 0.0 : thesis.ms / ours.ms,
+        ours_dark > 0 ? ours.ms / ours_dark : 0.0);
   }
   return 0;
 }
