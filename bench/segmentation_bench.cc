@@ -134,7 +134,7 @@ int main() {
     };
     row("thesis four-pass (App. B)", base);
     row("one-pass LUT, every pixel", one_full);
-    row("one-pass LUT, coarse step 2", one);
+    row("one-pass LUT, coarse step 4", one);
   }
   return 0;
 }
