@@ -1,6 +1,6 @@
-// DRR benchmark: 512^2 and 256^2 renders of the head and pelvis CTs, JPEG
-// encoding, and `plastimatch drr` (exact ray tracing) on the same volume and
-// geometry, timed in the same run. Medians of N runs; prints a table.
+// DRR benchmark: 512^2 and 256^2 renders of the head and pelvis CTs, a shot
+// with a steel tool composited in, JPEG encoding, and `plastimatch drr` (exact ray tracing) on the
+// same volume and geometry, timed in the same run. Medians of N runs; prints a table.
 #include <CLI/CLI.hpp>
 #include <algorithm>
 #include <chrono>
@@ -17,6 +17,7 @@
 #include "ct/carm_geometry.h"
 #include "ct/cpu_drr_renderer.h"
 #include "ct/jpeg.h"
+#include "ct/metal_composite.h"
 #include "ct/volume_io.h"
 
 namespace {
@@ -124,6 +125,45 @@ Ours TimeOurs(const CpuDrrRenderer& renderer, const std::string& name, const Vol
   return ours;
 }
 
+// A shot with one steel tool (3 mm x 150 mm, oblique through the
+// isocentre, about 370 px long on a 512^2 image) composited into the view's
+// kept line integrals: the chords alone, and the whole shot image (copy of
+// the integrals, chords, display transform with the CT's window).
+void TimeComposite(const CpuDrrRenderer& renderer, const std::string& name, const Volume& volume,
+                   int threads, int runs, std::vector<Row>& rows) {
+  DrrOptions options;
+  options.threads = threads;
+  const View view = MakeView(CarmGeometry{}, {"ap", "AP", 0, 0}, volume, 512, 512);
+  const ViewIntegrals kept = KeepIntegrals(
+      view, renderer.LineIntegralsAtPitch(volume, view, options, RayPitchPx(volume, view, options)),
+      options);
+  const Eigen::Vector3d axis = Eigen::Vector3d(0.7, 0.2, 0.68).normalized();
+  const MetalCylinder tool{view.isocentre_mm - 75.0 * axis, axis, 150.0, 3.0,
+                           *MaterialMuPerMm("steel")};
+  for (const int n : {1, 2}) {
+    const CompositeOptions composite{.samples_per_side = n};
+    ImageF l = kept.line_integrals;
+    int changed = 0;
+    const double chords = MedianMs(runs, [&] {
+      l = kept.line_integrals;  // untimed share is small: a 1 MB copy
+      changed = AddCylinder(view, tool, composite, l);
+    });
+    const std::string sub = std::to_string(n) + "x" + std::to_string(n);
+    rows.push_back({name + " 512x512 one tool: copy + AddCylinder (edge rays " + sub + ")", chords,
+                    std::to_string(changed) + " px changed"});
+    const double shot =
+        MedianMs(runs, [&] { (void)CompositeFluoroscopy(kept, {tool}, composite, options); });
+    rows.push_back(
+        {name + " 512x512 one tool: whole shot image (edge rays " + sub + ")", shot, "no JPEG"});
+    DrrOptions noisy = options;
+    noisy.noise_photons = 2e4;
+    const double all =
+        MedianMs(runs, [&] { (void)CompositeFluoroscopy(kept, {tool}, composite, noisy); });
+    rows.push_back({name + " 512x512 one tool: shot with quantum noise (edge rays " + sub + ")",
+                    all, "every pixel mapped"});
+  }
+}
+
 // `plastimatch drr` on the same volume and geometry; false (after saying
 // why) when it cannot run.
 bool TimePlastimatch(const CpuDrrRenderer& renderer, const std::string& name, const Volume& volume,
@@ -212,6 +252,7 @@ int main(int argc, char** argv) {
       return 1;
     }
     const Ours ours = TimeOurs(renderer, name, *loaded, threads, runs, rows, &jpeg_input);
+    TimeComposite(renderer, name, *loaded, threads, runs, rows);
     if (!no_plastimatch &&
         !TimePlastimatch(renderer, name, *loaded, ours, tmp, plastimatch_runs, rows)) {
       return 1;

@@ -59,6 +59,44 @@ Image8 DrrRenderer::Render(const Volume& volume, const View& view,
       LineIntegralsAtPitch(volume, view, options, RayPitchPx(volume, view, options)), options);
 }
 
+Collimator::Collimator(int w, int h, const DrrOptions& options)
+    : on(options.collimator),
+      cx(0.5 * (w - 1)),
+      cy(0.5 * (h - 1)),
+      radius(options.collimator_fraction * 0.5 * std::min(w, h)) {}
+
+std::uint8_t FluoroscopyPixel(double line_integral, const DisplayWindow& window, double gamma) {
+  // Windowed attenuation t in [0, 1]; fluoroscopy shows 1 - t (bone dark).
+  const double scale = 1.0 / (window.high - window.low);
+  double t = std::clamp((line_integral - window.low) * scale, 0.0, 1.0);
+  if (gamma != 1.0) t = std::pow(t, gamma);
+  return static_cast<std::uint8_t>(std::lround(255.0 * (1.0 - t)));
+}
+
+DisplayWindow FluoroscopyWindow(const ImageF& l, const DrrOptions& options) {
+  DisplayWindow window{options.window_low, options.window_high};
+  if (!options.auto_window) return window;
+  const Collimator collimator(l.width, l.height, options);
+  std::vector<float> field;
+  field.reserve(l.pixels.size());
+  for (int v = 0; v < l.height; ++v) {
+    for (int u = 0; u < l.width; ++u) {
+      if (collimator.Inside(u, v)) field.push_back(l.at(u, v));
+    }
+  }
+  if (!field.empty()) {
+    auto percentile = [&](double p) {
+      const auto n = static_cast<long>(p * static_cast<double>(field.size() - 1));
+      std::nth_element(field.begin(), field.begin() + n, field.end());
+      return static_cast<double>(field[static_cast<std::size_t>(n)]);
+    };
+    window.low = percentile(0.005);
+    window.high = percentile(0.995);
+  }
+  if (!(window.high > window.low + 1e-6)) window.high = window.low + 1.0;  // flat: show it bright
+  return window;
+}
+
 Image8 ToFluoroscopy(const ImageF& line_integrals, const DrrOptions& options) {
   const core::Status valid = options.Validate();
   STATION_CHECK(valid.ok(), "ToFluoroscopy: " + valid.error().message);
@@ -76,45 +114,13 @@ Image8 ToFluoroscopy(const ImageF& line_integrals, const DrrOptions& options) {
       value = -std::log(counts / n0);
     }
   }
-  const double cx = 0.5 * (w - 1);
-  const double cy = 0.5 * (h - 1);
-  const double radius = options.collimator_fraction * 0.5 * std::min(w, h);
-  auto inside = [&](int u, int v) {
-    if (!options.collimator) return true;
-    const double du = u - cx;
-    const double dv = v - cy;
-    return du * du + dv * dv <= radius * radius;
-  };
-  double low = options.window_low;
-  double high = options.window_high;
-  if (options.auto_window) {
-    std::vector<float> field;
-    field.reserve(l.pixels.size());
-    for (int v = 0; v < h; ++v) {
-      for (int u = 0; u < w; ++u) {
-        if (inside(u, v)) field.push_back(l.at(u, v));
-      }
-    }
-    if (!field.empty()) {
-      auto percentile = [&](double p) {
-        const auto n = static_cast<long>(p * static_cast<double>(field.size() - 1));
-        std::nth_element(field.begin(), field.begin() + n, field.end());
-        return static_cast<double>(field[static_cast<std::size_t>(n)]);
-      };
-      low = percentile(0.005);
-      high = percentile(0.995);
-    }
-    if (!(high > low + 1e-6)) high = low + 1.0;  // a flat image: show it bright
-  }
+  const Collimator collimator(w, h, options);
+  const DisplayWindow window = FluoroscopyWindow(l, options);
   Image8 out(w, h, 0);
-  const double scale = 1.0 / (high - low);
   for (int v = 0; v < h; ++v) {
     for (int u = 0; u < w; ++u) {
-      if (!inside(u, v)) continue;
-      // Windowed attenuation t in [0, 1]; fluoroscopy shows 1 - t (bone dark).
-      double t = std::clamp((l.at(u, v) - low) * scale, 0.0, 1.0);
-      if (options.gamma != 1.0) t = std::pow(t, options.gamma);
-      out.at(u, v) = static_cast<std::uint8_t>(std::lround(255.0 * (1.0 - t)));
+      if (collimator.Inside(u, v))
+        out.at(u, v) = FluoroscopyPixel(l.at(u, v), window, options.gamma);
     }
   }
   return out;

@@ -70,4 +70,31 @@ int RayPitchPx(const Volume& volume, const View& view, const DrrOptions& options
 // The display mapping Render applies to line integrals.
 Image8 ToFluoroscopy(const ImageF& line_integrals, const DrrOptions& options);
 
+// The window on L that ToFluoroscopy uses (before noise): options' window,
+// or with auto_window the percentiles of L inside the collimated field. A
+// shot with metal reuses the CT's window (DrrOptions::auto_window false)
+// so the metal does not stretch it and wash out the bone.
+struct DisplayWindow {
+  double low = 0.0;
+  double high = 1.0;
+};
+DisplayWindow FluoroscopyWindow(const ImageF& line_integrals, const DrrOptions& options);
+
+// One pixel of ToFluoroscopy inside the collimator (no noise): L windowed,
+// gamma, inverted to 8 bits.
+std::uint8_t FluoroscopyPixel(double line_integral, const DisplayWindow& window, double gamma);
+
+// The circular collimator of DrrOptions on a w x h image.
+struct Collimator {
+  Collimator(int w, int h, const DrrOptions& options);
+  bool Inside(int u, int v) const {
+    if (!on) return true;
+    const double du = u - cx;
+    const double dv = v - cy;
+    return du * du + dv * dv <= radius * radius;
+  }
+  bool on;
+  double cx, cy, radius;
+};
+
 }  // namespace station::ct
