@@ -47,7 +47,7 @@ station_add_library(NAME station_server
 
 # C-arm views of a CT (/api/views) on top of the ct module.
 station_add_library(NAME station_server_views
-  SRCS views/ct_view_provider.cc
+  SRCS views/ct_view_provider.cc views/shot_tools.cc
   DEPS station_server station_ct spdlog::spdlog Threads::Threads)
 
 # The demo calibration compiled in from data/demo/ (re-generated when it changes).
@@ -97,7 +97,7 @@ station_add_test(NAME server_app_test
   DEPS station_server_app)
 
 station_add_test(NAME server_views_test
-  SRCS views/ct_view_provider_test.cc
+  SRCS views/ct_view_provider_test.cc views/shot_tools_test.cc
   DEPS station_server_views station_test_support)
 
 # Instructors, sessions and their REST routes (server/sessions/).

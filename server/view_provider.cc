@@ -91,6 +91,37 @@ core::Result<std::string> ViewProvider::RenderSizedJpeg(const RenderRequest& req
   return RenderJpeg(request.orbital_deg, request.angular_deg);
 }
 
+core::Result<std::string> ViewProvider::ShotJpeg(const ShotRequest&,
+                                                 const std::vector<ShotTool>&) const {
+  return core::Fail("this C-arm takes no shots with tools");
+}
+
+void RegisterShotRoute(Router& router, std::shared_ptr<const ViewProvider> provider,
+                       ShotToolsSource tools_now) {
+  router.Add(
+      "GET", "/api/views/shot.jpg",
+      [provider, tools_now = std::move(tools_now)](const HttpRequest& r) {
+        ShotRequest shot;
+        if (auto it = r.query.find("view"); it != r.query.end()) {
+          shot.view_id = it->second;
+          if (shot.view_id.empty()) return ErrorResponse(core::Fail("view must name a view"));
+        } else {
+          const auto request = ParseRenderRequest(r);
+          if (!request) return ErrorResponse(core::Fail(kRenderQueryError));
+          shot.render = *request;
+        }
+        auto jpeg = provider->ShotJpeg(shot, tools_now ? tools_now() : std::vector<ShotTool>{});
+        if (!jpeg.ok()) {
+          if (jpeg.error().code == core::ErrorCode::kNotFound) return ErrorResponse(jpeg.error());
+          return ErrorResponse(422, jpeg.error().message);
+        }
+        HttpResponse response = Jpeg(std::move(jpeg).value());
+        response.headers.emplace_back("Cache-Control", "no-store");  // each shot is new
+        return response;
+      },
+      net::RouteOptions{.blocking = true});
+}
+
 void RegisterViewRoutes(Router& router, std::shared_ptr<const ViewProvider> provider,
                         std::function<void(std::function<void(bool)>)> render_queue) {
   router.Add("GET", "/api/views", [provider](const HttpRequest&) {

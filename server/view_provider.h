@@ -3,6 +3,7 @@
 // A server without a provider simply has no /api/views routes.
 #pragma once
 
+#include <Eigen/Core>
 #include <functional>
 #include <memory>
 #include <string>
@@ -33,6 +34,23 @@ struct RenderRequest {
   int height = 0;
 };
 
+// A tool as a fluoroscopy shot shows it: its shaft (spec section 6) in the
+// tracking world, mm, from the tip along `axis` (unit).
+struct ShotTool {
+  std::string name;
+  Eigen::Vector3d tip = Eigen::Vector3d::Zero();
+  Eigen::Vector3d axis = Eigen::Vector3d::UnitY();
+  double length_mm = 0;
+  double diameter_mm = 0;
+  std::string material;  // "" : steel
+};
+
+// The view of a shot: a preset by id, else `render` (as render.jpg).
+struct ShotRequest {
+  std::string view_id;
+  RenderRequest render;
+};
+
 // Thread-safe: called from the HTTP worker pool concurrently.
 class ViewProvider {
  public:
@@ -49,6 +67,12 @@ class ViewProvider {
   virtual core::Result<ViewInfo> RenderInfo(const RenderRequest& request) const;
   // JPEG of a request. The default takes only the default size (RenderJpeg).
   virtual core::Result<std::string> RenderSizedJpeg(const RenderRequest& request) const;
+  // JPEG of a fluoroscopy shot with `tools` in the image (realistic mode:
+  // metal composited into the view's line integrals). NotFound: unknown
+  // view id; other errors: angles, size or a tool the C-arm cannot take.
+  // The default: this C-arm takes no shots.
+  virtual core::Result<std::string> ShotJpeg(const ShotRequest& request,
+                                             const std::vector<ShotTool>& tools) const;
 };
 
 // GET /api/views, GET /api/views/{id}/image.jpg, GET /api/views/render.jpg
@@ -58,5 +82,12 @@ class ViewProvider {
 // when full; empty: on the worker pool.
 void RegisterViewRoutes(net::Router& router, std::shared_ptr<const ViewProvider> provider,
                         std::function<void(std::function<void(bool)>)> render_queue = {});
+
+// GET /api/views/shot.jpg?view=ID or ?orbital=A&angular=B[&width=W&height=H]
+// (public): the view as a fluoroscopy shot now, the tools `tools_now` gives
+// (the tracked ones) composited in as metal. Runs on the worker pool.
+using ShotToolsSource = std::function<std::vector<ShotTool>()>;
+void RegisterShotRoute(net::Router& router, std::shared_ptr<const ViewProvider> provider,
+                       ShotToolsSource tools_now);
 
 }  // namespace station::server

@@ -41,6 +41,7 @@
 #include "server/station_server.h"
 #include "server/tracking/pose_gates.h"
 #include "server/views/ct_view_provider.h"
+#include "server/views/shot_tools.h"
 
 #ifndef STATION_SOURCE_DIR
 #define STATION_SOURCE_DIR ""
@@ -718,6 +719,13 @@ core::Status StartServer(ServerState& s) {
   STATION_RETURN_IF_ERROR(StartIgtl(s, srv));
   if (s.views) {
     srv.SetViewProvider(s.views);
+    // Realistic-mode shots show the tools where they were last seen.
+    auto seen = std::make_shared<server::views::LatestToolPoses>();
+    srv.AddPoseObserver(
+        [seen](const core::PoseMessage& pose) { seen->Observe(pose, core::SteadyNowUs()); });
+    server::RegisterShotRoute(srv.router(), s.views, [seen, &srv] {
+      return seen->ShotTools(srv.tools(), core::SteadyNowUs());
+    });
     s.views->StartPresetRendering();  // its own thread, off the I/O threads
   }
   return srv.Start();

@@ -19,6 +19,7 @@ core::Status CtViewOptions::Validate() const {
   }
   if (jpeg_quality < 1 || jpeg_quality > 100) return core::Fail("JPEG quality must be 1..100");
   if (presets.empty()) return core::Fail("at least one C-arm preset is needed");
+  STATION_RETURN_IF_ERROR(composite.Validate());
   if (!(render_step_deg > 0 && render_step_deg <= 5))
     return core::Fail("render_step_deg must be in (0, 5] degrees");
   STATION_RETURN_IF_ERROR(geometry.Validate());
@@ -125,8 +126,90 @@ std::vector<ViewInfo> CtViewProvider::Views() const {
   return out;
 }
 
+namespace {
+
+bool SameView(const ct::View& a, const ct::View& b) {
+  return a.orbital_deg == b.orbital_deg && a.angular_deg == b.angular_deg && a.width == b.width &&
+         a.height == b.height;
+}
+
+}  // namespace
+
+std::shared_ptr<const ct::ViewIntegrals> CtViewProvider::Integrals(const ct::View& view) const {
+  {
+    std::lock_guard lock(mutex_);
+    for (auto it = integral_cache_.begin(); it != integral_cache_.end(); ++it) {
+      if (!SameView((*it)->view, view)) continue;
+      integral_cache_.splice(integral_cache_.begin(), integral_cache_, it);  // most recent
+      return integral_cache_.front();
+    }
+  }
+  // Rendered outside the lock (as RenderView): the same view rendered twice
+  // gives the same integrals.
+  const int pitch = ct::RayPitchPx(volume_, view, options_.drr);
+  auto kept = std::make_shared<const ct::ViewIntegrals>(ct::KeepIntegrals(
+      view, renderer_.LineIntegralsAtPitch(volume_, view, options_.drr, pitch), options_.drr));
+  integral_renders_.fetch_add(1, std::memory_order_relaxed);
+  const auto bytes = [](const ct::ViewIntegrals& v) {
+    return v.line_integrals.pixels.size() * sizeof(float) + v.image.pixels.size();
+  };
+  std::lock_guard lock(mutex_);
+  integral_cache_.push_front(kept);
+  size_t total = 0;
+  for (auto it = integral_cache_.begin(); it != integral_cache_.end(); ++it) {
+    total += bytes(**it);
+    if (total <= options_.integral_cache_bytes || it == integral_cache_.begin()) continue;
+    integral_cache_.erase(it, integral_cache_.end());
+    break;
+  }
+  return kept;
+}
+
 core::Result<std::string> CtViewProvider::RenderView(const ct::View& view) const {
-  return ct::EncodeJpeg(renderer_.Render(volume_, view, options_.drr), options_.jpeg_quality);
+  // The image is the kept integrals' own (the same as renderer_.Render), so
+  // a later shot of this view renders nothing.
+  const auto kept = Integrals(view);
+  if (!kept->image.pixels.empty()) return ct::EncodeJpeg(kept->image, options_.jpeg_quality);
+  return ct::EncodeJpeg(ct::ToFluoroscopy(kept->line_integrals, options_.drr),
+                        options_.jpeg_quality);
+}
+
+core::Result<std::vector<ct::MetalCylinder>> CtViewProvider::Cylinders(
+    const std::vector<ShotTool>& tools) const {
+  const core::RigidTransform ct_from_world = this->ct_from_world();
+  std::vector<ct::MetalCylinder> cylinders;
+  for (const auto& tool : tools) {
+    auto mu = ct::MaterialMuPerMm(tool.material.empty() ? "steel" : tool.material);
+    if (!mu.ok()) return core::Fail("tool '" + tool.name + "': " + mu.error().message);
+    ct::MetalCylinder c{ct_from_world * tool.tip, (ct_from_world.rotation * tool.axis).normalized(),
+                        tool.length_mm, tool.diameter_mm, *mu};
+    if (auto valid = c.Validate(); !valid.ok()) {
+      return core::Fail("tool '" + tool.name + "': " + valid.error().message);
+    }
+    cylinders.push_back(c);
+  }
+  return cylinders;
+}
+
+core::Result<std::string> CtViewProvider::ShotJpeg(const ShotRequest& request,
+                                                   const std::vector<ShotTool>& tools) const {
+  std::optional<ct::View> view;
+  if (!request.view_id.empty()) {
+    for (const auto& v : views_) {
+      if (v.id == request.view_id) view = v;
+    }
+    if (!view) return core::NotFound("no C-arm view '" + request.view_id + "'");
+  } else {
+    auto requested = RequestedView(request.render);
+    if (!requested.ok()) return requested.error();
+    view = std::move(requested).value();
+  }
+  auto cylinders = Cylinders(tools);
+  if (!cylinders.ok()) return cylinders.error();
+  const auto kept = Integrals(*view);
+  return ct::EncodeJpeg(
+      ct::CompositeFluoroscopy(*kept, *cylinders, options_.composite, options_.drr),
+      options_.jpeg_quality);
 }
 
 core::Result<std::string> CtViewProvider::ViewImageJpeg(const std::string& id) const {

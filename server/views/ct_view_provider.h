@@ -19,6 +19,7 @@
 #include "core/rigid_transform.h"
 #include "ct/carm_geometry.h"
 #include "ct/cpu_drr_renderer.h"
+#include "ct/metal_composite.h"
 #include "ct/volume.h"
 #include "server/view_provider.h"
 
@@ -38,6 +39,12 @@ struct CtViewOptions {
   // `render_cache_entries` images: a repeated angle costs no render.
   double render_step_deg = 0.1;
   size_t render_cache_entries = 64;
+  // Shots (realistic mode) composite the tools into each view's line
+  // integrals, kept for the views rendered last up to this many bytes (5
+  // bytes a pixel with the kept image: 1.25 MiB at 512^2; the newest view
+  // is always kept).
+  size_t integral_cache_bytes = size_t{24} << 20;
+  ct::CompositeOptions composite;
 
   core::Status Validate() const;
 };
@@ -72,6 +79,13 @@ class CtViewProvider : public ViewProvider {
   core::Result<std::string> RenderJpeg(double orbital_deg, double angular_deg) const override;
   core::Result<ViewInfo> RenderInfo(const RenderRequest& request) const override;
   core::Result<std::string> RenderSizedJpeg(const RenderRequest& request) const override;
+  // The view's kept line integrals (rendered on a miss) plus each tool's
+  // shaft as metal (ct::CompositeFluoroscopy): about 1 ms at 512^2 once the
+  // view is kept. Error: unknown material, unknown view (NotFound).
+  core::Result<std::string> ShotJpeg(const ShotRequest& request,
+                                     const std::vector<ShotTool>& tools) const override;
+  // Line-integral renders (misses of the integral cache), for tests.
+  int64_t integral_renders() const { return integral_renders_.load(); }
 
   // The angle RenderJpeg renders for a requested one (render_step_deg).
   double RoundRenderAngle(double angle_deg) const;
@@ -87,6 +101,10 @@ class CtViewProvider : public ViewProvider {
   CtViewProvider(ct::Volume volume, core::RigidTransform ct_from_world, CtViewOptions options,
                  Eigen::Vector3d isocentre_mm);
   core::Result<std::string> RenderView(const ct::View& view) const;
+  // The view's line integrals, from the cache or rendered (and kept).
+  std::shared_ptr<const ct::ViewIntegrals> Integrals(const ct::View& view) const;
+  // The shot's tools as cylinders in CT coordinates.
+  core::Result<std::vector<ct::MetalCylinder>> Cylinders(const std::vector<ShotTool>& tools) const;
   // The C-arm view of a request (P in CT coordinates); error: out of range.
   core::Result<ct::View> RequestedView(const RenderRequest& request) const;
 
@@ -108,6 +126,10 @@ class CtViewProvider : public ViewProvider {
   };
   mutable std::list<Rendered> render_cache_;
   mutable std::atomic<int64_t> renders_{0};
+  // Line integrals of the views rendered last, newest at the front (CT
+  // coordinates too), keyed by angles and size.
+  mutable std::list<std::shared_ptr<const ct::ViewIntegrals>> integral_cache_;
+  mutable std::atomic<int64_t> integral_renders_{0};
   std::thread preset_thread_;
 };
 

@@ -9,7 +9,10 @@
 // After each draw the canvas carries data-tip-px="u,v" (pixels of P, not
 // canvas points) and data-tip-t-us (the pose drawn) of the primary tool (the
 // server's first, else the only one drawn), and data-tools-drawn (the names
-// of the tools drawn, comma separated) for tests and tools.
+// of the tools drawn, comma separated) for tests and tools. In realistic mode
+// showShot() puts the server's shot of the view (GET /api/views/shot.jpg:
+// the tools composited in as metal) in place of the image; the canvas then
+// carries data-shot (shots shown) and draws only the tip marks over it.
 
 import { project, toolInWorld, shaftWidthPx, add, scale, sub, toolNames } from './geometry.js';
 
@@ -47,6 +50,8 @@ export class FluoroView {
     this.extraMarks = [];     // [{x:[x,y,z], color, label}]
     this._loadToken = 0;
     this._frame = 0;
+    this.shotShown = false;   // the image is a shot with the metal in it: no shaft overlay
+    this._shots = 0;
     // cacheStatic: paths do not change after setView, so image + paths are
     // drawn once into an offscreen canvas (the review's per-view thumbnails).
     this.cacheStatic = false;
@@ -65,6 +70,7 @@ export class FluoroView {
     }
     this.canvas.dataset.view = view ? view.id : '';
     this.imageOk = false;
+    this.shotShown = false;
     const token = ++this._loadToken;
     this.requestDraw();
     if (!view) return Promise.resolve(false);
@@ -95,6 +101,39 @@ export class FluoroView {
         if (attempt === 1) resolve(false);
       };
       img.src = `/api/views/${encodeURIComponent(view.id)}/image.jpg`;
+    });
+  }
+
+  /**
+   * Realistic mode: the server's fluoroscopy shot of the current view, the
+   * tracked tools in it as metal (a preset by id; a view from render.json,
+   * which carries "image", by its angles and size). Resolves true once shown;
+   * on failure the view's image and the drawn tools stay.
+   */
+  showShot() {
+    const view = this.view;
+    if (!view) return Promise.resolve(false);
+    const a = view.angles || {};
+    const query = view.image
+      ? `orbital=${a.orbital ?? 0}&angular=${a.angular ?? 0}&width=${view.width}&height=${view.height}`
+      : `view=${encodeURIComponent(view.id)}`;
+    const token = ++this._loadToken;
+    return new Promise((resolve) => {
+      const img = new Image();
+      img.decoding = 'async';
+      img.onload = () => {
+        if (token !== this._loadToken) return resolve(false);
+        this.image = img;
+        this.imageOk = true;
+        this.shotShown = true;
+        this._base = null;
+        this.canvas.dataset.shot = String(++this._shots);
+        this.requestDraw();
+        resolve(true);
+      };
+      img.onerror = () => resolve(false);
+      // Each shot is a new image: never a cached one.
+      img.src = `/api/views/shot.jpg?${query}&n=${Date.now()}`;
     });
   }
 
@@ -217,8 +256,8 @@ export class FluoroView {
     if (!tip) return null;
     const { ctx } = this;
     const scalePx = this.canvas.width / 512;
-    if (tool.end) {
-      // The shaft at the tool's length (GET /api/tools; PROBE beyond marker 1):
+    if (tool.end && !this.shotShown) {
+      // (A shot has the shaft in the image itself.) The shaft at the tool's length (GET /api/tools; PROBE beyond marker 1):
       // a real instrument leaves the field. Near the source, fall back to a short segment of the shaft.
       const end = project(P, tool.end) || project(P, add(tool.tip, scale(sub(tool.end, tool.tip), 0.4)));
       if (end) {

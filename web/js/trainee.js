@@ -136,6 +136,7 @@ function pedalDown() {
   const primary = primaryPose();
   state.heldPose = primary.pose?.visible && performance.now() - primary.at < NOT_SEEN_AFTER_MS ? primary.pose : null;
   state.heldView = view.id;
+  fluoro.showShot();  // the server's image with the tools in it as metal
   $('#xray-on').classList.remove('hidden');
   $('#shot-button').classList.add('pressed');
   applyMode();
