@@ -26,6 +26,12 @@ if(TARGET station_ct)
   station_add_executable(NAME drr_bench SRCS drr_bench.cc DEPS station_ct station_core_io CLI11::CLI11)
 endif()
 
+# C-arm previews: one render.jpg frame of a drag (256^2) and of a release (512^2).
+if(TARGET station_server_views)
+  station_add_executable(NAME carm_preview_bench SRCS carm_preview_bench.cc
+    DEPS station_server_views station_core_io CLI11::CLI11)
+endif()
+
 # pi-agent: one-pass segmentation against the thesis' four-pass method.
 if(TARGET station_agent)
   station_add_executable(NAME segmentation_bench SRCS segmentation_bench.cc DEPS station_agent)

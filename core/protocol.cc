@@ -28,6 +28,19 @@ Result<JsonDoc> ParseMessage(std::string_view text, const ProtocolLimits& limits
   return doc;
 }
 
+// The optional C-arm angles of a `view` or `shot`: both or neither, in range.
+std::optional<CarmAngles> OptionalCarmAngles(const FieldReader& r) {
+  const bool orbital = r.Has(r.Root(), "orbital");
+  const bool angular = r.Has(r.Root(), "angular");
+  if (!orbital && !angular) return std::nullopt;
+  if (orbital != angular)
+    r.Fail(orbital ? "/angular" : "/orbital", "is needed with the other angle");
+  const CarmAngles a{r.Number(r.Root(), "", "orbital"), r.Number(r.Root(), "", "angular")};
+  if (!(std::abs(a.orbital_deg) <= 180)) r.Fail("/orbital", "must be in [-180, 180] degrees");
+  if (!(std::abs(a.angular_deg) <= 90)) r.Fail("/angular", "must be in [-90, 90] degrees");
+  return a;
+}
+
 std::string Name(const FieldReader& r, const Json& obj, const std::string& key,
                  const ProtocolLimits& limits) {
   std::string s = r.String(obj, "", key);
@@ -215,14 +228,14 @@ Result<BrowserMessage> ParseBrowserMessage(std::string_view text, const Protocol
   const std::string type = doc->root["type"].get<std::string>();
   if (type == "view") {
     auto m = DecodeTyped<ViewMessage>(*doc, type, [&](const FieldReader& r) {
-      return ViewMessage{Name(r, r.Root(), "id", limits)};
+      return ViewMessage{Name(r, r.Root(), "id", limits), OptionalCarmAngles(r)};
     });
     if (!m.ok()) return m.error();
     return BrowserMessage(*m);
   }
   if (type == "shot") {
     auto m = DecodeTyped<ShotMessage>(*doc, type, [&](const FieldReader& r) {
-      return ShotMessage{Name(r, r.Root(), "view", limits)};
+      return ShotMessage{Name(r, r.Root(), "view", limits), OptionalCarmAngles(r)};
     });
     if (!m.ok()) return m.error();
     return BrowserMessage(*m);
@@ -381,8 +394,22 @@ std::string Encode(const CamerasMessage& m) {
   return Json{{"type", "cameras"}, {"cameras", cams}}.dump();
 }
 
-std::string Encode(const ViewMessage& m) { return Json{{"type", "view"}, {"id", m.id}}.dump(); }
-std::string Encode(const ShotMessage& m) { return Json{{"type", "shot"}, {"view", m.view}}.dump(); }
+namespace {
+Json WithAngles(Json j, const std::optional<CarmAngles>& angles) {
+  if (angles) {
+    j["orbital"] = angles->orbital_deg;
+    j["angular"] = angles->angular_deg;
+  }
+  return j;
+}
+}  // namespace
+
+std::string Encode(const ViewMessage& m) {
+  return WithAngles({{"type", "view"}, {"id", m.id}}, m.angles).dump();
+}
+std::string Encode(const ShotMessage& m) {
+  return WithAngles({{"type", "shot"}, {"view", m.view}}, m.angles).dump();
+}
 
 // ---- session and registration events, camera status ----
 
@@ -445,7 +472,8 @@ std::string Encode(const SessionEventMessage& m) {
 
 std::string EncodeRedacted(const SessionEventMessage& m) {
   Json j{{"type", "session"}, {"event", m.event}};
-  for (const char* key : {"id", "state", "mode"}) {
+  // Target views are the task, not personal: the trainee's screen shows them.
+  for (const char* key : {"id", "state", "mode", "target_views"}) {
     if (m.session.is_object() && m.session.contains(key)) j[key] = m.session[key];
   }
   return j.dump();

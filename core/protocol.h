@@ -133,11 +133,21 @@ struct CamerasMessage {
 };
 
 // ---- browser -> server ----
+// Extension: where the C-arm is (DICOM: orbital LAO positive within
+// [-180, 180], angular cranial positive within [-90, 90]). A trainee moves
+// the C-arm off the presets, so `view` and `shot` may carry
+// "orbital"/"angular" (both or neither); the id is then "custom".
+struct CarmAngles {
+  double orbital_deg = 0;
+  double angular_deg = 0;
+};
 struct ViewMessage {
   std::string id;
+  std::optional<CarmAngles> angles;
 };
 struct ShotMessage {
   std::string view;
+  std::optional<CarmAngles> angles;
 };
 using BrowserMessage = std::variant<ViewMessage, ShotMessage>;
 // Extension: `{"type":"auth","token":"..."}` from an instructor's page on

@@ -209,6 +209,31 @@ TEST(ParseBrowserMessage, ViewAndShot) {
   EXPECT_FALSE(ParseBrowserMessage(R"({"type":"shot"})").ok());
 }
 
+TEST(ParseBrowserMessage, CarmAnglesAreOptionalBothOrNeitherAndInRange) {
+  EXPECT_FALSE(std::get<ViewMessage>(*ParseBrowserMessage(R"({"type":"view","id":"ap"})")).angles);
+  auto v = ParseBrowserMessage(R"({"type":"view","id":"custom","orbital":23.5,"angular":-4})");
+  ASSERT_TRUE(v.ok()) << v.error().message;
+  const auto& angles = std::get<ViewMessage>(*v).angles;
+  ASSERT_TRUE(angles);
+  EXPECT_DOUBLE_EQ(angles->orbital_deg, 23.5);
+  EXPECT_DOUBLE_EQ(angles->angular_deg, -4);
+  auto s = ParseBrowserMessage(R"({"type":"shot","view":"custom","orbital":-90,"angular":90})");
+  ASSERT_TRUE(s.ok());
+  EXPECT_DOUBLE_EQ(std::get<ShotMessage>(*s).angles->angular_deg, 90);
+  // Round trip through Encode.
+  auto back = ParseBrowserMessage(Encode(std::get<ViewMessage>(*v)));
+  ASSERT_TRUE(back.ok());
+  EXPECT_DOUBLE_EQ(std::get<ViewMessage>(*back).angles->orbital_deg, 23.5);
+
+  auto one = ParseBrowserMessage(R"({"type":"view","id":"custom","orbital":10})");
+  ASSERT_FALSE(one.ok());
+  EXPECT_NE(one.error().message.find("angular"), std::string::npos) << one.error().message;
+  auto far = ParseBrowserMessage(R"({"type":"view","id":"custom","orbital":10,"angular":91})");
+  ASSERT_FALSE(far.ok());
+  EXPECT_NE(far.error().message.find("[-90, 90]"), std::string::npos) << far.error().message;
+  EXPECT_FALSE(ParseBrowserMessage(R"({"type":"view","id":"c","orbital":"x","angular":0})").ok());
+}
+
 TEST(ParseServerToAgentMessage, PingConfigError) {
   auto p = ParseServerToAgentMessage(Encode(PingMessage{99}));
   ASSERT_TRUE(p.ok());

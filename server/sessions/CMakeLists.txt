@@ -2,7 +2,7 @@
 # metrics (SQLite store, accounts, recorder), their REST routes and the
 # hook-up to the station server.
 station_add_library(NAME station_server_sessions
-  SRCS sqlite_db.cc sqlite_session_store.cc password.cc accounts.cc session_metrics.cc
+  SRCS sqlite_db.cc sqlite_session_store.cc password.cc accounts.cc session_metrics.cc carm_views.cc
        path_export.cc sample_recorder.cc session_service.cc user_command.cc session_routes.cc
        sessions_module.cc pg_connection.cc pg_session_store.cc store_factory.cc retention.cc
   DEPS station_server station_server_net station_core station_core_io SQLite::SQLite3 PkgConfig::PQ
@@ -25,7 +25,7 @@ endif()
 station_add_test(NAME sessions_test
   SRCS sqlite_db_test.cc sqlite_session_store_test.cc session_store_contract.cc
        pg_connection_test.cc password_test.cc accounts_test.cc
-       session_metrics_test.cc path_export_test.cc path_export_mha_test.cc sample_recorder_test.cc
+       session_metrics_test.cc carm_views_test.cc path_export_test.cc path_export_mha_test.cc sample_recorder_test.cc
        session_service_test.cc user_command_test.cc retention_test.cc
   DEPS station_server_sessions)
 if(TARGET sessions_test AND TARGET sessions_recording_helper)

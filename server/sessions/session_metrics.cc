@@ -122,6 +122,8 @@ core::Status MetricsOptions::Validate() const {
   if (!(cutoff_hz >= 0 && cutoff_hz < resample_hz / 2))
     return core::Fail("metrics: cutoff_hz must be in [0, resample_hz / 2)");
   if (!(pulse_s >= 0)) return core::Fail("metrics: pulse_s must be >= 0");
+  if (!(angle_band_deg >= 1 && angle_band_deg <= 90))
+    return core::Fail("metrics: angle_band_deg must be in [1, 90]");
   return core::OkStatus();
 }
 
@@ -234,13 +236,15 @@ void AddViewsAndExposure(const MetricsInput& in, Span span, const MetricsOptions
     }
     if (e.view == current) continue;
     const int64_t at = std::clamp(e.t_us, span.start_us, std::max(span.start_us, span.stop_us));
-    if (!current.empty()) m.time_per_view_s[current] += static_cast<double>(at - since_us) * 1e-6;
+    if (!current.empty())
+      m.time_per_view_s[ParseCarmViewText(current).id] += static_cast<double>(at - since_us) * 1e-6;
     current = e.view;
     since_us = at;
     ++m.view_changes;
   }
   if (!current.empty() && span.stop_us > since_us) {
-    m.time_per_view_s[current] += static_cast<double>(span.stop_us - since_us) * 1e-6;
+    m.time_per_view_s[ParseCarmViewText(current).id] +=
+        static_cast<double>(span.stop_us - since_us) * 1e-6;
   }
   if (in.mode == SessionMode::kLive) {
     m.shots = m.view_changes;
@@ -248,6 +252,64 @@ void AddViewsAndExposure(const MetricsInput& in, Span span, const MetricsOptions
   } else {
     m.exposure_s = static_cast<double>(m.shots) * options.pulse_s;
   }
+}
+
+// The session's shots with their C-arm positions, counted as
+// AddViewsAndExposure counts them: each change in live mode, each `shot` in
+// realistic mode (at its own angles, else where the C-arm last stopped).
+std::vector<CarmShot> CarmShots(const MetricsInput& in) {
+  std::vector<CarmShot> shots;
+  std::string current = in.initial_view;
+  for (const Event& e : in.events) {
+    if (e.kind == EventKind::kShot) {
+      if (in.mode != SessionMode::kRealistic) continue;
+      CarmPosition at = ParseCarmViewText(e.view);
+      if (!at.angles) at.angles = ParseCarmViewText(current).angles;
+      shots.push_back({e.t_us, std::move(at)});
+      continue;
+    }
+    if (e.view == current) continue;
+    current = e.view;
+    if (in.mode == SessionMode::kLive) shots.push_back({e.t_us, ParseCarmViewText(e.view)});
+  }
+  return shots;
+}
+
+// Time per angle band: each position with angles holds from its event to
+// the next change (or the stop); positions without angles are left out.
+void AddAngleBands(const MetricsInput& in, Span span, const std::vector<CarmShot>& shots,
+                   double band_deg, SessionMetrics& m) {
+  std::map<std::pair<double, double>, AngleBand> bands;
+  const auto band_of = [&](const core::CarmAngles& a) -> AngleBand& {
+    const double o = BandCentreDeg(a.orbital_deg, band_deg);
+    const double g = BandCentreDeg(a.angular_deg, band_deg);
+    AngleBand& b = bands[{o, g}];
+    b.orbital_deg = o;
+    b.angular_deg = g;
+    return b;
+  };
+  std::string current = in.initial_view;
+  int64_t since_us = span.start_us;
+  const auto close = [&](int64_t until_us) {
+    const auto angles = ParseCarmViewText(current).angles;
+    if (angles && until_us > since_us)
+      band_of(*angles).seconds += static_cast<double>(until_us - since_us) * 1e-6;
+  };
+  for (const Event& e : in.events) {
+    if (e.kind != EventKind::kView || e.view == current) continue;
+    const int64_t at = std::clamp(e.t_us, span.start_us, std::max(span.start_us, span.stop_us));
+    close(at);
+    current = e.view;
+    since_us = at;
+    if (ParseCarmViewText(current).angles) ++m.carm_positions;
+  }
+  close(span.stop_us);
+  for (const CarmShot& shot : shots) {
+    if (shot.position.angles) ++band_of(*shot.position.angles).shots;
+    if (shot.position.id == "custom") ++m.non_preset_shots;
+  }
+  m.angle_band_deg = band_deg;
+  for (auto& [key, band] : bands) m.time_per_angle_band.push_back(band);
 }
 
 // The closest visible tip approach to each CT target (targets never
@@ -280,6 +342,9 @@ SessionMetrics ComputeMetrics(const MetricsInput& in, const MetricsOptions& opti
   AddKinematics(in.samples, max_gap_us, options, m);
   AddViewsAndExposure(in, span, options, m);
   AddTargetApproaches(in, m);
+  const std::vector<CarmShot> shots = CarmShots(in);
+  AddAngleBands(in, span, shots, options.angle_band_deg, m);
+  m.target_views = ScoreTargetViews(in.target_views, shots);
   return m;
 }
 
@@ -306,6 +371,18 @@ nlohmann::json MetricsToJson(const SessionMetrics& m) {
                       {"time_per_view_s", per_view},
                       {"targets", targets}};
   if (m.log_dimensionless_jerk) j["log_dimensionless_jerk"] = *m.log_dimensionless_jerk;
+  nlohmann::json bands = nlohmann::json::array();
+  for (const auto& b : m.time_per_angle_band) {
+    bands.push_back({{"orbital", b.orbital_deg},
+                     {"angular", b.angular_deg},
+                     {"seconds", b.seconds},
+                     {"shots", b.shots}});
+  }
+  j["angle_band_deg"] = m.angle_band_deg;
+  j["time_per_angle_band"] = bands;
+  j["carm_positions"] = m.carm_positions;
+  j["non_preset_shots"] = m.non_preset_shots;
+  j["target_views"] = TargetViewScoresToJson(m.target_views);
   return j;
 }
 

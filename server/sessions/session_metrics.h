@@ -12,6 +12,7 @@
 #include <vector>
 
 #include "core/result.h"
+#include "server/sessions/carm_views.h"
 #include "server/sessions/session_store.h"
 
 namespace station::server::sessions {
@@ -31,6 +32,8 @@ struct MetricsOptions {
   double cutoff_hz = 6.0;
   // Exposure per shot in realistic mode (a short pulsed fluoroscopy burst).
   double pulse_s = 0.2;
+  // Width of the C-arm angle bands time is counted in (orbital x angular).
+  double angle_band_deg = 15.0;
   core::Status Validate() const;
 };
 
@@ -54,6 +57,16 @@ struct MetricsInput {
   std::span<const Sample> samples;  // in time order
   std::span<const Event> events;    // in time order
   std::span<const Target> targets;
+  std::span<const TargetView> target_views;  // set by the instructor
+};
+
+// Time and shots at one C-arm angle band: angles within band_deg / 2 of
+// (orbital_deg, angular_deg).
+struct AngleBand {
+  double orbital_deg = 0;
+  double angular_deg = 0;
+  double seconds = 0;
+  int64_t shots = 0;
 };
 
 struct SessionMetrics {
@@ -81,8 +94,15 @@ struct SessionMetrics {
   // What a real C-arm would have irradiated: the whole session in live mode
   // (the image is continuous fluoroscopy), shots x pulse_s in realistic mode.
   double exposure_s = 0;
-  std::map<std::string, double> time_per_view_s;
+  std::map<std::string, double> time_per_view_s;  // by view id ("custom": off the presets)
   std::vector<TargetApproach> targets;
+  // C-arm positions (events with angles; older clients' events carry none):
+  // time and shots per angle band, orbital then angular ascending.
+  double angle_band_deg = 0;
+  std::vector<AngleBand> time_per_angle_band;
+  int64_t carm_positions = 0;    // positions the C-arm stopped at, with angles
+  int64_t non_preset_shots = 0;  // shots at a "custom" position
+  std::vector<TargetViewScore> target_views;
 };
 
 // Precondition: options.Validate() ok.

@@ -132,9 +132,37 @@ HttpResponse Create(SessionService& sessions, const HttpRequest& request,
       return ErrorResponse(core::Fail("field \"mode\" must be \"live\" or \"realistic\""));
     mode = *parsed;
   }
+  std::vector<TargetView> target_views;
+  if (auto it = json.find("target_views"); it != json.end()) {
+    auto parsed = ParseTargetViews(*it);
+    if (!parsed.ok()) return ErrorResponse(parsed.error());
+    target_views = std::move(parsed).value();
+  }
   auto created = sessions.Create(instructor.id, *trainee, task.value_or(""), mode);
   if (!created.ok()) return ErrorResponse(created.error());
-  return JsonResponse(SessionService::ToJson(created.value()), 201);
+  if (!target_views.empty()) {
+    if (auto s = sessions.SetTargetViews(created->id, std::move(target_views)); !s.ok())
+      return ErrorResponse(s.error());
+  }
+  return JsonResponse(sessions.ToJsonWithLive(created.value()), 201);
+}
+
+// PUT /api/sessions/{id}/target_views {"target_views":[...]}: before the stop.
+HttpResponse PutTargetViews(SessionService& sessions, const HttpRequest& request) {
+  auto id = IdParam(request);
+  if (auto* error = std::get_if<HttpResponse>(&id)) return *error;
+  auto body = JsonBody(request);
+  if (auto* error = std::get_if<HttpResponse>(&body)) return *error;
+  const auto& json = std::get<nlohmann::json>(body);
+  const auto it = json.find("target_views");
+  if (it == json.end()) return ErrorResponse(core::Fail("missing field \"target_views\""));
+  auto views = ParseTargetViews(*it);
+  if (!views.ok()) return ErrorResponse(views.error());
+  if (auto s = sessions.SetTargetViews(std::get<int64_t>(id), std::move(views).value()); !s.ok())
+    return ErrorResponse(s.error());
+  auto session = sessions.Get(std::get<int64_t>(id));
+  if (!session.ok()) return ErrorResponse(session.error());
+  return JsonResponse(sessions.ToJsonWithLive(session.value()));
 }
 
 HttpResponse PathResponse(SessionService& sessions, const HttpRequest& request, int64_t id,
@@ -233,6 +261,11 @@ void AddSessionRoutes(server::net::Router& router, Accounts& accounts, SessionSe
                         }),
                kDatabase);
   }
+  router.Add(
+      "PUT", "/api/sessions/{id}/target_views",
+      WithAuth(accounts, [&sessions](const HttpRequest& r,
+                                     const Instructor&) { return PutTargetViews(sessions, r); }),
+      kDatabase);
   router.Add("GET", "/api/sessions/{id}/path",
              WithAuth(accounts,
                       [&sessions, tool_in_force](const HttpRequest& r, const Instructor&) {

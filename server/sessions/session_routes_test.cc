@@ -253,6 +253,56 @@ TEST_F(SessionRoutesTest, FullSessionWithUnicodeTrainee) {
   EXPECT_EQ(Call("GET", base + "/path?format=xml", "", token).status, 400);
 }
 
+// Issue 18: target views set at creation and changed before the stop, shots
+// at any C-arm angle, scored on stop (angle error, shots it took).
+TEST_F(SessionRoutesTest, TargetViewsAreSetAndScoredOnStop) {
+  const std::string token = Login();
+  auto created =
+      Call("POST", "/api/sessions",
+           json{{"trainee", "Bo"},
+                {"mode", "realistic"},
+                {"target_views", {{{"name", "true AP"}, {"orbital", 0}, {"angular", 0}}}}}
+               .dump(),
+           token);
+  ASSERT_EQ(created.status, 201) << created.body;
+  const auto c = json::parse(created.body);
+  ASSERT_EQ(c["target_views"].size(), 1u);
+  EXPECT_EQ(c["target_views"][0]["tolerance_deg"], 5.0);
+  const std::string base = "/api/sessions/" + std::to_string(c["id"].get<int64_t>());
+  const std::string views =
+      R"({"target_views":[{"name":"true AP","orbital":0,"angular":0,"tolerance_deg":4},
+                          {"name":"inlet","orbital":0,"angular":40,"tolerance_deg":5}]})";
+  auto put = Call("PUT", base + "/target_views", views, token);
+  ASSERT_EQ(put.status, 200) << put.body;
+  EXPECT_EQ(json::parse(put.body)["target_views"].size(), 2u);
+  EXPECT_EQ(Call("PUT", base + "/target_views", views).status, 401);
+  auto bad = Call("PUT", base + "/target_views",
+                  R"({"target_views":[{"name":"x","orbital":0,"angular":120}]})", token);
+  EXPECT_EQ(bad.status, 400);
+  EXPECT_NE(Error(bad).find("target_views[0].angular"), std::string::npos) << bad.body;
+
+  ASSERT_EQ(Call("POST", base + "/start", "", token).status, 200);
+  // 12 degrees off AP, then 2 off: AP in 2 shots; the inlet never within 5.
+  service_->OnBrowserMessage(core::ShotMessage{"custom", core::CarmAngles{12, 0}});
+  service_->OnBrowserMessage(core::ViewMessage{"custom", core::CarmAngles{2, 0}});
+  service_->OnBrowserMessage(core::ShotMessage{"custom", core::CarmAngles{2, 0}});
+  service_->OnBrowserMessage(core::ShotMessage{"custom", core::CarmAngles{0, 30}});
+  now_us_ += 2 * kSecond;
+  auto stopped = Call("POST", base + "/stop", "", token);
+  ASSERT_EQ(stopped.status, 200) << stopped.body;
+  const auto m = json::parse(stopped.body)["metrics"];
+  ASSERT_EQ(m["target_views"].size(), 2u) << m.dump();
+  EXPECT_EQ(m["target_views"][0]["achieved"], true);
+  EXPECT_EQ(m["target_views"][0]["shots"], 2);
+  EXPECT_NEAR(m["target_views"][0]["error_deg"].get<double>(), 2.0, 1e-9);
+  EXPECT_EQ(m["target_views"][1]["achieved"], false);
+  EXPECT_EQ(m["target_views"][1]["shots"], 3);
+  EXPECT_NEAR(m["target_views"][1]["error_deg"].get<double>(), 10.0, 1e-9);
+  EXPECT_EQ(m["non_preset_shots"], 3);
+  // Recorded: no more changes.
+  EXPECT_EQ(Call("PUT", base + "/target_views", views, token).status, 409);
+}
+
 TEST_F(SessionRoutesTest, BadIdsStatesAndBodies) {
   const std::string token = Login();
   for (const char* bad : {"abc", "0", "-1", "01", "1.5", "99999999999999999999", "1e3"}) {

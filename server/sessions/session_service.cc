@@ -194,6 +194,7 @@ core::Result<SessionRecord> SessionService::Stop(int64_t id) {
     running_id_ = 0;
     running_targets_.clear();
     stopping_us_.reset();
+    target_views_.erase(id);  // scored into the metrics now
   }
   Notify(finished.value(), "stopped");
   return finished;
@@ -214,6 +215,8 @@ core::Result<SessionRecord> SessionService::Finish(const SessionRecord& session,
   input.samples = *samples;
   input.events = *events;
   input.targets = targets;
+  const std::vector<TargetView> target_views = TargetViews(session.id);
+  input.target_views = target_views;
   nlohmann::json metrics = MetricsToJson(ComputeMetrics(input, options_.metrics));
   if (interrupted) metrics["interrupted"] = true;
   if (auto s = store_.MarkStopped(session.id, stopped_us, metrics.dump()); !s.ok()) {
@@ -278,7 +281,9 @@ void SessionService::OnBrowserMessage(const core::BrowserMessage& message) {
   {
     std::lock_guard lock(mutex_);
     const auto* view = std::get_if<core::ViewMessage>(&message);
-    if (view) current_view_ = view->id;
+    // The angles travel in the view text (carm_views.h: "custom@23.5,-4").
+    const std::string view_text = view ? CarmViewText(view->id, view->angles) : std::string();
+    if (view) current_view_ = view_text;
     if (!recorder_) return;
     if (running_counts_.events >= static_cast<int64_t>(options_.max_events_per_session)) {
       // Bounded memory and metrics whatever a page sends.
@@ -290,17 +295,18 @@ void SessionService::OnBrowserMessage(const core::BrowserMessage& message) {
     ++running_counts_.events;
     if (view) {
       event.kind = EventKind::kView;
-      event.view = view->id;
+      event.view = view_text;
       // As ComputeMetrics counts: naming the view shown is no change; in live
       // mode each change is a shot.
-      if (view->id != running_view_) {
-        running_view_ = view->id;
+      if (view_text != running_view_) {
+        running_view_ = view_text;
         ++running_counts_.view_changes;
         if (running_mode_ == SessionMode::kLive) ++running_counts_.shots;
       }
     } else {
       event.kind = EventKind::kShot;
-      event.view = std::get<core::ShotMessage>(message).view;
+      const auto& shot = std::get<core::ShotMessage>(message);
+      event.view = CarmViewText(shot.view, shot.angles);
       if (running_mode_ == SessionMode::kRealistic) ++running_counts_.shots;
     }
     recorder = recorder_;
@@ -315,7 +321,32 @@ void SessionService::Notify(const SessionRecord& session, const char* event) {
     listener = listener_;
   }
   if (!listener) return;
-  listener(core::Encode(core::SessionEventMessage{event, ToJson(session)}));
+  nlohmann::json j = ToJson(session);
+  if (!session.stopped_us) j["target_views"] = TargetViewsToJson(TargetViews(session.id));
+  listener(core::Encode(core::SessionEventMessage{event, std::move(j)}));
+}
+
+core::Status SessionService::SetTargetViews(int64_t id, std::vector<TargetView> views) {
+  auto session = Get(id);
+  if (!session.ok()) return session.error();
+  if (session->stopped_us) {
+    return core::Conflict("session " + std::to_string(id) +
+                          " is already recorded; target views are set before its stop");
+  }
+  bool recording = false;
+  {
+    std::lock_guard lock(mutex_);
+    target_views_[id] = std::move(views);
+    recording = recorder_ && running_id_ == id;
+  }
+  if (recording) Notify(session.value(), "target_views");
+  return core::OkStatus();
+}
+
+std::vector<TargetView> SessionService::TargetViews(int64_t id) const {
+  std::lock_guard lock(mutex_);
+  const auto it = target_views_.find(id);
+  return it == target_views_.end() ? std::vector<TargetView>{} : it->second;
 }
 
 std::optional<SessionService::LiveCounts> SessionService::Live(int64_t id) const {
@@ -328,6 +359,7 @@ std::optional<SessionService::LiveCounts> SessionService::Live(int64_t id) const
 
 nlohmann::json SessionService::ToJsonWithLive(const SessionRecord& session, bool with_setup) const {
   nlohmann::json j = ToJson(session, with_setup);
+  if (!session.stopped_us) j["target_views"] = TargetViewsToJson(TargetViews(session.id));
   if (session.started_us && !session.stopped_us) {
     if (auto live = Live(session.id)) {
       j["metrics"] = {

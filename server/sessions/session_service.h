@@ -5,6 +5,7 @@
 
 #include <cstdint>
 #include <functional>
+#include <map>
 #include <memory>
 #include <mutex>
 #include <nlohmann/json.hpp>
@@ -75,6 +76,13 @@ class SessionService {
   // ToJson, plus the live counts as partial metrics while it records.
   nlohmann::json ToJsonWithLive(const SessionRecord& session, bool with_setup = false) const;
 
+  // Target views the instructor sets for a session not yet stopped (docs/
+  // sessions.md); scored on stop into metrics.target_views. Kept in memory
+  // until then: a restart before the stop loses them. While recording, the
+  // change is broadcast as session event "target_views".
+  core::Status SetTargetViews(int64_t id, std::vector<TargetView> views);
+  std::vector<TargetView> TargetViews(int64_t id) const;
+
   // From the tracking thread: records the pose if a session is running.
   void OnPose(const core::PoseMessage& pose);
   // From an I/O thread: a browser's `view` or `shot`.
@@ -114,6 +122,7 @@ class SessionService {
   LiveCounts running_counts_;
   std::string current_view_;
   std::function<void(const std::string&)> listener_;
+  std::map<int64_t, std::vector<TargetView>> target_views_;  // sessions not stopped
 };
 
 }  // namespace station::server::sessions

@@ -9,6 +9,7 @@ import { fluoroPanel } from './dash-common.js';
 import { addColourTuning } from './dash-colour.js';
 import { metricsOf, stateOf } from './sessions.js';
 import { watchDrift } from './dash-drift.js';
+import { targetViewField, targetViewLines } from './dash-carm.js';
 
 const TASKS = [
   'Free navigation',
@@ -168,6 +169,7 @@ export async function renderLive(app, ctx) {
   ctx.live.addEventListener('pose', onPose);
 
   // Session control.
+  let targetField = null;   // the new-session form's target view (dash-carm.js)
   const renderControl = () => {
     sessionBox.replaceChildren();
     if (running) {
@@ -180,7 +182,8 @@ export async function renderLive(app, ctx) {
       sessionBox.append(
         el('div', { class: 'card-head' }, el('h3', {}, 'Session'), el('span', { class: 'badge bad rec-badge' }, '● recording')),
         el('div', { class: 'session-who' }, el('div', { class: 'trainee', id: 'session-trainee' }, running.trainee || '–'),
-          el('div', { class: 'muted' }, `${running.task || ''}${running.mode ? ` · ${running.mode} mode` : ''}`)),
+          el('div', { class: 'muted' }, `${running.task || ''}${running.mode ? ` · ${running.mode} mode` : ''}`),
+          running.target_views?.length ? el('ul', { class: 'target-list', id: 'session-targets' }, targetViewLines(running.target_views, { scored: false })) : null),
         el('div', { class: 'session-numbers' },
           el('div', {}, el('div', { class: 'tile-label' }, 'elapsed'), elapsed),
           el('div', {}, el('div', { class: 'tile-label' }, 'shots'), shots)),
@@ -194,9 +197,10 @@ export async function renderLive(app, ctx) {
       const task = el('input', { type: 'text', id: 'task', name: 'task', list: 'task-names', value: TASKS[0] });
       const mode = el('select', { id: 'mode', name: 'mode' }, el('option', { value: 'live' }, 'live – tool drawn continuously'), el('option', { value: 'realistic' }, 'realistic – shots with the pedal'));
       const start = el('button', { class: 'btn btn-primary btn-big', type: 'submit', id: 'start-session' }, 'Start session');
+      targetField = targetViewField(ctx.views || []);
       const message = el('div', { class: 'form-message hidden', role: 'alert' });
       const form = el('form', { class: 'session-form', id: 'session-form' },
-        el('label', {}, 'Trainee', trainee), el('label', {}, 'Task', task), el('label', {}, 'Mode', mode), message, start,
+        el('label', {}, 'Trainee', trainee), el('label', {}, 'Task', task), el('label', {}, 'Mode', mode), targetField.root, message, start,
         el('datalist', { id: 'trainee-names' }), el('datalist', { id: 'task-names' }, TASKS.map((t) => el('option', { value: t }))));
       form.addEventListener('submit', (e) => { e.preventDefault(); startSession(form, start, message); });
       sessionBox.append(el('div', { class: 'card-head' }, el('h3', {}, 'New session'), el('span', { class: 'badge' }, 'idle')), form);
@@ -227,7 +231,8 @@ export async function renderLive(app, ctx) {
     button.disabled = true;
     button.textContent = 'Starting…';
     try {
-      const created = await api('/api/sessions', { method: 'POST', body: { trainee, task, mode } });
+      const target_views = targetField ? targetField.value() : [];
+      const created = await api('/api/sessions', { method: 'POST', body: { trainee, task, mode, ...(target_views.length ? { target_views } : {}) } });
       const id = created?.id ?? created?.session?.id;
       if (id === undefined) throw new Error('The server did not return a session id.');
       const startedAnswer = await api(`/api/sessions/${encodeURIComponent(id)}/start`, { method: 'POST' });

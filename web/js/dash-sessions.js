@@ -8,6 +8,7 @@ import { fluoroPanel, download, tile } from './dash-common.js';
 import { FluoroView } from './fluoro.js';
 import { LinePlot } from './plot.js';
 import { metricsOf, stateOf, pathSeries, indexAt } from './sessions.js';
+import { carmCard } from './dash-carm.js';
 
 const COLUMNS = [
   { key: 'trainee', label: 'Trainee', get: (s) => s.trainee || '', fmt: (v) => v },
@@ -188,6 +189,7 @@ export async function renderReview(app, ctx, id) {
       el('div', { class: 'review-side' },
         el('div', { class: 'card' }, el('h3', {}, 'Tip speed over time'), plotCanvas,
           el('p', { class: 'muted small' }, 'Click or drag on the plot to jump there.')),
+        carmCard(session),
         el('div', { class: 'card' }, el('h3', {}, 'Path in each view'), thumbs.grid)))));
 
   let tNow = 0, playing = false, last = 0, raf = 0;

@@ -64,6 +64,7 @@ export class FluoroView {
       this.canvas.height = h;
     }
     this.canvas.dataset.view = view ? view.id : '';
+    this.canvas.dataset.angles = view?.angles ? `${view.angles.orbital},${view.angles.angular}` : '';
     this.imageOk = false;
     const token = ++this._loadToken;
     this.requestDraw();
@@ -95,6 +96,40 @@ export class FluoroView {
         if (attempt === 1) resolve(false);
       };
       img.src = `/api/views/${encodeURIComponent(view.id)}/image.jpg`;
+    });
+  }
+
+  /**
+   * Shows a rendered C-arm position (GET /api/views/render.json: {angles, width,
+   * height, P, image}): the image is loaded first and the view (its P) and the
+   * image are swapped in together, so the tool is never drawn with one
+   * position's P over another's image. Resolves true when shown, false when a
+   * later setView / showRendered replaced it or the image failed.
+   */
+  showRendered(view) {
+    const token = ++this._loadToken;
+    return new Promise((resolve) => {
+      const img = new Image();
+      img.decoding = 'async';
+      img.onload = () => {
+        if (token !== this._loadToken) return resolve(false);
+        this.view = view;
+        this._base = null;
+        if (this.canvas.width !== view.width || this.canvas.height !== view.height) {
+          this.canvas.width = view.width;
+          this.canvas.height = view.height;
+        }
+        this.image = img;
+        this.imageOk = true;
+        this.collimator = findCollimator(img);
+        this.canvas.dataset.view = view.id;
+        this.canvas.dataset.imageLoaded = view.id;
+        this.canvas.dataset.angles = `${view.angles.orbital},${view.angles.angular}`;
+        this.requestDraw();
+        resolve(true);
+      };
+      img.onerror = () => resolve(false);
+      img.src = view.image;
     });
   }
 

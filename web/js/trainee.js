@@ -4,6 +4,7 @@
 
 import { LiveSocket, cameraIsStale, describeNotVisible } from './live.js';
 import { FluoroView } from './fluoro.js';
+import { CarmControl, keyAngles, sameAngles, beamAngleDeg } from './carm.js';
 import { loadViews } from './api.js';
 import { angleReadout, orientationLetters, loadTools, toolFor, toolNames } from './geometry.js';
 import { $, el, installShortcutHelp, isTyping, fmtNumber } from './ui.js';
@@ -14,7 +15,8 @@ const PULSE_S = 0.2;             // one shot = one pulse (as the server's sessio
 const params = new URLSearchParams(location.search);
 const state = {
   views: [],
-  index: 0,
+  index: 0,              // the preset shown; -1: the C-arm was moved off the presets
+  custom: null,          // the rendered position shown when index is -1 (render.json)
   mode: params.get('mode') === 'realistic' ? 'realistic' : 'live',
   modeFromSession: false,
   shots: 0,
@@ -30,7 +32,15 @@ const state = {
 const canvas = $('#fluoro');
 const fluoro = new FluoroView(canvas);
 const live = new LiveSocket();
-window.station = { live, fluoro, state };   // for tests and the console
+const carm = new CarmControl({
+  surface: $('#screen'),
+  orbitalInput: $('#carm-orbital'),
+  angularInput: $('#carm-angular'),
+  onMove: (angles) => carmMoved(angles),
+  onImage: (view) => carmImage(view),
+  onSettled: (angles) => carmSettled(angles),
+});
+window.station = { live, fluoro, state, carm };   // for tests and the console
 
 // ---- views ----
 
@@ -49,25 +59,75 @@ function renderViewButtons() {
 function selectView(i, { send = true } = {}) {
   if (!state.views.length) return;
   i = Math.max(0, Math.min(state.views.length - 1, i));
-  const changed = i !== state.index || !fluoro.view;
+  const changed = i !== state.index || fluoro.view?.id !== state.views[i].id;
   state.index = i;
+  state.custom = null;
   const view = state.views[i];
+  carm.setAngles(view.angles);
+  renderTargets();
   for (const b of document.querySelectorAll('.view-button')) b.classList.toggle('active', b.dataset.view === view.id);
   document.body.dataset.view = view.id;
   history.replaceState(null, '', `${location.pathname}${location.search}#view=${encodeURIComponent(view.id)}`);
-  $('#angles').textContent = angleReadout(view.angles);
-  $('#view-name').textContent = view.label || view.id;
-  const letters = orientationLetters(view.angles);
-  for (const side of ['left', 'right', 'top', 'bottom']) $(`#ori-${side}`).textContent = letters[side];
+  showAngles(view.angles, view.label || view.id);
   if (changed) {
     fluoro.setView(view);
     if (send) {
-      live.send({ type: 'view', id: view.id });
+      live.send(viewMessage());
       // Live mode: each view change is one fluoro shot (spec section 2).
       if (state.mode === 'live') addShot(0);
     }
   }
   applyMode();
+}
+
+function showAngles(angles, name) {
+  $('#angles').textContent = angleReadout(angles);
+  $('#view-name').textContent = name;
+  const letters = orientationLetters(angles);
+  for (const side of ['left', 'right', 'top', 'bottom']) $(`#ori-${side}`).textContent = letters[side];
+}
+
+// ---- the C-arm moved by drag, keys or sliders (carm.js) ----
+
+// The position shown: a preset's id, or the custom angles (what a held shot is compared with).
+function positionKey() {
+  if (state.index >= 0) return state.views[state.index]?.id ?? null;
+  const a = carm.angles;
+  return `custom@${a.orbital},${a.angular}`;
+}
+
+// The browser -> server `view` message (docs/interfaces.md): the preset or
+// "custom", with the C-arm's angles either way.
+function viewMessage() {
+  const angles = state.index >= 0 ? state.views[state.index].angles : carm.angles;
+  const id = state.index >= 0 ? state.views[state.index].id : 'custom';
+  return { type: 'view', id, orbital: angles.orbital, angular: angles.angular };
+}
+
+function carmMoved(angles) {
+  if (state.index >= 0) {
+    state.index = -1;
+    for (const b of document.querySelectorAll('.view-button')) b.classList.remove('active');
+    document.body.dataset.view = 'custom';
+  }
+  const preset = state.views.find((v) => sameAngles(v.angles, angles));
+  showAngles(angles, preset ? `${preset.label || preset.id} (moved)` : 'C-arm moved');
+  renderTargets();
+  applyMode();
+}
+
+function carmImage(view) {
+  if (state.index >= 0) return;   // a preset was chosen meanwhile
+  state.custom = view;
+  fluoro.showRendered(view).then((shown) => { if (shown) applyMode(); });
+}
+
+function carmSettled(angles) {
+  if (state.index >= 0 || !sameAngles(angles, carm.angles)) return;
+  history.replaceState(null, '', `${location.pathname}${location.search}#orbital=${angles.orbital}&angular=${angles.angular}`);
+  live.send(viewMessage());
+  // Live mode: each position the C-arm stops at is one fluoro shot, as a view change is.
+  if (state.mode === 'live') addShot(0);
 }
 
 // ---- modes, shots, exposure ----
@@ -105,13 +165,13 @@ function applyMode() {
   $('#mode').textContent = realistic ? 'LAST IMAGE HOLD' : 'LIVE';
   $('#mode').classList.toggle('accent', !realistic);
   $('#shot-button').classList.toggle('hidden', !realistic);
-  const view = state.views[state.index];
+  const key = positionKey();
   if (!realistic) {
     fluoro.showImage = true;
     fluoro.setPose(null);
     for (const pose of freshPoses()) fluoro.updatePose(pose);
     setHint('');
-  } else if (view && state.heldView === view.id) {
+  } else if (key && state.heldView === key) {
     fluoro.showImage = true;
     fluoro.setPose(null);
     for (const pose of state.heldPoses) fluoro.updatePose(pose);
@@ -130,12 +190,12 @@ function pedalDown() {
   state.exposingSince = performance.now();
   state.shots += 1;
   state.exposureS += PULSE_S;
-  const view = state.views[state.index];
-  live.send({ type: 'shot', view: view.id });
+  const message = viewMessage();
+  live.send({ type: 'shot', view: message.id, orbital: message.orbital, angular: message.angular });
   state.heldPoses = freshPoses();
   const primary = primaryPose();
   state.heldPose = primary.pose?.visible && performance.now() - primary.at < NOT_SEEN_AFTER_MS ? primary.pose : null;
-  state.heldView = view.id;
+  state.heldView = positionKey();
   $('#xray-on').classList.remove('hidden');
   $('#shot-button').classList.add('pressed');
   applyMode();
@@ -178,9 +238,12 @@ live.addEventListener('session', (e) => {
     state.shots = 0;
     state.exposureS = 0;
     if (m.mode) setMode(m.mode, true);
+  } else if (m.event === 'target_views') {
+    if (state.session) state.session.target_views = m.target_views;
   } else {
     state.session = null;
   }
+  renderTargets();
   renderSession();
   renderCounters();
 });
@@ -194,9 +257,24 @@ live.addEventListener('calibration', (e) => {
 
 live.addEventListener('open', () => {
   reloadTools();
-  const view = state.views[state.index];
-  if (view) live.send({ type: 'view', id: view.id });
+  if (state.views.length) live.send(viewMessage());
 });
+
+// The session's target views with how far the C-arm is from each now.
+function renderTargets() {
+  const box = $('#target-view');
+  const targets = state.session?.target_views || [];
+  box.classList.toggle('hidden', !targets.length);
+  if (!targets.length) { box.replaceChildren(); return; }
+  const at = state.index >= 0 ? state.views[state.index]?.angles : carm.angles;
+  box.replaceChildren(el('div', { class: 'carm-title' }, 'Target view'), ...targets.map((t) => {
+    const off = at ? beamAngleDeg(at, t) : null;
+    const hit = off !== null && off <= t.tolerance_deg;
+    return el('div', { class: hit ? 'hit' : '', 'data-off-deg': off === null ? '' : off.toFixed(2) },
+      `${t.name}: ${angleReadout(t)}`, el('br'),
+      el('span', { class: 'small' }, off === null ? '' : `${fmtNumber(off, 1)}° off${hit ? ' – within tolerance' : ''}`));
+  }));
+}
 
 function renderSession() {
   const tag = $('#session-tag');
@@ -277,16 +355,24 @@ function tick() {
 // ---- keys and buttons ----
 
 document.addEventListener('keydown', (e) => {
-  if (isTyping(e) || e.ctrlKey || e.metaKey || e.altKey) return;
+  // A focused C-arm slider takes its own arrow keys; the pedal and the rest still work.
+  const slider = e.target?.type === 'range';
+  if ((isTyping(e) && !(slider && !e.key.startsWith('Arrow'))) || e.ctrlKey || e.metaKey || e.altKey) return;
+  const moved = keyAngles(carm.angles, e.key, e.shiftKey);
   if (e.code === 'Space' || e.key === ' ') {
     e.preventDefault();
     if (!e.repeat) pedalDown();
   } else if (/^[1-9]$/.test(e.key)) {
     selectView(Number(e.key) - 1);
-  } else if (e.key === 'ArrowRight' || e.key === 'ArrowDown') {
+  } else if (moved) {
+    e.preventDefault();
+    carm.moveTo(moved);
+  } else if (e.key === 'PageDown') {
+    e.preventDefault();
     selectView((state.index + 1) % Math.max(1, state.views.length));
-  } else if (e.key === 'ArrowLeft' || e.key === 'ArrowUp') {
-    selectView((state.index - 1 + state.views.length) % Math.max(1, state.views.length));
+  } else if (e.key === 'PageUp') {
+    e.preventDefault();
+    selectView(((state.index < 0 ? 0 : state.index) - 1 + state.views.length) % Math.max(1, state.views.length));
   } else if ((e.key === 'm' || e.key === 'M') && !state.session) {
     setMode(state.mode === 'live' ? 'realistic' : 'live');
   } else if (e.key === 'f' || e.key === 'F') {
@@ -304,8 +390,11 @@ shotButton.addEventListener('pointerleave', pedalUp);
 shotButton.addEventListener('pointercancel', pedalUp);
 
 const toggleHelp = installShortcutHelp([
-  ['1–9', 'select C-arm view'],
-  ['← →', 'previous / next view'],
+  ['1–9', 'select a C-arm preset'],
+  ['← →', 'orbital: towards RAO / LAO (Shift: 5°)'],
+  ['↑ ↓', 'angular: towards cranial / caudal (Shift: 5°)'],
+  ['PgUp PgDn', 'previous / next preset'],
+  ['drag', 'on the image: move the C-arm'],
   ['space', 'pedal: take a shot (realistic mode)'],
   ['M', 'switch live / realistic mode (when no session runs)'],
   ['F', 'full screen'],
@@ -318,8 +407,12 @@ live.addEventListener('registration', async () => {
   try {
     const views = await loadViews();
     if (!views.length) return;
-    const id = state.views[state.index]?.id;
     state.views = views;
+    if (state.index < 0) {
+      carm.refresh();   // the custom position's P moved too: render.json again
+      return;
+    }
+    const id = state.views[state.index]?.id;
     const i = Math.max(0, views.findIndex((v) => v.id === id));
     state.index = i;
     fluoro.setView(views[i]);
@@ -357,7 +450,14 @@ async function init() {
   const wanted = decodeURIComponent((location.hash.match(/view=([^&]+)/) || [])[1] || '');
   const i = Math.max(0, state.views.findIndex((v) => v.id === wanted));
   selectView(i, { send: false });
-  if (live.connected && state.views.length) live.send({ type: 'view', id: state.views[state.index].id });
+  carm.enabled = true;
+  const orbital = Number((location.hash.match(/orbital=(-?[\d.]+)/) || [])[1]);
+  const angular = Number((location.hash.match(/angular=(-?[\d.]+)/) || [])[1]);
+  if (Number.isFinite(orbital) && Number.isFinite(angular) && /orbital=/.test(location.hash)) {
+    carm.moveTo({ orbital, angular }, { settleNow: true });
+  } else if (live.connected) {
+    live.send(viewMessage());
+  }
   document.body.dataset.ready = 'true';
 }
 
