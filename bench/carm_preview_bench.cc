@@ -48,15 +48,57 @@ bool TimeSweep(const CtViewProvider& provider, int side, int frames, double orbi
   return true;
 }
 
+// One CT: 256^2 frames as served (preview ray pitch), 256^2 with the DRR's
+// own pitch (what a preview costs without the coarser rays), 512^2 frames.
+bool TimeCt(const std::string& name, const std::string& path, int frames, int threads) {
+  auto volume = station::ct::LoadVolume(path);
+  if (!volume.ok()) {
+    std::fprintf(stderr, "carm_preview_bench: %s\n", volume.error().message.c_str());
+    return false;
+  }
+  const auto dims = volume->dims();
+  std::printf("\n%s CT %s (%dx%dx%d)\n", name.c_str(), path.c_str(), dims.x(), dims.y(), dims.z());
+  std::printf("%-52s %10s %10s %10s\n", "render.jpg frame (DRR + JPEG, cache miss)", "median ms",
+              "p95 ms", "bytes");
+  double orbital0 = -30;
+  for (const int preview_pitch : {0, 1}) {
+    CtViewOptions options;
+    options.drr.threads = threads;
+    options.render_cache_entries = 1;
+    if (preview_pitch) options.preview_ray_pitch_px = preview_pitch;
+    auto provider = CtViewProvider::Create(*volume, station::core::RigidTransform{}, options);
+    if (!provider.ok()) {
+      std::fprintf(stderr, "carm_preview_bench: %s\n", provider.error().message.c_str());
+      return false;
+    }
+    (void)(*provider)->RenderSizedJpeg({0, 0, 64, 64});  // warm-up: builds the mu volume
+    for (const int side : preview_pitch ? std::vector<int>{256} : std::vector<int>{256, 512}) {
+      Timing t;
+      if (!TimeSweep(**provider, side, frames, orbital0, &t)) return false;
+      orbital0 += 1.0;  // other angles than the last sweep's: no cache hit
+      const std::string what =
+          std::to_string(side) + "x" + std::to_string(side) +
+          (side == 512 ? " (on release)"
+           : preview_pitch
+               ? " (preview, the DRR's own ray pitch)"
+               : " (preview, ray pitch >= " + std::to_string(options.preview_ray_pitch_px) + ")");
+      std::printf("%-52s %10.2f %10.2f %10zu\n", what.c_str(), t.median_ms, t.p95_ms, t.bytes);
+    }
+  }
+  return true;
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   CLI::App app{"carm_preview_bench: render.jpg cost per C-arm preview frame"};
-  std::string ct = "data/ct/totalseg-example-ct/example_ct.nii.gz";
+  std::string pelvis = "data/ct/totalseg-example-ct/example_ct.nii.gz";
+  std::string head = "/usr/share/doc/invesalius-examples/examples/Cranium.inv3";
   int frames = 40;
   int threads = 2;
-  app.add_option("--ct", ct, "CT volume (pelvis by default)")->capture_default_str();
-  app.add_option("--frames", frames, "frames per size (distinct angles)")
+  app.add_option("--pelvis", pelvis, "pelvis CT (the station's default)")->capture_default_str();
+  app.add_option("--head", head, "head CT (\"\" for none)")->capture_default_str();
+  app.add_option("--frames", frames, "frames per case (distinct angles)")
       ->capture_default_str()
       ->check(CLI::PositiveNumber);
   app.add_option("--threads", threads, "render threads")
@@ -64,38 +106,9 @@ int main(int argc, char** argv) {
       ->check(CLI::PositiveNumber);
   CLI11_PARSE(app, argc, argv);
 
-  auto volume = station::ct::LoadVolume(ct);
-  if (!volume.ok()) {
-    std::fprintf(stderr, "carm_preview_bench: %s\n", volume.error().message.c_str());
-    return 1;
-  }
-  const auto dims = volume->dims();
-  CtViewOptions options;
-  options.drr.threads = threads;
-  options.render_cache_entries = 1;
-  auto provider =
-      CtViewProvider::Create(std::move(volume).value(), station::core::RigidTransform{}, options);
-  if (!provider.ok()) {
-    std::fprintf(stderr, "carm_preview_bench: %s\n", provider.error().message.c_str());
-    return 1;
-  }
-  // Warm-up: the first render builds the renderer's mu volume.
-  (void)(*provider)->RenderSizedJpeg({0, 0, 64, 64});
-  std::printf("CT %s (%dx%dx%d), hardware threads %u, render threads %d, %d frames per size\n",
-              ct.c_str(), dims.x(), dims.y(), dims.z(), std::thread::hardware_concurrency(),
-              threads, frames);
-  std::printf("%-34s %10s %10s %10s\n", "render.jpg frame (DRR + JPEG)", "median ms", "p95 ms",
-              "bytes");
-  double orbital0 = -30;
-  for (const int side : {256, 512}) {
-    Timing t;
-    if (!TimeSweep(**provider, side, frames, orbital0, &t)) return 1;
-    orbital0 += 1.0;  // other angles than the last size's: no cache hit
-    std::printf("%-34s %10.2f %10.2f %10zu\n",
-                (std::to_string(side) + "x" + std::to_string(side) +
-                 (side == 256 ? " (preview)" : " (on release)"))
-                    .c_str(),
-                t.median_ms, t.p95_ms, t.bytes);
-  }
+  std::printf("hardware threads %u, render threads %d, %d frames per case\n",
+              std::thread::hardware_concurrency(), threads, frames);
+  if (!TimeCt("pelvis", pelvis, frames, threads)) return 1;
+  if (!head.empty() && !TimeCt("head", head, frames, threads)) return 1;
   return 0;
 }

@@ -4,6 +4,7 @@
 #include <spdlog/spdlog.h>
 
 #include <Eigen/Dense>
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 
@@ -21,6 +22,8 @@ core::Status CtViewOptions::Validate() const {
   if (presets.empty()) return core::Fail("at least one C-arm preset is needed");
   if (!(render_step_deg > 0 && render_step_deg <= 5))
     return core::Fail("render_step_deg must be in (0, 5] degrees");
+  if (preview_ray_pitch_px < 1 || preview_ray_pitch_px > 8)
+    return core::Fail("preview_ray_pitch_px must be 1..8");
   STATION_RETURN_IF_ERROR(geometry.Validate());
   return drr.Validate();
 }
@@ -125,8 +128,16 @@ std::vector<ViewInfo> CtViewProvider::Views() const {
   return out;
 }
 
+ct::DrrOptions CtViewProvider::DrrFor(const ct::View& view) const {
+  ct::DrrOptions drr = options_.drr;
+  if (std::max(view.width, view.height) <= options_.preview_max_side) {
+    drr.ray_pitch_px = std::max(ct::RayPitchPx(volume_, view, drr), options_.preview_ray_pitch_px);
+  }
+  return drr;
+}
+
 core::Result<std::string> CtViewProvider::RenderView(const ct::View& view) const {
-  return ct::EncodeJpeg(renderer_.Render(volume_, view, options_.drr), options_.jpeg_quality);
+  return ct::EncodeJpeg(renderer_.Render(volume_, view, DrrFor(view)), options_.jpeg_quality);
 }
 
 core::Result<std::string> CtViewProvider::ViewImageJpeg(const std::string& id) const {

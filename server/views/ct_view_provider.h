@@ -38,6 +38,12 @@ struct CtViewOptions {
   // `render_cache_entries` images: a repeated angle costs no render.
   double render_step_deg = 0.1;
   size_t render_cache_entries = 64;
+  // Previews (a trainee moving the C-arm asks render.jpg for each frame at
+  // 256^2): images no larger than preview_max_side a side cast rays at least
+  // every preview_ray_pitch_px pixels (DrrOptions::ray_pitch_px), so a frame
+  // stays within ~15 ms on 2 cores (bench/carm_preview_bench.cc).
+  int preview_max_side = 256;
+  int preview_ray_pitch_px = 2;
 
   core::Status Validate() const;
 };
@@ -87,6 +93,8 @@ class CtViewProvider : public ViewProvider {
   CtViewProvider(ct::Volume volume, core::RigidTransform ct_from_world, CtViewOptions options,
                  Eigen::Vector3d isocentre_mm);
   core::Result<std::string> RenderView(const ct::View& view) const;
+  // The DRR options of a view: options_.drr, coarser rays for previews.
+  ct::DrrOptions DrrFor(const ct::View& view) const;
   // The C-arm view of a request (P in CT coordinates); error: out of range.
   core::Result<ct::View> RequestedView(const RenderRequest& request) const;
 
