@@ -419,11 +419,12 @@ void StationServer::SetViewProvider(std::shared_ptr<const ViewProvider> provider
   STATION_CHECK(!impl_->started.load(), "the view provider is set before Start()");
   STATION_CHECK(provider != nullptr, "view provider must not be null");
   // The preset ids are fixed (a registration moves their P, not their ids):
-  // browsers' view/shot messages must name one of them.
+  // browsers' view/shot messages must name one of them, or "custom": the
+  // C-arm moved off the presets, its angles in the message (issue 18).
   std::set<std::string> ids;
   for (const auto& view : provider->Views()) ids.insert(view.id);
   impl_->context.known_view = [ids = std::move(ids)](const std::string& id) {
-    return ids.count(id) > 0;
+    return ids.count(id) > 0 || id == "custom";
   };
   // One render at a time (each takes a core or more) and four waiting: a
   // burst of angle changes gets 429 rather than a growing backlog.
