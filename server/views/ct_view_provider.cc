@@ -4,6 +4,7 @@
 #include <spdlog/spdlog.h>
 
 #include <Eigen/Dense>
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 
@@ -22,6 +23,8 @@ core::Status CtViewOptions::Validate() const {
   STATION_RETURN_IF_ERROR(composite.Validate());
   if (!(render_step_deg > 0 && render_step_deg <= 5))
     return core::Fail("render_step_deg must be in (0, 5] degrees");
+  if (preview_ray_pitch_px < 1 || preview_ray_pitch_px > 8)
+    return core::Fail("preview_ray_pitch_px must be 1..8");
   STATION_RETURN_IF_ERROR(geometry.Validate());
   return drr.Validate();
 }
@@ -126,6 +129,14 @@ std::vector<ViewInfo> CtViewProvider::Views() const {
   return out;
 }
 
+ct::DrrOptions CtViewProvider::DrrFor(const ct::View& view) const {
+  ct::DrrOptions drr = options_.drr;
+  if (std::max(view.width, view.height) <= options_.preview_max_side) {
+    drr.ray_pitch_px = std::max(ct::RayPitchPx(volume_, view, drr), options_.preview_ray_pitch_px);
+  }
+  return drr;
+}
+
 namespace {
 
 bool SameView(const ct::View& a, const ct::View& b) {
@@ -146,7 +157,8 @@ std::shared_ptr<const ct::ViewIntegrals> CtViewProvider::Integrals(const ct::Vie
   }
   // Rendered outside the lock (as RenderView): the same view rendered twice
   // gives the same integrals.
-  const int pitch = ct::RayPitchPx(volume_, view, options_.drr);
+  // Previews (small views) cast coarser rays: DrrFor.
+  const int pitch = ct::RayPitchPx(volume_, view, DrrFor(view));
   auto kept = std::make_shared<const ct::ViewIntegrals>(ct::KeepIntegrals(
       view, renderer_.LineIntegralsAtPitch(volume_, view, options_.drr, pitch), options_.drr));
   integral_renders_.fetch_add(1, std::memory_order_relaxed);

@@ -45,6 +45,12 @@ struct CtViewOptions {
   // is always kept).
   size_t integral_cache_bytes = size_t{24} << 20;
   ct::CompositeOptions composite;
+  // Previews (a trainee moving the C-arm asks render.jpg for each frame at
+  // 256^2): images no larger than preview_max_side a side cast rays at least
+  // every preview_ray_pitch_px pixels (DrrOptions::ray_pitch_px), so a frame
+  // stays within ~15 ms on 2 cores (bench/carm_preview_bench.cc).
+  int preview_max_side = 256;
+  int preview_ray_pitch_px = 2;
 
   core::Status Validate() const;
 };
@@ -105,6 +111,8 @@ class CtViewProvider : public ViewProvider {
   std::shared_ptr<const ct::ViewIntegrals> Integrals(const ct::View& view) const;
   // The shot's tools as cylinders in CT coordinates.
   core::Result<std::vector<ct::MetalCylinder>> Cylinders(const std::vector<ShotTool>& tools) const;
+  // The DRR options of a view: options_.drr, coarser rays for previews.
+  ct::DrrOptions DrrFor(const ct::View& view) const;
   // The C-arm view of a request (P in CT coordinates); error: out of range.
   core::Result<ct::View> RequestedView(const RenderRequest& request) const;
 

@@ -1,0 +1,114 @@
+// C-arm preview benchmark: what one frame of a trainee's drag costs the
+// server. A drag asks GET /api/views/render.jpg for a new angle each frame
+// (256^2 while moving, the full 512^2 on release), so every frame is a cache
+// miss: DRR + JPEG through CtViewProvider::RenderSizedJpeg, as render.jpg
+// runs it. Medians and 95th percentiles over a sweep of distinct angles.
+#include <CLI/CLI.hpp>
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include "core/io/clock.h"
+#include "ct/volume_io.h"
+#include "server/views/ct_view_provider.h"
+
+namespace {
+
+using station::server::RenderRequest;
+using station::server::views::CtViewOptions;
+using station::server::views::CtViewProvider;
+
+struct Timing {
+  double median_ms = 0;
+  double p95_ms = 0;
+  size_t bytes = 0;  // JPEG size of the last frame
+};
+
+// `frames` renders of `side`^2 at angles 0.5 degrees apart (a drag), each new
+// to the cache; false when one fails.
+bool TimeSweep(const CtViewProvider& provider, int side, int frames, double orbital0, Timing* out) {
+  std::vector<double> ms;
+  for (int n = 0; n < frames; ++n) {
+    const RenderRequest request{orbital0 + 0.5 * n, 10.0 - 0.25 * n, side, side};
+    const auto start = std::chrono::steady_clock::now();
+    auto jpeg = provider.RenderSizedJpeg(request);
+    ms.push_back(station::core::MsSince(start));
+    if (!jpeg.ok()) {
+      std::fprintf(stderr, "carm_preview_bench: %s\n", jpeg.error().message.c_str());
+      return false;
+    }
+    out->bytes = jpeg->size();
+  }
+  std::sort(ms.begin(), ms.end());
+  out->median_ms = ms[ms.size() / 2];
+  out->p95_ms = ms[std::min(ms.size() - 1, ms.size() * 95 / 100)];
+  return true;
+}
+
+// One CT: 256^2 frames as served (preview ray pitch), 256^2 with the DRR's
+// own pitch (what a preview costs without the coarser rays), 512^2 frames.
+bool TimeCt(const std::string& name, const std::string& path, int frames, int threads) {
+  auto volume = station::ct::LoadVolume(path);
+  if (!volume.ok()) {
+    std::fprintf(stderr, "carm_preview_bench: %s\n", volume.error().message.c_str());
+    return false;
+  }
+  const auto dims = volume->dims();
+  std::printf("\n%s CT %s (%dx%dx%d)\n", name.c_str(), path.c_str(), dims.x(), dims.y(), dims.z());
+  std::printf("%-52s %10s %10s %10s\n", "render.jpg frame (DRR + JPEG, cache miss)", "median ms",
+              "p95 ms", "bytes");
+  double orbital0 = -30;
+  for (const int preview_pitch : {0, 1}) {
+    CtViewOptions options;
+    options.drr.threads = threads;
+    options.render_cache_entries = 1;
+    if (preview_pitch) options.preview_ray_pitch_px = preview_pitch;
+    auto provider = CtViewProvider::Create(*volume, station::core::RigidTransform{}, options);
+    if (!provider.ok()) {
+      std::fprintf(stderr, "carm_preview_bench: %s\n", provider.error().message.c_str());
+      return false;
+    }
+    (void)(*provider)->RenderSizedJpeg({0, 0, 64, 64});  // warm-up: builds the mu volume
+    for (const int side : preview_pitch ? std::vector<int>{256} : std::vector<int>{256, 512}) {
+      Timing t;
+      if (!TimeSweep(**provider, side, frames, orbital0, &t)) return false;
+      orbital0 += 1.0;  // other angles than the last sweep's: no cache hit
+      const std::string what =
+          std::to_string(side) + "x" + std::to_string(side) +
+          (side == 512 ? " (on release)"
+           : preview_pitch
+               ? " (preview, the DRR's own ray pitch)"
+               : " (preview, ray pitch >= " + std::to_string(options.preview_ray_pitch_px) + ")");
+      std::printf("%-52s %10.2f %10.2f %10zu\n", what.c_str(), t.median_ms, t.p95_ms, t.bytes);
+    }
+  }
+  return true;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  CLI::App app{"carm_preview_bench: render.jpg cost per C-arm preview frame"};
+  std::string pelvis = "data/ct/totalseg-example-ct/example_ct.nii.gz";
+  std::string head = "/usr/share/doc/invesalius-examples/examples/Cranium.inv3";
+  int frames = 40;
+  int threads = 2;
+  app.add_option("--pelvis", pelvis, "pelvis CT (the station's default)")->capture_default_str();
+  app.add_option("--head", head, "head CT (\"\" for none)")->capture_default_str();
+  app.add_option("--frames", frames, "frames per case (distinct angles)")
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
+  app.add_option("--threads", threads, "render threads")
+      ->capture_default_str()
+      ->check(CLI::PositiveNumber);
+  CLI11_PARSE(app, argc, argv);
+
+  std::printf("hardware threads %u, render threads %d, %d frames per case\n",
+              std::thread::hardware_concurrency(), threads, frames);
+  if (!TimeCt("pelvis", pelvis, frames, threads)) return 1;
+  if (!head.empty() && !TimeCt("head", head, frames, threads)) return 1;
+  return 0;
+}
