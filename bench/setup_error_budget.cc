@@ -113,7 +113,8 @@ struct TipStats {
 std::map<int64_t, core::RigidTransform> Poses(
     const std::vector<core::FrameMessage>& frames, const core::Calibration& calibration,
     const core::ToolDefinition& tool, const std::map<std::string, std::map<int64_t, Truth>>& truth,
-    std::map<int64_t, const Truth*>* truth_at) {
+    std::map<int64_t, const Truth*>* truth_at,
+    std::map<int64_t, calib::PivotPose>* pivot_poses = nullptr) {
   std::map<int64_t, const Truth*> at;
   for (const auto& f : frames) {
     auto cam = truth.find(f.camera);
@@ -130,6 +131,7 @@ std::map<int64_t, core::RigidTransform> Poses(
     if (auto it = at.find(p.t_us); it != at.end()) {
       out[p.t_us] = p.world_from_tool;
       (*truth_at)[p.t_us] = it->second;
+      if (pivot_poses) (*pivot_poses)[p.t_us] = p;
     }
   }
   return out;
@@ -201,11 +203,16 @@ void PivotSplit(const std::vector<core::FrameMessage>& frames,
                 const core::Calibration& truth_calibration, const core::ToolDefinition& tool,
                 const std::map<std::string, std::map<int64_t, Truth>>& truth) {
   std::map<int64_t, const Truth*> at;
-  const auto poses = Poses(frames, truth_calibration, tool, truth, &at);
+  std::map<int64_t, calib::PivotPose> fitted;
+  const auto poses = Poses(frames, truth_calibration, tool, truth, &at, &fitted);
+  // keep: 0 the measured poses, 1 and 2 with the true rotation or
+  // translation (all without the errors-in-variables correction), 3 the
+  // measured poses with it (SolvePivot's default on a recording).
   const auto solve = [&](const char* what, int keep) {
     std::vector<calib::PivotPose> in;
     for (const auto& [t_us, pose] : poses) {
       calib::PivotPose p;
+      if (keep == 3) p = fitted.at(t_us);
       p.t_us = t_us;
       p.world_from_tool = pose;
       if (keep == 1) p.world_from_tool.rotation = at.at(t_us)->world_from_tool.rotation;
@@ -221,16 +228,18 @@ void PivotSplit(const std::vector<core::FrameMessage>& frames,
   solve("measured poses:", 0);
   solve("true rotations:", 1);
   solve("true translations:", 2);
+  solve("measured, bias-corrected:", 3);
   // The same instants with the true markers plus isotropic noise, fitted:
   // what the pivot estimator itself does at this pose noise.
   std::mt19937 rng(3);
   for (double sigma_mm : {0.1, 0.3, 0.5}) {
-    Eigen::Vector3d mean_error = Eigen::Vector3d::Zero(), origin_error = Eigen::Vector3d::Zero();
+    Eigen::Vector3d mean_error = Eigen::Vector3d::Zero(), origin_error = Eigen::Vector3d::Zero(),
+                    corrected_error = Eigen::Vector3d::Zero();
     int origins = 0;
     const int trials = 20;
     for (int trial = 0; trial < trials; ++trial) {
       std::normal_distribution<double> normal(0.0, sigma_mm);
-      std::vector<calib::PivotPose> in;
+      std::vector<calib::PivotPose> in, in_corrected;
       for (const auto& [t_us, t] : at) {
         std::map<int, Eigen::Vector3d> markers;
         for (const auto& [id, p] : tool.markers_in_tool) {
@@ -242,6 +251,8 @@ void PivotSplit(const std::vector<core::FrameMessage>& frames,
           pose.t_us = t_us;
           pose.world_from_tool = fit->world_from_tool;
           in.push_back(pose);
+          calib::SetPoseUncertainty(tool, fit->markers_used, fit->rms_mm, pose);
+          in_corrected.push_back(pose);
           origin_error += t->world_from_tool.rotation.transpose() *
                           (fit->world_from_tool.translation - t->world_from_tool.translation);
           ++origins;
@@ -249,11 +260,15 @@ void PivotSplit(const std::vector<core::FrameMessage>& frames,
       }
       if (auto r = calib::SolvePivot(in, calib::PivotOptions{}); r.ok())
         mean_error += (r->tip_in_tool - tool.tip_in_tool) / trials;
+      if (auto r = calib::SolvePivot(in_corrected, calib::PivotOptions{}); r.ok())
+        corrected_error += (r->tip_in_tool - tool.tip_in_tool) / trials;
     }
     std::printf(
         "  pivot, true markers + %.1f mm isotropic noise: mean tip error over %d trials "
         "(%.3f, %.3f, %.3f) mm\n",
         sigma_mm, trials, mean_error.x(), mean_error.y(), mean_error.z());
+    std::printf("    ... bias-corrected (SetPoseUncertainty): (%.3f, %.3f, %.3f) mm\n",
+                corrected_error.x(), corrected_error.y(), corrected_error.z());
     origin_error /= std::max(1, origins);
     std::printf("    mean error of the fitted tool origin (tool frame): (%.4f, %.4f, %.4f) mm\n",
                 origin_error.x(), origin_error.y(), origin_error.z());

@@ -30,7 +30,75 @@ std::string Deg(double deg) {
   return buf;
 }
 
+// Tip and pivot from the normal equations of R_i (x - c_i) + g_i = p with
+// g_i = t_i + R_i c_i (the fitted markers' centre, whose noise is
+// independent of the rotation's), p eliminated:
+//   (n I - S'S / n) x = sum c_i - sum R_i' g_i + S' (G - sum R_k c_k) / n,
+// S = sum R_i, G = sum g_i. Products of one pose with itself are exact
+// (R_i' R_i = I); the others use the bias-corrected rotations (SolvePivot).
+struct PivotSolution {
+  Eigen::Vector3d tip, pivot;
+};
+
+PivotSolution SolveCorrected(const std::vector<PivotPose>& poses, const std::vector<size_t>& used) {
+  const auto n = static_cast<double>(used.size());
+  Eigen::Matrix3d S = Eigen::Matrix3d::Zero(), self = Eigen::Matrix3d::Zero();
+  Eigen::Vector3d G = Eigen::Vector3d::Zero(), sum_c = Eigen::Vector3d::Zero(),
+                  sum_rc = Eigen::Vector3d::Zero(), sum_rg = Eigen::Vector3d::Zero(),
+                  self_c = Eigen::Vector3d::Zero();
+  for (size_t i : used) {
+    const PivotPose& q = poses[i];
+    const Eigen::Matrix3d& R = q.world_from_tool.rotation;
+    const Eigen::Matrix3d D = q.rotation_cov.trace() * Eigen::Matrix3d::Identity() - q.rotation_cov;
+    const Eigen::Matrix3d Rc = R * (Eigen::Matrix3d::Identity() + 0.5 * D);
+    const Eigen::Vector3d g = q.world_from_tool.translation + R * q.centroid_in_tool;
+    S += Rc;
+    self += Rc.transpose() * Rc;
+    G += g;
+    sum_c += q.centroid_in_tool;
+    sum_rc += Rc * q.centroid_in_tool;
+    self_c += Rc.transpose() * Rc * q.centroid_in_tool;
+    sum_rg += Rc.transpose() * g;
+  }
+  // S'S and S' sum R_k c_k with their i = k terms made exact.
+  const Eigen::Matrix3d StS = S.transpose() * S - self + n * Eigen::Matrix3d::Identity();
+  const Eigen::Vector3d StRc = S.transpose() * sum_rc - self_c + sum_c;
+  const Eigen::Matrix3d M = n * Eigen::Matrix3d::Identity() - StS / n;
+  const Eigen::Vector3d rhs = sum_c - sum_rg + (S.transpose() * G - StRc) / n;
+  PivotSolution out;
+  out.tip = M.ldlt().solve(rhs);
+  out.pivot = (S * out.tip - sum_rc + G) / n;
+  return out;
+}
+
 }  // namespace
+
+void SetPoseUncertainty(const core::ToolDefinition& tool, const std::vector<int>& markers_used,
+                        double rms_mm, PivotPose& pose) {
+  pose.centroid_in_tool.setZero();
+  pose.rotation_cov.setZero();
+  std::vector<Eigen::Vector3d> m;
+  for (int id : markers_used) {
+    if (auto it = tool.markers_in_tool.find(id); it != tool.markers_in_tool.end())
+      m.push_back(it->second);
+  }
+  if (m.size() < 3) return;
+  Eigen::Vector3d c = Eigen::Vector3d::Zero();
+  for (const auto& p : m) c += p;
+  c /= static_cast<double>(m.size());
+  Eigen::Matrix3d info = Eigen::Matrix3d::Zero();
+  for (const auto& p : m) {
+    const Eigen::Vector3d d = p - c;
+    info += d.squaredNorm() * Eigen::Matrix3d::Identity() - d * d.transpose();
+  }
+  const auto N = static_cast<double>(m.size());
+  const double variance = N * rms_mm * rms_mm / (3 * N - 6);
+  // Collinear markers leave the rotation about their line undetermined.
+  const Eigen::FullPivLU<Eigen::Matrix3d> lu(info);
+  if (!lu.isInvertible()) return;
+  pose.centroid_in_tool = c;
+  pose.rotation_cov = variance * lu.inverse();
+}
 
 core::Status PivotOptions::Validate() const {
   if (min_poses < 10) return Fail("pivot calibration needs at least 10 poses (min_poses)");
@@ -150,6 +218,7 @@ Result<std::vector<PivotPose>> ToolPosesFromRecording(const std::vector<core::Fr
     pose.t_us = rf->t_us;
     pose.world_from_tool = fit->world_from_tool;
     pose.fit_rms_mm = fit->rms_mm;
+    SetPoseUncertainty(tool, fit->markers_used, fit->rms_mm, pose);
     poses.push_back(pose);
   }
   if (options.progress) {
@@ -183,17 +252,16 @@ Result<PivotResult> SolvePivot(std::vector<PivotPose> poses, const PivotOptions&
                   " deg; pivot it by at least " + Deg(options.min_rotation_deg) +
                   " deg about its tip");
     }
-    // R_i t_tip + t_i = p_pivot for every pose i.
+    // R_i t_tip + t_i = p_pivot for every pose i: A's rank (the solve is
+    // SolveCorrected's).
     const auto n = static_cast<Eigen::Index>(used.size());
     Eigen::MatrixXd A(3 * n, 6);
-    Eigen::VectorXd b(3 * n);
     for (Eigen::Index k = 0; k < n; ++k) {
       const core::RigidTransform& T = poses[used[static_cast<size_t>(k)]].world_from_tool;
       A.block<3, 3>(3 * k, 0) = T.rotation;
       A.block<3, 3>(3 * k, 3) = -Eigen::Matrix3d::Identity();
-      b.segment<3>(3 * k) = -T.translation;
     }
-    const Eigen::JacobiSVD<Eigen::MatrixXd> svd(A, Eigen::ComputeThinU | Eigen::ComputeThinV);
+    const Eigen::JacobiSVD<Eigen::MatrixXd> svd(A);
     const Eigen::VectorXd s = svd.singularValues();
     // Rotations about a single axis leave the tip's position along that axis
     // undetermined: A loses rank however large the angle.
@@ -202,9 +270,9 @@ Result<PivotResult> SolvePivot(std::vector<PivotPose> poses, const PivotOptions&
           "the poses rotate about a single axis only; tilt the tool in two directions "
           "about its tip");
     }
-    const Eigen::VectorXd x = svd.solve(b);
-    result.tip_in_tool = x.head<3>();
-    result.pivot_in_world = x.tail<3>();
+    const PivotSolution x = SolveCorrected(poses, used);
+    result.tip_in_tool = x.tip;
+    result.pivot_in_world = x.pivot;
     for (auto& p : poses) {
       p.residual_mm = (p.world_from_tool * result.tip_in_tool - result.pivot_in_world).norm();
     }

@@ -40,7 +40,21 @@ struct PivotPose {
   double fit_rms_mm = 0.0;   // marker residual of FitTool
   double residual_mm = 0.0;  // |R t_tip + t - p_pivot| after the solve
   bool rejected = false;     // an outlier of the pivot fit
+  // The fit's uncertainty, for SolvePivot's errors-in-variables correction
+  // (PoseUncertainty): the centre of the markers it used (tool frame) and
+  // the covariance (rad^2, tool frame) of its rotation error. Zero: the
+  // rotation is taken as exact, the plain least squares.
+  Eigen::Vector3d centroid_in_tool = Eigen::Vector3d::Zero();
+  Eigen::Matrix3d rotation_cov = Eigen::Matrix3d::Zero();
 };
+
+// Sets pose.centroid_in_tool and pose.rotation_cov of a fit of `tool` that
+// used `markers_used` with marker residual RMS `rms_mm`: isotropic marker
+// noise of variance N rms^2 / (3N - 6) (the fit's 6 degrees of freedom)
+// gives the rotation covariance sigma^2 (sum_j |m_j|^2 I - m_j m_j^T)^-1,
+// m_j about the markers' centre. Fewer than 3 markers: left at zero.
+void SetPoseUncertainty(const core::ToolDefinition& tool, const std::vector<int>& markers_used,
+                        double rms_mm, PivotPose& pose);
 
 // Pairs the recording's frames by capture time (reference: the calibration
 // camera with the most frames), undistorts and triangulates every marker
@@ -64,7 +78,14 @@ struct PivotResult {
 
 // Solves [R_i  -I] [t_tip; p_pivot] = -t_i in the least-squares sense over
 // the poses (the standard pivot calibration, e.g. Yaniv 2015, "Which pivot
-// calibration?", SPIE 9415), then keeps the poses whose residual is within
+// calibration?", SPIE 9415), with the noisy rotations corrected for their
+// errors-in-variables bias where the poses carry rotation_cov: the plain
+// solve pulls the tip towards the markers by about |tip - centroid| x
+// (rotation noise variance / the poses' rotation spread), 0.2-0.4 mm at
+// 0.5 px on the demo rig. Each product of two different poses' rotations
+// (and of a rotation with a position) uses R_i (I + D_i / 2), D_i = tr(C_i)
+// I - C_i, an unbiased estimate of the true rotation to second order
+// (E[R exp([d]x)] = R (I - D / 2)). Then keeps the poses whose residual is within
 // options.outlier_factor x the median of the poses used and refits, until
 // the set of used poses no longer changes.
 // Errors: fewer than options.min_poses poses, less rotation than

@@ -6,6 +6,7 @@
 #include <gtest/gtest.h>
 
 #include <Eigen/Geometry>
+#include <cstdio>
 #include <random>
 
 #include "tests/support/synthetic_rig.h"
@@ -126,6 +127,59 @@ TEST_F(PivotTest, SingleCameraRecordingIsAnError) {
   auto result = ToolPosesFromRecording(frames, calibration_, nominal_, {});
   ASSERT_FALSE(result.ok());
   EXPECT_NE(result.error().message.find("at least 2"), std::string::npos) << result.error().message;
+}
+
+// Isotropic noise on the true markers, fitted: the mean tip error over
+// trials is the estimator's bias (the plain least squares pulls the tip
+// towards the markers, errors-in-variables; the thesis probe's markers sit
+// ~200 mm from its tip). Without rotation_cov the solve is the plain one.
+Eigen::Vector3d MeanTipError(const core::ToolDefinition& truth, const Eigen::Vector3d& pivot,
+                             double sigma_mm, bool with_uncertainty) {
+  std::mt19937 rng(21);
+  const int trials = 100;
+  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+  for (int trial = 0; trial < trials; ++trial) {
+    std::normal_distribution<double> normal(0.0, sigma_mm);
+    std::vector<PivotPose> input;
+    for (const auto& T : st::PivotToolPoses(truth, pivot, 200, 25.0, rng)) {
+      std::map<int, Eigen::Vector3d> markers;
+      for (const auto& [id, m] : truth.markers_in_tool)
+        markers[id] = T * m + Eigen::Vector3d(normal(rng), normal(rng), normal(rng));
+      auto fit = core::FitTool(truth, markers);
+      if (!fit) continue;
+      PivotPose pose;
+      pose.world_from_tool = fit->world_from_tool;
+      if (with_uncertainty) SetPoseUncertainty(truth, fit->markers_used, fit->rms_mm, pose);
+      input.push_back(pose);
+    }
+    auto result = SolvePivot(input, {});
+    EXPECT_TRUE(result.ok()) << result.error().message;
+    if (result.ok()) mean += (result->tip_in_tool - truth.tip_in_tool) / trials;
+  }
+  return mean;
+}
+
+TEST_F(PivotTest, CorrectsTheErrorsInVariablesBiasOfNoisyRotations) {
+  // 0.5 mm per marker: about the triangulation noise of 0.5 px on the demo rig.
+  const Eigen::Vector3d plain = MeanTipError(truth_, pivot_, 0.5, false);
+  const Eigen::Vector3d corrected = MeanTipError(truth_, pivot_, 0.5, true);
+  std::printf(
+      "pivot tip bias at 0.5 mm: plain (%.3f, %.3f, %.3f), corrected (%.3f, %.3f, %.3f) mm\n",
+      plain.x(), plain.y(), plain.z(), corrected.x(), corrected.y(), corrected.z());
+  // The bias the correction is for, mostly along the shaft (+y, towards the
+  // markers); the mean over 100 trials scatters by ~0.015 mm.
+  EXPECT_GT(plain.norm(), 0.1) << plain.transpose();
+  EXPECT_LT(corrected.norm(), 0.05)
+      << corrected.transpose() << " (plain " << plain.transpose() << ")";
+}
+
+TEST_F(PivotTest, UncertaintyOfAnExactFitIsZero) {
+  PivotPose pose;
+  SetPoseUncertainty(truth_, {1, 2, 3, 4}, 0.0, pose);
+  EXPECT_LT(pose.rotation_cov.norm(), 1e-15);
+  EXPECT_NEAR(pose.centroid_in_tool.y(), (126.617 + 177.277 + 226.424 + 262.097) / 4, 1e-2);
+  SetPoseUncertainty(truth_, {1, 2}, 0.5, pose);  // too few markers: no correction
+  EXPECT_LT(pose.rotation_cov.norm() + pose.centroid_in_tool.norm(), 1e-15);
 }
 
 TEST(RotationSpread, IsTheLargestPairwiseAngle) {

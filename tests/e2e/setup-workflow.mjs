@@ -1,0 +1,257 @@
+// The whole set-up workflow over REST, as the dashboard drives it, against
+// the real station-server started with no calibration (--setup) and real
+// pi-agent processes rendering `sim:` set-up scenes of a rig whose truth the
+// test knows (a data/demo calibration, the frame data/demo/frame.json):
+// intrinsics loaded per camera, a wand wave, the world frame from 30+ stills
+// of the frame (given to the solver measured to +-0.5 mm), the probe pivoted
+// in a divot, all at 0.5 px centroid noise, then the probe moved through the
+// workspace: its tip against the rendered truth (docs/calibration.md
+// "Set-up workflow accuracy" says what is reached and why). Optionally the
+// on-site verification and a rollback. Shared by setup-workflow.test.mjs
+// (the 2-camera demo rig) and setup-workflow-4cam.test.mjs.
+
+import { test, before, after } from 'node:test';
+import assert from 'node:assert/strict';
+import fs from 'node:fs';
+import os from 'node:os';
+import path from 'node:path';
+import { Station, INSTRUCTOR, binary, repoRoot, waitFor, sleep } from './harness.mjs';
+
+const truthFrame = JSON.parse(fs.readFileSync(path.join(repoRoot, 'data', 'demo', 'frame.json'), 'utf8'));
+const truthTool = JSON.parse(fs.readFileSync(path.join(repoRoot, 'data', 'demo', 'tool.json'), 'utf8'));
+const WAND_MM = 250;
+// Issue 13 quotes its targets at 0.5 px centroid noise (the sim agents'
+// centroid_noise; without it the rendering alone gives ~0.04 px).
+// STATION_E2E_CENTROID_NOISE_PX changes it.
+const CENTROID_NOISE_PX = Number(process.env.STATION_E2E_CENTROID_NOISE_PX ?? 0.5);
+// One workflow run's state: the station, the instructor's token, the test's
+// files, the rig's truth and camera names.
+let station, auth, workDir, truthCalibration, cameraNames;
+
+// A reproducible +-0.5 mm "calliper" error on each frame point.
+function measuredFrame() {
+  let seed = 7;
+  const rand = () => { seed = (seed * 1103515245 + 12345) % 2147483648; return seed / 2147483648 - 0.5; };
+  return { points: truthFrame.points.map((p) => ({ id: p.id, xyz: p.xyz.map((v) => v + rand()) })) };
+}
+
+async function api(method, pathname, body) {
+  const headers = { Authorization: `Bearer ${auth}` };
+  if (body !== undefined) headers['Content-Type'] = 'application/json';
+  return station.json(pathname, { method, headers, body: body === undefined ? undefined : JSON.stringify(body) });
+}
+
+async function agents(scene, extra = '', { config = null, noisePx = CENTROID_NOISE_PX } = {}) {
+  await station.stopAgents();
+  // Each scene's rendered truth per camera, beside the test's files (kept with STATION_E2E_KEEP_DATA).
+  const gt = Object.fromEntries(cameraNames.map((c) => [c, path.join(workDir, `gt-${scene}-${c}-${Date.now()}.jsonl`)]));
+  station.startSimAgents(`scene=${scene},fps=15,clutter=0,decoys=0,noise=2,centroid_noise=${noisePx}${extra}`, { config, gt, cameras: cameraNames });
+  await waitFor(async () => {
+    const r = await station.json('/api/cameras');
+    return r.status === 200 && r.body.filter((c) => c.connected && c.fps > 3).length === cameraNames.length;
+  }, { timeoutMs: 60000, what: `all ${cameraNames.length} ${scene} agents streaming` });
+  return gt;
+}
+
+// The tool tip of each rendered frame of the gt files, by capture time plus
+// `offsetUs`: the agents are genlocked, so every camera's file holds the
+// same pose per frame slot, and their union covers frames one agent
+// dropped (4 agents on 2 cores do).
+function truthTips(gtPaths, offsetUs) {
+  const tips = new Map();
+  for (const gtPath of gtPaths) {
+    for (const line of fs.readFileSync(gtPath, 'utf8').split('\n').filter(Boolean)) {
+      const g = JSON.parse(line);
+      const [w, x, y, z] = g.world_from_tool.rotation;
+      const R = [[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]];
+      tips.set(g.capture_us + offsetUs, [0, 1, 2].map((i) => R[i][0] * truthTool.tip[0] + R[i][1] * truthTool.tip[1] + R[i][2] * truthTool.tip[2] + g.world_from_tool.t[i]));
+    }
+  }
+  return tips;
+}
+
+// Records for `seconds`, and on past them (up to `maxSeconds`) until
+// `minMulti` instants were seen by both cameras: on a busy 2-core machine
+// the sim agents render fewer than their 15 fps.
+async function capture(kind, seconds, label, { minMulti = 0, maxSeconds = 90 } = {}) {
+  const started = await api('POST', '/api/captures', { kind, ...(label ? { label } : {}) });
+  assert.equal(started.status, 201, JSON.stringify(started.body));
+  await sleep(seconds * 1000);
+  if (minMulti > 0) {
+    await waitFor(async () => (await api('GET', `/api/captures/${started.body.id}`)).body?.samples_multi >= minMulti,
+      { timeoutMs: (maxSeconds - seconds) * 1000, intervalMs: 500, what: `${minMulti} ${kind} instants seen by both cameras` });
+  }
+  const stopped = await api('POST', `/api/captures/${started.body.id}/stop`);
+  assert.equal(stopped.status, 200, JSON.stringify(stopped.body));
+  return stopped.body;
+}
+
+async function solve(request) {
+  const job = await api('POST', '/api/calibration/solve', request);
+  assert.equal(job.status, 202, JSON.stringify(job.body));
+  const done = await waitFor(async () => {
+    const r = await api('GET', `/api/calibration/jobs/${job.body.job}`);
+    return r.body && r.body.state !== 'running' ? r.body : null;
+  }, { timeoutMs: 120000, intervalMs: 300, what: `${request.kind} job` });
+  assert.equal(done.state, 'done', `${request.kind}: ${done.error} ${JSON.stringify(done.progress)}`);
+  console.log(`${request.kind}: ${(done.card?.summary || []).join(' | ')}`);
+  return done;
+}
+
+async function accept(job) {
+  const r = await api('POST', `/api/calibration/jobs/${job.job}/accept`);
+  assert.equal(r.status, 200, JSON.stringify(r.body));
+  return r.body.entry;
+}
+
+// The probe moved through the workspace along a random path with
+// `noisePx` centroid noise: each live pose's tip against the rendered truth
+// of its frame (the sim agents are genlocked: both render one pose per frame
+// slot). Recorded as a capture too, for bench/setup_error_budget.
+async function probeAccuracy(noisePx) {
+  const gt = await agents('probe', ',path=random', { noisePx });
+  const live = station.liveClient();
+  await capture('verify', 12, `probe-${noisePx}px`, { minMulti: 120 });
+  live.close();
+  // The agents stamp frames on the host's monotonic clock and send them on
+  // the server's (wall) clock: on one host the two differ by this.
+  const wallMinusMonotonicUs = Date.now() * 1000 - Number(process.hrtime.bigint() / 1000n);
+  await station.stopAgents();
+  const truthByT = truthTips(Object.values(gt), wallMinusMonotonicUs);
+  const errors = [], tips = [];
+  const visible = live.poses.filter((q) => q.visible);
+  for (const p of visible) {
+    // The nearest rendered instant (67 ms apart; the clocks agree to a few ms).
+    let truth = null, best = 20000;
+    for (const [t, tip] of truthByT) if (Math.abs(t - p.t_us) < best) { best = Math.abs(t - p.t_us); truth = tip; }
+    if (!truth) continue;
+    errors.push(Math.hypot(...p.tip.map((v, i) => v - truth[i])));
+    tips.push(truth);
+  }
+  assert.ok(errors.length >= 80, `matched ${errors.length} of ${visible.length} visible poses (${live.poses.length} in all) to the truth`);
+  // Spread through the workspace, not one still pose: the truth tips' extent.
+  const extent = [0, 1, 2].map((i) => Math.max(...tips.map((t) => t[i])) - Math.min(...tips.map((t) => t[i])));
+  assert.ok(Math.max(...extent) >= 150 && extent.filter((e) => e >= 50).length >= 2, `tip extent ${extent.map((e) => e.toFixed(0))} mm`);
+  errors.sort((a, b) => a - b);
+  const rms = Math.sqrt(errors.reduce((a, e) => a + e * e, 0) / errors.length);
+  const p95 = errors[Math.floor(0.95 * (errors.length - 1))];
+  console.log(`setup workflow, ${noisePx} px centroid noise: tip RMS ${rms.toFixed(3)} mm, p95 ${p95.toFixed(3)} mm over ${errors.length} poses ` +
+    `(${visible.length} of ${live.poses.length} visible), tip extent ${extent.map((e) => e.toFixed(0)).join(' x ')} mm`);
+  return { rms, p95, n: errors.length };
+}
+
+// Steps 1-4: intrinsics, wand, world frame, pivot, each solved and accepted.
+async function calibrate() {
+  // 0. No calibration: nothing is tracked, agents still connect.
+  await agents('wand', ',path=random');
+  const cams = (await station.json('/api/cameras')).body;
+  assert.ok(cams.every((c) => c.calibrated === false), JSON.stringify(cams));
+
+  // 1. Intrinsics: the technician loads each camera's .cam.json.
+  for (const cam of truthCalibration.cameras) {
+    const file = { name: cam.name, width: cam.width, height: cam.height, K: cam.K, dist: cam.dist, rms_px: 0.1 };
+    const r = await api('PUT', `/api/cameras/${cam.name}/intrinsics`, file);
+    assert.equal(r.status, 200, JSON.stringify(r.body));
+  }
+
+  // 2. Wand: wave, watch the coverage, solve, accept.
+  // The random path leaves one camera's view often: 16 s gave 62-119
+  // instants seen by both, so it records on until 150 are.
+  const wand = await capture('wand', 16, undefined, { minMulti: 150, maxSeconds: 75 });
+  assert.ok(wand.samples_multi >= 150, `wand samples seen by two or more cameras: ${wand.samples_multi}`);
+  for (const cam of cameraNames) assert.ok(wand.cameras[cam].coverage > 0.1, JSON.stringify(wand.cameras[cam]));
+  const wandJob = await solve({ kind: 'wand', capture: wand.id, wand_length_mm: WAND_MM });
+  assert.ok(wandJob.card.pass, JSON.stringify(wandJob.card));
+  await accept(wandJob);
+  assert.ok((await station.json('/api/cameras')).body.every((c) => c.calibrated), 'cameras calibrated after the wand');
+
+  // 3. World frame: 30+ stills of the frame, labelled by its distances.
+  // The frame's 12 markers share one colour: the agents report every blob of it.
+  const markers = JSON.parse(fs.readFileSync(path.join(repoRoot, 'deploy', 'env', 'markers.json'), 'utf8'));
+  const frameConfig = path.join(workDir, 'frame-markers.json');
+  fs.writeFileSync(frameConfig, JSON.stringify({ ...markers, max_per_id: 16 }));
+  await agents('frame', `,frame=${path.join(repoRoot, 'data', 'demo', 'frame.json')}`, { config: frameConfig });
+  const frame = await capture('frame', 3, undefined, { minMulti: 40 });
+  const frameJob = await solve({ kind: 'frame', capture: frame.id, frame: measuredFrame() });
+  await accept(frameJob);
+
+  // 4. Tool: pivot in a divot.
+  await agents('pivot');
+  const pivot = await capture('pivot', 16);
+  const pivotJob = await solve({ kind: 'pivot', capture: pivot.id });
+  // The per-pose residual (the card's RMSE) is the tip's jitter at this
+  // centroid noise (~2 mm per px with 2 cameras, 0.04 mm without added
+  // noise); the tip itself is the mean of hundreds of poses.
+  assert.ok(pivotJob.result.rmse_mm < 0.1 + 2.5 * CENTROID_NOISE_PX, JSON.stringify(pivotJob.card));
+  await accept(pivotJob);
+  const tools = (await station.json('/api/tools')).body.tools;
+  const tipError = Math.hypot(...tools[0].tip.map((v, i) => v - truthTool.tip[i]));
+  console.log(`pivot tip ${tipError.toFixed(3)} mm from the truth`);
+  assert.ok(tipError < 0.2 + CENTROID_NOISE_PX, `pivot tip ${tools[0].tip} vs truth ${truthTool.tip}: ${tipError.toFixed(3)} mm`);
+}
+
+// 6. Verification on site, then 7. the history and one-click rollback to
+// the wand-only calibration.
+async function verifyAndRollBack() {
+  await agents('probe', ',path=static');
+  const jitter = await capture('verify', 10, 'jitter');
+  await agents('wand', ',path=random');
+  const wandCheck = await capture('verify', 8, 'wand');
+  await agents('touch');
+  const touch = await capture('verify', 33, 'touch');
+  const verify = await solve({ kind: 'verify', captures: { jitter: jitter.id, wand: wandCheck.id, touch: touch.id }, wand_length_mm: WAND_MM });
+  assert.ok(verify.result, JSON.stringify(verify));
+  await station.stopAgents();
+
+  const history = (await api('GET', '/api/calibration/history')).body;
+  assert.ok(history.entries.length >= 3, JSON.stringify(history));
+  const wandEntry = history.entries.find((e) => e.kind === 'wand');
+  const back = await api('POST', '/api/calibration/rollback', { id: wandEntry.id });
+  assert.equal(back.status, 200, JSON.stringify(back.body));
+  assert.equal((await api('GET', '/api/calibration/history')).body.current, wandEntry.id);
+}
+
+/**
+ * Defines the workflow's test on the rig `calibration` (a data/demo
+ * calibration.json, the truth the sim agents render; all its cameras run).
+ * Bounds (mm): targetMm (issue 13's, which applies where the whole
+ * workflow runs without added noise), noisyMm (the tip RMS at
+ * CENTROID_NOISE_PX), calibrationMm (the tip RMS without added noise of the
+ * calibration made at CENTROID_NOISE_PX). `verify`: also steps 6 and 7.
+ */
+export function defineSetupWorkflowTest({ name, calibration, targetMm, noisyMm, calibrationMm, verify }) {
+  before(async () => {
+    truthCalibration = JSON.parse(fs.readFileSync(calibration, 'utf8'));
+    cameraNames = truthCalibration.cameras.map((c) => c.name);
+    workDir = fs.mkdtempSync(path.join(os.tmpdir(), 'station-setup-e2e-'));
+    // --raw: the tip accuracy of the poses, not the jitter filter's lag (docs/calibration.md);
+    // STATION_E2E_FILTERED=1 checks the filtered poses instead.
+    station = await new Station(name).start({ agents: false, setup: true, calibration, raw: !process.env.STATION_E2E_FILTERED });
+    const login = await station.json('/api/login', { method: 'POST', headers: { 'Content-Type': 'application/json' }, body: JSON.stringify(INSTRUCTOR) });
+    assert.equal(login.status, 200, JSON.stringify(login.body));
+    auth = login.body.token;
+  });
+
+  after(async () => {
+    if (station) await station.stop();
+    if (workDir && process.env.STATION_E2E_KEEP_DATA) console.log(`kept the test's files in ${workDir}`);
+    else if (workDir) fs.rmSync(workDir, { recursive: true, force: true });
+  });
+
+  test(`set-up from no calibration to a verified station, over REST (${path.basename(calibration)})`, { timeout: 600000 }, async () => {
+    await calibrate();
+    // 5. The probe moved through the workspace: at the issue's centroid noise,
+    // then without added noise (the calibration's own error, which the first
+    // adds to the per-pose noise floor).
+    if (CENTROID_NOISE_PX > 0) {
+      const noisy = await probeAccuracy(CENTROID_NOISE_PX);
+      assert.ok(noisy.rms <= noisyMm, `tip RMS ${noisy.rms.toFixed(3)} mm at ${CENTROID_NOISE_PX} px (bound ${noisyMm} mm; issue 13's target ${targetMm} mm)`);
+    }
+    const clean = await probeAccuracy(0);
+    const cleanBound = CENTROID_NOISE_PX > 0 ? calibrationMm : targetMm;
+    assert.ok(clean.rms <= cleanBound, `tip RMS ${clean.rms.toFixed(3)} mm without added centroid noise (bound ${cleanBound} mm; issue 13's target ${targetMm} mm)`);
+    if (verify) await verifyAndRollBack();
+  });
+}
