@@ -19,6 +19,7 @@ target_sources(station_server_tracking PRIVATE tracking/multi_tool_estimator.cc)
 # sanitizer build skips, so it is a library of its own.
 if(TARGET station_calib)
   station_add_library(NAME station_server_drift SRCS tracking/camera_resolve.cc
+    tracking/camera_resolve_pair.cc
     DEPS station_server_tracking station_calib)
 endif()
 

@@ -20,7 +20,9 @@ using core::Result;
 using nlohmann::json;
 
 constexpr double kMaxSeconds = 120.0;
-constexpr const char* kHint = "wave the tool in view of this camera and at least two others";
+constexpr const char* kHint =
+    "wave the tool in view of this camera and the others (on a 2-camera rig all the tool's "
+    "markers in view of the other camera)";
 
 std::string Fixed(double v, int decimals) {
   char buf[32];
@@ -77,13 +79,12 @@ void Collect(JobContext& context, const CameraResolveRequest& request, const Liv
       ++sets;
       collector.Add(Reindex(std::move(set), request.calibration));
     }
-    if (collector.sightings().size() >= request.max_sightings) break;
+    if (collector.size() >= request.max_sightings) break;
     if (core::SteadyNowUs() >= next_line_us) {
       next_line_us += 1'000'000;
       context.Progress(Fixed(static_cast<double>(core::SteadyNowUs() - start_us) * 1e-6, 0) +
-                       " s: " + std::to_string(collector.sightings().size()) +
-                       " sightings of the tool by " + request.camera + " (" + std::to_string(sets) +
-                       " frame sets)");
+                       " s: " + std::to_string(collector.size()) + " sightings of the tool by " +
+                       request.camera + " (" + std::to_string(sets) + " frame sets)");
     }
   }
 }
@@ -141,10 +142,10 @@ Result<CameraResolveRequest> ParseCameraResolve(const json& request,
     return core::NotFound("camera '" + out.camera + "' is not in the calibration in force (" +
                           (calibration.cameras.empty() ? "none" : CameraNames(calibration)) + ")");
   }
-  if (calibration.cameras.size() < 3) {
+  if (calibration.cameras.size() < 2) {
     return Fail("re-solving camera '" + out.camera +
-                "' needs at least two other calibrated cameras to pose the tool; the calibration "
-                "in force has " +
+                "' needs another calibrated camera to pose the tool; the calibration in force "
+                "has " +
                 std::to_string(calibration.cameras.size()));
   }
   if (!calibration.cameras[index].has_model())
@@ -163,7 +164,7 @@ Result<JobOutput> RunCameraResolve(JobContext& context, const CameraResolveReque
   context.Progress("collecting sightings of the tool by " + request.camera + " for " +
                    Fixed(request.seconds, 0) + " s: " + kHint);
   Collect(context, request, live, collector);
-  const size_t sightings = collector.sightings().size();
+  const size_t sightings = collector.size();
   const tracking::CameraResolveOptions options;
   if (static_cast<int>(sightings) < options.min_sightings) {
     return Fail("camera '" + request.camera + "': " + std::to_string(sightings) +
@@ -181,6 +182,16 @@ Result<JobOutput> RunCameraResolve(JobContext& context, const CameraResolveReque
   }
   core::Calibration calibration = request.calibration;
   const double old_rms = calibration.cameras[index].rms_px();
+  // On a 2-camera rig the tool poses come from one camera's view alone
+  // (camera_resolve_pair.h): a result over the card's threshold is refused
+  // rather than offered.
+  if (calibration.cameras.size() == 2 &&
+      solved->rms_after_px > tracking::DriftThresholdPx(old_rms)) {
+    return Fail("camera '" + request.camera + "': re-solved from the other camera's view alone, " +
+                Fixed(solved->rms_after_px, 2) + " px RMS, over the threshold of " +
+                Fixed(tracking::DriftThresholdPx(old_rms), 2) +
+                " px: show the tool's markers to both cameras at once, or run the wand step");
+  }
   calibration.cameras[index] = solved->camera;
   JobOutput out;
   out.card = ResolveCard(request, *solved, sightings, old_rms);

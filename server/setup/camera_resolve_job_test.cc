@@ -205,12 +205,14 @@ TEST_F(CameraResolveJobTest, RefusesWhatCannotBeReSolved) {
             core::ErrorCode::kInvalidArgument);
   {
     std::lock_guard lock(mutex_);
-    in_force_.cameras.pop_back();  // two cameras: none to pose the tool with but the other
+    // One camera: nothing to pose the tool with (two re-solve through the
+    // other's monocular poses: camera_resolve_pair.h).
+    in_force_.cameras.resize(1);
   }
-  auto two = LiveService().Solve({{"kind", "camera"}, {"camera", rig3_.cameras[0].name()}});
-  ASSERT_FALSE(two.ok());
-  EXPECT_NE(two.error().message.find("at least two other"), std::string::npos)
-      << two.error().message;
+  auto one = LiveService().Solve({{"kind", "camera"}, {"camera", rig3_.cameras[0].name()}});
+  ASSERT_FALSE(one.ok());
+  EXPECT_NE(one.error().message.find("needs another calibrated camera"), std::string::npos)
+      << one.error().message;
   EXPECT_EQ(live_.opened, 0);
   // Without live tracking (the hook unset) the kind is unavailable.
   auto plain = std::move(CalibrationService::Create(Options())).value();

@@ -7,6 +7,8 @@
 #include <limits>
 #include <utility>
 
+#include "server/tracking/camera_resolve_pair.h"
+
 namespace station::server::tracking {
 namespace {
 
@@ -31,6 +33,22 @@ core::Status CameraResolveOptions::Validate() const {
   if (min_points < 6) return core::Fail("re-solve needs min points >= 6");
   return pose.Validate();
 }
+
+namespace {
+
+// The markers of `frame` that are the tool's and seen exactly once.
+std::map<int, Eigen::Vector2d> SingleMarkers(const core::FrameMessage& frame,
+                                             const core::ToolDefinition& tool) {
+  std::map<int, int> count;
+  for (const auto& m : frame.markers) ++count[m.id];
+  std::map<int, Eigen::Vector2d> out;
+  for (const auto& m : frame.markers) {
+    if (count[m.id] == 1 && tool.markers_in_tool.count(m.id)) out[m.id] = Eigen::Vector2d(m.u, m.v);
+  }
+  return out;
+}
+
+}  // namespace
 
 core::Result<CameraResolveResult> ResolveCameraPose(const core::Camera& camera,
                                                     const core::ToolDefinition& tool,
@@ -76,6 +94,7 @@ CameraResolveCollector::CameraResolveCollector(const std::vector<core::Camera>& 
                                                core::ToolDefinition tool, size_t camera_index,
                                                PoseEstimatorOptions options, size_t max_sightings)
     : camera_(cameras.at(camera_index)),
+      cameras_(cameras),
       tool_(tool),
       camera_index_(camera_index),
       estimator_(cameras, std::move(tool),
@@ -85,7 +104,21 @@ CameraResolveCollector::CameraResolveCollector(const std::vector<core::Camera>& 
                  }()),
       max_sightings_(std::max<size_t>(max_sightings, 1)) {}
 
+bool CameraResolveCollector::AddPair(const FrameSet& set) {
+  PairSighting sighting;
+  for (const auto& f : set.frames) {
+    (f.camera_index == camera_index_ ? sighting.resolve_px : sighting.reference_px) =
+        SingleMarkers(f.frame, tool_);
+  }
+  // The reference poses the tool alone: all 4 of a probe's markers.
+  if (sighting.resolve_px.empty() || sighting.reference_px.size() < 4) return false;
+  pairs_.push_back(std::move(sighting));
+  if (pairs_.size() > max_sightings_) pairs_.pop_front();
+  return true;
+}
+
 bool CameraResolveCollector::Add(const FrameSet& set) {
+  if (cameras_.size() == 2) return AddPair(set);
   FrameSet others = set;
   others.frames.clear();
   const core::FrameMessage* own = nullptr;
@@ -100,12 +133,7 @@ bool CameraResolveCollector::Add(const FrameSet& set) {
   if (!estimator_.Estimate(others, &details).visible || !details.world_from_tool) return false;
   ToolSighting sighting;
   sighting.world_from_tool = *details.world_from_tool;
-  std::map<int, int> count;
-  for (const auto& m : own->markers) ++count[m.id];
-  for (const auto& m : own->markers) {
-    if (count[m.id] == 1 && tool_.markers_in_tool.count(m.id))
-      sighting.raw_px[m.id] = Eigen::Vector2d(m.u, m.v);
-  }
+  sighting.raw_px = SingleMarkers(*own, tool_);
   if (sighting.raw_px.empty()) return false;
   sightings_.push_back(std::move(sighting));
   if (sightings_.size() > max_sightings_) sightings_.pop_front();
@@ -114,6 +142,11 @@ bool CameraResolveCollector::Add(const FrameSet& set) {
 
 core::Result<CameraResolveResult> CameraResolveCollector::Solve(
     const CameraResolveOptions& options) const {
+  if (cameras_.size() == 2) {
+    return ResolveCameraPoseFromPair(camera_, cameras_.at(1 - camera_index_), tool_,
+                                     std::vector<PairSighting>(pairs_.begin(), pairs_.end()),
+                                     options);
+  }
   return ResolveCameraPose(
       camera_, tool_, std::vector<ToolSighting>(sightings_.begin(), sightings_.end()), options);
 }

@@ -25,6 +25,14 @@ struct ToolSighting {
   std::map<int, Eigen::Vector2d> raw_px;  // by marker id
 };
 
+// One instant of the tool seen by both cameras of a 2-camera rig (the
+// other camera alone poses it: camera_resolve_pair.h): raw (distorted)
+// centroids by marker id, ids each camera saw exactly once.
+struct PairSighting {
+  std::map<int, Eigen::Vector2d> reference_px;
+  std::map<int, Eigen::Vector2d> resolve_px;
+};
+
 struct CameraResolveOptions {
   int min_sightings = 20;
   // Points (marker views) needed: each gives 2 equations for 6 unknowns,
@@ -58,7 +66,9 @@ core::Result<CameraResolveResult> ResolveCameraPose(const core::Camera& camera,
 
 // Gathers sightings for one camera from live frame sets: poses the tool from
 // every other camera (unfiltered) and keeps the camera's centroids of the
-// marker ids it saw exactly once. Holds the newest `max_sightings`. Not
+// marker ids it saw exactly once. With 2 cameras it keeps both cameras'
+// centroids instead (PairSighting) and solves with
+// ResolveCameraPoseFromPair. Holds the newest `max_sightings`. Not
 // thread-safe.
 class CameraResolveCollector {
  public:
@@ -69,15 +79,22 @@ class CameraResolveCollector {
   // True when the set gave a sighting.
   bool Add(const FrameSet& set);
   const std::deque<ToolSighting>& sightings() const { return sightings_; }
+  const std::deque<PairSighting>& pair_sightings() const { return pairs_; }
+  // Instants kept, of either kind.
+  size_t size() const { return sightings_.size() + pairs_.size(); }
   core::Result<CameraResolveResult> Solve(const CameraResolveOptions& options = {}) const;
 
  private:
+  bool AddPair(const FrameSet& set);
+
   core::Camera camera_;
+  std::vector<core::Camera> cameras_;
   core::ToolDefinition tool_;
   size_t camera_index_;
   PoseEstimator estimator_;
   size_t max_sightings_;
   std::deque<ToolSighting> sightings_;
+  std::deque<PairSighting> pairs_;
 };
 
 }  // namespace station::server::tracking

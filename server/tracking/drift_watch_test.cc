@@ -9,6 +9,7 @@
 #include <random>
 
 #include "server/tracking/camera_resolve.h"
+#include "server/tracking/camera_resolve_pair.h"
 #include "tests/support/synthetic_rig.h"
 
 namespace station::server::tracking {
@@ -84,6 +85,71 @@ TEST(DriftWatch, FlagsABumpedCameraAndTheResolveBringsItBack) {
   ASSERT_TRUE(
       fixed.Estimate(Observe(bumped, testing::ScriptedProbePose(rig, 2.0), t, rng), &d).visible);
   EXPECT_LT(d.camera_residuals[2].rms_px, 1.5);
+}
+
+// A 2-camera rig: the other camera alone poses the tool (monocular PnP),
+// and the joint adjustment recovers the bumped camera against the truth.
+TEST(CameraResolve, ReSolvesABumpedCameraOfATwoCameraRig) {
+  std::mt19937 rng(78);
+  const auto rig = testing::MakeRig(testing::ServerRigOptions(2));
+  const auto bumped = testing::BumpedCamera(rig, 1, 1.0);
+  CameraResolveCollector collector(rig.cameras, rig.tool, 1);
+  for (int i = 0; i < 300; ++i)
+    collector.Add(Observe(bumped, testing::RandomToolPose(rig, rng), i, rng));
+  ASSERT_GE(collector.pair_sightings().size(), 200u);
+  auto solved = collector.Solve();
+  ASSERT_TRUE(solved.ok()) << solved.error().message;
+  const Eigen::Matrix3d error = solved->camera.camera_from_world().rotation *
+                                bumped.cameras[1].camera_from_world().rotation.transpose();
+  const double error_deg = Eigen::AngleAxisd(error).angle() / kDeg;
+  const double centre_mm =
+      (solved->camera.CentreInWorld() - bumped.cameras[1].CentreInWorld()).norm();
+  std::printf(
+      "2-camera re-solve from %d views: %.2f -> %.2f px, rotation error %.4f deg, "
+      "centre %.2f mm\n",
+      solved->points, solved->rms_before_px, solved->rms_after_px, error_deg, centre_mm);
+  EXPECT_GT(solved->rms_before_px, 10.0);
+  // 0.5 px blobs: the joint fit leaves the noise, ~0.7 px of 2-D error.
+  EXPECT_LT(solved->rms_after_px, 0.8);
+  EXPECT_NEAR(solved->rotation_change_deg, 1.0, 0.05);
+  EXPECT_LT(error_deg, 0.02);
+  EXPECT_LT(centre_mm, 1.0);
+
+  // Tracking with the re-solved camera: the tip against the truth.
+  auto fixed_cameras = rig.cameras;
+  fixed_cameras[1] = solved->camera;
+  PoseEstimatorOptions raw;
+  raw.filter = false;
+  PoseEstimator fixed(fixed_cameras, rig.tool, raw), truth(bumped.cameras, rig.tool, raw);
+  double sum2 = 0, truth_sum2 = 0;
+  int n = 0;
+  for (int i = 0; i < 100; ++i) {
+    const auto pose = testing::RandomToolPose(rig, rng);
+    const auto set = Observe(bumped, pose, i, rng);
+    EstimateDetails a, b;
+    if (!fixed.Estimate(set, &a).visible || !truth.Estimate(set, &b).visible) continue;
+    const Eigen::Vector3d tip = pose * rig.tool.tip_in_tool;
+    sum2 += (*a.world_from_tool * rig.tool.tip_in_tool - tip).squaredNorm();
+    truth_sum2 += (*b.world_from_tool * rig.tool.tip_in_tool - tip).squaredNorm();
+    ++n;
+  }
+  ASSERT_GE(n, 80);
+  const double rms = std::sqrt(sum2 / n), truth_rms = std::sqrt(truth_sum2 / n);
+  std::printf("tip RMS with the re-solved camera %.3f mm, with the true one %.3f mm\n", rms,
+              truth_rms);
+  EXPECT_LT(rms, truth_rms + 0.2);
+}
+
+TEST(CameraResolve, TwoCameraReSolveRefusesTooFewPosedInstants) {
+  const auto rig = testing::MakeRig(testing::ServerRigOptions(2));
+  PairSighting few;  // 3 reference markers: no monocular pose
+  few.reference_px = {{1, {900, 500}}, {2, {950, 500}}, {3, {1000, 520}}};
+  few.resolve_px = {{1, {800, 500}}};
+  auto r = ResolveCameraPoseFromPair(rig.cameras[1], rig.cameras[0], rig.tool,
+                                     std::vector<PairSighting>(50, few));
+  ASSERT_FALSE(r.ok());
+  EXPECT_NE(r.error().message.find("0 of 50 instants posed by"), std::string::npos)
+      << r.error().message;
 }
 
 TEST(DriftWatch, IgnoresABriefSpike) {

@@ -48,7 +48,9 @@ async function agents(scene, extra = '', { config = null, noisePx = CENTROID_NOI
   station.startSimAgents(`scene=${scene},fps=15,clutter=0,decoys=0,noise=2,centroid_noise=${noisePx}${extra}`, { config, gt, cameras: cameraNames });
   await waitFor(async () => {
     const r = await station.json('/api/cameras');
-    return r.status === 200 && r.body.filter((c) => c.connected && c.fps > 3).length === cameraNames.length;
+    // Streaming at all: 4 agents rendering the 12-marker frame on a busy
+    // 2-core machine stay under 3 fps for a while; the captures wait for samples.
+    return r.status === 200 && r.body.filter((c) => c.connected && c.fps > 1).length === cameraNames.length;
   }, { timeoutMs: 60000, what: `all ${cameraNames.length} ${scene} agents streaming` });
   return gt;
 }
@@ -123,8 +125,9 @@ async function probeAccuracy(noisePx) {
   const errors = [], tips = [];
   const visible = live.poses.filter((q) => q.visible);
   for (const p of visible) {
-    // The nearest rendered instant (67 ms apart; the clocks agree to a few ms).
-    let truth = null, best = 20000;
+    // The nearest rendered instant (67 ms apart; the clocks agree to a few
+    // ms, to tens with 4 agents on a busy 2-core machine).
+    let truth = null, best = 30000;
     for (const [t, tip] of truthByT) if (Math.abs(t - p.t_us) < best) { best = Math.abs(t - p.t_us); truth = tip; }
     if (!truth) continue;
     errors.push(Math.hypot(...p.tip.map((v, i) => v - truth[i])));
