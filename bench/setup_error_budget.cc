@@ -122,7 +122,13 @@ std::map<int64_t, core::RigidTransform> Poses(
     if (auto t = cam->second.find(f.seq); t != cam->second.end()) at[f.t_us] = &t->second;
   }
   std::map<int64_t, core::RigidTransform> out;
-  auto poses = calib::ToolPosesFromRecording(frames, calibration, tool, calib::PivotOptions{});
+  // The sim agents are genlocked (one capture time per frame slot): pair
+  // within 10 ms, not the default half median period, which with frames
+  // dropped (4 agents on 2 cores) grows to a frame slot and pairs a moving
+  // probe's neighbouring instants.
+  calib::PivotOptions pairing;
+  pairing.pair_tolerance_us = 10'000;
+  auto poses = calib::ToolPosesFromRecording(frames, calibration, tool, pairing);
   if (!poses.ok()) {
     std::fprintf(stderr, "poses: %s\n", poses.error().message.c_str());
     return out;
