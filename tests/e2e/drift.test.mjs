@@ -213,7 +213,7 @@ test('re-solve errors are clear: unknown camera, bad option, the tool out of vie
   const hidden = await resolve('right', 2);
   station.scripted.setScene(null);
   assert.equal(hidden.state, 'failed');
-  assert.match(hidden.error, /wave the tool in view of this camera and at least two others/);
+  assert.match(hidden.error, /wave the tool in view of this camera and the others/);
 });
 
 let entry1 = null;

@@ -120,7 +120,7 @@ export function watchDrift(ctx, cardOf) {
       d?.drifting ? el('p', { class: 'small', 'data-k': 'drift-text' }, warningText(name, d)) : null,
       job?.state === 'running' ? el('p', { class: 'small muted', 'data-k': 'resolve-progress' },
         lines.length ? lines.join(' · ') : 'starting…', el('br'),
-        'Wave the tool slowly through the volume, in view of this camera and at least two others.') : null,
+        'Wave the tool slowly through the volume, in view of this camera and the others (with 2 cameras: all its markers in view of the other).') : null,
       job?.state === 'failed' || job?.state === 'cancelled' ? el('p', { class: 'small bad', 'data-k': 'resolve-error' }, job.error || job.state) : null,
       job?.state === 'done' ? resultLine(job.result) : null,
       job?.state === 'done' && job.card ? renderCard(job.card) : null,
