@@ -724,7 +724,13 @@ core::Status StartServer(ServerState& s) {
     srv.AddPoseObserver(
         [seen](const core::PoseMessage& pose) { seen->Observe(pose, core::SteadyNowUs()); });
     server::RegisterShotRoute(srv.router(), s.views, [seen, &srv] {
-      return seen->ShotTools(srv.tools(), core::SteadyNowUs());
+      // Each tool as GET /api/tools gives it (default shaft and material).
+      std::vector<core::ToolDefinition> tools = srv.tools();
+      for (auto& tool : tools) {
+        tool.shaft = setup::ShaftOf(tool);
+        if (tool.material.empty()) tool.material = setup::kDefaultToolMaterial;
+      }
+      return seen->ShotTools(tools, core::SteadyNowUs());
     });
     s.views->StartPresetRendering();  // its own thread, off the I/O threads
   }

@@ -20,6 +20,9 @@ std::optional<ShotTool> ShotToolAt(const core::ToolDefinition& tool,
 }
 
 void LatestToolPoses::Observe(const core::PoseMessage& pose, int64_t now_us) {
+  // A pose refused now and then (one camera's frame late, a marker
+  // occluded) does not take the tool out of the shot: it is still there.
+  if (!pose.visible) return;
   std::lock_guard lock(mutex_);
   latest_[pose.tool] = {pose, now_us};
 }

@@ -22,8 +22,9 @@ std::optional<ShotTool> ShotToolAt(const core::ToolDefinition& tool, const core:
 // Thread-safe: Observe on the tracking thread, ShotTools on the worker pool.
 class LatestToolPoses {
  public:
-  // A tool whose last visible pose is older than `max_age_us` (or whose
-  // last pose is not visible) is not in the shot: it left the field.
+  // A tool whose last visible pose is older than `max_age_us` is not in
+  // the shot: it left the field (or the cameras lost it). Poses that are
+  // not visible in between (a refused instant) do not remove it.
   explicit LatestToolPoses(int64_t max_age_us = 500'000) : max_age_us_(max_age_us) {}
   // `now_us`: a steady clock (core::SteadyNowUs), the same ShotTools gets.
   void Observe(const core::PoseMessage& pose, int64_t now_us);

@@ -66,10 +66,15 @@ TEST(LatestToolPoses, ShowsToolsSeenLatelyAtTheirLastPose) {
   EXPECT_EQ(now[0].name, "pointer");
   EXPECT_EQ(now[0].tip.x(), 2.0);
   EXPECT_EQ(now[1].name, "scope");
-  // The scope leaves the field (not visible), the pointer goes stale.
-  seen.Observe(PoseOf("scope", {5, 0, 0}, id, false), 1'300'000);
-  EXPECT_EQ(seen.ShotTools(tools, 1'500'000).size(), 1u);
-  EXPECT_TRUE(seen.ShotTools(tools, 1'700'000).empty());
+  // A refused instant keeps the scope where it was last seen; then the
+  // pointer, and later the scope, go stale.
+  seen.Observe(PoseOf("scope", {7, 0, 0}, id, false), 1'300'000);
+  seen.Observe(PoseOf("scope", {6, 0, 0}, id), 1'200'000);
+  now = seen.ShotTools(tools, 1'650'000);
+  ASSERT_EQ(now.size(), 1u);
+  EXPECT_EQ(now[0].name, "scope");
+  EXPECT_EQ(now[0].tip.x(), 6.0);
+  EXPECT_TRUE(seen.ShotTools(tools, 1'750'000).empty());
 }
 
 // A 64 mm water cube (2 mm voxels) in air.

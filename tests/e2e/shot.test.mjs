@@ -70,14 +70,18 @@ test('a realistic-mode shot shows the tool as dark metal along its shaft', async
     const P = fluoro.view.P;
     const inField = (p) => p && Math.hypot(p[0] - shot.w / 2, p[1] - shot.h / 2) < 0.45 * shot.w;
     let along = 0, dark = 0;
+    const misses = [];
     const shaftPx = [];
     for (let f = 0.05; f <= 0.95; f += 0.05) {
       const p = project(P, tool.tip.map((x, i) => x + f * (tool.end[i] - x)));
       if (!inField(p)) continue;
       shaftPx.push(p);
       along += 1;
-      // Metal: much darker than the same pixel without the tool.
-      if (at(shot, p[0], p[1]) + 50 < at(plain, p[0], p[1])) dark += 1;
+      // Metal: much darker than the same pixel without the tool, or black
+      // where that pixel was dark already (bone).
+      const s = at(shot, p[0], p[1]), b = at(plain, p[0], p[1]);
+      if (s + 50 < b || s < 25) dark += 1;
+      else misses.push({ p, shot: s, plain: b });
     }
     // Away from the shaft (over 25 px from every sample) the images agree.
     let far = 0, same = 0;
@@ -88,7 +92,7 @@ test('a realistic-mode shot shows the tool as dark metal along its shaft', async
         if (Math.abs(at(shot, u, v) - at(plain, u, v)) <= 10) same += 1;
       }
     }
-    return { along, dark, far, same, size: [shot.w, shot.h], plainSize: [plain.w, plain.h] };
+    return { along, dark, misses, far, same, size: [shot.w, shot.h], plainSize: [plain.w, plain.h] };
   }, view.id);
   assert.ok(!result.error, result.error);
   assert.deepEqual(result.size, result.plainSize);
