@@ -390,7 +390,7 @@ shotButton.addEventListener('pointerleave', pedalUp);
 shotButton.addEventListener('pointercancel', pedalUp);
 
 const toggleHelp = installShortcutHelp([
-  ['1–9', 'select a C-arm preset'],
+  ['1–9', 'select C-arm view (a preset)'],
   ['← →', 'orbital: towards RAO / LAO (Shift: 5°)'],
   ['↑ ↓', 'angular: towards cranial / caudal (Shift: 5°)'],
   ['PgUp PgDn', 'previous / next preset'],
