@@ -234,6 +234,27 @@ TEST(RenderJson, PProjectsACtPointToWhereTheDrrShowsIt) {
   EXPECT_EQ(ap["image"], "/api/views/render.jpg?orbital=0&angular=0&width=512&height=512");
 }
 
+// Previews (issue 18): a render.jpg up to preview_max_side a side is the DRR
+// at ray pitch >= preview_ray_pitch_px; bigger images keep the DRR's own.
+TEST(CtViewProvider, PreviewsCastCoarserRays) {
+  CtViewOptions options = SmallOptions();
+  options.drr.ray_pitch_px = 1;  // one ray per pixel unless a preview
+  const ct::Volume volume = SmallVolume();
+  auto provider = CtViewProvider::Create(volume, core::RigidTransform{}, options).value();
+  const ct::CpuDrrRenderer renderer;
+  const auto expected = [&](int side, int pitch) {
+    const ct::View view = ct::MakeView(options.geometry, {"custom", "custom", 10, 5},
+                                       provider->isocentre_mm(), side, side);
+    ct::DrrOptions drr = options.drr;
+    drr.ray_pitch_px = pitch;
+    return ct::EncodeJpeg(renderer.Render(volume, view, drr), options.jpeg_quality).value();
+  };
+  const std::string preview = provider->RenderSizedJpeg({10, 5, 256, 256}).value();
+  EXPECT_EQ(preview, expected(256, 2));
+  EXPECT_NE(preview, expected(256, 1));
+  EXPECT_EQ(provider->RenderSizedJpeg({10, 5, 300, 300}).value(), expected(300, 1));
+}
+
 TEST(CtViewProvider, RejectsBadOptions) {
   CtViewOptions o = SmallOptions();
   o.width = 4;
