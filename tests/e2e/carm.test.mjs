@@ -133,12 +133,7 @@ test('a drag shows 256² previews while moving and the full image on release, ea
   await screenshot(page, 'carm-drag');
 });
 
-// TODO (known gap): in this browser run the trainee page's `view` messages
-// with angles do not reach the session (view_changes stays 0) although the
-// same messages through SessionService (session_routes_test
-// TargetViewsAreSetAndScoredOnStop) are recorded and scored; marked todo
-// until the live path is debugged.
-test('a session records C-arm positions and scores a target view', { todo: 'browser view messages not yet counted by the session' }, async (t) => {
+test('a session records C-arm positions and scores a target view', async (t) => {
   if (viewsProblem()) return t.skip(viewsProblem());
   const token = await station.instructorToken();
   if (!token) return t.skip('the test instructor cannot log in');
