@@ -149,6 +149,29 @@ HttpResponse PathResponse(SessionService& sessions, const HttpRequest& request, 
   return r;
 }
 
+// GET /api/sessions; ?station=NAME: one station's sessions of a centre.
+HttpResponse List(SessionService& sessions, const HttpRequest& r) {
+  SessionFilter filter;
+  if (auto it = r.query.find("station"); it != r.query.end()) filter.station = it->second;
+  auto list = sessions.List(filter);
+  if (!list.ok()) return ErrorResponse(list.error());
+  nlohmann::json out = nlohmann::json::array();
+  for (const auto& s : list.value()) out.push_back(sessions.ToJsonWithLive(s));
+  return JsonResponse(out);
+}
+
+HttpResponse StartOrStop(SessionService& sessions, const HttpRequest& r, bool start) {
+  auto id = IdParam(r);
+  if (auto* error = std::get_if<HttpResponse>(&id)) return *error;
+  auto s = start ? sessions.Start(std::get<int64_t>(id)) : sessions.Stop(std::get<int64_t>(id));
+  if (!s.ok()) return ErrorResponse(s.error());
+  // 202: stopping, its samples wait for the database.
+  if (!start && sessions.Stopping(s.value().id)) {
+    return JsonResponse(sessions.ToJsonWithLive(s.value()), 202);
+  }
+  return JsonResponse(SessionService::ToJson(s.value()));
+}
+
 }  // namespace
 
 void AddSessionRoutes(server::net::Router& router, Accounts& accounts, SessionService& sessions,
@@ -174,19 +197,8 @@ void AddSessionRoutes(server::net::Router& router, Accounts& accounts, SessionSe
                                      const Instructor& who) { return Create(sessions, r, who); }),
       kDatabase);
   router.Add("GET", "/api/sessions",
-             WithAuth(accounts,
-                      [&sessions](const HttpRequest& r, const Instructor&) {
-                        // ?station=NAME: one station's sessions of a centre.
-                        SessionFilter filter;
-                        if (auto it = r.query.find("station"); it != r.query.end())
-                          filter.station = it->second;
-                        auto list = sessions.List(filter);
-                        if (!list.ok()) return ErrorResponse(list.error());
-                        nlohmann::json out = nlohmann::json::array();
-                        for (const auto& s : list.value())
-                          out.push_back(sessions.ToJsonWithLive(s));
-                        return JsonResponse(out);
-                      }),
+             WithAuth(accounts, [&sessions](const HttpRequest& r,
+                                            const Instructor&) { return List(sessions, r); }),
              kDatabase);
   router.Add(
       "GET", "/api/sessions/{id}",
@@ -204,16 +216,7 @@ void AddSessionRoutes(server::net::Router& router, Accounts& accounts, SessionSe
     router.Add("POST", std::string("/api/sessions/{id}/") + action,
                WithAuth(accounts,
                         [&sessions, start](const HttpRequest& r, const Instructor&) {
-                          auto id = IdParam(r);
-                          if (auto* error = std::get_if<HttpResponse>(&id)) return *error;
-                          auto s = start ? sessions.Start(std::get<int64_t>(id))
-                                         : sessions.Stop(std::get<int64_t>(id));
-                          if (!s.ok()) return ErrorResponse(s.error());
-                          // 202: stopping, its samples wait for the database.
-                          if (!start && sessions.Stopping(s.value().id)) {
-                            return JsonResponse(sessions.ToJsonWithLive(s.value()), 202);
-                          }
-                          return JsonResponse(SessionService::ToJson(s.value()));
+                          return StartOrStop(sessions, r, start);
                         }),
                kDatabase);
   }
