@@ -118,23 +118,13 @@ export class FluoroView {
     const query = view.image
       ? `orbital=${a.orbital ?? 0}&angular=${a.angular ?? 0}&width=${view.width}&height=${view.height}`
       : `view=${encodeURIComponent(view.id)}`;
-    const token = ++this._loadToken;
-    return new Promise((resolve) => {
-      const img = new Image();
-      img.decoding = 'async';
-      img.onload = () => {
-        if (token !== this._loadToken) return resolve(false);
-        this.image = img;
-        this.imageOk = true;
-        this.shotShown = true;
-        this._base = null;
-        this.canvas.dataset.shot = String(++this._shots);
-        this.requestDraw();
-        resolve(true);
-      };
-      img.onerror = () => resolve(false);
-      // Each shot is a new image: never a cached one.
-      img.src = `/api/views/shot.jpg?${query}&n=${Date.now()}`;
+    // Each shot is a new image: never a cached one.
+    return this._swapInImage(`/api/views/shot.jpg?${query}&n=${Date.now()}`, (img) => {
+      this.image = img;
+      this.imageOk = true;
+      this.shotShown = true;
+      this._base = null;
+      this.canvas.dataset.shot = String(++this._shots);
     });
   }
 
@@ -146,30 +136,41 @@ export class FluoroView {
    * later setView / showRendered replaced it or the image failed.
    */
   showRendered(view) {
+    return this._swapInImage(view.image, (img) => {
+      this.view = view;
+      this._base = null;
+      this.shotShown = false;
+      if (this.canvas.width !== view.width || this.canvas.height !== view.height) {
+        this.canvas.width = view.width;
+        this.canvas.height = view.height;
+      }
+      this.image = img;
+      this.imageOk = true;
+      this.collimator = findCollimator(img);
+      this.canvas.dataset.view = view.id;
+      this.canvas.dataset.imageLoaded = view.id;
+      this.canvas.dataset.angles = `${view.angles.orbital},${view.angles.angular}`;
+    });
+  }
+
+  /**
+   * Loads `src` and, unless a later load replaced it, calls `show(img)` and
+   * redraws. Resolves true when shown, false when replaced or failed (the
+   * image on screen then stays).
+   */
+  _swapInImage(src, show) {
     const token = ++this._loadToken;
     return new Promise((resolve) => {
       const img = new Image();
       img.decoding = 'async';
       img.onload = () => {
         if (token !== this._loadToken) return resolve(false);
-        this.view = view;
-        this._base = null;
-        this.shotShown = false;
-        if (this.canvas.width !== view.width || this.canvas.height !== view.height) {
-          this.canvas.width = view.width;
-          this.canvas.height = view.height;
-        }
-        this.image = img;
-        this.imageOk = true;
-        this.collimator = findCollimator(img);
-        this.canvas.dataset.view = view.id;
-        this.canvas.dataset.imageLoaded = view.id;
-        this.canvas.dataset.angles = `${view.angles.orbital},${view.angles.angular}`;
+        show(img);
         this.requestDraw();
         resolve(true);
       };
       img.onerror = () => resolve(false);
-      img.src = view.image;
+      img.src = src;
     });
   }
 
