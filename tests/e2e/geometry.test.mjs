@@ -148,6 +148,8 @@ test('metricsOf reads metrics at the top level or under "metrics"', () => {
   assert.equal(metricsOf({ started_us: 1e6, stopped_us: 4e6 }).duration, 3);
   assert.equal(stateOf({ state: 'recording' }), 'running');
   assert.equal(stateOf({ started_us: 1, stopped_us: 2 }), 'stopped');
+  assert.equal(stateOf({ state: 'stopping', started_us: 1, stopped_us: 2 }), 'stopping');
+  assert.equal(stateOf({ state: 'stopped' }), 'stopped');
 });
 
 test('describeNotVisible: per-camera marker counts and advice in plain words, the server\'s reason kept', async () => {

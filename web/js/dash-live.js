@@ -266,7 +266,11 @@ export async function renderLive(app, ctx) {
       running = null;
       stopPolling();
       renderControl();
-      const t = toast(el('span', {}, `Session of ${who} saved`,
+      // 202 "stopping": the database is away; the samples are written when it is back.
+      const saved = stateOf(done || {}) === 'stopping'
+        ? `Session of ${who} stopped; its samples are written when the database is back`
+        : `Session of ${who} saved`;
+      const t = toast(el('span', {}, saved,
         m.pathLength !== null ? ` · path ${fmtNumber(m.pathLength, 0)} mm` : '',
         m.duration !== null ? ` · ${fmtDuration(m.duration)}` : '', ' · ',
         el('a', { href: `#/session/${encodeURIComponent(id)}` }, 'review')), 'ok', 8000);

@@ -55,9 +55,11 @@ export function metricsOf(s) {
   };
 }
 
-/** "created" | "running" | "stopped" from whatever the server calls it. */
+/** "created" | "running" | "stopping" | "stopped" from whatever the server calls it. */
 export function stateOf(s) {
   const raw = String(s?.state ?? s?.status ?? '').toLowerCase();
+  // Stopped during a database outage: its samples wait for the database.
+  if (raw === 'stopping') return 'stopping';
   if (/run|record|active|start/.test(raw)) return 'running';
   if (/stop|done|finish|end|complete/.test(raw)) return 'stopped';
   if (raw) return raw;
