@@ -6,18 +6,12 @@
 #include <thread>
 #include <utility>
 
+#include "server/sessions/session_sql.h"
+
 namespace station::server::sessions {
 namespace {
 
 std::string Str(int64_t v) { return std::to_string(v); }
-
-constexpr const char* kSessionColumns =
-    "SELECT s.id, s.trainee_id, t.name, s.task, s.mode, s.instructor_id, i.name, s.created_us, "
-    "s.started_us, s.stopped_us, s.calibration_json, s.registration_json, s.initial_view, "
-    "COALESCE(s.metrics_json, ''), s.sample_count, s.station, s.samples_lost, "
-    "s.samples_purged_us "
-    "FROM sessions s JOIN trainees t ON t.id = s.trainee_id "
-    "JOIN instructors i ON i.id = s.instructor_id ";
 
 SessionRecord ReadSession(const PgResult& r, int row) {
   SessionRecord s;
@@ -90,7 +84,7 @@ PgParams EventArrays(std::span<const Event> events) {
   PgArrayBuilder t, kind, view, seq;
   for (const Event& e : events) {
     t.Add(e.t_us);
-    kind.Add(std::string_view(e.kind == EventKind::kShot ? "shot" : "view"));
+    kind.Add(std::string_view(EventKindName(e.kind)));
     view.Add(std::string_view(e.view));
     if (e.seq > 0) {
       seq.Add(e.seq);

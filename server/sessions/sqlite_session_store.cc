@@ -6,6 +6,8 @@
 #include <system_error>
 #include <utility>
 
+#include "server/sessions/session_sql.h"
+
 namespace station::server::sessions {
 namespace {
 
@@ -21,16 +23,6 @@ class ResetOnExit {
  private:
   Statement* stmt_;
 };
-
-const char* EventKindName(EventKind kind) { return kind == EventKind::kShot ? "shot" : "view"; }
-
-constexpr const char* kSessionColumns =
-    "SELECT s.id, s.trainee_id, t.name, s.task, s.mode, s.instructor_id, i.name, s.created_us, "
-    "s.started_us, s.stopped_us, s.calibration_json, s.registration_json, s.initial_view, "
-    "COALESCE(s.metrics_json, ''), s.sample_count, s.station, s.samples_lost, "
-    "s.samples_purged_us "
-    "FROM sessions s JOIN trainees t ON t.id = s.trainee_id "
-    "JOIN instructors i ON i.id = s.instructor_id ";
 
 SessionRecord ReadSession(const Statement& st) {
   SessionRecord r;
