@@ -12,10 +12,13 @@
 #include <spdlog/spdlog.h>
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <cstring>
 #include <fstream>
+#include <optional>
 #include <sstream>
+#include <thread>
 
 #include "ct/dicom_meta_check.h"
 
@@ -290,12 +293,36 @@ core::Result<std::vector<fs::path>> ListSeriesFiles(const fs::path& folder) {
   return files;
 }
 
+// ReadDicomSlice (with pixels) of every file, spread over the hardware
+// threads: decoding (JPEG 2000 slices above all) dominates a series' load,
+// and each file is independent. Results are in the order of `files`.
+std::vector<core::Result<DicomSlice>> ReadSlicesInParallel(const std::vector<fs::path>& files) {
+  std::vector<std::optional<core::Result<DicomSlice>>> read(files.size());
+  std::atomic<std::size_t> next{0};
+  auto worker = [&] {
+    for (std::size_t i = next.fetch_add(1); i < files.size(); i = next.fetch_add(1))
+      read[i].emplace(ReadDicomSlice(files[i], /*read_pixels=*/true));
+  };
+  const std::size_t threads = std::min<std::size_t>(
+      files.size(), std::max(1u, std::thread::hardware_concurrency()));
+  std::vector<std::thread> pool;
+  for (std::size_t t = 1; t < threads; ++t) pool.emplace_back(worker);
+  worker();
+  for (auto& thread : pool) thread.join();
+  std::vector<core::Result<DicomSlice>> out;
+  out.reserve(files.size());
+  for (auto& r : read) out.push_back(std::move(*r));
+  return out;
+}
+
 // Every CT slice of the files with their pixels.
 core::Result<std::vector<DicomSlice>> ReadCtSlices(const std::vector<fs::path>& files,
                                                    const std::string& name) {
+  std::vector<core::Result<DicomSlice>> read = ReadSlicesInParallel(files);
   std::vector<DicomSlice> slices;
-  for (const auto& file : files) {
-    auto slice = ReadDicomSlice(file, /*read_pixels=*/true);
+  for (std::size_t i = 0; i < files.size(); ++i) {
+    const fs::path& file = files[i];
+    auto& slice = read[i];
     if (!slice.ok()) {
       // A file that is not DICOM at all (a README, a JSON) is not our
       // business; a DICOM file that fails to read is an error.

@@ -1,8 +1,11 @@
-// InVesalius 3 project reader: walks the gzipped tar (POSIX ustar headers)
-// with zlib, reads main.plist for the matrix geometry, then matrix.dat.
+// InVesalius 3 project reader: reads the file in one go, walks the gzipped
+// tar (POSIX ustar headers) inflating with zlib, reads main.plist for the
+// matrix geometry, then matrix.dat.
 #include <zlib.h>
 
+#include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <cstring>
 #include <memory>
 #include <regex>
@@ -19,30 +22,78 @@ namespace {
 
 constexpr std::size_t kTarBlock = 512;
 
-struct GzCloser {
-  void operator()(gzFile_s* f) const { gzclose(f); }
+// A gzip file held in memory, inflated in order by zlib straight into the
+// caller's buffers (no intermediate copy of the archive).
+class Inflater {
+ public:
+  Inflater(const unsigned char* data, std::size_t size) : next_(data), left_(size) {
+    ok_ = inflateInit2(&z_, 16 + MAX_WBITS) == Z_OK;  // 16: a gzip header, not zlib
+  }
+  ~Inflater() {
+    if (ok_) inflateEnd(&z_);
+  }
+  Inflater(const Inflater&) = delete;
+  Inflater& operator=(const Inflater&) = delete;
+
+  // Inflates exactly `size` bytes into `out`; false when the stream ends or
+  // is corrupt before (a truncated or damaged archive).
+  bool Read(void* out, std::size_t size) {
+    auto* at = static_cast<Bytef*>(out);
+    while (ok_ && size > 0) {
+      const auto chunk = static_cast<uInt>(std::min<std::size_t>(size, 1u << 30));
+      z_.next_out = at;
+      z_.avail_out = chunk;
+      while (z_.avail_out > 0) {
+        if (z_.avail_in == 0) Refill();
+        const int status = inflate(&z_, Z_NO_FLUSH);
+        if (status == Z_STREAM_END && z_.avail_out > 0) return false;
+        if (status != Z_OK && status != Z_STREAM_END) return false;  // also no input left
+      }
+      at += chunk;
+      size -= chunk;
+    }
+    return ok_;
+  }
+
+  bool Skip(std::size_t size) {
+    while (size > 0) {
+      const std::size_t chunk = std::min(size, scratch_.size());
+      if (!Read(scratch_.data(), chunk)) return false;
+      size -= chunk;
+    }
+    return true;
+  }
+
+ private:
+  // zlib takes at most 4 GiB of input a call.
+  void Refill() {
+    const auto chunk = static_cast<uInt>(std::min<std::size_t>(left_, 1u << 30));
+    z_.next_in = const_cast<Bytef*>(next_);
+    z_.avail_in = chunk;
+    next_ += chunk;
+    left_ -= chunk;
+  }
+
+  z_stream z_{};
+  const unsigned char* next_;
+  std::size_t left_;
+  bool ok_ = false;
+  std::vector<unsigned char> scratch_ = std::vector<unsigned char>(64 * 1024);
 };
 
-// Reads exactly `size` bytes; false on a short read (truncated archive).
-bool ReadExact(gzFile file, char* buffer, std::size_t size) {
-  std::size_t done = 0;
-  while (done < size) {
-    const unsigned chunk = static_cast<unsigned>(std::min<std::size_t>(size - done, 1u << 30));
-    const int got = gzread(file, buffer + done, chunk);
-    if (got <= 0) return false;
-    done += static_cast<std::size_t>(got);
-  }
-  return true;
-}
-
-bool Skip(gzFile file, std::size_t size) {
-  std::vector<char> scratch(64 * 1024);
-  while (size > 0) {
-    const std::size_t chunk = std::min(size, scratch.size());
-    if (!ReadExact(file, scratch.data(), chunk)) return false;
-    size -= chunk;
-  }
-  return true;
+// The whole file in one read, into memory left uninitialised (it is
+// overwritten at once): the archive is inflated from there.
+core::Result<std::unique_ptr<unsigned char[]>> ReadWholeFile(const fs::path& path,
+                                                             std::size_t* size) {
+  const std::string name = path.string();
+  std::error_code ec;
+  *size = static_cast<std::size_t>(fs::file_size(path, ec));
+  if (ec) return Fail(name + ": cannot read: " + ec.message());
+  std::unique_ptr<std::FILE, int (*)(std::FILE*)> file(std::fopen(name.c_str(), "rb"), std::fclose);
+  if (!file) return Fail(name + ": cannot open");
+  std::unique_ptr<unsigned char[]> bytes(new unsigned char[std::max<std::size_t>(*size, 1)]);
+  if (std::fread(bytes.get(), 1, *size, file.get()) != *size) return Fail(name + ": read failed");
+  return bytes;
 }
 
 // The <dict> value that follows <key>name</key> at the top level of `plist`
@@ -120,19 +171,28 @@ core::Status ParsePlist(const std::string& plist, const std::string& name, Eigen
 }
 
 // The volume from matrix.dat (raw int16 HU, z-major), `size` bytes at the
-// archive's current position.
-core::Result<Volume> ReadMatrix(gzFile file, unsigned long long size, const Eigen::Vector3i& dims,
+// archive's current position. Inflated in cache-sized chunks, each converted
+// to float as it comes: one pass, no zero-filled or whole-volume int16 copy.
+core::Result<Volume> ReadMatrix(Inflater& archive, unsigned long long size,
+                                std::size_t compressed_size, const Eigen::Vector3i& dims,
                                 const Eigen::Vector3d& spacing, const std::string& name) {
   const std::size_t n = std::size_t(dims.x()) * dims.y() * dims.z();
   if (size != n * 2) {
     return Fail(name + ": matrix.dat holds " + std::to_string(size) + " bytes, expected " +
                 std::to_string(n * 2) + " for the shape in main.plist");
   }
-  std::vector<std::int16_t> raw(n);
-  if (!ReadExact(file, reinterpret_cast<char*>(raw.data()), n * 2)) {
-    return Fail(name + ": truncated in matrix.dat");
+  // Deflate expands at most 1032:1: a larger claim is a truncated file, found
+  // before allocating for it.
+  if (n * 2 / 1032 > compressed_size) return Fail(name + ": truncated in matrix.dat");
+  std::vector<float> hu;
+  hu.reserve(n);
+  std::vector<std::int16_t> chunk(32 * 1024);
+  for (std::size_t done = 0; done < n;) {
+    const std::size_t count = std::min(chunk.size(), n - done);
+    if (!archive.Read(chunk.data(), count * 2)) return Fail(name + ": truncated in matrix.dat");
+    hu.insert(hu.end(), chunk.begin(), chunk.begin() + static_cast<std::ptrdiff_t>(count));
+    done += count;
   }
-  std::vector<float> hu(raw.begin(), raw.end());
   // InVesalius stores axial slices with rows running posterior to
   // anterior (it flips DICOM rows for VTK), slices inferior to superior.
   Eigen::Matrix3d direction = Eigen::Matrix3d::Identity();
@@ -147,9 +207,10 @@ core::Result<Volume> ReadMatrix(gzFile file, unsigned long long size, const Eige
 core::Result<Volume> LoadInv3(const fs::path& path) {
   const std::string name = path.string();
   STATION_RETURN_IF_ERROR(internal::RequireRegularFile(path));
-  std::unique_ptr<gzFile_s, GzCloser> file(gzopen(name.c_str(), "rb"));
-  if (!file) return Fail(name + ": cannot open");
-  gzbuffer(file.get(), 256 * 1024);
+  std::size_t compressed_size = 0;
+  auto bytes = ReadWholeFile(path, &compressed_size);
+  if (!bytes.ok()) return bytes.error();
+  Inflater archive(bytes->get(), compressed_size);
 
   std::string plist;
   Eigen::Vector3i dims(0, 0, 0);
@@ -157,7 +218,7 @@ core::Result<Volume> LoadInv3(const fs::path& path) {
   const std::string matrix_name = "matrix.dat";
   char header[kTarBlock];
   while (true) {
-    if (!ReadExact(file.get(), header, kTarBlock)) {
+    if (!archive.Read(header, kTarBlock)) {
       return Fail(name + ": truncated or not a gzipped tar archive (no matrix.dat found)");
     }
     if (header[0] == '\0') return Fail(name + ": archive has no " + matrix_name);
@@ -166,8 +227,8 @@ core::Result<Volume> LoadInv3(const fs::path& path) {
     if (entry->base == "main.plist") {
       if (entry->size > (1u << 20)) return Fail(name + ": main.plist is implausibly large");
       plist.resize(entry->size);
-      if (!ReadExact(file.get(), plist.data(), entry->size) ||
-          !Skip(file.get(), entry->padded - entry->size)) {
+      if (!archive.Read(plist.data(), entry->size) ||
+          !archive.Skip(entry->padded - entry->size)) {
         return Fail(name + ": truncated in main.plist");
       }
       STATION_RETURN_IF_ERROR(ParsePlist(plist, name, &dims, &spacing));
@@ -175,9 +236,9 @@ core::Result<Volume> LoadInv3(const fs::path& path) {
     }
     if (entry->base == matrix_name) {
       if (plist.empty()) return Fail(name + ": matrix.dat comes before main.plist");
-      return ReadMatrix(file.get(), entry->size, dims, spacing, name);
+      return ReadMatrix(archive, entry->size, compressed_size, dims, spacing, name);
     }
-    if (!Skip(file.get(), entry->padded)) return Fail(name + ": truncated archive");
+    if (!archive.Skip(entry->padded)) return Fail(name + ": truncated archive");
   }
 }
 

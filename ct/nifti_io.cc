@@ -14,15 +14,21 @@ using core::Fail;
 
 namespace {
 
+// The voxels as float; without a rescale converted in one pass (no
+// zero-filled vector first, not through double).
 template <typename T>
-void Rescale(const void* data, std::size_t n, double slope, double inter, float* hu) {
+std::vector<float> Rescale(const void* data, std::size_t n, double slope, double inter) {
   const T* src = static_cast<const T*>(data);
+  if (slope == 1.0 && inter == 0.0) return std::vector<float>(src, src + n);
+  std::vector<float> hu(n);
   for (std::size_t i = 0; i < n; ++i) {
     hu[i] = static_cast<float>(static_cast<double>(src[i]) * slope + inter);
   }
+  return hu;
 }
 
-using Converter = void (*)(const void* data, std::size_t n, double slope, double inter, float* hu);
+using Converter = std::vector<float> (*)(const void* data, std::size_t n, double slope,
+                                         double inter);
 
 // The scalar datatypes read, each with its converter.
 struct Datatype {
@@ -47,9 +53,7 @@ core::Result<std::vector<float>> ConvertVoxels(const nifti_image& nim, const std
   if (!std::isfinite(inter)) inter = 0.0;
   for (const Datatype& type : kDatatypes) {
     if (type.code != nim.datatype) continue;
-    std::vector<float> hu(static_cast<std::size_t>(nim.nvox));
-    type.convert(nim.data, hu.size(), slope, inter, hu.data());
-    return hu;
+    return type.convert(nim.data, static_cast<std::size_t>(nim.nvox), slope, inter);
   }
   return Fail(name + ": unsupported NIfTI datatype " + std::to_string(nim.datatype) +
               " (expected a scalar integer or float type)");

@@ -48,8 +48,16 @@ Eigen::Vector3d Volume::CentreMm() const {
 }
 
 std::pair<float, float> Volume::HuRange() const {
-  const auto [lo, hi] = std::minmax_element(hu_.begin(), hu_.end());
-  return {*lo, *hi};
+  // A plain min/max loop: std::minmax_element keeps positions and branches
+  // per voxel, ~5x slower on a 7 M voxel head CT (most of `station-ct info`
+  // after the load).
+  float lo = hu_.front();
+  float hi = hu_.front();
+  for (const float v : hu_) {
+    lo = std::min(lo, v);
+    hi = std::max(hi, v);
+  }
+  return {lo, hi};
 }
 
 std::string Volume::OrientationCode() const {

@@ -263,6 +263,72 @@ TEST(LoadInv3, NonArchiveIsAnError) {
   EXPECT_THAT(volume.error().message, HasSubstr("fake.inv3"));
 }
 
+// One ustar entry (header block, data padded to 512-byte blocks).
+std::string TarEntry(const std::string& name, const std::string& data) {
+  std::string header(512, '\0');
+  std::memcpy(header.data(), name.data(), name.size());
+  char size[12];
+  std::snprintf(size, sizeof(size), "%011o", static_cast<unsigned>(data.size()));
+  std::memcpy(header.data() + 124, size, 11);
+  std::memcpy(header.data() + 257, "ustar", 5);
+  std::string padded = data;
+  padded.resize((data.size() + 511) / 512 * 512, '\0');
+  return header + padded;
+}
+
+// A 5 x 4 x 3 InVesalius project whose voxel i holds i - 30 HU, with a mask
+// entry before matrix.dat (as InVesalius writes them) to be skipped.
+std::string SmallInv3Tar() {
+  const std::string plist =
+      "<plist><dict><key>matrix</key><dict><key>dtype</key><string>int16</string>"
+      "<key>shape</key><array><integer>3</integer><integer>4</integer><integer>5</integer>"
+      "</array></dict><key>spacing</key><array><real>0.5</real><real>0.75</real>"
+      "<real>2.0</real></array></dict></plist>";
+  std::string matrix(60 * 2, '\0');
+  for (int i = 0; i < 60; ++i) {
+    const auto v = static_cast<std::int16_t>(i - 30);
+    std::memcpy(matrix.data() + 2 * i, &v, 2);
+  }
+  return TarEntry("tmp/main.plist", plist) + TarEntry("tmp/mask_0.dat", std::string(1500, 'm')) +
+         TarEntry("tmp/matrix.dat", matrix) + std::string(1024, '\0');
+}
+
+void WriteGzip(const fs::path& path, const std::string& bytes) {
+  gzFile file = gzopen(path.string().c_str(), "wb");
+  ASSERT_NE(file, nullptr);
+  gzwrite(file, bytes.data(), static_cast<unsigned>(bytes.size()));
+  gzclose(file);
+}
+
+TEST(LoadInv3, ReadsEveryVoxelOfASmallProject) {
+  TempDir dir;
+  const fs::path path = dir.path() / "small.inv3";
+  WriteGzip(path, SmallInv3Tar());
+  auto volume = LoadVolume(path);
+  ASSERT_TRUE(volume.ok()) << volume.error().message;
+  EXPECT_EQ(volume->dims(), Eigen::Vector3i(5, 4, 3));
+  EXPECT_TRUE(volume->spacing_mm().isApprox(Eigen::Vector3d(0.5, 0.75, 2.0)));
+  for (int i = 0; i < 60; ++i) EXPECT_EQ(volume->hu()[static_cast<size_t>(i)], static_cast<float>(i - 30)) << i;
+  EXPECT_EQ(volume->HuRange(), std::make_pair(-30.0f, 29.0f));
+}
+
+TEST(LoadInv3, TruncatedProjectIsAnError) {
+  TempDir dir;
+  const std::string tar = SmallInv3Tar();
+  const fs::path path = dir.path() / "cut.inv3";
+  WriteGzip(path, tar);
+  // Cut inside the deflate stream (before matrix.dat's last voxels).
+  fs::resize_file(path, fs::file_size(path) * 2 / 3);
+  auto volume = LoadVolume(path);
+  ASSERT_FALSE(volume.ok());
+  EXPECT_THAT(volume.error().message, HasSubstr("cut.inv3: truncated"));
+  // The tar alone, not gzipped.
+  std::ofstream(path, std::ios::binary | std::ios::trunc) << tar;
+  auto plain = LoadVolume(path);
+  ASSERT_FALSE(plain.ok());
+  EXPECT_THAT(plain.error().message, HasSubstr("cut.inv3: truncated or not a gzipped tar"));
+}
+
 TEST(LoadVolume, MissingOrUnknownFilesAreClearErrors) {
   auto missing = LoadVolume("/nonexistent/ct.nii.gz");
   ASSERT_FALSE(missing.ok());
