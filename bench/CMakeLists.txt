@@ -26,6 +26,11 @@ if(TARGET station_ct)
   station_add_executable(NAME drr_bench SRCS drr_bench.cc DEPS station_ct station_core_io CLI11::CLI11)
 endif()
 
+# Cold CT loads against a warm read and a zlib inflate of the same bytes.
+if(TARGET station_ct)
+  station_add_executable(NAME ct_load_bench SRCS ct_load_bench.cc DEPS station_ct ZLIB::ZLIB CLI11::CLI11)
+endif()
+
 # C-arm previews: one render.jpg frame of a drag (256^2) and of a release (512^2).
 if(TARGET station_server_views)
   station_add_executable(NAME carm_preview_bench SRCS carm_preview_bench.cc
