@@ -2,11 +2,15 @@
 // server. A drag asks GET /api/views/render.jpg for a new angle each frame
 // (256^2 while moving, the full 512^2 on release), so every frame is a cache
 // miss: DRR + JPEG through CtViewProvider::RenderSizedJpeg, as render.jpg
-// runs it. Medians and 95th percentiles over a sweep of distinct angles.
+// runs it. Medians and 95th percentiles over a sweep of distinct angles,
+// and the median CPU time a frame (all threads; what a loaded machine does
+// not inflate). The preview rows show the served path beside the previous
+// ones (full-resolution CT; and the DRR's own ray pitch).
 #include <CLI/CLI.hpp>
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
+#include <ctime>
 #include <string>
 #include <thread>
 #include <vector>
@@ -24,17 +28,26 @@ using station::server::views::CtViewProvider;
 struct Timing {
   double median_ms = 0;
   double p95_ms = 0;
-  size_t bytes = 0;  // JPEG size of the last frame
+  double cpu_ms = 0;  // median CPU time of the process (all threads) a frame
+  size_t bytes = 0;   // JPEG size of the last frame
 };
+
+double CpuMs() {
+  timespec t{};
+  clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &t);
+  return static_cast<double>(t.tv_sec) * 1e3 + static_cast<double>(t.tv_nsec) * 1e-6;
+}
 
 // `frames` renders of `side`^2 at angles 0.5 degrees apart (a drag), each new
 // to the cache; false when one fails.
 bool TimeSweep(const CtViewProvider& provider, int side, int frames, double orbital0, Timing* out) {
-  std::vector<double> ms;
+  std::vector<double> ms, cpu;
   for (int n = 0; n < frames; ++n) {
     const RenderRequest request{orbital0 + 0.5 * n, 10.0 - 0.25 * n, side, side};
     const auto start = std::chrono::steady_clock::now();
+    const double cpu0 = CpuMs();
     auto jpeg = provider.RenderSizedJpeg(request);
+    cpu.push_back(CpuMs() - cpu0);
     ms.push_back(station::core::MsSince(start));
     if (!jpeg.ok()) {
       std::fprintf(stderr, "carm_preview_bench: %s\n", jpeg.error().message.c_str());
@@ -43,13 +56,32 @@ bool TimeSweep(const CtViewProvider& provider, int side, int frames, double orbi
     out->bytes = jpeg->size();
   }
   std::sort(ms.begin(), ms.end());
+  std::sort(cpu.begin(), cpu.end());
   out->median_ms = ms[ms.size() / 2];
   out->p95_ms = ms[std::min(ms.size() - 1, ms.size() * 95 / 100)];
+  out->cpu_ms = cpu[cpu.size() / 2];
   return true;
 }
 
-// One CT: 256^2 frames as served (preview ray pitch), 256^2 with the DRR's
-// own pitch (what a preview costs without the coarser rays), 512^2 frames.
+// One row of the table: a frame size and how previews are rendered.
+struct Case {
+  std::string what;
+  int side;
+  int preview_pitch;  // CtViewOptions::preview_ray_pitch_px; 1: the DRR's own pitch
+  bool downsample;    // CtViewOptions::preview_downsample
+};
+
+const std::vector<Case>& Cases() {
+  static const std::vector<Case> cases = {
+      {"256x256 (preview as served)", 256, 2, true},
+      {"256x256 (preview, full-resolution CT)", 256, 2, false},
+      {"256x256 (preview, the DRR's own pitch, full CT)", 256, 1, false},
+      {"512x512 (on release)", 512, 2, true},
+  };
+  return cases;
+}
+
+// One CT: each Case's frames, on a provider of its own.
 bool TimeCt(const std::string& name, const std::string& path, int frames, int threads) {
   auto volume = station::ct::LoadVolume(path);
   if (!volume.ok()) {
@@ -58,32 +90,26 @@ bool TimeCt(const std::string& name, const std::string& path, int frames, int th
   }
   const auto dims = volume->dims();
   std::printf("\n%s CT %s (%dx%dx%d)\n", name.c_str(), path.c_str(), dims.x(), dims.y(), dims.z());
-  std::printf("%-52s %10s %10s %10s\n", "render.jpg frame (DRR + JPEG, cache miss)", "median ms",
-              "p95 ms", "bytes");
+  std::printf("%-50s %9s %9s %9s %7s\n", "render.jpg frame (DRR + JPEG, cache miss)", "median ms",
+              "p95 ms", "CPU ms", "bytes");
   double orbital0 = -30;
-  for (const int preview_pitch : {0, 1}) {
+  for (const Case& c : Cases()) {
     CtViewOptions options;
     options.drr.threads = threads;
     options.render_cache_entries = 1;
-    if (preview_pitch) options.preview_ray_pitch_px = preview_pitch;
+    options.preview_ray_pitch_px = c.preview_pitch;
+    options.preview_downsample = c.downsample;
     auto provider = CtViewProvider::Create(*volume, station::core::RigidTransform{}, options);
     if (!provider.ok()) {
       std::fprintf(stderr, "carm_preview_bench: %s\n", provider.error().message.c_str());
       return false;
     }
     (void)(*provider)->RenderSizedJpeg({0, 0, 64, 64});  // warm-up: builds the mu volume
-    for (const int side : preview_pitch ? std::vector<int>{256} : std::vector<int>{256, 512}) {
-      Timing t;
-      if (!TimeSweep(**provider, side, frames, orbital0, &t)) return false;
-      orbital0 += 1.0;  // other angles than the last sweep's: no cache hit
-      const std::string what =
-          std::to_string(side) + "x" + std::to_string(side) +
-          (side == 512 ? " (on release)"
-           : preview_pitch
-               ? " (preview, the DRR's own ray pitch)"
-               : " (preview, ray pitch >= " + std::to_string(options.preview_ray_pitch_px) + ")");
-      std::printf("%-52s %10.2f %10.2f %10zu\n", what.c_str(), t.median_ms, t.p95_ms, t.bytes);
-    }
+    Timing t;
+    if (!TimeSweep(**provider, c.side, frames, orbital0, &t)) return false;
+    orbital0 += 1.0;  // other angles than the last sweep's: no cache hit
+    std::printf("%-50s %9.2f %9.2f %9.2f %7zu\n", c.what.c_str(), t.median_ms, t.p95_ms, t.cpu_ms,
+                t.bytes);
   }
   return true;
 }
@@ -96,7 +122,8 @@ int main(int argc, char** argv) {
   std::string head = "/usr/share/doc/invesalius-examples/examples/Cranium.inv3";
   int frames = 40;
   int threads = 2;
-  app.add_option("--pelvis", pelvis, "pelvis CT (the station's default)")->capture_default_str();
+  app.add_option("--pelvis", pelvis, "pelvis CT (the station's default; \"\" for none)")
+      ->capture_default_str();
   app.add_option("--head", head, "head CT (\"\" for none)")->capture_default_str();
   app.add_option("--frames", frames, "frames per case (distinct angles)")
       ->capture_default_str()
@@ -108,7 +135,7 @@ int main(int argc, char** argv) {
 
   std::printf("hardware threads %u, render threads %d, %d frames per case\n",
               std::thread::hardware_concurrency(), threads, frames);
-  if (!TimeCt("pelvis", pelvis, frames, threads)) return 1;
+  if (!pelvis.empty() && !TimeCt("pelvis", pelvis, frames, threads)) return 1;
   if (!head.empty() && !TimeCt("head", head, frames, threads)) return 1;
   return 0;
 }

@@ -303,8 +303,8 @@ std::vector<core::Result<DicomSlice>> ReadSlicesInParallel(const std::vector<fs:
     for (std::size_t i = next.fetch_add(1); i < files.size(); i = next.fetch_add(1))
       read[i].emplace(ReadDicomSlice(files[i], /*read_pixels=*/true));
   };
-  const std::size_t threads = std::min<std::size_t>(
-      files.size(), std::max(1u, std::thread::hardware_concurrency()));
+  const std::size_t threads =
+      std::min<std::size_t>(files.size(), std::max(1u, std::thread::hardware_concurrency()));
   std::vector<std::thread> pool;
   for (std::size_t t = 1; t < threads; ++t) pool.emplace_back(worker);
   worker();

@@ -227,8 +227,7 @@ core::Result<Volume> LoadInv3(const fs::path& path) {
     if (entry->base == "main.plist") {
       if (entry->size > (1u << 20)) return Fail(name + ": main.plist is implausibly large");
       plist.resize(entry->size);
-      if (!archive.Read(plist.data(), entry->size) ||
-          !archive.Skip(entry->padded - entry->size)) {
+      if (!archive.Read(plist.data(), entry->size) || !archive.Skip(entry->padded - entry->size)) {
         return Fail(name + ": truncated in main.plist");
       }
       STATION_RETURN_IF_ERROR(ParsePlist(plist, name, &dims, &spacing));

@@ -278,7 +278,15 @@ int AddCylinder(const View& view, const MetalCylinder& cylinder, const Composite
 ViewIntegrals KeepIntegrals(View view, ImageF line_integrals, const DrrOptions& options) {
   ViewIntegrals kept{std::move(view), std::move(line_integrals), {}, {}};
   kept.window = FluoroscopyWindow(kept.line_integrals, options);
-  if (options.noise_photons == 0) kept.image = ToFluoroscopy(kept.line_integrals, options);
+  if (options.noise_photons == 0) {
+    // The window just found, fixed: the auto window's percentiles are the
+    // dearest part of the mapping (a tenth of a 256^2 preview's CPU time).
+    DrrOptions fixed = options;
+    fixed.auto_window = false;
+    fixed.window_low = kept.window.low;
+    fixed.window_high = kept.window.high;
+    kept.image = ToFluoroscopy(kept.line_integrals, fixed);
+  }
   return kept;
 }
 

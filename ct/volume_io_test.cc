@@ -308,7 +308,8 @@ TEST(LoadInv3, ReadsEveryVoxelOfASmallProject) {
   ASSERT_TRUE(volume.ok()) << volume.error().message;
   EXPECT_EQ(volume->dims(), Eigen::Vector3i(5, 4, 3));
   EXPECT_TRUE(volume->spacing_mm().isApprox(Eigen::Vector3d(0.5, 0.75, 2.0)));
-  for (int i = 0; i < 60; ++i) EXPECT_EQ(volume->hu()[static_cast<size_t>(i)], static_cast<float>(i - 30)) << i;
+  for (int i = 0; i < 60; ++i)
+    EXPECT_EQ(volume->hu()[static_cast<size_t>(i)], static_cast<float>(i - 30)) << i;
   EXPECT_EQ(volume->HuRange(), std::make_pair(-30.0f, 29.0f));
 }
 

@@ -9,6 +9,7 @@
 #include <cmath>
 
 #include "core/io/clock.h"
+#include "ct/downsample.h"
 #include "ct/jpeg.h"
 
 namespace station::server::views {
@@ -93,6 +94,25 @@ CtViewProvider::CtViewProvider(ct::Volume volume, core::RigidTransform ct_from_w
     views_.push_back(
         ct::MakeView(options_.geometry, spec, isocentre_mm_, options_.width, options_.height));
   }
+  if (options_.preview_downsample) {
+    // Spacing of the finest previews' rays at the isocentre (magnification
+    // sdd / sid from there to the detector).
+    const ct::CarmGeometry& g = options_.geometry;
+    const double ray_mm = options_.preview_ray_pitch_px * g.detector_mm /
+                          options_.preview_max_side * g.sid_mm / g.sdd_mm;
+    const Eigen::Vector3i factors = ct::DownsampleFactors(volume_, ray_mm);
+    if (factors.maxCoeff() > 1) {
+      const auto start = std::chrono::steady_clock::now();
+      preview_volume_.emplace(ct::DownsampleVolume(volume_, factors));
+      spdlog::info("C-arm previews: CT averaged {}x{}x{} ({:.0f} ms)", factors.x(), factors.y(),
+                   factors.z(), core::MsSince(start));
+    }
+  }
+}
+
+const ct::Volume& CtViewProvider::VolumeFor(const ct::View& view) const {
+  const bool preview = std::max(view.width, view.height) <= options_.preview_max_side;
+  return preview && preview_volume_ ? *preview_volume_ : volume_;
 }
 
 CtViewProvider::~CtViewProvider() {
@@ -157,10 +177,12 @@ std::shared_ptr<const ct::ViewIntegrals> CtViewProvider::Integrals(const ct::Vie
   }
   // Rendered outside the lock (as RenderView): the same view rendered twice
   // gives the same integrals.
-  // Previews (small views) cast coarser rays: DrrFor.
+  // Previews (small views) cast coarser rays (DrrFor) through the coarser
+  // copy of the CT (VolumeFor).
   const int pitch = ct::RayPitchPx(volume_, view, DrrFor(view));
   auto kept = std::make_shared<const ct::ViewIntegrals>(ct::KeepIntegrals(
-      view, renderer_.LineIntegralsAtPitch(volume_, view, options_.drr, pitch), options_.drr));
+      view, renderer_.LineIntegralsAtPitch(VolumeFor(view), view, options_.drr, pitch),
+      options_.drr));
   integral_renders_.fetch_add(1, std::memory_order_relaxed);
   const auto bytes = [](const ct::ViewIntegrals& v) {
     return v.line_integrals.pixels.size() * sizeof(float) + v.image.pixels.size();

@@ -51,6 +51,12 @@ struct CtViewOptions {
   // stays within ~15 ms on 2 cores (bench/carm_preview_bench.cc).
   int preview_max_side = 256;
   int preview_ray_pitch_px = 2;
+  // ... and sample a copy of the CT averaged to about the spacing of those
+  // rays at the isocentre (ct::DownsampleVolume; the head CT's 0.96 mm
+  // voxels become 1.9 mm in-plane, a 3 mm pelvis is kept as is): half the
+  // planes per ray and a quarter of the memory to read. Bigger images (the
+  // full image on release) always render the CT itself.
+  bool preview_downsample = true;
 
   core::Status Validate() const;
 };
@@ -116,8 +122,14 @@ class CtViewProvider : public ViewProvider {
   // The C-arm view of a request (P in CT coordinates); error: out of range.
   core::Result<ct::View> RequestedView(const RenderRequest& request) const;
 
+  // The volume a view renders: the preview copy for previews, if any.
+  const ct::Volume& VolumeFor(const ct::View& view) const;
+
   const ct::Volume volume_;
   const CtViewOptions options_;
+  // Previews' coarser copy of volume_ (CtViewOptions::preview_downsample);
+  // empty when the CT is no finer than the previews' rays.
+  std::optional<ct::Volume> preview_volume_;
   const Eigen::Vector3d isocentre_mm_;
   std::vector<ct::View> views_;  // presets, P in CT coordinates
   ct::CpuDrrRenderer renderer_;

@@ -7,6 +7,7 @@
 #include <nlohmann/json.hpp>
 
 #include "ct/carm_geometry.h"
+#include "ct/downsample.h"
 #include "ct/jpeg.h"
 #include "server/net/http_types.h"
 #include "server/net/router.h"
@@ -253,6 +254,46 @@ TEST(CtViewProvider, PreviewsCastCoarserRays) {
   EXPECT_EQ(preview, expected(256, 2));
   EXPECT_NE(preview, expected(256, 1));
   EXPECT_EQ(provider->RenderSizedJpeg({10, 5, 300, 300}).value(), expected(300, 1));
+}
+
+// A CT finer than the previews' rays (0.5 mm; the rays of a 256^2 preview
+// at pitch 2 are 1.6 mm apart at the isocentre) is previewed from its 3x3x3
+// average; the release image still renders the CT itself.
+TEST(CtViewProvider, PreviewsRenderACoarserCopyOfAFineCt) {
+  const ct::Volume small = SmallVolume();
+  // SmallVolume's voxels split into 4^3 (0.5 mm), same content.
+  std::vector<float> hu(160 * 160 * 160);
+  for (int k = 0; k < 160; ++k)
+    for (int j = 0; j < 160; ++j)
+      for (int i = 0; i < 160; ++i)
+        hu[static_cast<size_t>(i + 160 * (j + 160 * k))] = small.At(i / 4, j / 4, k / 4);
+  const ct::Volume fine({160, 160, 160}, {0.5, 0.5, 0.5}, Eigen::Matrix3d::Identity(),
+                        {-40.75, -40.75, -40.75}, std::move(hu), "fine");
+  CtViewOptions options = SmallOptions();
+  options.isocentre_mm = Eigen::Vector3d::Zero();
+  auto provider = CtViewProvider::Create(fine, core::RigidTransform{}, options).value();
+  const ct::CpuDrrRenderer renderer;
+  const auto expected = [&](const ct::Volume& volume, int side, int pitch) {
+    const ct::View view = ct::MakeView(options.geometry, {"custom", "custom", 10, 5},
+                                       Eigen::Vector3d::Zero(), side, side);
+    ct::DrrOptions drr = options.drr;
+    drr.ray_pitch_px = pitch;
+    return ct::EncodeJpeg(renderer.Render(volume, view, drr), options.jpeg_quality).value();
+  };
+  const ct::Volume coarse = ct::DownsampleVolume(fine, {3, 3, 3});
+  const std::string preview = provider->RenderSizedJpeg({10, 5, 256, 256}).value();
+  EXPECT_EQ(preview, expected(coarse, 256, 2));
+  EXPECT_NE(preview, expected(fine, 256, 2));
+  EXPECT_EQ(provider->RenderSizedJpeg({10, 5, 300, 300}).value(),
+            expected(fine, 300,
+                     ct::RayPitchPx(fine,
+                                    ct::MakeView(options.geometry, {"c", "c", 10, 5},
+                                                 Eigen::Vector3d::Zero(), 300, 300),
+                                    options.drr)));
+  // Without preview_downsample, the preview is the fine CT's.
+  options.preview_downsample = false;
+  auto plain = CtViewProvider::Create(fine, core::RigidTransform{}, options).value();
+  EXPECT_EQ(plain->RenderSizedJpeg({10, 5, 256, 256}).value(), expected(fine, 256, 2));
 }
 
 TEST(CtViewProvider, RejectsBadOptions) {
