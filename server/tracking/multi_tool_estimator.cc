@@ -2,6 +2,7 @@
 #include "server/tracking/multi_tool_estimator.h"
 
 #include <algorithm>
+#include <map>
 #include <optional>
 #include <set>
 #include <utility>
@@ -15,10 +16,7 @@ namespace {
 // index in the frame, so the blob indices of earlier tries stay valid.
 constexpr int kClaimedId = 0;
 
-struct Try {
-  core::PoseMessage pose;
-  EstimateDetails details;
-};
+using Try = MultiToolEstimator::Try;
 
 // The better of two tries: visible first, then more markers, then lower RMS.
 bool BetterTry(const Try& a, const Try& b) {
@@ -31,6 +29,47 @@ bool BetterTry(const Try& a, const Try& b) {
 bool UsesAny(const EstimateDetails& d, const std::set<std::pair<size_t, size_t>>& claimed) {
   return std::any_of(d.used_blobs.begin(), d.used_blobs.end(),
                      [&](const auto& blob) { return claimed.count(blob) > 0; });
+}
+
+// Blobs this near (px) to where a tool's marker of their id was at its last
+// pose are its candidates first: ten times a fast hand's motion between two
+// frames at 30 Hz (150 mm/s moves a marker ~5 mm, a few pixels at 1 m).
+constexpr double kNearLastPosePx = 30.0;
+// A last pose older than this predicts nothing (the tool left the view).
+constexpr int64_t kLastPoseMaxAgeUs = 250'000;
+
+// `set` with only the blobs within kNearLastPosePx of the projection of the
+// tool's same-id marker at `world_from_tool` (the others read as claimed, so
+// blob indices stay valid); *paired: the marker ids kept in two or more
+// cameras, which a good fit on this set uses.
+FrameSet NearPose(const FrameSet& set, const std::vector<core::Camera>& cameras,
+                  const core::ToolDefinition& tool, const core::RigidTransform& world_from_tool,
+                  size_t* paired) {
+  FrameSet near = set;
+  std::map<int, int> cameras_per_id;
+  for (auto& f : near.frames) {
+    std::map<int, std::optional<Eigen::Vector2d>> predicted;
+    for (const auto& [id, p] : tool.markers_in_tool) {
+      if (f.camera_index < cameras.size())
+        predicted[id] = cameras[f.camera_index].Project(world_from_tool * p);
+    }
+    std::set<int> kept;
+    for (auto& blob : f.frame.markers) {
+      const auto it = predicted.find(blob.id);
+      const bool near_marker =
+          it != predicted.end() && it->second &&
+          (*it->second - Eigen::Vector2d(blob.u, blob.v)).norm() <= kNearLastPosePx;
+      if (near_marker) {
+        kept.insert(blob.id);
+      } else {
+        blob.id = kClaimedId;
+      }
+    }
+    for (const int id : kept) ++cameras_per_id[id];
+  }
+  *paired = static_cast<size_t>(std::count_if(cameras_per_id.begin(), cameras_per_id.end(),
+                                              [](const auto& c) { return c.second >= 2; }));
+  return near;
 }
 
 void Claim(FrameSet& set, const std::vector<std::pair<size_t, size_t>>& blobs) {
@@ -50,6 +89,27 @@ MultiToolEstimator::MultiToolEstimator(std::vector<core::Camera> cameras,
   STATION_CHECK(!tools.empty(), "multi-tool estimator: no tool");
   estimators_.reserve(tools.size());
   for (auto& tool : tools) estimators_.emplace_back(cameras, std::move(tool), options);
+  last_pose_.resize(estimators_.size());
+}
+
+Try MultiToolEstimator::TryTool(size_t i, const FrameSet& remaining) const {
+  const PoseEstimator& estimator = estimators_[i];
+  Try out;
+  // Near the last pose first: with tools sharing colours that leaves about
+  // one blob per marker and camera, so one fit instead of every
+  // combination of same-id hypotheses. Fall back to the full search when
+  // that fit is refused or leaves out a marker the near blobs could pose.
+  const auto& last = last_pose_[i];
+  if (last && remaining.t_us - last->t_us <= kLastPoseMaxAgeUs && remaining.t_us >= last->t_us) {
+    size_t paired = 0;
+    const FrameSet near =
+        NearPose(remaining, estimator.cameras(), estimator.tool(), last->world_from_tool, &paired);
+    out.pose = estimator.EstimateRaw(near, &out.details);
+    if (out.pose.visible && out.pose.marker_ids.size() >= paired) return out;
+    out = Try{};
+  }
+  out.pose = estimator.EstimateRaw(remaining, &out.details);
+  return out;
 }
 
 std::vector<core::ToolDefinition> MultiToolEstimator::tools() const {
@@ -72,10 +132,7 @@ std::vector<core::PoseMessage> MultiToolEstimator::Estimate(const FrameSet& set,
       std::optional<size_t> best;
       for (size_t i = 0; i < n; ++i) {
         if (done[i]) continue;
-        if (!tries[i]) {
-          tries[i].emplace();
-          tries[i]->pose = estimators_[i].EstimateRaw(remaining, &tries[i]->details);
-        }
+        if (!tries[i]) tries[i] = TryTool(i, remaining);
         if (!best || BetterTry(*tries[i], *tries[*best])) best = i;
       }
       Try& chosen = *tries[*best];
@@ -94,7 +151,11 @@ std::vector<core::PoseMessage> MultiToolEstimator::Estimate(const FrameSet& set,
       }
       result[*best] = std::move(chosen);
     }
-    for (size_t i = 0; i < n; ++i) estimators_[i].Commit(result[i].pose);
+    for (size_t i = 0; i < n; ++i) {
+      estimators_[i].Commit(result[i].pose);
+      if (result[i].pose.visible && result[i].details.world_from_tool)
+        last_pose_[i] = LastPose{*result[i].details.world_from_tool, set.t_us};
+    }
   }
   std::vector<core::PoseMessage> poses;
   poses.reserve(n);

@@ -2,8 +2,12 @@
 // is a colour class), so a frame set's blobs are assigned to tools by
 // geometry. Each tool keeps its own PoseEstimator (filter state, gates,
 // visibility reason); the tool whose fit is best claims its blobs first.
+// Each tool looks for its markers near its last pose first, so shared
+// colours cost one fit per tool an instant, not every combination.
 #pragma once
 
+#include <cstdint>
+#include <optional>
 #include <vector>
 
 #include "core/camera.h"
@@ -38,8 +42,25 @@ class MultiToolEstimator {
   std::vector<core::ToolDefinition> tools() const;
   const PoseEstimatorOptions& options() const { return estimators_.front().options(); }
 
+  // One tool's unfiltered try on a set (internal; public for the .cc's helpers).
+  struct Try {
+    core::PoseMessage pose;
+    EstimateDetails details;
+  };
+
  private:
+  // Tool i's try on `remaining`: first on the blobs near its last pose's
+  // markers, then, if that fit is refused or incomplete, on all of them.
+  Try TryTool(size_t i, const FrameSet& remaining) const;
+
+  // The refined pose of a tool's last visible instant, for TryTool.
+  struct LastPose {
+    core::RigidTransform world_from_tool;
+    int64_t t_us = 0;
+  };
+
   std::vector<PoseEstimator> estimators_;
+  std::vector<std::optional<LastPose>> last_pose_;  // as estimators_
 };
 
 }  // namespace station::server::tracking

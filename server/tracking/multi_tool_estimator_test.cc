@@ -148,6 +148,35 @@ TEST(MultiToolEstimator, TwoToolsSharingColoursApart) {
   EXPECT_EQ(stats.swapped, 0);
 }
 
+// Each tool looks near its last pose first (MultiToolEstimator::TryTool):
+// when the tools trade places between two instants, the blobs near one's
+// last pose are the other's, and tools jumping 67 mm find none near; both
+// are still posed at once, right and never swapped (the full search).
+TEST(MultiToolEstimator, ToolsTradingPlacesOrJumpingAreFoundAtOnce) {
+  const unsigned seed = 5;
+  std::mt19937 rng(seed);
+  const auto rig = testing::MakeRig(testing::ServerRigOptions());
+  MultiToolEstimator estimator(rig.cameras, Tools(), Raw());
+  const Eigen::Vector3d left = rig.workspace_centre + Eigen::Vector3d(-75, 0, 0);
+  const Eigen::Vector3d right = rig.workspace_centre + Eigen::Vector3d(75, 0, 0);
+  const Eigen::Vector3d jump(0, 60, -30);
+  RunStats stats;
+  for (int i = 0; i < 60; ++i) {
+    const bool traded = i >= 20;
+    const Eigen::Vector3d offset = i >= 40 ? jump : Eigen::Vector3d::Zero();
+    const std::vector<core::RigidTransform> truth{
+        ScopePose((traded ? right : left) + offset, 0.2),
+        ScopePose((traded ? left : right) + offset, -0.2)};
+    Score(estimator.Estimate(ObserveSet(rig, truth, i * 16'667, 0.5, rng, 0.0)), truth, stats);
+  }
+  for (int t = 0; t < 2; ++t) {
+    EXPECT_EQ(stats.visible[t], 60) << Tools()[t].name << " seed " << seed;
+    EXPECT_LT(stats.RmsMm(t), 1.0) << Tools()[t].name << " seed " << seed;
+    EXPECT_LT(stats.max_mm[t], 3.0) << Tools()[t].name << " seed " << seed;
+  }
+  EXPECT_EQ(stats.swapped, 0);
+}
+
 // Crossing in front of each other, markers hiding markers behind them (a
 // 12.7 mm sphere is ~20 px at this distance) and a hand hiding a blob of one
 // camera: never swapped, each posed with one-tool accuracy whenever it is
