@@ -92,23 +92,21 @@ MultiToolEstimator::MultiToolEstimator(std::vector<core::Camera> cameras,
   last_pose_.resize(estimators_.size());
 }
 
-Try MultiToolEstimator::TryTool(size_t i, const FrameSet& remaining) const {
-  const PoseEstimator& estimator = estimators_[i];
-  Try out;
-  // Near the last pose first: with tools sharing colours that leaves about
-  // one blob per marker and camera, so one fit instead of every
-  // combination of same-id hypotheses. Fall back to the full search when
-  // that fit is refused or leaves out a marker the near blobs could pose.
+std::optional<Try> MultiToolEstimator::NearTry(size_t i, const FrameSet& remaining) const {
+  // With tools sharing colours the blobs near the last pose leave about one
+  // per marker and camera: one fit instead of every combination of same-id
+  // hypotheses. No answer when that fit is refused or leaves out a marker
+  // the near blobs could pose.
   const auto& last = last_pose_[i];
-  if (last && remaining.t_us - last->t_us <= kLastPoseMaxAgeUs && remaining.t_us >= last->t_us) {
-    size_t paired = 0;
-    const FrameSet near =
-        NearPose(remaining, estimator.cameras(), estimator.tool(), last->world_from_tool, &paired);
-    out.pose = estimator.EstimateRaw(near, &out.details);
-    if (out.pose.visible && out.pose.marker_ids.size() >= paired) return out;
-    out = Try{};
-  }
-  out.pose = estimator.EstimateRaw(remaining, &out.details);
+  if (!last || remaining.t_us < last->t_us || remaining.t_us - last->t_us > kLastPoseMaxAgeUs)
+    return std::nullopt;
+  const PoseEstimator& estimator = estimators_[i];
+  size_t paired = 0;
+  const FrameSet near =
+      NearPose(remaining, estimator.cameras(), estimator.tool(), last->world_from_tool, &paired);
+  Try out;
+  out.pose = estimator.EstimateRaw(near, &out.details);
+  if (!out.pose.visible || out.pose.marker_ids.size() < paired) return std::nullopt;
   return out;
 }
 
@@ -130,10 +128,23 @@ std::vector<core::PoseMessage> MultiToolEstimator::Estimate(const FrameSet& set,
     std::vector<bool> done(n, false);
     for (size_t round = 0; round < n; ++round) {
       std::optional<size_t> best;
+      const auto consider = [&](size_t i) {
+        if (tries[i] && (!best || BetterTry(*tries[i], *tries[*best]))) best = i;
+      };
       for (size_t i = 0; i < n; ++i) {
         if (done[i]) continue;
-        if (!tries[i]) tries[i] = TryTool(i, remaining);
-        if (!best || BetterTry(*tries[i], *tries[*best])) best = i;
+        if (!tries[i]) tries[i] = NearTry(i, remaining);
+        consider(i);
+      }
+      // The full search only once no tool is posed near its last pose: by
+      // then the others have claimed their blobs, so it has fewer to combine.
+      if (!best || !tries[*best]->pose.visible) {
+        for (size_t i = 0; i < n; ++i) {
+          if (done[i] || tries[i]) continue;
+          tries[i].emplace();
+          tries[i]->pose = estimators_[i].EstimateRaw(remaining, &tries[i]->details);
+          consider(i);
+        }
       }
       Try& chosen = *tries[*best];
       done[*best] = true;

@@ -3,7 +3,8 @@
 // geometry. Each tool keeps its own PoseEstimator (filter state, gates,
 // visibility reason); the tool whose fit is best claims its blobs first.
 // Each tool looks for its markers near its last pose first, so shared
-// colours cost one fit per tool an instant, not every combination.
+// colours cost one fit per tool an instant, not every combination; the
+// full search is left for tools not found there, after the others claimed.
 #pragma once
 
 #include <cstdint>
@@ -28,11 +29,13 @@ class MultiToolEstimator {
 
   // One pose per tool, in the order of tools(), each with `tool` naming it.
   // Blobs of one camera are never shared by two tools: each round, every
-  // tool not yet posed tries the blobs not yet claimed (its epipolar
-  // hypotheses among same-id blobs resolved by its own inter-marker
-  // distances), the best fit (most markers, then lowest RMS) is kept and
-  // claims its blobs, and tools whose try used none of them keep their try
-  // (a refused try is redone, so its reason speaks of the blobs left).
+  // tool not yet posed tries the blobs not yet claimed near its last pose
+  // (NearTry) and, when no tool is posed that way, all blobs not yet claimed
+  // (its epipolar hypotheses among same-id blobs resolved by its own
+  // inter-marker distances); the best fit (most markers, then lowest RMS)
+  // is kept and claims its blobs, and tools whose try used none of them keep
+  // their try (a refused try is redone, so its reason speaks of the blobs
+  // left).
   // One tool: exactly PoseEstimator::Estimate. `details`, when given, is
   // filled per tool in the same order.
   std::vector<core::PoseMessage> Estimate(const FrameSet& set,
@@ -49,9 +52,10 @@ class MultiToolEstimator {
   };
 
  private:
-  // Tool i's try on `remaining`: first on the blobs near its last pose's
-  // markers, then, if that fit is refused or incomplete, on all of them.
-  Try TryTool(size_t i, const FrameSet& remaining) const;
+  // Tool i's try on the blobs of `remaining` near its last pose's markers;
+  // nullopt without a recent last pose, or when that fit is refused or
+  // incomplete (Estimate then searches all of the blobs left).
+  std::optional<Try> NearTry(size_t i, const FrameSet& remaining) const;
 
   // The refined pose of a tool's last visible instant, for TryTool.
   struct LastPose {
