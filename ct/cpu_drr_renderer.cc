@@ -173,7 +173,8 @@ std::shared_ptr<const CpuDrrRenderer::Prepared> CpuDrrRenderer::Prepare(
   auto mu_of = [&](float h) { return h < air ? 0.0f : std::max(0.0f, mu_w * (1.0f + h * 0.001f)); };
   const std::vector<float>& hu = volume.hu();
   // mu grows with HU, so the largest mu is that of the largest HU.
-  const float mu_max = hu.empty() ? 0.0f : mu_of(*std::max_element(hu.begin(), hu.end()));
+  // (HuRange: a plain loop, ~5x std::max_element on a head CT.)
+  const float mu_max = hu.empty() ? 0.0f : mu_of(volume.HuRange().second);
   p->mu_per_unit = mu_max > 0 ? static_cast<double>(mu_max) / 65535.0 : 1.0;
   const auto units_per_mu = static_cast<float>(1.0 / p->mu_per_unit);
   p->q.assign(pxy * static_cast<std::size_t>(p->padded.z()) + 1, 0);

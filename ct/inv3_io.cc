@@ -1,11 +1,15 @@
-// InVesalius 3 project reader: reads the file in one go, walks the gzipped
-// tar (POSIX ustar headers) inflating with zlib, reads main.plist for the
-// matrix geometry, then matrix.dat.
+// InVesalius 3 project reader: maps the file, walks the gzipped tar (POSIX
+// ustar headers) inflating with zlib, reads main.plist for the matrix
+// geometry, then matrix.dat.
+#include <fcntl.h>
+#include <sys/mman.h>
+#include <sys/stat.h>
+#include <unistd.h>
 #include <zlib.h>
 
 #include <algorithm>
+#include <cerrno>
 #include <cmath>
-#include <cstdio>
 #include <cstring>
 #include <memory>
 #include <regex>
@@ -81,20 +85,42 @@ class Inflater {
   std::vector<unsigned char> scratch_ = std::vector<unsigned char>(64 * 1024);
 };
 
-// The whole file in one read, into memory left uninitialised (it is
-// overwritten at once): the archive is inflated from there.
-core::Result<std::unique_ptr<unsigned char[]>> ReadWholeFile(const fs::path& path,
-                                                             std::size_t* size) {
-  const std::string name = path.string();
-  std::error_code ec;
-  *size = static_cast<std::size_t>(fs::file_size(path, ec));
-  if (ec) return Fail(name + ": cannot read: " + ec.message());
-  std::unique_ptr<std::FILE, int (*)(std::FILE*)> file(std::fopen(name.c_str(), "rb"), std::fclose);
-  if (!file) return Fail(name + ": cannot open");
-  std::unique_ptr<unsigned char[]> bytes(new unsigned char[std::max<std::size_t>(*size, 1)]);
-  if (std::fread(bytes.get(), 1, *size, file.get()) != *size) return Fail(name + ": read failed");
-  return bytes;
-}
+// The file mapped read-only and prefaulted from the page cache: the archive
+// is inflated from there with no copy of the compressed bytes (a read into
+// a buffer cost a 19 MB copy and as many freshly zeroed pages).
+class MappedFile {
+ public:
+  static core::Result<std::unique_ptr<MappedFile>> Open(const fs::path& path) {
+    const std::string name = path.string();
+    const int fd = ::open(name.c_str(), O_RDONLY | O_CLOEXEC);
+    if (fd < 0) return Fail(name + ": cannot open: " + std::strerror(errno));
+    std::unique_ptr<MappedFile> file(new MappedFile(fd));
+    struct stat st {};
+    if (::fstat(fd, &st) != 0) return Fail(name + ": cannot read: " + std::strerror(errno));
+    if (st.st_size == 0) return Fail(name + ": empty file, not a gzipped tar archive");
+    void* at = ::mmap(nullptr, static_cast<std::size_t>(st.st_size), PROT_READ,
+                      MAP_PRIVATE | MAP_POPULATE, fd, 0);
+    if (at == MAP_FAILED) return Fail(name + ": cannot map: " + std::strerror(errno));
+    file->data_ = static_cast<const unsigned char*>(at);
+    file->size_ = static_cast<std::size_t>(st.st_size);
+    return file;
+  }
+  ~MappedFile() {
+    if (data_ != nullptr) ::munmap(const_cast<unsigned char*>(data_), size_);
+    ::close(fd_);
+  }
+  MappedFile(const MappedFile&) = delete;
+  MappedFile& operator=(const MappedFile&) = delete;
+
+  const unsigned char* data() const { return data_; }
+  std::size_t size() const { return size_; }
+
+ private:
+  explicit MappedFile(int fd) : fd_(fd) {}
+  int fd_;
+  const unsigned char* data_ = nullptr;
+  std::size_t size_ = 0;
+};
 
 // The <dict> value that follows <key>name</key> at the top level of `plist`
 // is found by text search: main.plist is small and machine-written.
@@ -207,10 +233,10 @@ core::Result<Volume> ReadMatrix(Inflater& archive, unsigned long long size,
 core::Result<Volume> LoadInv3(const fs::path& path) {
   const std::string name = path.string();
   STATION_RETURN_IF_ERROR(internal::RequireRegularFile(path));
-  std::size_t compressed_size = 0;
-  auto bytes = ReadWholeFile(path, &compressed_size);
-  if (!bytes.ok()) return bytes.error();
-  Inflater archive(bytes->get(), compressed_size);
+  auto file = MappedFile::Open(path);
+  if (!file.ok()) return file.error();
+  const std::size_t compressed_size = (*file)->size();
+  Inflater archive((*file)->data(), compressed_size);
 
   std::string plist;
   Eigen::Vector3i dims(0, 0, 0);
