@@ -119,6 +119,7 @@ std::vector<core::ToolDefinition> MultiToolEstimator::tools() const {
 std::vector<core::PoseMessage> MultiToolEstimator::Estimate(const FrameSet& set,
                                                             std::vector<EstimateDetails>* details) {
   const size_t n = estimators_.size();
+  last_pose_.resize(n);  // one per estimator, however the tools were added
   std::vector<Try> result(n);
   if (n == 1) {
     result[0].pose = estimators_[0].Estimate(set, &result[0].details);
