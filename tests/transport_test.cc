@@ -261,8 +261,10 @@ TEST(Transport, OutOfDescriptorsTheListenerBacksOff) {
   Station st;
   // Sockets made while descriptors remain; connected once none remain, so
   // that the server's accept fails with EMFILE.
-  std::vector<tcp::socket> clients;
+  // The context first: the sockets must be destroyed before it (ThreadSanitizer
+  // saw the reverse order read the freed socket service).
   asio::io_context ioc;
+  std::vector<tcp::socket> clients;
   for (int i = 0; i < 3; ++i) clients.emplace_back(ioc).open(tcp::v4());
   rlimit saved{};
   ASSERT_EQ(::getrlimit(RLIMIT_NOFILE, &saved), 0);
