@@ -1,7 +1,6 @@
 // Frame set -> tool pose.
 #include "server/tracking/pose_estimator.h"
 
-#include <Eigen/Cholesky>
 #include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
@@ -15,68 +14,6 @@
 
 namespace station::server::tracking {
 namespace {
-
-// Gauss-Newton on the reprojection error of every marker view, from the
-// Umeyama pose: the maximum-likelihood pose for Gaussian pixel noise, which
-// the 3-D fit is not when triangulation errors are anisotropic (two cameras:
-// depth errors dominate). Parameters: a rotation increment w on the left and a
-// translation increment d, x = exp([w]) R p + t + d, so dx/dw = -[R p]x and
-// dx/dd = I; each view adds its 2x3 projection Jacobian. Returns the pose
-// unchanged when no step lowers the cost.
-struct RefineView {
-  const core::Matrix34d* P;
-  Eigen::Vector3d point_in_tool;
-  Eigen::Vector2d ideal_px;
-};
-
-double ReprojectionCost(const std::vector<RefineView>& views, const core::RigidTransform& T,
-                        Eigen::Matrix<double, 6, 6>* JtJ, Eigen::Matrix<double, 6, 1>* Jtr) {
-  double sum2 = 0;
-  if (JtJ) JtJ->setZero();
-  if (Jtr) Jtr->setZero();
-  for (const auto& v : views) {
-    const Eigen::Vector3d rp = T.rotation * v.point_in_tool;
-    const Eigen::Vector3d h = *v.P * (rp + T.translation).homogeneous();
-    if (!(h.z() > 0)) return std::numeric_limits<double>::infinity();
-    const Eigen::Vector2d proj = h.head<2>() / h.z();
-    const Eigen::Vector2d r = proj - v.ideal_px;
-    sum2 += r.squaredNorm();
-    if (!JtJ) continue;
-    const Eigen::Matrix<double, 2, 3> dproj =
-        (v.P->block<2, 3>(0, 0) - proj * v.P->block<1, 3>(2, 0)) / h.z();
-    Eigen::Matrix3d skew;
-    skew << 0, -rp.z(), rp.y(), rp.z(), 0, -rp.x(), -rp.y(), rp.x(), 0;
-    Eigen::Matrix<double, 2, 6> J;
-    J.leftCols<3>() = -dproj * skew;
-    J.rightCols<3>() = dproj;
-    *JtJ += J.transpose() * J;
-    *Jtr += J.transpose() * r;
-  }
-  return sum2;
-}
-
-core::RigidTransform RefinePose(const std::vector<RefineView>& views, core::RigidTransform T) {
-  constexpr int kIterations = 5;
-  double current = ReprojectionCost(views, T, nullptr, nullptr);
-  for (int iter = 0; iter < kIterations; ++iter) {
-    Eigen::Matrix<double, 6, 6> JtJ;
-    Eigen::Matrix<double, 6, 1> Jtr;
-    ReprojectionCost(views, T, &JtJ, &Jtr);
-    const Eigen::Matrix<double, 6, 1> step = JtJ.ldlt().solve(-Jtr);
-    if (!step.allFinite()) break;
-    const Eigen::Vector3d w = step.head<3>();
-    const double angle = w.norm();
-    const Eigen::Matrix3d dr = angle > 0 ? Eigen::AngleAxisd(angle, w / angle).toRotationMatrix()
-                                         : Eigen::Matrix3d::Identity();
-    const core::RigidTransform next{dr * T.rotation, T.translation + step.tail<3>()};
-    const double next_cost = ReprojectionCost(views, next, nullptr, nullptr);
-    if (!(next_cost < current)) break;
-    T = next;
-    current = next_cost;
-    if (step.norm() < 1e-9) break;
-  }
-  return T;
-}
 
 double Median(std::vector<double> v) {
   std::sort(v.begin(), v.end());
@@ -120,6 +57,7 @@ core::Status PoseEstimatorOptions::Validate() const {
   if (!(fit.max_rms_mm > 0)) return core::Fail("max fit RMS must be > 0 mm");
   if (!(fit.outlier_threshold_mm > 0)) return core::Fail("marker outlier threshold must be > 0 mm");
   if (filter_reset_us < 0) return core::Fail("filter reset time must be >= 0 us");
+  STATION_RETURN_IF_ERROR(refinement.Validate());
   STATION_RETURN_IF_ERROR(tip_filter.Validate());
   STATION_RETURN_IF_ERROR(rotation_filter.Validate());
   return core::OkStatus();
@@ -293,15 +231,17 @@ void PoseEstimator::TriangulateTrack(MarkerTrack& track, int* rejected_views) co
 core::RigidTransform PoseEstimator::Refine(const Tracks& tracks, const std::vector<int>& markers,
                                            const core::RigidTransform& world_from_tool) const {
   // The views kept by triangulation (outlier views stay out) of the markers
-  // the fit kept.
-  std::vector<RefineView> views;
+  // the fit kept; the Huber loss damps a bad blob that passed the gates.
+  std::vector<core::PoseView> views;
   for (int id : markers) {
     for (const View& v : tracks.at(id).kept) {
       views.push_back(
-          {&cameras_[v.camera_index].ideal_projection(), tool_.markers_in_tool.at(id), v.ideal_px});
+          {cameras_[v.camera_index].ideal_projection(), tool_.markers_in_tool.at(id), v.ideal_px});
     }
   }
-  return RefinePose(views, world_from_tool);
+  auto refined = core::RefinePoseOnReprojection(views, world_from_tool, options_.refinement);
+  // No refinement (e.g. 3 markers in 1 camera each is not a pose): the fit's.
+  return refined.ok() ? refined->world_from_model : world_from_tool;
 }
 
 void PoseEstimator::Filter(int64_t t_us, Eigen::Vector3d& tip, Eigen::Quaterniond& rotation) {

@@ -1,6 +1,7 @@
 // Turns one synchronised frame set into a tool pose: undistortion, the choice
 // among blobs sharing a marker id, N-view triangulation with outlier-view
-// rejection, rigid fit, RMS gate, refinement on the reprojection error and
+// rejection, rigid fit, RMS gate, the maximum-likelihood pose on the
+// reprojection error (core::RefinePoseOnReprojection) and
 // the One-Euro jitter filter; a refused pose says which gate refused it.
 #pragma once
 
@@ -15,6 +16,7 @@
 #include "core/camera.h"
 #include "core/one_euro_filter.h"
 #include "core/protocol.h"
+#include "core/reprojection_pose.h"
 #include "core/result.h"
 #include "core/rigid_fit.h"
 #include "core/triangulation.h"
@@ -33,7 +35,10 @@ struct PoseEstimatorOptions {
   // views it is the only evidence of a wrong match.
   double max_marker_rms_px = 3.0;
   core::ToolFitOptions fit;  // fit.max_rms_mm gates the pose
-  bool filter = true;        // false: raw poses
+  // The fitted pose is then refined to the maximum-likelihood pose on the
+  // reprojection error of every kept view (core/reprojection_pose.h).
+  core::ReprojectionPoseOptions refinement;
+  bool filter = true;  // false: raw poses
   // Beta per mm/s: 0.3 keeps the lag of a 150 mm/s motion at ~0.5 mm (0.05
   // lagged ~3 mm) while a still tip's jitter stays well under the raw one's.
   core::OneEuroOptions tip_filter{1.0, 0.3, 1.0};

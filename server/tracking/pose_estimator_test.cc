@@ -6,6 +6,9 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <map>
 #include <random>
 #include <stdexcept>
 
@@ -68,6 +71,43 @@ TEST(PoseEstimator, NoisyObservationsStayWithinAMillimetre) {
     sum2 += (pose.tip - truth * rig.tool.tip_in_tool).squaredNorm();
   }
   EXPECT_LT(std::sqrt(sum2 / n), 1.0) << "seed " << seed;
+}
+
+// Issue 13's per-pose floor: on the demo rig at 0.5 px the estimator's raw
+// tip (the maximum-likelihood pose) is at the Cramer-Rao floor of each pose
+// (within 5% over 400 random poses), below triangulate + rigid fit (~10%
+// above the floor with 2 cameras).
+TEST(PoseEstimator, RawTipIsAtTheCramerRaoFloor) {
+  const auto rig = testing::MakeRig();  // data/demo/calibration.json's geometry
+  PoseEstimator estimator(rig.cameras, rig.tool, Raw());
+  std::mt19937 rng(17);
+  double ss = 0, ss_floor = 0, ss_fit = 0;
+  int n = 0;
+  for (int i = 0; i < 400; ++i) {
+    const auto truth = testing::RandomToolPose(rig, rng);
+    const auto set = Observe(rig, truth, i * 10000, 0.5, rng);
+    if (std::any_of(set.frames.begin(), set.frames.end(),
+                    [](const TimedFrame& f) { return f.frame.markers.size() != 4; }))
+      continue;
+    EstimateDetails details;
+    const auto pose = estimator.Estimate(set, &details);
+    ASSERT_TRUE(pose.visible) << pose.reason;
+    const Eigen::Vector3d tip = truth * rig.tool.tip_in_tool;
+    ss += (pose.tip - tip).squaredNorm();
+    std::map<int, Eigen::Vector3d> markers;
+    for (size_t k = 0; k < pose.markers.size(); ++k) markers[pose.marker_ids[k]] = pose.markers[k];
+    ss_fit += (core::FitTool(rig.tool, markers)->tip_in_world - tip).squaredNorm();
+    const double floor = testing::TipErrorFloorMm(rig.cameras, rig.tool, truth, 0.5);
+    ss_floor += floor * floor;
+    ++n;
+  }
+  ASSERT_GT(n, 250);
+  const double rms = std::sqrt(ss / n), floor = std::sqrt(ss_floor / n),
+               fit = std::sqrt(ss_fit / n);
+  std::printf("%d poses at 0.5 px: raw tip RMS %.3f mm, triangulate + fit %.3f mm, floor %.3f mm\n",
+              n, rms, fit, floor);
+  EXPECT_LT(rms, 1.05 * floor);
+  EXPECT_LT(rms, fit);
 }
 
 TEST(PoseEstimator, RejectsAnOutlierViewWithThreeCameras) {
@@ -334,6 +374,9 @@ TEST(PoseEstimatorOptions, RejectsBadValues) {
   EXPECT_FALSE(o.Validate().ok());
   o = {};
   o.max_marker_rms_px = 0;
+  EXPECT_FALSE(o.Validate().ok());
+  o = {};
+  o.refinement.huber_px = -1;
   EXPECT_FALSE(o.Validate().ok());
 }
 
