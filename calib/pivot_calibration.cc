@@ -10,6 +10,7 @@
 #include <set>
 
 #include "calib/capture_pairing.h"
+#include "core/reprojection_pose.h"
 #include "core/triangulation.h"
 
 namespace station::calib {
@@ -154,12 +155,13 @@ Result<FramesByCamera> GroupByCamera(const std::vector<core::FrameMessage>& fram
 
 int64_t TimeOf(const core::FrameMessage* f) { return f->t_us; }
 
-// The tool's markers triangulated from the frames of one capture instant
-// (those seen by >= 2 cameras), world mm by marker id.
-std::map<int, Eigen::Vector3d> TriangulateInstant(
-    const std::vector<const core::FrameMessage*>& instant, const core::Calibration& calibration,
-    const core::ToolDefinition& tool) {
-  std::map<int, std::vector<core::ViewObservation>> views;
+// The tool's marker views of one capture instant (ideal pixels) by marker id.
+using InstantViews = std::map<int, std::vector<core::ViewObservation>>;
+
+InstantViews ViewsOfInstant(const std::vector<const core::FrameMessage*>& instant,
+                            const core::Calibration& calibration,
+                            const core::ToolDefinition& tool) {
+  InstantViews views;
   for (const core::FrameMessage* f : instant) {
     const core::Camera* cam = calibration.Find(f->camera);
     for (const auto& m : f->markers) {
@@ -169,12 +171,41 @@ std::map<int, Eigen::Vector3d> TriangulateInstant(
       views[m.id].push_back({cam->ideal_projection(), *ideal});
     }
   }
+  return views;
+}
+
+// The markers seen by >= 2 cameras, triangulated (world mm, by marker id).
+std::map<int, Eigen::Vector3d> TriangulateInstant(const InstantViews& views) {
   std::map<int, Eigen::Vector3d> markers;
   for (const auto& [id, v] : views) {
     if (v.size() < 2) continue;
     if (auto p = core::Triangulate(v)) markers[id] = p->point_in_world;
   }
   return markers;
+}
+
+// The fitted pose refined to the maximum-likelihood pose on the views of
+// the markers the fit used, with the rotation covariance (tool frame) from
+// its information and the pixel noise its residuals show. The markers'
+// centre stays the point whose position SolvePivot treats as independent
+// of the rotation. false: no refinement (the fit's pose is kept).
+bool RefineOnReprojection(const InstantViews& views, const core::ToolDefinition& tool,
+                          const core::ToolPose& fit, PivotPose& pose) {
+  std::vector<core::PoseView> pose_views;
+  for (int id : fit.markers_used) {
+    for (const auto& v : views.at(id))
+      pose_views.push_back({v.P, tool.markers_in_tool.at(id), v.pixel});
+  }
+  if (pose_views.size() < 7) return false;  // 6 dof: no residual left for the noise
+  auto refined = core::RefinePoseOnReprojection(pose_views, fit.world_from_tool);
+  if (!refined.ok()) return false;
+  pose.world_from_tool = refined->world_from_model;
+  const double n = static_cast<double>(pose_views.size());
+  const double sigma2 = refined->final_rms_px * refined->final_rms_px * n / (2 * n - 6);
+  const Eigen::Matrix3d& R = pose.world_from_tool.rotation;
+  pose.rotation_cov =
+      R.transpose() * core::PoseCovariance(*refined, std::sqrt(sigma2)).topLeftCorner<3, 3>() * R;
+  return true;
 }
 
 }  // namespace
@@ -209,7 +240,8 @@ Result<std::vector<PivotPose>> ToolPosesFromRecording(const std::vector<core::Fr
       if (auto* best = NearestInTime(v, rf->t_us, tolerance, TimeOf)) instant.push_back(*best);
     }
     if (instant.size() < 2) continue;
-    auto fit = core::FitTool(tool, TriangulateInstant(instant, calibration, tool), options.fit);
+    const InstantViews views = ViewsOfInstant(instant, calibration, tool);
+    auto fit = core::FitTool(tool, TriangulateInstant(views), options.fit);
     if (!fit) {
       ++unfitted;
       continue;
@@ -219,6 +251,7 @@ Result<std::vector<PivotPose>> ToolPosesFromRecording(const std::vector<core::Fr
     pose.world_from_tool = fit->world_from_tool;
     pose.fit_rms_mm = fit->rms_mm;
     SetPoseUncertainty(tool, fit->markers_used, fit->rms_mm, pose);
+    if (options.refine_on_reprojection) RefineOnReprojection(views, tool, *fit, pose);
     poses.push_back(pose);
   }
   if (options.progress) {

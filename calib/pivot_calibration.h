@@ -27,6 +27,10 @@ struct PivotOptions {
   // instant; 0 = half the reference camera's median frame period.
   int64_t pair_tolerance_us = 0;
   core::ToolFitOptions fit;
+  // Each instant's fitted pose refined to the maximum-likelihood pose on the
+  // reprojection error of its views (core/reprojection_pose.h), with the
+  // rotation covariance from that solve; false: the rigid fit's pose.
+  bool refine_on_reprojection = true;
   double max_rmse_mm = 0.5;  // card threshold
   std::function<void(const std::string&)> progress;
 
@@ -58,7 +62,9 @@ void SetPoseUncertainty(const core::ToolDefinition& tool, const std::vector<int>
 
 // Pairs the recording's frames by capture time (reference: the calibration
 // camera with the most frames), undistorts and triangulates every marker
-// seen by >= 2 cameras and fits `tool` to them (its tip is not used).
+// seen by >= 2 cameras and fits `tool` to them (its tip is not used), then
+// (options.refine_on_reprojection) refines each fit on the reprojection
+// error of the views of the markers it used.
 // Errors: a frame naming a camera that is not in the calibration, fewer
 // than 2 cameras in the recording, no pose that could be fitted.
 core::Result<std::vector<PivotPose>> ToolPosesFromRecording(

@@ -9,6 +9,7 @@
 #include <cstdio>
 #include <random>
 
+#include "tests/support/matchers.h"
 #include "tests/support/synthetic_rig.h"
 
 namespace station::calib {
@@ -171,6 +172,44 @@ TEST_F(PivotTest, CorrectsTheErrorsInVariablesBiasOfNoisyRotations) {
   EXPECT_GT(plain.norm(), 0.1) << plain.transpose();
   EXPECT_LT(corrected.norm(), 0.05)
       << corrected.transpose() << " (plain " << plain.transpose() << ")";
+}
+
+// Issue 13's pivot at 0.5 px on the demo rig, as a technician does it (a
+// 30 deg cone, ~200 poses over a 15 s pivot at 15 fps): the tip from the
+// maximum-likelihood poses against the tip from the rigid fits, over 12
+// recordings, against the truth. Both are ~0.15 mm off (the mean of 200
+// poses; the errors-in-variables correction keeps either unbiased): the ML
+// poses' lower per-pose noise barely moves the tip.
+TEST_F(PivotTest, MaximumLikelihoodPosesKeepTheTipWithinAFewTenths) {
+  double ss_ml = 0, ss_fit = 0;
+  Eigen::Vector3d mean_ml = Eigen::Vector3d::Zero(), mean_fit = Eigen::Vector3d::Zero();
+  const int recordings = 12;
+  for (int r = 0; r < recordings; ++r) {
+    STATION_TRIAL_SEED(r);
+    std::mt19937 rng(100 + r);
+    const auto frames =
+        st::RecordTool(rig_, truth_, st::PivotToolPoses(truth_, pivot_, 200, 30.0, rng), 0.5, rng);
+    for (bool ml : {true, false}) {
+      PivotOptions options;
+      options.refine_on_reprojection = ml;
+      auto fitted = ToolPosesFromRecording(frames, calibration_, nominal_, options);
+      ASSERT_TRUE(fitted.ok()) << fitted.error().message;
+      auto result = SolvePivot(*fitted, options);
+      ASSERT_TRUE(result.ok()) << result.error().message;
+      const Eigen::Vector3d e = result->tip_in_tool - truth_.tip_in_tool;
+      (ml ? ss_ml : ss_fit) += e.squaredNorm();
+      (ml ? mean_ml : mean_fit) += e / recordings;
+    }
+  }
+  const double ml_mm = std::sqrt(ss_ml / recordings), fit_mm = std::sqrt(ss_fit / recordings);
+  std::printf(
+      "pivot tip at 0.5 px, %d recordings: RMS ML poses %.3f mm (mean %.3f, %.3f, %.3f), "
+      "rigid fits %.3f mm (mean %.3f, %.3f, %.3f)\n",
+      recordings, ml_mm, mean_ml.x(), mean_ml.y(), mean_ml.z(), fit_mm, mean_fit.x(), mean_fit.y(),
+      mean_fit.z());
+  EXPECT_LT(ml_mm, 1.1 * fit_mm);
+  EXPECT_LT(ml_mm, 0.25);
+  EXPECT_LT(mean_ml.norm(), 0.1);  // the 12 recordings' mean: no bias left
 }
 
 TEST_F(PivotTest, UncertaintyOfAnExactFitIsZero) {
