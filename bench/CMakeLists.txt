@@ -48,9 +48,16 @@ if(TARGET station_calib AND TARGET station_test_support)
 endif()
 
 # Set-up workflow: the tip error of the e2e's kept files split into stages.
-if(TARGET station_calib)
+if(TARGET station_calib AND TARGET station_test_support)
   station_add_executable(NAME setup_error_budget SRCS setup_error_budget.cc
-    DEPS station_calib station_core_io CLI11::CLI11)
+    DEPS station_calib station_core_io station_test_support CLI11::CLI11)
+endif()
+
+# Rig choice: the per-pose tip floor over camera distance, focal length and
+# workspace (issue 13's targets).
+if(TARGET station_test_support)
+  station_add_executable(NAME tip_floor_bench SRCS tip_floor_bench.cc
+    DEPS station_core station_core_io station_test_support CLI11::CLI11)
 endif()
 
 # Session stores: N stations at 120 Hz into one PostgreSQL against SQLite.

@@ -5,8 +5,13 @@
 // swapping each solved part for the truth: centroids against the true
 // centre projections, the tip with the true cameras and/or the true tip
 // offset, and the solved cameras with their world moved onto the truth.
+// Beside them: the poses' Cramer-Rao floor, the rigid fit the ML pose
+// refines, the workflow's frame-independent reading (its tip path rigidly
+// aligned to the truth's) and, with --frame, the world frame's share at
+// best (Monte Carlo over frames measured to +- --frame-error-mm).
 #include <CLI/CLI.hpp>
 #include <Eigen/Geometry>
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <fstream>
@@ -20,6 +25,7 @@
 #include "core/files.h"
 #include "core/io/file_io.h"
 #include "core/rigid_fit.h"
+#include "tests/support/synthetic_rig.h"
 
 namespace {
 
@@ -114,7 +120,7 @@ std::map<int64_t, core::RigidTransform> Poses(
     const std::vector<core::FrameMessage>& frames, const core::Calibration& calibration,
     const core::ToolDefinition& tool, const std::map<std::string, std::map<int64_t, Truth>>& truth,
     std::map<int64_t, const Truth*>* truth_at,
-    std::map<int64_t, calib::PivotPose>* pivot_poses = nullptr) {
+    std::map<int64_t, calib::PivotPose>* pivot_poses = nullptr, bool ml_poses = true) {
   std::map<int64_t, const Truth*> at;
   for (const auto& f : frames) {
     auto cam = truth.find(f.camera);
@@ -128,6 +134,7 @@ std::map<int64_t, core::RigidTransform> Poses(
   // probe's neighbouring instants.
   calib::PivotOptions pairing;
   pairing.pair_tolerance_us = 10'000;
+  pairing.refine_on_reprojection = ml_poses;
   auto poses = calib::ToolPosesFromRecording(frames, calibration, tool, pairing);
   if (!poses.ok()) {
     std::fprintf(stderr, "poses: %s\n", poses.error().message.c_str());
@@ -281,6 +288,106 @@ void PivotSplit(const std::vector<core::FrameMessage>& frames,
   }
 }
 
+// The tips of `measured` moved by the rigid transform (no scale) that best
+// maps them onto `truth`: the frame-independent reading of a tip path.
+std::vector<Eigen::Vector3d> RigidlyAligned(const std::vector<Eigen::Vector3d>& measured,
+                                            const std::vector<Eigen::Vector3d>& truth) {
+  auto fit = core::FitRigidTransform(measured, truth);
+  if (!fit.ok()) return measured;
+  std::vector<Eigen::Vector3d> out;
+  for (const auto& p : measured) out.push_back(*fit * p);
+  return out;
+}
+
+double RmsDistance(const std::vector<Eigen::Vector3d>& a, const std::vector<Eigen::Vector3d>& b) {
+  double ss = 0;
+  for (size_t i = 0; i < a.size(); ++i) ss += (a[i] - b[i]).squaredNorm();
+  return std::sqrt(ss / static_cast<double>(std::max<size_t>(1, a.size())));
+}
+
+// The e2e's "calliper" error on the frame (tests/e2e/setup-workflow.mjs
+// measuredFrame: the same LCG, each coordinate + U(-0.5, 0.5) mm in the
+// points' id order), scaled to +-half_range_mm.
+core::PointSet E2eMeasuredFrame(const core::PointSet& truth, double half_range_mm) {
+  int64_t seed = 7;
+  const auto rand = [&] {
+    seed = (seed * 1103515245 + 12345) % 2147483648;
+    return static_cast<double>(seed) / 2147483648.0 - 0.5;
+  };
+  core::PointSet out = truth;
+  for (auto& [id, p] : out.points)
+    for (int i = 0; i < 3; ++i) p[i] += 2 * half_range_mm * rand();
+  return out;
+}
+
+// The world frame's share of the tip error at best: the frame's points
+// reconstructed exactly and aligned (rigid, least squares) onto their
+// coordinates as measured, each coordinate off by U(-e, e); the tip RMS
+// over the recording's true tips of the world this alignment defines,
+// over Monte Carlo draws, and for the e2e's own draw. Nothing else in it:
+// the error every calibration from this frame carries.
+void FrameShare(const core::PointSet& frame, double half_range_mm,
+                const std::vector<Eigen::Vector3d>& tips) {
+  std::vector<Eigen::Vector3d> true_points;
+  for (const auto& [id, p] : frame.points) true_points.push_back(p);
+  const auto tip_rms = [&](const core::PointSet& measured) {
+    std::vector<Eigen::Vector3d> given;
+    for (const auto& [id, p] : measured.points) given.push_back(p);
+    auto world_from_true = core::FitRigidTransform(true_points, given);
+    double ss = 0;
+    for (const auto& t : tips) ss += ((*world_from_true) * t - t).squaredNorm();
+    return std::sqrt(ss / static_cast<double>(std::max<size_t>(1, tips.size())));
+  };
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<double> u(-half_range_mm, half_range_mm);
+  std::vector<double> rms;
+  double ss = 0;
+  const int draws = 2000;
+  for (int d = 0; d < draws; ++d) {
+    core::PointSet measured = frame;
+    for (auto& [id, p] : measured.points) p += Eigen::Vector3d(u(rng), u(rng), u(rng));
+    rms.push_back(tip_rms(measured));
+    ss += rms.back() * rms.back();
+  }
+  std::sort(rms.begin(), rms.end());
+  std::printf(
+      "  world frame known to +-%.2f mm (%zu points), exact reconstruction: tip RMS over the "
+      "recording's true tips %.3f mm RMS over %d draws (median %.3f, p95 %.3f); the e2e's "
+      "draw %.3f mm\n",
+      half_range_mm, frame.points.size(), std::sqrt(ss / draws), draws, rms[draws / 2],
+      rms[draws * 95 / 100], tip_rms(E2eMeasuredFrame(frame, half_range_mm)));
+}
+
+// The Cramer-Rao floor of each matched pose (every marker in every
+// camera), at `noise_px` per axis (the e2e's centroid noise).
+void PrintCramerRaoFloor(const std::map<int64_t, const Truth*>& truth_at,
+                         const core::Calibration& truth_calibration,
+                         const core::ToolDefinition& truth_tool, double noise_px) {
+  double ss_floor = 0;
+  for (const auto& [t_us, t] : truth_at) {
+    const double f = testing::TipErrorFloorMm(truth_calibration.cameras, truth_tool,
+                                              t->world_from_tool, noise_px);
+    ss_floor += f * f;
+  }
+  std::printf("  %-58s %5zu poses  RMS %.3f mm (at %.2f px per axis)\n",
+              "Cramer-Rao floor of the true poses", truth_at.size(),
+              std::sqrt(ss_floor / static_cast<double>(std::max<size_t>(1, truth_at.size()))),
+              noise_px);
+}
+
+// The solved world's and tip's offsets from the truth.
+void PrintSolvedParts(const core::RigidTransform& correction,
+                      const core::ToolDefinition& solved_tool,
+                      const core::ToolDefinition& truth_tool) {
+  std::printf("  world correction (solved -> true): %.3f deg, (%.3f, %.3f, %.3f) mm\n",
+              core::RotationAngleDeg(correction.rotation, Eigen::Matrix3d::Identity()),
+              correction.translation.x(), correction.translation.y(), correction.translation.z());
+  std::printf("  solved tip - true tip (tool frame): (%.3f, %.3f, %.3f) mm\n",
+              solved_tool.tip_in_tool.x() - truth_tool.tip_in_tool.x(),
+              solved_tool.tip_in_tool.y() - truth_tool.tip_in_tool.y(),
+              solved_tool.tip_in_tool.z() - truth_tool.tip_in_tool.z());
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
@@ -293,6 +400,14 @@ int main(int argc, char** argv) {
   app.add_option("--tool", solved_tool_path, "the pivot-solved tool")->required();
   app.add_option("--recording", recording, "a probe recording (.jsonl)")->required();
   app.add_option("--gt", gt_paths, "the recording's truth, CAMERA=gt.jsonl (repeat)")->required();
+  std::string frame_path;
+  double frame_error_mm = 0.5;
+  app.add_option("--frame", frame_path, "the true frame (data/demo/frame.json): its share");
+  app.add_option("--frame-error-mm", frame_error_mm, "each frame coordinate's error, +- mm")
+      ->capture_default_str();
+  double noise_px = 0.5;
+  app.add_option("--noise-px", noise_px, "centroid noise per axis for the Cramer-Rao floor")
+      ->capture_default_str();
   CLI11_PARSE(app, argc, argv);
 
   const auto truth_calibration = OrDie(core::LoadCalibration(truth_cal), truth_cal);
@@ -314,16 +429,16 @@ int main(int argc, char** argv) {
   const auto true_poses = Poses(frames, truth_calibration, truth_tool, truth, &truth_at);
   const auto solved_poses = Poses(frames, solved_calibration, truth_tool, truth, &truth_at);
   const core::RigidTransform correction = WorldCorrection(solved_poses, truth_at, truth_tool);
-  std::printf("  world correction (solved -> true): %.3f deg, (%.3f, %.3f, %.3f) mm\n",
-              core::RotationAngleDeg(correction.rotation, Eigen::Matrix3d::Identity()),
-              correction.translation.x(), correction.translation.y(), correction.translation.z());
-  std::printf("  solved tip - true tip (tool frame): (%.3f, %.3f, %.3f) mm\n",
-              solved_tool.tip_in_tool.x() - truth_tool.tip_in_tool.x(),
-              solved_tool.tip_in_tool.y() - truth_tool.tip_in_tool.y(),
-              solved_tool.tip_in_tool.z() - truth_tool.tip_in_tool.z());
-  TipStats exact, exact_solved_tip, cams, cams_aligned, all;
+  PrintSolvedParts(correction, solved_tool, truth_tool);
+  std::map<int64_t, const Truth*> fit_truth_at;
+  const auto fit_poses =
+      Poses(frames, truth_calibration, truth_tool, truth, &fit_truth_at, nullptr, false);
+  TipStats exact, exact_fit, exact_solved_tip, cams, cams_aligned, all;
+  std::vector<Eigen::Vector3d> workflow_tips, workflow_truth;
   for (const auto& [t_us, t] : truth_at) {
     const Eigen::Vector3d tip = t->world_from_tool * truth_tool.tip_in_tool;
+    if (auto p = fit_poses.find(t_us); p != fit_poses.end())
+      exact_fit.Add(p->second * truth_tool.tip_in_tool - tip);
     if (auto p = true_poses.find(t_us); p != true_poses.end()) {
       exact.Add(p->second * truth_tool.tip_in_tool - tip);
       exact_solved_tip.Add(p->second * solved_tool.tip_in_tool - tip);
@@ -332,12 +447,22 @@ int main(int argc, char** argv) {
       cams.Add(p->second * truth_tool.tip_in_tool - tip);
       cams_aligned.Add(correction * (p->second * truth_tool.tip_in_tool) - tip);
       all.Add(p->second * solved_tool.tip_in_tool - tip);
+      workflow_tips.push_back(p->second * solved_tool.tip_in_tool);
+      workflow_truth.push_back(tip);
     }
   }
+  PrintCramerRaoFloor(truth_at, truth_calibration, truth_tool, noise_px);
+  exact_fit.Print("true cameras, true tip, triangulate + rigid fit");
   exact.Print("true cameras, true tip (centroids + estimator)");
   exact_solved_tip.Print("true cameras, solved tip (+ pivot)");
   cams_aligned.Print("solved cameras moved onto the true world, true tip (+ wand)");
   cams.Print("solved cameras, true tip (+ wand + frame)");
   all.Print("solved cameras, solved tip (the workflow)");
+  std::printf("  %-58s %5zu poses  RMS %.3f mm\n",
+              "the workflow, tip path rigidly aligned to the truth's", workflow_tips.size(),
+              RmsDistance(RigidlyAligned(workflow_tips, workflow_truth), workflow_truth));
+  if (!frame_path.empty()) {
+    FrameShare(OrDie(core::LoadPointSet(frame_path), frame_path), frame_error_mm, workflow_truth);
+  }
   return 0;
 }
