@@ -108,6 +108,77 @@ async function accept(job) {
   return r.body.entry;
 }
 
+// The eigenvector of the largest eigenvalue of a symmetric 4x4 matrix
+// (cyclic Jacobi rotations; converges in a few sweeps at this size).
+function largestEigenvector4(N) {
+  const a = N.map((r) => r.slice());
+  const v = [0, 1, 2, 3].map((i) => [0, 1, 2, 3].map((j) => (i === j ? 1 : 0)));
+  for (let sweep = 0; sweep < 50; ++sweep) {
+    let off = 0;
+    for (let p = 0; p < 4; ++p) for (let q = p + 1; q < 4; ++q) off += a[p][q] * a[p][q];
+    if (off < 1e-24) break;
+    for (let p = 0; p < 4; ++p) {
+      for (let q = p + 1; q < 4; ++q) {
+        if (Math.abs(a[p][q]) < 1e-300) continue;
+        const theta = (a[q][q] - a[p][p]) / (2 * a[p][q]);
+        const t = Math.sign(theta || 1) / (Math.abs(theta) + Math.sqrt(theta * theta + 1));
+        const c = 1 / Math.sqrt(t * t + 1), s = t * c;
+        for (let k = 0; k < 4; ++k) {
+          const akp = a[k][p], akq = a[k][q];
+          a[k][p] = c * akp - s * akq; a[k][q] = s * akp + c * akq;
+        }
+        for (let k = 0; k < 4; ++k) {
+          const apk = a[p][k], aqk = a[q][k];
+          a[p][k] = c * apk - s * aqk; a[q][k] = s * apk + c * aqk;
+        }
+        for (let k = 0; k < 4; ++k) {
+          const vkp = v[k][p], vkq = v[k][q];
+          v[k][p] = c * vkp - s * vkq; v[k][q] = s * vkp + c * vkq;
+        }
+      }
+    }
+  }
+  let best = 0;
+  for (let i = 1; i < 4; ++i) if (a[i][i] > a[best][best]) best = i;
+  return [0, 1, 2, 3].map((k) => v[k][best]);
+}
+
+// The tip errors after the rigid transform (6 dof, no scale) that best maps
+// the measured tips onto the true ones (Horn 1987, "Closed-form solution of
+// absolute orientation using unit quaternions", JOSA A 4(4), section 4):
+// what the tip path shows once the world frame's convention is taken out,
+// as the CT registration (fiducials touched with the same tracker) takes it.
+export function rigidlyAlignedErrors(measured, truth) {
+  const n = measured.length;
+  const mean = (pts) => [0, 1, 2].map((i) => pts.reduce((s, p) => s + p[i], 0) / n);
+  const cm = mean(measured), ct = mean(truth);
+  const S = [0, 1, 2].map(() => [0, 0, 0]);
+  for (let k = 0; k < n; ++k) {
+    for (let i = 0; i < 3; ++i) for (let j = 0; j < 3; ++j) S[i][j] += (measured[k][i] - cm[i]) * (truth[k][j] - ct[j]);
+  }
+  const [[xx, xy, xz], [yx, yy, yz], [zx, zy, zz]] = S;
+  const N = [
+    [xx + yy + zz, yz - zy, zx - xz, xy - yx],
+    [yz - zy, xx - yy - zz, xy + yx, zx + xz],
+    [zx - xz, xy + yx, -xx + yy - zz, yz + zy],
+    [xy - yx, zx + xz, yz + zy, -xx - yy + zz],
+  ];
+  const [w, x, y, z] = largestEigenvector4(N);
+  const R = [
+    [w * w + x * x - y * y - z * z, 2 * (x * y - w * z), 2 * (x * z + w * y)],
+    [2 * (x * y + w * z), w * w - x * x + y * y - z * z, 2 * (y * z - w * x)],
+    [2 * (x * z - w * y), 2 * (y * z + w * x), w * w - x * x - y * y + z * z],
+  ];
+  return measured.map((p, k) => {
+    const q = [0, 1, 2].map((i) => R[i][0] * (p[0] - cm[0]) + R[i][1] * (p[1] - cm[1]) + R[i][2] * (p[2] - cm[2]) + ct[i]);
+    return Math.hypot(...q.map((v, i) => v - truth[k][i]));
+  });
+}
+
+function rmsOf(errors) {
+  return Math.sqrt(errors.reduce((a, e) => a + e * e, 0) / errors.length);
+}
+
 // The probe moved through the workspace along a random path with
 // `noisePx` centroid noise: each live pose's tip against the rendered truth
 // of its frame (the sim agents are genlocked: both render one pose per frame
@@ -122,7 +193,7 @@ async function probeAccuracy(noisePx) {
   const wallMinusMonotonicUs = Date.now() * 1000 - Number(process.hrtime.bigint() / 1000n);
   await station.stopAgents();
   const truthByT = truthTips(Object.values(gt), wallMinusMonotonicUs);
-  const errors = [], tips = [];
+  const errors = [], tips = [], measured = [];
   const visible = live.poses.filter((q) => q.visible);
   for (const p of visible) {
     // The nearest rendered instant (67 ms apart; the clocks agree to a few
@@ -132,17 +203,20 @@ async function probeAccuracy(noisePx) {
     if (!truth) continue;
     errors.push(Math.hypot(...p.tip.map((v, i) => v - truth[i])));
     tips.push(truth);
+    measured.push(p.tip);
   }
   assert.ok(errors.length >= 80, `matched ${errors.length} of ${visible.length} visible poses (${live.poses.length} in all) to the truth`);
   // Spread through the workspace, not one still pose: the truth tips' extent.
   const extent = [0, 1, 2].map((i) => Math.max(...tips.map((t) => t[i])) - Math.min(...tips.map((t) => t[i])));
   assert.ok(Math.max(...extent) >= 150 && extent.filter((e) => e >= 50).length >= 2, `tip extent ${extent.map((e) => e.toFixed(0))} mm`);
-  errors.sort((a, b) => a - b);
-  const rms = Math.sqrt(errors.reduce((a, e) => a + e * e, 0) / errors.length);
-  const p95 = errors[Math.floor(0.95 * (errors.length - 1))];
+  const aligned = rigidlyAlignedErrors(measured, tips);
+  const p95Of = (e) => e.slice().sort((a, b) => a - b)[Math.floor(0.95 * (e.length - 1))];
+  const rms = rmsOf(errors), p95 = p95Of(errors);
+  const alignedRms = rmsOf(aligned), alignedP95 = p95Of(aligned);
   console.log(`setup workflow, ${noisePx} px centroid noise: tip RMS ${rms.toFixed(3)} mm, p95 ${p95.toFixed(3)} mm over ${errors.length} poses ` +
-    `(${visible.length} of ${live.poses.length} visible), tip extent ${extent.map((e) => e.toFixed(0)).join(' x ')} mm`);
-  return { rms, p95, n: errors.length };
+    `(${visible.length} of ${live.poses.length} visible), tip extent ${extent.map((e) => e.toFixed(0)).join(' x ')} mm; ` +
+    `frame-independent (tip path rigidly aligned to the truth): RMS ${alignedRms.toFixed(3)} mm, p95 ${alignedP95.toFixed(3)} mm`);
+  return { rms, p95, alignedRms, alignedP95, n: errors.length };
 }
 
 // Steps 1-4: intrinsics, wand, world frame, pivot, each solved and accepted.
@@ -219,12 +293,23 @@ async function verifyAndRollBack() {
 /**
  * Defines the workflow's test on the rig `calibration` (a data/demo
  * calibration.json, the truth the sim agents render; all its cameras run).
- * Bounds (mm): targetMm (issue 13's, which applies where the whole
- * workflow runs without added noise), noisyMm (the tip RMS at
- * CENTROID_NOISE_PX), calibrationMm (the tip RMS without added noise of the
- * calibration made at CENTROID_NOISE_PX). `verify`: also steps 6 and 7.
+ * Two readings of the tip error: absolute (each live tip against the
+ * rendered truth, in the world the frame defines) and frame-independent
+ * (the tip path first rigidly aligned to the truth's, 6 dof, no scale: the
+ * world frame is a convention the CT registration, fiducials touched with
+ * the same tracker, absorbs; what stays is the per-pose noise and the
+ * part of the pivot's tip error that turns with the tool: the path holds
+ * the shaft within ~35 deg of vertical, so most of a tip offset is a near
+ * constant shift the alignment takes out too, as a registration touched in
+ * similar attitudes would). Bounds (mm): targetMm (issue 13's), asserted on the
+ * frame-independent reading of the calibration made at CENTROID_NOISE_PX
+ * measured without added noise (the whole workflow's own error; at
+ * CENTROID_NOISE_PX the per-pose Cramér-Rao floor of the demo rigs is above
+ * the targets, docs/calibration.md); noisyMm and noisyAlignedMm (absolute
+ * and frame-independent tip RMS at CENTROID_NOISE_PX), calibrationMm (the
+ * absolute tip RMS without added noise). `verify`: also steps 6 and 7.
  */
-export function defineSetupWorkflowTest({ name, calibration, targetMm, noisyMm, calibrationMm, verify }) {
+export function defineSetupWorkflowTest({ name, calibration, targetMm, noisyMm, noisyAlignedMm, calibrationMm, verify }) {
   before(async () => {
     truthCalibration = JSON.parse(fs.readFileSync(calibration, 'utf8'));
     cameraNames = truthCalibration.cameras.map((c) => c.name);
@@ -251,10 +336,13 @@ export function defineSetupWorkflowTest({ name, calibration, targetMm, noisyMm, 
     if (CENTROID_NOISE_PX > 0) {
       const noisy = await probeAccuracy(CENTROID_NOISE_PX);
       assert.ok(noisy.rms <= noisyMm, `tip RMS ${noisy.rms.toFixed(3)} mm at ${CENTROID_NOISE_PX} px (bound ${noisyMm} mm; issue 13's target ${targetMm} mm)`);
+      assert.ok(noisy.alignedRms <= noisyAlignedMm, `frame-independent tip RMS ${noisy.alignedRms.toFixed(3)} mm at ${CENTROID_NOISE_PX} px (bound ${noisyAlignedMm} mm)`);
     }
     const clean = await probeAccuracy(0);
     const cleanBound = CENTROID_NOISE_PX > 0 ? calibrationMm : targetMm;
     assert.ok(clean.rms <= cleanBound, `tip RMS ${clean.rms.toFixed(3)} mm without added centroid noise (bound ${cleanBound} mm; issue 13's target ${targetMm} mm)`);
+    // Issue 13's target, on the frame-independent reading (see above).
+    assert.ok(clean.alignedRms <= targetMm, `frame-independent tip RMS ${clean.alignedRms.toFixed(3)} mm without added centroid noise, calibrated at ${CENTROID_NOISE_PX} px (issue 13's target ${targetMm} mm)`);
     if (verify) await verifyAndRollBack();
   });
 }
