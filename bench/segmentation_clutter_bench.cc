@@ -187,7 +187,9 @@ int main(int argc, char** argv) {
   app.add_option("--repeats", repeats, "timed tries per frame (the fastest counts)")
       ->check(CLI::Range(1, 100));
   app.add_option("--photos", photos, "folder of opencv-doc's sample images");
-  app.add_option("--scene", only, "only the scenes whose name contains this (dark, rects, photos)");
+  app.add_option(
+      "--scene", only,
+      "only the scene of this name, else those whose name contains it (dark, rects, photos)");
   app.add_flag("--no-thesis", no_thesis, "skip the thesis' method (for profiling ours)");
   app.add_option("--min-quality", min_quality,
                  "every marker's min_quality (0, the default, accepts any quality)")
@@ -214,8 +216,11 @@ int main(int argc, char** argv) {
   std::printf("%-14s %-7s %6s %9s %8s %9s %7s %8s %8s %7s %6s\n", "scene", "method", "frames",
               "ms/frame", "p99 ms", "vs thesis", "vs dark", "found", "rms px", "max px", "false");
   double ours_dark = 0;
+  // An exact name picks that scene alone ("dark" is also part of "dark+12 rects").
+  const bool exact = std::any_of(scenes.begin(), scenes.end(),
+                                 [&](const Scene& scene) { return scene.name == only; });
   for (const Scene& scene : scenes) {
-    if (scene.name.find(only) == std::string::npos) continue;
+    if (exact ? scene.name != only : scene.name.find(only) == std::string::npos) continue;
     Score thesis;
     if (!no_thesis) {
       thesis = Evaluate(scene, std::max(1, repeats / 2),

@@ -1128,6 +1128,26 @@ double MeanValue(const cv::Mat& bgr, const Component& c, const std::vector<Run>&
   return c.n > 0 ? sum / c.n : 0.0;
 }
 
+// Brightest V among component c's samples (found by `pass`).
+int PeakValue(const cv::Mat& bgr, const Component& c, const std::vector<Run>& runs,
+              const Pass& pass) {
+  int peak = 0;
+  for (int r : c.runs) {
+    const Run& run = runs[r];
+    const uint8_t* row = bgr.ptr<uint8_t>(pass.roi.y + run.y * pass.step) + 3 * pass.roi.x;
+    for (int i = run.x0; i <= run.x1; ++i) peak = std::max(peak, ValueOf(row + 3 * i * pass.step));
+  }
+  return peak;
+}
+
+// Whether c (found by `pass`) lacks a sample `slack` levels short of the
+// peak margin above its marker's v_min: speckle at the value threshold.
+bool IsFaint(const cv::Mat& bgr, const Component& c, const std::vector<Run>& runs, const Pass& pass,
+             const MarkerSpec& spec, const SegmentOptions& options, int slack) {
+  if (options.peak_margin_v <= 0) return false;
+  return PeakValue(bgr, c, runs, pass) < spec.v_min + options.peak_margin_v - slack;
+}
+
 // Markers inside component c (found by `pass`) that cannot be one marker
 // itself: the bright parts (V >= 1.25x the region's), each grown back over
 // its shaded limb, measured and kept when the cut is genuine. Time goes
@@ -1197,6 +1217,11 @@ void MeasureComponent(const cv::Mat& bgr, const ColorLut& lut, const Component& 
     out.push_back(coarse);
     return;
   }
+  if (IsFaint(bgr, c, runs, pass, spec, options, 0)) {
+    coarse.verdict = BlobVerdict::kFaint;
+    out.push_back(coarse);
+    return;
+  }
   if (verdict != BlobVerdict::kAccepted) {
     // Larger or longer than any marker, or far from an ellipse: decided
     // from its runs, never measured.
@@ -1225,6 +1250,8 @@ core::Status SegmentOptions::Validate() const {
   if (margin_px < 2 || margin_px > 16)
     return core::Fail("segment options: margin_px must be 2..16");
   if (!(refine_area_px >= 0)) return core::Fail("segment options: refine_area_px must be >= 0");
+  if (peak_margin_v < 0 || peak_margin_v > 128)
+    return core::Fail("segment options: peak_margin_v must be 0..128");
   return core::OkStatus();
 }
 
@@ -1249,6 +1276,8 @@ const char* ToString(BlobVerdict verdict) {
       return "clipped";
     case BlobVerdict::kLowQuality:
       return "low quality";
+    case BlobVerdict::kFaint:
+      return "faint";
   }
   return "?";
 }
@@ -1279,6 +1308,14 @@ std::vector<std::vector<Blob>> FindBlobs(const cv::Mat& bgr, const ColorLut& lut
       const bool shape_only = coarse.verdict == BlobVerdict::kNotRound ||
                               (coarse.verdict == BlobVerdict::kElongated && coarse.aspect > 0);
       const bool refine = shape_only && coarse.pixel_count <= options.refine_area_px;
+      // A window is labelled pixel by pixel: not for speckle at the value
+      // threshold (coarse samples may miss the peak, hence 4 levels slack).
+      if ((coarse.verdict == BlobVerdict::kAccepted || refine) &&
+          IsFaint(bgr, c, runs, {image, step, 0, 0}, spec, options, 4)) {
+        coarse.verdict = BlobVerdict::kFaint;
+        by_label[c.label].push_back(coarse);
+        continue;
+      }
       if (coarse.verdict != BlobVerdict::kAccepted && !refine) {
         if (!SplitByBrightness(bgr, lut, c, runs, {image, step, 0, 0}, options, by_label[c.label]))
           by_label[c.label].push_back(coarse);

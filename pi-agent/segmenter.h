@@ -32,6 +32,13 @@ struct SegmentOptions {
   // resolution: coarse samples bridge gaps narrower than the step, so a
   // marker beside a patch of its hue can look joined to it there.
   double refine_area_px = 8000;
+  // A blob's brightest pixel must exceed its marker's v_min by this many
+  // levels (hysteresis): a surface whose brightness sits at the threshold
+  // breaks up into speckle, whose fragments would be labelled and measured
+  // only to fail the shape limits, and a marker that dim is lost to the
+  // camera's noise anyway. The coarse pass drops a component whose samples
+  // stay 4 levels lower still (a sample may miss the peak). 0 disables it.
+  int peak_margin_v = 10;
   // Two plausible blobs of one colour make that marker ambiguous (nothing is
   // reported) unless the second is smaller than this fraction of the first.
   double ambiguity_ratio = 0.4;
@@ -51,7 +58,8 @@ enum class BlobVerdict {
   kAmbiguous,
   kOutranked,
   kClipped,
-  kLowQuality  // round, but not shaded like a sphere (texture, mottled hue)
+  kLowQuality,  // round, but not shaded like a sphere (texture, mottled hue)
+  kFaint        // no pixel clearly inside the value range (SegmentOptions::peak_margin_v)
 };
 const char* ToString(BlobVerdict verdict);
 

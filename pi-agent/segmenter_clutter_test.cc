@@ -179,6 +179,59 @@ TEST(SegmentClutter, LargeMarkerColouredRectanglesHideNothing) {
   EXPECT_EQ(false_markers, 0);
 }
 
+TEST(SegmentClutter, SpeckleAtTheValueThresholdIsFaintAndMarkersStayFound) {
+  // A large blue rectangle at V 47 (the default v_min is 50, noise 2
+  // levels, the table's cells 4 levels wide): it shatters into fragments,
+  // which the peak margin drops as faint, unmeasured; the probe's spheres
+  // beside it are still found to the usual accuracy.
+  const core::Camera camera = TestCamera();
+  SceneOptions plain;
+  plain.clutter = 0;
+  const SceneRenderer first(camera, plain);
+  cv::Mat background = first.background().clone();
+  const cv::Rect patch(20, 20, 180, 440);
+  cv::rectangle(background, patch, HueAtValue(3, 47), cv::FILLED);
+  SceneOptions with_patch = plain;
+  with_patch.photo = background;
+  const SceneRenderer renderer(camera, with_patch);
+  const auto pose =
+      ProbePath(camera, PathKind::kStatic, 380.0, 1, core::ThesisProbe()).WorldFromTool(0);
+  std::vector<MarkerTruth> truth;
+  const cv::Mat img =
+      renderer.Render(SceneRenderer::ToolSpheres(core::ThesisProbe(), pose), 1.0, 0, 0, &truth);
+  for (const int step : {4, 1}) {
+    SegmentOptions options;
+    options.coarse_step = step;
+    const Segmentation seg = SegmentFrame(img, ColorLut(DefaultMarkerConfig()), options);
+    ASSERT_EQ(seg.markers.size(), 4u) << "step " << step;
+    for (const auto& t : truth) {
+      double err = 1;
+      EXPECT_EQ(CountNear(seg, t.id, t.u, t.v, 1.0, &err), 1) << t.id;
+      EXPECT_LE(err, 0.15) << t.id;
+    }
+    int faint = 0, measured = 0;
+    for (const Blob& b : seg.blobs) {
+      if ((b.bbox & patch) != b.bbox) continue;
+      faint += b.verdict == BlobVerdict::kFaint ? 1 : 0;
+      // Faint, too small, or (larger than any refined fragment) decided
+      // from its coarse samples: none measured at full resolution.
+      const bool unmeasured = b.verdict == BlobVerdict::kFaint ||
+                              b.verdict == BlobVerdict::kTooSmall ||
+                              b.pixel_count > options.refine_area_px;
+      measured += unmeasured ? 0 : 1;
+    }
+    EXPECT_GT(faint, 0) << "step " << step;
+    EXPECT_EQ(measured, 0) << "step " << step;
+  }
+  // Without the margin the same fragments are labelled and measured.
+  SegmentOptions no_margin;
+  no_margin.peak_margin_v = 0;
+  int faint = 0;
+  for (const Blob& b : SegmentFrame(img, ColorLut(DefaultMarkerConfig()), no_margin).blobs)
+    faint += b.verdict == BlobVerdict::kFaint ? 1 : 0;
+  EXPECT_EQ(faint, 0);
+}
+
 const char kPhotoDir[] = "/usr/share/doc/opencv-doc/examples/data";
 // A fruit bowl, fur, a street, a room, a face, foliage (the benchmark
 // uses twelve, at 1080p).
