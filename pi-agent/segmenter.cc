@@ -95,25 +95,35 @@ void RowRuns(const cv::Mat& bgr, const ColorLut& lut, const Pass& pass, int j, i
   const uint8_t* row = bgr.ptr<uint8_t>(pass.roi.y + j * step) + 3 * pass.roi.x;
   const uint8_t* table = lut.data();
   const int cols = (width + step - 1) / step;
+  // Locals: the compiler cannot keep them in registers through the
+  // push_backs otherwise.
+  const uint8_t only_label = pass.only_label;
+  const int v_floor = pass.v_floor;
   uint8_t current = 0;
   int start = 0;
+  // The first sample at or after the block's first pixel, kept by adding
+  // (two integer divisions per block were a sixth of the coarse pass).
+  int i_begin = 0;
   // Blocks of 16 pixels whose every byte is below skip_below hold no
   // marker pixel (see DarkSkipThreshold) and are passed over with three
   // vector loads instead of 16 / step table lookups.
   for (int block = 0; block < width; block += kBlock) {
     const int block_end = std::min(block + kBlock, width);
-    const int i_begin = (block + step - 1) / step, i_end = (block_end + step - 1) / step;
+    int i_end = i_begin;
+    while (i_end * step < block_end) ++i_end;
+    const int i_first = i_begin;
+    i_begin = i_end;
     if (skip_below > 0 && block_end - block == kBlock && IsDarkBlock(row + 3 * block, skip_below)) {
       if (current != 0)
-        runs.push_back({j, start, i_begin - 1, current, static_cast<int>(runs.size())});
+        runs.push_back({j, start, i_first - 1, current, static_cast<int>(runs.size())});
       current = 0;
       continue;
     }
-    for (int i = i_begin; i < i_end; ++i) {
+    for (int i = i_first; i < i_end; ++i) {
       const uint8_t* p = row + 3 * i * step;
       uint8_t l = table[ColorLut::Index(p[0], p[1], p[2])];
-      if (pass.only_label != 0 && l != pass.only_label) l = 0;
-      if (pass.v_floor > 0 && l != 0 && ValueOf(p) < pass.v_floor) l = 0;
+      if (only_label != 0 && l != only_label) l = 0;
+      if (v_floor > 0 && l != 0 && ValueOf(p) < v_floor) l = 0;
       if (l != current) {
         if (current != 0) runs.push_back({j, start, i - 1, current, static_cast<int>(runs.size())});
         current = l;
@@ -843,6 +853,21 @@ void GrowIntoRegion(MeasureState& s, const cv::Vec3d& region, const cv::Vec3d& m
   }
 }
 
+// Shrinks the window to the mask's bounding box grown by `margin` (the
+// margin a blob's own window has): the split's window leaves room for the
+// region around the seed, which measuring the grown marker does not need.
+void CropToMask(MeasureState& s, int margin) {
+  cv::Mat points;
+  cv::findNonZero(s.mask, points);
+  if (points.empty()) return;
+  const cv::Rect box = cv::boundingRect(points);
+  const cv::Rect keep =
+      cv::Rect(box.x - margin, box.y - margin, box.width + 2 * margin, box.height + 2 * margin) &
+      cv::Rect(0, 0, s.win.width, s.win.height);
+  s.mask = s.mask(keep).clone();
+  s.win = cv::Rect(s.win.x + keep.x, s.win.y + keep.y, keep.width, keep.height);
+}
+
 // Mean colour of the mask's pixels.
 cv::Vec3d MaskMean(const MeasureState& s) {
   cv::Vec3d sum(0, 0, 0);
@@ -929,12 +954,22 @@ constexpr double kRayStep = 0.125;  // px between samples along a ray
 // past r_max, or the contrast is too low to place the edge.
 bool EdgeOnRay(const MeasureState& s, double cx, double cy, double dx, double dy, double r_max,
                cv::Point2d* edge) {
+  // The first step off the marker's label: found in strides of four steps,
+  // then placed within the stride (a ray that clips another label's pixel
+  // corner for less than a stride may pass it; the edge it meets next is
+  // checked as any other).
   double exit = -1;
-  for (double r = 0; r <= r_max; r += kRayStep) {
-    if (LabelAt(s, cx + r * dx, cy + r * dy) != s.label) {
-      exit = r;
-      break;
+  constexpr double kStride = 4 * kRayStep;
+  for (double r = 0; r <= r_max; r += kStride) {
+    if (LabelAt(s, cx + r * dx, cy + r * dy) == s.label) continue;
+    exit = r;
+    for (double q = std::max(0.0, r - kStride + kRayStep); q < r; q += kRayStep) {
+      if (LabelAt(s, cx + q * dx, cy + q * dy) != s.label) {
+        exit = q;
+        break;
+      }
     }
+    break;
   }
   if (exit < 2.0) return false;
   const auto at = [&](double r, cv::Vec3d* c) {
@@ -951,13 +986,16 @@ bool EdgeOnRay(const MeasureState& s, double cx, double cy, double dx, double dy
   const cv::Vec3d b = 0.5 * (b1 + b2), d = f - b;
   const double d2 = d.dot(d);
   if (d2 < 30.0 * 30.0) return false;
-  double covered = 0;
+  // Trapezoids; each sample's coverage serves the steps on both sides.
+  double covered = 0, a0 = 0;
+  cv::Vec3d c;
+  if (!at(r_in, &c)) return false;
+  a0 = std::clamp((c - b).dot(d) / d2, 0.0, 1.0);
   for (double r = r_in; r < r_out; r += kRayStep) {
-    cv::Vec3d c0, c1;
-    if (!at(r, &c0) || !at(r + kRayStep, &c1)) return false;
-    const double a0 = std::clamp((c0 - b).dot(d) / d2, 0.0, 1.0);
-    const double a1 = std::clamp((c1 - b).dot(d) / d2, 0.0, 1.0);
+    if (!at(r + kRayStep, &c)) return false;
+    const double a1 = std::clamp((c - b).dot(d) / d2, 0.0, 1.0);
     covered += 0.5 * (a0 + a1) * kRayStep;
+    a0 = a1;
   }
   const double radius = r_in + covered;
   *edge = cv::Point2d(cx + radius * dx, cy + radius * dy);
@@ -976,24 +1014,31 @@ double EllipseResidual(const cv::RotatedRect& e, const cv::Point2d& p) {
 }
 
 // Least-squares circle through points (Kasa: x^2 + y^2 + D x + E y + F = 0,
-// linear in D, E, F), as a rotated rectangle.
+// linear in D, E, F), as a rotated rectangle. Normal equations in
+// coordinates about the points' mean, which keeps them well conditioned:
+// a 3x3 solve, not the SVD of an N x 3 matrix (a sixth of the outline fit).
 cv::RotatedRect FitCircle(const std::vector<cv::Point2d>& pts) {
-  cv::Mat a(static_cast<int>(pts.size()), 3, CV_64F), b(static_cast<int>(pts.size()), 1, CV_64F);
-  for (int i = 0; i < a.rows; ++i) {
-    const auto& p = pts[static_cast<size_t>(i)];
-    a.at<double>(i, 0) = p.x;
-    a.at<double>(i, 1) = p.y;
-    a.at<double>(i, 2) = 1.0;
-    b.at<double>(i, 0) = -(p.x * p.x + p.y * p.y);
+  if (pts.size() < 3) return {};
+  cv::Point2d mean(0, 0);
+  for (const auto& p : pts) mean += p;
+  mean *= 1.0 / static_cast<double>(pts.size());
+  cv::Matx33d ata = cv::Matx33d::zeros();
+  cv::Vec3d atb(0, 0, 0);
+  for (const auto& p : pts) {
+    const cv::Vec3d row(p.x - mean.x, p.y - mean.y, 1.0);
+    const double rhs = -(row[0] * row[0] + row[1] * row[1]);
+    ata += row * row.t();
+    atb += rhs * row;
   }
-  cv::Mat x;
-  if (!cv::solve(a, b, x, cv::DECOMP_SVD)) return {};
-  const double cx = -x.at<double>(0) / 2, cy = -x.at<double>(1) / 2;
-  const double r2 = cx * cx + cy * cy - x.at<double>(2);
+  cv::Vec3d x;
+  if (!cv::solve(ata, atb, x, cv::DECOMP_CHOLESKY)) return {};
+  const double cx = -x[0] / 2, cy = -x[1] / 2;
+  const double r2 = cx * cx + cy * cy - x[2];
   if (!(r2 > 0)) return {};
   const float d = static_cast<float>(2 * std::sqrt(r2));
-  return cv::RotatedRect(cv::Point2f(static_cast<float>(cx), static_cast<float>(cy)),
-                         cv::Size2f(d, d), 0.f);
+  return cv::RotatedRect(
+      cv::Point2f(static_cast<float>(mean.x + cx), static_cast<float>(mean.y + cy)),
+      cv::Size2f(d, d), 0.f);
 }
 
 // Largest angular gap (radians) between edge points seen from `centre`.
@@ -1189,6 +1234,7 @@ bool SplitByBrightness(const cv::Mat& bgr, const ColorLut& lut, const Component&
     MeasureState s(bgr, lut, c.label);
     if (!SeedMask(bgr, lut, win, c.label, levels.threshold, s)) continue;
     GrowIntoRegion(s, levels.region_bgr, MaskMean(s));
+    CropToMask(s, options.margin_px);
     Blob blob = MeasureSplit(s, levels.flat);
     if (blob.verdict == BlobVerdict::kAccepted && !SplitIsGenuine(s, blob, c, runs, pass, levels))
       continue;
