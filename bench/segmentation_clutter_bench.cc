@@ -181,7 +181,7 @@ int main(int argc, char** argv) {
   int frames = 12, repeats = 5;
   std::string photos = "/usr/share/doc/opencv-doc/examples/data", only;
   bool no_thesis = false;
-  double min_quality = 0.0;
+  double min_quality = -1;  // < 0: the agent's default
   agent::SegmentOptions segment_options;
   app.add_option("--frames", frames, "frames per synthetic scene")->check(CLI::Range(1, 1000));
   app.add_option("--repeats", repeats, "timed tries per frame (the fastest counts)")
@@ -192,7 +192,7 @@ int main(int argc, char** argv) {
       "only the scene of this name, else those whose name contains it (dark, rects, photos)");
   app.add_flag("--no-thesis", no_thesis, "skip the thesis' method (for profiling ours)");
   app.add_option("--min-quality", min_quality,
-                 "every marker's min_quality (0, the default, accepts any quality)")
+                 "every marker's min_quality (default: the agent's, MarkerSpec::min_quality)")
       ->check(CLI::Range(0.0, 1.0));
   app.add_option("--coarse-step", segment_options.coarse_step, "the segmenter's first-pass step")
       ->check(CLI::Range(1, 8));
@@ -200,9 +200,10 @@ int main(int argc, char** argv) {
   cv::setNumThreads(1);
 
   agent::MarkerConfig config = agent::DefaultMarkerConfig();
-  // A textured room sets min_quality (docs/pi-agent.md); the default 0 suits
-  // JPEG sources, whose blocky shading scores low.
-  for (auto& m : config.markers) m.min_quality = min_quality;
+  // Unless --min-quality is given, the agent's defaults apply.
+  if (min_quality >= 0) {
+    for (auto& m : config.markers) m.min_quality = min_quality;
+  }
   const agent::ColorLut lut(config);
   const std::vector<Scene> scenes = BuildScenes(frames, photos);
   const int n_photos = scenes.size() > 2 ? static_cast<int>(scenes[3].frames.size()) / 4 : 0;

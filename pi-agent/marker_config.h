@@ -20,7 +20,10 @@ struct MarkerSpec {
   int h_min = 0, h_max = 179;
   int s_min = 0, s_max = 255;
   int v_min = 0, v_max = 255;
-  double min_area_px = 20.0;       // smaller blobs are noise
+  // Smaller blobs are noise: under ~3 px radius a blob has too few pixels
+  // for its shading and shape to tell a sphere from a speck of a textured
+  // room (20 let 5 specks in 48 photographs through as markers; 30: 1).
+  double min_area_px = 30.0;
   double max_area_px = 200000.0;   // larger blobs are not a marker
   double min_circularity = 0.92;   // 1 - |blob xor moment ellipse| / area, see segmenter.h
   double min_aspect = 0.7;         // minor / major axis of the moment ellipse
@@ -57,7 +60,7 @@ struct MarkerConfig {
 MarkerConfig DefaultMarkerConfig();
 
 // Parses `{"markers":[{"id":1,"name":"green","h":[45,80],"s":[90,255],
-// "v":[50,255],"min_area":20,"max_area":200000,"min_circularity":0.92,
+// "v":[50,255],"min_area":30,"max_area":200000,"min_circularity":0.92,
 // "min_aspect":0.7,
 // "max_edge_error":1.0,"min_quality":0.25}, ...],"max_per_id":1}`. Fields left
 // out keep the value from `base` for a marker id present there (so a partial
