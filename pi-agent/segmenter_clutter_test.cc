@@ -63,7 +63,7 @@ cv::Scalar HueAtValue(int id, double v) {
 }
 
 // Issue 14's target is >= 99% found, centroid <= 0.1 px; not met yet.
-// Measured 2026-12-17: 111/120 found, rms 0.151 px, max 0.365 px (before
+// Measured 2026-12-17: 112/120 found, rms 0.150 px, max 0.355 px (before
 // the outline fit: 19/120, ~1 px). The marker's shaded limb passes through
 // the region's brightness, so the edge against the region cannot be placed
 // by colour; the centre comes from a circle fitted to the edge against the
@@ -130,9 +130,9 @@ TEST(SegmentClutter, MarkersHalfOverRegionsOfTheirOwnHue) {
   std::printf("half over own hue: %d/%d found, rms %.4f max %.4f px\n", found, expected,
               std::sqrt(sum_sq / std::max(found, 1)), max_err);
   ASSERT_GE(expected, 100);
-  EXPECT_GE(found, expected * 90 / 100);
-  EXPECT_LE(std::sqrt(sum_sq / std::max(found, 1)), 0.2);
-  EXPECT_LE(max_err, 0.4);
+  EXPECT_GE(found, expected * 92 / 100);
+  EXPECT_LE(std::sqrt(sum_sq / std::max(found, 1)), 0.17);
+  EXPECT_LE(max_err, 0.38);
 }
 
 TEST(SegmentClutter, LargeMarkerColouredRectanglesHideNothing) {
@@ -276,8 +276,9 @@ TEST(SegmentClutter, PhotographsWithAndWithoutSpheres) {
   }
   std::printf("photographs: %d/%d found, max %.4f px; %d false markers in %d frames\n", found,
               expected, max_err, false_markers, empty_frames);
-  // Measured: 85% found (a sphere over a same-hue patch as bright as
-  // itself cannot be cut out), max 0.33 px (over strong texture), 0 false.
+  // Measured: 96/120 found (a sphere over a same-hue patch as bright as
+  // itself cannot be cut out), max 0.31 px (over strong texture), 0 false
+  // in 30 frames (1 with the min_area of 20 px before).
   ASSERT_GE(expected, 90);
   EXPECT_GE(found, expected * 80 / 100);
   EXPECT_LE(max_err, 0.4);
