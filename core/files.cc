@@ -211,6 +211,13 @@ ToolDefinition ReadTool(const FieldReader& r, const Json& object, const std::str
     tool.material = r.String(object, ptr, "material");
     if (tool.material.size() > 64) r.Fail(ptr + "/material", "must be at most 64 characters");
   }
+  if (r.Has(object, "role")) {
+    tool.role = r.String(object, ptr, "role");
+    // "instrument" is the default spelled out.
+    if (tool.role == "instrument") tool.role.clear();
+    if (!tool.role.empty() && !tool.is_reference())
+      r.Fail(ptr + "/role", "must be \"reference\" or \"instrument\"");
+  }
   return tool;
 }
 
@@ -225,6 +232,7 @@ Json ToolObject(const ToolDefinition& tool) {
                     {"diameter_mm", tool.shaft->diameter_mm}};
   }
   if (!tool.material.empty()) out["material"] = tool.material;
+  if (!tool.role.empty()) out["role"] = tool.role;
   return out;
 }
 
@@ -244,6 +252,7 @@ Result<std::vector<ToolDefinition>> ParseToolSet(std::string_view text, const st
       r.Fail("/tools", "must hold 1 to " + std::to_string(kMaxTools) + " tools");
     std::vector<ToolDefinition> tools;
     std::set<std::string> names;
+    int references = 0;
     for (size_t i = 0; i < items.size(); ++i) {
       const std::string ptr = Ptr("/tools", i);
       if (!items[i].is_object()) r.Fail(ptr, "expected a tool object");
@@ -251,6 +260,9 @@ Result<std::vector<ToolDefinition>> ParseToolSet(std::string_view text, const st
       // Poses name their tool (spec section 6): two tools of one name could not be told apart.
       if (!names.insert(tools.back().name).second)
         r.Fail(ptr + "/name", "duplicate tool name '" + tools.back().name + "'");
+      // The registration follows one phantom: two references would disagree.
+      if (tools.back().is_reference() && ++references > 1)
+        r.Fail(ptr + "/role", "only one tool may be the reference");
     }
     return tools;
   });
@@ -325,6 +337,14 @@ Result<Registration> ParseRegistration(std::string_view text, const std::string&
     CheckRotation(r, "/ct_from_world/R", reg.ct_from_world.rotation);
     reg.ct_from_world.translation = r.Vector3(t, "/ct_from_world", "t");
     reg.fre_mm = r.NumberOr(root, "", "fre_mm", 0.0);
+    if (r.Has(root, "ct_from_reference")) {
+      const Json& ref = r.Object(root, "", "ct_from_reference");
+      RigidTransform ct_from_reference;
+      ct_from_reference.rotation = r.Matrix3(ref, "/ct_from_reference", "R");
+      CheckRotation(r, "/ct_from_reference/R", ct_from_reference.rotation);
+      ct_from_reference.translation = r.Vector3(ref, "/ct_from_reference", "t");
+      reg.ct_from_reference = ct_from_reference;
+    }
     if (r.Has(root, "points")) {
       const Json& pts = r.Array(root, "", "points");
       for (size_t i = 0; i < pts.size(); ++i) {
@@ -347,11 +367,13 @@ nlohmann::json RegistrationToJson(const Registration& reg) {
     pts.push_back(Json{
         {"id", p.id}, {"ct", ToJson(p.ct)}, {"world", ToJson(p.world)}, {"error_mm", p.error_mm}});
   }
-  return Json{{"ct_from_world",
-               {{"R", ToJson(Eigen::MatrixXd(reg.ct_from_world.rotation))},
-                {"t", ToJson(reg.ct_from_world.translation)}}},
-              {"fre_mm", reg.fre_mm},
-              {"points", pts}};
+  const auto transform = [](const RigidTransform& t) {
+    return Json{{"R", ToJson(Eigen::MatrixXd(t.rotation))}, {"t", ToJson(t.translation)}};
+  };
+  Json out{
+      {"ct_from_world", transform(reg.ct_from_world)}, {"fre_mm", reg.fre_mm}, {"points", pts}};
+  if (reg.ct_from_reference) out["ct_from_reference"] = transform(*reg.ct_from_reference);
+  return out;
 }
 
 std::string EncodeRegistration(const Registration& reg) {

@@ -162,6 +162,32 @@ TEST(ToolSet, RoundTripSingleFormAndValidation) {
   EXPECT_THAT(not_object.error().message, HasSubstr("tools[0]"));
 }
 
+TEST(ToolSet, ReferenceRole) {
+  auto back = ParseToolSet(EncodeToolSet({ThesisProbe(), DemoReference()}), "tools.json");
+  ASSERT_TRUE(back.ok()) << back.error().message;
+  EXPECT_FALSE(back->at(0).is_reference());
+  EXPECT_TRUE(back->at(1).is_reference());
+  EXPECT_EQ(back->at(1).role, "reference");
+  // No role in the file: an instrument, and none written back.
+  EXPECT_EQ(EncodeTool(ThesisProbe()).find("role"), std::string::npos);
+
+  const std::string tool =
+      R"({"name":"p","markers":[{"id":1,"xyz":[0,0,0]},{"id":2,"xyz":[1,0,0]},{"id":3,"xyz":[0,1,0]}],"tip":[0,0,0])";
+  auto instrument = ParseTool(tool + R"(,"role":"instrument"})", "t.json");
+  ASSERT_TRUE(instrument.ok()) << instrument.error().message;
+  EXPECT_TRUE(instrument->role.empty());
+  auto unknown = ParseTool(tool + R"(,"role":"drf"})", "t.json");
+  ASSERT_FALSE(unknown.ok());
+  EXPECT_THAT(unknown.error().message, HasSubstr("role"));
+  const std::string ref = tool + R"(,"role":"reference"})";
+  std::string ref2 = ref;
+  ref2.replace(ref2.find(R"("p")"), 3, R"("q")");
+  auto two = ParseToolSet(R"({"tools":[)" + ref + "," + ref2 + "]}", "t.json");
+  ASSERT_FALSE(two.ok());
+  EXPECT_THAT(two.error().message, HasSubstr("tools[1].role"));
+  EXPECT_THAT(two.error().message, HasSubstr("only one tool may be the reference"));
+}
+
 TEST(PointFiles, RoundTripsAndRangeChecks) {
   auto frame = ParsePointSet(EncodePointSet(station::testing::ThesisFrame()), "frame.json");
   ASSERT_TRUE(frame.ok());
@@ -190,6 +216,24 @@ TEST(Registration, RoundTrip) {
   EXPECT_DOUBLE_EQ(back->fre_mm, 0.42);
   ASSERT_EQ(back->points.size(), 1u);
   EXPECT_DOUBLE_EQ(back->points[0].error_mm, 0.3);
+  EXPECT_FALSE(back->ct_from_reference.has_value());
+
+  // Solved relative to a reference tool: the anchor comes back too.
+  reg.ct_from_reference =
+      RigidTransform::FromQuaternion(Eigen::Quaterniond(0.9, 0, 0.3, 0.1), {-5, 7, 11});
+  auto anchored = ParseRegistration(EncodeRegistration(reg), "r.json");
+  ASSERT_TRUE(anchored.ok()) << anchored.error().message;
+  ASSERT_TRUE(anchored->ct_from_reference.has_value());
+  EXPECT_THAT(anchored->ct_from_reference->rotation,
+              EigenNear(reg.ct_from_reference->rotation, 1e-12));
+  EXPECT_THAT(anchored->ct_from_reference->translation,
+              EigenNear(Eigen::Vector3d(-5, 7, 11), 1e-12));
+  auto not_rotation =
+      ParseRegistration(R"({"ct_from_world":{"R":[[1,0,0],[0,1,0],[0,0,1]],"t":[0,0,0]},)"
+                        R"("ct_from_reference":{"R":[[2,0,0],[0,1,0],[0,0,1]],"t":[0,0,0]}})",
+                        "r.json");
+  ASSERT_FALSE(not_rotation.ok());
+  EXPECT_THAT(not_rotation.error().message, HasSubstr("ct_from_reference"));
 }
 
 // Recordings: frames kept in order; blank lines and the other agent

@@ -3,6 +3,7 @@
 #pragma once
 
 #include <Eigen/Core>
+#include <optional>
 #include <vector>
 
 #include "core/result.h"
@@ -30,6 +31,10 @@ struct Registration {
   RigidTransform ct_from_world;
   double fre_mm = 0.0;  // RMS fiducial registration error
   std::vector<RegistrationPoint> points;
+  // Extension: solved with a reference tool on the phantom (dynamic
+  // reference frame), the CT relative to that tool; ct_from_world is then
+  // the placement at the solve, and the live one follows the reference.
+  std::optional<RigidTransform> ct_from_reference;
 };
 
 // Least-squares rigid registration of world onto CT (Arun/Umeyama). Needs

@@ -32,6 +32,18 @@ ToolDefinition DemoScope() {
   return t;
 }
 
+ToolDefinition DemoReference() {
+  ToolDefinition t;
+  t.name = "reference";
+  t.markers_in_tool = {{1, {0.0, 0.0, 30.0}},
+                       {2, {80.0, 0.0, 30.0}},
+                       {3, {-10.0, 50.0, 30.0}},
+                       {4, {60.0, 100.0, 55.0}}};
+  t.tip_in_tool = Eigen::Vector3d::Zero();
+  t.role = ToolDefinition::kReferenceRole;
+  return t;
+}
+
 Result<RigidTransform> FitRigidTransform(const std::vector<Eigen::Vector3d>& from,
                                          const std::vector<Eigen::Vector3d>& to) {
   if (from.size() != to.size()) return Fail("rigid fit: point counts differ");

@@ -27,6 +27,12 @@ struct ToolDefinition {
   Eigen::Vector3d tip_in_tool = Eigen::Vector3d::Zero();
   std::optional<ToolShaft> shaft;  // optional in tool.json
   std::string material;            // optional in tool.json, e.g. "steel"; "" when absent
+  // Optional "role": "" for an instrument, kReferenceRole for the reference
+  // tool fixed to the phantom (dynamic reference frame): the registration is
+  // kept relative to it. At most one per tool set.
+  std::string role;
+  bool is_reference() const { return role == kReferenceRole; }
+  static constexpr const char* kReferenceRole = "reference";
 };
 
 // The thesis probe (Table 2, calliper values, section 4.9.2).
@@ -37,6 +43,12 @@ ToolDefinition ThesisProbe();
 // 6 mm from the probe's, marker 4 out of the others' plane; the simulated
 // rig's second tool (spec section 6: tools share colour classes).
 ToolDefinition DemoScope();
+
+// The demo reference tool, "reference" (role "reference"): four markers of
+// the same colour classes on a 10 cm plate screwed to the phantom, every
+// same-id distance at least 6 mm from the probe's and the scope's; its
+// origin ("tip") is the screw's end, 30 mm below the plate.
+ToolDefinition DemoReference();
 
 // Least-squares rotation + translation (no scale) taking `from` onto `to`
 // (Umeyama 1991, via Eigen::umeyama). Error for < 3 points, degenerate

@@ -107,13 +107,15 @@ add_subdirectory(sessions)
 # Live CT-to-world registration: fiducial capture, solve, REST routes.
 station_add_library(NAME station_server_registration
   SRCS registration/registration_service.cc registration/registration_routes.cc
-       registration/slicer_files.cc registration/slicer_routes.cc
+       registration/slicer_files.cc registration/slicer_routes.cc registration/reference_frame.cc
   DEPS station_server_sessions station_server_tracking station_core_io
        nlohmann_json::nlohmann_json)
 
 station_add_test(NAME server_registration_test
   SRCS registration/registration_service_test.cc registration/slicer_files_test.cc
-  DEPS station_server_registration station_server_sessions)
+       registration/reference_frame_test.cc registration/reference_tracking_test.cc
+  DEPS station_server_registration station_server_sessions station_server_tracking
+       station_test_support)
 
 # The set-up workflow: captures, calibration jobs and history, the tool resource.
 add_subdirectory(setup)

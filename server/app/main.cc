@@ -371,6 +371,12 @@ core::Status LoadCalibrationAndTool(ServerState& s) {
     if (!t.ok()) return t.error();
     s.tools = std::move(t).value();
     if (s.tools.size() > 1) spdlog::info("tools: {} from {}", s.tools.size(), cli.tool_path);
+    // The first tool is the pointer (fiducials, pivot, verification).
+    if (s.tools.front().is_reference()) {
+      return core::Fail(cli.tool_path +
+                        ": the first tool is the pointer; list the reference tool '" +
+                        s.tools.front().name + "' after it");
+    }
   } else if (accepted_tool) {
     auto t = core::LoadTool(*accepted_tool);
     if (!t.ok()) return t.error();
@@ -535,6 +541,12 @@ void MakeRegistrationService(ServerState& state) {
               reg::RegistrationService::SourceName(s.source), s.registration.fre_mm}));
         }
       });
+  // A reference tool on the phantom: the registration is kept relative to it.
+  for (const auto& tool : state.tools) {
+    if (!tool.is_reference()) continue;
+    state.registration_service->SetReferenceTool(tool.name, tool.tip_in_tool);
+    spdlog::info("registration: kept relative to the reference tool '{}'", tool.name);
+  }
 }
 
 sessions::SessionsModuleOptions SessionsOptions(const CommandLine& cli) {
@@ -555,9 +567,10 @@ core::Status OpenSessions(ServerState& s) {
         const std::string calibration_json =
             server ? SessionCalibrationJson(server->calibration(), server->calibration_card())
                    : std::string();
-        // The CT's targets in the world through the registration in force.
+        // The CT's targets in the world through the registration in force
+        // (with a reference tool: where the phantom is now).
         const reg::RegistrationState state = registration_service.current();
-        const core::RigidTransform world_from_ct = state.registration.ct_from_world.Inverse();
+        const core::RigidTransform world_from_ct = registration_service.LiveCtFromWorld().Inverse();
         std::vector<sessions::Target> world_targets;
         for (const auto& t : ct_targets) world_targets.push_back({t.name, world_from_ct * t.ct});
         return sessions::SessionSetup{calibration_json, reg::RegistrationJson(state),
@@ -710,11 +723,16 @@ core::Status StartServer(ServerState& s) {
   reg::AddRegistrationRoutes(srv.router(), s.sessions_module->accounts(), *s.registration_service);
   reg::AddSlicerRoutes(srv.router(), s.sessions_module->accounts(), *s.registration_service,
                        s.targets.targets);
-  srv.AddPoseObserver(
-      [&registration_service = *s.registration_service, &srv](const core::PoseMessage& pose) {
-        // Fiducials are digitised with the first tool (the pointer) only.
-        if (pose.tool == srv.tool().name) registration_service.OnPose(pose, core::SteadyNowUs());
-      });
+  srv.AddPoseObserver([&registration_service = *s.registration_service, &srv,
+                       &igtl = s.igtl](const core::PoseMessage& pose) {
+    // Fiducials are digitised with the first tool (the pointer) only.
+    if (pose.tool == srv.tool().name) registration_service.OnPose(pose, core::SteadyNowUs());
+    // The reference tool: browsers and Slicer follow the phantom.
+    if (auto status = registration_service.OnReferencePose(pose, core::SteadyNowUs())) {
+      srv.BroadcastEvent(std::move(*status));
+      if (igtl) igtl->SetRegistration(registration_service.LiveCtFromWorld());
+    }
+  });
   s.broadcast = [&srv](std::string event) { srv.BroadcastEvent(std::move(event)); };
   STATION_RETURN_IF_ERROR(OpenCaptures(s));
   setup::AddCalibrationRoutes(srv.router(), s.sessions_module->accounts(), *s.calibration_service);
@@ -727,15 +745,25 @@ core::Status StartServer(ServerState& s) {
     auto seen = std::make_shared<server::views::LatestToolPoses>();
     srv.AddPoseObserver(
         [seen](const core::PoseMessage& pose) { seen->Observe(pose, core::SteadyNowUs()); });
-    server::RegisterShotRoute(srv.router(), s.views, [seen, &srv] {
-      // Each tool as GET /api/tools gives it (default shaft and material).
-      std::vector<core::ToolDefinition> tools = srv.tools();
-      for (auto& tool : tools) {
-        tool.shaft = setup::ShaftOf(tool);
-        if (tool.material.empty()) tool.material = setup::kDefaultToolMaterial;
-      }
-      return seen->ShotTools(tools, core::SteadyNowUs());
-    });
+    server::RegisterShotRoute(
+        srv.router(), s.views, [seen, &srv, &registration_service = *s.registration_service] {
+          // Each tool as GET /api/tools gives it (default shaft and material).
+          std::vector<core::ToolDefinition> tools = srv.tools();
+          // The reference plate sits on the phantom, outside the C-arm's field.
+          std::erase_if(tools, [](const core::ToolDefinition& t) { return t.is_reference(); });
+          for (auto& tool : tools) {
+            tool.shaft = setup::ShaftOf(tool);
+            if (tool.material.empty()) tool.material = setup::kDefaultToolMaterial;
+          }
+          // The views are in the world of the solve: tools follow the reference.
+          auto shot_tools = seen->ShotTools(tools, core::SteadyNowUs());
+          const core::RigidTransform views_from_world = registration_service.ViewsFromWorld();
+          for (auto& t : shot_tools) {
+            t.tip = views_from_world * t.tip;
+            t.axis = views_from_world.rotation * t.axis;
+          }
+          return shot_tools;
+        });
     s.views->StartPresetRendering();  // its own thread, off the I/O threads
   }
   return srv.Start();

@@ -5,6 +5,7 @@
 #include <filesystem>
 #include <utility>
 
+#include "core/io/clock.h"
 #include "core/io/file_io.h"
 #include "core/json_doc.h"
 #include "core/registration.h"
@@ -26,7 +27,9 @@ RegistrationService::RegistrationService(std::vector<Fiducial> fiducials, Regist
     : fiducials_(std::move(fiducials)),
       on_change_(std::move(on_change)),
       options_(options),
-      current_(std::move(initial)) {}
+      current_(std::move(initial)) {
+  reference_.Anchor(current_.registration.ct_from_reference, current_.registration.ct_from_world);
+}
 
 const char* RegistrationService::SourceName(RegistrationSource source) {
   switch (source) {
@@ -62,8 +65,60 @@ const Fiducial* RegistrationService::Find(int id) const {
 
 void RegistrationService::OnPose(const core::PoseMessage& pose, int64_t now_us) {
   std::lock_guard lock(mutex_);
-  if (pose.visible) tips_.push_back({now_us, pose.tip});
+  if (pose.visible) {
+    TipSample sample{now_us, pose.tip, std::nullopt};
+    // The latest reference pose (of this instant or the one before: poses of
+    // an instant arrive together, in tool order): the tip on the phantom.
+    if (reference_.defined() && reference_.Seen(now_us))
+      sample.in_reference = reference_.world_from_ref()->Inverse() * pose.tip;
+    tips_.push_back(sample);
+  }
   while (!tips_.empty() && tips_.front().received_us < now_us - kTipHistoryUs) tips_.pop_front();
+}
+
+void RegistrationService::SetReferenceTool(const std::string& name,
+                                           const Eigen::Vector3d& tip_in_tool) {
+  std::lock_guard lock(mutex_);
+  reference_ = ReferenceFrame(name, tip_in_tool);
+  reference_.Anchor(current_.registration.ct_from_reference, current_.registration.ct_from_world);
+  tips_.clear();
+  captures_.clear();
+}
+
+std::optional<std::string> RegistrationService::OnReferencePose(const core::PoseMessage& pose,
+                                                                int64_t now_us) {
+  std::lock_guard lock(mutex_);
+  if (!reference_.defined() || pose.tool != reference_.tool()) return std::nullopt;
+  reference_.Observe(pose, now_us);
+  const nlohmann::json status = reference_.StatusJson(now_us);
+  const std::string state = status["state"].get<std::string>();
+  const core::RigidTransform live = reference_.LiveCtFromWorld();
+  const int64_t since_us = now_us - last_reference_sent_us_;
+  const bool moved = (live.translation - last_reference_sent_.translation).norm() > 0.05 ||
+                     core::RotationAngleDeg(live.rotation, last_reference_sent_.rotation) > 0.02;
+  // Browsers redraw the tools with it: often enough to follow a bump, not
+  // at the full pose rate of a phantom at rest.
+  if (state == last_reference_state_ && !(moved && since_us >= 100'000) && since_us < 1'000'000)
+    return std::nullopt;
+  last_reference_state_ = state;
+  last_reference_sent_us_ = now_us;
+  last_reference_sent_ = live;
+  return status.dump();
+}
+
+core::RigidTransform RegistrationService::LiveCtFromWorld() const {
+  std::lock_guard lock(mutex_);
+  return reference_.LiveCtFromWorld();
+}
+
+core::RigidTransform RegistrationService::ViewsFromWorld() const {
+  std::lock_guard lock(mutex_);
+  return reference_.ViewsFromWorld();
+}
+
+nlohmann::json RegistrationService::ReferenceJson(int64_t now_us) const {
+  std::lock_guard lock(mutex_);
+  return reference_.StatusJson(now_us);
 }
 
 core::Result<Capture> RegistrationService::CaptureFiducial(int id, int64_t now_us) {
@@ -78,26 +133,48 @@ core::Result<Capture> RegistrationService::CaptureFiducial(int id, int64_t now_u
   if (tips_.empty() || now_us - tips_.back().received_us > options_.max_pose_age_us) {
     return core::Conflict("the probe is not seen by the cameras: bring it into view on the bead");
   }
+  auto c = MeanOfWindow(id);
+  if (!c.ok()) return c.error();
+  captures_[id] = *c;
+  return c;
+}
+
+core::Result<Capture> RegistrationService::MeanOfWindow(int id) const {
   const int64_t from = tips_.back().received_us - options_.capture_window_us;
-  Eigen::Vector3d sum = Eigen::Vector3d::Zero();
-  int n = 0;
+  std::vector<const TipSample*> window;
   for (const auto& s : tips_) {
-    if (s.received_us < from) continue;
-    sum += s.tip;
-    ++n;
+    if (s.received_us >= from) window.push_back(&s);
   }
+  const int n = static_cast<int>(window.size());
   if (n < options_.min_capture_samples) {
     return core::Conflict("the probe was seen in only " + std::to_string(n) +
                           " poses of the last capture window: hold it in view on the bead");
   }
+  const bool relative = reference_.defined();
+  for (const TipSample* s : window) {
+    if (relative && !s->in_reference) {
+      return core::Conflict("the reference tool '" + reference_.tool() +
+                            "' is not seen: fiducials are taken relative to it, keep it in view");
+    }
+  }
+  // With a reference, the mean and the stillness check are in its frame: a
+  // tip resting on the bead of a moving phantom is still.
+  const auto point = [relative](const TipSample* s) {
+    return relative ? *s->in_reference : s->tip;
+  };
   Capture c;
   c.id = id;
-  c.world = sum / n;
   c.samples = n;
-  double sq = 0;
-  for (const auto& s : tips_) {
-    if (s.received_us >= from) sq += (s.tip - c.world).squaredNorm();
+  Eigen::Vector3d world = Eigen::Vector3d::Zero(), mean = Eigen::Vector3d::Zero();
+  for (const TipSample* s : window) {
+    world += s->tip;
+    mean += point(s);
   }
+  c.world = world / n;
+  mean /= n;
+  if (relative) c.in_reference = mean;
+  double sq = 0;
+  for (const TipSample* s : window) sq += (point(s) - mean).squaredNorm();
   c.spread_mm = std::sqrt(sq / n);
   if (c.spread_mm > options_.max_spread_mm) {
     char text[160];
@@ -107,7 +184,6 @@ core::Result<Capture> RegistrationService::CaptureFiducial(int id, int64_t now_u
                   c.spread_mm, options_.max_spread_mm);
     return core::Conflict(text);
   }
-  captures_[id] = c;
   return c;
 }
 
@@ -134,20 +210,38 @@ core::Result<RegistrationState> RegistrationService::Solve() {
   RegistrationState solved;
   {
     std::lock_guard lock(mutex_);
-    if (captures_.size() < 3) {
-      return Fail("capture at least 3 fiducials first (" + std::to_string(captures_.size()) +
-                  " captured)");
-    }
-    std::vector<core::PairedPoint> pairs;
-    for (const auto& [id, c] : captures_) pairs.push_back({id, Find(id)->ct, c.world});
-    auto registration = core::RegisterPairedPoints(pairs);
+    auto registration = SolveCaptures();
     if (!registration.ok()) return registration.error();
     solved.source = RegistrationSource::kSolved;
     solved.registration = std::move(registration).value();
     current_ = solved;
+    reference_.Anchor(solved.registration.ct_from_reference, solved.registration.ct_from_world);
   }
   if (on_change_) on_change_(solved);
   return solved;
+}
+
+core::Result<core::Registration> RegistrationService::SolveCaptures() const {
+  if (captures_.size() < 3) {
+    return Fail("capture at least 3 fiducials first (" + std::to_string(captures_.size()) +
+                " captured)");
+  }
+  const bool relative = reference_.defined();
+  std::vector<core::PairedPoint> pairs;
+  // With a reference every capture has in_reference (MeanOfWindow), and
+  // SetReferenceTool forgets older captures.
+  for (const auto& [id, c] : captures_)
+    pairs.push_back({id, Find(id)->ct, relative ? *c.in_reference : c.world});
+  auto registration = core::RegisterPairedPoints(pairs);
+  if (!registration.ok() || !relative) return registration;
+  // Solved in the reference's frame: ct_from_world above is ct_from_ref.
+  // The placement in force is the one at the last reference pose (every
+  // capture had one), with the points in that world.
+  const core::RigidTransform world_from_ref = *reference_.world_from_ref();
+  registration->ct_from_reference = registration->ct_from_world;
+  registration->ct_from_world = registration->ct_from_world * world_from_ref.Inverse();
+  for (auto& p : registration->points) p.world = world_from_ref * p.world;
+  return registration;
 }
 
 RegistrationState RegistrationService::current() const {
@@ -168,6 +262,8 @@ nlohmann::json RegistrationService::StatusJson() const {
   }
   nlohmann::json out = StateJson(current_);
   out["fiducials"] = std::move(list);
+  out["reference"] = nullptr;
+  if (reference_.defined()) out["reference"] = reference_.StatusJson(core::SteadyNowUs());
   return out;
 }
 

@@ -16,6 +16,7 @@
 #include "core/files.h"
 #include "core/protocol.h"
 #include "core/result.h"
+#include "server/registration/reference_frame.h"
 
 namespace station::server::registration {
 
@@ -35,7 +36,11 @@ struct RegistrationState {
 struct Capture {
   int id = 0;
   Eigen::Vector3d world;  // mean tip over the capture window
-  double spread_mm = 0;   // RMS distance of the window's tips from it
+  // With a reference tool: the mean tip in the reference's frame (each tip
+  // taken through the reference pose of its instant), which the solve uses,
+  // so the phantom may move between captures.
+  std::optional<Eigen::Vector3d> in_reference;
+  double spread_mm = 0;  // RMS distance of the window's tips from it
   int samples = 0;
 };
 
@@ -55,8 +60,25 @@ class RegistrationService {
   RegistrationService(std::vector<Fiducial> fiducials, RegistrationState initial,
                       OnChange on_change, RegistrationServiceOptions options = {});
 
-  // A live pose; `now_us` on the steady clock (core::SteadyNowUs).
+  // A live pose of the pointer (the tool digitising fiducials); `now_us` on
+  // the steady clock (core::SteadyNowUs).
   void OnPose(const core::PoseMessage& pose, int64_t now_us);
+
+  // The tool set's reference tool (ToolDefinition::is_reference): from now
+  // on captures are taken relative to it and a solve anchors the CT to it.
+  // Call before poses flow; without it the registration stays in the world.
+  void SetReferenceTool(const std::string& name, const Eigen::Vector3d& tip_in_tool);
+  // A live pose of the reference tool. Returns the /ws/live "reference"
+  // message when one is due: the state changed, or the transform moved
+  // (at most every 100 ms), or 1 s passed.
+  std::optional<std::string> OnReferencePose(const core::PoseMessage& pose, int64_t now_us);
+  // The CT-to-world transform that follows the reference (the registration
+  // in force when there is none or it is not anchored).
+  core::RigidTransform LiveCtFromWorld() const;
+  // ReferenceFrame::ViewsFromWorld: identity without a reference tool.
+  core::RigidTransform ViewsFromWorld() const;
+  // ReferenceFrame::StatusJson.
+  nlohmann::json ReferenceJson(int64_t now_us) const;
 
   // Takes the probe tip, averaged over the last capture window, as fiducial
   // `id`'s world position. Errors: unknown id (kNotFound); probe not seen or
@@ -64,7 +86,10 @@ class RegistrationService {
   core::Result<Capture> CaptureFiducial(int id, int64_t now_us);
   void ClearCaptures();
   // Paired-point registration of the captured fiducials (>= 3, not in a
-  // line); on success it is in force and OnChange has been called. Solves
+  // line); on success it is in force and OnChange has been called. With a
+  // reference tool the pairs are CT to reference, the result carries
+  // ct_from_reference and its ct_from_world is the placement at the last
+  // reference pose. Solves
   // run one at a time, OnChange included, so the views and the state in
   // force always end on the same solve.
   core::Result<RegistrationState> Solve();
@@ -77,7 +102,7 @@ class RegistrationService {
   // stays until the next solve.
   void ReplaceFiducials(std::vector<Fiducial> fiducials);
   // {"fiducials":[{"id","ct","world"|null,"spread_mm"}],"source",
-  //  "ct_from_world","fre_mm"|null,"points"}
+  //  "ct_from_world","fre_mm"|null,"points","reference":{...}|null}
   nlohmann::json StatusJson() const;
 
   static const char* SourceName(RegistrationSource source);
@@ -86,8 +111,13 @@ class RegistrationService {
   struct TipSample {
     int64_t received_us;
     Eigen::Vector3d tip;
+    std::optional<Eigen::Vector3d> in_reference;  // with the reference seen
   };
   const Fiducial* Find(int id) const;  // with mutex_ held
+  // The capture of `id` from the window's samples (mutex_ held).
+  core::Result<Capture> MeanOfWindow(int id) const;
+  // The solve's registration from the captures (mutex_ held).
+  core::Result<core::Registration> SolveCaptures() const;
 
   std::vector<Fiducial> fiducials_;  // under mutex_
   const OnChange on_change_;
@@ -97,6 +127,10 @@ class RegistrationService {
   std::deque<TipSample> tips_;  // visible poses of the last second
   std::map<int, Capture> captures_;
   RegistrationState current_;
+  ReferenceFrame reference_;
+  std::string last_reference_state_;
+  int64_t last_reference_sent_us_ = 0;
+  core::RigidTransform last_reference_sent_;
 };
 
 // The fiducial list of a CT: `explicit_path` when given, else a

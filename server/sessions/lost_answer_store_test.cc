@@ -77,6 +77,9 @@ class LostAnswerStore final : public SessionStore {
                            const std::string& v) override {
     return real_.MarkStarted(id, t, c, r, v);
   }
+  core::Status SetTargetViews(int64_t id, const std::string& j) override {
+    return real_.SetTargetViews(id, j);
+  }
   core::Status MarkStopped(int64_t id, int64_t t, const std::string& m) override {
     return real_.MarkStopped(id, t, m);
   }

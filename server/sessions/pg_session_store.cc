@@ -33,6 +33,7 @@ SessionRecord ReadSession(const PgResult& r, int row) {
   s.station = r.Text(row, 15);
   s.samples_lost = r.Int(row, 16);
   if (!r.IsNull(row, 17)) s.samples_purged_us = r.Int(row, 17);
+  s.target_views_json = r.Text(row, 18);
   return s;
 }
 
@@ -199,6 +200,10 @@ UPDATE instructors SET admin = TRUE
       R"sql(
 ALTER TABLE events ADD COLUMN seq BIGINT;
 CREATE UNIQUE INDEX events_by_seq ON events(session_id, seq);
+)sql",
+      // 3 -> 4: the instructor's target views (as SQLite 6 -> 7).
+      R"sql(
+ALTER TABLE sessions ADD COLUMN target_views_json TEXT NOT NULL DEFAULT '';
 )sql",
   };
   return kMigrations;
@@ -557,6 +562,17 @@ core::Status PgSessionStore::MarkStarted(int64_t id, int64_t started_us,
   if (!r.ok()) return r.error();
   if (r->Affected() == 0) {
     return core::Fail("session " + Str(id) + " does not exist or was already started");
+  }
+  return core::OkStatus();
+}
+
+core::Status PgSessionStore::SetTargetViews(int64_t id, const std::string& target_views_json) {
+  auto r = Run("set_target_views",
+               "UPDATE sessions SET target_views_json = $2 WHERE id = $1 AND stopped_us IS NULL",
+               {Str(id), target_views_json});
+  if (!r.ok()) return r.error();
+  if (r->Affected() == 0) {
+    return core::Conflict("session " + Str(id) + " does not exist or is already stopped");
   }
   return core::OkStatus();
 }

@@ -72,6 +72,7 @@ class PgSessionStore final : public SessionStore {
   core::Status MarkStarted(int64_t id, int64_t started_us, const std::string& calibration_json,
                            const std::string& registration_json,
                            const std::string& initial_view) override;
+  core::Status SetTargetViews(int64_t id, const std::string& target_views_json) override;
   core::Status MarkStopped(int64_t id, int64_t stopped_us,
                            const std::string& metrics_json) override;
 

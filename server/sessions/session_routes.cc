@@ -92,11 +92,13 @@ HttpResponse Create(SessionService& sessions, const HttpRequest& request,
   }
   auto created = sessions.Create(instructor.id, *trainee, task.value_or(""), mode);
   if (!created.ok()) return ErrorResponse(created.error());
-  if (!target_views.empty()) {
-    if (auto s = sessions.SetTargetViews(created->id, std::move(target_views)); !s.ok())
-      return ErrorResponse(s.error());
-  }
-  return JsonResponse(sessions.ToJsonWithLive(created.value()), 201);
+  if (target_views.empty()) return JsonResponse(sessions.ToJsonWithLive(created.value()), 201);
+  if (auto s = sessions.SetTargetViews(created->id, std::move(target_views)); !s.ok())
+    return ErrorResponse(s.error());
+  // Read back: the record now holds them.
+  auto session = sessions.Get(created->id);
+  if (!session.ok()) return ErrorResponse(session.error());
+  return JsonResponse(sessions.ToJsonWithLive(session.value()), 201);
 }
 
 // PUT /api/sessions/{id}/target_views {"target_views":[...]}: before the stop.

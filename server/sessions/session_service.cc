@@ -261,7 +261,6 @@ bool SessionService::Stopping(int64_t id) const {
 void SessionService::ClearRunning() {
   std::lock_guard lock(mutex_);
   recorder_.reset();
-  target_views_.erase(running_id_);  // scored into the metrics now
   running_id_ = 0;
   running_session_.reset();
   running_targets_.clear();
@@ -321,6 +320,7 @@ core::Result<SessionRecord> SessionService::Finish(const SessionRecord& session,
   input.samples = *samples;
   input.events = *events;
   input.targets = targets;
+  // Read again: the instructor may have set them after the start.
   const std::vector<TargetView> target_views = TargetViews(session.id);
   input.target_views = target_views;
   nlohmann::json metrics = MetricsToJson(ComputeMetrics(input, options_.metrics));
@@ -428,7 +428,6 @@ void SessionService::Notify(const SessionRecord& session, const char* event) {
   }
   if (!listener) return;
   nlohmann::json j = ToJson(session);
-  if (!session.stopped_us) j["target_views"] = TargetViewsToJson(TargetViews(session.id));
   listener(core::Encode(core::SessionEventMessage{event, std::move(j)}));
 }
 
@@ -439,20 +438,39 @@ core::Status SessionService::SetTargetViews(int64_t id, std::vector<TargetView> 
     return core::Conflict("session " + std::to_string(id) +
                           " is already recorded; target views are set before its stop");
   }
+  // In the store, so a restart before the stop keeps them. A stop between
+  // the check and the write is refused by the store (the scoring read the
+  // old ones).
+  if (auto s = store_.SetTargetViews(id, TargetViewsToJson(views).dump()); !s.ok()) {
+    return PassOrInternal(s.error());
+  }
   bool recording = false;
   {
     std::lock_guard lock(mutex_);
-    target_views_[id] = std::move(views);
     recording = recorder_ && running_id_ == id;
   }
-  if (recording) Notify(session.value(), "target_views");
+  if (!recording) return core::OkStatus();
+  auto updated = Get(id);
+  if (!updated.ok()) return updated.error();
+  Notify(updated.value(), "target_views");
   return core::OkStatus();
 }
 
 std::vector<TargetView> SessionService::TargetViews(int64_t id) const {
-  std::lock_guard lock(mutex_);
-  const auto it = target_views_.find(id);
-  return it == target_views_.end() ? std::vector<TargetView>{} : it->second;
+  auto session = store_.GetSession(id);
+  if (!session.ok() || !session->has_value()) return {};
+  return TargetViewsOf(**session);
+}
+
+std::vector<TargetView> SessionService::TargetViewsOf(const SessionRecord& session) {
+  if (session.target_views_json.empty()) return {};
+  auto views = ParseTargetViews(ParseStoredJson(session.target_views_json));
+  if (!views.ok()) {
+    spdlog::error("session {}: stored target views unreadable: {}", session.id,
+                  views.error().message);
+    return {};
+  }
+  return std::move(views).value();
 }
 
 std::optional<SessionService::LiveCounts> SessionService::Live(int64_t id) const {
@@ -466,7 +484,6 @@ std::optional<SessionService::LiveCounts> SessionService::Live(int64_t id) const
 nlohmann::json SessionService::ToJsonWithLive(const SessionRecord& session, bool with_setup) const {
   nlohmann::json j = ToJson(session, with_setup);
   if (Stopping(session.id)) j["state"] = "stopping";
-  if (!session.stopped_us) j["target_views"] = TargetViewsToJson(TargetViews(session.id));
   if (session.started_us && !session.stopped_us) {
     if (auto live = Live(session.id)) {
       j["metrics"] = {
@@ -497,6 +514,8 @@ nlohmann::json SessionService::ToJson(const SessionRecord& s, bool with_setup) {
                       {"samples_lost", s.samples_lost},
                       {"samples_purged_us", nullptr},
                       {"metrics", ParseStoredJson(s.metrics_json)}};
+  // As set (metrics.target_views has them scored after the stop).
+  j["target_views"] = TargetViewsToJson(TargetViewsOf(s));
   if (s.samples_purged_us) j["samples_purged_us"] = *s.samples_purged_us;
   if (s.started_us) j["started_us"] = *s.started_us;
   if (s.stopped_us) j["stopped_us"] = *s.stopped_us;

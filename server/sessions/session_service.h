@@ -92,11 +92,14 @@ class SessionService {
   nlohmann::json ToJsonWithLive(const SessionRecord& session, bool with_setup = false) const;
 
   // Target views the instructor sets for a session not yet stopped (docs/
-  // sessions.md); scored on stop into metrics.target_views. Kept in memory
-  // until then: a restart before the stop loses them. While recording, the
-  // change is broadcast as session event "target_views".
+  // sessions.md); scored on stop into metrics.target_views. Stored with the
+  // session (SessionStore::SetTargetViews), so they survive a restart.
+  // While recording, the change is broadcast as session event
+  // "target_views".
   core::Status SetTargetViews(int64_t id, std::vector<TargetView> views);
   std::vector<TargetView> TargetViews(int64_t id) const;
+  // The target views stored with a session record ({} when none).
+  static std::vector<TargetView> TargetViewsOf(const SessionRecord& session);
 
   // From the tracking thread: records the pose if a session is running.
   void OnPose(const core::PoseMessage& pose);
@@ -151,7 +154,6 @@ class SessionService {
   LiveCounts running_counts_;
   std::string current_view_;
   std::function<void(const std::string&)> listener_;
-  std::map<int64_t, std::vector<TargetView>> target_views_;  // sessions not stopped
 };
 
 }  // namespace station::server::sessions

@@ -178,6 +178,36 @@ TEST_F(SessionServiceTest, CountsShotsInRealisticMode) {
   EXPECT_NEAR(metrics["exposure_s"].get<double>(), 3 * 0.2, 1e-12);
 }
 
+// Target views are kept with the session: a server restart between setting
+// them and the stop keeps them, and the stop scores them.
+TEST_F(SessionServiceTest, TargetViewsSurviveARestart) {
+  const int64_t id = service_->Create(ann_, "A", "hip", SessionMode::kRealistic)->id;
+  const std::vector<TargetView> views{{"true AP", {0, 0}, 4}, {"Dunn", {45, 0}, 3}};
+  ASSERT_TRUE(service_->SetTargetViews(id, views).ok());
+  service_.reset();
+  store_.reset();
+  store_ = std::move(SqliteSessionStore::Open(dir_ / "station.db")).value();
+  service_ = MakeService();
+  auto kept = service_->TargetViews(id);
+  ASSERT_EQ(kept.size(), 2u);
+  EXPECT_EQ(kept[1].name, "Dunn");
+  EXPECT_DOUBLE_EQ(kept[1].angles.orbital_deg, 45);
+  EXPECT_DOUBLE_EQ(kept[1].tolerance_deg, 3);
+  EXPECT_EQ(SessionService::ToJson(service_->Get(id).value())["target_views"].size(), 2u);
+
+  ASSERT_TRUE(service_->Start(id).ok());
+  service_->OnBrowserMessage(core::ShotMessage{"custom", core::CarmAngles{2, 1}});
+  now_us_ += kSecond;
+  auto stopped = service_->Stop(id);
+  ASSERT_TRUE(stopped.ok()) << stopped.error().message;
+  const auto metrics = nlohmann::json::parse(stopped->metrics_json);
+  ASSERT_EQ(metrics["target_views"].size(), 2u) << metrics.dump();
+  EXPECT_EQ(metrics["target_views"][0]["achieved"], true);
+  EXPECT_EQ(metrics["target_views"][1]["achieved"], false);
+  // Scored: a stopped session's target views are fixed.
+  EXPECT_EQ(service_->SetTargetViews(id, views).error().code, core::ErrorCode::kConflict);
+}
+
 // A session left recording by a crash is closed on the next start-up.
 TEST_F(SessionServiceTest, RecoversSessionsInterruptedByACrash) {
   // What a process killed while recording leaves behind: a started session

@@ -73,6 +73,9 @@ struct SessionRecord {
   int64_t samples_lost = 0;
   // When retention deleted the samples and events (metrics are kept).
   std::optional<int64_t> samples_purged_us;
+  // The target views the instructor set (TargetViewsToJson text, "" when
+  // none): kept with the session so a restart before the stop keeps them.
+  std::string target_views_json;
 };
 
 // Which sessions ListSessions returns; an empty field matches all.
@@ -177,6 +180,9 @@ class SessionStore {
                                    const std::string& calibration_json,
                                    const std::string& registration_json,
                                    const std::string& initial_view) = 0;
+  // Replaces the session's target views (JSON text); fails unless the
+  // session exists and has not stopped.
+  virtual core::Status SetTargetViews(int64_t id, const std::string& target_views_json) = 0;
   // Fails unless the session has started and not stopped.
   virtual core::Status MarkStopped(int64_t id, int64_t stopped_us,
                                    const std::string& metrics_json) = 0;

@@ -157,6 +157,36 @@ TEST_P(SessionStoreContract, SessionLifecycleAndStateChecks) {
   EXPECT_FALSE(store->GetSession(12345).value().has_value());
 }
 
+// Target views are stored with the session, before and while it records,
+// and survive reopening the store (a server restart); a stopped session's
+// are fixed (they were scored).
+TEST_P(SessionStoreContract, KeepsTargetViewsUntilTheStop) {
+  const std::string first = R"([{"name":"true AP","orbital":0,"angular":0,"tolerance_deg":5}])";
+  const std::string second = R"([{"name":"true AP","orbital":0,"angular":0,"tolerance_deg":5},)"
+                             R"({"name":"Dunn 45","orbital":45,"angular":-10,"tolerance_deg":3}])";
+  int64_t id = 0;
+  {
+    auto store = Open();
+    const int64_t ann = store->AddInstructor("ann", "h", 1).value();
+    id = store->CreateSession("Bob", "hip", SessionMode::kLive, ann, 10).value();
+    EXPECT_EQ(store->GetSession(id).value()->target_views_json, "");
+    ASSERT_TRUE(store->SetTargetViews(id, first).ok());
+    ASSERT_TRUE(store->MarkStarted(id, 20, "", "", "ap").ok());
+    ASSERT_TRUE(store->SetTargetViews(id, second).ok());
+  }
+  auto reopened = Open();
+  auto s = reopened->GetSession(id).value();
+  ASSERT_TRUE(s.has_value());
+  EXPECT_EQ(s->target_views_json, second);
+  EXPECT_EQ(reopened->ListSessions().value().at(0).target_views_json, second);
+  ASSERT_TRUE(reopened->MarkStopped(id, 30, "{}").ok());
+  auto refused = reopened->SetTargetViews(id, first);
+  ASSERT_FALSE(refused.ok());
+  EXPECT_NE(refused.error().message.find("already stopped"), std::string::npos);
+  EXPECT_EQ(reopened->GetSession(id).value()->target_views_json, second);
+  EXPECT_FALSE(reopened->SetTargetViews(12345, first).ok());
+}
+
 // Poses come back bit for bit (the PostgreSQL store sends them as text),
 // in order even when two share a timestamp, with odd texts intact.
 TEST_P(SessionStoreContract, SamplesRoundTripExactlyAndInOrder) {

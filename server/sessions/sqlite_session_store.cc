@@ -44,6 +44,7 @@ SessionRecord ReadSession(const Statement& st) {
   r.station = st.Text(15);
   r.samples_lost = st.Int(16);
   if (!st.IsNull(17)) r.samples_purged_us = st.Int(17);
+  r.target_views_json = st.Text(18);
   return r;
 }
 
@@ -83,6 +84,11 @@ ALTER TABLE samples ADD COLUMN seq INTEGER;
 CREATE UNIQUE INDEX samples_by_seq ON samples(session_id, seq) WHERE seq IS NOT NULL;
 ALTER TABLE events ADD COLUMN seq INTEGER;
 CREATE UNIQUE INDEX events_by_seq ON events(session_id, seq) WHERE seq IS NOT NULL;
+)sql";
+
+// 6 -> 7: the instructor's target views, kept with the session.
+constexpr const char* kTargetViews = R"sql(
+ALTER TABLE sessions ADD COLUMN target_views_json TEXT NOT NULL DEFAULT '';
 )sql";
 
 }  // namespace
@@ -171,6 +177,7 @@ CREATE INDEX sessions_by_stop ON sessions(stopped_us);
 )sql",
       kAdminRole,
       kRecorderNumbers,
+      kTargetViews,
   };
   return kMigrations;
 }
@@ -595,6 +602,20 @@ core::Status SqliteSessionStore::MarkStarted(int64_t id, int64_t started_us,
                               .Run());
   if (writer_->Changes() == 0) {
     return core::Fail("session " + std::to_string(id) + " does not exist or was already started");
+  }
+  return core::OkStatus();
+}
+
+core::Status SqliteSessionStore::SetTargetViews(int64_t id, const std::string& target_views_json) {
+  std::lock_guard lock(write_mutex_);
+  auto st = writer_->Prepare(
+      "UPDATE sessions SET target_views_json = ?2 WHERE id = ?1 AND stopped_us IS NULL");
+  if (!st.ok()) return st.error();
+  ResetOnExit reset(*st);
+  STATION_RETURN_IF_ERROR((*st)->Bind(1, id).Bind(2, target_views_json).Run());
+  if (writer_->Changes() == 0) {
+    return core::Conflict("session " + std::to_string(id) +
+                          " does not exist or is already stopped");
   }
   return core::OkStatus();
 }

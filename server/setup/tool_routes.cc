@@ -33,14 +33,18 @@ json ToolJson(const core::ToolDefinition& tool) {
     markers.push_back({{"id", id}, {"xyz", core::ToJson(p)}});
   }
   const core::ToolShaft shaft = ShaftOf(tool);
-  return {{"name", tool.name},
-          {"markers", markers},
-          {"tip", core::ToJson(tool.tip_in_tool)},
-          {"shaft",
-           {{"axis", core::ToJson(shaft.axis)},
-            {"length_mm", shaft.length_mm},
-            {"diameter_mm", shaft.diameter_mm}}},
-          {"material", tool.material.empty() ? std::string(kDefaultToolMaterial) : tool.material}};
+  json out = {
+      {"name", tool.name},
+      {"markers", markers},
+      {"tip", core::ToJson(tool.tip_in_tool)},
+      {"shaft",
+       {{"axis", core::ToJson(shaft.axis)},
+        {"length_mm", shaft.length_mm},
+        {"diameter_mm", shaft.diameter_mm}}},
+      {"material", tool.material.empty() ? std::string(kDefaultToolMaterial) : tool.material}};
+  // Our extension: the reference tool fixed to the phantom (docs/interfaces.md).
+  if (!tool.role.empty()) out["role"] = tool.role;
+  return out;
 }
 
 void AddToolRoutes(server::net::Router& router,

@@ -4,8 +4,9 @@
 
 import { test } from 'node:test';
 import assert from 'node:assert/strict';
-import { project, rotate, sourceOf, toolInWorld, shaftWidthPx, angleReadout, orientationLetters, PROBE, setTools, toolFor, toolFromResource, loadTools, toolNames } from '../../web/js/geometry.js';
+import { project, composeP, rotate, sourceOf, toolInWorld, shaftWidthPx, angleReadout, orientationLetters, PROBE, setTools, toolFor, toolFromResource, loadTools, toolNames } from '../../web/js/geometry.js';
 import { pathSeries, indexAt, metricsOf, stateOf } from '../../web/js/sessions.js';
+import { referenceText, watchReference } from '../../web/js/reference.js';
 
 const near = (a, b, tol = 1e-9, what = '') => assert.ok(Math.abs(a - b) <= tol, `${what} ${a} != ${b}`);
 
@@ -23,6 +24,40 @@ test('project: dehomogenised P·[x,1]; principal point for the optical axis; nul
   const q = project(P, [20, 20, 0]);
   near(q[0], 255.5 + 1000 * 10 / 500, 1e-9, 'u');
   assert.equal(project(P, [10, 20, -600]), null);
+});
+
+// The reference tool: P * views_from_world projects a point of today's world
+// where P projects the same point moved back into the solve-time world.
+test('composeP: P * M projects x where P projects M x', () => {
+  const P = pinhole(1100, 250, 260, [[1, 0, 0], [0, 0, -1], [0, 1, 0]], [5, -700, 30]);
+  const c = Math.cos(0.2), s = Math.sin(0.2);
+  const M = [[c, -s, 0, 12], [s, c, 0, -7], [0, 0, 1, 3], [0, 0, 0, 1]];
+  const x = [20, 10, -15];
+  const mx = [0, 1, 2].map((i) => M[i][0] * x[0] + M[i][1] * x[1] + M[i][2] * x[2] + M[i][3]);
+  const a = project(composeP(P, M), x);
+  const b = project(P, mx);
+  near(a[0], b[0], 1e-9, 'u'); near(a[1], b[1], 1e-9, 'v');
+  // The identity leaves P as it is.
+  const I = [[1, 0, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]];
+  assert.deepEqual(composeP(P, I), P);
+});
+
+test('watchReference: each message reported, "reference not seen" words, stop detaches', () => {
+  const live = new EventTarget();
+  const seen = [];
+  const stop = watchReference(live, (s) => seen.push(s));
+  const M = [[1, 0, 0, 5], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]];
+  live.dispatchEvent(new CustomEvent('reference', { detail: { type: 'reference', tool: 'reference', state: 'tracking', views_from_world: M } }));
+  live.dispatchEvent(new CustomEvent('reference', { detail: { type: 'reference', tool: 'reference', state: 'not_seen', views_from_world: M } }));
+  assert.equal(seen.length, 2);
+  assert.equal(seen[0].state, 'tracking');
+  assert.deepEqual(seen[0].viewsFromWorld, M);
+  assert.equal(seen[1].state, 'not_seen');
+  assert.match(referenceText(seen[1].state), /reference not seen/);
+  assert.equal(referenceText('tracking'), '');
+  stop();
+  live.dispatchEvent(new CustomEvent('reference', { detail: { state: 'tracking' } }));
+  assert.equal(seen.length, 2);
 });
 
 test('sourceOf recovers the camera centre of P', () => {

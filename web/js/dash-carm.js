@@ -1,37 +1,65 @@
-// The C-arm in the dashboard: the target view a new session asks for (one of
-// the presets, or typed angles), and the review's C-arm card (target views
+// The C-arm in the dashboard: the target views a new session asks for (each
+// one of the presets, or typed angles), and the review's C-arm card (target views
 // scored, time per angle band). Sessions API: docs/interfaces.md.
 
 import { el, fmtNumber, fmtDuration } from './ui.js';
 import { angleReadout } from './geometry.js';
 
-/**
- * The "Target view" fields of the new-session form: none, a preset, or custom
- * angles, and a tolerance. `value()` is the POST /api/sessions target_views.
- */
-export function targetViewField(views) {
-  const pick = el('select', { id: 'target-view', name: 'target_view', 'aria-label': 'Target view' },
-    el('option', { value: '' }, 'none'),
+// One target-view row: a preset or custom angles, and a tolerance.
+function targetViewRow(views, n, onRemove) {
+  const pick = el('select', { class: 'target-pick', name: 'target_view', 'aria-label': `Target view ${n}` },
     ...views.map((v) => el('option', { value: v.id }, `${v.label || v.id} (${angleReadout(v.angles)})`)),
     el('option', { value: 'custom' }, 'other angles…'));
-  const orbital = el('input', { type: 'number', id: 'target-orbital', min: -90, max: 90, step: 1, value: 0, 'aria-label': 'Target orbital angle, degrees (LAO positive)' });
-  const angular = el('input', { type: 'number', id: 'target-angular', min: -45, max: 45, step: 1, value: 0, 'aria-label': 'Target angular angle, degrees (cranial positive)' });
-  const tolerance = el('input', { type: 'number', id: 'target-tolerance', min: 1, max: 45, step: 1, value: 5, 'aria-label': 'Tolerance, degrees' });
-  const custom = el('div', { class: 'row hidden', id: 'target-custom' },
+  const orbital = el('input', { type: 'number', class: 'target-orbital', min: -90, max: 90, step: 1, value: 0, 'aria-label': `Target view ${n}: orbital angle, degrees (LAO positive)` });
+  const angular = el('input', { type: 'number', class: 'target-angular', min: -45, max: 45, step: 1, value: 0, 'aria-label': `Target view ${n}: angular angle, degrees (cranial positive)` });
+  const tolerance = el('input', { type: 'number', class: 'target-tolerance', min: 1, max: 45, step: 1, value: 5, 'aria-label': `Target view ${n}: tolerance, degrees` });
+  const custom = el('span', { class: `target-custom${views.length ? ' hidden' : ''}` },
     el('label', {}, 'orbital °', orbital), el('label', {}, 'angular °', angular));
   pick.addEventListener('change', () => custom.classList.toggle('hidden', pick.value !== 'custom'));
-  const root = el('div', { class: 'target-field' },
-    el('label', {}, 'Target view', pick), custom, el('label', {}, 'Tolerance °', tolerance));
-  const value = () => {
-    if (!pick.value) return [];
+  const remove = el('button', { type: 'button', class: 'btn btn-small target-remove', 'aria-label': `Remove target view ${n}` }, 'Remove');
+  const row = el('div', { class: 'row target-row' }, el('label', {}, `Target ${n}`, pick), custom,
+    el('label', {}, 'Tolerance °', tolerance), remove);
+  remove.addEventListener('click', () => onRemove(row));
+  row.value = () => {
     const tol = Number(tolerance.value) || 5;
-    if (pick.value === 'custom') {
+    if (pick.value === 'custom' || !views.length) {
       const a = { orbital: Number(orbital.value) || 0, angular: Number(angular.value) || 0 };
-      return [{ name: angleReadout(a), ...a, tolerance_deg: tol }];
+      return { name: angleReadout(a), ...a, tolerance_deg: tol };
     }
     const v = views.find((x) => x.id === pick.value);
-    return v ? [{ name: v.label || v.id, orbital: v.angles.orbital, angular: v.angles.angular, tolerance_deg: tol }] : [];
+    return v ? { name: v.label || v.id, orbital: v.angles.orbital, angular: v.angles.angular, tolerance_deg: tol } : null;
   };
+  row.focusFirst = () => pick.focus();
+  return row;
+}
+
+/**
+ * The "Target views" fields of the new-session form: rows added and removed
+ * with buttons (keyboard reachable), each a preset or custom angles with a
+ * tolerance. `value()` is the POST /api/sessions target_views (at most 16,
+ * as the server takes).
+ */
+export function targetViewField(views) {
+  const rows = el('div', { class: 'target-rows', id: 'target-rows' });
+  const add = el('button', { type: 'button', class: 'btn btn-small', id: 'target-add' }, 'Add target view');
+  const renumber = () => {
+    add.disabled = rows.children.length >= 16;
+  };
+  const addRow = () => {
+    const row = targetViewRow(views, rows.children.length + 1, (r) => {
+      const next = r.nextElementSibling || r.previousElementSibling;
+      r.remove();
+      renumber();
+      (next?.querySelector('select') || add).focus();
+    });
+    rows.append(row);
+    renumber();
+    return row;
+  };
+  add.addEventListener('click', () => addRow().focusFirst());
+  const root = el('fieldset', { class: 'target-field', id: 'target-views' },
+    el('legend', {}, 'Target views (optional)'), rows, add);
+  const value = () => [...rows.children].map((r) => r.value()).filter(Boolean);
   return { root, value };
 }
 

@@ -10,6 +10,7 @@ import { addColourTuning } from './dash-colour.js';
 import { metricsOf, stateOf } from './sessions.js';
 import { watchDrift } from './dash-drift.js';
 import { targetViewField, targetViewLines } from './dash-carm.js';
+import { referenceText, watchReference } from './reference.js';
 
 const TASKS = [
   'Free navigation',
@@ -91,11 +92,13 @@ export async function renderLive(app, ctx) {
   const camerasGrid = el('div', { class: 'camera-grid', id: 'cameras' });
   const panel = fluoroPanel(ctx, { id: 'live-fluoro', keys: true });
   const sessionBox = el('div', { class: 'card session-card', id: 'session-control' });
+  // The reference tool on the phantom (reference.js): shown when one is defined.
+  const refBadge = el('div', { class: 'badge hidden', id: 'reference-status', role: 'status', 'aria-live': 'polite' });
   app.append(
     el('section', { class: 'section live-grid' },
       el('div', { class: 'live-left' }, sessionBox, el('h2', { class: 'cameras-title' }, 'Cameras'), camerasGrid),
       el('div', { class: 'card live-card' }, el('div', { class: 'card-head' }, el('h3', {}, 'Live view'),
-        el('span', { class: 'muted small', id: 'live-tip' }, '–')), panel.root)));
+        el('span', { class: 'muted small', id: 'live-tip' }, '–')), refBadge, panel.root)));
 
   // Cameras: the list (calibration) from REST, the status from `cameras` messages.
   const cards = new Map();
@@ -144,6 +147,14 @@ export async function renderLive(app, ctx) {
   };
   ctx.live.addEventListener('preview', onPreview);
   if (ctx.live.lastCameras) showCameras(ctx.live.lastCameras.cameras || []);
+
+  const stopReference = watchReference(ctx.live, ({ state, viewsFromWorld, tool }) => {
+    panel.fluoro.viewsFromWorld = viewsFromWorld;
+    refBadge.textContent = state === 'tracking' ? `reference '${tool}' tracked: the CT follows the phantom` : referenceText(state);
+    refBadge.className = `badge ${state === 'tracking' ? 'ok' : 'warn'}${state === 'none' ? ' hidden' : ''}`;
+    refBadge.dataset.state = state;
+    panel.fluoro.requestDraw();
+  });
 
   // Live view: the tool and the running session's path.
   const path = { points: [], color: 'rgba(0, 190, 255, 0.95)', width: 2.5 };
@@ -357,6 +368,7 @@ export async function renderLive(app, ctx) {
     clearInterval(camTimer);
     for (const card of cards.values()) card.closeTuner();
     drift.stop();
+    stopReference();
     stopPolling();
     ctx.live.removeEventListener('cameras', onCameras);
     ctx.live.removeEventListener('preview', onPreview);

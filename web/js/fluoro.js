@@ -14,7 +14,7 @@
 // the tools composited in as metal) in place of the image; the canvas then
 // carries data-shot (shots shown) and draws only the tip marks over it.
 
-import { project, toolInWorld, shaftWidthPx, add, scale, sub, toolNames } from './geometry.js';
+import { project, composeP, toolFor, toolInWorld, shaftWidthPx, add, scale, sub, toolNames } from './geometry.js';
 
 // A circular collimator: black corners around a bright disc. Returns the
 // disc in canvas points {cx, cy, r}, or null for a full-field image.
@@ -48,6 +48,7 @@ export class FluoroView {
     this.showImage = true;    // false: dark screen (realistic mode before a shot)
     this.paths = [];          // [{points: [[x,y,z],...], color, width}]
     this.extraMarks = [];     // [{x:[x,y,z], color, label}]
+    this.viewsFromWorld = null; // 4x4 from the reference tool (reference.js); null: none
     this._loadToken = 0;
     this._frame = 0;
     this.shotShown = false;   // the image is a shot with the metal in it: no shaft overlay
@@ -224,7 +225,18 @@ export class FluoroView {
 
   /** Pixel of a world point in the current view (null when none or behind the source). */
   pixelOf(x) {
-    return this.view?.P ? project(this.view.P, x) : null;
+    const P = this._toolP();
+    return P ? project(P, x) : null;
+  }
+
+  /**
+   * The view's P for tracked (live world) points: with a reference tool,
+   * P * viewsFromWorld (reference.js), so tools stay on the CT when the
+   * phantom moves; else the view's P.
+   */
+  _toolP() {
+    const P = this.view?.P;
+    return P && this.viewsFromWorld ? composeP(P, this.viewsFromWorld) : P;
   }
 
   draw() {
@@ -235,6 +247,7 @@ export class FluoroView {
     ctx.fillStyle = '#000';
     ctx.fillRect(0, 0, W, H);
     const P = this.view?.P;
+    const toolP = this._toolP();
     if (this.cacheStatic && this.showImage && this._base) {
       ctx.drawImage(this._base, 0, 0);
       ctx.translate(0.5, 0.5);
@@ -248,7 +261,7 @@ export class FluoroView {
       }
       // Canvas point of pixel (u, v): (u + 0.5, v + 0.5).
       ctx.translate(0.5, 0.5);
-      if (P) for (const path of this.paths) this._drawPath(P, path);
+      if (P) for (const path of this.paths) this._drawPath(toolP, path);
       if (this.cacheStatic && this.imageOk) {
         this._base = document.createElement('canvas');
         this._base.width = W;
@@ -269,7 +282,8 @@ export class FluoroView {
         ctx.clip();
       }
       for (const { pose } of this.poses.values()) {
-        const px = this._drawTool(P, pose);
+        if (toolFor(pose.tool).role === 'reference') continue;  // on the phantom, off the image
+        const px = this._drawTool(toolP, pose);
         if (px) drawn.push(pose.tool ?? '');
         if (pose === this.pose) tipPx = px;
       }

@@ -11,6 +11,15 @@ export function project(P, x) {
   return [h0 / h2, h1 / h2];
 }
 
+/**
+ * P * M for a 3x4 P and a 4x4 rigid M (row-major): the projection of points
+ * given in M's source frame, e.g. P * views_from_world (reference.js).
+ */
+export function composeP(P, M) {
+  return [0, 1, 2].map((i) => [0, 1, 2, 3].map((j) =>
+    P[i][0] * M[0][j] + P[i][1] * M[1][j] + P[i][2] * M[2][j] + P[i][3] * M[3][j]));
+}
+
 /** Rotates v by the unit quaternion q = [w, x, y, z] (world_from_tool). */
 export function rotate(q, v) {
   const [w, x, y, z] = q;
@@ -108,6 +117,8 @@ export function toolFromResource(t) {
     markers,
     shaftMarkerId: nearest ? nearest.id : null,
     material: t.material ?? null,
+    // "reference": the tool fixed to the phantom (not drawn on the image).
+    role: t.role === 'reference' ? 'reference' : null,
     fallback: false,
   };
 }

@@ -4,6 +4,7 @@
 
 import { LiveSocket, cameraIsStale, describeNotVisible } from './live.js';
 import { FluoroView } from './fluoro.js';
+import { referenceText, watchReference } from './reference.js';
 import { CarmControl, keyAngles, sameAngles, beamAngleDeg } from './carm.js';
 import { loadViews } from './api.js';
 import { angleReadout, orientationLetters, loadTools, toolFor, toolNames } from './geometry.js';
@@ -402,6 +403,18 @@ const toggleHelp = installShortcutHelp([
   ['?', 'show this list'],
 ]);
 $('#help-button').addEventListener('click', () => toggleHelp());
+
+// The reference tool on the phantom: tools follow it, and the trainee is
+// told when it is not seen (the CT stays where the phantom was last seen).
+watchReference(live, ({ state: refState, viewsFromWorld }) => {
+  fluoro.viewsFromWorld = viewsFromWorld;
+  const banner = $('#reference-lost');
+  const text = refState === 'not_seen' ? referenceText(refState) : '';
+  banner.textContent = text;
+  banner.classList.toggle('hidden', !text);
+  document.body.dataset.reference = refState;
+  fluoro.requestDraw();
+});
 
 // A registration solved on the dashboard moves every view's P: reload them.
 live.addEventListener('registration', async () => {
