@@ -95,16 +95,16 @@ class ReferenceRig {
   std::optional<std::string> reference_message_;
 };
 
+// The phantom 6 cm below the workspace centre (the upright probe's markers
+// stay in view on every bead), turned about the vertical.
 Phantom StartPlacement(const Eigen::Vector3d& centre) {
   Phantom p;
-  p.world_from_ct = {(Eigen::AngleAxisd(0.3, Eigen::Vector3d::UnitZ()) *
-                      Eigen::AngleAxisd(M_PI / 2, Eigen::Vector3d::UnitX()))
-                         .toRotationMatrix(),
-                     centre};
+  const Eigen::Vector3d phantom = centre + Eigen::Vector3d(0, 0, -60);
+  p.world_from_ct = {Eigen::AngleAxisd(0.3, Eigen::Vector3d::UnitZ()).toRotationMatrix(), phantom};
   // The plate beside the beads, lying flat in the world (facing the cameras).
   p.ct_from_ref =
       p.world_from_ct.Inverse() *
-      core::RigidTransform{Eigen::Matrix3d::Identity(), centre + Eigen::Vector3d(130, 40, -40)};
+      core::RigidTransform{Eigen::Matrix3d::Identity(), phantom + Eigen::Vector3d(130, 40, -30)};
   return p;
 }
 

@@ -18,7 +18,17 @@ function inForceText(current) {
   if (!current) return 'CT to tracking world';
   if (current.source === 'default') return 'in force: default placement (not measured)';
   const from = current.source === 'file' ? 'from file' : 'solved';
-  return `in force (${from}): FRE ${fmtNumber(current.fre_mm, 2)} mm`;
+  return `in force (${from}): FRE ${fmtNumber(current.fre_mm, 2)} mm${referenceNote(current.reference)}`;
+}
+
+// A reference tool on the phantom (GET /api/registration "reference"): the
+// captures are taken relative to it, and the solve follows it.
+function referenceNote(reference) {
+  if (!reference || typeof reference !== 'object') return '';
+  const name = `'${reference.tool}'`;
+  if (reference.state === 'not_registered') return ` · reference ${name} not in this registration: capture and solve again`;
+  if (reference.state === 'not_seen') return ` · relative to reference ${name} (not seen now: keep it in view)`;
+  return ` · relative to reference ${name}`;
 }
 
 /**
