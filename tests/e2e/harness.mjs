@@ -120,9 +120,9 @@ export class Station {
    * (start with --setup: no calibration), raw (--raw: poses without the
    * jitter filter, whose lag on a moving tool is not calibration error),
    * calibration (a calibration.json for the server and the scripted agents
-   * instead of the bundled demo rig).
+   * instead of the bundled demo rig), tool (a tool file for --tool).
    */
-  async start({ agents = true, ct = null, poseAt = undefined, scene = null, noisePx = 0, setup = false, raw = false, calibration = null } = {}) {
+  async start({ agents = true, ct = null, poseAt = undefined, scene = null, noisePx = 0, setup = false, raw = false, calibration = null, tool = null } = {}) {
     this.poseAt = poseAt;
     this.scene = scene;
     this.noisePx = noisePx;
@@ -144,6 +144,7 @@ export class Station {
       '--web', path.join(repoRoot, 'web'), '--agent-token', AGENT_TOKEN,
       ...(ct ? ['--ct', ct] : []),
       ...(raw ? ['--raw'] : []),
+      ...(tool ? ['--tool', tool] : []),
     ], { STATION_SOURCE_DIR: repoRoot });
     await waitFor(async () => {
       if (this.server.exitCode !== null) throw new Error(`station-server exited:\n${tail(this.server.logPath)}`);

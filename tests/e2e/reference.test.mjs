@@ -1,0 +1,161 @@
+// The reference tool (dynamic reference frame) against the real
+// station-server: the hip phantom CT, a tool set of the probe and a
+// reference plate on the phantom, scripted agents showing both in the world.
+// The fiducials are captured (REST) on a phantom placed by a KNOWN
+// transform, solved relative to the reference; then the phantom and its
+// reference are moved by a known rigid motion with the probe tip on the same
+// CT point: the trainee view still draws the tip on that CT point's pixel.
+// Hiding the reference shows "reference not seen" and keeps the transform.
+
+import { test, before, after } from 'node:test';
+import assert from 'node:assert/strict';
+import fs from 'node:fs';
+import os from 'node:os';
+import path from 'node:path';
+import { spawnSync } from 'node:child_process';
+import { Station, INSTRUCTOR, binary, launchBrowser, screenshot, waitFor, sleep, artifactsDir } from './harness.mjs';
+import { probeMarkers } from './scripted-agent.mjs';
+
+// ---- small rigid-transform helpers (R row-major 3x3, t) ----
+const mv = (R, v) => [0, 1, 2].map((i) => R[i][0] * v[0] + R[i][1] * v[1] + R[i][2] * v[2]);
+const mm = (A, B) => [0, 1, 2].map((i) => [0, 1, 2].map((j) => A[i][0] * B[0][j] + A[i][1] * B[1][j] + A[i][2] * B[2][j]));
+const tr = (R) => [0, 1, 2].map((i) => [0, 1, 2].map((j) => R[j][i]));
+const apply = (T, x) => mv(T.R, x).map((v, i) => v + T.t[i]);
+const inverse = (T) => { const Rt = tr(T.R); return { R: Rt, t: mv(Rt, T.t).map((v) => -v) }; };
+const compose = (A, B) => ({ R: mm(A.R, B.R), t: apply(A, B.t) });   // A * B
+const rotZ = (a) => [[Math.cos(a), -Math.sin(a), 0], [Math.sin(a), Math.cos(a), 0], [0, 0, 1]];
+const rotX = (a) => [[1, 0, 0], [0, Math.cos(a), -Math.sin(a)], [0, Math.sin(a), Math.cos(a)]];
+const I3 = [[1, 0, 0], [0, 1, 0], [0, 0, 1]];
+function project(P, x) {
+  const h = [0, 1, 2].map((i) => P[i][0] * x[0] + P[i][1] * x[1] + P[i][2] * x[2] + P[i][3]);
+  return [h[0] / h[2], h[1] / h[2]];
+}
+
+// core::DemoReference(): ids 1..4 on a plate, origin 30 mm below it.
+const REFERENCE = [[1, [0, 0, 30]], [2, [80, 0, 30]], [3, [-10, 50, 30]], [4, [60, 100, 55]]];
+const PROBE = { name: 'probe', markers: [[1, [0, 126.617, 16.553]], [2, [0, 177.277, 16.553]], [3, [-29.88, 226.424, 16.553]], [4, [29.403, 262.097, 16.553]]] };
+
+let station, browser, page, phantomDir, token, views = [];
+let probeTip = null;        // world point the probe tip rests on
+let refPose = null;         // world_from_ref of the plate (null: hidden)
+let ctFromWorldSolve = null;
+
+function scene(t, centre) {
+  const markers = probeMarkers({ tip: probeTip || [centre[0], centre[1], centre[2] - 40], R: rotX(Math.PI / 2) });
+  if (!refPose) return markers;
+  return markers.concat(REFERENCE.map(([id, m]) => ({ id, xyz: apply(refPose, m) })));
+}
+
+before(async () => {
+  phantomDir = fs.mkdtempSync(path.join(os.tmpdir(), 'station-e2e-reference-'));
+  const made = spawnSync(binary('station-ct'), ['phantom', '-o', phantomDir, '--spacing', '1,1,2'], { encoding: 'utf8', timeout: 120000 });
+  fs.writeFileSync(path.join(artifactsDir, 'reference-phantom.log'), `${made.stdout}\n${made.stderr}\n[exit ${made.status}]\n`);
+  assert.equal(made.status, 0, `station-ct phantom failed: ${made.stderr}`);
+  const toolsPath = path.join(phantomDir, 'tools.json');
+  const toolJson = (name, markers, extra) => ({ name, markers: markers.map(([id, xyz]) => ({ id, xyz })), tip: [0, 0, 0], ...extra });
+  fs.writeFileSync(toolsPath, JSON.stringify({ tools: [toolJson('probe', PROBE.markers, {}), toolJson('reference', REFERENCE, { role: 'reference' })] }));
+  station = await new Station('reference').start({ agents: 'scripted', ct: path.join(phantomDir, 'dicom'), tool: toolsPath, scene });
+  await station.waitForVisiblePoses();
+  const login = await station.json('/api/login', { method: 'POST', headers: { 'Content-Type': 'application/json' }, body: JSON.stringify(INSTRUCTOR) });
+  assert.equal(login.status, 200, JSON.stringify(login.body));
+  token = login.body.token;
+  views = await station.views();
+  browser = await launchBrowser({ width: 1280, height: 900 });
+  page = browser.page;
+});
+
+after(async () => {
+  if (browser) {
+    assert.deepEqual(browser.errors, [], `page errors: ${browser.errors.join('; ')}`);
+    await browser.close();
+  }
+  if (station) await station.stop();
+  if (phantomDir) fs.rmSync(phantomDir, { recursive: true, force: true });
+});
+
+const auth = () => ({ Authorization: `Bearer ${token}`, 'Content-Type': 'application/json' });
+
+test('GET /api/tools names the reference; the registration is not relative to it yet', async () => {
+  const tools = await station.json('/api/tools');
+  assert.deepEqual(tools.body.tools.map((t) => [t.name, t.role ?? null]), [['probe', null], ['reference', 'reference']]);
+  const centre = station.scripted.centre;
+  refPose = { R: I3, t: [centre[0] + 140, centre[1] + 30, centre[2] - 90] };
+  await waitFor(async () => (await station.json('/api/registration', { headers: auth() })).body?.reference?.state === 'not_registered',
+    { timeoutMs: 10000, what: 'reference state not_registered' });
+});
+
+test('fiducials captured and solved relative to the reference', async () => {
+  const reg = await station.json('/api/registration', { headers: auth() });
+  const fiducials = reg.body.fiducials;
+  assert.ok(fiducials.length >= 4, `phantom lists ${fiducials.length} fiducials`);
+  // The phantom as it lies: the default placement moved by 10 mm and 3 degrees.
+  const placed = { R: reg.body.ct_from_world.R, t: reg.body.ct_from_world.t };
+  const truth = compose(placed, inverse({ R: rotZ((3 * Math.PI) / 180), t: [10, -4, 2] }));
+  for (const f of fiducials) {
+    probeTip = apply(inverse(truth), f.ct);
+    await sleep(700);
+    const c = await station.json(`/api/registration/fiducials/${f.id}`, { method: 'POST', headers: auth(), body: '{}' });
+    assert.equal(c.status, 200, `capture ${f.id}: ${JSON.stringify(c.body)}`);
+  }
+  const solved = await station.json('/api/registration/solve', { method: 'POST', headers: auth(), body: '{}' });
+  assert.equal(solved.status, 200, JSON.stringify(solved.body));
+  assert.ok(solved.body.fre_mm < 0.5, `FRE ${solved.body.fre_mm}`);
+  assert.ok(solved.body.ct_from_reference, 'the solve is relative to the reference');
+  ctFromWorldSolve = { R: solved.body.ct_from_world.R, t: solved.body.ct_from_world.t };
+  await waitFor(async () => (await station.json('/api/registration', { headers: auth() })).body?.reference?.state === 'tracking',
+    { timeoutMs: 5000, what: 'reference state tracking' });
+  views = await station.views();
+});
+
+// The drawn tip and where the view's P puts CT point `ct` placed by the solve.
+async function drawnTipAndExpected(ct) {
+  const drawn = await page.evaluate(() => {
+    const c = document.querySelector('#fluoro');
+    return c.dataset.tipPx ? { uv: c.dataset.tipPx.split(',').map(Number), view: c.dataset.view } : null;
+  });
+  if (!drawn) return null;
+  const view = views.find((v) => v.id === drawn.view) || views[0];
+  return { drawn: drawn.uv, expected: project(view.P, apply(inverse(ctFromWorldSolve), ct)), P: view.P };
+}
+
+test('moving the phantom with its reference keeps the tool on the CT', async () => {
+  // A CT point inside the phantom: the fiducials' centroid (LPS mm).
+  const fiducials = (await station.json('/api/registration', { headers: auth() })).body.fiducials;
+  const target = fiducials.reduce((sum, f) => sum.map((v, i) => v + f.ct[i] / fiducials.length), [0, 0, 0]);
+  const worldAtSolve = apply(inverse(ctFromWorldSolve), target);
+  probeTip = worldAtSolve;
+  await page.goto(`${station.base}/`);
+  await page.waitForFunction(() => document.body.dataset.reference === 'tracking', null, { timeout: 15000 });
+  await sleep(500);
+  let at = await drawnTipAndExpected(target);
+  assert.ok(at, 'the tip is drawn');
+  const before = Math.hypot(at.drawn[0] - at.expected[0], at.drawn[1] - at.expected[1]);
+  assert.ok(before <= 2.0, `before the move: drawn ${at.drawn} vs ${at.expected} (${before.toFixed(2)} px)`);
+
+  // A bump: 6 degrees about the vertical through the plate, 25 mm along x, 15 mm along y.
+  const motion = compose({ R: I3, t: refPose.t }, compose({ R: rotZ((6 * Math.PI) / 180), t: [25, 15, 0] }, { R: I3, t: refPose.t.map((v) => -v) }));
+  refPose = compose(motion, refPose);
+  probeTip = apply(motion, worldAtSolve);
+  // Without the reference the tip would be drawn this far off.
+  const off = Math.hypot(...project(at.P, probeTip).map((v, i) => v - at.expected[i]));
+  assert.ok(off > 20, `the move shifts the uncorrected tip ${off.toFixed(1)} px`);
+  await sleep(1500);
+  at = await drawnTipAndExpected(target);
+  const after = Math.hypot(at.drawn[0] - at.expected[0], at.drawn[1] - at.expected[1]);
+  await screenshot(page, 'reference-moved');
+  assert.ok(after <= 2.0, `after the move: drawn ${at.drawn} vs ${at.expected} (${after.toFixed(2)} px)`);
+  assert.equal(await page.isVisible('#reference-lost'), false);
+});
+
+test('a hidden reference says so and keeps the last transform', async () => {
+  const kept = (await station.json('/api/registration', { headers: auth() })).body.reference;
+  refPose = null;
+  await page.waitForSelector('#reference-lost:not(.hidden)', { timeout: 5000 });
+  assert.match(await page.textContent('#reference-lost'), /reference not seen/);
+  const now = (await station.json('/api/registration', { headers: auth() })).body.reference;
+  assert.equal(now.state, 'not_seen');
+  for (let i = 0; i < 3; i++) for (let j = 0; j < 4; j++) {
+    assert.ok(Math.abs(now.ct_from_world[i][j] - kept.ct_from_world[i][j]) < 1e-9, 'the last transform is kept');
+  }
+  await screenshot(page, 'reference-not-seen');
+});
