@@ -36,9 +36,9 @@ ToolDefinition DemoReference() {
   ToolDefinition t;
   t.name = "reference";
   t.markers_in_tool = {{1, {0.0, 0.0, 30.0}},
-                       {2, {80.0, 0.0, 30.0}},
-                       {3, {-10.0, 50.0, 30.0}},
-                       {4, {60.0, 100.0, 55.0}}};
+                       {2, {120.0, 0.0, 30.0}},
+                       {3, {-15.0, 75.0, 30.0}},
+                       {4, {90.0, 150.0, 60.0}}};
   t.tip_in_tool = Eigen::Vector3d::Zero();
   t.role = ToolDefinition::kReferenceRole;
   return t;

@@ -36,7 +36,7 @@ class ReferenceRig {
   explicit ReferenceRig(unsigned seed)
       : rng_(seed),
         rig_(testing::MakeRig(testing::ServerRigOptions())),
-        estimator_(rig_.cameras, {core::ThesisProbe(), core::DemoReference()}, Raw()),
+        estimator_(rig_.cameras, {core::ThesisProbe(), core::DemoReference()}),
         service_(Beads(), {}, nullptr) {
     const core::ToolDefinition reference = core::DemoReference();
     service_.SetReferenceTool(reference.name, reference.tip_in_tool);
@@ -49,7 +49,8 @@ class ReferenceRig {
     return {r, tip_world};
   }
 
-  // One instant: both tools observed with 0.5 px noise (the reference left
+  // One instant: both tools observed with 0.5 px noise (poses filtered, as
+  // the server does by default) (the reference left
   // out when hidden), estimated, fed to the service. Returns the probe pose.
   core::PoseMessage Instant(const Phantom& phantom, const Eigen::Vector3d& tip_world,
                             bool reference_hidden = false) {
@@ -81,12 +82,6 @@ class ReferenceRig {
   const std::optional<std::string>& reference_message() const { return reference_message_; }
 
  private:
-  static tracking::PoseEstimatorOptions Raw() {
-    tracking::PoseEstimatorOptions o;
-    o.filter = false;
-    return o;
-  }
-
   std::mt19937 rng_;
   testing::Rig rig_;
   tracking::MultiToolEstimator estimator_;
@@ -119,10 +114,14 @@ Phantom Bumped(const Phantom& p) {
   return {motion * p.world_from_ct, p.ct_from_ref};
 }
 
-// Captures every bead (the probe resting on it 12 instants) and solves.
+// Instants the probe rests on a point: the filters settle after the move
+// to it, then the capture window (300 ms) sees the probe at rest.
+constexpr int kRestInstants = 20;
+
+// Captures every bead (the probe resting on it) and solves.
 void CaptureAndSolve(ReferenceRig& rig, const Phantom& phantom) {
   for (const auto& bead : Beads()) {
-    for (int i = 0; i < 12; ++i) rig.Instant(phantom, phantom.world_from_ct * bead.ct);
+    for (int i = 0; i < kRestInstants; ++i) rig.Instant(phantom, phantom.world_from_ct * bead.ct);
     auto c = rig.service().CaptureFiducial(bead.id, rig.now_us());
     ASSERT_TRUE(c.ok()) << c.error().message;
   }
@@ -132,8 +131,9 @@ void CaptureAndSolve(ReferenceRig& rig, const Phantom& phantom) {
   EXPECT_LT(solved->registration.fre_mm, 0.5);
 }
 
-// RMS over `n` instants of the probe tip's CT position (through the live
-// transform, and through the registration in force) from `target_ct`.
+// RMS over `n` instants (after kRestInstants to settle) of the probe tip's
+// CT position (through the live transform, and through the registration in
+// force) from `target_ct`.
 struct TipErrors {
   double live_mm, in_force_mm;
 };
@@ -141,6 +141,7 @@ TipErrors TipInCt(ReferenceRig& rig, const Phantom& phantom, const Eigen::Vector
                   int n) {
   double live = 0, fixed = 0;
   int seen = 0;
+  for (int i = 0; i < kRestInstants; ++i) rig.Instant(phantom, phantom.world_from_ct * target_ct);
   for (int i = 0; i < n; ++i) {
     const auto probe = rig.Instant(phantom, phantom.world_from_ct * target_ct);
     if (!probe.visible) continue;
@@ -183,7 +184,7 @@ TEST(ReferenceTool, CapturesSurviveAPhantomMovedBetweenThem) {
   const auto beads = Beads();
   for (size_t k = 0; k < beads.size(); ++k) {
     const Phantom& now = k < 3 ? start : bumped;
-    for (int i = 0; i < 12; ++i) rig.Instant(now, now.world_from_ct * beads[k].ct);
+    for (int i = 0; i < kRestInstants; ++i) rig.Instant(now, now.world_from_ct * beads[k].ct);
     ASSERT_TRUE(rig.service().CaptureFiducial(beads[k].id, rig.now_us()).ok());
   }
   auto solved = rig.service().Solve();
@@ -207,7 +208,7 @@ TEST(ReferenceTool, HiddenReferenceIsReportedAndTheLastTransformKept) {
   EXPECT_EQ(message["seen"], false);
   const core::RigidTransform kept = rig.service().LiveCtFromWorld();
   EXPECT_LT((kept.translation - last.translation).norm(), 1e-9);
-  EXPECT_LT(core::RotationAngleDeg(kept.rotation, last.rotation), 1e-9);
+  EXPECT_TRUE(kept.rotation.isApprox(last.rotation, 1e-12));
   // A capture needs the reference in view.
   for (int i = 0; i < 12; ++i)
     rig.Instant(start, start.world_from_ct * Beads()[0].ct, /*reference_hidden=*/true);

@@ -32,7 +32,7 @@ function project(P, x) {
 }
 
 // core::DemoReference(): ids 1..4 on a plate, origin 30 mm below it.
-const REFERENCE = [[1, [0, 0, 30]], [2, [80, 0, 30]], [3, [-10, 50, 30]], [4, [60, 100, 55]]];
+const REFERENCE = [[1, [0, 0, 30]], [2, [120, 0, 30]], [3, [-15, 75, 30]], [4, [90, 150, 60]]];
 const PROBE = { name: 'probe', markers: [[1, [0, 126.617, 16.553]], [2, [0, 177.277, 16.553]], [3, [-29.88, 226.424, 16.553]], [4, [29.403, 262.097, 16.553]]] };
 
 let station, browser, page, phantomDir, token, views = [];
