@@ -78,5 +78,14 @@ TEST(ToolRoutes, EveryToolOfASet) {
   EXPECT_EQ(tools["tools"][1]["shaft"]["length_mm"], scope.shaft->length_mm);
 }
 
+// The reference tool says so (docs/interfaces.md); instruments have no role.
+TEST(ToolRoutes, TheReferenceToolHasItsRole) {
+  const json tools = GetTools({core::ThesisProbe(), core::DemoReference()});
+  ASSERT_EQ(tools["tools"].size(), 2u);
+  EXPECT_FALSE(tools["tools"][0].contains("role"));
+  EXPECT_EQ(tools["tools"][1]["name"], "reference");
+  EXPECT_EQ(tools["tools"][1]["role"], "reference");
+}
+
 }  // namespace
 }  // namespace station::server::setup
