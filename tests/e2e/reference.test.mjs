@@ -79,7 +79,7 @@ test('GET /api/tools names the reference; the registration is not relative to it
   const tools = await station.json('/api/tools');
   assert.deepEqual(tools.body.tools.map((t) => [t.name, t.role ?? null]), [['probe', null], ['reference', 'reference']]);
   const centre = station.scripted.centre;
-  refPose = { R: I3, t: [centre[0] + 140, centre[1] + 30, centre[2] - 90] };
+  refPose = { R: I3, t: [centre[0] + 110, centre[1] + 20, centre[2] - 60] };
   await waitFor(async () => (await station.json('/api/registration', { headers: auth() })).body?.reference?.state === 'not_registered',
     { timeoutMs: 10000, what: 'reference state not_registered' });
 });
@@ -158,4 +158,40 @@ test('a hidden reference says so and keeps the last transform', async () => {
     assert.ok(Math.abs(now.ct_from_world[i][j] - kept.ct_from_world[i][j]) < 1e-9, 'the last transform is kept');
   }
   await screenshot(page, 'reference-not-seen');
+});
+
+test('the dashboard form sets several target views (keyboard), kept with the session', async () => {
+  await page.goto(`${station.base}/dashboard`);
+  await page.fill('#login-user', INSTRUCTOR.user);
+  await page.fill('#login-password', INSTRUCTOR.password);
+  await page.click('#login-submit');
+  await page.waitForSelector('#session-form #target-add', { timeout: 10000 });
+  // Three rows added from the keyboard, the middle one removed again.
+  for (let i = 0; i < 3; i++) {
+    await page.focus('#target-add');
+    await page.keyboard.press('Enter');
+  }
+  assert.equal(await page.$$eval('#target-rows .target-row', (n) => n.length), 3);
+  await page.focus('#target-rows .target-row:nth-child(2) .target-remove');
+  await page.keyboard.press('Enter');
+  assert.equal(await page.$$eval('#target-rows .target-row', (n) => n.length), 2);
+  const row = (n) => `#target-rows .target-row:nth-child(${n})`;
+  await page.selectOption(`${row(1)} select`, 'custom');
+  await page.selectOption(`${row(2)} select`, 'custom');
+  await page.fill(`${row(2)} .target-orbital`, '30');
+  await page.fill(`${row(2)} .target-angular`, '-10');
+  await page.fill(`${row(2)} .target-tolerance`, '3');
+  await page.fill('#trainee', 'Reference Trainee');
+  await page.click('#start-session');
+  await page.waitForSelector('#session-control[data-state="running"]', { timeout: 10000 });
+  const id = await page.getAttribute('#session-control', 'data-session-id');
+  const session = await station.json(`/api/sessions/${id}`, { headers: auth() });
+  assert.equal(session.status, 200, JSON.stringify(session.body));
+  const views = session.body.target_views;
+  assert.equal(views.length, 2, JSON.stringify(views));
+  assert.deepEqual([views[1].orbital, views[1].angular, views[1].tolerance_deg], [30, -10, 3]);
+  assert.equal(await page.$$eval('#session-targets li', (n) => n.length), 2);
+  await screenshot(page, 'reference-target-views');
+  const stopped = await station.json(`/api/sessions/${id}/stop`, { method: 'POST', headers: auth() });
+  assert.ok(stopped.status === 200 || stopped.status === 202, JSON.stringify(stopped.body));
 });
