@@ -45,9 +45,11 @@ ToolDefinition ThesisProbe();
 ToolDefinition DemoScope();
 
 // The demo reference tool, "reference" (role "reference"): four markers of
-// the same colour classes on a 10 cm plate screwed to the phantom, every
-// same-id distance at least 6 mm from the probe's and the scope's; its
-// origin ("tip") is the screw's end, 30 mm below the plate.
+// the same colour classes on a 15 cm plate screwed to the phantom (its
+// rotation noise, times the distance to the anatomy, adds to every tip in
+// CT coordinates: a reference is made large), every same-id distance at
+// least 10 mm from the probe's and the scope's; its origin ("tip") is the
+// screw's end, 30 mm below the plate.
 ToolDefinition DemoReference();
 
 // Least-squares rotation + translation (no scale) taking `from` onto `to`

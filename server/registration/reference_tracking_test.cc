@@ -8,6 +8,7 @@
 
 #include <Eigen/Geometry>
 #include <cmath>
+#include <cstdio>
 #include <random>
 
 #include "server/registration/registration_service.h"
@@ -170,6 +171,11 @@ TEST(ReferenceTool, ProbeTipStaysRightInCtWhenThePhantomIsBumped) {
   EXPECT_LT(after.live_mm, 1.0) << "seed " << seed;
   // Without the reference the bump would put the tip centimetres off.
   EXPECT_GT(after.in_force_mm, 20.0) << "seed " << seed;
+  // The figures docs/server.md quotes.
+  std::printf(
+      "tip in CT, RMS: %.2f mm before the bump, %.2f mm after (%.1f mm without the "
+      "reference)\n",
+      before.live_mm, after.live_mm, after.in_force_mm);
   const auto status = rig.service().ReferenceJson(rig.now_us());
   EXPECT_EQ(status["state"], "tracking");
 }
