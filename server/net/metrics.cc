@@ -43,6 +43,8 @@ std::string Metrics::RenderPrometheus(const Extra& extra) const {
           extra.pipeline.sync.clock_jumps);
   counter("station_incomplete_sets_total", "Frame sets posed without every camera.",
           extra.pipeline.sync.incomplete_sets);
+  counter("station_timed_out_sets_total", "Frame sets posed after waiting for a camera in vain.",
+          extra.pipeline.sync.timed_out_sets);
   counter("station_poses_out_total", "Poses broadcast to live clients.", extra.pipeline.poses_out);
   counter("station_poses_visible_total", "Poses with the tool visible.",
           extra.pipeline.poses_visible);

@@ -15,6 +15,7 @@ core::Status SynchroniserOptions::Validate() const {
     return core::Fail("sync: fps must be in (0, 10000] when the window is derived from it");
   }
   if (max_wait_us < 0) return core::Fail("sync max wait must be >= 0 us");
+  if (arrival_slack_us < 0) return core::Fail("sync arrival slack must be >= 0 us");
   if (live_timeout_us <= 0) return core::Fail("sync live timeout must be > 0 us");
   if (max_pending_sets == 0) return core::Fail("sync max pending sets must be > 0");
   if (max_clock_jump_us <= 0) return core::Fail("sync max clock jump must be > 0 us");
@@ -34,18 +35,35 @@ int64_t SynchroniserOptions::EffectiveMaxWaitUs() const {
 int64_t Synchroniser::MaxWaitForWindowUs(int64_t window_us) {
   // Two windows, but never less than 50 ms: agents' frames of one instant can
   // arrive that far apart (Wi-Fi, a busy host), and a set closed early loses
-  // the camera. A camera that merely dropped a frame still closes the set at
-  // once with its next frame, so the wait only costs latency when a live
-  // camera goes silent.
+  // the camera. Used only until a camera's own arrival delay is known.
   return std::max<int64_t>(2 * window_us, 50'000);
 }
 
-int64_t Synchroniser::Rate::MedianUs() const {
+int64_t Synchroniser::Rate::PeriodUs() const {
   if (count < 3) return 0;  // too few to tell a period from a drop
+  // The lower third, not the median: an agent that drops most frames (a
+  // loaded host: 2 of 3) has mostly doubled intervals, and a period read
+  // from those would widen the window until it paired consecutive
+  // captures. Two intervals cut short (timestamp jitter) do not shrink it.
   int64_t sorted[kIntervals];
   std::copy(intervals, intervals + count, sorted);
-  std::nth_element(sorted, sorted + count / 2, sorted + count);
-  return sorted[count / 2];
+  const size_t k = (count - 1) / 3;
+  std::nth_element(sorted, sorted + k, sorted + count);
+  return sorted[k];
+}
+
+int64_t Synchroniser::Arrival::HighUs() const {
+  if (count < kMinDelays) return 0;
+  int64_t largest = INT64_MIN, second = INT64_MIN;
+  for (size_t i = 0; i < count; ++i) {
+    if (delays[i] > largest) {
+      second = largest;
+      largest = delays[i];
+    } else if (delays[i] > second) {
+      second = delays[i];
+    }
+  }
+  return second;
 }
 
 bool Synchroniser::Pending::Has(size_t camera) const {
@@ -60,7 +78,8 @@ Synchroniser::Synchroniser(size_t num_cameras, SynchroniserOptions options)
       max_wait_us_(options.EffectiveMaxWaitUs()),
       last_receipt_us_(num_cameras, INT64_MIN),
       latest_t_us_(num_cameras, INT64_MIN),
-      rates_(num_cameras) {}
+      rates_(num_cameras),
+      arrivals_(num_cameras) {}
 
 std::vector<FrameSet> Synchroniser::Add(TimedFrame frame, int64_t now_us) {
   STATION_CHECK(frame.camera_index < num_cameras_, "synchroniser: camera index out of range");
@@ -69,6 +88,8 @@ std::vector<FrameSet> Synchroniser::Add(TimedFrame frame, int64_t now_us) {
   const int64_t t = frame.frame.t_us;
   last_receipt_us_[cam] = frame.receipt_us;
   RecoverFromJump(cam, t);
+  // Late frames count too: a slow camera is waited for longer from now on.
+  NoteArrival(cam, frame.receipt_us - t);
   NoteCaptureTime(cam, t);
   latest_t_us_[cam] = std::max(latest_t_us_[cam], t);
   UpdateWindow(now_us);
@@ -134,6 +155,7 @@ void Synchroniser::MarkLive(size_t camera_index, int64_t now_us, double fps) {
   rate = Rate{};
   if (fps > 0 && fps <= 10000) rate.announced_period_us = std::llround(1e6 / fps);
   latest_t_us_[camera_index] = INT64_MIN;
+  arrivals_[camera_index] = Arrival{};
   UpdateWindow(now_us);
 }
 
@@ -154,7 +176,22 @@ void Synchroniser::NoteCaptureTime(size_t camera, int64_t t_us) {
   rate.intervals[rate.next] = interval;
   rate.next = (rate.next + 1) % Rate::kIntervals;
   rate.count = std::min(rate.count + 1, Rate::kIntervals);
-  rate.measured_period_us = rate.MedianUs();
+  rate.measured_period_us = rate.PeriodUs();
+}
+
+void Synchroniser::NoteArrival(size_t camera, int64_t delay_us) {
+  Arrival& a = arrivals_[camera];
+  a.delays[a.next] = delay_us;
+  a.next = (a.next + 1) % Arrival::kDelays;
+  a.count = std::min(a.count + 1, Arrival::kDelays);
+  a.high_us = a.HighUs();
+}
+
+std::optional<int64_t> Synchroniser::ArrivalDelayUs(size_t camera_index) const {
+  STATION_CHECK(camera_index < num_cameras_, "synchroniser: camera index out of range");
+  const Arrival& a = arrivals_[camera_index];
+  if (a.count < Arrival::kMinDelays) return std::nullopt;
+  return a.high_us;
 }
 
 void Synchroniser::RecoverFromJump(size_t camera, int64_t t_us) {
@@ -164,6 +201,7 @@ void Synchroniser::RecoverFromJump(size_t camera, int64_t t_us) {
     // This camera's clock went back: its newest time says nothing any more.
     latest_t_us_[camera] = INT64_MIN;
     rates_[camera] = Rate{rates_[camera].announced_period_us};
+    arrivals_[camera] = Arrival{};
   }
   if (!emitted_any_ || t_us >= last_emitted_t_us_ - jump) return;
   ++stats_.clock_jumps;
@@ -195,21 +233,61 @@ void Synchroniser::MarkLost(size_t camera_index) {
 }
 
 int64_t Synchroniser::NextDeadlineUs() const {
-  if (pending_.empty()) return INT64_MAX;
+  // Cameras' liveness is judged at the set's own give-up times: a camera
+  // that times out before then only makes the set ready earlier, which the
+  // pipeline's next frame or poll sees.
   int64_t deadline = INT64_MAX;
-  for (const auto& p : pending_) deadline = std::min(deadline, p.first_receipt_us + max_wait_us_);
+  for (const auto& p : pending_) {
+    int64_t ready_at = p.first_receipt_us;
+    for (size_t c = 0; c < num_cameras_; ++c) {
+      if (p.Has(c) || !Live(c, p.first_receipt_us)) continue;
+      if (latest_t_us_[c] > p.anchor_t_us + window_us_) continue;
+      ready_at = std::max(ready_at, GiveUpUs(p, c));
+    }
+    deadline = std::min(deadline, ready_at);
+  }
   return deadline;
 }
 
+int64_t Synchroniser::GiveUpUs(const Pending& p, size_t camera) const {
+  const int64_t blind = p.first_receipt_us + max_wait_us_;
+  const Arrival& a = arrivals_[camera];
+  if (a.count < Arrival::kMinDelays) return blind;
+  // Its frame of the instant: captured on its own grid (the nearest slot
+  // to the anchor, within the window; genlocked cameras: the anchor) and
+  // as late as its recent frames were.
+  int64_t capture = p.anchor_t_us + window_us_;
+  if (latest_t_us_[camera] != INT64_MIN) {
+    const int64_t period = FramePeriodUs(camera);
+    const int64_t slots = static_cast<int64_t>(std::llround(
+        static_cast<double>(p.anchor_t_us - latest_t_us_[camera]) / static_cast<double>(period)));
+    capture = std::clamp(latest_t_us_[camera] + slots * period, p.anchor_t_us - window_us_,
+                         p.anchor_t_us + window_us_);
+  }
+  // Never before the slack after the set's first frame: when every frame
+  // comes later than its camera's recent ones did (the capture clock's
+  // offset moved, a network stall), the others still join the first.
+  const int64_t expected =
+      std::max(capture + a.high_us, p.first_receipt_us) + options_.arrival_slack_us;
+  // Bounded by the receipt of the set's first frame (a capture clock that
+  // jumped says nothing about when a frame comes): the camera's whole delay
+  // after it, at least the blind wait.
+  const int64_t bound = p.first_receipt_us +
+                        std::max(max_wait_us_, window_us_ + a.high_us + options_.arrival_slack_us);
+  return std::min(expected, bound);
+}
+
+bool Synchroniser::MayContribute(const Pending& p, size_t camera, int64_t now_us) const {
+  if (p.Has(camera) || !Live(camera, now_us)) return false;
+  // Frames of one camera arrive in capture order, so a newer frame beyond the
+  // window means this camera has nothing for the instant.
+  if (latest_t_us_[camera] > p.anchor_t_us + window_us_) return false;
+  return now_us < GiveUpUs(p, camera);
+}
+
 bool Synchroniser::Ready(const Pending& p, int64_t now_us) const {
-  if (now_us >= p.first_receipt_us + max_wait_us_) return true;
   for (size_t c = 0; c < num_cameras_; ++c) {
-    if (p.Has(c)) continue;
-    if (!Live(c, now_us)) continue;
-    // Frames of one camera arrive in capture order, so a newer frame beyond the
-    // window means this camera has nothing for the instant.
-    if (latest_t_us_[c] > p.anchor_t_us + window_us_) continue;
-    return false;
+    if (MayContribute(p, c, now_us)) return false;
   }
   return true;
 }
@@ -221,6 +299,12 @@ void Synchroniser::EmitReady(int64_t now_us, std::vector<FrameSet>& out) {
          (Ready(pending_.front(), now_us) || pending_.size() > options_.max_pending_sets)) {
     Pending p = std::move(pending_.front());
     pending_.pop_front();
+    for (size_t c = 0; c < num_cameras_; ++c) {
+      if (!p.Has(c) && Live(c, now_us) && latest_t_us_[c] <= p.anchor_t_us + window_us_) {
+        ++stats_.timed_out_sets;  // waited for c in vain
+        break;
+      }
+    }
     out.push_back(Close(std::move(p)));
   }
 }

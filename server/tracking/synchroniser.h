@@ -6,6 +6,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <deque>
+#include <optional>
 #include <vector>
 
 #include "core/protocol.h"
@@ -36,9 +37,17 @@ struct SynchroniserOptions {
   // always pair.
   int64_t window_us = 0;
   double fps = 30.0;  // nominal rate until the cameras' own rates are known
-  // A set is emitted at the latest this long after its first frame arrived,
-  // even if a live camera never reported. 0: max(two windows, 50 ms).
+  // How long a set waits, after its first frame arrived, for a live camera
+  // whose arrival delay is not known yet (its first frames), and the least
+  // it may wait for any camera. 0: max(two windows, 50 ms).
   int64_t max_wait_us = 0;
+  // A live camera whose arrival delay is known (how long after capture its
+  // recent frames reached the server) is waited for until its frame of the
+  // instant would have arrived, with this slack; then it cannot contribute
+  // (it dropped the frame) and the set goes out. Waits longer than
+  // max_wait_us for a camera that is consistently slow (a loaded agent),
+  // shorter for one that is fast.
+  int64_t arrival_slack_us = 5'000;
   // A camera that sent nothing for this long no longer holds sets back.
   int64_t live_timeout_us = 1'000'000;
   size_t max_pending_sets = 64;
@@ -61,6 +70,9 @@ struct SynchroniserStats {
   int64_t late_frames = 0;       // arrived after their instant was emitted
   int64_t duplicate_frames = 0;  // a second frame of one camera for one instant
   int64_t clock_jumps = 0;       // timeline restarts (max_clock_jump_us)
+  // Sets emitted because a camera's wait ran out (rather than all cameras
+  // in or proven to have nothing for the instant).
+  int64_t timed_out_sets = 0;
 };
 
 // Not thread-safe: the tracking pipeline owns one and drives it from one
@@ -95,6 +107,10 @@ class Synchroniser {
   int64_t max_wait_us() const { return max_wait_us_; }
   // A camera's frame period: measured, announced or nominal.
   int64_t FramePeriodUs(size_t camera_index) const;
+  // How late a camera's frames reach the server: a high quantile of its
+  // recent (receipt - capture time), on the two clocks (so only compared
+  // with the same camera's); nullopt until a few frames came.
+  std::optional<int64_t> ArrivalDelayUs(size_t camera_index) const;
 
  private:
   struct Pending {
@@ -104,6 +120,11 @@ class Synchroniser {
     bool Has(size_t camera) const;
   };
   bool Ready(const Pending& p, int64_t now_us) const;
+  // Steady time until which `p` waits for `camera` (missing from it, live).
+  int64_t GiveUpUs(const Pending& p, size_t camera) const;
+  // Whether `camera` may still send a frame of `p`'s instant.
+  bool MayContribute(const Pending& p, size_t camera, int64_t now_us) const;
+  void NoteArrival(size_t camera, int64_t delay_us);
   void EmitReady(int64_t now_us, std::vector<FrameSet>& out);
   FrameSet Close(Pending p);
   bool Live(size_t camera, int64_t now_us) const;
@@ -111,16 +132,28 @@ class Synchroniser {
   void UpdateWindow(int64_t now_us);
   void RecoverFromJump(size_t camera, int64_t t_us);
 
-  // Recent capture-time intervals of one camera; their median is its period
-  // (robust to a dropped frame, which doubles one interval).
+  // Recent capture-time intervals of one camera; their lower third is its
+  // period (robust to dropped frames, which lengthen intervals, even to
+  // most of them dropped).
   struct Rate {
     static constexpr size_t kIntervals = 9;
     int64_t announced_period_us = 0;  // from hello; 0: unknown
     int64_t intervals[kIntervals] = {};
     size_t count = 0;  // intervals recorded (saturates at kIntervals)
     size_t next = 0;
-    int64_t measured_period_us = 0;  // median of `intervals`, kept as they come; 0: unknown
-    int64_t MedianUs() const;
+    int64_t measured_period_us = 0;  // PeriodUs(), kept as they come; 0: unknown
+    int64_t PeriodUs() const;
+  };
+  // Recent arrival delays of one camera (receipt_us - t_us); their second
+  // largest is the camera's delay (one outlier does not stretch every wait).
+  struct Arrival {
+    static constexpr size_t kDelays = 32;
+    static constexpr size_t kMinDelays = 3;
+    int64_t delays[kDelays] = {};
+    size_t count = 0;
+    size_t next = 0;
+    int64_t high_us = 0;  // valid once count >= kMinDelays
+    int64_t HighUs() const;
   };
 
   size_t num_cameras_;
@@ -131,6 +164,7 @@ class Synchroniser {
   std::vector<int64_t> last_receipt_us_;  // per camera; INT64_MIN: never / lost
   std::vector<int64_t> latest_t_us_;      // per camera: newest capture time seen
   std::vector<Rate> rates_;               // per camera
+  std::vector<Arrival> arrivals_;         // per camera
   bool emitted_any_ = false;
   int64_t last_emitted_t_us_ = 0;
   SynchroniserStats stats_;

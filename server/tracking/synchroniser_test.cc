@@ -84,6 +84,81 @@ TEST(Synchroniser, ClosesAtTheDeadlineWhenALiveCameraNeverReports) {
   EXPECT_EQ(sync.stats().incomplete_sets, 1);
 }
 
+// Genlocked 15 fps cameras whose frames reach the server 20 and 25 ms after
+// capture: when camera 1 drops a frame, the instant goes out once camera 1's
+// frame would have arrived (25 ms + the 5 ms slack after capture), not a
+// whole blind wait (a frame period at 15 fps) after camera 0's frame.
+TEST(Synchroniser, GivesUpOnADroppedFrameOnceItsCameraWouldHaveDeliveredIt) {
+  SynchroniserOptions o;
+  o.fps = 15;
+  Synchroniser sync(2, o);
+  AllLive(sync, 2);
+  const int64_t period = 66'667;
+  for (int64_t k = 0; k < 6; ++k) {
+    sync.Add(Frame(0, k * period, k * period + 20'000), k * period + 20'000);
+    ASSERT_EQ(sync.Add(Frame(1, k * period, k * period + 25'000), k * period + 25'000).size(), 1u);
+  }
+  ASSERT_EQ(sync.ArrivalDelayUs(1), 25'000);
+  const int64_t t = 6 * period;  // camera 1 dropped this one
+  EXPECT_TRUE(sync.Add(Frame(0, t, t + 20'000), t + 20'000).empty());
+  EXPECT_EQ(sync.NextDeadlineUs(), t + 25'000 + o.arrival_slack_us);
+  EXPECT_LT(sync.NextDeadlineUs(), t + 20'000 + sync.max_wait_us());  // what it waited before
+  EXPECT_TRUE(sync.Poll(t + 29'999).empty());
+  auto sets = sync.Poll(t + 30'000);
+  ASSERT_EQ(sets.size(), 1u);
+  EXPECT_EQ(sets[0].frames.size(), 1u);
+  EXPECT_EQ(sync.stats().timed_out_sets, 1);
+  // Its next frame is on time and joins the next instant.
+  sync.Add(Frame(0, t + period, t + period + 20'000), t + period + 20'000);
+  sets = sync.Add(Frame(1, t + period, t + period + 25'000), t + period + 25'000);
+  ASSERT_EQ(sets.size(), 1u);
+  EXPECT_EQ(sets[0].frames.size(), 2u);
+  EXPECT_EQ(sync.stats().late_frames, 0);
+}
+
+// A loaded agent whose frames come 150 ms after capture, the other's 20 ms,
+// at 15 fps: once its delay is known, every instant waits for it (beyond the
+// 67 ms blind wait, which emitted its instants without it and then refused
+// its frames as late), and its frames are not lost.
+TEST(Synchroniser, WaitsForAConsistentlySlowCameraPastTheBlindWait) {
+  SynchroniserOptions o;
+  o.fps = 15;
+  Synchroniser sync(2, o);
+  AllLive(sync, 2);
+  const int64_t period = 66'667;
+  struct Arrival {
+    int64_t receipt, t;
+    size_t camera;
+  };
+  std::vector<Arrival> arrivals;
+  for (int64_t k = 0; k < 14; ++k) {
+    arrivals.push_back({k * period + 20'000, k * period, 0});
+    arrivals.push_back({k * period + 150'000, k * period, 1});
+  }
+  std::sort(arrivals.begin(), arrivals.end(),
+            [](const Arrival& a, const Arrival& b) { return a.receipt < b.receipt; });
+  std::vector<FrameSet> sets;
+  int64_t late_after_warm_up = -1;
+  for (const auto& a : arrivals) {
+    for (auto& s : sync.Poll(a.receipt)) sets.push_back(std::move(s));
+    for (auto& s : sync.Add(Frame(a.camera, a.t, a.receipt), a.receipt))
+      sets.push_back(std::move(s));
+    if (a.camera == 1 && a.t == 4 * period) late_after_warm_up = sync.stats().late_frames;
+  }
+  // The first frames of camera 1 come before its delay is known: late.
+  EXPECT_GE(late_after_warm_up, 1);
+  EXPECT_EQ(sync.stats().late_frames, late_after_warm_up);
+  size_t complete = 0;
+  for (const auto& s : sets) {
+    if (s.t_us > 4 * period) {
+      EXPECT_EQ(s.frames.size(), 2u) << "instant " << s.t_us;
+      EXPECT_EQ(s.last_receipt_us, s.t_us + 150'000);  // out as its last frame came
+      ++complete;
+    }
+  }
+  EXPECT_EQ(complete, 9u);
+}
+
 TEST(Synchroniser, ANewerFrameOfTheMissingCameraClosesTheOlderInstant) {
   // Camera 1 dropped the frame of t = 10 ms; its 20 ms frame proves it.
   Synchroniser sync(2, Options());
@@ -200,6 +275,39 @@ TEST(Synchroniser, WindowFollowsTheCamerasMeasuredRateNotTheNominalOne) {
   // Until three intervals are measured the nominal window splits the pairs.
   EXPECT_GE(CompleteSets(sets), 96u);
   EXPECT_EQ(sync.stats().duplicate_frames, 0);
+}
+
+// Two genlocked 15 fps agents on a loaded host, each delivering half the
+// slots, never the same ones: camera 0 slots 0, 1, 3 of every 6, camera 1
+// slots 2, 4, 5, so each one's intervals are 1, 2 and 3 slots. Their period
+// is still one slot, so the window stays half a slot and captures of
+// neighbouring slots never share a set (the median, two slots, made a
+// 66.7 ms window, and paired captures 66.7 ms apart).
+TEST(Synchroniser, CamerasDroppingHalfTheirFramesKeepTheirPeriod) {
+  SynchroniserOptions o;
+  o.fps = 15;
+  Synchroniser sync(2, o);
+  AllLive(sync, 2);
+  const int64_t period = 66'667;
+  std::vector<FrameSet> sets;
+  auto collect = [&](std::vector<FrameSet> out) {
+    for (auto& s : out) sets.push_back(std::move(s));
+  };
+  for (int64_t slot = 0; slot < 60; ++slot) {
+    const int64_t t = slot * period, receipt = t + 20'000;
+    const int64_t phase = slot % 6;
+    collect(sync.Poll(receipt));
+    if (phase == 0 || phase == 1 || phase == 3) collect(sync.Add(Frame(0, t, receipt), receipt));
+    if (phase == 2 || phase == 4 || phase == 5) collect(sync.Add(Frame(1, t, receipt), receipt));
+  }
+  collect(sync.Flush());
+  EXPECT_EQ(sync.FramePeriodUs(0), period);
+  EXPECT_EQ(sync.FramePeriodUs(1), period);
+  EXPECT_EQ(sync.window_us(), period / 2);
+  EXPECT_EQ(sets.size(), 60u);
+  for (const auto& s : sets) {
+    EXPECT_EQ(s.frames.size(), 1u) << "captures of two slots paired at " << s.t_us;
+  }
 }
 
 TEST(Synchroniser, AnnouncedRateSetsTheWindowBeforeAnyFrame) {
