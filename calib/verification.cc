@@ -158,15 +158,33 @@ Result<RepeatabilityResult> MeasureRepeatability(const std::vector<TimedPoint>& 
   return r;
 }
 
-Result<LatencyResult> SummariseLatency(const std::vector<int64_t>& latencies_us) {
+double VerificationThresholds::LatencyBoundMs(std::optional<double> frame_period_ms) const {
+  if (max_latency_p95_ms > 0) return max_latency_p95_ms;
+  return frame_period_ms.value_or(assumed_frame_period_ms) + latency_allowance_ms;
+}
+
+Result<LatencyResult> SummariseLatency(const std::vector<int64_t>& latencies_us,
+                                       const std::vector<int64_t>& server_latencies_us) {
   if (latencies_us.empty()) return Fail("latency: no pose latencies given");
-  std::vector<double> ms;
-  for (int64_t l : latencies_us) ms.push_back(static_cast<double>(l) * 1e-3);
+  const auto to_ms = [](const std::vector<int64_t>& us) {
+    std::vector<double> ms;
+    for (int64_t l : us) ms.push_back(static_cast<double>(l) * 1e-3);
+    return ms;
+  };
+  const auto mean = [](const std::vector<double>& v) {
+    return std::accumulate(v.begin(), v.end(), 0.0) / static_cast<double>(v.size());
+  };
+  const std::vector<double> ms = to_ms(latencies_us);
   LatencyResult r;
   r.samples = static_cast<int>(ms.size());
-  r.mean_ms = std::accumulate(ms.begin(), ms.end(), 0.0) / static_cast<double>(ms.size());
+  r.mean_ms = mean(ms);
   r.p95_ms = Quantile(ms, 0.95);
   r.max_ms = *std::max_element(ms.begin(), ms.end());
+  if (!server_latencies_us.empty()) {
+    const std::vector<double> server = to_ms(server_latencies_us);
+    r.server_mean_ms = mean(server);
+    r.server_p95_ms = Quantile(server, 0.95);
+  }
   return r;
 }
 
@@ -221,12 +239,22 @@ VerificationTest RepeatabilityVerdict(const RepeatabilityResult& r,
 
 VerificationTest LatencyVerdict(const LatencyResult& l, const VerificationThresholds& th) {
   VerificationTest t{"latency", true, false, ""};
-  t.pass = l.p95_ms <= th.max_latency_p95_ms;
+  const double bound = th.LatencyBoundMs(l.frame_period_ms);
+  t.pass = l.p95_ms <= bound;
   t.summary = "capture-to-pose latency: mean " + Fixed(l.mean_ms, 1) + " ms, p95 " +
               Fixed(l.p95_ms, 1) + " ms (max " + Fixed(l.max_ms, 1) + ") over " +
-              std::to_string(l.samples) +
-              " poses; threshold p95 <= " + Fixed(th.max_latency_p95_ms, 1) +
-              " ms; from the agents' frame capture times to the pose made on the server";
+              std::to_string(l.samples) + " poses, from the agents' frame capture times to the " +
+              "pose made on the server";
+  if (l.server_p95_ms) {
+    t.summary += "; the server's part (the instant's last frame read to the pose) p95 " +
+                 Fixed(*l.server_p95_ms, 1) + " ms, the rest is the cameras' and the network's";
+  }
+  t.summary += "; threshold p95 <= " + Fixed(bound, 1) + " ms";
+  if (th.max_latency_p95_ms <= 0) {
+    t.summary += " (a " + Fixed(l.frame_period_ms.value_or(th.assumed_frame_period_ms), 1) +
+                 " ms frame period" + (l.frame_period_ms ? "" : ", assumed") + " + " +
+                 Fixed(th.latency_allowance_ms, 1) + " ms)";
+  }
   return t;
 }
 
@@ -279,7 +307,10 @@ nlohmann::json VerificationReportToJson(const VerificationReport& r) {
               {"max_length_p95_mm", th.max_length_p95_mm},
               {"max_repeatability_mm", th.max_repeatability_mm},
               {"min_touches", th.min_touches},
-              {"max_latency_p95_ms", th.max_latency_p95_ms}}}};
+              // The bound in force (from the frame period unless fixed).
+              {"max_latency_p95_ms",
+               th.LatencyBoundMs(r.latency ? r.latency->frame_period_ms : std::nullopt)},
+              {"latency_allowance_ms", th.latency_allowance_ms}}}};
   json tests = json::array();
   for (const auto& t : r.tests) {
     json one = {{"name", t.name}, {"run", t.run}, {"pass", t.pass}, {"summary", t.summary}};
@@ -304,6 +335,11 @@ nlohmann::json VerificationReportToJson(const VerificationReport& r) {
       one["p95_ms"] = r.latency->p95_ms;
       one["max_ms"] = r.latency->max_ms;
       one["samples"] = r.latency->samples;
+      if (r.latency->server_p95_ms) {
+        one["server_mean_ms"] = *r.latency->server_mean_ms;
+        one["server_p95_ms"] = *r.latency->server_p95_ms;
+      }
+      if (r.latency->frame_period_ms) one["frame_period_ms"] = *r.latency->frame_period_ms;
     }
     tests.push_back(std::move(one));
   }

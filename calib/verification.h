@@ -37,7 +37,16 @@ struct VerificationThresholds {
   double max_length_p95_mm = 0.8;       // 95th percentile of |triangulated - true|
   double max_repeatability_mm = 0.5;    // RMS spread of the touch centres
   int min_touches = 10;
-  double max_latency_p95_ms = 30.0;
+  // Capture-to-pose p95: at most one frame period of the cameras (capture
+  // times are the exposure's start, and a frame is read out, or rendered,
+  // before the agent sees it) plus `latency_allowance_ms` for segmenting,
+  // sending and posing it. A fixed bound when max_latency_p95_ms > 0.
+  double max_latency_p95_ms = 0.0;
+  double latency_allowance_ms = 25.0;
+  double assumed_frame_period_ms = 1000.0 / 30;  // when the recording does not tell
+
+  // The latency bound in force for cameras of this frame period.
+  double LatencyBoundMs(std::optional<double> frame_period_ms) const;
 };
 
 struct JitterResult {
@@ -85,9 +94,19 @@ struct LatencyResult {
   double mean_ms = 0.0;
   double p95_ms = 0.0;
   double max_ms = 0.0;
+  // The server's part of it (the instant's last frame read -> the pose:
+  // PoseMessage.latency_us), when given; the rest is the cameras' (exposure,
+  // read-out, segmentation, sending, and the last camera's lateness).
+  std::optional<double> server_mean_ms;
+  std::optional<double> server_p95_ms;
+  // The cameras' frame period (the slowest one's), when known: the bound
+  // allows one (VerificationThresholds::LatencyBoundMs).
+  std::optional<double> frame_period_ms;
 };
-// Capture-to-pose latencies (PoseMessage.latency_us); needs >= 1.
-core::Result<LatencyResult> SummariseLatency(const std::vector<int64_t>& latencies_us);
+// Capture-to-pose latencies (each pose's production time minus its capture
+// instant), and optionally the server's part of each; needs >= 1.
+core::Result<LatencyResult> SummariseLatency(const std::vector<int64_t>& latencies_us,
+                                             const std::vector<int64_t>& server_latencies_us = {});
 
 // One test's verdict.
 struct VerificationTest {

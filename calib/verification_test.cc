@@ -121,26 +121,67 @@ TEST(SummariseLatency, MeanAndP95) {
   EXPECT_FALSE(SummariseLatency({}).ok());
 }
 
+TEST(SummariseLatency, TheServersPartWhenGiven) {
+  auto r = SummariseLatency({40'000, 50'000, 60'000}, {200, 300, 400});
+  ASSERT_TRUE(r.ok());
+  EXPECT_NEAR(r->mean_ms, 50.0, 1e-9);
+  ASSERT_TRUE(r->server_p95_ms.has_value());
+  EXPECT_NEAR(*r->server_mean_ms, 0.3, 1e-9);
+  EXPECT_NEAR(*r->server_p95_ms, 0.39, 1e-9);
+  EXPECT_FALSE(SummariseLatency({40'000})->server_p95_ms.has_value());
+}
+
+// The bound is one frame period of the cameras plus the allowance: 15 fps
+// sim cameras get 66.7 + 25 ms, a 60 fps rig 16.7 + 25 ms; a recording
+// that does not tell assumes 30 fps; a fixed bound overrides.
+TEST(VerificationReport, LatencyBoundFollowsTheFramePeriod) {
+  const VerificationThresholds th;
+  EXPECT_NEAR(th.LatencyBoundMs(1000.0 / 15), 91.67, 0.01);
+  EXPECT_NEAR(th.LatencyBoundMs(1000.0 / 60), 41.67, 0.01);
+  EXPECT_NEAR(th.LatencyBoundMs(std::nullopt), 58.33, 0.01);
+  VerificationThresholds fixed;
+  fixed.max_latency_p95_ms = 30;
+  EXPECT_DOUBLE_EQ(fixed.LatencyBoundMs(1000.0 / 15), 30.0);
+
+  LatencyResult l{300, 41.5, 57.1, 64.8, 0.2, 0.3, 1000.0 / 15};
+  const core::Result<LatencyResult> at15 = l;
+  const VerificationTest t = BuildVerificationReport(th, nullptr, nullptr, nullptr, &at15).tests[3];
+  EXPECT_TRUE(t.pass) << t.summary;
+  EXPECT_NE(
+      t.summary.find("the server's part (the instant's last frame read to the pose) p95 0.3 ms"),
+      std::string::npos)
+      << t.summary;
+  EXPECT_NE(t.summary.find("threshold p95 <= 91.7 ms (a 66.7 ms frame period + 25.0 ms)"),
+            std::string::npos)
+      << t.summary;
+  l.frame_period_ms = 1000.0 / 60;  // the same figures from 60 fps cameras fail
+  const core::Result<LatencyResult> at60 = l;
+  EXPECT_FALSE(BuildVerificationReport(th, nullptr, nullptr, nullptr, &at60).tests[3].pass);
+}
+
 TEST(VerificationReport, VerdictsAndJson) {
   const core::Result<JitterResult> jitter = JitterResult{300, 10.0, 0.02, 0.06};
   const core::Result<WandLengthResult> length = WandLengthResult{200, 0.05, 0.2, 0.4, 0.7};
   const core::Result<RepeatabilityResult> repeat =
       MeasureRepeatability(TouchPath(5, 0.2, 9));  // too few: an error
-  const core::Result<LatencyResult> latency = LatencyResult{100, 12.0, 35.0, 50.0};
+  LatencyResult slow{100, 12.0, 35.0, 50.0};
+  slow.frame_period_ms = 8.0;  // 120 fps cameras: the bound is 8 + 25 ms
+  const core::Result<LatencyResult> latency = slow;
   VerificationReport r = BuildVerificationReport({}, &jitter, &length, &repeat, &latency);
   ASSERT_EQ(r.tests.size(), 4u);
   EXPECT_TRUE(r.tests[0].pass);
   EXPECT_TRUE(r.tests[1].pass);
   EXPECT_FALSE(r.tests[2].run);
   EXPECT_NE(r.tests[2].summary.find("found 5 touches"), std::string::npos);
-  EXPECT_FALSE(r.tests[3].pass);  // p95 35 ms > 30
+  EXPECT_FALSE(r.tests[3].pass);  // p95 35 ms > 33
   EXPECT_FALSE(r.pass);
   const nlohmann::json j = nlohmann::json::parse(EncodeVerificationReport(r));
   EXPECT_EQ(j["pass"], false);
   EXPECT_EQ(j["tests"][0]["name"], "jitter");
   EXPECT_DOUBLE_EQ(j["tests"][0]["rms_mm"].get<double>(), 0.02);
   EXPECT_DOUBLE_EQ(j["tests"][3]["p95_ms"].get<double>(), 35.0);
-  EXPECT_DOUBLE_EQ(j["thresholds"]["max_latency_p95_ms"].get<double>(), 30.0);
+  EXPECT_DOUBLE_EQ(j["thresholds"]["max_latency_p95_ms"].get<double>(), 33.0);
+  EXPECT_DOUBLE_EQ(j["tests"][3]["frame_period_ms"].get<double>(), 8.0);
   // Too short a rest recording fails even with little jitter.
   const core::Result<JitterResult> short_rest = JitterResult{30, 1.0, 0.02, 0.05};
   const VerificationTest short_verdict =

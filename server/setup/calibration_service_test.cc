@@ -434,7 +434,9 @@ TEST_F(CalibrationServiceTest, VerificationTimesThePosesKeptBesideItsCaptures) {
   EXPECT_NEAR(timed["mean_ms"].get<double>(), 19.5, 1e-9);
   EXPECT_GT(timed["p95_ms"].get<double>(), 27.0);
   EXPECT_LE(timed["p95_ms"].get<double>(), 29.0);
-  EXPECT_EQ(timed["pass"], true);  // p95 under 30 ms
+  EXPECT_EQ(timed["pass"], true);  // p95 under a frame period + 25 ms
+  // A file of an older version has no server part: none is told.
+  EXPECT_FALSE(timed.contains("server_p95_ms")) << timed.dump();
   bool names_calibration = false;
   for (const auto& input : job["card"]["inputs"])
     names_calibration = names_calibration || input["role"] == "calibration";

@@ -5,6 +5,8 @@
 #include <algorithm>
 #include <cmath>
 #include <initializer_list>
+#include <map>
+#include <optional>
 #include <set>
 #include <utility>
 #include <vector>
@@ -599,14 +601,36 @@ Result<JobOutput> SolveWorldFrame(JobContext& context, const FrameSolveRequest& 
 
 namespace {
 
-// One verification test's measurement from its recording, or why it was not run.
+// The frame period of a recording's slowest camera (the median interval
+// between its capture times, robust to dropped frames); nullopt when no
+// camera has a few frames.
+std::optional<double> SlowestFramePeriodMs(const std::vector<core::FrameMessage>& frames) {
+  std::map<std::string, std::vector<int64_t>> times;
+  for (const auto& f : frames) times[f.camera].push_back(f.t_us);
+  std::optional<double> slowest;
+  for (auto& [camera, t] : times) {
+    if (t.size() < 4) continue;
+    std::sort(t.begin(), t.end());
+    std::vector<int64_t> intervals;
+    for (size_t i = 1; i < t.size(); ++i) intervals.push_back(t[i] - t[i - 1]);
+    std::nth_element(intervals.begin(), intervals.begin() + intervals.size() / 2, intervals.end());
+    const double ms = static_cast<double>(intervals[intervals.size() / 2]) * 1e-3;
+    if (ms > 0 && (!slowest || ms > *slowest)) slowest = ms;
+  }
+  return slowest;
+}
+
+// One verification test's measurement from its recording, or why it was not
+// run; the recording's frame period goes to `periods_ms`.
 template <typename T, typename F>
 std::optional<core::Result<T>> Measure(JobContext& context, const VerifySolveRequest& request,
-                                       const char* test, F&& measure) {
+                                       const char* test, std::vector<double>& periods_ms,
+                                       F&& measure) {
   auto it = request.recordings.find(test);
   if (it == request.recordings.end()) return std::nullopt;
   auto frames = LoadRecording(context, it->second);
   if (!frames.ok()) return core::Result<T>(frames.error());
+  if (auto period = SlowestFramePeriodMs(*frames)) periods_ms.push_back(*period);
   return core::Result<T>(measure(*frames));
 }
 
@@ -616,7 +640,7 @@ std::optional<core::Result<T>> Measure(JobContext& context, const VerifySolveReq
 core::Result<calib::LatencyResult> PoseLatencies(JobContext& context,
                                                  const VerifySolveRequest& request) {
   constexpr size_t kMaxLatencyFileBytes = size_t{8} << 20;
-  std::vector<int64_t> all;
+  std::vector<int64_t> all, server;
   std::vector<std::string> missing;
   for (const auto& [test, recording] : request.recordings) {
     fs::path path = recording;
@@ -629,6 +653,10 @@ core::Result<calib::LatencyResult> PoseLatencies(JobContext& context,
     }
     for (const auto& v : doc["latencies_us"])
       if (v.is_number_integer()) all.push_back(v.get<int64_t>());
+    // Files of older versions lack the server's part: then none is told.
+    const json parts = doc.value("server_latencies_us", json::array());
+    for (const auto& v : parts)
+      if (v.is_number_integer()) server.push_back(v.get<int64_t>());
   }
   context.Progress("latency: " + std::to_string(all.size()) +
                    " visible poses timed while the captures recorded");
@@ -641,7 +669,8 @@ core::Result<calib::LatencyResult> PoseLatencies(JobContext& context,
                                " recording; captures made before this server version have "
                                "none)"));
   }
-  return calib::SummariseLatency(all);
+  if (server.size() != all.size()) server.clear();
+  return calib::SummariseLatency(all, server);
 }
 
 }  // namespace
@@ -653,24 +682,30 @@ Result<JobOutput> SolveVerification(JobContext& context, const VerifySolveReques
   const auto tip_path = [&](const std::vector<core::FrameMessage>& frames) {
     return calib::TipPathFromRecording(frames, request.calibration, request.tool);
   };
-  auto jitter = Measure<calib::JitterResult>(context, request, "jitter", [&](const auto& frames) {
-    auto tip = tip_path(frames);
-    return tip.ok() ? calib::MeasureJitter(*tip) : core::Result<calib::JitterResult>(tip.error());
-  });
-  auto wand = Measure<calib::WandLengthResult>(context, request, "wand", [&](const auto& frames) {
-    calib::WandOptions options;
-    options.wand_length_mm = request.wand_length_mm;
-    auto lengths = calib::WandLengthsFromRecording(frames, request.calibration, options);
-    return lengths.ok() ? calib::MeasureWandLength(*lengths, request.wand_length_mm)
-                        : core::Result<calib::WandLengthResult>(lengths.error());
-  });
-  auto touch =
-      Measure<calib::RepeatabilityResult>(context, request, "touch", [&](const auto& frames) {
+  std::vector<double> periods_ms;
+  auto jitter =
+      Measure<calib::JitterResult>(context, request, "jitter", periods_ms, [&](const auto& frames) {
+        auto tip = tip_path(frames);
+        return tip.ok() ? calib::MeasureJitter(*tip)
+                        : core::Result<calib::JitterResult>(tip.error());
+      });
+  auto wand = Measure<calib::WandLengthResult>(
+      context, request, "wand", periods_ms, [&](const auto& frames) {
+        calib::WandOptions options;
+        options.wand_length_mm = request.wand_length_mm;
+        auto lengths = calib::WandLengthsFromRecording(frames, request.calibration, options);
+        return lengths.ok() ? calib::MeasureWandLength(*lengths, request.wand_length_mm)
+                            : core::Result<calib::WandLengthResult>(lengths.error());
+      });
+  auto touch = Measure<calib::RepeatabilityResult>(
+      context, request, "touch", periods_ms, [&](const auto& frames) {
         auto tip = tip_path(frames);
         return tip.ok() ? calib::MeasureRepeatability(*tip)
                         : core::Result<calib::RepeatabilityResult>(tip.error());
       });
-  const auto latency = PoseLatencies(context, request);
+  auto latency = PoseLatencies(context, request);
+  if (latency.ok() && !periods_ms.empty())
+    latency->frame_period_ms = *std::max_element(periods_ms.begin(), periods_ms.end());
   context.CheckCancelled();
   const calib::VerificationReport report =
       calib::BuildVerificationReport(calib::VerificationThresholds{}, jitter ? &*jitter : nullptr,

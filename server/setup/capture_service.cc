@@ -154,8 +154,9 @@ struct CaptureService::Record {
   int64_t dropped_frames = 0;  // the writer's queue was full
   json progress = json::object();
   std::map<std::string, std::vector<std::string>> stills;
-  int64_t poses = 0;                       // visible poses produced while recording
-  std::vector<int64_t> pose_latencies_us;  // theirs, until Finish writes them
+  int64_t poses = 0;                         // visible poses produced while recording
+  std::vector<int64_t> pose_latencies_us;    // theirs, until Finish writes them
+  std::vector<int64_t> server_latencies_us;  // the server's part of each (latency_us)
 };
 
 // The recording in progress; its file and progress belong to the writer thread.
@@ -508,8 +509,10 @@ void CaptureService::OnPose(const core::PoseMessage& pose, int64_t produced_syst
   if (!active_ || stop_requested_) return;
   Record& r = *active_->record;
   ++r.poses;
-  if (r.pose_latencies_us.size() < kMaxPoseLatencies)
+  if (r.pose_latencies_us.size() < kMaxPoseLatencies) {
     r.pose_latencies_us.push_back(produced_system_us - pose.t_us);
+    r.server_latencies_us.push_back(pose.latency_us);
+  }
 }
 
 void CaptureService::Run() {
@@ -601,7 +604,7 @@ void CaptureService::Finish(Active& a, const std::string& reason, const std::str
     why = synced.error().message;  // the rename may not survive a power cut
   const int64_t now = SteadyNow();
   json out;
-  std::vector<int64_t> latencies;
+  std::vector<int64_t> latencies, server_latencies;
   {
     std::lock_guard<std::mutex> lock(mu_);
     Record& r = *a.record;
@@ -614,13 +617,15 @@ void CaptureService::Finish(Active& a, const std::string& reason, const std::str
     r.progress = a.progress.ToJson();
     out = RecordJsonLocked(r);
     latencies.swap(r.pose_latencies_us);
+    server_latencies.swap(r.server_latencies_us);
     accepting_ = false;
     stop_requested_ = false;
     queue_.clear();
     active_.reset();  // `a` is gone from here on
     finishing_ = true;
   }
-  if (out["kind"] != "board") SaveLatencies(out["id"].get<std::string>(), latencies);
+  if (out["kind"] != "board")
+    SaveLatencies(out["id"].get<std::string>(), latencies, server_latencies);
   (void)SaveIndex();
   Broadcast(out);
   {
@@ -635,13 +640,16 @@ void CaptureService::Finish(Active& a, const std::string& reason, const std::str
 }
 
 // What the latency test reads (calibration_solvers.cc, LoadPoseLatencies).
-void CaptureService::SaveLatencies(const std::string& id,
-                                   const std::vector<int64_t>& latencies_us) const {
+void CaptureService::SaveLatencies(const std::string& id, const std::vector<int64_t>& latencies_us,
+                                   const std::vector<int64_t>& server_latencies_us) const {
   const json doc = {
       {"measured",
        "per visible pose: the server's wall-clock time when the tracking pipeline produced it "
-       "minus its capture instant (the agents' frame timestamps, on the server clock)"},
-      {"latencies_us", latencies_us}};
+       "minus its capture instant (the agents' frame timestamps, on the server clock); "
+       "server_latencies_us: the server's part of each, from reading the instant's last frame "
+       "to the pose (its latency_us)"},
+      {"latencies_us", latencies_us},
+      {"server_latencies_us", server_latencies_us}};
   auto st = core::WriteFileAtomic(captures_dir() / (id + ".latency.json"), doc.dump());
   if (!st.ok()) spdlog::error("captures: {}", st.error().message);
 }

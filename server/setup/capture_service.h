@@ -109,8 +109,8 @@ class CaptureService {
   // A pose the tracking pipeline produced, at `produced_system_us` (the
   // server's wall clock, the clock frames' t_us are on). While a capture
   // records, each visible pose's capture-to-pose latency (produced - t_us)
-  // is kept and written beside the recording as <id>.latency.json (the
-  // verification's latency test).
+  // and its server part (pose.latency_us) are kept and written beside the
+  // recording as <id>.latency.json (the verification's latency test).
   void OnPose(const core::PoseMessage& pose, int64_t produced_system_us);
 
   // Asks `camera`'s agent for a full-resolution still of board capture `id`:
@@ -139,7 +139,8 @@ class CaptureService {
   bool WriteBatch(Active& active, std::deque<QueuedFrame>& batch);
   Record* FindLocked(const std::string& id) const;
   void Finish(Active& active, const std::string& reason, const std::string& error = "");
-  void SaveLatencies(const std::string& id, const std::vector<int64_t>& latencies_us) const;
+  void SaveLatencies(const std::string& id, const std::vector<int64_t>& latencies_us,
+                     const std::vector<int64_t>& server_latencies_us) const;
   void Publish(Active& active);
   void Broadcast(const nlohmann::json& capture) const;
   // Writes the index (takes mu_ for the snapshot; never call it holding mu_).
