@@ -136,9 +136,8 @@ core::Result<CalibrationEntry> CalibrationService::Accept(const std::string& job
   if (derived_from && core::EncodeCalibration(*derived_from) !=
                           core::EncodeCalibration(options_.calibration_in_force())) {
     return core::Conflict("job " + job_id + " (" + finished->kind +
-                          ") was solved on a calibration that is no longer in force (another "
-                          "was accepted or rolled back to since): accepting it would undo that "
-                          "one; run the " +
+                          ") was solved on a calibration that is no longer in force (" +
+                          InForceSince() + "): accepting it would undo that one; run the " +
                           finished->kind + " solve again");
   }
   auto entry = SaveEntry(finished->kind, job_id, *finished->output);
@@ -152,6 +151,17 @@ core::Result<CalibrationEntry> CalibrationService::Accept(const std::string& job
   spdlog::info("set-up: accepted {} as {}", job_id, entry->id);
   Broadcast("accepted", {{"entry", EntryJson(*entry)}});
   return entry;
+}
+
+// Which calibration replaced the one a stale job was solved on: the history
+// entry in force, by id, kind and time.
+std::string CalibrationService::InForceSince() const {
+  const auto id = store_->Current(Slot::kCalibration);
+  if (!id) return "another was put in force since";
+  auto entry = store_->Find(*id);
+  if (!entry.ok()) return "calibration " + *id + " was put in force since";
+  return "calibration " + entry->id + " (" + entry->kind + ", made " + entry->created_utc +
+         ") was put in force since";
 }
 
 json CalibrationService::History() const {

@@ -91,6 +91,7 @@ class CalibrationService {
   core::Result<CalibrationEntry> SaveEntry(const std::string& kind, const std::string& job_id,
                                            const JobOutput& output);
   void Broadcast(const std::string& event, const nlohmann::json& body) const;
+  std::string InForceSince() const;
 
   CalibrationServiceOptions options_;
   std::unique_ptr<CalibrationStore> store_;

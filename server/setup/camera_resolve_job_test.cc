@@ -42,6 +42,7 @@ class SyntheticLive {
     truth_ = std::move(truth);
   }
   std::atomic<bool> see_tool{true};
+  std::atomic<double> noise_px{0.5};  // centroid noise SD
   std::atomic<int> opened{0};
   std::atomic<int> closed{0};
 
@@ -61,7 +62,7 @@ class SyntheticLive {
           const auto pose = station::testing::RandomToolPose(truth_, rng);
           for (size_t c = 0; c < truth_.cameras.size(); ++c) {
             tracking::TimedFrame f{
-                c, station::testing::ObserveFrame(truth_, c, pose, i, set.t_us, 0.5, rng), 0};
+                c, station::testing::ObserveFrame(truth_, c, pose, i, set.t_us, noise_px, rng), 0};
             if (!see_tool) f.frame.markers.clear();
             set.frames.push_back(std::move(f));
           }
@@ -184,11 +185,51 @@ TEST_F(CameraResolveJobTest, AResultSolvedOnAReplacedCalibrationIsRefused) {
   EXPECT_EQ(stale.error().code, core::ErrorCode::kConflict);
   EXPECT_NE(stale.error().message.find("no longer in force"), std::string::npos)
       << stale.error().message;
+  // It names the newer calibration, the one in force.
+  EXPECT_NE(stale.error().message.find("calibration " + accepted->id + " (camera, made "),
+            std::string::npos)
+      << stale.error().message;
   EXPECT_EQ(core::EncodeCalibration(InForce()), in_force);
   EXPECT_EQ(LiveService().History()["current"], accepted->id);
   EXPECT_EQ(LiveService().History()["entries"].size(), 1u);
   // Accepting the one in force again still answers its entry.
   EXPECT_EQ(LiveService().Accept(second["job"])->id, accepted->id);
+}
+
+// A 2-camera rig: the other camera alone poses the tool (camera_resolve_pair.h).
+// With 0.5 px blobs the re-solve meets the card's threshold (1.8 px for a
+// 0.3 px calibration); with 3 px blobs it cannot, and the job refuses with
+// a message saying why and what to do, offering nothing to accept.
+TEST_F(CameraResolveJobTest, TwoCameraReSolveThatCannotMeetTheThresholdIsRefused) {
+  station::testing::Rig rig2 = station::testing::MakeRig(station::testing::ServerRigOptions(2));
+  for (auto& c : rig2.cameras) c.set_rms_px(0.3);
+  {
+    std::lock_guard lock(mutex_);
+    in_force_.cameras = rig2.cameras;
+  }
+  live_.SetTruth(station::testing::BumpedCamera(rig2, 1, 1.0));
+  const json request = {{"kind", "camera"}, {"camera", rig2.cameras[1].name()}, {"seconds", 2}};
+  const json clean = Run(request);
+  ASSERT_EQ(clean["state"], "done") << clean.dump();
+  EXPECT_LT(clean["result"]["rms_after_px"].get<double>(),
+            clean["result"]["threshold_px"].get<double>());
+
+  live_.noise_px = 3.0;
+  const std::string in_force = core::EncodeCalibration(InForce());
+  const json noisy = Run(request);
+  ASSERT_EQ(noisy["state"], "failed") << noisy.dump();
+  const std::string error = noisy["error"].get<std::string>();
+  std::printf("2-camera re-solve with 3 px blobs: %s\n", error.c_str());
+  EXPECT_NE(error.find("camera '" + rig2.cameras[1].name() +
+                       "': re-solved from the other camera's view alone"),
+            std::string::npos)
+      << error;
+  EXPECT_NE(error.find("px RMS, over the threshold of 1.80 px"), std::string::npos) << error;
+  EXPECT_NE(error.find("show the tool's markers to both cameras at once"), std::string::npos)
+      << error;
+  EXPECT_FALSE(LiveService().Accept(noisy["job"]).ok());
+  EXPECT_EQ(core::EncodeCalibration(InForce()), in_force);
+  EXPECT_EQ(LiveService().History()["entries"].size(), 0u);
 }
 
 TEST_F(CameraResolveJobTest, RefusesWhatCannotBeReSolved) {

@@ -4,7 +4,8 @@
 // camera's pose" button. That runs the camera re-solve job
 // (POST /api/calibration/solve {"kind":"camera"}) on live sightings of the
 // tool, shows its progress and result card, and offers accept / discard.
-// State: GET /api/cameras "drift", and {"type":"drift"} / {"type":"calibration"}
+// State: "drift" of each camera in GET /api/cameras and in the periodic
+// {"type":"cameras"} message, and {"type":"drift"} / {"type":"calibration"}
 // events on /ws/live (docs/interfaces.md).
 
 import { api } from './api.js';

@@ -130,7 +130,14 @@ export async function renderLive(app, ctx) {
   camerasGrid.append(el('div', { class: 'muted' }, 'Loading cameras…'));
   await loadCameras();
   const camTimer = setInterval(loadCameras, 5000);
-  const onCameras = (e) => showCameras(e.detail.cameras || []);
+  // The periodic cameras message carries each camera's drift state too: the
+  // warnings follow it at once (the REST poll above is for the calibration
+  // and the signed preview URLs).
+  const onCameras = (e) => {
+    const list = e.detail.cameras || [];
+    showCameras(list);
+    drift.update(list.filter((c) => 'drift' in c));
+  };
   ctx.live.addEventListener('cameras', onCameras);
   // Agent previews relayed by the server: {"type":"preview","camera","jpeg_base64",...}.
   const onPreview = (e) => {
