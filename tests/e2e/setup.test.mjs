@@ -388,10 +388,14 @@ test('step 5: verification tests, the pass/fail report, accepted with the calibr
   assert.deepEqual(job.result.tests.map((x) => [x.name, x.run]), [['jitter', true], ['wand_length', true], ['repeatability', true], ['latency', true]], JSON.stringify(job.result));
   console.log(`verification report (${job.card.pass ? 'PASS' : 'FAIL'}): ${job.card.summary.join(' | ')}`);
   const latency = job.result.tests.find((x) => x.name === 'latency');
-  // Loopback agents rendering and segmenting 1920x1080 at 15 fps: 50-100 ms
-  // p95 on a loaded 2-core machine (over the 30 ms limit: the report fails
-  // there). Positive and under a second: both ends on the server's clock.
+  // Loopback agents rendering and segmenting 1920x1080 at 15 fps: 40-100 ms
+  // p95 on a loaded 2-core machine, against a bound of one measured frame
+  // period + 25 ms (91.7 ms; the report may fail under heavy load).
+  // Positive and under a second: both ends on the server's clock. The
+  // server's part is told apart and is a fraction of it.
   assert.ok(latency.p95_ms > 0 && latency.p95_ms < 1000, JSON.stringify(latency));
+  assert.ok(Math.abs(latency.frame_period_ms - 1000 / 15) < 5, JSON.stringify(latency));
+  assert.ok(latency.server_p95_ms >= 0 && latency.server_p95_ms < latency.p95_ms, JSON.stringify(latency));
   assert.equal(await page.getAttribute(card, 'data-pass'), String(job.card.pass));
   await page.locator(jobSel('verify')).scrollIntoViewIfNeeded();
   await shot('5-verify');
