@@ -52,18 +52,10 @@ int64_t Synchroniser::Rate::PeriodUs() const {
   return sorted[k];
 }
 
-int64_t Synchroniser::Arrival::HighUs() const {
-  if (count < kMinDelays) return 0;
-  int64_t largest = INT64_MIN, second = INT64_MIN;
-  for (size_t i = 0; i < count; ++i) {
-    if (delays[i] > largest) {
-      second = largest;
-      largest = delays[i];
-    } else if (delays[i] > second) {
-      second = delays[i];
-    }
-  }
-  return second;
+void Synchroniser::Arrival::Update() {
+  if (count < kMinDelays) return;
+  high_us = *std::max_element(delays, delays + count);
+  spread_us = high_us - *std::min_element(delays, delays + count);
 }
 
 bool Synchroniser::Pending::Has(size_t camera) const {
@@ -184,7 +176,7 @@ void Synchroniser::NoteArrival(size_t camera, int64_t delay_us) {
   a.delays[a.next] = delay_us;
   a.next = (a.next + 1) % Arrival::kDelays;
   a.count = std::min(a.count + 1, Arrival::kDelays);
-  a.high_us = a.HighUs();
+  a.Update();
 }
 
 std::optional<int64_t> Synchroniser::ArrivalDelayUs(size_t camera_index) const {
@@ -267,13 +259,14 @@ int64_t Synchroniser::GiveUpUs(const Pending& p, size_t camera) const {
   // Never before the slack after the set's first frame: when every frame
   // comes later than its camera's recent ones did (the capture clock's
   // offset moved, a network stall), the others still join the first.
-  const int64_t expected =
-      std::max(capture + a.high_us, p.first_receipt_us) + options_.arrival_slack_us;
+  // The slack grows with how much the camera's delays vary (a loaded agent:
+  // tens of ms), so the tail of its delays is not refused as late.
+  const int64_t slack = std::max(options_.arrival_slack_us, a.spread_us / 4);
+  const int64_t expected = std::max(capture + a.high_us, p.first_receipt_us) + slack;
   // Bounded by the receipt of the set's first frame (a capture clock that
   // jumped says nothing about when a frame comes): the camera's whole delay
   // after it, at least the blind wait.
-  const int64_t bound = p.first_receipt_us +
-                        std::max(max_wait_us_, window_us_ + a.high_us + options_.arrival_slack_us);
+  const int64_t bound = p.first_receipt_us + std::max(max_wait_us_, window_us_ + a.high_us + slack);
   return std::min(expected, bound);
 }
 

@@ -43,7 +43,8 @@ struct SynchroniserOptions {
   int64_t max_wait_us = 0;
   // A live camera whose arrival delay is known (how long after capture its
   // recent frames reached the server) is waited for until its frame of the
-  // instant would have arrived, with this slack; then it cannot contribute
+  // instant would have arrived, with this slack (or a quarter of the spread
+  // of its recent delays, if larger); then it cannot contribute
   // (it dropped the frame) and the set goes out. Waits longer than
   // max_wait_us for a camera that is consistently slow (a loaded agent),
   // shorter for one that is fast.
@@ -107,7 +108,7 @@ class Synchroniser {
   int64_t max_wait_us() const { return max_wait_us_; }
   // A camera's frame period: measured, announced or nominal.
   int64_t FramePeriodUs(size_t camera_index) const;
-  // How late a camera's frames reach the server: a high quantile of its
+  // How late a camera's frames reach the server: the largest of its
   // recent (receipt - capture time), on the two clocks (so only compared
   // with the same camera's); nullopt until a few frames came.
   std::optional<int64_t> ArrivalDelayUs(size_t camera_index) const;
@@ -144,16 +145,17 @@ class Synchroniser {
     int64_t measured_period_us = 0;  // PeriodUs(), kept as they come; 0: unknown
     int64_t PeriodUs() const;
   };
-  // Recent arrival delays of one camera (receipt_us - t_us); their second
-  // largest is the camera's delay (one outlier does not stretch every wait).
+  // Recent arrival delays of one camera (receipt_us - t_us): the largest is
+  // how late its frame of an instant may come, their spread sets the slack.
   struct Arrival {
     static constexpr size_t kDelays = 32;
     static constexpr size_t kMinDelays = 3;
     int64_t delays[kDelays] = {};
     size_t count = 0;
     size_t next = 0;
-    int64_t high_us = 0;  // valid once count >= kMinDelays
-    int64_t HighUs() const;
+    int64_t high_us = 0;    // valid once count >= kMinDelays
+    int64_t spread_us = 0;  // largest - smallest
+    void Update();
   };
 
   size_t num_cameras_;
