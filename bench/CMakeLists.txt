@@ -28,7 +28,8 @@ endif()
 
 # Cold CT loads against a warm read and a zlib inflate of the same bytes.
 if(TARGET station_ct)
-  station_add_executable(NAME ct_load_bench SRCS ct_load_bench.cc DEPS station_ct ZLIB::ZLIB CLI11::CLI11)
+  station_add_executable(NAME ct_load_bench SRCS ct_load_bench.cc DEPS station_ct ZLIB::ZLIB CLI11::CLI11
+                         spdlog::spdlog)
 endif()
 
 # C-arm previews: one render.jpg frame of a drag (256^2) and of a release (512^2).

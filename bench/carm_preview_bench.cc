@@ -5,14 +5,21 @@
 // runs it. Medians and 95th percentiles over a sweep of distinct angles,
 // and the median CPU time a frame (all threads; what a loaded machine does
 // not inflate). The preview rows show the served path beside the previous
-// ones (full-resolution CT; and the DRR's own ray pitch).
+// ones (full-resolution CT; and the DRR's own ray pitch). With --threads 1
+// the frame renders on the calling thread, so its wall time less the time
+// it waited for a CPU (/proc/thread-self/schedstat) is what the frame takes
+// on an otherwise idle machine ("unloaded" columns): the figure a shared,
+// loaded build machine cannot give directly.
 #include <CLI/CLI.hpp>
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
+#include <cstdlib>
 #include <ctime>
+#include <fstream>
 #include <string>
 #include <thread>
+#include <tuple>
 #include <vector>
 
 #include "core/io/clock.h"
@@ -30,7 +37,24 @@ struct Timing {
   double p95_ms = 0;
   double cpu_ms = 0;  // median CPU time of the process (all threads) a frame
   size_t bytes = 0;   // JPEG size of the last frame
+  // Wall time less the run-queue wait (one render thread only), ms.
+  double unloaded_median_ms = 0, unloaded_p95_ms = 0;
 };
+
+// Time this thread has spent runnable but waiting for a CPU, ms (the second
+// field of schedstat, ns); 0 where the kernel does not report it.
+double RunQueueWaitMs() {
+  std::ifstream in("/proc/thread-self/schedstat");
+  double on_cpu_ns = 0, waiting_ns = 0;
+  in >> on_cpu_ns >> waiting_ns;
+  return in ? waiting_ns * 1e-6 : 0.0;
+}
+
+// The median and 95th percentile of `ms` (sorted in place).
+std::pair<double, double> MedianP95(std::vector<double>& ms) {
+  std::sort(ms.begin(), ms.end());
+  return {ms[ms.size() / 2], ms[std::min(ms.size() - 1, ms.size() * 95 / 100)]};
+}
 
 double CpuMs() {
   timespec t{};
@@ -41,24 +65,24 @@ double CpuMs() {
 // `frames` renders of `side`^2 at angles 0.5 degrees apart (a drag), each new
 // to the cache; false when one fails.
 bool TimeSweep(const CtViewProvider& provider, int side, int frames, double orbital0, Timing* out) {
-  std::vector<double> ms, cpu;
+  std::vector<double> ms, cpu, unloaded;
   for (int n = 0; n < frames; ++n) {
     const RenderRequest request{orbital0 + 0.5 * n, 10.0 - 0.25 * n, side, side};
     const auto start = std::chrono::steady_clock::now();
-    const double cpu0 = CpuMs();
+    const double cpu0 = CpuMs(), wait0 = RunQueueWaitMs();
     auto jpeg = provider.RenderSizedJpeg(request);
     cpu.push_back(CpuMs() - cpu0);
     ms.push_back(station::core::MsSince(start));
+    unloaded.push_back(ms.back() - (RunQueueWaitMs() - wait0));
     if (!jpeg.ok()) {
       std::fprintf(stderr, "carm_preview_bench: %s\n", jpeg.error().message.c_str());
       return false;
     }
     out->bytes = jpeg->size();
   }
-  std::sort(ms.begin(), ms.end());
+  std::tie(out->median_ms, out->p95_ms) = MedianP95(ms);
+  std::tie(out->unloaded_median_ms, out->unloaded_p95_ms) = MedianP95(unloaded);
   std::sort(cpu.begin(), cpu.end());
-  out->median_ms = ms[ms.size() / 2];
-  out->p95_ms = ms[std::min(ms.size() - 1, ms.size() * 95 / 100)];
   out->cpu_ms = cpu[cpu.size() / 2];
   return true;
 }
@@ -74,6 +98,7 @@ struct Case {
 const std::vector<Case>& Cases() {
   static const std::vector<Case> cases = {
       {"256x256 (preview as served)", 256, 2, true},
+      {"256x256 (preview, ray pitch >= 3)", 256, 3, true},
       {"256x256 (preview, full-resolution CT)", 256, 2, false},
       {"256x256 (preview, the DRR's own pitch, full CT)", 256, 1, false},
       {"512x512 (on release)", 512, 2, true},
@@ -90,8 +115,10 @@ bool TimeCt(const std::string& name, const std::string& path, int frames, int th
   }
   const auto dims = volume->dims();
   std::printf("\n%s CT %s (%dx%dx%d)\n", name.c_str(), path.c_str(), dims.x(), dims.y(), dims.z());
-  std::printf("%-50s %9s %9s %9s %7s\n", "render.jpg frame (DRR + JPEG, cache miss)", "median ms",
+  std::printf("%-50s %9s %9s %9s %7s", "render.jpg frame (DRR + JPEG, cache miss)", "median ms",
               "p95 ms", "CPU ms", "bytes");
+  if (threads == 1) std::printf(" %10s %10s", "unloaded", "unl. p95");
+  std::printf("\n");
   double orbital0 = -30;
   for (const Case& c : Cases()) {
     CtViewOptions options;
@@ -108,8 +135,10 @@ bool TimeCt(const std::string& name, const std::string& path, int frames, int th
     Timing t;
     if (!TimeSweep(**provider, c.side, frames, orbital0, &t)) return false;
     orbital0 += 1.0;  // other angles than the last sweep's: no cache hit
-    std::printf("%-50s %9.2f %9.2f %9.2f %7zu\n", c.what.c_str(), t.median_ms, t.p95_ms, t.cpu_ms,
+    std::printf("%-50s %9.2f %9.2f %9.2f %7zu", c.what.c_str(), t.median_ms, t.p95_ms, t.cpu_ms,
                 t.bytes);
+    if (threads == 1) std::printf(" %10.2f %10.2f", t.unloaded_median_ms, t.unloaded_p95_ms);
+    std::printf("\n");
   }
   return true;
 }
@@ -133,8 +162,10 @@ int main(int argc, char** argv) {
       ->check(CLI::PositiveNumber);
   CLI11_PARSE(app, argc, argv);
 
-  std::printf("hardware threads %u, render threads %d, %d frames per case\n",
-              std::thread::hardware_concurrency(), threads, frames);
+  double load[3] = {0, 0, 0};
+  if (getloadavg(load, 3) != 3) load[0] = load[1] = load[2] = -1;
+  std::printf("hardware threads %u, render threads %d, %d frames per case, load %.2f %.2f %.2f\n",
+              std::thread::hardware_concurrency(), threads, frames, load[0], load[1], load[2]);
   if (!pelvis.empty() && !TimeCt("pelvis", pelvis, frames, threads)) return 1;
   if (!head.empty() && !TimeCt("head", head, frames, threads)) return 1;
   return 0;

@@ -1,7 +1,11 @@
 // Cold CT load against the cost of its bytes: LoadVolume's median time per
 // volume beside a warm-cache read of the same file(s) and, for gzip files,
 // zlib inflating the whole stream (the floor a compressed format allows).
-//   ct_load_bench [--runs N] [PATH...]
+// With --cache DIR, also the decoded-volume cache (ct/volume_cache.h): the
+// first load (decode + write the entry) and a cached load beside a warm read
+// of the entry's bytes (what `cat ENTRY > /dev/null` costs).
+//   ct_load_bench [--runs N] [--cache DIR] [PATH...]
+#include <spdlog/spdlog.h>
 #include <zlib.h>
 
 #include <CLI/CLI.hpp>
@@ -14,6 +18,7 @@
 #include <string>
 #include <vector>
 
+#include "ct/volume_cache.h"
 #include "ct/volume_io.h"
 
 namespace {
@@ -85,7 +90,38 @@ size_t InflateAll(const std::string& bytes, std::vector<unsigned char>& out) {
   return status == Z_STREAM_END ? total : 0;
 }
 
-bool Time(const fs::path& path, int runs) {
+// The cache's first and cached loads of `path` against reading its entry.
+bool TimeCache(const fs::path& path, int runs, const fs::path& cache) {
+  station::ct::VolumeCacheOptions options;
+  options.folder = cache;
+  const fs::path entry = station::ct::CacheEntryPath(path, options);
+  bool ok = true;
+  const Sample first = Median(runs, [&] {
+    std::error_code ec;
+    fs::remove(entry, ec);
+    auto v = station::ct::LoadVolumeCached(path, options);
+    ok = ok && v.ok() && v->outcome == station::ct::CacheOutcome::kWritten;
+  });
+  const Sample hit = Median(runs, [&] {
+    auto v = station::ct::LoadVolumeCached(path, options);
+    ok = ok && v.ok() && v->outcome == station::ct::CacheOutcome::kHit;
+  });
+  if (!ok) {
+    std::fprintf(stderr, "ct_load_bench: %s: the cache did not write and then hit\n",
+                 path.string().c_str());
+    return false;
+  }
+  const Sample read = Median(runs, [&] { (void)ReadFile(entry); });
+  std::printf("  cache: first load (decode + write) %8.1f ms wall %8.1f ms CPU\n", first.wall_ms,
+              first.cpu_ms);
+  std::printf("  cache: cached load                 %8.1f ms wall %8.1f ms CPU\n", hit.wall_ms,
+              hit.cpu_ms);
+  std::printf("  cache: read the entry, warm        %8.1f ms wall %8.1f ms CPU (%.1f MB)\n",
+              read.wall_ms, read.cpu_ms, static_cast<double>(fs::file_size(entry)) / 1e6);
+  return true;
+}
+
+bool Time(const fs::path& path, int runs, const fs::path& cache) {
   auto first = station::ct::LoadVolume(path);  // also warms the page cache
   if (!first.ok()) {
     std::fprintf(stderr, "ct_load_bench: %s\n", first.error().message.c_str());
@@ -114,7 +150,7 @@ bool Time(const fs::path& path, int runs) {
                   inflate.wall_ms, inflate.cpu_ms, static_cast<double>(inflated) / 1e6);
     }
   }
-  return true;
+  return cache.empty() || TimeCache(path, runs, cache);
 }
 
 }  // namespace
@@ -128,10 +164,13 @@ int main(int argc, char** argv) {
   app.add_option("--runs", runs, "loads per volume (median)")
       ->capture_default_str()
       ->check(CLI::PositiveNumber);
+  std::string cache;
+  app.add_option("--cache", cache, "also time the decoded-volume cache in this folder");
   app.add_option("paths", paths, "volumes (as for station-ct info)");
   CLI11_PARSE(app, argc, argv);
+  spdlog::set_level(spdlog::level::warn);  // not a line per cache write
   for (const auto& p : paths) {
-    if (!Time(p, runs)) return 1;
+    if (!Time(p, runs, cache)) return 1;
   }
   return 0;
 }

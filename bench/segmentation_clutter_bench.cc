@@ -143,9 +143,19 @@ const char* const kPhotos[] = {"fruits.jpg", "baboon.jpg",       "building.jpg",
 
 }  // namespace
 
+// Whether scene `name` runs for --scene `only` (an exact name picks that
+// scene alone: "dark" is also part of "dark+12 rects").
+bool Selected(const std::string& name, const std::string& only) {
+  const bool exact =
+      only == "dark" || only == "dark+12 rects" || only == "photos+probe" || only == "photos only";
+  return exact ? name == only : name.find(only) != std::string::npos;
+}
+
 // The four scenes: dark, dark with a dozen rectangles, photographs with the
 // probe, photographs alone (the last two only where opencv-doc is installed).
-std::vector<Scene> BuildScenes(int frames, const std::string& photos) {
+// Only the selected scenes are rendered: rendering the photographs costs
+// more than segmenting them, which hid the segmenter in profiles.
+std::vector<Scene> BuildScenes(int frames, const std::string& photos, const std::string& only) {
   std::vector<Scene> scenes(4);
   scenes[0].name = "dark";
   scenes[1].name = "dark+12 rects";
@@ -153,11 +163,13 @@ std::vector<Scene> BuildScenes(int frames, const std::string& photos) {
   scenes[3].name = "photos only";
   agent::SceneOptions options;
   options.seed = 3;
-  AddFrames(options, frames, 0, true, scenes[0]);
+  if (Selected(scenes[0].name, only)) AddFrames(options, frames, 0, true, scenes[0]);
   options.clutter_rects = 12;
-  AddFrames(options, frames, 0, true, scenes[1]);
+  if (Selected(scenes[1].name, only)) AddFrames(options, frames, 0, true, scenes[1]);
+  const bool with_photos = Selected(scenes[2].name, only) || Selected(scenes[3].name, only);
   int n_photos = 0;
   for (const char* name : kPhotos) {
+    if (!with_photos) break;
     const cv::Mat photo = cv::imread((std::filesystem::path(photos) / name).string());
     if (photo.empty()) continue;
     agent::SceneOptions p;
@@ -168,7 +180,7 @@ std::vector<Scene> BuildScenes(int frames, const std::string& photos) {
     AddFrames(p, 4, 4 * n_photos, false, scenes[3]);
     ++n_photos;
   }
-  if (n_photos == 0) {
+  if (n_photos == 0 && with_photos) {
     std::fprintf(stderr, "no photographs under %s (apt install opencv-doc); synthetic only\n",
                  photos.c_str());
     scenes.resize(2);
@@ -205,7 +217,7 @@ int main(int argc, char** argv) {
     for (auto& m : config.markers) m.min_quality = min_quality;
   }
   const agent::ColorLut lut(config);
-  const std::vector<Scene> scenes = BuildScenes(frames, photos);
+  const std::vector<Scene> scenes = BuildScenes(frames, photos, only);
   const int n_photos = scenes.size() > 2 ? static_cast<int>(scenes[3].frames.size()) / 4 : 0;
   std::printf(
       "segmentation_clutter_bench: 1920x1080, one thread, per frame the best of %d tries (thread "
@@ -217,11 +229,8 @@ int main(int argc, char** argv) {
   std::printf("%-14s %-7s %6s %9s %8s %9s %7s %8s %8s %7s %6s\n", "scene", "method", "frames",
               "ms/frame", "p99 ms", "vs thesis", "vs dark", "found", "rms px", "max px", "false");
   double ours_dark = 0;
-  // An exact name picks that scene alone ("dark" is also part of "dark+12 rects").
-  const bool exact = std::any_of(scenes.begin(), scenes.end(),
-                                 [&](const Scene& scene) { return scene.name == only; });
   for (const Scene& scene : scenes) {
-    if (exact ? scene.name != only : scene.name.find(only) == std::string::npos) continue;
+    if (!Selected(scene.name, only)) continue;
     Score thesis;
     if (!no_thesis) {
       thesis = Evaluate(scene, std::max(1, repeats / 2),

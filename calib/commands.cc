@@ -96,6 +96,7 @@ struct FrameArgs {
   std::string calibration;
   std::string ground_plane;
   FrameCaptureOptions capture;
+  std::string alignment = "rigid";  // FrameAlignmentMethod's name
   double max_alignment_rms_mm = 1.0;
 };
 
@@ -118,6 +119,9 @@ Result<core::PointSet> LoadCaptureFrame(const FrameArgs& args, FrameCaptureOptio
 Status RunFrameFromRecording(const FrameArgs& args) {
   FrameCaptureOptions options = args.capture;
   options.progress = Progress;
+  auto alignment = ParseFrameAlignmentMethod(args.alignment);
+  if (!alignment.ok()) return core::Fail("--alignment: " + alignment.error().message);
+  options.alignment = *alignment;
   auto frame = LoadCaptureFrame(args, &options);
   if (!frame.ok()) return frame.error();
   auto calibration = core::LoadCalibration(args.calibration);
@@ -448,6 +452,10 @@ CLI::App* AddFrameCommand(CLI::App& app, FrameArgs& args) {
       ->capture_default_str();
   cmd->add_option("--pair-tolerance-us", args.capture.pair_tolerance_us,
                   "capture-time pairing tolerance (0: half the frame period)")
+      ->capture_default_str();
+  cmd->add_option("--alignment", args.alignment,
+                  "rigid: least squares of the averaged points onto the frame (a measured "
+                  "frame), ml: refined on the pixels, the frame held exact (a machined one)")
       ->capture_default_str();
   cmd->add_option("--max-alignment-mm", args.max_alignment_rms_mm,
                   "card threshold on the alignment RMS (--recording)")

@@ -86,6 +86,12 @@ Result<GroundPlane> ParseGroundPlane(std::string_view text, const std::string& s
   return g;
 }
 
+core::Result<FrameAlignmentMethod> ParseFrameAlignmentMethod(std::string_view name) {
+  if (name == "rigid") return FrameAlignmentMethod::kRigidLeastSquares;
+  if (name == "ml") return FrameAlignmentMethod::kMaximumLikelihood;
+  return Fail("frame alignment: expected rigid or ml, got '" + std::string(name) + "'");
+}
+
 core::Status FrameCaptureOptions::Validate() const {
   if (min_stills < 1) return Fail("min_stills must be >= 1");
   if (!(max_match_error_px > 0)) return Fail("max_match_error_px must be > 0");
@@ -203,6 +209,17 @@ std::string DescribeDifference(const Assignment& x, const Assignment& y) {
   return "they label different points";
 }
 
+// Whether two alignments (frame from points) put every frame point within
+// `tol` of the same place among the points.
+bool SamePlacement(const core::RigidTransform& a, const core::RigidTransform& b,
+                   const std::vector<Eigen::Vector3d>& frame_xyz, double tol) {
+  const core::RigidTransform a_points = a.Inverse(), b_points = b.Inverse();
+  for (const auto& f : frame_xyz) {
+    if ((a_points * f - b_points * f).norm() > tol) return false;
+  }
+  return true;
+}
+
 }  // namespace
 
 Result<FrameLabelling> LabelFramePoints(const std::vector<Eigen::Vector3d>& points,
@@ -247,9 +264,9 @@ Result<FrameLabelling> LabelFramePoints(const std::vector<Eigen::Vector3d>& poin
   }
   size_t best = 0;
   for (const auto& [f, _] : found) best = std::max(best, f.size());
-  std::vector<const Assignment*> winners;
-  for (const auto& [f, _] : found) {
-    if (f.size() == best) winners.push_back(&f);
+  std::vector<const std::pair<Assignment, core::RigidTransform>*> winners;
+  for (const auto& proposal : found) {
+    if (proposal.first.size() == best) winners.push_back(&proposal);
   }
   if (static_cast<int>(best) < min_points) {
     return Fail("too few frame points labelled: " + std::to_string(best) + " of " +
@@ -257,19 +274,29 @@ Result<FrameLabelling> LabelFramePoints(const std::vector<Eigen::Vector3d>& poin
                 Mm(tolerance_mm) + " mm, " + std::to_string(min_points) + " needed" +
                 (above ? " (with the cameras on the frame's +z side)" : ""));
   }
-  if (winners.size() > 1) {
-    return Fail("labelling is ambiguous: " + std::to_string(winners.size()) + " labellings match " +
-                std::to_string(best) + " points within " + Mm(tolerance_mm) + " mm (" +
-                DescribeDifference(*winners[0], *winners[1]) +
-                "); the frame is symmetric or the distance tolerance too wide");
+  // Winners that place the frame alike differ only in which of two close
+  // blobs (a split or doubled marker) is one frame point: the best fit is
+  // the labelling. Winners that place it apart are a symmetric frame.
+  const Assignment* chosen = &winners[0]->first;
+  double chosen_rms = L.Fit(*chosen)->second;
+  for (size_t w = 1; w < winners.size(); ++w) {
+    if (!SamePlacement(winners[0]->second, winners[w]->second, L.frame_xyz, tolerance_mm)) {
+      return Fail("labelling is ambiguous: " + std::to_string(winners.size()) +
+                  " labellings match " + std::to_string(best) + " points within " +
+                  Mm(tolerance_mm) + " mm (" +
+                  DescribeDifference(winners[0]->first, winners[w]->first) +
+                  "); the frame is symmetric or the distance tolerance too wide");
+    }
+    const double rms = L.Fit(winners[w]->first)->second;
+    if (rms < chosen_rms) chosen = &winners[w]->first, chosen_rms = rms;
   }
   FrameLabelling out;
-  for (const auto& [id, p] : *winners[0]) out.point_of_id[id] = p;
+  for (const auto& [id, p] : *chosen) out.point_of_id[id] = p;
   for (int id : L.ids) {
     if (!out.point_of_id.count(id)) out.missing_ids.push_back(id);
   }
   out.extra_points = static_cast<int>(n - best);
-  out.rms_mm = L.Fit(*winners[0])->second;
+  out.rms_mm = chosen_rms;
   return out;
 }
 
@@ -722,8 +749,9 @@ Result<core::RigidTransform> GroundPlaneAxes(const std::map<int, Eigen::Vector3d
   return world_from_old;
 }
 
-// world_from_old: the rigid fit, refined on the averaged pixels (or the
-// ground plane's axes), and the residual figures.
+// world_from_old: the rigid fit (refined on the averaged pixels when
+// options.alignment asks for it) or the ground plane's axes, and the
+// residual figures.
 core::Status Align(const Averages& avg, const core::PointSet& frame, const core::Calibration& cal,
                    const FrameCaptureOptions& options, FrameCaptureResult* out) {
   std::vector<Eigen::Vector3d> from, to;
@@ -739,6 +767,11 @@ core::Status Align(const Averages& avg, const core::PointSet& frame, const core:
     auto fit = core::FitRigidTransform(from, to);
     if (!fit.ok()) return Fail("world frame: " + fit.error().message);
     out->world_from_old = *fit;
+    Progress(options, "world frame: rigid least-squares fit of " + std::to_string(from.size()) +
+                          " averaged points to the frame");
+  }
+  out->alignment = options.alignment;
+  if (!options.ground_plane && options.alignment == FrameAlignmentMethod::kMaximumLikelihood) {
     FrameAlignmentOptions ml;
     ml.huber_px = options.huber_px;
     ml.max_iterations = options.max_iterations;

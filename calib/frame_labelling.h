@@ -3,8 +3,9 @@
 // of a wand-solved calibration is matched across cameras and triangulated,
 // the triangulated points are labelled by their inter-point distances
 // against frame.json, at least `min_stills` still instants are averaged,
-// and the calibration is re-expressed in the frame's world by the
-// maximum-likelihood alignment of calib/frame_alignment.h. An L-shaped
+// and the calibration is re-expressed in the frame's world by a rigid
+// least-squares fit of the averaged points to frame.json (or, as an option,
+// the maximum-likelihood alignment of calib/frame_alignment.h). An L-shaped
 // three-marker ground-plane square (as OptiTrack's CS-200) is the same
 // call with GroundPlane::Frame() and options.ground_plane.
 #pragma once
@@ -49,6 +50,25 @@ struct GroundPlane {
 // height to 0. Errors name `source` and the field.
 core::Result<GroundPlane> ParseGroundPlane(std::string_view text, const std::string& source);
 
+// How the averaged triangulated frame points are aligned to frame.json.
+enum class FrameAlignmentMethod {
+  // Rigid least squares of the averaged points onto frame.json (Umeyama
+  // 1991 without scale): the estimator when the error is in frame.json's
+  // coordinates (a frame measured to +-0.5 mm: isotropic, equal per point)
+  // and the averaged points' own is far smaller (30+ stills averaged).
+  kRigidLeastSquares,
+  // That fit refined on the averaged pixels with frame.json held exact
+  // (calib/frame_alignment.h): the estimator when frame.json is exact (a
+  // machined frame) and the pixels carry the error. It weighs each point by
+  // its pixel information (weak in depth), which a measured frame's
+  // isotropic error does not follow: 0.43 mm of tip error where the frame
+  // allows 0.28-0.37 mm (docs/calibration.md).
+  kMaximumLikelihood,
+};
+
+// "rigid" or "ml"; error names the known ones.
+core::Result<FrameAlignmentMethod> ParseFrameAlignmentMethod(std::string_view name);
+
 struct FrameCaptureOptions {
   int min_stills = 30;                 // still capture instants averaged
   double max_match_error_px = 2.0;     // reprojection error of a cross-camera match
@@ -63,6 +83,7 @@ struct FrameCaptureOptions {
   // `frame` is GroundPlane::Frame(): origin and axes set from the 3 points
   // (no least-squares fit), the cameras on its +z side.
   bool ground_plane = false;
+  FrameAlignmentMethod alignment = FrameAlignmentMethod::kRigidLeastSquares;
   double huber_px = 1.0;  // loss scale of the maximum-likelihood alignment
   int max_iterations = 100;
   std::function<void(const std::string&)> progress;
@@ -105,7 +126,8 @@ struct FrameCaptureResult {
   double frame_scale = 1.0;       // similarity scale frame/calibration (1 = agree)
   std::vector<int> missing_ids;
   int extra_blobs = 0;  // median over the stills of triangulated points that are no frame point
-  SolverSummary refinement;  // the maximum-likelihood alignment (none in ground-plane mode)
+  FrameAlignmentMethod alignment = FrameAlignmentMethod::kRigidLeastSquares;  // the one used
+  SolverSummary refinement;  // the maximum-likelihood alignment (none when not asked for)
 };
 
 // See the file comment. `calibration`: every camera with a lens model (wand

@@ -7,8 +7,10 @@
 
 #include <Eigen/Geometry>
 #include <algorithm>
+#include <cstdio>
 #include <random>
 
+#include "core/rigid_fit.h"
 #include "tests/support/synthetic_rig.h"
 
 namespace station::calib {
@@ -200,6 +202,32 @@ TEST(LabelFramePoints, TooFewPointsAndShuffledLabels) {
   EXPECT_NE(few.error().message.find("too few frame points labelled"), std::string::npos);
 }
 
+// A marker seen as two blobs 1.2 mm apart (split, or matched twice across
+// cameras), neither nearer its true place: two labellings of 12 points
+// that place the frame alike are one labelling, not an ambiguity.
+TEST(LabelFramePoints, ADoubledBlobIsAnExtraPointNotAnAmbiguity) {
+  const core::PointSet frame = ThesisFrame();
+  std::vector<Eigen::Vector3d> points;
+  std::vector<int> truth_ids;
+  for (const auto& [id, p] : frame.points) {
+    const Eigen::Vector3d x = WorldFromOld().Inverse() * p;
+    if (id == 4) {
+      points.push_back(x + Eigen::Vector3d(0.6, 0, 0));
+      points.push_back(x - Eigen::Vector3d(0.6, 0, 0));
+      truth_ids.push_back(id);
+    } else {
+      points.push_back(x);
+    }
+    truth_ids.push_back(id);
+  }
+  auto labelled = LabelFramePoints(points, frame, 2.0, 4);
+  ASSERT_TRUE(labelled.ok()) << labelled.error().message;
+  ASSERT_EQ(labelled->point_of_id.size(), 12u);
+  for (const auto& [id, p] : labelled->point_of_id) EXPECT_EQ(truth_ids[p], id);
+  EXPECT_EQ(labelled->extra_points, 1);
+  EXPECT_LT(labelled->rms_mm, 0.2);
+}
+
 // The L-shaped ground plane: origin and axes from the three markers, the
 // cameras on +z; equal arms (mirror-ambiguous by distances alone) are
 // resolved by the cameras' side.
@@ -230,6 +258,79 @@ TEST(CalibrateWorldFromRecording, GroundPlaneSquare) {
     EXPECT_GT(result->calibration.cameras[0].CentreInWorld().z(), 0.0);
     EXPECT_LT(result->alignment_rms_mm, 0.3);
   }
+}
+
+// The frame as a technician has it: each coordinate of frame.json measured
+// to +-0.5 mm (uniform), 40 stills at 0.5 px. The world's error, taken over
+// a 250 mm workspace cube about the frame, against the truth: the rigid
+// least-squares fit stays within 10% of what the measured frame costs at
+// best (the exact points fitted to it), the maximum-likelihood alignment
+// (frame.json held exact, each point weighed by its pixel information) is
+// worse. Seeded trials; the seed is in the trace.
+TEST(CalibrateWorldFromRecording, RigidFitIsBestForAMeasuredFrame) {
+  const core::PointSet truth_frame = ThesisFrame();
+  Eigen::Vector3d centroid = Eigen::Vector3d::Zero();
+  for (const auto& [id, p] : truth_frame.points) centroid += p;
+  centroid /= static_cast<double>(truth_frame.points.size());
+  std::vector<Eigen::Vector3d> workspace;  // world mm
+  for (int i = 0; i < 27; ++i)
+    workspace.push_back(centroid + 125.0 * Eigen::Vector3d(i % 3 - 1, i / 3 % 3 - 1, i / 9 - 1));
+  // The squared world error of world_from_old over the workspace.
+  const auto sum2 = [&](const core::RigidTransform& world_from_old) {
+    double s = 0;
+    for (const auto& w : workspace)
+      s += (world_from_old * (WorldFromOld().Inverse() * w) - w).squaredNorm();
+    return s;
+  };
+  for (int n : {2, 3}) {
+    const auto truth = CalibRigCameras(n);
+    double floor2 = 0, rigid2 = 0, ml2 = 0;
+    constexpr int kTrials = 16;
+    for (int trial = 0; trial < kTrials; ++trial) {
+      const unsigned seed = 100 + static_cast<unsigned>(trial);
+      SCOPED_TRACE("cameras " + std::to_string(n) + ", seed " + std::to_string(seed));
+      std::mt19937 rng(seed);
+      std::uniform_real_distribution<double> calliper(-0.5, 0.5);
+      core::PointSet measured = truth_frame;
+      std::vector<Eigen::Vector3d> exact, given;
+      for (auto& [id, p] : measured.points) {
+        exact.push_back(WorldFromOld().Inverse() * p);
+        p += Eigen::Vector3d(calliper(rng), calliper(rng), calliper(rng));
+        given.push_back(p);
+      }
+      const auto best = core::FitRigidTransform(exact, given);
+      ASSERT_TRUE(best.ok());
+      floor2 += sum2(*best);
+      const auto recording = Record(truth, truth_frame, {}, seed);
+      for (auto method :
+           {FrameAlignmentMethod::kRigidLeastSquares, FrameAlignmentMethod::kMaximumLikelihood}) {
+        FrameCaptureOptions options;
+        options.alignment = method;
+        auto result = CalibrateWorldFromRecording(recording, InOldWorld(truth), measured, options);
+        ASSERT_TRUE(result.ok()) << result.error().message;
+        (method == FrameAlignmentMethod::kRigidLeastSquares ? rigid2 : ml2) +=
+            sum2(result->world_from_old);
+      }
+    }
+    const double count = static_cast<double>(kTrials * workspace.size());
+    const double floor = std::sqrt(floor2 / count), rigid = std::sqrt(rigid2 / count),
+                 ml = std::sqrt(ml2 / count);
+    std::printf(
+        "%d cameras, frame +-0.5 mm: world error RMS at best %.3f mm, rigid fit %.3f mm, "
+        "maximum likelihood %.3f mm\n",
+        n, floor, rigid, ml);
+    EXPECT_LT(rigid, 1.1 * floor) << n << " cameras";
+    EXPECT_LT(rigid, ml) << n << " cameras";
+  }
+}
+
+// The method's names, and a clear error for others.
+TEST(ParseFrameAlignmentMethod, NamesAndError) {
+  EXPECT_EQ(*ParseFrameAlignmentMethod("rigid"), FrameAlignmentMethod::kRigidLeastSquares);
+  EXPECT_EQ(*ParseFrameAlignmentMethod("ml"), FrameAlignmentMethod::kMaximumLikelihood);
+  const auto bad = ParseFrameAlignmentMethod("umeyama");
+  ASSERT_FALSE(bad.ok());
+  EXPECT_NE(bad.error().message.find("expected rigid or ml, got 'umeyama'"), std::string::npos);
 }
 
 TEST(ParseGroundPlane, ReadsAndRejects) {

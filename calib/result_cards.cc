@@ -193,7 +193,9 @@ CalibrationCard WorldFrameCard(std::vector<CardInput> inputs, const core::PointS
                    result.calibration.cameras.size(), result.instants, result.labelled_instants,
                    result.stills_used,
                    ground_plane ? "ground plane (origin and axes from 3 markers)"
-                                : "frame (maximum-likelihood alignment)"));
+                   : result.alignment == FrameAlignmentMethod::kMaximumLikelihood
+                       ? "frame (maximum-likelihood alignment)"
+                       : "frame (rigid least-squares alignment)"));
   for (const auto& cam : result.calibration.cameras) {
     card.cameras.push_back({cam.name(), cam.rms_px(), 0, 0.0, true});
   }

@@ -13,6 +13,7 @@
 #include "ct/cpu_drr_renderer.h"
 #include "ct/jpeg.h"
 #include "ct/phantom.h"
+#include "ct/volume_cache.h"
 #include "ct/volume_io.h"
 
 namespace {
@@ -25,8 +26,19 @@ int Fail(const std::string& message) {
   return 1;
 }
 
-int Info(const fs::path& ct_path) {
-  auto volume = ct::LoadVolume(ct_path);
+// The CT, through the decoded-volume cache in `cache` when one is given.
+core::Result<ct::Volume> Load(const fs::path& ct_path, const fs::path& cache) {
+  if (cache.empty()) return ct::LoadVolume(ct_path);
+  ct::VolumeCacheOptions options;
+  options.folder = cache;
+  auto loaded = ct::LoadVolumeCached(ct_path, options);
+  if (!loaded.ok()) return loaded.error();
+  spdlog::info("cache: {}", ct::CacheOutcomeName(loaded->outcome));
+  return std::move(loaded->volume);
+}
+
+int Info(const fs::path& ct_path, const fs::path& cache) {
+  auto volume = Load(ct_path, cache);
   if (!volume.ok()) return Fail(volume.error().message);
   const auto& v = *volume;
   const auto [lo, hi] = v.HuRange();
@@ -47,7 +59,7 @@ int Info(const fs::path& ct_path) {
 }
 
 struct RenderArgs {
-  fs::path ct;
+  fs::path ct, cache;
   double orbital = 0;
   double angular = 0;
   int width = 512;
@@ -76,7 +88,7 @@ int Render(const RenderArgs& args) {
 
   auto start = std::chrono::steady_clock::now();
   spdlog::info("loading {}", args.ct.string());
-  auto volume = ct::LoadVolume(args.ct);
+  auto volume = Load(args.ct, args.cache);
   if (!volume.ok()) return Fail(volume.error().message);
   spdlog::info("loaded {} x {} x {} voxels in {:.0f} ms", volume->dims().x(), volume->dims().y(),
                volume->dims().z(), core::MsSince(start));
@@ -128,15 +140,19 @@ int main(int argc, char** argv) {
   CLI::App app{"station-ct: CT volumes and virtual fluoroscopy for the training station"};
   app.require_subcommand(1);
 
-  fs::path info_ct;
+  fs::path info_ct, info_cache;
+  const char* cache_help =
+      "decoded-volume cache folder: a compressed CT is decoded once, then read at disk speed";
   auto* info = app.add_subcommand("info", "print dims, spacing, HU range and orientation");
   info->add_option("--ct", info_ct, "DICOM series folder, .nii/.nii.gz, .nrrd, .mha or .inv3")
       ->required();
+  info->add_option("--cache", info_cache, cache_help);
 
   RenderArgs render_args;
   auto* render = app.add_subcommand(
       "render", "render a DRR at a C-arm angle; writes the JPEG and view.json beside it");
   render->add_option("--ct", render_args.ct, "CT volume (as for info)")->required();
+  render->add_option("--cache", render_args.cache, cache_help);
   render->add_option("--orbital", render_args.orbital, "orbital angle, degrees (LAO +, RAO -)")
       ->required();
   render->add_option("--angular", render_args.angular, "angular angle, degrees (CRA +, CAU -)")
@@ -170,7 +186,7 @@ int main(int argc, char** argv) {
     return app.exit(e);
   }
   try {
-    if (*info) return Info(info_ct);
+    if (*info) return Info(info_ct, info_cache);
     if (*render) return Render(render_args);
     if (*phantom) return Phantom(phantom_out, spacing);
   } catch (const std::exception& e) {

@@ -14,6 +14,11 @@ station_add_library(NAME station_agent
        Boost::headers Threads::Threads spdlog::spdlog station_core_tls OpenSSL::SSL OpenSSL::Crypto
   PRIVATE_DEPS PkgConfig::SODIUM)
 
+# Asio without its deprecated parts, as in the server's targets: tls_test and
+# transport_test link both, and Asio's inline code differs with the define
+# (one definition per binary; the mix crashed a TLS teardown under TSan).
+target_compile_definitions(station_agent PUBLIC BOOST_ASIO_NO_DEPRECATED)
+
 station_add_executable(NAME pi_agent OUTPUT_NAME pi-agent SRCS main.cc DEPS station_agent CLI11::CLI11)
 
 station_add_test(NAME station_agent_test

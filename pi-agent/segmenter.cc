@@ -23,6 +23,7 @@ struct Run {
   int y = 0, x0 = 0, x1 = 0;
   uint8_t label = 0;
   int parent = 0;
+  int next = -1;  // the component's next run, in row order (CollectComponents)
 };
 
 int FindRoot(std::vector<Run>& runs, int i) {
@@ -68,15 +69,51 @@ bool IsDarkBlock(const uint8_t* p, int below) {
 #endif
 }
 
+// The largest of the 48 bytes (16 BGR pixels) at p: no pixel's V exceeds it.
+uint8_t BlockMax(const uint8_t* p) {
+#if CV_SIMD128
+  const cv::v_uint8x16 a = cv::v_load(p), b = cv::v_load(p + 16), c = cv::v_load(p + 32);
+  return cv::v_reduce_max(cv::v_max(cv::v_max(a, b), c));
+#else
+  return *std::max_element(p, p + 3 * kBlock);
+#endif
+}
+
 int ValueOf(const uint8_t* p) { return std::max({p[0], p[1], p[2]}); }
 
 // A connected component of samples (8-connectivity), in pixel coordinates.
+// Its runs are a list through Run::next (RunsOf walks it): a photograph's
+// thousands of components would each allocate a vector otherwise.
 struct Component {
   uint8_t label = 0;
   int x0 = 0, y0 = 0, x1 = 0, y1 = 0;  // inclusive pixel bounds of the samples
   double n = 0;                        // samples
-  std::vector<int> runs;
+  int first_run = -1, last_run = -1;
 };
+
+// The indices of component c's runs, in row order: `for (int r : RunsOf(c, runs))`.
+class RunsOf {
+ public:
+  RunsOf(const Component& c, const std::vector<Run>& runs) : first_(c.first_run), runs_(runs) {}
+  struct Iterator {
+    int r;
+    const std::vector<Run>* runs;
+    int operator*() const { return r; }
+    Iterator& operator++() {
+      r = (*runs)[static_cast<size_t>(r)].next;
+      return *this;
+    }
+    bool operator!=(const Iterator& o) const { return r != o.r; }
+  };
+  Iterator begin() const { return {first_, &runs_}; }
+  Iterator end() const { return {-1, &runs_}; }
+
+ private:
+  int first_;
+  const std::vector<Run>& runs_;
+};
+
+struct BlockMaxima;
 
 // What one labelling pass looks at: the samples (x0 + i*step, y0 + j*step)
 // of `roi`; with only_label != 0 other labels count as background, and with
@@ -86,9 +123,39 @@ struct Pass {
   int step = 1;
   uint8_t only_label = 0;
   int v_floor = 0;
+  // Where the coarse pass keeps each block's brightest byte, for later
+  // questions about its samples' brightness (null: none kept).
+  BlockMaxima* maxima = nullptr;
 };
 
-// Appends the runs of sample row j of the pass.
+// The brightest byte of each 16-pixel block of a pass's sample rows that
+// holds a run (a block not tested whole reads 255): whether a region's
+// samples reach a brightness is then read from one byte a block, not from
+// the frame's 48, which a large region of marker colour has long pushed
+// out of the cache. Blocks without runs are never written or read.
+struct BlockMaxima {
+  int blocks_per_row = 0;
+  std::vector<uint8_t> max;
+  std::vector<int> first_sample;  // of each block, and one past the row's last
+
+  void Reset(const Pass& pass) {
+    blocks_per_row = (pass.roi.width + kBlock - 1) / kBlock;
+    const int rows = (pass.roi.height + pass.step - 1) / pass.step;
+    max.resize(static_cast<size_t>(blocks_per_row) * static_cast<size_t>(rows));
+    first_sample.resize(static_cast<size_t>(blocks_per_row) + 1);
+    for (int b = 0; b <= blocks_per_row; ++b)
+      first_sample[static_cast<size_t>(b)] = (b * kBlock + pass.step - 1) / pass.step;
+  }
+  uint8_t* Row(int j) { return max.data() + static_cast<ptrdiff_t>(j) * blocks_per_row; }
+  const uint8_t* Row(int j) const {
+    return max.data() + static_cast<ptrdiff_t>(j) * blocks_per_row;
+  }
+};
+
+// Appends the runs of sample row j of the pass. kFiltered: the pass has
+// only_label or v_floor (the coarse pass has neither, and its per-sample
+// loop is the frame's hottest: the tests are compiled out of it).
+template <bool kFiltered>
 void RowRuns(const cv::Mat& bgr, const ColorLut& lut, const Pass& pass, int j, int skip_below,
              std::vector<Run>& runs) {
   const int step = pass.step, width = pass.roi.width;
@@ -99,18 +166,25 @@ void RowRuns(const cv::Mat& bgr, const ColorLut& lut, const Pass& pass, int j, i
   // push_backs otherwise.
   const uint8_t only_label = pass.only_label;
   const int v_floor = pass.v_floor;
+  uint8_t* maxima = !kFiltered && pass.maxima != nullptr ? pass.maxima->Row(j) : nullptr;
   uint8_t current = 0;
   int start = 0;
   // The first sample at or after the block's first pixel, kept by adding
-  // (two integer divisions per block were a sixth of the coarse pass).
+  // (two integer divisions per block were a sixth of the coarse pass); a
+  // step dividing the block gives the same count of samples to each.
   int i_begin = 0;
+  const int per_block = kBlock % step == 0 ? kBlock / step : 0;
   // Blocks of 16 pixels whose every byte is below skip_below hold no
   // marker pixel (see DarkSkipThreshold) and are passed over with three
   // vector loads instead of 16 / step table lookups.
   for (int block = 0; block < width; block += kBlock) {
     const int block_end = std::min(block + kBlock, width);
     int i_end = i_begin;
-    while (i_end * step < block_end) ++i_end;
+    if (per_block > 0) {
+      i_end = std::min(i_begin + per_block, cols);
+    } else {
+      while (i_end * step < block_end) ++i_end;
+    }
     const int i_first = i_begin;
     i_begin = i_end;
     if (skip_below > 0 && block_end - block == kBlock && IsDarkBlock(row + 3 * block, skip_below)) {
@@ -119,11 +193,15 @@ void RowRuns(const cv::Mat& bgr, const ColorLut& lut, const Pass& pass, int j, i
       current = 0;
       continue;
     }
+    if (maxima != nullptr)
+      maxima[block / kBlock] = block_end - block == kBlock ? BlockMax(row + 3 * block) : 255;
     for (int i = i_first; i < i_end; ++i) {
       const uint8_t* p = row + 3 * i * step;
       uint8_t l = table[ColorLut::Index(p[0], p[1], p[2])];
-      if (only_label != 0 && l != only_label) l = 0;
-      if (v_floor > 0 && l != 0 && ValueOf(p) < v_floor) l = 0;
+      if constexpr (kFiltered) {
+        if (only_label != 0 && l != only_label) l = 0;
+        if (v_floor > 0 && l != 0 && ValueOf(p) < v_floor) l = 0;
+      }
       if (l != current) {
         if (current != 0) runs.push_back({j, start, i - 1, current, static_cast<int>(runs.size())});
         current = l;
@@ -147,7 +225,10 @@ std::vector<Component> CollectComponents(std::vector<Run>& runs, const Pass& pas
               py = pass.roi.y + run.y * step;
     if (idx < 0) {
       idx = static_cast<int>(components.size());
-      components.push_back({run.label, px0, py, px1, py, 0, {}});
+      components.push_back({run.label, px0, py, px1, py, 0, r, r});
+    } else {
+      runs[components[idx].last_run].next = r;
+      components[idx].last_run = r;
     }
     Component& c = components[idx];
     c.x0 = std::min(c.x0, px0);
@@ -155,7 +236,6 @@ std::vector<Component> CollectComponents(std::vector<Run>& runs, const Pass& pas
     c.y0 = std::min(c.y0, py);
     c.y1 = std::max(c.y1, py);
     c.n += run.x1 - run.x0 + 1;
-    c.runs.push_back(r);
   }
   return components;
 }
@@ -169,11 +249,17 @@ std::vector<Component> FindComponents(const cv::Mat& bgr, const ColorLut& lut, c
   // be skipped as the dark ones are.
   const int skip_below = std::max(DarkSkipThreshold(lut.config()), pass.v_floor);
   runs.clear();
+  const bool filtered = pass.only_label != 0 || pass.v_floor > 0;
+  if (pass.maxima != nullptr && !filtered) pass.maxima->Reset(pass);
   int prev_begin = 0, prev_end = 0;
   const int rows = (pass.roi.height + pass.step - 1) / pass.step;
   for (int j = 0; j < rows; ++j) {
     const int row_begin = static_cast<int>(runs.size());
-    RowRuns(bgr, lut, pass, j, skip_below, runs);
+    if (filtered) {
+      RowRuns<true>(bgr, lut, pass, j, skip_below, runs);
+    } else {
+      RowRuns<false>(bgr, lut, pass, j, skip_below, runs);
+    }
     const int row_end = static_cast<int>(runs.size());
     // Join with the previous row: runs touch (8-connectivity) when their
     // column ranges overlap after widening by one.
@@ -274,18 +360,19 @@ struct Ellipse {
     const double disc = b * b - 4 * ixx * c;
     if (disc < 0) return false;
     const double r = std::sqrt(disc);
-    *lo = static_cast<int>(std::ceil(mx + (-b - r) / (2 * ixx)));
-    *hi = static_cast<int>(std::floor(mx + (-b + r) / (2 * ixx)));
+    // cvCeil and cvFloor: inline, where std:: ones are calls without SSE4.1.
+    *lo = cvCeil(mx + (-b - r) / (2 * ixx));
+    *hi = cvFloor(mx + (-b + r) / (2 * ixx));
     return *lo <= *hi;
   }
 };
 
 // Moment ellipse of runs (in the runs' own sample units), from the
 // closed-form sums of 1, x, x^2 over each run.
-Ellipse EllipseOfRuns(const std::vector<Run>& runs, const std::vector<int>& ids) {
+Ellipse EllipseOfRuns(const std::vector<Run>& runs, const Component& c) {
   double n = 0, sx = 0, sy = 0, sxx = 0, syy = 0, sxy = 0;
   const auto sq = [](double k) { return k * (k + 1) * (2 * k + 1) / 6.0; };
-  for (int r : ids) {
+  for (int r : RunsOf(c, runs)) {
     const Run& run = runs[r];
     const double x0 = run.x0, x1 = run.x1, y = run.y, k = x1 - x0 + 1;
     const double s1 = k * (x0 + x1) / 2.0;
@@ -301,20 +388,19 @@ Ellipse EllipseOfRuns(const std::vector<Run>& runs, const std::vector<int>& ids)
 
 // 1 - |runs xor moment ellipse| / area, row by row from the runs and the
 // ellipse's chords: time in rows, not pixels. The runs are in row order.
-double CircularityOfRuns(const std::vector<Run>& runs, const std::vector<int>& ids,
-                         const Ellipse& e) {
-  if (ids.empty()) return 0;
+double CircularityOfRuns(const std::vector<Run>& runs, const Component& c, const Ellipse& e) {
+  if (c.first_run < 0) return 0;
   const double half_h = 2.0 * std::sqrt(e.cyy);
-  const int y_lo = std::min(runs[ids.front()].y, static_cast<int>(std::floor(e.my - half_h)));
-  const int y_hi = std::max(runs[ids.back()].y, static_cast<int>(std::ceil(e.my + half_h)));
+  const int y_lo = std::min(runs[c.first_run].y, static_cast<int>(std::floor(e.my - half_h)));
+  const int y_hi = std::max(runs[c.last_run].y, static_cast<int>(std::ceil(e.my + half_h)));
   double mismatch = 0;
-  size_t k = 0;
+  int k = c.first_run;
   for (int y = y_lo; y <= y_hi; ++y) {
     int lo = 0, hi = -1;
     const bool chord = e.Chord(y, &lo, &hi);
     double in_row = 0, overlap = 0;
-    for (; k < ids.size() && runs[ids[k]].y == y; ++k) {
-      const Run& run = runs[ids[k]];
+    for (; k >= 0 && runs[k].y == y; k = runs[k].next) {
+      const Run& run = runs[k];
       in_row += run.x1 - run.x0 + 1;
       if (chord) overlap += std::max(0, std::min(run.x1, hi) - std::max(run.x0, lo) + 1);
     }
@@ -342,9 +428,9 @@ BlobVerdict CoarseVerdict(const Component& c, const std::vector<Run>& runs, int 
   // shape (a few samples say little about it); large ones must already
   // look like an ellipse.
   if (c.n < 150) return BlobVerdict::kAccepted;
-  const Ellipse e = EllipseOfRuns(runs, c.runs);
+  const Ellipse e = EllipseOfRuns(runs, c);
   blob->aspect = e.Aspect();
-  blob->circularity = CircularityOfRuns(runs, c.runs, e);
+  blob->circularity = CircularityOfRuns(runs, c, e);
   if (blob->aspect < spec.min_aspect - 0.1) return BlobVerdict::kElongated;
   if (blob->circularity < spec.min_circularity - 0.08) return BlobVerdict::kNotRound;
   return BlobVerdict::kAccepted;
@@ -376,7 +462,7 @@ struct MeasureState {
 // Sets the mask's pixels of component c's runs (found with step 1 in `roi`).
 void DrawRuns(const std::vector<Run>& runs, const Component& c, const cv::Rect& roi,
               MeasureState& s) {
-  for (int r : c.runs) {
+  for (int r : RunsOf(c, runs)) {
     const Run& run = runs[r];
     const int y = roi.y + run.y, x0 = roi.x + run.x0, x1 = roi.x + run.x1;
     std::memset(s.mask.ptr<uint8_t>(y - s.win.y) + (x0 - s.win.x), 1,
@@ -683,7 +769,7 @@ Blob MeasureMask(MeasureState& s) {
 struct RegionLevels {
   int v_region = 0;
   int threshold = 256;
-  double bright_samples = 0;
+  bool enough_bright = false;  // samples above the threshold to hold a marker's core
   cv::Vec3d region_bgr;
   // Painted and evenly lit (V between its 15th and 45th percentiles within
   // 6%), as the outline fit assumes; a photograph's texture is not.
@@ -691,30 +777,107 @@ struct RegionLevels {
   double v_region_mean = 0;  // V of region_bgr
 };
 
-// The V histogram of a component's samples, the levels read from it, and
-// whether the component can hold a split marker at all (flat, with enough
-// samples above the threshold).
-RegionLevels HistogramLevels(const cv::Mat& bgr, const Component& c, const std::vector<Run>& runs,
-                             const Pass& pass) {
-  std::array<int, 256> hist{};
-  for (int r : c.runs) {
+// HasSamplesAtLeast for a pass that kept its block maxima: only the
+// samples of blocks whose brightest byte reaches the threshold are read.
+bool HasSamplesAtLeastByBlocks(const cv::Mat& bgr, const Component& c, const std::vector<Run>& runs,
+                               const Pass& pass, int threshold, int enough) {
+  const BlockMaxima& maxima = *pass.maxima;
+  const int step = pass.step;
+  int count = 0;
+  for (int r : RunsOf(c, runs)) {
     const Run& run = runs[r];
+    const uint8_t* block_max = maxima.Row(run.y);
+    const uint8_t* row = bgr.ptr<uint8_t>(pass.roi.y + run.y * step) + 3 * pass.roi.x;
+    int block = run.x0 * step / kBlock;
+    for (int i = run.x0; i <= run.x1; ++block) {
+      const int next = std::min(run.x1 + 1, maxima.first_sample[static_cast<size_t>(block) + 1]);
+      if (block_max[block] >= threshold) {
+        for (; i < next; ++i) count += ValueOf(row + 3 * i * step) >= threshold;
+        if (count >= enough) return true;
+      }
+      i = next;
+    }
+  }
+  return false;
+}
+
+// Whether component c (found by `pass`) has `enough` samples at or above
+// V = threshold; it stops at the enough-th (a region a marker touches
+// need not be read to its end). The region is below it: 16 pixels at a
+// time pass with the dark-block test where they fit in the image; the rest
+// are counted branch-free (a histogram's increments of the few bins a flat
+// region fills wait on each other, a comparison does not).
+bool HasSamplesAtLeast(const cv::Mat& bgr, const Component& c, const std::vector<Run>& runs,
+                       const Pass& pass, int threshold, int enough) {
+  if (threshold > 255) return false;
+  if (pass.maxima != nullptr)
+    return HasSamplesAtLeastByBlocks(bgr, c, runs, pass, threshold, enough);
+  const int step = pass.step, in_block = (kBlock - 1) / step + 1;
+  const int last_block_x = bgr.cols - kBlock;  // image x of the last whole block
+  int count = 0;
+  for (int r : RunsOf(c, runs)) {
+    const Run& run = runs[r];
+    const uint8_t* row = bgr.ptr<uint8_t>(pass.roi.y + run.y * step) + 3 * pass.roi.x;
+    int i = run.x0;
+    for (; i + in_block - 1 <= run.x1 && pass.roi.x + i * step <= last_block_x; i += in_block) {
+      const uint8_t* p = row + 3 * i * step;
+      if (IsDarkBlock(p, threshold)) continue;
+      for (int k = 0; k < in_block; ++k) count += ValueOf(p + 3 * k * step) >= threshold;
+      if (count >= enough) return true;
+    }
+    for (; i <= run.x1; ++i) count += ValueOf(row + 3 * i * step) >= threshold;
+    if (count >= enough) return true;
+  }
+  return false;
+}
+
+// The V histogram of every row_stride-th sample row of component c (about
+// a thousand samples: the levels are percentiles). Runs come in row order,
+// so the stride test (a division) is made once per row, not per run.
+std::array<int, 256> ValueHistogram(const cv::Mat& bgr, const Component& c,
+                                    const std::vector<Run>& runs, const Pass& pass,
+                                    double* samples) {
+  const int row_stride = std::max(1, static_cast<int>(c.n / 1024.0));
+  std::array<int, 256> hist{};
+  double n = 0;
+  int row_seen = -1;
+  bool row_kept = false;
+  for (int r : RunsOf(c, runs)) {
+    const Run& run = runs[r];
+    if (run.y != row_seen) {
+      row_seen = run.y;
+      row_kept = run.y % row_stride == 0;
+    }
+    if (!row_kept) continue;
     const uint8_t* row = bgr.ptr<uint8_t>(pass.roi.y + run.y * pass.step) + 3 * pass.roi.x;
     for (int i = run.x0; i <= run.x1; ++i) ++hist[ValueOf(row + 3 * i * pass.step)];
+    n += run.x1 - run.x0 + 1;
   }
+  *samples = n;
+  return hist;
+}
+
+// The levels read from a component's V histogram, and whether the
+// component can hold a split marker at all: flat, with at least
+// `enough_bright` samples (all of them counted) above the threshold.
+RegionLevels HistogramLevels(const cv::Mat& bgr, const Component& c, const std::vector<Run>& runs,
+                             const Pass& pass, int enough_bright) {
+  double n = 0;
+  const std::array<int, 256> hist = ValueHistogram(bgr, c, runs, pass, &n);
   RegionLevels out;
   double seen = 0;
   int v10 = 0;
-  while (v10 < 255 && (seen += hist[v10]) < 0.15 * c.n) ++v10;
+  while (v10 < 255 && (seen += hist[v10]) < 0.15 * n) ++v10;
   seen = 0;
-  while (out.v_region < 255 && (seen += hist[out.v_region]) < 0.25 * c.n) ++out.v_region;
+  while (out.v_region < 255 && (seen += hist[out.v_region]) < 0.25 * n) ++out.v_region;
   int v40 = out.v_region;
-  while (v40 < 255 && (seen += hist[v40 + 1]) < 0.45 * c.n) ++v40;
+  while (v40 < 255 && (seen += hist[v40 + 1]) < 0.45 * n) ++v40;
   out.flat = v40 - v10 <= std::max(4.0, 0.06 * out.v_region);
   // A marker at least 1.5x as bright as the region has most of its pixels
   // above 1.25x (its shading darkens only a crescent at the limb).
   out.threshold = std::max(static_cast<int>(std::ceil(1.25 * out.v_region)), out.v_region + 12);
-  for (int v = out.threshold; v < 256; ++v) out.bright_samples += hist[v];
+  out.enough_bright =
+      out.flat && HasSamplesAtLeast(bgr, c, runs, pass, out.threshold, enough_bright);
   return out;
 }
 
@@ -727,7 +890,7 @@ void RegionColour(const cv::Mat& bgr, const Component& c, const std::vector<Run>
   const double v_max = 1.1 * levels.v_region + 2;
   cv::Vec3d region(0, 0, 0);
   double region_n = 0;
-  for (int r : c.runs) {
+  for (int r : RunsOf(c, runs)) {
     const Run& run = runs[r];
     if (run.y % row_stride != 0) continue;
     const uint8_t* row = bgr.ptr<uint8_t>(pass.roi.y + run.y * pass.step) + 3 * pass.roi.x;
@@ -756,12 +919,21 @@ bool RegionLike(const uint8_t* p, const cv::Vec3d& region, double tol2) {
 // dark room.
 cv::Mat RegionMask(const MeasureState& s, const cv::Vec3d& region, double tol2) {
   double n = 0, sx = 0, sy = 0;
+  // Pixels of the label that look like the region, outside the seed.
+  cv::Mat candidates(s.win.size(), CV_8U);
   for (int y = 0; y < s.win.height; ++y) {
-    for (int x = 0; x < s.win.width; ++x) {
-      if (!s.InMask(x, y)) continue;
-      n += 1;
-      sx += x;
-      sy += y;
+    const uint8_t* mask_row = s.mask.ptr<uint8_t>(y);
+    const uint8_t* p = s.Pixel(0, y);
+    uint8_t* out_row = candidates.ptr<uint8_t>(y);
+    for (int x = 0; x < s.win.width; ++x, p += 3) {
+      if (mask_row[x] != 0) {
+        n += 1;
+        sx += x;
+        sy += y;
+        out_row[x] = 0;
+        continue;
+      }
+      out_row[x] = s.lut.Label(p[0], p[1], p[2]) == s.label && RegionLike(p, region, tol2);
     }
   }
   cv::Mat out(s.win.size(), CV_8U, cv::Scalar(0));
@@ -769,33 +941,23 @@ cv::Mat RegionMask(const MeasureState& s, const cv::Vec3d& region, double tol2) 
   // The seed is the brighter 60% or more of the marker, so its limb lies
   // within ~1.3 of the seed's radii from the seed's centre.
   const double cx = sx / n, cy = sy / n, r_out = 1.8 * std::sqrt(n / CV_PI) + 2.0;
-  const auto candidate = [&](int x, int y) {
-    if (x < 0 || y < 0 || x >= s.win.width || y >= s.win.height) return false;
-    if (s.InMask(x, y) || out.at<uint8_t>(y, x) != 0) return false;
-    const uint8_t* p = s.Pixel(x, y);
-    return s.lut.Label(p[0], p[1], p[2]) == s.label && RegionLike(p, region, tol2);
-  };
-  std::vector<cv::Point> queue;
+  // The candidates' 4-connected components that reach beyond r_out.
+  cv::Mat labels;
+  const int count = cv::connectedComponents(candidates, labels, 4, CV_32S);
+  std::vector<uint8_t> reaches_out(static_cast<size_t>(count), 0);
   for (int y = 0; y < s.win.height; ++y) {
+    const int* label_row = labels.ptr<int>(y);
+    // Squared distances: std::hypot's overflow care costs here, per pixel.
+    const double dy = y - cy;
     for (int x = 0; x < s.win.width; ++x) {
-      // Squared distances: std::hypot's overflow care costs here, per pixel.
-      const double dx = x - cx, dy = y - cy;
-      if (dx * dx + dy * dy > r_out * r_out && candidate(x, y)) {
-        out.at<uint8_t>(y, x) = 1;
-        queue.emplace_back(x, y);
-      }
+      const double dx = x - cx;
+      if (label_row[x] != 0 && dx * dx + dy * dy > r_out * r_out) reaches_out[label_row[x]] = 1;
     }
   }
-  while (!queue.empty()) {
-    const cv::Point q = queue.back();
-    queue.pop_back();
-    for (const cv::Point d :
-         {cv::Point(1, 0), cv::Point(-1, 0), cv::Point(0, 1), cv::Point(0, -1)}) {
-      const cv::Point r = q + d;
-      if (!candidate(r.x, r.y)) continue;
-      out.at<uint8_t>(r.y, r.x) = 1;
-      queue.push_back(r);
-    }
+  for (int y = 0; y < s.win.height; ++y) {
+    const int* label_row = labels.ptr<int>(y);
+    uint8_t* out_row = out.ptr<uint8_t>(y);
+    for (int x = 0; x < s.win.width; ++x) out_row[x] = reaches_out[label_row[x]];
   }
   return out;
 }
@@ -889,7 +1051,7 @@ cv::Vec3d MaskMean(const MeasureState& s) {
 double SamplesOutside(const Component& c, const std::vector<Run>& runs, const Pass& pass,
                       const Ellipse& e) {
   double outside = 0;
-  for (int r : c.runs) {
+  for (int r : RunsOf(c, runs)) {
     const Run& run = runs[r];
     int lo = 0, hi = -1;
     double inside = 0;
@@ -907,12 +1069,20 @@ double SamplesOutside(const Component& c, const std::vector<Run>& runs, const Pa
 
 constexpr int kMaxCoresPerComponent = 32;
 
+// A split marker's mean V, its shaded limb included, over the region's:
+// the "at least 1.5x the region's" is of the marker's median, and
+// the limb brings the mean of a marker at exactly 1.5x to 1.37-1.39x.
+constexpr double kSplitBrightness = 1.3;
+// A core's (the marker's brighter part's) least mean V over the region's,
+// checked before any pixel is labelled (SplitByBrightness).
+constexpr double kCoreBrightness = 1.4;
+
 // Marker `blob`, cut from component c, is clearly brighter than the region
-// (mean V at least 1.4x) and the region reaches well outside it.
+// (mean V at least kSplitBrightness x) and the region reaches well outside it.
 bool SplitIsGenuine(const MeasureState& s, const Blob& blob, const Component& c,
                     const std::vector<Run>& runs, const Pass& pass, const RegionLevels& levels) {
   const cv::Vec3d m = MaskMean(s), b = levels.region_bgr;
-  if (std::max({m[0], m[1], m[2]}) < 1.4 * std::max({b[0], b[1], b[2]})) return false;
+  if (std::max({m[0], m[1], m[2]}) < kSplitBrightness * std::max({b[0], b[1], b[2]})) return false;
   const MarkerSpec& spec = s.lut.config().markers[s.label - 1];
   const double outside = SamplesOutside(c, runs, pass, s.e) * pass.step * pass.step;
   return outside >= std::max(spec.min_area_px, 0.2 * blob.pixel_count);
@@ -922,7 +1092,7 @@ bool SplitIsGenuine(const MeasureState& s, const Blob& blob, const Component& c,
 
 // Bilinear colour at image point (x, y); false outside the image.
 bool Bilinear(const cv::Mat& bgr, double x, double y, cv::Vec3d* out) {
-  const int x0 = static_cast<int>(std::floor(x)), y0 = static_cast<int>(std::floor(y));
+  const int x0 = cvFloor(x), y0 = cvFloor(y);  // inline, unlike std::floor without SSE4.1
   if (x0 < 0 || y0 < 0 || x0 + 1 >= bgr.cols || y0 + 1 >= bgr.rows) return false;
   const double fx = x - x0, fy = y - y0;
   const uint8_t* a = bgr.ptr<uint8_t>(y0) + 3 * x0;
@@ -951,16 +1121,23 @@ constexpr double kRayStep = 0.125;  // px between samples along a ray
 // the colour 1.25 px inside and B the colour 1.5-2 px outside, which is
 // unbiased for a box-filtered edge whatever the ray's angle to it. False
 // when the ray first meets the marker's own hue, leaves the image, runs
-// past r_max, or the contrast is too low to place the edge.
-bool EdgeOnRay(const MeasureState& s, double cx, double cy, double dx, double dy, double r_max,
-               cv::Point2d* edge) {
+// past r_max, or the contrast is too low to place the edge. The search for
+// the exit starts at r_min.
+bool EdgeOnRay(const MeasureState& s, double cx, double cy, double dx, double dy, double r_min,
+               double r_max, cv::Point2d* edge) {
   // The first step off the marker's label: found in strides of four steps,
   // then placed within the stride (a ray that clips another label's pixel
   // corner for less than a stride may pass it; the edge it meets next is
   // checked as any other).
   double exit = -1;
   constexpr double kStride = 4 * kRayStep;
-  for (double r = 0; r <= r_max; r += kStride) {
+  // From r_min (half the marker's radius: its inner half is the marker's
+  // own, and searching it read half of a ray's label samples) when the ray
+  // is on the label there, else from the centre.
+  const double r_start = LabelAt(s, cx + r_min * dx, cy + r_min * dy) == s.label
+                             ? std::floor(r_min / kStride) * kStride
+                             : 0.0;
+  for (double r = r_start; r <= r_max; r += kStride) {
     if (LabelAt(s, cx + r * dx, cy + r * dy) == s.label) continue;
     exit = r;
     for (double q = std::max(0.0, r - kStride + kRayStep); q < r; q += kRayStep) {
@@ -1064,7 +1241,7 @@ bool FitSplitSilhouette(const MeasureState& s, Blob& blob, double* mean_residual
   for (int k = 0; k < n_rays; ++k) {
     const double a = 2.0 * CV_PI * k / n_rays;
     cv::Point2d p;
-    if (EdgeOnRay(s, s.e.mx, s.e.my, std::cos(a), std::sin(a), 1.5 * r_eq + 2.0, &p))
+    if (EdgeOnRay(s, s.e.mx, s.e.my, std::cos(a), std::sin(a), 0.5 * r_eq, 1.5 * r_eq + 2.0, &p))
       pts.push_back(p);
   }
   // A ray that crossed the region and left it into the room meets an edge
@@ -1122,21 +1299,36 @@ constexpr double kMaxFitResidualPx = 0.15;
 // centre is right: its coverage centroid is the more accurate one.
 constexpr double kMaskAgreesPx = 0.3;
 
+// A split's grown mask alone is trusted (its outline fit failing) only
+// where the region is at most this fraction of the seed's V: the limb then
+// stays brighter than the region, and the mask reaches the marker's edge
+// (its centroid within 0.1 px of the fit's, on the rectangles of
+// SegmentClutter). At the 1/1.5 the limb fades into the region and
+// the mask falls 0.8-1.6 px short on that side.
+constexpr double kMaskAloneRegionRatio = 0.5;
+
 // Shape, quality and centroid of a marker cut from a region (its window
-// and mask grown back over its limb). The grown mask is measured as any
-// blob; where the limb is as dark as the region the mask misses it, and
-// its centroid moves towards the light: then the outline fitted to the
-// edge against the room (FitSplitSilhouette) gives the centre.
-Blob MeasureSplit(MeasureState& s, bool flat_region) {
+// and mask grown back over its limb), `region_ratio` the region's V over
+// the seed's. The grown mask is measured as any blob; where the limb is as
+// dark as the region the mask misses it, and its centroid moves towards the
+// light: then the outline fitted to the edge against the room
+// (FitSplitSilhouette) gives the centre, and without one the marker is
+// not reported (kUnfitted) rather than reported off.
+Blob MeasureSplit(MeasureState& s, double region_ratio) {
   const MarkerSpec& spec = s.lut.config().markers[s.label - 1];
   Blob mask_blob = MeasureMask(s);
   mask_blob.split = true;
-  if (mask_blob.pixel_count == 0 || !flat_region) return mask_blob;
+  if (mask_blob.pixel_count == 0) return mask_blob;
+  const auto mask_alone = [&] {
+    if (mask_blob.verdict == BlobVerdict::kAccepted && region_ratio > kMaskAloneRegionRatio)
+      mask_blob.verdict = BlobVerdict::kUnfitted;
+    return mask_blob;
+  };
   Blob fit = mask_blob;
   double residual = 0;
-  if (!FitSplitSilhouette(s, fit, &residual) || residual > kMaxFitResidualPx) return mask_blob;
+  if (!FitSplitSilhouette(s, fit, &residual) || residual > kMaxFitResidualPx) return mask_alone();
   fit.verdict = ShapeVerdict(fit, spec, s.bgr.size());
-  if (fit.verdict != BlobVerdict::kAccepted) return mask_blob;
+  if (fit.verdict != BlobVerdict::kAccepted) return mask_alone();
   if (mask_blob.verdict == BlobVerdict::kAccepted &&
       std::hypot(mask_blob.u - fit.u, mask_blob.v - fit.v) < kMaskAgreesPx)
     return mask_blob;
@@ -1161,15 +1353,22 @@ bool SeedMask(const cv::Mat& bgr, const ColorLut& lut, const cv::Rect& win, uint
   return true;
 }
 
+// Calls f(V) for each of component c's samples (found by `pass`).
+template <typename F>
+void ForEachValue(const cv::Mat& bgr, const Component& c, const std::vector<Run>& runs,
+                  const Pass& pass, F&& f) {
+  for (int r : RunsOf(c, runs)) {
+    const Run& run = runs[r];
+    const uint8_t* row = bgr.ptr<uint8_t>(pass.roi.y + run.y * pass.step) + 3 * pass.roi.x;
+    for (int i = run.x0; i <= run.x1; ++i) f(ValueOf(row + 3 * i * pass.step));
+  }
+}
+
 // Mean V of component c's samples (found by `pass`).
 double MeanValue(const cv::Mat& bgr, const Component& c, const std::vector<Run>& runs,
                  const Pass& pass) {
   double sum = 0;
-  for (int r : c.runs) {
-    const Run& run = runs[r];
-    const uint8_t* row = bgr.ptr<uint8_t>(pass.roi.y + run.y * pass.step) + 3 * pass.roi.x;
-    for (int i = run.x0; i <= run.x1; ++i) sum += ValueOf(row + 3 * i * pass.step);
-  }
+  ForEachValue(bgr, c, runs, pass, [&](int v) { sum += v; });
   return c.n > 0 ? sum / c.n : 0.0;
 }
 
@@ -1177,10 +1376,20 @@ double MeanValue(const cv::Mat& bgr, const Component& c, const std::vector<Run>&
 int PeakValue(const cv::Mat& bgr, const Component& c, const std::vector<Run>& runs,
               const Pass& pass) {
   int peak = 0;
-  for (int r : c.runs) {
+  ForEachValue(bgr, c, runs, pass, [&](int v) { peak = std::max(peak, v); });
+  return peak;
+}
+
+// The brightest byte of the blocks holding component c's samples (a pass
+// that kept its block maxima): at least its brightest sample's V.
+int BlockPeak(const Component& c, const std::vector<Run>& runs, const Pass& pass) {
+  int peak = 0;
+  for (int r : RunsOf(c, runs)) {
     const Run& run = runs[r];
-    const uint8_t* row = bgr.ptr<uint8_t>(pass.roi.y + run.y * pass.step) + 3 * pass.roi.x;
-    for (int i = run.x0; i <= run.x1; ++i) peak = std::max(peak, ValueOf(row + 3 * i * pass.step));
+    const uint8_t* block_max = pass.maxima->Row(run.y);
+    const int last = run.x1 * pass.step / kBlock;
+    for (int b = run.x0 * pass.step / kBlock; b <= last; ++b)
+      peak = std::max<int>(peak, block_max[b]);
   }
   return peak;
 }
@@ -1190,7 +1399,11 @@ int PeakValue(const cv::Mat& bgr, const Component& c, const std::vector<Run>& ru
 bool IsFaint(const cv::Mat& bgr, const Component& c, const std::vector<Run>& runs, const Pass& pass,
              const MarkerSpec& spec, const SegmentOptions& options, int slack) {
   if (options.peak_margin_v <= 0) return false;
-  return PeakValue(bgr, c, runs, pass) < spec.v_min + options.peak_margin_v - slack;
+  const int bound = spec.v_min + options.peak_margin_v - slack;
+  // No sample is brighter than its block's brightest byte: speckle at the
+  // value threshold is settled from the block maxima alone.
+  if (pass.maxima != nullptr && BlockPeak(c, runs, pass) < bound) return true;
+  return PeakValue(bgr, c, runs, pass) < bound;
 }
 
 // Markers inside component c (found by `pass`) that cannot be one marker
@@ -1202,14 +1415,15 @@ bool SplitByBrightness(const cv::Mat& bgr, const ColorLut& lut, const Component&
                        const SegmentOptions& options, std::vector<Blob>& out) {
   const MarkerSpec& spec = lut.config().markers[c.label - 1];
   const double cell = pass.step * pass.step;
-  RegionLevels levels = HistogramLevels(bgr, c, runs, pass);
+  // A core of at least a quarter of min_area.
+  const int enough_bright =
+      std::max(1, static_cast<int>(std::ceil(spec.min_area_px / (4.0 * cell))));
+  RegionLevels levels = HistogramLevels(bgr, c, runs, pass, enough_bright);
   // Only a flat region (painted, evenly lit) is split: in a photograph's
   // texture a bright patch of the hue is as likely a highlight on fruit as
   // a marker, and the split's cores cost most of a textured frame's time.
   // Decided from the histogram alone: most components end here.
-  if (!levels.flat || levels.threshold > 255 ||
-      levels.bright_samples * cell * 4.0 < spec.min_area_px)
-    return false;
+  if (!levels.flat || levels.threshold > 255 || !levels.enough_bright) return false;
   RegionColour(bgr, c, runs, pass, levels);
   const cv::Rect image(0, 0, bgr.cols, bgr.rows);
   const cv::Rect box = cv::Rect(cv::Point(c.x0, c.y0), cv::Point(c.x1 + 1, c.y1 + 1)) & image;
@@ -1220,10 +1434,12 @@ bool SplitByBrightness(const cv::Mat& bgr, const ColorLut& lut, const Component&
   for (const Component& core : cores) {
     const double area = core.n * cell;
     if (area * 8.0 < spec.min_area_px || area > spec.max_area_px * 1.3) continue;
-    // SplitIsGenuine's brightness test on the core's samples, before any
-    // pixel is labelled: the grown marker is darker than its core, so a core
-    // failing it cannot give a genuine split (texture in a photograph).
-    if (MeanValue(bgr, core, core_runs, {box, pass.step, c.label, 0}) < 1.4 * levels.v_region_mean)
+    // A core (the marker's brighter part, its samples' mean V) under
+    // kCoreBrightness x the region's, before any pixel is labelled: in a
+    // photograph's texture most are; a marker at 1.5x the region's has a
+    // core of ~1.5x (its limb is what brings its mean to 1.37-1.39x).
+    if (MeanValue(bgr, core, core_runs, {box, pass.step, c.label, 0}) <
+        kCoreBrightness * levels.v_region_mean)
       continue;
     if (++measured > kMaxCoresPerComponent) break;
     // The limb below the threshold is at most ~0.4 of the core's radius.
@@ -1233,9 +1449,11 @@ bool SplitByBrightness(const cv::Mat& bgr, const ColorLut& lut, const Component&
                          image;
     MeasureState s(bgr, lut, c.label);
     if (!SeedMask(bgr, lut, win, c.label, levels.threshold, s)) continue;
-    GrowIntoRegion(s, levels.region_bgr, MaskMean(s));
+    const cv::Vec3d seed_bgr = MaskMean(s);
+    GrowIntoRegion(s, levels.region_bgr, seed_bgr);
     CropToMask(s, options.margin_px);
-    Blob blob = MeasureSplit(s, levels.flat);
+    const double seed_v = std::max({seed_bgr[0], seed_bgr[1], seed_bgr[2], 1.0});
+    Blob blob = MeasureSplit(s, levels.v_region_mean / seed_v);
     if (blob.verdict == BlobVerdict::kAccepted && !SplitIsGenuine(s, blob, c, runs, pass, levels))
       continue;
     accepted |= blob.verdict == BlobVerdict::kAccepted;
@@ -1324,6 +1542,8 @@ const char* ToString(BlobVerdict verdict) {
       return "low quality";
     case BlobVerdict::kFaint:
       return "faint";
+    case BlobVerdict::kUnfitted:
+      return "unfitted";
   }
   return "?";
 }
@@ -1343,10 +1563,12 @@ std::vector<std::vector<Blob>> FindBlobs(const cv::Mat& bgr, const ColorLut& lut
   // Fine windows per label: the whole image at step 1, else each plausible
   // coarse component grown by one step plus the edge margin.
   std::vector<std::vector<cv::Rect>> windows(n_labels + 1);
+  BlockMaxima maxima;
+  const Pass coarse_pass{image, step, 0, 0, &maxima};
   if (step == 1) {
     windows[0].push_back(image);
   } else {
-    for (const Component& c : FindComponents(bgr, lut, {image, step, 0, 0}, &runs)) {
+    for (const Component& c : FindComponents(bgr, lut, coarse_pass, &runs)) {
       const MarkerSpec& spec = lut.config().markers[c.label - 1];
       if (c.n * step * step * 8.0 < spec.min_area_px) continue;  // a speck
       Blob coarse;
@@ -1357,13 +1579,13 @@ std::vector<std::vector<Blob>> FindBlobs(const cv::Mat& bgr, const ColorLut& lut
       // A window is labelled pixel by pixel: not for speckle at the value
       // threshold (coarse samples may miss the peak, hence 4 levels slack).
       if ((coarse.verdict == BlobVerdict::kAccepted || refine) &&
-          IsFaint(bgr, c, runs, {image, step, 0, 0}, spec, options, 4)) {
+          IsFaint(bgr, c, runs, coarse_pass, spec, options, 4)) {
         coarse.verdict = BlobVerdict::kFaint;
         by_label[c.label].push_back(coarse);
         continue;
       }
       if (coarse.verdict != BlobVerdict::kAccepted && !refine) {
-        if (!SplitByBrightness(bgr, lut, c, runs, {image, step, 0, 0}, options, by_label[c.label]))
+        if (!SplitByBrightness(bgr, lut, c, runs, coarse_pass, options, by_label[c.label]))
           by_label[c.label].push_back(coarse);
         continue;
       }

@@ -59,7 +59,8 @@ enum class BlobVerdict {
   kOutranked,
   kClipped,
   kLowQuality,  // round, but not shaded like a sphere (texture, mottled hue)
-  kFaint        // no pixel clearly inside the value range (SegmentOptions::peak_margin_v)
+  kFaint,       // no pixel clearly inside the value range (SegmentOptions::peak_margin_v)
+  kUnfitted     // cut from a region nearly as bright as its limb, and no outline to fit
 };
 const char* ToString(BlobVerdict verdict);
 

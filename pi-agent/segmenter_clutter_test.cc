@@ -72,7 +72,10 @@ cv::Scalar HueAtValue(int id, double v) {
 TEST(SegmentClutter, MarkersHalfOverRegionsOfTheirOwnHue) {
   // Each marker half over a region of its hue (an edge through its centre
   // at a random angle, 2 radii out), the region's V = the marker's median
-  // V / 1.5: the marker is found by brightness, its centroid unbiased.
+  // V / 1.5: the marker is found by brightness, its centroid unbiased, and
+  // one that cannot be placed is not reported at all (a split mask without
+  // an outline fit fell 1.5-1.9 px short on the region's side, 4 times in
+  // 120, before MeasureSplit refused it).
   const core::Camera camera = TestCamera();
   SceneOptions plain;
   plain.clutter = 0;
@@ -81,7 +84,7 @@ TEST(SegmentClutter, MarkersHalfOverRegionsOfTheirOwnHue) {
   const ColorLut lut(DefaultMarkerConfig());
   std::mt19937_64 rng(5);
   std::uniform_real_distribution<double> angle(0, 2 * CV_PI);
-  int expected = 0, found = 0;
+  int expected = 0, found = 0, off = 0;
   double max_err = 0, sum_sq = 0;
   for (int frame = 0; frame < 30; ++frame) {
     const auto pose = path.WorldFromTool(frame * 0.53);
@@ -112,6 +115,8 @@ TEST(SegmentClutter, MarkersHalfOverRegionsOfTheirOwnHue) {
       if (!t.in_image || t.visible_fraction < 0.999) continue;
       ++expected;
       double err = 0;
+      off += CountNear(seg, t.id, t.u, t.v, 3 * t.radius_px, nullptr) -
+             CountNear(seg, t.id, t.u, t.v, 1.0, nullptr);
       if (CountNear(seg, t.id, t.u, t.v, 1.0, &err) == 1) {
         ++found;
         max_err = std::max(max_err, err);
@@ -127,10 +132,11 @@ TEST(SegmentClutter, MarkersHalfOverRegionsOfTheirOwnHue) {
       }
     }
   }
-  std::printf("half over own hue: %d/%d found, rms %.4f max %.4f px\n", found, expected,
-              std::sqrt(sum_sq / std::max(found, 1)), max_err);
+  std::printf("half over own hue: %d/%d found, rms %.4f max %.4f px, %d reported > 1 px off\n",
+              found, expected, std::sqrt(sum_sq / std::max(found, 1)), max_err, off);
   ASSERT_GE(expected, 100);
-  EXPECT_GE(found, expected * 92 / 100);
+  EXPECT_EQ(off, 0);
+  EXPECT_GE(found, expected * 95 / 100);  // 115/120 (112 before the 1.3x genuine test)
   EXPECT_LE(std::sqrt(sum_sq / std::max(found, 1)), 0.17);
   EXPECT_LE(max_err, 0.38);
 }

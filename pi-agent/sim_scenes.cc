@@ -52,7 +52,9 @@ std::vector<Sphere> SetupScene::Wand(double t_s) const {
   // The centre wanders through the workspace; the wand turns in the plane
   // facing the cameras and tilts up to ~35 degrees out of it, so that both
   // ends stay apart in every image while the directions vary.
-  const Eigen::Vector3d centre = motion_.WorldFromTool(t_s).translation;
+  const core::RigidTransform on_path = motion_.WorldFromTool(t_s);
+  const Eigen::Vector3d centre =
+      options_.wand_on_markers ? Eigen::Vector3d(on_path * MarkersCentroid()) : on_path.translation;
   const double azimuth = 0.9 * t_s;
   const double elevation = 0.6 * std::sin(0.37 * t_s);
   const Eigen::Vector3d in_stage(std::cos(azimuth) * std::cos(elevation),
@@ -60,6 +62,12 @@ std::vector<Sphere> SetupScene::Wand(double t_s) const {
   const Eigen::Vector3d half = 0.5 * options_.wand_length_mm * (stage_axes_ * in_stage);
   return {{options_.wand_ids[0], centre - half, 6.35, MarkerColour(options_.wand_ids[0])},
           {options_.wand_ids[1], centre + half, 6.35, MarkerColour(options_.wand_ids[1])}};
+}
+
+Eigen::Vector3d SetupScene::MarkersCentroid() const {
+  Eigen::Vector3d sum = Eigen::Vector3d::Zero();
+  for (const auto& [id, p] : tool_.markers_in_tool) sum += p;
+  return sum / static_cast<double>(std::max<size_t>(1, tool_.markers_in_tool.size()));
 }
 
 core::RigidTransform SetupScene::Pivot(double t_s) const {
@@ -74,11 +82,8 @@ core::RigidTransform SetupScene::Pivot(double t_s) const {
   // The twist is about the shaft: from the tip towards the markers. (Not
   // from the tool origin to the tip: for a tool whose origin is its tip that
   // is the zero vector, and AngleAxis about it scales instead of rotating.)
-  Eigen::Vector3d markers_centroid = Eigen::Vector3d::Zero();
-  for (const auto& [id, p] : tool_.markers_in_tool) markers_centroid += p;
-  markers_centroid /= static_cast<double>(std::max<size_t>(1, tool_.markers_in_tool.size()));
   const Eigen::Vector3d shaft =
-      (rest_.rotation * (markers_centroid - tool_.tip_in_tool)).normalized();
+      (rest_.rotation * (MarkersCentroid() - tool_.tip_in_tool)).normalized();
   const Eigen::Matrix3d R =
       Eigen::AngleAxisd(tilt, lean_axis).toRotationMatrix() *
       Eigen::AngleAxisd(0.15 * std::sin(0.3 * t_s), shaft).toRotationMatrix() * rest_.rotation;

@@ -26,6 +26,11 @@ core::Result<SimScene> ParseSimScene(const std::string& name);
 struct SetupSceneOptions {
   double wand_length_mm = 250.0;  // between the two end markers' centres
   int wand_ids[2] = {1, 2};
+  // The wand's centre follows the motion path's tool origin (false: the
+  // probe's tip, ~150 mm below its markers, which a 750 mm rig keeps in
+  // view) or the probe markers' centroid (true: the middle of the views,
+  // for a close rig whose field is too small for the tip's offset).
+  bool wand_on_markers = false;
   core::PointSet frame;  // kFrame: the markers, world mm (the frame defines the world)
   int frame_id = 1;      // the frame markers' colour class
   double pivot_tilt_deg = 20.0;
@@ -47,6 +52,7 @@ class SetupScene {
 
  private:
   std::vector<Sphere> Wand(double t_s) const;
+  Eigen::Vector3d MarkersCentroid() const;  // the tool's markers' centroid, tool mm
   core::RigidTransform Pivot(double t_s) const;
   core::RigidTransform Touch(double t_s) const;
 

@@ -107,6 +107,10 @@ core::Status SetSimKey(const std::string& key, const std::string& value, SimSpec
     spec.scene = *scene;
   } else if (key == "wand") {
     return SetNumber(key, value, 50, 2000, &spec.wand_mm);
+  } else if (key == "wand_centre") {
+    if (value != "tool" && value != "markers")
+      return core::Fail("sim: wand_centre: expected tool or markers, got '" + value + "'");
+    spec.wand_on_markers = value == "markers";
   } else if (key == "frame") {
     spec.frame = value;
   } else if (key == "frame_id") {
@@ -117,8 +121,8 @@ core::Status SetSimKey(const std::string& key, const std::string& value, SimSpec
     return core::Fail(
         "sim: unknown key '" + key +
         "' (known: calibration, camera, path, seed, fps, frames, noise, centroid_noise, distance, "
-        "width, height, clutter, decoys, clutter_rects, photo, light, gt, scene, wand, frame, "
-        "frame_id, tools)");
+        "width, height, clutter, decoys, clutter_rects, photo, light, gt, scene, wand, "
+        "wand_centre, frame, frame_id, tools)");
   }
   return core::OkStatus();
 }
@@ -276,8 +280,9 @@ SyntheticFrameSource::SyntheticFrameSource(SimSpec spec, const SourceOptions& op
       path_(MakePath(spec_, camera, spec_.path)),
       tool_(core::ThesisProbe()),
       scene_(spec_.scene,
-             SetupSceneOptions{spec_.wand_mm, {1, 2}, std::move(frame), spec_.frame_id}, tool_,
-             MakePath(spec_, camera, PathKind::kStatic).WorldFromTool(0), path_,
+             SetupSceneOptions{
+                 spec_.wand_mm, {1, 2}, spec_.wand_on_markers, std::move(frame), spec_.frame_id},
+             tool_, MakePath(spec_, camera, PathKind::kStatic).WorldFromTool(0), path_,
              StageAxes(spec_, camera)),
       second_path_(MakeSecondPath(spec_, camera)) {}
 

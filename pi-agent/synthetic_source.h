@@ -35,6 +35,7 @@ struct SimSpec {
   std::string gt;                     // ground-truth JSONL path; empty = none
   SimScene scene = SimScene::kProbe;  // what the camera shows (set-up scenes)
   double wand_mm = 250.0;             // scene=wand: the wand's length
+  bool wand_on_markers = false;       // scene=wand: wand_centre=markers (SetupSceneOptions)
   std::string frame;                  // scene=frame: frame.json (world mm) to show
   int frame_id = 1;                   // scene=frame: the markers' colour class
   // 2: the probe scene also shows core::DemoScope() (the probe's colour

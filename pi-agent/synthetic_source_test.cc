@@ -274,6 +274,38 @@ TEST(SimScenes, WandEndsKeepTheirDistanceAndPivotKeepsTheTip) {
   EXPECT_NE(source.error().message.find("frame=PATH"), std::string::npos);
 }
 
+// wand_centre=markers: the wand's centre follows the path's markers'
+// centroid (a close rig's middle of the views), not the tool origin (the
+// probe's tip, ~150 mm off); the ends keep their length.
+TEST(SimScenes, WandCentredOnTheMarkers) {
+  const core::ToolDefinition tool = core::ThesisProbe();
+  const core::Camera camera = DefaultSimCamera();
+  const ProbePath motion(camera, PathKind::kRandom, 600.0, 3, tool);
+  const core::RigidTransform rest =
+      ProbePath(camera, PathKind::kStatic, 600.0, 3, tool).WorldFromTool(0);
+  SetupSceneOptions options;
+  options.wand_on_markers = true;
+  SetupScene wand(SimScene::kWand, options, tool, rest, motion,
+                  camera.camera_from_world().rotation.transpose());
+  Eigen::Vector3d centroid = Eigen::Vector3d::Zero();
+  for (const auto& [id, p] : tool.markers_in_tool) centroid += p;
+  centroid /= static_cast<double>(tool.markers_in_tool.size());
+  for (double t = 0; t < 20; t += 0.7) {
+    core::RigidTransform pose;
+    const auto ends = wand.Spheres(t, &pose);
+    ASSERT_EQ(ends.size(), 2u);
+    const Eigen::Vector3d middle = 0.5 * (ends[0].centre_in_world + ends[1].centre_in_world);
+    EXPECT_LT((middle - motion.WorldFromTool(t) * centroid).norm(), 1e-9) << "t = " << t;
+    EXPECT_NEAR((ends[0].centre_in_world - ends[1].centre_in_world).norm(), 250.0, 1e-9);
+  }
+  auto spec = ParseSimSpec("sim:scene=wand,wand_centre=markers");
+  ASSERT_TRUE(spec.ok()) << spec.error().message;
+  EXPECT_TRUE(spec->wand_on_markers);
+  auto bad = ParseSimSpec("sim:wand_centre=tip");
+  ASSERT_FALSE(bad.ok());
+  EXPECT_NE(bad.error().message.find("expected tool or markers, got 'tip'"), std::string::npos);
+}
+
 // Centroid noise moves each marker's image by the SD asked for, afresh per
 // frame, while the truth keeps the projection of the unmoved centre.
 TEST(SceneRenderer, CentroidNoiseMovesEachMarkersImage) {

@@ -2,6 +2,12 @@
 // verification as TlsVerify says, and handshake failures in words.
 #pragma once
 
+// Every target that compiles Asio code defines this (CMake): one binary may
+// link the agent and the server, and Asio's inline code differs without it.
+#ifndef BOOST_ASIO_NO_DEPRECATED
+#error "BOOST_ASIO_NO_DEPRECATED must be defined for every Asio user (see pi-agent/CMakeLists.txt)"
+#endif
+
 #include <boost/beast/core/tcp_stream.hpp>
 #include <boost/beast/ssl.hpp>
 #include <memory>

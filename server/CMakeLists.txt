@@ -109,7 +109,7 @@ station_add_library(NAME station_server_registration
   SRCS registration/registration_service.cc registration/registration_routes.cc
        registration/slicer_files.cc registration/slicer_routes.cc registration/reference_frame.cc
   DEPS station_server_sessions station_server_tracking station_core_io
-       nlohmann_json::nlohmann_json)
+       nlohmann_json::nlohmann_json spdlog::spdlog)
 
 station_add_test(NAME server_registration_test
   SRCS registration/registration_service_test.cc registration/slicer_files_test.cc

@@ -19,6 +19,7 @@
 #include "core/io/clock.h"
 #include "core/io/data_folder.h"
 #include "core/io/file_io.h"
+#include "ct/volume_cache.h"
 #include "ct/volume_io.h"
 #include "server/app/agent_token.h"
 #include "server/app/calibration_card.h"
@@ -122,6 +123,8 @@ struct CommandLine {
   // The session store (spec section 6): "" = SQLite in --data.
   std::string database_url, station_name;
   int retention_days = 0;
+  // The decoded-CT cache in DATA/cache/ct (ct/volume_cache.h): 0 turns it off.
+  int ct_cache_mib = 2048;
   std::string command;  // "user list", "user remove", "user passwd", "backup"
   std::string backup_file;
 };
@@ -172,6 +175,10 @@ void AddServerOptions(CLI::App& app, CommandLine& cli) {
       ->excludes("--calibration");
   app.add_option("--ct", cli.ct_path,
                  "CT series folder or volume for the virtual fluoroscopy views");
+  app.add_option("--ct-cache-mib", cli.ct_cache_mib,
+                 "bound of the decoded-CT cache in DATA/cache/ct, MiB (0 = off)")
+      ->check(CLI::NonNegativeNumber)
+      ->capture_default_str();
   app.add_option("--registration", cli.registration_path, "registration.json (CT from world)");
   app.add_option("--fiducials", cli.fiducials_path,
                  "the CT's fiducial beads (frame.json format, CT patient mm, or Slicer "
@@ -421,6 +428,21 @@ core::Status ChooseCtRegistration(ServerState& s, const Eigen::Vector3d& iso) {
   return core::OkStatus();
 }
 
+// The CT, through the decoded-volume cache in DATA/cache/ct unless it is off:
+// a compressed CT is decoded once, then read at disk speed.
+core::Result<station::ct::Volume> LoadCt(const fs::path& source, const CommandLine& cli) {
+  if (cli.ct_cache_mib == 0) return station::ct::LoadVolume(source);
+  station::ct::VolumeCacheOptions cache;
+  cache.folder = fs::path(cli.data_dir) / "cache" / "ct";
+  cache.max_bytes = std::uint64_t(cli.ct_cache_mib) << 20;
+  const auto start = std::chrono::steady_clock::now();
+  auto loaded = station::ct::LoadVolumeCached(source, cache);
+  if (!loaded.ok()) return loaded.error();
+  spdlog::info("CT: loaded in {:.0f} ms (cache: {})", core::MsSince(start),
+               station::ct::CacheOutcomeName(loaded->outcome));
+  return std::move(loaded->volume);
+}
+
 // The C-arm views: the given CT, else the bundled pelvis CT.
 core::Status LoadCtViews(ServerState& s) {
   fs::path ct_source = s.cli.ct_path.empty() ? FindBundled(kBundledCt) : fs::path(s.cli.ct_path);
@@ -429,7 +451,7 @@ core::Status LoadCtViews(ServerState& s) {
     return core::OkStatus();
   }
   spdlog::info("CT: loading {}", ct_source.string());
-  auto volume = station::ct::LoadVolume(ct_source);
+  auto volume = LoadCt(ct_source, s.cli);
   if (!volume.ok()) return core::Fail("--ct: " + volume.error().message);
   std::error_code ec;
   s.ct_source_text = fs::weakly_canonical(ct_source, ec).string();

@@ -2,6 +2,12 @@
 // files only (never include it from a widely used header: it is slow).
 #pragma once
 
+// Every target that compiles Asio code defines this (CMake): one binary may
+// link the agent and the server, and Asio's inline code differs without it.
+#ifndef BOOST_ASIO_NO_DEPRECATED
+#error "BOOST_ASIO_NO_DEPRECATED must be defined for every Asio user (see pi-agent/CMakeLists.txt)"
+#endif
+
 #include <boost/asio/dispatch.hpp>
 #include <boost/asio/ip/tcp.hpp>
 #include <boost/asio/post.hpp>

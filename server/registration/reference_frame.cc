@@ -27,20 +27,37 @@ void ReferenceFrame::Observe(const core::PoseMessage& pose, int64_t now_us) {
   if (!defined() || pose.tool != tool_) return;
   last_pose_us_ = now_us;
   last_visible_ = pose.visible;
+  anchored_by_last_pose_ = false;
   if (!pose.visible) return;
+  last_visible_us_ = now_us;
+  last_visible_capture_us_ = pose.t_us;
   // Poses carry the tip's world position; the frame's origin follows from it.
   const Eigen::Matrix3d r = pose.rotation.normalized().toRotationMatrix();
   world_from_ref_ = core::RigidTransform{r, pose.tip - r * tip_in_tool_};
+  if (anchor_pending_) {
+    ct_from_ref_ = ct_from_world_ * *world_from_ref_;
+    anchor_pending_ = false;
+    anchored_by_last_pose_ = true;
+  }
+}
+
+void ReferenceFrame::AnchorAtNextPose(const core::RigidTransform& ct_from_world) {
+  ct_from_ref_.reset();
+  ct_from_world_ = ct_from_world;
+  anchor_pending_ = defined();
 }
 
 bool ReferenceFrame::Seen(int64_t now_us) const {
-  return world_from_ref_ && last_visible_ && now_us - last_pose_us_ <= options_.max_age_us;
+  if (!world_from_ref_) return false;
+  if (last_visible_) return now_us - last_pose_us_ <= options_.max_age_us;
+  return now_us - last_visible_us_ < options_.lost_after_us;
 }
 
 void ReferenceFrame::Anchor(std::optional<core::RigidTransform> ct_from_ref,
                             const core::RigidTransform& ct_from_world) {
   ct_from_ref_ = std::move(ct_from_ref);
   ct_from_world_ = ct_from_world;
+  anchor_pending_ = false;
 }
 
 ReferenceState ReferenceFrame::State(int64_t now_us) const {
@@ -73,6 +90,7 @@ nlohmann::json ReferenceFrame::StatusJson(int64_t now_us) const {
                      {"tool", tool_},
                      {"state", ReferenceStateName(state)},
                      {"seen", Seen(now_us)},
+                     {"pending", anchor_pending_},
                      {"views_from_world", nullptr},
                      {"ct_from_world", MatrixJson(LiveCtFromWorld())}};
   if (state == ReferenceState::kTracking || state == ReferenceState::kNotSeen)

@@ -75,6 +75,49 @@ TEST(ReferenceFrame, FollowsAKnownMotionOfThePhantom) {
               1e-12);
 }
 
+// A registration in force without ct_from_ref (e.g. --registration FILE):
+// pending until the reference is seen, then anchored there, and from then
+// on it follows a known motion of the phantom.
+TEST(ReferenceFrame, AnchorsAPendingRegistrationAtTheNextVisiblePose) {
+  const Eigen::Vector3d tip_in_tool(5, -3, -30);
+  const core::RigidTransform world_from_ct = Transform(0.7, {1, 2, 3}, {100, -50, 300});
+  const core::RigidTransform ct_from_ref = Transform(-0.4, {0, 1, 1}, {80, -80, 60});
+  const core::RigidTransform world_from_ref = world_from_ct * ct_from_ref;
+  ReferenceFrame frame("reference", tip_in_tool);
+  frame.AnchorAtNextPose(world_from_ct.Inverse());
+  EXPECT_TRUE(frame.anchor_pending());
+  EXPECT_EQ(frame.State(0), ReferenceState::kNotRegistered);
+  EXPECT_EQ(frame.StatusJson(0)["pending"], true);
+
+  // A hidden reference anchors nothing.
+  frame.Observe(RefPose(world_from_ref, tip_in_tool, false), 10 * kMs);
+  EXPECT_TRUE(frame.anchor_pending());
+  EXPECT_FALSE(frame.anchored_by_last_pose());
+  frame.Observe(RefPose(world_from_ref, tip_in_tool), 20 * kMs);
+  EXPECT_TRUE(frame.anchored_by_last_pose());
+  EXPECT_FALSE(frame.anchor_pending());
+  ASSERT_TRUE(frame.ct_from_ref().has_value());
+  EXPECT_LT((frame.ct_from_ref()->translation - ct_from_ref.translation).norm(), 1e-9);
+  EXPECT_LT(core::RotationAngleDeg(frame.ct_from_ref()->rotation, ct_from_ref.rotation), 1e-7);
+  EXPECT_EQ(frame.State(20 * kMs), ReferenceState::kTracking);
+  EXPECT_EQ(frame.StatusJson(20 * kMs)["pending"], false);
+
+  const core::RigidTransform motion = Transform(0.17, {0.3, -1, 0.2}, {25, -40, 12});
+  frame.Observe(RefPose(motion * world_from_ref, tip_in_tool), 53 * kMs);
+  EXPECT_FALSE(frame.anchored_by_last_pose());
+  const Eigen::Vector3d target_ct(12, -7, 33);
+  EXPECT_LT((frame.LiveCtFromWorld() * (motion * world_from_ct * target_ct) - target_ct).norm(),
+            1e-9);
+
+  // A solve (Anchor) cancels a pending anchor.
+  ReferenceFrame other("reference", tip_in_tool);
+  other.AnchorAtNextPose(world_from_ct.Inverse());
+  other.Anchor(std::nullopt, world_from_ct.Inverse());
+  other.Observe(RefPose(world_from_ref, tip_in_tool), 0);
+  EXPECT_EQ(other.State(0), ReferenceState::kNotRegistered);
+  EXPECT_EQ(other.StatusJson(0)["pending"], false);
+}
+
 TEST(ReferenceFrame, LostOrStaleKeepsTheLastTransform) {
   const core::RigidTransform ct_from_ref = Transform(0.2, {1, 0, 0}, {0, 0, 50});
   const core::RigidTransform world_from_ref = Transform(0.1, {0, 0, 1}, {300, 200, 0});
@@ -83,9 +126,14 @@ TEST(ReferenceFrame, LostOrStaleKeepsTheLastTransform) {
   frame.Anchor(ct_from_ref, ct_from_ref * world_from_ref.Inverse());
   const core::RigidTransform before = frame.LiveCtFromWorld();
 
-  // Hidden: a visible:false pose (its pose fields are not a measurement).
-  frame.Observe(RefPose(Transform(1.0, {0, 1, 0}, {0, 0, 0}), Eigen::Vector3d::Zero(), false),
-                100 * kMs);
+  // Hidden: visible:false poses (their pose fields are not a measurement).
+  // One lost frame is not a hidden reference; lost_after_us (100 ms) is.
+  const core::PoseMessage hidden =
+      RefPose(Transform(1.0, {0, 1, 0}, {0, 0, 0}), Eigen::Vector3d::Zero(), false);
+  frame.Observe(hidden, 33 * kMs);
+  EXPECT_EQ(frame.State(33 * kMs), ReferenceState::kTracking);
+  frame.Observe(hidden, 100 * kMs);
+  EXPECT_EQ(frame.State(99 * kMs), ReferenceState::kTracking);
   EXPECT_EQ(frame.State(100 * kMs), ReferenceState::kNotSeen);
   EXPECT_TRUE(frame.LiveCtFromWorld().translation.isApprox(before.translation, 1e-12));
   EXPECT_TRUE(frame.LiveCtFromWorld().rotation.isApprox(before.rotation, 1e-12));

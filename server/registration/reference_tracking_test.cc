@@ -7,7 +7,9 @@
 #include <gtest/gtest.h>
 
 #include <Eigen/Geometry>
+#include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <cstdio>
 #include <random>
 
@@ -53,8 +55,9 @@ class ReferenceRig {
   // One instant: both tools observed with 0.5 px noise (poses filtered, as
   // the server does by default) (the reference left
   // out when hidden), estimated, fed to the service. Returns the probe pose.
+  // `cameras`: how many cameras' frames the instant has (fewer: a frame lost).
   core::PoseMessage Instant(const Phantom& phantom, const Eigen::Vector3d& tip_world,
-                            bool reference_hidden = false) {
+                            bool reference_hidden = false, size_t cameras = SIZE_MAX) {
     std::vector<core::ToolDefinition> tools{core::ThesisProbe()};
     std::vector<core::RigidTransform> poses{ProbeAt(tip_world)};
     if (!reference_hidden) {
@@ -63,7 +66,7 @@ class ReferenceRig {
     }
     tracking::FrameSet set;
     set.t_us = t_us_;
-    for (size_t c = 0; c < rig_.cameras.size(); ++c) {
+    for (size_t c = 0; c < std::min(cameras, rig_.cameras.size()); ++c) {
       tracking::TimedFrame f;
       f.camera_index = c;
       f.frame = testing::ObserveTools(rig_, c, tools, poses, 0, t_us_, 0.5, rng_);
@@ -71,9 +74,10 @@ class ReferenceRig {
     }
     const auto estimated = estimator_.Estimate(set);
     EXPECT_EQ(estimated.size(), 2u);
-    // The reference first: the probe's tips are taken through it.
-    reference_message_ = service_.OnReferencePose(estimated[1], t_us_);
+    // In tool order, as the server hands them on: the probe's tip is taken
+    // through the reference pose that comes after it.
     service_.OnPose(estimated[0], t_us_);
+    reference_message_ = service_.OnReferencePose(estimated[1], t_us_);
     t_us_ += kFrameUs;
     return estimated[0];
   }
@@ -180,6 +184,49 @@ TEST(ReferenceTool, ProbeTipStaysRightInCtWhenThePhantomIsBumped) {
   EXPECT_EQ(status["state"], "tracking");
 }
 
+// A frame lost in the capture window (one camera's frame only: neither
+// tool posed) does not refuse the capture: each tip is taken through its
+// own instant's reference pose, not the one before (seen in the browser
+// tests on a loaded machine: "the reference tool is not seen").
+TEST(ReferenceTool, ALostInstantInTheCaptureWindowIsNotAHiddenReference) {
+  ReferenceRig rig(13);
+  const Phantom start = StartPlacement(testing::WorkspaceCentre());
+  const Eigen::Vector3d bead = start.world_from_ct * Beads()[0].ct;
+  for (int i = 0; i < kRestInstants; ++i) rig.Instant(start, bead);
+  const auto lost = rig.Instant(start, bead, /*reference_hidden=*/false, /*cameras=*/1);
+  ASSERT_FALSE(lost.visible);
+  EXPECT_FALSE(rig.reference_message().has_value()) << "a lost frame is not 'not seen'";
+  for (int i = 0; i < 3; ++i) rig.Instant(start, bead);
+  auto c = rig.service().CaptureFiducial(1, rig.now_us());
+  ASSERT_TRUE(c.ok()) << c.error().message;
+  ASSERT_TRUE(c->in_reference.has_value());
+  const Eigen::Vector3d truth = start.world_from_ref().Inverse() * bead;
+  EXPECT_LT((*c->in_reference - truth).norm(), 0.5);
+}
+
+// The phantom sliding 1 mm a frame (30 mm/s) with the probe on its bead:
+// each tip is taken through its own instant's reference pose (the one before
+// would put it 1 mm off), so the capture is on the bead.
+TEST(ReferenceTool, ATipOnAMovingPhantomIsTakenThroughItsOwnInstant) {
+  for (unsigned seed : {14u, 15u, 16u, 17u}) {
+    ReferenceRig rig(seed);
+    const Phantom start = StartPlacement(testing::WorkspaceCentre());
+    const Fiducial bead = Beads()[1];
+    Phantom now = start;
+    for (int i = 0; i < 2 * kRestInstants; ++i) {
+      now.world_from_ct.translation = start.world_from_ct.translation + Eigen::Vector3d(i, 0, 0);
+      rig.Instant(now, now.world_from_ct * bead.ct);
+    }
+    auto c = rig.service().CaptureFiducial(bead.id, rig.now_us());
+    ASSERT_TRUE(c.ok()) << c.error().message;
+    const Eigen::Vector3d truth = start.ct_from_ref.Inverse() * bead.ct;
+    const double off_mm = (*c->in_reference - truth).norm();
+    std::printf("moving phantom, seed %u: capture %.3f mm from the bead, spread %.3f mm\n", seed,
+                off_mm, c->spread_mm);
+    EXPECT_LT(off_mm, 0.6) << "seed " << seed;
+  }
+}
+
 // Fiducials captured before and after a bump still give one registration:
 // each is taken relative to the reference.
 TEST(ReferenceTool, CapturesSurviveAPhantomMovedBetweenThem) {
@@ -203,10 +250,18 @@ TEST(ReferenceTool, HiddenReferenceIsReportedAndTheLastTransformKept) {
   ReferenceRig rig(13);
   const Phantom start = StartPlacement(testing::WorkspaceCentre());
   CaptureAndSolve(rig, start);
+  const Eigen::Vector3d centre = start.world_from_ct * Eigen::Vector3d(0, 0, 0);
+  rig.Instant(start, centre);  // tracking with the solve: said at once
+  ASSERT_TRUE(rig.reference_message().has_value());
   const core::RigidTransform last = rig.service().LiveCtFromWorld();
 
-  // A hand over the reference: the probe is still tracked.
-  rig.Instant(start, start.world_from_ct * Eigen::Vector3d(0, 0, 0), /*reference_hidden=*/true);
+  // A hand over the reference: the probe is still tracked. Not seen from the
+  // first pose 100 ms (lost_after_us) after the last visible one, sent at once.
+  for (int i = 0; i < 3; ++i) {  // 33, 67, 100 ms less a microsecond
+    rig.Instant(start, centre, /*reference_hidden=*/true);
+    EXPECT_FALSE(rig.reference_message().has_value()) << "hidden for " << i + 1 << " frames";
+  }
+  rig.Instant(start, centre, /*reference_hidden=*/true);
   ASSERT_TRUE(rig.reference_message().has_value());  // the state changed: sent at once
   const auto message = nlohmann::json::parse(*rig.reference_message());
   EXPECT_EQ(message["type"], "reference");

@@ -1,6 +1,8 @@
 // Live registration: tip capture per fiducial, paired-point solve.
 #include "server/registration/registration_service.h"
 
+#include <spdlog/spdlog.h>
+
 #include <cmath>
 #include <filesystem>
 #include <utility>
@@ -28,7 +30,23 @@ RegistrationService::RegistrationService(std::vector<Fiducial> fiducials, Regist
       on_change_(std::move(on_change)),
       options_(options),
       current_(std::move(initial)) {
-  reference_.Anchor(current_.registration.ct_from_reference, current_.registration.ct_from_world);
+  AnchorInForce();
+}
+
+void RegistrationService::AnchorInForce() {
+  const core::Registration& r = current_.registration;
+  if (r.ct_from_reference || current_.source == RegistrationSource::kDefault) {
+    reference_.Anchor(r.ct_from_reference, r.ct_from_world);  // the default is not measured
+    return;
+  }
+  reference_.AnchorAtNextPose(r.ct_from_world);
+  if (reference_.anchor_pending()) {
+    spdlog::info(
+        "registration: the {} registration has no ct_from_reference: it is anchored to the "
+        "reference '{}' when that is first seen (the phantom taken to lie where the "
+        "registration put it)",
+        SourceName(current_.source), reference_.tool());
+  }
 }
 
 const char* RegistrationService::SourceName(RegistrationSource source) {
@@ -66,10 +84,10 @@ const Fiducial* RegistrationService::Find(int id) const {
 void RegistrationService::OnPose(const core::PoseMessage& pose, int64_t now_us) {
   std::lock_guard lock(mutex_);
   if (pose.visible) {
-    TipSample sample{now_us, pose.tip, std::nullopt};
-    // The latest reference pose (of this instant or the one before: poses of
-    // an instant arrive together, in tool order): the tip on the phantom.
-    if (reference_.defined() && reference_.Seen(now_us))
+    TipSample sample{now_us, pose.t_us, pose.tip, std::nullopt};
+    // The tip on the phantom, through the reference's visible pose of the
+    // same instant: here when it came first, else OnReferencePose adds it.
+    if (reference_.defined() && reference_.last_visible_capture_us() == pose.t_us)
       sample.in_reference = reference_.world_from_ref()->Inverse() * pose.tip;
     tips_.push_back(sample);
   }
@@ -80,7 +98,7 @@ void RegistrationService::SetReferenceTool(const std::string& name,
                                            const Eigen::Vector3d& tip_in_tool) {
   std::lock_guard lock(mutex_);
   reference_ = ReferenceFrame(name, tip_in_tool);
-  reference_.Anchor(current_.registration.ct_from_reference, current_.registration.ct_from_world);
+  AnchorInForce();
   tips_.clear();
   captures_.clear();
 }
@@ -90,6 +108,18 @@ std::optional<std::string> RegistrationService::OnReferencePose(const core::Pose
   std::lock_guard lock(mutex_);
   if (!reference_.defined() || pose.tool != reference_.tool()) return std::nullopt;
   reference_.Observe(pose, now_us);
+  if (pose.visible) {
+    // The pointer's poses of this instant, which came before it (tool order).
+    for (auto it = tips_.rbegin(); it != tips_.rend() && it->capture_us == pose.t_us; ++it)
+      it->in_reference = reference_.world_from_ref()->Inverse() * it->tip;
+  }
+  if (reference_.anchored_by_last_pose()) {
+    current_.registration.ct_from_reference = reference_.ct_from_ref();
+    spdlog::info(
+        "registration: anchored to the reference '{}' at its first pose; it follows "
+        "the phantom from now on",
+        reference_.tool());
+  }
   const nlohmann::json status = reference_.StatusJson(now_us);
   const std::string state = status["state"].get<std::string>();
   const core::RigidTransform live = reference_.LiveCtFromWorld();
@@ -145,12 +175,18 @@ core::Result<Capture> RegistrationService::MeanOfWindow(int id) const {
   for (const auto& s : tips_) {
     if (s.received_us >= from) window.push_back(&s);
   }
-  const int n = static_cast<int>(window.size());
+  int n = static_cast<int>(window.size());
   if (n < options_.min_capture_samples) {
     return core::Conflict("the probe was seen in only " + std::to_string(n) +
                           " poses of the last capture window: hold it in view on the bead");
   }
   const bool relative = reference_.defined();
+  // The newest tip may still wait for its instant's reference pose (a capture
+  // request between the two): leave it out rather than refuse.
+  if (relative && !window.back()->in_reference && n > options_.min_capture_samples) {
+    window.pop_back();
+    --n;
+  }
   for (const TipSample* s : window) {
     if (relative && !s->in_reference) {
       return core::Conflict("the reference tool '" + reference_.tool() +

@@ -110,10 +110,14 @@ class RegistrationService {
  private:
   struct TipSample {
     int64_t received_us;
+    int64_t capture_us;  // the instant's capture time (PoseMessage::t_us)
     Eigen::Vector3d tip;
     std::optional<Eigen::Vector3d> in_reference;  // with the reference seen
   };
   const Fiducial* Find(int id) const;  // with mutex_ held
+  // Anchors the reference to the registration in force: its ct_from_reference,
+  // or at the reference's next pose for a measured one without (mutex_ held).
+  void AnchorInForce();
   // The capture of `id` from the window's samples (mutex_ held).
   core::Result<Capture> MeanOfWindow(int id) const;
   // The solve's registration from the captures (mutex_ held).

@@ -207,6 +207,69 @@ TEST(RegistrationService, StatusListsFiducialsCapturesAndTheDefault) {
   EXPECT_TRUE(recorded.contains("ct_from_world"));
 }
 
+// A --registration file made without the reference (no ct_from_reference):
+// pending until the reference is seen, then anchored to it, ct_from_reference
+// kept in the registration in force; the default placement is never anchored.
+TEST(RegistrationService, AFileRegistrationIsAnchoredAtTheReferencesFirstPose) {
+  RegistrationState from_file;
+  from_file.source = RegistrationSource::kFile;
+  from_file.registration.ct_from_world = KnownCtFromWorld();
+  RegistrationService service(Beads(), from_file, nullptr);
+  service.SetReferenceTool("reference", Eigen::Vector3d::Zero());
+  EXPECT_EQ(service.ReferenceJson(0)["state"], "not_registered");
+  EXPECT_EQ(service.ReferenceJson(0)["pending"], true);
+
+  core::PoseMessage ref = Pose(Eigen::Vector3d(300, -20, 40));
+  ref.tool = "reference";
+  ref.rotation = Eigen::Quaterniond(Eigen::AngleAxisd(0.3, Eigen::Vector3d::UnitY()));
+  ASSERT_TRUE(service.OnReferencePose(ref, 10 * kMs).has_value());  // the state changed
+  const json reference = service.ReferenceJson(10 * kMs);
+  EXPECT_EQ(reference["state"], "tracking");
+  EXPECT_EQ(reference["pending"], false);
+  const auto anchored = service.current().registration.ct_from_reference;
+  ASSERT_TRUE(anchored.has_value());
+  const core::RigidTransform world_from_ref{ref.rotation.toRotationMatrix(), ref.tip};
+  const core::RigidTransform expected = KnownCtFromWorld() * world_from_ref;
+  EXPECT_LT((anchored->translation - expected.translation).norm(), 1e-9);
+  // At the anchoring pose the CT stays exactly where the file put it.
+  const Eigen::Vector3d x(10, 20, 30);
+  EXPECT_LT((service.LiveCtFromWorld() * x - KnownCtFromWorld() * x).norm(), 1e-9);
+
+  RegistrationService by_default(Beads(), {}, nullptr);
+  by_default.SetReferenceTool("reference", Eigen::Vector3d::Zero());
+  by_default.OnReferencePose(ref, 0);
+  EXPECT_EQ(by_default.ReferenceJson(0)["state"], "not_registered");
+  EXPECT_EQ(by_default.ReferenceJson(0)["pending"], false);
+  EXPECT_FALSE(by_default.current().registration.ct_from_reference.has_value());
+}
+
+// A tool set that lists the reference first: each tip is taken through the
+// reference pose of its own instant, and one instant whose reference pose
+// is invisible has none, even while the reference still counts as seen
+// (lost_after_us): the capture says the reference was not seen rather than
+// take that tip through the pose of an earlier instant.
+TEST(RegistrationService, ATipIsNeverTakenThroughAnEarlierInstantsReference) {
+  RegistrationService service(Beads(), {}, nullptr);
+  service.SetReferenceTool("reference", Eigen::Vector3d::Zero());
+  const auto instant = [&service](int k, bool reference_visible) {
+    core::PoseMessage ref = Pose(Eigen::Vector3d(300, -20, 40), reference_visible);
+    ref.tool = "reference";
+    ref.t_us = k * 33 * kMs;
+    core::PoseMessage probe = Pose(Eigen::Vector3d(10, 20, 30));
+    probe.t_us = ref.t_us;
+    service.OnReferencePose(ref, ref.t_us);
+    service.OnPose(probe, probe.t_us);
+  };
+  for (int k = 0; k < 12; ++k) instant(k, true);
+  ASSERT_TRUE(service.CaptureFiducial(1, 11 * 33 * kMs).ok());
+  instant(12, false);
+  EXPECT_EQ(service.ReferenceJson(12 * 33 * kMs)["seen"], true);  // one frame: still seen
+  for (int k = 13; k < 16; ++k) instant(k, true);
+  auto refused = service.CaptureFiducial(1, 15 * 33 * kMs);
+  ASSERT_FALSE(refused.ok());
+  EXPECT_NE(refused.error().message.find("is not seen"), std::string::npos);
+}
+
 TEST(RegistrationFile, SavedRegistrationBelongsToItsCt) {
   TempDir dir;
   const std::string path = (dir / "registration.json").string();

@@ -5,6 +5,7 @@
 
 #include <gtest/gtest.h>
 
+#include "server/net/route_call_test_support.h"
 #include "server/sessions/sqlite_session_store.h"
 #include "server/sessions/test_util.h"
 
@@ -33,16 +34,7 @@ class AccountRoutesTest : public ::testing::Test {
 
   HttpResponse Call(const std::string& method, const std::string& target,
                     const std::string& body = "", const std::string& token = "") {
-    HttpRequest r;
-    r.method = method;
-    r.target = target;
-    STATION_CHECK(server::net::ParseTarget(target, &r.path, &r.query), "target");
-    r.body = body;
-    r.remote_address = "192.0.2.1";
-    if (!token.empty()) r.headers["authorization"] = "Bearer " + token;
-    auto response = router_.Handle(r);
-    STATION_CHECK(response.has_value(), "no route for " + target);
-    return *response;
+    return server::net::testing::CallRoute(router_, method, target, body, token);
   }
   std::string Login(const std::string& user, const std::string& password = kPassword) {
     auto r = Call("POST", "/api/login", json{{"user", user}, {"password", password}}.dump());

@@ -115,6 +115,7 @@ json JobRunner::JsonLocked(const Job& job) const {
   j["kind"] = job.kind;
   // A queued job shows as running (the API's states); it starts at once.
   j["state"] = ToString(job.state == JobState::kQueued ? JobState::kRunning : job.state);
+  j["revision"] = job.revision;
   j["progress"] = job.progress;
   j["error"] = job.error ? json(*job.error) : json(nullptr);
   j["result"] = job.output ? job.output->result : json(nullptr);
@@ -149,6 +150,7 @@ void JobRunner::MarkAccepted(const std::string& id, const std::string& entry_id)
     auto it = jobs_.find(id);
     if (it == jobs_.end()) return;
     it->second->accepted_entry = entry_id;
+    ++it->second->revision;
   }
   Notify(id);
 }
@@ -175,6 +177,7 @@ void JobRunner::Loop() {
     }
     Job& job = *pending_;
     job.state = JobState::kRunning;
+    ++job.revision;
     lock.unlock();
     Run(job);
     lock.lock();
@@ -191,6 +194,7 @@ void JobRunner::Run(Job& job) {
         {
           std::lock_guard lock(mutex_);
           job.progress.push_back(line);
+          ++job.revision;
         }
         Notify(job.id);
       },
@@ -219,6 +223,7 @@ void JobRunner::Run(Job& job) {
   {
     std::lock_guard lock(mutex_);
     job.state = state;
+    ++job.revision;
     job.error = error;
     job.output = output;
     job.work = nullptr;  // frees what the work captured (frames, images)

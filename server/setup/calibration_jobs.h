@@ -72,8 +72,11 @@ std::string ToString(JobState state);  // "queued", "running", "done", "failed",
 class JobRunner {
  public:
   // `on_change(job_json)`: after every progress line and state change, on
-  // the worker thread (or the caller of Cancel), no lock held. `max_kept`:
-  // finished jobs remembered (the oldest are forgotten).
+  // the worker thread (a cancelled job's end too), or on the caller of
+  // MarkAccepted, no lock held, so two threads' calls may arrive out of
+  // order: the JSON's "revision" (counting the job's changes) says which
+  // is the newer.
+  // `max_kept`: finished jobs remembered (the oldest are forgotten).
   explicit JobRunner(std::function<void(const nlohmann::json& job)> on_change,
                      size_t max_kept = 32);
   ~JobRunner();  // cancels the running job and joins the worker
@@ -87,8 +90,8 @@ class JobRunner {
   // Asks the job to stop. NotFound for an unknown job, Conflict when it
   // has finished.
   core::Status Cancel(const std::string& id);
-  // {"job","kind","state","progress","error","result","card", ...details};
-  // nullopt for an unknown job.
+  // {"job","kind","state","revision","progress","error","result","card",
+  // "accepted_entry", ...details}; nullopt for an unknown job.
   std::optional<nlohmann::json> JobJson(const std::string& id) const;
   // A done job's kind and output. NotFound, or Conflict when not done.
   struct Finished {
@@ -111,6 +114,7 @@ class JobRunner {
     std::optional<std::string> error;
     std::shared_ptr<const JobOutput> output;
     std::optional<std::string> accepted_entry;
+    int64_t revision = 1;  // +1 for each change; events carry it
     std::atomic<bool> cancel{false};
     JobWork work;
   };

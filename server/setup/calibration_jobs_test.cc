@@ -5,8 +5,12 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <chrono>
 #include <future>
+#include <map>
 #include <mutex>
+#include <thread>
 
 namespace station::server::setup {
 namespace {
@@ -36,6 +40,17 @@ class RunnerTest : public ::testing::Test {
     runner_.WaitIdle();
     return *runner_.JobJson(*id);
   }
+  // The job's last event is sent after WaitIdle returns (the runner is free
+  // before anyone hears the job ended): waits for `n` events (5 s at most).
+  void WaitForEvents(size_t n) {
+    for (int i = 0; i < 500; ++i) {
+      {
+        std::lock_guard lock(mutex_);
+        if (events_.size() >= n) return;
+      }
+      std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    }
+  }
   std::mutex mutex_;
   std::vector<json> events_;
   JobRunner runner_;
@@ -61,10 +76,46 @@ TEST_F(RunnerTest, DoneJobHasProgressResultAndCard) {
   EXPECT_EQ(finished->output->output_name, "calibration.json");
   runner_.MarkAccepted("job-1", "wand-x");
   EXPECT_EQ((*runner_.JobJson("job-1"))["accepted_entry"], "wand-x");
-  // Events: submitted, running, each line, done, accepted.
+  // Events: submitted, running, each line, done, accepted. The accept's
+  // comes from this thread and "done" from the worker, so they may arrive
+  // in either order: the newest by revision is the accepted job.
+  WaitForEvents(6);
   std::lock_guard lock(mutex_);
-  ASSERT_GE(events_.size(), 5u);
-  EXPECT_EQ(events_.back()["accepted_entry"], "wand-x");
+  ASSERT_EQ(events_.size(), 6u);
+  const auto newest =
+      std::max_element(events_.begin(), events_.end(), [](const json& a, const json& b) {
+        return a["revision"].get<int64_t>() < b["revision"].get<int64_t>();
+      });
+  EXPECT_EQ((*newest)["accepted_entry"], "wand-x");
+  EXPECT_EQ((*newest)["state"], "done");
+  EXPECT_EQ(*newest, *runner_.JobJson("job-1"));
+}
+
+// Each change of a job counts in its revision, so a client that hears two
+// events out of order (two threads notify without a lock) keeps the newer;
+// two events of one revision say the same (the submitter's may already
+// show the job running).
+TEST_F(RunnerTest, EveryEventOfAJobHasItsOwnRevision) {
+  Run([](JobContext& c) -> core::Result<JobOutput> {
+    c.Progress("one");
+    return Output(1.0);
+  });
+  runner_.MarkAccepted("job-1", "wand-y");
+  WaitForEvents(5);
+  std::lock_guard lock(mutex_);
+  std::map<int64_t, json> by_revision;
+  for (const json& e : events_) {
+    const auto [it, added] = by_revision.emplace(e["revision"].get<int64_t>(), e);
+    if (!added) {
+      EXPECT_EQ(it->second, e) << "two events of revision " << it->first;
+    }
+  }
+  // Submitted 1, running 2, "one" 3, done 4, accepted 5 (the worker's
+  // "done" may be snapshot after the accept: then it says 5 too).
+  EXPECT_EQ(by_revision.count(3), 1u);
+  EXPECT_EQ(by_revision.rbegin()->first, 5);
+  EXPECT_EQ(by_revision.rbegin()->second, *runner_.JobJson("job-1"));
+  EXPECT_EQ(by_revision.rbegin()->second["accepted_entry"], "wand-y");
 }
 
 TEST_F(RunnerTest, FailedAndThrowingJobsSayWhy) {

@@ -11,6 +11,7 @@
 #include <string>
 
 #include "core/check.h"
+#include "server/net/route_call_test_support.h"
 #include "server/net/router.h"
 #include "server/sessions/accounts.h"
 #include "server/sessions/sqlite_session_store.h"
@@ -37,17 +38,8 @@ class InstructorRoutes {
   net::HttpResponse Call(const std::string& method, const std::string& target,
                          const std::string& body = "", std::optional<std::string> token = {},
                          const std::string& content_type = "application/json") {
-    net::HttpRequest r;
-    r.method = method;
-    r.target = target;
-    STATION_CHECK(net::ParseTarget(target, &r.path, &r.query), "target");
-    r.body = body;
-    r.headers["content-type"] = content_type;
-    const std::string t = token.value_or(token_);
-    if (!t.empty()) r.headers["authorization"] = "Bearer " + t;
-    auto response = router_.Handle(r);
-    STATION_CHECK(response.has_value(), "no route for " + target);
-    return *response;
+    return net::testing::CallRoute(router_, method, target, body, token.value_or(token_),
+                                   content_type);
   }
 
   // The "error" of a JSON error body ("" when it has none).

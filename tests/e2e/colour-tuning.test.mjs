@@ -13,7 +13,7 @@ import { spawnSync } from 'node:child_process';
 import fs from 'node:fs';
 import os from 'node:os';
 import path from 'node:path';
-import { Station, INSTRUCTOR, AGENT_TOKEN, binary, launchBrowser, screenshot, sleep, startProcess, stopProcess, waitFor } from './harness.mjs';
+import { Station, AGENT_TOKEN, binary, launchBrowser, screenshot, sleep, startProcess, stopProcess, waitFor } from './harness.mjs';
 
 const WRONG = { markers: [{ id: 4, name: 'red', h: [140, 150] }] };
 let station, browser, page, agent, dir, configPath, scene, truth, token;
@@ -67,10 +67,7 @@ test('with the wrong red range the agent misses marker 4', async () => {
 });
 
 test('the dashboard learns red from the preview, applies it, and the agent finds marker 4', async () => {
-  await page.goto(`${station.base}/dashboard`);
-  await page.fill('#login-user', INSTRUCTOR.user);
-  await page.fill('#login-password', INSTRUCTOR.password);
-  await page.click('#login-submit');
+  await station.loginDashboard(page);
   const card = '.camera-card[data-camera="left"]';
   await page.waitForSelector(`${card}[data-state="ok"]`, { timeout: 15000 });
   await page.click(`${card} .tune-toggle`);

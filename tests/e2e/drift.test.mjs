@@ -14,7 +14,7 @@ import assert from 'node:assert/strict';
 import fs from 'node:fs';
 import os from 'node:os';
 import path from 'node:path';
-import { Station, INSTRUCTOR, artifactsDir, launchBrowser, repoRoot, sleep, waitFor } from './harness.mjs';
+import { Station, artifactsDir, launchBrowser, repoRoot, sleep, waitFor } from './harness.mjs';
 import { workspaceCentre } from './scripted-agent.mjs';
 
 // ---- small 3-D helpers (rows of R are the camera axes in the world) ----
@@ -175,11 +175,7 @@ test('the bumped camera, and only it, is flagged: in GET /api/cameras and as a d
 test('the dashboard warns on the bumped camera\'s card and runs the re-solve from the keyboard', async () => {
   browser = await launchBrowser({ width: 1600, height: 1000 });
   const { page } = browser;
-  await page.goto(`${station.base}/dashboard`);
-  await page.waitForSelector('#login-form');
-  await page.fill('#login-user', INSTRUCTOR.user);
-  await page.fill('#login-password', INSTRUCTOR.password);
-  await page.click('#login-submit');
+  await station.loginDashboard(page);
   const box = '.camera-card[data-camera="right"] .drift-box';
   await page.waitForSelector(`${box}[data-drifting="true"]:not(.hidden)`, { timeout: 15000 });
   const text = await page.textContent(box);

@@ -122,7 +122,7 @@ export class Station {
    * calibration (a calibration.json for the server and the scripted agents
    * instead of the bundled demo rig), tool (a tool file for --tool).
    */
-  async start({ agents = true, ct = null, poseAt = undefined, scene = null, noisePx = 0, setup = false, raw = false, calibration = null, tool = null } = {}) {
+  async start({ agents = true, ct = null, poseAt = undefined, scene = null, noisePx = 0, setup = false, raw = false, calibration = null, tool = null, args = [] } = {}) {
     this.poseAt = poseAt;
     this.scene = scene;
     this.noisePx = noisePx;
@@ -145,6 +145,7 @@ export class Station {
       ...(ct ? ['--ct', ct] : []),
       ...(raw ? ['--raw'] : []),
       ...(tool ? ['--tool', tool] : []),
+      ...args,  // further flags of a test's own
     ], { STATION_SOURCE_DIR: repoRoot });
     await waitFor(async () => {
       if (this.server.exitCode !== null) throw new Error(`station-server exited:\n${tail(this.server.logPath)}`);
@@ -250,6 +251,15 @@ export class Station {
     return r.status === 200 ? r.body?.token || null : null;
   }
 
+  /** Opens the dashboard (at `route`) in `page` and logs the test instructor in through its form. */
+  async loginDashboard(page, route = '/dashboard') {
+    await page.goto(`${this.base}${route}`);
+    await page.waitForSelector('#login-form');
+    await page.fill('#login-user', INSTRUCTOR.user);
+    await page.fill('#login-password', INSTRUCTOR.password);
+    await page.click('#login-submit');
+  }
+
   /** Our own /ws/live client (independent of the page's): keeps every pose by t_us. */
   liveClient() {
     const ws = new WebSocket(`ws://127.0.0.1:${this.port}/ws/live`);
@@ -284,6 +294,36 @@ export async function launchBrowser({ width = 1920, height = 1080 } = {}) {
       fs.rmSync(profile, { recursive: true, force: true });
     },
   };
+}
+
+/** The hip phantom CT (`station-ct phantom`, voxel `spacing` "x,y,z" mm) in a new temporary folder; its log in artifacts/NAME-phantom.log. */
+export function makePhantom(name, spacing) {
+  const dir = fs.mkdtempSync(path.join(os.tmpdir(), `station-e2e-${name}-`));
+  const made = spawnSync(binary('station-ct'), ['phantom', '-o', dir, '--spacing', spacing], { encoding: 'utf8', timeout: 120000 });
+  fs.writeFileSync(path.join(artifactsDir, `${name}-phantom.log`), `${made.stdout}\n${made.stderr}\n[exit ${made.status}]\n`);
+  if (made.status !== 0) throw new Error(`station-ct phantom failed (exit ${made.status}): ${made.stderr}`);
+  return dir;
+}
+
+/** Writes a tool set file: `tools` as [name, [[id, xyz], ...], extra fields]. Returns its path. */
+export function writeToolSet(file, tools) {
+  const tool = ([name, markers, extra]) => ({ name, markers: markers.map(([id, xyz]) => ({ id, xyz })), tip: [0, 0, 0], ...extra });
+  fs.writeFileSync(file, JSON.stringify({ tools: tools.map(tool) }));
+  return file;
+}
+
+/** A test file's end: no page errors, then the browser closed, the station stopped, the folders removed. */
+export async function tearDown({ browser = null, station = null, dirs = [] } = {}) {
+  try {
+    if (browser) {
+      const errors = [...browser.errors];
+      await browser.close();
+      if (errors.length) throw new Error(`page errors: ${errors.join('; ')}`);
+    }
+  } finally {
+    if (station) await station.stop();
+    for (const dir of dirs) if (dir) fs.rmSync(dir, { recursive: true, force: true });
+  }
 }
 
 export async function screenshot(page, name) {

@@ -7,7 +7,7 @@
 
 import { test, before, after } from 'node:test';
 import assert from 'node:assert/strict';
-import { Station, INSTRUCTOR, launchBrowser, screenshot, waitFor } from './harness.mjs';
+import { Station, launchBrowser, screenshot, waitFor } from './harness.mjs';
 import { probeMarkers, probePose } from './scripted-agent.mjs';
 
 let station, browser, page, live, reasonProblem = null, sample = null;
@@ -67,10 +67,7 @@ test('the trainee banner gives the reason and each camera\'s marker count', asyn
 test('the dashboard\'s live card gives the reason', async (t) => {
   if (reasonProblem) return t.skip(reasonProblem);
   if (!station.userAdded) return t.skip('`station-server user add` failed (see artifacts/reason-user-add.log)');
-  await page.goto(`${station.base}/dashboard#/live`);
-  await page.fill('#login-user', INSTRUCTOR.user);
-  await page.fill('#login-password', INSTRUCTOR.password);
-  await page.click('#login-submit');
+  await station.loginDashboard(page, '/dashboard#/live');
   await page.waitForSelector('#live-tip.bad', { timeout: 10000 });
   let card = null;
   await waitFor(async () => {

@@ -9,27 +9,12 @@
 
 import { test, before, after } from 'node:test';
 import assert from 'node:assert/strict';
-import fs from 'node:fs';
-import os from 'node:os';
 import path from 'node:path';
-import { spawnSync } from 'node:child_process';
-import { Station, INSTRUCTOR, binary, launchBrowser, screenshot, waitFor, sleep, artifactsDir } from './harness.mjs';
+import { Station, launchBrowser, makePhantom, screenshot, tearDown, waitFor, sleep, writeToolSet } from './harness.mjs';
+import { I3, apply, compose, inverse, project, rotX, rotZ } from './rigid.mjs';
 import { probeMarkers } from './scripted-agent.mjs';
 
 // ---- small rigid-transform helpers (R row-major 3x3, t) ----
-const mv = (R, v) => [0, 1, 2].map((i) => R[i][0] * v[0] + R[i][1] * v[1] + R[i][2] * v[2]);
-const mm = (A, B) => [0, 1, 2].map((i) => [0, 1, 2].map((j) => A[i][0] * B[0][j] + A[i][1] * B[1][j] + A[i][2] * B[2][j]));
-const tr = (R) => [0, 1, 2].map((i) => [0, 1, 2].map((j) => R[j][i]));
-const apply = (T, x) => mv(T.R, x).map((v, i) => v + T.t[i]);
-const inverse = (T) => { const Rt = tr(T.R); return { R: Rt, t: mv(Rt, T.t).map((v) => -v) }; };
-const compose = (A, B) => ({ R: mm(A.R, B.R), t: apply(A, B.t) });   // A * B
-const rotZ = (a) => [[Math.cos(a), -Math.sin(a), 0], [Math.sin(a), Math.cos(a), 0], [0, 0, 1]];
-const rotX = (a) => [[1, 0, 0], [0, Math.cos(a), -Math.sin(a)], [0, Math.sin(a), Math.cos(a)]];
-const I3 = [[1, 0, 0], [0, 1, 0], [0, 0, 1]];
-function project(P, x) {
-  const h = [0, 1, 2].map((i) => P[i][0] * x[0] + P[i][1] * x[1] + P[i][2] * x[2] + P[i][3]);
-  return [h[0] / h[2], h[1] / h[2]];
-}
 
 // core::DemoReference(): ids 1..4 on a plate, origin 30 mm below it.
 const REFERENCE = [[1, [0, 0, 30]], [2, [120, 0, 30]], [3, [-15, 75, 30]], [4, [90, 150, 60]]];
@@ -47,31 +32,18 @@ function scene(t, centre) {
 }
 
 before(async () => {
-  phantomDir = fs.mkdtempSync(path.join(os.tmpdir(), 'station-e2e-reference-'));
-  const made = spawnSync(binary('station-ct'), ['phantom', '-o', phantomDir, '--spacing', '1,1,2'], { encoding: 'utf8', timeout: 120000 });
-  fs.writeFileSync(path.join(artifactsDir, 'reference-phantom.log'), `${made.stdout}\n${made.stderr}\n[exit ${made.status}]\n`);
-  assert.equal(made.status, 0, `station-ct phantom failed: ${made.stderr}`);
-  const toolsPath = path.join(phantomDir, 'tools.json');
-  const toolJson = (name, markers, extra) => ({ name, markers: markers.map(([id, xyz]) => ({ id, xyz })), tip: [0, 0, 0], ...extra });
-  fs.writeFileSync(toolsPath, JSON.stringify({ tools: [toolJson('probe', PROBE.markers, {}), toolJson('reference', REFERENCE, { role: 'reference' })] }));
+  phantomDir = makePhantom('reference', '1,1,2');
+  const toolsPath = writeToolSet(path.join(phantomDir, 'tools.json'), [['probe', PROBE.markers, {}], ['reference', REFERENCE, { role: 'reference' }]]);
   station = await new Station('reference').start({ agents: 'scripted', ct: path.join(phantomDir, 'dicom'), tool: toolsPath, scene });
   await station.waitForVisiblePoses();
-  const login = await station.json('/api/login', { method: 'POST', headers: { 'Content-Type': 'application/json' }, body: JSON.stringify(INSTRUCTOR) });
-  assert.equal(login.status, 200, JSON.stringify(login.body));
-  token = login.body.token;
+  token = await station.instructorToken();
+  assert.ok(token, 'the test instructor could not log in');
   views = await station.views();
   browser = await launchBrowser({ width: 1280, height: 900 });
   page = browser.page;
 });
 
-after(async () => {
-  if (browser) {
-    assert.deepEqual(browser.errors, [], `page errors: ${browser.errors.join('; ')}`);
-    await browser.close();
-  }
-  if (station) await station.stop();
-  if (phantomDir) fs.rmSync(phantomDir, { recursive: true, force: true });
-});
+after(() => tearDown({ browser, station, dirs: [phantomDir] }));
 
 const auth = () => ({ Authorization: `Bearer ${token}`, 'Content-Type': 'application/json' });
 
@@ -154,17 +126,21 @@ test('a hidden reference says so and keeps the last transform', async () => {
   assert.match(await page.textContent('#reference-lost'), /reference not seen/);
   const now = (await station.json('/api/registration', { headers: auth() })).body.reference;
   assert.equal(now.state, 'not_seen');
+  // The last transform before the reference went out of view: within the
+  // pose noise of the one read just before hiding it (frames came between).
+  const shift = Math.hypot(...[0, 1, 2].map((i) => now.ct_from_world[i][3] - kept.ct_from_world[i][3]));
+  assert.ok(shift < 0.5, `the transform when hidden is ${shift.toFixed(3)} mm from the one just before`);
+  await sleep(1000);
+  const later = (await station.json('/api/registration', { headers: auth() })).body.reference;
+  assert.equal(later.state, 'not_seen');
   for (let i = 0; i < 3; i++) for (let j = 0; j < 4; j++) {
-    assert.ok(Math.abs(now.ct_from_world[i][j] - kept.ct_from_world[i][j]) < 1e-9, 'the last transform is kept');
+    assert.ok(Math.abs(later.ct_from_world[i][j] - now.ct_from_world[i][j]) < 1e-9, 'the last transform is kept');
   }
   await screenshot(page, 'reference-not-seen');
 });
 
 test('the dashboard form sets several target views (keyboard), kept with the session', async () => {
-  await page.goto(`${station.base}/dashboard`);
-  await page.fill('#login-user', INSTRUCTOR.user);
-  await page.fill('#login-password', INSTRUCTOR.password);
-  await page.click('#login-submit');
+  await station.loginDashboard(page);
   await page.waitForSelector('#session-form #target-add', { timeout: 10000 });
   // Three rows added from the keyboard, the middle one removed again.
   for (let i = 0; i < 3; i++) {
@@ -175,6 +151,13 @@ test('the dashboard form sets several target views (keyboard), kept with the ses
   await page.focus('#target-rows .target-row:nth-child(2) .target-remove');
   await page.keyboard.press('Enter');
   assert.equal(await page.$$eval('#target-rows .target-row', (n) => n.length), 2);
+  // The third row moved up to second place and is numbered so.
+  assert.deepEqual(await page.$$eval('#target-rows .target-title', (n) => n.map((e) => e.textContent)),
+    ['Target 1', 'Target 2']);
+  assert.deepEqual(await page.$$eval('#target-rows .target-remove', (n) => n.map((e) => e.getAttribute('aria-label'))),
+    ['Remove target view 1', 'Remove target view 2']);
+  assert.equal(await page.getAttribute('#target-rows .target-row:nth-child(2) .target-tolerance', 'aria-label'),
+    'Target view 2: tolerance, degrees');
   const row = (n) => `#target-rows .target-row:nth-child(${n})`;
   await page.selectOption(`${row(1)} select`, 'custom');
   await page.selectOption(`${row(2)} select`, 'custom');

@@ -9,43 +9,26 @@
 import { test, before, after } from 'node:test';
 import assert from 'node:assert/strict';
 import fs from 'node:fs';
-import os from 'node:os';
 import path from 'node:path';
-import { spawnSync } from 'node:child_process';
-import { Station, INSTRUCTOR, binary, launchBrowser, screenshot, waitFor, sleep, artifactsDir } from './harness.mjs';
+import { Station, launchBrowser, makePhantom, screenshot, tearDown, waitFor, sleep } from './harness.mjs';
+import { apply, compose, inverse, project, rotX, rotZ } from './rigid.mjs';
 
 // ---- small rigid-transform helpers (R row-major 3x3, t) ----
-const mv = (R, v) => [0, 1, 2].map((i) => R[i][0] * v[0] + R[i][1] * v[1] + R[i][2] * v[2]);
-const mm = (A, B) => [0, 1, 2].map((i) => [0, 1, 2].map((j) => A[i][0] * B[0][j] + A[i][1] * B[1][j] + A[i][2] * B[2][j]));
-const tr = (R) => [0, 1, 2].map((i) => [0, 1, 2].map((j) => R[j][i]));
-const apply = (T, x) => mv(T.R, x).map((v, i) => v + T.t[i]);
-const inverse = (T) => { const Rt = tr(T.R); return { R: Rt, t: mv(Rt, T.t).map((v) => -v) }; };
-const compose = (A, B) => ({ R: mm(A.R, B.R), t: apply(A, B.t) });   // A * B
-function project(P, x) {
-  const h = [0, 1, 2].map((i) => P[i][0] * x[0] + P[i][1] * x[1] + P[i][2] * x[2] + P[i][3]);
-  return [h[0] / h[2], h[1] / h[2]];
-}
-const rotZ = (a) => [[Math.cos(a), -Math.sin(a), 0], [Math.sin(a), Math.cos(a), 0], [0, 0, 1]];
-const rotX = (a) => [[1, 0, 0], [0, Math.cos(a), -Math.sin(a)], [0, Math.sin(a), Math.cos(a)]];
 
 let station, browser, page, phantomDir, token;
 let target = null;   // world position the scripted probe tip rests on (null: figure-eight)
 let fiducials = [], ctFromWorldDefault = null, truth = null, viewsBefore = [];
 
 before(async () => {
-  phantomDir = fs.mkdtempSync(path.join(os.tmpdir(), 'station-e2e-phantom-'));
-  const made = spawnSync(binary('station-ct'), ['phantom', '-o', phantomDir, '--spacing', '1,1,2'], { encoding: 'utf8', timeout: 120000 });
-  fs.writeFileSync(path.join(artifactsDir, 'registration-phantom.log'), `${made.stdout}\n${made.stderr}\n[exit ${made.status}]\n`);
-  assert.equal(made.status, 0, `station-ct phantom failed: ${made.stderr}`);
+  phantomDir = makePhantom('registration', '1,1,2');
   station = await new Station('registration').start({
     agents: 'scripted', ct: path.join(phantomDir, 'dicom'),
     // Shaft up, markers to the cameras; the tip held on `target` when set.
     poseAt: (t, centre) => ({ tip: target || [centre[0] + 30 * Math.sin(t), centre[1], centre[2] - 40], R: rotX(Math.PI / 2) }),
   });
   await station.waitForVisiblePoses();
-  const login = await station.json('/api/login', { method: 'POST', headers: { 'Content-Type': 'application/json' }, body: JSON.stringify(INSTRUCTOR) });
-  assert.equal(login.status, 200, JSON.stringify(login.body));
-  token = login.body.token;
+  token = await station.instructorToken();
+  assert.ok(token, 'the test instructor could not log in');
   const reg = await station.json('/api/registration', { headers: { Authorization: `Bearer ${token}` } });
   assert.equal(reg.status, 200, JSON.stringify(reg.body));
   fiducials = reg.body.fiducials;
@@ -60,20 +43,10 @@ before(async () => {
   page = browser.page;
 });
 
-after(async () => {
-  if (browser) {
-    assert.deepEqual(browser.errors, [], `page errors: ${browser.errors.join('; ')}`);
-    await browser.close();
-  }
-  if (station) await station.stop();
-  if (phantomDir) fs.rmSync(phantomDir, { recursive: true, force: true });
-});
+after(() => tearDown({ browser, station, dirs: [phantomDir] }));
 
 test('the wizard lists the phantom fiducials with the default placement in force', async () => {
-  await page.goto(`${station.base}/dashboard`);
-  await page.fill('#login-user', INSTRUCTOR.user);
-  await page.fill('#login-password', INSTRUCTOR.password);
-  await page.click('#login-submit');
+  await station.loginDashboard(page);
   await page.waitForSelector('#session-form', { timeout: 10000 });
   await page.goto(`${station.base}/dashboard#/registration`);
   await page.waitForSelector('#fiducials .fiducial');

@@ -27,8 +27,16 @@ const CENTROID_NOISE_PX = Number(process.env.STATION_E2E_CENTROID_NOISE_PX ?? 0.
 // One workflow run's state: the station, the instructor's token, the test's
 // files, the rig's truth and camera names.
 let station, auth, workDir, truthCalibration, cameraNames;
+// Extra sim keys per scene for the rig under test (defineSetupWorkflowTest's `sim`).
+let simExtra = {};
+// Probe instants seen by >= 2 cameras each accuracy capture records at least.
+let probeInstants = 120;
+let minSpanMm = 150;   // the probe path's least extent along its widest axis
 
-// A reproducible +-0.5 mm "calliper" error on each frame point.
+// A reproducible +-0.5 mm "calliper" error on each frame point: each
+// coordinate off by a draw uniform in [-0.5, 0.5) mm (SD 0.29 mm), the
+// natural reading of issue 13's "a frame known to +-0.5 mm" (an SD of
+// 0.5 mm would be harsher).
 function measuredFrame() {
   let seed = 7;
   const rand = () => { seed = (seed * 1103515245 + 12345) % 2147483648; return seed / 2147483648 - 0.5; };
@@ -45,7 +53,8 @@ async function agents(scene, extra = '', { config = null, noisePx = CENTROID_NOI
   await station.stopAgents();
   // Each scene's rendered truth per camera, beside the test's files (kept with STATION_E2E_KEEP_DATA).
   const gt = Object.fromEntries(cameraNames.map((c) => [c, path.join(workDir, `gt-${scene}-${c}-${Date.now()}.jsonl`)]));
-  station.startSimAgents(`scene=${scene},fps=15,clutter=0,decoys=0,noise=2,centroid_noise=${noisePx}${extra}`, { config, gt, cameras: cameraNames });
+  const keys = `scene=${scene},fps=15,clutter=0,decoys=0,noise=2,centroid_noise=${noisePx}${extra}${simExtra[scene] ?? ''}`;
+  station.startSimAgents(keys, { config, gt, cameras: cameraNames });
   await waitFor(async () => {
     const r = await station.json('/api/cameras');
     // Streaming at all: 4 agents rendering the 12-marker frame on a busy
@@ -75,15 +84,15 @@ function truthTips(gtPaths, offsetUs) {
 }
 
 // Records for `seconds`, and on past them (up to `maxSeconds`) until
-// `minMulti` instants were seen by both cameras: on a busy 2-core machine
-// the sim agents render fewer than their 15 fps.
-async function capture(kind, seconds, label, { minMulti = 0, maxSeconds = 90 } = {}) {
+// `minMulti` instants were seen by both cameras (on a busy 2-core machine
+// the sim agents render fewer than their 15 fps) and `until()` holds.
+async function capture(kind, seconds, label, { minMulti = 0, until = null, what = '', maxSeconds = 90 } = {}) {
   const started = await api('POST', '/api/captures', { kind, ...(label ? { label } : {}) });
   assert.equal(started.status, 201, JSON.stringify(started.body));
   await sleep(seconds * 1000);
-  if (minMulti > 0) {
-    await waitFor(async () => (await api('GET', `/api/captures/${started.body.id}`)).body?.samples_multi >= minMulti,
-      { timeoutMs: (maxSeconds - seconds) * 1000, intervalMs: 500, what: `${minMulti} ${kind} instants seen by both cameras` });
+  if (minMulti > 0 || until) {
+    await waitFor(async () => (await api('GET', `/api/captures/${started.body.id}`)).body?.samples_multi >= minMulti && (!until || until()),
+      { timeoutMs: (maxSeconds - seconds) * 1000, intervalMs: 500, what: `${minMulti} ${kind} instants seen by both cameras${what}` });
   }
   const stopped = await api('POST', `/api/captures/${started.body.id}/stop`);
   assert.equal(stopped.status, 200, JSON.stringify(stopped.body));
@@ -186,7 +195,18 @@ function rmsOf(errors) {
 async function probeAccuracy(noisePx) {
   const gt = await agents('probe', ',path=random', { noisePx });
   const live = station.liveClient();
-  await capture('verify', 12, `probe-${noisePx}px`, { minMulti: 120 });
+  // The path's phase depends on the host's clock: 12 s of its slowest
+  // (0.05 Hz) sines may stay within 95-120 mm on every axis, so it records
+  // on until the live tips span the workspace as the bound below asks (a
+  // technician moves the probe until it has), 5 mm to spare for the tip error.
+  const spans = () => {
+    const tips = live.poses.filter((q) => q.visible).map((q) => q.tip);
+    const extent = [0, 1, 2].map((i) => Math.max(...tips.map((t) => t[i])) - Math.min(...tips.map((t) => t[i])));
+    return tips.length > 0 && Math.max(...extent) >= minSpanMm + 5 && extent.filter((e) => e >= 55).length >= 2;
+  };
+  const recordStart = Date.now();
+  await capture('verify', 12, `probe-${noisePx}px`, { minMulti: probeInstants, until: spans, what: ` and the tip spanning ${minSpanMm} mm` });
+  const recordedS = (Date.now() - recordStart) / 1000;
   live.close();
   // The agents stamp frames on the host's monotonic clock and send them on
   // the server's (wall) clock: on one host the two differ by this.
@@ -208,12 +228,13 @@ async function probeAccuracy(noisePx) {
   assert.ok(errors.length >= 80, `matched ${errors.length} of ${visible.length} visible poses (${live.poses.length} in all) to the truth`);
   // Spread through the workspace, not one still pose: the truth tips' extent.
   const extent = [0, 1, 2].map((i) => Math.max(...tips.map((t) => t[i])) - Math.min(...tips.map((t) => t[i])));
-  assert.ok(Math.max(...extent) >= 150 && extent.filter((e) => e >= 50).length >= 2, `tip extent ${extent.map((e) => e.toFixed(0))} mm`);
+  assert.ok(Math.max(...extent) >= minSpanMm && extent.filter((e) => e >= 50).length >= 2,
+    `tip extent ${extent.map((e) => e.toFixed(0))} mm (at least ${minSpanMm} mm along one axis and 50 along two)`);
   const aligned = rigidlyAlignedErrors(measured, tips);
   const p95Of = (e) => e.slice().sort((a, b) => a - b)[Math.floor(0.95 * (e.length - 1))];
   const rms = rmsOf(errors), p95 = p95Of(errors);
   const alignedRms = rmsOf(aligned), alignedP95 = p95Of(aligned);
-  console.log(`setup workflow, ${noisePx} px centroid noise: tip RMS ${rms.toFixed(3)} mm, p95 ${p95.toFixed(3)} mm over ${errors.length} poses ` +
+  console.log(`setup workflow, ${noisePx} px centroid noise (${recordedS.toFixed(0)} s recorded): tip RMS ${rms.toFixed(3)} mm, p95 ${p95.toFixed(3)} mm over ${errors.length} poses ` +
     `(${visible.length} of ${live.poses.length} visible), tip extent ${extent.map((e) => e.toFixed(0)).join(' x ')} mm; ` +
     `frame-independent (tip path rigidly aligned to the truth): RMS ${alignedRms.toFixed(3)} mm, p95 ${alignedP95.toFixed(3)} mm`);
   return { rms, p95, alignedRms, alignedP95, n: errors.length };
@@ -303,14 +324,25 @@ async function verifyAndRollBack() {
  * constant shift the alignment takes out too, as a registration touched in
  * similar attitudes would). Bounds (mm): targetMm (issue 13's), asserted on the
  * frame-independent reading of the calibration made at CENTROID_NOISE_PX
- * measured without added noise (the whole workflow's own error; at
- * CENTROID_NOISE_PX the per-pose Cramér-Rao floor of the demo rigs is above
- * the targets, docs/calibration.md); noisyMm and noisyAlignedMm (absolute
- * and frame-independent tip RMS at CENTROID_NOISE_PX), calibrationMm (the
- * absolute tip RMS without added noise). `verify`: also steps 6 and 7.
+ * measured without added noise (the whole workflow's own error), and with
+ * `targetAtNoise` also on the frame-independent reading at
+ * CENTROID_NOISE_PX (the close hip rigs, whose per-pose floor is below the
+ * targets; on the demo rigs it is above them, docs/calibration.md);
+ * noisyMm and noisyAlignedMm (absolute and frame-independent tip RMS at
+ * CENTROID_NOISE_PX; the latter replaced by targetMm with targetAtNoise),
+ * calibrationMm (the absolute tip RMS without added noise). `verify`: also
+ * steps 6 and 7. `sim`: extra sim keys per scene (`{ wand: ',key=value' }`)
+ * for a rig the default scenes do not suit. `probeInstants`: the probe
+ * captures' least number of instants seen by two or more cameras (more
+ * poses: a tighter RMS where a bound sits close to it). `minSpanMm`: the
+ * verification path's least extent along its widest axis (the probe spread
+ * through the workspace, not held still).
  */
-export function defineSetupWorkflowTest({ name, calibration, targetMm, noisyMm, noisyAlignedMm, calibrationMm, verify }) {
+export function defineSetupWorkflowTest({ name, calibration, targetMm, targetAtNoise = false, noisyMm, noisyAlignedMm, calibrationMm, verify, sim = {}, probeInstants: instants = 120, minSpanMm: span = 150 }) {
   before(async () => {
+    simExtra = sim;
+    probeInstants = instants;
+    minSpanMm = span;
     truthCalibration = JSON.parse(fs.readFileSync(calibration, 'utf8'));
     cameraNames = truthCalibration.cameras.map((c) => c.name);
     workDir = fs.mkdtempSync(path.join(os.tmpdir(), 'station-setup-e2e-'));
@@ -336,7 +368,9 @@ export function defineSetupWorkflowTest({ name, calibration, targetMm, noisyMm, 
     if (CENTROID_NOISE_PX > 0) {
       const noisy = await probeAccuracy(CENTROID_NOISE_PX);
       assert.ok(noisy.rms <= noisyMm, `tip RMS ${noisy.rms.toFixed(3)} mm at ${CENTROID_NOISE_PX} px (bound ${noisyMm} mm; issue 13's target ${targetMm} mm)`);
-      assert.ok(noisy.alignedRms <= noisyAlignedMm, `frame-independent tip RMS ${noisy.alignedRms.toFixed(3)} mm at ${CENTROID_NOISE_PX} px (bound ${noisyAlignedMm} mm)`);
+      const alignedBound = targetAtNoise ? targetMm : noisyAlignedMm;
+      assert.ok(noisy.alignedRms <= alignedBound, `frame-independent tip RMS ${noisy.alignedRms.toFixed(3)} mm at ${CENTROID_NOISE_PX} px ` +
+        `(bound ${alignedBound} mm; issue 13's target ${targetMm} mm${targetAtNoise ? ', asserted here' : ''})`);
     }
     const clean = await probeAccuracy(0);
     const cleanBound = CENTROID_NOISE_PX > 0 ? calibrationMm : targetMm;

@@ -17,9 +17,19 @@ function targetViewRow(views, n, onRemove) {
     el('label', {}, 'orbital °', orbital), el('label', {}, 'angular °', angular));
   pick.addEventListener('change', () => custom.classList.toggle('hidden', pick.value !== 'custom'));
   const remove = el('button', { type: 'button', class: 'btn btn-small target-remove', 'aria-label': `Remove target view ${n}` }, 'Remove');
-  const row = el('div', { class: 'row target-row' }, el('label', {}, `Target ${n}`, pick), custom,
+  const title = el('span', { class: 'target-title' }, `Target ${n}`);
+  const row = el('div', { class: 'row target-row' }, el('label', {}, title, pick), custom,
     el('label', {}, 'Tolerance °', tolerance), remove);
   remove.addEventListener('click', () => onRemove(row));
+  // After a row above is removed the rest move up: labels follow the position.
+  row.setNumber = (k) => {
+    title.textContent = `Target ${k}`;
+    pick.setAttribute('aria-label', `Target view ${k}`);
+    orbital.setAttribute('aria-label', `Target view ${k}: orbital angle, degrees (LAO positive)`);
+    angular.setAttribute('aria-label', `Target view ${k}: angular angle, degrees (cranial positive)`);
+    tolerance.setAttribute('aria-label', `Target view ${k}: tolerance, degrees`);
+    remove.setAttribute('aria-label', `Remove target view ${k}`);
+  };
   row.value = () => {
     const tol = Number(tolerance.value) || 5;
     if (pick.value === 'custom' || !views.length) {
@@ -43,6 +53,7 @@ export function targetViewField(views) {
   const rows = el('div', { class: 'target-rows', id: 'target-rows' });
   const add = el('button', { type: 'button', class: 'btn btn-small', id: 'target-add' }, 'Add target view');
   const renumber = () => {
+    [...rows.children].forEach((r, i) => r.setNumber(i + 1));
     add.disabled = rows.children.length >= 16;
   };
   const addRow = () => {

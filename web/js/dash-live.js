@@ -155,9 +155,9 @@ export async function renderLive(app, ctx) {
   ctx.live.addEventListener('preview', onPreview);
   if (ctx.live.lastCameras) showCameras(ctx.live.lastCameras.cameras || []);
 
-  const stopReference = watchReference(ctx.live, ({ state, viewsFromWorld, tool }) => {
+  const stopReference = watchReference(ctx.live, ({ state, viewsFromWorld, tool, pending }) => {
     panel.fluoro.viewsFromWorld = viewsFromWorld;
-    refBadge.textContent = state === 'tracking' ? `reference '${tool}' tracked: the CT follows the phantom` : referenceText(state);
+    refBadge.textContent = state === 'tracking' ? `reference '${tool}' tracked: the CT follows the phantom` : referenceText(state, pending);
     refBadge.className = `badge ${state === 'tracking' ? 'ok' : 'warn'}${state === 'none' ? ' hidden' : ''}`;
     refBadge.dataset.state = state;
     panel.fluoro.requestDraw();

@@ -26,6 +26,7 @@ function inForceText(current) {
 function referenceNote(reference) {
   if (!reference || typeof reference !== 'object') return '';
   const name = `'${reference.tool}'`;
+  if (reference.state === 'not_registered' && reference.pending) return ` · reference ${name} not seen yet: this registration is anchored to it when it is first seen`;
   if (reference.state === 'not_registered') return ` · reference ${name} not in this registration: capture and solve again`;
   if (reference.state === 'not_seen') return ` · relative to reference ${name} (not seen now: keep it in view)`;
   return ` · relative to reference ${name}`;

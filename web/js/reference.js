@@ -9,15 +9,16 @@
 const SILENT_MS = 2500;
 
 /** The words for a reference state ('' when there is nothing to say). */
-export function referenceText(state) {
+export function referenceText(state, pending = false) {
   if (state === 'not_seen') return 'reference not seen: the CT stays where the phantom was last seen';
+  if (state === 'not_registered' && pending) return 'reference not seen yet: the registration is anchored to it when it is first seen';
   if (state === 'not_registered') return 'reference tool not in the registration: solve the registration again';
   return '';
 }
 
 /**
  * Follows `live`'s reference messages: `onChange({state, viewsFromWorld,
- * tool})` on each message and when the messages stop (state 'not_seen',
+ * tool, pending})` on each message and when the messages stop (state 'not_seen',
  * the last transform kept). Returns a stop function.
  */
 export function watchReference(live, onChange) {
@@ -28,6 +29,7 @@ export function watchReference(live, onChange) {
     state: silent && last?.state === 'tracking' ? 'not_seen' : (last?.state ?? 'none'),
     viewsFromWorld: Array.isArray(last?.views_from_world) ? last.views_from_world : null,
     tool: last?.tool ?? '',
+    pending: last?.pending === true,
   });
   const onMessage = (e) => {
     last = e.detail;
