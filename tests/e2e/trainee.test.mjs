@@ -126,20 +126,30 @@ test('realistic mode: the pedal takes a shot and the image holds', async (t) => 
   await page.goto(`${station.base}/?mode=realistic`);
   await page.waitForSelector('body[data-ready="true"][data-mode="realistic"]');
   assert.equal(await page.getAttribute('#fluoro', 'data-tip-px'), null, 'no tool before the first shot');
-  // A shot holds the tool as the last pose saw it: press only once the new
-  // page's live socket has delivered a visible pose (else the held image
-  // rightly has no tool, and the test raced the socket).
-  await page.waitForSelector('body[data-tool-visible="true"]');
-  await page.keyboard.down('Space');
-  await sleep(300);
-  await page.keyboard.up('Space');
-  assert.equal(await page.getAttribute('#shots', 'data-count'), '1');
-  const held = await waitFor(() => page.getAttribute('#fluoro', 'data-tip-px'), { what: 'tool after the shot' });
+  // A shot holds the tools as the last poses saw them. Press only once the
+  // page's live socket has delivered a visible pose; even so the tool can be
+  // lost between the page's last 10 Hz check and the key (the sim rig loses
+  // its tool for a pose or two every 10-15 s: 3 of 1800 poses in a minute
+  // here). Such a shot rightly holds no tool (its held poses are empty), so
+  // shoot again, at most 5 times; every shot counts, and a shot that saw a
+  // tool must draw it.
+  let shots = 0, held = null;
+  while (!held && shots < 5) {
+    await page.waitForSelector('body[data-tool-visible="true"]');
+    await page.keyboard.down('Space');
+    await sleep(300);
+    await page.keyboard.up('Space');
+    shots += 1;
+    assert.equal(await page.getAttribute('#shots', 'data-count'), String(shots));
+    const sawTool = await page.evaluate(() => window.station.state.heldPoses.length > 0);
+    if (sawTool) held = await waitFor(() => page.getAttribute('#fluoro', 'data-tip-px'), { what: 'tool after the shot' });
+  }
+  assert.ok(held, `none of ${shots} shots saw the tool`);
   await sleep(600);
   assert.equal(await page.getAttribute('#fluoro', 'data-tip-px'), held, 'the held image changed without a shot');
   assert.notEqual(await page.textContent('#exposure'), '0.0 s');
   await page.click('#shot-button');
-  assert.equal(await page.getAttribute('#shots', 'data-count'), '2');
+  assert.equal(await page.getAttribute('#shots', 'data-count'), String(shots + 1));
   await screenshot(page, 'trainee-realistic');
   await page.goto(`${station.base}/`);
   await page.waitForSelector('body[data-ready="true"][data-mode="live"]');
