@@ -338,14 +338,26 @@ PoseEstimator::FitChoice PoseEstimator::ChooseAndFit(
   return choice;
 }
 
-std::string PoseEstimator::Reason(const Candidates& candidates, const Tracks& tracks,
+std::string PoseEstimator::Reason(const FrameSet& set, const Candidates& candidates,
+                                  const Tracks& tracks,
                                   const std::optional<core::ToolPose>& loose_fit) const {
   if (candidates.empty()) return "no camera saw the tool";
   std::set<size_t> cameras;
   for (const auto& [id, per_camera] : candidates)
     for (const auto& [c, views] : per_camera) cameras.insert(c);
-  if (cameras.size() == 1)
+  if (cameras.size() == 1) {
+    // The others sent no frame for the instant (late, dropped, or the agent
+    // gone): not "turn the tool towards them", which would mislead.
+    std::set<size_t> framed;
+    for (const auto& f : set.frames) framed.insert(f.camera_index);
+    if (framed.size() == 1) {
+      std::string missing;
+      for (size_t c = 0; c < cameras_.size(); ++c)
+        if (!framed.count(c)) missing += (missing.empty() ? "" : ", ") + cameras_[c].name();
+      return "no frame from camera " + missing + " for this instant";
+    }
     return "only camera " + cameras_[*cameras.begin()].name() + " saw the tool";
+  }
   if (loose_fit) {
     return "fit RMS " + Fixed1(loose_fit->rms_mm) + " mm over the " +
            Fixed1(options_.fit.max_rms_mm) + " mm gate";
@@ -429,7 +441,7 @@ core::PoseMessage PoseEstimator::EstimateRaw(const FrameSet& set, EstimateDetail
   const FitChoice choice = ChooseAndFit(tracks, hypotheses);
   for (const auto& [id, track] : tracks) d.markers_triangulated += track.point ? 1 : 0;
   if (!choice.fit) {
-    pose.reason = Reason(candidates, tracks, choice.loose);
+    pose.reason = Reason(set, candidates, tracks, choice.loose);
     return pose;  // visible = false
   }
   const core::ToolPose& fit = *choice.fit;

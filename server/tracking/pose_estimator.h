@@ -137,8 +137,9 @@ class PoseEstimator {
   // The hypotheses (one per ambiguous id, or none) whose fit is best.
   FitChoice ChooseAndFit(Tracks& tracks,
                          const std::map<int, std::vector<MarkerTrack>>& hypotheses) const;
-  // Why the tool could not be posed from `tracks` (fit: the loose fit).
-  std::string Reason(const Candidates& candidates, const Tracks& tracks,
+  // Why the tool could not be posed from `tracks` (fit: the loose fit) of
+  // `set`'s frames.
+  std::string Reason(const FrameSet& set, const Candidates& candidates, const Tracks& tracks,
                      const std::optional<core::ToolPose>& loose_fit) const;
   // Per camera residual of the refined pose (EstimateDetails).
   std::vector<CameraResidual> Residuals(const Tracks& tracks, const std::vector<int>& markers,

@@ -184,9 +184,17 @@ TEST(PoseEstimator, SaysWhyAPoseIsNotVisible) {
   EXPECT_EQ(pose.markers_seen, (std::map<std::string, int>{{"left", 0}, {"right", 0}}));
 
   FrameSet one = Observe(rig, truth, 0, 0.0, rng);
-  one.frames.pop_back();
+  one.frames.back().frame.markers.clear();
   pose = estimator.Estimate(one);
   EXPECT_EQ(pose.reason, "only camera left saw the tool");
+  EXPECT_EQ(pose.markers_seen, (std::map<std::string, int>{{"left", 4}, {"right", 0}}));
+
+  // The right camera's frame missed the instant (late on a loaded agent):
+  // the reason says so rather than that right did not see the tool.
+  FrameSet late = Observe(rig, truth, 0, 0.0, rng);
+  late.frames.pop_back();
+  pose = estimator.Estimate(late);
+  EXPECT_EQ(pose.reason, "no frame from camera right for this instant");
   EXPECT_EQ(pose.markers_seen, (std::map<std::string, int>{{"left", 4}, {"right", 0}}));
 
   FrameSet few = Observe(rig, truth, 0, 0.0, rng);

@@ -198,6 +198,10 @@ test('describeNotVisible: per-camera marker counts and advice in plain words, th
   // All markers seen but a gate refused the pose: no advice about turning, the reason says it.
   const gate = describeNotVisible({ visible: false, reason: 'fit RMS 1.8 mm over the 1.0 mm gate', markers_seen: { left: 4, right: 4 } });
   assert.equal(gate.advice, '');
+  // A camera's frame missed the instant: about its agent, not about turning the tool.
+  const late = describeNotVisible({ visible: false, reason: 'no frame from camera right for this instant', markers_seen: { left: 4, right: 0 } });
+  assert.match(late.advice, /right camera.s frame came too late/);
+  assert.doesNotMatch(late.advice, /Turn/);
   // An older server: no fields at all.
   assert.deepEqual(describeNotVisible({ visible: false }), { reason: '', seen: [], counts: '', advice: '' });
 });

@@ -58,7 +58,9 @@ test('the tool moves on the image', async (t) => {
     await sleep(150);
   }
   assert.ok(seen.size >= 3, `tip pixel took ${seen.size} distinct values in 3 s: ${[...seen].join(' | ')}`);
-  assert.equal(await page.isVisible('#not-visible'), false, 'the not-visible banner shows while agents run');
+  // The banner may flash for one 10 Hz check when the sim rig loses its tool
+  // for a pose (see the shot test below); it must not stay while agents run.
+  await page.waitForSelector('#not-visible', { state: 'hidden', timeout: 2000 });
   const rate = await page.textContent('#st-rate');
   assert.match(rate, /^[1-9]\d* poses\/s$/);
 });

@@ -139,7 +139,15 @@ export function describeNotVisible(pose, markerCount = 4) {
   const of = markerCount > 0 ? ` of ${markerCount}` : '';
   const counts = seen.map(([c, n]) => `${c} camera sees ${n}${of} marker${n === 1 && !of ? '' : 's'}`).join(' · ');
   let advice = '';
-  if (seen.length && seen.every(([, n]) => n === 0)) advice = 'Bring the tool into the cameras\u2019 view.';
+  // "no frame from camera left for this instant" (docs/server.md): that
+  // camera's count is 0 because its frame came late, not because it is blind.
+  const late = reason.match(/^no frame from camera (.+) for this instant$/);
+  if (late) {
+    const names = late[1].split(', ');
+    advice = names.length > 1
+      ? `The ${names.join(' and ')} cameras\u2019 frames came too late: check their agents (network, load).`
+      : `The ${names[0]} camera\u2019s frame came too late: check its agent (network, load).`;
+  } else if (seen.length && seen.every(([, n]) => n === 0)) advice = 'Bring the tool into the cameras\u2019 view.';
   else {
     // A pose needs three markers seen by two cameras (spec section 2).
     const few = seen.filter(([, n]) => n < 3).map(([c]) => c);
