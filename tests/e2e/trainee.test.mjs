@@ -58,8 +58,8 @@ test('the tool moves on the image', async (t) => {
     await sleep(150);
   }
   assert.ok(seen.size >= 3, `tip pixel took ${seen.size} distinct values in 3 s: ${[...seen].join(' | ')}`);
-  // The banner may flash for one 10 Hz check when the sim rig loses its tool
-  // for a pose (see the shot test below); it must not stay while agents run.
+  // The banner may flash for one 10 Hz check after an instant with one
+  // camera's frame only (see the shot test below); it must not stay.
   await page.waitForSelector('#not-visible', { state: 'hidden', timeout: 2000 });
   const rate = await page.textContent('#st-rate');
   assert.match(rate, /^[1-9]\d* poses\/s$/);
@@ -130,11 +130,11 @@ test('realistic mode: the pedal takes a shot and the image holds', async (t) => 
   assert.equal(await page.getAttribute('#fluoro', 'data-tip-px'), null, 'no tool before the first shot');
   // A shot holds the tools as the last poses saw them. Press only once the
   // page's live socket has delivered a visible pose; even so the tool can be
-  // lost between the page's last 10 Hz check and the key (the sim rig loses
-  // its tool for a pose or two every 10-15 s: 3 of 1800 poses in a minute
-  // here). Such a shot rightly holds no tool (its held poses are empty), so
-  // shoot again, at most 5 times; every shot counts, and a shot that saw a
-  // tool must draw it.
+  // lost between the page's last 10 Hz check and the key (now and then an
+  // instant has one camera's frame only, the other's late: 3 of 1800 poses
+  // in a minute idle, 17 of 1187 beside the browser suite). Such a shot
+  // rightly holds no tool (its held poses are empty), so shoot again, at
+  // most 5 times; every shot counts, and a shot that saw a tool must draw it.
   let shots = 0, held = null;
   while (!held && shots < 5) {
     await page.waitForSelector('body[data-tool-visible="true"]');
