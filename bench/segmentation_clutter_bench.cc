@@ -5,13 +5,14 @@
 // spheres composited in, and (d) the photographs alone, for the false-marker
 // rate. The thesis' four-pass method (Appendix B) runs on the same frames.
 //   segmentation_clutter_bench [--frames N] [--photos DIR] [--repeats N]
-//                              [--scene NAME] [--no-thesis] [--min-quality Q]
+//                              [--scene NAME] [--no-thesis] [--min-quality Q] [--hot]
 #include <CLI/CLI.hpp>
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <ctime>
 #include <filesystem>
+#include <functional>
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <string>
@@ -75,11 +76,60 @@ struct Score {
   double rms_px = 0, max_px = 0;
 };
 
+using Method = std::function<std::vector<bench::Centroid>(const cv::Mat&)>;
+
+// Per method, scene and frame, the fastest of the method's tries in thread
+// CPU time (a shared machine only ever adds time). The tries go round
+// every scene's frames and every method in turn, not one frame's tries
+// back to back: a shared host's slow spells (seconds long here) then fall
+// on all of them alike, so the ratios between scenes and methods hold, and
+// each try meets its frame out of the cache, as a camera's new frame is.
+// `hot`: each frame's tries back to back instead (its sampled rows stay in
+// the cache between tries).
+std::vector<std::vector<std::vector<double>>> BestTimes(const std::vector<const Scene*>& scenes,
+                                                        const std::vector<Method>& methods,
+                                                        const std::vector<int>& tries, bool hot) {
+  std::vector<std::vector<std::vector<double>>> best(methods.size());
+  for (auto& per_method : best) {
+    for (const Scene* scene : scenes) per_method.emplace_back(scene->frames.size(), 1e300);
+  }
+  const auto time = [&](size_t m, size_t s, size_t i) {
+    const double t0 = ThreadCpuMs();
+    const auto c = methods[m](scenes[s]->frames[i]);
+    best[m][s][i] = std::min(best[m][s][i], ThreadCpuMs() - t0);
+    if (c.size() > 1000) std::printf("?");  // keeps the call
+  };
+  const int most = *std::max_element(tries.begin(), tries.end());
+  for (int k = 0; k < (hot ? 1 : most); ++k) {
+    for (size_t s = 0; s < scenes.size(); ++s) {
+      for (size_t i = 0; i < scenes[s]->frames.size(); ++i) {
+        for (size_t m = 0; m < methods.size(); ++m) {
+          if (hot) {
+            for (int t = 0; t < tries[m]; ++t) time(m, s, i);
+          } else if (k < tries[m]) {
+            time(m, s, i);
+          }
+        }
+      }
+    }
+  }
+  return best;
+}
+
+// The mean and the 99th percentile of a scene's per-frame times.
+void SetTimes(std::vector<double> per_frame, Score& s) {
+  double sum = 0;
+  for (double t : per_frame) sum += t;
+  s.ms = sum / static_cast<double>(per_frame.size());
+  std::sort(per_frame.begin(), per_frame.end());
+  s.p99_ms = per_frame[static_cast<size_t>(0.99 * static_cast<double>(per_frame.size() - 1))];
+}
+
 // Found: a reported marker of the right id within 2 px of a fully visible
 // sphere's silhouette centroid. False: a reported marker within 2 px of no
-// sphere of its id.
+// sphere of its id. Accuracy only; BestTimes times.
 template <typename F>
-Score Evaluate(const Scene& scene, int repeats, F&& method) {
+Score Evaluate(const Scene& scene, F&& method) {
   Score s;
   double sum_sq = 0;
   for (size_t i = 0; i < scene.frames.size(); ++i) {
@@ -104,24 +154,6 @@ Score Evaluate(const Scene& scene, int repeats, F&& method) {
     }
   }
   s.rms_px = s.found > 0 ? std::sqrt(sum_sq / s.found) : 0;
-  // Per frame, the fastest of `repeats` tries in thread CPU time (a shared
-  // machine only ever adds time); the mean and the 99th percentile of those.
-  std::vector<double> per_frame;
-  for (const auto& frame : scene.frames) {
-    double best = 1e300;
-    for (int k = 0; k < repeats; ++k) {
-      const double t0 = ThreadCpuMs();
-      const auto c = method(frame);
-      best = std::min(best, ThreadCpuMs() - t0);
-      if (c.size() > 1000) std::printf("?");  // keeps the call
-    }
-    per_frame.push_back(best);
-  }
-  double sum = 0;
-  for (double t : per_frame) sum += t;
-  s.ms = sum / static_cast<double>(per_frame.size());
-  std::sort(per_frame.begin(), per_frame.end());
-  s.p99_ms = per_frame[static_cast<size_t>(0.99 * static_cast<double>(per_frame.size() - 1))];
   return s;
 }
 
@@ -192,7 +224,7 @@ int main(int argc, char** argv) {
   CLI::App app{"segmentation in cluttered 1080p scenes: ours against the thesis' four-pass"};
   int frames = 12, repeats = 5;
   std::string photos = "/usr/share/doc/opencv-doc/examples/data", only;
-  bool no_thesis = false;
+  bool no_thesis = false, hot = false;
   double min_quality = -1;  // < 0: the agent's default
   agent::SegmentOptions segment_options;
   app.add_option("--frames", frames, "frames per synthetic scene")->check(CLI::Range(1, 1000));
@@ -203,6 +235,9 @@ int main(int argc, char** argv) {
       "--scene", only,
       "only the scene of this name, else those whose name contains it (dark, rects, photos)");
   app.add_flag("--no-thesis", no_thesis, "skip the thesis' method (for profiling ours)");
+  app.add_flag("--hot", hot,
+               "time each frame's tries back to back (its rows stay in the cache), not in turn "
+               "with every other frame's");
   app.add_option("--min-quality", min_quality,
                  "every marker's min_quality (default: the agent's, MarkerSpec::min_quality)")
       ->check(CLI::Range(0.0, 1.0));
@@ -221,23 +256,35 @@ int main(int argc, char** argv) {
   const int n_photos = scenes.size() > 2 ? static_cast<int>(scenes[3].frames.size()) / 4 : 0;
   std::printf(
       "segmentation_clutter_bench: 1920x1080, one thread, per frame the best of %d tries (thread "
-      "CPU time); "
-      "%d photographs\n",
-      repeats, n_photos);
+      "CPU time, %s); %d photographs\n",
+      repeats, hot ? "back to back: --hot" : "in turn with every other frame's", n_photos);
   // "vs thesis": the thesis' time over this method's on the same frames;
   // "vs dark": this method's time over its own on the dark scene.
   std::printf("%-14s %-7s %6s %9s %8s %9s %7s %8s %8s %7s %6s\n", "scene", "method", "frames",
               "ms/frame", "p99 ms", "vs thesis", "vs dark", "found", "rms px", "max px", "false");
-  double ours_dark = 0;
+  std::vector<const Scene*> selected;
   for (const Scene& scene : scenes) {
-    if (!Selected(scene.name, only)) continue;
+    if (Selected(scene.name, only)) selected.push_back(&scene);
+  }
+  const Method ours_method = [&](const cv::Mat& f) { return OnePass(f, lut, segment_options); };
+  const Method thesis_method = [&](const cv::Mat& f) { return bench::ThesisFourPass(f, config); };
+  std::vector<Method> methods{ours_method};
+  std::vector<int> tries{repeats};
+  if (!no_thesis) {
+    methods.push_back(thesis_method);
+    tries.push_back(std::max(1, repeats / 2));
+  }
+  const auto times = BestTimes(selected, methods, tries, hot);
+  double ours_dark = 0;
+  for (size_t k = 0; k < selected.size(); ++k) {
+    const Scene& scene = *selected[k];
     Score thesis;
     if (!no_thesis) {
-      thesis = Evaluate(scene, std::max(1, repeats / 2),
-                        [&](const cv::Mat& f) { return bench::ThesisFourPass(f, config); });
+      thesis = Evaluate(scene, thesis_method);
+      SetTimes(times[1][k], thesis);
     }
-    const Score ours = Evaluate(scene, repeats,
-                                [&](const cv::Mat& f) { return OnePass(f, lut, segment_options); });
+    Score ours = Evaluate(scene, ours_method);
+    SetTimes(times[0][k], ours);
     if (scene.name == "dark") ours_dark = ours.ms;
     const auto row = [&](const char* method, const Score& s, double speedup, double vs_dark) {
       std::printf("%-14s %-7s %6zu %9.3f %8.3f %8.1fx %6.2fx %4d/%-3d %8.3f %7.3f %6d\n",

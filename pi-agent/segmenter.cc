@@ -430,8 +430,9 @@ BlobVerdict CoarseVerdict(const Component& c, const std::vector<Run>& runs, int 
   if (c.n < 150) return BlobVerdict::kAccepted;
   const Ellipse e = EllipseOfRuns(runs, c);
   blob->aspect = e.Aspect();
-  blob->circularity = CircularityOfRuns(runs, c, e);
+  // An elongated blob's circularity is not needed (it walks every row).
   if (blob->aspect < spec.min_aspect - 0.1) return BlobVerdict::kElongated;
+  blob->circularity = CircularityOfRuns(runs, c, e);
   if (blob->circularity < spec.min_circularity - 0.08) return BlobVerdict::kNotRound;
   return BlobVerdict::kAccepted;
 }
@@ -1372,38 +1373,14 @@ double MeanValue(const cv::Mat& bgr, const Component& c, const std::vector<Run>&
   return c.n > 0 ? sum / c.n : 0.0;
 }
 
-// Brightest V among component c's samples (found by `pass`).
-int PeakValue(const cv::Mat& bgr, const Component& c, const std::vector<Run>& runs,
-              const Pass& pass) {
-  int peak = 0;
-  ForEachValue(bgr, c, runs, pass, [&](int v) { peak = std::max(peak, v); });
-  return peak;
-}
-
-// The brightest byte of the blocks holding component c's samples (a pass
-// that kept its block maxima): at least its brightest sample's V.
-int BlockPeak(const Component& c, const std::vector<Run>& runs, const Pass& pass) {
-  int peak = 0;
-  for (int r : RunsOf(c, runs)) {
-    const Run& run = runs[r];
-    const uint8_t* block_max = pass.maxima->Row(run.y);
-    const int last = run.x1 * pass.step / kBlock;
-    for (int b = run.x0 * pass.step / kBlock; b <= last; ++b)
-      peak = std::max<int>(peak, block_max[b]);
-  }
-  return peak;
-}
-
 // Whether c (found by `pass`) lacks a sample `slack` levels short of the
 // peak margin above its marker's v_min: speckle at the value threshold.
 bool IsFaint(const cv::Mat& bgr, const Component& c, const std::vector<Run>& runs, const Pass& pass,
              const MarkerSpec& spec, const SegmentOptions& options, int slack) {
   if (options.peak_margin_v <= 0) return false;
-  const int bound = spec.v_min + options.peak_margin_v - slack;
-  // No sample is brighter than its block's brightest byte: speckle at the
-  // value threshold is settled from the block maxima alone.
-  if (pass.maxima != nullptr && BlockPeak(c, runs, pass) < bound) return true;
-  return PeakValue(bgr, c, runs, pass) < bound;
+  // One sample at the bound is enough: with block maxima kept, only blocks
+  // that reach it are read, from the first such block on.
+  return !HasSamplesAtLeast(bgr, c, runs, pass, spec.v_min + options.peak_margin_v - slack, 1);
 }
 
 // Markers inside component c (found by `pass`) that cannot be one marker
