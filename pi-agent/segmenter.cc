@@ -1119,8 +1119,9 @@ constexpr double kRayStep = 0.125;  // px between samples along a ray
 // background not of its colour (the dark room, not the region it was cut
 // from), to sub-pixel accuracy: the edge distance is the integral of the
 // coverage along the ray, alpha = projection of (p - B) on (F - B) with F
-// the colour 1.25 px inside and B the colour 1.5-2 px outside, which is
-// unbiased for a box-filtered edge whatever the ray's angle to it. False
+// the colour 1.25 px inside and B the colour 1.5-2 px outside (of the
+// label's exit, then of the edge so found), which is unbiased for a
+// box-filtered edge whatever the ray's angle to it. False
 // when the ray first meets the marker's own hue, leaves the image, runs
 // past r_max, or the contrast is too low to place the edge. The search for
 // the exit starts at r_min.
@@ -1158,24 +1159,38 @@ bool EdgeOnRay(const MeasureState& s, double cx, double cy, double dx, double dy
   for (double r = exit + 1.0; r <= exit + 3.0; r += 0.5) {
     if (LabelAt(s, cx + r * dx, cy + r * dy) == s.label) return false;
   }
-  cv::Vec3d f, b1, b2;
-  const double r_in = exit - 1.5, r_out = exit + 1.5;
-  if (!at(exit - 1.25, &f) || !at(r_out, &b1) || !at(r_out + 0.5, &b2)) return false;
-  const cv::Vec3d b = 0.5 * (b1 + b2), d = f - b;
-  const double d2 = d.dot(d);
-  if (d2 < 30.0 * 30.0) return false;
-  // Trapezoids; each sample's coverage serves the steps on both sides.
-  double covered = 0, a0 = 0;
-  cv::Vec3d c;
-  if (!at(r_in, &c)) return false;
-  a0 = std::clamp((c - b).dot(d) / d2, 0.0, 1.0);
-  for (double r = r_in; r < r_out; r += kRayStep) {
-    if (!at(r + kRayStep, &c)) return false;
-    const double a1 = std::clamp((c - b).dot(d) / d2, 0.0, 1.0);
-    covered += 0.5 * (a0 + a1) * kRayStep;
-    a0 = a1;
-  }
-  const double radius = r_in + covered;
+  // The edge's radius from a window of +-1.5 px around `centre`: the
+  // integral of the coverage in steps of `step`, with F and B read at
+  // fixed depths from it.
+  const auto edge_near = [&](double centre, double step, double* radius) {
+    cv::Vec3d f, b1, b2;
+    const double r_in = centre - 1.5, r_out = centre + 1.5;
+    if (!at(centre - 1.25, &f) || !at(r_out, &b1) || !at(r_out + 0.5, &b2)) return false;
+    const cv::Vec3d b = 0.5 * (b1 + b2), d = f - b;
+    const double d2 = d.dot(d);
+    if (d2 < 30.0 * 30.0) return false;
+    // Trapezoids; each sample's coverage serves the steps on both sides.
+    double covered = 0, a0 = 0;
+    cv::Vec3d c;
+    if (!at(r_in, &c)) return false;
+    a0 = std::clamp((c - b).dot(d) / d2, 0.0, 1.0);
+    for (double r = r_in; r < r_out; r += step) {
+      if (!at(r + step, &c)) return false;
+      const double a1 = std::clamp((c - b).dot(d) / d2, 0.0, 1.0);
+      covered += 0.5 * (a0 + a1) * step;
+      a0 = a1;
+    }
+    *radius = r_in + covered;
+    return true;
+  };
+  // The exit is where the nearest pixel's label changes, up to half a pixel
+  // from the edge as the ray crosses the pixel grid, and F read at a depth
+  // from it moved along the limb's shading with it: edge points scattered
+  // by 0.12 px about the true outline. Once more around the first estimate,
+  // F sits at one depth from the edge on every ray (0.067 px). The first
+  // estimate only centres the second window: coarser steps do for it.
+  double first = 0, radius = 0;
+  if (!edge_near(exit, 2 * kRayStep, &first) || !edge_near(first, kRayStep, &radius)) return false;
   *edge = cv::Point2d(cx + radius * dx, cy + radius * dy);
   return true;
 }
@@ -1219,6 +1234,15 @@ cv::RotatedRect FitCircle(const std::vector<cv::Point2d>& pts) {
       cv::Size2f(d, d), 0.f);
 }
 
+// An outline fitted to less than 105 degrees of arc is not trusted; one of
+// less than 120 degrees only when its edge points lie within
+// kShortArcResidualPx of it on average (a half-overlapped marker's do,
+// ~0.035 px; the one fit on the rectangles of SegmentClutter that missed
+// the centre by 0.65 px had 0.065).
+constexpr double kMaxArcGap = 255.0 * CV_PI / 180.0;
+constexpr double kShortArcGap = 240.0 * CV_PI / 180.0;
+constexpr double kShortArcResidualPx = 0.05;
+
 // Largest angular gap (radians) between edge points seen from `centre`.
 double LargestGap(const std::vector<cv::Point2d>& pts, const cv::Point2d& centre) {
   std::vector<double> angles;
@@ -1261,11 +1285,11 @@ bool FitSplitSilhouette(const MeasureState& s, Blob& blob, double* mean_residual
   pts.swap(near);
   cv::RotatedRect e;
   for (int pass = 0; pass < 2; ++pass) {
-    // The outline must show at least ~150 degrees of arc to fix an ellipse.
+    // The outline must show at least ~105 degrees of arc to fix a circle.
     if (pts.size() < 12) return false;
     e = FitCircle(pts);
     if (!(e.size.width > 1 && e.size.height > 1)) return false;
-    if (LargestGap(pts, e.center) > 240.0 * CV_PI / 180.0) return false;
+    if (LargestGap(pts, e.center) > kMaxArcGap) return false;
     // Drop points far off the first fit (a ray grazing another object).
     std::vector<cv::Point2d> kept;
     for (const auto& p : pts) {
@@ -1289,7 +1313,9 @@ bool FitSplitSilhouette(const MeasureState& s, Blob& blob, double* mean_residual
       std::max(0.0, 1.0 - 2.0 * sum_abs / static_cast<double>(pts.size()) / std::sqrt(a * b));
   blob.edge_error_px = max_abs;
   *mean_residual = sum_abs / static_cast<double>(pts.size());
-  return true;
+  // On a short arc the circle's radius and its centre along the arc's
+  // middle trade off against each other: only a tight fit fixes both.
+  return LargestGap(pts, e.center) <= kShortArcGap || *mean_residual <= kShortArcResidualPx;
 }
 
 // A fitted outline whose edge points lie further than this from the circle

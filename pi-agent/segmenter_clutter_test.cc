@@ -63,12 +63,16 @@ cv::Scalar HueAtValue(int id, double v) {
 }
 
 // Issue 14's target is >= 99% found, centroid <= 0.1 px; not met yet.
-// Measured 2026-12-17: 112/120 found, rms 0.150 px, max 0.355 px (before
-// the outline fit: 19/120, ~1 px). The marker's shaded limb passes through
-// the region's brightness, so the edge against the region cannot be placed
-// by colour; the centre comes from a circle fitted to the edge against the
-// dark room (FitSplitSilhouette), whose points the limb's shading pulls in
-// by ~0.1 px on the lit side. The bounds below hold what is reached.
+// Measured 2026-12-18: 117/120 found, rms 0.127 px, max 0.369 px (115,
+// 0.152 and 0.355 before each ray's edge was placed a second time around
+// its first estimate; 19/120, ~1 px, before the outline fit). The marker's
+// shaded limb passes through the region's brightness, so the edge against
+// the region cannot be placed by colour; the centre comes from a circle
+// fitted to the edge against the dark room (FitSplitSilhouette). Its edge
+// points lie 0.067 px (sd) about the true outline, and on an arc of 105-180
+// degrees the circle's centre along the arc's middle is what that scatter
+// moves most (0.11 px rms there, 0.07 across). The bounds below hold what
+// is reached.
 TEST(SegmentClutter, MarkersHalfOverRegionsOfTheirOwnHue) {
   // Each marker half over a region of its hue (an edge through its centre
   // at a random angle, 2 radii out), the region's V = the marker's median
@@ -136,17 +140,18 @@ TEST(SegmentClutter, MarkersHalfOverRegionsOfTheirOwnHue) {
               found, expected, std::sqrt(sum_sq / std::max(found, 1)), max_err, off);
   ASSERT_GE(expected, 100);
   EXPECT_EQ(off, 0);
-  EXPECT_GE(found, expected * 95 / 100);  // 115/120 (112 before the 1.3x genuine test)
-  EXPECT_LE(std::sqrt(sum_sq / std::max(found, 1)), 0.17);
+  EXPECT_GE(found, expected * 96 / 100);  // 117/120 (112 before the 1.3x genuine test)
+  EXPECT_LE(std::sqrt(sum_sq / std::max(found, 1)), 0.14);
   EXPECT_LE(max_err, 0.38);
 }
 
 TEST(SegmentClutter, LargeMarkerColouredRectanglesHideNothing) {
   // A dozen dark rectangles of marker colours (every pixel passes the
   // colour test): markers found (those touching a rectangle by the
-  // brightness split), none invented. Measured: 117/120, max 0.26 px (the
-  // worst found by the outline fit of a split marker; 116/120 and 0.125 px
-  // without it; before the split and the coarse gate: 85% in the 1080p
+  // brightness split), none invented. Measured: 118/120, max 0.20 px (the
+  // worst found by the outline fit of a split marker; 117/120 and 0.26 px
+  // before its rays placed their edges twice; 116/120 and 0.125 px without
+  // the fit; before the split and the coarse gate: 85% in the 1080p
   // benchmark).
   SceneOptions options;
   options.clutter_rects = 12;
@@ -181,7 +186,7 @@ TEST(SegmentClutter, LargeMarkerColouredRectanglesHideNothing) {
               false_markers);
   ASSERT_GE(expected, 100);
   EXPECT_GE(found, expected * 95 / 100);
-  EXPECT_LE(max_err, 0.3);
+  EXPECT_LE(max_err, 0.25);
   EXPECT_EQ(false_markers, 0);
 }
 
