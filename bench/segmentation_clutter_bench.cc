@@ -122,7 +122,10 @@ void SetTimes(std::vector<double> per_frame, Score& s) {
   for (double t : per_frame) sum += t;
   s.ms = sum / static_cast<double>(per_frame.size());
   std::sort(per_frame.begin(), per_frame.end());
-  s.p99_ms = per_frame[static_cast<size_t>(0.99 * static_cast<double>(per_frame.size() - 1))];
+  // Nearest rank: the smallest time that at least 99% of the frames do not
+  // exceed (with 12 frames, the slowest).
+  const double rank = std::ceil(0.99 * static_cast<double>(per_frame.size()));
+  s.p99_ms = per_frame[static_cast<size_t>(std::max(rank, 1.0)) - 1];
 }
 
 // Found: a reported marker of the right id within 2 px of a fully visible
