@@ -1253,12 +1253,13 @@ double LargestGap(const std::vector<cv::Point2d>& pts, const cv::Point2d& centre
   return gap;
 }
 
-// The silhouette of a marker cut from a region of its hue: an ellipse fitted
+// The silhouette of a marker cut from a region of its hue: a circle fitted
 // to the sub-pixel edge where the marker meets the dark room. Where it
 // meets the region the edge is not used: its shaded limb passes through the
 // region's brightness, so no colour test can place that edge. A sphere's
-// image is an ellipse, so half its outline fixes it. Sets the blob's
-// centroid (the ellipse's centre), area and shape from the fit.
+// image is nearly a circle (an ellipse of aspect ~0.95 at 20 degrees off
+// axis), so part of its outline fixes it. Sets the blob's centroid (the
+// circle's centre), area and shape from the fit.
 bool FitSplitSilhouette(const MeasureState& s, Blob& blob, double* mean_residual) {
   const double r_eq = 2.0 * std::pow(s.e.l1 * s.e.l2, 0.25);
   const int n_rays = std::clamp(static_cast<int>(std::ceil(4.0 * CV_PI * r_eq)), 32, 512);
@@ -1284,12 +1285,14 @@ bool FitSplitSilhouette(const MeasureState& s, Blob& blob, double* mean_residual
   }
   pts.swap(near);
   cv::RotatedRect e;
+  double gap = 0;
   for (int pass = 0; pass < 2; ++pass) {
     // The outline must show at least ~105 degrees of arc to fix a circle.
     if (pts.size() < 12) return false;
     e = FitCircle(pts);
     if (!(e.size.width > 1 && e.size.height > 1)) return false;
-    if (LargestGap(pts, e.center) > kMaxArcGap) return false;
+    gap = LargestGap(pts, e.center);
+    if (gap > kMaxArcGap) return false;
     // Drop points far off the first fit (a ray grazing another object).
     std::vector<cv::Point2d> kept;
     for (const auto& p : pts) {
@@ -1315,7 +1318,7 @@ bool FitSplitSilhouette(const MeasureState& s, Blob& blob, double* mean_residual
   *mean_residual = sum_abs / static_cast<double>(pts.size());
   // On a short arc the circle's radius and its centre along the arc's
   // middle trade off against each other: only a tight fit fixes both.
-  return LargestGap(pts, e.center) <= kShortArcGap || *mean_residual <= kShortArcResidualPx;
+  return gap <= kShortArcGap || *mean_residual <= kShortArcResidualPx;
 }
 
 // A fitted outline whose edge points lie further than this from the circle
