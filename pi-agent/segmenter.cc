@@ -1283,23 +1283,29 @@ bool FitSplitSilhouette(const MeasureState& s, Blob& blob, double* mean_residual
   for (size_t i = 0; i < pts.size(); ++i) {
     if (std::abs(dist[i] - median) < std::max(1.5, 0.15 * median)) near.push_back(pts[i]);
   }
-  pts.swap(near);
+  // The rays start from the grown mask's centroid, which its missing limb
+  // moves 1-2 px towards the room: the edge's distance from it then varies
+  // by as much around the arc, and the median test above dropped the arc's
+  // far ends (a third of it, sometimes all but 80-100 degrees). So those
+  // points only seed the fit: the circle is fitted again to every edge
+  // point within 0.5 px of the first (one farther off is a ray grazing
+  // another object).
   cv::RotatedRect e;
-  double gap = 0;
-  for (int pass = 0; pass < 2; ++pass) {
-    // The outline must show at least ~105 degrees of arc to fix a circle.
-    if (pts.size() < 12) return false;
-    e = FitCircle(pts);
-    if (!(e.size.width > 1 && e.size.height > 1)) return false;
-    gap = LargestGap(pts, e.center);
-    if (gap > kMaxArcGap) return false;
-    // Drop points far off the first fit (a ray grazing another object).
-    std::vector<cv::Point2d> kept;
-    for (const auto& p : pts) {
-      if (pass == 1 || std::abs(EllipseResidual(e, p)) < 0.5) kept.push_back(p);
-    }
-    if (pass == 0) pts.swap(kept);
+  const auto fit_circle = [&e](const std::vector<cv::Point2d>& points) {
+    if (points.size() < 12) return false;
+    e = FitCircle(points);
+    return e.size.width > 1 && e.size.height > 1;
+  };
+  if (!fit_circle(near)) return false;
+  std::vector<cv::Point2d> fitted;
+  for (const auto& p : pts) {
+    if (std::abs(EllipseResidual(e, p)) < 0.5) fitted.push_back(p);
   }
+  if (!fit_circle(fitted)) return false;
+  pts.swap(fitted);
+  // The outline must show at least ~105 degrees of arc to fix a circle.
+  const double gap = LargestGap(pts, e.center);
+  if (gap > kMaxArcGap) return false;
   double sum_abs = 0, max_abs = 0;
   for (const auto& p : pts) {
     const double r = std::abs(EllipseResidual(e, p));

@@ -62,17 +62,18 @@ cv::Scalar HueAtValue(int id, double v) {
   return cv::Scalar(o[0], o[1], o[2]);
 }
 
-// Issue 14's target is >= 99% found, centroid <= 0.1 px; not met yet.
-// Measured 2026-12-18: 117/120 found, rms 0.127 px, max 0.369 px (115,
-// 0.152 and 0.355 before each ray's edge was placed a second time around
-// its first estimate; 19/120, ~1 px, before the outline fit). The marker's
+// Issue 14's target is >= 99% found, centroid <= 0.1 px; the second is
+// not met yet. Measured 2026-12-18: 120/120 found, rms 0.119 px, max
+// 0.318 px (117/120, 0.127 and 0.373 before the outline fit took back the
+// arc's far ends; 19/120, ~1 px, before the outline fit). The marker's
 // shaded limb passes through the region's brightness, so the edge against
 // the region cannot be placed by colour; the centre comes from a circle
-// fitted to the edge against the dark room (FitSplitSilhouette). Its edge
-// points lie 0.067 px (sd) about the true outline, and on an arc of 105-180
-// degrees the circle's centre along the arc's middle is what that scatter
-// moves most (0.11 px rms there, 0.07 across). The bounds below hold what
-// is reached.
+// fitted to the edge against the dark room (FitSplitSilhouette). On a half
+// circle's arc the centre along the arc's middle is what the edge points'
+// errors move most (0.11 px rms there, 0.05 across): their bias follows
+// the light (0.08 px inwards on the lit side, 0.17 on the far side), and
+// the silhouette is an ellipse off the optical axis, which no circle
+// fitted to half of it centres. The bounds below hold what is reached.
 TEST(SegmentClutter, MarkersHalfOverRegionsOfTheirOwnHue) {
   // Each marker half over a region of its hue (an edge through its centre
   // at a random angle, 2 radii out), the region's V = the marker's median
@@ -140,9 +141,9 @@ TEST(SegmentClutter, MarkersHalfOverRegionsOfTheirOwnHue) {
               found, expected, std::sqrt(sum_sq / std::max(found, 1)), max_err, off);
   ASSERT_GE(expected, 100);
   EXPECT_EQ(off, 0);
-  EXPECT_GE(found, expected * 96 / 100);  // 117/120 (112 before the 1.3x genuine test)
-  EXPECT_LE(std::sqrt(sum_sq / std::max(found, 1)), 0.14);
-  EXPECT_LE(max_err, 0.38);
+  EXPECT_GE(found * 100, expected * 99);  // 120/120 (112 before the 1.3x genuine test)
+  EXPECT_LE(std::sqrt(sum_sq / std::max(found, 1)), 0.125);
+  EXPECT_LE(max_err, 0.33);
 }
 
 TEST(SegmentClutter, LargeMarkerColouredRectanglesHideNothing) {
