@@ -1332,8 +1332,13 @@ bool FitSplitSilhouette(const MeasureState& s, Blob& blob, double* mean_residual
 // a marker's edge points lie ~0.1 px off (noise, shading at the limb).
 constexpr double kMaxFitResidualPx = 0.15;
 // A grown mask whose centroid is within this of the fitted outline's
-// centre is right: its coverage centroid is the more accurate one.
-constexpr double kMaskAgreesPx = 0.3;
+// centre is right: its coverage centroid is the more accurate one. Where
+// the limb is only a little darker than the region the mask falls short
+// of it by less, and its centroid can be 0.2-0.3 px off though it agrees
+// within 0.3 px: markers half over regions, lit with ambient 0.65, were
+// 0.123 px rms off with 0.3 px here, 0.082 with 0.15 (0.056 and 0.067
+// with ambient 0.8, where the limb stays brighter than the region).
+constexpr double kMaskAgreesPx = 0.15;
 
 // A split's grown mask alone is trusted (its outline fit failing) only
 // where the region is at most this fraction of the seed's V: the limb then

@@ -62,35 +62,29 @@ cv::Scalar HueAtValue(int id, double v) {
   return cv::Scalar(o[0], o[1], o[2]);
 }
 
-// Issue 14's target is >= 99% found, centroid <= 0.1 px; the second is
-// not met yet. Measured 2026-12-18: 120/120 found, rms 0.119 px, max
-// 0.318 px (117/120, 0.127 and 0.373 before the outline fit took back the
-// arc's far ends; 19/120, ~1 px, before the outline fit). The marker's
-// shaded limb passes through the region's brightness, so the edge against
-// the region cannot be placed by colour; the centre comes from a circle
-// fitted to the edge against the dark room (FitSplitSilhouette). On a half
-// circle's arc the centre along the arc's middle is what the edge points'
-// errors move most (0.11 px rms there, 0.05 across): their bias follows
-// the light (0.08 px inwards on the lit side, 0.17 on the far side), and
-// the silhouette is an ellipse off the optical axis, which no circle
-// fitted to half of it centres. The bounds below hold what is reached.
-TEST(SegmentClutter, MarkersHalfOverRegionsOfTheirOwnHue) {
-  // Each marker half over a region of its hue (an edge through its centre
-  // at a random angle, 2 radii out), the region's V = the marker's median
-  // V / 1.5: the marker is found by brightness, its centroid unbiased, and
-  // one that cannot be placed is not reported at all (a split mask without
-  // an outline fit fell 1.5-1.9 px short on the region's side, 4 times in
-  // 120, before MeasureSplit refused it).
+// What HalfOverlapScenes measured against the renderer's truth.
+struct HalfOverlapResult {
+  int expected = 0, found = 0, off = 0;  // off: reported 1-3 radii from the truth
+  double rms = 0, max_err = 0;
+};
+
+// 30 frames of the probe, each marker half over a region of its hue (an
+// edge through its centre at a random angle, 2 radii out), the region's V
+// = the marker's median V / 1.5; spheres shaded with `ambient` (the rest
+// diffuse).
+HalfOverlapResult HalfOverlapScenes(double ambient) {
   const core::Camera camera = TestCamera();
   SceneOptions plain;
   plain.clutter = 0;
+  plain.ambient = ambient;
+  plain.diffuse = 1.0 - ambient;
   const SceneRenderer first(camera, plain);
   const ProbePath path(camera, PathKind::kRandom, 380.0, 21, core::ThesisProbe());
   const ColorLut lut(DefaultMarkerConfig());
   std::mt19937_64 rng(5);
   std::uniform_real_distribution<double> angle(0, 2 * CV_PI);
-  int expected = 0, found = 0, off = 0;
-  double max_err = 0, sum_sq = 0;
+  HalfOverlapResult res;
+  double sum_sq = 0;
   for (int frame = 0; frame < 30; ++frame) {
     const auto pose = path.WorldFromTool(frame * 0.53);
     const auto spheres = SceneRenderer::ToolSpheres(core::ThesisProbe(), pose);
@@ -118,32 +112,60 @@ TEST(SegmentClutter, MarkersHalfOverRegionsOfTheirOwnHue) {
     const Segmentation seg = SegmentFrame(img, lut);
     for (const auto& t : truth) {
       if (!t.in_image || t.visible_fraction < 0.999) continue;
-      ++expected;
+      ++res.expected;
       double err = 0;
-      off += CountNear(seg, t.id, t.u, t.v, 3 * t.radius_px, nullptr) -
-             CountNear(seg, t.id, t.u, t.v, 1.0, nullptr);
-      if (CountNear(seg, t.id, t.u, t.v, 1.0, &err) == 1) {
-        ++found;
-        max_err = std::max(max_err, err);
-        sum_sq += err * err;
-      } else {
-        for (const Blob& b : seg.blobs) {
-          if (b.id == t.id && std::hypot(b.bbox.x + b.bbox.width / 2.0 - t.u,
-                                         b.bbox.y + b.bbox.height / 2.0 - t.v) < 3 * t.radius_px)
-            std::printf("missed: frame %d id %d: %s, split %d, r %.2f, circ %.3f, edge %.3f\n",
-                        frame, t.id, ToString(b.verdict), b.split ? 1 : 0, t.radius_px,
-                        b.circularity, b.edge_error_px);
-        }
-      }
+      res.off += CountNear(seg, t.id, t.u, t.v, 3 * t.radius_px, nullptr) -
+                 CountNear(seg, t.id, t.u, t.v, 1.0, nullptr);
+      if (CountNear(seg, t.id, t.u, t.v, 1.0, &err) != 1) continue;
+      ++res.found;
+      res.max_err = std::max(res.max_err, err);
+      sum_sq += err * err;
     }
   }
-  std::printf("half over own hue: %d/%d found, rms %.4f max %.4f px, %d reported > 1 px off\n",
-              found, expected, std::sqrt(sum_sq / std::max(found, 1)), max_err, off);
-  ASSERT_GE(expected, 100);
-  EXPECT_EQ(off, 0);
-  EXPECT_GE(found * 100, expected * 99);  // 120/120 (112 before the 1.3x genuine test)
-  EXPECT_LE(std::sqrt(sum_sq / std::max(found, 1)), 0.125);
-  EXPECT_LE(max_err, 0.33);
+  res.rms = std::sqrt(sum_sq / std::max(res.found, 1));
+  std::printf(
+      "half over own hue, ambient %.2f: %d/%d found, rms %.4f max %.4f px, %d reported > 1 px "
+      "off\n",
+      ambient, res.found, res.expected, res.rms, res.max_err, res.off);
+  return res;
+}
+
+// Issue 14's target is >= 99% found, centroid <= 0.1 px; the second is
+// not met yet. Measured 2026-12-18: 120/120 found, rms 0.114 px, max
+// 0.318 px (117/120, 0.127 and 0.373 before the outline fit took back the
+// arc's far ends; 19/120, ~1 px, before the outline fit). The marker's
+// shaded limb passes through the region's brightness, so the edge against
+// the region cannot be placed by colour; the centre comes from a circle
+// fitted to the edge against the dark room (FitSplitSilhouette). On a half
+// circle's arc the centre along the arc's middle is what the edge points'
+// errors move most (0.11 px rms there, 0.05 across): their bias follows
+// the light (0.08 px inwards on the lit side, 0.17 on the far side), and
+// the silhouette is an ellipse off the optical axis, which no circle
+// fitted to half of it centres. The bounds below hold what is reached.
+TEST(SegmentClutter, MarkersHalfOverRegionsOfTheirOwnHue) {
+  // The marker is found by brightness, its centroid unbiased, and one that
+  // cannot be placed is not reported at all (a split mask without an
+  // outline fit fell 1.5-1.9 px short on the region's side, 4 times in
+  // 120, before MeasureSplit refused it).
+  const HalfOverlapResult res = HalfOverlapScenes(0.45);  // the renderer's default shading
+  ASSERT_GE(res.expected, 100);
+  EXPECT_EQ(res.off, 0);
+  EXPECT_GE(res.found * 100, res.expected * 99);  // 120/120 (112 before the 1.3x genuine test)
+  EXPECT_LE(res.rms, 0.125);
+  EXPECT_LE(res.max_err, 0.33);
+}
+
+TEST(SegmentClutter, MarkersHalfOverRegionsUnderFlatterLight) {
+  // Ambient 0.65: the limb is only a little darker than the region, and
+  // the grown mask falls short of it by less, so it agreed with the
+  // outline fit within 0.3 px while 0.2-0.3 px off (0.123 px rms when
+  // MeasureSplit took such a mask; 0.082 now it takes one within 0.15 px).
+  const HalfOverlapResult res = HalfOverlapScenes(0.65);
+  ASSERT_GE(res.expected, 100);
+  EXPECT_EQ(res.off, 0);
+  EXPECT_GE(res.found * 100, res.expected * 99);
+  EXPECT_LE(res.rms, 0.095);
+  EXPECT_LE(res.max_err, 0.25);
 }
 
 TEST(SegmentClutter, LargeMarkerColouredRectanglesHideNothing) {
