@@ -116,7 +116,16 @@ HalfOverlapResult HalfOverlapScenes(double ambient) {
       double err = 0;
       res.off += CountNear(seg, t.id, t.u, t.v, 3 * t.radius_px, nullptr) -
                  CountNear(seg, t.id, t.u, t.v, 1.0, nullptr);
-      if (CountNear(seg, t.id, t.u, t.v, 1.0, &err) != 1) continue;
+      if (CountNear(seg, t.id, t.u, t.v, 1.0, &err) != 1) {
+        for (const Blob& b : seg.blobs) {
+          if (b.id == t.id && std::hypot(b.bbox.x + b.bbox.width / 2.0 - t.u,
+                                         b.bbox.y + b.bbox.height / 2.0 - t.v) < 3 * t.radius_px)
+            std::printf("missed: frame %d id %d: %s, split %d, r %.2f, circ %.3f, edge %.3f\n",
+                        frame, t.id, ToString(b.verdict), b.split ? 1 : 0, t.radius_px,
+                        b.circularity, b.edge_error_px);
+        }
+        continue;
+      }
       ++res.found;
       res.max_err = std::max(res.max_err, err);
       sum_sq += err * err;
