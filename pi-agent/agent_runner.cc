@@ -55,6 +55,27 @@ core::Result<std::unique_ptr<FrameSource>> OpenSource(const AgentOptions& option
   return source;
 }
 
+// The segmenter's options, with the lens from --intrinsics where given:
+// calibrated at the source's frame size, since intrinsics hold for one.
+core::Result<SegmentOptions> SegmentOptionsFor(const AgentOptions& options,
+                                               const FrameSource& source) {
+  SegmentOptions segment = options.segment_options;
+  if (options.intrinsics.empty()) return segment;
+  auto file = core::LoadCameraIntrinsics(options.intrinsics);
+  if (!file.ok()) return file.error();
+  const core::Intrinsics& lens = file->intrinsics;
+  const auto size = [](int w, int h) { return std::to_string(w) + "x" + std::to_string(h); };
+  if (lens.width != source.width() || lens.height != source.height()) {
+    return core::Fail("--intrinsics " + options.intrinsics + ": calibrated at " +
+                      size(lens.width, lens.height) + ", but the source's frames are " +
+                      size(source.width(), source.height()));
+  }
+  spdlog::info("lens: {} ({}), for markers cut from a region of their hue", options.intrinsics,
+               file->name);
+  segment.lens = lens;
+  return segment;
+}
+
 // What the segmenter uses for a config: compressed frames loosen the shape
 // limits (docs/pi-agent.md), on top of what the file and the server say.
 MarkerConfig Effective(const MarkerConfig& config, bool compressed) {
@@ -310,7 +331,9 @@ core::Result<AgentStats> RunAgent(const AgentOptions& options, const std::atomic
   if (!source.ok()) return source.error();
   // JPEG's half-resolution chroma makes rims ragged (docs/pi-agent.md).
   const bool compressed = (*source)->compressed();
-  Segmenter segmenter(Effective(store->config(), compressed), options.segment_options);
+  auto segment_options = SegmentOptionsFor(options, **source);
+  if (!segment_options.ok()) return segment_options.error();
+  Segmenter segmenter(Effective(store->config(), compressed), *segment_options);
   if (compressed) {
     spdlog::info(
         "compressed frames: shape limits loosened (max_edge_error >= 2, "

@@ -22,6 +22,9 @@ struct AgentOptions {
   std::string source;
   std::string out;     // recording (JSONL of frame messages); empty = none
   std::string config;  // marker config JSON; empty = defaults
+  // This camera's intrinsics (a .cam.json, as `calib intrinsics` writes);
+  // empty = unknown. Sets segment_options.lens (SegmentOptions).
+  std::string intrinsics;
   bool stats = false;  // print the --stats line to `stats_out` at exit
   SourceOptions source_options;
   SegmentOptions segment_options;

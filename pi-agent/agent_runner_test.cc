@@ -19,6 +19,8 @@
 #include <opencv2/videoio.hpp>
 #include <thread>
 
+#include "core/files.h"
+
 namespace station::agent {
 namespace {
 
@@ -32,6 +34,20 @@ std::filesystem::path TempDir(const std::string& name) {
   auto dir = std::filesystem::temp_directory_path() / (name + "_" + std::to_string(::getpid()));
   std::filesystem::create_directories(dir);
   return dir;
+}
+
+// A .cam.json for a w x h camera (f 600 px per 640 px of width, some barrel).
+std::filesystem::path WriteIntrinsics(const std::filesystem::path& dir, int w, int h) {
+  core::CameraIntrinsicsFile file;
+  file.name = "left";
+  file.intrinsics.width = w;
+  file.intrinsics.height = h;
+  const double f = 600.0 * w / 640.0;
+  file.intrinsics.K << f, 0, w / 2.0, 0, f, h / 2.0, 0, 0, 1;
+  file.intrinsics.distortion.k1 = -0.1;
+  const auto path = dir / "left.cam.json";
+  std::ofstream(path) << core::EncodeCameraIntrinsics(file);
+  return path;
 }
 
 TEST(RunAgent, RecordsFramesOfTheSimulatedProbe) {
@@ -120,6 +136,28 @@ TEST(RunAgent, BadInputsAreOneLineErrors) {
   o.server.clear();
   o.pace = "sometimes";
   EXPECT_NE(error(o).find("--pace"), std::string::npos);
+  o.pace = "auto";
+  o.intrinsics = (dir / "missing.cam.json").string();
+  EXPECT_NE(error(o).find("missing.cam.json"), std::string::npos);
+  o.source = "sim:width=320,height=240,frames=1";
+  o.intrinsics = WriteIntrinsics(dir, 640, 480).string();
+  const std::string size = error(o);
+  EXPECT_NE(size.find("calibrated at 640x480, but the source's frames are 320x240"),
+            std::string::npos)
+      << size;
+  std::filesystem::remove_all(dir);
+}
+
+TEST(RunAgent, TakesTheLensFromIntrinsicsAtTheFrameSize) {
+  const auto dir = TempDir("agent_lens");
+  AgentOptions o;
+  o.source = "sim:width=640,height=480,frames=3,distance=400";
+  o.intrinsics = WriteIntrinsics(dir, 640, 480).string();
+  o.out = (dir / "rec.jsonl").string();
+  std::atomic<bool> stop{false};
+  auto stats = RunAgent(o, stop);
+  ASSERT_TRUE(stats.ok()) << stats.error().message;
+  EXPECT_EQ(stats->frames, 3);
   std::filesystem::remove_all(dir);
 }
 

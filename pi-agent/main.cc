@@ -47,6 +47,9 @@ void AddOptions(CLI::App& app, station::agent::AgentOptions& o, std::string& log
       "print {\"frames\",\"segment_ms_mean\",\"segment_ms_p99\",\"fps\"} on stdout at exit");
   app.add_option("--token", o.token, "agent token (default: env STATION_AGENT_TOKEN)");
   app.add_option("--config", o.config, "marker thresholds JSON (see docs/pi-agent.md)");
+  app.add_option("--intrinsics", o.intrinsics,
+                 "this camera's .cam.json (calib intrinsics), at the source's frame size: "
+                 "markers half over a region of their hue are placed through the lens");
   app.add_option("--width", o.source_options.width, "camera capture width (rpicam:, v4l2:)");
   app.add_option("--height", o.source_options.height, "camera capture height (rpicam:, v4l2:)");
   app.add_option("--fps", o.source_options.fps,

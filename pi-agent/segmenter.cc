@@ -4,6 +4,7 @@
 // edge-coverage-weighted centroids.
 #include "pi-agent/segmenter.h"
 
+#include <Eigen/Eigenvalues>
 #include <algorithm>
 #include <array>
 #include <cmath>
@@ -447,6 +448,7 @@ struct MeasureState {
   const cv::Mat& bgr;
   const ColorLut& lut;
   uint8_t label;
+  const core::Intrinsics* lens = nullptr;  // SegmentOptions::lens, where known
   cv::Rect win;
   cv::Mat mask;   // 1 on the blob's pixels, CV_8U over win
   cv::Rect bbox;  // of the mask's pixels, image coordinates
@@ -1253,6 +1255,57 @@ double LargestGap(const std::vector<cv::Point2d>& pts, const cv::Point2d& centre
   return gap;
 }
 
+// The area centroid of a sphere's silhouette from edge points on part of
+// it, through the camera's lens: the outline is where the cone of rays
+// from the camera's centre grazes the sphere, so every point's ray makes
+// one angle with the cone's axis. Their unit rays then lie on a plane
+// normal to the axis (least squares: the direction they scatter least
+// along), and the silhouette is that cone projected through the lens
+// (sampled every 4 degrees). False where a point cannot be undistorted or
+// the cone cannot be projected.
+bool SilhouetteCentroidThroughLens(const core::Intrinsics& lens,
+                                   const std::vector<cv::Point2d>& pts, cv::Point2d* centroid) {
+  std::vector<Eigen::Vector3d> rays;
+  Eigen::Vector3d mean = Eigen::Vector3d::Zero();
+  for (const auto& p : pts) {
+    const auto n = lens.UndistortToNormalised(Eigen::Vector2d(p.x, p.y));
+    if (!n.ok()) return false;
+    rays.push_back(Eigen::Vector3d(n->x(), n->y(), 1.0).normalized());
+    mean += rays.back();
+  }
+  mean /= static_cast<double>(rays.size());
+  Eigen::Matrix3d scatter = Eigen::Matrix3d::Zero();
+  for (const auto& r : rays) scatter += (r - mean) * (r - mean).transpose();
+  const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eigen(scatter);
+  Eigen::Vector3d axis = eigen.eigenvectors().col(0);  // eigenvalues ascend
+  if (axis.z() < 0) axis = -axis;
+  const double cos_half = std::clamp(mean.dot(axis), 0.0, 1.0);
+  const double sin_half = std::sqrt(1.0 - cos_half * cos_half);
+  const Eigen::Vector3d e1 = axis.unitOrthogonal(), e2 = axis.cross(e1);
+  constexpr int kOutlineSamples = 90;
+  std::array<Eigen::Vector2d, kOutlineSamples> outline;
+  for (int k = 0; k < kOutlineSamples; ++k) {
+    const double phi = 2.0 * CV_PI * k / kOutlineSamples;
+    const auto px = lens.ProjectFromCamera(cos_half * axis +
+                                           sin_half * (std::cos(phi) * e1 + std::sin(phi) * e2));
+    if (!px) return false;
+    outline[k] = *px;
+  }
+  // The polygon's area centroid (shoelace).
+  double area2 = 0, gx = 0, gy = 0;
+  for (int k = 0; k < kOutlineSamples; ++k) {
+    const Eigen::Vector2d& a = outline[k];
+    const Eigen::Vector2d& b = outline[(k + 1) % kOutlineSamples];
+    const double cross = a.x() * b.y() - b.x() * a.y();
+    area2 += cross;
+    gx += (a.x() + b.x()) * cross;
+    gy += (a.y() + b.y()) * cross;
+  }
+  if (std::abs(area2) < 1e-9) return false;
+  *centroid = cv::Point2d(gx / (3.0 * area2), gy / (3.0 * area2));
+  return true;
+}
+
 // The silhouette of a marker cut from a region of its hue: a circle fitted
 // to the sub-pixel edge where the marker meets the dark room. Where it
 // meets the region the edge is not used: its shaded limb passes through the
@@ -1313,8 +1366,11 @@ bool FitSplitSilhouette(const MeasureState& s, Blob& blob, double* mean_residual
     max_abs = std::max(max_abs, r);
   }
   const double a = e.size.width / 2.0, b = e.size.height / 2.0;
-  blob.u = e.center.x;
-  blob.v = e.center.y;
+  cv::Point2d centre(e.center.x, e.center.y);
+  if (s.lens && !SilhouetteCentroidThroughLens(*s.lens, pts, &centre))
+    centre = cv::Point2d(e.center.x, e.center.y);
+  blob.u = centre.x;
+  blob.v = centre.y;
   blob.area_px = CV_PI * a * b;
   blob.aspect = std::min(a, b) / std::max(a, b);
   // The xor area of outline and ellipse is ~ perimeter x mean residual.
@@ -1465,6 +1521,7 @@ bool SplitByBrightness(const cv::Mat& bgr, const ColorLut& lut, const Component&
                                   cv::Point(core.x1 + grow + 1, core.y1 + grow + 1)) &
                          image;
     MeasureState s(bgr, lut, c.label);
+    if (options.lens) s.lens = &*options.lens;
     if (!SeedMask(bgr, lut, win, c.label, levels.threshold, s)) continue;
     const cv::Vec3d seed_bgr = MaskMean(s);
     GrowIntoRegion(s, levels.region_bgr, seed_bgr);

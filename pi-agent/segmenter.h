@@ -10,9 +10,11 @@
 #include <memory>
 #include <mutex>
 #include <opencv2/core.hpp>
+#include <optional>
 #include <string>
 #include <vector>
 
+#include "core/camera.h"
 #include "core/protocol.h"
 #include "core/result.h"
 #include "pi-agent/color_lut.h"
@@ -44,6 +46,12 @@ struct SegmentOptions {
   double ambiguity_ratio = 0.4;
   // Pixels around a blob used for the sub-pixel edge estimate (>= 2).
   int margin_px = 3;
+  // The camera's intrinsics, where known (`pi-agent --intrinsics`). A
+  // marker cut from a region of its hue is placed from part of its outline;
+  // off the optical axis that outline is an ellipse, which a circle fitted
+  // to half of it does not centre, so with the lens known the outline is
+  // fitted as what it is, the cone of rays grazing a sphere (issue 14).
+  std::optional<core::Intrinsics> lens;
 
   core::Status Validate() const;
 };

@@ -71,8 +71,8 @@ struct HalfOverlapResult {
 // 30 frames of the probe, each marker half over a region of its hue (an
 // edge through its centre at a random angle, 2 radii out), the region's V
 // = the marker's median V / 1.5; spheres shaded with `ambient` (the rest
-// diffuse).
-HalfOverlapResult HalfOverlapScenes(double ambient) {
+// diffuse); the segmenter given the camera's lens when `lens_known`.
+HalfOverlapResult HalfOverlapScenes(double ambient, bool lens_known = false) {
   const core::Camera camera = TestCamera();
   SceneOptions plain;
   plain.clutter = 0;
@@ -109,7 +109,9 @@ HalfOverlapResult HalfOverlapScenes(double ambient) {
     with_regions.seed = 100 + static_cast<uint64_t>(frame);
     const SceneRenderer renderer(camera, with_regions);
     const cv::Mat img = renderer.Render(spheres, 1.0, frame, 2 * frame, &truth);
-    const Segmentation seg = SegmentFrame(img, lut);
+    SegmentOptions options;
+    if (lens_known) options.lens = camera.intrinsics();
+    const Segmentation seg = SegmentFrame(img, lut, options);
     for (const auto& t : truth) {
       if (!t.in_image || t.visible_fraction < 0.999) continue;
       ++res.expected;
@@ -133,14 +135,16 @@ HalfOverlapResult HalfOverlapScenes(double ambient) {
   }
   res.rms = std::sqrt(sum_sq / std::max(res.found, 1));
   std::printf(
-      "half over own hue, ambient %.2f: %d/%d found, rms %.4f max %.4f px, %d reported > 1 px "
+      "half over own hue, ambient %.2f%s: %d/%d found, rms %.4f max %.4f px, %d reported > 1 px "
       "off\n",
-      ambient, res.found, res.expected, res.rms, res.max_err, res.off);
+      ambient, lens_known ? ", lens known" : "", res.found, res.expected, res.rms, res.max_err,
+      res.off);
   return res;
 }
 
 // Issue 14's target is >= 99% found, centroid <= 0.1 px; the second is
-// not met yet. Measured 2026-12-18: 120/120 found, rms 0.114 px, max
+// met only with the camera's lens known (the next test). Without it,
+// measured 2026-12-18: 120/120 found, rms 0.114 px, max
 // 0.318 px (117/120, 0.127 and 0.373 before the outline fit took back the
 // arc's far ends; 19/120, ~1 px, before the outline fit). The marker's
 // shaded limb passes through the region's brightness, so the edge against
@@ -162,6 +166,18 @@ TEST(SegmentClutter, MarkersHalfOverRegionsOfTheirOwnHue) {
   EXPECT_GE(res.found * 100, res.expected * 99);  // 120/120 (112 before the 1.3x genuine test)
   EXPECT_LE(res.rms, 0.125);
   EXPECT_LE(res.max_err, 0.33);
+}
+
+TEST(SegmentClutter, MarkersHalfOverRegionsWithTheLensKnown) {
+  // The same scenes, the segmenter given the camera's intrinsics: the
+  // outline is fitted as the cone of rays grazing the sphere, projected
+  // through the lens, not as a circle (issue 14's 0.1 px met).
+  const HalfOverlapResult res = HalfOverlapScenes(0.45, true);
+  ASSERT_GE(res.expected, 100);
+  EXPECT_EQ(res.off, 0);
+  EXPECT_GE(res.found * 100, res.expected * 99);
+  EXPECT_LE(res.rms, 0.1);       // 0.093
+  EXPECT_LE(res.max_err, 0.25);  // 0.216
 }
 
 TEST(SegmentClutter, MarkersHalfOverRegionsUnderFlatterLight) {
