@@ -1261,8 +1261,8 @@ double LargestGap(const std::vector<cv::Point2d>& pts, const cv::Point2d& centre
 // one angle with the cone's axis. Their unit rays then lie on a plane
 // normal to the axis (least squares: the direction they scatter least
 // along), and the silhouette is that cone projected through the lens
-// (sampled every 4 degrees). False where a point cannot be undistorted or
-// the cone cannot be projected.
+// (sampled every 4 degrees). False, *centroid untouched, where a point
+// cannot be undistorted or the cone cannot be projected.
 bool SilhouetteCentroidThroughLens(const core::Intrinsics& lens,
                                    const std::vector<cv::Point2d>& pts, cv::Point2d* centroid) {
   std::vector<Eigen::Vector3d> rays;
@@ -1366,9 +1366,9 @@ bool FitSplitSilhouette(const MeasureState& s, Blob& blob, double* mean_residual
     max_abs = std::max(max_abs, r);
   }
   const double a = e.size.width / 2.0, b = e.size.height / 2.0;
+  // Through the lens where known; the circle's centre where that fails.
   cv::Point2d centre(e.center.x, e.center.y);
-  if (s.lens && !SilhouetteCentroidThroughLens(*s.lens, pts, &centre))
-    centre = cv::Point2d(e.center.x, e.center.y);
+  if (s.lens) SilhouetteCentroidThroughLens(*s.lens, pts, &centre);
   blob.u = centre.x;
   blob.v = centre.y;
   blob.area_px = CV_PI * a * b;
